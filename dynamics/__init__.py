@@ -1,0 +1,1 @@
+"""Flight dynamics: JSBSim aircraft, guidance, geodesy and flight-time tables."""

@@ -1,0 +1,1 @@
+"""MCAP logs of plan and execution: recorder, reader, report and plots."""

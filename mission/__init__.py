@@ -1,0 +1,1 @@
+"""Mission: scenarios, MAVLink vehicles and dispatch, the executive, and every `avops` command."""

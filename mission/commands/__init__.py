@@ -1,0 +1,1 @@
+"""Subcommand modules of `avops`; each registers its commands on mission.cliapp.app."""

@@ -1,0 +1,1 @@
+"""`avops aircraft`: command-line front end (registers on mission.cliapp.app)."""

@@ -1,0 +1,1 @@
+"""`avops batch`: command-line front end (registers on mission.cliapp.app)."""

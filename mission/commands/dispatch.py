@@ -1,0 +1,1 @@
+"""`avops dispatch`: command-line front end (registers on mission.cliapp.app)."""

@@ -1,0 +1,1 @@
+"""`avops files`: command-line front end (registers on mission.cliapp.app)."""

@@ -1,0 +1,1 @@
+"""`avops logs`: command-line front end (registers on mission.cliapp.app)."""

@@ -1,0 +1,1 @@
+"""`avops plan`: command-line front end (registers on mission.cliapp.app)."""

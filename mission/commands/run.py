@@ -1,0 +1,1 @@
+"""`avops run`: command-line front end (registers on mission.cliapp.app)."""

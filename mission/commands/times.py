@@ -1,0 +1,1 @@
+"""`avops times`: command-line front end (registers on mission.cliapp.app)."""

@@ -1,0 +1,1 @@
+"""`avops vehicle`: command-line front end (registers on mission.cliapp.app)."""

@@ -1,0 +1,189 @@
+"""The one module that imports CasADi: solve a sparse mixed-integer linear program with CBC, HiGHS or Bonmin."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import sys
+import math
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from planner.errors import PlannerError
+
+log = logging.getLogger(__name__)
+
+SOLVERS = ("cbc", "highs", "bonmin")
+
+
+@dataclass(frozen=True)
+class Milp:
+    """min cost·x  s.t.  row_lb <= A x <= row_ub,  var_lb <= x <= var_ub,  x[integer] integral.
+
+    A is given as COO triplets (a_row, a_col, a_val); duplicates are summed. Infinite bounds are
+    ±math.inf. `names` is optional and only used for debugging.
+    """
+
+    cost: np.ndarray
+    a_row: np.ndarray
+    a_col: np.ndarray
+    a_val: np.ndarray
+    row_lb: np.ndarray
+    row_ub: np.ndarray
+    var_lb: np.ndarray
+    var_ub: np.ndarray
+    integer: np.ndarray
+    names: tuple[str, ...] = field(default=(), repr=False)
+
+    @property
+    def n_vars(self) -> int:
+        return len(self.cost)
+
+    @property
+    def n_rows(self) -> int:
+        return len(self.row_lb)
+
+
+@dataclass(frozen=True)
+class MilpResult:
+    """Outcome of one solve. `status` is optimal | feasible (limit hit with an incumbent) |
+    infeasible | no_solution (limit hit without an incumbent) | unbounded | error.
+    `bound` is the solver's proven dual bound when it reports one (else None); `gap` is relative."""
+
+    status: str
+    x: np.ndarray | None
+    objective: float | None
+    bound: float | None
+    gap: float | None
+    seconds: float
+    raw_status: str
+
+
+@contextlib.contextmanager
+def _quiet_stdout():
+    """Send C-level stdout to /dev/null while a solver runs: CBC and Bonmin print there whatever their
+    log level, and `avops plan --json` promises stdout holds only the plan."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _matrix(milp: Milp) -> ca.DM:
+    sp = ca.Sparsity.triplet(milp.n_rows, milp.n_vars, [int(i) for i in milp.a_row], [int(j) for j in milp.a_col])
+    # Sparsity.triplet merges duplicates; accumulate values in the same order it does (sum).
+    dense_index: dict[tuple[int, int], float] = {}
+    for i, j, v in zip(milp.a_row, milp.a_col, milp.a_val):
+        key = (int(i), int(j))
+        dense_index[key] = dense_index.get(key, 0.0) + float(v)
+    cols, rows = sp.get_col(), sp.row()
+    values = [dense_index[(rows[k], cols[k])] for k in range(sp.nnz())]
+    return ca.DM(sp, values)
+
+
+def _gap(objective: float | None, bound: float | None) -> float | None:
+    if objective is None or bound is None or not math.isfinite(bound):
+        return None
+    return abs(objective - bound) / max(1e-9, abs(objective))
+
+
+def solve_milp(
+    milp: Milp,
+    solver: str = "cbc",
+    time_limit_s: float | None = None,
+    relax: bool = False,
+) -> MilpResult:
+    """Solve `milp` with one of SOLVERS. With `relax`, integrality is dropped (the LP relaxation)."""
+    if solver not in SOLVERS:
+        raise PlannerError(f"unknown solver {solver!r}: expected one of {', '.join(SOLVERS)}")
+    discrete = [bool(b) and not relax for b in milp.integer]
+    a = _matrix(milp)
+    lbx, ubx = ca.DM(milp.var_lb), ca.DM(milp.var_ub)
+    lba, uba = ca.DM(milp.row_lb), ca.DM(milp.row_ub)
+    g = ca.DM(milp.cost)
+    limit = float(time_limit_s) if time_limit_s else 1e9
+    start = time.perf_counter()
+    if solver == "bonmin":
+        x = ca.MX.sym("x", milp.n_vars)
+        nlp = {"x": x, "f": ca.dot(g, x), "g": ca.mtimes(a, x)}
+        opts = {
+            "discrete": discrete,
+            "print_time": False,
+            "error_on_fail": False,
+            "bonmin": {"time_limit": limit, "print_level": 0, "bb_log_level": 0, "nlp_log_level": 0,
+                       "lp_log_level": 0, "milp_log_level": 0, "algorithm": "B-BB"},
+        }
+        fn = ca.nlpsol("avops_bonmin", "bonmin", nlp, opts)
+        with _quiet_stdout():
+            res = fn(lbx=lbx, ubx=ubx, lbg=lba, ubg=uba)
+        stats = fn.stats()
+        seconds = time.perf_counter() - start
+        raw = str(stats.get("return_status"))
+        xval = np.array(res["x"]).ravel()
+        obj = float(res["f"])
+        if raw == "SUCCESS":
+            return MilpResult("optimal", xval, obj, obj, 0.0, seconds, raw)
+        if raw in ("INFEASIBLE",):
+            return MilpResult("infeasible", None, None, None, None, seconds, raw)
+        if raw in ("LIMIT_EXCEEDED", "TIME_LIMIT") and _feasible(milp, xval, relax):
+            return MilpResult("feasible", xval, obj, None, None, seconds, raw)
+        if raw in ("LIMIT_EXCEEDED", "TIME_LIMIT"):
+            return MilpResult("no_solution", None, None, None, None, seconds, raw)
+        return MilpResult("error", None, None, None, None, seconds, raw)
+
+    opts: dict = {"discrete": discrete, "error_on_fail": False, "verbose": False}
+    if solver == "cbc":
+        opts["cbc"] = {"loglevel": 0, "MaximumSeconds": limit}
+    else:
+        opts["highs"] = {"time_limit": limit, "output_flag": False, "threads": 1}
+    h = ca.Sparsity(milp.n_vars, milp.n_vars)
+    fn = ca.conic("avops_milp", solver, {"a": a.sparsity(), "h": h}, opts)
+    with _quiet_stdout():
+        res = fn(g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
+    stats = fn.stats()
+    seconds = time.perf_counter() - start
+    raw = f"{stats.get('return_status')} / {stats.get('secondary_return_status', '')}".strip(" /")
+    unified = str(stats.get("unified_return_status"))
+    xval = np.array(res["x"]).ravel()
+    obj = float(res["cost"])
+    bound = stats.get("mip_dual_bound") if solver == "highs" else None
+    bound = float(bound) if bound is not None else None
+    if unified == "SOLVER_RET_SUCCESS" and _feasible(milp, xval, relax):
+        return MilpResult("optimal", xval, obj, obj if solver == "cbc" or relax else bound, 0.0, seconds, raw)
+    if unified == "SOLVER_RET_INFEASIBLE" or "infeasible" in raw.lower() or "not feasible" in raw.lower():
+        return MilpResult("infeasible", None, None, None, None, seconds, raw)
+    if unified == "SOLVER_RET_UNBOUNDED" or "unbounded" in raw.lower():
+        return MilpResult("unbounded", None, None, None, None, seconds, raw)
+    if unified == "SOLVER_RET_LIMITED" or "limit" in raw.lower() or "maxtime" in raw.lower():
+        if _feasible(milp, xval, relax):
+            return MilpResult("feasible", xval, obj, bound, _gap(obj, bound), seconds, raw)
+        return MilpResult("no_solution", None, None, bound, None, seconds, raw)
+    log.warning("solver %s ended with %s (%s)", solver, raw, unified)
+    return MilpResult("error", None, None, None, None, seconds, raw)
+
+
+def _feasible(milp: Milp, x: np.ndarray, relax: bool = False, tol: float = 1e-6) -> bool:
+    """Check x against bounds, rows and integrality (solvers return garbage x when they have none)."""
+    if x is None or len(x) != milp.n_vars or not np.all(np.isfinite(x)):
+        return False
+    if np.any(x < milp.var_lb - tol) or np.any(x > milp.var_ub + tol):
+        return False
+    ax = np.zeros(milp.n_rows)
+    np.add.at(ax, milp.a_row.astype(int), milp.a_val * x[milp.a_col.astype(int)])
+    scale = 1.0 + np.abs(ax)
+    if np.any(ax < milp.row_lb - tol * scale) or np.any(ax > milp.row_ub + tol * scale):
+        return False
+    if relax:
+        return True
+    ints = np.asarray(milp.integer, dtype=bool)
+    return bool(np.all(np.abs(x[ints] - np.round(x[ints])) <= 1e-5))
