@@ -1,0 +1,839 @@
+"""MAVLink 2 links over TCP and UDP: the only pymavlink import (encode/decode, signing, seeded loss, taps).
+
+Everything else in avops talks MAVLink through this module:
+
+- `open_link(address, ...)` opens a `Link`: ``tcp:HOST:PORT`` (client), ``tcpin:HOST:PORT`` (listen;
+  port 0 picks a free port, see `Link.address`), ``udpin:HOST:PORT`` / ``udp:HOST:PORT`` (bind and
+  answer whoever sends), ``udpout:HOST:PORT`` (send there, read the answers on the same socket).
+- `message(name, **fields)` builds a message object by its MAVLink name (missing fields are zero);
+  `Link.send` encodes it as MAVLink 2 (signed when a key is set) and writes it to every peer.
+- `Link.poll(timeout_s)` reads what has arrived without blocking longer than `timeout_s`, and
+  returns the decoded messages (pymavlink message objects: ``msg.get_type()``, ``msg.seq``, ...).
+  `Link.recv_match` waits for one message of given types, bounded in time.
+- Every MAVLink enum value is re-exported here (``link.MAV_CMD_NAV_WAYPOINT``,
+  ``link.MAV_MISSION_ACCEPTED``, ``link.PLANE_MODE_AUTO``, ...), so no other module imports pymavlink.
+- A tap (`Link.add_tap`) sees every packet sent and received, as raw bytes plus decoded name and
+  fields (`PacketRecord`), including those dropped by the simulated loss, rejected for their
+  signature or unparseable: the logs recorder records them.
+
+Signing follows the MAVLink 2 spec (SHA-256, 48-bit signature, 10 us timestamps since 2015-01-01);
+with a key set, unsigned and wrongly signed packets are not delivered: they are counted
+(`LinkStats.signature_rejected`), logged and shown to taps with outcome "rejected".
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import errno
+import logging
+import os
+import random
+import select
+import socket
+import struct
+import time
+from collections import deque
+from collections.abc import Callable, Iterable, Sequence
+from typing import Any
+
+# pymavlink picks MAVLink 1 unless this is set before its first import; we import the v2 dialect
+# directly as well, so the wire format is MAVLink 2 whatever a caller did before.
+os.environ["MAVLINK20"] = "1"
+
+from pymavlink.dialects.v20 import ardupilotmega as _dialect  # noqa: E402
+
+from mission.errors import MissionError  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+# ----------------------------------------------------------------------------------------------
+# Re-exported MAVLink constants (MAV_CMD_*, MAV_FRAME_*, MAV_MISSION_*, PLANE_MODE_*, ...)
+
+_EXPORT_PREFIXES = (
+    "MAV_", "MAVLINK_MSG_ID_", "PLANE_MODE_", "MISSION_", "PRECISION_LAND_", "SPEED_TYPE_",
+    "POSITION_TARGET_", "PARACHUTE_", "FENCE_", "MAG_CAL_", "GPS_FIX_TYPE_", "STORAGE_",
+    "UTM_", "EKF_", "ESTIMATOR_", "LANDING_TARGET_", "COPTER_MODE_", "HEADING_TYPE_",
+)
+for _name in dir(_dialect):
+    if _name.startswith(_EXPORT_PREFIXES) and isinstance(getattr(_dialect, _name), int):
+        globals()[_name] = getattr(_dialect, _name)
+del _name
+
+MAVLINK_SIGNATURE_BLOCK_LEN = 13
+#: MAVLink 2 signing timestamps count 10 us units from this epoch (2015-01-01T00:00:00Z).
+SIGNING_EPOCH_UNIX_S = 1420070400
+#: The system/component ids a ground station uses by convention.
+GCS_SYSTEM_ID = 255
+GCS_COMPONENT_ID = _dialect.MAV_COMP_ID_MISSIONPLANNER
+
+
+class PlaneMode(enum.IntEnum):
+    """ArduPlane's custom mode numbers (HEARTBEAT.custom_mode, DO_SET_MODE param2)."""
+
+    MANUAL = 0
+    CIRCLE = 1
+    STABILIZE = 2
+    TRAINING = 3
+    ACRO = 4
+    FLY_BY_WIRE_A = 5
+    FLY_BY_WIRE_B = 6
+    CRUISE = 7
+    AUTOTUNE = 8
+    AUTO = 10
+    RTL = 11
+    LOITER = 12
+    TAKEOFF = 13
+    AVOID_ADSB = 14
+    GUIDED = 15
+    INITIALISING = 16
+
+
+class LinkError(MissionError):
+    """Raised when a MAVLink link cannot be opened, is closed, or a message cannot be built."""
+
+    exit_code = 1
+
+
+class LinkAddressError(LinkError):
+    """Raised when a link address or signing key is malformed; the message quotes it."""
+
+    exit_code = 2
+
+
+class LinkClosedError(LinkError):
+    """Raised when the remote end of a client link has closed it."""
+
+
+class Outcome(str, enum.Enum):
+    """What happened to a packet a tap sees."""
+
+    OK = "ok"  # sent, or received and delivered
+    DROPPED = "dropped"  # dropped by the simulated loss
+    REJECTED = "rejected"  # unsigned or wrongly signed while signing is on
+    BAD = "bad"  # not a MAVLink packet: bad CRC, bad length, unknown message id
+
+
+class Direction(str, enum.Enum):
+    """Which way a packet went."""
+
+    TX = "tx"
+    RX = "rx"
+
+
+@dataclasses.dataclass(frozen=True)
+class PacketRecord:
+    """One packet as a tap sees it: raw bytes and, when decodable, its name and fields.
+
+    `fields` holds the decoded field values (strings decoded, arrays as lists); it is empty for
+    packets that could not be decoded. `wall_time_ns` is `time.time_ns()` when it was handled.
+    """
+
+    direction: Direction
+    outcome: Outcome
+    wall_time_ns: int
+    raw: bytes
+    name: str
+    msg_id: int
+    src_system: int
+    src_component: int
+    seq: int
+    signed: bool
+    fields: dict[str, Any]
+    peer: int
+    reason: str = ""
+
+
+@dataclasses.dataclass(frozen=True)
+class LinkStats:
+    """Counters of a link since it was opened."""
+
+    sent: int
+    received: int
+    dropped_tx: int
+    dropped_rx: int
+    signature_rejected: int
+    bad_packets: int
+    bytes_sent: int
+    bytes_received: int
+    peers: int
+    tx_overflow_bytes: int
+
+
+Tap = Callable[[PacketRecord], None]
+Message = Any  # a pymavlink message object: msg.get_type(), msg.to_dict(), fields as attributes
+
+
+# ----------------------------------------------------------------------------------------------
+# Message factory
+
+
+_BY_NAME: dict[str, type] = {cls.msgname: cls for cls in _dialect.mavlink_map.values()}
+
+
+def message_names() -> list[str]:
+    """Every message name this dialect (ardupilotmega, MAVLink 2) knows, sorted."""
+    return sorted(_BY_NAME)
+
+
+def message(name: str, **fields: Any) -> Message:
+    """Build the message `name` (e.g. "MISSION_ITEM_INT") from keyword fields; missing fields are 0.
+
+    Raises LinkError for an unknown name or field, naming what was expected.
+    """
+    cls = _BY_NAME.get(name)
+    if cls is None:
+        raise LinkError(f"unknown MAVLink message {name!r}")
+    unknown = set(fields) - set(cls.fieldnames)
+    if unknown:
+        raise LinkError(f"message {name}: unknown field(s) {sorted(unknown)}; expected some of {cls.fieldnames}")
+    args = []
+    for fname, ftype, alen in zip(cls.fieldnames, cls.fieldtypes, _array_lengths(cls)):
+        if fname in fields:
+            args.append(fields[fname])
+        elif ftype == "char":
+            args.append(b"")
+        elif alen:
+            args.append([0] * alen)
+        else:
+            args.append(0)
+    try:
+        return cls(*args)
+    except (TypeError, ValueError) as exc:
+        raise LinkError(f"message {name}: {exc}") from exc
+
+
+def _array_lengths(cls: type) -> list[int]:
+    # array_lengths is in wire (ordered) order; map it to fieldnames order
+    by_field = dict(zip(cls.ordered_fieldnames, cls.array_lengths))
+    return [by_field[f] for f in cls.fieldnames]
+
+
+def fields_of(msg: Message) -> dict[str, Any]:
+    """The decoded fields of a message as a plain dict (strings as str, arrays as lists)."""
+    out: dict[str, Any] = {}
+    for fname in msg.get_fieldnames():
+        value = getattr(msg, fname)
+        if isinstance(value, (bytes, bytearray)):
+            value = bytes(value).decode("utf-8", errors="replace")
+        out[fname] = value
+    return out
+
+
+def enum_name(enum_type: str, value: int) -> str:
+    """The name of `value` in the MAVLink enum `enum_type` (e.g. ("MAV_CMD", 16) -> "MAV_CMD_NAV_WAYPOINT")."""
+    entries = _dialect.enums.get(enum_type)
+    if entries is None or value not in entries:
+        return f"{enum_type}({value})"
+    return entries[value].name
+
+
+def mode_name(custom_mode: int) -> str:
+    """ArduPlane's name for a custom mode number (e.g. 10 -> "AUTO")."""
+    try:
+        return PlaneMode(custom_mode).name
+    except ValueError:
+        return f"MODE({custom_mode})"
+
+
+def parse_signing_key(text: str) -> bytes:
+    """A 32-byte MAVLink 2 signing key from 64 hexadecimal digits; LinkAddressError otherwise."""
+    cleaned = text.strip()
+    try:
+        key = bytes.fromhex(cleaned)
+    except ValueError as exc:
+        raise LinkAddressError(f"--signing-key: expected 64 hexadecimal digits, found {text!r}") from exc
+    if len(key) != 32:
+        raise LinkAddressError(f"--signing-key: expected 32 bytes (64 hex digits), found {len(key)} bytes")
+    return key
+
+
+def signing_timestamp_now() -> int:
+    """The current MAVLink 2 signing timestamp (10 us units since 2015-01-01 UTC)."""
+    return int((time.time() - SIGNING_EPOCH_UNIX_S) * 100_000)
+
+
+def decode_packets(raw: bytes) -> list[Message]:
+    """Decode a byte string of unsigned MAVLink packets (for tests and tools); bad bytes are skipped."""
+    mav = _dialect.MAVLink(None)
+    mav.robust_parsing = True
+    out = mav.parse_buffer(raw) or []
+    return [m for m in out if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN")]
+
+
+class Encoder:
+    """Encodes messages to MAVLink 2 bytes with one source id, sequence and signing state."""
+
+    def __init__(self, src_system: int, src_component: int, signing_key: bytes | None = None, link_id: int = 0):
+        self._mav = _dialect.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+        if signing_key is not None:
+            self._mav.signing.secret_key = signing_key
+            self._mav.signing.sign_outgoing = True
+            self._mav.signing.link_id = link_id
+            self._mav.signing.timestamp = signing_timestamp_now()
+
+    @property
+    def src_system(self) -> int:
+        return self._mav.srcSystem
+
+    @property
+    def src_component(self) -> int:
+        return self._mav.srcComponent
+
+    def encode(self, msg: Message) -> bytes:
+        """The wire bytes of `msg` (advances the sequence number and signing timestamp)."""
+        if self._mav.signing.sign_outgoing:
+            # keep the signing clock at least at wall time; pymavlink adds 1 per packet
+            self._mav.signing.timestamp = max(self._mav.signing.timestamp, signing_timestamp_now())
+        raw = msg.pack(self._mav)
+        self._mav.seq = (self._mav.seq + 1) % 256
+        return raw
+
+
+# ----------------------------------------------------------------------------------------------
+# Transport
+
+
+_RECV_CHUNK = 65536
+_COMPACT_AT = 65536
+_TX_BUFFER_LIMIT = 4 * 1024 * 1024
+
+
+class _Peer:
+    """One remote end: its socket or UDP address, its parser and its pending output."""
+
+    __slots__ = ("ident", "sock", "addr", "parser", "txbuf", "closed")
+
+    def __init__(self, ident: int, sock: socket.socket | None, addr: Any, signing_key: bytes | None):
+        self.ident = ident
+        self.sock = sock
+        self.addr = addr
+        self.parser = _dialect.MAVLink(None)
+        self.parser.robust_parsing = True
+        if signing_key is not None:
+            self.parser.signing.secret_key = signing_key
+            # new streams are accepted when at most a minute behind this (MAVLink 2 spec)
+            self.parser.signing.timestamp = signing_timestamp_now()
+        self.txbuf = bytearray()
+        self.closed = False
+
+
+def _parse_address(address: str) -> tuple[str, str, int]:
+    text = address.strip()
+    for prefix in ("tcpin:", "tcp:", "udpin:", "udpout:", "udp:"):
+        if text.startswith(prefix):
+            rest = text[len(prefix):]
+            host, sep, port_text = rest.rpartition(":")
+            if not sep or not host:
+                break
+            try:
+                port = int(port_text)
+            except ValueError:
+                break
+            if not 0 <= port <= 65535:
+                break
+            kind = prefix[:-1]
+            if kind == "udp":
+                kind = "udpin"  # mavutil's convention: udp: binds and listens
+            return kind, host, port
+    raise LinkAddressError(
+        f"link address: expected tcp:HOST:PORT, tcpin:HOST:PORT, udpin:HOST:PORT, udpout:HOST:PORT or "
+        f"udp:HOST:PORT, found {address!r}"
+    )
+
+
+class Link:
+    """A MAVLink 2 endpoint over one socket (and, for tcpin, the connections it accepted).
+
+    Not thread-safe: use one link from one thread. Every call returns within its `timeout_s`.
+    """
+
+    def __init__(
+        self,
+        address: str,
+        *,
+        src_system: int = GCS_SYSTEM_ID,
+        src_component: int = GCS_COMPONENT_ID,
+        signing_key: bytes | None = None,
+        link_id: int = 0,
+        loss: float = 0.0,
+        seed: int | None = None,
+        connect_timeout_s: float = 10.0,
+        tap: Tap | None = None,
+    ):
+        if not 0.0 <= loss <= 1.0:
+            raise LinkAddressError(f"loss: expected a probability in [0, 1], found {loss!r}")
+        if signing_key is not None and len(signing_key) != 32:
+            raise LinkAddressError(f"signing key: expected 32 bytes, found {len(signing_key)}")
+        self.kind, host, port = _parse_address(address)
+        self._signing_key = signing_key
+        self._encoder = Encoder(src_system, src_component, signing_key, link_id)
+        self._loss = float(loss)
+        # separate streams so the pattern of drops on one side does not depend on the other's traffic
+        self._rng_tx = random.Random(f"{seed}:tx")
+        self._rng_rx = random.Random(f"{seed}:rx")
+        self._taps: list[Tap] = [tap] if tap is not None else []
+        self._subscribers: list[Callable[[Message], None]] = []
+        self._peers: dict[int, _Peer] = {}
+        self._udp_peers: dict[Any, int] = {}
+        self._next_peer = 1
+        self._inbox: deque[Message] = deque()
+        self._last: dict[str, Message] = {}
+        self._counts = dict.fromkeys(
+            ("sent", "received", "dropped_tx", "dropped_rx", "signature_rejected", "bad_packets",
+             "bytes_sent", "bytes_received", "tx_overflow_bytes"), 0)
+        self._closed = False
+        self._listener: socket.socket | None = None
+        self._udp: socket.socket | None = None
+        try:
+            if self.kind == "tcp":
+                sock = self._connect_tcp(host, port, connect_timeout_s)
+                self._add_peer(sock, (host, port))
+                self.address = f"tcp:{host}:{port}"
+            elif self.kind == "tcpin":
+                lsock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+                lsock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                lsock.bind((host, port))
+                lsock.listen(8)
+                lsock.setblocking(False)
+                self._listener = lsock
+                self.address = f"tcp:{host}:{lsock.getsockname()[1]}"
+            elif self.kind == "udpin":
+                usock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                usock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                usock.bind((host, port))
+                usock.setblocking(False)
+                self._udp = usock
+                self.address = f"udpin:{host}:{usock.getsockname()[1]}"
+            else:  # udpout
+                usock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                usock.setblocking(False)
+                self._udp = usock
+                target = (socket.gethostbyname(host), port)
+                self._udp_peers[target] = self._new_peer(None, target).ident
+                self.address = f"udpout:{host}:{port}"
+        except OSError as exc:
+            self.close()
+            raise LinkError(f"cannot open {address}: {exc}") from exc
+
+    # -- opening -------------------------------------------------------------------------------
+
+    @staticmethod
+    def _connect_tcp(host: str, port: int, timeout_s: float) -> socket.socket:
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while True:
+            sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            sock.settimeout(max(0.05, min(1.0, deadline - time.monotonic())))
+            try:
+                sock.connect((host, port))
+            except OSError:
+                sock.close()
+                if time.monotonic() >= deadline:
+                    raise
+                time.sleep(0.05)
+                continue
+            sock.setblocking(False)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            return sock
+
+    def _new_peer(self, sock: socket.socket | None, addr: Any) -> _Peer:
+        peer = _Peer(self._next_peer, sock, addr, self._signing_key)
+        self._next_peer += 1
+        self._peers[peer.ident] = peer
+        return peer
+
+    def _add_peer(self, sock: socket.socket, addr: Any) -> _Peer:
+        peer = self._new_peer(sock, addr)
+        log.debug("%s: peer %d connected from %s", getattr(self, "address", "?"), peer.ident, addr)
+        return peer
+
+    # -- public API ------------------------------------------------------------------------------
+
+    @property
+    def src_system(self) -> int:
+        return self._encoder.src_system
+
+    @property
+    def src_component(self) -> int:
+        return self._encoder.src_component
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    @property
+    def signing(self) -> bool:
+        """True when outgoing packets are signed and incoming ones must be."""
+        return self._signing_key is not None
+
+    def peer_ids(self) -> list[int]:
+        """The ids of the peers currently connected (TCP) or heard from / sent to (UDP)."""
+        return [p.ident for p in self._peers.values() if not p.closed]
+
+    def add_tap(self, tap: Tap) -> None:
+        """Call `tap(PacketRecord)` for every packet sent or received from now on."""
+        self._taps.append(tap)
+
+    def subscribe(self, callback: Callable[[Message], None]) -> None:
+        """Call `callback(msg)` for every message delivered, before it is queued for `recv`."""
+        self._subscribers.append(callback)
+
+    def last(self, name: str) -> Message | None:
+        """The latest delivered message of type `name`, or None."""
+        return self._last.get(name)
+
+    def stats(self) -> LinkStats:
+        """A snapshot of the link's counters."""
+        return LinkStats(peers=len(self.peer_ids()), **self._counts)
+
+    def send(self, msg: Message, peer: int | None = None) -> bytes:
+        """Encode `msg` and write it to `peer` (an id from `peer_of`) or to every peer; returns the bytes.
+
+        A packet dropped by the simulated loss is still encoded (and tapped as "dropped").
+        Raises LinkClosedError when this is a client link whose remote end has closed.
+        """
+        if self._closed:
+            raise LinkClosedError(f"{self.address}: link is closed")
+        raw = self._encoder.encode(msg)
+        self._counts["sent"] += 1
+        dropped = self._loss > 0.0 and self._rng_tx.random() < self._loss
+        if self._taps:
+            self._tap(Direction.TX, Outcome.DROPPED if dropped else Outcome.OK, raw, msg, peer or 0)
+        if dropped:
+            self._counts["dropped_tx"] += 1
+            return raw
+        self._write(raw, peer)
+        return raw
+
+    def send_message(self, name: str, peer: int | None = None, **fields: Any) -> bytes:
+        """Build the message `name` from `fields` (see `message`) and send it."""
+        return self.send(message(name, **fields), peer=peer)
+
+    def send_bytes(self, raw: bytes, peer: int | None = None) -> None:
+        """Write raw bytes as they are (no encoding, no loss): for fuzzing and relays."""
+        if self._closed:
+            raise LinkClosedError(f"{self.address}: link is closed")
+        self._write(bytes(raw), peer)
+
+    def poll(self, timeout_s: float = 0.0) -> list[Message]:
+        """Read what has arrived (waiting at most `timeout_s` when nothing is queued); return new messages.
+
+        Messages left queued by `recv` come first. Subscribers and `last` see every message.
+        """
+        out = list(self._inbox)
+        self._inbox.clear()
+        out.extend(self._read(0.0 if out else timeout_s))
+        return out
+
+    def recv(self, timeout_s: float = 0.0) -> Message | None:
+        """The next delivered message, waiting at most `timeout_s`; None when none arrived."""
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while not self._inbox:
+            remaining = deadline - time.monotonic()
+            self._inbox.extend(self._read(max(0.0, remaining)))
+            if self._inbox or remaining <= 0:
+                break
+        return self._inbox.popleft() if self._inbox else None
+
+    def recv_match(
+        self,
+        types: str | Iterable[str] | None = None,
+        condition: Callable[[Message], bool] | None = None,
+        timeout_s: float = 1.0,
+    ) -> Message | None:
+        """The next message of one of `types` (all if None) for which `condition` holds, or None at timeout.
+
+        Messages that do not match are discarded (subscribers and `last` still saw them).
+        """
+        wanted = {types} if isinstance(types, str) else (set(types) if types is not None else None)
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while True:
+            msg = self.recv(max(0.0, deadline - time.monotonic()))
+            if msg is not None:
+                if (wanted is None or msg.get_type() in wanted) and (condition is None or condition(msg)):
+                    return msg
+                continue
+            if time.monotonic() >= deadline:
+                return None
+
+    def wait_heartbeat(self, timeout_s: float = 10.0, src_system: int | None = None) -> Message | None:
+        """The next HEARTBEAT (from `src_system` if given) within `timeout_s`, or None."""
+        cond = None if src_system is None else (lambda m: m.get_srcSystem() == src_system)
+        return self.recv_match("HEARTBEAT", cond, timeout_s)
+
+    def flush(self, timeout_s: float = 1.0) -> bool:
+        """Wait until pending TCP output is written (at most `timeout_s`); True when all was written."""
+        deadline = time.monotonic() + max(0.0, timeout_s)
+        while True:
+            pending = [p for p in self._peers.values() if p.txbuf and p.sock is not None and not p.closed]
+            if not pending:
+                return True
+            for p in pending:
+                self._flush_peer(p)
+            if time.monotonic() >= deadline:
+                return False
+            socks = [p.sock for p in pending if p.txbuf]
+            if socks:
+                select.select([], socks, [], min(0.05, max(0.0, deadline - time.monotonic())))
+
+    def fileno_list(self) -> list[int]:
+        """The file descriptors to wait on (for `select` over several links)."""
+        fds = [p.sock.fileno() for p in self._peers.values() if p.sock is not None and not p.closed]
+        if self._listener is not None:
+            fds.append(self._listener.fileno())
+        if self._udp is not None:
+            fds.append(self._udp.fileno())
+        return fds
+
+    def close(self) -> None:
+        """Close every socket of the link (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        for p in self._peers.values():
+            if p.sock is not None:
+                try:
+                    p.sock.close()
+                except OSError:
+                    log.debug("closing peer %d failed", p.ident, exc_info=True)
+            p.closed = True
+        for s in (self._listener, self._udp):
+            if s is not None:
+                s.close()
+
+    def __enter__(self) -> Link:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- internals -------------------------------------------------------------------------------
+
+    def _tap(self, direction: Direction, outcome: Outcome, raw: bytes, msg: Message | None, peer: int,
+             reason: str = "") -> None:
+        if msg is not None and outcome is not Outcome.BAD:
+            hdr = msg.get_header()
+            rec = PacketRecord(
+                direction=direction, outcome=outcome, wall_time_ns=time.time_ns(), raw=bytes(raw),
+                name=msg.get_type(), msg_id=msg.get_msgId(), src_system=hdr.srcSystem,
+                src_component=hdr.srcComponent, seq=hdr.seq, signed=bool(raw and raw[0] == 0xFD and len(raw) > 2
+                                                                           and raw[2] & 1),
+                fields=fields_of(msg), peer=peer, reason=reason)
+        else:
+            rec = PacketRecord(
+                direction=direction, outcome=outcome, wall_time_ns=time.time_ns(), raw=bytes(raw),
+                name="BAD_DATA", msg_id=-1, src_system=0, src_component=0, seq=0, signed=False, fields={},
+                peer=peer, reason=reason)
+        for tap in self._taps:
+            tap(rec)
+
+    def _write(self, raw: bytes, peer: int | None) -> None:
+        if peer is not None:
+            targets = [self._peers[peer]] if peer in self._peers else []
+        else:
+            targets = list(self._peers.values())
+        if self.kind == "tcp" and targets and all(p.closed for p in targets):
+            raise LinkClosedError(f"{self.address}: the remote end closed the connection")
+        for p in targets:
+            if p.closed:
+                continue
+            if p.sock is None:  # UDP
+                try:
+                    assert self._udp is not None
+                    self._udp.sendto(raw, p.addr)
+                    self._counts["bytes_sent"] += len(raw)
+                except OSError as exc:
+                    # a UDP send to a peer that went away; the next datagram may get through
+                    log.debug("%s: sendto %s failed: %s", self.address, p.addr, exc)
+                continue
+            p.txbuf += raw
+            self._flush_peer(p)
+            if len(p.txbuf) > _TX_BUFFER_LIMIT:
+                # a peer that stops reading must not stall us (ArduPilot's SITL does stall): drop its backlog
+                self._counts["tx_overflow_bytes"] += len(p.txbuf)
+                log.warning("%s: peer %d is not reading; dropped %d bytes of output", self.address, p.ident,
+                            len(p.txbuf))
+                p.txbuf.clear()
+
+    def _flush_peer(self, p: _Peer) -> None:
+        if not p.txbuf or p.sock is None or p.closed:
+            return
+        try:
+            n = p.sock.send(p.txbuf)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:
+            self._drop_peer(p, f"send failed: {exc}")
+            return
+        self._counts["bytes_sent"] += n
+        del p.txbuf[:n]
+
+    def _drop_peer(self, p: _Peer, why: str) -> None:
+        if p.closed:
+            return
+        log.debug("%s: peer %d gone (%s)", self.address, p.ident, why)
+        p.closed = True
+        if p.sock is not None:
+            try:
+                p.sock.close()
+            except OSError:
+                log.debug("close of peer %d failed", p.ident, exc_info=True)
+        if self.kind != "tcp":
+            # server side: forget it; a client link keeps the closed peer so send() can raise
+            self._peers.pop(p.ident, None)
+
+    def _read(self, timeout_s: float) -> list[Message]:
+        if self._closed:
+            raise LinkClosedError(f"{self.address}: link is closed")
+        for p in list(self._peers.values()):
+            if p.txbuf:
+                self._flush_peer(p)
+        fds: list[Any] = [p.sock for p in self._peers.values() if p.sock is not None and not p.closed]
+        if self._listener is not None:
+            fds.append(self._listener)
+        if self._udp is not None:
+            fds.append(self._udp)
+        if self.kind == "tcp" and not fds:
+            raise LinkClosedError(f"{self.address}: the remote end closed the connection")
+        try:
+            readable, _, _ = select.select(fds, [], [], max(0.0, timeout_s)) if fds else ([], [], [])
+        except InterruptedError:
+            readable = []
+        out: list[Message] = []
+        for s in readable:
+            if s is self._listener:
+                self._accept()
+            elif s is self._udp:
+                self._read_udp(out)
+            else:
+                peer = next((p for p in self._peers.values() if p.sock is s), None)
+                if peer is not None:
+                    self._read_tcp(peer, out)
+        return out
+
+    def _accept(self) -> None:
+        assert self._listener is not None
+        for _ in range(16):
+            try:
+                sock, addr = self._listener.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                if exc.errno in (errno.EMFILE, errno.ENFILE):
+                    log.warning("%s: cannot accept: %s", self.address, exc)
+                return
+            sock.setblocking(False)
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._add_peer(sock, addr)
+
+    def _read_tcp(self, p: _Peer, out: list[Message]) -> None:
+        assert p.sock is not None
+        try:
+            data = p.sock.recv(_RECV_CHUNK)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError as exc:
+            self._drop_peer(p, f"recv failed: {exc}")
+            return
+        if not data:
+            self._drop_peer(p, "closed by the remote end")
+            return
+        self._parse(p, data, out)
+
+    def _read_udp(self, out: list[Message]) -> None:
+        assert self._udp is not None
+        for _ in range(256):  # bounded: other work must go on under a flood
+            try:
+                data, addr = self._udp.recvfrom(_RECV_CHUNK)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError as exc:
+                # e.g. ECONNREFUSED from an ICMP unreachable after a udpout send
+                log.debug("%s: recvfrom failed: %s", self.address, exc)
+                return
+            ident = self._udp_peers.get(addr)
+            if ident is None or ident not in self._peers:
+                peer = self._new_peer(None, addr)
+                self._udp_peers[addr] = peer.ident
+            else:
+                peer = self._peers[ident]
+            self._parse(peer, data, out)
+
+    def _parse(self, p: _Peer, data: bytes, out: list[Message]) -> None:
+        self._counts["bytes_received"] += len(data)
+        parser = p.parser
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except (_dialect.MAVError, struct.error, ValueError, IndexError, TypeError) as exc:
+            # robust parsing should turn bad input into BAD_DATA; anything left resets this stream
+            self._counts["bad_packets"] += 1
+            log.debug("%s: parser error from peer %d: %s", self.address, p.ident, exc)
+            parser.buf = bytearray()
+            parser.buf_index = 0
+            parser.expected_length = _dialect.HEADER_LEN_V1 + 2
+            msgs = []
+        if parser.buf_index > _COMPACT_AT:
+            # pymavlink only frees its buffer when it is empty; keep a long stream from growing it
+            parser.buf = parser.buf[parser.buf_index:]
+            parser.buf_index = 0
+        for msg in msgs:
+            mtype = msg.get_type()
+            if mtype == "BAD_DATA":
+                reason = str(getattr(msg, "reason", ""))
+                raw = bytes(msg.get_msgbuf())
+                if "signature" in reason:
+                    self._counts["signature_rejected"] += 1
+                    log.info("%s: rejected a packet from peer %d: %s", self.address, p.ident, reason)
+                    if self._taps:
+                        self._tap(Direction.RX, Outcome.REJECTED, raw, None, p.ident, reason)
+                else:
+                    self._counts["bad_packets"] += 1
+                    if self._taps:
+                        self._tap(Direction.RX, Outcome.BAD, raw, None, p.ident, reason)
+                continue
+            if mtype.startswith("UNKNOWN"):
+                self._counts["bad_packets"] += 1
+                if self._taps:
+                    self._tap(Direction.RX, Outcome.BAD, bytes(msg.get_msgbuf()), None, p.ident, "unknown message id")
+                continue
+            raw = bytes(msg.get_msgbuf())
+            if self._loss > 0.0 and self._rng_rx.random() < self._loss:
+                self._counts["dropped_rx"] += 1
+                if self._taps:
+                    self._tap(Direction.RX, Outcome.DROPPED, raw, msg, p.ident)
+                continue
+            self._counts["received"] += 1
+            msg._avops_peer = p.ident
+            if self._taps:
+                self._tap(Direction.RX, Outcome.OK, raw, msg, p.ident)
+            self._last[mtype] = msg
+            for cb in self._subscribers:
+                cb(msg)
+            out.append(msg)
+
+
+def open_link(address: str, **kwargs: Any) -> Link:
+    """Open a link (see `Link` for the keyword options: src_system, signing_key, loss, seed, tap, ...)."""
+    return Link(address, **kwargs)
+
+
+def peer_of(msg: Message) -> int:
+    """The id of the peer a received message came from (0 if it was not received by a Link)."""
+    return int(getattr(msg, "_avops_peer", 0))
+
+
+def is_signed(msg: Message) -> bool:
+    """True when a received message carried a valid signature."""
+    return bool(getattr(msg, "_signed", False))
+
+
+def select_links(links: Sequence[Link], timeout_s: float) -> None:
+    """Wait at most `timeout_s` until any of `links` has something to read."""
+    fds = [fd for ln in links if not ln.closed for fd in ln.fileno_list()]
+    if fds:
+        try:
+            select.select(fds, [], [], max(0.0, timeout_s))
+        except InterruptedError:
+            return
+    else:
+        time.sleep(max(0.0, timeout_s))
