@@ -283,6 +283,16 @@ class Fdm:
         self._throttle_nodes = [self._node(f"fcs/throttle-cmd-norm[{i}]") for i in range(self._n_engines)]
         self._flow_nodes = [self._node(f"propulsion/engine[{i}]/fuel-flow-rate-pps") for i in range(self._n_engines)]
         self._run = self._exec.run
+        self._sample_nodes = [
+            self._node(p)
+            for p in (
+                "simulation/sim-time-sec", "position/h-sl-ft", "velocities/h-dot-fps", "velocities/vt-fps",
+                "velocities/v-north-fps", "velocities/v-east-fps", "attitude/phi-rad", "attitude/theta-rad",
+                "velocities/p-rad_sec", "velocities/q-rad_sec", "velocities/r-rad_sec", "aero/beta-rad",
+                "attitude/psi-rad",
+            )
+        ]
+        self._control_nodes = [self._node(p) for p in ("fcs/aileron-cmd-norm", "fcs/elevator-cmd-norm", "fcs/rudder-cmd-norm")]
         self._atmosphere = CALM
         self._started = False
         log.debug("loaded %s (%d engines) at dt %.5f s", aircraft, self._n_engines, dt_s)
@@ -419,6 +429,39 @@ class Fdm:
     def run_for(self, duration_s: float) -> None:
         """Advance by `duration_s` seconds (rounded to whole steps)."""
         self.step(max(0, round(duration_s / self.dt_s)))
+
+    # -- fast paths for guidance (one call per guidance update instead of a dozen) -------------------
+
+    def guidance_sample(self) -> tuple[float, ...]:
+        """The inputs of a guidance update in one call, SI units, as a plain tuple (for speed):
+        (time_s, alt_m, climb_rate_m_s, tas_m_s, velocity_north_m_s, velocity_east_m_s,
+        roll_rad, pitch_rad, roll_rate_rad_s, pitch_rate_rad_s, yaw_rate_rad_s, beta_rad, heading_rad)."""
+        n = self._sample_nodes
+        return (
+            n[0].get_double_value(),
+            n[1].get_double_value() * FT_M,
+            n[2].get_double_value() * FT_M,
+            n[3].get_double_value() * FT_M,
+            n[4].get_double_value() * FT_M,
+            n[5].get_double_value() * FT_M,
+            n[6].get_double_value(),
+            n[7].get_double_value(),
+            n[8].get_double_value(),
+            n[9].get_double_value(),
+            n[10].get_double_value(),
+            n[11].get_double_value(),
+            n[12].get_double_value(),
+        )
+
+    def apply_controls(self, aileron_norm: float, elevator_norm: float, rudder_norm: float, throttle_norm: float) -> None:
+        """Set the four flight-control inputs at once, each clamped to its range (throttle to all engines)."""
+        a, e, r = self._control_nodes
+        a.set_double_value(-1.0 if aileron_norm < -1.0 else 1.0 if aileron_norm > 1.0 else aileron_norm)
+        e.set_double_value(-1.0 if elevator_norm < -1.0 else 1.0 if elevator_norm > 1.0 else elevator_norm)
+        r.set_double_value(-1.0 if rudder_norm < -1.0 else 1.0 if rudder_norm > 1.0 else rudder_norm)
+        t = 0.0 if throttle_norm < 0.0 else 1.0 if throttle_norm > 1.0 else throttle_norm
+        for node in self._throttle_nodes:
+            node.set_double_value(t)
 
     # -- snapshots -------------------------------------------------------------------------------------
 

@@ -1,0 +1,527 @@
+"""Guidance for every avops aircraft: TECS-like speed/altitude hold, bank-limited heading hold, legs and loiters in wind.
+
+Written once and used by everything that flies (flight-time estimation, simulated vehicles). It
+drives an `dynamics.fdm.Fdm` through JSBSim's flight-control inputs (aileron, elevator, rudder,
+throttle) and runs at `GuidanceSpec.rate_hz` (10 Hz by default), below the 120 Hz dynamics:
+between two updates the controls are held and JSBSim integrates alone.
+
+Usage::
+
+    from dynamics.fdm import Fdm
+    from dynamics.guidance import Pilot, Turn
+    from dynamics.aircraft import get_aircraft
+    from dynamics.geodesy import GeoPoint, direct
+
+    ac = get_aircraft("c172p")
+    fdm = Fdm(ac.model)
+    start = GeoPoint(47.0, 8.0, ac.cruise_alt_m)
+    fdm.start_trimmed(start, heading_deg=90.0, airspeed_m_s=ac.cruise_tas_m_s, gear_up=ac.gear_up)
+    pilot = Pilot(fdm, ac.guidance)                # hold the trimmed state until told otherwise
+
+    end = direct(start, 90.0, 5000.0)
+    pilot.fly_leg(start, end, alt_m=ac.cruise_alt_m, airspeed_m_s=ac.cruise_tas_m_s)
+    s = pilot.run_until_leg_done(max_duration_s=600.0)   # PilotStatus when the end's abeam line is crossed
+    s.event_time_s, s.cross_track_m                        # interpolated crossing time, miss distance
+
+    pilot.loiter(end, radius_m=ac.loiter_radius_m, turn=Turn.RIGHT)   # alt/airspeed kept if omitted
+    s = pilot.run_until_loiter_angle(360.0, max_duration_s=900.0)     # 360 deg travelled after capture
+    pilot.fly_heading(270.0)                                  # bank-limited heading hold
+    s = pilot.step(30.0)                                      # fly 30 s, returns the PilotStatus
+    s = pilot.step_until(lambda st: st.alt_m > 1600, 120.0)   # any condition, checked at guidance rate
+
+Frames: each leg or loiter defines a local frame (`dynamics.geodesy.LocalFrame`, azimuthal
+equidistant) centred on the leg's start or the loiter's centre, so a leg is a radial line of that
+frame, i.e. exactly the WGS-84 geodesic from start to end. Between exact geodesic fixes (once per
+second) the position in the frame is dead-reckoned from JSBSim's ground velocity (trapezoid rule),
+which keeps the guidance cheap (the geodesic inverse costs ~50 µs; the drift between fixes is mm).
+
+Laws (see Beard & McLain, "Small Unmanned Aircraft", ch. 6 and 10, and Lambregts' TECS):
+- lateral: straight legs by a vector field on the cross-track error, loiters by the orbit vector
+  field with a bank feed-forward for the ground-speed turn rate; both command the ground course,
+  so a steady wind is flown out by crabbing; course error -> bank (bank-limited) -> aileron with
+  roll-rate damping; rudder removes sideslip.
+- longitudinal (TECS-like): altitude error -> climb-rate demand (limited by the aircraft's
+  climb/sink rates), airspeed error -> acceleration demand; throttle acts on the total specific
+  energy rate error (flight-path angle + acceleration / g), pitch on the energy balance; both
+  with integrators; pitch attitude -> elevator with pitch-rate damping.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+from dynamics.errors import DynamicsError, DynamicsInputError
+from dynamics.fdm import GRAVITY_M_S2, Fdm
+from dynamics.geodesy import GeoPoint, LocalFrame
+
+log = logging.getLogger(__name__)
+
+_TWO_PI = 2.0 * math.pi
+_HALF_PI = 0.5 * math.pi
+
+
+class GuidanceTimeout(DynamicsError):
+    """Raised when a `run_until_*`/`step_until` condition is not met within its max_duration_s."""
+
+
+class Turn(enum.Enum):
+    """Direction of a loiter seen from above: RIGHT is clockwise, LEFT counter-clockwise."""
+
+    RIGHT = 1
+    LEFT = -1
+
+    @classmethod
+    def parse(cls, value: str | Turn) -> Turn:
+        """RIGHT/LEFT from 'right'/'cw'/'clockwise' or 'left'/'ccw'/'counterclockwise'."""
+        if isinstance(value, Turn):
+            return value
+        v = str(value).lower()
+        if v in ("right", "cw", "clockwise"):
+            return cls.RIGHT
+        if v in ("left", "ccw", "counterclockwise", "counter-clockwise"):
+            return cls.LEFT
+        raise DynamicsInputError(f"turn: expected 'right' (clockwise) or 'left' (counter-clockwise), found {value!r}")
+
+
+class Mode(enum.Enum):
+    """What the lateral guidance is doing."""
+
+    HEADING = "heading"
+    LEG = "leg"
+    LOITER = "loiter"
+
+
+@dataclass(frozen=True)
+class GuidanceSpec:
+    """Limits and gains of the guidance for one aircraft (angles in degrees, rates SI).
+
+    bank_limit_deg: largest bank the guidance commands; climb_rate_m_s / sink_rate_m_s: the climb
+    and descent rates demanded for altitude changes (kept inside what the aircraft can do at its
+    cruise airspeed, so altitude changes fly at these constant rates); rate_hz: guidance rate.
+    The remaining fields are loop gains with sensible defaults for light aircraft.
+    """
+
+    bank_limit_deg: float = 30.0
+    climb_rate_m_s: float = 2.5
+    sink_rate_m_s: float = 2.5
+    rate_hz: float = 10.0
+    # lateral
+    course_gain_1_s: float = 0.5  # course error (rad) -> turn rate demand (rad/s)
+    path_time_s: float = 10.0  # time constant of cross-track convergence on a leg
+    path_approach_deg: float = 60.0  # approach angle to a leg from far away
+    orbit_gain: float = 2.5  # orbit vector-field gain (radial error / radius -> course offset)
+    roll_gain: float = 1.5  # aileron per rad of bank error
+    roll_rate_gain_s: float = 0.15  # aileron per rad/s of roll rate
+    roll_integral_1_s: float = 0.5  # integral of bank error (trims out engine torque)
+    sideslip_gain: float = 2.0  # rudder per rad of sideslip
+    yaw_damper_gain_s: float = 0.0  # rudder per rad/s of (yaw rate - coordinated yaw rate)
+    # longitudinal
+    alt_gain_1_s: float = 0.25  # altitude error (m) -> climb rate demand (m/s)
+    speed_gain_1_s: float = 0.25  # airspeed error (m/s) -> acceleration demand (m/s2)
+    accel_limit_m_s2: float = 1.0
+    throttle_gain: float = 3.0  # throttle per unit total-energy-rate error (dimensionless)
+    throttle_integral_1_s: float = 1.0
+    throttle_per_gamma: float = 4.0  # feed-forward: throttle per rad of demanded flight-path angle
+    pitch_gain: float = 1.0  # pitch (rad) per unit energy-balance-rate error
+    pitch_integral_1_s: float = 0.3
+    pitch_att_gain: float = 2.5  # elevator per rad of pitch error
+    pitch_rate_gain_s: float = 0.6  # elevator per rad/s of pitch rate
+
+    def __post_init__(self) -> None:
+        for name in ("bank_limit_deg", "climb_rate_m_s", "sink_rate_m_s", "rate_hz"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise DynamicsInputError(f"{name}: expected a positive number, found {v!r}")
+        if self.bank_limit_deg >= 75.0:
+            raise DynamicsInputError(f"bank_limit_deg: expected < 75 degrees, found {self.bank_limit_deg!r}")
+
+
+@dataclass(frozen=True)
+class PilotStatus:
+    """What the pilot reports after a step: time, state, and progress along the current command.
+
+    Frame quantities are in the command's local frame (origin: leg start or loiter centre).
+    along_track_m / cross_track_m: distance along the leg from its start and to the right of it;
+    leg_length_m: start-to-end geodesic length; leg_done: the line through the end, perpendicular
+    to the leg, has been crossed, at event_time_s (interpolated between guidance updates).
+    loiter_angle_deg: angle travelled around the centre in the loiter's direction since capture
+    (capture: radial error within 10% of the radius), radial_error_m: distance to centre - radius.
+    """
+
+    time_s: float
+    mode: Mode
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    east_m: float
+    north_m: float
+    tas_m_s: float
+    ground_speed_m_s: float
+    track_deg: float
+    heading_deg: float
+    roll_deg: float
+    alt_cmd_m: float
+    airspeed_cmd_m_s: float
+    along_track_m: float = math.nan
+    cross_track_m: float = math.nan
+    leg_length_m: float = math.nan
+    leg_done: bool = False
+    event_time_s: float = math.nan
+    loiter_captured: bool = False
+    loiter_angle_deg: float = 0.0
+    radial_error_m: float = math.nan
+
+    @property
+    def position(self) -> GeoPoint:
+        """The position as a GeoPoint (altitude MSL)."""
+        return GeoPoint(self.lat_deg, self.lon_deg, self.alt_m)
+
+
+def _wrap_pi(angle_rad: float) -> float:
+    """An angle wrapped into [-pi, pi)."""
+    return (angle_rad + math.pi) % _TWO_PI - math.pi
+
+
+@dataclass
+class _Loops:
+    """Mutable controller memory (integrators, filters); private to Pilot."""
+
+    throttle_i: float = 0.0
+    aileron_i: float = 0.0
+    pitch_i: float = 0.0
+    tas_prev_m_s: float = math.nan
+    accel_m_s2: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+
+class Pilot:
+    """Flies an `Fdm` with the guidance laws of this module; see the module docstring for usage.
+
+    Right after construction the pilot holds the current altitude, true airspeed and heading.
+    Commands (`fly_heading`, `fly_leg`, `loiter`) switch the lateral mode and optionally change the
+    altitude/airspeed commands (None keeps the current ones); `step`/`step_until`/`run_until_*`
+    fly and return a PilotStatus. Airspeeds are TRUE airspeeds in m/s.
+    """
+
+    def __init__(self, fdm: Fdm, spec: GuidanceSpec) -> None:
+        self.fdm = fdm
+        self.spec = spec
+        self._steps_per_update = max(1, round(1.0 / (spec.rate_hz * fdm.dt_s)))
+        self._dt_update_s = self._steps_per_update * fdm.dt_s
+        self._fix_every = max(1, round(1.0 / self._dt_update_s))  # exact geodesic fix once per second
+        self._bank_limit_rad = math.radians(spec.bank_limit_deg)
+        self._tan_bank_limit = math.tan(self._bank_limit_rad)
+        self._loops = _Loops()
+        # Trim values, taken as the references of the loops.
+        s = fdm.guidance_sample()
+        self._throttle_trim = fdm.throttle_norm
+        self._pitch_trim_rad = s[7]
+        self._alt_cmd_m = s[1]
+        self._airspeed_cmd_m_s = s[3]
+        self._heading_cmd_rad = s[12]
+        self._mode = Mode.HEADING
+        self._turn = 1
+        self._radius_m = 0.0
+        self._frame = LocalFrame(fdm.position)
+        self._east_m = 0.0
+        self._north_m = 0.0
+        self._leg_u = (0.0, 1.0)
+        self._leg_length_m = math.nan
+        self._along_m = math.nan
+        self._cross_m = math.nan
+        self._leg_done = False
+        self._event_time_s = math.nan
+        self._captured = False
+        self._loiter_angle_rad = 0.0
+        self._azimuth_prev_rad = math.nan
+        self._updates = 0
+        self._vn_prev = s[4]
+        self._ve_prev = s[5]
+        self._fix()
+        self._update(self.fdm.guidance_sample())
+
+    # -- commands --------------------------------------------------------------------------------------
+
+    def _set_vertical(self, alt_m: float | None, airspeed_m_s: float | None) -> None:
+        if alt_m is not None:
+            if not math.isfinite(alt_m):
+                raise DynamicsInputError(f"alt_m: expected a finite altitude, found {alt_m!r}")
+            self._alt_cmd_m = float(alt_m)
+        if airspeed_m_s is not None:
+            if not (math.isfinite(airspeed_m_s) and airspeed_m_s > 0.0):
+                raise DynamicsInputError(f"airspeed_m_s: expected a positive airspeed, found {airspeed_m_s!r}")
+            self._airspeed_cmd_m_s = float(airspeed_m_s)
+
+    def hold(self, alt_m: float | None = None, airspeed_m_s: float | None = None) -> None:
+        """Change only the altitude (m MSL) and/or true airspeed (m/s) commands."""
+        self._set_vertical(alt_m, airspeed_m_s)
+
+    def fly_heading(self, heading_deg: float, alt_m: float | None = None, airspeed_m_s: float | None = None) -> None:
+        """Hold the true heading `heading_deg` (of the nose) with bank-limited turns."""
+        self._set_vertical(alt_m, airspeed_m_s)
+        self._mode = Mode.HEADING
+        self._heading_cmd_rad = math.radians(heading_deg)
+
+    def fly_leg(
+        self,
+        start: GeoPoint | None,
+        end: GeoPoint,
+        alt_m: float | None = None,
+        airspeed_m_s: float | None = None,
+    ) -> None:
+        """Follow the geodesic from `start` (None: the current position) to `end` and beyond it.
+
+        Progress is in the status: along_track_m, cross_track_m, leg_done once the line through
+        `end` perpendicular to the leg is crossed (use run_until_leg_done)."""
+        self._set_vertical(alt_m, airspeed_m_s)
+        origin = self.fdm.position if start is None else start
+        self._frame = LocalFrame(origin)
+        e, n = self._frame.to_enu_deg(end.lat_deg, end.lon_deg)
+        length = math.hypot(e, n)
+        if length < 1.0:
+            raise DynamicsInputError(f"fly_leg: expected end at least 1 m from start, found {length:.3f} m")
+        self._leg_u = (e / length, n / length)
+        self._leg_length_m = length
+        self._mode = Mode.LEG
+        self._leg_done = False
+        self._event_time_s = math.nan
+        self._fix()
+        self._along_m, self._cross_m = self._leg_coords(self._east_m, self._north_m)
+
+    def loiter(
+        self,
+        center: GeoPoint,
+        radius_m: float,
+        turn: Turn | str = Turn.RIGHT,
+        alt_m: float | None = None,
+        airspeed_m_s: float | None = None,
+    ) -> None:
+        """Circle `center` at `radius_m` in direction `turn`; loiter_angle_deg counts from capture."""
+        if not (math.isfinite(radius_m) and radius_m > 0.0):
+            raise DynamicsInputError(f"radius_m: expected a positive radius, found {radius_m!r}")
+        self._set_vertical(alt_m, airspeed_m_s)
+        self._frame = LocalFrame(center)
+        self._radius_m = float(radius_m)
+        self._turn = Turn.parse(turn).value
+        self._mode = Mode.LOITER
+        self._captured = False
+        self._loiter_angle_rad = 0.0
+        self._event_time_s = math.nan
+        self._fix()
+        self._azimuth_prev_rad = math.atan2(self._east_m, self._north_m)
+
+    # -- flying ----------------------------------------------------------------------------------------
+
+    def step(self, duration_s: float) -> PilotStatus:
+        """Fly `duration_s` seconds (whole guidance periods) and return the status."""
+        n = max(0, round(duration_s / self._dt_update_s))
+        for _ in range(n):
+            self._period()
+        return self.status()
+
+    def step_until(self, condition: Callable[[PilotStatus], bool], max_duration_s: float) -> PilotStatus:
+        """Fly until `condition(status)` holds (checked every guidance update); GuidanceTimeout after
+        `max_duration_s` seconds."""
+        n = max(1, math.ceil(max_duration_s / self._dt_update_s))
+        for _ in range(n):
+            self._period()
+            status = self.status()
+            if condition(status):
+                return status
+        raise GuidanceTimeout(f"condition not met within {max_duration_s:g} s (at t={self.fdm.time_s:.1f} s)")
+
+    def run_until_leg_done(self, max_duration_s: float) -> PilotStatus:
+        """Fly the current leg until its end's abeam line is crossed; status.event_time_s is the
+        crossing time interpolated between guidance updates. GuidanceTimeout after max_duration_s."""
+        if self._mode is not Mode.LEG:
+            raise DynamicsInputError(f"run_until_leg_done: expected mode 'leg', found {self._mode.value!r}")
+        n = max(1, math.ceil(max_duration_s / self._dt_update_s))
+        for _ in range(n):
+            if self._leg_done:
+                return self.status()
+            self._period()
+        if self._leg_done:
+            return self.status()
+        raise GuidanceTimeout(
+            f"leg of {self._leg_length_m:.0f} m not done within {max_duration_s:g} s "
+            f"(along track {self._along_m:.0f} m, cross track {self._cross_m:.0f} m)"
+        )
+
+    def run_until_loiter_angle(self, angle_deg: float, max_duration_s: float) -> PilotStatus:
+        """Loiter until `angle_deg` has been travelled around the centre since capture;
+        status.event_time_s is the interpolated time. GuidanceTimeout after max_duration_s."""
+        if self._mode is not Mode.LOITER:
+            raise DynamicsInputError(f"run_until_loiter_angle: expected mode 'loiter', found {self._mode.value!r}")
+        target = math.radians(angle_deg)
+        n = max(1, math.ceil(max_duration_s / self._dt_update_s))
+        for _ in range(n):
+            prev_angle = self._loiter_angle_rad
+            prev_t = self.fdm.time_s
+            self._period()
+            if self._captured and self._loiter_angle_rad >= target:
+                span = self._loiter_angle_rad - prev_angle
+                frac = (target - prev_angle) / span if span > 0.0 else 1.0
+                self._event_time_s = prev_t + frac * (self.fdm.time_s - prev_t)
+                return self.status()
+        raise GuidanceTimeout(
+            f"loiter angle {angle_deg:g} deg not reached within {max_duration_s:g} s "
+            f"(travelled {math.degrees(self._loiter_angle_rad):.0f} deg, captured={self._captured})"
+        )
+
+    def status(self) -> PilotStatus:
+        """The current status (see PilotStatus)."""
+        fdm = self.fdm
+        vn = fdm.velocity_north_m_s
+        ve = fdm.velocity_east_m_s
+        return PilotStatus(
+            time_s=fdm.time_s,
+            mode=self._mode,
+            lat_deg=fdm.lat_deg,
+            lon_deg=fdm.lon_deg,
+            alt_m=fdm.alt_m,
+            east_m=self._east_m,
+            north_m=self._north_m,
+            tas_m_s=fdm.tas_m_s,
+            ground_speed_m_s=math.hypot(vn, ve),
+            track_deg=math.degrees(math.atan2(ve, vn)) % 360.0,
+            heading_deg=math.degrees(fdm.heading_rad) % 360.0,
+            roll_deg=math.degrees(fdm.roll_rad),
+            alt_cmd_m=self._alt_cmd_m,
+            airspeed_cmd_m_s=self._airspeed_cmd_m_s,
+            along_track_m=self._along_m if self._mode is Mode.LEG else math.nan,
+            cross_track_m=self._cross_m if self._mode is Mode.LEG else math.nan,
+            leg_length_m=self._leg_length_m if self._mode is Mode.LEG else math.nan,
+            leg_done=self._leg_done if self._mode is Mode.LEG else False,
+            event_time_s=self._event_time_s,
+            loiter_captured=self._captured if self._mode is Mode.LOITER else False,
+            loiter_angle_deg=math.degrees(self._loiter_angle_rad) if self._mode is Mode.LOITER else 0.0,
+            radial_error_m=(math.hypot(self._east_m, self._north_m) - self._radius_m)
+            if self._mode is Mode.LOITER
+            else math.nan,
+        )
+
+    # -- internals -------------------------------------------------------------------------------------
+
+    def _fix(self) -> None:
+        """Exact position in the current frame from the geodesic inverse (resets dead reckoning)."""
+        fdm = self.fdm
+        self._east_m, self._north_m = self._frame.to_enu_deg(fdm.lat_deg, fdm.lon_deg)
+
+    def _leg_coords(self, east_m: float, north_m: float) -> tuple[float, float]:
+        ue, un = self._leg_u
+        return east_m * ue + north_m * un, east_m * un - north_m * ue  # along, cross (right positive)
+
+    def _period(self) -> None:
+        """Hold the controls for one guidance period, then run one guidance update."""
+        self.fdm.step(self._steps_per_update)
+        self._update(self.fdm.guidance_sample())
+
+    def _update(self, s: tuple[float, ...]) -> None:
+        (time_s, alt_m, hdot, tas, vn, ve, phi, theta, p, q, r, beta, psi) = s
+        spec = self.spec
+        dt = self._dt_update_s
+        # Position in the frame: dead reckoning by the trapezoid rule, exact fix once per second.
+        self._updates += 1
+        if self._updates % self._fix_every == 0:
+            self._fix()
+        else:
+            self._east_m += 0.5 * (ve + self._ve_prev) * dt
+            self._north_m += 0.5 * (vn + self._vn_prev) * dt
+        self._vn_prev = vn
+        self._ve_prev = ve
+        east, north = self._east_m, self._north_m
+        gs = math.hypot(vn, ve)
+        course = math.atan2(ve, vn)
+
+        loops = self._loops
+        # ---- lateral: demanded course (or heading) -> bank ----
+        mode = self._mode
+        bank_ff = 0.0
+        if mode is Mode.LEG:
+            along_prev = self._along_m
+            along, cross = self._leg_coords(east, north)
+            self._along_m, self._cross_m = along, cross
+            if not self._leg_done and along >= self._leg_length_m:
+                self._leg_done = True
+                span = along - along_prev
+                frac = (self._leg_length_m - along_prev) / span if span > 0.0 else 1.0
+                frac = min(1.0, max(0.0, frac))
+                self._event_time_s = time_s - (1.0 - frac) * dt
+            chi_path = math.atan2(self._leg_u[0], self._leg_u[1])
+            chi_inf = math.radians(spec.path_approach_deg)
+            k_path = 1.0 / (spec.path_time_s * max(gs, 1.0) * chi_inf * (2.0 / math.pi))
+            chi_cmd = chi_path - chi_inf * (2.0 / math.pi) * math.atan(k_path * cross)
+            err = _wrap_pi(chi_cmd - course)
+        elif mode is Mode.LOITER:
+            d = math.hypot(east, north)
+            lam = self._turn
+            radius = self._radius_m
+            az = math.atan2(east, north)
+            if not math.isnan(self._azimuth_prev_rad):
+                daz = _wrap_pi(az - self._azimuth_prev_rad) * lam
+                if self._captured:
+                    self._loiter_angle_rad += daz
+            self._azimuth_prev_rad = az
+            if not self._captured and abs(d - radius) <= 0.1 * radius:
+                # Captured: on the circle and flying along it (course within 30 deg of the tangent).
+                tangent = az + lam * _HALF_PI
+                self._captured = abs(_wrap_pi(tangent - course)) <= math.radians(30.0)
+            chi_cmd = az + lam * (_HALF_PI + math.atan(spec.orbit_gain * (d - radius) / radius))
+            err = _wrap_pi(chi_cmd - course)
+            if abs(d - radius) < 0.5 * radius:
+                # Bank that keeps the ground track on the circle at the current ground speed.
+                bank_ff = lam * math.atan(gs * gs / (GRAVITY_M_S2 * radius))
+        else:
+            err = _wrap_pi(self._heading_cmd_rad - psi)
+        turn_rate = spec.course_gain_1_s * err
+        bank_cmd = bank_ff + math.atan(max(gs, 1.0) * turn_rate / GRAVITY_M_S2)
+        lim = self._bank_limit_rad
+        bank_cmd = -lim if bank_cmd < -lim else lim if bank_cmd > lim else bank_cmd
+        bank_err = bank_cmd - phi
+        loops.aileron_i += spec.roll_integral_1_s * spec.roll_gain * bank_err * dt
+        loops.aileron_i = -0.2 if loops.aileron_i < -0.2 else 0.2 if loops.aileron_i > 0.2 else loops.aileron_i
+        aileron = spec.roll_gain * bank_err - spec.roll_rate_gain_s * p + loops.aileron_i
+        r_coord = GRAVITY_M_S2 * math.tan(phi) / max(tas, 1.0)
+        rudder = -spec.sideslip_gain * beta - spec.yaw_damper_gain_s * (r - r_coord * math.cos(phi))
+
+        # ---- longitudinal: TECS-like ----
+        if math.isnan(loops.tas_prev_m_s):
+            loops.tas_prev_m_s = tas
+        raw_accel = (tas - loops.tas_prev_m_s) / dt
+        loops.tas_prev_m_s = tas
+        loops.accel_m_s2 += (raw_accel - loops.accel_m_s2) * min(1.0, dt / 0.5)  # 0.5 s low-pass
+        v = max(tas, 1.0)
+        hdot_cmd = spec.alt_gain_1_s * (self._alt_cmd_m - alt_m)
+        hdot_cmd = -spec.sink_rate_m_s if hdot_cmd < -spec.sink_rate_m_s else spec.climb_rate_m_s if hdot_cmd > spec.climb_rate_m_s else hdot_cmd
+        acc_cmd = spec.speed_gain_1_s * (self._airspeed_cmd_m_s - tas)
+        al = spec.accel_limit_m_s2
+        acc_cmd = -al if acc_cmd < -al else al if acc_cmd > al else acc_cmd
+        gamma_cmd = hdot_cmd / v
+        gamma = hdot / v
+        g = GRAVITY_M_S2
+        ste_err = (gamma_cmd - gamma) + (acc_cmd - loops.accel_m_s2) / g
+        seb_err = (gamma_cmd - gamma) - (acc_cmd - loops.accel_m_s2) / g
+        # Extra drag in a turn (load factor n = 1/cos(bank)) feeds forward into throttle and pitch.
+        turn_load = 1.0 / max(math.cos(phi), 0.3) - 1.0
+        thr_unclamped = (
+            self._throttle_trim
+            + spec.throttle_per_gamma * (gamma_cmd + acc_cmd / g)
+            + spec.throttle_gain * ste_err
+            + loops.throttle_i
+            + 0.5 * turn_load
+        )
+        # Anti-windup: integrate only while the throttle is not saturated in the error's direction.
+        if not ((thr_unclamped >= 1.0 and ste_err > 0.0) or (thr_unclamped <= 0.0 and ste_err < 0.0)):
+            loops.throttle_i += spec.throttle_integral_1_s * spec.throttle_gain * ste_err * dt
+        throttle = 0.0 if thr_unclamped < 0.0 else 1.0 if thr_unclamped > 1.0 else thr_unclamped
+        pitch_cmd = self._pitch_trim_rad + gamma_cmd + spec.pitch_gain * seb_err + loops.pitch_i
+        loops.pitch_i += spec.pitch_integral_1_s * spec.pitch_gain * seb_err * dt
+        pi_lim = math.radians(15.0)
+        loops.pitch_i = -pi_lim if loops.pitch_i < -pi_lim else pi_lim if loops.pitch_i > pi_lim else loops.pitch_i
+        # JSBSim: elevator +1 is nose down.
+        elevator = spec.pitch_att_gain * (theta - pitch_cmd) + spec.pitch_rate_gain_s * q
+        self.fdm.apply_controls(aileron, elevator, rudder, throttle)
