@@ -1,1 +1,16 @@
 """The planner: the MILP of classify → attack → verify task assignment and scheduling over a fleet."""
+
+from planner.errors import InfeasibleError, PlannerError, TableError
+from planner.fuzzy import Triangle
+from planner.plan import (Departure, ModelSize, Plan, PlanFormatError, PlannedTask, PlanStatus, Route, RouteEnd,
+                          SolverReport, Visit, validate_plan)
+from planner.problem import DoneTask, Problem, Task
+from planner.settings import FuzzyMethod, Objective, Settings, SettingsError, Solver
+from planner.solve import FORMULATIONS, Instance, Model, earliest_schedule, make_instance, solve
+
+__all__ = [
+    "FORMULATIONS", "Departure", "DoneTask", "FuzzyMethod", "InfeasibleError", "Instance", "Model", "ModelSize",
+    "Objective", "Plan", "PlanFormatError", "PlanStatus", "PlannedTask", "PlannerError", "Problem", "Route",
+    "RouteEnd", "Settings", "SettingsError", "Solver", "SolverReport", "TableError", "Task", "Triangle", "Visit",
+    "earliest_schedule", "make_instance", "solve", "validate_plan",
+]

@@ -1,0 +1,67 @@
+"""How to plan: objective, solver, formulation, fuzzy method, alpha level and time limit."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+from planner.errors import PlannerError
+
+
+class Objective(str, Enum):
+    """What the plan optimises (FORMULATION.md "Objectives")."""
+
+    MAKESPAN = "makespan"
+    FLIGHT_TIME = "flight-time"
+    SURVIVORS = "survivors"
+
+
+class Solver(str, Enum):
+    """MILP solvers reached through CasADi."""
+
+    CBC = "cbc"
+    HIGHS = "highs"
+    BONMIN = "bonmin"
+
+
+class FuzzyMethod(str, Enum):
+    """How triangular times enter the crisp MILP (FORMULATION.md "Fuzzy times")."""
+
+    EXPECTED = "expected"
+    ROBUST = "robust"
+
+
+class SettingsError(PlannerError):
+    """Raised when settings are out of range (bad usage: exit code 2)."""
+
+    exit_code = 2
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Planner settings. `alpha` is the possibility level of the robust method (0 widest cut, 1 modal values);
+    `time_limit_s` bounds each solver call (None: no limit). `formulation` names an entry of
+    planner.solve.FORMULATIONS."""
+
+    objective: Objective = Objective.MAKESPAN
+    solver: Solver = Solver.CBC
+    formulation: str = "paper"
+    fuzzy: FuzzyMethod = FuzzyMethod.EXPECTED
+    alpha: float = 0.5
+    time_limit_s: float | None = None
+
+    def __post_init__(self) -> None:
+        # Accept plain strings for the enum fields (CLI, JSON) and normalise them.
+        for name, enum in (("objective", Objective), ("solver", Solver), ("fuzzy", FuzzyMethod)):
+            value = getattr(self, name)
+            if not isinstance(value, enum):
+                try:
+                    object.__setattr__(self, name, enum(value))
+                except ValueError as exc:
+                    choices = ", ".join(e.value for e in enum)
+                    raise SettingsError(f"{name}: expected one of {choices}, found {value!r}") from exc
+        if not (isinstance(self.alpha, (int, float)) and 0.0 <= self.alpha <= 1.0):
+            raise SettingsError(f"alpha: expected a number in [0, 1], found {self.alpha!r}")
+        if self.time_limit_s is not None and not (self.time_limit_s > 0 and math.isfinite(self.time_limit_s)):
+            raise SettingsError(f"time_limit_s: expected a number of seconds > 0, found {self.time_limit_s!r}")
