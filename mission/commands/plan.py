@@ -1,1 +1,149 @@
-"""`avops plan`: command-line front end (registers on mission.cliapp.app)."""
+"""`avops plan`: plan a flight-time table (routes, task times, departures) and print or write the plan."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.table import Table
+
+from mission.cliapp import app
+from planner import FORMULATIONS, Objective, Plan, Problem, Settings, solve
+from planner.errors import PlannerError
+from planner.settings import FuzzyMethod, Solver
+
+
+def _alphas(text: str) -> list[float]:
+    try:
+        values = [float(a) for a in text.split(",") if a.strip()]
+    except ValueError as exc:
+        raise typer.BadParameter(f"expected comma-separated numbers in [0, 1], found {text!r}",
+                                 param_hint="--alpha-sweep") from exc
+    if not values or any(not (0.0 <= a <= 1.0) for a in values):
+        raise typer.BadParameter(f"expected comma-separated numbers in [0, 1], found {text!r}",
+                                 param_hint="--alpha-sweep")
+    return values
+
+
+def _fmt(t: float) -> str:
+    return f"{t:.4g}" if abs(t) < 1e4 else f"{t:.6g}"
+
+
+def _print_plan(console: Console, problem: Problem, plan: Plan) -> None:
+    console.print(f"[bold]{problem.source}[/bold]: {problem.n_targets} targets, {problem.n_vehicles} vehicles, "
+                  f"{plan.objective_name} objective, fuzzy {plan.fuzzy}"
+                  + (f" (alpha {plan.alpha:g})" if plan.alpha is not None else ""))
+    routes = Table(title="Vehicle routes", title_justify="left")
+    for name in ("vehicle", "departs", "visits (task target @ time)", "end"):
+        routes.add_column(name)
+    delays = {d.vehicle: d.delay for d in plan.departures}
+    for r in plan.routes:
+        visits = ", ".join(f"{v.task.label} {v.target + 1} @ {_fmt(v.time)}" for v in r.visits) or "-"
+        routes.add_row(str(r.vehicle + 1), f"+{_fmt(delays.get(r.vehicle, 0.0))}", visits, r.end.value)
+    console.print(routes)
+    tasks = Table(title="Task times", title_justify="left")
+    for name in ("target", "task", "vehicle", "time", "fuzzy [l, m, u]"):
+        tasks.add_column(name)
+    for t in plan.tasks:
+        tri = "" if t.time_fuzzy[0] == t.time_fuzzy[2] else "[" + ", ".join(_fmt(c) for c in t.time_fuzzy) + "]"
+        tasks.add_row(str(t.target + 1), t.task.label, str(t.vehicle + 1), _fmt(t.time), tri)
+    for d in plan.done:
+        tasks.add_row(str(d.target + 1), d.task.label, "-" if d.vehicle is None else str(d.vehicle + 1),
+                      _fmt(d.time), "done")
+    console.print(tasks)
+    gap = "unknown (CBC reports no bound)" if plan.solver.gap is None else f"{plan.solver.gap:.3g}"
+    console.print(f"objective ({plan.objective_name}) [bold]{plan.objective:.6g}[/bold], makespan "
+                  f"{plan.makespan:.6g}, survivors {plan.survivors}; status {plan.status.value}, gap {gap}")
+    m = plan.model
+    console.print(f"model {m.formulation}: {m.binary} binary + {m.continuous} continuous variables, "
+                  f"{m.equality} equality + {m.inequality} inequality rows; solver {plan.solver.name} "
+                  f"{plan.solver.seconds:.3f} s")
+    if plan.clock_s is not None:
+        console.print(f"time 0 of this plan is mission time {plan.clock_s:g} s")
+    for note in plan.notes:
+        console.print(f"note: {note}")
+
+
+@app.command("plan")
+def plan_command(
+    table: Path = typer.Argument(..., help="Flight-time table (JSON, see README 'File formats')."),
+    objective: Objective = typer.Option(Objective.MAKESPAN, "--objective", help="What to optimise."),
+    solver: Solver = typer.Option(Solver.CBC, "--solver", help="MILP solver (through CasADi)."),
+    formulation: str = typer.Option("paper", "--formulation",
+                                    help=f"MILP formulation: {', '.join(FORMULATIONS)}."),
+    fuzzy: Optional[FuzzyMethod] = typer.Option(None, "--fuzzy",
+                                                help="How triangular times are used: expected (default) or robust."),
+    alpha: Optional[float] = typer.Option(None, "--alpha", min=0.0, max=1.0,
+                                          help="Possibility level of --fuzzy robust (0 widest cut, 1 modal)."),
+    alpha_sweep: Optional[str] = typer.Option(None, "--alpha-sweep",
+                                              help="Solve robust at each of A,B,.. and print makespan against alpha."),
+    time_limit: Optional[float] = typer.Option(None, "--time-limit", min=0.001,
+                                               help="Seconds per solver call; the best plan found is returned."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write the plan JSON to this file."),
+    as_json: bool = typer.Option(False, "--json", help="Print only the plan JSON on stdout."),
+) -> None:
+    """Plan a flight-time table: the optimal assignment and schedule of classify, attack and verify tasks."""
+    if formulation not in FORMULATIONS:
+        raise typer.BadParameter(f"expected one of {', '.join(FORMULATIONS)}, found {formulation!r}",
+                                 param_hint="--formulation")
+    if alpha is not None and alpha_sweep is not None:
+        raise typer.BadParameter("give either --alpha or --alpha-sweep, not both", param_hint="--alpha")
+    if (alpha is not None or alpha_sweep is not None) and fuzzy == FuzzyMethod.EXPECTED:
+        raise typer.BadParameter("--alpha and --alpha-sweep need --fuzzy robust", param_hint="--fuzzy")
+    if fuzzy is None:
+        fuzzy = FuzzyMethod.ROBUST if (alpha is not None or alpha_sweep is not None) else FuzzyMethod.EXPECTED
+    problem = Problem.from_file(table)
+    stdout = Console(highlight=False, soft_wrap=True)
+    stderr = Console(stderr=True, highlight=False)
+    base = dict(objective=objective, solver=solver, formulation=formulation, fuzzy=fuzzy, time_limit_s=time_limit)
+
+    if alpha_sweep is not None:
+        rows = []
+        for a in _alphas(alpha_sweep):
+            with stderr.status(f"solving at alpha {a:g} with {solver.value} ..."):
+                plan = solve(problem, Settings(alpha=a, **base))
+            rows.append({"alpha": a, "makespan": plan.makespan, "objective": plan.objective,
+                         "status": plan.status.value, "seconds": plan.solver.seconds})
+        text = json.dumps({"table": str(table), "fuzzy": "robust", "sweep": rows}, indent=2)
+        if out is not None:
+            _write(out, text)
+        if as_json:
+            print(text)
+            return
+        sweep = Table(title=f"Robust makespan against alpha ({table})", title_justify="left")
+        for name in ("alpha", "makespan", "objective", "status", "seconds"):
+            sweep.add_column(name)
+        for r in rows:
+            sweep.add_row(f"{r['alpha']:g}", f"{r['makespan']:.6g}", f"{r['objective']:.6g}", r["status"],
+                          f"{r['seconds']:.3f}")
+        stdout.print(sweep)
+        return
+
+    settings = Settings(alpha=0.5 if alpha is None else alpha, **base)
+    with stderr.status(f"solving {problem.n_targets} targets x {problem.n_vehicles} vehicles with "
+                       f"{solver.value} ({formulation}) ..."):
+        plan = solve(problem, settings)
+    text = plan.to_json()
+    if out is not None:
+        _write(out, text)
+    if as_json:
+        print(text)
+    else:
+        _print_plan(stdout, problem, plan)
+
+
+def _write(path: Path, text: str) -> None:
+    try:
+        path.write_text(text + "\n", encoding="utf-8")
+    except OSError as exc:
+        raise PlanWriteError(f"{path}: cannot write the plan: {exc.strerror or exc}") from exc
+
+
+class PlanWriteError(PlannerError):
+    """Raised when the plan file cannot be written (bad usage: exit code 2)."""
+
+    exit_code = 2
+
