@@ -1,0 +1,567 @@
+"""Mission items as MAVLink stores them (MISSION_ITEM_INT values) and the plan → per-vehicle missions mapping."""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+import struct
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from mission.errors import MissionError
+
+log = logging.getLogger(__name__)
+
+INT32_MIN = -(2**31)
+INT32_MAX = 2**31 - 1
+DEG_E7 = 10_000_000  # MISSION_ITEM_INT carries lat/lon as integers of 1e-7 degree
+
+
+class MavCmd(enum.IntEnum):
+    """The MAV_CMD values avops writes into missions (numbers as in MAVLink's common.xml)."""
+
+    NAV_WAYPOINT = 16
+    NAV_LOITER_UNLIM = 17
+    NAV_LOITER_TURNS = 18
+    NAV_LOITER_TIME = 19
+    NAV_RETURN_TO_LAUNCH = 20
+    NAV_LAND = 21
+    NAV_TAKEOFF = 22
+    DO_JUMP = 177
+    DO_CHANGE_SPEED = 178
+    DO_FLIGHTTERMINATION = 185
+
+
+class MavFrame(enum.IntEnum):
+    """The MAV_FRAME values of mission items (MAVLink common.xml)."""
+
+    GLOBAL = 0
+    MISSION = 2
+    GLOBAL_RELATIVE_ALT = 3
+    GLOBAL_INT = 5
+    GLOBAL_RELATIVE_ALT_INT = 6
+    GLOBAL_TERRAIN_ALT = 10
+    GLOBAL_TERRAIN_ALT_INT = 11
+
+
+class MissionType(enum.IntEnum):
+    """MAV_MISSION_TYPE: which list an item belongs to."""
+
+    MISSION = 0
+    FENCE = 1
+    RALLY = 2
+
+
+class Flavor(str, enum.Enum):
+    """Autopilot conventions a mission follows: ArduPilot (seq 0 is home) or PX4 (no home item)."""
+
+    ARDUPILOT = "ardupilot"
+    PX4 = "px4"
+
+
+class AltFrame(str, enum.Enum):
+    """How altitudes are given: metres above mean sea level, or above the home position."""
+
+    AMSL = "amsl"
+    RELATIVE = "relative"
+
+
+class AttackEnd(str, enum.Enum):
+    """How an attack ends: flight termination, or (autopilots without one) an endless loiter at attack height."""
+
+    TERMINATE = "terminate"
+    LOITER = "loiter"
+
+
+class RoleKind(str, enum.Enum):
+    """What a mission item is for in the avops plan."""
+
+    HOME = "home"
+    TAKEOFF = "takeoff"
+    DEPARTURE = "departure"
+    TASK = "task"
+    TERMINATE = "terminate"
+    SINK = "sink"
+
+
+# commands whose x/y/z are a position (others carry zeros there)
+LOCATION_COMMANDS = frozenset(
+    {
+        MavCmd.NAV_WAYPOINT,
+        MavCmd.NAV_LOITER_UNLIM,
+        MavCmd.NAV_LOITER_TURNS,
+        MavCmd.NAV_LOITER_TIME,
+        MavCmd.NAV_LAND,
+        MavCmd.NAV_TAKEOFF,
+    }
+)
+
+
+def float32(value: float) -> float:
+    """The nearest float32 to `value`, as a Python float (NaN stays NaN)."""
+    return struct.unpack("<f", struct.pack("<f", float(value)))[0]
+
+
+def same_float32(a: float, b: float) -> bool:
+    """True when two float32 values are identical (NaN equals NaN, as bits of a mission file would)."""
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return a == b
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One MISSION_ITEM_INT: params and z are float32, x/y are int32 (1e-7 deg for positions)."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int = 0
+    autocontinue: int = 1
+    param1: float = 0.0
+    param2: float = 0.0
+    param3: float = 0.0
+    param4: float = 0.0
+    x: int = 0
+    y: int = 0
+    z: float = 0.0
+    mission_type: int = MissionType.MISSION
+
+    def __post_init__(self) -> None:
+        for name in ("seq", "frame", "command", "current", "autocontinue", "x", "y", "mission_type"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise MissionError(f"mission item {self.seq}: {name}: expected an integer, found {value!r}")
+            object.__setattr__(self, name, int(value))
+        if not 0 <= self.seq <= 65535:
+            raise MissionError(f"mission item: seq: expected 0..65535, found {self.seq}")
+        for name in ("frame", "current", "autocontinue", "mission_type"):
+            if not 0 <= getattr(self, name) <= 255:
+                raise MissionError(f"mission item {self.seq}: {name}: expected 0..255, found {getattr(self, name)}")
+        if not 0 <= self.command <= 65535:
+            raise MissionError(f"mission item {self.seq}: command: expected 0..65535, found {self.command}")
+        for name in ("x", "y"):
+            if not INT32_MIN <= getattr(self, name) <= INT32_MAX:
+                raise MissionError(f"mission item {self.seq}: {name}: expected an int32, found {getattr(self, name)}")
+        for name in ("param1", "param2", "param3", "param4", "z"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise MissionError(f"mission item {self.seq}: {name}: expected a number, found {value!r}")
+            if math.isinf(value):
+                raise MissionError(f"mission item {self.seq}: {name}: expected a finite float32 or NaN, found {value!r}")
+            try:
+                object.__setattr__(self, name, float32(value))
+            except OverflowError as exc:
+                raise MissionError(f"mission item {self.seq}: {name}: expected a float32, found {value!r}") from exc
+
+    @property
+    def lat_deg(self) -> float:
+        """Latitude in degrees (x of a positional command)."""
+        return self.x / DEG_E7
+
+    @property
+    def lon_deg(self) -> float:
+        """Longitude in degrees (y of a positional command)."""
+        return self.y / DEG_E7
+
+    def params(self) -> tuple[float, float, float, float]:
+        """(param1, param2, param3, param4)."""
+        return (self.param1, self.param2, self.param3, self.param4)
+
+    def identical(self, other: MissionItem) -> bool:
+        """Bit-exact equality (NaN params equal each other), as a file round trip must give."""
+        ints = ("seq", "frame", "command", "current", "autocontinue", "x", "y", "mission_type")
+        floats = ("param1", "param2", "param3", "param4", "z")
+        return all(getattr(self, n) == getattr(other, n) for n in ints) and all(
+            same_float32(getattr(self, n), getattr(other, n)) for n in floats
+        )
+
+    def to_dict(self) -> dict[str, Any]:
+        """The item as a JSON-ready dict (NaN params as null, as QGroundControl writes them)."""
+        out: dict[str, Any] = {}
+        for name in ("seq", "frame", "command", "current", "autocontinue", "param1", "param2", "param3", "param4", "x", "y", "z", "mission_type"):
+            value = getattr(self, name)
+            out[name] = None if isinstance(value, float) and math.isnan(value) else value
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], where: str = "item") -> MissionItem:
+        """Build an item from `to_dict` output; `where` names the input in error messages."""
+        if not isinstance(data, Mapping):
+            raise MissionError(f"{where}: expected an object, found {type(data).__name__}")
+        known = {"seq", "frame", "command", "current", "autocontinue", "param1", "param2", "param3", "param4", "x", "y", "z", "mission_type"}
+        unknown = set(data) - known
+        if unknown:
+            raise MissionError(f"{where}: unknown keys {sorted(unknown)}")
+        for name in ("seq", "frame", "command"):
+            if name not in data:
+                raise MissionError(f"{where}.{name}: missing")
+        kwargs = {}
+        for name, value in data.items():
+            if name.startswith("param") or name == "z":
+                kwargs[name] = math.nan if value is None else value
+            else:
+                kwargs[name] = value
+        try:
+            return cls(**kwargs)
+        except MissionError as exc:
+            raise MissionError(f"{where}: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class ItemRole:
+    """What one mission item does in the plan: its kind and, for task items, the target, task and planned time."""
+
+    kind: RoleKind
+    target: str | None = None
+    task: str | None = None
+    planned_time_s: float | None = None
+
+
+@dataclass(frozen=True)
+class VehicleMission:
+    """One vehicle's mission: its items (seq 0..n-1), the role of each, and how it ends."""
+
+    vehicle: str
+    items: tuple[MissionItem, ...]
+    roles: tuple[ItemRole, ...]
+    end: str  # "attack" (expended) or "sink"
+    on_ground: bool = False
+    attack_end: AttackEnd = AttackEnd.TERMINATE
+    home_alt_m: float = 0.0
+
+    def task_seqs(self) -> dict[int, ItemRole]:
+        """Seq → role of the items that complete a task (the pass or the attack descent)."""
+        return {i: r for i, r in enumerate(self.roles) if r.kind is RoleKind.TASK}
+
+
+@dataclass(frozen=True)
+class MissionOptions:
+    """Choices of the plan → mission mapping (units in names; defaults fit small fixed-wing aircraft)."""
+
+    frame: AltFrame = AltFrame.AMSL
+    flavor: Flavor = Flavor.ARDUPILOT
+    on_ground: bool = False
+    attack_end: AttackEnd = AttackEnd.TERMINATE
+    acceptance_radius_m: float = 50.0
+    loiter_radius_m: float = 80.0
+    takeoff_pitch_deg: float = 15.0
+    # per vehicle name: AMSL altitude of its home (relative frame); default its scenario position's altitude
+    home_alt_m: Mapping[str, float] = field(default_factory=dict)
+
+
+TASK_NAMES = ("classify", "attack", "verify")
+
+
+def _get(obj: Any, name: str, where: str) -> Any:
+    """Attribute or key `name` of a scenario part (pydantic model or plain mapping)."""
+    if isinstance(obj, Mapping):
+        if name not in obj:
+            raise MissionError(f"scenario: {where}.{name}: missing")
+        return obj[name]
+    if not hasattr(obj, name):
+        raise MissionError(f"scenario: {where}.{name}: missing")
+    return getattr(obj, name)
+
+
+def _opt(obj: Any, name: str, default: Any) -> Any:
+    if isinstance(obj, Mapping):
+        value = obj.get(name, default)
+    else:
+        value = getattr(obj, name, default)
+    return default if value is None else value
+
+
+@dataclass(frozen=True)
+class _Place:
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+
+
+def _place(obj: Any, where: str) -> _Place:
+    return _Place(float(_get(obj, "lat_deg", where)), float(_get(obj, "lon_deg", where)), float(_get(obj, "alt_m", where)))
+
+
+def deg_to_e7(value_deg: float) -> int:
+    """Degrees → the int32 of 1e-7 degree that MISSION_ITEM_INT carries (rounded to nearest)."""
+    return int(round(value_deg * DEG_E7))
+
+
+def _names(plan: Mapping[str, Any], key: str, scenario_names: list[str]) -> list[str]:
+    meta = plan.get("meta") if isinstance(plan.get("meta"), Mapping) else None
+    if meta and isinstance(meta.get(key), list) and meta[key] and all(isinstance(n, str) for n in meta[key]):
+        names = list(meta[key])
+        unknown = [n for n in names if n not in scenario_names]
+        if unknown:
+            raise MissionError(f"plan: meta.{key}: {unknown} not in the scenario (has {scenario_names})")
+        return names
+    return scenario_names
+
+
+def _meta_names(plan: Mapping[str, Any], key: str, scenario_names: list[str]) -> list[str]:
+    # table meta may hold names as a list of strings or as a list of {"name": ...} objects
+    meta = plan.get("meta") if isinstance(plan.get("meta"), Mapping) else None
+    raw = meta.get(key) if meta else None
+    if isinstance(raw, list) and raw and all(isinstance(r, Mapping) and isinstance(r.get("name"), str) for r in raw):
+        return _names({"meta": {key: [r["name"] for r in raw]}}, key, scenario_names)
+    return _names(plan, key, scenario_names)
+
+
+def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptions | None = None) -> dict[str, VehicleMission]:
+    """Plan JSON (issue 2 format) + scenario → one VehicleMission per scenario vehicle, in scenario order.
+
+    Altitudes: task altitude = target altitude + that task's height above the target + (k-1) *
+    altitude_step_m for the vehicle k (1-based, scenario order); the sink loiter is at the sink's
+    altitude + (k-1) * step. With `frame=relative` every altitude is relative to the vehicle's home
+    (`options.home_alt_m`, default its scenario position altitude). Departure delays and planned
+    times are the plan's, in seconds.
+    """
+    opts = options or MissionOptions()
+    if not isinstance(plan, Mapping):
+        raise MissionError(f"plan: expected an object, found {type(plan).__name__}")
+    vehicles = list(_get(scenario, "vehicles", "scenario"))
+    targets = list(_get(scenario, "targets", "scenario"))
+    vnames = [str(_get(v, "name", f"vehicles[{i}]")) for i, v in enumerate(vehicles)]
+    tnames = [str(_get(t, "name", f"targets[{i}]")) for i, t in enumerate(targets)]
+    plan_vnames = _meta_names(plan, "vehicles", vnames)
+    plan_tnames = _meta_names(plan, "targets", tnames)
+    tasks_cfg = _opt(scenario, "tasks", {})
+    agl = {
+        "classify": float(_opt(tasks_cfg, "classify_agl_m", 200.0)),
+        "attack": float(_opt(tasks_cfg, "attack_agl_m", 30.0)),
+        "verify": float(_opt(tasks_cfg, "verify_agl_m", 200.0)),
+    }
+    step_m = float(_opt(tasks_cfg, "altitude_step_m", 30.0))
+    sink_raw = _opt(tasks_cfg, "sink", None)
+    sink = _place(sink_raw, "tasks.sink") if sink_raw is not None else None
+
+    routes = plan.get("routes")
+    if not isinstance(routes, list):
+        raise MissionError(f"plan: routes: expected a list, found {type(routes).__name__}")
+    departures = {}
+    for i, d in enumerate(plan.get("departures") or []):
+        if not isinstance(d, Mapping) or not isinstance(d.get("vehicle"), int):
+            raise MissionError(f"plan: departures[{i}]: expected {{vehicle, delay}}, found {d!r}")
+        departures[d["vehicle"]] = float(d.get("delay") or 0.0)
+
+    route_of: dict[str, Mapping[str, Any]] = {}
+    for i, r in enumerate(routes):
+        v = r.get("vehicle") if isinstance(r, Mapping) else None
+        if not isinstance(v, int) or not 1 <= v <= len(plan_vnames):
+            raise MissionError(f"plan: routes[{i}].vehicle: expected 1..{len(plan_vnames)}, found {v!r}")
+        route_of[plan_vnames[v - 1]] = {**r, "_delay": departures.get(v, 0.0), "_index": i}
+
+    out: dict[str, VehicleMission] = {}
+    for k, (vehicle, vname) in enumerate(zip(vehicles, vnames), start=1):
+        where = f"vehicles[{k - 1}]"
+        src = _place(_get(vehicle, "position", where), f"{where}.position")
+        route = route_of.get(vname, {"visits": [], "end": "sink", "_delay": 0.0, "_index": None})
+        home_alt = float(opts.home_alt_m.get(vname, src.alt_m))
+        offset_m = (k - 1) * step_m
+
+        def alt(amsl_m: float) -> float:
+            return amsl_m - home_alt if opts.frame is AltFrame.RELATIVE else amsl_m
+
+        frame = MavFrame.GLOBAL_RELATIVE_ALT_INT if opts.frame is AltFrame.RELATIVE else MavFrame.GLOBAL_INT
+        items: list[dict[str, Any]] = []
+        roles: list[ItemRole] = []
+
+        def add(role: ItemRole, command: MavCmd, place: _Place | None = None, amsl_m: float = 0.0, **params: float) -> None:
+            item: dict[str, Any] = {"frame": frame, "command": command, **params}
+            if place is not None:
+                item.update(x=deg_to_e7(place.lat_deg), y=deg_to_e7(place.lon_deg), z=alt(amsl_m))
+            elif command not in LOCATION_COMMANDS:
+                item["frame"] = MavFrame.MISSION
+            items.append(item)
+            roles.append(role)
+
+        if opts.flavor is Flavor.ARDUPILOT:
+            # ArduPilot keeps home in seq 0 (AMSL, rewritten by the autopilot); we send the vehicle's start
+            items.append({"frame": MavFrame.GLOBAL_INT, "command": MavCmd.NAV_WAYPOINT, "x": deg_to_e7(src.lat_deg), "y": deg_to_e7(src.lon_deg), "z": home_alt})
+            roles.append(ItemRole(RoleKind.HOME))
+        if opts.on_ground:
+            add(ItemRole(RoleKind.TAKEOFF), MavCmd.NAV_TAKEOFF, src, src.alt_m, param1=opts.takeoff_pitch_deg)
+        # staged departure: loiter d_v seconds at the source, leaving on the tangent toward the next item
+        add(
+            ItemRole(RoleKind.DEPARTURE, planned_time_s=float(route["_delay"])),
+            MavCmd.NAV_LOITER_TIME,
+            src,
+            src.alt_m,
+            param1=float(route["_delay"]),
+            param3=opts.loiter_radius_m,
+            param4=1.0,
+        )
+        visits = route.get("visits") or []
+        if not isinstance(visits, list):
+            raise MissionError(f"plan: routes[{route['_index']}].visits: expected a list, found {type(visits).__name__}")
+        expended = False
+        for n, visit in enumerate(visits):
+            vwhere = f"plan: routes[{route['_index']}].visits[{n}]"
+            if expended:
+                raise MissionError(f"{vwhere}: a visit after the attack that expended {vname}")
+            if not isinstance(visit, Mapping):
+                raise MissionError(f"{vwhere}: expected an object, found {visit!r}")
+            j, task = visit.get("target"), visit.get("task")
+            if not isinstance(j, int) or not 1 <= j <= len(plan_tnames):
+                raise MissionError(f"{vwhere}.target: expected 1..{len(plan_tnames)}, found {j!r}")
+            if task not in TASK_NAMES:
+                raise MissionError(f"{vwhere}.task: expected one of {list(TASK_NAMES)}, found {task!r}")
+            tname = plan_tnames[j - 1]
+            target = targets[tnames.index(tname)]
+            tpos = _place(_get(target, "position", f"targets[{tnames.index(tname)}]"), f"targets[{tnames.index(tname)}].position")
+            amsl = tpos.alt_m + agl[task] + offset_m
+            time_s = visit.get("time")
+            role = ItemRole(RoleKind.TASK, target=tname, task=task, planned_time_s=None if time_s is None else float(time_s))
+            if task == "attack":
+                expended = True
+                if opts.attack_end is AttackEnd.TERMINATE:
+                    add(role, MavCmd.NAV_WAYPOINT, tpos, amsl, param2=opts.acceptance_radius_m)
+                    add(ItemRole(RoleKind.TERMINATE, target=tname), MavCmd.DO_FLIGHTTERMINATION, param1=1.0)
+                else:
+                    add(role, MavCmd.NAV_LOITER_UNLIM, tpos, amsl, param3=opts.loiter_radius_m)
+            else:
+                add(role, MavCmd.NAV_WAYPOINT, tpos, amsl, param2=opts.acceptance_radius_m)
+        end = route.get("end", "attack" if expended else "sink")
+        if end not in ("attack", "sink"):
+            raise MissionError(f"plan: routes[{route['_index']}].end: expected 'attack' or 'sink', found {end!r}")
+        if (end == "attack") != expended:
+            raise MissionError(f"plan: routes[{route['_index']}].end: says {end!r} but the visits {'end' if expended else 'do not end'} in an attack")
+        if not expended:
+            if sink is None:
+                raise MissionError("scenario: tasks.sink: missing, and vehicle " + vname + " ends in the sink")
+            add(ItemRole(RoleKind.SINK), MavCmd.NAV_LOITER_UNLIM, sink, sink.alt_m + offset_m, param3=opts.loiter_radius_m)
+        built = tuple(MissionItem(seq=s, **it) for s, it in enumerate(items))
+        out[vname] = VehicleMission(
+            vehicle=vname,
+            items=built,
+            roles=tuple(roles),
+            end="attack" if expended else "sink",
+            on_ground=opts.on_ground,
+            attack_end=opts.attack_end,
+            home_alt_m=home_alt,
+        )
+    unknown = set(route_of) - set(out)
+    if unknown:
+        raise MissionError(f"plan: routes name vehicles {sorted(unknown)} not in the scenario")
+    return out
+
+
+def plan_to_missions(
+    plan_json: Mapping[str, Any],
+    scenario: Any,
+    frame: AltFrame | str = AltFrame.AMSL,
+    flavor: Flavor | str = Flavor.ARDUPILOT,
+    on_ground: bool = False,
+    attack_end: AttackEnd | str = AttackEnd.TERMINATE,
+) -> dict[str, list[MissionItem]]:
+    """Plan JSON + scenario → {vehicle name: [MissionItem, ...]} (see `build_missions` for the layout)."""
+    opts = MissionOptions(frame=AltFrame(frame), flavor=Flavor(flavor), on_ground=on_ground, attack_end=AttackEnd(attack_end))
+    return {name: list(m.items) for name, m in build_missions(plan_json, scenario, opts).items()}
+
+
+def with_attack_end(mission: VehicleMission, attack_end: AttackEnd, loiter_radius_m: float = 80.0) -> VehicleMission:
+    """The same mission with its attack ending the other way (termination ↔ loiter over the target)."""
+    if mission.end != "attack" or mission.attack_end is attack_end:
+        return replace(mission, attack_end=attack_end)
+    items = list(mission.items)
+    roles = list(mission.roles)
+    last = max(i for i, r in enumerate(roles) if r.kind is RoleKind.TASK)
+    wp = items[last]
+    if attack_end is AttackEnd.LOITER:
+        items[last] = replace(wp, command=MavCmd.NAV_LOITER_UNLIM, param2=0.0, param3=loiter_radius_m)
+        del items[last + 1 :]
+        del roles[last + 1 :]
+    else:
+        items[last] = replace(wp, command=MavCmd.NAV_WAYPOINT, param2=50.0, param3=0.0)
+        del items[last + 1 :]
+        del roles[last + 1 :]
+        items.append(MissionItem(seq=last + 1, frame=MavFrame.MISSION, command=MavCmd.DO_FLIGHTTERMINATION, param1=1.0))
+        roles.append(ItemRole(RoleKind.TERMINATE, target=roles[last].target))
+    return replace(mission, items=tuple(items), roles=tuple(roles), attack_end=attack_end)
+
+
+# ---- what an ArduPilot autopilot keeps of each command (AP_Mission::mavlink_int_to_mission_cmd) ----
+
+def _trunc_u8(value: float) -> int:
+    return max(0, min(255, int(abs(value)) if not math.isnan(value) else 0))
+
+
+def _trunc_u16(value: float) -> int:
+    return max(0, min(65535, int(value))) if not math.isnan(value) and value > 0 else 0
+
+
+def stored_form(item: MissionItem) -> tuple[Any, ...]:
+    """The fields of `item` an ArduPilot autopilot stores, quantised as it stores them.
+
+    AP_Mission packs each command into 15 bytes: for ArduPlane, NAV_WAYPOINT keeps acceptance
+    radius and pass-by distance as bytes (hold time and yaw are dropped), loiters keep radius or
+    time as integers and the direction as a sign, altitude in whole centimetres, frames lose the
+    _INT distinction. Comparing these tuples compares what an autopilot can give back; an
+    autopilot that stores everything exactly (avops vehicle) compares equal as well.
+    """
+    cmd = item.command
+    if cmd == MavCmd.NAV_WAYPOINT:
+        params: tuple[Any, ...] = (_trunc_u8(item.param2), _trunc_u8(item.param3))
+    elif cmd == MavCmd.NAV_LOITER_UNLIM:
+        params = (_trunc_u16(abs(item.param3)), item.param3 < 0)
+    elif cmd == MavCmd.NAV_LOITER_TURNS:
+        radius = abs(item.param3)
+        # radii above 255 m are stored in units of 10 m
+        radius_q = int(radius) if radius <= 255 else int(radius / 10) * 10
+        params = (_trunc_u8(item.param1), radius_q, item.param3 < 0, item.param4 > 0)
+    elif cmd == MavCmd.NAV_LOITER_TIME:
+        params = (_trunc_u16(item.param1), item.param3 < 0, item.param4 > 0)
+    elif cmd == MavCmd.NAV_TAKEOFF:
+        params = (_trunc_u16(item.param1),)
+    elif cmd == MavCmd.DO_CHANGE_SPEED:
+        params = (_trunc_u8(item.param1), item.param2, item.param3)
+    elif cmd == MavCmd.DO_JUMP:
+        params = (_trunc_u16(item.param1), int(item.param2))
+    else:
+        params = tuple(None if math.isnan(p) else p for p in item.params())
+    if cmd in LOCATION_COMMANDS:
+        relative = item.frame in (MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT)
+        terrain = item.frame in (MavFrame.GLOBAL_TERRAIN_ALT, MavFrame.GLOBAL_TERRAIN_ALT_INT)
+        where: tuple[Any, ...] = (relative, terrain, item.x, item.y)
+    else:
+        where = ()
+    return (item.seq, cmd, params, where)
+
+
+def stored_alt_matches(sent: MissionItem, got: MissionItem) -> bool:
+    """Altitudes agree within what AP_Mission keeps (int32 centimetres, computed in float32)."""
+    if sent.command not in LOCATION_COMMANDS:
+        return True
+    return abs(sent.z - got.z) <= 0.0105
+
+
+def compare_stored(sent: Sequence[MissionItem], got: Sequence[MissionItem], flavor: Flavor = Flavor.ARDUPILOT) -> list[str]:
+    """Differences between an uploaded mission and its read-back, field by field, as text (empty: equal).
+
+    Item 0 of an ArduPilot mission is home, rewritten by the autopilot: only its command is compared.
+    """
+    problems: list[str] = []
+    if len(sent) != len(got):
+        problems.append(f"count: sent {len(sent)} items, read back {len(got)}")
+    for a, b in zip(sent, got):
+        if flavor is Flavor.ARDUPILOT and a.seq == 0:
+            if b.command != MavCmd.NAV_WAYPOINT:
+                problems.append(f"item 0 (home): command: expected {int(MavCmd.NAV_WAYPOINT)}, found {b.command}")
+            continue
+        sa, sb = stored_form(a), stored_form(b)
+        if sa != sb:
+            problems.append(f"item {a.seq}: sent {_describe(a)}, read back {_describe(b)}")
+        elif not stored_alt_matches(a, b):
+            problems.append(f"item {a.seq}: z: sent {a.z}, read back {b.z}")
+    return problems
+
+
+def _describe(item: MissionItem) -> str:
+    try:
+        name = MavCmd(item.command).name
+    except ValueError:
+        name = str(item.command)
+    return f"{name} frame {item.frame} params {item.params()} x {item.x} y {item.y} z {item.z}"

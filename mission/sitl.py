@@ -1,0 +1,229 @@
+"""ArduPlane SITL instances from ../shared/sitl: start them in temp dirs, find free instance numbers, always stop them."""
+
+from __future__ import annotations
+
+import atexit
+import logging
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import tempfile
+import time
+import weakref
+from dataclasses import dataclass
+from pathlib import Path
+
+from mission.errors import MissionError
+
+log = logging.getLogger(__name__)
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+#: ArduPlane SITL port of SERIAL0 for instance 0; `-I N` adds 10 N to every port.
+BASE_PORT = 5760
+PORT_STEP = 10
+
+
+class SitlError(MissionError):
+    """Raised when the SITL binary is missing or an instance does not start."""
+
+    exit_code = 1
+
+
+def sitl_dir() -> Path:
+    """The directory holding `arduplane` and `plane.parm`: $AVOPS_SITL_DIR, else <repo>/../shared/sitl."""
+    env = os.environ.get("AVOPS_SITL_DIR")
+    return Path(env) if env else (REPO_ROOT.parent / "shared" / "sitl").resolve()
+
+
+def sitl_available() -> bool:
+    """True when the ArduPlane SITL binary and its parameters are there and executable."""
+    d = sitl_dir()
+    return (d / "arduplane").is_file() and os.access(d / "arduplane", os.X_OK) and (d / "plane.parm").is_file()
+
+
+def _port_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_instance(start: int = 20, stop: int = 200, exclude: set[int] | frozenset[int] = frozenset()) -> int:
+    """The lowest instance number >= `start` whose TCP ports (5760..5763 + 10 N) are all free."""
+    for n in range(start, stop):
+        if n in exclude:
+            continue
+        base = BASE_PORT + PORT_STEP * n
+        if all(_port_free(base + k) for k in range(4)):
+            return n
+    raise SitlError(f"no free SITL instance number in {start}..{stop - 1}")
+
+
+@dataclass(frozen=True)
+class SitlHome:
+    """Where a SITL plane starts, on the ground: position (degrees, metres AMSL) and heading."""
+
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    heading_deg: float = 0.0
+
+    def arg(self) -> str:
+        return f"{self.lat_deg:.7f},{self.lon_deg:.7f},{self.alt_m:.2f},{self.heading_deg:.1f}"
+
+
+class SitlProcess:
+    """One running ArduPlane SITL instance (its own process group and temp working dir)."""
+
+    def __init__(self, instance: int, home: SitlHome, speedup: float, workdir: Path, proc: subprocess.Popen[bytes], own_dir: bool):
+        self.instance = instance
+        self.home = home
+        self.speedup = speedup
+        self.workdir = workdir
+        self.proc = proc
+        self._own_dir = own_dir
+
+    @property
+    def port(self) -> int:
+        """TCP port of SERIAL0 (the MAVLink port that boots it)."""
+        return BASE_PORT + PORT_STEP * self.instance
+
+    @property
+    def address(self) -> str:
+        """The avops link address of SERIAL0."""
+        return f"tcp:127.0.0.1:{self.port}"
+
+    @property
+    def watch_address(self) -> str:
+        """A second MAVLink port (SERIAL1), for a client that only watches."""
+        return f"tcp:127.0.0.1:{self.port + 2}"
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def running(self) -> bool:
+        return self.proc.poll() is None
+
+    def log_text(self) -> str:
+        """What the instance printed so far (stdout and stderr)."""
+        try:
+            return (self.workdir / "sitl.log").read_text(errors="replace")
+        except OSError:
+            return ""
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop the instance (SIGTERM to its process group, SIGKILL after `timeout_s`) and remove its temp dir."""
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+            try:
+                self.proc.wait(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                try:
+                    os.killpg(self.proc.pid, signal.SIGKILL)
+                except ProcessLookupError:
+                    pass
+                self.proc.wait(timeout=timeout_s)
+        _RUNNING.discard(self)
+        if self._own_dir:
+            shutil.rmtree(self.workdir, ignore_errors=True)
+
+    def __enter__(self) -> SitlProcess:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def __hash__(self) -> int:
+        return id(self)
+
+
+_RUNNING: weakref.WeakSet[SitlProcess] = weakref.WeakSet()
+
+
+@atexit.register
+def _stop_all() -> None:
+    # no orphans: whatever a crashed caller left running goes with this process
+    for p in list(_RUNNING):
+        try:
+            p.stop(timeout_s=2.0)
+        except Exception:  # noqa: BLE001 - at exit, keep stopping the others
+            log.exception("stopping SITL instance %d failed", p.instance)
+
+
+def start_sitl(
+    home: SitlHome,
+    instance: int | None = None,
+    speedup: float = 5.0,
+    workdir: Path | None = None,
+    params: dict[str, float] | None = None,
+    model: str = "plane",
+) -> SitlProcess:
+    """Start one ArduPlane SITL instance on the ground at `home`; returns once it listens on its port.
+
+    `instance` None picks a free one (`free_instance`). `params` are written to a parameter file
+    loaded after ../shared/sitl/plane.parm. The instance boots only when a client connects to
+    `address`; it keeps its eeprom and logs in `workdir` (a temp dir removed on stop by default).
+    """
+    if not sitl_available():
+        raise SitlError(f"ArduPlane SITL not found: expected an executable {sitl_dir() / 'arduplane'} and {sitl_dir() / 'plane.parm'}")
+    if speedup <= 0:
+        raise SitlError(f"speedup: expected > 0, found {speedup}")
+    n = free_instance() if instance is None else instance
+    own = workdir is None
+    wd = Path(tempfile.mkdtemp(prefix=f"avops-sitl-{n}-")) if workdir is None else Path(workdir)
+    wd.mkdir(parents=True, exist_ok=True)
+    defaults = [str(sitl_dir() / "plane.parm")]
+    if params:
+        extra = wd / "avops.parm"
+        extra.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
+        defaults.append(str(extra))
+    cmd = [
+        str(sitl_dir() / "arduplane"), "--model", model, "--speedup", f"{speedup:g}",
+        "--defaults", ",".join(defaults), f"-I{n}", "--home", home.arg(), "--wipe",
+    ]
+    log.info("starting SITL: %s (in %s)", " ".join(cmd), wd)
+    logf = open(wd / "sitl.log", "wb")  # noqa: SIM115 - handed to the child, closed below
+    try:
+        proc = subprocess.Popen(cmd, cwd=wd, stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+    finally:
+        logf.close()
+    sp = SitlProcess(n, home, speedup, wd, proc, own)
+    _RUNNING.add(sp)
+    deadline = time.monotonic() + 15.0
+    while True:
+        if proc.poll() is not None:
+            text = sp.log_text()
+            sp.stop()
+            raise SitlError(f"SITL instance {n} exited with code {proc.returncode}: {text[-500:]}")
+        if "Waiting for connection" in sp.log_text() or "SERIAL0 on TCP port" in sp.log_text():
+            return sp
+        if time.monotonic() > deadline:
+            text = sp.log_text()
+            sp.stop()
+            raise SitlError(f"SITL instance {n} did not open port {sp.port} within 15 s: {text[-500:]}")
+        time.sleep(0.05)
+
+
+def start_fleet(homes: list[SitlHome], speedup: float = 5.0, params: dict[str, float] | None = None) -> list[SitlProcess]:
+    """Start one instance per home on distinct free instance numbers; stops the started ones if one fails."""
+    started: list[SitlProcess] = []
+    used: set[int] = set()
+    try:
+        for home in homes:
+            n = free_instance(exclude=used)
+            used.add(n)
+            started.append(start_sitl(home, instance=n, speedup=speedup, params=params))
+    except BaseException:
+        for p in started:
+            p.stop()
+        raise
+    return started
