@@ -11,3 +11,33 @@ class LogFileError(LogsError):
     """Raised when a file is not an avops MCAP log (not MCAP, empty, truncated header, foreign)."""
 
     exit_code = 2
+
+
+class RecordError(LogsError):
+    """Raised when data given to the recorder does not fit its channel (names the field, expected, found)."""
+
+    exit_code = 2
+
+
+class RecorderClosedError(LogsError):
+    """Raised when a message is given to a recorder that is closed or whose writer failed."""
+
+    exit_code = 1
+
+
+class TopicError(LogsError):
+    """Raised when a command names a topic the log does not have (the message lists those it has)."""
+
+    exit_code = 2
+
+
+class LiveError(LogsError):
+    """Raised when the live Foxglove WebSocket server cannot start (e.g. the port is taken)."""
+
+    exit_code = 2
+
+
+class TasksNotExecutedError(LogsError):
+    """Raised when a recorded run left some planned task never executed (an outcome, exit code 1)."""
+
+    exit_code = 1

@@ -1,0 +1,440 @@
+"""Records an avops run into one MCAP file: JSON channels with schemas, zstd chunks closed often (the only mcap writer)."""
+
+from __future__ import annotations
+
+import binascii
+import logging
+import math
+import os
+import threading
+import time
+from collections.abc import Mapping
+from enum import Enum
+from pathlib import Path
+from typing import Any, Protocol
+
+import orjson
+from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
+
+from logs import topics
+from logs.errors import RecordError, RecorderClosedError
+
+logger = logging.getLogger(__name__)
+
+NS_PER_S = 1_000_000_000
+# The issue allows losing at most the last second of a killed run; closing chunks twice as often
+# leaves room for a flush that is late because the machine is busy.
+DEFAULT_FLUSH_INTERVAL_S = 0.5
+_ZERO_COVARIANCE = (0.0,) * 9
+_JSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
+
+
+class LiveSink(Protocol):
+    """Something that receives every recorded message as well (logs.live.LiveServer)."""
+
+    def publish(self, topic: str, schema_name: str, data: bytes, log_time_ns: int) -> None:
+        """Send one JSON-encoded message of `topic` stamped `log_time_ns`."""
+
+
+def _json_default(value: Any) -> Any:
+    # bytes become lists of integers so that decoded MAVLink fields stay plain JSON
+    if isinstance(value, (bytes, bytearray, memoryview)):
+        return list(bytes(value))
+    if isinstance(value, Enum):
+        return value.value
+    if isinstance(value, (set, frozenset, tuple)):
+        return list(value)
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def encode_json(value: Any, what: str) -> bytes:
+    """JSON bytes of `value` (NaN and infinities become null, bytes lists of integers)."""
+    try:
+        return orjson.dumps(value, default=_json_default, option=_JSON_OPTIONS)
+    except TypeError as exc:
+        raise RecordError(f"{what}: expected JSON-serialisable data, found {exc}") from exc
+
+
+def _check_time(time_s: float, what: str) -> None:
+    if not isinstance(time_s, (int, float)) or isinstance(time_s, bool) or not math.isfinite(time_s):
+        raise RecordError(f"{what}: time_s: expected a finite number of seconds, found {time_s!r}")
+
+
+def _validator(schema_name: str) -> Any:
+    # jsonschema is only needed for the rare, structured messages (plans, tables, task events)
+    import jsonschema
+
+    schema = topics.schema(schema_name)
+    return jsonschema.Draft202012Validator(schema)
+
+
+def _validate(validator: Any, value: Any, what: str) -> None:
+    error = next(iter(validator.iter_errors(value)), None)
+    if error is not None:
+        path = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in error.absolute_path)
+        raise RecordError(f"{what}: {path.lstrip('.') or '(message)'}: {error.message}")
+
+
+class Recorder:
+    """Writes one run into an MCAP file; thread-safe, so several vehicle links may feed it.
+
+    Every message is JSON with a JSON Schema. Its log time is the run's wall-clock start plus
+    the mission time `time_s` (nanoseconds since the Unix epoch, so Foxglove shows the real date
+    and the mission's own pace); its publish time is the wall clock when it was recorded.
+    Chunks are closed at least every `flush_interval_s` of wall time and at every plan, so a
+    killed run loses at most that much. Use as a context manager; `close()` writes the summary.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        start_unix_s: float,
+        metadata: Mapping[str, Any] | None = None,
+        *,
+        live: LiveSink | None = None,
+        flush_interval_s: float = DEFAULT_FLUSH_INTERVAL_S,
+        chunk_size_bytes: int = 1024 * 1024,
+    ) -> None:
+        if not math.isfinite(start_unix_s) or start_unix_s < 0:
+            raise RecordError(f"{path}: start_unix_s: expected seconds since the Unix epoch >= 0, found {start_unix_s!r}")
+        if not flush_interval_s > 0:
+            raise RecordError(f"{path}: flush_interval_s: expected > 0, found {flush_interval_s!r}")
+        self.path = Path(path)
+        self.start_unix_ns = int(round(start_unix_s * NS_PER_S))
+        self._live = live
+        self._flush_interval_s = flush_interval_s
+        self._lock = threading.Lock()
+        self._channels: dict[str, int] = {}
+        self._schemas: dict[str, int] = {}
+        self._schema_of_topic: dict[str, str] = {}
+        self._counts: dict[str, int] = {}
+        self._pending = False
+        self._error: BaseException | None = None
+        self._plan_revision = -1
+        self._tables = 0
+        self._validators: dict[str, Any] = {}
+        self._file = open(self.path, "wb")
+        try:
+            self._writer: Writer | None = Writer(
+                self._file,
+                chunk_size=chunk_size_bytes,
+                compression=CompressionType.ZSTD,
+                index_types=IndexType.ALL,
+            )
+            self._writer.start(profile="", library=f"{topics.LIBRARY_PREFIX} logs format {topics.FORMAT_VERSION}; {LIBRARY_IDENTIFIER}")
+            run = {topics.START_UNIX_NS_KEY: str(self.start_unix_ns), topics.FORMAT_VERSION_KEY: topics.FORMAT_VERSION}
+            run.update({str(k): str(v) for k, v in (metadata or {}).items()})
+            self._writer.add_metadata(topics.RUN_METADATA, run)
+            self._writer.flush()  # a run killed at once still leaves a file that says what it is
+        except BaseException:
+            self._file.close()
+            raise
+        self._stop = threading.Event()
+        self._flusher = threading.Thread(target=self._flush_loop, name=f"mcap-flush:{self.path.name}", daemon=True)
+        self._flusher.start()
+
+    # -- lifecycle ---------------------------------------------------------------------------
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    @property
+    def closed(self) -> bool:
+        """True once close() has run."""
+        return self._writer is None
+
+    def close(self) -> None:
+        """Close the last chunk and write the summary (indexes, statistics); idempotent."""
+        self._stop.set()
+        if self._flusher.is_alive() and threading.current_thread() is not self._flusher:
+            self._flusher.join()
+        with self._lock:
+            writer, self._writer = self._writer, None
+            if writer is None:
+                return
+            try:
+                writer.finish()
+            finally:
+                self._file.close()
+        logger.debug("closed %s: %d messages", self.path, sum(self._counts.values()))
+
+    def flush(self) -> None:
+        """Close the chunk in progress now and hand the bytes to the operating system."""
+        with self._lock:
+            self._check_open()
+            self._writer.flush()  # type: ignore[union-attr]
+            self._pending = False
+
+    def message_counts(self) -> dict[str, int]:
+        """Messages recorded so far, per topic."""
+        with self._lock:
+            return dict(self._counts)
+
+    def _flush_loop(self) -> None:
+        # A timer rather than a check on each message: a quiet run must still reach the disk.
+        while not self._stop.wait(self._flush_interval_s):
+            with self._lock:
+                if self._writer is None or not self._pending:
+                    continue
+                try:
+                    self._writer.flush()
+                except BaseException as exc:  # kept and raised to the next caller, never dropped
+                    logger.exception("flushing %s failed", self.path)
+                    self._error = exc
+                    return
+                self._pending = False
+
+    def _check_open(self) -> None:
+        if self._error is not None:
+            raise RecorderClosedError(f"{self.path}: writing failed earlier: {self._error}") from self._error
+        if self._writer is None:
+            raise RecorderClosedError(f"{self.path}: the recorder is closed")
+
+    # -- low level ---------------------------------------------------------------------------
+
+    def _register(self, topic: str) -> int:
+        # under self._lock
+        schema_name = topics.schema_name_for(topic)
+        schema_id = self._schemas.get(schema_name)
+        if schema_id is None:
+            schema_id = self._writer.register_schema(  # type: ignore[union-attr]
+                schema_name, topics.SCHEMA_ENCODING, topics.schema_bytes(schema_name)
+            )
+            self._schemas[schema_name] = schema_id
+        channel_id = self._writer.register_channel(topic, topics.MESSAGE_ENCODING, schema_id)  # type: ignore[union-attr]
+        self._channels[topic] = channel_id
+        self._schema_of_topic[topic] = schema_name
+        self._counts[topic] = 0
+        return channel_id
+
+    def _emit(self, topic: str, log_time_ns: int, data: bytes) -> None:
+        publish_time_ns = time.time_ns()
+        with self._lock:
+            if self._writer is None or self._error is not None:
+                self._check_open()
+            channel_id = self._channels.get(topic)
+            if channel_id is None:
+                channel_id = self._register(topic)
+            self._writer.add_message(channel_id, log_time_ns, data, publish_time_ns)  # type: ignore[union-attr]
+            self._counts[topic] += 1
+            self._pending = True
+        if self._live is not None:
+            self._live.publish(topic, self._schema_of_topic[topic], data, log_time_ns)
+
+    def _log_time_ns(self, time_s: float, what: str) -> int:
+        log_time_ns = self.start_unix_ns + int(round(time_s * NS_PER_S))
+        if log_time_ns < 0:
+            raise RecordError(f"{what}: time_s: expected a time after the Unix epoch, found {time_s!r}")
+        return log_time_ns
+
+    def _structured(self, topic: str, time_s: float, message: dict[str, Any], what: str) -> None:
+        schema_name = topics.schema_name_for(topic)
+        validator = self._validators.get(schema_name)
+        if validator is None:
+            validator = self._validators[schema_name] = _validator(schema_name)
+        data = encode_json(message, what)
+        # validated as written (NaN became null), so the file holds only schema-valid messages
+        _validate(validator, orjson.loads(data), what)
+        self._emit(topic, self._log_time_ns(time_s, what), data)
+
+    # -- channels ----------------------------------------------------------------------------
+
+    def fix(
+        self,
+        vehicle: str,
+        time_s: float,
+        lat_deg: float,
+        lon_deg: float,
+        alt_m: float,
+        *,
+        heading_rad: float | None = None,
+    ) -> None:
+        """Record a position on /vehicles/<vehicle>/fix (foxglove.LocationFix: shows on the map).
+
+        `alt_m` is the altitude the vehicle reports (metres); `heading_rad` is clockwise from north.
+        """
+        topic = topics.fix_topic(vehicle)
+        if topic not in self._channels:
+            self._check_vehicle(vehicle)
+        _check_time(time_s, topic)
+        for name, value in (("lat_deg", lat_deg), ("lon_deg", lon_deg), ("alt_m", alt_m)):
+            if not math.isfinite(value):
+                raise RecordError(f"{topic}: {name}: expected a finite number, found {value!r}")
+        log_time_ns = self._log_time_ns(time_s, topic)
+        message = {
+            "timestamp": {"sec": log_time_ns // NS_PER_S, "nsec": log_time_ns % NS_PER_S},
+            "frame_id": vehicle,
+            "latitude": lat_deg,
+            "longitude": lon_deg,
+            "altitude": alt_m,
+            "position_covariance": _ZERO_COVARIANCE,
+            "position_covariance_type": 0,
+            "time_s": time_s,
+        }
+        if heading_rad is not None:
+            message["heading"] = heading_rad
+        self._emit(topic, log_time_ns, encode_json(message, topic))
+
+    def state(self, vehicle: str, time_s: float, state: Mapping[str, Any]) -> None:
+        """Record a vehicle state on /vehicles/<vehicle>/state (avops.VehicleState).
+
+        `state` holds flat values with units in their names (roll_rad, airspeed_m_s, mode,
+        armed, mission_item, fuel_fraction, ...); `time_s` is added by the recorder.
+        """
+        topic = topics.state_topic(vehicle)
+        if topic not in self._channels:
+            self._check_vehicle(vehicle)
+        _check_time(time_s, topic)
+        if "time_s" in state:
+            raise RecordError(f"{topic}: state.time_s: expected no time_s key (time_s is its own argument), found one")
+        message = {"time_s": time_s}
+        message.update(state)
+        self._emit(topic, self._log_time_ns(time_s, topic), encode_json(message, topic))
+
+    def mavlink(
+        self,
+        vehicle: str,
+        time_s: float,
+        direction: topics.Direction | str,
+        raw: bytes,
+        name: str,
+        fields: Mapping[str, Any],
+    ) -> None:
+        """Record one MAVLink message on /vehicles/<vehicle>/mavlink: raw bytes (base64) plus name and fields."""
+        topic = topics.mavlink_topic(vehicle)
+        if topic not in self._channels:
+            self._check_vehicle(vehicle)
+        _check_time(time_s, topic)
+        if not isinstance(direction, topics.Direction):
+            try:
+                direction = topics.Direction(direction)
+            except ValueError:
+                raise RecordError(f"{topic}: direction: expected 'rx' or 'tx', found {direction!r}") from None
+        message = {
+            "time_s": time_s,
+            "direction": direction.value,
+            "name": name,
+            "fields": fields,
+            "raw": binascii.b2a_base64(raw, newline=False).decode("ascii"),
+        }
+        self._emit(topic, self._log_time_ns(time_s, topic), encode_json(message, topic))
+
+    def plan(
+        self,
+        plan: Mapping[str, Any],
+        time_s: float,
+        reason: str,
+        *,
+        clock_s: float | None = None,
+        vehicle_names: list[str] | None = None,
+        target_names: list[str] | None = None,
+    ) -> int:
+        """Publish a plan (the planner's plan JSON) on /plan, attach it, and close the chunk.
+
+        `clock_s` is the mission time of the plan's time 0 (default: the plan's own `clock_s`,
+        else 0); `vehicle_names[k-1]` / `target_names[j-1]` name the plan's vehicle k / target j
+        (default uav<k>, t<j>). Returns the plan's revision: 0, then +1 per replan.
+        """
+        _check_time(time_s, topics.PLAN)
+        plan = dict(plan)
+        if clock_s is None:
+            clock_s = float(plan.get("clock_s", 0.0) or 0.0)
+        n_vehicles = max([int(x.get("vehicle", 0)) for x in plan.get("tasks", [])] + [int(r.get("vehicle", 0)) for r in plan.get("routes", [])] + [0])
+        n_targets = max([int(x.get("target", 0)) for x in plan.get("tasks", [])] + [0])
+        vehicle_names = list(vehicle_names) if vehicle_names is not None else [f"uav{k}" for k in range(1, n_vehicles + 1)]
+        target_names = list(target_names) if target_names is not None else [f"t{j}" for j in range(1, n_targets + 1)]
+        if len(vehicle_names) < n_vehicles:
+            raise RecordError(f"{topics.PLAN}: vehicle_names: expected a name for each of the plan's {n_vehicles} vehicles, found {len(vehicle_names)}")
+        if len(target_names) < n_targets:
+            raise RecordError(f"{topics.PLAN}: target_names: expected a name for each of the plan's {n_targets} targets, found {len(target_names)}")
+        with self._lock:
+            self._check_open()
+            revision = self._plan_revision + 1
+        message = {
+            "time_s": time_s,
+            "revision": revision,
+            "reason": reason,
+            "clock_s": clock_s,
+            "vehicle_names": vehicle_names,
+            "target_names": target_names,
+            "plan": plan,
+        }
+        self._structured(topics.PLAN, time_s, message, topics.PLAN)
+        self._plan_revision = revision
+        name = "plan.json" if revision == 0 else f"plan-r{revision}.json"
+        self.attach(name, encode_json(plan, name), "application/json", time_s=time_s)
+        makespan = plan.get("makespan")
+        self.log(topics.LogLevel.INFO, f"plan r{revision} ({reason}): status {plan.get('status')}, makespan {makespan}", time_s)
+        self.flush()  # a plan change closes the chunk: the plan must survive a crash right after it
+        return revision
+
+    def table(self, table: Mapping[str, Any], time_s: float = 0.0) -> None:
+        """Publish a flight-time table (the planner's table JSON) on /table and attach it."""
+        _check_time(time_s, topics.TABLE)
+        self._structured(topics.TABLE, time_s, {"time_s": time_s, "table": dict(table)}, topics.TABLE)
+        with self._lock:
+            self._tables += 1
+            name = "table.json" if self._tables == 1 else f"table-{self._tables}.json"
+        self.attach(name, encode_json(dict(table), name), "application/json", time_s=time_s)
+
+    def task(self, event: Mapping[str, Any]) -> None:
+        """Publish a task event on /tasks (avops.TaskEvent; validated against its schema).
+
+        Keys: time_s, event (start|done|hold|dropped), target, task, vehicle (names),
+        planned_time_s, planned_s [l, m, u], executed_s (mission seconds), precedence_ok,
+        separation_ok, optionally lat_deg/lon_deg/alt_m of the task point and a note.
+        """
+        time_s = event.get("time_s")
+        _check_time(time_s, topics.TASKS)  # type: ignore[arg-type]
+        self._structured(topics.TASKS, time_s, dict(event), topics.TASKS)  # type: ignore[arg-type]
+
+    def routes(self, geojson: Mapping[str, Any] | str, time_s: float = 0.0) -> None:
+        """Publish planned tracks as foxglove.GeoJSON on /routes (see topics.routes_geojson)."""
+        _check_time(time_s, topics.ROUTES)
+        text = geojson if isinstance(geojson, str) else encode_json(geojson, topics.ROUTES).decode("utf-8")
+        self._structured(topics.ROUTES, time_s, {"geojson": text, "time_s": time_s}, topics.ROUTES)
+
+    def log(self, level: topics.LogLevel | int | str, message: str, time_s: float, *, name: str = "avops") -> None:
+        """Publish a line on /log (foxglove.Log): warnings, replans, holds."""
+        _check_time(time_s, topics.LOG)
+        if isinstance(level, str):
+            try:
+                level = topics.LogLevel[level.upper()]
+            except KeyError:
+                raise RecordError(f"{topics.LOG}: level: expected one of {[x.name.lower() for x in topics.LogLevel]}, found {level!r}") from None
+        level = topics.LogLevel(int(level))
+        log_time_ns = self._log_time_ns(time_s, topics.LOG)
+        data = {
+            "timestamp": {"sec": log_time_ns // NS_PER_S, "nsec": log_time_ns % NS_PER_S},
+            "level": int(level),
+            "message": str(message),
+            "name": name,
+            "file": "",
+            "line": 0,
+            "time_s": time_s,
+        }
+        self._emit(topics.LOG, log_time_ns, encode_json(data, topics.LOG))
+
+    def attach(self, name: str, data: bytes | str, media_type: str = "application/octet-stream", *, time_s: float = 0.0) -> None:
+        """Add an attachment (scenario TOML, table JSON, plan JSON, ...) stamped at mission time `time_s`."""
+        _check_time(time_s, f"attachment {name}")
+        payload = data.encode("utf-8") if isinstance(data, str) else bytes(data)
+        log_time_ns = self._log_time_ns(time_s, f"attachment {name}")
+        with self._lock:
+            self._check_open()
+            self._writer.add_attachment(time.time_ns(), log_time_ns, name, media_type, payload)  # type: ignore[union-attr]
+            self._pending = True
+
+    def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
+        """Add a metadata record `name` (values are written as strings)."""
+        with self._lock:
+            self._check_open()
+            self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})  # type: ignore[union-attr]
+            self._pending = True
+
+    def _check_vehicle(self, vehicle: str) -> None:
+        if not isinstance(vehicle, str) or not topics.is_valid_vehicle_name(vehicle):
+            raise RecordError(f"vehicle: expected a name without '/' or spaces, found {vehicle!r}")

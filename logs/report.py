@@ -1,0 +1,333 @@
+"""Plan against execution from a recorded run: per task, per vehicle and a summary (`avops logs report`)."""
+
+from __future__ import annotations
+
+import math
+import statistics
+from dataclasses import dataclass
+from typing import Any
+
+from logs import topics
+from logs.reader import RunLog, Track
+
+EARTH_RADIUS_M = 6_371_008.8  # IUGG mean radius; a spherical Earth is ~0.5 % off, enough for a report
+# Executive and report read one clock; the slack only absorbs float rounding of sums of seconds.
+PRECEDENCE_TOLERANCE_S = 1e-6
+
+
+def haversine_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float) -> float:
+    """Great-circle distance in metres between two points on a sphere of the mean Earth radius."""
+    p1, p2 = math.radians(lat1_deg), math.radians(lat2_deg)
+    dp, dl = p2 - p1, math.radians(lon2_deg - lon1_deg)
+    a = math.sin(dp / 2) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(dl / 2) ** 2
+    return 2 * EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(a)))
+
+
+def path_length_m(lat_deg: list[float] | tuple[float, ...], lon_deg: list[float] | tuple[float, ...]) -> float:
+    """Length in metres of a polyline of (lat, lon) degrees, along great circles."""
+    return sum(haversine_m(lat_deg[i], lon_deg[i], lat_deg[i + 1], lon_deg[i + 1]) for i in range(len(lat_deg) - 1))
+
+
+@dataclass(frozen=True)
+class TaskRow:
+    """One task: who was planned to do it when, when it was done (mission seconds), and whether it kept its rules."""
+
+    target: str
+    task: str
+    vehicle: str
+    planned_time_s: float | None
+    planned_s: tuple[float, float, float] | None
+    executed_s: float | None
+    error_s: float | None
+    inside_window: bool | None
+    precedence_ok: bool
+    executed_by: str | None
+
+    def to_json(self) -> dict[str, Any]:
+        """The task's entry of the report JSON."""
+        return {
+            "target": self.target,
+            "task": self.task,
+            "vehicle": self.vehicle,
+            "planned_time_s": self.planned_time_s,
+            "planned_s": list(self.planned_s) if self.planned_s is not None else None,
+            "executed_s": self.executed_s,
+            "error_s": self.error_s,
+            "inside_window": self.inside_window,
+            "precedence_ok": self.precedence_ok,
+        }
+
+
+@dataclass(frozen=True)
+class VehicleRow:
+    """One vehicle: planned and flown distance (m), its route's end, and when its last task was planned and done."""
+
+    name: str
+    planned_distance_m: float | None
+    flown_distance_m: float
+    end: str | None
+    planned_time_s: float | None
+    flown_time_s: float | None
+
+    def to_json(self) -> dict[str, Any]:
+        """The vehicle's entry of the report JSON."""
+        return {
+            "name": self.name,
+            "planned_distance_m": self.planned_distance_m,
+            "flown_distance_m": self.flown_distance_m,
+            "end": self.end,
+            "planned_time_s": self.planned_time_s,
+            "flown_time_s": self.flown_time_s,
+        }
+
+
+@dataclass(frozen=True)
+class ReportSummary:
+    """The run in a few numbers: tasks, makespans (mission s), window coverage, median relative error."""
+
+    tasks_planned: int
+    tasks_executed: int
+    makespan_planned_s: float | None
+    makespan_executed_s: float | None
+    coverage: float | None
+    median_abs_error_rel: float | None
+    precedence_ok: bool
+    replans: int
+
+    def to_json(self) -> dict[str, Any]:
+        """The summary of the report JSON."""
+        return {
+            "tasks_planned": self.tasks_planned,
+            "tasks_executed": self.tasks_executed,
+            "makespan_planned_s": self.makespan_planned_s,
+            "makespan_executed_s": self.makespan_executed_s,
+            "coverage": self.coverage,
+            "median_abs_error_rel": self.median_abs_error_rel,
+            "precedence_ok": self.precedence_ok,
+            "replans": self.replans,
+        }
+
+
+@dataclass(frozen=True)
+class Report:
+    """The whole report; `missing` says what a truncated log lacks."""
+
+    tasks: tuple[TaskRow, ...]
+    vehicles: tuple[VehicleRow, ...]
+    summary: ReportSummary
+    missing: str | None
+
+    @property
+    def not_executed(self) -> tuple[TaskRow, ...]:
+        """Tasks planned but never executed."""
+        return tuple(t for t in self.tasks if t.executed_s is None)
+
+    def to_json(self) -> dict[str, Any]:
+        """The report JSON: {"tasks": [...], "vehicles": [...], "summary": {...}}."""
+        return {
+            "tasks": [t.to_json() for t in self.tasks],
+            "vehicles": [v.to_json() for v in self.vehicles],
+            "summary": self.summary.to_json(),
+        }
+
+
+@dataclass
+class _Planned:
+    vehicle: str
+    time_s: float
+    triangle: tuple[float, float, float]
+
+
+def planned_tasks(run: RunLog) -> dict[tuple[str, str], _Planned]:
+    """(target, task) -> the latest plan's schedule for it, in mission seconds."""
+    planned: dict[tuple[str, str], _Planned] = {}
+    for message in run.plans:
+        clock = float(message.get("clock_s", 0.0))
+        vehicles, targets = message["vehicle_names"], message["target_names"]
+        for task in message["plan"].get("tasks", []):
+            fuzzy = task.get("time_fuzzy") or [task["time"]] * 3
+            planned[(targets[task["target"] - 1], task["task"])] = _Planned(
+                vehicle=vehicles[task["vehicle"] - 1],
+                time_s=clock + float(task["time"]),
+                triangle=(clock + fuzzy[0], clock + fuzzy[1], clock + fuzzy[2]),
+            )
+    return planned
+
+
+def _separation_s(run: RunLog) -> float:
+    for message in reversed(run.tables):
+        value = message.get("table", {}).get("separation")
+        if value is not None:
+            return float(value)
+    return 0.0
+
+
+def _task_sort_key(key: tuple[str, str]) -> tuple[Any, ...]:
+    target, task = key
+    order = topics.TASK_ORDER.index(task) if task in topics.TASK_ORDER else len(topics.TASK_ORDER)
+    # t2 before t10: natural order of the trailing number
+    head = target.rstrip("0123456789")
+    tail = target[len(head):]
+    return (head, int(tail) if tail else -1, target, order, task)
+
+
+def build_report(run: RunLog) -> Report:
+    """Compare every planned task with its task events, and every vehicle's plan with its track."""
+    planned = planned_tasks(run)
+    separation_s = _separation_s(run)
+    done: dict[tuple[str, str], dict[str, Any]] = {}
+    started: dict[tuple[str, str], float] = {}
+    flagged: set[tuple[str, str]] = set()
+    from_events: dict[tuple[str, str], dict[str, Any]] = {}
+    for event in sorted(run.tasks, key=lambda e: e["time_s"]):
+        key = (event["target"], event["task"])
+        from_events.setdefault(key, event)
+        if event.get("precedence_ok") is False or event.get("separation_ok") is False:
+            flagged.add(key)
+        kind = event["event"]
+        if kind == topics.TaskEventKind.START.value:
+            started.setdefault(key, float(event["time_s"]))
+        elif kind == topics.TaskEventKind.DONE.value and key not in done:
+            done[key] = event
+
+    keys = sorted(set(planned) | set(done) | {k for k, e in from_events.items() if e.get("planned_time_s") is not None}, key=_task_sort_key)
+    executed: dict[tuple[str, str], float] = {}
+    for key, event in done.items():
+        value = event.get("executed_s")
+        executed[key] = float(value if value is not None else event["time_s"])
+
+    rows: list[TaskRow] = []
+    for key in keys:
+        target, task = key
+        plan = planned.get(key)
+        event = from_events.get(key, {})
+        if plan is not None:
+            vehicle, planned_time_s, triangle = plan.vehicle, plan.time_s, plan.triangle
+        else:
+            vehicle = event.get("vehicle", "")
+            planned_time_s = event.get("planned_time_s")
+            fuzzy = event.get("planned_s")
+            triangle = tuple(float(x) for x in fuzzy) if fuzzy is not None else None  # type: ignore[assignment]
+        executed_s = executed.get(key)
+        error_s = executed_s - planned_time_s if executed_s is not None and planned_time_s is not None else None
+        inside = triangle[0] <= executed_s <= triangle[2] if executed_s is not None and triangle is not None else None
+        rows.append(TaskRow(
+            target=target,
+            task=task,
+            vehicle=vehicle,
+            planned_time_s=planned_time_s,
+            planned_s=triangle,  # type: ignore[arg-type]
+            executed_s=executed_s,
+            error_s=error_s,
+            inside_window=inside,
+            precedence_ok=key not in flagged and _precedence_held(key, executed, started, separation_s),
+            executed_by=done[key]["vehicle"] if key in done else None,
+        ))
+
+    vehicles = _vehicle_rows(run, rows)
+    executed_rows = [r for r in rows if r.executed_s is not None]
+    windowed = [r for r in executed_rows if r.inside_window is not None]
+    relative = [abs(r.error_s) / r.planned_time_s for r in executed_rows if r.error_s is not None and r.planned_time_s]
+    planned_times = [r.planned_time_s for r in rows if r.planned_time_s is not None]
+    summary = ReportSummary(
+        tasks_planned=len(rows),
+        tasks_executed=len(executed_rows),
+        makespan_planned_s=max(planned_times) if planned_times else None,
+        makespan_executed_s=max(r.executed_s for r in executed_rows) if executed_rows else None,  # type: ignore[type-var]
+        coverage=sum(1 for r in windowed if r.inside_window) / len(windowed) if windowed else None,
+        median_abs_error_rel=statistics.median(relative) if relative else None,
+        precedence_ok=all(r.precedence_ok for r in rows),
+        replans=max(0, len(run.plans) - 1),
+    )
+    return Report(tasks=tuple(rows), vehicles=vehicles, summary=summary, missing=run.info.missing)
+
+
+def _precedence_held(key: tuple[str, str], executed: dict[tuple[str, str], float], started: dict[tuple[str, str], float], separation_s: float) -> bool:
+    """The task began no earlier than its predecessor on the same target was done plus the separation."""
+    target, task = key
+    if task not in topics.TASK_ORDER or key not in executed and key not in started:
+        return True
+    index = topics.TASK_ORDER.index(task)
+    if index == 0:
+        return True
+    before = (target, topics.TASK_ORDER[index - 1])
+    if before not in executed:
+        return False  # this task happened while its predecessor never did
+    began = started.get(key, executed.get(key))
+    return began >= executed[before] + separation_s - PRECEDENCE_TOLERANCE_S  # type: ignore[operator]
+
+
+def _vehicle_rows(run: RunLog, rows: list[TaskRow]) -> tuple[VehicleRow, ...]:
+    planned_tracks: dict[str, float] = {}
+    for collection in run.routes:
+        for feature in collection.get("features", []):
+            geometry = feature.get("geometry") or {}
+            vehicle = (feature.get("properties") or {}).get("vehicle")
+            if vehicle is None or geometry.get("type") != "LineString":
+                continue
+            coordinates = geometry.get("coordinates", [])
+            planned_tracks[vehicle] = path_length_m([c[1] for c in coordinates], [c[0] for c in coordinates])
+    ends: dict[str, str] = {}
+    for message in run.plans:
+        names = message["vehicle_names"]
+        for route in message["plan"].get("routes", []):
+            ends[names[route["vehicle"] - 1]] = route.get("end")
+    result = []
+    for name in run.vehicles:
+        track: Track | None = run.tracks.get(name)
+        flown = path_length_m(track.lat_deg, track.lon_deg) if track is not None else 0.0
+        mine = [r for r in rows if r.vehicle == name]
+        planned_times = [r.planned_time_s for r in mine if r.planned_time_s is not None]
+        done_times = [r.executed_s for r in rows if r.executed_by == name and r.executed_s is not None]
+        result.append(VehicleRow(
+            name=name,
+            planned_distance_m=planned_tracks.get(name),
+            flown_distance_m=flown,
+            end=ends.get(name),
+            planned_time_s=max(planned_times) if planned_times else None,
+            flown_time_s=max(done_times) if done_times else None,
+        ))
+    return tuple(result)
+
+
+def _num(value: float | None, fmt: str = "{:.1f}") -> str:
+    return "-" if value is None else fmt.format(value)
+
+
+def format_report(report: Report) -> str:
+    """The report as aligned text (mission seconds, kilometres)."""
+    lines: list[str] = []
+    header = ("target", "task", "vehicle", "planned s", "[l, m, u] s", "executed s", "error s", "window", "precedence")
+    table = [header]
+    for r in report.tasks:
+        triangle = "-" if r.planned_s is None else "[" + ", ".join(f"{x:.1f}" for x in r.planned_s) + "]"
+        vehicle = r.vehicle if r.executed_by in (None, r.vehicle) else f"{r.vehicle} (done by {r.executed_by})"
+        window = "-" if r.inside_window is None else ("inside" if r.inside_window else "OUTSIDE")
+        table.append((r.target, r.task, vehicle, _num(r.planned_time_s), triangle,
+                      "never" if r.executed_s is None else _num(r.executed_s), _num(r.error_s, "{:+.1f}"),
+                      window, "held" if r.precedence_ok else "BROKEN"))
+    lines.append("Tasks (mission time, s)")
+    lines.extend(_align(table))
+    lines.append("")
+    lines.append("Vehicles")
+    vtable = [("vehicle", "planned km", "flown km", "end", "last task planned s", "last task done s")]
+    for v in report.vehicles:
+        vtable.append((v.name, _num(None if v.planned_distance_m is None else v.planned_distance_m / 1000, "{:.2f}"),
+                       f"{v.flown_distance_m / 1000:.2f}", v.end or "-", _num(v.planned_time_s), _num(v.flown_time_s)))
+    lines.extend(_align(vtable))
+    s = report.summary
+    lines.append("")
+    lines.append(
+        f"Summary: {s.tasks_executed}/{s.tasks_planned} tasks executed; makespan planned {_num(s.makespan_planned_s)} s, "
+        f"executed {_num(s.makespan_executed_s)} s; inside the fuzzy window {_num(None if s.coverage is None else 100 * s.coverage, '{:.0f}')} %; "
+        f"median |error| {_num(None if s.median_abs_error_rel is None else 100 * s.median_abs_error_rel, '{:.2f}')} %; "
+        f"precedence and separation {'held' if s.precedence_ok else 'BROKEN'}; replans {s.replans}"
+    )
+    if report.missing:
+        lines.append(f"Note: the log is incomplete: {report.missing}")
+    return "\n".join(lines)
+
+
+def _align(rows: list[tuple[str, ...]]) -> list[str]:
+    widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
+    return ["  ".join(cell.ljust(w) for cell, w in zip(row, widths)).rstrip() for row in rows]
