@@ -430,9 +430,9 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
         if (end == "attack") != expended:
             raise MissionError(f"plan: routes[{route['_index']}].end: says {end!r} but the visits {'end' if expended else 'do not end'} in an attack")
         if not expended:
-            if sink is None:
-                raise MissionError("scenario: tasks.sink: missing, and vehicle " + vname + " ends in the sink")
-            add(ItemRole(RoleKind.SINK), MavCmd.NAV_LOITER_UNLIM, sink, sink.alt_m + offset_m, param3=opts.loiter_radius_m)
+            # without a sink in the scenario a vehicle with nothing left to do loiters over its source
+            end_place = sink if sink is not None else src
+            add(ItemRole(RoleKind.SINK), MavCmd.NAV_LOITER_UNLIM, end_place, end_place.alt_m + offset_m, param3=opts.loiter_radius_m)
         built = tuple(MissionItem(seq=s, **it) for s, it in enumerate(items))
         out[vname] = VehicleMission(
             vehicle=vname,

@@ -6,6 +6,7 @@ import json
 import logging
 import math
 import struct
+from decimal import Decimal
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -42,20 +43,22 @@ def format_float32(value: float) -> str:
         return "inf" if value > 0 else "-inf"
     for digits in range(1, 10):
         text = f"{value:.{digits}g}"
-        if struct.unpack("<f", struct.pack("<f", float(text)))[0] == value:
+        try:
+            back = struct.unpack("<f", struct.pack("<f", float(text)))[0]
+        except OverflowError:  # rounded up past the largest float32
+            continue
+        if back == value:
             return _plain(text)
     return repr(value)
 
 
 def _plain(text: str) -> str:
-    # MAVProxy writes plain decimals ("%f"); keep that look where it costs no digits
-    if "e" in text or "E" in text:
-        as_float = float(text)
-        plain = f"{as_float:f}"
-        if float(plain) == as_float:
-            return plain
+    # MAVProxy writes plain decimals ("%f"); keep that look for ordinary magnitudes, same digits
+    value = Decimal(text)
+    if value != 0 and not Decimal("1e-4") <= abs(value) < Decimal("1e16"):
         return text
-    return text if "." in text else text + ".0" if text.lstrip("-").isdigit() else text
+    plain = format(value, "f")
+    return plain if "." in plain else plain + ".0"
 
 
 def _deg_text(value_e7: int) -> str:

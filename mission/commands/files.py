@@ -1,1 +1,83 @@
-"""`avops files`: command-line front end (registers on mission.cliapp.app)."""
+"""`avops export` and `avops import`: missions to and from QGroundControl `.plan` and WPL 110 `.waypoints` files."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+
+from mission import qgc
+from mission.cliapp import app
+from mission.items import AltFrame, AttackEnd, Flavor, MissionOptions, build_missions
+
+FORMATS = {"qgc-plan": ".plan", "wpl": ".waypoints"}
+
+
+def _formats(text: str) -> list[str]:
+    names = [f.strip() for f in text.split(",") if f.strip()]
+    bad = [f for f in names if f not in FORMATS]
+    if not names or bad:
+        raise typer.BadParameter(f"expected a comma-separated list of {', '.join(FORMATS)}, found {text!r}", param_hint="--format")
+    return names
+
+
+@app.command("export")
+def export_command(
+    plan: Path = typer.Argument(..., help="Plan JSON (avops plan --out)."),
+    scenario: Path = typer.Option(..., "--scenario", help="Scenario TOML the plan was made from."),
+    out: Path = typer.Option(..., "--out", help="Directory for <vehicle>.plan and <vehicle>.waypoints."),
+    formats: str = typer.Option("qgc-plan,wpl", "--format", help="Comma-separated: qgc-plan, wpl."),
+    frame: AltFrame = typer.Option(AltFrame.AMSL, "--frame", help="Altitudes AMSL or relative to home."),
+    flavor: Flavor = typer.Option(Flavor.ARDUPILOT, "--flavor", help="ArduPilot (home in item 0) or PX4."),
+    on_ground: bool = typer.Option(False, "--on-ground", help="Vehicles start on the ground: takeoff item first."),
+    attack_end: AttackEnd = typer.Option(AttackEnd.TERMINATE, "--attack-end", help="terminate (DO_FLIGHTTERMINATION) or loiter over the target."),
+) -> None:
+    """Write each vehicle's mission of a plan as QGroundControl and MAVProxy files."""
+    from mission.qgc import MissionFileError
+    from mission.scenario import load_scenario
+
+    kinds = _formats(formats)
+    try:
+        data = json.loads(plan.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise MissionFileError(f"{plan}: cannot read: {exc.strerror}") from exc
+    except json.JSONDecodeError as exc:
+        raise MissionFileError(f"{plan}: not JSON (line {exc.lineno}: {exc.msg})") from exc
+    scen = load_scenario(scenario)
+    missions = build_missions(data, scen, MissionOptions(frame=frame, flavor=flavor, on_ground=on_ground, attack_end=attack_end))
+    out.mkdir(parents=True, exist_ok=True)
+    console = Console(file=sys.stdout, highlight=False)
+    for name, vm in missions.items():
+        for kind in kinds:
+            path = out / f"{name}{FORMATS[kind]}"
+            qgc.save(path, vm.items, flavor)
+            console.print(f"{path}: {len(vm.items)} items")
+
+
+@app.command("import")
+def import_command(
+    files: list[Path] = typer.Argument(..., help="QGroundControl .plan or WPL 110 .waypoints files (one vehicle each, named by file stem)."),
+    out: Path = typer.Option(..., "--out", help="avops mission JSON to write (what `avops dispatch` uploads)."),
+    vehicle: Optional[list[str]] = typer.Option(None, "--vehicle", help="Vehicle names, one per file (default: the file stems)."),
+) -> None:
+    """Read mission files back into avops mission JSON (exact MISSION_ITEM_INT values)."""
+    names = list(vehicle) if vehicle else [f.stem for f in files]
+    if len(names) != len(files):
+        raise qgc.MissionFileError(f"--vehicle: expected one name per file ({len(files)}), found {len(names)}")
+    if len(set(names)) != len(names):
+        raise qgc.MissionFileError(f"--vehicle: names must differ, found {names}")
+    missions = {}
+    flavors = set()
+    for name, path in zip(names, files):
+        items, flavor = qgc.load(path)
+        missions[name] = items
+        flavors.add(flavor)
+    if len(flavors) > 1:
+        raise qgc.MissionFileError(f"{', '.join(map(str, files))}: mixes ArduPilot and PX4 missions")
+    flavor = flavors.pop() if flavors else Flavor.ARDUPILOT
+    out.write_text(json.dumps(qgc.write_mission_json(missions, flavor), indent=2) + "\n", encoding="utf-8")
+    Console(file=sys.stdout, highlight=False).print(f"{out}: " + ", ".join(f"{n} {len(m)} items" for n, m in missions.items()))
