@@ -132,13 +132,17 @@ def plot_map(run: RunLog, report: Report, path: Path) -> MapExtent:
         lat_min, lat_max = float(all_lat.min()), float(all_lat.max())
     else:
         lon_min = lon_max = lat_min = lat_max = 0.0
-    pad_lon = max(0.05 * (lon_max - lon_min), 1e-4)
-    pad_lat = max(0.05 * (lat_max - lat_min), 1e-4)
-    ax.set_xlim(lon_min - pad_lon, lon_max + pad_lon)
-    ax.set_ylim(lat_min - pad_lat, lat_max + pad_lat)
-    # equal metres on both axes; 'datalim' only ever widens the limits set above
-    mean_lat = 0.5 * (lat_min + lat_max)
-    ax.set_aspect(1.0 / max(math.cos(math.radians(mean_lat)), 1e-3), adjustable="datalim")
+    # equal metres on both axes: widen the narrower extent (never shrink one) and fix the limits;
+    # the aspect is then kept by the axes box, so the limits stay exactly these
+    aspect = 1.0 / max(math.cos(math.radians(0.5 * (lat_min + lat_max))), 1e-3)
+    half_lon = max(0.55 * (lon_max - lon_min), 1e-4)
+    half_lat = max(0.55 * (lat_max - lat_min), 1e-4)
+    half_lon = max(half_lon, half_lat * aspect)
+    half_lat = max(half_lat, half_lon / aspect)
+    mid_lon, mid_lat = 0.5 * (lon_min + lon_max), 0.5 * (lat_min + lat_max)
+    ax.set_xlim(mid_lon - half_lon, mid_lon + half_lon)
+    ax.set_ylim(mid_lat - half_lat, mid_lat + half_lat)
+    ax.set_aspect(aspect, adjustable="box")
     ax.set_xlabel("longitude, deg")
     ax.set_ylabel("latitude, deg")
     ax.set_title("Planned (dashed) and flown (solid) tracks, targets (X), task points")
