@@ -192,6 +192,7 @@ class _Loops:
 
     throttle_i: float = 0.0
     aileron_i: float = 0.0
+    throttle_saturated: bool = False
     pitch_i: float = 0.0
     tas_prev_m_s: float = math.nan
     accel_m_s2: float = 0.0
@@ -503,8 +504,15 @@ class Pilot:
         gamma_cmd = hdot_cmd / v
         gamma = hdot / v
         g = GRAVITY_M_S2
-        ste_err = (gamma_cmd - gamma) + (acc_cmd - loops.accel_m_s2) / g
-        seb_err = (gamma_cmd - gamma) - (acc_cmd - loops.accel_m_s2) / g
+        gamma_err = gamma_cmd - gamma
+        accel_err = (acc_cmd - loops.accel_m_s2) / g
+        ste_err = gamma_err + accel_err
+        # Energy balance: normally climb and speed weigh alike; when the throttle is saturated the
+        # energy demand cannot be met and pitch holds the airspeed alone (never trade speed for height).
+        if loops.throttle_saturated:
+            seb_err = -2.0 * accel_err
+        else:
+            seb_err = gamma_err - accel_err
         # Extra drag in a turn (load factor n = 1/cos(bank)) feeds forward into throttle and pitch.
         turn_load = 1.0 / max(math.cos(phi), 0.3) - 1.0
         thr_unclamped = (
@@ -518,7 +526,13 @@ class Pilot:
         if not ((thr_unclamped >= 1.0 and ste_err > 0.0) or (thr_unclamped <= 0.0 and ste_err < 0.0)):
             loops.throttle_i += spec.throttle_integral_1_s * spec.throttle_gain * ste_err * dt
         throttle = 0.0 if thr_unclamped < 0.0 else 1.0 if thr_unclamped > 1.0 else thr_unclamped
-        pitch_cmd = self._pitch_trim_rad + gamma_cmd + spec.pitch_gain * seb_err + loops.pitch_i
+        loops.throttle_saturated = thr_unclamped > 1.0 or thr_unclamped < 0.0
+        # Flight-path feed-forward, limited to the flight path being flown while the throttle is
+        # saturated (a climb the engine cannot power must not be asked of the pitch).
+        gamma_ff = gamma_cmd
+        if loops.throttle_saturated:
+            gamma_ff = min(gamma_cmd, gamma) if thr_unclamped > 1.0 else max(gamma_cmd, gamma)
+        pitch_cmd = self._pitch_trim_rad + gamma_ff + spec.pitch_gain * seb_err + loops.pitch_i
         loops.pitch_i += spec.pitch_integral_1_s * spec.pitch_gain * seb_err * dt
         pi_lim = math.radians(15.0)
         loops.pitch_i = -pi_lim if loops.pitch_i < -pi_lim else pi_lim if loops.pitch_i > pi_lim else loops.pitch_i
