@@ -121,11 +121,17 @@ def solve_milp(
             "print_time": False,
             "error_on_fail": False,
             "bonmin": {"time_limit": limit, "print_level": 0, "bb_log_level": 0, "nlp_log_level": 0,
-                       "lp_log_level": 0, "milp_log_level": 0, "algorithm": "B-BB"},
+                       "lp_log_level": 0, "milp_log_level": 0,
+                       # Outer approximation: exact for a linear model and robust; B-BB (Ipopt at every node)
+                       # was seen to abort with "Uncaught error in Bonmin" on a 2 x 3 instance.
+                       "algorithm": "B-OA"},
         }
         fn = ca.nlpsol("avops_bonmin", "bonmin", nlp, opts)
-        with _quiet_stdout():
-            res = fn(lbx=lbx, ubx=ubx, lbg=lba, ubg=uba)
+        try:
+            with _quiet_stdout():
+                res = fn(lbx=lbx, ubx=ubx, lbg=lba, ubg=uba)
+        except RuntimeError as exc:
+            raise PlannerError(f"solver bonmin failed: {str(exc).splitlines()[-1]}") from exc
         stats = fn.stats()
         seconds = time.perf_counter() - start
         raw = str(stats.get("return_status"))
@@ -156,6 +162,14 @@ def solve_milp(
     unified = str(stats.get("unified_return_status"))
     xval = np.array(res["x"]).ravel()
     obj = float(res["cost"])
+    if not relax and unified in ("SOLVER_RET_SUCCESS", "SOLVER_RET_LIMITED") and not _feasible(milp, xval, relax):
+        # CBC sometimes returns continuous values off its own rows (seen: 0.1 on a big-M row) with an
+        # integral, valid assignment: re-solve the LP with the integers fixed to repair them.
+        repaired = _repair(milp, xval)
+        if repaired is not None:
+            log.info("solver %s: continuous values repaired by an LP with the integers fixed", solver)
+            xval = repaired
+            obj = float(milp.cost @ xval)
     bound = stats.get("mip_dual_bound") if solver == "highs" else None
     bound = float(bound) if bound is not None else None
     if unified == "SOLVER_RET_SUCCESS" and _feasible(milp, xval, relax):
@@ -170,6 +184,27 @@ def solve_milp(
         return MilpResult("no_solution", None, None, bound, None, seconds, raw)
     log.warning("solver %s ended with %s (%s)", solver, raw, unified)
     return MilpResult("error", None, None, None, None, seconds, raw)
+
+
+def _repair(milp: Milp, x: np.ndarray) -> np.ndarray | None:
+    """Fix the integer variables at round(x) and solve the LP in the continuous ones (HiGHS); None if that fails."""
+    if x is None or len(x) != milp.n_vars or not np.all(np.isfinite(x)):
+        return None
+    ints = np.asarray(milp.integer, dtype=bool)
+    if np.any(np.abs(x[ints] - np.round(x[ints])) > 1e-5):
+        return None
+    lb, ub = milp.var_lb.copy(), milp.var_ub.copy()
+    lb[ints] = ub[ints] = np.round(x[ints])
+    fixed = Milp(milp.cost, milp.a_row, milp.a_col, milp.a_val, milp.row_lb, milp.row_ub, lb, ub,
+                 np.zeros(milp.n_vars, dtype=bool))
+    a = _matrix(fixed)
+    fn = ca.conic("avops_repair", "highs", {"a": a.sparsity(), "h": ca.Sparsity(milp.n_vars, milp.n_vars)},
+                  {"error_on_fail": False, "verbose": False, "highs": {"output_flag": False, "threads": 1}})
+    with _quiet_stdout():
+        res = fn(g=ca.DM(fixed.cost), a=a, lba=ca.DM(fixed.row_lb), uba=ca.DM(fixed.row_ub), lbx=ca.DM(lb),
+                 ubx=ca.DM(ub))
+    xr = np.array(res["x"]).ravel()
+    return xr if _feasible(milp, xr) else None
 
 
 def _feasible(milp: Milp, x: np.ndarray, relax: bool = False, tol: float = 1e-6) -> bool:

@@ -173,13 +173,14 @@ def infeasibility_reasons(inst: Instance) -> list[str]:
     n, w = p.n_targets, p.n_vehicles
     reasons: list[str] = []
     need_attack = [j for j in range(n) if inst.planned[j, Task.ATTACK]]
+    targets = _count(len(need_attack), "target")
     if len(need_attack) > w:
-        reasons.append(f"{len(need_attack)} targets need an attack and each attack expends its vehicle, "
-                       f"but there are only {w} vehicles")
+        reasons.append(f"{targets} still need an attack and each attack expends its vehicle, "
+                       f"but there {'is' if w == 1 else 'are'} only {_count(w, 'vehicle')}")
     elif need_attack and len(need_attack) == w:
-        reasons.append(f"{len(need_attack)} targets need an attack and a later verification by a vehicle that is "
-                       f"not their attacker: with every one of the {w} vehicles expended on an attack, none is left "
-                       f"to verify the last target attacked (at least {len(need_attack) + 1} vehicles are needed)")
+        reasons.append(f"{targets} still need an attack and then a verification by a vehicle that is not the "
+                       f"attacker: with all {_count(w, 'vehicle')} expended on attacks, none is left to verify the "
+                       f"last target attacked (at least {len(need_attack) + 1} vehicles are needed)")
     high = inst.tracks[inst.high]
     # Earliest time (upper track) each vehicle can be at each target: shortest paths from its source.
     for j in range(n):
@@ -222,6 +223,10 @@ def infeasibility_reasons(inst: Instance) -> list[str]:
                     f" (the earliest is {best[0]:g} by vehicle {best[1] + 1}, whose endurance is {p.endurance[best[1]]:g})"
                 reasons.append(f"endurance too short for any vehicle to {k.label} target {j + 1}{how}")
     return reasons
+
+
+def _count(k: int, noun: str) -> str:
+    return f"{k} {noun}{'' if k == 1 else 's'}"
 
 
 # ---- schedule --------------------------------------------------------------------------------
@@ -288,6 +293,57 @@ def earliest_schedule(inst: Instance, routes: Routes, tol: float = 1e-9) -> Sche
     return Schedule(delays, tracks, triangles)
 
 
+def greedy_routes(inst: Instance) -> tuple[Routes, float] | None:
+    """A quick incumbent: targets one by one, each given the (classifier, attacker, verifier) appended to the
+    vehicles' routes that keeps the makespan objective (expected values) lowest. None if it finds no plan."""
+    p = inst.problem
+    n, w = p.n_targets, p.n_vehicles
+    routes: list[list[tuple[int, Task]]] = [[] for _ in range(w)]
+
+    def value(rs: list[list[tuple[int, Task]]]) -> float | None:
+        sched = earliest_schedule(inst, tuple(tuple(r) for r in rs))
+        if sched is None:
+            return None
+        mean = inst.mean
+        times = [float(sched.tracks[v][q, mean]) for v in range(w) for q in range(len(rs[v]))]
+        verify = [float(sched.tracks[v][q, mean]) for v in range(w) for q, (_, k) in enumerate(rs[v])
+                  if k == Task.VERIFY]
+        return max(verify + [0.0]) + p.task_weight * sum(times)
+
+    for j in range(n):
+        todo = [k for k in Task if inst.planned[j, k]]
+        best: tuple[float, list] | None = None
+        for combo in _combos(todo, w):
+            trial = [list(r) for r in routes]
+            ok = True
+            for k, v in zip(todo, combo):
+                if trial[v] and trial[v][-1][1] == Task.ATTACK:  # expended
+                    ok = False
+                    break
+                prev = trial[v][-1][0] if trial[v] else p.source_node(v)
+                if not inst.allowed[v, k, prev, j] or (prev == j and k != Task.ATTACK):
+                    ok = False
+                    break
+                trial[v].append((j, k))
+            if not ok:
+                continue
+            val = value(trial)
+            if val is not None and (best is None or val < best[0]):
+                best = (val, trial)
+        if best is None:
+            return None
+        routes = best[1]
+    final = tuple(tuple(r) for r in routes)
+    val = value(routes)
+    return None if val is None else (final, val)
+
+
+def _combos(todo: list[Task], w: int):
+    import itertools
+
+    return itertools.product(range(w), repeat=len(todo))
+
+
 # ---- solve -----------------------------------------------------------------------------------
 
 
@@ -307,10 +363,24 @@ def solve(problem: Problem, settings: Settings | None = None) -> Plan:
         survivors = problem.n_vehicles - int(inst.planned[:, Task.ATTACK].sum())
         notes.append(f"with perishable munitions every attack expends its vehicle, so the survivors are "
                      f"w - n = {survivors} whatever the plan; planned for the makespan objective instead")
+    greedy = greedy_routes(inst)
+    if greedy is not None and not inst.robust and settings.objective != Objective.FLIGHT_TIME:
+        # No task of an optimal plan is later than its t_f <= J* <= J(greedy): a tighter horizon, smaller Ms.
+        inst = replace(inst, horizon=min(inst.horizon, greedy[1] * (1 + 1e-9) + 1e-9))
     model = build(inst, settings)
     primary = "flight-time" if settings.objective == Objective.FLIGHT_TIME else "makespan"
     started = time.perf_counter()
-    res = _run(model, primary, settings, settings.time_limit_s)
+    try:
+        res = _run(model, primary, settings, settings.time_limit_s)
+    except InfeasibleError:
+        if greedy is None or settings.time_limit_s is None:
+            raise
+        # The limit struck before the solver found an incumbent: the greedy plan is ours.
+        log.info("no incumbent from %s in %g s: returning the greedy plan", settings.solver.value,
+                 settings.time_limit_s)
+        res = MilpResult("feasible", None, None, None, None, time.perf_counter() - started, "time limit, no incumbent")
+        notes.append("the solver found no plan within the time limit; this is the greedy plan")
+        return _finish(inst, settings, model, greedy[0], PlanStatus.FEASIBLE, notes, [res])
     results = [res]
     x = res.x
     status = PlanStatus.OPTIMAL if res.status == "optimal" else PlanStatus.FEASIBLE
@@ -322,19 +392,26 @@ def solve(problem: Problem, settings: Settings | None = None) -> Plan:
         cost, const = model.costs[primary]
         j1 = float(cost @ res.x)
         cap = j1 + 1e-7 * (1.0 + abs(j1))
-        res2 = _run(model, "makespan", settings, remaining, extra=(cost, cap))
+        try:
+            res2 = _run(model, "makespan", settings, remaining, extra=(cost, cap))
+        except InfeasibleError:
+            res2 = MilpResult("no_solution", None, None, None, None, 0.0, "tie-break: no incumbent in time")
         results.append(res2)
         if res2.x is not None:
             x = res2.x
             if res2.status != "optimal":
                 status = PlanStatus.FEASIBLE
-    routes = model.decode(x)
+    return _finish(inst, settings, model, model.decode(x), status, notes, results)
+
+
+def _finish(inst: Instance, settings: Settings, model: Model, routes: Routes, status: PlanStatus, notes: list[str],
+            results: list[MilpResult]) -> Plan:
     sched = earliest_schedule(inst, routes)
     if sched is None:
         raise PlannerError(f"formulation {model.name!r} returned routes that admit no schedule: {routes}")
     seconds = sum(r.seconds for r in results)
     plan = _assemble(inst, settings, model, routes, sched, status, notes, results, seconds)
-    problems = validate_plan(problem, plan)
+    problems = validate_plan(inst.problem, plan)
     if problems:
         raise PlannerError(f"formulation {model.name!r} produced an invalid plan: " + "; ".join(problems[:5]))
     return plan
