@@ -91,6 +91,7 @@ def make_run(
     seed: int = 0,
     rate_hz: float = 10.0,
     mavlink: bool = True,
+    mavlink_rate_scale: float = 1.0,
     airspeed_m_s: float = 22.0,
     separation_s: float = 5.0,
     turnaround_s: float = 40.0,
@@ -102,7 +103,8 @@ def make_run(
 
     Vehicle k <= n_targets classifies then attacks target k (expended); the others verify
     targets in turn and end in the sink. Executed times deviate from planned ones by ~1 %
-    (wind); fixes and states come at `rate_hz`, MAVLink at MAVLINK_STREAMS' rates.
+    (wind); fixes and states come at `rate_hz`, MAVLink at MAVLINK_STREAMS' rates
+    times `mavlink_rate_scale`.
     """
     if n_vehicles <= n_targets:
         raise ValueError(f"n_vehicles: expected more vehicles than targets ({n_targets}), found {n_vehicles}")
@@ -245,6 +247,7 @@ def make_run(
             })))
         if mavlink:
             for name, rate, length, direction in MAVLINK_STREAMS:
+                rate *= mavlink_rate_scale
                 m = int(end_s * rate) + 1
                 for i in range(m):
                     t = i / rate + rng.uniform(0.0, 0.01)

@@ -1,0 +1,186 @@
+"""Round trips through logs.recorder and logs.reader: what is recorded is read back exactly."""
+
+from __future__ import annotations
+
+import base64
+import math
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from logs import topics
+from logs.errors import RecordError, RecorderClosedError
+from logs.reader import load_run, open_log
+from logs.recorder import NS_PER_S, Recorder
+
+START_S = 1_797_000_000.25
+NAMES = st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_-", min_size=1, max_size=8)
+FINITE = st.floats(allow_nan=False, allow_infinity=False, width=64, min_value=-1e12, max_value=1e12)
+TIME_S = st.floats(min_value=0.0, max_value=1e6, allow_nan=False)
+TASKS = st.sampled_from(topics.TASK_ORDER)
+PRIMITIVE = st.one_of(FINITE, st.integers(-(2**53), 2**53), st.booleans(), st.text(max_size=10), st.none())
+
+
+@st.composite
+def plans(draw: st.DrawFn) -> dict:
+    """A plan in the planner's JSON form with random tasks, routes and fuzzy times."""
+    n_vehicles = draw(st.integers(1, 4))
+    n_targets = draw(st.integers(1, 3))
+    tasks = []
+    for target in range(1, n_targets + 1):
+        for task in topics.TASK_ORDER:
+            lo, mid, hi = sorted(draw(st.lists(st.floats(0, 1e4, allow_nan=False), min_size=3, max_size=3)))
+            tasks.append({"target": target, "task": task, "vehicle": draw(st.integers(1, n_vehicles)), "time": mid, "time_fuzzy": [lo, mid, hi]})
+    routes = [
+        {"vehicle": k, "visits": [{"target": t["target"], "task": t["task"], "time": t["time"]} for t in tasks if t["vehicle"] == k], "end": draw(st.sampled_from(["attack", "sink"]))}
+        for k in range(1, n_vehicles + 1)
+    ]
+    return {
+        "status": draw(st.sampled_from(["optimal", "feasible"])),
+        "objective": draw(FINITE),
+        "makespan": draw(st.floats(0, 1e4)),
+        "tasks": tasks,
+        "departures": [{"vehicle": k, "delay": draw(st.floats(0, 100))} for k in range(1, n_vehicles + 1)],
+        "routes": routes,
+        "model": {"formulation": "paper", "binary": draw(st.integers(0, 1000)), "continuous": 7},
+        "solver": {"name": "cbc", "seconds": draw(st.floats(0, 10)), "gap": None},
+    }
+
+
+STATES = st.dictionaries(
+    st.sampled_from(["roll_rad", "pitch_rad", "yaw_rad", "airspeed_m_s", "groundspeed_m_s", "alt_m", "extra_value"]), FINITE
+).flatmap(lambda d: st.fixed_dictionaries({"mode": st.sampled_from(["AUTO", "LOITER", "RTL"]), "armed": st.booleans(), "mission_item": st.integers(0, 100)}).map(lambda e: {**d, **e}))
+
+EVENTS = st.fixed_dictionaries(
+    {
+        "time_s": TIME_S,
+        "event": st.sampled_from([e.value for e in topics.TaskEventKind]),
+        "target": NAMES,
+        "task": TASKS,
+        "vehicle": NAMES,
+        "planned_time_s": st.one_of(st.none(), TIME_S),
+        "planned_s": st.one_of(st.none(), st.lists(TIME_S, min_size=3, max_size=3).map(sorted)),
+        "executed_s": st.one_of(st.none(), TIME_S),
+        "precedence_ok": st.one_of(st.none(), st.booleans()),
+        "separation_ok": st.one_of(st.none(), st.booleans()),
+    },
+    optional={"lat_deg": st.floats(-90, 90), "lon_deg": st.floats(-180, 180), "note": st.text(max_size=20)},
+)
+
+FIXES = st.tuples(NAMES, TIME_S, st.floats(-90, 90), st.floats(-180, 180), st.floats(-500, 1e4))
+MAVLINK = st.tuples(
+    NAMES, TIME_S, st.sampled_from(["rx", "tx"]), st.binary(min_size=8, max_size=280), st.sampled_from(["HEARTBEAT", "ATTITUDE", "MISSION_ITEM_INT"]),
+    st.dictionaries(st.sampled_from(["seq", "x", "y", "z", "param1", "command"]), st.one_of(st.integers(-(2**31), 2**31), FINITE)),
+)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(
+    plan_list=st.lists(plans(), min_size=1, max_size=3),
+    states=st.lists(st.tuples(NAMES, TIME_S, STATES), max_size=20),
+    events=st.lists(EVENTS, max_size=12),
+    fixes=st.lists(FIXES, max_size=30),
+    mavlink=st.lists(MAVLINK, max_size=20),
+    lines=st.lists(st.tuples(st.sampled_from(["debug", "info", "warning", "error"]), st.text(max_size=40), TIME_S), max_size=5),
+)
+def test_recorded_data_reads_back_exactly(tmp_path: Path, plan_list, states, events, fixes, mavlink, lines) -> None:
+    """Random plans, states, task events, fixes, MAVLink and log lines come back from the reader unchanged."""
+    path = tmp_path / f"rt-{time.perf_counter_ns()}.mcap"
+    with Recorder(path, START_S, {"seed": 7, "command_line": "avops run x.toml"}) as rec:
+        for i, plan in enumerate(plan_list):
+            names = [f"v{k}" for k in range(1, 5)]
+            assert rec.plan(plan, float(i), f"reason {i}", clock_s=10.0 * i, vehicle_names=names, target_names=["a", "b", "c"]) == i
+        for vehicle, time_s, state in states:
+            rec.state(vehicle, time_s, state)
+        for event in events:
+            rec.task(event)
+        for vehicle, time_s, lat, lon, alt in fixes:
+            rec.fix(vehicle, time_s, lat, lon, alt)
+        for vehicle, time_s, direction, raw, name, fields in mavlink:
+            rec.mavlink(vehicle, time_s, direction, raw, name, fields)
+        for level, text, time_s in lines:
+            rec.log(level, text, time_s)
+
+    log = open_log(path)
+    assert log.complete
+    got = {}
+    for m in log.messages():
+        got.setdefault(m.topic, []).append(m)
+    # plans: the plan JSON itself, the revision, reason, clock and names
+    plan_msgs = [m.data for m in got.get(topics.PLAN, [])]
+    assert [p["plan"] for p in plan_msgs] == plan_list
+    assert [(p["revision"], p["reason"], p["clock_s"], p["time_s"]) for p in plan_msgs] == [(i, f"reason {i}", 10.0 * i, float(i)) for i in range(len(plan_list))]
+    # states per vehicle, in order, with their time
+    for vehicle in {s[0] for s in states}:
+        expected = [{"time_s": t, **s} for v, t, s in states if v == vehicle]
+        assert [m.data for m in got[topics.state_topic(vehicle)]] == expected
+    assert [m.data for m in got.get(topics.TASKS, [])] == events
+    for vehicle in {f[0] for f in fixes}:
+        recorded = [(m.data["time_s"], m.data["latitude"], m.data["longitude"], m.data["altitude"], m.data["frame_id"]) for m in got[topics.fix_topic(vehicle)]]
+        assert recorded == [(t, la, lo, al, v) for v, t, la, lo, al in fixes if v == vehicle]
+        for m in got[topics.fix_topic(vehicle)]:
+            # log time = run start + mission time, in ns; the LocationFix stamp says the same
+            assert m.log_time_ns == int(round(START_S * NS_PER_S)) + int(round(m.data["time_s"] * NS_PER_S))
+            assert m.data["timestamp"]["sec"] * NS_PER_S + m.data["timestamp"]["nsec"] == m.log_time_ns
+    for vehicle in {x[0] for x in mavlink}:
+        recorded = [(m.data["time_s"], m.data["direction"], base64.b64decode(m.data["raw"]), m.data["name"], m.data["fields"]) for m in got[topics.mavlink_topic(vehicle)]]
+        assert recorded == [(t, d, raw, n, f) for v, t, d, raw, n, f in mavlink if v == vehicle]
+    logged = [(m.data["level"], m.data["message"], m.data["time_s"]) for m in got.get(topics.LOG, []) if not m.data["message"].startswith("plan r")]
+    assert logged == [(int(topics.LogLevel[lv.upper()]), text, t) for lv, text, t in lines]
+    # every message's publish time is the wall clock at recording (after the file was created)
+    assert all(m.publish_time_ns >= path.stat().st_ctime_ns - 5 * NS_PER_S for ms in got.values() for m in ms)
+    # attachments: one per plan, the plan JSON itself
+    plans_attached = [a for a in log.attachments() if a.name.startswith("plan")]
+    assert [a.name for a in plans_attached] == ["plan.json"] + [f"plan-r{i}.json" for i in range(1, len(plan_list))]
+    meta = log.info().metadata[topics.RUN_METADATA]
+    assert meta["seed"] == "7" and meta["command_line"] == "avops run x.toml"
+    assert int(meta[topics.START_UNIX_NS_KEY]) == int(round(START_S * NS_PER_S))
+
+
+def test_several_threads_feed_one_recorder(tmp_path: Path) -> None:
+    """Four vehicle threads recording at once lose no message and keep each vehicle's order."""
+    path = tmp_path / "threads.mcap"
+    n = 2000
+    with Recorder(path, START_S, flush_interval_s=0.05) as rec:
+        def feed(vehicle: str) -> None:
+            for i in range(n):
+                rec.fix(vehicle, i * 0.1, 47.0 + i * 1e-6, 8.0, 100.0)
+                rec.mavlink(vehicle, i * 0.1, "rx", bytes([i % 256]) * 12, "HEARTBEAT", {"seq": i})
+        threads = [threading.Thread(target=feed, args=(f"uav{k}",)) for k in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert sum(rec.message_counts().values()) == 4 * 2 * n
+    run = load_run(path)
+    for k in range(4):
+        track = run.tracks[f"uav{k}"]
+        assert track.time_s == tuple(i * 0.1 for i in range(n))
+        assert run.mavlink_counts[f"uav{k}"] == n
+    assert open_log(path).info().chunk_count > 1  # the 0.05 s timer closed chunks while recording
+
+
+def test_recorder_rejects_bad_data_with_the_field(tmp_path: Path) -> None:
+    """Bad values name the channel and field; a closed recorder refuses more messages."""
+    rec = Recorder(tmp_path / "bad.mcap", START_S)
+    with pytest.raises(RecordError, match=r"/vehicles/uav1/fix: lat_deg: expected a finite number, found nan"):
+        rec.fix("uav1", 1.0, math.nan, 8.0, 100.0)
+    with pytest.raises(RecordError, match=r"time_s: expected a finite number of seconds, found inf"):
+        rec.state("uav1", math.inf, {})
+    with pytest.raises(RecordError, match=r"vehicle: expected a name without '/' or spaces, found 'a/b'"):
+        rec.fix("a/b", 1.0, 47.0, 8.0, 100.0)
+    with pytest.raises(RecordError, match=r"/tasks: task: 'land' is not one of"):
+        rec.task({"time_s": 1.0, "event": "done", "target": "t1", "task": "land", "vehicle": "uav1"})
+    with pytest.raises(RecordError, match=r"/plan: plan.tasks\[0\].target: 0 is less than the minimum of 1"):
+        rec.plan({"status": "optimal", "tasks": [{"target": 0, "task": "attack", "vehicle": 1, "time": 1.0}], "routes": []}, 0.0, "initial")
+    with pytest.raises(RecordError, match=r"direction: expected 'rx' or 'tx', found 'up'"):
+        rec.mavlink("uav1", 1.0, "up", b"x", "HEARTBEAT", {})
+    rec.close()
+    rec.close()  # idempotent
+    with pytest.raises(RecorderClosedError, match="the recorder is closed"):
+        rec.fix("uav1", 1.0, 47.0, 8.0, 100.0)
+    assert open_log(tmp_path / "bad.mcap").info().message_count == 0
