@@ -62,6 +62,10 @@ log = logging.getLogger(__name__)
 
 _TWO_PI = 2.0 * math.pi
 _HALF_PI = 0.5 * math.pi
+_WIND_FILTER_S = 5.0  # time constant of the wind estimate
+_ACCEL_FILTER_S = 0.3  # time constant of the airspeed-rate estimate
+_TAS_FILTER_S = 2.0
+_ROLL_INTEGRATE_RAD = math.radians(5.0)  # crossover of the airspeed complementary filter
 
 
 class GuidanceTimeout(DynamicsError):
@@ -115,7 +119,8 @@ class GuidanceSpec:
     path_approach_deg: float = 60.0  # approach angle to a leg from far away
     orbit_gain: float = 2.5  # orbit vector-field gain (radial error / radius -> course offset)
     roll_gain: float = 1.5  # aileron per rad of bank error
-    roll_rate_gain_s: float = 0.15  # aileron per rad/s of roll rate
+    roll_rate_gain_s: float = 0.25  # aileron per rad/s of roll rate
+    bank_slew_deg_s: float = 20.0  # fastest change of the bank demand
     roll_integral_1_s: float = 0.5  # integral of bank error (trims out engine torque)
     sideslip_gain: float = 2.0  # rudder per rad of sideslip
     yaw_damper_gain_s: float = 0.0  # rudder per rad/s of (yaw rate - coordinated yaw rate)
@@ -192,10 +197,14 @@ class _Loops:
 
     throttle_i: float = 0.0
     aileron_i: float = 0.0
+    bank_cmd_rad: float = 0.0
     throttle_saturated: bool = False
     pitch_i: float = 0.0
-    tas_prev_m_s: float = math.nan
-    accel_m_s2: float = 0.0
+    tas_f_m_s: float = math.nan  # filtered true airspeed
+    accel_m_s2: float = 0.0  # airspeed rate estimate
+    wind_n_m_s: float = 0.0  # wind estimate (ground velocity - air velocity)
+    wind_e_m_s: float = 0.0
+    hdot_prev_m_s: float = 0.0
     extra: dict = field(default_factory=dict)
 
 
@@ -219,6 +228,7 @@ class Pilot:
         self._loops = _Loops()
         # Trim values, taken as the references of the loops.
         s = fdm.guidance_sample()
+        self._loops.bank_cmd_rad = s[6]
         self._throttle_trim = fdm.throttle_norm
         self._pitch_trim_rad = s[7]
         self._alt_cmd_m = s[1]
@@ -335,9 +345,12 @@ class Pilot:
                 return status
         raise GuidanceTimeout(f"condition not met within {max_duration_s:g} s (at t={self.fdm.time_s:.1f} s)")
 
-    def run_until_leg_done(self, max_duration_s: float) -> PilotStatus:
+    def run_until_leg_done(
+        self, max_duration_s: float, on_update: Callable[[PilotStatus], object] | None = None
+    ) -> PilotStatus:
         """Fly the current leg until its end's abeam line is crossed; status.event_time_s is the
-        crossing time interpolated between guidance updates. GuidanceTimeout after max_duration_s."""
+        crossing time interpolated between guidance updates. GuidanceTimeout after max_duration_s.
+        `on_update(status)`, if given, is called after every guidance update (for logging/telemetry)."""
         if self._mode is not Mode.LEG:
             raise DynamicsInputError(f"run_until_leg_done: expected mode 'leg', found {self._mode.value!r}")
         n = max(1, math.ceil(max_duration_s / self._dt_update_s))
@@ -345,6 +358,8 @@ class Pilot:
             if self._leg_done:
                 return self.status()
             self._period()
+            if on_update is not None:
+                on_update(self.status())
         if self._leg_done:
             return self.status()
         raise GuidanceTimeout(
@@ -352,9 +367,12 @@ class Pilot:
             f"(along track {self._along_m:.0f} m, cross track {self._cross_m:.0f} m)"
         )
 
-    def run_until_loiter_angle(self, angle_deg: float, max_duration_s: float) -> PilotStatus:
+    def run_until_loiter_angle(
+        self, angle_deg: float, max_duration_s: float, on_update: Callable[[PilotStatus], object] | None = None
+    ) -> PilotStatus:
         """Loiter until `angle_deg` has been travelled around the centre since capture;
-        status.event_time_s is the interpolated time. GuidanceTimeout after max_duration_s."""
+        status.event_time_s is the interpolated time. GuidanceTimeout after max_duration_s.
+        `on_update(status)`, if given, is called after every guidance update."""
         if self._mode is not Mode.LOITER:
             raise DynamicsInputError(f"run_until_loiter_angle: expected mode 'loiter', found {self._mode.value!r}")
         target = math.radians(angle_deg)
@@ -363,6 +381,8 @@ class Pilot:
             prev_angle = self._loiter_angle_rad
             prev_t = self.fdm.time_s
             self._period()
+            if on_update is not None:
+                on_update(self.status())
             if self._captured and self._loiter_angle_rad >= target:
                 span = self._loiter_angle_rad - prev_angle
                 frac = (target - prev_angle) / span if span > 0.0 else 1.0
@@ -432,13 +452,31 @@ class Pilot:
         else:
             self._east_m += 0.5 * (ve + self._ve_prev) * dt
             self._north_m += 0.5 * (vn + self._vn_prev) * dt
+        # Airspeed rate from the inertial acceleration along the air-relative velocity (gusts move
+        # the measured airspeed by metres per second in a fraction of a second; the aircraft's
+        # inertia does not), with the wind estimated as ground velocity minus air velocity.
+        loops = self._loops
+        if math.isnan(loops.tas_f_m_s):
+            loops.tas_f_m_s = tas
+            loops.wind_n_m_s = vn - tas * math.cos(psi)
+            loops.wind_e_m_s = ve - tas * math.sin(psi)
+            loops.hdot_prev_m_s = hdot
+        loops.wind_n_m_s += (vn - tas * math.cos(psi) - loops.wind_n_m_s) * (dt / _WIND_FILTER_S)
+        loops.wind_e_m_s += (ve - tas * math.sin(psi) - loops.wind_e_m_s) * (dt / _WIND_FILTER_S)
+        un = vn - loops.wind_n_m_s
+        ue = ve - loops.wind_e_m_s
+        norm = math.sqrt(un * un + ue * ue + hdot * hdot) or 1.0
+        a_along = ((vn - self._vn_prev) * un + (ve - self._ve_prev) * ue + (hdot - loops.hdot_prev_m_s) * hdot) / (dt * norm)
+        loops.hdot_prev_m_s = hdot
+        loops.accel_m_s2 += (a_along - loops.accel_m_s2) * min(1.0, dt / _ACCEL_FILTER_S)
+        # Complementary filter: integrated acceleration at high frequency, measured TAS at low.
+        loops.tas_f_m_s += loops.accel_m_s2 * dt + (tas - loops.tas_f_m_s) * (dt / _TAS_FILTER_S)
         self._vn_prev = vn
         self._ve_prev = ve
         east, north = self._east_m, self._north_m
         gs = math.hypot(vn, ve)
         course = math.atan2(ve, vn)
 
-        loops = self._loops
         # ---- lateral: demanded course (or heading) -> bank ----
         mode = self._mode
         bank_ff = 0.0
@@ -482,23 +520,25 @@ class Pilot:
         bank_cmd = bank_ff + math.atan(max(gs, 1.0) * turn_rate / GRAVITY_M_S2)
         lim = self._bank_limit_rad
         bank_cmd = -lim if bank_cmd < -lim else lim if bank_cmd > lim else bank_cmd
+        # Slew-limit the bank demand: a step to the limit would overshoot it with fast-rolling aircraft.
+        step = spec.bank_slew_deg_s * (math.pi / 180.0) * dt
+        prev_cmd = loops.bank_cmd_rad
+        bank_cmd = prev_cmd - step if bank_cmd < prev_cmd - step else prev_cmd + step if bank_cmd > prev_cmd + step else bank_cmd
+        loops.bank_cmd_rad = bank_cmd
         bank_err = bank_cmd - phi
-        loops.aileron_i += spec.roll_integral_1_s * spec.roll_gain * bank_err * dt
+        if abs(bank_err) < _ROLL_INTEGRATE_RAD:  # integrate trim errors only, not roll-ins (overshoot)
+            loops.aileron_i += spec.roll_integral_1_s * spec.roll_gain * bank_err * dt
         loops.aileron_i = -0.2 if loops.aileron_i < -0.2 else 0.2 if loops.aileron_i > 0.2 else loops.aileron_i
         aileron = spec.roll_gain * bank_err - spec.roll_rate_gain_s * p + loops.aileron_i
         r_coord = GRAVITY_M_S2 * math.tan(phi) / max(tas, 1.0)
         rudder = -spec.sideslip_gain * beta - spec.yaw_damper_gain_s * (r - r_coord * math.cos(phi))
 
         # ---- longitudinal: TECS-like ----
-        if math.isnan(loops.tas_prev_m_s):
-            loops.tas_prev_m_s = tas
-        raw_accel = (tas - loops.tas_prev_m_s) / dt
-        loops.tas_prev_m_s = tas
-        loops.accel_m_s2 += (raw_accel - loops.accel_m_s2) * min(1.0, dt / 0.5)  # 0.5 s low-pass
+        tas_f = loops.tas_f_m_s
         v = max(tas, 1.0)
         hdot_cmd = spec.alt_gain_1_s * (self._alt_cmd_m - alt_m)
         hdot_cmd = -spec.sink_rate_m_s if hdot_cmd < -spec.sink_rate_m_s else spec.climb_rate_m_s if hdot_cmd > spec.climb_rate_m_s else hdot_cmd
-        acc_cmd = spec.speed_gain_1_s * (self._airspeed_cmd_m_s - tas)
+        acc_cmd = spec.speed_gain_1_s * (self._airspeed_cmd_m_s - tas_f)
         al = spec.accel_limit_m_s2
         acc_cmd = -al if acc_cmd < -al else al if acc_cmd > al else acc_cmd
         gamma_cmd = hdot_cmd / v
