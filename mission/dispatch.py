@@ -146,11 +146,13 @@ _PX4_MAIN_MANUAL = 1
 _PX4_SUB_LOITER = 3
 _PX4_SUB_RTL = 5
 
+#: loiter radius assumed until the autopilot's WP_LOITER_RAD is read (ArduPlane's default)
+DEFAULT_LOITER_RADIUS_M = 60.0
 #: an endless loiter counts as reached within this height of its altitude (the attack's descent has ended)
 ARRIVAL_ALT_TOLERANCE_M = 15.0
 
 _PROTOCOL_TYPES = frozenset(
-    {"MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "COMMAND_ACK"}
+    {"PARAM_VALUE", "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "COMMAND_ACK"}
 )
 
 
@@ -198,7 +200,7 @@ class _Vehicle:
         self.system_id = 0
         self.component_id = 0
         self.autopilot = 0
-        self.proto: deque[Any] = deque()
+        self.proto: deque[Any] = deque(maxlen=2000)
         self.lat_deg = math.nan
         self.lon_deg = math.nan
         self.alt_m = math.nan
@@ -212,6 +214,7 @@ class _Vehicle:
         self.current_seq = -1
         self.time_boot_ms: int | None = None
         self.home_alt_m: float | None = None
+        self.loiter_radius_m = DEFAULT_LOITER_RADIUS_M  # WP_LOITER_RAD once read
         self.texts: deque[str] = deque(maxlen=50)
         self.last_heartbeat_wall_s = 0.0
         # mission tracking
@@ -287,8 +290,25 @@ class Dispatcher:
             if system_id is not None and veh.system_id not in (0, system_id):
                 veh.system_id = 0
         self._request_telemetry(veh)
+        radius = self.read_param(name, "WP_LOITER_RAD")
+        if radius is not None and radius != 0:
+            veh.loiter_radius_m = abs(radius)
         self._emit(veh, EventKind.CONNECTED, text=f"{address} system {veh.system_id} component {veh.component_id}")
         return self.state(name)
+
+    def read_param(self, name: str, param_id: str, timeout_s: float = 3.0) -> float | None:
+        """The value of parameter `param_id` (PARAM_REQUEST_READ, resent once a second), or None if unanswered."""
+        veh = self._vehicle(name)
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self._send(veh, "PARAM_REQUEST_READ", target_system=veh.system_id, target_component=veh.component_id,
+                       param_id=param_id.encode(), param_index=-1)
+            msg = self._wait(veh, ("PARAM_VALUE",), min(1.0, max(0.0, deadline - time.monotonic())),
+                             lambda m: _text(m.param_id) == param_id)
+            if msg is not None:
+                return float(msg.param_value)
+        log.info("%s: no PARAM_VALUE for %s", name, param_id)
+        return None
 
     def close(self) -> None:
         """Close every link (idempotent)."""
@@ -497,7 +517,7 @@ class Dispatcher:
         item = m.items[seq]
         if item.command != MavCmd.NAV_LOITER_UNLIM or seq in veh.arrived or math.isnan(veh.lat_deg):
             return
-        radius_m = abs(item.param3) if item.param3 else 80.0
+        radius_m = abs(item.param3) if item.param3 else veh.loiter_radius_m
         dist_m = inverse_deg(veh.lat_deg, veh.lon_deg, item.lat_deg, item.lon_deg).distance_m
         if dist_m > radius_m * 1.5 + 30.0:
             return
@@ -543,6 +563,10 @@ class Dispatcher:
             vehicle_time_s=math.nan if vt is None else vt, time_s=veh.mission_time_s(), terminated=veh.terminated,
             finished=veh.end is not None, end=veh.end,
         )
+
+    def loiter_radius_m(self, name: str) -> float:
+        """The vehicle's loiter radius (its WP_LOITER_RAD when it answered, else ArduPlane's default)."""
+        return self._vehicle(name).loiter_radius_m
 
     def passed(self, name: str) -> list[int]:
         """Seqs of the items vehicle `name` has passed, in order."""
@@ -866,6 +890,13 @@ class Dispatcher:
                     on_event(ev)
         events.extend(self.poll(0.0))
         return events
+
+
+def _text(value: Any) -> str:
+    """A MAVLink char[] field as str (pymavlink gives str or bytes), without trailing NULs."""
+    if isinstance(value, (bytes, bytearray)):
+        value = bytes(value).decode("utf-8", "replace")
+    return str(value).rstrip("\x00")
 
 
 def _bare_mission(name: str, items: Sequence[MissionItem]) -> VehicleMission:

@@ -10,6 +10,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
+from dynamics.geodesy import direct_deg, inverse_deg
 from mission.errors import MissionError
 
 log = logging.getLogger(__name__)
@@ -81,6 +82,7 @@ class RoleKind(str, enum.Enum):
     HOME = "home"
     TAKEOFF = "takeoff"
     DEPARTURE = "departure"
+    TURNAROUND = "turnaround"  # the point past the target from which a classifier turns back to attack it
     TASK = "task"
     TERMINATE = "terminate"
     SINK = "sink"
@@ -246,13 +248,21 @@ class MissionOptions:
     on_ground: bool = False
     attack_end: AttackEnd = AttackEnd.TERMINATE
     acceptance_radius_m: float = 50.0
-    loiter_radius_m: float = 80.0
+    # 0: the autopilot's own loiter radius (WP_LOITER_RAD), which suits its aircraft
+    loiter_radius_m: float = 0.0
     takeoff_pitch_deg: float = 15.0
+    # an attack right after classifying the same target first flies out this many turn radii past it
+    # (descending to attack height) and comes back: a waypoint is reached on horizontal distance, so
+    # without it the vehicle, already over the target, would "attack" at classify height
+    turnaround_radii: float = 3.0
+    # per vehicle name: its turn (loiter) radius, e.g. the autopilot's WP_LOITER_RAD
+    turn_radius_m: Mapping[str, float] = field(default_factory=dict)
     # per vehicle name: AMSL altitude of its home (relative frame); default its scenario position's altitude
     home_alt_m: Mapping[str, float] = field(default_factory=dict)
 
 
 TASK_NAMES = ("classify", "attack", "verify")
+DEFAULT_TURN_RADIUS_M = 150.0
 
 
 def _get(obj: Any, name: str, where: str) -> Any:
@@ -398,6 +408,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
         if not isinstance(visits, list):
             raise MissionError(f"plan: routes[{route['_index']}].visits: expected a list, found {type(visits).__name__}")
         expended = False
+        places = [src]  # the nodes visited so far
         for n, visit in enumerate(visits):
             vwhere = f"plan: routes[{route['_index']}].visits[{n}]"
             if expended:
@@ -417,6 +428,15 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             role = ItemRole(RoleKind.TASK, target=tname, task=task, planned_time_s=None if time_s is None else float(time_s))
             if task == "attack":
                 expended = True
+                previous = visits[n - 1] if n > 0 else None
+                if (opts.turnaround_radii > 0 and isinstance(previous, Mapping) and previous.get("target") == j
+                        and previous.get("task") == "classify" and len(places) >= 2):
+                    came_from = places[-2]
+                    arrival_deg = inverse_deg(came_from.lat_deg, came_from.lon_deg, tpos.lat_deg, tpos.lon_deg).azimuth2_deg
+                    out_m = opts.turnaround_radii * float(opts.turn_radius_m.get(vname, DEFAULT_TURN_RADIUS_M))
+                    lat_deg, lon_deg, _ = direct_deg(tpos.lat_deg, tpos.lon_deg, arrival_deg, out_m)
+                    add(ItemRole(RoleKind.TURNAROUND, target=tname), MavCmd.NAV_WAYPOINT, _Place(lat_deg, lon_deg, amsl), amsl,
+                        param2=opts.acceptance_radius_m)
                 if opts.attack_end is AttackEnd.TERMINATE:
                     add(role, MavCmd.NAV_WAYPOINT, tpos, amsl, param2=opts.acceptance_radius_m)
                     add(ItemRole(RoleKind.TERMINATE, target=tname), MavCmd.DO_FLIGHTTERMINATION, param1=1.0)
@@ -424,6 +444,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
                     add(role, MavCmd.NAV_LOITER_UNLIM, tpos, amsl, param3=opts.loiter_radius_m)
             else:
                 add(role, MavCmd.NAV_WAYPOINT, tpos, amsl, param2=opts.acceptance_radius_m)
+            places.append(tpos)
         end = route.get("end", "attack" if expended else "sink")
         if end not in ("attack", "sink"):
             raise MissionError(f"plan: routes[{route['_index']}].end: expected 'attack' or 'sink', found {end!r}")
@@ -462,7 +483,7 @@ def plan_to_missions(
     return {name: list(m.items) for name, m in build_missions(plan_json, scenario, opts).items()}
 
 
-def with_attack_end(mission: VehicleMission, attack_end: AttackEnd, loiter_radius_m: float = 80.0) -> VehicleMission:
+def with_attack_end(mission: VehicleMission, attack_end: AttackEnd, loiter_radius_m: float = 0.0) -> VehicleMission:
     """The same mission with its attack ending the other way (termination ↔ loiter over the target)."""
     if mission.end != "attack" or mission.attack_end is attack_end:
         return replace(mission, attack_end=attack_end)

@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from dynamics.geodesy import inverse_deg
 from mission.errors import MissionError
 from mission.items import (
     AltFrame,
@@ -52,7 +53,8 @@ def _cmds(items: list[MissionItem]) -> list[int]:
 def test_ardupilot_layout_of_the_paper_plan() -> None:
     """Home, staged departure loiter, one item per task at its altitude, termination or sink loiter."""
     m = plan_to_missions(PLAN, SCENARIO)
-    assert _cmds(m["uav1"]) == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_TIME, MavCmd.NAV_WAYPOINT, MavCmd.NAV_WAYPOINT, MavCmd.DO_FLIGHTTERMINATION]
+    assert _cmds(m["uav1"]) == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_TIME, MavCmd.NAV_WAYPOINT, MavCmd.NAV_WAYPOINT,
+                                MavCmd.NAV_WAYPOINT, MavCmd.DO_FLIGHTTERMINATION]
     assert _cmds(m["uav2"]) == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_TIME, MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_UNLIM]
     assert _cmds(m["uav3"]) == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_TIME, MavCmd.NAV_LOITER_UNLIM]
     for items in m.values():
@@ -64,8 +66,13 @@ def test_ardupilot_layout_of_the_paper_plan() -> None:
     assert (u2[1].param1, u2[1].param4, u2[1].x, u2[1].y, u2[1].z) == (12.5, 1.0, 470100000, 79500000, 610.0)
     # task altitudes: target 400 + agl + (k-1) * 30
     assert (u1[2].x, u1[2].y, u1[2].z, u1[2].param2) == (470000000, 80000000, 600.0, 50.0)
-    assert u1[3].z == 430.0
-    assert u1[4].param1 == 1.0 and u1[4].frame == MavFrame.MISSION
+    # the turnaround: out 3 turn radii (3 x 150 m) past the target along the arrival course (due east
+    # here), descending to attack height, then back over the target where the attack ends
+    out_m = inverse_deg(47.0, 8.0, u1[3].lat_deg, u1[3].lon_deg)
+    assert out_m.distance_m == pytest.approx(450.0, abs=0.02) and out_m.azimuth1_deg == pytest.approx(90.0, abs=0.05)
+    assert (u1[3].z, u1[3].param2) == (430.0, 50.0)
+    assert u1[4].z == 430.0
+    assert u1[5].param1 == 1.0 and u1[5].frame == MavFrame.MISSION
     assert u2[2].z == 400.0 + 150.0 + 30.0
     # sink loiters stacked by vehicle
     assert (u2[3].x, u2[3].y, u2[3].z) == (470200000, 80000000, 630.0)
@@ -76,9 +83,10 @@ def test_roles_carry_targets_tasks_and_planned_times() -> None:
     """Each task item knows its target, task and planned time; the departure knows d_v."""
     vm = build_missions(PLAN, SCENARIO)
     roles = vm["uav1"].roles
-    assert [r.kind for r in roles] == [RoleKind.HOME, RoleKind.DEPARTURE, RoleKind.TASK, RoleKind.TASK, RoleKind.TERMINATE]
+    assert [r.kind for r in roles] == [RoleKind.HOME, RoleKind.DEPARTURE, RoleKind.TASK, RoleKind.TURNAROUND, RoleKind.TASK,
+                                       RoleKind.TERMINATE]
     assert (roles[2].target, roles[2].task, roles[2].planned_time_s) == ("t1", "classify", 3.7)
-    assert (roles[3].task, roles[3].planned_time_s) == ("attack", 3.81)
+    assert (roles[4].task, roles[4].planned_time_s) == ("attack", 3.81)
     assert vm["uav1"].end == "attack" and vm["uav2"].end == "sink" and vm["uav3"].end == "sink"
     assert vm["uav2"].roles[1].planned_time_s == 12.5
 
@@ -91,6 +99,10 @@ def test_relative_frame_on_ground_and_px4() -> None:
     assert u1.items[0].frame == MavFrame.GLOBAL_INT and u1.items[0].z == 500.0
     assert u1.items[1].frame == MavFrame.GLOBAL_RELATIVE_ALT_INT and u1.items[1].z == 100.0 and u1.items[1].param1 == 15.0
     assert u1.items[3].z == 100.0  # 400 + 200 - 500
+    no_turn = build_missions(PLAN, SCENARIO, MissionOptions(turnaround_radii=0))["uav1"]
+    assert [r.kind for r in no_turn.roles].count(RoleKind.TURNAROUND) == 0
+    wide = build_missions(PLAN, SCENARIO, MissionOptions(turn_radius_m={"uav1": 400.0}))["uav1"]
+    assert inverse_deg(47.0, 8.0, wide.items[3].lat_deg, wide.items[3].lon_deg).distance_m == pytest.approx(1200.0, abs=0.05)
     px4 = plan_to_missions(PLAN, SCENARIO, flavor="px4")
     assert _cmds(px4["uav3"]) == [MavCmd.NAV_LOITER_TIME, MavCmd.NAV_LOITER_UNLIM]
     assert px4["uav3"][0].seq == 0

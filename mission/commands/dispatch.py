@@ -165,7 +165,7 @@ def dispatch_command(
                     opts = MissionOptions(
                         frame=frame, flavor=flavor, on_ground=ground,
                         attack_end=AttackEnd.LOITER if attack_end == "loiter" else AttackEnd.TERMINATE,
-                        home_alt_m={name: home_alt},
+                        home_alt_m={name: home_alt}, turn_radius_m={name: d.loiter_radius_m(name)},
                     )
                     vm = build_missions(data, scen, opts)[name]
                     vm = d.upload_and_verify(name, vm, attack_fallback=attack_end == "auto")
