@@ -174,6 +174,10 @@ def solve_milp(
     bound = float(bound) if bound is not None else None
     if unified == "SOLVER_RET_SUCCESS" and _feasible(milp, xval, relax):
         return MilpResult("optimal", xval, obj, obj if solver == "cbc" or relax else bound, 0.0, seconds, raw)
+    if solver == "cbc" and "completed" in raw.lower() and not stats.get("success", False):
+        # CBC through CasADi reports a completed search that proved infeasibility as "finished / search
+        # completed with solution", success False and cost 1e50 (seen with casadi 3.8.2).
+        return MilpResult("infeasible", None, None, None, None, seconds, raw)
     if unified == "SOLVER_RET_INFEASIBLE" or "infeasible" in raw.lower() or "not feasible" in raw.lower():
         return MilpResult("infeasible", None, None, None, None, seconds, raw)
     if unified == "SOLVER_RET_UNBOUNDED" or "unbounded" in raw.lower():
