@@ -360,6 +360,7 @@ class Link:
         seed: int | None = None,
         connect_timeout_s: float = 10.0,
         tap: Tap | None = None,
+        tx_buffer_limit_bytes: int = _TX_BUFFER_LIMIT,
     ):
         if not 0.0 <= loss <= 1.0:
             raise LinkAddressError(f"loss: expected a probability in [0, 1], found {loss!r}")
@@ -367,6 +368,7 @@ class Link:
             raise LinkAddressError(f"signing key: expected 32 bytes, found {len(signing_key)}")
         self.kind, host, port = _parse_address(address)
         self._signing_key = signing_key
+        self._tx_limit = int(tx_buffer_limit_bytes)
         self._encoder = Encoder(src_system, src_component, signing_key, link_id)
         self._loss = float(loss)
         # separate streams so the pattern of drops on one side does not depend on the other's traffic
@@ -648,7 +650,7 @@ class Link:
                 continue
             p.txbuf += raw
             self._flush_peer(p)
-            if len(p.txbuf) > _TX_BUFFER_LIMIT:
+            if len(p.txbuf) > self._tx_limit:
                 # a peer that stops reading must not stall us (ArduPilot's SITL does stall): drop its backlog
                 self._counts["tx_overflow_bytes"] += len(p.txbuf)
                 log.warning("%s: peer %d is not reading; dropped %d bytes of output", self.address, p.ident,

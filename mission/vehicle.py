@@ -46,7 +46,9 @@ NAV_PERIOD_S = 0.05  # simulated seconds between guidance / navigation updates (
 LAG_REPORT_S = 2.0  # simulated seconds of lag before the vehicle says it cannot keep the pace
 LAG_REPORT_INTERVAL_S = 5.0  # wall seconds between lag STATUSTEXTs
 
-FORCE_DISARM_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm in flight
+FORCE_DISARM_MAGIC = 21196
+TURN_DONE_DEG = 5.0  # waypoint approach: the turn ends when the track is this close to the bearing
+TURN_PHASE_MAX_S = 120.0  # ... or after this long (a point inside the turn circle)  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm in flight
 
 EARTH_A_M = 6378137.0
 EARTH_E2 = 6.69437999014e-3
@@ -509,7 +511,7 @@ _PARAM_SPECS = (
 class _Nav:
     """What the navigator is doing for the current mission item (mutable, private to SimVehicle)."""
 
-    __slots__ = ("seq", "started", "kind", "target", "radius_m", "loiter_start_s", "leg_start")
+    __slots__ = ("seq", "started", "kind", "target", "radius_m", "loiter_start_s", "phase", "phase_start_s")
 
     def __init__(self) -> None:
         self.seq = -1
@@ -518,7 +520,8 @@ class _Nav:
         self.target: tuple[float, float, float] | None = None  # lat, lon, alt AMSL
         self.radius_m = 0.0
         self.loiter_start_s: float | None = None
-        self.leg_start: tuple[float, float] | None = None
+        self.phase = ""  # waypoints: "turn" (heading hold toward it), then "leg" (straight-line following)
+        self.phase_start_s = 0.0
 
 
 class SimVehicle:
@@ -576,7 +579,6 @@ class SimVehicle:
         self.target_airspeed_m_s = float(cruise)
         self.reached: list[int] = []
         self._nav = _Nav()
-        self._prev_wp: tuple[float, float] | None = None
         self._jumps: dict[int, int] = {}
         self._guided_target: tuple[float, float, float, float] | None = None
         self.lag_s = 0.0
@@ -985,8 +987,6 @@ class SimVehicle:
                 mstate = link.MISSION_STATE_COMPLETE
             elif self.mode != link.PlaneMode.AUTO:
                 mstate = link.MISSION_STATE_PAUSED
-            elif self._mission_complete:
-                mstate = link.MISSION_STATE_COMPLETE  # (AUTO again after the end)
             else:
                 mstate = link.MISSION_STATE_ACTIVE
             return link.message("MISSION_CURRENT", seq=self.mission.current_seq, total=count - 1 if count > 1 else 0,
@@ -1078,7 +1078,6 @@ class SimVehicle:
         if self.expended:
             return
         if mode == link.PlaneMode.AUTO:
-            self._prev_wp = None
             self._navigate()
         elif mode in (link.PlaneMode.LOITER, link.PlaneMode.CIRCLE):
             self._loiter((s.lat_deg, s.lon_deg, s.alt_m), radius)
@@ -1174,7 +1173,6 @@ class SimVehicle:
                 self._start_nav(nav, item)
             if not self._nav_done(nav, item):
                 return
-            self._prev_wp = (nav.target[0], nav.target[1]) if nav.target is not None else None
             self._advance_item()
             if self.mode != link.PlaneMode.AUTO:
                 return
@@ -1224,16 +1222,9 @@ class SimVehicle:
             nav.kind = "waypoint" if cmd == link.MAV_CMD_NAV_WAYPOINT else "takeoff"
             radius = item.param2 if math.isfinite(item.param2) and item.param2 > 0 else self.params["WP_RADIUS"]
             nav.radius_m = radius
-            start = self._prev_wp
-            if start is None or flat_distance_m(start[0], start[1], target[0], target[1]) < 1.0:
-                start = (s.lat_deg, s.lon_deg)
-            nav.leg_start = start
-            if flat_distance_m(start[0], start[1], target[0], target[1]) >= 1.0:
-                self.pilot.fly_leg(self._GeoPoint(start[0], start[1], target[2]),
-                                   self._GeoPoint(target[0], target[1], target[2]), alt_m=target[2],
-                                   airspeed_m_s=self.target_airspeed_m_s)
-            else:
-                self.pilot.hold(alt_m=target[2], airspeed_m_s=self.target_airspeed_m_s)
+            nav.phase = "turn"
+            nav.phase_start_s = self.sim_time_s
+            self.pilot.hold(alt_m=target[2], airspeed_m_s=self.target_airspeed_m_s)
             return
         # loiters: param3 is the radius (negative: counter-clockwise), 0 -> WP_LOITER_RAD
         nav.kind = {link.MAV_CMD_NAV_LOITER_UNLIM: "loiter_unlim", link.MAV_CMD_NAV_LOITER_TIME: "loiter_time",
@@ -1250,12 +1241,16 @@ class SimVehicle:
                 self._reach(seq, f"Takeoff complete at {s.alt_m:.0f} m")
                 return True
             dist = flat_distance_m(s.lat_deg, s.lon_deg, nav.target[0], nav.target[1])
-            if dist <= nav.radius_m or (s.leg_done and dist <= 3.0 * nav.radius_m):
+            if dist <= nav.radius_m:
                 self._reach(seq, f"Reached waypoint #{seq} dist {dist:.0f}m")
                 return True
-            if s.leg_done:
-                # passed abeam far outside the radius (a gust, a late turn): fly back to the point
-                self.pilot.fly_leg(None, self._GeoPoint(nav.target[0], nav.target[1], nav.target[2]))
+            if nav.phase == "leg":
+                if s.leg_done:
+                    # ArduPlane: crossing the line through the waypoint, square to the leg, also completes it
+                    self._reach(seq, f"Passed waypoint #{seq} dist {dist:.0f}m")
+                    return True
+                return False
+            self._turn_toward(nav, dist)
             return False
         if nav.kind == "loiter_time":
             if nav.loiter_start_s is None:
@@ -1276,6 +1271,25 @@ class SimVehicle:
             self._reach(seq, f"Loiter {item.param1:g} turns done")
             return True
         return False  # loiter_unlim, rtl: never done
+
+    def _turn_toward(self, nav: _Nav, dist_m: float) -> None:
+        """Waypoint approach: a bank-limited turn toward the point, then the straight line to it.
+
+        This is the minimum-time shape dynamics' flight times assume (a turn at the bank limit,
+        then a straight to the point), so the legs flown here take the times of the plan.
+        """
+        assert nav.target is not None
+        s = self._status
+        lat, lon, alt = nav.target
+        brg = bearing_deg(s.lat_deg, s.lon_deg, lat, lon)
+        err = (brg - s.track_deg + 180.0) % 360.0 - 180.0
+        # a point inside the turn circle is never pointed at by turning: give up turning after a while
+        if abs(err) <= TURN_DONE_DEG or self.sim_time_s - nav.phase_start_s > TURN_PHASE_MAX_S:
+            nav.phase = "leg"
+            self.pilot.fly_leg(None, self._GeoPoint(lat, lon, alt), alt_m=alt, airspeed_m_s=self.target_airspeed_m_s)
+            return
+        crab = (s.heading_deg - s.track_deg + 180.0) % 360.0 - 180.0  # the nose is this far off the track (wind)
+        self.pilot.fly_heading((brg + crab) % 360.0, alt_m=alt, airspeed_m_s=self.target_airspeed_m_s)
 
     def _heading_to_next_ok(self) -> bool:
         """True when the ground track points at the next NAV item (ArduPlane's loiter exit, param4 = 1)."""

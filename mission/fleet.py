@@ -1,0 +1,303 @@
+"""Start N `avops vehicle` processes (one per vehicle) on free TCP ports, report the ports, and stop them cleanly.
+
+Usage::
+
+    from mission.fleet import Fleet, VehicleSpec
+
+    specs = [VehicleSpec("uav1", lat_deg=47.0, lon_deg=8.0, alt_m=1500.0, heading_deg=90.0, sysid=1),
+             VehicleSpec("uav2", lat_deg=47.01, lon_deg=8.0, alt_m=1500.0, heading_deg=90.0, sysid=2)]
+    with Fleet(specs, speedup=20.0) as fleet:          # start() on enter, stop() on exit
+        fleet.address("uav1")                         # "tcp:127.0.0.1:PORT", what dispatch connects to
+        ...
+
+Every vehicle is told the same `epoch_unix_s` (default: a couple of seconds after `start()`
+is called), so all of them share one mission clock. The children die with their parent: each
+gets PR_SET_PDEATHSIG (SIGTERM) on Linux and watches the parent's PID (`--parent-pid`), so they
+exit within about a second of the parent going away, even when it is killed with SIGKILL.
+(PR_SET_PDEATHSIG fires when the *thread* that started the child ends: start fleets from a
+thread that lives as long as the fleet, e.g. the main thread; the PID watch covers the rest.)
+"""
+
+from __future__ import annotations
+
+import ctypes
+import dataclasses
+import logging
+import os
+import selectors
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import IO
+
+from mission.errors import MissionError
+
+log = logging.getLogger(__name__)
+
+PR_SET_PDEATHSIG = 1
+DEFAULT_START_TIMEOUT_S = 60.0
+DEFAULT_EPOCH_MARGIN_S = 2.0
+
+
+class FleetError(MissionError):
+    """Raised when a vehicle process does not start (the message quotes its stderr) or the fleet is misused."""
+
+    exit_code = 1
+
+
+@dataclasses.dataclass(frozen=True)
+class VehicleSpec:
+    """One vehicle to start: a name, where it starts (altitude AMSL, true heading), aircraft, MAVLink system id."""
+
+    name: str
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    heading_deg: float
+    sysid: int = 1
+    aircraft: str = "c172p"
+    airspeed_m_s: float | None = None
+    extra_args: tuple[str, ...] = ()  # more `avops vehicle` options for this vehicle only
+
+    def __post_init__(self) -> None:
+        if not self.name:
+            raise FleetError("vehicle name: expected a non-empty name, found ''")
+        if not 1 <= self.sysid <= 254:
+            raise FleetError(f"vehicle {self.name}: sysid: expected 1..254, found {self.sysid}")
+
+
+@dataclasses.dataclass(frozen=True)
+class FleetVehicle:
+    """A started vehicle: its name, system id, process id and where it listens."""
+
+    name: str
+    sysid: int
+    pid: int
+    port: int
+
+    @property
+    def address(self) -> str:
+        """The link address to connect to: ``tcp:127.0.0.1:PORT``."""
+        return f"tcp:127.0.0.1:{self.port}"
+
+
+def _set_pdeathsig() -> None:
+    """In the child before exec: get SIGTERM when the parent (thread) dies (Linux only)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass  # not Linux: the --parent-pid watch in the vehicle still stops it
+
+
+class Fleet:
+    """N `python -m mission vehicle` processes listening on tcp:127.0.0.1:0, started together."""
+
+    def __init__(
+        self,
+        specs: Sequence[VehicleSpec],
+        *,
+        speedup: float = 1.0,
+        epoch_unix_s: float | None = None,
+        seed: int = 0,
+        loss: float = 0.0,
+        signing_key_hex: str | None = None,
+        telemetry_hz: float | None = None,
+        extra_args: Sequence[str] = (),
+        start_timeout_s: float = DEFAULT_START_TIMEOUT_S,
+        epoch_margin_s: float = DEFAULT_EPOCH_MARGIN_S,
+        log_dir: str | os.PathLike[str] | None = None,
+        python: str = sys.executable,
+    ) -> None:
+        names = [s.name for s in specs]
+        dupes = sorted({n for n in names if names.count(n) > 1})
+        if dupes:
+            raise FleetError(f"vehicle names: expected each once, found {dupes} more than once")
+        sysids = [s.sysid for s in specs]
+        if len(set(sysids)) != len(sysids):
+            raise FleetError(f"vehicle sysids: expected distinct MAVLink system ids, found {sysids}")
+        self.specs = list(specs)
+        self.speedup = speedup
+        self.epoch_unix_s = epoch_unix_s
+        self.seed = seed
+        self.loss = loss
+        self.signing_key_hex = signing_key_hex
+        self.telemetry_hz = telemetry_hz
+        self.extra_args = tuple(extra_args)
+        self.start_timeout_s = start_timeout_s
+        self.epoch_margin_s = epoch_margin_s
+        self._log_dir = Path(log_dir) if log_dir is not None else None
+        self._tmp: tempfile.TemporaryDirectory[str] | None = None
+        self.python = python
+        self._procs: dict[str, subprocess.Popen[bytes]] = {}
+        self._stderr: dict[str, IO[bytes]] = {}
+        self._stderr_path: dict[str, Path] = {}
+        self.vehicles: dict[str, FleetVehicle] = {}
+
+    # -- starting --------------------------------------------------------------------------------
+
+    def command(self, spec: VehicleSpec, index: int) -> list[str]:
+        """The command line that starts `spec` (the `index`-th vehicle: its loss seed is seed + index)."""
+        assert self.epoch_unix_s is not None
+        cmd = [self.python, "-m", "mission", "vehicle", "--aircraft", spec.aircraft,
+               "--lat-deg", repr(spec.lat_deg), "--lon-deg", repr(spec.lon_deg), "--alt-m", repr(spec.alt_m),
+               "--heading-deg", repr(spec.heading_deg), "--sysid", str(spec.sysid),
+               "--listen", "tcp:127.0.0.1:0", "--speedup", repr(self.speedup),
+               "--epoch-unix-s", repr(self.epoch_unix_s), "--seed", str(self.seed + index),
+               "--loss", repr(self.loss), "--parent-pid", str(os.getpid())]
+        if spec.airspeed_m_s is not None:
+            cmd += ["--airspeed-m-s", repr(spec.airspeed_m_s)]
+        if self.signing_key_hex:
+            cmd += ["--signing-key", self.signing_key_hex]
+        if self.telemetry_hz is not None:
+            cmd += ["--telemetry-hz", repr(self.telemetry_hz)]
+        return cmd + list(self.extra_args) + list(spec.extra_args)
+
+    def start(self) -> dict[str, FleetVehicle]:
+        """Start every vehicle at once and wait (at most start_timeout_s) until each reports its port."""
+        if self._procs:
+            raise FleetError("fleet: already started")
+        if self.epoch_unix_s is None:
+            self.epoch_unix_s = time.time() + self.epoch_margin_s
+        if self._log_dir is None:
+            self._tmp = tempfile.TemporaryDirectory(prefix="avops-fleet-")
+            log_dir = Path(self._tmp.name)
+        else:
+            log_dir = self._log_dir
+            log_dir.mkdir(parents=True, exist_ok=True)
+        env = dict(os.environ)
+        env.setdefault("PYTHONUNBUFFERED", "1")
+        try:
+            for i, spec in enumerate(self.specs):
+                path = log_dir / f"{spec.name}.stderr.log"
+                err = open(path, "wb")  # noqa: SIM115 - closed in stop()
+                self._stderr[spec.name] = err
+                self._stderr_path[spec.name] = path
+                preexec = _set_pdeathsig if sys.platform.startswith("linux") else None
+                self._procs[spec.name] = subprocess.Popen(
+                    self.command(spec, i), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=err,
+                    env=env, preexec_fn=preexec)  # noqa: PLW1509 - prctl must run in the child
+            self._read_ports()
+        except BaseException:
+            self.stop()
+            raise
+        return dict(self.vehicles)
+
+    def _read_ports(self) -> None:
+        deadline = time.monotonic() + self.start_timeout_s
+        pending = {name: b"" for name in self._procs}
+        sel = selectors.DefaultSelector()
+        by_fd: dict[int, str] = {}
+        for name, proc in self._procs.items():
+            assert proc.stdout is not None
+            os.set_blocking(proc.stdout.fileno(), False)
+            sel.register(proc.stdout, selectors.EVENT_READ, name)
+            by_fd[proc.stdout.fileno()] = name
+        try:
+            while pending:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    raise FleetError(f"vehicles {sorted(pending)} did not report a port within "
+                                     f"{self.start_timeout_s:g} s{self._stderr_tail(next(iter(pending)))}")
+                for key, _ in sel.select(min(remaining, 0.5)):
+                    name = key.data
+                    try:
+                        chunk = os.read(key.fileobj.fileno(), 4096)  # type: ignore[union-attr]
+                    except BlockingIOError:
+                        continue
+                    if not chunk:
+                        sel.unregister(key.fileobj)
+                        code = self._procs[name].wait(5)
+                        raise FleetError(f"vehicle {name} exited with code {code} before listening"
+                                         f"{self._stderr_tail(name)}")
+                    pending[name] += chunk
+                    if b"\n" in pending[name]:
+                        line = pending.pop(name).split(b"\n", 1)[0].decode("utf-8", "replace").strip()
+                        prefix = "listening tcp:127.0.0.1:"
+                        if not line.startswith(prefix):
+                            raise FleetError(f"vehicle {name}: expected {prefix}PORT on stdout, found {line!r}")
+                        spec = next(s for s in self.specs if s.name == name)
+                        self.vehicles[name] = FleetVehicle(name=name, sysid=spec.sysid, pid=self._procs[name].pid,
+                                                           port=int(line[len(prefix):]))
+                        sel.unregister(key.fileobj)
+                for name, proc in self._procs.items():
+                    if name in pending and proc.poll() is not None:
+                        raise FleetError(f"vehicle {name} exited with code {proc.returncode} before listening"
+                                         f"{self._stderr_tail(name)}")
+        finally:
+            sel.close()
+        for proc in self._procs.values():
+            # nothing more is read from stdout; a closed pipe would make a final print fail, so drain to nothing
+            if proc.stdout is not None:
+                proc.stdout.close()
+                proc.stdout = None
+
+    def _stderr_tail(self, name: str) -> str:
+        path = self._stderr_path.get(name)
+        if path is None or not path.exists():
+            return ""
+        self._stderr[name].flush()
+        text = path.read_bytes()[-2000:].decode("utf-8", "replace").strip()
+        return f"; its stderr: {text}" if text else ""
+
+    # -- using -----------------------------------------------------------------------------------
+
+    def address(self, name: str) -> str:
+        """``tcp:127.0.0.1:PORT`` of the vehicle `name`."""
+        try:
+            return self.vehicles[name].address
+        except KeyError:
+            raise FleetError(f"fleet: no started vehicle {name!r} (have {sorted(self.vehicles)})") from None
+
+    def alive(self, name: str) -> bool:
+        """Whether the process of vehicle `name` still runs."""
+        proc = self._procs.get(name)
+        return proc is not None and proc.poll() is None
+
+    def stderr_text(self, name: str) -> str:
+        """What the vehicle `name` wrote on stderr so far (its log)."""
+        path = self._stderr_path.get(name)
+        if path is None or not path.exists():
+            return ""
+        if name in self._stderr and not self._stderr[name].closed:
+            self._stderr[name].flush()
+        return path.read_bytes().decode("utf-8", "replace")
+
+    # -- stopping --------------------------------------------------------------------------------
+
+    def stop(self, timeout_s: float = 5.0) -> dict[str, int | None]:
+        """Terminate every vehicle (SIGTERM), kill those still running after `timeout_s`; their exit codes."""
+        for proc in self._procs.values():
+            if proc.poll() is None:
+                proc.terminate()
+        deadline = time.monotonic() + timeout_s
+        codes: dict[str, int | None] = {}
+        for name, proc in self._procs.items():
+            try:
+                codes[name] = proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                log.warning("vehicle %s (pid %d) did not stop on SIGTERM: killing it", name, proc.pid)
+                proc.kill()
+                codes[name] = proc.wait(5)
+            if proc.stdout is not None:
+                proc.stdout.close()
+        for f in self._stderr.values():
+            f.close()
+        self._procs.clear()
+        self._stderr.clear()
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+            self._stderr_path.clear()
+        return codes
+
+    def __enter__(self) -> Fleet:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

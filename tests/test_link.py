@@ -1,0 +1,220 @@
+"""mission/link.py: MAVLink 2 over TCP and UDP, the message factory, signing, seeded loss, taps, bad input."""
+
+from __future__ import annotations
+
+import os
+import random
+import socket
+import time
+
+import pytest
+
+from mission import link
+
+
+def _pump(*links: link.Link, until, timeout_s: float = 2.0) -> list:
+    """Poll `links` until `until(messages_so_far)` holds or the timeout passes; the messages of links[0]."""
+    got: list = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        got += links[0].poll(0.01)
+        for other in links[1:]:
+            other.poll(0.0)
+        if until(got):
+            break
+    return got
+
+
+@pytest.fixture
+def pair():
+    server = link.open_link("tcpin:127.0.0.1:0", src_system=1, src_component=1)
+    client = link.open_link(server.address, connect_timeout_s=2.0)
+    _pump(server, until=lambda g: server.peer_ids(), timeout_s=2.0)  # accepted in poll()
+    assert len(server.peer_ids()) == 1
+    yield server, client
+    client.close()
+    server.close()
+
+
+def test_tcp_round_trip_keeps_every_field_and_is_mavlink2(pair) -> None:
+    """A MISSION_ITEM_INT sent over TCP arrives with identical fields, MAVLink 2 framing and the sender's ids."""
+    server, client = pair
+    raw = server.send_message("MISSION_ITEM_INT", target_system=255, target_component=190, seq=7,
+                              frame=link.MAV_FRAME_GLOBAL_INT, command=link.MAV_CMD_NAV_LOITER_TIME, current=0,
+                              autocontinue=1, param1=30.0, param2=0.0, param3=-700.0, param4=1.0,
+                              x=470123456, y=-80123456, z=1234.5)
+    assert raw[0] == 0xFD  # MAVLink 2 start marker
+    msg = client.recv_match("MISSION_ITEM_INT", timeout_s=2.0)
+    assert msg is not None
+    assert (msg.seq, msg.command, msg.param1, msg.param3, msg.param4, msg.x, msg.y, msg.z) == (
+        7, link.MAV_CMD_NAV_LOITER_TIME, 30.0, -700.0, 1.0, 470123456, -80123456, 1234.5)
+    assert (msg.get_srcSystem(), msg.get_srcComponent()) == (1, 1)
+    assert client.last("MISSION_ITEM_INT") is msg
+
+
+def test_server_answers_the_peer_that_asked(pair) -> None:
+    """A message's peer id routes the answer back to that connection only."""
+    server, client = pair
+    other = link.open_link(server.address)
+    client.send_message("PARAM_REQUEST_LIST", target_system=1, target_component=1)
+    got = _pump(server, client, other, until=lambda g: len(g) >= 1)
+    assert [m.get_type() for m in got] == ["PARAM_REQUEST_LIST"]
+    server.send_message("STATUSTEXT", peer=link.peer_of(got[0]), severity=6, text=b"for you")
+    assert client.recv_match("STATUSTEXT", timeout_s=1.0).text == "for you"
+    assert other.recv_match("STATUSTEXT", timeout_s=0.2) is None
+    other.close()
+
+
+def test_udp_in_and_out() -> None:
+    """udpout sends to a udpin endpoint, which answers whoever sent."""
+    server = link.open_link("udpin:127.0.0.1:0", src_system=3)
+    port = int(server.address.rsplit(":", 1)[1])
+    client = link.open_link(f"udpout:127.0.0.1:{port}")
+    client.send_message("HEARTBEAT", type=link.MAV_TYPE_GCS, autopilot=link.MAV_AUTOPILOT_INVALID)
+    got = _pump(server, until=lambda g: g)
+    assert got and got[0].get_type() == "HEARTBEAT"
+    server.send_message("HEARTBEAT", type=link.MAV_TYPE_FIXED_WING, autopilot=link.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    hb = client.recv_match("HEARTBEAT", timeout_s=2.0)
+    assert hb is not None and hb.get_srcSystem() == 3 and hb.type == link.MAV_TYPE_FIXED_WING
+    client.close()
+    server.close()
+
+
+def test_message_factory_rejects_unknown_names_and_fields() -> None:
+    """message() builds by name with zero defaults and names what it expected when a name or field is wrong."""
+    m = link.message("MISSION_COUNT", count=3)
+    assert (m.count, m.target_system, m.mission_type) == (3, 0, 0)
+    with pytest.raises(link.LinkError, match="unknown MAVLink message 'MISSION_COUNTS'"):
+        link.message("MISSION_COUNTS")
+    with pytest.raises(link.LinkError, match=r"unknown field\(s\) \['cont'\]"):
+        link.message("MISSION_COUNT", cont=3)
+    assert link.enum_name("MAV_CMD", 16) == "MAV_CMD_NAV_WAYPOINT"
+    assert link.mode_name(10) == "AUTO" and link.mode_name(99) == "MODE(99)"
+    assert link.PlaneMode.GUIDED == 15 and link.PLANE_MODE_RTL == 11
+
+
+def test_addresses_and_keys_are_validated() -> None:
+    """Malformed addresses, losses and signing keys are bad input (exit code 2) quoting what was found."""
+    with pytest.raises(link.LinkAddressError, match="found 'tcp:localhost'") as exc:
+        link.open_link("tcp:localhost")
+    assert exc.value.exit_code == 2
+    with pytest.raises(link.LinkAddressError, match="found 'serial:/dev/tty'"):
+        link.open_link("serial:/dev/tty")
+    with pytest.raises(link.LinkAddressError, match="probability"):
+        link.open_link("udpin:127.0.0.1:0", loss=1.5)
+    with pytest.raises(link.LinkAddressError, match="64 hex"):
+        link.parse_signing_key("abc")
+    assert link.parse_signing_key("00" * 32) == bytes(32)
+    with pytest.raises(link.LinkError, match="cannot open tcp:127.0.0.1:1"):
+        link.open_link("tcp:127.0.0.1:1", connect_timeout_s=0.2)
+
+
+def test_signing_rejects_unsigned_and_wrong_key_and_counts_them() -> None:
+    """With a key, only packets signed with that key are delivered; the others are counted and tapped as rejected."""
+    key = bytes(range(32))
+    server = link.open_link("tcpin:127.0.0.1:0", src_system=1, signing_key=key)
+    records: list[link.PacketRecord] = []
+    server.add_tap(records.append)
+    good = link.open_link(server.address, signing_key=key)
+    wrong = link.open_link(server.address, signing_key=bytes(32))
+    plain = link.open_link(server.address)
+    for c in (good, wrong, plain):
+        c.send_message("PARAM_REQUEST_LIST", target_system=1)
+    got = _pump(server, good, wrong, plain, until=lambda g: server.stats().signature_rejected >= 2 and g)
+    assert [link.is_signed(m) for m in got] == [True]
+    assert server.stats().signature_rejected == 2
+    assert sorted(r.outcome.value for r in records if r.direction is link.Direction.RX) == ["ok", "rejected", "rejected"]
+    # what the server sends is signed: a client with the key accepts it, one without rejects it
+    server.send_message("STATUSTEXT", severity=6, text=b"signed")
+    msg = good.recv_match("STATUSTEXT", timeout_s=1.0)
+    assert msg is not None and link.is_signed(msg)
+    for c in (good, wrong, plain):
+        c.close()
+    server.close()
+
+
+def test_seeded_loss_drops_the_same_packets_at_the_asked_rate() -> None:
+    """--loss P drops a fraction P of packets, the same ones for the same seed, and taps them as dropped."""
+    def run(seed: int) -> list[bool]:
+        a = link.open_link("udpin:127.0.0.1:0", loss=0.3, seed=seed)
+        records: list[link.PacketRecord] = []
+        a.add_tap(records.append)
+        # no peer yet: sends go nowhere, but the drop decision is still drawn and tapped
+        for i in range(2000):
+            a.send_message("MISSION_ACK", target_system=i % 256)
+        a.close()
+        return [r.outcome is link.Outcome.DROPPED for r in records]
+
+    first, again, other = run(5), run(5), run(6)
+    assert first == again
+    assert first != other
+    assert 0.27 < sum(first) / len(first) < 0.33
+
+
+def test_bad_bytes_are_counted_and_the_stream_recovers(pair) -> None:
+    """Random bytes and a corrupted CRC never raise; the next good packet is delivered."""
+    server, client = pair
+    rng = random.Random(1)
+    junk = bytes(rng.randrange(256) for _ in range(5000))
+    client.send_bytes(junk)
+    good = link.Encoder(255, 190).encode(link.message("PING", seq=42))
+    bad_crc = bytearray(good)
+    bad_crc[-1] ^= 0xFF
+    client.send_bytes(bytes(bad_crc))
+    client.send_bytes(b"\0" * 300)  # flush any partial frame the junk left open
+    for _ in range(3):
+        client.send_bytes(good)
+    got = _pump(server, client, until=lambda g: any(m.get_type() == "PING" for m in g))
+    assert any(m.get_type() == "PING" and m.seq == 42 for m in got)
+    assert server.stats().bad_packets >= 1
+
+
+def test_closed_remote_raises_on_client_link() -> None:
+    """A client link whose server went away says so (LinkClosedError), not silently."""
+    server = link.open_link("tcpin:127.0.0.1:0")
+    client = link.open_link(server.address)
+    _pump(server, until=lambda g: server.peer_ids(), timeout_s=0.5)
+    server.close()
+    with pytest.raises(link.LinkClosedError):
+        for _ in range(100):
+            client.poll(0.01)
+    client.close()
+
+
+def test_recv_match_is_bounded_in_time(pair) -> None:
+    """recv_match returns None at its timeout when nothing matches."""
+    _, client = pair
+    t0 = time.monotonic()
+    assert client.recv_match("HEARTBEAT", timeout_s=0.2) is None
+    assert 0.15 < time.monotonic() - t0 < 1.0
+
+
+def test_taps_see_raw_bytes_names_and_fields(pair) -> None:
+    """A tap gets the exact wire bytes plus decoded name and fields for sent and received packets."""
+    server, client = pair
+    tx: list[link.PacketRecord] = []
+    rx: list[link.PacketRecord] = []
+    client.add_tap(tx.append)
+    server.add_tap(rx.append)
+    raw = client.send_message("COMMAND_LONG", target_system=1, target_component=1,
+                              command=link.MAV_CMD_MISSION_START, param1=1.0)
+    _pump(server, client, until=lambda g: g)
+    assert tx[0].raw == raw and tx[0].name == "COMMAND_LONG" and tx[0].direction is link.Direction.TX
+    assert rx[0].raw == raw and rx[0].fields["command"] == link.MAV_CMD_MISSION_START
+    assert rx[0].src_system == 255 and rx[0].outcome is link.Outcome.OK
+
+
+def test_a_peer_that_stops_reading_does_not_stall_the_sender() -> None:
+    """Output to a TCP peer that never reads is bounded: send() keeps returning at once."""
+    server = link.open_link("tcpin:127.0.0.1:0", tx_buffer_limit_bytes=65536)
+    sock = socket.create_connection(("127.0.0.1", int(server.address.rsplit(":", 1)[1])))
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    _pump(server, until=lambda g: server.peer_ids(), timeout_s=1.0)
+    payload = os.urandom(200)
+    t0 = time.monotonic()
+    for _ in range(40000):
+        server.send_message("FILE_TRANSFER_PROTOCOL", payload=list(payload[:251].ljust(251, b"\0")))
+    assert time.monotonic() - t0 < 30.0
+    assert server.stats().tx_overflow_bytes > 0
+    sock.close()
+    server.close()
