@@ -11,7 +11,6 @@ import typer
 
 from logs.errors import TasksNotExecutedError
 from logs.export import ExportFormat, export_topic
-from logs.plot import plot_run
 from logs.reader import LogInfo, load_run, open_log
 from logs.report import build_report, format_report
 from mission.cliapp import app
@@ -89,6 +88,8 @@ def plot_command(
     out: Path = typer.Option(..., "--out", help="Directory for map.png, gantt.png and altitude_airspeed.png."),
 ) -> None:
     """Write PNGs: map of planned vs flown tracks, Gantt of planned windows vs executed times, altitude and airspeed."""
+    from logs.plot import plot_run  # matplotlib costs ~1 s to import: only the command that draws pays it
+
     plots = plot_run(load_run(file), out)
     for path in plots.paths:
         typer.echo(str(path))

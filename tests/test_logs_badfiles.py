@@ -1,0 +1,93 @@
+"""Bad files given to `avops logs`: exit 2 with a message naming the file and what was wrong, never a traceback."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from mcap.writer import Writer
+
+from logs.errors import LogFileError
+from logs.reader import MCAP_MAGIC, open_log
+from logs.recorder import Recorder
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _foreign(path: Path) -> Path:
+    """A valid MCAP file written by another program: no avops channels."""
+    with open(path, "wb") as f:
+        writer = Writer(f)
+        writer.start(profile="ros1", library="someone-else")
+        schema = writer.register_schema("std_msgs/String", "ros1msg", b"string data")
+        channel = writer.register_channel("/chatter", "ros1", schema)
+        writer.add_message(channel, 1, b"\x05\x00\x00\x00hello", 1)
+        writer.finish()
+    return path
+
+
+def _avops_file(path: Path) -> Path:
+    with Recorder(path, 1_797_000_000.0) as rec:
+        rec.fix("uav1", 0.0, 47.0, 8.0, 100.0)
+    return path
+
+
+def _bytes(data: bytes):
+    def make(path: Path) -> Path:
+        path.write_bytes(data)
+        return path
+    return make
+
+
+def _header_cut(path: Path) -> Path:
+    data = _avops_file(path).read_bytes()
+    path.write_bytes(data[:20])
+    return path
+
+
+def _directory(path: Path) -> Path:
+    path.mkdir()
+    return path
+
+
+CASES = {
+    "not MCAP": (_bytes(b"lat,lon\n47.0,8.0\n"), r"not an MCAP file: expected the magic 89 4d 43 41 50 30 0d 0a, found 6c 61 74 2c"),
+    "empty": (_bytes(b""), r"empty file, expected an MCAP file"),
+    "magic cut short": (_bytes(MCAP_MAGIC[:5]), r"truncated in the header: only 5 bytes of the MCAP magic"),
+    "magic only": (_bytes(MCAP_MAGIC), r"truncated in the header: expected a complete header record after the magic, found 0 bytes"),
+    "header cut": (_header_cut, r"truncated in the header: expected a complete header record after the magic, found 12 bytes"),
+    "foreign MCAP": (_foreign, r"not an avops log: expected avops channels \(/plan, /tasks, /vehicles/<name>/fix, \.\.\.\), found /chatter \(written by 'someone-else'\)"),
+    "directory": (_directory, r"expected an MCAP file, found a directory"),
+    "missing": (lambda p: p, r"no such file"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_bad_file_is_a_clear_log_file_error(case: str, tmp_path: Path) -> None:
+    """The library raises LogFileError (exit code 2) whose message starts with the file name."""
+    make, message = CASES[case]
+    path = make(tmp_path / "bad.mcap")
+    with pytest.raises(LogFileError, match=message) as caught:
+        open_log(path)
+    assert str(caught.value).startswith(str(path))
+    assert caught.value.exit_code == 2
+
+
+ALL_CASES = ("not MCAP", "empty", "magic only", "header cut", "foreign MCAP")
+
+
+@pytest.mark.parametrize("command", ["info", "report", "plot", "export"])
+def test_every_logs_command_exits_2_on_bad_files(command: str, tmp_path: Path) -> None:
+    """info (every kind of bad file) and report, plot, export (two kinds: the checks are shared) exit 2 with `LogFileError: <file>: ...` only."""
+    for case in ALL_CASES if command == "info" else ("header cut", "foreign MCAP"):
+        make, message = CASES[case]
+        folder = tmp_path / case.replace(" ", "_")
+        folder.mkdir()
+        path = make(folder / "bad.mcap")
+        extra = {"plot": ["--out", str(folder / "plots")], "export": ["--topic", "/plan", "--out", str(folder / "x.csv")]}.get(command, [])
+        result = subprocess.run([sys.executable, "-m", "mission", "logs", command, str(path), *extra], capture_output=True, text=True, timeout=120, cwd=ROOT)
+        assert result.returncode == 2, (case, result.stderr)
+        assert result.stderr.startswith(f"LogFileError: {path}: "), (case, result.stderr)
+        assert "Traceback" not in result.stderr and result.stdout == ""
