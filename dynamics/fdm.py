@@ -53,6 +53,9 @@ GRAVITY_M_S2 = 9.80665
 #: The JSBSim version this process runs (keys the characterised-performance data).
 JSBSIM_VERSION: str = jsbsim.__version__
 
+#: Below this height above the ground `step` stops the flight (avops never flies lower on purpose).
+GROUND_CLEARANCE_M = 3.0
+
 #: Default integration step: JSBSim's own default rate of 120 Hz.
 DEFAULT_DT_S = 1.0 / 120.0
 
@@ -223,7 +226,7 @@ def bundled_aircraft() -> list[str]:
 class Fdm:
     """One JSBSim aircraft: FGFDMExec on the bundled root, loaded quietly, flown through SI properties.
 
-    Reads (SI, units in the name): time_s, lat_deg, lon_deg, alt_m, heading_rad, roll_rad, pitch_rad,
+    Reads (SI, units in the name): time_s, lat_deg, lon_deg, alt_m (MSL), alt_agl_m, heading_rad, roll_rad, pitch_rad,
     roll_rate_rad_s, pitch_rate_rad_s, yaw_rate_rad_s, tas_m_s, cas_m_s, climb_rate_m_s,
     velocity_north_m_s, velocity_east_m_s, velocity_down_m_s, alpha_rad, beta_rad, gamma_rad,
     fuel_kg. Controls (clamped): aileron_norm, elevator_norm, rudder_norm in [-1, 1],
@@ -234,6 +237,7 @@ class Fdm:
     lat_deg = _Read("position/lat-geod-deg")
     lon_deg = _Read("position/long-gc-deg")
     alt_m = _Read("position/h-sl-ft", FT_M)
+    alt_agl_m = _Read("position/h-agl-ft", FT_M)
     heading_rad = _Read("attitude/psi-rad")
     roll_rad = _Read("attitude/phi-rad")
     pitch_rad = _Read("attitude/theta-rad")
@@ -384,9 +388,16 @@ class Fdm:
         self.set_raw("ic/long-gc-deg", position.lon_deg)
         self.set_raw("ic/h-sl-ft", position.alt_m / FT_M)
         self.set_raw("ic/psi-true-deg", heading_deg)
-        self.set_raw("ic/vt-kts", airspeed_m_s / KT_M_S)
-        self.set_raw("ic/gamma-deg", 0.0)
         atmosphere = self._atmosphere
+        # The trim keeps the initial ground velocity and takes the air velocity relative to the
+        # initial-condition wind; so tell the IC the wind (its direction is where it blows TO) and
+        # give the ground velocity = air velocity along the heading + wind, level.
+        self.set_raw("ic/vw-mag-fps", atmosphere.wind_speed_m_s / FT_M)
+        self.set_raw("ic/vw-dir-deg", (atmosphere.wind_from_deg + 180.0) % 360.0)
+        h = math.radians(heading_deg)
+        self.set_raw("ic/vn-fps", (airspeed_m_s * math.cos(h) + atmosphere.wind_north_m_s) / FT_M)
+        self.set_raw("ic/ve-fps", (airspeed_m_s * math.sin(h) + atmosphere.wind_east_m_s) / FT_M)
+        self.set_raw("ic/vd-fps", 0.0)
         calm_turbulence = Atmosphere(atmosphere.wind_speed_m_s, atmosphere.wind_from_deg, Turbulence.NONE, atmosphere.seed)
         self.set_atmosphere(calm_turbulence)
         with _quiet_cxx():
@@ -410,6 +421,14 @@ class Fdm:
                     f"{' (gear up)' if gear_up else ''}: {exc}"
                 ) from exc
         self.set_atmosphere(atmosphere)
+        # JSBSim can report a trim that is not the flight asked for; check what matters.
+        tas = self.tas_m_s
+        beta_deg = math.degrees(self.beta_rad)
+        if abs(tas - airspeed_m_s) > 0.5 or abs(beta_deg) > 2.0 or abs(self.climb_rate_m_s) > 0.5:
+            raise TrimError(
+                f"{self.aircraft}: JSBSim trimmed to {tas:.2f} m/s true airspeed, sideslip {beta_deg:.1f} deg, "
+                f"climb {self.climb_rate_m_s:.2f} m/s instead of {airspeed_m_s:.2f} m/s level and coordinated"
+            )
         self._started = True
         log.debug(
             "%s trimmed: throttle %.3f pitch-trim %.3f alpha %.2f deg",
@@ -418,13 +437,15 @@ class Fdm:
 
     def step(self, n_steps: int = 1) -> None:
         """Advance `n_steps` integration steps of dt_s. Raises FdmError if JSBSim stops or the aircraft
-        hits the ground."""
+        ends the steps less than GROUND_CLEARANCE_M above the ground."""
         run = self._run
         for _ in range(n_steps):
             if not run():
                 raise FdmError(f"{self.aircraft}: JSBSim run() returned False at t={self.time_s:.2f} s")
-        if self.alt_m < 1.0:
-            raise FdmError(f"{self.aircraft}: the aircraft reached the ground at t={self.time_s:.2f} s")
+        if self.alt_agl_m < GROUND_CLEARANCE_M:
+            raise FdmError(
+                f"{self.aircraft}: the aircraft reached the ground ({self.alt_agl_m:.1f} m above it) at t={self.time_s:.2f} s"
+            )
 
     def run_for(self, duration_s: float) -> None:
         """Advance by `duration_s` seconds (rounded to whole steps)."""
