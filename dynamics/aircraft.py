@@ -133,10 +133,10 @@ class Performance:
     characterisation_wall_s: float
 
     def to_json(self) -> dict:
-        """A JSON-ready dict (floats rounded to what the measurement supports)."""
+        """A JSON-ready dict (floats to 9 significant digits: stable diffs, far below the measurement's noise)."""
         out = {}
         for k, v in dataclasses.asdict(self).items():
-            out[k] = round(v, 6) if isinstance(v, float) else v
+            out[k] = float(f"{v:.9g}") if isinstance(v, float) else v
         return out
 
     @classmethod

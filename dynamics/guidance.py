@@ -64,7 +64,8 @@ _TWO_PI = 2.0 * math.pi
 _HALF_PI = 0.5 * math.pi
 _WIND_FILTER_S = 5.0  # time constant of the wind estimate
 _ACCEL_FILTER_S = 0.3  # time constant of the airspeed-rate estimate
-_TAS_FILTER_S = 2.0
+_TAS_FILTER_K1 = 0.4  # complementary filter gains: natural frequency 0.2 rad/s, damping 1
+_TAS_FILTER_K2 = 0.04
 _ROLL_INTEGRATE_RAD = math.radians(5.0)  # crossover of the airspeed complementary filter
 
 
@@ -202,6 +203,7 @@ class _Loops:
     pitch_i: float = 0.0
     tas_f_m_s: float = math.nan  # filtered true airspeed
     accel_m_s2: float = 0.0  # airspeed rate estimate
+    accel_bias_m_s2: float = 0.0  # learnt bias of the projected inertial acceleration
     wind_n_m_s: float = 0.0  # wind estimate (ground velocity - air velocity)
     wind_e_m_s: float = 0.0
     hdot_prev_m_s: float = 0.0
@@ -463,14 +465,21 @@ class Pilot:
             loops.hdot_prev_m_s = hdot
         loops.wind_n_m_s += (vn - tas * math.cos(psi) - loops.wind_n_m_s) * (dt / _WIND_FILTER_S)
         loops.wind_e_m_s += (ve - tas * math.sin(psi) - loops.wind_e_m_s) * (dt / _WIND_FILTER_S)
-        un = vn - loops.wind_n_m_s
-        ue = ve - loops.wind_e_m_s
-        norm = math.sqrt(un * un + ue * ue + hdot * hdot) or 1.0
-        a_along = ((vn - self._vn_prev) * un + (ve - self._ve_prev) * ue + (hdot - loops.hdot_prev_m_s) * hdot) / (dt * norm)
+        # Project the mean acceleration of the period on the mid-period air velocity.
+        un = 0.5 * (vn + self._vn_prev) - loops.wind_n_m_s
+        ue = 0.5 * (ve + self._ve_prev) - loops.wind_e_m_s
+        ud = 0.5 * (hdot + loops.hdot_prev_m_s)
+        norm = math.sqrt(un * un + ue * ue + ud * ud) or 1.0
+        a_along = ((vn - self._vn_prev) * un + (ve - self._ve_prev) * ue + (hdot - loops.hdot_prev_m_s) * ud) / (dt * norm)
         loops.hdot_prev_m_s = hdot
-        loops.accel_m_s2 += (a_along - loops.accel_m_s2) * min(1.0, dt / _ACCEL_FILTER_S)
-        # Complementary filter: integrated acceleration at high frequency, measured TAS at low.
-        loops.tas_f_m_s += loops.accel_m_s2 * dt + (tas - loops.tas_f_m_s) * (dt / _TAS_FILTER_S)
+        # Second-order complementary filter: integrated acceleration at high frequency, measured TAS
+        # at low frequency, and an integrator that learns the bias of the projected acceleration (a
+        # steady turn leaks some centripetal acceleration into it).
+        tas_err = tas - loops.tas_f_m_s
+        loops.accel_bias_m_s2 -= _TAS_FILTER_K2 * tas_err * dt
+        accel = a_along - loops.accel_bias_m_s2
+        loops.tas_f_m_s += (accel + _TAS_FILTER_K1 * tas_err) * dt
+        loops.accel_m_s2 += (accel - loops.accel_m_s2) * min(1.0, dt / _ACCEL_FILTER_S)
         self._vn_prev = vn
         self._ve_prev = ve
         east, north = self._east_m, self._north_m
