@@ -594,6 +594,7 @@ class SimVehicle:
         self._due: dict[str, float] = dict.fromkeys(self._intervals, 0.0)
         self._boot_heartbeat_wall_s = -math.inf
         self._mission_complete = False
+        self._after_ack: list[Callable[[], Any]] = []
         self._enter_mode(link.PlaneMode.LOITER)
 
     # -- public ----------------------------------------------------------------------------------
@@ -768,9 +769,13 @@ class SimVehicle:
         else:
             lat, lon, alt = float(msg.param5), float(msg.param6), float(msg.param7)
             frame = link.MAV_FRAME_GLOBAL
+        self._after_ack.clear()
         result = self._command(msg, cmd, p, lat, lon, alt, frame)
         if result is not None:
             self._ack_command(msg, cmd, result)
+        for send in self._after_ack:
+            send()
+        self._after_ack.clear()
 
     def _command(self, msg: Any, cmd: int, p: list[float], lat: float, lon: float, alt: float,
                  frame: int) -> int | None:
@@ -778,16 +783,18 @@ class SimVehicle:
         peer = link.peer_of(msg)
         if cmd == R.MAV_CMD_REQUEST_MESSAGE:
             name = _message_name(p[0])
-            if name is None or not self._send_named(name, peer, param2=p[1]):
+            if name is None or (self._build(name) is None and name != "PARAM_VALUE"):
                 return R.MAV_RESULT_UNSUPPORTED if name is None else R.MAV_RESULT_DENIED
+            # as ArduPilot: the ACK first, then the message
+            self._after_ack.append(lambda: self._send_named(name, peer, param2=p[1]))
             return R.MAV_RESULT_ACCEPTED
         if cmd == R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self._send_named("AUTOPILOT_VERSION", peer)
+            self._after_ack.append(lambda: self._send_named("AUTOPILOT_VERSION", peer))
             return R.MAV_RESULT_ACCEPTED
         if cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
             return self._set_interval(p[0], p[1])
         if cmd == R.MAV_CMD_GET_HOME_POSITION:
-            self._send_named("HOME_POSITION", peer)
+            self._after_ack.append(lambda: self._send_named("HOME_POSITION", peer))
             return R.MAV_RESULT_ACCEPTED
         if self.expended:
             return R.MAV_RESULT_DENIED

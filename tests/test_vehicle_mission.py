@@ -1,0 +1,141 @@
+"""`avops vehicle` flies an uploaded mission: items reached in order, inside their radius, in the flight-time model's time."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+import mavlink_client as mc
+from dynamics.aircraft import get_aircraft
+from dynamics.flight_time import Leg, Task, simulate_leg_time
+from dynamics.geodesy import GeoPoint, direct_deg
+from mission.vehicle import flat_distance_m
+
+mavlink = mc.mavlink
+LAT0, LON0 = 47.0, 8.0
+
+
+@pytest.mark.slow
+def test_ten_item_mission_round_trips_and_flies_in_order_in_simulated_leg_times() -> None:
+    """Upload 10 items, download them identical, start: every waypoint reached in order within its acceptance
+    radius, each leg within 2% of dynamics.flight_time.simulate_leg_time for the same leg."""
+    ac = get_aircraft("c172p")
+    alt = ac.cruise_alt_m
+    radius = 25.0
+    vehicle = mc.start_vehicle(alt=alt, heading=90.0, speedup=50.0)
+    try:
+        conn = mc.connect(vehicle.port)
+        items = [mc.home_item(LAT0, LON0, alt)]
+        lat, lon, hdg = LAT0, LON0, 90.0
+        turns = (0, 60, -45, 90, -120, 30, -60, 100, -90, 45)  # degrees at each waypoint, both ways
+        for seq in range(1, 11):
+            hdg = (hdg + turns[seq - 1]) % 360.0
+            lat, lon, _ = direct_deg(lat, lon, hdg, 4000.0)
+            items.append(mc.waypoint(seq, lat, lon, alt, radius_m=radius))
+        mc.upload(conn, items)
+        back = mc.download(conn)
+        assert mc.same_items(items, back)
+        ack = mc.command_long(conn, mavlink.MAV_CMD_MISSION_START, 0, 0)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+
+        reached: list[tuple[int, float, float, float, float]] = []  # seq, time_s, lat, lon, heading
+        position = None
+        deadline = time.monotonic() + 60.0
+        while len(reached) < 10 and time.monotonic() < deadline:
+            msg = conn.recv_match(type=["MISSION_ITEM_REACHED", "GLOBAL_POSITION_INT"], blocking=True, timeout=1.0)
+            if msg is None:
+                continue
+            if msg.get_type() == "GLOBAL_POSITION_INT":
+                position = msg
+            else:
+                # the vehicle sends GLOBAL_POSITION_INT right before MISSION_ITEM_REACHED
+                assert position is not None
+                reached.append((msg.seq, position.time_boot_ms / 1000.0, position.lat / 1e7, position.lon / 1e7,
+                                position.hdg / 100.0))
+        assert [r[0] for r in reached] == list(range(1, 11))
+        for seq, _, lat_r, lon_r, _ in reached:
+            it = items[seq]
+            assert flat_distance_m(lat_r, lon_r, it.x / 1e7, it.y / 1e7) <= radius + 1.0  # 1e-7 deg telemetry
+        for (s0, t0, _, _, h0), (s1, t1, _, _, _) in zip(reached, reached[1:]):
+            a, b = items[s0], items[s1]
+            sim = simulate_leg_time(Leg("c172p", GeoPoint(a.x / 1e7, a.y / 1e7, alt), h0,
+                                        GeoPoint(b.x / 1e7, b.y / 1e7, alt), Task.CLASSIFY))
+            assert abs((t1 - t0) - sim.time_s) <= 0.02 * sim.time_s, (s1, t1 - t0, sim.time_s)
+    finally:
+        vehicle.stop()
+
+
+def _mission_with_every_item(alt: float) -> list:
+    """Home, waypoint, speed change, one loiter turn, a jump back once, a timed loiter, termination."""
+    lat1, lon1, _ = direct_deg(LAT0, LON0, 90.0, 1500.0)
+    lat2, lon2, _ = direct_deg(lat1, lon1, 0.0, 2500.0)
+    lat3, lon3, _ = direct_deg(lat2, lon2, 90.0, 2500.0)
+    e7 = lambda d: round(d * 1e7)  # noqa: E731
+    M = mc.MissionItem
+    return [
+        mc.home_item(LAT0, LON0, alt),
+        mc.waypoint(1, lat1, lon1, alt, radius_m=60.0),
+        M(seq=2, frame=mavlink.MAV_FRAME_MISSION, command=mavlink.MAV_CMD_DO_CHANGE_SPEED, param1=0, param2=45.0,
+          param3=-1),
+        M(seq=3, frame=mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=mavlink.MAV_CMD_NAV_LOITER_TURNS,
+          param1=1.0, param3=700.0, x=e7(lat2), y=e7(lon2), z=0.0),
+        M(seq=4, frame=mavlink.MAV_FRAME_MISSION, command=mavlink.MAV_CMD_DO_JUMP, param1=1, param2=1),
+        M(seq=5, frame=mavlink.MAV_FRAME_GLOBAL_INT, command=mavlink.MAV_CMD_NAV_LOITER_TIME, param1=30.0,
+          param3=-700.0, x=e7(lat3), y=e7(lon3), z=alt),
+        M(seq=6, frame=mavlink.MAV_FRAME_MISSION, command=mavlink.MAV_CMD_DO_FLIGHTTERMINATION, param1=1.0),
+    ]
+
+
+@pytest.mark.slow
+def test_every_item_type_runs_and_termination_expends_the_vehicle() -> None:
+    """Waypoint, DO_CHANGE_SPEED, LOITER_TURNS, DO_JUMP (once), LOITER_TIME, DO_FLIGHTTERMINATION run in order;
+    the terminated vehicle says MAV_STATE_FLIGHT_TERMINATION and refuses commands."""
+    alt = 1000.0
+    vehicle = mc.start_vehicle(alt=alt, heading=90.0, speedup=60.0)
+    try:
+        conn = mc.connect(vehicle.port)
+        items = _mission_with_every_item(alt)
+        mc.upload(conn, items)
+        assert mc.same_items(items, mc.download(conn))
+        ack = mc.command_long(conn, mavlink.MAV_CMD_MISSION_START, 1, 0)
+        assert ack.result == mavlink.MAV_RESULT_ACCEPTED
+        reached: list[int] = []
+        speeds: list[float] = []
+        texts: list[str] = []
+        terminated = None
+        reached_t: list[float] = []
+        now_s = 0.0
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline:
+            msg = conn.recv_match(type=["MISSION_ITEM_REACHED", "HEARTBEAT", "VFR_HUD", "STATUSTEXT",
+                                        "GLOBAL_POSITION_INT"], blocking=True, timeout=1.0)
+            if msg is None:
+                continue
+            kind = msg.get_type()
+            if kind == "GLOBAL_POSITION_INT":
+                now_s = msg.time_boot_ms / 1000.0
+            elif kind == "MISSION_ITEM_REACHED":
+                reached.append(msg.seq)
+                reached_t.append(now_s)
+            elif kind == "VFR_HUD" and reached and reached[-1] == 2:
+                speeds.append(msg.airspeed)
+            elif kind == "STATUSTEXT":
+                texts.append(msg.text)
+            elif kind == "HEARTBEAT" and msg.system_status == mavlink.MAV_STATE_FLIGHT_TERMINATION:
+                terminated = msg
+                break
+        assert reached == [1, 2, 3, 1, 2, 3, 5, 6]
+        # one captured turn of a 700 m circle takes ~86 s; the timed loiter at least its 30 s after capture
+        assert reached_t[2] - reached_t[1] > 80.0
+        assert reached_t[6] - reached_t[5] > 30.0
+        assert terminated is not None and not terminated.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+        assert any("terminated" in t for t in texts)
+        assert speeds and abs(speeds[-1] - 45.0) < 2.0  # DO_CHANGE_SPEED took hold
+        ack = mc.command_long(conn, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 12)
+        assert ack.result == mavlink.MAV_RESULT_DENIED
+        conn.mav.mission_count_send(conn.target_system, conn.target_component, 3)
+        nack = conn.recv_match(type="MISSION_ACK", blocking=True, timeout=2.0)
+        assert nack is not None and nack.type == mavlink.MAV_MISSION_DENIED
+    finally:
+        vehicle.stop()
