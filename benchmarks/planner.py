@@ -1,0 +1,139 @@
+"""Benchmark: solve seconds and status of every formulation and solver on seeded random per-vehicle instances.
+
+    python benchmarks/planner.py [--sizes 2x3,3x4,4x5,4x6,5x7,5x8] [--seeds 5] [--solvers cbc,highs]
+                                 [--formulations paper,...] [--time-limit 30] [--no-rss]
+
+Prints, per size n x w, the median and max wall seconds of `planner.solve` (build + solve + schedule) and the
+statuses (opt = proven optimal, feas = time limit with an incumbent, none = no plan in time) for each
+formulation/solver side by side, the ratio of each formulation's median to the paper's (same solver), and the
+peak RSS of one `avops plan` subprocess at the largest size. Timing never fails anything: these are figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from planner import FORMULATIONS, InfeasibleError, Problem, Settings, solve  # noqa: E402
+
+DEFAULT_SIZES = "2x3,3x4,4x5,4x6,5x7,5x8"
+
+
+def random_table(seed: int, n: int, w: int) -> dict:
+    """Per-vehicle, per-task times: a vehicle's speed factor times task-dependent distances, with noise."""
+    rng = np.random.default_rng(seed * 1000 + n * 10 + w)
+    pos = rng.uniform(0, 10, size=(n + w, 2))
+    dist = np.linalg.norm(pos[:, None, :] - pos[None, :n, :], axis=2)
+    speed = rng.uniform(0.8, 1.25, size=w)
+    by_vehicle = []
+    for v in range(w):
+        mats = {}
+        for k, task in enumerate(("classify", "attack", "verify")):
+            extra = (0.3, 0.1, 0.4)[k]
+            m = dist / speed[v] + extra + rng.uniform(0, 0.3, size=dist.shape)
+            for j in range(n):
+                m[j, j] = 0.5 + rng.uniform(0, 0.5)  # the turnaround (used by attack only)
+            mats[task] = np.round(m, 3).tolist()
+        by_vehicle.append(mats)
+    return {"targets": n, "vehicles": w, "separation": 0.5, "task_weight": 0.05, "by_vehicle": by_vehicle}
+
+
+def run_one(problem: Problem, formulation: str, solver: str, limit: float) -> tuple[float, str, float | None]:
+    start = time.perf_counter()
+    try:
+        plan = solve(problem, Settings(solver=solver, formulation=formulation, time_limit_s=limit))
+        status, objective = ("opt" if plan.status.value == "optimal" else "feas"), plan.objective
+    except InfeasibleError:
+        status, objective = "none", None
+    return time.perf_counter() - start, status, objective
+
+
+def peak_rss_mb(table: dict, solver: str, formulation: str, limit: float) -> float:
+    """Peak resident set size of one `avops plan` process (the only child this script waits for)."""
+    with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
+        json.dump(table, f)
+    try:
+        subprocess.run([sys.executable, "-m", "mission", "plan", f.name, "--solver", solver, "--formulation",
+                        formulation, "--time-limit", str(limit), "--json"], capture_output=True, check=False,
+                       cwd=ROOT)
+    finally:
+        os.unlink(f.name)
+    return resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default=DEFAULT_SIZES, help="comma-separated n x w, e.g. 2x3,3x4")
+    ap.add_argument("--seeds", type=int, default=5, help="random instances per size")
+    ap.add_argument("--solvers", default="cbc,highs", help="comma-separated: cbc, highs, bonmin")
+    ap.add_argument("--formulations", default=",".join(FORMULATIONS), help="comma-separated formulation names")
+    ap.add_argument("--time-limit", type=float, default=30.0, help="seconds per solve")
+    ap.add_argument("--no-rss", action="store_true", help="skip the peak-RSS subprocess")
+    args = ap.parse_args(argv)
+    sizes = [tuple(int(x) for x in s.split("x")) for s in args.sizes.split(",") if s]
+    solvers = [s for s in args.solvers.split(",") if s]
+    forms = [f for f in args.formulations.split(",") if f]
+    combos = [(f, s) for f in forms for s in solvers]
+
+    print(f"# planner benchmark: {args.seeds} seeded per-vehicle instances per size, time limit "
+          f"{args.time_limit:g} s per solve, wall seconds of planner.solve; cores: {os.cpu_count()}, "
+          f"load average {os.getloadavg()[0]:.1f}", flush=True)
+    results: dict[tuple[tuple[int, int], str, str], list[tuple[float, str, float | None]]] = {}
+    for n, w in sizes:
+        problems = [Problem.from_table(random_table(seed, n, w)) for seed in range(args.seeds)]
+        for f, s in combos:
+            runs = []
+            for q, p in enumerate(problems):
+                runs.append(run_one(p, f, s, args.time_limit))
+                print(f"  {n}x{w} {f}/{s} seed {q}: {runs[-1][0]:.2f} s {runs[-1][1]} J={runs[-1][2]}",
+                      file=sys.stderr, flush=True)
+            results[((n, w), f, s)] = runs
+
+    header = ["n x w"] + [f"{f}/{s}" for f, s in combos]
+    print()
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
+    for n, w in sizes:
+        cells = [f"{n}x{w}"]
+        for f, s in combos:
+            runs = results[((n, w), f, s)]
+            secs = [r[0] for r in runs]
+            counts = {k: sum(1 for r in runs if r[1] == k) for k in ("opt", "feas", "none")}
+            status = " ".join(f"{v} {k}" for k, v in counts.items() if v)
+            cells.append(f"{statistics.median(secs):.2f} / {max(secs):.2f} s ({status})")
+        print("| " + " | ".join(cells) + " |")
+    others = [f for f in forms if f != "paper"]
+    if "paper" in forms and others:
+        print()
+        print("median seconds relative to paper (same solver; < 1 is faster):")
+        for n, w in sizes:
+            parts = []
+            for f in others:
+                for s in solvers:
+                    base = statistics.median(r[0] for r in results[((n, w), "paper", s)])
+                    mine = statistics.median(r[0] for r in results[((n, w), f, s)])
+                    parts.append(f"{f}/{s} {mine / base:.2f}")
+            print(f"  {n}x{w}: " + ", ".join(parts))
+    if not args.no_rss:
+        n, w = sizes[-1]
+        f, s = combos[-1]
+        rss = peak_rss_mb(random_table(0, n, w), s, f, args.time_limit)
+        print()
+        print(f"peak RSS of `avops plan` ({n}x{w}, {f}/{s}, limit {args.time_limit:g} s): {rss:.0f} MB")
+
+
+if __name__ == "__main__":
+    main()
