@@ -447,6 +447,12 @@ class Fdm:
                 f"{self.aircraft}: the aircraft reached the ground ({self.alt_agl_m:.1f} m above it) at t={self.time_s:.2f} s"
             )
 
+    def run_raw_steps(self, n_steps: int) -> None:
+        """Benchmark baseline: `n_steps` bare FGFDMExec.run() calls, no checks, no reads (use `step`)."""
+        run = self._run
+        for _ in range(n_steps):
+            run()
+
     def run_for(self, duration_s: float) -> None:
         """Advance by `duration_s` seconds (rounded to whole steps)."""
         self.step(max(0, round(duration_s / self.dt_s)))
