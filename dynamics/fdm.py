@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import enum
+import functools
 import logging
 import math
 import os
@@ -219,8 +220,13 @@ def root_dir() -> str:
 
 def bundled_aircraft() -> list[str]:
     """Names of the aircraft bundled with the wheel (directories holding `<name>/<name>.xml`)."""
+    return list(_bundled_aircraft())
+
+
+@functools.lru_cache(maxsize=1)
+def _bundled_aircraft() -> tuple[str, ...]:
     base = os.path.join(root_dir(), "aircraft")
-    return sorted(d for d in os.listdir(base) if os.path.isfile(os.path.join(base, d, f"{d}.xml")))
+    return tuple(sorted(d for d in os.listdir(base) if os.path.isfile(os.path.join(base, d, f"{d}.xml"))))
 
 
 class Fdm:
@@ -264,7 +270,7 @@ class Fdm:
         """Create an FGFDMExec on the bundled root and load `aircraft` (a bundled model name) quietly."""
         if not (math.isfinite(dt_s) and 0.0 < dt_s <= 0.1):
             raise DynamicsInputError(f"dt_s: expected a step in (0, 0.1] seconds, found {dt_s!r}")
-        names = bundled_aircraft()
+        names = _bundled_aircraft()
         if aircraft not in names:
             import difflib
 
