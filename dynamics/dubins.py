@@ -221,9 +221,12 @@ def shortest_path(start: Pose, end: Pose, radius_m: float) -> DubinsPath:
 
 
 def paths_to_point(
-    start: Pose, east_m: float, north_m: float, radius_m: float, min_first_turn_deg: float = 0.0
+    start: Pose, east_m: float, north_m: float, radius_m: float, min_first_turn_deg: float = 0.0, cc: bool = True
 ) -> list[DubinsPath]:
     """Every feasible free-heading path (LS, RS, LR, RL) from `start` to the point, shortest first.
+
+    With `cc` False only the turn-then-straight words LS and RS are considered (at least one is
+    always feasible): the paths a turn-then-track guidance flies exactly.
 
     With `min_first_turn_deg` > 0 a candidate whose first turn is smaller gets one more full
     circle on that turn: the loop-back form, used when the point is where the aircraft already is
@@ -253,7 +256,7 @@ def paths_to_point(
             word = Word.LS if turn is Turn.LEFT else Word.RS
             out.append(DubinsPath(start, r, word, (first(arc) * r, straight)))
         # C C: turn, then the opposite turn on a circle tangent to the first that passes through the point
-        if r * (1.0 - 1e-12) <= rho <= 3.0 * r * (1.0 + 1e-12):
+        if cc and r * (1.0 - 1e-12) <= rho <= 3.0 * r * (1.0 + 1e-12):
             # second centre c2: |c2 - c1| = 2r and |p - c2| = r (two circle intersections)
             cos_a = (4.0 * r * r + rho * rho - r * r) / (4.0 * r * rho)
             a = math.acos(max(-1.0, min(1.0, cos_a)))
@@ -272,13 +275,13 @@ def paths_to_point(
 
 
 def path_to_point(
-    start: Pose, east_m: float, north_m: float, radius_m: float, min_first_turn_deg: float = 0.0
+    start: Pose, east_m: float, north_m: float, radius_m: float, min_first_turn_deg: float = 0.0, cc: bool = True
 ) -> DubinsPath:
     """The shortest path from pose `start` to the point (east_m, north_m), arrival heading free.
 
-    `min_first_turn_deg`: see `paths_to_point` (loop-back paths).
+    `min_first_turn_deg`, `cc`: see `paths_to_point` (loop-back paths, turn-then-straight only).
     """
-    return paths_to_point(start, east_m, north_m, radius_m, min_first_turn_deg)[0]
+    return paths_to_point(start, east_m, north_m, radius_m, min_first_turn_deg, cc)[0]
 
 
 @dataclass(frozen=True)
@@ -333,6 +336,7 @@ def path_to_point_in_wind(
     wind_east_m_s: float = 0.0,
     wind_north_m_s: float = 0.0,
     min_first_turn_deg: float = 0.0,
+    cc: bool = True,
 ) -> WindPath:
     """Minimum-time free-heading path from `start` to a fixed ground point in a steady wind.
 
@@ -340,7 +344,8 @@ def path_to_point_in_wind(
     turn radius, airspeed_m_s the true airspeed; the wind (m/s, east/north components of where the
     air goes) must be slower than the airspeed. Raises DynamicsInputError otherwise.
     `min_first_turn_deg` > 0 asks for a loop back (see `paths_to_point`): use it when the point is
-    the start itself, where the zero-length path would otherwise be the answer.
+    the start itself, where the zero-length path would otherwise be the answer. `cc` False
+    restricts the air path to LS and RS (see `paths_to_point`).
     """
     _check_radius(radius_m)
     v = airspeed_m_s
@@ -352,7 +357,7 @@ def path_to_point_in_wind(
 
     def air_path(t: float) -> DubinsPath:
         return path_to_point(
-            start, east_m - wind_east_m_s * t, north_m - wind_north_m_s * t, radius_m, min_first_turn_deg
+            start, east_m - wind_east_m_s * t, north_m - wind_north_m_s * t, radius_m, min_first_turn_deg, cc
         )
 
     def g(t: float) -> float:
@@ -366,31 +371,68 @@ def path_to_point_in_wind(
         return WindPath(air_path(t), t, v, wind_east_m_s, wind_north_m_s)
     if w == 0.0:
         return WindPath(air_path(0.0), t, v, wind_east_m_s, wind_north_m_s)
-    # fixed point: a contraction (factor w/v) while the word stays the same
-    for _ in range(200):
-        t_next = g(t)
-        if abs(t_next - t) <= 1e-9 * max(1.0, t):
-            t = t_next
-            break
-        t = t_next
-    else:
-        t = _first_root(lambda s: g(s) - s, v, w, radius_m, g(0.0))
-    # The length can only jump (and so give several roots) while the virtual target is within
-    # 3 radii of the start, where the turn circles and C C paths live; only then scan for an
-    # earlier root than the one the iteration found.
-    if _closest_approach_m(start, east_m, north_m, wind_east_m_s, wind_north_m_s, t) <= 3.0 * radius_m * 1.001:
-        early = _first_root(lambda s: g(s) - s, v, w, radius_m, g(0.0), stop=t)
-        if early is not None and early < t - 1e-6:
-            t = early
+    t = _earliest_root(g, _breakpoints(start, east_m, north_m, wind_east_m_s, wind_north_m_s, radius_m), w / v)
     return WindPath(air_path(t), t, v, wind_east_m_s, wind_north_m_s)
 
 
-def _closest_approach_m(start: Pose, east_m: float, north_m: float, we: float, wn: float, t_max: float) -> float:
-    """Smallest distance from the start to the virtual target p - W s over s in [0, t_max]."""
-    px, py = east_m - start.east_m, north_m - start.north_m
-    w2 = we * we + wn * wn
-    s = 0.0 if w2 == 0.0 else min(max((px * we + py * wn) / w2, 0.0), t_max)
-    return math.hypot(px - we * s, py - wn * s)
+def _breakpoints(start: Pose, east_m: float, north_m: float, we: float, wn: float, r: float) -> list[float]:
+    """Times t > 0 at which the virtual target p - W t crosses a circle of radius r or 3r about a
+    turn centre of the start: the only places where the free-heading path length can jump (the CS
+    paths lose or gain validity at r, the CC paths at 3r)."""
+    th = _theta(start.heading_deg)
+    a = we * we + wn * wn
+    out = []
+    for sign in (1.0, -1.0):
+        dx = east_m - (start.east_m - sign * r * math.sin(th))
+        dy = north_m - (start.north_m + sign * r * math.cos(th))
+        b = -2.0 * (dx * we + dy * wn)
+        for radius in (r, 3.0 * r):
+            c = dx * dx + dy * dy - radius * radius
+            disc = b * b - 4.0 * a * c
+            if disc > 0.0:
+                q = math.sqrt(disc)
+                out.extend(t for t in ((-b - q) / (2.0 * a), (-b + q) / (2.0 * a)) if t > 0.0)
+    return sorted(out)
+
+
+def _earliest_root(g, breaks: list[float], contraction: float) -> float:  # type: ignore[no-untyped-def]
+    """Smallest t >= 0 with g(t) <= t, where g is continuous with slope at most `contraction` < 1
+    between the given breakpoints (so g(t) - t falls strictly inside each piece)."""
+    edges = [0.0, *breaks]
+    eps = 1e-9
+    for k, a in enumerate(edges):
+        fa = g(a + eps if a > 0.0 else 0.0) - a
+        if fa <= 0.0:
+            return a
+        if k + 1 < len(edges):
+            b = edges[k + 1]
+            fb = g(b - eps) - b
+            if fb > 0.0:
+                continue
+        else:
+            b = a + fa / (1.0 - contraction) + 1e-6
+            fb = g(b) - b
+        # Illinois regula falsi on the bracket [a, b] with f(a) > 0 >= f(b)
+        side = 0
+        for _ in range(100):
+            c = b - fb * (b - a) / (fb - fa)
+            fc = g(c) - c
+            if fc <= 0.0:
+                b, fb = c, fc
+                if side == -1:
+                    fa *= 0.5
+                side = -1
+            else:
+                a, fa = c, fc
+                if side == 1:
+                    fb *= 0.5
+                side = 1
+            if abs(fc) <= 1e-10 * max(1.0, b):
+                return c
+            if b - a <= 1e-10 * max(1.0, b):
+                break
+        return b
+    raise DynamicsInputError("no time found at which the point can be reached in this wind")
 
 
 def _first_root(f, v: float, w: float, radius_m: float, t0: float, stop: float | None = None) -> float | None:  # type: ignore[no-untyped-def]

@@ -1,1 +1,132 @@
-"""`avops times`: command-line front end (registers on mission.cliapp.app)."""
+"""`avops times`: the flight-time table of a scenario (model or JSBSim flights), written as JSON for `avops plan`."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+from dynamics import flight_time
+from mission.cliapp import app
+from mission.errors import ScenarioError
+from mission.scenario import Method, environment_model, load_scenario, target_sites, task_heights, vehicle_starts
+
+
+def table_json(table: dict) -> str:
+    """The table as JSON text with one matrix row per line (triangles stay on their row)."""
+    lines = ["{"]
+    items = list(table.items())
+    for k, (key, value) in enumerate(items):
+        comma = "," if k < len(items) - 1 else ""
+        if key == "by_vehicle":
+            lines.append('  "by_vehicle": [')
+            for vi, matrices in enumerate(value):
+                lines.append("    {")
+                tasks = list(matrices.items())
+                for ti, (task, rows) in enumerate(tasks):
+                    lines.append(f"      {json.dumps(task)}: [")
+                    lines.extend("        " + json.dumps(row) + ("," if ri < len(rows) - 1 else "") for ri, row in enumerate(rows))
+                    lines.append("      ]" + ("," if ti < len(tasks) - 1 else ""))
+                lines.append("    }" + ("," if vi < len(value) - 1 else ""))
+            lines.append("  ]" + comma)
+        elif isinstance(value, dict):
+            lines.append(f"  {json.dumps(key)}: " + json.dumps(value, indent=2).replace("\n", "\n  ") + comma)
+        else:
+            lines.append(f"  {json.dumps(key)}: {json.dumps(value)}{comma}")
+    lines.append("}")
+    return "\n".join(lines)
+
+
+def _workers() -> int:
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+@app.command("times")
+def times_command(
+    scenario: Optional[Path] = typer.Argument(None, help="Scenario TOML file (see README, File formats: scenario)."),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write the flight-time table (JSON) here."),
+    method: Optional[str] = typer.Option(
+        None, "--method", help="model (characterised performance + Dubins in wind) or simulate (JSBSim flights). "
+        "Scenario key: environment.method."
+    ),
+    samples: Optional[int] = typer.Option(None, "--samples", help="Wind/turbulence draws per entry. Scenario key: environment.samples."),
+    seed: Optional[int] = typer.Option(None, "--seed", help="Seed of the draws. Scenario key: environment.seed."),
+    calibrate: bool = typer.Option(
+        False, "--calibrate", help="Refit every aircraft's turn-entry lag to JSBSim flights and rewrite "
+        "dynamics/flight_time_data.json (no scenario needed)."
+    ),
+) -> None:
+    """Estimate the flight-time table of SCENARIO: triangles [l, m, u] in seconds for every vehicle,
+    task, start node and target, with the scenario's separation, task weight and endurance."""
+    err = Console(stderr=True)
+    if calibrate:
+        from dynamics.aircraft import aircraft_names
+
+        with err.status("fitting turn-entry lags to JSBSim flights"):
+            lags = flight_time.write_calibration(aircraft_names())
+        for name, lag in lags.items():
+            typer.echo(f"{name}: turn-entry lag {lag:.2f} s")
+        typer.echo(f"wrote {flight_time.CALIBRATION_PATH}")
+        return
+    if scenario is None:
+        raise typer.BadParameter("expected a scenario file", param_hint="SCENARIO")
+    if out is None:
+        raise typer.BadParameter("expected the path of the table to write", param_hint="--out")
+    sc = load_scenario(scenario)
+    env = sc.environment
+    try:
+        chosen = Method(method.lower()) if method is not None else env.method
+    except ValueError:
+        raise typer.BadParameter(f"expected 'model' or 'simulate', found {method!r}", param_hint="--method") from None
+    n_samples = env.samples if samples is None else samples
+    n_seed = env.seed if seed is None else seed
+    if n_samples < 1:
+        raise typer.BadParameter(f"expected an integer >= 1, found {n_samples}", param_hint="--samples")
+    if n_seed < 0:
+        raise typer.BadParameter(f"expected an integer >= 0, found {n_seed}", param_hint="--seed")
+
+    t0 = time.perf_counter()
+    columns = (
+        TextColumn(f"[bold]{sc.name}[/bold] {chosen.value} legs"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=err, transient=False) as progress:
+        task = progress.add_task("legs", total=None)
+
+        def tick(done: int, total: int) -> None:
+            progress.update(task, completed=done, total=total)
+
+        table = flight_time.build_table(
+            vehicle_starts(sc),
+            target_sites(sc),
+            heights=task_heights(sc),
+            environment=environment_model(sc),
+            method=chosen.value,
+            samples=n_samples,
+            seed=n_seed,
+            separation_s=sc.planner.separation_s,
+            task_weight=sc.planner.task_weight,
+            workers=_workers(),
+            progress=tick,
+            meta={"scenario": sc.name, "scenario_file": str(scenario)},
+        )
+    wall = time.perf_counter() - t0
+    table["meta"]["wall_s"] = round(wall, 3)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(table_json(table) + "\n", encoding="utf-8")
+    except OSError as exc:
+        raise ScenarioError(f"{out}: cannot write the table: {exc.strerror or exc}") from None
+    typer.echo(
+        f"wrote {out}: {table['targets']} targets, {table['vehicles']} vehicles, {table['meta']['legs']} legs "
+        f"timed by {chosen.value} in {wall:.1f} s"
+    )

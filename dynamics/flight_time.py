@@ -1,0 +1,920 @@
+"""Flight-time tables (FORMULATION.md): legs timed by a Dubins-in-wind model or by JSBSim flights, as triangles.
+
+Usage::
+
+    from dynamics.flight_time import (Environment, Method, TargetSite, TaskHeights, VehicleStart,
+                                      build_table)
+    from dynamics.geodesy import GeoPoint
+
+    vehicles = [VehicleStart("uav1", "c172p", GeoPoint(47.0, 7.95, 600.0), heading_deg=90.0)]
+    targets = [TargetSite("t1", GeoPoint(47.0, 8.0, 400.0))]
+    table = build_table(vehicles, targets, environment=Environment(wind_speed_m_s=4.0, wind_from_deg=270.0),
+                        method=Method.MODEL, samples=8, seed=1)      # a JSON-ready dict, seconds
+
+The same call serves replanning: pass the surviving vehicles' *current* states (position,
+altitude, heading, remaining endurance, their original `altitude_slot`) and the targets that still
+have tasks; the table's time 0 is then "now".
+
+A leg (`Leg`) starts at node i, in steady level flight at the node's altitude with a given
+heading (nose), and ends when task k is done at target j:
+
+- classify / verify: the aircraft passes over j (crosses the line through j perpendicular to its
+  final straight) at the task altitude, `target alt + agl + (slot - 1) * altitude_step_m`;
+- attack: the same pass at the attack altitude (terminal);
+- turnaround `[j][j]` (attack right after classifying j): the start is over j at the classify
+  altitude with the heading of arrival there, and the aircraft loops back by a teardrop.
+
+Both methods fly the same plan (`plan_leg`): the minimum-time turn-then-straight Dubins path to
+the point in the steady wind (`dynamics.dubins.path_to_point_in_wind`) at the aircraft's
+characterised true airspeed and turn radius. When that path is too short for the altitude change
+at the guidance's climb/sink rate (descending to an attack height, typically), the aircraft passes
+over j off height and comes back by a teardrop whose outbound straight is stretched to the need;
+a turnaround is such a teardrop from the start (outbound at least two turn radii). The time
+grows continuously with the height to lose beyond that point, never by whole loops.
+
+- `Method.MODEL` evaluates that plan: the characterised turn (turn rate at the bank limit, plus a
+  turn-entry lag fitted to JSBSim flights, `turn_entry_lag_s`) and climb/sink rates; no JSBSim.
+- `Method.SIMULATE` flies it in JSBSim with `dynamics.guidance.Pilot`: an 800 m approach to the
+  node on the arrival heading (so the leg starts in settled flight, not from a trim), the turns
+  by bank-limited heading hold, the straights by the leg-following vector field, ending at the
+  interpolated crossing time. Legs run in a process pool.
+
+Triangles (l, m, u) - see README, "Flight times": the spread covers the possible arrival headings
+at node i and seeded draws of the wind (speed and direction around the forecast) and of
+turbulence: m is the median over arrival headings of the time in the forecast wind; l and u are
+the lowest and highest, over arrival headings, of a normal 99% prediction interval fitted to the
+wind/turbulence samples (Student t, so small N widens it), widened by the method's relative
+margin (the model's measured error against JSBSim and the turbulence it cannot fly).
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+import json
+import logging
+import math
+import os
+import random
+import statistics
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+from dynamics import dubins
+from dynamics.errors import DynamicsError, DynamicsInputError
+from dynamics.geodesy import GeoPoint, LocalFrame, direct, inverse
+
+log = logging.getLogger(__name__)
+
+GRAVITY_M_S2 = 9.80665
+
+#: Vertical tolerance of a task pass: within this of the task altitude the task counts as done.
+ALT_TOLERANCE_M = 15.0
+#: The plan aims this close to the task altitude, leaving the rest of the tolerance to the aircraft.
+ALT_AIM_M = 5.0
+#: Length of the straight approach that settles a simulated aircraft before the node.
+APPROACH_M = 800.0
+#: A turn smaller than this is flown by the leg-following law alone (no roll-in lag modelled).
+SMALL_TURN_DEG = 15.0
+#: Relative margin on [l, u] per method: the model's error against JSBSim (benchmarks/flight_times.py
+#: measures it) and, for simulate, a small allowance for turbulence seeds not drawn.
+MODEL_MARGIN = 0.03
+SIMULATE_MARGIN = 0.01
+#: Extra relative margin when the model method cannot fly turbulence: per intensity.
+TURBULENCE_MARGIN = {"none": 0.0, "light": 0.01, "moderate": 0.025}
+#: Two-sided coverage of the fitted prediction interval for one arrival heading.
+PREDICTION_COVERAGE = 0.99
+
+
+class Task(enum.Enum):
+    """The three tasks on every target, in their order (FORMULATION.md)."""
+
+    CLASSIFY = "classify"
+    ATTACK = "attack"
+    VERIFY = "verify"
+
+
+class Method(enum.Enum):
+    """How a leg is timed: the characterised model, or a JSBSim flight."""
+
+    MODEL = "model"
+    SIMULATE = "simulate"
+
+    @classmethod
+    def parse(cls, value: str | Method) -> Method:
+        """The member for 'model' or 'simulate'; DynamicsInputError names the choices."""
+        if isinstance(value, Method):
+            return value
+        try:
+            return cls(str(value).lower())
+        except ValueError:
+            raise DynamicsInputError(f"method: expected 'model' or 'simulate', found {value!r}") from None
+
+
+_TURBULENCE = ("none", "light", "moderate")
+
+
+@dataclass(frozen=True)
+class Environment:
+    """The scenario's atmosphere and how uncertain it is.
+
+    wind_speed_m_s / wind_from_deg: the forecast steady wind (blowing FROM, degrees true);
+    turbulence: 'none', 'light' or 'moderate'; each sample draws the wind speed from a normal
+    around the forecast with sd `wind_speed_sd_m_s` (truncated at 0) and its direction with sd
+    `wind_from_sd_deg`.
+    """
+
+    wind_speed_m_s: float = 0.0
+    wind_from_deg: float = 0.0
+    turbulence: str = "none"
+    wind_speed_sd_m_s: float = 1.0
+    wind_from_sd_deg: float = 15.0
+
+    def __post_init__(self) -> None:
+        for name in ("wind_speed_m_s", "wind_speed_sd_m_s", "wind_from_sd_deg"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise DynamicsInputError(f"environment.{name}: expected a finite number >= 0, found {v!r}")
+        if not math.isfinite(self.wind_from_deg):
+            raise DynamicsInputError(f"environment.wind_from_deg: expected a finite direction, found {self.wind_from_deg!r}")
+        turbulence = getattr(self.turbulence, "value", self.turbulence)
+        if turbulence not in _TURBULENCE:
+            raise DynamicsInputError(f"environment.turbulence: expected one of {list(_TURBULENCE)}, found {self.turbulence!r}")
+        object.__setattr__(self, "turbulence", turbulence)
+
+    def draw(self, rng: random.Random) -> tuple[float, float]:
+        """One (wind_speed_m_s, wind_from_deg) draw."""
+        speed = max(0.0, rng.gauss(self.wind_speed_m_s, self.wind_speed_sd_m_s))
+        return speed, (self.wind_from_deg + rng.gauss(0.0, self.wind_from_sd_deg)) % 360.0
+
+
+@dataclass(frozen=True)
+class TaskHeights:
+    """Task heights above the target (metres) and the per-vehicle altitude step."""
+
+    classify_agl_m: float = 200.0
+    attack_agl_m: float = 30.0
+    verify_agl_m: float = 200.0
+    altitude_step_m: float = 30.0
+
+    def alt_m(self, target: GeoPoint, task: Task, slot: int) -> float:
+        """Altitude MSL at which the vehicle in altitude slot `slot` (1-based) does `task` over `target`."""
+        agl = {Task.CLASSIFY: self.classify_agl_m, Task.ATTACK: self.attack_agl_m, Task.VERIFY: self.verify_agl_m}[task]
+        return target.alt_m + agl + (slot - 1) * self.altitude_step_m
+
+
+@dataclass(frozen=True)
+class VehicleStart:
+    """A vehicle where a table starts it: airborne at `position` (alt MSL) with `heading_deg` (nose).
+
+    endurance_s: time it may still fly (None: from its fuel where the aircraft model has it,
+    else unlimited); altitude_slot: 1-based slot for the altitude step (None: its index + 1; keep
+    the original slot when replanning so two vehicles never share a height).
+    """
+
+    name: str
+    aircraft: str
+    position: GeoPoint
+    heading_deg: float
+    endurance_s: float | None = None
+    altitude_slot: int | None = None
+
+
+@dataclass(frozen=True)
+class TargetSite:
+    """A target: name and position (altitude MSL of the ground there)."""
+
+    name: str
+    position: GeoPoint
+
+
+@dataclass(frozen=True)
+class Leg:
+    """One timed flight: from `start` (alt = start altitude) with `heading_deg` to the task at `target`.
+
+    target.alt_m is the task altitude; loop_back marks the turnaround (start over the target);
+    wind/turbulence are this draw's; seed seeds the turbulence.
+    """
+
+    aircraft: str
+    start: GeoPoint
+    heading_deg: float
+    target: GeoPoint
+    task: Task
+    loop_back: bool = False
+    wind_speed_m_s: float = 0.0
+    wind_from_deg: float = 0.0
+    turbulence: str = "none"
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class LegTime:
+    """The outcome of a leg: time_s, the heading (nose) on arrival, how many passes over the target
+    it took (2: too short for the altitude change, came back) and the path words flown."""
+
+    time_s: float
+    arrival_heading_deg: float
+    passes: int
+    words: str
+
+
+# --- aircraft performance for legs -----------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class LegPerformance:
+    """What a leg needs of an aircraft: model, airspeed, turn, vertical rates, guidance limits.
+
+    turn_rate_deg_s is the characterised rate at the guidance's bank limit (so the air-frame turn
+    radius is tas / rate); turn_entry_lag_s the time lost rolling into the first turn.
+    """
+
+    aircraft: str
+    tas_m_s: float
+    turn_rate_deg_s: float
+    turn_entry_lag_s: float
+    climb_rate_m_s: float
+    sink_rate_m_s: float
+    loiter_radius_m: float
+
+    @property
+    def turn_radius_m(self) -> float:
+        """Air-frame turn radius at the bank limit, metres."""
+        return self.tas_m_s / math.radians(self.turn_rate_deg_s)
+
+
+_PERF_CACHE: dict[str, LegPerformance] = {}
+
+
+def leg_performance(aircraft: str) -> LegPerformance:
+    """The leg performance of a registered aircraft: its characterised Performance (dynamics.aircraft)
+    and its turn-entry lag (this module's calibration data); cached per process."""
+    perf = _PERF_CACHE.get(aircraft)
+    if perf is None:
+        perf = _PERF_CACHE[aircraft] = replace(_registry_performance(aircraft), turn_entry_lag_s=turn_entry_lag_s(aircraft))
+    return perf
+
+
+def _registry_performance(name: str) -> LegPerformance:
+    """LegPerformance from the registry alone (no turn-entry lag)."""
+    from dynamics import aircraft as registry
+
+    ac = registry.get_aircraft(name)
+    perf = registry.performance(name)
+    return LegPerformance(
+        aircraft=ac.name,
+        tas_m_s=perf.cruise_tas_m_s,
+        turn_rate_deg_s=perf.turn_rate_deg_s,
+        turn_entry_lag_s=0.0,
+        climb_rate_m_s=perf.climb_rate_m_s,
+        sink_rate_m_s=perf.sink_rate_m_s,
+        loiter_radius_m=ac.loiter_radius_m,
+    )
+
+
+# --- the plan both methods fly ----------------------------------------------------------------
+
+
+def _altitude_time_s(perf: LegPerformance, start_alt_m: float, task_alt_m: float) -> float:
+    """Time to come within ALT_AIM_M of the task altitude at the guidance's constant climb/sink rate."""
+    dh = task_alt_m - start_alt_m
+    rate = perf.climb_rate_m_s if dh > 0.0 else perf.sink_rate_m_s
+    return max(0.0, (abs(dh) - ALT_AIM_M) / rate)
+
+
+def _straight(pose: dubins.Pose, time_s: float, v: float, we: float, wn: float) -> dubins.Pose:
+    """The ground pose after holding the heading for `time_s` at airspeed v in the wind."""
+    th = math.radians(90.0 - pose.heading_deg)
+    return dubins.Pose(pose.east_m + (v * math.cos(th) + we) * time_s, pose.north_m + (v * math.sin(th) + wn) * time_s, pose.heading_deg)
+
+
+@dataclass(frozen=True)
+class Approach:
+    """One approach to the target: straight on for `straight_s`, the roll-in lag `lag_s`, then the
+    Dubins-in-wind `path` (turn, straight) to the target. time_s is the whole."""
+
+    straight_s: float
+    lag_s: float
+    path: dubins.WindPath
+
+    @property
+    def time_s(self) -> float:
+        return self.straight_s + self.lag_s + self.path.time_s
+
+    @property
+    def arrival_heading_deg(self) -> float:
+        return self.path.arrival_heading_deg
+
+
+def direct_approach(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, straight_s: float = 0.0) -> Approach:
+    """Straight on for `straight_s`, then the minimum-time turn-then-straight path to the target at
+    the origin. When that path starts with a real turn, the aircraft is taken to go on straight
+    for the turn-entry lag before the ideal turn begins."""
+    r, v = perf.turn_radius_m, perf.tas_m_s
+    p0 = _straight(pose, straight_s, v, we, wn) if straight_s > 0.0 else pose
+    wp = dubins.path_to_point_in_wind(p0, 0.0, 0.0, r, v, we, wn, cc=False)
+    lag = perf.turn_entry_lag_s
+    turns = wp.air_path.word.turns[0] is not dubins.Turn.STRAIGHT and wp.air_path.turn_angles_deg[0] >= SMALL_TURN_DEG
+    if not turns or lag <= 0.0:
+        return Approach(straight_s, 0.0, wp)
+    wp = dubins.path_to_point_in_wind(_straight(p0, lag, v, we, wn), 0.0, 0.0, r, v, we, wn, cc=False)
+    return Approach(straight_s, lag, wp)
+
+
+def loop_out_s(perf: LegPerformance) -> float:
+    """The shortest straight a loop back flies on past the target before turning back: two turn
+    radii (a teardrop), so that the way back is an ordinary turn-and-straight clear of the circles."""
+    return 2.0 * perf.turn_radius_m / perf.tas_m_s
+
+
+def loop_back(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, need_s: float) -> Approach:
+    """The teardrop from over the target (`pose` at the origin) back to it: straight on for at least
+    `loop_out_s`, longer if the altitude change needs more than `need_s`; the time grows by about
+    2 s per second of straight, continuously, so it meets the need without whole extra loops."""
+    s_min = loop_out_s(perf)
+    best = direct_approach(pose, perf, we, wn, s_min)
+    if best.time_s >= need_s:
+        return best
+    lo, hi = s_min, s_min + max(1.0, need_s - best.time_s)
+    top = direct_approach(pose, perf, we, wn, hi)
+    while top.time_s < need_s:
+        lo, hi = hi, hi + max(1.0, need_s - top.time_s)
+        top = direct_approach(pose, perf, we, wn, hi)
+    while hi - lo > 1e-3:
+        mid = 0.5 * (lo + hi)
+        a = direct_approach(pose, perf, we, wn, mid)
+        if a.time_s >= need_s:
+            hi, top = mid, a
+        else:
+            lo = mid
+    return top
+
+
+def _leg_frame(leg: Leg) -> tuple[LocalFrame, dubins.Pose, float, float]:
+    frame = LocalFrame(leg.target)
+    e, n = (0.0, 0.0) if leg.loop_back else frame.to_enu_deg(leg.start.lat_deg, leg.start.lon_deg)
+    we, wn = dubins.wind_vector_m_s(leg.wind_speed_m_s, leg.wind_from_deg)
+    return frame, dubins.Pose(e, n, leg.heading_deg % 360.0), we, wn
+
+
+def plan_leg(leg: Leg, perf: LegPerformance | None = None) -> tuple[Approach, ...]:
+    """The approaches a leg flies, in order (both methods fly this plan).
+
+    A turnaround is one teardrop. Any other leg flies the direct path; if that is too short for
+    the altitude change, it passes over the target off height and comes back by a teardrop
+    stretched to the need.
+    """
+    perf = perf or leg_performance(leg.aircraft)
+    _, pose, we, wn = _leg_frame(leg)
+    need = _altitude_time_s(perf, leg.start.alt_m, leg.target.alt_m)
+    if leg.loop_back:
+        return (loop_back(pose, perf, we, wn, need),)
+    first = direct_approach(pose, perf, we, wn)
+    if first.time_s >= need:
+        return (first,)
+    over = dubins.Pose(0.0, 0.0, first.arrival_heading_deg)
+    return first, loop_back(over, perf, we, wn, need - first.time_s)
+
+
+def model_leg_time(leg: Leg, perf: LegPerformance | None = None) -> LegTime:
+    """Time a leg with the characterised performance and Dubins paths in wind (no JSBSim).
+
+    `perf` overrides the aircraft's LegPerformance (calibration uses it)."""
+    plan = plan_leg(leg, perf)
+    return LegTime(sum(a.time_s for a in plan), plan[-1].arrival_heading_deg, len(plan), "+".join(a.path.air_path.word.value for a in plan))
+
+
+# --- JSBSim flights ---------------------------------------------------------------------------
+
+
+def _wrap_deg(a: float) -> float:
+    return (a + 180.0) % 360.0 - 180.0
+
+
+def _air_course_deg(heading_deg: float, v: float, we: float, wn: float) -> float:
+    th = math.radians(90.0 - heading_deg)
+    return math.degrees(math.atan2(v * math.cos(th) + we, v * math.sin(th) + wn)) % 360.0
+
+
+def simulate_leg_time(leg: Leg, perf: LegPerformance | None = None) -> LegTime:
+    """Fly a leg in JSBSim with the guidance (see the module docstring); the interpolated task time.
+
+    The plan uses `perf` (default: the aircraft's LegPerformance); the flight is JSBSim's. Each
+    approach is planned again from the flown state where it begins (straight, then the turn by
+    bank-limited heading hold in the planned direction, then leg following to the target)."""
+    from dynamics import aircraft as registry
+    from dynamics.fdm import Atmosphere, Fdm, Turbulence
+    from dynamics.guidance import Pilot
+
+    perf = perf or leg_performance(leg.aircraft)
+    ac = registry.get_aircraft(leg.aircraft)
+    v = perf.tas_m_s
+    frame, _, we, wn = _leg_frame(leg)
+    node = GeoPoint(leg.target.lat_deg, leg.target.lon_deg, leg.start.alt_m) if leg.loop_back else leg.start
+    # approach: a straight whose ground course is that of the wanted heading in this wind
+    course = _air_course_deg(leg.heading_deg, v, we, wn)
+    back = direct(node, course + 180.0, APPROACH_M)
+    fdm = Fdm(ac.model)
+    fdm.set_atmosphere(Atmosphere(leg.wind_speed_m_s, leg.wind_from_deg, Turbulence.parse(leg.turbulence), leg.seed))
+    fdm.start_trimmed(back, leg.heading_deg, v, gear_up=ac.gear_up)
+    pilot = Pilot(fdm, ac.guidance)
+    period = 1.0 / ac.guidance.rate_hz
+    pilot.fly_leg(back, node, alt_m=leg.start.alt_m, airspeed_m_s=v)
+    t0 = pilot.run_until_leg_done(max_duration_s=4.0 * APPROACH_M / v + 60.0).event_time_s
+    task_alt = leg.target.alt_m
+    target = GeoPoint(leg.target.lat_deg, leg.target.lon_deg, task_alt)
+    planned = plan_leg(leg, perf)
+    words = []
+    passes = 0
+    while True:
+        s = pilot.status()
+        e, n = frame.to_enu_deg(s.lat_deg, s.lon_deg)
+        pose = dubins.Pose(e, n, s.heading_deg)
+        if passes == 0 and not leg.loop_back:
+            a = direct_approach(pose, perf, we, wn)  # if the plan has two approaches, this pass is off height
+        else:
+            a = loop_back(pose, perf, we, wn, _altitude_time_s(perf, s.alt_m, task_alt))
+        words.append(a.path.air_path.word.value)
+        if a.straight_s > 0.0:
+            pilot.fly_heading(math.degrees(fdm.heading_rad) % 360.0, alt_m=task_alt, airspeed_m_s=v)
+            pilot.step(a.straight_s)
+            # the turn back is planned from where the straight really ended
+            st = pilot.status()
+            ee, nn = frame.to_enu_deg(st.lat_deg, st.lon_deg)
+            a = direct_approach(dubins.Pose(ee, nn, st.heading_deg), perf, we, wn)
+        path = a.path.air_path
+        first = path.word.turns[0]
+        if first is not dubins.Turn.STRAIGHT and path.turn_angles_deg[0] >= SMALL_TURN_DEG:
+            end_heading = path.pose_at(path.segments_m[0]).heading_deg
+            _turn_to(pilot, fdm, period, -1.0 if first is dubins.Turn.LEFT else 1.0, path.turn_angles_deg[0], end_heading, task_alt, v)
+        if inverse(fdm.position, target).distance_m < 2.0:
+            pilot.fly_heading(math.degrees(fdm.heading_rad) % 360.0, alt_m=task_alt, airspeed_m_s=v)
+            pilot.step(1.0)
+        pilot.fly_leg(None, target, alt_m=task_alt, airspeed_m_s=v)
+        done = pilot.run_until_leg_done(max_duration_s=4.0 * (a.time_s + 60.0))
+        passes += 1
+        if passes >= len(planned) and abs(done.alt_m - task_alt) <= ALT_TOLERANCE_M:
+            return LegTime(done.event_time_s - t0, done.heading_deg, passes, "+".join(words))
+        if passes >= len(planned) + 3:
+            raise DynamicsError(
+                f"{leg.aircraft}: {leg.task.value} leg not at {task_alt:.0f} m after {passes} passes (at {done.alt_m:.0f} m)"
+            )
+        if passes >= len(planned):
+            log.debug("pass %d at %.0f m, %.0f m off the task altitude: looping back", passes, done.alt_m, done.alt_m - task_alt)
+
+
+def _turn_to(pilot, fdm, period_s: float, sign: float, arc_deg: float, end_heading_deg: float, alt_m: float, v: float) -> None:  # type: ignore[no-untyped-def]
+    """Turn `arc_deg` in direction `sign` (+1 right) by heading hold, until within SMALL_TURN_DEG of the end."""
+    turned = 0.0
+    prev = math.degrees(fdm.heading_rad)
+    # beyond 170 deg to go the heading hold would take the short way round: lead it in steps
+    while arc_deg - turned > 170.0:
+        pilot.fly_heading(prev + sign * 120.0, alt_m=alt_m, airspeed_m_s=v)
+        pilot.step(period_s)
+        h = math.degrees(fdm.heading_rad)
+        turned += sign * _wrap_deg(h - prev)
+        prev = h
+    pilot.fly_heading(end_heading_deg, alt_m=alt_m, airspeed_m_s=v)
+    if abs(_wrap_deg(math.degrees(fdm.heading_rad) - end_heading_deg)) > SMALL_TURN_DEG:
+        pilot.step_until(lambda st: abs(_wrap_deg(st.heading_deg - end_heading_deg)) <= SMALL_TURN_DEG, max_duration_s=600.0)
+
+
+# --- calibration: the turn-entry lag ----------------------------------------------------------
+
+#: Committed calibration data of this module (keyed by JSBSim version, then aircraft).
+CALIBRATION_PATH = Path(__file__).with_name("flight_time_data.json")
+CALIBRATION_FORMAT = 1
+_CALIBRATION_FILE_NAME = "flight_time_data.json"
+_LAG_MEMO: dict[str, float] = {}
+
+
+def calibration_legs(aircraft: str, count: int, seed: int, *, wind_max_m_s: float = 10.0) -> list[Leg]:
+    """`count` seeded random level legs (2-5 km, any headings, wind 0..wind_max_m_s) for `aircraft`."""
+    from dynamics import aircraft as registry
+
+    ac = registry.get_aircraft(aircraft)
+    rng = random.Random(f"{aircraft}:{seed}")
+    legs = []
+    for _ in range(count):
+        start = GeoPoint(47.0 + rng.uniform(-0.05, 0.05), 8.0 + rng.uniform(-0.05, 0.05), 600.0 + rng.uniform(0.0, 400.0))
+        target = direct(start, rng.uniform(0.0, 360.0), rng.uniform(2000.0, 5000.0))
+        legs.append(
+            Leg(ac.name, start, rng.uniform(0.0, 360.0), target.with_alt(start.alt_m), Task.CLASSIFY, False,
+                rng.uniform(0.0, wind_max_m_s), rng.uniform(0.0, 360.0), "none", rng.randrange(2**31))
+        )
+    return legs
+
+
+def characterise_turn_entry(aircraft: str, legs: int = 16, seed: int = 0) -> float:
+    """Fly `legs` calibration legs in JSBSim and fit the turn-entry lag (s) that makes the model's
+    times best match (least squares on relative error, lag searched on a 0.02 s grid in [0, 4])."""
+    base = _registry_performance(aircraft)
+    sample = calibration_legs(base.aircraft, legs, seed)
+    flown = [simulate_leg_time(leg, base).time_s for leg in sample]
+    best = (math.inf, 0.0)
+    for k in range(201):
+        perf = replace(base, turn_entry_lag_s=0.02 * k)
+        err = sum(((model_leg_time(leg, perf).time_s - t) / t) ** 2 for leg, t in zip(sample, flown))
+        best = min(best, (err, round(0.02 * k, 2)))
+    log.info("%s: turn-entry lag %.2f s (rms relative error %.3f%%)", aircraft, best[1], 100 * math.sqrt(best[0] / legs))
+    return best[1]
+
+
+def _calibration_key(aircraft: str) -> tuple[str, str]:
+    from dynamics import aircraft as registry
+    from dynamics.fdm import JSBSIM_VERSION
+
+    ac = registry.get_aircraft(aircraft)
+    return JSBSIM_VERSION, f"{ac.name}:{ac.digest()}"
+
+
+def _read_calibration(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        return {}
+    except json.JSONDecodeError as exc:
+        raise DynamicsInputError(f"{path}: expected flight-time calibration JSON, found invalid JSON ({exc})") from exc
+    if not isinstance(data, dict) or data.get("format") != CALIBRATION_FORMAT:
+        raise DynamicsInputError(f"{path}: expected {{'format': {CALIBRATION_FORMAT}, 'turn_entry_lag_s': {{...}}}}")
+    return data.get("turn_entry_lag_s", {})
+
+
+def _write_calibration(path: Path, table: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {
+        "format": CALIBRATION_FORMAT,
+        "about": "Turn-entry lag of each aircraft's guidance, fitted by dynamics.flight_time.characterise_turn_entry "
+        "to JSBSim flights; keyed by JSBSim version then 'aircraft:digest'. Regenerate: "
+        "avops times --calibrate",
+        "turn_entry_lag_s": table,
+    }
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(payload, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def turn_entry_lag_s(aircraft: str) -> float:
+    """The turn-entry lag of `aircraft`: committed data, else the user cache, else fitted now and cached."""
+    memo = _LAG_MEMO.get(aircraft)
+    if memo is not None:
+        return memo
+    version, key = _calibration_key(aircraft)
+    lag = _read_calibration(CALIBRATION_PATH).get(version, {}).get(key)
+    if lag is None:
+        from dynamics import aircraft as registry
+
+        cache = registry.cache_dir() / _CALIBRATION_FILE_NAME
+        table = _read_calibration(cache)
+        lag = table.get(version, {}).get(key)
+        if lag is None:
+            log.warning("no turn-entry calibration for %s on JSBSim %s: fitting it (cached in %s)", aircraft, version, cache)
+            lag = characterise_turn_entry(aircraft)
+            table.setdefault(version, {})[key] = lag
+            _write_calibration(cache, table)
+    _LAG_MEMO[aircraft] = float(lag)
+    return float(lag)
+
+
+def write_calibration(aircraft: Sequence[str], path: Path = CALIBRATION_PATH) -> dict[str, float]:
+    """Fit the turn-entry lag of each aircraft and merge it into the committed data file."""
+    table = _read_calibration(path)
+    out = {}
+    for name in aircraft:
+        version, key = _calibration_key(name)
+        out[name] = table.setdefault(version, {})[key] = characterise_turn_entry(name)
+        _LAG_MEMO.pop(name, None)
+        _PERF_CACHE.pop(name, None)
+    _write_calibration(path, table)
+    return out
+
+
+# --- many legs, and tables --------------------------------------------------------------------
+
+
+def leg_times(
+    legs: Sequence[Leg],
+    method: Method | str = Method.MODEL,
+    *,
+    workers: int = 2,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[LegTime]:
+    """Time every leg with `method` (simulate: in a pool of `workers` processes), in order.
+
+    progress(done, total) is called as legs finish.
+    """
+    method = Method.parse(method)
+    total = len(legs)
+    out: list[LegTime | None] = [None] * total
+    if method is Method.MODEL or workers <= 1 or total <= 1:
+        fn = model_leg_time if method is Method.MODEL else simulate_leg_time
+        for i, leg in enumerate(legs):
+            out[i] = fn(leg)
+            if progress is not None:
+                progress(i + 1, total)
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(simulate_leg_time, leg): i for i, leg in enumerate(legs)}
+            from concurrent.futures import as_completed
+
+            for k, fut in enumerate(as_completed(futures)):
+                out[futures[fut]] = fut.result()
+                if progress is not None:
+                    progress(k + 1, total)
+    return [o for o in out if o is not None]
+
+
+@functools.lru_cache(maxsize=256)
+def student_t_quantile(p: float, dof: int) -> float:
+    """The p-quantile (0.5 < p < 1) of Student's t with `dof` degrees of freedom (Simpson-integrated
+    density, bisection; about 1e-6 absolute)."""
+    if not (0.5 < p < 1.0) or dof < 1:
+        raise DynamicsInputError(f"student_t_quantile: expected 0.5 < p < 1 and dof >= 1, found p={p!r}, dof={dof!r}")
+    c = math.exp(math.lgamma((dof + 1) / 2.0) - math.lgamma(dof / 2.0)) / math.sqrt(dof * math.pi)
+
+    def pdf(x: float) -> float:
+        return c * (1.0 + x * x / dof) ** (-(dof + 1) / 2.0)
+
+    def cdf(t: float) -> float:
+        n = 4000  # even
+        h = t / n
+        acc = pdf(0.0) + pdf(t) + sum((4.0 if k % 2 else 2.0) * pdf(k * h) for k in range(1, n))
+        return 0.5 + acc * h / 3.0
+
+    lo, hi = 0.0, 1.0
+    while cdf(hi) < p:
+        lo, hi = hi, 2.0 * hi
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if cdf(mid) < p:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-7:
+            break
+    return 0.5 * (lo + hi)
+
+
+def triangle(
+    nominal_s: Sequence[float], samples: Sequence[Sequence[tuple[float, int]]], margin: float
+) -> tuple[float, float, float]:
+    """(l, m, u) from per-heading nominal times and per-heading sampled (time_s, mode) pairs.
+
+    m: median over headings of the nominal (forecast-wind) times. The samples of one heading fall
+    into modes (1: the direct path suffices, 2: it came back by a teardrop for the height), which
+    are fitted apart: a normal prediction interval (coverage PREDICTION_COVERAGE) around each mode's
+    mean, with the relative spread pooled over every mode of every heading of the entry (Student t
+    on the pooled degrees of freedom). l, u: the extremes over headings and modes, widened by the
+    relative `margin`; l >= 0 and l <= m <= u always.
+    """
+    if not nominal_s or len(nominal_s) != len(samples):
+        raise DynamicsInputError("triangle: expected one nominal time and one sample list per heading")
+    m = statistics.median(nominal_s)
+    groups: list[list[float]] = []
+    for xs in samples:
+        modes: dict[int, list[float]] = {}
+        for t, mode in xs:
+            modes.setdefault(mode, []).append(t)
+        groups.extend(modes.values())
+    dof = sum(len(g) - 1 for g in groups)
+    ss = sum(sum((x / statistics.fmean(g) - 1.0) ** 2 for x in g) for g in groups if len(g) > 1)
+    rel_sd = math.sqrt(ss / dof) if dof > 0 else 0.0
+    k = student_t_quantile(0.5 + PREDICTION_COVERAGE / 2.0, dof) if dof > 0 else 0.0
+    lows = list(nominal_s)
+    highs = list(nominal_s)
+    for g in groups:
+        mu = statistics.fmean(g)
+        half = k * math.sqrt(1.0 + 1.0 / len(g)) * rel_sd * mu
+        lows.append(min(min(g), mu - half))
+        highs.append(max(max(g), mu + half))
+    low = max(0.0, min(lows) * (1.0 - margin))
+    high = max(highs) * (1.0 + margin)
+    return min(low, m), m, max(high, m)
+
+
+@dataclass(frozen=True)
+class _Entry:
+    """Where an entry goes and the legs (nominal, samples) per arrival heading."""
+
+    vehicle: int
+    task: Task
+    row: int
+    col: int
+    nominal: tuple[Leg, ...]
+    samples: tuple[tuple[Leg, ...], ...]
+
+
+def _exit_heading_deg(start: GeoPoint, target: GeoPoint, v: float, we: float, wn: float) -> float:
+    """Heading (nose) whose ground track from `start` runs straight at `target` in the wind."""
+    g = inverse(start, target)
+    th = math.radians(90.0 - g.azimuth1_deg)
+    px, py = g.distance_m * math.cos(th), g.distance_m * math.sin(th)
+    a = v * v - (we * we + wn * wn)
+    b = px * we + py * wn
+    t = (-b + math.sqrt(b * b + a * (px * px + py * py))) / a
+    return (90.0 - math.degrees(math.atan2(py - wn * t, px - we * t))) % 360.0
+
+
+def _dedupe_headings(headings: Iterable[float]) -> tuple[float, ...]:
+    out: list[float] = []
+    for h in headings:
+        h = h % 360.0
+        if all(abs(_wrap_deg(h - o)) > 1.0 for o in out):
+            out.append(h)
+    return tuple(out)
+
+
+def _pass_alts(heights: TaskHeights, target: GeoPoint, slot: int) -> tuple[float, ...]:
+    a = heights.alt_m(target, Task.CLASSIFY, slot)
+    b = heights.alt_m(target, Task.VERIFY, slot)
+    return (a,) if abs(a - b) < 0.5 else (a, b)
+
+
+def build_table(
+    vehicles: Sequence[VehicleStart],
+    targets: Sequence[TargetSite],
+    *,
+    heights: TaskHeights = TaskHeights(),
+    environment: Environment = Environment(),
+    method: Method | str = Method.MODEL,
+    samples: int = 8,
+    seed: int = 0,
+    separation_s: float = 0.0,
+    task_weight: float = 0.0,
+    workers: int = 2,
+    progress: Callable[[int, int], None] | None = None,
+    meta: dict | None = None,
+) -> dict:
+    """The flight-time table of FORMULATION.md (a JSON-ready dict; seconds; triangles; `by_vehicle`).
+
+    Rows: targets 1..n then the vehicles' current positions (sources); columns: targets. Each
+    vehicle's matrices fill its own source row and every target row; the others are null, as are
+    the classify/verify diagonals. `endurance` lists each vehicle's endurance_s (or what its fuel
+    gives) when any is known. `meta` carries names, positions, method, samples, seed, wind and
+    the extra `meta` given. Raises DynamicsInputError on bad input.
+    """
+    method = Method.parse(method)
+    if not vehicles:
+        raise DynamicsInputError("vehicles: expected at least one vehicle, found none")
+    if not targets:
+        raise DynamicsInputError("targets: expected at least one target, found none")
+    if not (isinstance(samples, int) and samples >= 1):
+        raise DynamicsInputError(f"samples: expected an integer >= 1, found {samples!r}")
+    for name, value in (("separation_s", separation_s), ("task_weight", task_weight)):
+        if not (math.isfinite(value) and value >= 0.0):
+            raise DynamicsInputError(f"{name}: expected a finite number >= 0, found {value!r}")
+    n, w = len(targets), len(vehicles)
+    rng = random.Random(seed)
+    draws = [environment.draw(rng) for _ in range(samples)]
+    turb = environment.turbulence
+    nominal_wind = (environment.wind_speed_m_s, environment.wind_from_deg % 360.0)
+
+    entries: list[_Entry] = []
+    for vi, veh in enumerate(vehicles):
+        perf = leg_performance(veh.aircraft)
+        slot = veh.altitude_slot if veh.altitude_slot is not None else vi + 1
+        we, wn = dubins.wind_vector_m_s(*nominal_wind)
+
+        def legs_for(start: GeoPoint, heading: float, tgt: GeoPoint, task: Task, loop: bool, salt: int) -> tuple[Leg, tuple[Leg, ...]]:
+            task_alt = heights.alt_m(tgt, task, slot)
+            goal = tgt.with_alt(task_alt)
+            nom = Leg(veh.aircraft, start, heading, goal, task, loop, nominal_wind[0], nominal_wind[1], "none", 0)
+            samp = tuple(
+                replace(nom, wind_speed_m_s=ws, wind_from_deg=wf, turbulence=turb, seed=(seed * 7919 + salt * 104729 + s) % (2**31))
+                for s, (ws, wf) in enumerate(draws)
+            )
+            return nom, samp
+
+        # arrival headings at each target: from this vehicle's source, and from every other target
+        # (itself reached from the source), all in the forecast wind
+        src = veh.position
+        arrive_from_src = {
+            j: model_leg_time(Leg(veh.aircraft, src, veh.heading_deg, t.position.with_alt(_pass_alts(heights, t.position, slot)[0]), Task.CLASSIFY, False, *nominal_wind)).arrival_heading_deg
+            for j, t in enumerate(targets)
+        }
+        arrivals: dict[int, tuple[float, ...]] = {}
+        for j, t in enumerate(targets):
+            hs = [arrive_from_src[j]]
+            for i, ti in enumerate(targets):
+                if i == j:
+                    continue
+                alt_i = _pass_alts(heights, ti.position, slot)[0]
+                leg = Leg(veh.aircraft, ti.position.with_alt(alt_i), arrive_from_src[i], t.position.with_alt(_pass_alts(heights, t.position, slot)[0]), Task.CLASSIFY, False, *nominal_wind)
+                hs.append(model_leg_time(leg).arrival_heading_deg)
+            arrivals[j] = _dedupe_headings(hs)
+
+        for j, t in enumerate(targets):
+            for task in Task:
+                # from the source: the known heading, and the exit toward j from a loiter there
+                heads = _dedupe_headings([veh.heading_deg, _exit_heading_deg(src, t.position, perf.tas_m_s, we, wn)])
+                noms, samps = [], []
+                for h in heads:
+                    a, b = legs_for(src, h, t.position, task, False, len(entries) * 131 + len(noms))
+                    noms.append(a)
+                    samps.append(b)
+                entries.append(_Entry(vi, task, n + vi, j, tuple(noms), tuple(samps)))
+                # from every target i (for attack also i == j: the turnaround)
+                for i, ti in enumerate(targets):
+                    if i == j and task is not Task.ATTACK:
+                        continue
+                    noms, samps = [], []
+                    if i == j:
+                        starts = [(ti.position.with_alt(heights.alt_m(ti.position, Task.CLASSIFY, slot)), h) for h in arrivals[i]]
+                    else:
+                        starts = [(ti.position.with_alt(alt), h) for alt in _pass_alts(heights, ti.position, slot) for h in arrivals[i]]
+                    for k, (start, h) in enumerate(starts):
+                        a, b = legs_for(start, h, t.position, task, i == j, len(entries) * 131 + k)
+                        noms.append(a)
+                        samps.append(b)
+                    entries.append(_Entry(vi, task, i, j, tuple(noms), tuple(samps)))
+
+    # time every distinct leg once
+    unique: dict[Leg, int] = {}
+    for e in entries:
+        for leg in (*e.nominal, *(x for s in e.samples for x in s)):
+            unique.setdefault(leg, len(unique))
+    legs = list(unique)
+    times = leg_times(legs, method, workers=workers, progress=progress)
+    margin = (MODEL_MARGIN + TURBULENCE_MARGIN[turb]) if method is Method.MODEL else SIMULATE_MARGIN
+
+    by_vehicle = [{task.value: [[None] * n for _ in range(n + w)] for task in Task} for _ in range(w)]
+    for e in entries:
+        nom = [times[unique[leg]].time_s for leg in e.nominal]
+        smp = [[(times[unique[leg]].time_s, times[unique[leg]].passes) for leg in s] for s in e.samples]
+        l, m, u = triangle(nom, smp, margin)
+        by_vehicle[e.vehicle][e.task.value][e.row][e.col] = [round(l, 3), round(m, 3), round(u, 3)]
+
+    table: dict = {
+        "targets": n,
+        "vehicles": w,
+        "separation": float(separation_s),
+        "task_weight": float(task_weight),
+        "by_vehicle": by_vehicle,
+    }
+    endurance = [_endurance_s(v) for v in vehicles]
+    if any(e is not None for e in endurance):
+        table["endurance"] = [UNLIMITED_ENDURANCE_S if e is None else float(e) for e in endurance]
+    table["meta"] = {
+        **(meta or {}),
+        "units": "s",
+        "method": method.value,
+        "samples": samples,
+        "seed": seed,
+        "margin": margin,
+        "environment": {
+            "wind_speed_m_s": environment.wind_speed_m_s,
+            "wind_from_deg": environment.wind_from_deg,
+            "turbulence": turb,
+            "wind_speed_sd_m_s": environment.wind_speed_sd_m_s,
+            "wind_from_sd_deg": environment.wind_from_sd_deg,
+        },
+        "heights": {
+            "classify_agl_m": heights.classify_agl_m,
+            "attack_agl_m": heights.attack_agl_m,
+            "verify_agl_m": heights.verify_agl_m,
+            "altitude_step_m": heights.altitude_step_m,
+        },
+        "targets": [{"name": t.name, "position": _pos(t.position)} for t in targets],
+        "vehicles": [
+            {
+                "name": v.name,
+                "aircraft": v.aircraft,
+                "position": _pos(v.position),
+                "heading_deg": v.heading_deg,
+                "altitude_slot": v.altitude_slot if v.altitude_slot is not None else i + 1,
+                "endurance_s": endurance[i],
+            }
+            for i, v in enumerate(vehicles)
+        ],
+        "legs": len(legs),
+        "how": (
+            "each entry [l, m, u] seconds: m = median over the arrival headings considered of the leg time in the "
+            "forecast wind; l, u = extremes over those headings of a normal 99% prediction interval fitted to "
+            f"{samples} seeded wind/turbulence draws, widened by {margin:.1%}; times from "
+            + ("characterised performance and Dubins paths in wind" if method is Method.MODEL else "JSBSim flights with avops guidance")
+        ),
+    }
+    return table
+
+
+#: Endurance written for a vehicle whose endurance is unknown when others' are known (seconds).
+UNLIMITED_ENDURANCE_S = 1.0e6
+
+
+def _endurance_s(vehicle: VehicleStart) -> float | None:
+    if vehicle.endurance_s is not None:
+        if not (math.isfinite(vehicle.endurance_s) and vehicle.endurance_s >= 0.0):
+            raise DynamicsInputError(f"vehicle {vehicle.name!r}: endurance_s: expected a number >= 0, found {vehicle.endurance_s!r}")
+        return float(vehicle.endurance_s)
+    from dynamics import aircraft as registry
+
+    get = getattr(registry, "endurance_s", None)
+    return None if get is None else get(vehicle.aircraft)
+
+
+def _pos(p: GeoPoint) -> dict:
+    return {"lat_deg": p.lat_deg, "lon_deg": p.lon_deg, "alt_m": p.alt_m}
+

@@ -1,0 +1,427 @@
+"""The scenario file: pydantic models of the TOML that every avops command reads, its loader and its writer.
+
+Usage::
+
+    from mission.scenario import load_scenario, scenario_to_toml
+    sc = load_scenario("examples/paper.toml")        # ScenarioError (exit code 2) names file and field
+    sc.vehicles[0].position.lat_deg, sc.environment.method, sc.tasks.altitude_step_m
+    text = scenario_to_toml(sc)                       # load(dump(sc)) == sc
+
+Field paths in errors are JSON paths with 0-based indices (`vehicles[1].position.lat_deg`), as
+for tables. Values are checked strictly: a string where a number belongs is an error, never
+converted. Positions are WGS-84 latitude/longitude in degrees and altitude in metres above mean
+sea level; task heights (`*_agl_m`) are metres above the target.
+"""
+
+from __future__ import annotations
+
+import enum
+import json
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from mission.errors import ScenarioError
+
+
+class Objective(str, enum.Enum):
+    """The planner's objective (FORMULATION.md, Objectives)."""
+
+    MAKESPAN = "makespan"
+    FLIGHT_TIME = "flight-time"
+    SURVIVORS = "survivors"
+
+
+class Solver(str, enum.Enum):
+    """MILP solvers reached through CasADi."""
+
+    CBC = "cbc"
+    HIGHS = "highs"
+    BONMIN = "bonmin"
+
+
+class Fuzzy(str, enum.Enum):
+    """How the planner treats triangular times (FORMULATION.md, Fuzzy times)."""
+
+    EXPECTED = "expected"
+    ROBUST = "robust"
+
+
+class Method(str, enum.Enum):
+    """How flight times are estimated: characterised performance + Dubins, or JSBSim flights."""
+
+    MODEL = "model"
+    SIMULATE = "simulate"
+
+
+class TurbulenceLevel(str, enum.Enum):
+    """Turbulence intensity of the scenario's atmosphere (the values of dynamics.fdm.Turbulence)."""
+
+    NONE = "none"
+    LIGHT = "light"
+    MODERATE = "moderate"
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
+
+
+_NonEmpty = Annotated[str, Field(min_length=1)]
+_NonNegative = Annotated[float, Field(ge=0.0)]
+
+
+def _enum_field(default: Any) -> Any:
+    # strict mode would only take enum instances; TOML gives their string values
+    return Field(default, strict=False)
+
+
+class Position(_Model):
+    """A WGS-84 position: lat_deg in [-90, 90], lon_deg in [-180, 180], alt_m above mean sea level."""
+
+    lat_deg: Annotated[float, Field(ge=-90.0, le=90.0)]
+    lon_deg: Annotated[float, Field(ge=-180.0, le=180.0)]
+    alt_m: Annotated[float, Field(ge=-500.0, le=20000.0)]
+
+
+class PlannerSection(_Model):
+    """`[planner]`: objective and solver settings (every key optional)."""
+
+    objective: Objective = _enum_field(Objective.MAKESPAN)
+    task_weight: _NonNegative = 0.1
+    separation_s: _NonNegative = 5.0
+    solver: Solver = _enum_field(Solver.CBC)
+    time_limit_s: Annotated[float, Field(gt=0.0)] = 60.0
+    formulation: _NonEmpty | None = None
+    fuzzy: Fuzzy | None = _enum_field(None)
+    alpha: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
+
+
+class EnvironmentSection(_Model):
+    """`[environment]`: steady wind (from where it blows, meteorological), turbulence, sampling, method.
+
+    wind_speed_sd_m_s / wind_from_sd_deg: how uncertain the forecast wind is (each flight-time
+    sample draws speed and direction from normals around it); samples, seed: those draws.
+    """
+
+    wind_speed_m_s: Annotated[float, Field(ge=0.0, le=25.0)] = 0.0
+    wind_from_deg: Annotated[float, Field(ge=0.0, le=360.0)] = 0.0
+    turbulence: TurbulenceLevel = _enum_field(TurbulenceLevel.NONE)
+    wind_speed_sd_m_s: Annotated[float, Field(ge=0.0, le=10.0)] = 1.0
+    wind_from_sd_deg: Annotated[float, Field(ge=0.0, le=180.0)] = 15.0
+    samples: Annotated[int, Field(ge=1, le=10000)] = 8
+    seed: Annotated[int, Field(ge=0)] = 0
+    method: Method = _enum_field(Method.MODEL)
+
+
+class TasksSection(_Model):
+    """`[tasks]`: task heights above the target, per-vehicle altitude step, and the sink."""
+
+    classify_agl_m: Annotated[float, Field(gt=0.0, le=5000.0)] = 200.0
+    attack_agl_m: Annotated[float, Field(ge=0.0, le=5000.0)] = 30.0
+    verify_agl_m: Annotated[float, Field(gt=0.0, le=5000.0)] = 200.0
+    altitude_step_m: Annotated[float, Field(ge=0.0, le=1000.0)] = 30.0
+    sink: Position | None = None
+
+
+class RunSection(_Model):
+    """`[run]`: how `avops run` flies the scenario (speedup: simulated seconds per wall second)."""
+
+    speedup: Annotated[float, Field(gt=0.0, le=1000.0)] | None = None  # None: avops run's default (20)
+
+
+class Vehicle(_Model):
+    """`[[vehicles]]`: a named aircraft of the registry, airborne at `position` with `heading_deg`."""
+
+    name: _NonEmpty
+    aircraft: _NonEmpty
+    position: Position
+    heading_deg: Annotated[float, Field(ge=0.0, le=360.0)] = 0.0
+    endurance_s: Annotated[float, Field(gt=0.0)] | None = None
+    autopilot: Annotated[str, Field(pattern=r"^(tcp|tcpin|udp|udpin|udpout):[^:\s]+:[0-9]{1,5}$")] | None = None
+
+
+class Target(_Model):
+    """`[[targets]]`: a named target position (tasks are flown at heights above it)."""
+
+    name: _NonEmpty
+    position: Position
+
+
+class LoseVehicle(_Model):
+    """An event: at `time_s` the vehicle named `vehicle` is lost."""
+
+    time_s: _NonNegative
+    kind: Literal["lose_vehicle"]
+    vehicle: _NonEmpty
+
+
+class NewTarget(_Model):
+    """An event: at `time_s` a new target appears."""
+
+    time_s: _NonNegative
+    kind: Literal["new_target"]
+    target: Target
+
+
+Event = Annotated[Union[LoseVehicle, NewTarget], Field(discriminator="kind")]
+_EVENT_KINDS = ("lose_vehicle", "new_target")
+
+
+class _FieldError(ValueError):
+    """A cross-field check failure carrying its JSON path."""
+
+    def __init__(self, path: str, message: str) -> None:
+        super().__init__(message)
+        self.path = path
+        self.message = message
+
+
+class Scenario(_Model):
+    """A whole scenario file (see README, File formats: scenario)."""
+
+    name: _NonEmpty
+    planner: PlannerSection = PlannerSection()
+    environment: EnvironmentSection = EnvironmentSection()
+    tasks: TasksSection = TasksSection()
+    run: RunSection = RunSection()
+    # TOML arrays are lists: strict mode would refuse them for tuples, so these three are lax
+    # about the container only (their items are strict models)
+    vehicles: tuple[Vehicle, ...] = Field(min_length=1, strict=False)
+    targets: tuple[Target, ...] = Field(min_length=1, strict=False)
+    events: tuple[Event, ...] = Field((), strict=False)
+
+    @model_validator(mode="after")
+    def _cross_checks(self) -> Scenario:
+        seen: dict[str, int] = {}
+        for i, v in enumerate(self.vehicles):
+            if v.name in seen:
+                raise _FieldError(f"vehicles[{i}].name", f"expected a unique vehicle name, found {v.name!r} again (first at vehicles[{seen[v.name]}])")
+            seen[v.name] = i
+        tseen: dict[str, str] = {}
+        for i, t in enumerate(self.targets):
+            if t.name in tseen:
+                raise _FieldError(f"targets[{i}].name", f"expected a unique target name, found {t.name!r} again (first at {tseen[t.name]})")
+            tseen[t.name] = f"targets[{i}]"
+        for i, e in enumerate(self.events):
+            if isinstance(e, LoseVehicle) and e.vehicle not in seen:
+                raise _FieldError(f"events[{i}].vehicle", f"expected the name of a vehicle ({', '.join(seen)}), found {e.vehicle!r}")
+            if isinstance(e, NewTarget):
+                if e.target.name in tseen:
+                    raise _FieldError(f"events[{i}].target.name", f"expected a new target name, found {e.target.name!r} (already at {tseen[e.target.name]})")
+                tseen[e.target.name] = f"events[{i}].target"
+        for i, v in enumerate(self.vehicles):
+            problem = _aircraft_problem(v.aircraft)
+            if problem is not None:
+                raise _FieldError(f"vehicles[{i}].aircraft", problem)
+        return self
+
+    def vehicle(self, name: str) -> Vehicle:
+        """The vehicle named `name` (KeyError if none)."""
+        for v in self.vehicles:
+            if v.name == name:
+                return v
+        raise KeyError(name)
+
+
+def _aircraft_problem(name: str) -> str | None:
+    """None if `name` is a registered aircraft, else 'expected one of ..., found ...' with a suggestion."""
+    from dynamics import aircraft as registry  # the registry lives in dynamics; imported when needed
+    from dynamics.errors import DynamicsInputError
+
+    try:
+        registry.get_aircraft(name)
+    except DynamicsInputError as exc:
+        text = str(exc)
+        return text[len("aircraft: ") :] if text.startswith("aircraft: ") else text
+    return None
+
+
+def _json_path(loc: tuple[int | str, ...]) -> str:
+    parts: list[str] = []
+    prev: int | str | None = None
+    for i, item in enumerate(loc):
+        # a discriminated union puts the tag into the location: events[0].new_target.target -> events[0].target
+        if isinstance(item, str) and item in _EVENT_KINDS and isinstance(prev, int) and i >= 2 and loc[i - 2] == "events":
+            prev = item
+            continue
+        if isinstance(item, int):
+            parts.append(f"[{item}]")
+        else:
+            parts.append(("." if parts else "") + str(item))
+        prev = item
+    return "".join(parts) or "(top level)"
+
+
+def _describe(err: dict[str, Any]) -> str:
+    kind = err.get("type", "")
+    found = err.get("input")
+    if kind == "missing":
+        return "expected a value, found none (required field missing)"
+    if kind == "extra_forbidden":
+        return f"expected no such field (unknown key), found {found!r}"
+    if kind == "union_tag_invalid" or kind == "union_tag_not_found":
+        kind_found = found.get("kind") if isinstance(found, dict) else found
+        shown_kind = "no kind" if kind_found is None else repr(kind_found)
+        return f"expected kind one of {', '.join(repr(k) for k in _EVENT_KINDS)}, found {shown_kind}"
+    ctx = err.get("ctx") or {}
+    bounds = {"less_than_equal": ("<=", "le"), "less_than": ("<", "lt"), "greater_than_equal": (">=", "ge"), "greater_than": (">", "gt")}
+    if kind in bounds:
+        op, key = bounds[kind]
+        return f"expected a number {op} {ctx.get(key)}, found {found!r}"
+    if kind == "too_short":
+        return f"expected at least {ctx.get('min_length')} item(s), found {ctx.get('actual_length')}"
+    if kind == "string_too_short":
+        return f"expected a non-empty string, found {found!r}"
+    msg = str(err.get("msg", "invalid value"))
+    if msg.startswith("Input should be "):
+        msg = "expected " + msg[len("Input should be ") :]
+    elif msg.startswith("Value error, "):
+        msg = msg[len("Value error, ") :]
+    else:
+        msg = "expected " + msg[0].lower() + msg[1:]
+    if isinstance(found, (dict, list)):
+        shown = type(found).__name__
+    else:
+        shown = repr(found)
+    return f"{msg}, found {shown}"
+
+
+def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:
+    """Validate a parsed TOML document; ScenarioError names `source` and every bad field path."""
+    try:
+        return Scenario.model_validate(data)
+    except _FieldError as exc:
+        raise ScenarioError(f"{source}: {exc.path}: {exc.message}") from None
+    except ValidationError as exc:
+        errors = exc.errors()
+        # a list whose items failed also reports "too short" (nothing valid left): say only the cause
+        failed = {tuple(e["loc"]) for e in errors}
+        errors = [
+            e for e in errors
+            if not (e["type"] == "too_short" and any(len(f) > len(e["loc"]) and f[: len(e["loc"])] == tuple(e["loc"]) for f in failed))
+        ]
+        lines = []
+        for err in errors:
+            ctx_error = (err.get("ctx") or {}).get("error")
+            if isinstance(ctx_error, _FieldError):
+                lines.append(f"{source}: {ctx_error.path}: {ctx_error.message}")
+            else:
+                lines.append(f"{source}: {_json_path(tuple(err['loc']))}: {_describe(err)}")
+        raise ScenarioError("\n".join(lines)) from None
+
+
+def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
+    """Parse and validate scenario TOML text; ScenarioError (exit code 2) on bad TOML or bad fields."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: expected valid TOML, found a syntax error: {exc}") from None
+    return scenario_from_dict(data, source)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate the scenario file at `path` (TOML); ScenarioError names the file and field."""
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise ScenarioError(f"{p}: cannot read the scenario file: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{p}: expected UTF-8 TOML, found a byte that is not UTF-8 at offset {exc.start}") from None
+    return parse_scenario(text, str(p))
+
+
+# --- writing -----------------------------------------------------------------------------------
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, enum.Enum):
+        value = value.value
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if not math.isfinite(value):
+            raise ValueError(f"cannot write a non-finite number {value!r}")
+        return repr(value)
+    if isinstance(value, str):
+        # JSON string escapes are valid TOML basic-string escapes; DEL must be escaped in TOML too
+        return json.dumps(value, ensure_ascii=False).replace("\x7f", "\\u007f")
+    if isinstance(value, BaseModel):
+        return _inline_table(value)
+    raise TypeError(f"cannot write {type(value).__name__} to TOML")
+
+
+def _fields(model: BaseModel) -> list[tuple[str, Any]]:
+    return [(k, getattr(model, k)) for k in type(model).model_fields if getattr(model, k) is not None]
+
+
+def _inline_table(model: BaseModel) -> str:
+    return "{" + ", ".join(f"{_key(k)} = {_toml_value(v)}" for k, v in _fields(model)) + "}"
+
+
+def _key(name: str) -> str:
+    return name  # our field names are all bare keys
+
+
+def scenario_to_toml(scenario: Scenario) -> str:
+    """The scenario as TOML text that `parse_scenario` reads back to an equal Scenario."""
+    out = [f"name = {_toml_value(scenario.name)}"]
+    for section in ("planner", "environment", "tasks", "run"):
+        out.append("")
+        out.append(f"[{section}]")
+        out.extend(f"{_key(k)} = {_toml_value(v)}" for k, v in _fields(getattr(scenario, section)))
+    for table, items in (("vehicles", scenario.vehicles), ("targets", scenario.targets), ("events", scenario.events)):
+        for item in items:
+            out.append("")
+            out.append(f"[[{table}]]")
+            out.extend(f"{_key(k)} = {_toml_value(v)}" for k, v in _fields(item))
+    return "\n".join(out) + "\n"
+
+
+# --- what the flight-time estimation takes ------------------------------------------------------
+
+
+def _geo(p: Position):  # type: ignore[no-untyped-def]
+    from dynamics.geodesy import GeoPoint
+
+    return GeoPoint(p.lat_deg, p.lon_deg, p.alt_m)
+
+
+def vehicle_starts(scenario: Scenario) -> list:
+    """The scenario's vehicles as dynamics.flight_time.VehicleStart (slot = 1-based index)."""
+    from dynamics.flight_time import VehicleStart
+
+    return [
+        VehicleStart(v.name, v.aircraft, _geo(v.position), v.heading_deg, v.endurance_s, i + 1)
+        for i, v in enumerate(scenario.vehicles)
+    ]
+
+
+def target_sites(scenario: Scenario, targets: tuple[Target, ...] | None = None) -> list:
+    """The scenario's targets (or `targets`) as dynamics.flight_time.TargetSite."""
+    from dynamics.flight_time import TargetSite
+
+    return [TargetSite(t.name, _geo(t.position)) for t in (scenario.targets if targets is None else targets)]
+
+
+def environment_model(scenario: Scenario):  # type: ignore[no-untyped-def]
+    """The scenario's [environment] as dynamics.flight_time.Environment."""
+    from dynamics.flight_time import Environment
+
+    e = scenario.environment
+    return Environment(e.wind_speed_m_s, e.wind_from_deg % 360.0, e.turbulence.value, e.wind_speed_sd_m_s, e.wind_from_sd_deg)
+
+
+def task_heights(scenario: Scenario):  # type: ignore[no-untyped-def]
+    """The scenario's [tasks] heights as dynamics.flight_time.TaskHeights."""
+    from dynamics.flight_time import TaskHeights
+
+    t = scenario.tasks
+    return TaskHeights(t.classify_agl_m, t.attack_agl_m, t.verify_agl_m, t.altitude_step_m)
