@@ -65,7 +65,10 @@ class Aircraft:
 
     cruise_alt_m (MSL) and cruise_tas_m_s (true airspeed) are where it is trimmed and characterised;
     bank_limit_deg bounds every turn; loiter_radius_m is its standard loiter (wide enough to be
-    held in 10 m/s of wind within the bank limit); gear_up: retract the gear before trimming.
+    held in 10 m/s of wind within the bank limit); gear_up: retract the gear before trimming;
+    min_tas_m_s / max_tas_m_s: the true-airspeed envelope the guidance accepts (about 1.3-1.45x the
+    clean stall, and below what full power reaches level). JSBSim trims these aircraft at their
+    cruise airspeed from near sea level to about 2000 m (J3Cub), 2600 m (c172p), 3000 m+ (t6texan2).
     """
 
     name: str
@@ -78,17 +81,27 @@ class Aircraft:
     climb_rate_m_s: float
     sink_rate_m_s: float
     gear_up: bool = False
+    min_tas_m_s: float = 0.0
+    max_tas_m_s: float = math.inf
 
     @property
     def guidance(self) -> GuidanceSpec:
-        """The GuidanceSpec of this aircraft (its bank limit and climb/sink rates, default gains)."""
+        """The GuidanceSpec of this aircraft (bank limit, climb/sink rates, airspeed envelope, default gains)."""
         return GuidanceSpec(
-            bank_limit_deg=self.bank_limit_deg, climb_rate_m_s=self.climb_rate_m_s, sink_rate_m_s=self.sink_rate_m_s
+            bank_limit_deg=self.bank_limit_deg,
+            climb_rate_m_s=self.climb_rate_m_s,
+            sink_rate_m_s=self.sink_rate_m_s,
+            min_airspeed_m_s=self.min_tas_m_s,
+            max_airspeed_m_s=self.max_tas_m_s,
         )
 
     def digest(self) -> str:
-        """A short digest of the operating point and guidance spec (stale-data guard)."""
-        blob = json.dumps([dataclasses.asdict(self), dataclasses.asdict(self.guidance)], sort_keys=True)
+        """A short digest of what the characterisation depends on: the operating point and the
+        guidance spec (the airspeed envelope is left out: characterisation flies inside it)."""
+        envelope = {"min_tas_m_s", "max_tas_m_s", "min_airspeed_m_s", "max_airspeed_m_s"}
+        own = {k: v for k, v in dataclasses.asdict(self).items() if k not in envelope}
+        spec = {k: v for k, v in dataclasses.asdict(self.guidance).items() if k not in envelope}
+        blob = json.dumps([own, spec], sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     def start_fdm(self, position: GeoPoint | None = None, heading_deg: float = 0.0, dt_s: float | None = None) -> Fdm:
@@ -162,6 +175,8 @@ _REGISTRY: dict[str, Aircraft] = {
             loiter_radius_m=400.0,
             climb_rate_m_s=1.5,
             sink_rate_m_s=2.0,
+            min_tas_m_s=25.0,
+            max_tas_m_s=45.0,
         ),
         Aircraft(
             name="c172p",
@@ -173,6 +188,8 @@ _REGISTRY: dict[str, Aircraft] = {
             loiter_radius_m=700.0,
             climb_rate_m_s=3.0,
             sink_rate_m_s=3.0,
+            min_tas_m_s=33.0,
+            max_tas_m_s=65.0,
         ),
         Aircraft(
             name="t6texan2",
@@ -185,6 +202,8 @@ _REGISTRY: dict[str, Aircraft] = {
             climb_rate_m_s=6.0,
             sink_rate_m_s=6.0,
             gear_up=True,
+            min_tas_m_s=60.0,
+            max_tas_m_s=140.0,
         ),
     )
 }

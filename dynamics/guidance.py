@@ -66,6 +66,7 @@ _WIND_FILTER_S = 5.0  # time constant of the wind estimate
 _ACCEL_FILTER_S = 0.3  # time constant of the airspeed-rate estimate
 _TAS_FILTER_K1 = 0.4  # complementary filter gains: natural frequency 0.2 rad/s, damping 1
 _TAS_FILTER_K2 = 0.04
+_PRIORITY_CLIMB_M_S = 0.5  # climb/sink demand above which a saturated throttle gives speed priority
 _ROLL_INTEGRATE_RAD = math.radians(5.0)  # crossover of the airspeed complementary filter
 
 
@@ -107,13 +108,17 @@ class GuidanceSpec:
     bank_limit_deg: largest bank the guidance commands; climb_rate_m_s / sink_rate_m_s: the climb
     and descent rates demanded for altitude changes (kept inside what the aircraft can do at its
     cruise airspeed, so altitude changes fly at these constant rates); rate_hz: guidance rate.
-    The remaining fields are loop gains with sensible defaults for light aircraft.
+    min_airspeed_m_s / max_airspeed_m_s: the true-airspeed envelope airspeed commands are clamped
+    into (with the throttle saturated in level flight pitch holds height, so an airspeed below the
+    stall must be refused here). The remaining fields are loop gains with defaults for light aircraft.
     """
 
     bank_limit_deg: float = 30.0
     climb_rate_m_s: float = 2.5
     sink_rate_m_s: float = 2.5
     rate_hz: float = 10.0
+    min_airspeed_m_s: float = 0.0  # airspeed commands are clamped into [min, max] (true airspeed)
+    max_airspeed_m_s: float = math.inf
     # lateral
     course_gain_1_s: float = 0.5  # course error (rad) -> turn rate demand (rad/s)
     path_time_s: float = 10.0  # time constant of cross-track convergence on a leg
@@ -142,6 +147,10 @@ class GuidanceSpec:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0.0):
                 raise DynamicsInputError(f"{name}: expected a positive number, found {v!r}")
+        if not (0.0 <= self.min_airspeed_m_s < self.max_airspeed_m_s):
+            raise DynamicsInputError(
+                f"min_airspeed_m_s, max_airspeed_m_s: expected 0 <= min < max, found {self.min_airspeed_m_s!r}, {self.max_airspeed_m_s!r}"
+            )
         if self.bank_limit_deg >= 75.0:
             raise DynamicsInputError(f"bank_limit_deg: expected < 75 degrees, found {self.bank_limit_deg!r}")
 
@@ -199,7 +208,7 @@ class _Loops:
     throttle_i: float = 0.0
     aileron_i: float = 0.0
     bank_cmd_rad: float = 0.0
-    throttle_saturated: bool = False
+    throttle_saturation: int = 0  # +1 full power, -1 idle, 0 in range (last update)
     pitch_i: float = 0.0
     tas_f_m_s: float = math.nan  # filtered true airspeed
     accel_m_s2: float = 0.0  # airspeed rate estimate
@@ -267,7 +276,11 @@ class Pilot:
         if airspeed_m_s is not None:
             if not (math.isfinite(airspeed_m_s) and airspeed_m_s > 0.0):
                 raise DynamicsInputError(f"airspeed_m_s: expected a positive airspeed, found {airspeed_m_s!r}")
-            self._airspeed_cmd_m_s = float(airspeed_m_s)
+            lo, hi = self.spec.min_airspeed_m_s, self.spec.max_airspeed_m_s
+            v = lo if airspeed_m_s < lo else hi if airspeed_m_s > hi else float(airspeed_m_s)
+            if v != airspeed_m_s:
+                log.debug("airspeed command %.1f m/s clamped to %.1f m/s", airspeed_m_s, v)
+            self._airspeed_cmd_m_s = v
 
     def hold(self, alt_m: float | None = None, airspeed_m_s: float | None = None) -> None:
         """Change only the altitude (m MSL) and/or true airspeed (m/s) commands."""
@@ -556,10 +569,16 @@ class Pilot:
         gamma_err = gamma_cmd - gamma
         accel_err = (acc_cmd - loops.accel_m_s2) / g
         ste_err = gamma_err + accel_err
-        # Energy balance: normally climb and speed weigh alike; when the throttle is saturated the
-        # energy demand cannot be met and pitch holds the airspeed alone (never trade speed for height).
-        if loops.throttle_saturated:
+        # Energy balance: normally climb and speed weigh alike. When the throttle is saturated the
+        # energy demand cannot be met: climbing on full power (or descending on idle) pitch holds
+        # the airspeed alone (never trade speed for height: no stall, no overspeed); in level
+        # flight it holds the height alone (an airspeed beyond reach is not chased by diving).
+        sat = loops.throttle_saturation
+        speed_priority = (sat > 0 and hdot_cmd > _PRIORITY_CLIMB_M_S) or (sat < 0 and hdot_cmd < -_PRIORITY_CLIMB_M_S)
+        if speed_priority:
             seb_err = -2.0 * accel_err
+        elif sat != 0:
+            seb_err = 2.0 * gamma_err
         else:
             seb_err = gamma_err - accel_err
         # Extra drag in a turn (load factor n = 1/cos(bank)) feeds forward into throttle and pitch.
@@ -575,12 +594,12 @@ class Pilot:
         if not ((thr_unclamped >= 1.0 and ste_err > 0.0) or (thr_unclamped <= 0.0 and ste_err < 0.0)):
             loops.throttle_i += spec.throttle_integral_1_s * spec.throttle_gain * ste_err * dt
         throttle = 0.0 if thr_unclamped < 0.0 else 1.0 if thr_unclamped > 1.0 else thr_unclamped
-        loops.throttle_saturated = thr_unclamped > 1.0 or thr_unclamped < 0.0
-        # Flight-path feed-forward, limited to the flight path being flown while the throttle is
-        # saturated (a climb the engine cannot power must not be asked of the pitch).
+        loops.throttle_saturation = 1 if thr_unclamped > 1.0 else -1 if thr_unclamped < 0.0 else 0
+        # Flight-path feed-forward, limited to the flight path being flown under speed priority
+        # (a climb the engine cannot power must not be asked of the pitch).
         gamma_ff = gamma_cmd
-        if loops.throttle_saturated:
-            gamma_ff = min(gamma_cmd, gamma) if thr_unclamped > 1.0 else max(gamma_cmd, gamma)
+        if speed_priority:
+            gamma_ff = min(gamma_cmd, gamma) if sat > 0 else max(gamma_cmd, gamma)
         pitch_cmd = self._pitch_trim_rad + gamma_ff + spec.pitch_gain * seb_err + loops.pitch_i
         loops.pitch_i += spec.pitch_integral_1_s * spec.pitch_gain * seb_err * dt
         pi_lim = math.radians(15.0)

@@ -227,3 +227,31 @@ def test_step_until_times_out_with_guidance_timeout():
     with pytest.raises(GuidanceTimeout, match="condition not met within 5 s"):
         pilot.step_until(lambda st: False, 5.0)
     assert pilot.fdm.time_s == pytest.approx(5.0, abs=0.11)
+
+
+def test_airspeed_commands_are_clamped_to_the_envelope_and_altitude_is_kept():
+    """Asking twice the cruise airspeed flies the envelope's maximum level; a third of it flies the
+    minimum (never the stall); altitude stays within 5 m throughout."""
+    ac = get_aircraft("c172p")
+    for demand, expected in ((2.0 * ac.cruise_tas_m_s, ac.max_tas_m_s), (0.3 * ac.cruise_tas_m_s, ac.min_tas_m_s)):
+        pilot = Pilot(ac.start_fdm(), ac.guidance)
+        pilot.hold(airspeed_m_s=demand)
+        assert pilot.status().airspeed_cmd_m_s == expected
+        worst = [0.0]
+        s = pilot.step_until(lambda st: worst.__setitem__(0, max(worst[0], abs(st.alt_m - ac.cruise_alt_m))) or st.time_s >= 120.0, 121.0)
+        assert s.tas_m_s == pytest.approx(expected, abs=0.5)
+        assert worst[0] <= 5.0
+
+
+def test_unreachable_speed_on_full_power_holds_height():
+    """With the envelope opened beyond what the engine gives, full power in level flight keeps the
+    height (pitch on height alone) and the airspeed settles where power meets drag."""
+    import dataclasses
+
+    ac = get_aircraft("J3Cub")
+    pilot = Pilot(ac.start_fdm(), dataclasses.replace(ac.guidance, max_airspeed_m_s=200.0))
+    pilot.hold(airspeed_m_s=100.0)
+    s = pilot.step(180.0)
+    assert pilot.fdm.throttle_norm == 1.0
+    assert s.alt_m == pytest.approx(ac.cruise_alt_m, abs=5.0)
+    assert ac.cruise_tas_m_s + 5.0 < s.tas_m_s < 60.0
