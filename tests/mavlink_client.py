@@ -32,18 +32,18 @@ class VehicleProcess:
 
     proc: subprocess.Popen
     port: int
+    final_stdout: str = ""
+    final_stderr: str = ""
 
     def stop(self) -> int:
+        """Terminate (SIGTERM), kill after 5 s; keep what it printed afterwards; the exit code."""
         if self.proc.poll() is None:
             self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        for stream in (self.proc.stdout, self.proc.stderr):
-            if stream is not None:
-                stream.close()
+        try:
+            self.final_stdout, self.final_stderr = self.proc.communicate(timeout=5)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.final_stdout, self.final_stderr = self.proc.communicate(timeout=5)
         return self.proc.returncode
 
 
