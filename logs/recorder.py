@@ -27,6 +27,12 @@ NS_PER_S = 1_000_000_000
 DEFAULT_FLUSH_INTERVAL_S = 0.5
 _ZERO_COVARIANCE = (0.0,) * 9
 _JSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
+# a dict rather than Direction(value): enum lookups cost more than the rest of a MAVLink record
+_FIX, _STATE, _MAVLINK = topics.VehicleTopic.FIX, topics.VehicleTopic.STATE, topics.VehicleTopic.MAVLINK
+_dumps = orjson.dumps
+_b64 = binascii.b2a_base64
+_wall_ns = time.time_ns
+_DIRECTIONS: dict[object, str] = {d.value: d.value for d in topics.Direction} | {d: d.value for d in topics.Direction}
 
 
 class LiveSink(Protocol):
@@ -108,6 +114,8 @@ class Recorder:
         self._schemas: dict[str, int] = {}
         self._schema_of_topic: dict[str, str] = {}
         self._counts: dict[str, int] = {}
+        # vehicle -> topic, per vehicle channel kind: building the name each time costs as much as JSON
+        self._vehicle_topics: dict[topics.VehicleTopic, dict[str, str]] = {kind: {} for kind in topics.VehicleTopic}
         self._pending = False
         self._error: BaseException | None = None
         self._plan_revision = -1
@@ -210,8 +218,14 @@ class Recorder:
         self._counts[topic] = 0
         return channel_id
 
+    def _vehicle_topic(self, vehicle: str, kind: topics.VehicleTopic) -> str:
+        if not isinstance(vehicle, str) or not topics.is_valid_vehicle_name(vehicle):
+            raise RecordError(f"vehicle: expected a name without '/' or spaces, found {vehicle!r}")
+        topic = self._vehicle_topics[kind][vehicle] = topics.vehicle_topic(vehicle, kind)
+        return topic
+
     def _emit(self, topic: str, log_time_ns: int, data: bytes) -> None:
-        publish_time_ns = time.time_ns()
+        publish_time_ns = _wall_ns()
         with self._lock:
             if self._writer is None or self._error is not None:
                 self._check_open()
@@ -225,7 +239,12 @@ class Recorder:
             self._live.publish(topic, self._schema_of_topic[topic], data, log_time_ns)
 
     def _log_time_ns(self, time_s: float, what: str) -> int:
-        log_time_ns = self.start_unix_ns + int(round(time_s * NS_PER_S))
+        # round() refuses NaN, infinities and non-numbers: the check costs nothing on good input
+        try:
+            log_time_ns = self.start_unix_ns + int(round(time_s * 1e9))  # 1e9, not NS_PER_S: "x" * int is a string
+        except (TypeError, ValueError, OverflowError):
+            _check_time(time_s, what)
+            raise
         if log_time_ns < 0:
             raise RecordError(f"{what}: time_s: expected a time after the Unix epoch, found {time_s!r}")
         return log_time_ns
@@ -256,14 +275,12 @@ class Recorder:
 
         `alt_m` is the altitude the vehicle reports (metres); `heading_rad` is clockwise from north.
         """
-        topic = topics.fix_topic(vehicle)
-        if topic not in self._channels:
-            self._check_vehicle(vehicle)
-        _check_time(time_s, topic)
-        for name, value in (("lat_deg", lat_deg), ("lon_deg", lon_deg), ("alt_m", alt_m)):
-            if not math.isfinite(value):
-                raise RecordError(f"{topic}: {name}: expected a finite number, found {value!r}")
+        topic = self._vehicle_topics[_FIX].get(vehicle) or self._vehicle_topic(vehicle, _FIX)
         log_time_ns = self._log_time_ns(time_s, topic)
+        if not (math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_m)):
+            for name, value in (("lat_deg", lat_deg), ("lon_deg", lon_deg), ("alt_m", alt_m)):
+                if not math.isfinite(value):
+                    raise RecordError(f"{topic}: {name}: expected a finite number, found {value!r}")
         message = {
             "timestamp": {"sec": log_time_ns // NS_PER_S, "nsec": log_time_ns % NS_PER_S},
             "frame_id": vehicle,
@@ -276,7 +293,11 @@ class Recorder:
         }
         if heading_rad is not None:
             message["heading"] = heading_rad
-        self._emit(topic, log_time_ns, encode_json(message, topic))
+        try:
+            data = _dumps(message, default=_json_default, option=_JSON_OPTIONS)
+        except TypeError:
+            data = encode_json(message, topic)  # raises the error that names the channel
+        self._emit(topic, log_time_ns, data)
 
     def state(self, vehicle: str, time_s: float, state: Mapping[str, Any]) -> None:
         """Record a vehicle state on /vehicles/<vehicle>/state (avops.VehicleState).
@@ -284,15 +305,17 @@ class Recorder:
         `state` holds flat values with units in their names (roll_rad, airspeed_m_s, mode,
         armed, mission_item, fuel_fraction, ...); `time_s` is added by the recorder.
         """
-        topic = topics.state_topic(vehicle)
-        if topic not in self._channels:
-            self._check_vehicle(vehicle)
-        _check_time(time_s, topic)
+        topic = self._vehicle_topics[_STATE].get(vehicle) or self._vehicle_topic(vehicle, _STATE)
+        log_time_ns = self._log_time_ns(time_s, topic)
         if "time_s" in state:
             raise RecordError(f"{topic}: state.time_s: expected no time_s key (time_s is its own argument), found one")
         message = {"time_s": time_s}
         message.update(state)
-        self._emit(topic, self._log_time_ns(time_s, topic), encode_json(message, topic))
+        try:
+            data = _dumps(message, default=_json_default, option=_JSON_OPTIONS)
+        except TypeError:
+            data = encode_json(message, topic)
+        self._emit(topic, log_time_ns, data)
 
     def mavlink(
         self,
@@ -304,23 +327,23 @@ class Recorder:
         fields: Mapping[str, Any],
     ) -> None:
         """Record one MAVLink message on /vehicles/<vehicle>/mavlink: raw bytes (base64) plus name and fields."""
-        topic = topics.mavlink_topic(vehicle)
-        if topic not in self._channels:
-            self._check_vehicle(vehicle)
-        _check_time(time_s, topic)
-        if not isinstance(direction, topics.Direction):
-            try:
-                direction = topics.Direction(direction)
-            except ValueError:
-                raise RecordError(f"{topic}: direction: expected 'rx' or 'tx', found {direction!r}") from None
+        topic = self._vehicle_topics[_MAVLINK].get(vehicle) or self._vehicle_topic(vehicle, _MAVLINK)
+        log_time_ns = self._log_time_ns(time_s, topic)
+        direction_name = _DIRECTIONS.get(direction)
+        if direction_name is None:
+            raise RecordError(f"{topic}: direction: expected 'rx' or 'tx', found {direction!r}")
         message = {
             "time_s": time_s,
-            "direction": direction.value,
+            "direction": direction_name,
             "name": name,
             "fields": fields,
-            "raw": binascii.b2a_base64(raw, newline=False).decode("ascii"),
+            "raw": _b64(raw, newline=False).decode("ascii"),
         }
-        self._emit(topic, self._log_time_ns(time_s, topic), encode_json(message, topic))
+        try:
+            data = _dumps(message, default=_json_default, option=_JSON_OPTIONS)
+        except TypeError:
+            data = encode_json(message, topic)
+        self._emit(topic, log_time_ns, data)
 
     def plan(
         self,
@@ -434,7 +457,3 @@ class Recorder:
             self._check_open()
             self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})  # type: ignore[union-attr]
             self._pending = True
-
-    def _check_vehicle(self, vehicle: str) -> None:
-        if not isinstance(vehicle, str) or not topics.is_valid_vehicle_name(vehicle):
-            raise RecordError(f"vehicle: expected a name without '/' or spaces, found {vehicle!r}")

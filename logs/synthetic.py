@@ -12,17 +12,17 @@ from logs import topics
 
 _M_PER_DEG_LAT = 111_320.0
 _TASK_S = 0.5  # from a task's start event to its done event; the executive holds the start
-# MAVLink traffic per vehicle at the rates ArduPilot streams by default to a GCS (messages per
-# second of mission time) with each message's payload length; one GCS heartbeat goes the other way.
+# MAVLink traffic per vehicle (messages per second of mission time, payload bytes, direction) at the
+# rates `avops vehicle` streams by default (4 Hz fast streams, 1 Hz slow ones), plus the GCS heartbeat.
 MAVLINK_STREAMS: tuple[tuple[str, float, int, str], ...] = (
     ("HEARTBEAT", 1.0, 9, "rx"),
-    ("SYS_STATUS", 1.0, 43, "rx"),
-    ("GPS_RAW_INT", 2.0, 52, "rx"),
-    ("GLOBAL_POSITION_INT", 10.0, 28, "rx"),
-    ("ATTITUDE", 10.0, 28, "rx"),
+    ("SYSTEM_TIME", 1.0, 12, "rx"),
+    ("GPS_RAW_INT", 1.0, 52, "rx"),
+    ("SYS_STATUS", 4.0, 43, "rx"),
+    ("GLOBAL_POSITION_INT", 4.0, 28, "rx"),
+    ("ATTITUDE", 4.0, 28, "rx"),
     ("VFR_HUD", 4.0, 20, "rx"),
-    ("MISSION_CURRENT", 1.0, 18, "rx"),
-    ("NAV_CONTROLLER_OUTPUT", 2.0, 26, "rx"),
+    ("MISSION_CURRENT", 4.0, 18, "rx"),
     ("HEARTBEAT", 1.0, 9, "tx"),
 )
 
@@ -89,7 +89,7 @@ def make_run(
     n_targets: int = 2,
     *,
     seed: int = 0,
-    rate_hz: float = 10.0,
+    rate_hz: float = 4.0,
     mavlink: bool = True,
     mavlink_rate_scale: float = 1.0,
     airspeed_m_s: float = 22.0,
@@ -284,6 +284,8 @@ def _fields(name: str, rng: random.Random, t: float) -> dict[str, Any]:
         return {"onboard_control_sensors_present": 1399979055, "load": 250, "voltage_battery": 12600, "current_battery": 1200, "battery_remaining": 90, "drop_rate_comm": 0}
     if name == "GPS_RAW_INT":
         return {"time_usec": int(t * 1e6), "fix_type": 3, "lat": 473977420, "lon": 85455940, "alt": 488000, "eph": 121, "epv": 200, "vel": 2200, "cog": 9000, "satellites_visible": 10}
+    if name == "SYSTEM_TIME":
+        return {"time_unix_usec": int(1.797e15 + t * 1e6), "time_boot_ms": int(t * 1000)}
     if name == "MISSION_CURRENT":
         return {"seq": 3, "total": 8, "mission_state": 3, "mission_mode": 1}
     return {"nav_roll": 0.0, "nav_pitch": 0.0, "nav_bearing": 90, "target_bearing": 90, "wp_dist": 1200, "alt_error": 0.0, "aspd_error": 0.0, "xtrack_error": 0.0}

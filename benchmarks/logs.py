@@ -1,0 +1,140 @@
+"""Speed of the MCAP recorder and reader against the bare mcap writer and reader, and the cost of recording a 10-vehicle run."""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+# Run as `python benchmarks/logs.py`, this file's folder comes first on sys.path and its name would
+# hide the `logs` package: drop the folder before importing.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+from mcap.reader import make_reader  # noqa: E402
+from mcap.stream_reader import StreamReader  # noqa: E402
+from mcap.records import Message  # noqa: E402
+from mcap.writer import CompressionType, Writer  # noqa: E402
+
+from logs import topics  # noqa: E402
+from logs.reader import open_log  # noqa: E402
+from logs.recorder import Recorder  # noqa: E402
+from logs.synthetic import make_run  # noqa: E402
+
+
+class NullRecorder:
+    """Takes the recorder's calls and does nothing: the baseline of the run-cost measurement."""
+
+    def __getattr__(self, name: str):
+        return lambda *args, **kwargs: None
+
+
+def _hot_calls(n: int):
+    """The first n fix/state/mavlink calls of a 10-vehicle, 5-target run (avops vehicle rates and sizes)."""
+    run = make_run(10, 5, seed=1)
+    calls = [c for c in run.calls if c.method in ("fix", "state", "mavlink")][:n]
+    return run, calls
+
+
+def bench_writer(path_ours: Path, path_bare: Path, run, calls) -> tuple[float, float, float]:
+    """msg/s of our Recorder (from values) and of the bare mcap Writer (the same JSON bytes); mean bytes per message."""
+    start = time.perf_counter()
+    with Recorder(path_ours, run.start_unix_s) as rec:
+        # bound once, as a vehicle link holds its recorder's methods
+        methods = {name: getattr(rec, name) for name in ("fix", "state", "mavlink")}
+        for c in calls:
+            methods[c.method](*c.args)
+    ours_s = time.perf_counter() - start
+    # the very bytes our recorder wrote, on the same channels and schemas, for the bare writer
+    log = open_log(path_ours)
+    messages = [(m.topic, m.log_time_ns, m.publish_time_ns, m.data) for m in log.messages(decode=False)]
+    start = time.perf_counter()
+    with open(path_bare, "wb") as f:
+        writer = Writer(f, compression=CompressionType.ZSTD)
+        writer.start()
+        schema_ids: dict[str, int] = {}
+        channel_ids: dict[str, int] = {}
+        for topic in dict.fromkeys(m[0] for m in messages):
+            name = topics.schema_name_for(topic)
+            if name not in schema_ids:
+                schema_ids[name] = writer.register_schema(name, "jsonschema", topics.schema_bytes(name))
+            channel_ids[topic] = writer.register_channel(topic, "json", schema_ids[name])
+        for topic, log_time_ns, publish_time_ns, data in messages:
+            writer.add_message(channel_ids[topic], log_time_ns, data, publish_time_ns)
+        writer.finish()
+    bare_s = time.perf_counter() - start
+    mean_bytes = statistics.fmean(len(m[3]) for m in messages)
+    return len(calls) / ours_s, len(messages) / bare_s, mean_bytes
+
+
+def bench_reader(path: Path) -> tuple[float, float, float]:
+    """msg/s of our reader (decoded JSON), of mcap's StreamReader and of mcap's seeking reader (raw bytes)."""
+    start = time.perf_counter()
+    n_ours = sum(1 for _ in open_log(path).messages())
+    ours_s = time.perf_counter() - start
+    start = time.perf_counter()
+    with open(path, "rb") as f:
+        n_stream = sum(1 for r in StreamReader(f).records if isinstance(r, Message))
+    stream_s = time.perf_counter() - start
+    start = time.perf_counter()
+    with open(path, "rb") as f:
+        n_seek = sum(1 for _ in make_reader(f).iter_messages())
+    seek_s = time.perf_counter() - start
+    assert n_ours == n_stream == n_seek, (n_ours, n_stream, n_seek)
+    return n_ours / ours_s, n_stream / stream_s, n_seek / seek_s
+
+
+def bench_run_cost(path: Path, mission_s: float, speedup: float) -> tuple[float, float, int, float]:
+    """CPU share of the wall time that recording takes in a paced 10-vehicle run: (share, wall s, messages, msg/s)."""
+    run = make_run(10, 5, seed=2)
+    results = {}
+    for name in ("null", "recorder"):
+        cpu0, wall0 = time.process_time(), time.perf_counter()
+        if name == "null":
+            count = run.replay(NullRecorder(), speedup=speedup, until_s=mission_s)
+        else:
+            with Recorder(path, run.start_unix_s, {"command_line": "benchmarks/logs.py"}) as rec:
+                count = run.replay(rec, speedup=speedup, until_s=mission_s)
+        results[name] = (time.process_time() - cpu0, time.perf_counter() - wall0, count)
+    cpu_null, _, _ = results["null"]
+    cpu_rec, wall_rec, count = results["recorder"]
+    return (cpu_rec - cpu_null) / wall_rec, wall_rec, count, count / wall_rec
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--messages", type=int, default=100_000, help="messages for the writer/reader comparison")
+    parser.add_argument("--repeat", type=int, default=5, help="paired writer/reader rounds")
+    parser.add_argument("--mission-s", type=float, default=180.0, help="mission seconds of the paced 10-vehicle run")
+    parser.add_argument("--speedup", type=float, action="append", help="speedups of the paced run (default 10, 20 and 30)")
+    args = parser.parse_args(argv)
+    speedups = args.speedup or [10.0, 20.0, 30.0]
+    run, calls = _hot_calls(args.messages)
+    with tempfile.TemporaryDirectory() as tmp:
+        ours_w, bare_w, ours_r, bare_r, seek_r = [], [], [], [], []
+        for _ in range(args.repeat):
+            o, b, size = bench_writer(Path(tmp) / "ours.mcap", Path(tmp) / "bare.mcap", run, calls)
+            ours_w.append(o)
+            bare_w.append(b)
+            o, s, k = bench_reader(Path(tmp) / "ours.mcap")
+            ours_r.append(o)
+            bare_r.append(s)
+            seek_r.append(k)
+        w_ratio = statistics.median(o / b for o, b in zip(ours_w, bare_w))
+        r_ratio = statistics.median(o / b for o, b in zip(ours_r, bare_r))
+        print(f"messages: {len(calls):,} fix/state/MAVLink of a 10-vehicle run, mean {size:.0f} bytes of JSON, zstd chunks; {args.repeat} paired rounds")
+        print(f"writer: recorder {max(ours_w):,.0f} msg/s (from values, JSON-encoding included), bare mcap Writer {max(bare_w):,.0f} msg/s (the same bytes): best {max(ours_w) / max(bare_w):.0%}, median of rounds {w_ratio:.0%}")
+        print(f"reader: ours {max(ours_r):,.0f} msg/s (JSON decoded), bare mcap StreamReader {max(bare_r):,.0f} msg/s (bytes): best {max(ours_r) / max(bare_r):.0%}, median of rounds {r_ratio:.0%}; mcap seeking reader {max(seek_r):,.0f} msg/s")
+        for speedup in speedups:
+            share, wall, count, rate = bench_run_cost(Path(tmp) / "run.mcap", args.mission_s, speedup)
+            print(
+                f"10-vehicle run, {args.mission_s:.0f} s of mission at {speedup:g}x ({wall:.1f} s wall, {count:,} messages, {rate:,.0f} msg/s): "
+                f"recording costs {share:.1%} of the wall time ({share * wall / count * 1e6:.1f} us CPU per message)"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
