@@ -51,7 +51,7 @@ from __future__ import annotations
 import enum
 import logging
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 from dynamics.errors import DynamicsError, DynamicsInputError
@@ -216,7 +216,6 @@ class _Loops:
     wind_n_m_s: float = 0.0  # wind estimate (ground velocity - air velocity)
     wind_e_m_s: float = 0.0
     hdot_prev_m_s: float = 0.0
-    extra: dict = field(default_factory=dict)
 
 
 class Pilot:
@@ -235,7 +234,6 @@ class Pilot:
         self._dt_update_s = self._steps_per_update * fdm.dt_s
         self._fix_every = max(1, round(1.0 / self._dt_update_s))  # exact geodesic fix once per second
         self._bank_limit_rad = math.radians(spec.bank_limit_deg)
-        self._tan_bank_limit = math.tan(self._bank_limit_rad)
         self._loops = _Loops()
         # Trim values, taken as the references of the loops.
         s = fdm.guidance_sample()
@@ -264,7 +262,7 @@ class Pilot:
         self._vn_prev = s[4]
         self._ve_prev = s[5]
         self._fix()
-        self._update(self.fdm.guidance_sample())
+        # No update here: the controls keep their (trimmed) values until the first period ends.
 
     # -- commands --------------------------------------------------------------------------------------
 
