@@ -102,10 +102,17 @@ def solve_milp(
     solver: str = "cbc",
     time_limit_s: float | None = None,
     relax: bool = False,
+    x0: np.ndarray | None = None,
 ) -> MilpResult:
-    """Solve `milp` with one of SOLVERS. With `relax`, integrality is dropped (the LP relaxation)."""
+    """Solve `milp` with one of SOLVERS. With `relax`, integrality is dropped (the LP relaxation).
+
+    `x0`, a feasible solution, starts CBC from that incumbent (CasADi's `hot_start`) and seeds Bonmin;
+    CasADi's HiGHS interface takes no MIP start, so HiGHS ignores it. An infeasible x0 is dropped."""
     if solver not in SOLVERS:
         raise PlannerError(f"unknown solver {solver!r}: expected one of {', '.join(SOLVERS)}")
+    if x0 is not None and not _feasible(milp, np.asarray(x0, dtype=float), relax):
+        log.warning("initial solution violates the model; solving without it")
+        x0 = None
     discrete = [bool(b) and not relax for b in milp.integer]
     a = _matrix(milp)
     lbx, ubx = ca.DM(milp.var_lb), ca.DM(milp.var_ub)
@@ -129,7 +136,7 @@ def solve_milp(
         fn = ca.nlpsol("avops_bonmin", "bonmin", nlp, opts)
         try:
             with _quiet_stdout():
-                res = fn(lbx=lbx, ubx=ubx, lbg=lba, ubg=uba)
+                res = fn(lbx=lbx, ubx=ubx, lbg=lba, ubg=uba, **({} if x0 is None else {"x0": ca.DM(x0)}))
         except RuntimeError as exc:
             raise PlannerError(f"solver bonmin failed: {str(exc).splitlines()[-1]}") from exc
         stats = fn.stats()
@@ -150,12 +157,14 @@ def solve_milp(
     opts: dict = {"discrete": discrete, "error_on_fail": False, "verbose": False}
     if solver == "cbc":
         opts["cbc"] = {"loglevel": 0, "MaximumSeconds": limit}
+        if x0 is not None and not relax:
+            opts["hot_start"] = True
     else:
         opts["highs"] = {"time_limit": limit, "output_flag": False, "threads": 1}
     h = ca.Sparsity(milp.n_vars, milp.n_vars)
     fn = ca.conic("avops_milp", solver, {"a": a.sparsity(), "h": h}, opts)
     with _quiet_stdout():
-        res = fn(g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx)
+        res = fn(g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx, **({} if x0 is None else {"x0": ca.DM(x0)}))
     stats = fn.stats()
     seconds = time.perf_counter() - start
     raw = f"{stats.get('return_status')} / {stats.get('secondary_return_status', '')}".strip(" /")

@@ -263,8 +263,30 @@ def build(inst, settings: Settings):
             out.append(tuple(visits))
         return tuple(out)
 
+    def encode(routes, sched) -> np.ndarray:
+        """The x of these routes at their earliest schedule (a feasible start for the solver)."""
+        xv = np.zeros(n_vars)
+        for r in range(R):
+            for j in range(n):
+                for k in Task:
+                    if not inst.planned[j, k]:
+                        xv[t[r, j, k]] = inst.done_time[j, k]
+        for v, visits in enumerate(routes):
+            node = n + v
+            for q, (j, k) in enumerate(visits):
+                xv[x[v][(node, j, int(k))]] = 1.0
+                for r in range(R):
+                    xv[t[r, j, k]] = sched.tracks[v][q, r]
+                node = j
+            if not visits or visits[-1][1] != Task.ATTACK:
+                xv[s[v][node]] = 1.0
+            xv[d[v]] = float(sched.delays[v]) if visits else 0.0
+        verify = [xv[t[mean_tr, j, Task.VERIFY]] for j in range(n)]
+        xv[tf] = max(verify + [0.0])
+        return xv
+
     return Model(name=NAME, milp=milp, costs={"makespan": (makespan, 0.0), "flight-time": (flight, 0.0)},
-                 decode=decode)
+                 decode=decode, encode=encode)
 
 
 def _arc(value: float) -> float:

@@ -93,6 +93,8 @@ class Model:
     milp: Milp
     costs: dict[str, tuple[np.ndarray, float]]
     decode: Callable[[np.ndarray], Routes] = field(repr=False)
+    # Optional: routes and their earliest Schedule -> a feasible x (used as the solver's start).
+    encode: Callable[[Routes, "Schedule"], np.ndarray] | None = field(default=None, repr=False)
 
     @property
     def size(self) -> ModelSize:
@@ -370,8 +372,12 @@ def solve(problem: Problem, settings: Settings | None = None) -> Plan:
     model = build(inst, settings)
     primary = "flight-time" if settings.objective == Objective.FLIGHT_TIME else "makespan"
     started = time.perf_counter()
+    x0 = None
+    if greedy is not None and model.encode is not None:
+        sched0 = earliest_schedule(inst, greedy[0])
+        x0 = model.encode(greedy[0], sched0) if sched0 is not None else None
     try:
-        res = _run(model, primary, settings, settings.time_limit_s)
+        res = _run(model, primary, settings, settings.time_limit_s, x0=x0)
     except InfeasibleError:
         if greedy is None or settings.time_limit_s is None:
             raise
@@ -418,7 +424,7 @@ def _finish(inst: Instance, settings: Settings, model: Model, routes: Routes, st
 
 
 def _run(model: Model, objective: str, settings: Settings, limit: float | None,
-         extra: tuple[np.ndarray, float] | None = None) -> MilpResult:
+         extra: tuple[np.ndarray, float] | None = None, x0: np.ndarray | None = None) -> MilpResult:
     milp = model.milp
     cost, _ = model.costs[objective]
     milp = replace(milp, cost=np.asarray(cost, dtype=float))
@@ -432,7 +438,7 @@ def _run(model: Model, objective: str, settings: Settings, limit: float | None,
                        a_val=np.concatenate([milp.a_val, row_cost[nz]]),
                        row_lb=np.append(milp.row_lb, -math.inf),
                        row_ub=np.append(milp.row_ub, cap))
-    res = solve_milp(milp, settings.solver.value, limit)
+    res = solve_milp(milp, settings.solver.value, limit, x0=x0)
     log.info("%s/%s on %s: %s in %.3f s (%s)", model.name, settings.solver.value, objective, res.status, res.seconds,
              res.raw_status)
     if res.status == "infeasible":
