@@ -1,1 +1,54 @@
-"""`avops run`: command-line front end (registers on mission.cliapp.app)."""
+"""`avops run`: the whole loop from a scenario to an MCAP file and a report."""
+
+from __future__ import annotations
+
+import signal
+import sys
+from pathlib import Path
+
+import typer
+
+from logs.report import format_report
+from mission.cliapp import app
+from mission.run import RunOptions, run_scenario
+
+
+def _sigterm_as_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+@app.command("run")
+def run_command(
+    scenario: Path = typer.Argument(..., help="Scenario TOML."),
+    out: Path = typer.Option(None, "--out", help="MCAP file to write (default: <scenario name>.mcap)."),
+    speedup: float = typer.Option(None, "--speedup", help="Simulated seconds per wall second (default: the scenario's [run] speedup, else 20)."),
+    seed: int = typer.Option(None, "--seed", help="Seed of wind draws, turbulence and vehicles (default: the scenario's)."),
+    solver: str = typer.Option(None, "--solver", help="cbc | highs | bonmin (default: the scenario's)."),
+    method: str = typer.Option(None, "--method", help="Flight times: model | simulate (default: the scenario's)."),
+    mavlink_out: str = typer.Option(None, "--mavlink-out", help="Forward every vehicle's MAVLink traffic to udp:HOST:PORT (QGroundControl, MAVProxy)."),
+    live: bool = typer.Option(False, "--live", help="Stream the run to the Foxglove app (WebSocket on 127.0.0.1)."),
+    live_port: int = typer.Option(8765, "--live-port", help="Port of the live view (0: a free one)."),
+    on_abort: str = typer.Option("loiter", "--on-abort", help="On Ctrl-C, autopilots avops only connected to: loiter | rtl."),
+    json_out: bool = typer.Option(False, "--json", help="Print the report as JSON instead of text."),
+) -> None:
+    """Measure flight times, plan, start the fleet, dispatch, hold precedence, replan, record; print the report."""
+    if on_abort not in ("loiter", "rtl"):
+        raise typer.BadParameter(f"expected loiter or rtl, found {on_abort!r}", param_hint="--on-abort")
+    signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    opts = RunOptions(out_path=out, speedup=speedup, seed=seed, solver=solver, method=method, mavlink_out=mavlink_out,
+                      live=live, live_port=live_port, on_abort=on_abort, command_line="avops " + " ".join(sys.argv[1:]))
+    result = run_scenario(scenario, opts)
+    if json_out:
+        import json  # noqa: PLC0415
+
+        print(json.dumps(result.report, indent=2))
+    else:
+        from logs.reader import load_run  # noqa: PLC0415
+        from logs.report import build_report  # noqa: PLC0415
+
+        print(format_report(build_report(load_run(result.out_path))))
+        for note in result.notes:
+            print(f"note: {note}")
+        timings = ", ".join(f"{k} {v:.1f} s" for k, v in result.timings_s.items())
+        print(f"wrote {result.out_path} ({timings})")
+    raise typer.Exit(result.exit_code)

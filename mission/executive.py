@@ -1,0 +1,463 @@
+"""The executive of `avops run`: follows task events, holds vehicles that would be early, detects lost vehicles, asks for replans.
+
+It sits on a `Dispatcher` (the MAVLink ground side) and never talks MAVLink itself. Precedence is
+held with ArduPilot's own means, so it works the same on `avops vehicle` and on a real autopilot:
+a vehicle whose current item is a task that another vehicle's task on the same target must
+precede (classify → attack → verify, plus the separation) is switched to LOITER when it comes
+within `hold_distance_m` of the target before it may arrive, and back to AUTO (which resumes the
+same item) as soon as, flying at its best ground speed, it can no longer be early. A vehicle's own
+classify → attack turnaround is ordered by construction and never held.
+
+A vehicle is lost when it is silent for 3 s of simulated time and at least 1 s of wall time, or when
+it reports flight termination before its attack. Losses, scenario events and new targets go to the
+`replan` callback, which returns the new plan (or None when no plan exists).
+
+Mission time: each vehicle's mission time is its autopilot clock (`time_boot_ms`) minus that clock's
+value at mission time 0 (`clock_zero_s`): 0 for `avops vehicle` processes that share the run's
+epoch, the clock at takeoff (the dispatcher's CLOCK_START) for an autopilot that starts on the
+ground. It does not restart on replans, unlike the dispatcher's per-upload clock.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from dynamics.geodesy import inverse_deg
+from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, TaskEvent
+from mission.items import RoleKind, VehicleMission
+
+log = logging.getLogger(__name__)
+
+TASK_ORDER = ("classify", "attack", "verify")
+
+
+@dataclass(frozen=True)
+class PlannedTask:
+    """One task of the plan in force: who does it, when (mission seconds) and its triangle."""
+
+    target: str
+    task: str
+    vehicle: str
+    planned_time_s: float
+    planned_s: tuple[float, float, float]
+
+
+@dataclass
+class TaskStatus:
+    """What happened to one (target, task): the plan for it and, once done, when and by whom."""
+
+    planned: PlannedTask | None
+    done_time_s: float | None = None
+    done_vehicle: str | None = None
+    precedence_ok: bool | None = None
+    separation_ok: bool | None = None
+    dropped: bool = False
+
+
+@dataclass(frozen=True)
+class Hold:
+    """One hold of a vehicle before a task (mission seconds)."""
+
+    vehicle: str
+    target: str
+    task: str
+    start_s: float
+    end_s: float | None
+    reason: str
+
+
+@dataclass
+class _VehicleTrack:
+    name: str
+    clock_zero_s: float | None = None  # the vehicle's own clock at mission time 0
+    last_heard_wall_s: float = field(default_factory=time.monotonic)
+    last_heard_time_s: float = 0.0
+    lost: bool = False
+    lost_reason: str = ""
+    expended: bool = False
+    in_sink: bool = False
+    holding: Hold | None = None
+    commanded_airspeed_m_s: float | None = None  # None: cruise
+
+
+def plan_names(plan: Mapping[str, Any], key: str, fallback: Sequence[str]) -> list[str]:
+    """Names of the plan's vehicles or targets (`key`), from its `meta` (lists of names or of {name}); else `fallback`."""
+    meta = plan.get("meta") if isinstance(plan.get("meta"), Mapping) else {}
+    raw = meta.get(key) if meta else None
+    if isinstance(raw, list) and raw:
+        names = [r["name"] if isinstance(r, Mapping) else r for r in raw]
+        if all(isinstance(n, str) for n in names):
+            return names
+    return list(fallback)
+
+
+def planned_tasks(plan: Mapping[str, Any], vehicle_names: Sequence[str], target_names: Sequence[str]) -> list[PlannedTask]:
+    """The plan's tasks on the mission clock (plan time + its `clock_s`), with names instead of numbers."""
+    clock_s = float(plan.get("clock_s") or 0.0)
+    out = []
+    for t in plan.get("tasks", []):
+        fuzzy = t.get("time_fuzzy") or [t["time"]] * 3
+        out.append(PlannedTask(
+            target=target_names[t["target"] - 1], task=t["task"], vehicle=vehicle_names[t["vehicle"] - 1],
+            planned_time_s=float(t["time"]) + clock_s, planned_s=tuple(float(x) + clock_s for x in fuzzy),
+        ))
+    return out
+
+
+class Executive:
+    """Runs a dispatched fleet to the end of its tasks: events, precedence holds, losses, replans."""
+
+    def __init__(
+        self,
+        dispatcher: Dispatcher,
+        missions: Mapping[str, VehicleMission],
+        tasks: Sequence[PlannedTask],
+        targets: Mapping[str, tuple[float, float, float]],
+        separation_s: float,
+        speedup: float,
+        hold_distance_m: Mapping[str, float] | None = None,
+        acceptance_radius_m: float = 50.0,
+        cruise_m_s: Mapping[str, float] | None = None,
+        min_airspeed_fraction: float = 0.7,
+        pace_margin_s: float = 3.0,
+        guard_margin_s: float = 0.0,
+        guard_speed_m_s: float = 0.5,
+        silence_sim_s: float = 3.0,
+        silence_wall_s: float = 1.0,
+        on_task: Callable[[dict[str, Any]], None] | None = None,
+        on_log: Callable[[str, str, float], None] | None = None,
+    ):
+        self.dispatcher = dispatcher
+        self.missions: dict[str, VehicleMission] = dict(missions)
+        self.targets: dict[str, tuple[float, float, float]] = dict(targets)
+        self.separation_s = separation_s
+        self.speedup = speedup
+        # per vehicle: how near the target a hold may begin (its loiter circle must not reach the target)
+        self.hold_distance_m = dict(hold_distance_m or {})
+        self.acceptance_radius_m = acceptance_radius_m
+        self.cruise_m_s = dict(cruise_m_s or {})
+        self.min_airspeed_fraction = min_airspeed_fraction
+        self.pace_margin_s = pace_margin_s
+        self.guard_margin_s = guard_margin_s
+        self.guard_speed_m_s = guard_speed_m_s
+        self.silence_sim_s = silence_sim_s
+        self.silence_wall_s = silence_wall_s
+        self._on_task = on_task or (lambda event: None)
+        self._on_log = on_log or (lambda level, text, time_s: None)
+        self.tracks: dict[str, _VehicleTrack] = {name: _VehicleTrack(name) for name in missions}
+        self.status: dict[tuple[str, str], TaskStatus] = {}
+        self.holds: list[Hold] = []
+        self.replans = 0
+        self.set_plan(tasks, missions)
+
+    # ------------------------------------------------------------------ plan in force
+
+    def set_plan(self, tasks: Sequence[PlannedTask], missions: Mapping[str, VehicleMission]) -> None:
+        """Adopt a (new) plan: its tasks replace the plan of every task not yet done."""
+        self.missions.update(missions)
+        for t in tasks:
+            st = self.status.get((t.target, t.task))
+            if st is None:
+                self.status[(t.target, t.task)] = TaskStatus(planned=t)
+            elif st.done_time_s is None:
+                st.planned = t
+                st.dropped = False
+        for name in missions:
+            self.tracks.setdefault(name, _VehicleTrack(name))
+            track = self.tracks[name]
+            track.in_sink = False
+            if track.holding is not None:
+                self._end_hold(track, self.now_s(), "new plan")
+
+    def add_target(self, name: str, position: tuple[float, float, float]) -> None:
+        """A new target appears: its three tasks are to be done (by the next plan)."""
+        self.targets[name] = position
+        for task in TASK_ORDER:
+            self.status.setdefault((name, task), TaskStatus(planned=None))
+
+    def drop(self, target: str, task: str, reason: str) -> None:
+        """Mark a task as one that cannot be done (no plan exists for it)."""
+        st = self.status.setdefault((target, task), TaskStatus(planned=None))
+        if st.done_time_s is None and not st.dropped:
+            st.dropped = True
+            now = self.now_s()
+            self._on_task({"time_s": now, "event": "dropped", "target": target, "task": task,
+                           "vehicle": st.planned.vehicle if st.planned else "", "planned_time_s": None,
+                           "planned_s": None, "executed_s": None, "precedence_ok": None, "separation_ok": None,
+                           "note": reason})
+            self._on_log("warning", f"{target} {task} cannot be done: {reason}", now)
+
+    # ------------------------------------------------------------------ clocks
+
+    def vehicle_time_s(self, name: str) -> float | None:
+        """Vehicle `name`'s mission time (None before its clock started)."""
+        zero = self.tracks[name].clock_zero_s
+        st = self.dispatcher.state(name)
+        if zero is None or not math.isfinite(st.vehicle_time_s):
+            return None
+        return st.vehicle_time_s - zero
+
+    def now_s(self) -> float:
+        """The mission clock: the latest mission time any live vehicle reports."""
+        times = [t for n, tr in self.tracks.items() if not tr.lost for t in [self.vehicle_time_s(n)] if t is not None]
+        return max(times) if times else 0.0
+
+    def set_clock_zero(self, name: str, vehicle_time_s: float) -> None:
+        """Vehicle `name`'s own clock reads `vehicle_time_s` at mission time 0."""
+        self.tracks[name].clock_zero_s = vehicle_time_s
+
+    # ------------------------------------------------------------------ state queries
+
+    def live_vehicles(self) -> list[str]:
+        """Vehicles neither lost nor expended."""
+        return [n for n, t in self.tracks.items() if not t.lost and not t.expended]
+
+    def pending(self) -> list[tuple[str, str]]:
+        """(target, task) pairs neither done nor dropped, in target then task order."""
+        return [k for k, st in self.status.items() if st.done_time_s is None and not st.dropped]
+
+    def finished(self) -> bool:
+        """True when every task is done or dropped and every live vehicle has reached its mission's end."""
+        if self.pending():
+            return False
+        return all(self.tracks[n].in_sink or self.tracks[n].expended for n in self.live_vehicles())
+
+    def lost_vehicles(self) -> list[str]:
+        return [n for n, t in self.tracks.items() if t.lost]
+
+    # ------------------------------------------------------------------ the loop
+
+    def step(self, timeout_s: float = 0.05) -> list[str]:
+        """Poll every link once, handle events, holds and losses. Returns vehicles newly lost."""
+        newly_lost: list[str] = []
+        try:
+            events = self.dispatcher.poll(timeout_s)
+        except DispatchError as exc:
+            # a link closed by its peer: the vehicle behind it is gone
+            events = []
+            name = next((n for n in self.live_vehicles() if n in str(exc)), None)
+            if name is not None and self._lose(name, f"link closed: {exc}"):
+                newly_lost.append(name)
+        for ev in events:
+            self._handle(ev, newly_lost)
+        wall = time.monotonic()
+        silence_wall = max(self.silence_wall_s, self.silence_sim_s / self.speedup)
+        for name in self.live_vehicles():
+            if wall - self.tracks[name].last_heard_wall_s > silence_wall:
+                if self._lose(name, f"silent for {wall - self.tracks[name].last_heard_wall_s:.1f} s of wall time"):
+                    newly_lost.append(name)
+        for name in self.live_vehicles():
+            self._precedence(name)
+        return newly_lost
+
+    def heard(self, name: str) -> None:
+        """Note that vehicle `name` sent something (called from the link tap)."""
+        track = self.tracks.get(name)
+        if track is not None:
+            track.last_heard_wall_s = time.monotonic()
+
+    def _handle(self, ev: TaskEvent, newly_lost: list[str]) -> None:
+        track = self.tracks.get(ev.vehicle)
+        if track is None or track.lost:
+            return
+        when = self._event_time_s(ev)
+        if ev.kind is EventKind.CLOCK_START and track.clock_zero_s is None and ev.vehicle_time_s is not None:
+            track.clock_zero_s = ev.vehicle_time_s
+        elif ev.kind is EventKind.TASK_DONE and ev.target and ev.task:
+            self._task_done(ev.vehicle, ev.target, ev.task, when, ev)
+        elif ev.kind is EventKind.EXPENDED:
+            attack = self.status.get((self._attack_target(ev.vehicle) or "", "attack"))
+            if attack is not None and attack.done_vehicle == ev.vehicle:
+                track.expended = True
+            elif self._lose(ev.vehicle, "flight terminated before its attack"):
+                newly_lost.append(ev.vehicle)
+        elif ev.kind is EventKind.IN_SINK:
+            track.in_sink = True
+        elif ev.kind is EventKind.TEXT and ev.text:
+            self._on_log("info", f"{ev.vehicle}: {ev.text}", when)
+
+    def _event_time_s(self, ev: TaskEvent) -> float:
+        zero = self.tracks[ev.vehicle].clock_zero_s
+        if zero is None or ev.vehicle_time_s is None:
+            return self.now_s()
+        return ev.vehicle_time_s - zero
+
+    def _attack_target(self, vehicle: str) -> str | None:
+        m = self.missions.get(vehicle)
+        if m is None:
+            return None
+        return next((r.target for r in m.roles if r.kind is RoleKind.TASK and r.task == "attack"), None)
+
+    def _task_done(self, vehicle: str, target: str, task: str, when_s: float, ev: TaskEvent) -> None:
+        st = self.status.setdefault((target, task), TaskStatus(planned=None))
+        if st.done_time_s is not None:
+            return
+        st.done_time_s = when_s
+        st.done_vehicle = vehicle
+        k = TASK_ORDER.index(task)
+        prev = self.status.get((target, TASK_ORDER[k - 1])) if k > 0 else None
+        if prev is None:
+            st.precedence_ok = st.separation_ok = True
+        elif prev.done_time_s is None:
+            st.precedence_ok = st.separation_ok = False
+        else:
+            st.precedence_ok = prev.done_time_s <= when_s
+            # the turnaround of one vehicle is ordered by construction: it carries no separation
+            st.separation_ok = prev.done_vehicle == vehicle or prev.done_time_s + self.separation_s <= when_s + 1e-6
+        planned = st.planned
+        event = {
+            "time_s": when_s, "event": "done", "target": target, "task": task, "vehicle": vehicle,
+            "planned_time_s": planned.planned_time_s if planned else None,
+            "planned_s": list(planned.planned_s) if planned else None,
+            "executed_s": when_s, "precedence_ok": st.precedence_ok, "separation_ok": st.separation_ok,
+        }
+        if ev.lat_deg is not None and ev.lon_deg is not None and ev.alt_m is not None:
+            event.update(lat_deg=ev.lat_deg, lon_deg=ev.lon_deg, alt_m=ev.alt_m)
+        if planned is not None and planned.vehicle != vehicle:
+            event["note"] = f"planned for {planned.vehicle}"
+        self._on_task(event)
+        if task == "attack":
+            self.tracks[vehicle].expended = self.missions[vehicle].attack_end.value == "loiter" or self.tracks[vehicle].expended
+
+    def _lose(self, name: str, reason: str) -> bool:
+        track = self.tracks[name]
+        if track.lost:
+            return False
+        track.lost = True
+        track.lost_reason = reason
+        if track.holding is not None:
+            self._end_hold(track, self.now_s(), "vehicle lost")
+        self._on_log("warning", f"{name} lost: {reason}", self.now_s())
+        log.warning("%s lost: %s", name, reason)
+        return True
+
+    def mark_lost(self, name: str, reason: str) -> bool:
+        """Declare vehicle `name` lost (a scenario event, a killed process); True when it was live."""
+        return self._lose(name, reason)
+
+    # ------------------------------------------------------------------ precedence: pacing and holds
+
+    def _ready_s(self, vehicle: str, target: str, task: str) -> tuple[bool, float | None]:
+        """(another vehicle's task must precede this one, the earliest mission time it may happen).
+
+        The time is the predecessor's done time plus the separation once it is done; before that, its
+        predicted time: now + distance / ground speed when its vehicle is on the final leg to it, else
+        its planned time. None when nothing can be predicted (its vehicle is lost)."""
+        k = TASK_ORDER.index(task)
+        if k == 0:
+            return False, None
+        prev = self.status.get((target, TASK_ORDER[k - 1]))
+        if prev is None or prev.dropped:
+            return False, None
+        if prev.done_time_s is not None:
+            if prev.done_vehicle == vehicle:
+                return False, None  # own turnaround: ordered by construction
+            return True, prev.done_time_s + self.separation_s
+        who = prev.planned.vehicle if prev.planned else None
+        if who == vehicle:
+            return False, None
+        if who is None or who not in self.tracks or self.tracks[who].lost:
+            return True, None
+        st = self.dispatcher.state(who)
+        m = self.missions.get(who)
+        now = self.vehicle_time_s(who)
+        if m is not None and now is not None and 0 <= st.current_seq < len(m.roles) and math.isfinite(st.lat_deg):
+            role = m.roles[st.current_seq]
+            if role.kind is RoleKind.TASK and role.target == target and role.task == TASK_ORDER[k - 1]:
+                lat, lon, _alt = self.targets[target]
+                dist_m = max(0.0, inverse_deg(st.lat_deg, st.lon_deg, lat, lon).distance_m - self.acceptance_radius_m)
+                gs = st.groundspeed_m_s if math.isfinite(st.groundspeed_m_s) and st.groundspeed_m_s > 1.0 else 1.0
+                return True, now + dist_m / gs + self.separation_s
+        planned = prev.planned.planned_time_s if prev.planned else None
+        return True, None if planned is None else planned + self.separation_s
+
+    def _precedence(self, name: str) -> None:
+        st = self.dispatcher.state(name)
+        mission = self.missions.get(name)
+        track = self.tracks[name]
+        if mission is None or st.current_seq < 0 or st.current_seq >= len(mission.roles) or math.isnan(st.lat_deg):
+            return
+        role = mission.roles[st.current_seq]
+        now = self.vehicle_time_s(name)
+        if role.kind is not RoleKind.TASK or role.target not in self.targets or role.task is None or now is None:
+            if track.holding is not None and now is not None:
+                self._release(name, track, now, "item changed")
+            self._pace(name, track, None)
+            return
+        blocked, ready_s = self._ready_s(name, role.target, role.task)
+        if not blocked:
+            self._pace(name, track, None)
+            if track.holding is not None:
+                self._release(name, track, now, "nothing to wait for")
+            return
+        lat, lon, _alt = self.targets[role.target]
+        dist_m = max(0.0, inverse_deg(st.lat_deg, st.lon_deg, lat, lon).distance_m - self.acceptance_radius_m)
+        gs = st.groundspeed_m_s if math.isfinite(st.groundspeed_m_s) and st.groundspeed_m_s > 1.0 else 1.0
+        airspeed = st.airspeed_m_s if math.isfinite(st.airspeed_m_s) and st.airspeed_m_s > 1.0 else gs
+        # pacing: fly slower (never below min_airspeed) to arrive `pace_margin_s` after the ready time
+        if ready_s is not None and track.holding is None:
+            slack_s = ready_s + self.pace_margin_s - now
+            eta_s = dist_m / gs
+            wanted = self.cruise_m_s.get(name, airspeed)
+            if slack_s > eta_s > 0:
+                wanted = airspeed * eta_s / slack_s
+            self._pace(name, track, wanted)
+        # the guard: arriving before the ready time even a little faster than now means a hold
+        earliest_s = now + dist_m / (gs + self.guard_speed_m_s)
+        early = ready_s is None or earliest_s < ready_s + self.guard_margin_s
+        if track.holding is None and early and dist_m <= self.hold_distance_m.get(name, 1500.0):
+            why = ("waiting for " + (f"the {TASK_ORDER[TASK_ORDER.index(role.task) - 1]} of {role.target}" if ready_s is None
+                   else f"{ready_s:.1f} s (predecessor + separation); earliest arrival {earliest_s:.1f} s, {dist_m:.0f} m out"))
+            try:
+                self.dispatcher.set_mode(name, "LOITER")
+            except (CommandError, DispatchError) as exc:
+                self._on_log("error", f"{name}: cannot hold before {role.task} of {role.target}: {exc}", now)
+                return
+            track.holding = Hold(name, role.target, role.task, now, None, why)
+            self._on_log("info", f"{name} holds before {role.task} of {role.target}: {why}", now)
+            self._on_task({"time_s": now, "event": "hold", "target": role.target, "task": role.task, "vehicle": name,
+                           "planned_time_s": None, "planned_s": None, "executed_s": None, "precedence_ok": None,
+                           "separation_ok": None, "note": why})
+        elif track.holding is not None and ready_s is not None:
+            # released when, flying straight in at its best speed from wherever it is on the circle, it is not early
+            best_s = now + dist_m / (max(gs, airspeed) + self.guard_speed_m_s + 5.0)
+            if best_s >= ready_s + self.guard_margin_s:
+                self._release(name, track, now, "released")
+
+    def _pace(self, name: str, track: _VehicleTrack, airspeed_m_s: float | None) -> None:
+        """Command `airspeed_m_s` (None: back to cruise), clipped to [min, cruise], when it differs enough."""
+        cruise = self.cruise_m_s.get(name)
+        if cruise is None:
+            return
+        wanted = cruise if airspeed_m_s is None else min(cruise, max(self.min_airspeed_fraction * cruise, airspeed_m_s))
+        current = cruise if track.commanded_airspeed_m_s is None else track.commanded_airspeed_m_s
+        if abs(wanted - current) < 1.0:
+            return
+        try:
+            self.dispatcher.change_speed(name, wanted)
+        except (CommandError, DispatchError) as exc:
+            self._on_log("error", f"{name}: DO_CHANGE_SPEED {wanted:.1f} m/s refused: {exc}", self.now_s())
+            return
+        track.commanded_airspeed_m_s = None if abs(wanted - cruise) < 1e-6 else wanted
+
+    def _release(self, name: str, track: _VehicleTrack, now_s: float, why: str) -> None:
+        try:
+            self.dispatcher.set_mode(name, "AUTO")
+        except (CommandError, DispatchError) as exc:
+            self._on_log("error", f"{name}: cannot release the hold: {exc}", now_s)
+            return
+        self._end_hold(track, now_s, why)
+
+    def _end_hold(self, track: _VehicleTrack, now_s: float, why: str) -> None:
+        hold = track.holding
+        if hold is None:
+            return
+        done = Hold(hold.vehicle, hold.target, hold.task, hold.start_s, now_s, hold.reason)
+        self.holds.append(done)
+        track.holding = None
+        self._on_log("info", f"{hold.vehicle} hold before {hold.task} of {hold.target} ended ({why}) after {now_s - hold.start_s:.1f} s", now_s)

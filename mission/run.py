@@ -1,0 +1,641 @@
+"""`avops run`: scenario → flight-time table → plan → fleet → dispatch → executive → MCAP and report, in one process tree.
+
+Usage::
+
+    from mission.run import RunOptions, run_scenario
+    result = run_scenario("examples/demo.toml", RunOptions(out_path="demo.mcap"))
+    result.exit_code, result.report["summary"]
+
+Every process this starts (the `avops vehicle` fleet) is stopped on success, on error and on
+Ctrl-C; the vehicles also watch this process and exit when it dies (see mission.fleet).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import itertools
+import json
+import logging
+import math
+import os
+import signal
+import socket
+import sys
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from dynamics.aircraft import get_aircraft, performance
+from dynamics.fdm import JSBSIM_VERSION
+from dynamics.flight_time import Environment, TargetSite, TaskHeights, VehicleStart, build_table
+from dynamics.geodesy import GeoPoint
+from logs import topics
+from logs.reader import load_run
+from logs.recorder import Recorder
+from logs.report import build_report
+from mission import link as mavlink
+from mission.dispatch import Dispatcher, DispatchError, EventKind, TaskEvent
+from mission.errors import MissionError
+from mission.executive import Executive, plan_names, planned_tasks
+from mission.fleet import Fleet, VehicleSpec
+from mission.items import AttackEnd, MissionOptions, RoleKind, VehicleMission, build_missions
+from mission.scenario import Scenario, load_scenario
+from planner import InfeasibleError, Problem, Settings, solve
+
+log = logging.getLogger(__name__)
+
+DEFAULT_SPEEDUP = 20.0
+TELEMETRY_STATE_EVERY = 1  # record a state with every GLOBAL_POSITION_INT
+
+
+class RunError(MissionError):
+    """Raised when a run cannot go on (a vehicle never answers, an upload fails); exit code 1."""
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """Choices of one run; None means the scenario's value (then avops's default)."""
+
+    out_path: str | os.PathLike[str] | None = None
+    speedup: float | None = None
+    seed: int | None = None
+    solver: str | None = None
+    method: str | None = None
+    mavlink_out: str | None = None
+    live: bool = False
+    live_port: int = 8765
+    on_abort: str = "loiter"
+    command_line: str = ""
+    progress: bool = True
+    timeout_s: float | None = None  # wall-clock cap of the flight phase (None: from the plan)
+    table_cache: bool = True
+    wind_speed_m_s: float | None = None  # overrides of the scenario's environment (batch variations)
+    wind_from_deg: float | None = None
+    turbulence: str | None = None
+    loss: float = 0.0
+    fail_vehicle_at_s: tuple[str, float] | None = None  # planted fault: kill this vehicle at this mission time
+
+
+@dataclass
+class RunResult:
+    """What a run leaves: the MCAP path, the report (the `avops logs report --json` form), timings and the exit code."""
+
+    out_path: Path
+    report: dict[str, Any]
+    exit_code: int
+    timings_s: dict[str, float] = field(default_factory=dict)
+    replans: int = 0
+    plan_status: str = ""
+    notes: list[str] = field(default_factory=list)
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "avops" / "tables"
+
+
+def _vehicle_starts(sc: Scenario) -> list[VehicleStart]:
+    return [VehicleStart(v.name, v.aircraft, GeoPoint(v.position.lat_deg, v.position.lon_deg, v.position.alt_m),
+                         v.heading_deg, endurance_s=v.endurance_s, altitude_slot=k + 1)
+            for k, v in enumerate(sc.vehicles)]
+
+
+def _heights(sc: Scenario) -> TaskHeights:
+    t = sc.tasks
+    return TaskHeights(t.classify_agl_m, t.attack_agl_m, t.verify_agl_m, t.altitude_step_m)
+
+
+def _environment(sc: Scenario, opts: RunOptions) -> Environment:
+    e = sc.environment
+    return Environment(
+        wind_speed_m_s=e.wind_speed_m_s if opts.wind_speed_m_s is None else opts.wind_speed_m_s,
+        wind_from_deg=e.wind_from_deg if opts.wind_from_deg is None else opts.wind_from_deg,
+        turbulence=(e.turbulence.value if opts.turbulence is None else opts.turbulence),
+    )
+
+
+def flight_table(sc: Scenario, opts: RunOptions, scenario_text: bytes) -> dict[str, Any]:
+    """The scenario's flight-time table, cached on disk by scenario content and options."""
+    method = opts.method or sc.environment.method.value
+    seed = sc.environment.seed if opts.seed is None else opts.seed
+    env = _environment(sc, opts)
+    key_src = json.dumps({"scenario": hashlib.sha256(scenario_text).hexdigest(), "method": method, "seed": seed,
+                          "env": [env.wind_speed_m_s, env.wind_from_deg, env.turbulence], "format": 1})
+    path = _cache_dir() / (hashlib.sha256(key_src.encode()).hexdigest()[:32] + ".json")
+    if opts.table_cache and path.exists():
+        with contextlib.suppress(OSError, ValueError):
+            return json.loads(path.read_text())
+    table = build_table(
+        _vehicle_starts(sc), [TargetSite(t.name, GeoPoint(t.position.lat_deg, t.position.lon_deg, t.position.alt_m)) for t in sc.targets],
+        heights=_heights(sc), environment=env, method=method, samples=sc.environment.samples, seed=seed,
+        separation_s=sc.planner.separation_s, task_weight=sc.planner.task_weight,
+    )
+    if opts.table_cache:
+        with contextlib.suppress(OSError):
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text(json.dumps(table))
+            tmp.replace(path)  # atomic: a concurrent run never reads half a file
+    return table
+
+
+def planner_settings(sc: Scenario, opts: RunOptions) -> Settings:
+    """Planner settings from the scenario's [planner] section and the command line."""
+    p = sc.planner
+    kwargs: dict[str, Any] = {"objective": p.objective.value, "solver": opts.solver or p.solver.value,
+                              "time_limit_s": p.time_limit_s}
+    if p.formulation:
+        kwargs["formulation"] = p.formulation
+    if p.fuzzy is not None:
+        kwargs["fuzzy"] = p.fuzzy.value
+    if p.alpha is not None:
+        kwargs["alpha"] = p.alpha
+    return Settings(**kwargs)
+
+
+def _mission_scenario(sc: Scenario, positions: dict[str, tuple[float, float, float]], targets: dict[str, tuple[float, float, float]]) -> dict[str, Any]:
+    """A scenario-shaped mapping for mission building: vehicles at `positions` (their current ones when replanning)."""
+    def pos(p: tuple[float, float, float]) -> dict[str, float]:
+        return {"lat_deg": p[0], "lon_deg": p[1], "alt_m": p[2]}
+    return {
+        "vehicles": [{"name": v.name, "position": pos(positions[v.name])} for v in sc.vehicles],
+        "targets": [{"name": n, "position": pos(p)} for n, p in targets.items()],
+        "tasks": sc.tasks,
+    }
+
+
+class _Forwarder:
+    """Copies every MAVLink packet the vehicles send to a UDP address (QGroundControl, MAVProxy)."""
+
+    def __init__(self, address: str):
+        kind, _, rest = address.partition(":")
+        host, _, port = rest.rpartition(":")
+        if kind not in ("udp", "udpout") or not host or not port.isdigit():
+            raise MissionError(f"--mavlink-out: expected udp:HOST:PORT, found {address!r}")
+        self.target = (host, int(port))
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+    def send(self, raw: bytes) -> None:
+        with contextlib.suppress(OSError):
+            self.sock.sendto(raw, self.target)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class Run:
+    """One `avops run`: owns the fleet, the dispatcher, the recorder and the executive."""
+
+    def __init__(self, scenario_path: str | os.PathLike[str], opts: RunOptions):
+        self.scenario_path = Path(scenario_path)
+        self.opts = opts
+        self.scenario_text = self.scenario_path.read_bytes() if self.scenario_path.exists() else b""
+        self.sc = load_scenario(self.scenario_path)
+        self.speedup = opts.speedup or self.sc.run.speedup or DEFAULT_SPEEDUP
+        self.seed = self.sc.environment.seed if opts.seed is None else opts.seed
+        self.out_path = Path(opts.out_path) if opts.out_path else Path(f"{self.sc.name}.mcap")
+        self.settings = planner_settings(self.sc, opts)
+        self.timings_s: dict[str, float] = {}
+        self.notes: list[str] = []
+        self.targets = {t.name: (t.position.lat_deg, t.position.lon_deg, t.position.alt_m) for t in self.sc.targets}
+        self.sim_names = [v.name for v in self.sc.vehicles if v.autopilot is None]
+        self.sysids: dict[int, str] = {}
+        self.fleet: Fleet | None = None
+        self.dispatcher: Dispatcher | None = None
+        self.recorder: Recorder | None = None
+        self.executive: Executive | None = None
+        self.forwarder: _Forwarder | None = None
+        self.live = None
+        self.epoch_unix_s = 0.0
+        self.plan: dict[str, Any] = {}
+        self.plan_status = ""
+        self._attitude: dict[str, dict[str, float]] = {}
+        self._boot_s: dict[str, float] = {}
+        self._record_s = 0.0
+        self._pending_events = sorted(self.sc.events, key=lambda e: e.time_s)
+        self._fault = opts.fail_vehicle_at_s
+
+    # ------------------------------------------------------------------ clock and taps
+
+    def mission_time_s(self, vehicle: str | None = None) -> float:
+        """Mission time: from the shared epoch for `avops vehicle` processes, else the vehicle's own clock."""
+        if vehicle is not None and vehicle not in self.sim_names:
+            boot = self._boot_s.get(vehicle)
+            zero = self.executive.tracks[vehicle].clock_zero_s if self.executive and vehicle in self.executive.tracks else None
+            return max(0.0, boot - zero) if boot is not None and zero is not None else 0.0
+        if self.sim_names:
+            return max(0.0, (time.time() - self.epoch_unix_s) * self.speedup)
+        return self.executive.now_s() if self.executive else 0.0
+
+    def _tap(self, rec: mavlink.PacketRecord) -> None:
+        start = time.perf_counter()
+        incoming = rec.direction is mavlink.Direction.RX
+        sysid = rec.src_system if incoming else int(rec.fields.get("target_system", 0) or 0)
+        name = self.sysids.get(sysid)
+        if name is None:
+            return
+        if incoming and self.executive is not None:
+            self.executive.heard(name)
+        if incoming and self.forwarder is not None:
+            self.forwarder.send(rec.raw)
+        if incoming and "time_boot_ms" in rec.fields:
+            self._boot_s[name] = rec.fields["time_boot_ms"] / 1000.0
+        t = self.mission_time_s(name)
+        r = self.recorder
+        if r is None or r.closed:
+            return
+        r.mavlink(name, t, "rx" if incoming else "tx", rec.raw, rec.name, rec.fields)
+        if incoming and rec.name == "ATTITUDE":
+            f = rec.fields
+            self._attitude[name] = {"roll_rad": f["roll"], "pitch_rad": f["pitch"], "yaw_rad": f["yaw"]}
+        elif incoming and rec.name == "GLOBAL_POSITION_INT":
+            f = rec.fields
+            hdg = f.get("hdg", 65535)
+            r.fix(name, t, f["lat"] / 1e7, f["lon"] / 1e7, f["alt"] / 1000.0,
+                  heading_rad=None if hdg == 65535 else math.radians(hdg / 100.0))
+            if self.dispatcher is not None:
+                st = self.dispatcher.state(name)
+                state = {"airspeed_m_s": _finite(st.airspeed_m_s), "groundspeed_m_s": _finite(st.groundspeed_m_s),
+                         "alt_m": f["alt"] / 1000.0, "mode": st.mode_name, "armed": st.armed,
+                         "mission_item": st.current_seq, "terminated": st.terminated,
+                         "holding": bool(self.executive and self.executive.tracks.get(name) and self.executive.tracks[name].holding)}
+                state.update(self._attitude.get(name, {}))
+                r.state(name, t, state)
+        self._record_s += time.perf_counter() - start
+
+    def _on_task(self, event: dict[str, Any]) -> None:
+        if self.recorder is not None and not self.recorder.closed:
+            self.recorder.task(event)
+
+    def _on_log(self, level: str, text: str, time_s: float) -> None:
+        log.info("%s", text)
+        if self.recorder is not None and not self.recorder.closed:
+            self.recorder.log(level, text, time_s)
+
+    # ------------------------------------------------------------------ the run
+
+    def execute(self) -> RunResult:
+        """Run the whole loop; always stops the fleet and closes the MCAP."""
+        t0 = time.perf_counter()
+        table = flight_table(self.sc, self.opts, self.scenario_text)
+        self.timings_s["table"] = time.perf_counter() - t0
+        t1 = time.perf_counter()
+        problem = Problem.from_table(table, source=f"{self.scenario_path} (flight-time table)")
+        plan = solve(problem, self.settings)  # InfeasibleError: exit 1 with the reason
+        self.timings_s["plan"] = time.perf_counter() - t1
+        self.plan = plan.to_dict()
+        self.plan_status = self.plan["status"]
+        if self.plan_status != "optimal":
+            self.notes.append(f"plan is {self.plan_status} (time limit reached; solver gap {self.plan['solver'].get('gap')})")
+        interrupted = False
+        try:
+            self._start(table)
+            self._fly()
+        except KeyboardInterrupt:
+            interrupted = True
+            self._abort()
+        finally:
+            self._shutdown()
+        t_report = time.perf_counter()
+        report = build_report(load_run(self.out_path)).to_json()
+        self.timings_s["report"] = time.perf_counter() - t_report
+        report["summary"]["replans"] = self.executive.replans if self.executive else 0
+        if interrupted:
+            raise KeyboardInterrupt
+        not_done = [t for t in report["tasks"] if t.get("executed_s") is None]
+        return RunResult(self.out_path, report, 1 if not_done else 0, self.timings_s,
+                         self.executive.replans if self.executive else 0, self.plan_status, self.notes)
+
+    def _start(self, table: dict[str, Any]) -> None:
+        t0 = time.perf_counter()
+        sc = self.sc
+        n_sim = len(self.sim_names)
+        # the vehicles' clocks stand still until the epoch: time to connect, upload and start every one
+        self.epoch_unix_s = time.time() + 3.0 + 1.5 * n_sim
+        metadata = {"avops_version": _version(), "jsbsim_version": JSBSIM_VERSION, "solver": self.settings.solver.value,
+                    "formulation": self.settings.formulation, "seed": self.seed, "speedup": self.speedup,
+                    "scenario": sc.name, "command_line": self.opts.command_line or " ".join(sys.argv)}
+        live_sink = None
+        if self.opts.live:
+            from logs.live import LiveServer  # noqa: PLC0415 - foxglove is only needed for --live
+            self.live = LiveServer(self.opts.live_port)
+            self.live.start()
+            live_sink = self.live
+            print(f"live view: {self.live.url}", file=sys.stderr, flush=True)
+        self.recorder = Recorder(self.out_path, self.epoch_unix_s, metadata, live=live_sink)
+        self.recorder.attach(self.scenario_path.name, self.scenario_text, "application/toml")
+        self.recorder.table(table)
+        self._record_plan(self.plan, 0.0, "initial plan")
+        if self.opts.mavlink_out:
+            self.forwarder = _Forwarder(self.opts.mavlink_out)
+        specs = [VehicleSpec(v.name, v.position.lat_deg, v.position.lon_deg, v.position.alt_m, v.heading_deg,
+                             sysid=k + 1, aircraft=v.aircraft)
+                 for k, v in enumerate(sc.vehicles) if v.autopilot is None]
+        for k, v in enumerate(sc.vehicles):
+            if v.autopilot is None:
+                self.sysids[k + 1] = v.name
+        wind = _environment(sc, self.opts)
+        extra = ["--wind-speed-m-s", repr(wind.wind_speed_m_s), "--wind-from-deg", repr(wind.wind_from_deg)]
+        if specs:
+            self.fleet = Fleet(specs, speedup=self.speedup, epoch_unix_s=self.epoch_unix_s, seed=self.seed,
+                               loss=self.opts.loss, extra_args=extra)
+            self.fleet.start()
+        self.dispatcher = Dispatcher(tap=self._tap)
+        for v in sc.vehicles:
+            address = v.autopilot or self.fleet.address(v.name)  # type: ignore[union-attr]
+            st = self.dispatcher.connect(v.name, address)
+            self.sysids[st.system_id] = v.name
+        positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in sc.vehicles}
+        missions = self._missions(self.plan, positions)
+        tasks = planned_tasks(self.plan, plan_names(self.plan, "vehicles", [v.name for v in sc.vehicles]),
+                              plan_names(self.plan, "targets", [t.name for t in sc.targets]))
+        self.executive = Executive(
+            self.dispatcher, missions, tasks, self.targets, separation_s=sc.planner.separation_s, speedup=self.speedup,
+            cruise_m_s={v.name: get_aircraft(v.aircraft).cruise_tas_m_s for v in sc.vehicles}, hold_distance_m={v.name: hold_distance_m(v.aircraft) for v in sc.vehicles},
+            on_task=self._on_task, on_log=self._on_log)
+        for name in self.sim_names:
+            self.executive.set_clock_zero(name, 0.0)
+        for name, m in missions.items():
+            flown = self.dispatcher.upload_and_verify(name, m)
+            self.executive.missions[name] = flown
+        for name in missions:
+            self.dispatcher.start(name)
+        self.timings_s["dispatch"] = time.perf_counter() - t0
+        if time.time() > self.epoch_unix_s:
+            self.notes.append(f"dispatch ended {time.time() - self.epoch_unix_s:.1f} s after the mission epoch")
+        while time.time() < self.epoch_unix_s:
+            self.executive.step(min(0.05, max(0.0, self.epoch_unix_s - time.time())))
+
+    def _missions(self, plan: dict[str, Any], positions: dict[str, tuple[float, float, float]]) -> dict[str, VehicleMission]:
+        """One mission per live vehicle: `avops vehicle` ends an attack in flight termination, an autopilot that
+        refuses it gets a loiter (the dispatcher's fallback)."""
+        live = set(self.executive.live_vehicles()) if self.executive else {v.name for v in self.sc.vehicles}
+        scenario = _mission_scenario(self.sc, positions, self.targets)
+        out = {}
+        for v in self.sc.vehicles:
+            if v.name in live:
+                # each aircraft loiters on its own circle (a c172p cannot fly ArduPilot's 80 m default)
+                opts = MissionOptions(attack_end=AttackEnd.TERMINATE, loiter_radius_m=get_aircraft(v.aircraft).loiter_radius_m)
+                out[v.name] = _skip_short_departure(build_missions(plan, scenario, opts)[v.name])
+        return out
+
+    def _record_plan(self, plan: dict[str, Any], time_s: float, reason: str) -> None:
+        vnames = plan_names(plan, "vehicles", [v.name for v in self.sc.vehicles])
+        tnames = plan_names(plan, "targets", [t.name for t in self.sc.targets])
+        assert self.recorder is not None
+        self.recorder.plan(plan, time_s, reason, clock_s=float(plan.get("clock_s") or 0.0), vehicle_names=vnames, target_names=tnames)
+        tracks: dict[str, list[tuple[float, float]]] = {}
+        for r in plan.get("routes", []):
+            name = vnames[r["vehicle"] - 1]
+            v = next(x for x in self.sc.vehicles if x.name == name)
+            start = (v.position.lat_deg, v.position.lon_deg)
+            if self.dispatcher is not None and time_s > 0:
+                st = self.dispatcher.state(name)
+                start = (st.lat_deg, st.lon_deg)
+            pts = [start] + [self.targets[tnames[vi["target"] - 1]][:2] for vi in r.get("visits", [])]
+            tracks[name] = pts
+        self.recorder.routes(topics.routes_geojson(tracks, {n: p[:2] for n, p in self.targets.items()}), time_s)
+
+    def _plan_wall_limit_s(self) -> float:
+        makespan = max([t.planned_s[2] for st in self.executive.status.values() if (t := st.planned)] + [60.0])  # type: ignore[union-attr]
+        return (3.0 * makespan + 120.0) / self.speedup + 60.0
+
+    def _fly(self) -> None:
+        ex = self.executive
+        assert ex is not None and self.dispatcher is not None
+        t0 = time.perf_counter()
+        deadline = time.monotonic() + (self.opts.timeout_s or self._plan_wall_limit_s())
+        with _progress(self) as update:
+            while not ex.finished():
+                if time.monotonic() > deadline:
+                    self._on_log("error", f"flight phase timed out after {time.perf_counter() - t0:.0f} s of wall time", self.mission_time_s())
+                    for target, task in ex.pending():
+                        ex.drop(target, task, "the run timed out")
+                    break
+                lost = ex.step(0.02)
+                now = self.mission_time_s()
+                reasons = [f"{n} lost ({ex.tracks[n].lost_reason})" for n in lost]
+                reasons += self._scenario_events(now)
+                if reasons:
+                    self._replan("; ".join(reasons))
+                update()
+        self.timings_s["flight"] = time.perf_counter() - t0
+        self.timings_s["recording"] = self._record_s
+
+    def _scenario_events(self, now_s: float) -> list[str]:
+        reasons = []
+        if self._fault is not None and now_s >= self._fault[1]:
+            name, _ = self._fault
+            self._fault = None
+            self._kill(name)
+            # the executive notices the silence; nothing else to do here
+        while self._pending_events and self._pending_events[0].time_s <= now_s:
+            ev = self._pending_events.pop(0)
+            if ev.kind == "lose_vehicle":
+                self._kill(ev.vehicle)
+                assert self.executive is not None
+                if self.executive.mark_lost(ev.vehicle, f"scenario event at {ev.time_s:.0f} s"):
+                    reasons.append(f"{ev.vehicle} lost (scenario event)")
+            elif ev.kind == "new_target":
+                t = ev.target
+                self.targets[t.name] = (t.position.lat_deg, t.position.lon_deg, t.position.alt_m)
+                assert self.executive is not None
+                self.executive.add_target(t.name, self.targets[t.name])
+                self._on_log("info", f"new target {t.name} at {t.position.lat_deg:.5f}, {t.position.lon_deg:.5f}", now_s)
+                reasons.append(f"new target {t.name}")
+        return reasons
+
+    def _kill(self, name: str) -> None:
+        """Take vehicle `name` out of the run: kill its process, or send an autopilot home."""
+        if self.fleet is not None and name in self.fleet.vehicles:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.fleet.vehicles[name].pid, signal.SIGKILL)
+        elif self.dispatcher is not None:
+            with contextlib.suppress(MissionError):
+                self.dispatcher.set_mode(name, "RTL")
+
+    # ------------------------------------------------------------------ replanning
+
+    def _replan(self, reason: str) -> None:
+        ex = self.executive
+        assert ex is not None and self.dispatcher is not None and self.recorder is not None
+        now = self.mission_time_s()
+        self._on_log("warning", f"replanning at {now:.1f} s: {reason}", now)
+        ex.replans += 1
+        live = ex.live_vehicles()
+        pending = ex.pending()
+        if not pending:
+            return
+        if not live:
+            for target, task in pending:
+                ex.drop(target, task, "no vehicle left")
+            return
+        pending_targets = list(dict.fromkeys(t for t, _ in pending))
+        positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in self.sc.vehicles}
+        starts = []
+        slots = {v.name: k + 1 for k, v in enumerate(self.sc.vehicles)}
+        for name in live:
+            st = self.dispatcher.state(name)
+            v = self.sc.vehicle(name)
+            positions[name] = (st.lat_deg, st.lon_deg, st.alt_m)
+            endurance = None if v.endurance_s is None else max(0.0, v.endurance_s - now)
+            heading = st.heading_deg if math.isfinite(st.heading_deg) else v.heading_deg
+            starts.append(VehicleStart(name, v.aircraft, GeoPoint(st.lat_deg, st.lon_deg, st.alt_m), heading,
+                                       endurance_s=endurance, altitude_slot=slots[name]))
+        plan = None
+        dropped: list[str] = []
+        # the largest set of remaining targets that has a plan (all of them, if possible)
+        candidates = [list(c) for k in range(len(pending_targets), 0, -1) for c in itertools.combinations(pending_targets, k)]
+        t0 = time.perf_counter()
+        for attempt, subset in enumerate(candidates[:32]):
+            table = self._replan_table(starts, subset, now)
+            try:
+                plan = solve(Problem.from_table(table, source="replanning table"), self.settings).to_dict()
+            except InfeasibleError as exc:
+                if attempt == 0:
+                    self._on_log("warning", f"no plan for every remaining task: {exc}", now)
+                continue
+            dropped = [t for t in pending_targets if t not in subset]
+            break
+        self.timings_s["plan"] = self.timings_s.get("plan", 0.0) + time.perf_counter() - t0
+        for target in (pending_targets if plan is None else dropped):
+            for tgt, task in pending:
+                if tgt == target:
+                    ex.drop(tgt, task, "no plan exists for it with the vehicles left")
+        if plan is None:
+            return
+        self.recorder.table(table, now)
+        self._record_plan(plan, now, f"replan: {reason}")
+        vnames = plan_names(plan, "vehicles", live)
+        tnames = plan_names(plan, "targets", pending_targets)
+        missions = self._missions(plan, positions)
+        ex.set_plan(planned_tasks(plan, vnames, tnames), missions)
+        for name, m in missions.items():
+            try:
+                ex.missions[name] = self.dispatcher.upload_and_verify(name, m)
+                self.dispatcher.start(name, arm=False)
+            except DispatchError as exc:
+                self._on_log("error", f"{name}: new mission not taken: {exc}", now)
+
+    def _replan_table(self, starts: list[VehicleStart], targets: list[str], now_s: float) -> dict[str, Any]:
+        ex = self.executive
+        assert ex is not None
+        sc = self.sc
+        table = build_table(
+            starts, [TargetSite(n, GeoPoint(*self.targets[n])) for n in targets], heights=_heights(sc),
+            environment=_environment(sc, self.opts), method=self.opts.method or sc.environment.method.value,
+            samples=sc.environment.samples, seed=self.seed, separation_s=sc.planner.separation_s,
+            task_weight=sc.planner.task_weight,
+        )
+        names = [s.name for s in starts]
+        done = []
+        for (target, task), st in ex.status.items():
+            if target in targets and st.done_time_s is not None:
+                done.append({"target": targets.index(target) + 1, "task": task,
+                             "vehicle": names.index(st.done_vehicle) + 1 if st.done_vehicle in names else None,
+                             "time": min(0.0, st.done_time_s - now_s)})
+        if done:
+            table["done"] = done
+        table["clock_s"] = now_s
+        return table
+
+    # ------------------------------------------------------------------ ending
+
+    def _abort(self) -> None:
+        """Ctrl-C: autopilots we only connected to loiter (or RTL); our own vehicles are stopped in _shutdown."""
+        if self.dispatcher is None:
+            return
+        mode = "RTL" if self.opts.on_abort == "rtl" else "LOITER"
+        for v in self.sc.vehicles:
+            if v.autopilot is not None and v.name in self.dispatcher.names:
+                with contextlib.suppress(MissionError):
+                    self.dispatcher.set_mode(v.name, mode)
+        if self.recorder is not None and not self.recorder.closed:
+            self.recorder.log("warning", f"interrupted: vehicles stopped, autopilots set to {mode}", self.mission_time_s())
+
+    def _shutdown(self) -> None:
+        for closer in (lambda: self.dispatcher and self.dispatcher.close(), lambda: self.fleet and self.fleet.stop(),
+                       lambda: self.forwarder and self.forwarder.close(), lambda: self.recorder and self.recorder.close(),
+                       lambda: self.live and self.live.stop()):
+            try:
+                closer()
+            except Exception:  # every part must get its chance to stop; the first error is logged
+                log.exception("while shutting the run down")
+
+
+def _skip_short_departure(m: VehicleMission) -> VehicleMission:
+    """Drop the staged-departure loiter when the executive's pacing can absorb the delay instead.
+
+    A timed loiter at the source first has to capture its circle (a c172p's is 700 m wide), which costs
+    far more than a short delay; the executive slows a vehicle that would be early (down to 70 % of
+    cruise) on the leg to a task that another vehicle's task must precede, which is why the planner
+    delays it at all. Delays longer than a quarter of the vehicle's first task time keep their loiter.
+    """
+    first_task_s = next((r.planned_time_s for r in m.roles if r.kind is RoleKind.TASK and r.planned_time_s), None)
+    keep = [i for i, r in enumerate(m.roles)
+            if not (r.kind is RoleKind.DEPARTURE and (first_task_s is None or (r.planned_time_s or 0.0) <= 0.25 * first_task_s))]
+    if len(keep) == len(m.roles):
+        return m
+    items = tuple(dataclasses.replace(m.items[i], seq=n) for n, i in enumerate(keep))
+    return dataclasses.replace(m, items=items, roles=tuple(m.roles[i] for i in keep))
+
+
+def hold_distance_m(aircraft: str) -> float:
+    """How far from a target a hold in LOITER may begin: the loiter circle (around the point where the hold
+    begins) must stay clear of the target, and a turn at the bank limit must fit before it."""
+    return 2.0 * get_aircraft(aircraft).loiter_radius_m + performance(aircraft).turn_radius_m + 300.0
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version  # noqa: PLC0415
+
+    try:
+        return version("avops")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+@contextlib.contextmanager
+def _progress(run: Run) -> Iterator[Callable[[], None]]:
+    """A rich live display on stderr (simulated time, tasks, vehicles) when it is a terminal."""
+    if not run.opts.progress or not sys.stderr.isatty():
+        yield lambda: None
+        return
+    from rich.console import Console  # noqa: PLC0415
+    from rich.live import Live  # noqa: PLC0415
+    from rich.table import Table  # noqa: PLC0415
+
+    ex = run.executive
+    assert ex is not None and run.dispatcher is not None
+    last = [0.0]
+
+    def render() -> Table:
+        done = sum(1 for s in ex.status.values() if s.done_time_s is not None)
+        table = Table(title=f"{run.sc.name}: mission time {run.mission_time_s():7.1f} s, tasks {done}/{len(ex.status)}, replans {ex.replans}")
+        for col in ("vehicle", "mode", "item", "alt m", "airspeed m/s", "state"):
+            table.add_column(col)
+        for name, tr in ex.tracks.items():
+            st = run.dispatcher.state(name)
+            what = "lost" if tr.lost else "expended" if tr.expended else "sink" if tr.in_sink else "holding" if tr.holding else "flying"
+            table.add_row(name, st.mode_name, str(st.current_seq), f"{st.alt_m:.0f}", f"{st.airspeed_m_s:.1f}", what)
+        return table
+
+    with Live(render(), console=Console(stderr=True), refresh_per_second=4, transient=False) as live:
+        def update() -> None:
+            if time.monotonic() - last[0] > 0.25:
+                last[0] = time.monotonic()
+                live.update(render())
+        yield update
+
+
+def run_scenario(scenario_path: str | os.PathLike[str], opts: RunOptions | None = None) -> RunResult:
+    """Run `scenario_path` end to end (see the module docstring)."""
+    return Run(scenario_path, opts or RunOptions()).execute()
