@@ -25,6 +25,8 @@ validation — is common and done here.
 from __future__ import annotations
 
 import difflib
+import importlib
+import importlib.util
 import logging
 import math
 import time
@@ -107,13 +109,20 @@ class Model:
 Builder = Callable[[Instance, Settings], Model]
 
 
-def _paper(inst: Instance, settings: Settings) -> Model:
-    from planner.paper import build
+def _lazy(module: str) -> Builder:
+    """A builder that imports `module` (which defines `build(inst, settings) -> Model`) on first use."""
 
-    return build(inst, settings)
+    def builder(inst: Instance, settings: Settings) -> Model:
+        return importlib.import_module(module).build(inst, settings)
+
+    builder.__doc__ = f"{module}.build"
+    return builder
 
 
-FORMULATIONS: dict[str, Builder] = {"paper": _paper}
+# name -> builder. "fast" (issue 7, planner/routes.py) registers itself here when that module exists.
+FORMULATIONS: dict[str, Builder] = {"paper": _lazy("planner.paper")}
+if importlib.util.find_spec("planner.routes") is not None:
+    FORMULATIONS["fast"] = _lazy("planner.routes")
 
 
 def formulation(name: str) -> Builder:
