@@ -911,8 +911,8 @@ def _endurance_s(vehicle: VehicleStart) -> float | None:
         return float(vehicle.endurance_s)
     from dynamics import aircraft as registry
 
-    get = getattr(registry, "endurance_s", None)
-    return None if get is None else get(vehicle.aircraft)
+    fuel = registry.performance(vehicle.aircraft).endurance_s  # full tanks at cruise; 0 if no fuel model
+    return float(fuel) if fuel > 0.0 else None
 
 
 def _pos(p: GeoPoint) -> dict:

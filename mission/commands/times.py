@@ -75,21 +75,21 @@ def times_command(
         typer.echo(f"wrote {flight_time.CALIBRATION_PATH}")
         return
     if scenario is None:
-        raise typer.BadParameter("expected a scenario file", param_hint="SCENARIO")
+        raise typer.BadParameter("SCENARIO: expected a scenario file, found none")
     if out is None:
-        raise typer.BadParameter("expected the path of the table to write", param_hint="--out")
+        raise typer.BadParameter("--out: expected the path of the table to write, found none")
     sc = load_scenario(scenario)
     env = sc.environment
     try:
         chosen = Method(method.lower()) if method is not None else env.method
     except ValueError:
-        raise typer.BadParameter(f"expected 'model' or 'simulate', found {method!r}", param_hint="--method") from None
+        raise typer.BadParameter(f"--method: expected 'model' or 'simulate', found {method!r}") from None
     n_samples = env.samples if samples is None else samples
     n_seed = env.seed if seed is None else seed
     if n_samples < 1:
-        raise typer.BadParameter(f"expected an integer >= 1, found {n_samples}", param_hint="--samples")
+        raise typer.BadParameter(f"--samples: expected an integer >= 1, found {n_samples}")
     if n_seed < 0:
-        raise typer.BadParameter(f"expected an integer >= 0, found {n_seed}", param_hint="--seed")
+        raise typer.BadParameter(f"--seed: expected an integer >= 0, found {n_seed}")
 
     t0 = time.perf_counter()
     columns = (
