@@ -181,7 +181,8 @@ def build_report(run: RunLog) -> Report:
     from_events: dict[tuple[str, str], dict[str, Any]] = {}
     for event in sorted(run.tasks, key=lambda e: e["time_s"]):
         key = (event["target"], event["task"])
-        from_events.setdefault(key, event)
+        if key not in from_events or from_events[key].get("planned_time_s") is None:
+            from_events[key] = event  # the first event that says what was planned, else the first
         if event.get("precedence_ok") is False or event.get("separation_ok") is False:
             flagged.add(key)
         kind = event["event"]
@@ -220,7 +221,7 @@ def build_report(run: RunLog) -> Report:
             executed_s=executed_s,
             error_s=error_s,
             inside_window=inside,
-            precedence_ok=key not in flagged and _precedence_held(key, executed, started, separation_s),
+            precedence_ok=key not in flagged and _precedence_held(key, executed, started, done, separation_s),
             executed_by=done[key]["vehicle"] if key in done else None,
         ))
 
@@ -242,8 +243,15 @@ def build_report(run: RunLog) -> Report:
     return Report(tasks=tuple(rows), vehicles=vehicles, summary=summary, missing=run.info.missing)
 
 
-def _precedence_held(key: tuple[str, str], executed: dict[tuple[str, str], float], started: dict[tuple[str, str], float], separation_s: float) -> bool:
-    """The task began no earlier than its predecessor on the same target was done plus the separation."""
+def _precedence_held(
+    key: tuple[str, str],
+    executed: dict[tuple[str, str], float],
+    started: dict[tuple[str, str], float],
+    done: dict[tuple[str, str], dict[str, Any]],
+    separation_s: float,
+) -> bool:
+    """The task began no earlier than its predecessor on the same target was done, plus the separation
+    when another vehicle did the predecessor (one vehicle's own turnaround is ordered by construction)."""
     target, task = key
     if task not in topics.TASK_ORDER or key not in executed and key not in started:
         return True
@@ -254,7 +262,9 @@ def _precedence_held(key: tuple[str, str], executed: dict[tuple[str, str], float
     if before not in executed:
         return False  # this task happened while its predecessor never did
     began = started.get(key, executed.get(key))
-    return began >= executed[before] + separation_s - PRECEDENCE_TOLERANCE_S  # type: ignore[operator]
+    same_vehicle = key in done and done[key].get("vehicle") == done[before].get("vehicle")
+    gap_s = 0.0 if same_vehicle else separation_s
+    return began >= executed[before] + gap_s - PRECEDENCE_TOLERANCE_S  # type: ignore[operator]
 
 
 def _vehicle_rows(run: RunLog, rows: list[TaskRow]) -> tuple[VehicleRow, ...]:

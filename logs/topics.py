@@ -234,6 +234,8 @@ TABLE_SCHEMA: dict[str, Any] = {
     },
 }
 
+_MEASURED = {"type": ["number", "null"], "description": "null when the vehicle reports no finite value"}
+
 VEHICLE_STATE_SCHEMA: dict[str, Any] = {
     "$schema": "https://json-schema.org/draft/2020-12/schema",
     "title": "avops.VehicleState",
@@ -242,17 +244,17 @@ VEHICLE_STATE_SCHEMA: dict[str, Any] = {
     "required": ["time_s"],
     "properties": {
         "time_s": _TIME_S,
-        "roll_rad": _NUMBER,
-        "pitch_rad": _NUMBER,
-        "yaw_rad": _NUMBER,
-        "airspeed_m_s": _NUMBER,
-        "groundspeed_m_s": _NUMBER,
-        "climb_m_s": _NUMBER,
-        "alt_m": _NUMBER,
-        "mode": {"type": "string"},
-        "armed": {"type": "boolean"},
-        "mission_item": {"type": "integer"},
-        "fuel_fraction": {"type": "number", "minimum": 0, "maximum": 1},
+        "roll_rad": _MEASURED,
+        "pitch_rad": _MEASURED,
+        "yaw_rad": _MEASURED,
+        "airspeed_m_s": _MEASURED,
+        "groundspeed_m_s": _MEASURED,
+        "climb_m_s": _MEASURED,
+        "alt_m": _MEASURED,
+        "mode": {"type": ["string", "null"]},
+        "armed": {"type": ["boolean", "null"]},
+        "mission_item": {"type": ["integer", "null"]},
+        "fuel_fraction": {"type": ["number", "null"], "minimum": 0, "maximum": 1},
     },
     "additionalProperties": _PRIMITIVE,
 }

@@ -106,28 +106,30 @@ def _plan(tasks: list[tuple[int, str, int, float]]) -> dict:
 
 
 def test_replan_precedence_and_separation_are_checked_from_the_events(tmp_path: Path) -> None:
-    """A replan's schedule (shifted by its clock, renumbered) replaces the old one; an early verify breaks precedence."""
+    """A replan's schedule (shifted by its clock, renumbered) replaces the old one; a verify started within the separation breaks precedence."""
     path = tmp_path / "replan.mcap"
     with Recorder(path, 1_797_000_000.0) as rec:
         rec.table({"targets": 1, "vehicles": 3, "separation": 10.0, "flight_time": [[1.0]] * 4})
         rec.plan(_plan([(1, "classify", 1, 100.0), (1, "attack", 1, 150.0), (1, "verify", 2, 200.0)]), 0.0, "initial", vehicle_names=["a", "b", "c"], target_names=["x"])
         done = {"event": "done", "target": "x", "precedence_ok": True, "separation_ok": True}
         rec.task({**done, "time_s": 101.0, "task": "classify", "vehicle": "a", "executed_s": 101.0})
-        rec.task({**done, "time_s": 149.0, "task": "attack", "vehicle": "a", "executed_s": 149.0})
+        # a's own turnaround (classify -> attack) carries no separation: 4 s is fine
+        rec.task({**done, "time_s": 105.0, "task": "attack", "vehicle": "a", "executed_s": 105.0})
         # vehicle b is lost: the replan at 160 s gives the verify to c (plan vehicle 1 = c, time 0 = 160 s)
         rec.plan(_plan([(1, "verify", 1, 45.0)]), 160.0, "lost vehicle b", clock_s=160.0, vehicle_names=["c"], target_names=["x"])
-        # c starts verifying 5 s after the attack: the separation is 10 s
-        rec.task({"event": "start", "time_s": 154.0, "target": "x", "task": "verify", "vehicle": "c"})
+        # c starts verifying 5 s after the attack: the separation between vehicles is 10 s
+        rec.task({"event": "start", "time_s": 110.0, "target": "x", "task": "verify", "vehicle": "c"})
         rec.task({**done, "time_s": 206.0, "task": "verify", "vehicle": "c", "executed_s": 206.0})
     report = build_report(load_run(path))
     rows = {r.task: r for r in report.tasks}
     assert rows["verify"].vehicle == "c" and rows["verify"].planned_time_s == 205.0
     assert rows["verify"].planned_s == (204.0, 205.0, 207.0) and rows["verify"].inside_window is True
-    assert rows["attack"].precedence_ok is True  # 149 >= 101 + 10
-    assert rows["verify"].precedence_ok is False  # started at 154 < 149 + 10
+    assert rows["attack"].precedence_ok is True  # same vehicle: 105 >= 101
+    assert rows["verify"].precedence_ok is False  # started at 110 < 105 + 10
     assert report.summary.precedence_ok is False and report.summary.replans == 1
     assert report.summary.makespan_planned_s == 205.0 and report.summary.makespan_executed_s == 206.0
-    assert report.summary.coverage == 1.0
+    assert rows["attack"].inside_window is False  # 105 s is early for its window [149, 150, 152]
+    assert report.summary.coverage == pytest.approx(2 / 3)
 
 
 def test_plot_writes_three_nontrivial_pngs_and_the_map_covers_every_position(synthetic: SyntheticRun, recorded: Path, tmp_path: Path) -> None:
