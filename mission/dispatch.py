@@ -216,6 +216,7 @@ class _Vehicle:
         self.home_alt_m: float | None = None
         self.loiter_radius_m = DEFAULT_LOITER_RADIUS_M  # WP_LOITER_RAD once read
         self.texts: deque[str] = deque(maxlen=50)
+        self.text_count = 0  # STATUSTEXTs received so far
         self.last_heartbeat_wall_s = 0.0
         # mission tracking
         self.mission: VehicleMission | None = None
@@ -443,6 +444,7 @@ class Dispatcher:
             text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
             text = text.rstrip("\x00")
             veh.texts.append(text)
+            veh.text_count += 1
             log.info("%s: %s", veh.name, text)
             self._emit(veh, EventKind.TEXT, text=text)
 
@@ -519,7 +521,7 @@ class Dispatcher:
             return
         radius_m = abs(item.param3) if item.param3 else veh.loiter_radius_m
         dist_m = inverse_deg(veh.lat_deg, veh.lon_deg, item.lat_deg, item.lon_deg).distance_m
-        if dist_m > radius_m * 1.5 + 30.0:
+        if dist_m > radius_m * 1.25 + 25.0:
             return
         relative = item.frame in (MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT)
         alt_now_m = veh.relative_alt_m if relative else veh.alt_m
@@ -527,11 +529,10 @@ class Dispatcher:
             return
         veh.arrived.add(seq)
         role = self._role(veh, seq)
-        self._pass_through(veh, seq - 1, "at the loiter")
         self._emit(veh, EventKind.ARRIVED, seq, role, text=f"{dist_m:.0f} m from the loiter centre")
+        self._pass_through(veh, seq, "on the loiter")
         if role is not None and role.kind is RoleKind.TASK:
             # attack without flight termination: the loiter over the target at attack height is its end
-            self._emit(veh, EventKind.TASK_DONE, seq, role)
             self._finish(veh, "expended")
         elif role is not None and role.kind is RoleKind.SINK:
             self._finish(veh, "sink")
@@ -618,6 +619,7 @@ class Dispatcher:
         boot_deadline = time.monotonic() + t.boot_s
         while True:
             veh.proto.clear()
+            texts_before = veh.text_count
             result, seq = self._upload_once(veh, items)
             if result == mavlink.MAV_MISSION_ACCEPTED:
                 log.info("%s: uploaded %d items", name, len(items))
@@ -641,7 +643,7 @@ class Dispatcher:
                     cmd = f" (command {items[seq].command})"
             raise UploadError(
                 f"vehicle {name}: upload refused at {where}{cmd}: MISSION_ACK {mission_result_name(result)} ({result})"
-                + (f"; autopilot says: {veh.texts[-1]}" if veh.texts else ""),
+                + _said(veh, texts_before),
                 name, seq, result,
             )
 
@@ -759,6 +761,7 @@ class Dispatcher:
         veh = self._vehicle(name)
         p = list(params) + [0.0] * (7 - len(params))
         cmd_name = mavlink.enum_name("MAV_CMD", command)
+        texts_before = veh.text_count
         for attempt in range(self.timeouts.retries + 1):
             self._send(veh, "COMMAND_LONG", target_system=veh.system_id, target_component=veh.component_id,
                        command=command, confirmation=min(attempt, 255), param1=p[0], param2=p[1], param3=p[2],
@@ -769,7 +772,7 @@ class Dispatcher:
             ok = ack.result == mavlink.MAV_RESULT_ACCEPTED or (accept_in_progress and ack.result == mavlink.MAV_RESULT_IN_PROGRESS)
             if not ok:
                 raise CommandError(f"vehicle {name}: {cmd_name} refused: COMMAND_ACK {command_result_name(ack.result)} ({ack.result})"
-                                   + (f"; autopilot says: {veh.texts[-1]}" if veh.texts else ""))
+                                   + _said(veh, texts_before))
             return int(ack.result)
         raise CommandError(f"vehicle {name}: {cmd_name}: no COMMAND_ACK after {self.timeouts.retries} resends")
 
@@ -890,6 +893,14 @@ class Dispatcher:
                     on_event(ev)
         events.extend(self.poll(0.0))
         return events
+
+
+def _said(veh: _Vehicle, texts_before: int) -> str:
+    """'; autopilot says: ...' with the STATUSTEXTs received since `texts_before`, or ''."""
+    new = min(veh.text_count - texts_before, len(veh.texts))
+    if new <= 0:
+        return ""
+    return "; autopilot says: " + " | ".join(list(veh.texts)[-new:][-3:])
 
 
 def _text(value: Any) -> str:

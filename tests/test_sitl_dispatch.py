@@ -1,0 +1,140 @@
+"""Pins dispatch on a real autopilot: two ArduPlane 4.5.6 SITL instances flown by `avops dispatch --start` to the end of their missions."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from mission.dispatch import DispatchError, Dispatcher, UploadError
+from mission.items import MavCmd, MavFrame, MissionItem
+from mission.sitl import SitlHome, sitl_available, start_fleet, start_sitl
+
+pytestmark = [pytest.mark.sitl, pytest.mark.slow]
+
+SCENARIO = """
+name = "sitl-two"
+[tasks]
+classify_agl_m = 100
+attack_agl_m = 40
+verify_agl_m = 100
+altitude_step_m = 20
+sink = {lat_deg = 47.0, lon_deg = 8.006, alt_m = 600}
+[[vehicles]]
+name = "uav1"
+aircraft = "c172p"
+position = {lat_deg = 47.0, lon_deg = 8.0, alt_m = 600}
+heading_deg = 0
+[[vehicles]]
+name = "uav2"
+aircraft = "c172p"
+position = {lat_deg = 47.0, lon_deg = 8.003, alt_m = 600}
+heading_deg = 0
+[[targets]]
+name = "t1"
+position = {lat_deg = 47.005, lon_deg = 8.0015, alt_m = 500}
+"""
+# one target, two vehicles: uav1 classifies and attacks, uav2 departs 10 s later and verifies
+PLAN = {
+    "status": "optimal", "objective": 60.0, "makespan": 60.0,
+    "tasks": [{"target": 1, "task": "classify", "vehicle": 1, "time": 30.0, "time_fuzzy": [30.0, 30.0, 30.0]},
+              {"target": 1, "task": "attack", "vehicle": 1, "time": 50.0, "time_fuzzy": [50.0, 50.0, 50.0]},
+              {"target": 1, "task": "verify", "vehicle": 2, "time": 60.0, "time_fuzzy": [60.0, 60.0, 60.0]}],
+    "departures": [{"vehicle": 1, "delay": 0.0}, {"vehicle": 2, "delay": 10.0}],
+    "routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 30.0},
+                                         {"target": 1, "task": "attack", "time": 50.0}], "end": "attack"},
+               {"vehicle": 2, "visits": [{"target": 1, "task": "verify", "time": 60.0}], "end": "sink"}],
+}
+
+
+@pytest.fixture(scope="module")
+def sitls():
+    if not sitl_available():
+        pytest.fail("ArduPlane SITL missing: ../shared/sitl/arduplane is required for the sitl tests")
+    fleet = start_fleet([SitlHome(47.0, 8.0, 500.0, 0.0), SitlHome(47.0, 8.003, 500.0, 0.0)], speedup=10.0)
+    try:
+        yield fleet
+    finally:
+        for p in fleet:
+            p.stop()
+    assert all(not p.running() for p in fleet)
+
+
+def test_dispatch_start_flies_both_sitl_planes_to_the_end(sitls, tmp_path: Path) -> None:
+    """Both planes take off first, arm in AUTO, pass every item in order, one ends expended over the target, one in the sink."""
+    (tmp_path / "s.toml").write_text(SCENARIO)
+    (tmp_path / "plan.json").write_text(json.dumps(PLAN))
+    r = subprocess.run(
+        [sys.executable, "-m", "mission", "dispatch", str(tmp_path / "plan.json"), "--scenario", str(tmp_path / "s.toml"),
+         "--vehicle", f"uav1={sitls[0].address}", "--vehicle", f"uav2={sitls[1].address}", "--start", "--json",
+         "--timeout-s", "240"],
+        capture_output=True, text=True, timeout=360,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    events = [json.loads(line) for line in r.stdout.splitlines() if line.startswith("{")]
+    by = {n: [e for e in events if e["vehicle"] == n] for n in ("uav1", "uav2")}
+    for name, evs in by.items():
+        kinds = [e["kind"] for e in evs]
+        # protocol: uploaded (and verified: the command exits non-zero otherwise), armed, AUTO, started
+        assert kinds.index("uploaded") < kinds.index("armed") < kinds.index("started"), name
+        assert any(e["kind"] == "mode" and e["text"] == "AUTO" for e in evs), name
+        # the takeoff item first: the mission clock starts when item 1 (NAV_TAKEOFF) is done
+        clock = [e for e in evs if e["kind"] == "clock_start"]
+        assert len(clock) == 1 and clock[0]["seq"] == 1 and clock[0]["time_s"] == 0.0, name
+        assert clock[0]["text"] == "airborne after takeoff"
+        # every item passed exactly once, in order, to the last one
+        passed = [e["seq"] for e in evs if e["kind"] == "item_passed"]
+        assert passed == list(range(len(passed))), (name, passed)
+        assert kinds.index("clock_start") < kinds.index("arrived")
+        assert all(e["time_s"] >= 0 for e in evs if e["kind"] == "task_done")
+        assert [e["seq"] for e in evs if e["kind"] == "arrived"] == [passed[-1]]
+    # uav1: home, takeoff, departure, classify, turnaround point, attack loiter (no termination in ArduPilot missions)
+    assert [e["seq"] for e in by["uav1"] if e["kind"] == "item_passed"] == [0, 1, 2, 3, 4, 5]
+    assert [(e["task"], e["seq"]) for e in by["uav1"] if e["kind"] == "task_done"] == [("classify", 3), ("attack", 5)]
+    assert any("no flight termination" in e["text"] for e in by["uav1"] if e["kind"] == "text")
+    assert "expended" in [e["kind"] for e in by["uav1"]]
+    # uav2: home, takeoff, departure, verify, sink loiter
+    assert [e["seq"] for e in by["uav2"] if e["kind"] == "item_passed"] == [0, 1, 2, 3, 4]
+    assert [(e["task"], e["seq"]) for e in by["uav2"] if e["kind"] == "task_done"] == [("verify", 3)]
+    assert "in_sink" in [e["kind"] for e in by["uav2"]]
+    # the attack loiter is over the target at attack height (500 + 40 m), within 15 m
+    arrived = next(e for e in by["uav1"] if e["kind"] == "arrived")
+    assert abs(arrived["alt_m"] - 540.0) <= 15.0
+
+
+def test_refusals_name_vehicle_item_and_ack_code() -> None:
+    """ArduPlane's MISSION_ACK refusals become UploadError with the item and the code; a good mission reads back as stored."""
+    # its own instance: ArduPlane SITL often stops its clock for good once a client has disconnected,
+    # so an instance is not reused after `avops dispatch` closed its link
+    with start_sitl(SitlHome(47.0, 8.003, 500.0, 0.0), speedup=10.0) as sp, Dispatcher() as d:
+        try:
+            d.connect("uav2", sp.address, timeout_s=30)
+        except DispatchError as exc:
+            pytest.fail(f"{exc}; SITL log: {sp.log_text()[-1500:]}")
+        home = MissionItem(seq=0, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, x=470000000, y=80030000, z=500.0)
+        wp = MissionItem(seq=1, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, param2=50.0, x=470010000, y=80030000, z=600.0)
+        bad_lat = MissionItem(seq=2, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, x=950000000, y=80030000, z=600.0)
+        with pytest.raises(UploadError, match=r"vehicle uav2: upload refused at item 2 \(NAV_WAYPOINT\): MISSION_ACK MAV_MISSION_INVALID_PARAM5_X \(10\)$") as info:
+            d.upload("uav2", [home, wp, bad_lat])
+        assert (info.value.vehicle, info.value.seq, info.value.result) == ("uav2", 2, 10)
+        term = MissionItem(seq=2, frame=MavFrame.MISSION, command=MavCmd.DO_FLIGHTTERMINATION, param1=1.0)
+        with pytest.raises(UploadError, match=r"item 2 \(DO_FLIGHTTERMINATION\): MISSION_ACK MAV_MISSION_UNSUPPORTED \(3\)"):
+            d.upload("uav2", [home, wp, term])
+        nan_loiter = MissionItem(seq=2, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_LOITER_UNLIM, param4=math.nan,
+                                 x=470020000, y=80030000, z=600.0)
+        with pytest.raises(UploadError, match=r"item 2 \(NAV_LOITER_UNLIM\): MISSION_ACK MAV_MISSION_INVALID_PARAM4 \(9\)"):
+            d.upload("uav2", [home, wp, nan_loiter])  # ArduPilot allows NaN in param4 of waypoints, not of loiters
+        loiter = MissionItem(seq=2, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_LOITER_UNLIM, param3=-90.5,
+                             x=470020000, y=80030000, z=600.123)
+        wp_nan = MissionItem(seq=1, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, param1=3.0, param2=50.7, param4=math.nan,
+                             x=470010000, y=80030000, z=600.0)
+        d.upload("uav2", [home, wp_nan, loiter])
+        back = d.verify("uav2", [home, wp_nan, loiter])
+        # what ArduPlane keeps: radius as an integer with its sign, altitude in centimetres, frame without _INT;
+        # a waypoint keeps its acceptance radius as a whole metre and drops hold time and yaw
+        assert (back[2].param3, back[2].frame, back[2].z) == (-90.0, MavFrame.GLOBAL, pytest.approx(600.12, abs=1e-4))
+        assert back[1].params() == (0.0, 50.0, 0.0, 0.0)
