@@ -6,11 +6,11 @@ from planner.plan import (Departure, ModelSize, Plan, PlanFormatError, PlannedTa
                           SolverReport, Visit, validate_plan)
 from planner.problem import DoneTask, Problem, Task
 from planner.settings import FuzzyMethod, Objective, Settings, SettingsError, Solver
-from planner.solve import FORMULATIONS, Instance, Model, earliest_schedule, make_instance, solve
+from planner.solve import FORMULATIONS, Instance, Model, NoPlanInTimeError, earliest_schedule, make_instance, solve
 
 __all__ = [
     "FORMULATIONS", "Departure", "DoneTask", "FuzzyMethod", "InfeasibleError", "Instance", "Model", "ModelSize",
-    "Objective", "Plan", "PlanFormatError", "PlanStatus", "PlannedTask", "PlannerError", "Problem", "Route",
+    "NoPlanInTimeError", "Objective", "Plan", "PlanFormatError", "PlanStatus", "PlannedTask", "PlannerError", "Problem", "Route",
     "RouteEnd", "Settings", "SettingsError", "Solver", "SolverReport", "TableError", "Task", "Triangle", "Visit",
     "earliest_schedule", "make_instance", "solve", "validate_plan",
 ]

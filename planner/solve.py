@@ -387,8 +387,8 @@ def solve(problem: Problem, settings: Settings | None = None) -> Plan:
         x0 = model.encode(greedy[0], sched0) if sched0 is not None else None
     try:
         res = _run(model, primary, settings, settings.time_limit_s, x0=x0)
-    except InfeasibleError:
-        if greedy is None or settings.time_limit_s is None:
+    except NoPlanInTimeError:
+        if greedy is None:
             raise
         # The limit struck before the solver found an incumbent: the greedy plan is ours.
         log.info("no incumbent from %s in %g s: returning the greedy plan", settings.solver.value,
@@ -409,7 +409,7 @@ def solve(problem: Problem, settings: Settings | None = None) -> Plan:
         cap = j1 + 1e-7 * (1.0 + abs(j1))
         try:
             res2 = _run(model, "makespan", settings, remaining, extra=(cost, cap))
-        except InfeasibleError:
+        except NoPlanInTimeError:
             res2 = MilpResult("no_solution", None, None, None, None, 0.0, "tie-break: no incumbent in time")
         results.append(res2)
         if res2.x is not None:
@@ -430,6 +430,10 @@ def _finish(inst: Instance, settings: Settings, model: Model, routes: Routes, st
     if problems:
         raise PlannerError(f"formulation {model.name!r} produced an invalid plan: " + "; ".join(problems[:5]))
     return plan
+
+
+class NoPlanInTimeError(InfeasibleError):
+    """Raised when the time limit struck before the solver found any plan (exit code 1)."""
 
 
 def _run(model: Model, objective: str, settings: Settings, limit: float | None,
@@ -453,7 +457,7 @@ def _run(model: Model, objective: str, settings: Settings, limit: float | None,
     if res.status == "infeasible":
         raise InfeasibleError("no plan exists: the solver proved no plan exists")
     if res.status == "no_solution":
-        raise InfeasibleError(f"no plan found within the time limit of {limit:g} s")
+        raise NoPlanInTimeError(f"no plan found within the time limit of {limit:g} s")
     if res.status not in ("optimal", "feasible") or res.x is None:
         raise PlannerError(f"solver {settings.solver.value} failed: {res.raw_status}")
     return res
