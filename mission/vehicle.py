@@ -802,7 +802,7 @@ class SimVehicle:
             if p[0] >= 0.5:
                 self.armed = True
                 return R.MAV_RESULT_ACCEPTED
-            if round(p[1]) != FORCE_DISARM_MAGIC:
+            if _finite_int(p[1]) != FORCE_DISARM_MAGIC:
                 self._statustext(R.MAV_SEVERITY_CRITICAL, "Disarm refused: flying")
                 return R.MAV_RESULT_DENIED
             self.armed = False  # forced: the engine stops; the aircraft glides on its guidance
@@ -823,7 +823,7 @@ class SimVehicle:
         if cmd == R.MAV_CMD_DO_CHANGE_SPEED:
             return R.MAV_RESULT_ACCEPTED if self._change_speed(p[1]) else R.MAV_RESULT_DENIED
         if cmd == R.MAV_CMD_DO_REPOSITION:
-            if not (int(p[1]) & R.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE) and self.mode != R.PlaneMode.GUIDED:
+            if not (_finite_int(p[1]) & R.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE) and self.mode != R.PlaneMode.GUIDED:
                 return R.MAV_RESULT_DENIED
             if not (math.isfinite(lat) and math.isfinite(lon) and -90 <= lat <= 90 and -180 <= lon <= 180):
                 return R.MAV_RESULT_DENIED
@@ -1031,8 +1031,8 @@ class SimVehicle:
     def _send_named(self, name: str, peer: int | None = None, param2: float = 0.0) -> bool:
         msg = self._build(name, param2)
         if msg is None:
-            if name == "PARAM_VALUE" and 0 <= int(param2) < len(_PARAM_SPECS):
-                self._send_param(int(param2), peer)
+            if name == "PARAM_VALUE" and 0 <= _finite_int(param2, -1) < len(_PARAM_SPECS):
+                self._send_param(_finite_int(param2, -1), peer)
                 return True
             return False
         self._send(msg, peer)
@@ -1328,6 +1328,13 @@ def _message_name(msg_id: float) -> str | None:
     names = {getattr(link, f"MAVLINK_MSG_ID_{n}"): n for n in
              (*ONE_HZ_STREAMS, *FAST_STREAMS, *ON_REQUEST)}
     return names.get(int(msg_id))
+
+
+def _finite_int(value: float, default: int = 0) -> int:
+    """`value` rounded to an int, or `default` when it is NaN, infinite or beyond 32 bits (hostile input)."""
+    if not math.isfinite(value) or abs(value) >= 2**31:
+        return default
+    return round(value)
 
 
 def _param_id(raw: Any) -> str:
