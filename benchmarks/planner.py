@@ -3,7 +3,8 @@
     python benchmarks/planner.py [--sizes 2x3,3x4,4x5,4x6,5x7,5x8] [--seeds 5] [--solvers cbc,highs]
                                  [--formulations paper,...] [--time-limit 30] [--no-rss]
 
-Prints, per size n x w, the median and max wall seconds of `planner.solve` (build + solve + schedule) and the
+Prints, per size n x w, the median and max wall seconds of `planner.solve` (build + solve + schedule), the
+median CPU seconds of this process (solvers run in it, one thread: less sensitive to a shared machine), and the
 statuses (opt = proven optimal, feas = time limit with an incumbent, none = no plan in time) for each
 formulation/solver side by side, the ratio of each formulation's median to the paper's (same solver), and the
 peak RSS of one `avops plan` subprocess at the largest size. Timing never fails anything: these are figures.
@@ -51,14 +52,14 @@ def random_table(seed: int, n: int, w: int) -> dict:
     return {"targets": n, "vehicles": w, "separation": 0.5, "task_weight": 0.05, "by_vehicle": by_vehicle}
 
 
-def run_one(problem: Problem, formulation: str, solver: str, limit: float) -> tuple[float, str, float | None]:
-    start = time.perf_counter()
+def run_one(problem: Problem, formulation: str, solver: str, limit: float) -> tuple[float, str, float | None, float]:
+    start, cpu = time.perf_counter(), time.process_time()
     try:
         plan = solve(problem, Settings(solver=solver, formulation=formulation, time_limit_s=limit))
         status, objective = ("opt" if plan.status.value == "optimal" else "feas"), plan.objective
     except InfeasibleError:
         status, objective = "none", None
-    return time.perf_counter() - start, status, objective
+    return time.perf_counter() - start, status, objective, time.process_time() - cpu
 
 
 def peak_rss_mb(table: dict, solver: str, formulation: str, limit: float) -> float:
@@ -91,14 +92,15 @@ def main(argv: list[str] | None = None) -> None:
     print(f"# planner benchmark: {args.seeds} seeded per-vehicle instances per size, time limit "
           f"{args.time_limit:g} s per solve, wall seconds of planner.solve; cores: {os.cpu_count()}, "
           f"load average {os.getloadavg()[0]:.1f}", flush=True)
-    results: dict[tuple[tuple[int, int], str, str], list[tuple[float, str, float | None]]] = {}
+    results: dict[tuple[tuple[int, int], str, str], list[tuple[float, str, float | None, float]]] = {}
     for n, w in sizes:
         problems = [Problem.from_table(random_table(seed, n, w)) for seed in range(args.seeds)]
         for f, s in combos:
             runs = []
             for q, p in enumerate(problems):
                 runs.append(run_one(p, f, s, args.time_limit))
-                print(f"  {n}x{w} {f}/{s} seed {q}: {runs[-1][0]:.2f} s {runs[-1][1]} J={runs[-1][2]}",
+                print(f"  {n}x{w} {f}/{s} seed {q}: {runs[-1][0]:.2f} s wall, {runs[-1][3]:.2f} s cpu, "
+                      f"{runs[-1][1]} J={runs[-1][2]}",
                       file=sys.stderr, flush=True)
             results[((n, w), f, s)] = runs
 
@@ -111,9 +113,11 @@ def main(argv: list[str] | None = None) -> None:
         for f, s in combos:
             runs = results[((n, w), f, s)]
             secs = [r[0] for r in runs]
+            cpus = [r[3] for r in runs]
             counts = {k: sum(1 for r in runs if r[1] == k) for k in ("opt", "feas", "none")}
             status = " ".join(f"{v} {k}" for k, v in counts.items() if v)
-            cells.append(f"{statistics.median(secs):.2f} / {max(secs):.2f} s ({status})")
+            cells.append(f"{statistics.median(secs):.2f} / {max(secs):.2f} s, cpu {statistics.median(cpus):.2f} "
+                         f"({status})")
         print("| " + " | ".join(cells) + " |")
     others = [f for f in forms if f != "paper"]
     if "paper" in forms and others:
