@@ -40,7 +40,8 @@ ALT_HOLD_RTL_DEFAULT_CM = 10000.0
 MAX_MISSION_ITEMS = 700  # ArduPilot on a board with 16 kB of mission storage holds 724
 MISSION_RETRY_DEFAULT_S = 0.1  # wall seconds between re-requests of a missing item
 MISSION_TIMEOUT_DEFAULT_S = 8.0  # wall seconds without progress before an upload is cancelled
-RESEND_ACK_WINDOW_S = 10.0  # a re-sent last item within this is answered with the final ACK again
+RESEND_ACK_WINDOW_S = 10.0
+STALE_UPLOAD_S = 1.0  # wall seconds without progress after which another client's MISSION_COUNT takes over  # a re-sent last item within this is answered with the final ACK again
 
 NAV_PERIOD_S = 0.05  # simulated seconds between guidance / navigation updates (20 Hz, ArduPlane's nav is 50 Hz)
 LAG_REPORT_S = 2.0  # simulated seconds of lag before the vehicle says it cannot keep the pace
@@ -227,7 +228,8 @@ class MissionProtocol:
     command this vehicle cannot fly); UNSUPPORTED_FRAME; INVALID_PARAM5_X / INVALID_PARAM6_Y (latitude
     or longitude out of range); INVALID_PARAM1..4 (NaN or infinite where a number is needed);
     INVALID_SEQUENCE (a download request past the end); DENIED (an upload while another client's is
-    in progress, or the vehicle is expended); OPERATION_CANCELLED (no progress for `timeout_s`).
+    in progress and has progressed within STALE_UPLOAD_S, or the vehicle is expended);
+    OPERATION_CANCELLED (no progress for `timeout_s`, or a stale upload taken over by another client).
     Items out of sequence during an upload are ignored and the expected one re-requested (under
     loss, duplicates are normal).
     """
@@ -305,9 +307,16 @@ class MissionProtocol:
         if self.denied:
             self._ack(peer, src, link.MAV_MISSION_DENIED, mtype)
             return
-        if self.upload is not None and (self.upload.peer, self.upload.src) != (peer, src):
-            self._ack(peer, src, link.MAV_MISSION_DENIED, mtype)
-            return
+        up = self.upload
+        if up is not None and (up.peer, up.src) != (peer, src):
+            if now - up.last_progress_wall_s < STALE_UPLOAD_S:
+                self._ack(peer, src, link.MAV_MISSION_DENIED, mtype)  # another client is uploading
+                return
+            # a client that went quiet must not lock the others out until the timeout
+            log.info("mission upload from %s dropped: stale, %s starts one", up.src, src)
+            self._ack(up.peer, up.src, link.MAV_MISSION_OPERATION_CANCELLED, up.mission_type)
+            self.upload = None
+            self.uploads_failed += 1
         if mtype != link.MAV_MISSION_TYPE_MISSION:
             # no fence or rally points on this vehicle: an empty list is fine, anything else is not
             self._ack(peer, src, link.MAV_MISSION_ACCEPTED if count == 0 else link.MAV_MISSION_UNSUPPORTED, mtype)

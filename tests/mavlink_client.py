@@ -114,6 +114,12 @@ def upload(conn, items: list[MissionItem], *, retry_s: float = 0.3, timeout_s: f
         if msg.get_type() == "MISSION_ACK":
             if msg.type == mavlink.MAV_MISSION_ACCEPTED and last_sent == count - 1:
                 return time.monotonic() - t0
+            if msg.type == mavlink.MAV_MISSION_DENIED and last_sent is None:
+                # another client's upload is in progress: try again shortly
+                time.sleep(retry_s)
+                conn.mav.mission_count_send(conn.target_system, conn.target_component, count,
+                                            mavlink.MAV_MISSION_TYPE_MISSION)
+                continue
             if msg.type != mavlink.MAV_MISSION_ACCEPTED:
                 raise UploadFailed(f"upload NACK {msg.type} after item {last_sent}")
             continue
