@@ -360,8 +360,19 @@ def path_to_point_in_wind(
             start, east_m - wind_east_m_s * t, north_m - wind_north_m_s * t, radius_m, min_first_turn_deg, cc
         )
 
-    def g(t: float) -> float:
-        return air_path(t).length_m / v
+    if cc or min_first_turn_deg > 0.0:
+
+        def g(t: float) -> float:
+            return air_path(t).length_m / v
+
+    else:
+        # the hot path of flight-time tables: LS/RS lengths without building path objects
+        th0 = _theta(start.heading_deg)
+        x0, y0 = start.east_m, start.north_m
+        s0, c0 = math.sin(th0), math.cos(th0)
+
+        def g(t: float) -> float:
+            return _cs_length(x0, y0, th0, s0, c0, east_m - wind_east_m_s * t, north_m - wind_north_m_s * t, radius_m) / v
 
     t = g(0.0)
     if min_first_turn_deg > 0.0 and w > 0.0:
@@ -373,6 +384,22 @@ def path_to_point_in_wind(
         return WindPath(air_path(0.0), t, v, wind_east_m_s, wind_north_m_s)
     t = _earliest_root(g, _breakpoints(start, east_m, north_m, wind_east_m_s, wind_north_m_s, radius_m), w / v)
     return WindPath(air_path(t), t, v, wind_east_m_s, wind_north_m_s)
+
+
+def _cs_length(x0: float, y0: float, th0: float, s0: float, c0: float, px: float, py: float, r: float) -> float:
+    """Length of the shorter of LS and RS from (x0, y0, th0) to (px, py): paths_to_point(cc=False)'s minimum."""
+    best = math.inf
+    for sign in (1.0, -1.0):
+        vx, vy = px - (x0 - sign * r * s0), py - (y0 + sign * r * c0)
+        rho2 = vx * vx + vy * vy
+        if rho2 < (r * (1.0 - 1e-12)) ** 2:
+            continue
+        rho = math.sqrt(rho2)
+        gamma = math.acos(min(1.0, r / rho))
+        arc = _mod2pi(sign * (math.atan2(vy, vx) - sign * gamma - (th0 - sign * math.pi / 2.0)))
+        length = arc * r + math.sqrt(max(rho2 - r * r, 0.0))
+        best = length if length < best else best
+    return best
 
 
 def _breakpoints(start: Pose, east_m: float, north_m: float, we: float, wn: float, r: float) -> list[float]:

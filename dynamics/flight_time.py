@@ -315,13 +315,13 @@ def direct_approach(pose: dubins.Pose, perf: LegPerformance, we: float, wn: floa
     for the turn-entry lag before the ideal turn begins."""
     r, v = perf.turn_radius_m, perf.tas_m_s
     p0 = _straight(pose, straight_s, v, we, wn) if straight_s > 0.0 else pose
-    wp = dubins.path_to_point_in_wind(p0, 0.0, 0.0, r, v, we, wn, cc=False)
     lag = perf.turn_entry_lag_s
-    turns = wp.air_path.word.turns[0] is not dubins.Turn.STRAIGHT and wp.air_path.turn_angles_deg[0] >= SMALL_TURN_DEG
-    if not turns or lag <= 0.0:
-        return Approach(straight_s, 0.0, wp)
-    wp = dubins.path_to_point_in_wind(_straight(p0, lag, v, we, wn), 0.0, 0.0, r, v, we, wn, cc=False)
-    return Approach(straight_s, lag, wp)
+    if lag > 0.0:
+        # planned as if it turns (the usual case); kept if the path from the lag point does turn
+        wp = dubins.path_to_point_in_wind(_straight(p0, lag, v, we, wn), 0.0, 0.0, r, v, we, wn, cc=False)
+        if wp.air_path.word.turns[0] is not dubins.Turn.STRAIGHT and wp.air_path.turn_angles_deg[0] >= SMALL_TURN_DEG:
+            return Approach(straight_s, lag, wp)
+    return Approach(straight_s, 0.0, dubins.path_to_point_in_wind(p0, 0.0, 0.0, r, v, we, wn, cc=False))
 
 
 def loop_out_s(perf: LegPerformance) -> float:
@@ -353,11 +353,17 @@ def loop_back(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, nee
     return top
 
 
-def _leg_frame(leg: Leg) -> tuple[LocalFrame, dubins.Pose, float, float]:
-    frame = LocalFrame(leg.target)
-    e, n = (0.0, 0.0) if leg.loop_back else frame.to_enu_deg(leg.start.lat_deg, leg.start.lon_deg)
+@functools.lru_cache(maxsize=65536)
+def _offset_m(target_lat: float, target_lon: float, lat: float, lon: float) -> tuple[float, float]:
+    """(east_m, north_m) of a point in the target's local frame (cached: a table's legs share them)."""
+    return LocalFrame(GeoPoint(target_lat, target_lon)).to_enu_deg(lat, lon)
+
+
+def _leg_pose(leg: Leg) -> tuple[dubins.Pose, float, float]:
+    """The leg's start pose in the target-centred frame and the wind (east, north) in m/s."""
+    e, n = (0.0, 0.0) if leg.loop_back else _offset_m(leg.target.lat_deg, leg.target.lon_deg, leg.start.lat_deg, leg.start.lon_deg)
     we, wn = dubins.wind_vector_m_s(leg.wind_speed_m_s, leg.wind_from_deg)
-    return frame, dubins.Pose(e, n, leg.heading_deg % 360.0), we, wn
+    return dubins.Pose(e, n, leg.heading_deg % 360.0), we, wn
 
 
 def plan_leg(leg: Leg, perf: LegPerformance | None = None) -> tuple[Approach, ...]:
@@ -368,7 +374,7 @@ def plan_leg(leg: Leg, perf: LegPerformance | None = None) -> tuple[Approach, ..
     stretched to the need.
     """
     perf = perf or leg_performance(leg.aircraft)
-    _, pose, we, wn = _leg_frame(leg)
+    pose, we, wn = _leg_pose(leg)
     need = _altitude_time_s(perf, leg.start.alt_m, leg.target.alt_m)
     if leg.loop_back:
         return (loop_back(pose, perf, we, wn, need),)
@@ -412,7 +418,8 @@ def simulate_leg_time(leg: Leg, perf: LegPerformance | None = None) -> LegTime:
     perf = perf or leg_performance(leg.aircraft)
     ac = registry.get_aircraft(leg.aircraft)
     v = perf.tas_m_s
-    frame, _, we, wn = _leg_frame(leg)
+    frame = LocalFrame(leg.target)
+    _, we, wn = _leg_pose(leg)
     node = GeoPoint(leg.target.lat_deg, leg.target.lon_deg, leg.start.alt_m) if leg.loop_back else leg.start
     # approach: a straight whose ground course is that of the wanted heading in this wind
     course = _air_course_deg(leg.heading_deg, v, we, wn)
