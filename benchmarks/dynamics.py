@@ -1,14 +1,16 @@
 """Benchmark of dynamics/: raw JSBSim vs our wrapper + guidance, real-time factor, characterisation, `avops times`.
 
-Prints, per registered aircraft (dt 1/120 s, 300 s of simulated flight per measurement, best of
---repeats, raw and ours interleaved in the same run so machine load hits both alike):
+Prints, per registered aircraft (dt 1/120 s, 300 s of simulated flight per measurement, raw,
+wrapper and ours alternating in 10 s chunks so machine load hits all alike; of --repeats runs the
+one with the median ours/raw is shown):
   raw steps/s      bare FGFDMExec.run() loop (no reads, no checks)
   wrapper steps/s  Fdm.step in guidance-period chunks (JSBSim + our checks)
   ours steps/s     Fdm + Pilot flying a loiter (reads, guidance at 10 Hz, geodesic fixes, writes)
   ours/raw         goal >= 60%
   real time x      simulated seconds per wall second with guidance
   characterise s   dynamics.aircraft.characterise wall time (goal <= 120 s)
-and, once `avops times` exists, the warm wall time of `avops times --method model` on a generated
+then straight-leg and loiter accuracy against the guidance rate (5 to 120 Hz), and, once
+`avops times` exists, the warm wall time of `avops times --method model` on a generated
 scenario of 5 targets x 8 vehicles x 3 aircraft types (goal <= 30 s).
 
 Usage: python benchmarks/dynamics.py [--repeats 3] [--no-times]
@@ -34,35 +36,66 @@ from dynamics.guidance import Pilot, Turn  # noqa: E402
 SIM_S = 300.0
 
 
-def _raw(name: str) -> float:
-    fdm = get_aircraft(name).start_fdm()
-    n = round(SIM_S / fdm.dt_s)
-    t = time.perf_counter()
-    fdm.run_raw_steps(n)
-    return n / (time.perf_counter() - t)
+CHUNK_S = 10.0  # raw, wrapper and ours alternate in chunks of this much simulated time
 
 
-def _wrapper(name: str) -> float:
+def _interleaved(name: str) -> tuple[float, float, float]:
+    """Steps/s of (raw, wrapper, ours) measured in alternating chunks, so load hits all three alike."""
     ac = get_aircraft(name)
-    fdm = ac.start_fdm()
-    chunk = round(1.0 / (ac.guidance.rate_hz * fdm.dt_s))
-    n = round(SIM_S / fdm.dt_s) // chunk
-    t = time.perf_counter()
-    for _ in range(n):
-        fdm.step(chunk)
-    return n * chunk / (time.perf_counter() - t)
-
-
-def _ours(name: str) -> float:
-    ac = get_aircraft(name)
+    raw_fdm = ac.start_fdm()
+    wrap_fdm = ac.start_fdm()
     fdm = ac.start_fdm()
     pilot = Pilot(fdm, ac.guidance)
     pilot.loiter(direct(fdm.position, 90.0, ac.loiter_radius_m), ac.loiter_radius_m, Turn.RIGHT)
-    steps0 = round(fdm.time_s / fdm.dt_s)
-    t = time.perf_counter()
-    pilot.step(SIM_S)
-    wall = time.perf_counter() - t
-    return (round(fdm.time_s / fdm.dt_s) - steps0) / wall
+    per_update = round(1.0 / (ac.guidance.rate_hz * fdm.dt_s))
+    chunk_steps = round(CHUNK_S / fdm.dt_s)
+    walls = [0.0, 0.0, 0.0]
+    steps = [0, 0, 0]
+    for _ in range(round(SIM_S / CHUNK_S)):
+        t = time.perf_counter()
+        raw_fdm.run_raw_steps(chunk_steps)
+        walls[0] += time.perf_counter() - t
+        steps[0] += chunk_steps
+        t = time.perf_counter()
+        for _ in range(chunk_steps // per_update):
+            wrap_fdm.step(per_update)
+        walls[1] += time.perf_counter() - t
+        steps[1] += chunk_steps // per_update * per_update
+        n0 = round(fdm.time_s / fdm.dt_s)
+        t = time.perf_counter()
+        pilot.step(CHUNK_S)
+        walls[2] += time.perf_counter() - t
+        steps[2] += round(fdm.time_s / fdm.dt_s) - n0
+    return steps[0] / walls[0], steps[1] / walls[1], steps[2] / walls[2]
+
+
+def _rate_accuracy(name: str, rate_hz: float) -> tuple[float, float, float, float]:
+    """(leg miss m, straight-leg time error %, loiter max radial error m, loiter time error %) at `rate_hz`."""
+    import dataclasses
+    import math
+
+    from dynamics.geodesy import inverse
+
+    ac = get_aircraft(name)
+    fdm = ac.start_fdm()
+    pilot = Pilot(fdm, dataclasses.replace(ac.guidance, rate_hz=rate_hz))
+    here = fdm.position
+    end, far = direct(here, 60.0, 5000.0), direct(here, 60.0, 10000.0)
+    pilot.fly_leg(here, end)
+    s = pilot.run_until_leg_done(600.0)
+    t0, miss = s.event_time_s, abs(s.cross_track_m)
+    pilot.fly_leg(here, far)
+    s = pilot.run_until_leg_done(600.0)
+    leg_err = (s.event_time_s - t0) / (inverse(end, far).distance_m / ac.cruise_tas_m_s) - 1.0
+    r = ac.loiter_radius_m
+    pilot.loiter(direct(s.position, s.track_deg + 90.0, r), r, Turn.RIGHT)
+    pilot.step_until(lambda st: st.loiter_captured, 300.0)
+    pilot.run_until_loiter_angle(90.0, 600.0)
+    t1 = pilot.status().event_time_s
+    worst = [0.0]
+    s = pilot.run_until_loiter_angle(450.0, 600.0, on_update=lambda st: worst.__setitem__(0, max(worst[0], abs(st.radial_error_m))))
+    loiter_err = (s.event_time_s - t1) / (2.0 * math.pi * r / ac.cruise_tas_m_s) - 1.0
+    return miss, 100.0 * leg_err, worst[0], 100.0 * loiter_err
 
 
 def _scenario_toml(path: Path) -> None:
@@ -107,21 +140,26 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--no-times", action="store_true", help="skip the `avops times` measurement")
     args = parser.parse_args()
-    print(f"JSBSim {JSBSIM_VERSION}, dt 1/120 s, {SIM_S:.0f} s simulated per measurement, best of {args.repeats}")
+    print(f"JSBSim {JSBSIM_VERSION}, dt 1/120 s, {SIM_S:.0f} s simulated per measurement, "
+          f"median of {args.repeats} interleaved runs")
     header = f"{'aircraft':<10} {'raw steps/s':>12} {'wrapper':>10} {'ours':>10} {'ours/raw':>9} {'real time x':>12} {'characterise s':>15}"
     print(header)
     for name in aircraft_names():
-        raw = wrap = ours = 0.0
-        for _ in range(args.repeats):
-            raw = max(raw, _raw(name))
-            wrap = max(wrap, _wrapper(name))
-            ours = max(ours, _ours(name))
+        runs = sorted((_interleaved(name) for _ in range(args.repeats)), key=lambda t: t[2] / t[0])
+        raw, wrap, ours = runs[len(runs) // 2]  # the repeat with the median ours/raw
         dt = get_aircraft(name).start_fdm().dt_s
         t = time.perf_counter()
         characterise(name)
         char_s = time.perf_counter() - t
         print(f"{name:<10} {raw:>12.0f} {wrap:>10.0f} {ours:>10.0f} {ours / raw:>8.0%} {ours * dt:>12.0f} {char_s:>15.2f}")
+    print("\naccuracy against the guidance rate (calm air; leg begun 60 deg off heading, then 5 km straight on; one loiter):")
+    print(f"{'aircraft':<10} {'rate Hz':>8} {'leg miss m':>11} {'leg time err %':>15} {'loiter |dR| m':>14} {'loiter time err %':>18}")
+    for name in aircraft_names():
+        for rate in (5.0, 10.0, 40.0, 120.0):
+            miss, leg_err, radial, loiter_err = _rate_accuracy(name, rate)
+            print(f"{name:<10} {rate:>8.0f} {miss:>11.2f} {leg_err:>15.3f} {radial:>14.2f} {loiter_err:>18.3f}")
     if not args.no_times:
+        print()
         print(_times_benchmark())
 
 

@@ -31,9 +31,10 @@ Usage::
 
 Frames: each leg or loiter defines a local frame (`dynamics.geodesy.LocalFrame`, azimuthal
 equidistant) centred on the leg's start or the loiter's centre, so a leg is a radial line of that
-frame, i.e. exactly the WGS-84 geodesic from start to end. Between exact geodesic fixes (once per
-second) the position in the frame is dead-reckoned from JSBSim's ground velocity (trapezoid rule),
-which keeps the guidance cheap (the geodesic inverse costs ~50 µs; the drift between fixes is mm).
+frame, i.e. exactly the WGS-84 geodesic from start to end. Between exact geodesic fixes (every 2 s)
+the position in the frame is dead-reckoned from JSBSim's ground velocity (trapezoid rule),
+which keeps the guidance cheap (the geodesic inverse costs ~50 µs; the drift between fixes stays
+below 5 cm, measured on a t6texan2 loiter).
 
 Laws (see Beard & McLain, "Small Unmanned Aircraft", ch. 6 and 10, and Lambregts' TECS):
 - lateral: straight legs by a vector field on the cross-track error, loiters by the orbit vector
@@ -66,6 +67,7 @@ _WIND_FILTER_S = 5.0  # time constant of the wind estimate
 _ACCEL_FILTER_S = 0.3  # time constant of the airspeed-rate estimate
 _TAS_FILTER_K1 = 0.4  # complementary filter gains: natural frequency 0.2 rad/s, damping 1
 _TAS_FILTER_K2 = 0.04
+_FIX_PERIOD_S = 2.0  # exact geodesic position fix this often; dead reckoning in between
 _PRIORITY_CLIMB_M_S = 0.5  # climb/sink demand above which a saturated throttle gives speed priority
 _ROLL_INTEGRATE_RAD = math.radians(5.0)  # crossover of the airspeed complementary filter
 
@@ -232,7 +234,7 @@ class Pilot:
         self.spec = spec
         self._steps_per_update = max(1, round(1.0 / (spec.rate_hz * fdm.dt_s)))
         self._dt_update_s = self._steps_per_update * fdm.dt_s
-        self._fix_every = max(1, round(1.0 / self._dt_update_s))  # exact geodesic fix once per second
+        self._fix_every = max(1, round(_FIX_PERIOD_S / self._dt_update_s))  # exact geodesic fixes
         self._bank_limit_rad = math.radians(spec.bank_limit_deg)
         self._loops = _Loops()
         # Trim values, taken as the references of the loops.
@@ -458,7 +460,7 @@ class Pilot:
         (time_s, alt_m, hdot, tas, vn, ve, phi, theta, p, q, r, beta, psi) = s
         spec = self.spec
         dt = self._dt_update_s
-        # Position in the frame: dead reckoning by the trapezoid rule, exact fix once per second.
+        # Position in the frame: dead reckoning by the trapezoid rule, an exact fix every _FIX_PERIOD_S.
         self._updates += 1
         if self._updates % self._fix_every == 0:
             self._fix()
