@@ -255,3 +255,27 @@ def test_unreachable_speed_on_full_power_holds_height():
     assert pilot.fdm.throttle_norm == 1.0
     assert s.alt_m == pytest.approx(ac.cruise_alt_m, abs=5.0)
     assert ac.cruise_tas_m_s + 5.0 < s.tas_m_s < 60.0
+
+
+@pytest.mark.parametrize("name", aircraft_names())
+def test_light_turbulence_leg_stays_on_track(name):
+    """In light turbulence (seeded) with a 5 m/s wind, an 8 km leg keeps cross-track <= 30 m and
+    altitude within 40 m; the leg is still done (turbulence perturbs, the guidance recovers)."""
+    ac = get_aircraft(name)
+    start = ORIGIN.with_alt(ac.cruise_alt_m)
+    fdm = Fdm(ac.model)
+    fdm.set_atmosphere(Atmosphere(wind_speed_m_s=5.0, wind_from_deg=120.0, turbulence="light", seed=1))
+    fdm.start_trimmed(start, 30.0, ac.cruise_tas_m_s, gear_up=ac.gear_up)
+    pilot = Pilot(fdm, ac.guidance)
+    pilot.fly_leg(start, direct(start, 30.0, 8000.0))
+    worst = [0.0, 0.0]
+
+    def track(st) -> None:
+        worst[0] = max(worst[0], abs(st.cross_track_m))
+        worst[1] = max(worst[1], abs(st.alt_m - ac.cruise_alt_m))
+
+    s = pilot.run_until_leg_done(600.0, on_update=track)
+    assert s.leg_done
+    assert worst[0] <= 30.0
+    assert worst[1] <= 40.0
+    assert worst[0] > 1.0  # the turbulence is really there
