@@ -311,6 +311,10 @@ class Dispatcher:
         log.info("%s: no PARAM_VALUE for %s", name, param_id)
         return None
 
+    def disconnect(self, name: str) -> None:
+        """Close vehicle `name`'s link (a lost vehicle): polling then skips it; its state stays readable."""
+        self._vehicle(name).link.close()
+
     def close(self) -> None:
         """Close every link (idempotent)."""
         for veh in self._vehicles.values():
@@ -633,7 +637,8 @@ class Dispatcher:
                     self._pump(0.05)
                 continue
             if result is None:
-                raise UploadError(f"vehicle {name}: upload failed at item {seq}: no answer after {t.retries} resends", name, seq, None)
+                where = f"item {seq}" if seq is not None else "MISSION_COUNT (no item requested)"
+                raise UploadError(f"vehicle {name}: upload failed at {where}: no answer after {t.retries} resends", name, seq, None)
             where = f"item {seq}" if seq is not None else "the item count"
             cmd = ""
             if seq is not None and 0 <= seq < len(items):

@@ -364,13 +364,21 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             raise MissionError(f"plan: routes[{i}].vehicle: expected 1..{len(plan_vnames)}, found {v!r}")
         route_of[plan_vnames[v - 1]] = {**r, "_delay": departures.get(v, 0.0), "_index": i}
 
+    # the flight-time table may say which altitude slot each vehicle's times were measured at
+    slots: dict[str, int] = {}
+    meta = plan.get("meta") if isinstance(plan.get("meta"), Mapping) else {}
+    meta_vehicles = meta.get("vehicles") if isinstance(meta.get("vehicles"), list) else []
+    for entry in meta_vehicles:
+        if isinstance(entry, Mapping) and isinstance(entry.get("name"), str) and isinstance(entry.get("altitude_slot"), int):
+            slots[entry["name"]] = entry["altitude_slot"]
+
     out: dict[str, VehicleMission] = {}
     for k, (vehicle, vname) in enumerate(zip(vehicles, vnames), start=1):
         where = f"vehicles[{k - 1}]"
         src = _place(_get(vehicle, "position", where), f"{where}.position")
         route = route_of.get(vname, {"visits": [], "end": "sink", "_delay": 0.0, "_index": None})
         home_alt = float(opts.home_alt_m.get(vname, src.alt_m))
-        offset_m = (k - 1) * step_m
+        offset_m = (slots.get(vname, k) - 1) * step_m
 
         def alt(amsl_m: float) -> float:
             return amsl_m - home_alt if opts.frame is AltFrame.RELATIVE else amsl_m

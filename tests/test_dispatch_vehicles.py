@@ -1,0 +1,160 @@
+"""Pins dispatch against `avops vehicle` processes: the paper plan flown to its end, lossy and signed links, clear errors."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from mission.dispatch import Dispatcher, UploadError
+from mission.items import MavCmd, MavFrame, MissionItem
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER = ROOT / "examples" / "paper.toml"
+KEY = "ab" * 32
+
+
+class _Vehicles:
+    """`avops vehicle` processes listening on free ports; always stopped."""
+
+    def __init__(self) -> None:
+        self.procs: list[subprocess.Popen[str]] = []
+        self.addresses: list[str] = []
+
+    def start(self, *args: str) -> str:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "mission", "vehicle", "--listen", "tcp:127.0.0.1:0", "--parent-pid", str(os.getpid()), *args],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        )
+        self.procs.append(proc)
+        line = proc.stdout.readline() if proc.stdout else ""
+        if not line.startswith("listening "):
+            proc.kill()
+            raise AssertionError(f"avops vehicle did not start: {line!r} {proc.stderr.read() if proc.stderr else ''}")
+        address = line.split()[1]
+        self.addresses.append(address)
+        return address
+
+    def stop(self) -> None:
+        for p in self.procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in self.procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(timeout=10)
+
+
+@pytest.fixture
+def vehicles() -> Iterator[_Vehicles]:
+    v = _Vehicles()
+    try:
+        yield v
+    finally:
+        v.stop()
+
+
+def _run(*args: str, timeout_s: float = 120) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "mission", *args], capture_output=True, text=True, timeout=timeout_s, cwd=ROOT)
+
+
+@pytest.mark.slow
+def test_paper_plan_flies_on_three_avops_vehicles(vehicles: _Vehicles, tmp_path: Path) -> None:
+    """`avops times` + `avops plan` of examples/paper.toml, dispatched with --start: every vehicle passes its items in order and ends expended or in the sink."""
+    from mission.scenario import load_scenario
+
+    table, plan = tmp_path / "t.json", tmp_path / "plan.json"
+    r = _run("times", str(PAPER), "--out", str(table))
+    assert r.returncode == 0, r.stderr
+    r = _run("plan", str(table), "--json", "--out", str(plan))
+    assert r.returncode == 0, r.stderr
+    plan_data = json.loads(plan.read_text())
+    scen = load_scenario(PAPER)
+    epoch = f"{time.time() + 1.0:.3f}"
+    args = []
+    for v in scen.vehicles:
+        address = vehicles.start("--aircraft", v.aircraft, "--lat-deg", str(v.position.lat_deg), "--lon-deg", str(v.position.lon_deg),
+                                 "--alt-m", str(v.position.alt_m), "--heading-deg", str(v.heading_deg), "--speedup", "25",
+                                 "--epoch-unix-s", epoch)
+        args += ["--vehicle", f"{v.name}={address}"]
+    r = _run("dispatch", str(plan), "--scenario", str(PAPER), *args, "--start", "--json", "--timeout-s", "150", timeout_s=240)
+    assert r.returncode == 0, r.stderr[-3000:]
+    events = [json.loads(line) for line in r.stdout.splitlines() if line.startswith("{")]
+    ends = {}
+    for route in plan_data["routes"]:
+        name = scen.vehicles[route["vehicle"] - 1].name
+        evs = [e for e in events if e["vehicle"] == name]
+        kinds = [e["kind"] for e in evs]
+        assert kinds.index("uploaded") < kinds.index("started") < kinds.index("clock_start"), name
+        passed = [e["seq"] for e in evs if e["kind"] == "item_passed"]
+        # home, departure loiter, one item per task (+ the turnaround point), then termination or sink loiter
+        n_items = 2 + len(route["visits"]) + 1 + sum(
+            1 for a, b in zip(route["visits"], route["visits"][1:]) if a["target"] == b["target"] and b["task"] == "attack")
+        assert passed == list(range(n_items)), (name, passed)
+        done = [(e["target"], e["task"]) for e in evs if e["kind"] == "task_done"]
+        assert done == [(scen.targets[v["target"] - 1].name, v["task"]) for v in route["visits"]], name
+        ends[name] = "expended" if "expended" in kinds else "sink" if "in_sink" in kinds else None
+        assert ends[name] == ("expended" if route["end"] == "attack" else "sink"), name
+        if route["end"] == "attack":
+            # the vehicle itself says it terminated: HEARTBEAT in MAV_STATE_FLIGHT_TERMINATION, disarmed
+            assert "disarmed" in kinds[kinds.index("started"):], name
+    assert sorted(ends.values()).count("expended") == 1  # one target, one perishable attacker
+
+
+def _mission(n: int) -> list[MissionItem]:
+    items = [MissionItem(seq=0, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, x=470000000, y=80000000, z=600.0)]
+    for s in range(1, n):
+        items.append(MissionItem(seq=s, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, param2=50.0,
+                                 x=470000000 + 1000 * s, y=80000000 + 777 * s, z=600.0 + 0.25 * s))
+    return items
+
+
+def test_upload_survives_a_lossy_link(vehicles: _Vehicles) -> None:
+    """With 20% of packets lost both ways, uploads of a 20-item mission succeed and read back identical."""
+    address = vehicles.start("--lat-deg", "47.0", "--lon-deg", "8.0", "--alt-m", "600", "--heading-deg", "0",
+                             "--loss", "0.2", "--seed", "3", "--speedup", "5")
+    items = _mission(20)
+    with Dispatcher() as d:
+        d.connect("uav1", address)
+        for _ in range(3):
+            d.upload_and_verify("uav1", items)
+            back = d.download("uav1")
+            assert all(a.identical(b) for a, b in zip(items[1:], back[1:])) and len(back) == 20
+
+
+def test_signed_link_works_and_unsigned_uploads_are_ignored(vehicles: _Vehicles) -> None:
+    """A vehicle with a signing key takes a signed upload; an unsigned one gets no answer and fails naming the vehicle."""
+    address = vehicles.start("--lat-deg", "47.0", "--lon-deg", "8.0", "--alt-m", "600", "--heading-deg", "0",
+                             "--signing-key", KEY, "--speedup", "5")
+    from mission.dispatch import DispatchTimeouts
+
+    with Dispatcher(signing_key=bytes.fromhex(KEY)) as d:
+        d.connect("uav1", address)
+        d.upload_and_verify("uav1", _mission(5))
+    with Dispatcher(timeouts=DispatchTimeouts(item_s=0.3, retries=2)) as d:
+        d.connect("uav1", address)  # its heartbeats are signed but readable
+        with pytest.raises(UploadError, match=r"vehicle uav1: upload failed at MISSION_COUNT \(no item requested\): no answer after 2 resends"):
+            d.upload("uav1", _mission(5))
+
+
+def test_dispatch_cli_bad_input_exits_2(tmp_path: Path) -> None:
+    """Unknown vehicle names, malformed --vehicle and plans without --scenario exit 2 with the reason."""
+    plan = tmp_path / "plan.json"
+    plan.write_text(json.dumps({"routes": [], "departures": []}))
+    r = _run("dispatch", str(plan), "--scenario", str(PAPER), "--vehicle", "uav9=tcp:127.0.0.1:1")
+    assert r.returncode == 2 and "--vehicle: ['uav9'] not in" in r.stderr
+    r = _run("dispatch", str(plan), "--scenario", str(PAPER), "--vehicle", "uav1")
+    assert r.returncode == 2 and "--vehicle: expected NAME=ADDRESS" in r.stderr
+    r = _run("dispatch", str(plan), "--vehicle", "uav1=tcp:127.0.0.1:1")
+    assert r.returncode == 2 and "a plan needs --scenario" in r.stderr
+    r = _run("dispatch", str(plan), "--scenario", str(PAPER), "--vehicle", "uav1=tcp:127.0.0.1:1")
+    assert r.returncode == 2 and "no autopilot address for ['uav2', 'uav3']" in r.stderr
+    assert "Traceback" not in r.stderr
