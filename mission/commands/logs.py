@@ -88,9 +88,10 @@ def plot_command(
     out: Path = typer.Option(..., "--out", help="Directory for map.png, gantt.png and altitude_airspeed.png."),
 ) -> None:
     """Write PNGs: map of planned vs flown tracks, Gantt of planned windows vs executed times, altitude and airspeed."""
+    run = load_run(file)  # bad files fail before matplotlib is imported
     from logs.plot import plot_run  # matplotlib costs ~1 s to import: only the command that draws pays it
 
-    plots = plot_run(load_run(file), out)
+    plots = plot_run(run, out)
     for path in plots.paths:
         typer.echo(str(path))
 
