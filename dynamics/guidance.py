@@ -203,7 +203,7 @@ def _wrap_pi(angle_rad: float) -> float:
     return (angle_rad + math.pi) % _TWO_PI - math.pi
 
 
-@dataclass
+@dataclass(slots=True)
 class _Loops:
     """Mutable controller memory (integrators, filters); private to Pilot."""
 
@@ -252,6 +252,8 @@ class Pilot:
         self._east_m = 0.0
         self._north_m = 0.0
         self._leg_u = (0.0, 1.0)
+        self._leg_course_rad = 0.0
+        self._chi_inf_rad = math.radians(spec.path_approach_deg)
         self._leg_length_m = math.nan
         self._along_m = math.nan
         self._cross_m = math.nan
@@ -311,6 +313,7 @@ class Pilot:
         if length < 1.0:
             raise DynamicsInputError(f"fly_leg: expected end at least 1 m from start, found {length:.3f} m")
         self._leg_u = (e / length, n / length)
+        self._leg_course_rad = math.atan2(e, n)
         self._leg_length_m = length
         self._mode = Mode.LEG
         self._leg_done = False
@@ -512,10 +515,9 @@ class Pilot:
                 frac = (self._leg_length_m - along_prev) / span if span > 0.0 else 1.0
                 frac = min(1.0, max(0.0, frac))
                 self._event_time_s = time_s - (1.0 - frac) * dt
-            chi_path = math.atan2(self._leg_u[0], self._leg_u[1])
-            chi_inf = math.radians(spec.path_approach_deg)
+            chi_inf = self._chi_inf_rad
             k_path = 1.0 / (spec.path_time_s * max(gs, 1.0) * chi_inf * (2.0 / math.pi))
-            chi_cmd = chi_path - chi_inf * (2.0 / math.pi) * math.atan(k_path * cross)
+            chi_cmd = self._leg_course_rad - chi_inf * (2.0 / math.pi) * math.atan(k_path * cross)
             err = _wrap_pi(chi_cmd - course)
         elif mode is Mode.LOITER:
             d = math.hypot(east, north)
