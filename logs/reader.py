@@ -137,6 +137,7 @@ class LogFile:
             if MCAP_MAGIC.startswith(head):
                 raise LogFileError(f"{self._name}: truncated in the header: only {len(head)} bytes of the MCAP magic")
             raise LogFileError(f"{self._name}: not an MCAP file: expected the magic {MCAP_MAGIC.hex(' ')}, found {head.hex(' ')}")
+        self.complete = False
         self.header = self._read_header()
         self._summary = self._read_summary()
         self.complete = self._summary is not None
@@ -207,6 +208,9 @@ class LogFile:
                 except StopIteration:
                     return
                 except _INCOMPLETE as exc:
+                    if self.complete:
+                        # a file with its summary was closed properly: a bad record is damage, not a crash
+                        raise LogFileError(f"{self._name}: corrupt record after byte {scan.good_bytes}: {type(exc).__name__}: {exc}") from None
                     scan.stopped(f.tell(), self.size_bytes, exc)
                     return
                 scan.good_bytes = f.tell()

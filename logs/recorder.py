@@ -121,7 +121,10 @@ class Recorder:
         self._plan_revision = -1
         self._tables = 0
         self._validators: dict[str, Any] = {}
-        self._file = open(self.path, "wb")
+        try:
+            self._file = open(self.path, "wb")
+        except OSError as exc:
+            raise RecordError(f"{self.path}: cannot create the log: {exc.strerror or exc}") from exc
         try:
             self._writer: Writer | None = Writer(
                 self._file,

@@ -91,3 +91,27 @@ def test_every_logs_command_exits_2_on_bad_files(command: str, tmp_path: Path) -
         assert result.returncode == 2, (case, result.stderr)
         assert result.stderr.startswith(f"LogFileError: {path}: "), (case, result.stderr)
         assert "Traceback" not in result.stderr and result.stdout == ""
+
+
+def test_damage_inside_a_closed_file_is_an_error_not_a_silent_loss(tmp_path: Path) -> None:
+    """A whole file (with its summary) whose chunk bytes were altered raises LogFileError when its messages are read."""
+    path = tmp_path / "damaged.mcap"
+    with Recorder(path, 1_797_000_000.0) as rec:
+        for i in range(200):
+            rec.fix("uav1", i * 0.1, 47.0 + i * 1e-5, 8.0, 100.0)
+    data = bytearray(path.read_bytes())
+    start = data.index(b"\x28\xb5\x2f\xfd")  # the first zstd frame: a chunk's compressed records
+    data[start + 40:start + 48] = b"\xff" * 8
+    path.write_bytes(bytes(data))
+    log = open_log(path)
+    assert log.complete
+    with pytest.raises(LogFileError, match=r"damaged\.mcap: corrupt record after byte \d+"):
+        list(log.messages())
+
+
+def test_recorder_cannot_create_its_file(tmp_path: Path) -> None:
+    """A log in a missing folder is a RecordError (exit 2) naming the path."""
+    from logs.errors import RecordError
+
+    with pytest.raises(RecordError, match=r"nowhere/run\.mcap: cannot create the log: No such file or directory"):
+        Recorder(tmp_path / "nowhere" / "run.mcap", 1_797_000_000.0)
