@@ -411,7 +411,10 @@ def performance(name: str) -> Performance:
             perf = characterise(ac.name)
             data = _read_data(cache)
             data.setdefault(JSBSIM_VERSION, {})[ac.name] = perf.to_json()
-            _write_data(cache, data)
+            try:
+                _write_data(cache, data)
+            except OSError as exc:  # a read-only home still gets its figures, only not cached
+                log.warning("could not cache performance of %s in %s: %s", ac.name, cache, exc)
     _MEMO[ac.name] = perf
     return perf
 
