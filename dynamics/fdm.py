@@ -186,14 +186,13 @@ class _Control(_Read):
 
 @contextlib.contextmanager
 def _quiet_cxx() -> Iterator[None]:
-    """Capture the C++ stdout/stderr of JSBSim (it writes with printf/cout) and log it at debug level."""
+    """Capture JSBSim's C++ console output (stdout: printf/cout, where its load and trim messages go)
+    and log it at debug level. stderr is left alone: another thread (a progress bar) may be using it."""
     with tempfile.TemporaryFile(mode="w+b") as sink:
         sys.stdout.flush()
-        sys.stderr.flush()
-        saved = (os.dup(1), os.dup(2))
+        saved = os.dup(1)
         try:
             os.dup2(sink.fileno(), 1)
-            os.dup2(sink.fileno(), 2)
             yield
         finally:
             try:
@@ -203,10 +202,8 @@ def _quiet_cxx() -> Iterator[None]:
                 ctypes.CDLL(None).fflush(None)
             except OSError:
                 log.debug("could not flush C stdio buffers")
-            os.dup2(saved[0], 1)
-            os.dup2(saved[1], 2)
-            os.close(saved[0])
-            os.close(saved[1])
+            os.dup2(saved, 1)
+            os.close(saved)
             sink.seek(0)
             text = sink.read().decode("utf-8", "replace").strip()
             if text:

@@ -22,6 +22,7 @@ def test_load_and_failed_trim_print_nothing_on_stdout_or_stderr():
         "from dynamics.geodesy import GeoPoint\n"
         "f = Fdm('c172p')\n"
         "f.start_trimmed(GeoPoint(47.0, 8.0, 1000.0), 90.0, 51.4)\n"
+        "Fdm('p51d')\n"  # its load writes 24 lines of warnings to C++ stdout
         "g = Fdm('c310')\n"
         "try:\n"
         "    g.start_trimmed(GeoPoint(47.0, 8.0, 300.0), 90.0, 30.0, gear_up=True)\n"
