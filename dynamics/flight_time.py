@@ -70,8 +70,12 @@ log = logging.getLogger(__name__)
 
 GRAVITY_M_S2 = 9.80665
 
-#: Vertical tolerance of a task pass: within this of the task altitude the task counts as done.
+#: Vertical tolerance of a task pass in calm air: within this of the task altitude the task counts.
 ALT_TOLERANCE_M = 15.0
+#: ... and per turbulence intensity: the guidance's altitude hold wanders with turbulence (J3Cub,
+#: the worst: sd 10 m and peaks of 30 m in light, sd 35 m and peaks of 80 m in moderate), and a
+#: pass the plan put at the right height is not flown again for a gust.
+ALT_TOLERANCE_BY_TURBULENCE_M = {"none": ALT_TOLERANCE_M, "light": 40.0, "moderate": 100.0}
 #: The plan aims this close to the task altitude, leaving the rest of the tolerance to the aircraft.
 ALT_AIM_M = 5.0
 #: Length of the straight approach that settles a simulated aircraft before the node.
@@ -463,7 +467,7 @@ def simulate_leg_time(leg: Leg, perf: LegPerformance | None = None) -> LegTime:
         pilot.fly_leg(None, target, alt_m=task_alt, airspeed_m_s=v)
         done = pilot.run_until_leg_done(max_duration_s=4.0 * (a.time_s + 60.0))
         passes += 1
-        if passes >= len(planned) and abs(done.alt_m - task_alt) <= ALT_TOLERANCE_M:
+        if passes >= len(planned) and abs(done.alt_m - task_alt) <= ALT_TOLERANCE_BY_TURBULENCE_M[leg.turbulence]:
             return LegTime(done.event_time_s - t0, done.heading_deg, passes, "+".join(words))
         if passes >= len(planned) + 3:
             raise DynamicsError(
@@ -511,6 +515,29 @@ def calibration_legs(aircraft: str, count: int, seed: int, *, wind_max_m_s: floa
         legs.append(
             Leg(ac.name, start, rng.uniform(0.0, 360.0), target.with_alt(start.alt_m), Task.CLASSIFY, False,
                 rng.uniform(0.0, wind_max_m_s), rng.uniform(0.0, 360.0), "none", rng.randrange(2**31))
+        )
+    return legs
+
+
+def random_legs(aircraft: Sequence[str], count: int, seed: int, *, wind_max_m_s: float = 10.0, turbulence: str = "none") -> list[Leg]:
+    """`count` seeded random legs like those of tables, cycling through `aircraft`: classify/verify
+    passes 1.5-6 km away with -60..+60 m of height change, attacks with 150-250 m of descent, and
+    one in six a turnaround (170-230 m down); any heading, wind 0..wind_max_m_s from anywhere."""
+    rng = random.Random(f"random-legs:{seed}")
+    legs = []
+    for k in range(count):
+        ac = aircraft[k % len(aircraft)]
+        start = GeoPoint(47.0 + rng.uniform(-0.05, 0.05), 8.0 + rng.uniform(-0.05, 0.05), rng.uniform(600.0, 900.0))
+        loop = rng.random() < 1.0 / 6.0
+        task = Task.ATTACK if loop else rng.choice(list(Task))
+        if loop:
+            target, dh = start, -rng.uniform(170.0, 230.0)
+        else:
+            target = direct(start, rng.uniform(0.0, 360.0), rng.uniform(1500.0, 6000.0))
+            dh = -rng.uniform(150.0, 250.0) if task is Task.ATTACK else rng.uniform(-60.0, 60.0)
+        legs.append(
+            Leg(ac, start, rng.uniform(0.0, 360.0), target.with_alt(start.alt_m + dh), task, loop,
+                rng.uniform(0.0, wind_max_m_s), rng.uniform(0.0, 360.0), turbulence, rng.randrange(2**31))
         )
     return legs
 
@@ -703,8 +730,9 @@ def triangle(
 
 
 @dataclass(frozen=True)
-class _Entry:
-    """Where an entry goes and the legs (nominal, samples) per arrival heading."""
+class TableEntry:
+    """One entry of a table: vehicle index, task, row (start node), column (target), and per arrival
+    heading considered the nominal (forecast-wind) leg and the sampled legs."""
 
     vehicle: int
     task: Task
@@ -740,46 +768,29 @@ def _pass_alts(heights: TaskHeights, target: GeoPoint, slot: int) -> tuple[float
     return (a,) if abs(a - b) < 0.5 else (a, b)
 
 
-def build_table(
+def table_entries(
     vehicles: Sequence[VehicleStart],
     targets: Sequence[TargetSite],
     *,
     heights: TaskHeights = TaskHeights(),
     environment: Environment = Environment(),
-    method: Method | str = Method.MODEL,
     samples: int = 8,
     seed: int = 0,
-    separation_s: float = 0.0,
-    task_weight: float = 0.0,
-    workers: int = 2,
-    progress: Callable[[int, int], None] | None = None,
-    meta: dict | None = None,
-) -> dict:
-    """The flight-time table of FORMULATION.md (a JSON-ready dict; seconds; triangles; `by_vehicle`).
+) -> list[TableEntry]:
+    """The entries of a table and the legs each is made of (what `build_table` times).
 
-    Rows: targets 1..n then the vehicles' current positions (sources); columns: targets. Each
-    vehicle's matrices fill its own source row and every target row; the others are null, as are
-    the classify/verify diagonals. `endurance` lists each vehicle's endurance_s (or what its fuel
-    gives) when any is known. `meta` carries names, positions, method, samples, seed, wind and
-    the extra `meta` given. Raises DynamicsInputError on bad input.
+    Arrival headings considered: at a source, the vehicle's heading and the exit toward the target
+    from a loiter there; at a target, the arrival heading of the leg from the vehicle's source
+    and of the leg from every other target (itself reached from the source), in the forecast
+    wind. Start altitudes at a target: the vehicle's classify and verify heights there.
     """
-    method = Method.parse(method)
-    if not vehicles:
-        raise DynamicsInputError("vehicles: expected at least one vehicle, found none")
-    if not targets:
-        raise DynamicsInputError("targets: expected at least one target, found none")
-    if not (isinstance(samples, int) and samples >= 1):
-        raise DynamicsInputError(f"samples: expected an integer >= 1, found {samples!r}")
-    for name, value in (("separation_s", separation_s), ("task_weight", task_weight)):
-        if not (math.isfinite(value) and value >= 0.0):
-            raise DynamicsInputError(f"{name}: expected a finite number >= 0, found {value!r}")
-    n, w = len(targets), len(vehicles)
+    n = len(targets)
     rng = random.Random(seed)
     draws = [environment.draw(rng) for _ in range(samples)]
     turb = environment.turbulence
     nominal_wind = (environment.wind_speed_m_s, environment.wind_from_deg % 360.0)
 
-    entries: list[_Entry] = []
+    entries: list[TableEntry] = []
     for vi, veh in enumerate(vehicles):
         perf = leg_performance(veh.aircraft)
         slot = veh.altitude_slot if veh.altitude_slot is not None else vi + 1
@@ -822,7 +833,7 @@ def build_table(
                     a, b = legs_for(src, h, t.position, task, False, len(entries) * 131 + len(noms))
                     noms.append(a)
                     samps.append(b)
-                entries.append(_Entry(vi, task, n + vi, j, tuple(noms), tuple(samps)))
+                entries.append(TableEntry(vi, task, n + vi, j, tuple(noms), tuple(samps)))
                 # from every target i (for attack also i == j: the turnaround)
                 for i, ti in enumerate(targets):
                     if i == j and task is not Task.ATTACK:
@@ -836,7 +847,47 @@ def build_table(
                         a, b = legs_for(start, h, t.position, task, i == j, len(entries) * 131 + k)
                         noms.append(a)
                         samps.append(b)
-                    entries.append(_Entry(vi, task, i, j, tuple(noms), tuple(samps)))
+                    entries.append(TableEntry(vi, task, i, j, tuple(noms), tuple(samps)))
+
+    return entries
+
+
+def build_table(
+    vehicles: Sequence[VehicleStart],
+    targets: Sequence[TargetSite],
+    *,
+    heights: TaskHeights = TaskHeights(),
+    environment: Environment = Environment(),
+    method: Method | str = Method.MODEL,
+    samples: int = 8,
+    seed: int = 0,
+    separation_s: float = 0.0,
+    task_weight: float = 0.0,
+    workers: int = 2,
+    progress: Callable[[int, int], None] | None = None,
+    meta: dict | None = None,
+) -> dict:
+    """The flight-time table of FORMULATION.md (a JSON-ready dict; seconds; triangles; `by_vehicle`).
+
+    Rows: targets 1..n then the vehicles' current positions (sources); columns: targets. Each
+    vehicle's matrices fill its own source row and every target row; the others are null, as are
+    the classify/verify diagonals. `endurance` lists each vehicle's endurance_s (or what its fuel
+    gives) when any is known. `meta` carries names, positions, method, samples, seed, wind and
+    the extra `meta` given. Raises DynamicsInputError on bad input.
+    """
+    method = Method.parse(method)
+    if not vehicles:
+        raise DynamicsInputError("vehicles: expected at least one vehicle, found none")
+    if not targets:
+        raise DynamicsInputError("targets: expected at least one target, found none")
+    if not (isinstance(samples, int) and samples >= 1):
+        raise DynamicsInputError(f"samples: expected an integer >= 1, found {samples!r}")
+    for name, value in (("separation_s", separation_s), ("task_weight", task_weight)):
+        if not (math.isfinite(value) and value >= 0.0):
+            raise DynamicsInputError(f"{name}: expected a finite number >= 0, found {value!r}")
+    n, w = len(targets), len(vehicles)
+    turb = environment.turbulence
+    entries = table_entries(vehicles, targets, heights=heights, environment=environment, samples=samples, seed=seed)
 
     # time every distinct leg once
     unique: dict[Leg, int] = {}

@@ -1,0 +1,78 @@
+"""Pins the simulate method against JSBSim: model-vs-flight agreement on random legs, analytic flights, simulate tables."""
+
+from __future__ import annotations
+
+import json
+import math
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from dynamics import flight_time as ft
+from dynamics.aircraft import aircraft_names
+from dynamics.geodesy import GeoPoint, direct, inverse
+
+ROOT = Path(__file__).resolve().parents[1]
+
+pytestmark = pytest.mark.slow
+
+
+def test_model_matches_jsbsim_on_seeded_random_legs() -> None:
+    """A small version of acceptance 4: 12 random legs over every aircraft, wind 0-10 m/s: median <= 2%, max <= 5%."""
+    legs = ft.random_legs(aircraft_names(), 12, seed=2024)
+    assert {leg.aircraft for leg in legs} == set(aircraft_names())
+    assert any(leg.loop_back for leg in legs) and any(leg.task is ft.Task.ATTACK and not leg.loop_back for leg in legs)
+    flown = ft.leg_times(legs, ft.Method.SIMULATE, workers=2)
+    model = ft.leg_times(legs, ft.Method.MODEL)
+    errs = [abs(m.time_s - s.time_s) / s.time_s for m, s in zip(model, flown)]
+    assert statistics.median(errs) <= 0.02, errs
+    assert max(errs) <= 0.05, errs
+    # both flew the same plan: as many passes over the target
+    assert [m.passes for m in model] == [s.passes for s in flown]
+
+
+def test_simulated_straight_leg_is_distance_over_airspeed() -> None:
+    """A calm level leg flown head-on in JSBSim takes distance / true airspeed within 1%."""
+    start = GeoPoint(47.0, 8.0, 800.0)
+    target = direct(start, 40.0, 3000.0)
+    leg = ft.Leg("c172p", start, inverse(start, target).azimuth1_deg % 360.0, target, ft.Task.CLASSIFY)
+    t = ft.simulate_leg_time(leg)
+    assert t.time_s == pytest.approx(3000.0 / ft.leg_performance("c172p").tas_m_s, rel=0.01)
+    assert t.passes == 1
+
+
+def test_simulated_turnaround_ends_over_the_target_low_enough() -> None:
+    """A turnaround with a 170 m descent in a 10 m/s wind is flown in one teardrop within 5% of the model."""
+    start = GeoPoint(47.0, 8.0, 800.0)
+    leg = ft.Leg("J3Cub", start, 123.0, start.with_alt(630.0), ft.Task.ATTACK, True, 10.0, 200.0)
+    sim, model = ft.simulate_leg_time(leg), ft.model_leg_time(leg)
+    assert sim.passes == model.passes == 1
+    assert sim.time_s == pytest.approx(model.time_s, rel=0.05)
+    assert sim.time_s >= (170.0 - ft.ALT_TOLERANCE_M) / ft.leg_performance("J3Cub").sink_rate_m_s
+
+
+def test_simulate_table_through_the_cli(tmp_path: Path) -> None:
+    """`avops times examples/paper.toml --method simulate --samples 4` writes a valid table flown in JSBSim."""
+    out = tmp_path / "t.json"
+    r = subprocess.run([sys.executable, "-m", "mission", "times", "examples/paper.toml", "--method", "simulate", "--samples", "4",
+                        "--out", str(out)], capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    table = json.loads(out.read_text())
+    assert table["meta"]["method"] == "simulate" and table["meta"]["margin"] == ft.SIMULATE_MARGIN
+    model = json.loads(json.dumps(ft.build_table(
+        [ft.VehicleStart(v["name"], v["aircraft"], GeoPoint(**v["position"]), v["heading_deg"], v["endurance_s"]) for v in table["meta"]["vehicles"]],
+        [ft.TargetSite(t["name"], GeoPoint(**t["position"])) for t in table["meta"]["targets"]],
+        samples=4, seed=1)))
+    for v, mats in enumerate(table["by_vehicle"]):
+        for task, rows in mats.items():
+            for i, row in enumerate(rows):
+                for j, e in enumerate(row):
+                    assert (e is None) == (model["by_vehicle"][v][task][i][j] is None)
+                    if e is not None:
+                        assert 0.0 <= e[0] <= e[1] <= e[2]
+                        # the flown modal time agrees with the model's (calm air: headings only)
+                        assert e[1] == pytest.approx(model["by_vehicle"][v][task][i][j][1], rel=0.03)
+    assert math.isclose(table["separation"], 5.0)
