@@ -38,6 +38,8 @@ class Milp:
     var_ub: np.ndarray
     integer: np.ndarray
     names: tuple[str, ...] = field(default=(), repr=False)
+    # Per-solver options a formulation knows suit it, merged over the defaults, e.g. {"cbc": {"cuts": "off"}}.
+    options: dict[str, dict] | None = field(default=None, repr=False)
 
     @property
     def n_vars(self) -> int:
@@ -133,6 +135,7 @@ def solve_milp(
                        # was seen to abort with "Uncaught error in Bonmin" on a 2 x 3 instance.
                        "algorithm": "B-OA"},
         }
+        opts["bonmin"].update((milp.options or {}).get("bonmin", {}))
         fn = ca.nlpsol("avops_bonmin", "bonmin", nlp, opts)
         try:
             with _quiet_stdout():
@@ -161,6 +164,7 @@ def solve_milp(
             opts["hot_start"] = True
     else:
         opts["highs"] = {"time_limit": limit, "output_flag": False, "threads": 1}
+    opts[solver].update((milp.options or {}).get(solver, {}))
     h = ca.Sparsity(milp.n_vars, milp.n_vars)
     fn = ca.conic("avops_milp", solver, {"a": a.sparsity(), "h": h}, opts)
     with _quiet_stdout():
