@@ -293,6 +293,7 @@ class Pilot:
         self._set_vertical(alt_m, airspeed_m_s)
         self._mode = Mode.HEADING
         self._heading_cmd_rad = math.radians(heading_deg)
+        self._event_time_s = math.nan
 
     def fly_leg(
         self,
