@@ -1,0 +1,320 @@
+"""A fast incumbent for the route formulation: greedy insertion then iterated local search over routes, each
+candidate plan timed by its earliest schedule (the least departure delays of the difference constraints).
+
+Works on a planner.solve.Instance (tracks, allowed arcs, planned tasks, earliest times) and knows nothing of
+the MILP. Every plan it returns obeys FORMULATION.md's rules, so its objective is an upper bound on the optimum
+that the route formulation uses to drop routes and to start the solver.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.problem import Task
+
+log = logging.getLogger(__name__)
+
+C, A, V = int(Task.CLASSIFY), int(Task.ATTACK), int(Task.VERIFY)
+# Cost added per task a partial plan leaves uncovered, so that greedy insertion prefers covering plans.
+_UNCOVERED = 1e6
+
+Visits = tuple[tuple[int, int], ...]
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """A plan's value: `cost` (the objective asked for), the makespan objective, the least delays (w,)."""
+
+    cost: float
+    makespan_objective: float
+    delays: tuple[float, ...]
+
+
+class Timing:
+    """Offsets of visit sequences and earliest schedules of plans, on an Instance's tracks (crisp: one track)."""
+
+    def __init__(self, inst, flight_time: bool = False) -> None:
+        p = inst.problem
+        self.inst = inst
+        self.n, self.w = p.n_targets, p.n_vehicles
+        self.sep, self.c = p.separation, p.task_weight
+        self.endurance = p.endurance
+        self.lo, self.hi, self.mean = inst.low, inst.high, inst.mean
+        self.tracks = inst.tracks  # (R, w, 3, n + w, n)
+        self.allowed = inst.allowed
+        self.planned = inst.planned
+        self.earliest = inst.earliest
+        self.flight_time = flight_time
+        self.n_planned = int(inst.planned.sum())
+        self._cache: dict[tuple[int, Visits], np.ndarray | None] = {}
+
+    # ---- one vehicle ---------------------------------------------------------------------------
+
+    def valid(self, v: int, visits: Visits) -> bool:
+        """FORMULATION.md's route rules: attack last; a target entered from outside at most once, except the
+        turnaround attack right after classifying it; only allowed arcs of planned tasks."""
+        return self.offsets(v, visits) is not None
+
+    def offsets(self, v: int, visits: Visits) -> np.ndarray | None:
+        """(len(visits), R) cumulative arc values per track from the source at delay 0; None if not a route."""
+        key = (v, visits)
+        if key in self._cache:
+            return self._cache[key]
+        out = self._offsets(v, visits)
+        if len(self._cache) > 200_000:
+            self._cache.clear()
+        self._cache[key] = out
+        return out
+
+    def _offsets(self, v: int, visits: Visits) -> np.ndarray | None:
+        n = self.n
+        node = n + v
+        seen: set[int] = set()
+        acc = np.zeros(self.tracks.shape[0])
+        rows = []
+        last = len(visits) - 1
+        for q, (j, k) in enumerate(visits):
+            if not self.planned[j, k]:
+                return None
+            if k == A:
+                if q != last:
+                    return None
+                if j in seen and not (node == j and visits[q - 1] == (j, C)):
+                    return None
+            else:
+                if j in seen:
+                    return None
+            if node == j and k != A:
+                return None
+            if not self.allowed[v, k, node, j]:
+                return None
+            seen.add(j)
+            acc = acc + self.tracks[:, v, k, node, j]
+            rows.append(acc)
+            node = j
+        if not rows:
+            return np.zeros((0, self.tracks.shape[0]))
+        out = np.array(rows)
+        if out[:, self.hi].max() > self.endurance[v] + 1e-9 * (1.0 + abs(self.endurance[v])):
+            return None  # even leaving at once, a task would fall after the endurance
+        return out
+
+    def flight(self, v: int, visits: Visits) -> float:
+        """Sum of the arcs' MEAN values (sink arcs cost nothing): the flight-time objective of one route."""
+        off = self.offsets(v, visits)
+        return 0.0 if off is None or len(off) == 0 else float(off[-1, self.mean])
+
+    # ---- a plan --------------------------------------------------------------------------------
+
+    def evaluate(self, routes: tuple[Visits, ...]) -> Evaluation | None:
+        """Earliest schedule of `routes` (one per vehicle) and its objective; None if no delays work (cyclic
+        precedence, endurance). Plans that leave tasks uncovered are charged _UNCOVERED per task."""
+        offs = []
+        where: dict[tuple[int, int], tuple[int, int]] = {}
+        for v, visits in enumerate(routes):
+            off = self.offsets(v, visits)
+            if off is None:
+                return None
+            offs.append(off)
+            for q, jk in enumerate(visits):
+                if jk in where:
+                    return None
+                where[jk] = (v, q)
+        lo, hi, sep = self.lo, self.hi, self.sep
+        cons: list[tuple[int, int, float]] = []  # d[b] >= d[a] + delta  (a = -1: the constant 0)
+        for (j, k), (v, q) in where.items():
+            low = offs[v][q, lo]
+            need = self.earliest[j, k]
+            if need > low:
+                cons.append((-1, v, need - low))
+            if k > 0 and (j, k - 1) in where:
+                u, pq = where[(j, k - 1)]
+                if not (u == v and k == A):  # a vehicle's own turnaround keeps its order by construction
+                    cons.append((u, v, offs[u][pq, hi] + sep - low))
+        d = [0.0] * self.w
+        for _ in range(self.w + 2):
+            changed = False
+            for a, b, delta in cons:
+                base = 0.0 if a < 0 else d[a]
+                if base + delta > d[b] + 1e-12:
+                    d[b] = base + delta
+                    changed = True
+            if not changed:
+                break
+        else:
+            return None
+        tf = 0.0
+        total = 0.0
+        flight = 0.0
+        mean = self.mean
+        for v, off in enumerate(offs):
+            if not len(off):
+                continue
+            if off[-1, hi] + d[v] > self.endurance[v] + 1e-9 * (1.0 + abs(self.endurance[v])):
+                return None
+            total += float(off[:, mean].sum()) + len(off) * d[v]
+            flight += float(off[-1, mean])
+            for q, (j, k) in enumerate(routes[v]):
+                if k == V:
+                    tf = max(tf, float(off[q, mean]) + d[v])
+        makespan_obj = tf + self.c * total
+        missing = self.n_planned - len(where)
+        cost = (flight + 1e-6 * makespan_obj) if self.flight_time else makespan_obj
+        return Evaluation(cost + _UNCOVERED * missing, makespan_obj + _UNCOVERED * missing, tuple(d))
+
+
+# ---- search ------------------------------------------------------------------------------------
+
+
+def _neighbours(routes: list[list[tuple[int, int]]]):
+    """Candidate changes (a, new route of a, b, new route of b or None): move a segment of one or two visits,
+    swap two visits, exchange route tails."""
+    w = len(routes)
+    for a in range(w):
+        ra0 = routes[a]
+        for p in range(len(ra0)):
+            for s in (1, 2):
+                if p + s > len(ra0):
+                    continue
+                seg = ra0[p:p + s]
+                ra = ra0[:p] + ra0[p + s:]
+                for b in range(w):
+                    base = ra if b == a else routes[b]
+                    for q in range(len(base) + 1):
+                        if b == a and q == p:
+                            continue
+                        rb = base[:q] + seg + base[q:]
+                        if b == a:
+                            yield a, rb, None, None
+                        else:
+                            yield a, ra, b, rb
+    for a in range(w):
+        for b in range(a + 1, w):
+            ra0, rb0 = routes[a], routes[b]
+            for p in range(len(ra0)):
+                for q in range(len(rb0)):
+                    ra, rb = list(ra0), list(rb0)
+                    ra[p], rb[q] = rb0[q], ra0[p]
+                    yield a, ra, b, rb
+            for p in range(len(ra0) + 1):
+                for q in range(len(rb0) + 1):
+                    if (p, q) != (len(ra0), len(rb0)):
+                        yield a, ra0[:p] + rb0[q:], b, rb0[:q] + ra0[p:]
+
+
+def _key(routes: list[list[tuple[int, int]]]) -> tuple[Visits, ...]:
+    return tuple(tuple(r) for r in routes)
+
+
+def _local_search(tm: Timing, routes: list[list[tuple[int, int]]], deadline: float):
+    best = tm.evaluate(_key(routes))
+    if best is None:
+        return routes, None
+    while time.perf_counter() < deadline:
+        improved = False
+        for a, ra, b, rb in _neighbours(routes):
+            if tm.offsets(a, tuple(ra)) is None or (b is not None and tm.offsets(b, tuple(rb)) is None):
+                continue
+            trial = list(routes)
+            trial[a] = ra
+            if b is not None:
+                trial[b] = rb
+            ev = tm.evaluate(_key(trial))
+            if ev is not None and ev.cost < best.cost - 1e-9 * (1.0 + abs(best.cost)):
+                routes, best, improved = trial, ev, True
+                break
+        if not improved:
+            break
+    return routes, best
+
+
+def _greedy(tm: Timing, rng: np.random.Generator) -> list[list[tuple[int, int]]] | None:
+    """Insert the planned tasks target by target (random order), each where it raises the cost least."""
+    routes: list[list[tuple[int, int]]] = [[] for _ in range(tm.w)]
+    for j in rng.permutation(tm.n):
+        for k in (C, A, V):
+            if not tm.planned[j, k]:
+                continue
+            best = None
+            for b in range(tm.w):
+                for q in range(len(routes[b]) + 1):
+                    rb = routes[b][:q] + [(int(j), k)] + routes[b][q:]
+                    if tm.offsets(b, tuple(rb)) is None:
+                        continue
+                    trial = list(routes)
+                    trial[b] = rb
+                    ev = tm.evaluate(_key(trial))
+                    if ev is not None and (best is None or ev.cost < best[0]):
+                        best = (ev.cost, trial)
+            if best is None:
+                return None
+            routes = best[1]
+    return routes
+
+
+def _perturb(tm: Timing, routes, rng: np.random.Generator, moves: int):
+    routes = [list(r) for r in routes]
+    for _ in range(10 * moves):
+        if moves <= 0:
+            break
+        a = int(rng.integers(tm.w))
+        if not routes[a]:
+            continue
+        p = int(rng.integers(len(routes[a])))
+        ra = routes[a][:p] + routes[a][p + 1:]
+        b = int(rng.integers(tm.w))
+        base = ra if b == a else routes[b]
+        q = int(rng.integers(len(base) + 1))
+        rb = base[:q] + [routes[a][p]] + base[q:]
+        if tm.offsets(a, tuple(ra)) is None or tm.offsets(b, tuple(rb)) is None:
+            continue
+        routes[a] = ra
+        routes[b] = rb
+        moves -= 1
+    return routes
+
+
+def incumbent(inst, flight_time: bool = False, budget_s: float = 1.0, seed: int = 0,
+              patience: int = 30) -> tuple[tuple[Visits, ...], Evaluation] | None:
+    """The best plan found in about `budget_s` seconds (or after `patience` perturbations without a gain):
+    routes as (target, task) visits per vehicle (0-based, tasks as ints) and their Evaluation; None if none
+    was found. Deterministic for a given seed and budget up to the clock."""
+    tm = Timing(inst, flight_time)
+    rng = np.random.default_rng(seed)
+    start = time.perf_counter()
+    deadline = start + budget_s
+    current = None
+    for _ in range(5):
+        init = _greedy(tm, rng)
+        if init is not None:
+            current = _local_search(tm, init, deadline)
+            if current[1] is not None and current[1].cost < _UNCOVERED:
+                break
+            current = None
+        if time.perf_counter() > deadline:
+            break
+    if current is None:
+        log.info("heuristic: no plan found")
+        return None
+    best = current
+    idle = 0
+    while time.perf_counter() < deadline and idle < patience:
+        cand = _local_search(tm, _perturb(tm, current[0], rng, int(rng.integers(1, 4))), deadline)
+        idle += 1
+        if cand[1] is None:
+            continue
+        if cand[1].cost < current[1].cost - 1e-9 or rng.random() < 0.1:
+            current = cand
+        if cand[1].cost < best[1].cost - 1e-9 * (1.0 + abs(best[1].cost)):
+            best = cand
+            idle = 0
+    routes, ev = best
+    if ev.cost >= _UNCOVERED:
+        return None
+    log.info("heuristic: cost %.6g in %.3f s", ev.cost, time.perf_counter() - start)
+    return _key(routes), ev

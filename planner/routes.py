@@ -1,0 +1,554 @@
+"""The route formulation ("fast"): one enumerated route per vehicle, task times through per-route delays.
+
+Every vehicle flies a route: a sequence of classify/verify visits to distinct targets, ending in the sink or
+in an attack (from outside, or the turnaround right after classifying that target). Since the seed's timing
+rows leave no slack en route, a route fixes every task time up to its vehicle's departure delay d_v: the
+time of visit p on track r is d_v + offset[p, r]. So the model chooses one route per vehicle and carries the
+delay of the chosen route in a variable of its own (the disaggregated, convex-hull form of "d_v when route
+q is chosen"):
+
+    y_q in {0, 1}                    route q (of vehicle v(q)) is flown
+    z_q >= 0                         the delay of route q when flown (0 otherwise)
+    t_f >= 0                         the makespan
+    Σ_{q of v} y_q = 1               every vehicle flies one route (the empty route is the sink)
+    Σ_{q covers (j,k)} y_q = 1       every planned task done once
+    dmin_q y_q <= z_q <= dmax_q y_q  per-route delay window (from the data and an incumbent)
+    T_lo(j,k) - T_hi(j,k-1) >= sep   precedence, with T_tr(j,k) = Σ_{q covers (j,k)} (z_q + off_q,tr y_q)
+    t_f >= T_mean(j, verify)         the makespan (seed eq. 5)
+    t_f >= Σ_{q in g} tf_q y_q       for each vehicle and each task group g: valid cuts from route bounds
+
+and minimises t_f + c Σ T_mean (the makespan objective) or Σ flight(q) y_q (flight-time). Before the solver
+sees anything, a heuristic plan (planner.heuristic) gives an upper bound U, and a route is dropped when a
+lower bound on the objective of any plan that flies it exceeds U (its own tasks at their earliest times, the
+other tasks at the earliest any other vehicle can do them, precedence propagated); the bounds are iterated to
+a fixpoint. What is dropped cannot be in a plan better than U, so the optimum is the paper model's.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.heuristic import Timing, incumbent
+from planner.milp import Milp
+from planner.problem import Task
+from planner.settings import Objective, Settings
+
+log = logging.getLogger(__name__)
+
+NAME = "fast"
+C, A, V = int(Task.CLASSIFY), int(Task.ATTACK), int(Task.VERIFY)
+# CBC's cut generators cost far more than they save on this model (measured: 5-20x slower with them).
+SOLVER_OPTIONS = {"cbc": {"cuts": "off"}}
+
+
+@dataclass
+class _Route:
+    """One enumerated route: vehicle, visits ((target, task) ints), offsets (len, R) and its bounds."""
+
+    v: int
+    visits: tuple[tuple[int, int], ...]
+    off: np.ndarray
+    dmin: float = 0.0
+    dmax: float = 0.0
+    tf: float = 0.0  # lower bound on t_f of any plan flying it
+    lb: float = 0.0  # lower bound on the objective of any plan flying it
+
+
+def _heuristic_budget(inst, settings: Settings) -> float:
+    n, w = inst.problem.n_targets, inst.problem.n_vehicles
+    budget = min(2.0, 0.004 * (3 * n) * w * n)
+    if settings.time_limit_s is not None:
+        budget = min(budget, 0.2 * settings.time_limit_s)
+    return budget
+
+
+class _Bounds:
+    """Lower bounds on task times, per track, used to prune routes and derive delay windows."""
+
+    def __init__(self, tm: Timing) -> None:
+        inst = tm.inst
+        self.tm = tm
+        self.n, self.w, self.sep, self.c = tm.n, tm.w, tm.sep, tm.c
+        self.crisp = not inst.robust
+        self.lo, self.hi, self.mean = tm.lo, tm.hi, tm.mean
+        self.planned = inst.planned
+        self.earliest = inst.earliest
+        self.done_time = np.nan_to_num(inst.done_time, nan=-math.inf)
+
+    def relaxed_earliest(self) -> np.ndarray:
+        """(w, n, 3, R): per vehicle, a lower bound on each track of each task at delay 0 (shortest paths that
+        may revisit targets: a relaxation of the routes)."""
+        tr = self.tm.tracks
+        n, w, R = self.n, self.w, tr.shape[0]
+        out = np.full((w, n, 3, R), math.inf)
+        for v in range(w):
+            for r in range(R):
+                # at[i]: earliest track value on arrival at node i after a classify/verify visit (or the source)
+                at = np.full(n + w, math.inf)
+                at[n + v] = 0.0
+                for _ in range(n + 1):
+                    for i in list(range(n)) + [n + v]:
+                        if not math.isfinite(at[i]):
+                            continue
+                        for j in range(n):
+                            for k in (C, V):
+                                a = tr[r, v, k, i, j]
+                                if i != j and not np.isnan(a) and at[i] + a < at[j]:
+                                    at[j] = at[i] + a
+                for j in range(n):
+                    for k in (C, A, V):
+                        best = math.inf
+                        for i in list(range(n)) + [n + v]:
+                            a = tr[r, v, k, i, j]
+                            if np.isnan(a) or not math.isfinite(at[i]):
+                                continue
+                            if i == j and k != A:
+                                continue
+                            base = at[i]
+                            if i == j:  # turnaround: after classifying j
+                                cj = min((at[ii] + tr[r, v, C, ii, j] for ii in list(range(n)) + [n + v]
+                                          if ii != j and not np.isnan(tr[r, v, C, ii, j])), default=math.inf)
+                                base = cj
+                            best = min(best, base + a)
+                        out[v, j, k, r] = best
+        return out
+
+    def chain(self, oth: np.ndarray, own: dict[int, dict[int, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Lower bounds (n, 3) on LOW, HIGH and MEAN of every task, given `own` exact track vectors of some
+        tasks ({target: {task: (R,)}}) and `oth` (n, 3, R) bounds for the tasks others do."""
+        n, sep = self.n, self.sep
+        lo, hi, mean = self.lo, self.hi, self.mean
+        L = np.zeros((n, 3))
+        H = np.zeros((n, 3))
+        M = np.zeros((n, 3))
+        for j in range(n):
+            mine = own.get(j, {})
+            for k in (C, A, V):
+                if not self.planned[j, k]:
+                    L[j, k] = H[j, k] = M[j, k] = self.done_time[j, k]
+                    continue
+                if k in mine:
+                    L[j, k], H[j, k], M[j, k] = mine[k][lo], mine[k][hi], mine[k][mean]
+                    continue
+                low, high, me = oth[j, k, lo], oth[j, k, hi], oth[j, k, mean]
+                low = max(low, self.earliest[j, k])
+                if k > 0:
+                    # later task of another vehicle: LOW >= HIGH(prev) + sep; the turnaround of some other
+                    # vehicle only guarantees LOW >= LOW(prev) + sep, HIGH >= HIGH(prev) + sep.
+                    turn_possible = k == A and k - 1 not in mine
+                    low = max(low, (L[j, k - 1] if turn_possible else H[j, k - 1]) + sep)
+                    high = max(high, H[j, k - 1] + sep)
+                high = max(high, low)
+                if self.crisp:
+                    low = high = me = max(low, high, me)
+                L[j, k], H[j, k], M[j, k] = low, high, me
+        return L, H, M
+
+    def route(self, rt: _Route, oth: np.ndarray) -> None:
+        """Set rt.dmin, rt.tf and rt.lb (makespan objective) from `oth` (n, 3, R) bounds of other vehicles."""
+        sep = self.sep
+        lo, hi = self.lo, self.hi
+        visits = rt.visits
+        need = 0.0
+        # First the bounds of the other vehicles' tasks alone, to get the delay this route must take.
+        base_own: dict[int, dict[int, np.ndarray]] = {}
+        for q, (j, k) in enumerate(visits):
+            base_own.setdefault(j, {})[k] = rt.off[q]
+        L0, H0, _ = self.chain(oth, {})
+        for q, (j, k) in enumerate(visits):
+            req = self.earliest[j, k]
+            mine = base_own[j]
+            if k == A and C not in mine and self.planned[j, C]:
+                req = max(req, H0[j, C] + sep)
+            elif k == V and self.planned[j, A]:
+                req = max(req, H0[j, A] + sep)
+            need = max(need, req - rt.off[q, lo])
+        rt.dmin = max(0.0, need)
+        own = {j: {k: vec + rt.dmin for k, vec in ks.items()} for j, ks in base_own.items()}
+        _, _, M = self.chain(oth, own)
+        planned = self.planned
+        verify = M[:, V][planned[:, V]]
+        rt.tf = max(0.0, float(verify.max()) if verify.size else 0.0)
+        rt.lb = rt.tf + self.c * float(M[planned].sum())
+
+    def others(self, best: np.ndarray) -> np.ndarray:
+        """(w, n, 3, R): for each vehicle v, the elementwise minimum of `best` over the other vehicles."""
+        w = self.w
+        out = np.full_like(best, math.inf)
+        if w == 1:
+            return out
+        order = np.argsort(best, axis=0)
+        first = np.take_along_axis(best, order[:1], axis=0)[0]
+        second = np.take_along_axis(best, order[1:2], axis=0)[0]
+        for v in range(w):
+            out[v] = np.where(order[0] == v, second, first)
+        return out
+
+
+def _enumerate(tm: Timing, bounds: _Bounds, ub: float, flight_ub: float | None,
+               es_all: np.ndarray, min_in: np.ndarray) -> list[_Route]:
+    """All routes of every vehicle whose prefix bound stays within the upper bound (DFS)."""
+    n, w, sep, c = tm.n, tm.w, tm.sep, tm.c
+    lo, hi, mean = tm.lo, tm.hi, tm.mean
+    planned = tm.planned
+    tracks = tm.tracks
+    allowed = tm.allowed
+    crisp = bounds.crisp
+    tol = 1e-9 * (1.0 + abs(ub)) + 1e-9
+    # Per-task global bounds (any vehicle) on MEAN; a prefix's bound replaces its own tasks' global bounds by
+    # their times at delay 0 (extensions only add tasks, each no earlier than its global bound).
+    _, _, m_all = bounds.chain(es_all, {})
+    sum_all = float(m_all[planned].sum())
+    tf_all = max([0.0] + [float(m_all[j, V]) for j in range(n) if planned[j, V]])
+    flight_rest = float(min_in[planned].sum()) if flight_ub is not None else 0.0
+    out: list[_Route] = []
+
+    def prefix_ok(visits, offs) -> bool:
+        if flight_ub is not None:
+            f = float(offs[-1][mean]) if offs else 0.0
+            rest = flight_rest - sum(min_in[j, k] for j, k in visits)
+            return f + rest <= flight_ub + 1e-9 * (1.0 + abs(flight_ub)) + 1e-9
+        if not math.isfinite(ub):
+            return True
+        tf = tf_all
+        total = sum_all
+        for (j, k), o in zip(visits, offs):
+            total += o[mean] - m_all[j, k]
+            if k == V:
+                tf = max(tf, o[mean])
+            elif crisp:  # crisp: verify of j comes at least sep (attack) or 2 sep (classify) later
+                tf = max(tf, o[mean] + (sep if k == A else 2 * sep))
+        return tf + c * total <= ub + tol
+
+    def emit(v, visits, offs):
+        off = np.array(offs) if offs else np.zeros((0, tracks.shape[0]))
+        out.append(_Route(v, tuple(visits), off))
+
+    for v in range(w):
+        src = n + v
+        T = tm.endurance[v]
+        t_tol = 1e-9 * (1.0 + abs(T)) if math.isfinite(T) else 0.0
+
+        def rec(node, visited, visits, offs):
+            emit(v, visits, offs)  # end here: on to the sink
+            cur = offs[-1] if offs else np.zeros(tracks.shape[0])
+            for j in range(n):
+                if j in visited:
+                    continue
+                # attack from outside (terminal)
+                if planned[j, A] and allowed[v, A, node, j]:
+                    o = cur + tracks[:, v, A, node, j]
+                    if o[hi] <= T + t_tol:
+                        vs, os_ = visits + [(j, A)], offs + [o]
+                        if prefix_ok(vs, os_):
+                            emit(v, vs, os_)
+                for k in (C, V):
+                    if not (planned[j, k] and allowed[v, k, node, j]):
+                        continue
+                    o = cur + tracks[:, v, k, node, j]
+                    if o[hi] > T + t_tol:
+                        continue
+                    vs, os_ = visits + [(j, k)], offs + [o]
+                    if not prefix_ok(vs, os_):
+                        continue
+                    if k == C and planned[j, A] and allowed[v, A, j, j]:
+                        o2 = o + tracks[:, v, A, j, j]
+                        if o2[hi] <= T + t_tol:
+                            vs2, os2 = vs + [(j, A)], os_ + [o2]
+                            if prefix_ok(vs2, os2):
+                                emit(v, vs2, os2)
+                    visited.add(j)
+                    rec(j, visited, vs, os_)
+                    visited.discard(j)
+
+        rec(src, set(), [], [])
+    return out
+
+
+def _prune(bounds: _Bounds, routes: list[_Route], ub: float, rounds: int = 8) -> tuple[list[_Route], np.ndarray]:
+    """Iterate: bounds of other vehicles from the surviving routes -> delay windows -> drop routes whose
+    objective bound exceeds ub. Returns the survivors and the final `others` array (w, n, 3, R)."""
+    n, w = bounds.n, bounds.w
+    R = routes[0].off.shape[1] if routes and routes[0].off.ndim == 2 else 1
+    tol = 1e-9 * (1.0 + abs(ub)) + 1e-9
+    for _ in range(rounds):
+        best = np.full((w, n, 3, R), math.inf)
+        for rt in routes:
+            for q, (j, k) in enumerate(rt.visits):
+                np.minimum(best[rt.v, j, k], rt.off[q] + rt.dmin, out=best[rt.v, j, k])
+        oth = bounds.others(best)
+        keep = []
+        for rt in routes:
+            bounds.route(rt, oth[rt.v])
+            if rt.lb > ub + tol:
+                continue
+            T = bounds.tm.endurance[rt.v]
+            if rt.visits and rt.off[:, bounds.hi].max() + rt.dmin > T + 1e-9 * (1.0 + abs(T)):
+                continue  # the delay precedence forces on it breaks the endurance
+            keep.append(rt)
+        dropped = len(routes) - len(keep)
+        routes = keep
+        if dropped == 0:
+            break
+    return routes, oth
+
+
+def build(inst, settings: Settings):
+    """Build the route formulation for `inst` (a planner.solve.Instance); returns a planner.solve.Model."""
+    from planner.solve import Model  # solve imports this module lazily; avoid the cycle at import time
+
+    started = time.perf_counter()
+    p = inst.problem
+    n, w, sep, c = p.n_targets, p.n_vehicles, p.separation, p.task_weight
+    H = inst.horizon
+    flight_mode = settings.objective == Objective.FLIGHT_TIME
+    tm = Timing(inst, flight_time=flight_mode)
+    bounds = _Bounds(tm)
+    lo, hi, mean = tm.lo, tm.hi, tm.mean
+    R = inst.n_tracks
+
+    found = incumbent(inst, flight_time=flight_mode, budget_s=_heuristic_budget(inst, settings))
+    ub = math.inf
+    flight_ub = None
+    if found is not None:
+        if flight_mode:
+            flight_ub = sum(tm.flight(v, r) for v, r in enumerate(found[0]))
+        else:
+            ub = found[1].makespan_objective
+    t_heur = time.perf_counter() - started
+
+    es = bounds.relaxed_earliest()  # (w, n, 3, R)
+    es_all = es.min(axis=0)
+    min_in = _min_arcs_in(inst)
+    routes = _enumerate(tm, bounds, ub, flight_ub, es_all, min_in)
+    n_enum = len(routes)
+    routes, oth = _prune(bounds, routes, ub if not flight_mode else math.inf)
+    if flight_mode and flight_ub is not None:
+        min_oth = _min_arcs_in_others(inst, min_in)
+        keep = []
+        for rt in routes:
+            rest = sum(min_oth[rt.v][j, k] for j in range(n) for k in range(3)
+                       if inst.planned[j, k] and (j, k) not in rt.visits)
+            f = float(rt.off[-1, mean]) if rt.visits else 0.0
+            if f + rest <= flight_ub + 1e-9 * (1.0 + abs(flight_ub)) + 1e-9:
+                keep.append(rt)
+        routes = keep
+
+    # Delay windows.
+    tol = 1e-9 * (1.0 + abs(ub)) if math.isfinite(ub) else 0.0
+    for rt in routes:
+        if not rt.visits:
+            rt.dmin = rt.dmax = 0.0
+            continue
+        dmax = H - float(rt.off.max())
+        T = p.endurance[rt.v]
+        if math.isfinite(T):
+            dmax = min(dmax, T - float(rt.off[:, hi].max()))
+        if math.isfinite(ub) and not flight_mode:
+            if c > 0:
+                dmax = min(dmax, rt.dmin + (ub - rt.lb + tol) / (c * len(rt.visits)))
+            vmeans = [rt.off[q, mean] for q, (_, k) in enumerate(rt.visits) if k == V]
+            if vmeans:
+                rest = rt.lb - rt.tf - c * sum(float(rt.off[q, mean]) + rt.dmin for q in range(len(rt.visits)))
+                own = c * float(rt.off[:, mean].sum())
+                dmax = min(dmax, (ub + tol - rest - own - max(vmeans)) / (1.0 + c * len(rt.visits)))
+        rt.dmax = max(rt.dmin, dmax)
+
+    # Make sure the incumbent's routes are there (they are, up to rounding) and know their delays.
+    index = {(rt.v, rt.visits): q for q, rt in enumerate(routes)}
+    start_routes = None
+    if found is not None:
+        sel = [index.get((v, tuple(r))) for v, r in enumerate(found[0])]
+        if all(q is not None for q in sel):
+            start_routes = sel
+            for v, q in enumerate(sel):
+                routes[q].dmax = max(routes[q].dmax, found[1].delays[v])
+                routes[q].dmin = min(routes[q].dmin, found[1].delays[v])
+        else:
+            log.warning("fast: the heuristic plan's routes were pruned (rounding); solving without a start")
+
+    milp, iy, iz, itf = _assemble(inst, routes, flight_mode, c, sep)
+    nr = len(routes)
+    makespan = np.array(milp.cost, dtype=float)
+    flight = np.zeros(milp.n_vars)
+    for q, rt in enumerate(routes):
+        flight[iy[q]] = float(rt.off[-1, mean]) if rt.visits else 0.0
+    primary = flight if flight_mode else makespan
+    on_of = [[q for q in range(nr) if routes[q].v == v] for v in range(w)]
+
+    def point(sel: list[int], delays) -> np.ndarray:
+        """The solution vector of routes `sel` (one index per vehicle) flown with `delays`."""
+        x = np.zeros(milp.n_vars)
+        tf = 0.0
+        for v, q in enumerate(sel):
+            rt = routes[q]
+            x[iy[q]] = 1.0
+            if rt.visits:
+                x[iz[q]] = min(max(float(delays[v]), rt.dmin), rt.dmax)
+            for pos, (_, k) in enumerate(rt.visits):
+                if k == V:
+                    tf = max(tf, float(rt.off[pos, mean]) + x[iz[q]])
+        x[itf] = tf
+        return x
+
+    own_start = point(start_routes, found[1].delays) if start_routes is not None else None
+
+    def encode(plan_routes, sched) -> np.ndarray | None:
+        """A start for the solver: the given routes (with their earliest delays) or the heuristic's plan,
+        whichever is better on the primary objective; None when neither is in the model."""
+        best = own_start
+        sel = [index.get((v, tuple((int(j), int(k)) for j, k in r))) for v, r in enumerate(plan_routes)]
+        if sched is not None and all(q is not None for q in sel):
+            x = point(sel, sched.delays)
+            if best is None or float(primary @ x) < float(primary @ best):
+                best = x
+        return best
+
+    def decode(xv: np.ndarray):
+        out = []
+        for v in range(w):
+            q = max(on_of[v], key=lambda qq: xv[iy[qq]])
+            out.append(tuple((j, Task(k)) for j, k in routes[q].visits))
+        return tuple(out)
+
+    log.info("fast: heuristic %.3f s (U=%s), %d routes enumerated, %d kept, built in %.3f s", t_heur,
+             f"{ub:.6g}" if math.isfinite(ub) else flight_ub, n_enum, nr, time.perf_counter() - started)
+    return Model(name=NAME, milp=milp, costs={"makespan": (makespan, 0.0), "flight-time": (flight, 0.0)},
+                 decode=decode, encode=encode)
+
+
+def _min_arcs_in(inst) -> np.ndarray:
+    """(n, 3): the least MEAN arc value into each task over all vehicles (a flight-time lower bound)."""
+    mean = inst.tracks[inst.mean]  # (w, 3, n + w, n)
+    m = np.where(np.isnan(mean), np.inf, mean).min(axis=2).min(axis=0)  # (3, n)
+    return m.T.copy()
+
+
+def _min_arcs_in_others(inst, min_in: np.ndarray) -> list[np.ndarray]:
+    mean = inst.tracks[inst.mean]
+    per_v = np.where(np.isnan(mean), np.inf, mean).min(axis=2)  # (w, 3, n)
+    w = per_v.shape[0]
+    out = []
+    for v in range(w):
+        rest = np.delete(per_v, v, axis=0)
+        out.append(rest.min(axis=0).T.copy() if len(rest) else np.full_like(min_in, np.inf))
+    return out
+
+
+def _assemble(inst, routes: list[_Route], flight_mode: bool, c: float, sep: float):
+    """The MILP over the kept routes: columns y (nr), z (nr), t_f; rows as in the module docstring."""
+    p = inst.problem
+    n, w = p.n_targets, p.n_vehicles
+    lo, hi, mean = inst.low, inst.high, inst.mean
+    planned = inst.planned
+    nr = len(routes)
+    iy = np.arange(nr)
+    iz = nr + np.arange(nr)
+    itf = 2 * nr
+    n_vars = itf + 1
+    rows: list[int] = []
+    cols: list[int] = []
+    vals: list[float] = []
+    rlb: list[float] = []
+    rub: list[float] = []
+
+    def add(cs, vs, lb, ub):
+        r = len(rlb)
+        rows.extend([r] * len(cs))
+        cols.extend(cs)
+        vals.extend(vs)
+        rlb.append(lb)
+        rub.append(ub)
+
+    by_v: list[list[int]] = [[] for _ in range(w)]
+    cover: dict[tuple[int, int], list[tuple[int, int]]] = {}
+    for q, rt in enumerate(routes):
+        by_v[rt.v].append(q)
+        for pos, jk in enumerate(rt.visits):
+            cover.setdefault(jk, []).append((q, pos))
+    for v in range(w):
+        add([int(iy[q]) for q in by_v[v]], [1.0] * len(by_v[v]), 1.0, 1.0)
+    for j in range(n):
+        for k in (C, A, V):
+            if planned[j, k]:
+                lst = cover.get((j, k), [])
+                add([int(iy[q]) for q, _ in lst], [1.0] * len(lst), 1.0, 1.0)
+    # Precedence between planned consecutive tasks (a done predecessor is in each route's dmin).
+    for j in range(n):
+        for k in (A, V):
+            if not (planned[j, k] and planned[j, k - 1]):
+                continue
+            later = {q: pos for q, pos in cover.get((j, k), [])}
+            earlier = {q: pos for q, pos in cover.get((j, k - 1), [])}
+            cs: list[int] = []
+            vs: list[float] = []
+            for q, pos in later.items():
+                if q in earlier:  # the vehicle's own turnaround: in order by construction
+                    cs.append(int(iy[q]))
+                    vs.append(sep)
+                    continue
+                cs += [int(iz[q]), int(iy[q])]
+                vs += [1.0, float(routes[q].off[pos, lo])]
+            for q, pos in earlier.items():
+                if q in later:
+                    continue
+                cs += [int(iz[q]), int(iy[q])]
+                vs += [-1.0, -float(routes[q].off[pos, hi])]
+            add(cs, vs, sep, math.inf)
+    # t_f >= MEAN of each planned verify.
+    for j in range(n):
+        if planned[j, V]:
+            cs, vs = [itf], [1.0]
+            for q, pos in cover.get((j, V), []):
+                cs += [int(iz[q]), int(iy[q])]
+                vs += [-1.0, -float(routes[q].off[pos, mean])]
+            add(cs, vs, 0.0, math.inf)
+    # Delay windows.
+    for q, rt in enumerate(routes):
+        if not rt.visits:
+            continue
+        add([int(iz[q]), int(iy[q])], [1.0, -rt.dmax], -math.inf, 0.0)
+        if rt.dmin > 0:
+            add([int(iz[q]), int(iy[q])], [1.0, -rt.dmin], 0.0, math.inf)
+    # Cuts (makespan objective only: they use the incumbent-free route bounds, valid for every plan):
+    # t_f >= Σ_{q in g} tf_q y_q for each vehicle and each planned task (exactly one route of g is flown).
+    if not flight_mode:
+        groups = [by_v[v] for v in range(w)] + [[q for q, _ in cover.get((j, k), [])]
+                                                for j in range(n) for k in (C, A, V) if planned[j, k]]
+        for g in groups:
+            cs, vs = [itf], [1.0]
+            for q in g:
+                if routes[q].tf > 0:
+                    cs.append(int(iy[q]))
+                    vs.append(-routes[q].tf)
+            if len(cs) > 1:
+                add(cs, vs, 0.0, math.inf)
+    cost = np.zeros(n_vars)
+    cost[itf] = 1.0
+    for q, rt in enumerate(routes):
+        if rt.visits:
+            cost[iy[q]] = c * float(rt.off[:, mean].sum())
+            cost[iz[q]] = c * len(rt.visits)
+    var_lb = np.zeros(n_vars)
+    var_ub = np.full(n_vars, math.inf)
+    var_ub[iy] = 1.0
+    for q, rt in enumerate(routes):
+        var_ub[iz[q]] = rt.dmax if rt.visits else 0.0
+    integer = np.zeros(n_vars, dtype=bool)
+    integer[iy] = True
+    names = tuple([f"y[{rt.v + 1}:{_label(rt.visits)}]" for rt in routes] +
+                  [f"z[{rt.v + 1}:{_label(rt.visits)}]" for rt in routes] + ["t_f"])
+    milp = Milp(cost=cost, a_row=np.array(rows, dtype=int), a_col=np.array(cols, dtype=int),
+                a_val=np.array(vals, dtype=float), row_lb=np.array(rlb, dtype=float),
+                row_ub=np.array(rub, dtype=float), var_lb=var_lb, var_ub=var_ub, integer=integer, names=names,
+                options=SOLVER_OPTIONS)
+    return milp, iy, iz, itf
+
+
+def _label(visits) -> str:
+    return ",".join(f"{'cav'[k]}{j + 1}" for j, k in visits) or "sink"
