@@ -866,6 +866,8 @@ def build_table(
     workers: int = 2,
     progress: Callable[[int, int], None] | None = None,
     meta: dict | None = None,
+    done: Sequence[dict] | None = None,
+    clock_s: float | None = None,
 ) -> dict:
     """The flight-time table of FORMULATION.md (a JSON-ready dict; seconds; triangles; `by_vehicle`).
 
@@ -873,7 +875,10 @@ def build_table(
     vehicle's matrices fill its own source row and every target row; the others are null, as are
     the classify/verify diagonals. `endurance` lists each vehicle's endurance_s (or what its fuel
     gives) when any is known. `meta` carries names, positions, method, samples, seed, wind and
-    the extra `meta` given. Raises DynamicsInputError on bad input.
+    the extra `meta` given. For a replanning table pass the current states as `vehicles`, the
+    targets still to serve, and the already done tasks and mission clock as `done` (FORMULATION.md
+    form, vehicle numbers in the new numbering) and `clock_s`: they are written as given.
+    Raises DynamicsInputError on bad input.
     """
     method = Method.parse(method)
     if not vehicles:
@@ -915,6 +920,10 @@ def build_table(
     endurance = [_endurance_s(v) for v in vehicles]
     if any(e is not None for e in endurance):
         table["endurance"] = [UNLIMITED_ENDURANCE_S if e is None else float(e) for e in endurance]
+    if done:
+        table["done"] = [dict(d) for d in done]
+    if clock_s is not None:
+        table["clock_s"] = float(clock_s)
     table["meta"] = {
         **(meta or {}),
         "units": "s",

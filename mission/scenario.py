@@ -425,3 +425,45 @@ def task_heights(scenario: Scenario):  # type: ignore[no-untyped-def]
 
     t = scenario.tasks
     return TaskHeights(t.classify_agl_m, t.attack_agl_m, t.verify_agl_m, t.altitude_step_m)
+
+
+def flight_time_table(
+    scenario: Scenario,
+    *,
+    method: str | Method | None = None,
+    samples: int | None = None,
+    seed: int | None = None,
+    vehicles: list | None = None,
+    targets: list | None = None,
+    progress=None,  # type: ignore[no-untyped-def]
+    meta: dict | None = None,
+    done: list | None = None,
+    clock_s: float | None = None,
+    workers: int = 2,
+) -> dict:
+    """The flight-time table of `scenario` (dynamics.flight_time.build_table with its settings).
+
+    method / samples / seed override [environment]; `vehicles` (VehicleStart states) and
+    `targets` (TargetSite) replace the scenario's for a replanning table, with `done` and
+    `clock_s` written as given. progress(done, total) is called as legs finish.
+    """
+    from dynamics.flight_time import build_table
+
+    env = scenario.environment
+    chosen = env.method if method is None else Method(getattr(method, "value", method))
+    return build_table(
+        vehicle_starts(scenario) if vehicles is None else vehicles,
+        target_sites(scenario) if targets is None else targets,
+        heights=task_heights(scenario),
+        environment=environment_model(scenario),
+        method=chosen.value,
+        samples=env.samples if samples is None else samples,
+        seed=env.seed if seed is None else seed,
+        separation_s=scenario.planner.separation_s,
+        task_weight=scenario.planner.task_weight,
+        workers=workers,
+        progress=progress,
+        meta={"scenario": scenario.name, **(meta or {})},
+        done=done,
+        clock_s=clock_s,
+    )

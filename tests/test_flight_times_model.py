@@ -240,3 +240,18 @@ def test_cli_times_then_plan_on_the_paper_example(tmp_path: Path) -> None:
     bad = subprocess.run([sys.executable, "-m", "mission", "times", "examples/paper.toml", "--out", str(out), "--method", "guess"],
                          capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert bad.returncode == 2 and "--method" in bad.stderr
+
+
+def test_scenario_replanning_table_carries_done_and_clock() -> None:
+    """mission.scenario.flight_time_table with current states, remaining targets, done tasks and the clock plans."""
+    from mission.scenario import flight_time_table, load_scenario, target_sites, vehicle_starts
+
+    sc = load_scenario(ROOT / "examples" / "demo.toml")
+    now = [replace(v, position=GeoPoint(v.position.lat_deg + 0.01, v.position.lon_deg, v.position.alt_m), endurance_s=1200.0)
+           for v in vehicle_starts(sc)[1:]]
+    done = [{"target": 1, "task": "classify", "vehicle": 1, "time": -40.0}]
+    table = flight_time_table(sc, vehicles=now, targets=target_sites(sc), done=done, clock_s=812.5, samples=3)
+    assert table["done"] == done and table["clock_s"] == 812.5 and table["vehicles"] == 3
+    assert table["endurance"] == [1200.0] * 3 and table["meta"]["scenario"] == "demo"
+    problem = Problem.from_table(table)
+    assert problem.n_vehicles == 3

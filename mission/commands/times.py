@@ -15,7 +15,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from dynamics import flight_time
 from mission.cliapp import app
 from mission.errors import ScenarioError
-from mission.scenario import Method, environment_model, load_scenario, target_sites, task_heights, vehicle_starts
+from mission.scenario import Method, flight_time_table, load_scenario
 
 
 def table_json(table: dict) -> str:
@@ -105,19 +105,9 @@ def times_command(
         def tick(done: int, total: int) -> None:
             progress.update(task, completed=done, total=total)
 
-        table = flight_time.build_table(
-            vehicle_starts(sc),
-            target_sites(sc),
-            heights=task_heights(sc),
-            environment=environment_model(sc),
-            method=chosen.value,
-            samples=n_samples,
-            seed=n_seed,
-            separation_s=sc.planner.separation_s,
-            task_weight=sc.planner.task_weight,
-            workers=_workers(),
-            progress=tick,
-            meta={"scenario": sc.name, "scenario_file": str(scenario)},
+        table = flight_time_table(
+            sc, method=chosen, samples=n_samples, seed=n_seed, progress=tick, workers=_workers(),
+            meta={"scenario_file": str(scenario)},
         )
     wall = time.perf_counter() - t0
     table["meta"]["wall_s"] = round(wall, 3)
