@@ -1,0 +1,854 @@
+"""Monte-Carlo batches of `avops run` on Dask (seeded variations, one Dask task per run, summaries, plots) and the planner timed over a grid.
+
+Usage::
+
+    from mission.batch import BatchSpec, Vary, run_batch
+    spec = BatchSpec("examples/demo.toml", runs=8, seed=0, vary=frozenset({Vary.WIND, Vary.TURBULENCE}), out_dir="out")
+    summary = run_batch(spec, workers=2)                       # a LocalCluster on 127.0.0.1
+    summary = run_batch(spec, scheduler="tcp://10.0.0.5:8786")  # an existing Dask cluster
+    summary.exit_code, summary.records, summary.distribution
+
+Run i uses seed S + i; its variation (wind, turbulence, link loss, a failing vehicle) is drawn from a
+random generator seeded by that seed alone, so a run is the same whatever the worker count or order.
+
+Each run is one Dask task. The task starts the run in its own process, ``python -m mission batch-run
+JOB.json`` (see `run_child`), and waits for it: the run's `avops vehicle` processes are then children of
+a process whose main thread runs the run, so PR_SET_PDEATHSIG, SIGTERM and Ctrl-C behave exactly as in
+`avops run`, whether or not Dask's worker processes are daemonic, and a crashing run cannot take its
+worker down. The task returns the MCAP bytes and the run's result; the client writes
+``DIR/run-<seed>.mcap`` (atomically, next to ``DIR/run-<seed>.json``), so workers on other machines need
+no shared file system. Distribution, retries (`retries`, Dask's `allowed-failures` for killed workers)
+and the dashboard are Dask's.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import ctypes
+import dataclasses
+import difflib
+import enum
+import hashlib
+import json
+import logging
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from logs.errors import LogsError
+from logs.reader import load_run, open_log
+from logs.report import build_report
+from mission.errors import MissionError
+from mission.scenario import Scenario, TurbulenceLevel, load_scenario
+
+log = logging.getLogger(__name__)
+
+DEFAULT_TIMEOUT_S = 900.0  # wall-clock cap of one run (its process is stopped after it)
+STOP_GRACE_S = 15.0  # SIGTERM -> SIGKILL: time for a run to stop its vehicles and close its MCAP
+VARIATION_STREAM = 0x8A7C5  # mixed into every run's seed: batch draws never share a stream with the run's own
+WIND_SPEED_MIN_SPAN_M_S = 8.0  # wind speeds are drawn on [0, max(2 x scenario wind, this)]
+WIND_SPEED_MAX_M_S = 25.0  # the scenario's own bound
+LOSS_MAX = 0.10  # link loss fraction drawn on [0, this]
+FAIL_FRACTION = (0.2, 0.6)  # a failing vehicle is killed at this fraction of its run's planned makespan
+PERCENTILES = (5.0, 50.0, 95.0)
+PR_SET_PDEATHSIG = 1
+_LOST = re.compile(r"^(\S+) lost: ")
+
+
+class BatchError(MissionError):
+    """Raised when a batch cannot go on as a whole (no scheduler, a results directory made by another batch); exit code 1."""
+
+    exit_code = 1
+
+
+class BatchInputError(BatchError):
+    """Raised on bad batch input (a --vary or --grid value, a run count, a directory); the message says what was expected and found; exit code 2."""
+
+    exit_code = 2
+
+
+class RunFailedError(BatchError):
+    """Raised in a Dask worker when one run fails (its process crashed, was killed or timed out); the batch records it and goes on."""
+
+
+class Vary(str, enum.Enum):
+    """What a batch draws per run."""
+
+    WIND = "wind"
+    TURBULENCE = "turbulence"
+    LOSS = "loss"
+    VEHICLE_FAILURE = "vehicle-failure"
+
+
+class RunStatus(str, enum.Enum):
+    """A run's outcome in the batch: it ran to its end and left a complete MCAP, or it did not."""
+
+    COMPLETED = "completed"
+    FAILED = "failed"
+
+
+DEFAULT_VARY = frozenset({Vary.WIND, Vary.TURBULENCE})
+
+
+def parse_vary(text: str) -> frozenset[Vary]:
+    """`wind,turbulence,loss,vehicle-failure` (any subset; `none` or '' for none) -> the set (BatchInputError, exit 2)."""
+    out: set[Vary] = set()
+    names = [v.value for v in Vary]
+    for raw in text.split(","):
+        word = raw.strip().lower()
+        if word in ("", "none"):
+            continue
+        try:
+            out.add(Vary(word))
+        except ValueError:
+            near = difflib.get_close_matches(word, names, n=1)
+            hint = f" (did you mean {near[0]!r}?)" if near else ""
+            raise BatchInputError(f"--vary: expected a comma-separated subset of {', '.join(names)}, found {raw.strip()!r}{hint}") from None
+    return frozenset(out)
+
+
+@dataclass(frozen=True)
+class Variation:
+    """One run's draws; None means the scenario's own value (that quantity is not varied)."""
+
+    seed: int
+    wind_speed_m_s: float | None = None
+    wind_from_deg: float | None = None
+    turbulence: str | None = None
+    loss: float = 0.0
+    fail_vehicle: str | None = None
+    fail_fraction: float | None = None  # of the run's planned makespan
+
+    def to_json(self) -> dict[str, Any]:
+        """The variation as JSON-ready data (the run's sidecar, summary.json)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> Variation:
+        """The inverse of to_json."""
+        return cls(**data)
+
+
+def draw_variation(scenario: Scenario, seed: int, vary: frozenset[Vary]) -> Variation:
+    """Run `seed`'s variation of `scenario`: every quantity is drawn in a fixed order from a generator seeded by
+    `seed` alone (and used only when varied), so switching one quantity on never changes the others' draws.
+
+    wind: speed uniform on [0, max(2 x the scenario's, 8)] m/s (at most 25), direction uniform on [0, 360) deg;
+    turbulence: none | light | moderate, equally likely; loss: link loss uniform on [0, 0.1];
+    vehicle-failure: one of the simulated vehicles, uniformly, killed at 20-60 % of the run's planned makespan.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence([VARIATION_STREAM, int(seed)]))
+    span = min(WIND_SPEED_MAX_M_S, max(2.0 * scenario.environment.wind_speed_m_s, WIND_SPEED_MIN_SPAN_M_S))
+    speed = float(rng.uniform(0.0, span))
+    direction = float(rng.uniform(0.0, 360.0))
+    levels = [t.value for t in TurbulenceLevel]
+    turbulence = levels[int(rng.integers(len(levels)))]
+    loss = float(rng.uniform(0.0, LOSS_MAX))
+    simulated = [v.name for v in scenario.vehicles if v.autopilot is None]
+    failing = simulated[int(rng.integers(len(simulated)))] if simulated else None
+    fraction = float(rng.uniform(*FAIL_FRACTION))
+    fail = Vary.VEHICLE_FAILURE in vary and failing is not None
+    return Variation(
+        seed=int(seed),
+        wind_speed_m_s=round(speed, 3) if Vary.WIND in vary else None,
+        wind_from_deg=round(direction, 2) if Vary.WIND in vary else None,
+        turbulence=turbulence if Vary.TURBULENCE in vary else None,
+        loss=round(loss, 4) if Vary.LOSS in vary else 0.0,
+        fail_vehicle=failing if fail else None,
+        fail_fraction=round(fraction, 4) if fail else None,
+    )
+
+
+# ---------------------------------------------------------------------------------------------- one run
+
+
+@dataclass(frozen=True)
+class RunJob:
+    """What a Dask task needs to fly one run: the scenario itself (not a path: workers may be elsewhere)."""
+
+    scenario_name: str
+    scenario_text: bytes
+    variation: Variation
+    timeout_s: float | None = DEFAULT_TIMEOUT_S
+    speedup: float | None = None
+
+
+_RUNNING: dict[int, subprocess.Popen[bytes]] = {}  # this worker process's run processes, by pid
+_RUNNING_LOCK = threading.Lock()
+
+
+def execute_run(job: RunJob) -> dict[str, Any]:
+    """The Dask task of one run: fly it in a child process; return {"result": ..., "mcap": bytes, "wall_s": ...}.
+
+    Raises RunFailedError when the run's process fails, is killed or outlives `job.timeout_s`.
+    """
+    seed = job.variation.seed
+    with tempfile.TemporaryDirectory(prefix=f"avops-batch-{seed}-") as tmp:
+        work = Path(tmp)
+        scenario_path = work / job.scenario_name
+        scenario_path.write_bytes(job.scenario_text)
+        out_path = work / f"run-{seed}.mcap"
+        result_path = work / "result.json"
+        job_path = work / "job.json"
+        job_path.write_text(json.dumps({
+            "scenario": str(scenario_path), "out": str(out_path), "result": str(result_path),
+            "variation": job.variation.to_json(), "speedup": job.speedup, "parent_pid": os.getpid(),
+        }))
+        stderr_path = work / "stderr.txt"
+        start = time.perf_counter()
+        with open(stderr_path, "wb") as err:
+            proc = subprocess.Popen([sys.executable, "-m", "mission", "batch-run", str(job_path)], cwd=work,
+                                    stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=err)
+            with _RUNNING_LOCK:
+                _RUNNING[proc.pid] = proc
+            try:
+                rc = proc.wait(timeout=job.timeout_s)
+                timed_out = False
+            except subprocess.TimeoutExpired:
+                timed_out = True
+                rc = _stop(proc)
+            finally:
+                if proc.poll() is None:  # an exception in this thread (the worker closing): never leave the run behind
+                    _stop(proc)
+                with _RUNNING_LOCK:
+                    _RUNNING.pop(proc.pid, None)
+        wall_s = time.perf_counter() - start
+        tail = _tail(stderr_path)
+        if timed_out:
+            raise RunFailedError(f"seed {seed}: timed out after {job.timeout_s:.0f} s of wall time" + (f" ({tail})" if tail else ""))
+        if rc != 0 or not result_path.exists() or not out_path.exists():
+            how = f"killed by signal {-rc} ({signal.Signals(-rc).name})" if rc < 0 else f"exited with code {rc}"
+            raise RunFailedError(f"seed {seed}: the run process {how}" + (f": {tail}" if tail else ""))
+        return {"result": json.loads(result_path.read_text()), "mcap": out_path.read_bytes(), "wall_s": wall_s}
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> int:
+    """SIGTERM (the run stops its vehicles and closes its MCAP), then SIGKILL after STOP_GRACE_S; the exit code."""
+    with contextlib.suppress(ProcessLookupError):
+        proc.terminate()
+    try:
+        return proc.wait(timeout=STOP_GRACE_S)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            proc.kill()
+        return proc.wait()
+
+
+def stop_runs_on_worker() -> int:
+    """Stop every run process this worker process started (sent by the client with `Client.run` when a batch is
+    interrupted: Dask cannot cancel a task that is running). Returns how many were running."""
+    with _RUNNING_LOCK:
+        procs = list(_RUNNING.values())
+    for proc in procs:
+        with contextlib.suppress(ProcessLookupError):
+            proc.terminate()
+    return len(procs)
+
+
+def _tail(path: Path, lines: int = 3) -> str:
+    try:
+        text = path.read_text(errors="replace").strip().splitlines()
+    except OSError:
+        return ""
+    return " | ".join(line.strip() for line in text[-lines:] if line.strip())[-600:]
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """In the run process: SIGTERM when the worker thread that started it goes away (Linux); gone already: stop now."""
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        log.debug("PR_SET_PDEATHSIG unavailable; the run relies on its own timeout")
+    if os.getppid() != parent_pid:
+        raise RunFailedError(f"the worker process {parent_pid} that started this run is gone")
+
+
+def run_child(job_path: str | os.PathLike[str]) -> int:
+    """The body of `avops batch-run JOB.json` (one run of a batch, in its own process): fly it and write the result.
+
+    Returns the run's own exit code (0 every task done, 1 not); the result JSON is written either way.
+    """
+    from mission.run import RunOptions, flight_table, planner_settings, run_scenario  # noqa: PLC0415 - the run's world
+    from planner import Problem, solve  # noqa: PLC0415
+
+    job = json.loads(Path(job_path).read_text())
+    _die_with_parent(int(job["parent_pid"]))
+    var = Variation.from_json(job["variation"])
+    scenario_path = Path(job["scenario"])
+    opts = RunOptions(out_path=job["out"], seed=var.seed, speedup=job.get("speedup"), progress=False,
+                      wind_speed_m_s=var.wind_speed_m_s, wind_from_deg=var.wind_from_deg, turbulence=var.turbulence,
+                      loss=var.loss, table_cache=True, command_line=f"avops batch (seed {var.seed})")
+    fail_at_s = None
+    if var.fail_vehicle is not None and var.fail_fraction is not None:
+        # the failure time is a fraction of this run's own plan (the table is cached: the run reuses it)
+        sc = load_scenario(scenario_path)
+        table = flight_table(sc, opts, scenario_path.read_bytes())
+        plan = solve(Problem.from_table(table, source=f"{scenario_path} (flight-time table)"), planner_settings(sc, opts))
+        makespan_s = max([t.time for t in plan.tasks] + [1.0])
+        fail_at_s = round(var.fail_fraction * makespan_s, 2)
+        opts = dataclasses.replace(opts, fail_vehicle_at_s=(var.fail_vehicle, fail_at_s))
+    result = run_scenario(scenario_path, opts)
+    Path(job["result"]).write_text(json.dumps({
+        "exit_code": result.exit_code, "timings_s": result.timings_s, "replans": result.replans,
+        "plan_status": result.plan_status, "notes": list(result.notes), "fail_at_s": fail_at_s,
+        "summary": result.report.get("summary", {}),
+    }))
+    return result.exit_code
+
+
+# ---------------------------------------------------------------------------------------------- records
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One run of a batch: its variation and outcome, with the figures of its report (mission seconds)."""
+
+    seed: int
+    status: RunStatus
+    variation: Variation
+    mcap: str | None = None
+    error: str | None = None
+    resumed: bool = False  # its MCAP was already complete: not run again
+    exit_code: int | None = None  # the run's own: 0 every task done, 1 some not
+    planned_makespan_s: float | None = None
+    planned_makespan_fuzzy_s: tuple[float, float, float] | None = None  # componentwise max of the task triangles
+    executed_makespan_s: float | None = None
+    tasks_planned: int = 0
+    tasks_done: int = 0
+    coverage: float | None = None  # fraction of executed tasks inside their planned [l, u]
+    replans: int = 0
+    failures: int = 0  # vehicles lost during the run
+    fail_at_s: float | None = None
+    plan_status: str | None = None
+    wall_s: float | None = None
+    tasks: tuple[dict[str, Any], ...] = ()  # the report's task rows
+
+    def to_json(self) -> dict[str, Any]:
+        """The run's entry of summary.json."""
+        d = dataclasses.asdict(self)
+        d["status"] = self.status.value
+        d["variation"] = self.variation.to_json()
+        d["tasks"] = list(self.tasks)
+        if self.planned_makespan_fuzzy_s is not None:
+            d["planned_makespan_fuzzy_s"] = list(self.planned_makespan_fuzzy_s)
+        return d
+
+
+def run_path(out_dir: Path, seed: int) -> Path:
+    """Where run `seed` of a batch writes its MCAP."""
+    return out_dir / f"run-{seed}.mcap"
+
+
+def is_complete(path: Path) -> bool:
+    """True when `path` is an avops MCAP with its summary (a run that ended); False when absent, truncated or foreign."""
+    if not path.is_file():
+        return False
+    try:
+        return open_log(path).complete
+    except LogsError:
+        return False
+
+
+def record_from_mcap(path: Path, variation: Variation, sidecar: dict[str, Any] | None = None, *, resumed: bool = False) -> RunRecord:
+    """The record of a completed run, from its MCAP (the truth) and its sidecar (timings, exit code) when there is one."""
+    run = load_run(path)
+    report = build_report(run).to_json()
+    s = report["summary"]
+    triangles = [t["planned_s"] for t in report["tasks"] if t.get("planned_s")]
+    fuzzy = tuple(float(max(tr[k] for tr in triangles)) for k in range(3)) if triangles else None
+    lost = {m.group(1) for line in run.logs if (m := _LOST.match(str(line.get("message", ""))))}
+    side = sidecar or {}
+    result = side.get("result", {})
+    not_done = sum(1 for t in report["tasks"] if t.get("executed_s") is None)
+    return RunRecord(
+        seed=variation.seed, status=RunStatus.COMPLETED, variation=variation, mcap=str(path), resumed=resumed,
+        exit_code=result.get("exit_code", 1 if not_done else 0),
+        planned_makespan_s=s.get("makespan_planned_s"), planned_makespan_fuzzy_s=fuzzy,  # type: ignore[arg-type]
+        executed_makespan_s=s.get("makespan_executed_s"), tasks_planned=int(s.get("tasks_planned") or 0),
+        tasks_done=int(s.get("tasks_executed") or 0), coverage=s.get("coverage"),
+        replans=int(result.get("replans", s.get("replans") or 0)), failures=len(lost), fail_at_s=result.get("fail_at_s"),
+        plan_status=result.get("plan_status"), wall_s=side.get("wall_s"), tasks=tuple(report["tasks"]),
+    )
+
+
+def _percentiles(values: Sequence[float]) -> dict[str, float | int | None]:
+    xs = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    if xs.size == 0:
+        return {"n": 0, "median": None, "p5": None, "p95": None, "mean": None}
+    p5, p50, p95 = np.percentile(xs, PERCENTILES)  # linear interpolation between order statistics
+    return {"n": int(xs.size), "median": float(p50), "p5": float(p5), "p95": float(p95), "mean": float(xs.mean())}
+
+
+def distribution(records: Sequence[RunRecord]) -> dict[str, Any]:
+    """Counts, and median / 5th / 95th percentiles (and mean) of each figure over the completed runs."""
+    done = [r for r in records if r.status is RunStatus.COMPLETED]
+    return {
+        "runs": len(records),
+        "completed": len(done),
+        "failed": len(records) - len(done),
+        "all_tasks_done": sum(1 for r in done if r.tasks_planned and r.tasks_done == r.tasks_planned),
+        "planned_makespan_s": _percentiles([r.planned_makespan_s for r in done]),  # type: ignore[misc]
+        "executed_makespan_s": _percentiles([r.executed_makespan_s for r in done]),  # type: ignore[misc]
+        "tasks_done": _percentiles([float(r.tasks_done) for r in done]),
+        "coverage": _percentiles([r.coverage for r in done]),  # type: ignore[misc]
+        "replans": _percentiles([float(r.replans) for r in done]),
+        "failures": _percentiles([float(r.failures) for r in done]),
+        "wall_s": _percentiles([r.wall_s for r in done if not r.resumed]),  # type: ignore[misc]
+    }
+
+
+CSV_COLUMNS = ("seed", "status", "planned_makespan_s", "executed_makespan_s", "tasks_planned", "tasks_done", "coverage",
+               "replans", "failures", "wind_speed_m_s", "wind_from_deg", "turbulence", "loss", "fail_vehicle", "fail_at_s",
+               "wall_s", "resumed", "error")
+_CSV_STATS = ("planned_makespan_s", "executed_makespan_s", "tasks_done", "coverage", "replans", "failures", "wall_s")
+
+
+def write_summaries(out_dir: Path, records: Sequence[RunRecord], dist: dict[str, Any], meta: dict[str, Any]) -> None:
+    """DIR/summary.json, DIR/summary.csv (one row per run, then rows median, p5, p95) and DIR/summary.png."""
+    data = {"batch": meta, "runs": [r.to_json() for r in records], "distribution": dist}
+    _atomic_write(out_dir / "summary.json", json.dumps(data, indent=2).encode())
+    tmp = out_dir / "summary.csv.tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(CSV_COLUMNS)
+        for r in records:
+            v = r.variation
+            row = {"seed": r.seed, "status": r.status.value, "planned_makespan_s": r.planned_makespan_s,
+                   "executed_makespan_s": r.executed_makespan_s, "tasks_planned": r.tasks_planned, "tasks_done": r.tasks_done,
+                   "coverage": r.coverage, "replans": r.replans, "failures": r.failures, "wind_speed_m_s": v.wind_speed_m_s,
+                   "wind_from_deg": v.wind_from_deg, "turbulence": v.turbulence, "loss": v.loss, "fail_vehicle": v.fail_vehicle,
+                   "fail_at_s": r.fail_at_s, "wall_s": None if r.wall_s is None else round(r.wall_s, 2),
+                   "resumed": int(r.resumed), "error": r.error}
+            w.writerow(["" if row[c] is None else row[c] for c in CSV_COLUMNS])
+        for stat in ("median", "p5", "p95"):
+            row = {c: dist[c][stat] for c in _CSV_STATS}
+            w.writerow([stat if c == "seed" else ("" if row.get(c) is None else row[c]) for c in CSV_COLUMNS])
+    tmp.replace(out_dir / "summary.csv")
+    write_plot(out_dir / "summary.png", records)
+
+
+def _membership(x: np.ndarray, tri: tuple[float, float, float]) -> np.ndarray:
+    lo, mid, hi = tri
+    up = np.where(mid > lo, (x - lo) / max(mid - lo, 1e-9), (x >= mid).astype(float))
+    down = np.where(hi > mid, (hi - x) / max(hi - mid, 1e-9), (x <= mid).astype(float))
+    return np.clip(np.minimum(up, down), 0.0, 1.0)
+
+
+def write_plot(path: Path, records: Sequence[RunRecord]) -> None:
+    """Executed makespans (histogram) against the planned makespan triangle(s), and each task's window coverage."""
+    import matplotlib  # noqa: PLC0415 - only batches that finish need it
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    done = [r for r in records if r.status is RunStatus.COMPLETED]
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.5))
+    executed = [r.executed_makespan_s for r in done if r.executed_makespan_s is not None]
+    tris = [r.planned_makespan_fuzzy_s for r in done if r.planned_makespan_fuzzy_s is not None]
+    lo = min(executed + [t[0] for t in tris], default=0.0)
+    hi = max(executed + [t[2] for t in tris], default=1.0)
+    pad = max(1.0, 0.05 * (hi - lo))
+    if executed:
+        ax1.hist(executed, bins=max(10, min(40, len(executed))), range=(lo - pad, hi + pad), color="tab:blue", alpha=0.7,
+                 label=f"executed ({len(executed)} runs)")
+    ax1.set_xlabel("makespan (mission s)")
+    ax1.set_ylabel("runs")
+    if tris:
+        twin = ax1.twinx()
+        x = np.linspace(lo - pad, hi + pad, 400)
+        if len(set(tris)) == 1:
+            twin.plot(x, _membership(x, tris[0]), color="tab:red", label="planned triangle")
+        else:
+            twin.plot(x, np.mean([_membership(x, t) for t in tris], axis=0), color="tab:red",
+                      label=f"planned triangles (mean of {len(tris)})")
+        twin.set_ylim(0.0, 1.05)
+        twin.set_ylabel("membership of the planned makespan")
+        twin.legend(loc="upper right")
+    ax1.legend(loc="upper left")
+    ax1.set_title("executed makespan against the planned triangle")
+    cover: dict[str, list[int]] = {}
+    for r in done:
+        for t in r.tasks:
+            key = f"{t['target']} {t['task']}"
+            n_in, n_done, n = cover.setdefault(key, [0, 0, 0])
+            cover[key] = [n_in + int(bool(t.get("inside_window"))), n_done + int(t.get("executed_s") is not None), n + 1]
+    if cover:
+        keys = list(cover)
+        xs = np.arange(len(keys))
+        ax2.bar(xs - 0.2, [cover[k][1] / cover[k][2] for k in keys], width=0.4, color="tab:gray", label="executed")
+        ax2.bar(xs + 0.2, [cover[k][0] / cover[k][2] for k in keys], width=0.4, color="tab:green", label="inside [l, u]")
+        ax2.set_xticks(xs, keys, rotation=45, ha="right")
+        ax2.legend(loc="lower right")
+    ax2.set_ylim(0.0, 1.05)
+    ax2.set_ylabel("fraction of completed runs")
+    ax2.set_title("coverage of the fuzzy windows per task")
+    fig.suptitle(f"{len(done)} of {len(records)} runs completed")
+    fig.tight_layout()
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(data)
+    tmp.replace(path)  # a reader (or a resumed batch) never sees half a file
+
+
+# ---------------------------------------------------------------------------------------------- the cluster
+
+
+@contextlib.contextmanager
+def open_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
+    """A Dask client: on `scheduler` (e.g. tcp://host:8786), else on a LocalCluster of `workers` worker processes
+    (one thread each) bound to 127.0.0.1 with its dashboard on a free port. Closed (and the cluster stopped) on exit."""
+    from distributed import Client, LocalCluster  # noqa: PLC0415 - Dask is only imported by batches
+
+    if scheduler is not None:
+        if not re.match(r"^(tcp|tls|inproc|ucx|ws|wss)://[^\s/]+$", scheduler):
+            raise BatchInputError(f"--scheduler: expected an address like tcp://HOST:8786, found {scheduler!r}")
+        try:
+            client = Client(scheduler, timeout="15s")
+        except (OSError, TimeoutError) as exc:
+            raise BatchError(f"--scheduler {scheduler}: no Dask scheduler answered within 15 s ({exc})") from exc
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers or os.cpu_count() or 1
+    if n < 1:
+        raise BatchInputError(f"--workers: expected a number of worker processes >= 1, found {n}")
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+    try:
+        client = Client(cluster)
+        try:
+            yield client
+        finally:
+            client.close()
+    finally:
+        cluster.close()
+
+
+def dashboard_link(client: Any) -> str | None:
+    """The dashboard's URL, or None when the cluster has none."""
+    try:
+        return client.dashboard_link
+    except (AttributeError, KeyError):
+        return None
+
+
+# ---------------------------------------------------------------------------------------------- batches
+
+
+@dataclass(frozen=True)
+class BatchSpec:
+    """A batch: `runs` runs of `scenario_path`, run i with seed `seed` + i, drawing `vary`, written to `out_dir`."""
+
+    scenario_path: str | os.PathLike[str]
+    runs: int
+    out_dir: str | os.PathLike[str]
+    seed: int = 0
+    vary: frozenset[Vary] = DEFAULT_VARY
+    timeout_s: float | None = DEFAULT_TIMEOUT_S
+    retries: int = 0
+    speedup: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.runs < 1:
+            raise BatchInputError(f"--runs: expected a number of runs >= 1, found {self.runs}")
+        if self.seed < 0:
+            raise BatchInputError(f"--seed: expected a seed >= 0, found {self.seed}")
+        if self.timeout_s is not None and not self.timeout_s > 0:
+            raise BatchInputError(f"--timeout: expected seconds > 0, found {self.timeout_s}")
+        if self.retries < 0:
+            raise BatchInputError(f"--retries: expected >= 0, found {self.retries}")
+
+
+@dataclass(frozen=True)
+class BatchStart:
+    """What a batch tells its caller before the first run ends: the dashboard, how many runs, how many resumed."""
+
+    total: int
+    to_run: int
+    resumed: tuple[int, ...]
+    dashboard: str | None
+    workers: int
+
+
+@dataclass(frozen=True)
+class BatchSummary:
+    """A finished batch: every run's record (by seed), the distribution, where the summaries are, the exit code."""
+
+    records: tuple[RunRecord, ...]
+    distribution: dict[str, Any]
+    out_dir: Path
+    dashboard: str | None = None
+    files: tuple[Path, ...] = field(default=())
+
+    @property
+    def exit_code(self) -> int:
+        """0 when every run completed, 1 when some failed."""
+        return 0 if all(r.status is RunStatus.COMPLETED for r in self.records) else 1
+
+
+def _sidecar_path(mcap: Path) -> Path:
+    return mcap.with_suffix(".json")
+
+
+def _read_sidecar(mcap: Path) -> dict[str, Any] | None:
+    with contextlib.suppress(OSError, ValueError):
+        return json.loads(_sidecar_path(mcap).read_text())
+    return None
+
+
+def run_batch(spec: BatchSpec, *, workers: int | None = None, scheduler: str | None = None,
+              on_start: Callable[[BatchStart], None] | None = None,
+              on_record: Callable[[RunRecord], None] | None = None) -> BatchSummary:
+    """Run the batch on Dask (see the module docstring); resume skips runs whose MCAP is complete.
+
+    `on_start` is called once the cluster is up, `on_record` as each run finishes (in finishing order).
+    Raises BatchInputError (exit 2) on bad input, ScenarioError (exit 2) on a bad scenario.
+    """
+    scenario_path = Path(spec.scenario_path)
+    scenario = load_scenario(scenario_path)
+    scenario_text = scenario_path.read_bytes()
+    digest = hashlib.sha256(scenario_text).hexdigest()
+    out_dir = Path(spec.out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise BatchInputError(f"--out: expected a directory, found the file {out_dir}")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    variations = [draw_variation(scenario, spec.seed + i, spec.vary) for i in range(spec.runs)]
+    records: dict[int, RunRecord] = {}
+    todo: list[Variation] = []
+    for var in variations:
+        path = run_path(out_dir, var.seed)
+        if not is_complete(path):
+            todo.append(var)
+            continue
+        side = _read_sidecar(path)
+        if side is not None and (side.get("scenario_sha256") != digest or side.get("variation") != var.to_json()):
+            raise BatchInputError(
+                f"--out {out_dir}: {path.name} was made by another batch (scenario or --vary differ: expected "
+                f"{var.to_json()} of scenario sha256 {digest[:12]}, found {side.get('variation')} of {str(side.get('scenario_sha256'))[:12]}); "
+                "use another --out directory")
+        records[var.seed] = record_from_mcap(path, var, side, resumed=True)
+    meta = {"scenario": str(scenario_path), "scenario_sha256": digest, "runs": spec.runs, "seed": spec.seed,
+            "vary": sorted(v.value for v in spec.vary), "scheduler": scheduler}
+    dashboard = None
+    if todo:
+        with open_client(workers, scheduler) as client:
+            dashboard = dashboard_link(client)
+            n_workers = len(client.scheduler_info().get("workers", {}))
+            meta["workers"] = n_workers
+            if on_start is not None:
+                on_start(BatchStart(spec.runs, len(todo), tuple(sorted(records)), dashboard, n_workers))
+            for rec in _run_on(client, spec, scenario_path.name, scenario_text, digest, todo, out_dir):
+                records[rec.seed] = rec
+                if on_record is not None:
+                    on_record(rec)
+    elif on_start is not None:
+        on_start(BatchStart(spec.runs, 0, tuple(sorted(records)), None, 0))
+    ordered = tuple(records[v.seed] for v in variations)
+    dist = distribution(ordered)
+    write_summaries(out_dir, ordered, dist, meta)
+    files = (out_dir / "summary.json", out_dir / "summary.csv", out_dir / "summary.png")
+    return BatchSummary(ordered, dist, out_dir, dashboard, files)
+
+
+def _run_on(client: Any, spec: BatchSpec, scenario_name: str, scenario_text: bytes, digest: str,
+            todo: Sequence[Variation], out_dir: Path) -> Iterator[RunRecord]:
+    """Submit one task per run and yield each run's record as it finishes (MCAP and sidecar written first)."""
+    from distributed import as_completed  # noqa: PLC0415
+
+    by_key: dict[str, Variation] = {}
+    futures = []
+    for var in todo:
+        job = RunJob(scenario_name, scenario_text, var, spec.timeout_s, spec.speedup)
+        key = f"avops-run-{digest[:10]}-{var.seed}-{os.getpid()}-{time.time_ns()}"
+        futures.append(client.submit(execute_run, job, key=key, pure=False, retries=spec.retries))
+        by_key[key] = var
+    try:
+        for fut in as_completed(futures):
+            var = by_key[fut.key]
+            path = run_path(out_dir, var.seed)
+            try:
+                payload = fut.result()
+            except Exception as exc:  # a failed run is an outcome of the batch: recorded, and the batch goes on
+                log.warning("run seed %d failed: %s: %s", var.seed, type(exc).__name__, exc)
+                yield RunRecord(var.seed, RunStatus.FAILED, var, error=f"{type(exc).__name__}: {exc}")
+                continue
+            finally:
+                fut.release()
+            side = {"seed": var.seed, "scenario_sha256": digest, "variation": var.to_json(),
+                    "result": payload["result"], "wall_s": payload["wall_s"]}
+            _atomic_write(_sidecar_path(path), json.dumps(side, indent=2).encode())
+            _atomic_write(path, payload["mcap"])
+            yield record_from_mcap(path, var, side)
+    except BaseException:
+        # interrupted (Ctrl-C) or the client failed: running tasks cannot be cancelled, so their run processes are
+        # stopped on every worker; then the futures are dropped and the cluster closes (open_client)
+        with contextlib.suppress(Exception):
+            client.cancel(futures)
+        with contextlib.suppress(Exception):
+            client.run(stop_runs_on_worker, wait=True, timeout="10s")
+        raise
+
+
+# ---------------------------------------------------------------------------------------------- planner grid
+
+
+@dataclass(frozen=True)
+class Grid:
+    """The planner grid: every (targets, vehicles) pair of the two ranges."""
+
+    targets: tuple[int, ...]
+    vehicles: tuple[int, ...]
+
+    def cells(self) -> list[tuple[int, int]]:
+        return [(n, w) for n in self.targets for w in self.vehicles]
+
+
+def _parse_range(key: str, text: str) -> tuple[int, ...]:
+    m = re.fullmatch(r"\s*(\d+)\s*(?:\.\.\s*(\d+)\s*)?", text)
+    if not m:
+        raise BatchInputError(f"--grid: {key}: expected N or N..M (integers), found {text!r}")
+    lo, hi = int(m.group(1)), int(m.group(2) or m.group(1))
+    if lo < 1 or hi < lo:
+        raise BatchInputError(f"--grid: {key}: expected 1 <= N <= M, found {text!r}")
+    return tuple(range(lo, hi + 1))
+
+
+def parse_grid(text: str) -> Grid:
+    """`targets=3..6,vehicles=4..10` (each N or N..M) -> Grid (BatchInputError, exit 2)."""
+    parts: dict[str, tuple[int, ...]] = {}
+    for item in re.split(r",(?=\s*[a-z]+\s*=)", text.strip()):
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or key not in ("targets", "vehicles"):
+            raise BatchInputError(f"--grid: expected targets=N..M,vehicles=N..M, found {item.strip()!r}")
+        parts[key] = _parse_range(key, value)
+    missing = [k for k in ("targets", "vehicles") if k not in parts]
+    if missing:
+        raise BatchInputError(f"--grid: expected targets=N..M,vehicles=N..M, found no {' or '.join(missing)} in {text!r}")
+    return Grid(parts["targets"], parts["vehicles"])
+
+
+def generated_table(seed: int, targets: int, vehicles: int) -> dict[str, Any]:
+    """A random per-vehicle flight-time table (triangles, seconds) of `targets` x `vehicles`, the same for the same arguments.
+
+    Sites uniform on a 10 km square; each vehicle has its own airspeed (35-60 m/s); a leg's time is its length over
+    that speed plus a task-dependent approach, with a triangle spread of 5-15 %; a target's diagonal is the turnaround.
+    """
+    n, w = targets, vehicles
+    rng = np.random.default_rng(np.random.SeedSequence([VARIATION_STREAM, seed, n, w]))
+    pos = rng.uniform(0.0, 10_000.0, size=(n + w, 2))
+    dist_m = np.linalg.norm(pos[:, None, :] - pos[None, :n, :], axis=2)
+    speed_m_s = rng.uniform(35.0, 60.0, size=w)
+    by_vehicle = []
+    for v in range(w):
+        mats = {}
+        for k, task in enumerate(("classify", "attack", "verify")):
+            m = dist_m / speed_m_s[v] + (20.0, 10.0, 30.0)[k]
+            for j in range(n):
+                m[j, j] = 40.0 + rng.uniform(0.0, 30.0)
+            spread = rng.uniform(0.05, 0.15, size=m.shape)
+            mats[task] = np.round(np.stack([m * (1 - spread), m, m * (1 + spread)], axis=-1), 2).tolist()
+        by_vehicle.append(mats)
+    return {"targets": n, "vehicles": w, "separation": 5.0, "task_weight": 0.1, "by_vehicle": by_vehicle}
+
+
+def time_cell(targets: int, vehicles: int, seeds: Sequence[int], settings: dict[str, Any]) -> dict[str, Any]:
+    """The Dask task of one grid cell: plan each seed's generated instance with planner.solve; seconds and statuses."""
+    from planner import InfeasibleError, NoPlanInTimeError, Problem, Settings, solve  # noqa: PLC0415
+
+    seconds, statuses, objectives = [], [], []
+    for seed in seeds:
+        problem = Problem.from_table(generated_table(seed, targets, vehicles), source=f"generated {targets}x{vehicles} seed {seed}")
+        start = time.perf_counter()
+        try:
+            plan = solve(problem, Settings(**settings))
+            status, objective = plan.status.value, plan.objective
+        except NoPlanInTimeError:
+            status, objective = "none", None  # the time limit struck before any plan
+        except InfeasibleError:
+            status, objective = "infeasible", None
+        seconds.append(time.perf_counter() - start)
+        statuses.append(status)
+        objectives.append(objective)
+    return {"targets": targets, "vehicles": vehicles, "seeds": list(seeds), "seconds": seconds, "statuses": statuses,
+            "objectives": objectives}
+
+
+@dataclass(frozen=True)
+class GridSummary:
+    """A finished planner grid: one entry per cell (targets, vehicles, seconds, statuses, median/max seconds)."""
+
+    cells: tuple[dict[str, Any], ...]
+    out_dir: Path
+    settings: dict[str, Any]
+    dashboard: str | None = None
+
+
+def run_plan_grid(grid: Grid, *, instances: int, out_dir: str | os.PathLike[str], seed: int = 0,
+                  settings: dict[str, Any] | None = None, workers: int | None = None, scheduler: str | None = None,
+                  on_start: Callable[[BatchStart], None] | None = None,
+                  on_cell: Callable[[dict[str, Any]], None] | None = None) -> GridSummary:
+    """Time planner.solve (default formulation; `settings` are planner.Settings keywords) over `instances` generated
+    instances per grid cell, each cell one Dask task; writes DIR/plan_grid.json and DIR/plan_grid.csv."""
+    from distributed import as_completed  # noqa: PLC0415
+
+    if instances < 1:
+        raise BatchInputError(f"--runs: expected a number of instances per cell >= 1, found {instances}")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise BatchInputError(f"--out: expected a directory, found the file {out}")
+    out.mkdir(parents=True, exist_ok=True)
+    settings = dict(settings or {})
+    seeds = list(range(seed, seed + instances))
+    cells: dict[tuple[int, int], dict[str, Any]] = {}
+    with open_client(workers, scheduler) as client:
+        dashboard = dashboard_link(client)
+        if on_start is not None:
+            on_start(BatchStart(len(grid.cells()), len(grid.cells()), (), dashboard, len(client.scheduler_info().get("workers", {}))))
+        futures = [client.submit(time_cell, n, w, seeds, settings, pure=False) for n, w in grid.cells()]
+        try:
+            for fut in as_completed(futures):
+                cell = fut.result()
+                fut.release()
+                cell["median_s"] = float(np.median(cell["seconds"]))
+                cell["max_s"] = float(np.max(cell["seconds"]))
+                cells[(cell["targets"], cell["vehicles"])] = cell
+                if on_cell is not None:
+                    on_cell(cell)
+        except BaseException:
+            with contextlib.suppress(Exception):
+                client.cancel(futures)
+            raise
+    ordered = tuple(cells[c] for c in grid.cells())
+    _atomic_write(out / "plan_grid.json", json.dumps({"settings": settings, "seeds": seeds, "cells": list(ordered)}, indent=2).encode())
+    tmp = out / "plan_grid.csv.tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(("targets", "vehicles", "instances", "median_s", "max_s", "optimal", "feasible", "none", "infeasible"))
+        for c in ordered:
+            st = c["statuses"]
+            w.writerow((c["targets"], c["vehicles"], len(st), round(c["median_s"], 4), round(c["max_s"], 4),
+                        st.count("optimal"), st.count("feasible"), st.count("none"), st.count("infeasible")))
+    tmp.replace(out / "plan_grid.csv")
+    return GridSummary(ordered, out, settings, dashboard)
