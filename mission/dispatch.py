@@ -132,8 +132,8 @@ class DispatchTimeouts:
     """Wall-clock limits of the protocol steps (seconds)."""
 
     heartbeat_s: float = 30.0
-    item_s: float = 1.5  # no request / item within this: resend
-    retries: int = 8  # resends of one step before giving up
+    item_s: float = 0.5  # no request / item within this: resend
+    retries: int = 12  # resends of one step before giving up
     boot_s: float = 60.0  # how long "no space" answers (ArduPilot still booting) are retried
     command_s: float = 1.0
     arm_s: float = 90.0  # arming is refused until GPS and EKF are ready
@@ -217,6 +217,7 @@ class _Vehicle:
         self.loiter_radius_m = DEFAULT_LOITER_RADIUS_M  # WP_LOITER_RAD once read
         self.texts: deque[str] = deque(maxlen=50)
         self.text_count = 0  # STATUSTEXTs received so far
+        self.rtt_s: float | None = None  # smoothed request -> answer time of the mission protocol
         self.last_heartbeat_wall_s = 0.0
         # mission tracking
         self.mission: VehicleMission | None = None
@@ -652,6 +653,16 @@ class Dispatcher:
                 name, seq, result,
             )
 
+    def _answer_timeout_s(self, veh: _Vehicle) -> float:
+        """How long to wait for a protocol answer before resending: a few round trips, at most `item_s`."""
+        if veh.rtt_s is None:
+            return self.timeouts.item_s
+        return min(self.timeouts.item_s, max(0.15, 4.0 * veh.rtt_s))
+
+    @staticmethod
+    def _note_rtt(veh: _Vehicle, sample_s: float) -> None:
+        veh.rtt_s = sample_s if veh.rtt_s is None else 0.8 * veh.rtt_s + 0.2 * sample_s
+
     def _upload_once(self, veh: _Vehicle, items: list[MissionItem]) -> tuple[int | None, int | None]:
         t = self.timeouts
         count = len(items)
@@ -664,8 +675,10 @@ class Dispatcher:
         last_sent: int | None = None
         quiet = 0
         requested: set[int] = set()
+        sent_at = time.monotonic()
         while True:
-            msg = self._wait(veh, ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"), t.item_s)
+            msg = self._wait(veh, ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"),
+                             t.item_s if last_sent is None else self._answer_timeout_s(veh))
             if msg is None:
                 quiet += 1
                 if quiet > t.retries:
@@ -686,10 +699,13 @@ class Dispatcher:
             if not 0 <= seq < count:
                 log.warning("%s: autopilot requested item %d of %d; ignored", veh.name, seq, count)
                 continue
+            if quiet == 0 and seq not in requested:
+                self._note_rtt(veh, time.monotonic() - sent_at)
             quiet = 0
             requested.add(seq)
             last_sent = seq
             veh.link.send(item_to_message(items[seq], veh.system_id, veh.component_id))
+            sent_at = time.monotonic()
 
     def download(self, name: str) -> list[MissionItem]:
         """Read the vehicle's mission back (MISSION_REQUEST_LIST, then MISSION_REQUEST_INT per item)."""
@@ -708,10 +724,13 @@ class Dispatcher:
         out: list[MissionItem] = []
         for seq in range(count):
             got = None
-            for _ in range(t.retries + 1):
+            for attempt in range(t.retries + 1):
+                sent_at = time.monotonic()
                 self._send(veh, "MISSION_REQUEST_INT", target_system=veh.system_id, target_component=veh.component_id, seq=seq, mission_type=0)
-                got = self._wait(veh, ("MISSION_ITEM_INT", "MISSION_ITEM"), t.item_s, lambda m, s=seq: m.seq == s)
+                got = self._wait(veh, ("MISSION_ITEM_INT", "MISSION_ITEM"), self._answer_timeout_s(veh) * (1 + attempt // 4),
+                                 lambda m, s=seq: m.seq == s)
                 if got is not None:
+                    self._note_rtt(veh, time.monotonic() - sent_at)
                     break
             if got is None:
                 raise DispatchError(f"vehicle {name}: download: no item {seq} of {count} after {t.retries} resends")

@@ -117,7 +117,7 @@ class SitlProcess:
         except OSError:
             return ""
 
-    def stop(self, timeout_s: float = 5.0) -> None:
+    def stop(self, timeout_s: float = 1.0) -> None:
         """Stop the instance (SIGTERM to its process group, SIGKILL after `timeout_s`) and remove its temp dir."""
         if self.proc.poll() is None:
             try:
@@ -131,7 +131,7 @@ class SitlProcess:
                     os.killpg(self.proc.pid, signal.SIGKILL)
                 except ProcessLookupError:
                     pass
-                self.proc.wait(timeout=timeout_s)
+                self.proc.wait(timeout=10.0)
         _RUNNING.discard(self)
         if self._own_dir:
             shutil.rmtree(self.workdir, ignore_errors=True)

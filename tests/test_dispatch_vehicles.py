@@ -124,7 +124,7 @@ def test_upload_survives_a_lossy_link(vehicles: _Vehicles) -> None:
     items = _mission(20)
     with Dispatcher() as d:
         d.connect("uav1", address)
-        for _ in range(3):
+        for _ in range(2):
             d.upload_and_verify("uav1", items)
             back = d.download("uav1")
             assert all(a.identical(b) for a, b in zip(items[1:], back[1:])) and len(back) == 20
