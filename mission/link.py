@@ -26,7 +26,9 @@ from __future__ import annotations
 import dataclasses
 import enum
 import errno
+import hashlib
 import logging
+import operator
 import os
 import random
 import select
@@ -181,26 +183,42 @@ def message(name: str, **fields: Any) -> Message:
 
     Raises LinkError for an unknown name or field, naming what was expected.
     """
-    cls = _BY_NAME.get(name)
-    if cls is None:
-        raise LinkError(f"unknown MAVLink message {name!r}")
-    unknown = set(fields) - set(cls.fieldnames)
-    if unknown:
-        raise LinkError(f"message {name}: unknown field(s) {sorted(unknown)}; expected some of {cls.fieldnames}")
-    args = []
-    for fname, ftype, alen in zip(cls.fieldnames, cls.fieldtypes, _array_lengths(cls)):
-        if fname in fields:
-            args.append(fields[fname])
-        elif ftype == "char":
-            args.append(b"")
-        elif alen:
-            args.append([0] * alen)
-        else:
-            args.append(0)
+    spec = _SPECS.get(name)
+    if spec is None:
+        spec = _message_spec(name)
+    cls, index, defaults = spec
+    args = list(defaults)
+    try:
+        for fname, value in fields.items():
+            args[index[fname]] = value
+    except KeyError:
+        unknown = sorted(set(fields) - set(index))
+        raise LinkError(f"message {name}: unknown field(s) {unknown}; expected some of {cls.fieldnames}") from None
     try:
         return cls(*args)
     except (TypeError, ValueError) as exc:
         raise LinkError(f"message {name}: {exc}") from exc
+
+
+_SPECS: dict[str, tuple[type, dict[str, int], tuple[Any, ...]]] = {}
+
+
+def _message_spec(name: str) -> tuple[type, dict[str, int], tuple[Any, ...]]:
+    """The class, field positions and zero defaults of message `name` (cached: message() is on the hot path)."""
+    cls = _BY_NAME.get(name)
+    if cls is None:
+        raise LinkError(f"unknown MAVLink message {name!r}")
+    defaults: list[Any] = []
+    for ftype, alen in zip(cls.fieldtypes, _array_lengths(cls)):
+        if ftype == "char":
+            defaults.append(b"")
+        elif alen:
+            defaults.append((0,) * alen)
+        else:
+            defaults.append(0)
+    spec = (cls, {f: i for i, f in enumerate(cls.fieldnames)}, tuple(defaults))
+    _SPECS[name] = spec
+    return spec
 
 
 def _array_lengths(cls: type) -> list[int]:
@@ -261,11 +279,45 @@ def decode_packets(raw: bytes) -> list[Message]:
     return [m for m in out if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN")]
 
 
+class _FastSpec:
+    """What encoding one message class needs, precomputed: its wire-order getter, struct, CRC extra."""
+
+    __slots__ = ("get", "pack", "crc_extra", "msg_id_low", "msg_id_high")
+
+    def __init__(self, cls: type) -> None:
+        self.get = operator.attrgetter(*cls.ordered_fieldnames)
+        self.pack = cls.unpacker.pack
+        self.crc_extra = bytes([cls.crc_extra])
+        self.msg_id_low = cls.id & 0xFFFF
+        self.msg_id_high = cls.id >> 16
+
+
+def _fast_spec(cls: type) -> _FastSpec | None:
+    # only messages without arrays or strings (the telemetry streams): pymavlink packs those
+    # through per-class special cases; single-field messages get no tuple from attrgetter
+    if any(cls.array_lengths) or "char" in cls.fieldtypes or len(cls.fieldnames) < 2:
+        return None
+    return _FastSpec(cls)
+
+
+_FAST: dict[type, _FastSpec | None] = {}
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_SIGN_TAIL = struct.Struct("<BQ")
+
+
 class Encoder:
-    """Encodes messages to MAVLink 2 bytes with one source id, sequence and signing state."""
+    """Encodes messages to MAVLink 2 bytes with one source id, sequence and signing state.
+
+    The streamed telemetry messages (no arrays, no strings) are packed here directly, byte for
+    byte what pymavlink's `pack` gives (tests/test_link.py checks every such message type) at about
+    a third of its cost; the others go through pymavlink.
+    """
 
     def __init__(self, src_system: int, src_component: int, signing_key: bytes | None = None, link_id: int = 0):
         self._mav = _dialect.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+        self._key = signing_key
+        self._link_id = link_id
         if signing_key is not None:
             self._mav.signing.secret_key = signing_key
             self._mav.signing.sign_outgoing = True
@@ -282,12 +334,55 @@ class Encoder:
 
     def encode(self, msg: Message) -> bytes:
         """The wire bytes of `msg` (advances the sequence number and signing timestamp)."""
-        if self._mav.signing.sign_outgoing:
-            # keep the signing clock at least at wall time; pymavlink adds 1 per packet
-            self._mav.signing.timestamp = max(self._mav.signing.timestamp, signing_timestamp_now())
-        raw = msg.pack(self._mav)
-        self._mav.seq = (self._mav.seq + 1) % 256
+        mav = self._mav
+        if self._key is not None:
+            # keep the signing clock at least at wall time; every signed packet adds 1
+            mav.signing.timestamp = max(mav.signing.timestamp, signing_timestamp_now())
+        cls = type(msg)
+        spec = _FAST.get(cls, False)
+        if spec is False:
+            spec = _FAST[cls] = _fast_spec(cls)
+        if spec is None:
+            raw = msg.pack(mav)
+        else:
+            raw = self._pack(spec, msg)
+        mav.seq = (mav.seq + 1) % 256
         return raw
+
+    def _pack(self, spec: _FastSpec, msg: Message) -> bytes:
+        mav = self._mav
+        payload = spec.pack(*spec.get(msg))
+        # MAVLink 2 drops trailing zero bytes of the payload (at least one byte stays)
+        body = payload.rstrip(b"\0") or payload[:1]
+        signed = self._key is not None
+        header = _HEADER_V2.pack(0xFD, len(body), 1 if signed else 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                                 spec.msg_id_low, spec.msg_id_high)
+        frame = header + body
+        crc = _mcrf4xx(frame[1:] + spec.crc_extra)
+        frame += _CRC.pack(crc)
+        if signed:
+            assert self._key is not None
+            frame += _SIGN_TAIL.pack(self._link_id, mav.signing.timestamp)[:7]
+            frame += hashlib.sha256(self._key + frame).digest()[:6]
+            mav.signing.timestamp += 1
+        return frame
+
+
+def _mcrf4xx_slow(data: bytes, crc: int = 0xFFFF) -> int:
+    """CRC-16/MCRF4XX (MAVLink's X.25 checksum) in Python, when fastcrc is not installed."""
+    for b in data:
+        tmp = b ^ (crc & 0xFF)
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        crc = (crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)
+    return crc
+
+
+try:
+    import fastcrc as _fastcrc
+
+    _mcrf4xx = _fastcrc.crc16.mcrf4xx
+except ImportError:  # pragma: no cover - fastcrc is a dependency; keep working without it
+    _mcrf4xx = _mcrf4xx_slow
 
 
 # ----------------------------------------------------------------------------------------------
@@ -346,6 +441,7 @@ class Link:
     """A MAVLink 2 endpoint over one socket (and, for tcpin, the connections it accepted).
 
     Not thread-safe: use one link from one thread. Every call returns within its `timeout_s`.
+    With ``batch=True`` TCP output waits in a buffer until `flush_pending()` or the next `poll()`.
     """
 
     def __init__(
@@ -361,6 +457,7 @@ class Link:
         connect_timeout_s: float = 10.0,
         tap: Tap | None = None,
         tx_buffer_limit_bytes: int = _TX_BUFFER_LIMIT,
+        batch: bool = False,
     ):
         if not 0.0 <= loss <= 1.0:
             raise LinkAddressError(f"loss: expected a probability in [0, 1], found {loss!r}")
@@ -369,6 +466,9 @@ class Link:
         self.kind, host, port = _parse_address(address)
         self._signing_key = signing_key
         self._tx_limit = int(tx_buffer_limit_bytes)
+        # batch: TCP output is queued by send() and written by flush_pending() (or the next poll):
+        # one system call per burst instead of one per packet
+        self._batch = bool(batch)
         self._encoder = Encoder(src_system, src_component, signing_key, link_id)
         self._loss = float(loss)
         # separate streams so the pattern of drops on one side does not depend on the other's traffic
@@ -563,6 +663,12 @@ class Link:
         cond = None if src_system is None else (lambda m: m.get_srcSystem() == src_system)
         return self.recv_match("HEARTBEAT", cond, timeout_s)
 
+    def flush_pending(self) -> None:
+        """Write what `send` queued (batch mode) as far as the sockets take it now, without waiting."""
+        for p in list(self._peers.values()):
+            if p.txbuf:
+                self._flush_peer(p)
+
     def flush(self, timeout_s: float = 1.0) -> bool:
         """Wait until pending TCP output is written (at most `timeout_s`); True when all was written."""
         deadline = time.monotonic() + max(0.0, timeout_s)
@@ -614,13 +720,13 @@ class Link:
     def _tap(self, direction: Direction, outcome: Outcome, raw: bytes, msg: Message | None, peer: int,
              reason: str = "") -> None:
         if msg is not None and outcome is not Outcome.BAD:
-            hdr = msg.get_header()
+            v2 = raw[0] == 0xFD
+            # seq, system, component from the frame itself (v2 header: 4, 5, 6; v1: 2, 3, 4)
+            seq, src_sys, src_comp = (raw[4], raw[5], raw[6]) if v2 else (raw[2], raw[3], raw[4])
             rec = PacketRecord(
                 direction=direction, outcome=outcome, wall_time_ns=time.time_ns(), raw=bytes(raw),
-                name=msg.get_type(), msg_id=msg.get_msgId(), src_system=hdr.srcSystem,
-                src_component=hdr.srcComponent, seq=hdr.seq, signed=bool(raw and raw[0] == 0xFD and len(raw) > 2
-                                                                           and raw[2] & 1),
-                fields=fields_of(msg), peer=peer, reason=reason)
+                name=msg.get_type(), msg_id=msg.get_msgId(), src_system=src_sys, src_component=src_comp, seq=seq,
+                signed=bool(v2 and raw[2] & 1), fields=fields_of(msg), peer=peer, reason=reason)
         else:
             rec = PacketRecord(
                 direction=direction, outcome=outcome, wall_time_ns=time.time_ns(), raw=bytes(raw),
@@ -649,7 +755,8 @@ class Link:
                     log.debug("%s: sendto %s failed: %s", self.address, p.addr, exc)
                 continue
             p.txbuf += raw
-            self._flush_peer(p)
+            if not self._batch:
+                self._flush_peer(p)
             if len(p.txbuf) > self._tx_limit:
                 # a peer that stops reading must not stall us (ArduPilot's SITL does stall): drop its backlog
                 self._counts["tx_overflow_bytes"] += len(p.txbuf)

@@ -115,6 +115,7 @@ class VehicleConfig:
     wind_from_deg: float = 0.0
     mission_retry_s: float = MISSION_RETRY_DEFAULT_S
     mission_timeout_s: float = MISSION_TIMEOUT_DEFAULT_S
+    fdm_rate_hz: float = 120.0  # JSBSim integration rate (dynamics' flight times use 120 Hz)
     parent_pid: int | None = None  # exit when this process is gone (fleet children)
 
     def __post_init__(self) -> None:
@@ -132,6 +133,7 @@ class VehicleConfig:
             ("wind-speed-m-s", self.wind_speed_m_s, 0.0 <= self.wind_speed_m_s <= 40.0, "a speed in [0, 40] m/s"),
             ("mission-retry-s", self.mission_retry_s, 0.001 <= self.mission_retry_s <= 10.0, "[0.001, 10] s"),
             ("mission-timeout-s", self.mission_timeout_s, 0.1 <= self.mission_timeout_s <= 600.0, "[0.1, 600] s"),
+            ("fdm-rate-hz", self.fdm_rate_hz, 20.0 <= self.fdm_rate_hz <= 1000.0, "a rate in [20, 1000] Hz"),
         ]
         if self.airspeed_m_s is not None:
             checks.append(("airspeed-m-s", self.airspeed_m_s,
@@ -554,7 +556,7 @@ class SimVehicle:
         if cruise is None:
             raise VehicleInputError(
                 f"--airspeed-m-s: needed for aircraft {config.aircraft!r} (no characterised cruise airspeed)")
-        self.fdm = Fdm(ac["model"])
+        self.fdm = Fdm(ac["model"], dt_s=1.0 / config.fdm_rate_hz)
         self.fdm.set_atmosphere(Atmosphere(wind_speed_m_s=config.wind_speed_m_s, wind_from_deg=config.wind_from_deg,
                                            seed=config.seed))
         start = GeoPoint(config.lat_deg, config.lon_deg, config.alt_m)
@@ -576,7 +578,8 @@ class SimVehicle:
             "ALT_HOLD_RTL": ALT_HOLD_RTL_DEFAULT_CM,
         }
         self.link = link.open_link(config.address, src_system=config.sysid, src_component=link.MAV_COMP_ID_AUTOPILOT1,
-                                   signing_key=config.signing_key, loss=config.loss, seed=config.seed, tap=tap)
+                                   signing_key=config.signing_key, loss=config.loss, seed=config.seed, tap=tap,
+                                   batch=True)
         self.mission = MissionProtocol(config.sysid, link.MAV_COMP_ID_AUTOPILOT1, self._send, self._home_item,
                                        self._mission_changed, retry_s=config.mission_retry_s,
                                        timeout_s=config.mission_timeout_s)
@@ -668,6 +671,7 @@ class SimVehicle:
                         break
                     if time.monotonic() > budget_end:
                         break
+                self.link.flush_pending()
                 behind = target - self.sim_time_s
                 self._update_lag(behind)
                 if steps and behind > self.nav_period_s:
@@ -727,6 +731,7 @@ class SimVehicle:
                 self.handler_errors += 1
                 log.exception("vehicle %d: handling %s failed", self.config.sysid, msg.get_type())
         self.mission.tick(now)
+        self.link.flush_pending()
 
     def _addressed_to_us(self, msg: Any) -> bool:
         ts = getattr(msg, "target_system", None)

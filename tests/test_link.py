@@ -218,3 +218,36 @@ def test_a_peer_that_stops_reading_does_not_stall_the_sender() -> None:
     assert server.stats().tx_overflow_bytes > 0
     sock.close()
     server.close()
+
+
+def test_fast_encoder_gives_pymavlink_bytes_for_every_eligible_message() -> None:
+    """Encoder's own packing (telemetry messages: no arrays, no strings) is byte for byte pymavlink's, signed or not."""
+    from pymavlink.dialects.v20 import ardupilotmega as dialect
+
+    rng = random.Random(3)
+    checked = 0
+    for key in (None, bytes(range(32))):
+        for cls in dialect.mavlink_map.values():
+            if link._fast_spec(cls) is None:
+                continue
+            for _ in range(3):
+                args = []
+                for ftype in cls.fieldtypes:
+                    if ftype in ("float", "double"):
+                        args.append(rng.choice([0.0, -0.0, rng.uniform(-1e5, 1e5)]))
+                    else:
+                        bits = int("".join(c for c in ftype if c.isdigit()))
+                        lo, hi = (0, 2**bits) if ftype.startswith("u") else (-(2 ** (bits - 1)), 2 ** (bits - 1))
+                        args.append(rng.choice([0, lo, hi - 1, rng.randrange(lo, hi)]))
+                enc = link.Encoder(7, 9, key, link_id=3)
+                ref = dialect.MAVLink(None, srcSystem=7, srcComponent=9)
+                if key is not None:
+                    ref.signing.secret_key, ref.signing.sign_outgoing, ref.signing.link_id = key, True, 3
+                seq = rng.randrange(256)
+                enc._mav.seq = ref.seq = seq
+                ours = enc.encode(cls(*args))
+                # the same signing timestamp as ours used (it is advanced to wall time inside encode)
+                ref.signing.timestamp = enc._mav.signing.timestamp - 1
+                assert ours == cls(*args).pack(ref), cls.msgname
+                checked += 1
+    assert checked > 1000

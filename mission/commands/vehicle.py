@@ -35,6 +35,7 @@ def vehicle_command(
     wind_from_deg: float = typer.Option(0.0, "--wind-from-deg", help="Direction the wind blows from, degrees true."),
     mission_retry_s: float = typer.Option(0.1, "--mission-retry-s", help="Wall seconds before a missing mission item is requested again."),
     mission_timeout_s: float = typer.Option(8.0, "--mission-timeout-s", help="Wall seconds without progress before an upload is cancelled."),
+    fdm_rate_hz: float = typer.Option(120.0, "--fdm-rate-hz", help="JSBSim integration rate; 60 halves the physics cost (flight times assume 120)."),
     duration_s: float = typer.Option(None, "--duration-s", help="Stop after this many simulated seconds."),
     parent_pid: int = typer.Option(None, "--parent-pid", hidden=True, help="Exit when this process is gone."),
     state_json: bool = typer.Option(False, "--state-json", help="Print the final state as one JSON line on exit."),
@@ -64,7 +65,7 @@ def vehicle_command(
         airspeed_m_s=airspeed_m_s, sysid=sysid, address=address, speedup=speedup, epoch_unix_s=epoch_unix_s,
         seed=seed, loss=loss, signing_key=key, telemetry_hz=telemetry_hz, wind_speed_m_s=wind_speed_m_s,
         wind_from_deg=wind_from_deg, mission_retry_s=mission_retry_s, mission_timeout_s=mission_timeout_s,
-        parent_pid=parent_pid,
+        fdm_rate_hz=fdm_rate_hz, parent_pid=parent_pid,
     )
     vehicle = SimVehicle(config)
     try:

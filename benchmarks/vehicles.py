@@ -1,0 +1,232 @@
+"""Benchmark of simulated vehicles: real-time factor with telemetry (1, 5, 10 vehicles), MAVLink CPU share, uploads under loss.
+
+Run: ``python benchmarks/vehicles.py`` (about 3 minutes; ``--quick`` for a shorter pass).
+
+1. Real-time factor: vehicles started by `mission.fleet` run flat out (``--speedup 10000``, far
+   above what they can do) for ``--sim-s`` simulated seconds, all at once, each streaming its
+   default telemetry (HEARTBEAT, SYS_STATUS, GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD, MISSION_CURRENT,
+   SYSTEM_TIME, GPS_RAW_INT) to one ground process that decodes every packet (as `avops dispatch`
+   does). A vehicle's factor is simulated time over wall time from the shared epoch to its
+   last SYSTEM_TIME. Then 10 vehicles paced at x50: the largest lag any of them reports.
+2. MAVLink CPU share: one vehicle in this process under cProfile, flat out, with a raw drain
+   process: the share of its busy time spent building, encoding and sending messages (and
+   reading/decoding input), and pymavlink's own share.
+3. Uploads: median time of `Dispatcher.upload` and of `upload_and_verify` of a 20-item mission at
+   --loss 0, 0.1, 0.3 (both directions), with localhost resend timeouts (item 15 ms, vehicle 10 ms).
+
+Figures depend on the load of the 2-core machine (other work shares it); the load average is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import json
+import os
+import pstats
+import statistics
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, os.path.dirname(HERE))
+
+from mission import link  # noqa: E402
+from mission.fleet import Fleet, VehicleSpec  # noqa: E402
+
+
+def _ground(ports: list[int], seconds: float) -> None:
+    """Ground process: connect to every port, decode everything for `seconds`, print per-port figures as JSON."""
+    links = [link.open_link(f"tcp:127.0.0.1:{p}", connect_timeout_s=10.0) for p in ports]
+    first: dict[int, tuple[float, float]] = {}
+    last: dict[int, tuple[float, float]] = {}
+    counts = [0] * len(links)
+    t_end = time.monotonic() + seconds
+    busy = 0.0
+    closed: set[int] = set()
+    while time.monotonic() < t_end and len(closed) < len(links):
+        link.select_links([ln for i, ln in enumerate(links) if i not in closed], 0.05)
+        t0 = time.perf_counter()
+        for i, ln in enumerate(links):
+            if i in closed:
+                continue
+            try:
+                msgs = ln.poll(0.0)
+            except link.LinkClosedError:
+                closed.add(i)  # the vehicle finished its --duration-s
+                continue
+            counts[i] += len(msgs)
+            for m in msgs:
+                if m.get_type() == "SYSTEM_TIME":
+                    stamp = (time.time(), m.time_boot_ms / 1000.0)
+                    first.setdefault(i, stamp)
+                    last[i] = stamp
+        busy += time.perf_counter() - t0
+    out = []
+    for i, p in enumerate(ports):
+        out.append({"port": p, "messages": counts[i], "first": first.get(i), "last": last.get(i)})
+    print(json.dumps({"vehicles": out, "decode_busy_s": busy}), flush=True)
+
+
+def _load() -> str:
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def real_time_factor(n: int, sim_s: float) -> dict:
+    """n vehicles flat out for sim_s simulated seconds, one ground decoder; per-vehicle factors."""
+    specs = [VehicleSpec(f"uav{i}", 47.0 + 0.02 * i, 8.0, 1000.0, 90.0, sysid=i) for i in range(1, n + 1)]
+    margin = 2.0 + 0.6 * n  # every vehicle is up and the ground connected before the clock starts
+    fleet = Fleet(specs, speedup=10000.0, epoch_margin_s=margin, extra_args=["--duration-s", str(sim_s)])
+    fleet.start()
+    try:
+        ports = [fleet.vehicles[s.name].port for s in specs]
+        wait_s = max(10.0, fleet.epoch_unix_s - time.time() + sim_s / 20.0 + 30.0)
+        ground = subprocess.run([sys.executable, __file__, "--ground", ",".join(map(str, ports)), str(wait_s)],
+                                capture_output=True, text=True, timeout=wait_s + 60)
+        data = json.loads(ground.stdout.strip().splitlines()[-1])
+    finally:
+        fleet.stop()
+    factors = []
+    messages = 0
+    for v in data["vehicles"]:
+        messages += v["messages"]
+        if v["last"] is None:
+            continue
+        wall_end, sim_end = v["last"]
+        factors.append(sim_end / max(1e-6, wall_end - fleet.epoch_unix_s))
+    wall = max(v["last"][0] for v in data["vehicles"] if v["last"]) - fleet.epoch_unix_s
+    return {"n": n, "factors": factors, "messages": messages, "wall_s": wall, "decode_busy_s": data["decode_busy_s"]}
+
+
+def paced(n: int, speedup: float, sim_s: float) -> float:
+    """n vehicles paced at `speedup` for sim_s; the largest lag (simulated s) any reports at the end."""
+    specs = [VehicleSpec(f"uav{i}", 47.0 + 0.02 * i, 8.0, 1000.0, 90.0, sysid=i) for i in range(1, n + 1)]
+    fleet = Fleet(specs, speedup=speedup, epoch_margin_s=2.0 + 0.6 * n, extra_args=["--duration-s", str(sim_s)])
+    fleet.start()
+    try:
+        ports = [fleet.vehicles[s.name].port for s in specs]
+        wait_s = fleet.epoch_unix_s - time.time() + sim_s / speedup + 5.0
+        ground = subprocess.run([sys.executable, __file__, "--ground", ",".join(map(str, ports)), str(wait_s)],
+                                capture_output=True, text=True, timeout=wait_s + 60)
+        data = json.loads(ground.stdout.strip().splitlines()[-1])
+    finally:
+        fleet.stop()
+    worst = 0.0
+    for v in data["vehicles"]:
+        if v["last"] is None:
+            return float("inf")
+        wall_end, sim_end = v["last"]
+        # at the end of its run a vehicle on pace is at sim_s when the wall says (sim_s / speedup) after the epoch
+        expected_wall = fleet.epoch_unix_s + sim_end / speedup
+        worst = max(worst, (wall_end - expected_wall) * speedup)
+    return worst
+
+
+def mavlink_share(sim_s: float) -> dict:
+    """cProfile one vehicle flat out with telemetry drained by another process: MAVLink's share of busy time."""
+    from mission.vehicle import SimVehicle, VehicleConfig
+
+    cfg = VehicleConfig(lat_deg=47.0, lon_deg=8.0, alt_m=1000.0, heading_deg=90.0, address="tcpin:127.0.0.1:0",
+                        speedup=10000.0, epoch_unix_s=time.time() + 1.5)
+    vehicle = SimVehicle(cfg)
+    port = int(vehicle.address.rsplit(":", 1)[1])
+    drain = subprocess.Popen([sys.executable, "-c", (
+        "import socket\n"
+        f"s = socket.create_connection(('127.0.0.1', {port}))\n"
+        "while s.recv(1 << 20):\n    pass\n")])
+    while time.time() < vehicle.epoch_unix_s:
+        vehicle.link.poll(0.05)
+    prof = cProfile.Profile()
+    prof.enable()
+    vehicle.run(max_sim_time_s=sim_s)
+    prof.disable()
+    vehicle.close()
+    drain.wait(10)
+    stats = pstats.Stats(prof)
+    total = 0.0
+    idle = 0.0
+    pymav = 0.0
+    ours = {"send": 0.0, "read": 0.0, "build": 0.0}
+    for (path, _line, func), (_cc, _nc, tt, ct, _callers) in stats.stats.items():  # type: ignore[attr-defined]
+        total += tt
+        if func == "<built-in method select.select>":
+            idle += tt
+        if "pymavlink" in path:
+            pymav += tt
+        if path.endswith("mission/link.py") and func == "send":
+            ours["send"] += ct
+        elif path.endswith("mission/link.py") and func == "_read":
+            ours["read"] += ct
+        elif path.endswith("mission/vehicle.py") and func == "_build":
+            ours["build"] += ct
+    busy = total - idle
+    return {"busy_s": busy, "mavlink_s": ours["send"] + ours["read"] + ours["build"] - idle, "pymavlink_s": pymav,
+            "parts": ours}
+
+
+def uploads(loss: float, count: int) -> tuple[float, float]:
+    """Median seconds of upload and of upload+verify of 20 items at `loss`, through the dispatcher."""
+    from dynamics.geodesy import direct_deg
+    from mission.dispatch import Dispatcher, DispatchTimeouts
+    from mission.items import MissionItem
+
+    fleet = Fleet([VehicleSpec("uav1", 47.0, 8.0, 1000.0, 90.0)], loss=loss, seed=11, epoch_margin_s=0.0,
+                  extra_args=["--mission-retry-s", "0.01"])
+    fleet.start()
+    try:
+        d = Dispatcher(timeouts=DispatchTimeouts(item_s=0.015, retries=100, command_s=0.2))
+        d.connect("uav1", fleet.address("uav1"))
+        items = [MissionItem(seq=0, frame=0, command=16, x=470000000, y=80000000, z=1000.0)]
+        lat, lon = 47.0, 8.0
+        for seq in range(1, 20):
+            lat, lon, _ = direct_deg(lat, lon, 90.0 * (seq % 4), 1000.0)
+            items.append(MissionItem(seq=seq, frame=5, command=16, param2=30.0, x=round(lat * 1e7),
+                                     y=round(lon * 1e7), z=1000.0 + seq))
+        up, both = [], []
+        for _ in range(count):
+            t0 = time.perf_counter()
+            d.upload("uav1", items)
+            up.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            d.upload_and_verify("uav1", items)
+            both.append(time.perf_counter() - t0)
+        d.close()
+    finally:
+        fleet.stop()
+    return statistics.median(up), statistics.median(both)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="shorter runs")
+    parser.add_argument("--sim-s", type=float, default=None, help="simulated seconds per flat-out run")
+    parser.add_argument("--ground", nargs=2, metavar=("PORTS", "SECONDS"), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.ground:
+        _ground([int(p) for p in args.ground[0].split(",")], float(args.ground[1]))
+        return
+    sim_s = args.sim_s or (300.0 if args.quick else 1200.0)
+    print(f"load average before: {_load()} (2 cores, shared)")
+    for n in (1, 5, 10):
+        r = real_time_factor(n, sim_s if n == 1 else sim_s / 2)
+        f = r["factors"]
+        print(f"{n:2d} vehicle(s) flat out with telemetry: real-time factor per vehicle min {min(f):.0f}x, "
+              f"median {statistics.median(f):.0f}x, sum {sum(f):.0f}x; ground decoded {r['messages']} messages "
+              f"in {r['decode_busy_s']:.2f} s busy ({r['messages'] / max(r['decode_busy_s'], 1e-9):.0f} msg/s); "
+              f"load {_load()}")
+    lag = paced(10, 50.0, 120.0 if args.quick else 600.0)
+    print(f"10 vehicles paced at x50: worst lag at the end {lag:.1f} simulated s "
+          f"({'keeps' if lag < 2.0 else 'does not keep'} the pace)")
+    share = mavlink_share(120.0 if args.quick else 300.0)
+    print(f"MAVLink share of a vehicle's busy CPU (cProfile): {100 * share['mavlink_s'] / share['busy_s']:.0f}% "
+          f"(build {share['parts']['build']:.2f} s, encode+send {share['parts']['send']:.2f} s of "
+          f"{share['busy_s']:.2f} s busy); inside pymavlink {100 * share['pymavlink_s'] / share['busy_s']:.0f}%")
+    for loss in (0.0, 0.1, 0.3):
+        up, both = uploads(loss, 5 if args.quick else 15)
+        print(f"upload of 20 items at loss {loss:.1f}: median {up * 1000:.0f} ms; upload+verify {both * 1000:.0f} ms")
+    print(f"load average after: {_load()}")
+
+
+if __name__ == "__main__":
+    main()
