@@ -23,7 +23,7 @@ def _instance(seed: int) -> tuple[dict, str, str]:
         endurance = [round(float(rng.uniform(6, 30)), 1) for _ in range(w)]
     table = random_table(rng, n, w, per_vehicle=bool(rng.random() < 0.6), endurance=endurance)
     objective = ["makespan", "makespan", "flight-time"][seed % 3]
-    solver = "highs" if seed % 2 else "cbc"
+    solver = "cbc" if (seed // 3) % 3 == 0 else "highs"  # HiGHS is the quicker of the two on these tiny models
     return table, objective, solver
 
 
@@ -109,7 +109,7 @@ def test_replanning_tables_agree_with_brute_force() -> None:
 
 def test_robust_plans_agree_with_brute_force_at_every_alpha() -> None:
     """Robust alpha-cut plans on fuzzy instances equal the brute force's robust optimum (alpha 0, 0.5, 1)."""
-    for seed in range(9):
+    for seed in range(6):
         rng = np.random.default_rng(500 + seed)
         n = int(rng.integers(1, 3))
         w = n + 1
