@@ -147,6 +147,7 @@ class Executive:
         self.guard_speed_m_s = guard_speed_m_s
         self.silence_sim_s = silence_sim_s
         self.silence_wall_s = silence_wall_s
+        self.epoch_monotonic_s = time.monotonic()  # when mission time started to run (see start_clock)
         self._on_task = on_task or (lambda event: None)
         self._on_log = on_log or (lambda level, text, time_s: None)
         self.tracks: dict[str, _VehicleTrack] = {name: _VehicleTrack(name) for name in missions}
@@ -207,6 +208,10 @@ class Executive:
         times = [t for n, tr in self.tracks.items() if not tr.lost for t in [self.vehicle_time_s(n)] if t is not None]
         return max(times) if times else 0.0
 
+    def start_clock(self, epoch_monotonic_s: float) -> None:
+        """Mission time starts to run at `epoch_monotonic_s` (time.monotonic()); silence is counted from then."""
+        self.epoch_monotonic_s = epoch_monotonic_s
+
     def set_clock_zero(self, name: str, vehicle_time_s: float) -> None:
         """Vehicle `name`'s own clock reads `vehicle_time_s` at mission time 0."""
         self.tracks[name].clock_zero_s = vehicle_time_s
@@ -240,7 +245,7 @@ class Executive:
         except DispatchError as exc:
             # a link closed by its peer: the vehicle behind it is gone
             events = []
-            name = next((n for n in self.live_vehicles() if n in str(exc)), None)
+            name = next((n for n in self.live_vehicles() if str(exc).startswith(f"vehicle {n}:")), None)
             if name is not None and self._lose(name, f"link closed: {exc}"):
                 newly_lost.append(name)
         for ev in events:
@@ -248,8 +253,10 @@ class Executive:
         wall = time.monotonic()
         silence_wall = max(self.silence_wall_s, self.silence_sim_s / self.speedup)
         for name in self.live_vehicles():
-            if wall - self.tracks[name].last_heard_wall_s > silence_wall:
-                if self._lose(name, f"silent for {wall - self.tracks[name].last_heard_wall_s:.1f} s of wall time"):
+            # before the mission epoch simulated time stands still: silence counts from the epoch on
+            quiet_s = wall - max(self.tracks[name].last_heard_wall_s, self.epoch_monotonic_s)
+            if quiet_s > silence_wall:
+                if self._lose(name, f"silent for {quiet_s:.1f} s of wall time ({quiet_s * self.speedup:.0f} s simulated)"):
                     newly_lost.append(name)
         for name in self.live_vehicles():
             self._precedence(name)
@@ -330,6 +337,7 @@ class Executive:
             return False
         track.lost = True
         track.lost_reason = reason
+        self.dispatcher.disconnect(name)
         if track.holding is not None:
             self._end_hold(track, self.now_s(), "vehicle lost")
         self._on_log("warning", f"{name} lost: {reason}", self.now_s())

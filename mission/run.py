@@ -49,6 +49,7 @@ from planner import InfeasibleError, Problem, Settings, solve
 log = logging.getLogger(__name__)
 
 DEFAULT_SPEEDUP = 20.0
+REPLAN_TIME_LIMIT_S = 10.0  # wall seconds: the fleet loiters meanwhile
 TELEMETRY_STATE_EVERY = 1  # record a state with every GLOBAL_POSITION_INT
 
 
@@ -315,7 +316,7 @@ class Run:
         sc = self.sc
         n_sim = len(self.sim_names)
         # the vehicles' clocks stand still until the epoch: time to connect, upload and start every one
-        self.epoch_unix_s = time.time() + 3.0 + 1.5 * n_sim
+        self.epoch_unix_s = time.time() + 4.0 + 2.5 * n_sim
         metadata = {"avops_version": _version(), "jsbsim_version": JSBSIM_VERSION, "solver": self.settings.solver.value,
                     "formulation": self.settings.formulation, "seed": self.seed, "speedup": self.speedup,
                     "scenario": sc.name, "command_line": self.opts.command_line or " ".join(sys.argv)}
@@ -344,6 +345,7 @@ class Run:
             self.fleet = Fleet(specs, speedup=self.speedup, epoch_unix_s=self.epoch_unix_s, seed=self.seed,
                                loss=self.opts.loss, extra_args=extra)
             self.fleet.start()
+        self.timings_s["fleet_start"] = time.perf_counter() - t0
         self.dispatcher = Dispatcher(tap=self._tap)
         for v in sc.vehicles:
             address = v.autopilot or self.fleet.address(v.name)  # type: ignore[union-attr]
@@ -357,11 +359,14 @@ class Run:
             self.dispatcher, missions, tasks, self.targets, separation_s=sc.planner.separation_s, speedup=self.speedup,
             cruise_m_s={v.name: get_aircraft(v.aircraft).cruise_tas_m_s for v in sc.vehicles}, hold_distance_m={v.name: hold_distance_m(v.aircraft) for v in sc.vehicles},
             on_task=self._on_task, on_log=self._on_log)
+        self.executive.start_clock(time.monotonic() + max(0.0, self.epoch_unix_s - time.time()))
         for name in self.sim_names:
             self.executive.set_clock_zero(name, 0.0)
+        self.timings_s["connect"] = time.perf_counter() - t0 - self.timings_s["fleet_start"]
         for name, m in missions.items():
             flown = self.dispatcher.upload_and_verify(name, m)
             self.executive.missions[name] = flown
+        self.timings_s["upload"] = time.perf_counter() - t0 - self.timings_s["fleet_start"] - self.timings_s["connect"]
         for name in missions:
             self.dispatcher.start(name)
         self.timings_s["dispatch"] = time.perf_counter() - t0
@@ -475,6 +480,13 @@ class Run:
                 ex.drop(target, task, "no vehicle left")
             return
         pending_targets = list(dict.fromkeys(t for t, _ in pending))
+        # the survivors circle where they are while the planner works (ArduPilot's LOITER): the
+        # table's sources are those positions, left on an exit from a loiter there
+        for name in live:
+            try:
+                self.dispatcher.set_mode(name, "LOITER")
+            except MissionError as exc:
+                self._on_log("warning", f"{name}: LOITER refused while replanning: {exc}", now)
         positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in self.sc.vehicles}
         starts = []
         slots = {v.name: k + 1 for k, v in enumerate(self.sc.vehicles)}
@@ -486,6 +498,7 @@ class Run:
             heading = st.heading_deg if math.isfinite(st.heading_deg) else v.heading_deg
             starts.append(VehicleStart(name, v.aircraft, GeoPoint(st.lat_deg, st.lon_deg, st.alt_m), heading,
                                        endurance_s=endurance, altitude_slot=slots[name]))
+        settings = dataclasses.replace(self.settings, time_limit_s=min(self.settings.time_limit_s or REPLAN_TIME_LIMIT_S, REPLAN_TIME_LIMIT_S))
         plan = None
         dropped: list[str] = []
         # the largest set of remaining targets that has a plan (all of them, if possible)
@@ -494,7 +507,7 @@ class Run:
         for attempt, subset in enumerate(candidates[:32]):
             table = self._replan_table(starts, subset, now)
             try:
-                plan = solve(Problem.from_table(table, source="replanning table"), self.settings).to_dict()
+                plan = solve(Problem.from_table(table, source="replanning table"), settings).to_dict()
             except InfeasibleError as exc:
                 if attempt == 0:
                     self._on_log("warning", f"no plan for every remaining task: {exc}", now)
@@ -508,18 +521,26 @@ class Run:
                     ex.drop(tgt, task, "no plan exists for it with the vehicles left")
         if plan is None:
             return
-        self.recorder.table(table, now)
-        self._record_plan(plan, now, f"replan: {reason}")
         vnames = plan_names(plan, "vehicles", live)
         tnames = plan_names(plan, "targets", pending_targets)
         missions = self._missions(plan, positions)
-        ex.set_plan(planned_tasks(plan, vnames, tnames), missions)
-        for name, m in missions.items():
+        uploaded = {}
+        for name, m in missions.items():  # the fleet still loiters: upload everything, then start together
             try:
-                ex.missions[name] = self.dispatcher.upload_and_verify(name, m)
+                uploaded[name] = self.dispatcher.upload_and_verify(name, m)
+            except MissionError as exc:
+                self._on_log("error", f"{name}: new mission not taken: {exc}", self.mission_time_s())
+        # the new plan's time 0 is when its missions start, not when its table was measured
+        start_s = self.mission_time_s()
+        plan["clock_s"] = start_s
+        ex.set_plan(planned_tasks(plan, vnames, tnames), uploaded)
+        for name in uploaded:
+            try:
                 self.dispatcher.start(name, arm=False)
-            except DispatchError as exc:
-                self._on_log("error", f"{name}: new mission not taken: {exc}", now)
+            except MissionError as exc:
+                self._on_log("error", f"{name}: new mission not started: {exc}", self.mission_time_s())
+        self.recorder.table(table, start_s)
+        self._record_plan(plan, start_s, f"replan: {reason}")
 
     def _replan_table(self, starts: list[VehicleStart], targets: list[str], now_s: float) -> dict[str, Any]:
         ex = self.executive
