@@ -10,7 +10,8 @@ from planner.solve import FORMULATIONS, Instance, Model, NoPlanInTimeError, earl
 
 __all__ = [
     "FORMULATIONS", "Departure", "DoneTask", "FuzzyMethod", "InfeasibleError", "Instance", "Model", "ModelSize",
-    "NoPlanInTimeError", "Objective", "Plan", "PlanFormatError", "PlanStatus", "PlannedTask", "PlannerError", "Problem", "Route",
+    "NoPlanInTimeError", "Objective", "Plan", "PlanFormatError", "PlanStatus", "PlannedTask", "PlannerError",
+    "Problem", "Route",
     "RouteEnd", "Settings", "SettingsError", "Solver", "SolverReport", "TableError", "Task", "Triangle", "Visit",
     "earliest_schedule", "make_instance", "solve", "validate_plan",
 ]

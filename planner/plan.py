@@ -1,4 +1,4 @@
-"""The plan (routes, task times, departures) and its JSON, and validate_plan: every rule of a solution, checked from the plan alone."""
+"""The plan (routes, task times, departures), its JSON, and validate_plan: every rule checked from the plan alone."""
 
 from __future__ import annotations
 

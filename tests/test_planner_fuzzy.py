@@ -1,4 +1,4 @@
-"""Fuzzy times: crisp triangles change nothing, robust at alpha 1 is expected on symmetric triangles, the alpha curve."""
+"""Fuzzy times: crisp triangles change nothing, robust at alpha 1 = expected on symmetric triangles, the alpha curve."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""validate_plan finds the violation in a hand-broken plan, one per rule, and none in a solved plan; plan JSON round trip."""
+"""validate_plan: no violation in solved plans, the violation in one hand-broken plan per rule; plan JSON round trip."""
 
 from __future__ import annotations
 
