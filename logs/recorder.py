@@ -8,6 +8,7 @@ import math
 import os
 import threading
 import time
+from collections import deque
 from collections.abc import Mapping
 from enum import Enum
 from pathlib import Path
@@ -25,6 +26,9 @@ NS_PER_S = 1_000_000_000
 # The issue allows losing at most the last second of a killed run; closing chunks twice as often
 # leaves room for a flush that is late because the machine is busy.
 DEFAULT_FLUSH_INTERVAL_S = 0.5
+_DRAIN_INTERVAL_S = 0.05  # how often the writer thread takes the queued messages
+_MAX_QUEUED = 200_000  # messages queued before producers wait for the writer
+_FLUSH = "flush"  # queue marker: close the chunk, then release the waiter
 _ZERO_COVARIANCE = (0.0,) * 9
 _JSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
 # a dict rather than Direction(value): enum lookups cost more than the rest of a MAVLink record
@@ -113,7 +117,9 @@ class Recorder:
         self._channels: dict[str, int] = {}
         self._schemas: dict[str, int] = {}
         self._schema_of_topic: dict[str, str] = {}
-        self._counts: dict[str, int] = {}
+        self._counts_by_id: list[int] = [0]
+        self._flush_requested = False
+        self._callbacks: list[Any] = []
         # vehicle -> topic, per vehicle channel kind: building the name each time costs as much as JSON
         self._vehicle_topics: dict[topics.VehicleTopic, dict[str, str]] = {kind: {} for kind in topics.VehicleTopic}
         self._pending = False
@@ -140,9 +146,12 @@ class Recorder:
         except BaseException:
             self._file.close()
             raise
-        self._stop = threading.Event()
-        self._flusher = threading.Thread(target=self._flush_loop, name=f"mcap-flush:{self.path.name}", daemon=True)
-        self._flusher.start()
+        self._queue: deque[tuple[Any, ...]] = deque()
+        self._wake = threading.Event()
+        self._stopping = False
+        self._closed = False
+        self._thread = threading.Thread(target=self._write_loop, name=f"mcap-writer:{self.path.name}", daemon=True)
+        self._thread.start()
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -154,72 +163,136 @@ class Recorder:
 
     @property
     def closed(self) -> bool:
-        """True once close() has run."""
-        return self._writer is None
+        """True once close() has been called."""
+        return self._closed
 
     def close(self) -> None:
-        """Close the last chunk and write the summary (indexes, statistics); idempotent."""
-        self._stop.set()
-        if self._flusher.is_alive() and threading.current_thread() is not self._flusher:
-            self._flusher.join()
+        """Write what is queued, close the last chunk and write the summary (indexes, statistics); idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stopping = True
+        self._wake.set()
+        while self._thread.is_alive():
+            self._thread.join(0.1)
         with self._lock:
             writer, self._writer = self._writer, None
-            if writer is None:
-                return
-            try:
-                writer.finish()
-            finally:
-                self._file.close()
-        logger.debug("closed %s: %d messages", self.path, sum(self._counts.values()))
+            if writer is not None:  # the writer thread died on an error: finish here, raising what fails
+                try:
+                    self._drain(writer)
+                    writer.finish()
+                finally:
+                    self._file.close()
+        if self._error is not None:
+            raise RecorderClosedError(f"{self.path}: writing failed: {self._error}") from self._error
+        logger.debug("closed %s: %d messages", self.path, sum(self._counts_by_id))
 
-    def flush(self) -> None:
-        """Close the chunk in progress now and hand the bytes to the operating system."""
-        with self._lock:
+    def flush(self, timeout_s: float = 10.0) -> None:
+        """Write what is queued, close the chunk in progress and hand the bytes to the operating system."""
+        self._check_open()
+        done = threading.Event()
+        self._queue.append((None, _FLUSH, done))
+        self._wake.set()
+        if not done.wait(timeout_s):
             self._check_open()
-            self._writer.flush()  # type: ignore[union-attr]
-            self._pending = False
+            raise RecorderClosedError(f"{self.path}: the writer did not flush within {timeout_s} s")
 
     def message_counts(self) -> dict[str, int]:
-        """Messages recorded so far, per topic."""
+        """Messages recorded so far, per topic (waits until the queued ones are written)."""
+        if not self._closed and self._error is None:
+            self.flush()
         with self._lock:
-            return dict(self._counts)
+            return {topic: self._counts_by_id[cid] for topic, cid in self._channels.items()}
 
-    def _flush_loop(self) -> None:
-        # A timer rather than a check on each message: a quiet run must still reach the disk.
-        while not self._stop.wait(self._flush_interval_s):
-            with self._lock:
-                if self._writer is None or not self._pending:
-                    continue
-                try:
-                    self._writer.flush()
-                except BaseException as exc:  # kept and raised to the next caller, never dropped
-                    logger.exception("flushing %s failed", self.path)
-                    self._error = exc
-                    return
-                self._pending = False
+    def _write_loop(self) -> None:
+        # The mcap writer is only ever driven from this thread, so a KeyboardInterrupt (delivered to
+        # the main thread) can never cut a record in half; a timer rather than a check per message
+        # makes a quiet run reach the disk too.
+        last_flush = time.monotonic()
+        while True:
+            self._wake.wait(_DRAIN_INTERVAL_S)
+            self._wake.clear()
+            stopping = self._stopping
+            try:
+                with self._lock:
+                    writer = self._writer
+                    if writer is None:
+                        return
+                    wrote = self._drain(writer)
+                    now = time.monotonic()
+                    if stopping:
+                        self._writer = None
+                        try:
+                            writer.finish()
+                        finally:
+                            self._file.close()
+                            self._run_callbacks()
+                        return
+                    if self._flush_requested or self._pending and now - last_flush >= self._flush_interval_s:
+                        self._flush_requested = False
+                        writer.flush()
+                        self._pending = False
+                        last_flush = now
+                        self._run_callbacks()
+            except BaseException as exc:  # kept and raised to the next caller and by close(), never dropped
+                logger.exception("writing %s failed", self.path)
+                self._error = exc
+                return
+
+    def _drain(self, writer: Writer) -> bool:
+        """Write every queued item (under self._lock); True when any was written."""
+        queue, add, counts = self._queue, writer.add_message, self._counts_by_id
+        wrote = False
+        while queue:
+            item = queue.popleft()
+            channel_id = item[0]
+            if channel_id is None:
+                if item[1] is _FLUSH:  # a flush waiter, released once the chunk is closed
+                    self._callbacks.append(item[2].set)
+                    self._flush_requested = True
+                else:
+                    getattr(writer, item[1])(*item[2])
+                    self._pending = True
+                continue
+            add(channel_id, item[1], item[2], item[3])
+            counts[channel_id] += 1
+            wrote = True
+        if wrote:
+            self._pending = True
+        return wrote
+
+    def _run_callbacks(self) -> None:
+        callbacks, self._callbacks = self._callbacks, []
+        for callback in callbacks:
+            callback()
 
     def _check_open(self) -> None:
         if self._error is not None:
             raise RecorderClosedError(f"{self.path}: writing failed earlier: {self._error}") from self._error
-        if self._writer is None:
+        if self._closed:
             raise RecorderClosedError(f"{self.path}: the recorder is closed")
 
     # -- low level ---------------------------------------------------------------------------
 
     def _register(self, topic: str) -> int:
-        # under self._lock
-        schema_name = topics.schema_name_for(topic)
-        schema_id = self._schemas.get(schema_name)
-        if schema_id is None:
-            schema_id = self._writer.register_schema(  # type: ignore[union-attr]
-                schema_name, topics.SCHEMA_ENCODING, topics.schema_bytes(schema_name)
-            )
-            self._schemas[schema_name] = schema_id
-        channel_id = self._writer.register_channel(topic, topics.MESSAGE_ENCODING, schema_id)  # type: ignore[union-attr]
-        self._channels[topic] = channel_id
-        self._schema_of_topic[topic] = schema_name
-        self._counts[topic] = 0
-        return channel_id
+        with self._lock:
+            channel_id = self._channels.get(topic)
+            if channel_id is not None:
+                return channel_id
+            self._check_open()
+            writer = self._writer
+            assert writer is not None
+            schema_name = topics.schema_name_for(topic)
+            schema_id = self._schemas.get(schema_name)
+            if schema_id is None:
+                schema_id = writer.register_schema(schema_name, topics.SCHEMA_ENCODING, topics.schema_bytes(schema_name))
+                self._schemas[schema_name] = schema_id
+            channel_id = writer.register_channel(topic, topics.MESSAGE_ENCODING, schema_id)
+            self._schema_of_topic[topic] = schema_name
+            while len(self._counts_by_id) <= channel_id:
+                self._counts_by_id.append(0)
+            self._channels[topic] = channel_id  # last: other threads read it without the lock
+            return channel_id
 
     def _vehicle_topic(self, vehicle: str, kind: topics.VehicleTopic) -> str:
         if not isinstance(vehicle, str) or not topics.is_valid_vehicle_name(vehicle):
@@ -228,18 +301,29 @@ class Recorder:
         return topic
 
     def _emit(self, topic: str, log_time_ns: int, data: bytes) -> None:
-        publish_time_ns = _wall_ns()
-        with self._lock:
-            if self._writer is None or self._error is not None:
-                self._check_open()
-            channel_id = self._channels.get(topic)
-            if channel_id is None:
-                channel_id = self._register(topic)
-            self._writer.add_message(channel_id, log_time_ns, data, publish_time_ns)  # type: ignore[union-attr]
-            self._counts[topic] += 1
-            self._pending = True
+        if self._closed or self._error is not None:
+            self._check_open()
+        channel_id = self._channels.get(topic)
+        if channel_id is None:
+            channel_id = self._register(topic)
+        # deque.append is atomic: producers on any thread never wait for the writer
+        self._queue.append((channel_id, log_time_ns, data, _wall_ns()))
+        if len(self._queue) > _MAX_QUEUED:
+            self._wake.set()
+            self._backpressure()
         if self._live is not None:
             self._live.publish(topic, self._schema_of_topic[topic], data, log_time_ns)
+
+    def _backpressure(self) -> None:
+        # producers faster than the writer: wait (bounded) rather than let the queue grow without end
+        deadline = time.monotonic() + 5.0
+        while len(self._queue) > _MAX_QUEUED // 2 and time.monotonic() < deadline and self._thread.is_alive():
+            time.sleep(0.001)
+
+    def _enqueue_op(self, method: str, *args: Any) -> None:
+        """Queue a call of the mcap writer's `method` (attachments, metadata) in message order."""
+        self._check_open()
+        self._queue.append((None, method, args))
 
     def _log_time_ns(self, time_s: float, what: str) -> int:
         # round() refuses NaN, infinities and non-numbers: the check costs nothing on good input
@@ -449,14 +533,8 @@ class Recorder:
         _check_time(time_s, f"attachment {name}")
         payload = data.encode("utf-8") if isinstance(data, str) else bytes(data)
         log_time_ns = self._log_time_ns(time_s, f"attachment {name}")
-        with self._lock:
-            self._check_open()
-            self._writer.add_attachment(time.time_ns(), log_time_ns, name, media_type, payload)  # type: ignore[union-attr]
-            self._pending = True
+        self._enqueue_op("add_attachment", time.time_ns(), log_time_ns, name, media_type, payload)
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         """Add a metadata record `name` (values are written as strings)."""
-        with self._lock:
-            self._check_open()
-            self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})  # type: ignore[union-attr]
-            self._pending = True
+        self._enqueue_op("add_metadata", name, {str(k): str(v) for k, v in data.items()})
