@@ -98,3 +98,48 @@ def test_sigkill_mid_run_loses_at_most_the_last_second(tmp_path: Path) -> None:
     assert body["summary"]["tasks_planned"] == body["summary"]["tasks_executed"] == 3
     assert all(t["executed_s"] is not None for t in body["tasks"])
     assert "the log is incomplete" in report.stderr
+
+
+INTERRUPTED_CHILD = textwrap.dedent(
+    """
+    import sys, time
+    from logs.recorder import Recorder
+
+    rec = Recorder(sys.argv[1], 1_797_000_000.0)
+    print("ready", flush=True)
+    i = 0
+    try:
+        while True:  # records from the main thread, where SIGINT lands
+            rec.fix("uav1", i * 0.01, 47.0 + i * 1e-7, 8.0, 100.0)
+            rec.mavlink("uav1", i * 0.01, "rx", bytes(30), "ATTITUDE", {"roll": 0.1 * i, "seq": i})
+            i += 1
+    except KeyboardInterrupt:
+        rec.close()
+        print("closed", 2 * i, flush=True)
+    """
+)
+
+
+def test_ctrl_c_while_recording_on_the_main_thread_leaves_a_whole_file(tmp_path: Path) -> None:
+    """SIGINT at any moment of a busy main-thread recording: closing gives a complete file whose every chunk reads."""
+    for attempt in range(3):
+        path = tmp_path / f"interrupted-{attempt}.mcap"
+        child = subprocess.Popen([sys.executable, "-c", INTERRUPTED_CHILD, str(path)], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+        try:
+            assert child.stdout is not None
+            assert child.stdout.readline().strip() == "ready"
+            time.sleep(0.4 + 0.37 * attempt)
+            child.send_signal(signal.SIGINT)
+            out, _ = child.communicate(timeout=60)
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait(10)
+        assert child.returncode == 0
+        recorded = int(out.split()[-1])
+        log = open_log(path)
+        assert log.complete
+        messages = list(log.messages())
+        # every call that returned is in the file (the interrupted one, if any, may be too)
+        assert recorded <= len(messages) <= recorded + 2
+        assert log.info().message_count == len(messages)
