@@ -115,3 +115,35 @@ def test_recorder_cannot_create_its_file(tmp_path: Path) -> None:
 
     with pytest.raises(RecordError, match=r"nowhere/run\.mcap: cannot create the log: No such file or directory"):
         Recorder(tmp_path / "nowhere" / "run.mcap", 1_797_000_000.0)
+
+
+def test_a_file_cut_anywhere_reads_as_a_prefix_or_a_clear_error(tmp_path: Path) -> None:
+    """Cut at 60 offsets, a log either gives LogFileError (cut in the header) or a prefix of its messages, never a crash."""
+    import random
+
+    whole = tmp_path / "whole.mcap"
+    with Recorder(whole, 1_797_000_000.0, flush_interval_s=0.01) as rec:
+        for i in range(400):
+            rec.fix("uav1", i * 0.1, 47.0 + i * 1e-5, 8.0, 100.0)
+            rec.state("uav1", i * 0.1, {"airspeed_m_s": 20.0 + i * 0.01})
+            if i % 100 == 0:
+                rec.flush()  # several chunks, so cuts fall between and inside them
+    data = whole.read_bytes()
+    full = [(m.topic, m.log_time_ns, m.data) for m in open_log(whole).messages()]
+    assert len(full) == 800 and open_log(whole).info().chunk_count >= 4
+    rng = random.Random(5)
+    cut_path = tmp_path / "cut.mcap"
+    recovered_any = 0
+    for cut in sorted(rng.sample(range(1, len(data)), 60)) + [len(data) - 1]:
+        cut_path.write_bytes(data[:cut])
+        try:
+            log = open_log(cut_path)
+        except LogFileError as exc:
+            assert "truncated in the header" in str(exc)
+            continue
+        got = [(m.topic, m.log_time_ns, m.data) for m in log.messages()]
+        assert got == full[: len(got)]
+        info = log.info()
+        assert not info.complete and info.missing and info.message_count == len(got)
+        recovered_any += bool(got)
+    assert recovered_any > 20
