@@ -138,3 +138,21 @@ def test_refusals_name_vehicle_item_and_ack_code() -> None:
         # a waypoint keeps its acceptance radius as a whole metre and drops hold time and yaw
         assert (back[2].param3, back[2].frame, back[2].z) == (-90.0, MavFrame.GLOBAL, pytest.approx(600.12, abs=1e-4))
         assert back[1].params() == (0.0, 50.0, 0.0, 0.0)
+
+
+def test_sitl_instances_are_always_stopped(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """stop() leaves no process and no temp dir; a missing binary is a SitlError naming the path."""
+    import os
+
+    from mission.sitl import SitlError
+
+    sp = start_sitl(SitlHome(47.0, 8.0, 500.0, 0.0), speedup=5.0)
+    pid, workdir = sp.pid, sp.workdir
+    assert sp.running() and workdir.is_dir()
+    sp.stop()
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
+    assert not workdir.exists()
+    monkeypatch.setenv("AVOPS_SITL_DIR", str(tmp_path))
+    with pytest.raises(SitlError, match=f"ArduPlane SITL not found: expected an executable {tmp_path}/arduplane"):
+        start_sitl(SitlHome(47.0, 8.0, 500.0, 0.0))
