@@ -871,12 +871,14 @@ class Dispatcher:
             raise DispatchError(f"vehicle {name}: start: no mission uploaded")
         if arm:
             self.arm(name)
-        veh.started = True
         has_takeoff = any(r.kind is RoleKind.TAKEOFF for r in veh.mission.roles)
+        if not has_takeoff:
+            # airborne at the source: the mission clock starts with the mission
+            veh.clock_zero_ms = veh.time_boot_ms
+        veh.started = True
         self.set_mode(name, "AUTO")
         self.command(name, mavlink.MAV_CMD_MISSION_START, 0.0, 0.0)
         if not has_takeoff:
-            veh.clock_zero_ms = veh.time_boot_ms
             self._emit(veh, EventKind.STARTED)
             self._emit(veh, EventKind.CLOCK_START, text="airborne at the source")
         else:

@@ -254,7 +254,7 @@ class MissionOptions:
     # an attack right after classifying the same target first flies out this many turn radii past it
     # (descending to attack height) and comes back: a waypoint is reached on horizontal distance, so
     # without it the vehicle, already over the target, would "attack" at classify height
-    turnaround_radii: float = 3.0
+    turnaround_radii: float = 2.0
     # per vehicle name: its turn (loiter) radius, e.g. the autopilot's WP_LOITER_RAD
     turn_radius_m: Mapping[str, float] = field(default_factory=dict)
     # per vehicle name: AMSL altitude of its home (relative frame); default its scenario position's altitude

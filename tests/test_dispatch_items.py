@@ -66,10 +66,10 @@ def test_ardupilot_layout_of_the_paper_plan() -> None:
     assert (u2[1].param1, u2[1].param4, u2[1].x, u2[1].y, u2[1].z) == (12.5, 1.0, 470100000, 79500000, 610.0)
     # task altitudes: target 400 + agl + (k-1) * 30
     assert (u1[2].x, u1[2].y, u1[2].z, u1[2].param2) == (470000000, 80000000, 600.0, 50.0)
-    # the turnaround: out 3 turn radii (3 x 150 m) past the target along the arrival course (due east
+    # the turnaround: out 2 turn radii (2 x 150 m) past the target along the arrival course (due east
     # here), descending to attack height, then back over the target where the attack ends
     out_m = inverse_deg(47.0, 8.0, u1[3].lat_deg, u1[3].lon_deg)
-    assert out_m.distance_m == pytest.approx(450.0, abs=0.02) and out_m.azimuth1_deg == pytest.approx(90.0, abs=0.05)
+    assert out_m.distance_m == pytest.approx(300.0, abs=0.02) and out_m.azimuth1_deg == pytest.approx(90.0, abs=0.05)
     assert (u1[3].z, u1[3].param2) == (430.0, 50.0)
     assert u1[4].z == 430.0
     assert u1[5].param1 == 1.0 and u1[5].frame == MavFrame.MISSION
@@ -102,7 +102,7 @@ def test_relative_frame_on_ground_and_px4() -> None:
     no_turn = build_missions(PLAN, SCENARIO, MissionOptions(turnaround_radii=0))["uav1"]
     assert [r.kind for r in no_turn.roles].count(RoleKind.TURNAROUND) == 0
     wide = build_missions(PLAN, SCENARIO, MissionOptions(turn_radius_m={"uav1": 400.0}))["uav1"]
-    assert inverse_deg(47.0, 8.0, wide.items[3].lat_deg, wide.items[3].lon_deg).distance_m == pytest.approx(1200.0, abs=0.05)
+    assert inverse_deg(47.0, 8.0, wide.items[3].lat_deg, wide.items[3].lon_deg).distance_m == pytest.approx(800.0, abs=0.05)
     px4 = plan_to_missions(PLAN, SCENARIO, flavor="px4")
     assert _cmds(px4["uav3"]) == [MavCmd.NAV_LOITER_TIME, MavCmd.NAV_LOITER_UNLIM]
     assert px4["uav3"][0].seq == 0
