@@ -68,8 +68,6 @@ from dynamics.geodesy import GeoPoint, LocalFrame, direct, inverse
 
 log = logging.getLogger(__name__)
 
-GRAVITY_M_S2 = 9.80665
-
 #: Vertical tolerance of a task pass in calm air: within this of the task altitude the task counts.
 ALT_TOLERANCE_M = 15.0
 #: ... and per turbulence intensity: the guidance's altitude hold wanders with turbulence (J3Cub,
