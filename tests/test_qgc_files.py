@@ -214,3 +214,31 @@ def test_import_cli_reads_both_formats_back(tmp_path: Path) -> None:
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "bad.waypoints: line 2: expected 12 columns, found 3" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_export_cli_writes_both_files_per_vehicle_and_import_reads_them_back(tmp_path: Path) -> None:
+    """`avops export` of the paper plan writes <vehicle>.plan and .waypoints; both import back to the missions dispatch builds."""
+    from mission.items import build_missions
+    from mission.scenario import load_scenario
+
+    scenario = ROOT / "examples" / "paper.toml"
+    plan = {
+        "status": "optimal", "tasks": [], "departures": [{"vehicle": 1, "delay": 0.0}, {"vehicle": 2, "delay": 3.5}, {"vehicle": 3, "delay": 0.0}],
+        "routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 70.0}, {"target": 1, "task": "attack", "time": 120.0}], "end": "attack"},
+                   {"vehicle": 2, "visits": [{"target": 1, "task": "verify", "time": 130.0}], "end": "sink"},
+                   {"vehicle": 3, "visits": [], "end": "sink"}],
+    }
+    (tmp_path / "plan.json").write_text(json.dumps(plan))
+    out = tmp_path / "files"
+    r = subprocess.run([sys.executable, "-m", "mission", "export", str(tmp_path / "plan.json"), "--scenario", str(scenario), "--out", str(out)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["uav1.plan", "uav1.waypoints", "uav2.plan", "uav2.waypoints", "uav3.plan", "uav3.waypoints"]
+    expected = build_missions(plan, load_scenario(scenario))
+    for name, vm in expected.items():
+        for suffix in (".plan", ".waypoints"):
+            items, flavor = qgc.load(out / f"{name}{suffix}")
+            assert flavor is Flavor.ARDUPILOT and _same(items, list(vm.items)), (name, suffix)
+    r = subprocess.run([sys.executable, "-m", "mission", "export", str(tmp_path / "plan.json"), "--scenario", str(scenario), "--out", str(out),
+                        "--format", "kml"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "expected a comma-separated list of qgc-plan, wpl" in r.stderr
