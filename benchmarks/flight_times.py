@@ -1,6 +1,7 @@
 """Benchmark of flight-time estimation: model vs JSBSim legs, coverage of the table's [l, u], and `avops times` at scale.
 
 Usage: python benchmarks/flight_times.py [--legs 210] [--coverage-runs 120] [--seed 1] [--skip-scale]
+       [--table-method model|simulate] [--table DEMO_TABLE.json]
 
 Prints three figure blocks (the README's Performance section quotes them):
 1. model against simulate on seeded random legs (all registered aircraft, wind 0-10 m/s):
@@ -73,14 +74,21 @@ def _coverage_run(args: tuple[ft.Leg, float, float]) -> tuple[float, float, floa
     return ft.simulate_leg_time(leg).time_s, lo, hi, leg
 
 
-def coverage(runs: int, seed: int) -> None:
+def coverage(runs: int, seed: int, table_method: str = "model", table_path: Path | None = None) -> None:
     from mission.scenario import environment_model, load_scenario, target_sites, task_heights, vehicle_starts
 
     sc = load_scenario(ROOT / "examples" / "demo.toml")
     env = environment_model(sc)
     vehicles, targets, heights = vehicle_starts(sc), target_sites(sc), task_heights(sc)
     samples, tseed = sc.environment.samples, sc.environment.seed
-    table = ft.build_table(vehicles, targets, heights=heights, environment=env, samples=samples, seed=tseed)
+    if table_path is not None:
+        import json
+
+        table = json.loads(table_path.read_text())
+        if (table["meta"]["samples"], table["meta"]["seed"], table["meta"]["method"]) != (samples, tseed, table_method):
+            raise SystemExit(f"{table_path}: expected a {table_method} table of examples/demo.toml with its samples and seed")
+    else:
+        table = ft.build_table(vehicles, targets, heights=heights, environment=env, method=table_method, samples=samples, seed=tseed)
     entries = ft.table_entries(vehicles, targets, heights=heights, environment=env, samples=samples, seed=tseed)
     rng = random.Random(f"coverage:{seed}")
     jobs = []
@@ -96,7 +104,7 @@ def coverage(runs: int, seed: int) -> None:
         results = list(pool.map(_coverage_run, jobs, chunksize=2))
     inside = sum(lo <= t <= hi for t, lo, hi, _ in results)
     width = statistics.median((hi - lo) / t for t, lo, hi, _ in results)
-    print(f"== honest fuzziness: {runs} simulate runs of random entries of the demo table (model method, "
+    print(f"== honest fuzziness: {runs} simulate runs of random entries of the demo table ({table_method} method, "
           f"{samples} samples, turbulence {env.turbulence}, wind {env.wind_speed_m_s:g} m/s +- {env.wind_speed_sd_m_s:g}, "
           f"from {env.wind_from_deg:g} deg +- {env.wind_from_sd_deg:g})")
     print(f"   inside [l, u]: {inside}/{runs} = {100 * inside / runs:.1f}% (goal >= 95%); median (u - l)/t {100 * width:.1f}%; "
@@ -142,11 +150,13 @@ def main() -> None:
     ap.add_argument("--coverage-runs", type=int, default=120)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--skip-scale", action="store_true")
+    ap.add_argument("--table-method", default="model", choices=["model", "simulate"], help="how the coverage table is made")
+    ap.add_argument("--table", type=Path, default=None, help="use this table of examples/demo.toml (avops times output)")
     a = ap.parse_args()
     if a.legs:
         model_vs_simulate(a.legs, a.seed)
     if a.coverage_runs:
-        coverage(a.coverage_runs, a.seed)
+        coverage(a.coverage_runs, a.seed, a.table_method, a.table)
     if not a.skip_scale:
         scale()
 
