@@ -748,7 +748,8 @@ class Dispatcher:
                               + (f" (and {len(problems) - 5} more)" if len(problems) > 5 else ""))
         return got
 
-    def upload_and_verify(self, name: str, mission: VehicleMission | Sequence[MissionItem], attack_fallback: bool = True) -> VehicleMission:
+    def upload_and_verify(self, name: str, mission: VehicleMission | Sequence[MissionItem], attack_fallback: bool = True,
+                          keep_clock: bool = False) -> VehicleMission:
         """Upload a mission, read it back and compare; returns the mission as flown (tracked for events).
 
         With `attack_fallback`, an autopilot that refuses DO_FLIGHTTERMINATION in a mission
@@ -771,11 +772,16 @@ class Dispatcher:
                 raise
         self.verify(name, vm.items)
         veh.mission = vm
-        veh.started = False
         veh.passed.clear()
         veh.arrived.clear()
         veh.end = None
-        veh.clock_zero_ms = None
+        if not keep_clock:
+            # a replanned mission (keep_clock) goes on with the clock and the following of the first
+            veh.started = False
+            veh.clock_zero_ms = None
+        elif veh.started:
+            # the autopilot keeps its current item number across an upload: what lies before it is done
+            veh.passed.update(range(min(max(veh.current_seq, 0), len(vm.items))))
         return vm
 
     # ---------------------------------------------------------------- commands
@@ -872,8 +878,8 @@ class Dispatcher:
         if arm:
             self.arm(name)
         has_takeoff = any(r.kind is RoleKind.TAKEOFF for r in veh.mission.roles)
-        if not has_takeoff:
-            # airborne at the source: the mission clock starts with the mission
+        if not has_takeoff and veh.clock_zero_ms is None:
+            # airborne at the source: the mission clock starts with the mission (a replan keeps it)
             veh.clock_zero_ms = veh.time_boot_ms
         veh.started = True
         self.set_mode(name, "AUTO")
@@ -898,6 +904,31 @@ class Dispatcher:
                 if veh.current_seq == seq:
                     return
         raise CommandError(f"vehicle {name}: MISSION_SET_CURRENT {seq}: MISSION_CURRENT still {veh.current_seq}")
+
+    def hold(self, name: str) -> None:
+        """Hold the vehicle where it is: LOITER (ArduPlane) / Hold (PX4); `resume` goes on with the mission."""
+        self.set_mode(name, "LOITER")
+
+    def resume(self, name: str) -> None:
+        """Back to AUTO: the autopilot continues the mission at its current item."""
+        self.set_mode(name, "AUTO")
+
+    def reposition(self, name: str, lat_deg: float, lon_deg: float, alt_m: float) -> None:
+        """GUIDED go-to (COMMAND_INT DO_REPOSITION, AMSL altitude); the vehicle then loiters there."""
+        veh = self._vehicle(name)
+        command = mavlink.MAV_CMD_DO_REPOSITION
+        for _ in range(self.timeouts.retries + 1):
+            self._send(veh, "COMMAND_INT", target_system=veh.system_id, target_component=veh.component_id,
+                       frame=mavlink.MAV_FRAME_GLOBAL_INT, command=command, param1=-1.0,
+                       param2=float(mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), param4=math.nan,
+                       x=int(round(lat_deg * 1e7)), y=int(round(lon_deg * 1e7)), z=float(alt_m))
+            ack = self._wait(veh, ("COMMAND_ACK",), self.timeouts.command_s, lambda m: m.command == command)
+            if ack is None:
+                continue
+            if ack.result != mavlink.MAV_RESULT_ACCEPTED:
+                raise CommandError(f"vehicle {name}: MAV_CMD_DO_REPOSITION refused: COMMAND_ACK {command_result_name(ack.result)} ({ack.result})")
+            return
+        raise CommandError(f"vehicle {name}: MAV_CMD_DO_REPOSITION: no COMMAND_ACK after {self.timeouts.retries} resends")
 
     def change_speed(self, name: str, airspeed_m_s: float) -> None:
         """Command a new airspeed (DO_CHANGE_SPEED, speed type airspeed, throttle unchanged)."""

@@ -158,3 +158,27 @@ def test_dispatch_cli_bad_input_exits_2(tmp_path: Path) -> None:
     r = _run("dispatch", str(plan), "--scenario", str(PAPER), "--vehicle", "uav1=tcp:127.0.0.1:1")
     assert r.returncode == 2 and "no autopilot address for ['uav2', 'uav3']" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_executive_commands_on_a_flying_vehicle(vehicles: _Vehicles) -> None:
+    """start, set_current, change_speed, hold/resume and reposition act on an avops vehicle and its HEARTBEAT shows them."""
+    address = vehicles.start("--lat-deg", "47.0", "--lon-deg", "8.0", "--alt-m", "600", "--heading-deg", "0", "--speedup", "10")
+    items = _mission(6)
+    with Dispatcher() as d:
+        d.connect("uav1", address)
+        assert not d.on_ground("uav1")  # started airborne and armed
+        d.upload_and_verify("uav1", items)
+        d.start("uav1")
+        assert d.state("uav1").mode_name == "AUTO" and d.state("uav1").time_s is not None
+        d.set_current("uav1", 4)
+        assert d.state("uav1").current_seq == 4
+        d.change_speed("uav1", 45.0)
+        d.hold("uav1")
+        assert d.state("uav1").mode_name == "LOITER"
+        d.resume("uav1")
+        assert d.state("uav1").mode_name == "AUTO"
+        d.reposition("uav1", 47.01, 8.01, 650.0)
+        d.poll(0.5)
+        assert d.state("uav1").mode_name == "GUIDED"
+        events = d.poll(0.0)
+        assert all(e.vehicle == "uav1" for e in events)
