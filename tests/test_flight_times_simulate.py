@@ -76,3 +76,14 @@ def test_simulate_table_through_the_cli(tmp_path: Path) -> None:
                         # the flown modal time agrees with the model's (calm air: headings only)
                         assert e[1] == pytest.approx(model["by_vehicle"][v][task][i][j][1], rel=0.03)
     assert math.isclose(table["separation"], 5.0)
+
+
+def test_committed_turn_entry_lag_still_fits_the_guidance(tmp_path: Path) -> None:
+    """Refitting the J3Cub's turn-entry lag to fresh JSBSim flights gives the committed value within 0.3 s."""
+    path = tmp_path / "flight_time_data.json"
+    fitted = ft.write_calibration(["J3Cub"], path=path)["J3Cub"]
+    committed = json.loads(ft.CALIBRATION_PATH.read_text())["turn_entry_lag_s"]
+    (version, table), = [(k, v) for k, v in committed.items() if any(key.startswith("J3Cub:") for key in v)]
+    lag = [v for key, v in table.items() if key.startswith("J3Cub:")][0]
+    assert fitted == pytest.approx(lag, abs=0.3)
+    assert json.loads(path.read_text())["turn_entry_lag_s"][version]
