@@ -339,6 +339,12 @@ class Dispatcher:
         except mavlink.LinkClosedError as exc:
             raise DispatchError(f"vehicle {veh.name}: link closed: {exc}") from exc
 
+    def _send_item(self, veh: _Vehicle, item: MissionItem) -> None:
+        try:
+            veh.link.send(item_to_message(item, veh.system_id, veh.component_id))
+        except mavlink.LinkClosedError as exc:
+            raise UploadError(f"vehicle {veh.name}: link closed while sending item {item.seq}: {exc}", veh.name, item.seq, None) from exc
+
     def _request_telemetry(self, veh: _Vehicle) -> None:
         # ArduPilot honours the old stream requests; SET_MESSAGE_INTERVAL covers the rest
         rate = max(1, int(round(self.telemetry_hz)))
@@ -686,7 +692,7 @@ class Dispatcher:
                 if last_sent is None:
                     send_count()
                 else:
-                    veh.link.send(item_to_message(items[last_sent], veh.system_id, veh.component_id))
+                    self._send_item(veh, items[last_sent])
                 continue
             if getattr(msg, "mission_type", 0) != 0:
                 continue
@@ -704,7 +710,7 @@ class Dispatcher:
             quiet = 0
             requested.add(seq)
             last_sent = seq
-            veh.link.send(item_to_message(items[seq], veh.system_id, veh.component_id))
+            self._send_item(veh, items[seq])
             sent_at = time.monotonic()
 
     def download(self, name: str) -> list[MissionItem]:
