@@ -81,6 +81,8 @@ class EventKind(str, enum.Enum):
     ARMED = "armed"
     DISARMED = "disarmed"
     TEXT = "text"  # STATUSTEXT
+    LINK_LOST = "link_lost"  # the link closed, or no HEARTBEAT for `DispatchTimeouts.link_lost_s`
+    LINK_REGAINED = "link_regained"
 
 
 @dataclass(frozen=True)
@@ -125,6 +127,7 @@ class VehicleState:
     terminated: bool
     finished: bool
     end: str | None  # "expended" | "sink" once there
+    link_lost: bool = False
 
 
 @dataclass(frozen=True)
@@ -137,6 +140,7 @@ class DispatchTimeouts:
     boot_s: float = 60.0  # how long "no space" answers (ArduPilot still booting) are retried
     command_s: float = 1.0
     arm_s: float = 90.0  # arming is refused until GPS and EKF are ready
+    link_lost_s: float = 5.0  # wall seconds without HEARTBEAT before a vehicle's link counts as lost
 
 
 # PX4 custom modes: main mode in bits 16-23, sub mode in 24-31 (px4_custom_mode.h)
@@ -219,6 +223,7 @@ class _Vehicle:
         self.text_count = 0  # STATUSTEXTs received so far
         self.rtt_s: float | None = None  # smoothed request -> answer time of the mission protocol
         self.last_heartbeat_wall_s = 0.0
+        self.link_lost = False
         # mission tracking
         self.mission: VehicleMission | None = None
         self.started = False
@@ -375,21 +380,33 @@ class Dispatcher:
             time.sleep(max(0.0, timeout_s))
             return
         mavlink.select_links(links, timeout_s)
+        now = time.monotonic()
         for veh in list(self._vehicles.values()):
             if veh.link.closed:
                 continue
             try:
                 msgs = veh.link.poll(0.0)
             except mavlink.LinkClosedError as exc:
-                raise DispatchError(f"vehicle {veh.name}: link closed by the autopilot: {exc}") from exc
+                # one vehicle gone must not stop the others being followed
+                log.warning("%s: link closed by the autopilot: %s", veh.name, exc)
+                veh.link.close()
+                veh.link_lost = True
+                self._emit(veh, EventKind.LINK_LOST, text=f"link closed: {exc}")
+                continue
             for msg in msgs:
                 self._handle(veh, msg)
+            if (not veh.link_lost and veh.last_heartbeat_wall_s
+                    and now - veh.last_heartbeat_wall_s > self.timeouts.link_lost_s):
+                veh.link_lost = True
+                self._emit(veh, EventKind.LINK_LOST, text=f"no HEARTBEAT for {now - veh.last_heartbeat_wall_s:.1f} s")
 
     def _wait(self, veh: _Vehicle, types: Iterable[str], timeout_s: float, cond: Callable[[Any], bool] | None = None) -> Any | None:
         """The next protocol message of `types` from `veh` (pumping every link meanwhile), or None at timeout."""
         wanted = set(types)
         deadline = time.monotonic() + timeout_s
         while True:
+            if veh.link.closed:
+                raise DispatchError(f"vehicle {veh.name}: link closed by the autopilot")
             while veh.proto:
                 msg = veh.proto.popleft()
                 if msg.get_type() in wanted and (cond is None or cond(msg)):
@@ -412,6 +429,9 @@ class Dispatcher:
             if src != veh.system_id:
                 return
             veh.last_heartbeat_wall_s = time.monotonic()
+            if veh.link_lost:
+                veh.link_lost = False
+                self._emit(veh, EventKind.LINK_REGAINED)
             armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             if armed != veh.armed:
                 veh.armed = armed
@@ -573,12 +593,16 @@ class Dispatcher:
             airspeed_m_s=veh.airspeed_m_s, mode=veh.mode, mode_name=self._mode_name(veh.mode) if veh.mode >= 0 else "",
             armed=veh.armed, system_status=veh.system_status, current_seq=veh.current_seq,
             vehicle_time_s=math.nan if vt is None else vt, time_s=veh.mission_time_s(), terminated=veh.terminated,
-            finished=veh.end is not None, end=veh.end,
+            finished=veh.end is not None, end=veh.end, link_lost=veh.link_lost,
         )
 
     def loiter_radius_m(self, name: str) -> float:
         """The vehicle's loiter radius (its WP_LOITER_RAD when it answered, else ArduPlane's default)."""
         return self._vehicle(name).loiter_radius_m
+
+    def link_closed(self, name: str) -> bool:
+        """True once the vehicle's link has closed (its process or connection is gone)."""
+        return self._vehicle(name).link.closed
 
     def passed(self, name: str) -> list[int]:
         """Seqs of the items vehicle `name` has passed, in order."""
@@ -944,7 +968,7 @@ class Dispatcher:
                on_event: Callable[[TaskEvent], None] | None = None) -> list[TaskEvent]:
         """Poll until `until()` (default: every started vehicle finished) or `timeout_s`; returns the events."""
         started = [n for n, v in self._vehicles.items() if v.started]
-        done = until or (lambda: all(self._vehicles[n].end is not None for n in started))
+        done = until or (lambda: all(self._vehicles[n].end is not None or self._vehicles[n].link.closed for n in started))
         events: list[TaskEvent] = []
         deadline = time.monotonic() + timeout_s
         while not done():

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from mission.dispatch import Dispatcher, UploadError
+from mission.dispatch import DispatchError, Dispatcher, UploadError
 from mission.items import MavCmd, MavFrame, MissionItem
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -182,3 +182,24 @@ def test_executive_commands_on_a_flying_vehicle(vehicles: _Vehicles) -> None:
         assert d.state("uav1").mode_name == "GUIDED"
         events = d.poll(0.0)
         assert all(e.vehicle == "uav1" for e in events)
+
+
+def test_a_lost_vehicle_does_not_stop_the_others(vehicles: _Vehicles) -> None:
+    """When one vehicle's process dies, poll() reports link_lost for it and keeps following the other."""
+    a = vehicles.start("--lat-deg", "47.0", "--lon-deg", "8.0", "--alt-m", "600", "--heading-deg", "0", "--speedup", "10")
+    b = vehicles.start("--lat-deg", "47.0", "--lon-deg", "8.01", "--alt-m", "600", "--heading-deg", "0", "--speedup", "10")
+    with Dispatcher() as d:
+        d.connect("uav1", a)
+        d.connect("uav2", b)
+        vehicles.procs[0].kill()
+        vehicles.procs[0].wait(timeout=10)
+        lost, t_before = [], d.state("uav2").vehicle_time_s
+        for _ in range(100):
+            lost += [e for e in d.poll(0.05) if e.kind.value == "link_lost"]
+            if lost:
+                break
+        assert [e.vehicle for e in lost] == ["uav1"] and d.link_closed("uav1") and d.state("uav1").link_lost
+        d.poll(0.5)
+        assert d.state("uav2").vehicle_time_s > t_before and not d.link_closed("uav2")
+        with pytest.raises(DispatchError, match="vehicle uav1: link closed"):
+            d.upload("uav1", _mission(3))

@@ -180,14 +180,17 @@ def dispatch_command(
                 d.start(name)
         deadline = time.monotonic() + timeout_s
         with Live(_state_table(d, missions, last), console=err, refresh_per_second=4, transient=False) as live:
-            while not all(d.finished(n) for n in names) and time.monotonic() < deadline:
+            while not all(d.finished(n) or d.link_closed(n) for n in names) and time.monotonic() < deadline:
                 d.poll(0.1)
                 live.update(_state_table(d, missions, last))
         unfinished = [n for n in names if not d.finished(n)]
+        lost = [n for n in unfinished if d.link_closed(n)]
         for name in names:
             s = d.state(name)
             vm = missions[name]
             tasks = [r for r in vm.roles if r.kind is RoleKind.TASK]
             err.print(f"{name}: passed {len(d.passed(name))}/{len(vm.items)} items, {len(tasks)} task(s), end {s.end or 'not reached'}")
+        if lost:
+            raise DispatchOutcomeError(f"lost the link to {lost} before their missions ended")
         if unfinished:
             raise DispatchOutcomeError(f"missions not ended within {timeout_s:g} s: {unfinished} (neither expended nor in the sink)")
