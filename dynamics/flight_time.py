@@ -57,6 +57,7 @@ import math
 import os
 import random
 import statistics
+import zlib
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -766,6 +767,11 @@ def _pass_alts(heights: TaskHeights, target: GeoPoint, slot: int) -> tuple[float
     return (a,) if abs(a - b) < 0.5 else (a, b)
 
 
+def _flight_key(leg: Leg) -> Leg:
+    """The leg as a flight: the task does not change how it is flown (its target height does)."""
+    return leg if leg.task is Task.CLASSIFY else replace(leg, task=Task.CLASSIFY)
+
+
 def table_entries(
     vehicles: Sequence[VehicleStart],
     targets: Sequence[TargetSite],
@@ -794,12 +800,16 @@ def table_entries(
         slot = veh.altitude_slot if veh.altitude_slot is not None else vi + 1
         we, wn = dubins.wind_vector_m_s(*nominal_wind)
 
-        def legs_for(start: GeoPoint, heading: float, tgt: GeoPoint, task: Task, loop: bool, salt: int) -> tuple[Leg, tuple[Leg, ...]]:
+        def legs_for(start: GeoPoint, heading: float, tgt: GeoPoint, task: Task, loop: bool) -> tuple[Leg, tuple[Leg, ...]]:
             task_alt = heights.alt_m(tgt, task, slot)
             goal = tgt.with_alt(task_alt)
             nom = Leg(veh.aircraft, start, heading, goal, task, loop, nominal_wind[0], nominal_wind[1], "none", 0)
+            # the turbulence seed depends on the flight (not on the entry), so entries flying the same
+            # leg (classify and verify at one height) share it; no seed matters without turbulence
+            geometry = f"{veh.aircraft}|{start}|{heading:.9f}|{goal}|{loop}"
             samp = tuple(
-                replace(nom, wind_speed_m_s=ws, wind_from_deg=wf, turbulence=turb, seed=(seed * 7919 + salt * 104729 + s) % (2**31))
+                replace(nom, wind_speed_m_s=ws, wind_from_deg=wf, turbulence=turb,
+                        seed=0 if turb == "none" else zlib.crc32(f"{seed}|{s}|{geometry}".encode()) & 0x7FFFFFFF)
                 for s, (ws, wf) in enumerate(draws)
             )
             return nom, samp
@@ -828,7 +838,7 @@ def table_entries(
                 heads = _dedupe_headings([veh.heading_deg, _exit_heading_deg(src, t.position, perf.tas_m_s, we, wn)])
                 noms, samps = [], []
                 for h in heads:
-                    a, b = legs_for(src, h, t.position, task, False, len(entries) * 131 + len(noms))
+                    a, b = legs_for(src, h, t.position, task, False)
                     noms.append(a)
                     samps.append(b)
                 entries.append(TableEntry(vi, task, n + vi, j, tuple(noms), tuple(samps)))
@@ -841,8 +851,8 @@ def table_entries(
                         starts = [(ti.position.with_alt(heights.alt_m(ti.position, Task.CLASSIFY, slot)), h) for h in arrivals[i]]
                     else:
                         starts = [(ti.position.with_alt(alt), h) for alt in _pass_alts(heights, ti.position, slot) for h in arrivals[i]]
-                    for k, (start, h) in enumerate(starts):
-                        a, b = legs_for(start, h, t.position, task, i == j, len(entries) * 131 + k)
+                    for start, h in starts:
+                        a, b = legs_for(start, h, t.position, task, i == j)
                         noms.append(a)
                         samps.append(b)
                     entries.append(TableEntry(vi, task, i, j, tuple(noms), tuple(samps)))
@@ -893,18 +903,19 @@ def build_table(
     entries = table_entries(vehicles, targets, heights=heights, environment=environment, samples=samples, seed=seed)
 
     # time every distinct leg once
+    # (the task only names a leg: classify and verify at one height are one flight)
     unique: dict[Leg, int] = {}
     for e in entries:
         for leg in (*e.nominal, *(x for s in e.samples for x in s)):
-            unique.setdefault(leg, len(unique))
+            unique.setdefault(_flight_key(leg), len(unique))
     legs = list(unique)
     times = leg_times(legs, method, workers=workers, progress=progress)
     margin = (MODEL_MARGIN + TURBULENCE_MARGIN[turb]) if method is Method.MODEL else SIMULATE_MARGIN
 
     by_vehicle = [{task.value: [[None] * n for _ in range(n + w)] for task in Task} for _ in range(w)]
     for e in entries:
-        nom = [times[unique[leg]].time_s for leg in e.nominal]
-        smp = [[(times[unique[leg]].time_s, times[unique[leg]].passes) for leg in s] for s in e.samples]
+        nom = [times[unique[_flight_key(leg)]].time_s for leg in e.nominal]
+        smp = [[(times[unique[_flight_key(leg)]].time_s, times[unique[_flight_key(leg)]].passes) for leg in s] for s in e.samples]
         l, m, u = triangle(nom, smp, margin)
         by_vehicle[e.vehicle][e.task.value][e.row][e.col] = [round(l, 3), round(m, 3), round(u, 3)]
 
