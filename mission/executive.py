@@ -123,10 +123,11 @@ class Executive:
         hold_distance_m: Mapping[str, float] | None = None,
         acceptance_radius_m: float = 50.0,
         cruise_m_s: Mapping[str, float] | None = None,
-        min_airspeed_fraction: float = 0.7,
+        min_airspeed_m_s: Mapping[str, float] | None = None,
         pace_margin_s: float = 3.0,
         guard_margin_s: float = 0.0,
         guard_speed_m_s: float = 0.5,
+        slowdown_s: float = 40.0,
         silence_sim_s: float = 3.0,
         silence_wall_s: float = 1.0,
         on_task: Callable[[dict[str, Any]], None] | None = None,
@@ -141,10 +142,11 @@ class Executive:
         self.hold_distance_m = dict(hold_distance_m or {})
         self.acceptance_radius_m = acceptance_radius_m
         self.cruise_m_s = dict(cruise_m_s or {})
-        self.min_airspeed_fraction = min_airspeed_fraction
+        self.min_airspeed_m_s = dict(min_airspeed_m_s or {})
         self.pace_margin_s = pace_margin_s
         self.guard_margin_s = guard_margin_s
         self.guard_speed_m_s = guard_speed_m_s
+        self.slowdown_s = slowdown_s  # time an aircraft needs to slow from cruise to its floor (a T-6: ~25 s)
         self.silence_sim_s = silence_sim_s
         self.silence_wall_s = silence_wall_s
         self.epoch_monotonic_s = time.monotonic()  # when mission time started to run (see start_clock)
@@ -350,12 +352,12 @@ class Executive:
 
     # ------------------------------------------------------------------ precedence: pacing and holds
 
-    def _ready_s(self, vehicle: str, target: str, task: str) -> tuple[bool, float | None]:
-        """(another vehicle's task must precede this one, the earliest mission time it may happen).
+    def _ready_s(self, vehicle: str, target: str, task: str, depth: int = 0) -> tuple[bool, float | None]:
+        """(another vehicle's task must precede this one, the earliest mission time this one may happen).
 
-        The time is the predecessor's done time plus the separation once it is done; before that, its
-        predicted time: now + distance / ground speed when its vehicle is on the final leg to it, else
-        its planned time. None when nothing can be predicted (its vehicle is lost)."""
+        Once the predecessor is done: its time plus the separation. Before: its predicted time plus the
+        separation, never earlier than now plus the separation (so a vehicle can never reach a task
+        whose predecessor is not done). None when nothing can be predicted (its vehicle is lost)."""
         k = TASK_ORDER.index(task)
         if k == 0:
             return False, None
@@ -371,18 +373,45 @@ class Executive:
             return False, None
         if who is None or who not in self.tracks or self.tracks[who].lost:
             return True, None
-        st = self.dispatcher.state(who)
-        m = self.missions.get(who)
-        now = self.vehicle_time_s(who)
-        if m is not None and now is not None and 0 <= st.current_seq < len(m.roles) and math.isfinite(st.lat_deg):
-            role = m.roles[st.current_seq]
-            if role.kind is RoleKind.TASK and role.target == target and role.task == TASK_ORDER[k - 1]:
-                lat, lon, _alt = self.targets[target]
-                dist_m = max(0.0, inverse_deg(st.lat_deg, st.lon_deg, lat, lon).distance_m - self.acceptance_radius_m)
-                gs = st.groundspeed_m_s if math.isfinite(st.groundspeed_m_s) and st.groundspeed_m_s > 1.0 else 1.0
-                return True, now + dist_m / gs + self.separation_s
-        planned = prev.planned.planned_time_s if prev.planned else None
-        return True, None if planned is None else planned + self.separation_s
+        predicted = self._predict_s(who, target, TASK_ORDER[k - 1], depth)
+        now = self.vehicle_time_s(vehicle) or 0.0
+        if predicted is None:
+            return True, None
+        return True, max(predicted, now) + self.separation_s
+
+    def _predict_s(self, vehicle: str, target: str, task: str, depth: int) -> float | None:
+        """When `vehicle` will do `task` at `target`: now + its remaining route to that item at its ground
+        speed (no earlier than the ready time of the task it holds for, nor than the plan)."""
+        st = self.dispatcher.state(vehicle)
+        m = self.missions.get(vehicle)
+        now = self.vehicle_time_s(vehicle)
+        st_task = self.status.get((target, task))
+        planned = st_task.planned.planned_time_s if st_task and st_task.planned else None
+        if m is None or now is None or not (0 <= st.current_seq < len(m.roles)) or not math.isfinite(st.lat_deg):
+            return planned
+        seq = next((i for i, r in enumerate(m.roles) if r.kind is RoleKind.TASK and r.target == target and r.task == task), None)
+        if seq is None or seq < st.current_seq:
+            return planned
+        gs = st.groundspeed_m_s if math.isfinite(st.groundspeed_m_s) and st.groundspeed_m_s > 1.0 else 1.0
+        lat, lon = st.lat_deg, st.lon_deg
+        path_m, extra_s = 0.0, 0.0
+        for i in range(st.current_seq, seq + 1):
+            item = m.items[i]
+            if item.x == 0 and item.y == 0:
+                continue
+            path_m += inverse_deg(lat, lon, item.lat_deg, item.lon_deg).distance_m
+            lat, lon = item.lat_deg, item.lon_deg
+            if m.roles[i].kind is RoleKind.DEPARTURE:
+                extra_s += max(0.0, item.param1)
+        eta = now + max(0.0, path_m - self.acceptance_radius_m) / gs + extra_s
+        role = m.roles[st.current_seq]
+        if depth < 4 and role.kind is RoleKind.TASK and role.target and role.task:
+            blocked, ready = self._ready_s(vehicle, role.target, role.task, depth + 1)
+            if blocked and ready is None:
+                return None
+            if blocked and ready is not None:
+                eta += max(0.0, ready - (now + max(0.0, inverse_deg(st.lat_deg, st.lon_deg, *self.targets[role.target][:2]).distance_m - self.acceptance_radius_m) / gs))
+        return eta
 
     def _precedence(self, name: str) -> None:
         st = self.dispatcher.state(name)
@@ -407,7 +436,7 @@ class Executive:
         dist_m = max(0.0, inverse_deg(st.lat_deg, st.lon_deg, lat, lon).distance_m - self.acceptance_radius_m)
         gs = st.groundspeed_m_s if math.isfinite(st.groundspeed_m_s) and st.groundspeed_m_s > 1.0 else 1.0
         airspeed = st.airspeed_m_s if math.isfinite(st.airspeed_m_s) and st.airspeed_m_s > 1.0 else gs
-        # pacing: fly slower (never below min_airspeed) to arrive `pace_margin_s` after the ready time
+        # pacing: fly slower (never below the vehicle's minimum airspeed) to arrive `pace_margin_s` after the ready time
         if ready_s is not None and track.holding is None:
             slack_s = ready_s + self.pace_margin_s - now
             eta_s = dist_m / gs
@@ -415,8 +444,17 @@ class Executive:
             if slack_s > eta_s > 0:
                 wanted = airspeed * eta_s / slack_s
             self._pace(name, track, wanted)
-        # the guard: arriving before the ready time even a little faster than now means a hold
-        earliest_s = now + dist_m / (gs + self.guard_speed_m_s)
+        # the guard: arriving before the ready time even a little faster than planned means a hold. A
+        # vehicle still slowing down to its paced airspeed is judged at that airspeed: near the target
+        # it has reached it, and the ready time is never less than now + separation while the
+        # predecessor is not done, so a vehicle cannot reach a task before its predecessor.
+        commanded = track.commanded_airspeed_m_s
+        speed = gs if commanded is None else min(gs, max(1.0, gs - (airspeed - commanded)))
+        floor = self.min_airspeed_m_s.get(name)
+        if floor is not None and dist_m / gs > self.slowdown_s:
+            # far out there is still time to slow down to the floor: only then is it truly early
+            speed = max(1.0, floor + (gs - airspeed))
+        earliest_s = now + dist_m / (speed + self.guard_speed_m_s)
         early = ready_s is None or earliest_s < ready_s + self.guard_margin_s
         if track.holding is None and early and dist_m <= self.hold_distance_m.get(name, 1500.0):
             why = ("waiting for " + (f"the {TASK_ORDER[TASK_ORDER.index(role.task) - 1]} of {role.target}" if ready_s is None
@@ -431,18 +469,17 @@ class Executive:
             self._on_task({"time_s": now, "event": "hold", "target": role.target, "task": role.task, "vehicle": name,
                            "planned_time_s": None, "planned_s": None, "executed_s": None, "precedence_ok": None,
                            "separation_ok": None, "note": why})
-        elif track.holding is not None and ready_s is not None:
-            # released when, flying straight in at its best speed from wherever it is on the circle, it is not early
-            best_s = now + dist_m / (max(gs, airspeed) + self.guard_speed_m_s + 5.0)
-            if best_s >= ready_s + self.guard_margin_s:
-                self._release(name, track, now, "released")
+        elif track.holding is not None and not early:
+            # released as soon as it can no longer be early (paced down to its floor if still far out)
+            self._release(name, track, now, "released")
 
     def _pace(self, name: str, track: _VehicleTrack, airspeed_m_s: float | None) -> None:
         """Command `airspeed_m_s` (None: back to cruise), clipped to [min, cruise], when it differs enough."""
         cruise = self.cruise_m_s.get(name)
         if cruise is None:
             return
-        wanted = cruise if airspeed_m_s is None else min(cruise, max(self.min_airspeed_fraction * cruise, airspeed_m_s))
+        floor = self.min_airspeed_m_s.get(name, 0.7 * cruise)
+        wanted = cruise if airspeed_m_s is None else min(cruise, max(floor, airspeed_m_s))
         current = cruise if track.commanded_airspeed_m_s is None else track.commanded_airspeed_m_s
         if abs(wanted - current) < 1.0:
             return

@@ -357,7 +357,8 @@ class Run:
                               plan_names(self.plan, "targets", [t.name for t in sc.targets]))
         self.executive = Executive(
             self.dispatcher, missions, tasks, self.targets, separation_s=sc.planner.separation_s, speedup=self.speedup,
-            cruise_m_s={v.name: get_aircraft(v.aircraft).cruise_tas_m_s for v in sc.vehicles}, hold_distance_m={v.name: hold_distance_m(v.aircraft) for v in sc.vehicles},
+            cruise_m_s={v.name: get_aircraft(v.aircraft).cruise_tas_m_s for v in sc.vehicles},
+            min_airspeed_m_s={v.name: pacing_floor_m_s(v.aircraft) for v in sc.vehicles}, hold_distance_m={v.name: hold_distance_m(v.aircraft) for v in sc.vehicles},
             on_task=self._on_task, on_log=self._on_log)
         self.executive.start_clock(time.monotonic() + max(0.0, self.epoch_unix_s - time.time()))
         for name in self.sim_names:
@@ -385,7 +386,7 @@ class Run:
             if v.name in live:
                 # each aircraft loiters on its own circle (a c172p cannot fly ArduPilot's 80 m default)
                 opts = MissionOptions(attack_end=AttackEnd.TERMINATE, loiter_radius_m=get_aircraft(v.aircraft).loiter_radius_m)
-                out[v.name] = _skip_short_departure(build_missions(plan, scenario, opts)[v.name])
+                out[v.name] = _skip_absorbable_departure(build_missions(plan, scenario, opts)[v.name], v.aircraft)
         return out
 
     def _record_plan(self, plan: dict[str, Any], time_s: float, reason: str) -> None:
@@ -588,17 +589,28 @@ class Run:
                 log.exception("while shutting the run down")
 
 
-def _skip_short_departure(m: VehicleMission) -> VehicleMission:
+def pacing_floor_m_s(aircraft: str) -> float:
+    """The slowest airspeed the executive paces an aircraft to: 5 % above its minimum airspeed."""
+    return 1.05 * get_aircraft(aircraft).min_tas_m_s
+
+
+def _skip_absorbable_departure(m: VehicleMission, aircraft: str) -> VehicleMission:
     """Drop the staged-departure loiter when the executive's pacing can absorb the delay instead.
 
-    A timed loiter at the source first has to capture its circle (a c172p's is 700 m wide), which costs
-    far more than a short delay; the executive slows a vehicle that would be early (down to 70 % of
-    cruise) on the leg to a task that another vehicle's task must precede, which is why the planner
-    delays it at all. Delays longer than a quarter of the vehicle's first task time keep their loiter.
+    A timed loiter at the source first has to capture its circle (a c172p's is 700 m in radius),
+    which costs far more than a short delay. The executive slows a vehicle that would be early on
+    the leg to a task another vehicle's task must precede (down to `pacing_floor_m_s`), which is
+    why the planner delays it at all; a delay that flying the first leg slowly absorbs needs no
+    loiter (a small shortfall ends in a short hold before the task, still cheaper than a capture).
     """
+    ac = get_aircraft(aircraft)
+    stretch = ac.cruise_tas_m_s / pacing_floor_m_s(aircraft) - 1.0
     first_task_s = next((r.planned_time_s for r in m.roles if r.kind is RoleKind.TASK and r.planned_time_s), None)
-    keep = [i for i, r in enumerate(m.roles)
-            if not (r.kind is RoleKind.DEPARTURE and (first_task_s is None or (r.planned_time_s or 0.0) <= 0.25 * first_task_s))]
+
+    def absorbable(delay_s: float) -> bool:
+        return first_task_s is not None and delay_s <= stretch * max(0.0, first_task_s - delay_s)
+
+    keep = [i for i, r in enumerate(m.roles) if not (r.kind is RoleKind.DEPARTURE and absorbable(r.planned_time_s or 0.0))]
     if len(keep) == len(m.roles):
         return m
     items = tuple(dataclasses.replace(m.items[i], seq=n) for n, i in enumerate(keep))
