@@ -285,6 +285,9 @@ class Executive:
                 track.expended = True
             elif self._lose(ev.vehicle, "flight terminated before its attack"):
                 newly_lost.append(ev.vehicle)
+        elif ev.kind is EventKind.LINK_LOST:
+            if self._lose(ev.vehicle, ev.text or "link lost"):
+                newly_lost.append(ev.vehicle)
         elif ev.kind is EventKind.IN_SINK:
             track.in_sink = True
         elif ev.kind is EventKind.TEXT and ev.text:

@@ -1,0 +1,133 @@
+"""End-to-end runs of `avops run` on real vehicle processes, sockets, solvers and MCAP files."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+from logs.reader import load_run
+from mission.run import RunOptions, run_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples"
+
+pytestmark = pytest.mark.slow
+
+
+def _avops(*args: str, **kw) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "mission", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, **kw)
+
+
+def _vehicle_children(pid: int) -> list[psutil.Process]:
+    try:
+        return [p for p in psutil.Process(pid).children(recursive=True) if "vehicle" in " ".join(p.cmdline())]
+    except psutil.NoSuchProcess:
+        return []
+
+
+def test_paper_scenario_flies_as_planned(tmp_path: Path) -> None:
+    """examples/paper.toml in calm air: every task by its planned vehicle, in order, within 2 % median / 5 % max of its planned time."""
+    out = tmp_path / "paper.mcap"
+    result = run_scenario(EXAMPLES / "paper.toml", RunOptions(out_path=out, progress=False))
+    assert result.exit_code == 0
+    report = result.report
+    assert report["summary"]["tasks_executed"] == report["summary"]["tasks_planned"] == 3
+    assert report["summary"]["precedence_ok"] is True
+    rel = []
+    for task in report["tasks"]:
+        assert task["executed_s"] is not None
+        assert task["precedence_ok"] is True
+        rel.append(abs(task["error_s"]) / task["planned_time_s"])
+    rel.sort()
+    assert rel[len(rel) // 2] <= 0.02, rel
+    assert rel[-1] <= 0.05, rel
+    # executed in the planned order: classify, attack, verify
+    executed = sorted(report["tasks"], key=lambda t: t["executed_s"])
+    assert [t["task"] for t in executed] == ["classify", "attack", "verify"]
+    run = load_run(out)
+    assert len(run.plans) == 1
+
+
+def test_replan_scenario_loses_a_vehicle_and_adds_a_target(tmp_path: Path) -> None:
+    """examples/replan.toml: uav2 is lost, t3 appears; both replans are recorded with their reasons and every task is done."""
+    out = tmp_path / "replan.mcap"
+    result = run_scenario(EXAMPLES / "replan.toml", RunOptions(out_path=out, progress=False))
+    run = load_run(out)
+    reasons = [p["reason"] for p in run.plans]
+    assert reasons[0] == "initial plan"
+    assert any("uav2 lost" in r for r in reasons[1:]), reasons
+    assert any("new target t3" in r for r in reasons[1:]), reasons
+    tasks = {(t["target"], t["task"]): t for t in result.report["tasks"]}
+    assert {t for t, _ in tasks} == {"t1", "t2", "t3"}
+    assert all(t["executed_s"] is not None for t in tasks.values()), tasks
+    assert all(t["precedence_ok"] for t in tasks.values())
+    assert all(t["vehicle"] != "uav2" or t["executed_s"] < 60.0 for t in tasks.values())
+    assert result.exit_code == 0
+
+
+def test_killed_vehicle_process_is_replanned_around(tmp_path: Path) -> None:
+    """A vehicle process killed with SIGKILL mid-run is declared lost and its tasks go to the others."""
+    out = tmp_path / "killed.mcap"
+    result = run_scenario(EXAMPLES / "paper.toml", RunOptions(out_path=out, progress=False, fail_vehicle_at_s=("uav2", 40.0)))
+    run = load_run(out)
+    assert len(run.plans) >= 2
+    assert "uav2 lost" in run.plans[1]["reason"]
+    tasks = result.report["tasks"]
+    assert all(t["executed_s"] is not None for t in tasks)
+    assert all(t["vehicle"] != "uav2" for t in tasks)
+    assert result.report["summary"]["precedence_ok"] is True
+
+
+def test_ctrl_c_stops_every_vehicle_and_leaves_a_valid_mcap(tmp_path: Path) -> None:
+    """SIGINT during a run: exit 130, every vehicle process ends, and `avops logs info` reads the MCAP."""
+    out = tmp_path / "interrupted.mcap"
+    proc = _avops("run", str(EXAMPLES / "paper.toml"), "--out", str(out))
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and len(_vehicle_children(proc.pid)) < 3:
+        time.sleep(0.2)
+    children = _vehicle_children(proc.pid)
+    assert len(children) == 3
+    time.sleep(8.0)  # into the flight
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    gone, alive = psutil.wait_procs(children, timeout=5)
+    assert alive == []
+    info = subprocess.run([sys.executable, "-m", "mission", "logs", "info", str(out)], capture_output=True, text=True, timeout=60)
+    assert info.returncode == 0, info.stderr
+    assert "/vehicles/uav1/fix" in info.stdout
+
+
+def test_vehicles_exit_when_avops_run_is_killed(tmp_path: Path) -> None:
+    """SIGKILL of `avops run`: its vehicle processes notice and exit within 5 s (no orphans)."""
+    proc = _avops("run", str(EXAMPLES / "paper.toml"), "--out", str(tmp_path / "killed.mcap"))
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and len(_vehicle_children(proc.pid)) < 3:
+        time.sleep(0.2)
+    children = _vehicle_children(proc.pid)
+    assert len(children) == 3
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=10)
+    gone, alive = psutil.wait_procs(children, timeout=5)
+    assert alive == [], [p.pid for p in alive]
+
+
+def test_bad_scenario_exits_2_without_traceback(tmp_path: Path) -> None:
+    """`avops run` on a malformed scenario: exit 2, the field path named, no traceback, no MCAP written."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text((EXAMPLES / "paper.toml").read_text().replace("lat_deg = 47.0,", "lat_deg = 147.0,", 1))
+    proc = subprocess.run([sys.executable, "-m", "mission", "run", str(bad), "--out", str(tmp_path / "x.mcap")],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert "targets[0].position.lat_deg" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "x.mcap").exists()
