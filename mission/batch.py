@@ -534,7 +534,7 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
     if n < 1:
         raise BatchInputError(f"--workers: expected a number of worker processes >= 1, found {n}")
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+                           dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL)  # a failed run is reported by its record
     try:
         client = Client(cluster)
         try:
