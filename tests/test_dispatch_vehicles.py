@@ -163,7 +163,11 @@ def test_dispatch_cli_bad_input_exits_2(tmp_path: Path) -> None:
 def test_executive_commands_on_a_flying_vehicle(vehicles: _Vehicles) -> None:
     """start, set_current, change_speed, hold/resume and reposition act on an avops vehicle and its HEARTBEAT shows them."""
     address = vehicles.start("--lat-deg", "47.0", "--lon-deg", "8.0", "--alt-m", "600", "--heading-deg", "0", "--speedup", "10")
-    items = _mission(6)
+    # waypoints 3 km apart and an endless loiter at the end: the mission lasts while we command
+    items = [MissionItem(seq=0, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, x=470000000, y=80000000, z=600.0)]
+    items += [MissionItem(seq=s, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, param2=50.0,
+                          x=470000000 + 270000 * s, y=80000000, z=600.0) for s in range(1, 5)]
+    items.append(MissionItem(seq=5, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_LOITER_UNLIM, x=471500000, y=80000000, z=600.0))
     with Dispatcher() as d:
         d.connect("uav1", address)
         assert not d.on_ground("uav1")  # started airborne and armed
