@@ -6,13 +6,13 @@ import json
 import os
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
 from mission.dispatch import DispatchError, Dispatcher, UploadError
+from mission.fleet import Fleet, VehicleSpec
 from mission.items import MavCmd, MavFrame, MissionItem
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,7 +67,7 @@ def _run(*args: str, timeout_s: float = 120) -> subprocess.CompletedProcess[str]
 
 
 @pytest.mark.slow
-def test_paper_plan_flies_on_three_avops_vehicles(vehicles: _Vehicles, tmp_path: Path) -> None:
+def test_paper_plan_flies_on_three_avops_vehicles(tmp_path: Path) -> None:
     """`avops times` + `avops plan` of examples/paper.toml, dispatched with --start: every vehicle passes its items in order and ends expended or in the sink."""
     from mission.scenario import load_scenario
 
@@ -78,14 +78,11 @@ def test_paper_plan_flies_on_three_avops_vehicles(vehicles: _Vehicles, tmp_path:
     assert r.returncode == 0, r.stderr
     plan_data = json.loads(plan.read_text())
     scen = load_scenario(PAPER)
-    epoch = f"{time.time() + 1.0:.3f}"
-    args = []
-    for v in scen.vehicles:
-        address = vehicles.start("--aircraft", v.aircraft, "--lat-deg", str(v.position.lat_deg), "--lon-deg", str(v.position.lon_deg),
-                                 "--alt-m", str(v.position.alt_m), "--heading-deg", str(v.heading_deg), "--speedup", "25",
-                                 "--epoch-unix-s", epoch)
-        args += ["--vehicle", f"{v.name}={address}"]
-    r = _run("dispatch", str(plan), "--scenario", str(PAPER), *args, "--start", "--json", "--timeout-s", "150", timeout_s=240)
+    specs = [VehicleSpec(name=v.name, lat_deg=v.position.lat_deg, lon_deg=v.position.lon_deg, alt_m=v.position.alt_m,
+                         heading_deg=v.heading_deg, sysid=k, aircraft=v.aircraft) for k, v in enumerate(scen.vehicles, start=1)]
+    with Fleet(specs, speedup=25.0) as fleet:
+        args = [a for name, fv in fleet.vehicles.items() for a in ("--vehicle", f"{name}={fv.address}")]
+        r = _run("dispatch", str(plan), "--scenario", str(PAPER), *args, "--start", "--json", "--timeout-s", "150", timeout_s=240)
     assert r.returncode == 0, r.stderr[-3000:]
     events = [json.loads(line) for line in r.stdout.splitlines() if line.startswith("{")]
     ends = {}
