@@ -174,7 +174,11 @@ class _Bounds:
         planned = self.planned
         verify = M[:, V][planned[:, V]]
         rt.tf = max(0.0, float(verify.max()) if verify.size else 0.0)
-        rt.lb = rt.tf + self.c * float(M[planned].sum())
+        total = float(M[planned].sum())
+        if not (math.isfinite(rt.tf) and math.isfinite(total) and math.isfinite(rt.dmin)):
+            rt.lb = math.inf  # some task no vehicle can do alongside this route
+        else:
+            rt.lb = rt.tf + self.c * total
 
     def others(self, best: np.ndarray) -> np.ndarray:
         """(w, n, 3, R): for each vehicle v, the elementwise minimum of `best` over the other vehicles."""
@@ -275,7 +279,7 @@ def _prune(bounds: _Bounds, routes: list[_Route], ub: float, rounds: int = 8) ->
     objective bound exceeds ub. Returns the survivors and the final `others` array (w, n, 3, R)."""
     n, w = bounds.n, bounds.w
     R = routes[0].off.shape[1] if routes and routes[0].off.ndim == 2 else 1
-    tol = 1e-9 * (1.0 + abs(ub)) + 1e-9
+    tol = (1e-9 * (1.0 + abs(ub)) + 1e-9) if math.isfinite(ub) else 0.0
     for _ in range(rounds):
         best = np.full((w, n, 3, R), math.inf)
         for rt in routes:
@@ -285,7 +289,7 @@ def _prune(bounds: _Bounds, routes: list[_Route], ub: float, rounds: int = 8) ->
         keep = []
         for rt in routes:
             bounds.route(rt, oth[rt.v])
-            if rt.lb > ub + tol:
+            if not math.isfinite(rt.lb) or rt.lb > ub + tol:
                 continue
             T = bounds.tm.endurance[rt.v]
             if rt.visits and rt.off[:, bounds.hi].max() + rt.dmin > T + 1e-9 * (1.0 + abs(T)):
