@@ -29,6 +29,8 @@ import subprocess
 import sys
 import time
 
+import psutil
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
@@ -47,7 +49,7 @@ def _ground(ports: list[int], seconds: float) -> None:
     closed: set[int] = set()
     while time.monotonic() < t_end and len(closed) < len(links):
         link.select_links([ln for i, ln in enumerate(links) if i not in closed], 0.05)
-        t0 = time.perf_counter()
+        t0 = time.thread_time()  # CPU, not wall: the ground shares the cores with the vehicles
         for i, ln in enumerate(links):
             if i in closed:
                 continue
@@ -62,7 +64,7 @@ def _ground(ports: list[int], seconds: float) -> None:
                     stamp = (time.time(), m.time_boot_ms / 1000.0)
                     first.setdefault(i, stamp)
                     last[i] = stamp
-        busy += time.perf_counter() - t0
+        busy += time.thread_time() - t0
     out = []
     for i, p in enumerate(ports):
         out.append({"port": p, "messages": counts[i], "first": first.get(i), "last": last.get(i)})
@@ -73,18 +75,30 @@ def _load() -> str:
     return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
-def real_time_factor(n: int, sim_s: float) -> dict:
+def real_time_factor(n: int, sim_s: float, extra: tuple[str, ...] = ()) -> dict:
     """n vehicles flat out for sim_s simulated seconds, one ground decoder; per-vehicle factors."""
     specs = [VehicleSpec(f"uav{i}", 47.0 + 0.02 * i, 8.0, 1000.0, 90.0, sysid=i) for i in range(1, n + 1)]
-    margin = 2.0 + 0.6 * n  # every vehicle is up and the ground connected before the clock starts
-    fleet = Fleet(specs, speedup=10000.0, epoch_margin_s=margin, extra_args=["--duration-s", str(sim_s)])
+    # the fleet starts the shared clock once all are up; the margin lets the ground connect first
+    fleet = Fleet(specs, speedup=10000.0, epoch_margin_s=3.0, extra_args=["--duration-s", str(sim_s), *extra])
     fleet.start()
+    cpu: dict[int, float] = {}
     try:
         ports = [fleet.vehicles[s.name].port for s in specs]
+        procs = {v.pid: psutil.Process(v.pid) for v in fleet.vehicles.values()}
+        cpu0 = {pid: sum(p.cpu_times()[:2]) for pid, p in procs.items()}  # start-up CPU, not counted
         wait_s = max(10.0, fleet.epoch_unix_s - time.time() + sim_s / 20.0 + 30.0)
-        ground = subprocess.run([sys.executable, __file__, "--ground", ",".join(map(str, ports)), str(wait_s)],
-                                capture_output=True, text=True, timeout=wait_s + 60)
-        data = json.loads(ground.stdout.strip().splitlines()[-1])
+        ground = subprocess.Popen([sys.executable, __file__, "--ground", ",".join(map(str, ports)), str(wait_s)],
+                                  stdout=subprocess.PIPE, text=True)
+        while ground.poll() is None:
+            # each vehicle's CPU time, sampled until it exits (the last 0.1 s may be missed)
+            for pid, p in procs.items():
+                try:
+                    cpu[pid] = sum(p.cpu_times()[:2]) - cpu0[pid]
+                except psutil.NoSuchProcess:
+                    pass
+            time.sleep(0.1)
+        data = json.loads(ground.stdout.read().strip().splitlines()[-1])
+        ground.stdout.close()
     finally:
         fleet.stop()
     factors = []
@@ -96,13 +110,14 @@ def real_time_factor(n: int, sim_s: float) -> dict:
         wall_end, sim_end = v["last"]
         factors.append(sim_end / max(1e-6, wall_end - fleet.epoch_unix_s))
     wall = max(v["last"][0] for v in data["vehicles"] if v["last"]) - fleet.epoch_unix_s
-    return {"n": n, "factors": factors, "messages": messages, "wall_s": wall, "decode_busy_s": data["decode_busy_s"]}
+    return {"n": n, "factors": factors, "messages": messages, "wall_s": wall, "decode_busy_s": data["decode_busy_s"],
+            "cpu_per_sim_s": sum(cpu.values()) / (n * sim_s)}
 
 
-def paced(n: int, speedup: float, sim_s: float) -> float:
+def paced(n: int, speedup: float, sim_s: float, extra: tuple[str, ...] = ()) -> float:
     """n vehicles paced at `speedup` for sim_s; the largest lag (simulated s) any reports at the end."""
     specs = [VehicleSpec(f"uav{i}", 47.0 + 0.02 * i, 8.0, 1000.0, 90.0, sysid=i) for i in range(1, n + 1)]
-    fleet = Fleet(specs, speedup=speedup, epoch_margin_s=2.0 + 0.6 * n, extra_args=["--duration-s", str(sim_s)])
+    fleet = Fleet(specs, speedup=speedup, epoch_margin_s=3.0, extra_args=["--duration-s", str(sim_s), *extra])
     fleet.start()
     try:
         ports = [fleet.vehicles[s.name].port for s in specs]
@@ -208,16 +223,22 @@ def main() -> None:
         return
     sim_s = args.sim_s or (300.0 if args.quick else 1200.0)
     print(f"load average before: {_load()} (2 cores, shared)")
-    for n in (1, 5, 10):
-        r = real_time_factor(n, sim_s if n == 1 else sim_s / 2)
-        f = r["factors"]
-        print(f"{n:2d} vehicle(s) flat out with telemetry: real-time factor per vehicle min {min(f):.0f}x, "
-              f"median {statistics.median(f):.0f}x, sum {sum(f):.0f}x; ground decoded {r['messages']} messages "
-              f"in {r['decode_busy_s']:.2f} s busy ({r['messages'] / max(r['decode_busy_s'], 1e-9):.0f} msg/s); "
-              f"load {_load()}")
-    lag = paced(10, 50.0, 120.0 if args.quick else 600.0)
-    print(f"10 vehicles paced at x50: worst lag at the end {lag:.1f} simulated s "
-          f"({'keeps' if lag < 2.0 else 'does not keep'} the pace)")
+    for rate in ("120", "60"):
+        extra = ("--fdm-rate-hz", rate)
+        for n in (1, 5, 10):
+            r = real_time_factor(n, sim_s if n == 1 else sim_s / 2, extra)
+            f = r["factors"]
+            cpu_ms = 1000.0 * r["cpu_per_sim_s"]
+            ground_ms = 1000.0 * r["decode_busy_s"] / (n * (sim_s if n == 1 else sim_s / 2))
+            idle_x = 2000.0 / (n * (cpu_ms + ground_ms))
+            print(f"JSBSim {rate} Hz, {n:2d} vehicle(s) flat out with telemetry: real-time factor per vehicle min "
+                  f"{min(f):.0f}x, median {statistics.median(f):.0f}x, sum {sum(f):.0f}x (wall clock); CPU per "
+                  f"simulated second {cpu_ms:.2f} ms per vehicle + {ground_ms:.2f} ms decoding on the ground: "
+                  f"2 idle cores would run these {n} at {idle_x:.0f}x each; the ground decoded {r['messages']} "
+                  f"messages at {r['messages'] / max(r['decode_busy_s'], 1e-9):.0f} msg/s busy; load {_load()}")
+        lag = paced(10, 50.0, 120.0 if args.quick else 600.0, extra)
+        print(f"JSBSim {rate} Hz, 10 vehicles paced at x50: worst lag at the end {lag:.1f} simulated s "
+              f"({'keeps' if lag < 2.0 else 'does not keep'} the pace); load {_load()}")
     share = mavlink_share(120.0 if args.quick else 300.0)
     print(f"MAVLink share of a vehicle's busy CPU (cProfile): {100 * share['mavlink_s'] / share['busy_s']:.0f}% "
           f"(build {share['parts']['build']:.2f} s, encode+send {share['parts']['send']:.2f} s of "

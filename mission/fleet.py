@@ -10,9 +10,12 @@ Usage::
         fleet.address("uav1")                         # "tcp:127.0.0.1:PORT", what dispatch connects to
         ...
 
-Every vehicle is told the same `epoch_unix_s` (default: a couple of seconds after `start()`
-is called), so all of them share one mission clock. The children die with their parent: each
-gets PR_SET_PDEATHSIG (SIGTERM) on Linux and watches the parent's PID (`--parent-pid`), so they
+Every vehicle gets the same `epoch_unix_s`, so all of them share one mission clock. When none is
+given, the clock starts `epoch_margin_s` after the last vehicle reports its port: the epoch is sent
+down each vehicle's stdin pipe (``--control-stdin``), and until then their clocks stand still, so a
+slow start (JSBSim loading on a busy machine) never puts a vehicle behind its pace.
+The children die with their parent, three ways: the stdin pipe reaches end of file, each gets
+PR_SET_PDEATHSIG (SIGTERM) on Linux, and each watches the parent's PID (`--parent-pid`); they
 exit within about a second of the parent going away, even when it is killed with SIGKILL.
 (PR_SET_PDEATHSIG fires when the *thread* that started the child ends: start fleets from a
 thread that lives as long as the fleet, e.g. the main thread; the PID watch covers the rest.)
@@ -40,7 +43,7 @@ log = logging.getLogger(__name__)
 
 PR_SET_PDEATHSIG = 1
 DEFAULT_START_TIMEOUT_S = 60.0
-DEFAULT_EPOCH_MARGIN_S = 2.0
+DEFAULT_EPOCH_MARGIN_S = 0.5
 
 
 class FleetError(MissionError):
@@ -123,6 +126,7 @@ class Fleet:
         self.specs = list(specs)
         self.speedup = speedup
         self.epoch_unix_s = epoch_unix_s
+        self._epoch_given = epoch_unix_s is not None
         self.seed = seed
         self.loss = loss
         self.signing_key_hex = signing_key_hex
@@ -142,13 +146,13 @@ class Fleet:
 
     def command(self, spec: VehicleSpec, index: int) -> list[str]:
         """The command line that starts `spec` (the `index`-th vehicle: its loss seed is seed + index)."""
-        assert self.epoch_unix_s is not None
         cmd = [self.python, "-m", "mission", "vehicle", "--aircraft", spec.aircraft,
                "--lat-deg", repr(spec.lat_deg), "--lon-deg", repr(spec.lon_deg), "--alt-m", repr(spec.alt_m),
                "--heading-deg", repr(spec.heading_deg), "--sysid", str(spec.sysid),
-               "--listen", "tcp:127.0.0.1:0", "--speedup", repr(self.speedup),
-               "--epoch-unix-s", repr(self.epoch_unix_s), "--seed", str(self.seed + index),
-               "--loss", repr(self.loss), "--parent-pid", str(os.getpid())]
+               "--listen", "tcp:127.0.0.1:0", "--speedup", repr(self.speedup), "--seed", str(self.seed + index),
+               "--loss", repr(self.loss), "--parent-pid", str(os.getpid()), "--control-stdin"]
+        if self._epoch_given:
+            cmd += ["--epoch-unix-s", repr(self.epoch_unix_s)]
         if spec.airspeed_m_s is not None:
             cmd += ["--airspeed-m-s", repr(spec.airspeed_m_s)]
         if self.signing_key_hex:
@@ -161,8 +165,6 @@ class Fleet:
         """Start every vehicle at once and wait (at most start_timeout_s) until each reports its port."""
         if self._procs:
             raise FleetError("fleet: already started")
-        if self.epoch_unix_s is None:
-            self.epoch_unix_s = time.time() + self.epoch_margin_s
         if self._log_dir is None:
             self._tmp = tempfile.TemporaryDirectory(prefix="avops-fleet-")
             log_dir = Path(self._tmp.name)
@@ -179,9 +181,16 @@ class Fleet:
                 self._stderr_path[spec.name] = path
                 preexec = _set_pdeathsig if sys.platform.startswith("linux") else None
                 self._procs[spec.name] = subprocess.Popen(
-                    self.command(spec, i), stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=err,
+                    self.command(spec, i), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err,
                     env=env, preexec_fn=preexec)  # noqa: PLW1509 - prctl must run in the child
             self._read_ports()
+            if not self._epoch_given:
+                # everyone is up: start the shared clock a moment from now
+                self.epoch_unix_s = time.time() + self.epoch_margin_s
+                for proc in self._procs.values():
+                    assert proc.stdin is not None
+                    proc.stdin.write(f"epoch {self.epoch_unix_s!r}\n".encode())
+                    proc.stdin.flush()
         except BaseException:
             self.stop()
             raise
@@ -274,6 +283,11 @@ class Fleet:
         for proc in self._procs.values():
             if proc.poll() is None:
                 proc.terminate()
+            if proc.stdin is not None:
+                try:
+                    proc.stdin.close()
+                except BrokenPipeError:
+                    log.debug("vehicle pid %d: stdin already closed", proc.pid)
         deadline = time.monotonic() + timeout_s
         codes: dict[str, int | None] = {}
         for name, proc in self._procs.items():

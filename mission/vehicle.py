@@ -22,6 +22,7 @@ import dataclasses
 import logging
 import math
 import os
+import select
 import time
 from collections.abc import Callable
 from typing import Any
@@ -117,6 +118,9 @@ class VehicleConfig:
     mission_timeout_s: float = MISSION_TIMEOUT_DEFAULT_S
     fdm_rate_hz: float = 120.0  # JSBSim integration rate (dynamics' flight times use 120 Hz)
     parent_pid: int | None = None  # exit when this process is gone (fleet children)
+    # a pipe from the parent: a line "epoch <unix s>" sets the epoch (when none was given: the clock
+    # stands still until then); end of file means the parent is gone and the vehicle stops
+    control_fd: int | None = None
 
     def __post_init__(self) -> None:
         checks = [
@@ -584,7 +588,11 @@ class SimVehicle:
                                        self._mission_changed, retry_s=config.mission_retry_s,
                                        timeout_s=config.mission_timeout_s)
         self.sim_time_s = 0.0
-        self.epoch_unix_s = config.epoch_unix_s if config.epoch_unix_s is not None else time.time()
+        self.epoch_unix_s: float | None = config.epoch_unix_s
+        if self.epoch_unix_s is None and config.control_fd is None:
+            self.epoch_unix_s = time.time()
+        self._control_buf = b""
+        self._control_check_s = 0.0
         self.mode = link.PlaneMode.LOITER
         self.armed = True  # started airborne, engine running
         self.expended = False
@@ -633,6 +641,8 @@ class SimVehicle:
 
     def target_sim_time_s(self, now_wall_s: float | None = None) -> float:
         """The simulated time the pace asks for at wall time `now_wall_s` (negative before the epoch)."""
+        if self.epoch_unix_s is None:
+            return -math.inf  # waiting for the epoch from the control pipe
         now = time.time() if now_wall_s is None else now_wall_s
         return (now - self.epoch_unix_s) * self.config.speedup
 
@@ -652,6 +662,11 @@ class SimVehicle:
                     parent_check = now_mono
                     if not _process_alive(self.config.parent_pid) or os.getppid() == 1:
                         log.warning("parent process %d is gone: stopping", self.config.parent_pid)
+                        break
+                if self.config.control_fd is not None and now_mono - self._control_check_s > 0.1:
+                    self._control_check_s = now_mono
+                    if not self._read_control():
+                        log.warning("vehicle %d: control pipe closed (parent gone): stopping", self.config.sysid)
                         break
                 target = self.target_sim_time_s()
                 if target < 0.0:
@@ -686,6 +701,43 @@ class SimVehicle:
     def close(self) -> None:
         """Close the link."""
         self.link.close()
+
+    def _read_control(self) -> bool:
+        """Read the parent's control pipe without blocking; False at end of file."""
+        fd = self.config.control_fd
+        assert fd is not None
+        while True:
+            readable, _, _ = select.select([fd], [], [], 0.0)
+            if not readable:
+                return True
+            try:
+                chunk = os.read(fd, 4096)
+            except BlockingIOError:
+                return True
+            except OSError:
+                return False
+            if not chunk:
+                return False
+            self._control_buf += chunk
+            while b"\n" in self._control_buf:
+                line, self._control_buf = self._control_buf.split(b"\n", 1)
+                self._control_line(line.decode("utf-8", "replace").strip())
+            if len(self._control_buf) > 4096:
+                self._control_buf = b""  # not ours: never grow without bound
+
+    def _control_line(self, line: str) -> None:
+        words = line.split()
+        if len(words) == 2 and words[0] == "epoch":
+            try:
+                epoch = float(words[1])
+            except ValueError:
+                log.warning("vehicle %d: bad control line %r", self.config.sysid, line)
+                return
+            if math.isfinite(epoch) and self.epoch_unix_s is None:
+                self.epoch_unix_s = epoch
+                log.info("vehicle %d: epoch %.3f", self.config.sysid, epoch)
+        elif line:
+            log.warning("vehicle %d: unknown control line %r", self.config.sysid, line)
 
     # -- time, lag ---------------------------------------------------------------------------------
 
@@ -1013,7 +1065,8 @@ class SimVehicle:
             return link.message("MISSION_CURRENT", seq=self.mission.current_seq, total=count - 1 if count > 1 else 0,
                                 mission_state=mstate, mission_mode=1 if self.mode == link.PlaneMode.AUTO else 0)
         if name == "SYSTEM_TIME":
-            return link.message("SYSTEM_TIME", time_unix_usec=round((self.epoch_unix_s + self.sim_time_s) * 1e6),
+            epoch = self.epoch_unix_s if self.epoch_unix_s is not None else time.time()
+            return link.message("SYSTEM_TIME", time_unix_usec=round((epoch + self.sim_time_s) * 1e6),
                                 time_boot_ms=t_ms)
         if name == "GPS_RAW_INT":
             return link.message("GPS_RAW_INT", time_usec=round(self.sim_time_s * 1e6), fix_type=3,

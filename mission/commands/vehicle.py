@@ -38,6 +38,8 @@ def vehicle_command(
     fdm_rate_hz: float = typer.Option(120.0, "--fdm-rate-hz", help="JSBSim integration rate; 60 halves the physics cost (flight times assume 120)."),
     duration_s: float = typer.Option(None, "--duration-s", help="Stop after this many simulated seconds."),
     parent_pid: int = typer.Option(None, "--parent-pid", hidden=True, help="Exit when this process is gone."),
+    control_stdin: bool = typer.Option(False, "--control-stdin", hidden=True,
+                                       help="Read 'epoch T' from stdin (clock frozen until then); exit at its end."),
     state_json: bool = typer.Option(False, "--state-json", help="Print the final state as one JSON line on exit."),
 ) -> None:
     """Fly one JSBSim aircraft behind a MAVLink 2 autopilot (ArduPlane conventions: mission item 0 is home).
@@ -65,7 +67,7 @@ def vehicle_command(
         airspeed_m_s=airspeed_m_s, sysid=sysid, address=address, speedup=speedup, epoch_unix_s=epoch_unix_s,
         seed=seed, loss=loss, signing_key=key, telemetry_hz=telemetry_hz, wind_speed_m_s=wind_speed_m_s,
         wind_from_deg=wind_from_deg, mission_retry_s=mission_retry_s, mission_timeout_s=mission_timeout_s,
-        fdm_rate_hz=fdm_rate_hz, parent_pid=parent_pid,
+        fdm_rate_hz=fdm_rate_hz, parent_pid=parent_pid, control_fd=0 if control_stdin else None,
     )
     vehicle = SimVehicle(config)
     try:
