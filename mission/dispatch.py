@@ -227,6 +227,7 @@ class _Vehicle:
         # mission tracking
         self.mission: VehicleMission | None = None
         self.started = False
+        self.mission_started = False  # MISSION_START acknowledged for the current mission
         self.clock_zero_ms: int | None = None
         self.passed: set[int] = set()
         self.arrived: set[int] = set()
@@ -805,13 +806,12 @@ class Dispatcher:
         veh.passed.clear()
         veh.arrived.clear()
         veh.end = None
+        # following starts again with start(), which flies the new mission from its first item;
+        # a replanned mission (keep_clock) keeps the mission clock of the first
+        veh.started = False
+        veh.mission_started = False
         if not keep_clock:
-            # a replanned mission (keep_clock) goes on with the clock and the following of the first
-            veh.started = False
             veh.clock_zero_ms = None
-        elif veh.started:
-            # the autopilot keeps its current item number across an upload: what lies before it is done
-            veh.passed.update(range(min(max(veh.current_seq, 0), len(vm.items))))
         return vm
 
     # ---------------------------------------------------------------- commands
@@ -913,7 +913,9 @@ class Dispatcher:
             veh.clock_zero_ms = veh.time_boot_ms
         veh.started = True
         self.set_mode(name, "AUTO")
-        self.command(name, mavlink.MAV_CMD_MISSION_START, 0.0, 0.0)
+        if not veh.mission_started:
+            self.command(name, mavlink.MAV_CMD_MISSION_START, 0.0, 0.0)
+            veh.mission_started = True
         if not has_takeoff:
             self._emit(veh, EventKind.STARTED)
             self._emit(veh, EventKind.CLOCK_START, text="airborne at the source")
@@ -922,6 +924,46 @@ class Dispatcher:
         if veh.current_seq >= 0:
             cur, veh.current_seq = veh.current_seq, -1
             self._on_current(veh, cur)
+
+    def start_all(self, names: Sequence[str] | None = None, arm: bool = True) -> None:
+        """Start several vehicles' missions together (default: every connected one).
+
+        Arms each first (a vehicle on the ground waits for its GPS), then sends AUTO and MISSION_START
+        to all in one burst, so that airborne vehicles' mission clocks start within milliseconds of
+        wall time of each other, then collects (and where needed resends) the acknowledgements.
+        """
+        chosen = list(self._vehicles) if names is None else list(names)
+        vehs = [self._vehicle(n) for n in chosen]
+        for veh in vehs:
+            if veh.mission is None:
+                raise DispatchError(f"vehicle {veh.name}: start: no mission uploaded")
+        if arm:
+            for veh in vehs:
+                self.arm(veh.name)
+        for veh in vehs:
+            p = self._auto_mode_params(veh)
+            for command, params in ((mavlink.MAV_CMD_DO_SET_MODE, p), (mavlink.MAV_CMD_MISSION_START, (0.0, 0.0, 0.0))):
+                self._send(veh, "COMMAND_LONG", target_system=veh.system_id, target_component=veh.component_id,
+                           command=command, param1=params[0], param2=params[1], param3=params[2])
+            if not self._has_takeoff(veh) and veh.clock_zero_ms is None:
+                veh.clock_zero_ms = veh.time_boot_ms
+        for veh in vehs:
+            ack = self._wait(veh, ("COMMAND_ACK",), 2.0 * self.timeouts.command_s,
+                             lambda m: m.command == mavlink.MAV_CMD_MISSION_START)
+            veh.mission_started = ack is not None and ack.result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS)
+            # what the burst did not get done (a lost packet, a refused mode) is redone with resends
+            self.start(veh.name, arm=False)
+
+    @staticmethod
+    def _has_takeoff(veh: _Vehicle) -> bool:
+        return veh.mission is not None and any(r.kind is RoleKind.TAKEOFF for r in veh.mission.roles)
+
+    def _auto_mode_params(self, veh: _Vehicle) -> tuple[float, float, float]:
+        """DO_SET_MODE params 1-3 that select the mission mode of this vehicle's flavor."""
+        flag = float(mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
+        if veh.flavor is Flavor.PX4:
+            return (flag, float(_PX4_MAIN_AUTO), float(_PX4_SUB_MISSION))
+        return (flag, float(mavlink.PlaneMode.AUTO), 0.0)
 
     def set_current(self, name: str, seq: int) -> None:
         """Make item `seq` the current one (MISSION_SET_CURRENT, resent until MISSION_CURRENT shows it)."""

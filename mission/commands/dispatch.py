@@ -175,9 +175,8 @@ def dispatch_command(
                           + (", attack ends in a loiter" if vm.end == "attack" and vm.attack_end is AttackEnd.LOITER else ""))
             if not start:
                 return
-            for name in names:
-                status.update(f"starting {name} (arming waits for GPS and EKF)")
-                d.start(name)
+            status.update(f"starting {', '.join(names)} (arming waits for GPS and EKF)")
+            d.start_all(names)
         deadline = time.monotonic() + timeout_s
         with Live(_state_table(d, missions, last), console=err, refresh_per_second=4, transient=False) as live:
             while not all(d.finished(n) or d.link_closed(n) for n in names) and time.monotonic() < deadline:
