@@ -204,3 +204,26 @@ def test_a_lost_vehicle_does_not_stop_the_others(vehicles: _Vehicles) -> None:
         assert d.state("uav2").vehicle_time_s > t_before and not d.link_closed("uav2")
         with pytest.raises(DispatchError, match="vehicle uav1: link closed"):
             d.upload("uav1", _mission(3))
+
+
+def test_a_replanned_upload_keeps_the_mission_clock(vehicles: _Vehicles) -> None:
+    """Uploading a new mission with keep_clock and starting it flies it from item 1 while time_s goes on from the first start."""
+    address = vehicles.start("--lat-deg", "47.0", "--lon-deg", "8.0", "--alt-m", "600", "--heading-deg", "0", "--speedup", "20")
+    first = [MissionItem(seq=0, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, x=470000000, y=80000000, z=600.0),
+             MissionItem(seq=1, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_LOITER_UNLIM, x=470300000, y=80000000, z=600.0)]
+    second = [first[0],
+              MissionItem(seq=1, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, param2=50.0, x=470000000, y=80100000, z=600.0),
+              MissionItem(seq=2, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_LOITER_UNLIM, x=470000000, y=80200000, z=600.0)]
+    with Dispatcher() as d:
+        d.connect("uav1", address)
+        d.upload_and_verify("uav1", first)
+        d.start("uav1")
+        d.follow(until=lambda: (d.state("uav1").time_s or 0.0) > 10.0, timeout_s=10.0)
+        t_mid = d.state("uav1").time_s
+        assert t_mid is not None and t_mid > 5.0
+        d.upload_and_verify("uav1", second, keep_clock=True)
+        d.start("uav1")
+        events = d.follow(timeout_s=30.0)
+        passed = [e for e in events if e.kind.value == "item_passed"]
+        assert [e.seq for e in passed][-2:] == [1, 2] and d.finished("uav1") and d.state("uav1").end == "sink"
+        assert all(e.time_s is not None and e.time_s > t_mid for e in passed)
