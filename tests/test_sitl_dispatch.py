@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from mission.dispatch import DispatchError, Dispatcher, UploadError
-from mission.items import MavCmd, MavFrame, MissionItem
+from mission.items import AltFrame, MavCmd, MavFrame, MissionItem, MissionOptions, build_missions
 from mission.sitl import SitlHome, sitl_available, start_fleet, start_sitl
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
@@ -138,6 +138,16 @@ def test_refusals_name_vehicle_item_and_ack_code() -> None:
         # a waypoint keeps its acceptance radius as a whole metre and drops hold time and yaw
         assert (back[2].param3, back[2].frame, back[2].z) == (-90.0, MavFrame.GLOBAL, pytest.approx(600.12, abs=1e-4))
         assert back[1].params() == (0.0, 50.0, 0.0, 0.0)
+        # the plan's mission in home-relative altitudes, takeoff first, verifies too (frames come back without _INT)
+        scenario = {"vehicles": [{"name": "uav2", "position": {"lat_deg": 47.0, "lon_deg": 8.003, "alt_m": 600.0}}],
+                    "targets": [{"name": "t1", "position": {"lat_deg": 47.005, "lon_deg": 8.0015, "alt_m": 500.0}}],
+                    "tasks": {"sink": {"lat_deg": 47.0, "lon_deg": 8.006, "alt_m": 600.0}}}
+        plan = {"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "verify", "time": 60.0}], "end": "sink"}]}
+        vm = build_missions(plan, scenario, MissionOptions(frame=AltFrame.RELATIVE, on_ground=True, home_alt_m={"uav2": 500.0}))["uav2"]
+        d.upload_and_verify("uav2", vm)
+        back = d.download("uav2")
+        assert [it.frame for it in back[1:]] == [MavFrame.GLOBAL_RELATIVE_ALT] * 4
+        assert [it.z for it in back[1:]] == [100.0, 100.0, 200.0, 100.0]
 
 
 def test_sitl_instances_are_always_stopped(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
