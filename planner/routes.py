@@ -461,7 +461,18 @@ def _assemble(inst, routes: list[_Route], flight_mode: bool, c: float, sep: floa
     rlb: list[float] = []
     rub: list[float] = []
 
+    seen: dict[tuple, int] = {}
+
     def add(cs, vs, lb, ub):
+        # An identical row (same terms) only tightens the existing one: duplicates make the equality Jacobian
+        # rank-deficient, which Ipopt (inside Bonmin) does not survive.
+        key = tuple(sorted(zip(cs, vs)))
+        if key in seen:
+            r = seen[key]
+            rlb[r] = max(rlb[r], lb)
+            rub[r] = min(rub[r], ub)
+            return
+        seen[key] = len(rlb)
         r = len(rlb)
         rows.extend([r] * len(cs))
         cols.extend(cs)
