@@ -227,3 +227,21 @@ def test_a_replanned_upload_keeps_the_mission_clock(vehicles: _Vehicles) -> None
         passed = [e for e in events if e.kind.value == "item_passed"]
         assert [e.seq for e in passed][-2:] == [1, 2] and d.finished("uav1") and d.state("uav1").end == "sink"
         assert all(e.time_s is not None and e.time_s > t_mid for e in passed)
+
+
+def test_dispatch_uploads_an_imported_mission_file(vehicles: _Vehicles, tmp_path: Path) -> None:
+    """`avops dispatch MISSION.json` (from `avops import`) uploads the file's items as they are; a read-back matches them exactly."""
+    from mission import qgc
+
+    items = _mission(8)
+    qgc.save(tmp_path / "uav1.waypoints", items)
+    r = _run("import", str(tmp_path / "uav1.waypoints"), "--out", str(tmp_path / "m.json"))
+    assert r.returncode == 0, r.stderr
+    address = vehicles.start("--lat-deg", "47.0", "--lon-deg", "8.0", "--alt-m", "600", "--heading-deg", "0", "--speedup", "5")
+    r = _run("dispatch", str(tmp_path / "m.json"), "--vehicle", f"uav1={address}")
+    assert r.returncode == 0, r.stderr
+    assert "uav1: 8 items uploaded and verified" in r.stderr
+    with Dispatcher() as d:
+        d.connect("uav1", address)
+        back = d.download("uav1")
+    assert len(back) == 8 and all(a.identical(b) for a, b in zip(items[1:], back[1:]))
