@@ -27,7 +27,7 @@ NS_PER_S = 1_000_000_000
 # leaves room for a flush that is late because the machine is busy.
 DEFAULT_FLUSH_INTERVAL_S = 0.5
 _DRAIN_INTERVAL_S = 0.05  # how often the writer thread takes the queued messages
-_MAX_QUEUED = 200_000  # messages queued before producers wait for the writer
+_MAX_QUEUED = 10_000  # messages queued before producers wait for the writer (a run queues ~500)
 _FLUSH = "flush"  # queue marker: close the chunk, then release the waiter
 _ZERO_COVARIANCE = (0.0,) * 9
 _JSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
@@ -254,7 +254,7 @@ class Recorder:
                     getattr(writer, item[1])(*item[2])
                     self._pending = True
                 continue
-            add(channel_id, item[1], item[2], item[3])
+            add(*item)
             counts[channel_id] += 1
             wrote = True
         if wrote:
@@ -309,16 +309,17 @@ class Recorder:
         # deque.append is atomic: producers on any thread never wait for the writer
         self._queue.append((channel_id, log_time_ns, data, _wall_ns()))
         if len(self._queue) > _MAX_QUEUED:
-            self._wake.set()
-            self._backpressure()
+            self._drain_here()
         if self._live is not None:
             self._live.publish(topic, self._schema_of_topic[topic], data, log_time_ns)
 
-    def _backpressure(self) -> None:
-        # producers faster than the writer: wait (bounded) rather than let the queue grow without end
-        deadline = time.monotonic() + 5.0
-        while len(self._queue) > _MAX_QUEUED // 2 and time.monotonic() < deadline and self._thread.is_alive():
-            time.sleep(0.001)
+    def _drain_here(self) -> None:
+        # Producers outrun the writer thread (only when feeding the recorder flat out, never at a
+        # run's rates): write the queue on this thread rather than let it grow or hand the GIL to
+        # and fro. This path alone can be cut by a KeyboardInterrupt on the main thread.
+        with self._lock:
+            if self._writer is not None and self._error is None:
+                self._drain(self._writer)
 
     def _enqueue_op(self, method: str, *args: Any) -> None:
         """Queue a call of the mcap writer's `method` (attachments, metadata) in message order."""
