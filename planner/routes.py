@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.errors import InfeasibleError
 from planner.heuristic import Timing, incumbent
 from planner.milp import Milp
 from planner.problem import Task
@@ -342,6 +343,16 @@ def build(inst, settings: Settings):
             if f + rest <= flight_ub + 1e-9 * (1.0 + abs(flight_ub)) + 1e-9:
                 keep.append(rt)
         routes = keep
+
+    uncovered = [v for v in range(w) if not any(rt.v == v for rt in routes)]
+    tasks = {jk for rt in routes for jk in rt.visits}
+    missing = [(j, k) for j in range(n) for k in (C, A, V) if inst.planned[j, k] and (j, k) not in tasks]
+    if uncovered or missing:
+        # Every route of some vehicle, or every route doing some task, needs a task nobody else can do.
+        what = (f"vehicle {uncovered[0] + 1} has no route the others can complete" if uncovered else
+                f"no route can {Task(missing[0][1]).label} target {missing[0][0] + 1} alongside routes that "
+                f"do the rest")
+        raise InfeasibleError(f"no plan exists: the route enumeration proved it ({what})")
 
     # Delay windows.
     tol = 1e-9 * (1.0 + abs(ub)) if math.isfinite(ub) else 0.0
