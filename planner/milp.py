@@ -5,7 +5,9 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import signal
 import sys
+import threading
 import math
 import time
 from dataclasses import dataclass, field
@@ -67,11 +69,15 @@ class MilpResult:
 
 @contextlib.contextmanager
 def _quiet_stdout():
-    """Send C-level stdout to /dev/null while a solver runs: CBC and Bonmin print there whatever their
-    log level, and `avops plan --json` promises stdout holds only the plan."""
+    """Send C-level stdout to /dev/null while a solver runs (CBC and Bonmin print there whatever their
+    log level, and `avops plan --json` promises stdout holds only the plan); keep Python's SIGINT."""
     sys.stdout.flush()
     saved = os.dup(1)
     devnull = os.open(os.devnull, os.O_WRONLY)
+    # CBC installs its own C-level SIGINT handler and leaves it behind, which swallows Ctrl-C for
+    # the rest of the process: put Python's handler back afterwards (main thread only).
+    main_thread = threading.current_thread() is threading.main_thread()
+    sigint = signal.getsignal(signal.SIGINT) if main_thread else None
     try:
         os.dup2(devnull, 1)
         yield
@@ -79,6 +85,8 @@ def _quiet_stdout():
         os.dup2(saved, 1)
         os.close(saved)
         os.close(devnull)
+        if main_thread and sigint is not None:
+            signal.signal(signal.SIGINT, sigint)
 
 
 def _matrix(milp: Milp) -> ca.DM:

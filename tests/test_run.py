@@ -90,13 +90,13 @@ def test_killed_vehicle_process_is_replanned_around(tmp_path: Path) -> None:
 def test_ctrl_c_stops_every_vehicle_and_leaves_a_valid_mcap(tmp_path: Path) -> None:
     """SIGINT during a run: exit 130, every vehicle process ends, and `avops logs info` reads the MCAP."""
     out = tmp_path / "interrupted.mcap"
-    proc = _avops("run", str(EXAMPLES / "paper.toml"), "--out", str(out))
+    proc = _avops("run", str(EXAMPLES / "paper.toml"), "--out", str(out), "--speedup", "5")
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and len(_vehicle_children(proc.pid)) < 3:
         time.sleep(0.2)
     children = _vehicle_children(proc.pid)
     assert len(children) == 3
-    time.sleep(8.0)  # into the flight
+    time.sleep(16.0)  # past the mission epoch, into the flight
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
@@ -109,7 +109,7 @@ def test_ctrl_c_stops_every_vehicle_and_leaves_a_valid_mcap(tmp_path: Path) -> N
 
 def test_vehicles_exit_when_avops_run_is_killed(tmp_path: Path) -> None:
     """SIGKILL of `avops run`: its vehicle processes notice and exit within 5 s (no orphans)."""
-    proc = _avops("run", str(EXAMPLES / "paper.toml"), "--out", str(tmp_path / "killed.mcap"))
+    proc = _avops("run", str(EXAMPLES / "paper.toml"), "--out", str(tmp_path / "killed.mcap"), "--speedup", "5")
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and len(_vehicle_children(proc.pid)) < 3:
         time.sleep(0.2)

@@ -34,6 +34,8 @@ def run_command(
     """Measure flight times, plan, start the fleet, dispatch, hold precedence, replan, record; print the report."""
     if on_abort not in ("loiter", "rtl"):
         raise typer.BadParameter(f"expected loiter or rtl, found {on_abort!r}", param_hint="--on-abort")
+    # Ctrl-C and SIGTERM end the run cleanly (a shell may start us with SIGINT ignored: take it back)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     opts = RunOptions(out_path=out, speedup=speedup, seed=seed, solver=solver, method=method, mavlink_out=mavlink_out,
                       live=live, live_port=live_port, on_abort=on_abort, command_line="avops " + " ".join(sys.argv[1:]))
