@@ -20,6 +20,12 @@ INT32_MAX = 2**31 - 1
 DEG_E7 = 10_000_000  # MISSION_ITEM_INT carries lat/lon as integers of 1e-7 degree
 
 
+class MissionInputError(MissionError):
+    """Raised when a plan, scenario or mission item value is malformed; names the field (JSON path, 0-based)."""
+
+    exit_code = 2
+
+
 class MavCmd(enum.IntEnum):
     """The MAV_CMD values avops writes into missions (numbers as in MAVLink's common.xml)."""
 
@@ -135,28 +141,28 @@ class MissionItem:
         for name in ("seq", "frame", "command", "current", "autocontinue", "x", "y", "mission_type"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int):
-                raise MissionError(f"mission item {self.seq}: {name}: expected an integer, found {value!r}")
+                raise MissionInputError(f"mission item {self.seq}: {name}: expected an integer, found {value!r}")
             object.__setattr__(self, name, int(value))
         if not 0 <= self.seq <= 65535:
-            raise MissionError(f"mission item: seq: expected 0..65535, found {self.seq}")
+            raise MissionInputError(f"mission item: seq: expected 0..65535, found {self.seq}")
         for name in ("frame", "current", "autocontinue", "mission_type"):
             if not 0 <= getattr(self, name) <= 255:
-                raise MissionError(f"mission item {self.seq}: {name}: expected 0..255, found {getattr(self, name)}")
+                raise MissionInputError(f"mission item {self.seq}: {name}: expected 0..255, found {getattr(self, name)}")
         if not 0 <= self.command <= 65535:
-            raise MissionError(f"mission item {self.seq}: command: expected 0..65535, found {self.command}")
+            raise MissionInputError(f"mission item {self.seq}: command: expected 0..65535, found {self.command}")
         for name in ("x", "y"):
             if not INT32_MIN <= getattr(self, name) <= INT32_MAX:
-                raise MissionError(f"mission item {self.seq}: {name}: expected an int32, found {getattr(self, name)}")
+                raise MissionInputError(f"mission item {self.seq}: {name}: expected an int32, found {getattr(self, name)}")
         for name in ("param1", "param2", "param3", "param4", "z"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise MissionError(f"mission item {self.seq}: {name}: expected a number, found {value!r}")
+                raise MissionInputError(f"mission item {self.seq}: {name}: expected a number, found {value!r}")
             if math.isinf(value):
-                raise MissionError(f"mission item {self.seq}: {name}: expected a finite float32 or NaN, found {value!r}")
+                raise MissionInputError(f"mission item {self.seq}: {name}: expected a finite float32 or NaN, found {value!r}")
             try:
                 object.__setattr__(self, name, float32(value))
             except OverflowError as exc:
-                raise MissionError(f"mission item {self.seq}: {name}: expected a float32, found {value!r}") from exc
+                raise MissionInputError(f"mission item {self.seq}: {name}: expected a float32, found {value!r}") from exc
 
     @property
     def lat_deg(self) -> float:
@@ -192,14 +198,14 @@ class MissionItem:
     def from_dict(cls, data: Mapping[str, Any], where: str = "item") -> MissionItem:
         """Build an item from `to_dict` output; `where` names the input in error messages."""
         if not isinstance(data, Mapping):
-            raise MissionError(f"{where}: expected an object, found {type(data).__name__}")
+            raise MissionInputError(f"{where}: expected an object, found {type(data).__name__}")
         known = {"seq", "frame", "command", "current", "autocontinue", "param1", "param2", "param3", "param4", "x", "y", "z", "mission_type"}
         unknown = set(data) - known
         if unknown:
-            raise MissionError(f"{where}: unknown keys {sorted(unknown)}")
+            raise MissionInputError(f"{where}: unknown keys {sorted(unknown)}")
         for name in ("seq", "frame", "command"):
             if name not in data:
-                raise MissionError(f"{where}.{name}: missing")
+                raise MissionInputError(f"{where}.{name}: missing")
         kwargs = {}
         for name, value in data.items():
             if name.startswith("param") or name == "z":
@@ -209,7 +215,7 @@ class MissionItem:
         try:
             return cls(**kwargs)
         except MissionError as exc:
-            raise MissionError(f"{where}: {exc}") from exc
+            raise MissionInputError(f"{where}: {exc}") from exc
 
 
 @dataclass(frozen=True)
@@ -269,10 +275,10 @@ def _get(obj: Any, name: str, where: str) -> Any:
     """Attribute or key `name` of a scenario part (pydantic model or plain mapping)."""
     if isinstance(obj, Mapping):
         if name not in obj:
-            raise MissionError(f"scenario: {where}.{name}: missing")
+            raise MissionInputError(f"scenario: {where}.{name}: missing")
         return obj[name]
     if not hasattr(obj, name):
-        raise MissionError(f"scenario: {where}.{name}: missing")
+        raise MissionInputError(f"scenario: {where}.{name}: missing")
     return getattr(obj, name)
 
 
@@ -306,7 +312,7 @@ def _names(plan: Mapping[str, Any], key: str, scenario_names: list[str]) -> list
         names = list(meta[key])
         unknown = [n for n in names if n not in scenario_names]
         if unknown:
-            raise MissionError(f"plan: meta.{key}: {unknown} not in the scenario (has {scenario_names})")
+            raise MissionInputError(f"plan: meta.{key}: {unknown} not in the scenario (has {scenario_names})")
         return names
     return scenario_names
 
@@ -331,7 +337,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
     """
     opts = options or MissionOptions()
     if not isinstance(plan, Mapping):
-        raise MissionError(f"plan: expected an object, found {type(plan).__name__}")
+        raise MissionInputError(f"plan: expected an object, found {type(plan).__name__}")
     vehicles = list(_get(scenario, "vehicles", "scenario"))
     targets = list(_get(scenario, "targets", "scenario"))
     vnames = [str(_get(v, "name", f"vehicles[{i}]")) for i, v in enumerate(vehicles)]
@@ -350,18 +356,18 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
 
     routes = plan.get("routes")
     if not isinstance(routes, list):
-        raise MissionError(f"plan: routes: expected a list, found {type(routes).__name__}")
+        raise MissionInputError(f"plan: routes: expected a list, found {type(routes).__name__}")
     departures = {}
     for i, d in enumerate(plan.get("departures") or []):
         if not isinstance(d, Mapping) or not isinstance(d.get("vehicle"), int):
-            raise MissionError(f"plan: departures[{i}]: expected {{vehicle, delay}}, found {d!r}")
+            raise MissionInputError(f"plan: departures[{i}]: expected {{vehicle, delay}}, found {d!r}")
         departures[d["vehicle"]] = float(d.get("delay") or 0.0)
 
     route_of: dict[str, Mapping[str, Any]] = {}
     for i, r in enumerate(routes):
         v = r.get("vehicle") if isinstance(r, Mapping) else None
         if not isinstance(v, int) or not 1 <= v <= len(plan_vnames):
-            raise MissionError(f"plan: routes[{i}].vehicle: expected 1..{len(plan_vnames)}, found {v!r}")
+            raise MissionInputError(f"plan: routes[{i}].vehicle: expected 1..{len(plan_vnames)}, found {v!r}")
         route_of[plan_vnames[v - 1]] = {**r, "_delay": departures.get(v, 0.0), "_index": i}
 
     # the flight-time table may say which altitude slot each vehicle's times were measured at
@@ -414,20 +420,20 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
         )
         visits = route.get("visits") or []
         if not isinstance(visits, list):
-            raise MissionError(f"plan: routes[{route['_index']}].visits: expected a list, found {type(visits).__name__}")
+            raise MissionInputError(f"plan: routes[{route['_index']}].visits: expected a list, found {type(visits).__name__}")
         expended = False
         places = [src]  # the nodes visited so far
         for n, visit in enumerate(visits):
             vwhere = f"plan: routes[{route['_index']}].visits[{n}]"
             if expended:
-                raise MissionError(f"{vwhere}: a visit after the attack that expended {vname}")
+                raise MissionInputError(f"{vwhere}: a visit after the attack that expended {vname}")
             if not isinstance(visit, Mapping):
-                raise MissionError(f"{vwhere}: expected an object, found {visit!r}")
+                raise MissionInputError(f"{vwhere}: expected an object, found {visit!r}")
             j, task = visit.get("target"), visit.get("task")
             if not isinstance(j, int) or not 1 <= j <= len(plan_tnames):
-                raise MissionError(f"{vwhere}.target: expected 1..{len(plan_tnames)}, found {j!r}")
+                raise MissionInputError(f"{vwhere}.target: expected 1..{len(plan_tnames)}, found {j!r}")
             if task not in TASK_NAMES:
-                raise MissionError(f"{vwhere}.task: expected one of {list(TASK_NAMES)}, found {task!r}")
+                raise MissionInputError(f"{vwhere}.task: expected one of {list(TASK_NAMES)}, found {task!r}")
             tname = plan_tnames[j - 1]
             target = targets[tnames.index(tname)]
             tpos = _place(_get(target, "position", f"targets[{tnames.index(tname)}]"), f"targets[{tnames.index(tname)}].position")
@@ -455,9 +461,9 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             places.append(tpos)
         end = route.get("end", "attack" if expended else "sink")
         if end not in ("attack", "sink"):
-            raise MissionError(f"plan: routes[{route['_index']}].end: expected 'attack' or 'sink', found {end!r}")
+            raise MissionInputError(f"plan: routes[{route['_index']}].end: expected 'attack' or 'sink', found {end!r}")
         if (end == "attack") != expended:
-            raise MissionError(f"plan: routes[{route['_index']}].end: says {end!r} but the visits {'end' if expended else 'do not end'} in an attack")
+            raise MissionInputError(f"plan: routes[{route['_index']}].end: says {end!r} but the visits {'end' if expended else 'do not end'} in an attack")
         if not expended:
             # without a sink in the scenario a vehicle with nothing left to do loiters over its source
             end_place = sink if sink is not None else src
@@ -474,7 +480,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
         )
     unknown = set(route_of) - set(out)
     if unknown:
-        raise MissionError(f"plan: routes name vehicles {sorted(unknown)} not in the scenario")
+        raise MissionInputError(f"plan: routes name vehicles {sorted(unknown)} not in the scenario")
     return out
 
 

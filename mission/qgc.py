@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from mission.errors import MissionError
-from mission.items import DEG_E7, LOCATION_COMMANDS, Flavor, MavCmd, MavFrame, MissionItem
+from mission.items import DEG_E7, MissionInputError, LOCATION_COMMANDS, Flavor, MavCmd, MavFrame, MissionItem
 
 log = logging.getLogger(__name__)
 
@@ -29,7 +29,7 @@ _ALT_MODE = {MavFrame.GLOBAL_RELATIVE_ALT: 1, MavFrame.GLOBAL_RELATIVE_ALT_INT: 
              MavFrame.GLOBAL_TERRAIN_ALT: 3, MavFrame.GLOBAL_TERRAIN_ALT_INT: 3}
 
 
-class MissionFileError(MissionError):
+class MissionFileError(MissionInputError):
     """Raised when a mission file (.plan, .waypoints, mission JSON) is malformed; names the file and the field."""
 
     exit_code = 2

@@ -131,8 +131,9 @@ def test_attack_without_termination_is_a_loiter_at_attack_height() -> None:
 )
 def test_bad_plans_name_the_field(plan: dict, message: str) -> None:
     """A malformed plan raises MissionError naming the plan field (0-based JSON path)."""
-    with pytest.raises(MissionError, match=message):
+    with pytest.raises(MissionError, match=message) as info:
         build_missions(plan, SCENARIO)
+    assert info.value.exit_code == 2  # bad input
 
 
 # What ArduPlane 4.5.6 SITL sent back for a mission we uploaded (probed by hand with this binary):
