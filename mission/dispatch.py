@@ -627,6 +627,26 @@ class Dispatcher:
             raise DispatchError(f"vehicle {name}: no position telemetry within {wait_s:.0f} s")
         return not veh.armed and veh.groundspeed_m_s < 3.0
 
+    def home_alt_m(self, name: str, wait_s: float = 60.0) -> float:
+        """The AMSL altitude of the vehicle's home (HOME_POSITION, requested once a second until set).
+
+        ArduPilot sets home with its first GPS fix; GLOBAL_POSITION_INT reads ~0 m before that, so a
+        vehicle on the ground must be asked for its home before home-relative altitudes mean anything.
+        """
+        veh = self._vehicle(name)
+        deadline = time.monotonic() + wait_s
+        next_request = 0.0
+        while veh.home_alt_m is None:
+            now = time.monotonic()
+            if now > deadline:
+                raise DispatchError(f"vehicle {name}: no HOME_POSITION within {wait_s:.0f} s (no GPS fix yet?)")
+            if now >= next_request:
+                self._send(veh, "COMMAND_LONG", target_system=veh.system_id, target_component=veh.component_id,
+                           command=mavlink.MAV_CMD_REQUEST_MESSAGE, param1=float(mavlink.MAVLINK_MSG_ID_HOME_POSITION))
+                next_request = now + 1.0
+            self._pump(0.05)
+        return veh.home_alt_m
+
     def position_alt_m(self, name: str, wait_s: float = 5.0) -> float:
         """The vehicle's AMSL altitude from GLOBAL_POSITION_INT (waits up to `wait_s` for one)."""
         veh = self._vehicle(name)

@@ -65,12 +65,15 @@ def sitls():
 
 
 def test_dispatch_start_flies_both_sitl_planes_to_the_end(sitls, tmp_path: Path) -> None:
-    """Both planes take off first, arm in AUTO, pass every item in order, one ends expended over the target, one in the sink."""
+    """Both planes take off first, arm in AUTO, pass every item in order, one ends expended over the target, one in the sink.
+
+    Home-relative altitudes (`--frame relative`): home comes from HOME_POSITION, set at the first GPS fix.
+    """
     (tmp_path / "s.toml").write_text(SCENARIO)
     (tmp_path / "plan.json").write_text(json.dumps(PLAN))
     r = subprocess.run(
         [sys.executable, "-m", "mission", "dispatch", str(tmp_path / "plan.json"), "--scenario", str(tmp_path / "s.toml"),
-         "--vehicle", f"uav1={sitls[0].address}", "--vehicle", f"uav2={sitls[1].address}", "--start", "--json",
+         "--vehicle", f"uav1={sitls[0].address}", "--vehicle", f"uav2={sitls[1].address}", "--start", "--json", "--frame", "relative",
          "--timeout-s", "240"],
         capture_output=True, text=True, timeout=360,
     )

@@ -161,7 +161,7 @@ def dispatch_command(
                 else:
                     ground = d.on_ground(name) if on_ground == "auto" else on_ground == "yes"
                     src_alt = next(v.position.alt_m for v in scen.vehicles if v.name == name)
-                    home_alt = d.position_alt_m(name) if ground else src_alt
+                    home_alt = d.home_alt_m(name) if ground else src_alt
                     opts = MissionOptions(
                         frame=frame, flavor=flavor, on_ground=ground,
                         attack_end=AttackEnd.LOITER if attack_end == "loiter" else AttackEnd.TERMINATE,
