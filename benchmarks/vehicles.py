@@ -230,7 +230,8 @@ def main() -> None:
             f = r["factors"]
             cpu_ms = 1000.0 * r["cpu_per_sim_s"]
             ground_ms = 1000.0 * r["decode_busy_s"] / (n * (sim_s if n == 1 else sim_s / 2))
-            idle_x = 2000.0 / (n * (cpu_ms + ground_ms))
+            # a vehicle is one process: one core at most each, two cores for the lot
+            idle_x = 1000.0 * min(2, n) / (n * (cpu_ms + ground_ms))
             print(f"JSBSim {rate} Hz, {n:2d} vehicle(s) flat out with telemetry: real-time factor per vehicle min "
                   f"{min(f):.0f}x, median {statistics.median(f):.0f}x, sum {sum(f):.0f}x (wall clock); CPU per "
                   f"simulated second {cpu_ms:.2f} ms per vehicle + {ground_ms:.2f} ms decoding on the ground: "

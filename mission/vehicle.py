@@ -45,6 +45,7 @@ RESEND_ACK_WINDOW_S = 10.0
 STALE_UPLOAD_S = 1.0  # wall seconds without progress after which another client's MISSION_COUNT takes over  # a re-sent last item within this is answered with the final ACK again
 
 NAV_PERIOD_S = 0.05  # simulated seconds between guidance / navigation updates (20 Hz, ArduPlane's nav is 50 Hz)
+MIN_SLEEP_S = 0.005  # wall seconds the paced loop sleeps at least between bursts of simulation
 LAG_REPORT_S = 2.0  # simulated seconds of lag before the vehicle says it cannot keep the pace
 LAG_REPORT_INTERVAL_S = 5.0  # wall seconds between lag STATUSTEXTs
 
@@ -615,6 +616,8 @@ class SimVehicle:
         self._boot_heartbeat_wall_s = -math.inf
         self._mission_complete = False
         self._after_ack: list[Callable[[], Any]] = []
+        self._sample: tuple[float, ...] = ()
+        self._sample_t = math.nan
         self._enter_mode(link.PlaneMode.LOITER)
 
     # -- public ----------------------------------------------------------------------------------
@@ -692,7 +695,10 @@ class SimVehicle:
                 if steps and behind > self.nav_period_s:
                     self._service_link(0.0)
                 else:
-                    wait_s = max(0.0, (self.sim_time_s + self.nav_period_s - target) / speedup)
+                    # sleep at least MIN_SLEEP_S: at high speedups waking for every 0.1 s of simulated time
+                    # costs more than the flying (timestamps stay exact, delivery is in bursts of 5 ms)
+                    min_sleep_s = min(MIN_SLEEP_S, 0.5 / speedup)  # never more than 0.5 s simulated
+                    wait_s = max(min_sleep_s, (self.sim_time_s + self.nav_period_s - target) / speedup)
                     self._service_link(min(wait_s, 0.05))
         finally:
             self.link.flush(0.2)
@@ -1009,6 +1015,13 @@ class SimVehicle:
             base |= link.MAV_MODE_FLAG_SAFETY_ARMED
         return base
 
+    def _fdm_sample(self) -> tuple[float, ...]:
+        """JSBSim's state as `Fdm.guidance_sample()` gives it, read once per simulated instant."""
+        if self._sample_t != self.sim_time_s:
+            self._sample = self.fdm.guidance_sample()
+            self._sample_t = self.sim_time_s
+        return self._sample
+
     def _build(self, name: str, param2: float = 0.0) -> Any | None:
         s = self._status
         t_ms = self._time_boot_ms()
@@ -1022,25 +1035,26 @@ class SimVehicle:
                                 mavlink_version=3)
         if name == "GLOBAL_POSITION_INT":
             moving = not self.expended
+            smp = self._fdm_sample()
             return link.message(
                 "GLOBAL_POSITION_INT", time_boot_ms=t_ms, lat=round(s.lat_deg * 1e7), lon=round(s.lon_deg * 1e7),
                 alt=round(s.alt_m * 1000.0), relative_alt=round((s.alt_m - self.home[2]) * 1000.0),
-                vx=_clamp16(self.fdm.velocity_north_m_s * 100.0) if moving else 0,
-                vy=_clamp16(self.fdm.velocity_east_m_s * 100.0) if moving else 0,
-                vz=_clamp16(self.fdm.velocity_down_m_s * 100.0) if moving else 0,
+                vx=_clamp16(smp[4] * 100.0) if moving else 0,
+                vy=_clamp16(smp[5] * 100.0) if moving else 0,
+                vz=_clamp16(-smp[2] * 100.0) if moving else 0,
                 hdg=round(s.heading_deg * 100.0) % 36000)
         if name == "ATTITUDE":
-            fdm = self.fdm
-            return link.message("ATTITUDE", time_boot_ms=t_ms, roll=fdm.roll_rad, pitch=fdm.pitch_rad,
-                                yaw=_wrap_pi_rad(fdm.heading_rad), rollspeed=fdm.roll_rate_rad_s,
-                                pitchspeed=fdm.pitch_rate_rad_s, yawspeed=fdm.yaw_rate_rad_s)
+            # (time, alt, hdot, tas, vn, ve, phi, theta, p, q, r, beta, psi): one call for all of it
+            _, _, _, _, _, _, phi, theta, p, q, r, _, psi = self._fdm_sample()
+            return link.message("ATTITUDE", time_boot_ms=t_ms, roll=phi, pitch=theta, yaw=_wrap_pi_rad(psi),
+                                rollspeed=p, pitchspeed=q, yawspeed=r)
         if name == "VFR_HUD":
             moving = not self.expended
             return link.message("VFR_HUD", airspeed=s.tas_m_s if moving else 0.0,
                                 groundspeed=s.ground_speed_m_s if moving else 0.0,
                                 heading=round(s.heading_deg) % 360,
                                 throttle=round(self.fdm.throttle_norm * 100) if moving and self.armed else 0,
-                                alt=s.alt_m, climb=self.fdm.climb_rate_m_s if moving else 0.0)
+                                alt=s.alt_m, climb=self._fdm_sample()[2] if moving else 0.0)
         if name == "SYS_STATUS":
             st = self.link.stats()
             total = st.received + st.dropped_rx

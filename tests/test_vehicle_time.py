@@ -45,7 +45,9 @@ def test_connect_udpout_reaches_a_ground_station_and_takes_an_upload() -> None:
 
 def test_a_vehicle_behind_its_pace_reports_its_lag() -> None:
     """At x10000 (far beyond JSBSim's speed) the vehicle says it is lagging and its state carries the lag."""
-    vehicle = mc.start_vehicle("--duration-s", "400", "--state-json", alt=1000.0, speedup=10000.0)
+    # the clock starts in 5 s, when this client listens: the first lag report comes within milliseconds
+    vehicle = mc.start_vehicle("--duration-s", "600", "--state-json", "--epoch-unix-s", repr(time.time() + 5.0),
+                               alt=1000.0, speedup=10000.0)
     texts = []
     try:
         conn = mc.connect(vehicle.port)
@@ -55,10 +57,10 @@ def test_a_vehicle_behind_its_pace_reports_its_lag() -> None:
             if msg is not None:
                 texts.append(msg.text)
         conn.close()
-        vehicle.proc.wait(60)  # it ends by itself after 400 simulated seconds
+        vehicle.proc.wait(60)  # it ends by itself after 600 simulated seconds
     finally:
         vehicle.stop()
     assert any("Lagging" in t and "x10000" in t for t in texts), texts
     state = json.loads(vehicle.final_stdout.strip().splitlines()[-1])
-    assert state["sim_time_s"] >= 400.0
+    assert state["sim_time_s"] >= 600.0
     assert state["max_lag_s"] > 100.0  # it cannot do 10000x: it was minutes (simulated) behind
