@@ -36,7 +36,7 @@ _FIX, _STATE, _MAVLINK = topics.VehicleTopic.FIX, topics.VehicleTopic.STATE, top
 _dumps = orjson.dumps
 _b64 = binascii.b2a_base64
 _wall_ns = time.time_ns
-_DIRECTIONS: dict[object, str] = {d.value: d.value for d in topics.Direction} | {d: d.value for d in topics.Direction}
+_DIRECTIONS: dict[object, str] = {d.value: d.value for d in topics.Direction}
 
 
 class LiveSink(Protocol):
@@ -121,7 +121,11 @@ class Recorder:
         self._flush_requested = False
         self._callbacks: list[Any] = []
         # vehicle -> topic, per vehicle channel kind: building the name each time costs as much as JSON
-        self._vehicle_topics: dict[topics.VehicleTopic, dict[str, str]] = {kind: {} for kind in topics.VehicleTopic}
+        # (three dicts, not one keyed by the enum: hashing an Enum member runs Python code)
+        self._fix_topics: dict[str, str] = {}
+        self._state_topics: dict[str, str] = {}
+        self._mavlink_topics: dict[str, str] = {}
+        self._vehicle_topics = {_FIX: self._fix_topics, _STATE: self._state_topics, _MAVLINK: self._mavlink_topics}
         self._pending = False
         self._error: BaseException | None = None
         self._plan_revision = -1
@@ -363,8 +367,13 @@ class Recorder:
 
         `alt_m` is the altitude the vehicle reports (metres); `heading_rad` is clockwise from north.
         """
-        topic = self._vehicle_topics[_FIX].get(vehicle) or self._vehicle_topic(vehicle, _FIX)
-        log_time_ns = self._log_time_ns(time_s, topic)
+        topic = self._fix_topics.get(vehicle) or self._vehicle_topic(vehicle, _FIX)
+        try:  # inlined _log_time_ns: this is the hot path
+            log_time_ns = self.start_unix_ns + int(round(time_s * 1e9))
+        except (TypeError, ValueError, OverflowError):
+            log_time_ns = self._log_time_ns(time_s, topic)  # raises the error that names the field
+        if log_time_ns < 0:
+            self._log_time_ns(time_s, topic)
         if not (math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_m)):
             for name, value in (("lat_deg", lat_deg), ("lon_deg", lon_deg), ("alt_m", alt_m)):
                 if not math.isfinite(value):
@@ -393,8 +402,13 @@ class Recorder:
         `state` holds flat values with units in their names (roll_rad, airspeed_m_s, mode,
         armed, mission_item, fuel_fraction, ...); `time_s` is added by the recorder.
         """
-        topic = self._vehicle_topics[_STATE].get(vehicle) or self._vehicle_topic(vehicle, _STATE)
-        log_time_ns = self._log_time_ns(time_s, topic)
+        topic = self._state_topics.get(vehicle) or self._vehicle_topic(vehicle, _STATE)
+        try:  # inlined _log_time_ns: this is the hot path
+            log_time_ns = self.start_unix_ns + int(round(time_s * 1e9))
+        except (TypeError, ValueError, OverflowError):
+            log_time_ns = self._log_time_ns(time_s, topic)  # raises the error that names the field
+        if log_time_ns < 0:
+            self._log_time_ns(time_s, topic)
         if "time_s" in state:
             raise RecordError(f"{topic}: state.time_s: expected no time_s key (time_s is its own argument), found one")
         message = {"time_s": time_s}
@@ -415,9 +429,14 @@ class Recorder:
         fields: Mapping[str, Any],
     ) -> None:
         """Record one MAVLink message on /vehicles/<vehicle>/mavlink: raw bytes (base64) plus name and fields."""
-        topic = self._vehicle_topics[_MAVLINK].get(vehicle) or self._vehicle_topic(vehicle, _MAVLINK)
-        log_time_ns = self._log_time_ns(time_s, topic)
-        direction_name = _DIRECTIONS.get(direction)
+        topic = self._mavlink_topics.get(vehicle) or self._vehicle_topic(vehicle, _MAVLINK)
+        try:  # inlined _log_time_ns: this is the hot path
+            log_time_ns = self.start_unix_ns + int(round(time_s * 1e9))
+        except (TypeError, ValueError, OverflowError):
+            log_time_ns = self._log_time_ns(time_s, topic)  # raises the error that names the field
+        if log_time_ns < 0:
+            self._log_time_ns(time_s, topic)
+        direction_name = _DIRECTIONS.get(direction) if direction.__class__ is str else _DIRECTIONS.get(getattr(direction, "value", None))
         if direction_name is None:
             raise RecordError(f"{topic}: direction: expected 'rx' or 'tx', found {direction!r}")
         message = {
