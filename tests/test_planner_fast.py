@@ -95,10 +95,10 @@ def test_fast_equals_brute_force_and_paper_on_200_random_instances() -> None:
 
 @pytest.mark.slow
 def test_fast_equals_paper_on_three_targets() -> None:
-    """With n = 3 (beyond the brute force) the fast optimum equals the paper model's (HiGHS proves both)."""
-    for seed, w in ((11, 4), (12, 4)):
+    """With n = 3 (beyond the brute force) the fast optimum equals the paper model's (per-vehicle and shared times)."""
+    for seed in (27, 28):  # seeds the paper's model proves within about 15 s with HiGHS (most take far longer)
         rng = np.random.default_rng(seed)
-        problem = Problem.from_table(random_table(rng, 3, w, per_vehicle=True))
+        problem = Problem.from_table(random_table(rng, 3, 4, per_vehicle=bool(seed % 2)))
         fast = solve(problem, Settings(formulation="fast", solver="cbc"))
         paper = solve(problem, Settings(formulation="paper", solver="highs"))
         assert fast.status.value == paper.status.value == "optimal"
