@@ -397,7 +397,7 @@ _TX_BUFFER_LIMIT = 4 * 1024 * 1024
 class _Peer:
     """One remote end: its socket or UDP address, its parser and its pending output."""
 
-    __slots__ = ("ident", "sock", "addr", "parser", "txbuf", "closed")
+    __slots__ = ("ident", "sock", "addr", "parser", "txbuf", "closed", "rejected")
 
     def __init__(self, ident: int, sock: socket.socket | None, addr: Any, signing_key: bytes | None):
         self.ident = ident
@@ -411,6 +411,7 @@ class _Peer:
             self.parser.signing.timestamp = signing_timestamp_now()
         self.txbuf = bytearray()
         self.closed = False
+        self.rejected = 0
 
 
 def _parse_address(address: str) -> tuple[str, str, int]:
@@ -892,7 +893,11 @@ class Link:
                 raw = bytes(msg.get_msgbuf())
                 if "signature" in reason:
                     self._counts["signature_rejected"] += 1
-                    log.info("%s: rejected a packet from peer %d: %s", self.address, p.ident, reason)
+                    p.rejected += 1
+                    # the first rejection of a peer is a warning (visible by default), the rest are counted
+                    (log.warning if p.rejected == 1 else log.debug)(
+                        "%s: ignored a packet from peer %d %s: %s (unsigned or wrong key; %d so far)",
+                        self.address, p.ident, p.addr, reason, p.rejected)
                     if self._taps:
                         self._tap(Direction.RX, Outcome.REJECTED, raw, None, p.ident, reason)
                 else:
