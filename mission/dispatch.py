@@ -269,8 +269,16 @@ class Dispatcher:
 
     @property
     def names(self) -> list[str]:
-        """Names of the connected vehicles, in connection order."""
-        return list(self._vehicles)
+        """Names of the connected vehicles (links open), in connection order."""
+        return [n for n, v in self._vehicles.items() if not v.link.closed]
+
+    def disconnect(self, name: str) -> None:
+        """Close vehicle `name`'s link (a vehicle given up as lost); its last state stays readable."""
+        veh = self._vehicle(name)
+        if not veh.link.closed:
+            veh.link.close()
+            veh.link_lost = True
+            log.info("%s: disconnected", name)
 
     def connect(self, name: str, address: str, timeout_s: float | None = None, system_id: int | None = None) -> VehicleState:
         """Open `address` (tcp:HOST:PORT, udpin:..., udpout:...) and wait for the autopilot's HEARTBEAT.
@@ -317,10 +325,6 @@ class Dispatcher:
                 return float(msg.param_value)
         log.info("%s: no PARAM_VALUE for %s", name, param_id)
         return None
-
-    def disconnect(self, name: str) -> None:
-        """Close vehicle `name`'s link (a lost vehicle): polling then skips it; its state stays readable."""
-        self._vehicle(name).link.close()
 
     def close(self) -> None:
         """Close every link (idempotent)."""

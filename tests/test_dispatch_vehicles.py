@@ -204,6 +204,9 @@ def test_a_lost_vehicle_does_not_stop_the_others(vehicles: _Vehicles) -> None:
         assert d.state("uav2").vehicle_time_s > t_before and not d.link_closed("uav2")
         with pytest.raises(DispatchError, match="vehicle uav1: link closed"):
             d.upload("uav1", _mission(3))
+        assert d.names == ["uav2"]
+        d.disconnect("uav2")  # given up by the executive: its last state stays readable
+        assert d.names == [] and d.state("uav2").link_lost and d.poll(0.0) == []
 
 
 def test_a_replanned_upload_keeps_the_mission_clock(vehicles: _Vehicles) -> None:

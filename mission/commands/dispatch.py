@@ -60,7 +60,7 @@ def _state_table(d: Dispatcher, missions: dict[str, VehicleMission], last: dict[
     table = Table(title="avops dispatch", title_justify="left")
     for col in ("vehicle", "mode", "armed", "item", "alt m", "t s", "last event", "end"):
         table.add_column(col)
-    for name in d.names:
+    for name in missions:
         s = d.state(name)
         total = len(missions[name].items) if name in missions else 0
         table.add_row(
