@@ -15,6 +15,11 @@ Everything else in avops talks MAVLink through this module:
 - A tap (`Link.add_tap`) sees every packet sent and received, as raw bytes plus decoded name and
   fields (`PacketRecord`), including those dropped by the simulated loss, rejected for their
   signature or unparseable: the logs recorder records them.
+- Helpers: `peer_of(msg)`, `is_signed(msg)`, `fields_of(msg)`, `enum_name("MAV_CMD", 16)`,
+  `mode_name(10)`, `PlaneMode`, `parse_signing_key(hex)`, `select_links(links, timeout_s)`,
+  `decode_packets(raw)`, `message_names()`, `Encoder` (bytes without a socket), `LinkStats`.
+- ``Link(..., batch=True)`` queues TCP output until `flush_pending()` / the next `poll()` (one
+  system call per burst: the simulated vehicles use it); `loss`/`seed` simulate a lossy radio.
 
 Signing follows the MAVLink 2 spec (SHA-256, 48-bit signature, 10 us timestamps since 2015-01-01);
 with a key set, unsigned and wrongly signed packets are not delivered: they are counted
