@@ -33,7 +33,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.errors import InfeasibleError
 from planner.heuristic import Timing, incumbent
 from planner.milp import Milp
 from planner.problem import Task
@@ -352,7 +351,8 @@ def build(inst, settings: Settings):
         what = (f"vehicle {uncovered[0] + 1} has no route the others can complete" if uncovered else
                 f"no route can {Task(missing[0][1]).label} target {missing[0][0] + 1} alongside routes that "
                 f"do the rest")
-        raise InfeasibleError(f"no plan exists: the route enumeration proved it ({what})")
+        log.info("fast: no plan exists: %s; handing the solver a model that says so", what)
+        return _infeasible_model(Model, n, w)
 
     # Delay windows.
     tol = 1e-9 * (1.0 + abs(ub)) if math.isfinite(ub) else 0.0
@@ -578,3 +578,17 @@ def _assemble(inst, routes: list[_Route], flight_mode: bool, c: float, sep: floa
 
 def _label(visits) -> str:
     return ",".join(f"{'cav'[k]}{j + 1}" for j, k in visits) or "sink"
+
+
+def _infeasible_model(model_cls, n: int, w: int):
+    """A well-posed model with no solution (one binary that must reach 2), for the solver to report infeasible:
+    the route enumeration already proved that no plan exists."""
+    milp = Milp(cost=np.zeros(1), a_row=np.array([0]), a_col=np.array([0]), a_val=np.array([1.0]),
+                row_lb=np.array([2.0]), row_ub=np.array([math.inf]), var_lb=np.zeros(1), var_ub=np.ones(1),
+                integer=np.ones(1, dtype=bool), names=("infeasible",), options=SOLVER_OPTIONS)
+
+    def decode(_x):
+        return tuple(() for _ in range(w))
+
+    return model_cls(name=NAME, milp=milp, costs={"makespan": (np.zeros(1), 0.0), "flight-time": (np.zeros(1), 0.0)},
+                     decode=decode, encode=None)
