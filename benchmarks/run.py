@@ -1,0 +1,80 @@
+"""Times `avops run` end to end and splits its wall time; measures how often executed task times fall in their windows.
+
+    python benchmarks/run.py                     # 10 vehicles x 5 targets, one run, wall-time split
+    python benchmarks/run.py --coverage 20       # + 20 seeded runs of examples/demo.toml: coverage of [l, u]
+
+Prints the figures the README's Performance section quotes. Never fails on timing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import random
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from mission.run import RunOptions, run_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def big_scenario(path: Path, vehicles: int = 10, targets: int = 5, seed: int = 3) -> Path:
+    """A generated scenario: `targets` targets in a 6 km box, `vehicles` of three aircraft types around it."""
+    rng = random.Random(seed)
+    aircraft = ["c172p", "J3Cub", "c172p", "t6texan2"]
+    lines = ['name = "big"', "[planner]", "task_weight = 0.1", "separation_s = 5.0", "time_limit_s = 60",
+             'formulation = "fast"', "[environment]", "wind_speed_m_s = 3.0", "wind_from_deg = 250.0", "samples = 8",
+             "[tasks]", "sink = {lat_deg = 47.06, lon_deg = 8.0, alt_m = 900}"]
+    for k in range(vehicles):
+        lat = 46.95 + 0.1 * rng.random()
+        lon = 7.90 + 0.2 * rng.random()
+        lines += ["[[vehicles]]", f'name = "uav{k + 1}"', f'aircraft = "{aircraft[k % len(aircraft)]}"',
+                  f"position = {{lat_deg = {lat:.5f}, lon_deg = {lon:.5f}, alt_m = 800}}", f"heading_deg = {rng.randrange(360)}"]
+    for j in range(targets):
+        lat = 46.98 + 0.05 * rng.random()
+        lon = 7.96 + 0.08 * rng.random()
+        lines += ["[[targets]]", f'name = "t{j + 1}"', f"position = {{lat_deg = {lat:.5f}, lon_deg = {lon:.5f}, alt_m = 450}}"]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--vehicles", type=int, default=10)
+    ap.add_argument("--targets", type=int, default=5)
+    ap.add_argument("--speedup", type=float, default=30.0)
+    ap.add_argument("--coverage", type=int, default=0, help="seeded runs of examples/demo.toml for window coverage")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        scenario = big_scenario(Path(tmp) / "big.toml", args.vehicles, args.targets)
+        t0 = time.perf_counter()
+        result = run_scenario(scenario, RunOptions(out_path=Path(tmp) / "big.mcap", speedup=args.speedup, progress=False, table_cache=False))
+        wall = time.perf_counter() - t0
+        s = result.report["summary"]
+        flight = result.timings_s.get("flight", float("nan"))
+        print(f"{args.vehicles} vehicles x {args.targets} targets at speedup {args.speedup:g}: exit {result.exit_code}, "
+              f"{s['tasks_executed']}/{s['tasks_planned']} tasks, plan {result.plan_status}, wall {wall:.1f} s")
+        for part in ("table", "plan", "dispatch", "flight", "recording", "report"):
+            print(f"  {part:10s} {result.timings_s.get(part, 0.0):7.1f} s")
+        mission_s = s.get("makespan_executed_s") or 0.0
+        print(f"  flight phase real-time factor: {mission_s / flight:.1f}x (mission {mission_s:.0f} s in {flight:.1f} s)")
+        if args.coverage:
+            inside = total = 0
+            errors = []
+            for seed in range(args.coverage):
+                r = run_scenario(ROOT / "examples" / "demo.toml", RunOptions(out_path=Path(tmp) / f"demo-{seed}.mcap", seed=seed, progress=False))
+                for t in r.report["tasks"]:
+                    if t["executed_s"] is None:
+                        continue
+                    total += 1
+                    inside += bool(t["inside_window"])
+                    errors.append(abs(t["error_s"]) / t["planned_time_s"])
+                print(f"  demo seed {seed}: exit {r.exit_code}, coverage so far {inside}/{total}")
+            print(f"demo over {args.coverage} seeds: {inside}/{total} = {inside / max(1, total):.1%} of executed task times inside [l, u]; "
+                  f"median |error| {statistics.median(errors):.1%}")
+
+
+if __name__ == "__main__":
+    main()
