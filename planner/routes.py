@@ -61,7 +61,7 @@ class _Route:
 
 def _heuristic_budget(inst, settings: Settings) -> float:
     n, w = inst.problem.n_targets, inst.problem.n_vehicles
-    budget = min(2.0, 0.004 * (3 * n) * w * n)
+    budget = min(2.0, 0.0015 * (3 * n) * w * n)  # at most 3x4: 0.16 s, 4x6: 0.43 s, 5x8: 1.8 s
     if settings.time_limit_s is not None:
         budget = min(budget, 0.2 * settings.time_limit_s)
     return budget
@@ -316,7 +316,7 @@ def build(inst, settings: Settings):
     lo, hi, mean = tm.lo, tm.hi, tm.mean
     R = inst.n_tracks
 
-    found = incumbent(inst, flight_time=flight_mode, budget_s=_heuristic_budget(inst, settings))
+    found = incumbent(inst, flight_time=flight_mode, budget_s=_heuristic_budget(inst, settings), patience=12)
     ub = math.inf
     flight_ub = None
     if found is not None:
