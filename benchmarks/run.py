@@ -11,11 +11,15 @@ from __future__ import annotations
 import argparse
 import random
 import statistics
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-from mission.run import RunOptions, run_scenario
+# benchmarks/dynamics.py and benchmarks/logs.py are named like packages: keep this directory off the path
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+from mission.run import RunOptions, run_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -368,8 +368,7 @@ class Run:
             flown = self.dispatcher.upload_and_verify(name, m)
             self.executive.missions[name] = flown
         self.timings_s["upload"] = time.perf_counter() - t0 - self.timings_s["fleet_start"] - self.timings_s["connect"]
-        for name in missions:
-            self.dispatcher.start(name)
+        self.dispatcher.start_all(list(missions))
         self.timings_s["dispatch"] = time.perf_counter() - t0
         if time.time() > self.epoch_unix_s:
             self.notes.append(f"dispatch ended {time.time() - self.epoch_unix_s:.1f} s after the mission epoch")
@@ -528,18 +527,17 @@ class Run:
         uploaded = {}
         for name, m in missions.items():  # the fleet still loiters: upload everything, then start together
             try:
-                uploaded[name] = self.dispatcher.upload_and_verify(name, m)
+                uploaded[name] = self.dispatcher.upload_and_verify(name, m, keep_clock=True)
             except MissionError as exc:
                 self._on_log("error", f"{name}: new mission not taken: {exc}", self.mission_time_s())
         # the new plan's time 0 is when its missions start, not when its table was measured
         start_s = self.mission_time_s()
         plan["clock_s"] = start_s
         ex.set_plan(planned_tasks(plan, vnames, tnames), uploaded)
-        for name in uploaded:
-            try:
-                self.dispatcher.start(name, arm=False)
-            except MissionError as exc:
-                self._on_log("error", f"{name}: new mission not started: {exc}", self.mission_time_s())
+        try:
+            self.dispatcher.start_all(list(uploaded), arm=False)
+        except MissionError as exc:
+            self._on_log("error", f"new missions not all started: {exc}", self.mission_time_s())
         self.recorder.table(table, start_s)
         self._record_plan(plan, start_s, f"replan: {reason}")
 
