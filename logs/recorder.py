@@ -27,7 +27,7 @@ NS_PER_S = 1_000_000_000
 # leaves room for a flush that is late because the machine is busy.
 DEFAULT_FLUSH_INTERVAL_S = 0.5
 _DRAIN_INTERVAL_S = 0.05  # how often the writer thread takes the queued messages
-_MAX_QUEUED = 10_000  # messages queued before producers wait for the writer (a run queues ~500)
+_MAX_QUEUED = 2_000  # queued messages before a producer writes them itself (a 30x run queues ~500 per drain)
 _FLUSH = "flush"  # queue marker: close the chunk, then release the waiter
 _ZERO_COVARIANCE = (0.0,) * 9
 _JSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
