@@ -131,3 +131,29 @@ def test_bad_scenario_exits_2_without_traceback(tmp_path: Path) -> None:
     assert "targets[0].position.lat_deg" in proc.stderr
     assert "Traceback" not in proc.stderr
     assert not (tmp_path / "x.mcap").exists()
+
+
+def test_live_view_streams_a_vehicles_fixes_during_a_run(tmp_path: Path) -> None:
+    """`avops run --live`: a Foxglove WebSocket client subscribes to uav1's LocationFix and receives it while the run goes on."""
+    import asyncio
+
+    from test_logs_live import SUBPROTOCOL, _free_port, _subscribe_and_receive
+
+    port = _free_port()
+    proc = _avops("run", str(EXAMPLES / "paper.toml"), "--out", str(tmp_path / "live.mcap"), "--speedup", "5",
+                  "--live", "--live-port", str(port))
+    try:
+        deadline = time.monotonic() + 90
+        received: list = []
+        while time.monotonic() < deadline and not received:
+            try:
+                channel, received = asyncio.run(_subscribe_and_receive(f"ws://127.0.0.1:{port}", SUBPROTOCOL, "/vehicles/uav1/fix", want=5))
+            except (OSError, asyncio.TimeoutError, KeyError):
+                time.sleep(0.5)
+        assert channel["schemaName"] == "foxglove.LocationFix"
+        assert len(received) >= 5
+        assert all(abs(msg["latitude"] - 47.0) < 0.1 for _, _, msg in received)
+        assert proc.poll() is None, "the run should still be going"
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.communicate(timeout=60)
