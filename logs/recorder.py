@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import binascii
+import contextlib
 import logging
 import math
 import os
+import signal
 import threading
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from enum import Enum
 from pathlib import Path
 from typing import Any, Protocol
@@ -37,6 +39,30 @@ _dumps = orjson.dumps
 _b64 = binascii.b2a_base64
 _wall_ns = time.time_ns
 _DIRECTIONS: dict[object, str] = {d.value: d.value for d in topics.Direction}
+
+
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """On the main thread, hold a Ctrl-C back until the block is done, then deliver it.
+
+    Python raises KeyboardInterrupt between any two bytecodes of the main thread; inside the mcap
+    writer that can drop a whole chunk (its bytes are taken from the builder before being written).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    if not callable(previous):  # SIG_IGN or SIG_DFL: nothing of Python's to hold back
+        yield
+        return
+    caught: list[Any] = []
+    signal.signal(signal.SIGINT, lambda signum, frame: caught.append(frame))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        if caught:
+            previous(signal.SIGINT, caught[-1])  # Python's default handler raises KeyboardInterrupt now
 
 
 class LiveSink(Protocol):
@@ -179,7 +205,7 @@ class Recorder:
         self._wake.set()
         while self._thread.is_alive():
             self._thread.join(0.1)
-        with self._lock:
+        with _sigint_deferred(), self._lock:
             writer, self._writer = self._writer, None
             if writer is not None:  # the writer thread died on an error: finish here, raising what fails
                 try:
@@ -279,7 +305,8 @@ class Recorder:
     # -- low level ---------------------------------------------------------------------------
 
     def _register(self, topic: str) -> int:
-        with self._lock:
+        # registering may close a full chunk: hold Ctrl-C back like any write on the main thread
+        with _sigint_deferred(), self._lock:
             channel_id = self._channels.get(topic)
             if channel_id is not None:
                 return channel_id
@@ -320,8 +347,8 @@ class Recorder:
     def _drain_here(self) -> None:
         # Producers outrun the writer thread (only when feeding the recorder flat out, never at a
         # run's rates): write the queue on this thread rather than let it grow or hand the GIL to
-        # and fro. This path alone can be cut by a KeyboardInterrupt on the main thread.
-        with self._lock:
+        # and fro; on the main thread with Ctrl-C held back, as a chunk cut there would be lost.
+        with _sigint_deferred(), self._lock:
             if self._writer is not None and self._error is None:
                 self._drain(self._writer)
 
