@@ -387,7 +387,13 @@ def build(inst, settings: Settings):
         else:
             log.warning("fast: the heuristic plan's routes were pruned (rounding); solving without a start")
 
-    milp, iy, iz, itf = _assemble(inst, routes, flight_mode, c, sep)
+    milp, iy, iz, itf, pairs = _assemble(inst, routes, flight_mode, c, sep)
+    chains: list[list[int]] = []
+    for u, v in pairs:
+        if chains and chains[-1][-1] == u:
+            chains[-1].append(v)
+        else:
+            chains.append([u, v])
     nr = len(routes)
     makespan = np.array(milp.cost, dtype=float)
     flight = np.zeros(milp.n_vars)
@@ -397,7 +403,14 @@ def build(inst, settings: Settings):
     on_of = [[q for q in range(nr) if routes[q].v == v] for v in range(w)]
 
     def point(sel: list[int], delays) -> np.ndarray:
-        """The solution vector of routes `sel` (one index per vehicle) flown with `delays`."""
+        """The solution vector of routes `sel` (one index per vehicle) flown with `delays`; interchangeable
+        vehicles swap routes into the order the symmetry rows ask for."""
+        sel, delays = list(sel), list(delays)
+        for chain in chains:
+            items = sorted(((routes[sel[v]].visits, delays[v]) for v in chain), key=lambda t: t[0])
+            for v, (visits, d) in zip(chain, items):
+                sel[v] = index[(v, visits)]
+                delays[v] = d
         x = np.zeros(milp.n_vars)
         tf = 0.0
         for v, q in enumerate(sel):
@@ -541,8 +554,17 @@ def _assemble(inst, routes: list[_Route], flight_mode: bool, c: float, sep: floa
         add([int(iz[q]), int(iy[q])], [1.0, -rt.dmax], -math.inf, 0.0)
         if rt.dmin > 0:
             add([int(iz[q]), int(iy[q])], [1.0, -rt.dmin], 0.0, math.inf)
-    # Cuts (makespan objective only: they use the incumbent-free route bounds, valid for every plan):
-    # t_f >= Σ_{q in g} tf_q y_q for each vehicle and each planned task (exactly one route of g is flown).
+    # Identical vehicles (same arcs from their sources and between targets, same endurance and restrictions)
+    # with identical route sets: any plan stays a plan when they swap routes, so order their choices by a
+    # common route rank (u before v: rank(u) <= rank(v)); two of them never fly the same non-empty route.
+    pairs = _identical_pairs(inst, routes, by_v)
+    for u, v in pairs:
+        rank = {key: r for r, key in enumerate(sorted(routes[q].visits for q in by_v[u]))}
+        cs = [int(iy[q]) for q in by_v[u]] + [int(iy[q]) for q in by_v[v]]
+        vs = [float(rank[routes[q].visits]) for q in by_v[u]] + [-float(rank[routes[q].visits]) for q in by_v[v]]
+        add(cs, vs, -math.inf, 0.0)
+    # Cuts (makespan objective only): t_f >= Σ_{q in g} tf_q y_q for each vehicle and each planned task
+    # (exactly one route of g is flown; tf_q bounds the makespan of every plan no worse than the incumbent).
     if not flight_mode:
         groups = [by_v[v] for v in range(w)] + [[q for q, _ in cover.get((j, k), [])]
                                                 for j in range(n) for k in (C, A, V) if planned[j, k]]
@@ -573,7 +595,27 @@ def _assemble(inst, routes: list[_Route], flight_mode: bool, c: float, sep: floa
                 a_val=np.array(vals, dtype=float), row_lb=np.array(rlb, dtype=float),
                 row_ub=np.array(rub, dtype=float), var_lb=var_lb, var_ub=var_ub, integer=integer, names=names,
                 options=SOLVER_OPTIONS)
-    return milp, iy, iz, itf
+    return milp, iy, iz, itf, pairs
+
+
+def _identical_pairs(inst, routes: list[_Route], by_v: list[list[int]]) -> list[tuple[int, int]]:
+    """Consecutive pairs (u, v) of interchangeable vehicles whose kept routes have the same visits."""
+    p = inst.problem
+    n, w = p.n_targets, p.n_vehicles
+    tr, allowed = inst.tracks, inst.allowed
+    groups: dict[bytes, list[int]] = {}
+    for v in range(w):
+        sig = (np.nan_to_num(tr[:, v, :, :n, :], nan=-1.0).tobytes() +
+               np.nan_to_num(tr[:, v, :, n + v, :], nan=-1.0).tobytes() + allowed[v, :, :n, :].tobytes() +
+               allowed[v, :, n + v, :].tobytes() + repr(p.endurance[v]).encode())
+        groups.setdefault(sig, []).append(v)
+    pairs = []
+    for members in groups.values():
+        for u, v in zip(members, members[1:]):
+            ku = sorted(routes[q].visits for q in by_v[u])
+            if ku == sorted(routes[q].visits for q in by_v[v]):
+                pairs.append((u, v))
+    return pairs
 
 
 def _label(visits) -> str:

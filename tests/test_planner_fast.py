@@ -169,3 +169,28 @@ def test_cli_plans_with_fast_on_every_solver(tmp_path: Path) -> None:
         data = json.loads(out.stdout)
         assert data["objective"] == pytest.approx(5.415, abs=1e-6)
         assert data["model"]["formulation"] == "fast"
+
+
+def test_identical_vehicles_keep_the_optimum() -> None:
+    """Vehicles with the same times from one base are interchangeable: the symmetry rows that order their route
+    choices keep the brute force's optimum (every solver), and the incumbent is reordered to satisfy them."""
+    rng = np.random.default_rng(77)
+    for n, w in ((1, 3), (2, 4), (2, 3)):
+        table = random_table(rng, n, w, per_vehicle=False)
+        base = table["flight_time"][n]
+        table["flight_time"][n:] = [list(base) for _ in range(w)]
+        problem = Problem.from_table(table)
+        best = brute_force(problem)
+        settings = Settings(formulation="fast")
+        model = formulation("fast")(make_instance(problem, settings), settings)
+        m = model.milp
+        signs: dict[int, set] = {}
+        for r, c, a in zip(m.a_row, m.a_col, m.a_val):
+            signs.setdefault(int(r), set()).add((m.names[c][0], a > 0))
+        # Symmetry rows: route choices only (no delay, no t_f), ranks of one vehicle minus another's.
+        ordered = [r for r, sg in signs.items() if {k for k, _ in sg} == {"y"} and {b for _, b in sg} == {True, False}]
+        assert len(ordered) == w - 1
+        for solver in ("cbc", "highs", "bonmin"):
+            plan = solve(problem, Settings(formulation="fast", solver=solver))
+            assert plan.objective == pytest.approx(best.primary, rel=1e-6, abs=1e-6)
+            assert validate_plan(problem, plan) == []
