@@ -230,7 +230,7 @@ def execute_run(job: RunJob) -> dict[str, Any]:
         if timed_out:
             raise RunFailedError(f"seed {seed}: timed out after {job.timeout_s:.0f} s of wall time" + (f" ({tail})" if tail else ""))
         if rc != 0 or not result_path.exists() or not out_path.exists():
-            how = f"killed by signal {-rc} ({signal.Signals(-rc).name})" if rc < 0 else f"exited with code {rc}"
+            how = f"killed by signal {-rc} ({_signal_name(-rc)})" if rc < 0 else f"exited with code {rc}"
             raise RunFailedError(f"seed {seed}: the run process {how}" + (f": {tail}" if tail else ""))
         return {"result": json.loads(result_path.read_text()), "mcap": out_path.read_bytes(), "wall_s": wall_s}
 
@@ -256,6 +256,13 @@ def stop_runs_on_worker() -> int:
         with contextlib.suppress(ProcessLookupError):
             proc.terminate()
     return len(procs)
+
+
+def _signal_name(number: int) -> str:
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return "unknown signal"
 
 
 def _tail(path: Path, lines: int = 3) -> str:
@@ -647,7 +654,11 @@ def run_batch(spec: BatchSpec, *, workers: int | None = None, scheduler: str | N
                 f"--out {out_dir}: {path.name} was made by another batch (scenario or --vary differ: expected "
                 f"{var.to_json()} of scenario sha256 {digest[:12]}, found {side.get('variation')} of {str(side.get('scenario_sha256'))[:12]}); "
                 "use another --out directory")
-        records[var.seed] = record_from_mcap(path, var, side, resumed=True)
+        try:
+            records[var.seed] = record_from_mcap(path, var, side, resumed=True)
+        except LogsError as exc:
+            log.warning("%s: complete but unreadable (%s): running it again", path, exc)
+            todo.append(var)
     meta = {"scenario": str(scenario_path), "scenario_sha256": digest, "runs": spec.runs, "seed": spec.seed,
             "vary": sorted(v.value for v in spec.vary), "scheduler": scheduler}
     dashboard = None
@@ -699,7 +710,10 @@ def _run_on(client: Any, spec: BatchSpec, scenario_name: str, scenario_text: byt
                     "result": payload["result"], "wall_s": payload["wall_s"]}
             _atomic_write(_sidecar_path(path), json.dumps(side, indent=2).encode())
             _atomic_write(path, payload["mcap"])
-            yield record_from_mcap(path, var, side)
+            try:
+                yield record_from_mcap(path, var, side)
+            except LogsError as exc:  # the run ended but left a log its report cannot read: failed, the batch goes on
+                yield RunRecord(var.seed, RunStatus.FAILED, var, mcap=str(path), error=f"{type(exc).__name__}: {exc}")
     except BaseException:
         # interrupted (Ctrl-C) or the client failed: running tasks cannot be cancelled, so their run processes are
         # stopped on every worker; then the futures are dropped and the cluster closes (open_client)
