@@ -1,6 +1,7 @@
 """Benchmark of simulated vehicles: real-time factor with telemetry (1, 5, 10 vehicles), MAVLink CPU share, uploads under loss.
 
-Run: ``python benchmarks/vehicles.py`` (about 3 minutes; ``--quick`` for a shorter pass).
+Run: ``python benchmarks/vehicles.py`` (about 8 minutes on a busy machine; ``--quick`` for a shorter pass).
+Both JSBSim rates are measured: 120 Hz (the default) and ``--fdm-rate-hz 60``.
 
 1. Real-time factor: vehicles started by `mission.fleet` run flat out (``--speedup 10000``, far
    above what they can do) for ``--sim-s`` simulated seconds, all at once, each streaming its
