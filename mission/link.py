@@ -397,6 +397,7 @@ except ImportError:  # pragma: no cover - fastcrc is a dependency; keep working 
 _RECV_CHUNK = 65536
 _COMPACT_AT = 65536
 _TX_BUFFER_LIMIT = 4 * 1024 * 1024
+_MAX_UDP_PEERS = 64
 
 
 class _Peer:
@@ -484,6 +485,7 @@ class Link:
         self._subscribers: list[Callable[[Message], None]] = []
         self._peers: dict[int, _Peer] = {}
         self._udp_peers: dict[Any, int] = {}
+        self._udp_target: Any = None
         self._next_peer = 1
         self._inbox: deque[Message] = deque()
         self._last: dict[str, Message] = {}
@@ -518,6 +520,7 @@ class Link:
                 usock.setblocking(False)
                 self._udp = usock
                 target = (socket.gethostbyname(host), port)
+                self._udp_target = target  # never forgotten, however many others send
                 self._udp_peers[target] = self._new_peer(None, target).ident
                 self.address = f"udpout:{host}:{port}"
         except OSError as exc:
@@ -868,10 +871,15 @@ class Link:
                 return
             ident = self._udp_peers.get(addr)
             if ident is None or ident not in self._peers:
+                if len(self._udp_peers) >= _MAX_UDP_PEERS:
+                    # many source addresses (a flood): forget the peer heard from longest ago
+                    old_addr = next(a for a in self._udp_peers if a != self._udp_target)
+                    self._peers.pop(self._udp_peers.pop(old_addr), None)
                 peer = self._new_peer(None, addr)
                 self._udp_peers[addr] = peer.ident
             else:
                 peer = self._peers[ident]
+                self._udp_peers[addr] = self._udp_peers.pop(addr)  # most recently heard last
             self._parse(peer, data, out)
 
     def _parse(self, p: _Peer, data: bytes, out: list[Message]) -> None:
