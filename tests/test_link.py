@@ -251,3 +251,22 @@ def test_fast_encoder_gives_pymavlink_bytes_for_every_eligible_message() -> None
                 assert ours == cls(*args).pack(ref), cls.msgname
                 checked += 1
     assert checked > 1000
+
+
+def test_udp_peers_are_bounded_under_many_source_addresses() -> None:
+    """A udpin link remembers at most 64 senders (the most recent), so a spoofed flood cannot grow it."""
+    server = link.open_link("udpin:127.0.0.1:0")
+    port = int(server.address.rsplit(":", 1)[1])
+    raw = link.Encoder(9, 1).encode(link.message("HEARTBEAT", type=link.MAV_TYPE_GCS))
+    senders = []
+    for _ in range(100):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.sendto(raw, ("127.0.0.1", port))
+        senders.append(s)
+    got = _pump(server, until=lambda g: len(g) >= 100, timeout_s=3.0)
+    assert len(got) == 100
+    assert len(server.peer_ids()) == 64
+    assert link.peer_of(got[-1]) in server.peer_ids()  # the latest sender is among them
+    for s in senders:
+        s.close()
+    server.close()
