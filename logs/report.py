@@ -93,6 +93,7 @@ class ReportSummary:
     median_abs_error_rel: float | None
     precedence_ok: bool
     replans: int
+    height_separation_ok: bool = True  # no two vehicles over one target at one height within 30 s
 
     def to_json(self) -> dict[str, Any]:
         """The summary of the report JSON."""
@@ -105,7 +106,59 @@ class ReportSummary:
             "median_abs_error_rel": self.median_abs_error_rel,
             "precedence_ok": self.precedence_ok,
             "replans": self.replans,
+            "height_separation_ok": self.height_separation_ok,
         }
+
+
+@dataclass(frozen=True)
+class HeightConflict:
+    """Two vehicles over one target within `OVERFLIGHT_WINDOW_S` of each other, closer in height than `OVERFLIGHT_HEIGHT_M`."""
+
+    target: str
+    vehicles: tuple[str, str]
+    time_s: tuple[float, float]
+    alt_m: tuple[float, float]
+
+
+# Over a target: within this horizontal distance of it (a pass, an attack descent, a loiter over it).
+OVERFLIGHT_RADIUS_M = 150.0
+OVERFLIGHT_WINDOW_S = 30.0
+OVERFLIGHT_HEIGHT_M = 10.0  # the scenario's altitude step (30 m by default) keeps passes well apart
+
+
+def target_positions(run: RunLog) -> dict[str, tuple[float, float]]:
+    """Targets' (lat_deg, lon_deg) from the recorded /routes GeoJSON Points."""
+    out: dict[str, tuple[float, float]] = {}
+    for collection in run.routes:
+        for feature in collection.get("features", []):
+            geometry = feature.get("geometry") or {}
+            target = (feature.get("properties") or {}).get("target")
+            if target is not None and geometry.get("type") == "Point":
+                lon, lat = geometry["coordinates"][:2]
+                out[target] = (lat, lon)
+    return out
+
+
+def height_conflicts(run: RunLog) -> tuple[HeightConflict, ...]:
+    """Every pair of recorded fixes of two vehicles over the same target, < 30 s apart and < 10 m apart in height."""
+    found: list[HeightConflict] = []
+    for target, (lat, lon) in sorted(target_positions(run).items()):
+        over: list[tuple[float, str, float]] = []
+        for vehicle, track in run.tracks.items():
+            for t, la, lo, alt in zip(track.time_s, track.lat_deg, track.lon_deg, track.alt_m):
+                if haversine_m(la, lo, lat, lon) <= OVERFLIGHT_RADIUS_M:
+                    over.append((t, vehicle, alt))
+        over.sort()
+        seen: set[tuple[str, str]] = set()
+        for i, (t1, v1, a1) in enumerate(over):
+            for t2, v2, a2 in over[i + 1:]:
+                if t2 - t1 > OVERFLIGHT_WINDOW_S:
+                    break
+                pair = tuple(sorted((v1, v2)))
+                if v1 != v2 and abs(a1 - a2) < OVERFLIGHT_HEIGHT_M and pair not in seen:
+                    seen.add(pair)  # type: ignore[arg-type]
+                    found.append(HeightConflict(target, (v1, v2), (t1, t2), (a1, a2)))
+    return tuple(found)
 
 
 @dataclass(frozen=True)
@@ -116,6 +169,7 @@ class Report:
     vehicles: tuple[VehicleRow, ...]
     summary: ReportSummary
     missing: str | None
+    height_conflicts: tuple[HeightConflict, ...] = ()
 
     @property
     def not_executed(self) -> tuple[TaskRow, ...]:
@@ -226,6 +280,7 @@ def build_report(run: RunLog) -> Report:
         ))
 
     vehicles = _vehicle_rows(run, rows)
+    conflicts = height_conflicts(run)
     executed_rows = [r for r in rows if r.executed_s is not None]
     windowed = [r for r in executed_rows if r.inside_window is not None]
     relative = [abs(r.error_s) / r.planned_time_s for r in executed_rows if r.error_s is not None and r.planned_time_s]
@@ -239,8 +294,9 @@ def build_report(run: RunLog) -> Report:
         median_abs_error_rel=statistics.median(relative) if relative else None,
         precedence_ok=all(r.precedence_ok for r in rows),
         replans=max(0, len(run.plans) - 1),
+        height_separation_ok=not conflicts,
     )
-    return Report(tasks=tuple(rows), vehicles=vehicles, summary=summary, missing=run.info.missing)
+    return Report(tasks=tuple(rows), vehicles=vehicles, summary=summary, missing=run.info.missing, height_conflicts=conflicts)
 
 
 def _precedence_held(
@@ -331,8 +387,12 @@ def format_report(report: Report) -> str:
         f"Summary: {s.tasks_executed}/{s.tasks_planned} tasks executed; makespan planned {_num(s.makespan_planned_s)} s, "
         f"executed {_num(s.makespan_executed_s)} s; inside the fuzzy window {_num(None if s.coverage is None else 100 * s.coverage, '{:.0f}')} %; "
         f"median |error| {_num(None if s.median_abs_error_rel is None else 100 * s.median_abs_error_rel, '{:.2f}')} %; "
-        f"precedence and separation {'held' if s.precedence_ok else 'BROKEN'}; replans {s.replans}"
+        f"precedence and separation {'held' if s.precedence_ok else 'BROKEN'}; "
+        f"heights over targets {'apart' if s.height_separation_ok else 'SHARED'}; replans {s.replans}"
     )
+    for c in report.height_conflicts:
+        lines.append(f"Height conflict over {c.target}: {c.vehicles[0]} at {c.time_s[0]:.1f} s ({c.alt_m[0]:.0f} m) and "
+                     f"{c.vehicles[1]} at {c.time_s[1]:.1f} s ({c.alt_m[1]:.0f} m)")
     if report.missing:
         lines.append(f"Note: the log is incomplete: {report.missing}")
     return "\n".join(lines)

@@ -67,7 +67,7 @@ def test_report_json_gives_every_planned_task_its_triangle_and_executed_time(syn
         assert row["inside_window"] is (expected.planned_s[0] <= expected.executed_s <= expected.planned_s[2])
         assert row["precedence_ok"] is True
     summary = body["summary"]
-    assert set(summary) == {"tasks_planned", "tasks_executed", "makespan_planned_s", "makespan_executed_s", "coverage", "median_abs_error_rel", "precedence_ok", "replans"}
+    assert set(summary) == {"tasks_planned", "tasks_executed", "makespan_planned_s", "makespan_executed_s", "coverage", "median_abs_error_rel", "precedence_ok", "replans", "height_separation_ok"}
     assert summary["tasks_planned"] == summary["tasks_executed"] == 6
     assert summary["makespan_planned_s"] == max(e.planned_time_s for e in synthetic.expected)
     assert summary["makespan_executed_s"] == max(e.executed_s for e in synthetic.expected)

@@ -42,6 +42,7 @@ def test_paper_scenario_flies_as_planned(tmp_path: Path) -> None:
     report = result.report
     assert report["summary"]["tasks_executed"] == report["summary"]["tasks_planned"] == 3
     assert report["summary"]["precedence_ok"] is True
+    assert report["summary"]["height_separation_ok"] is True
     rel = []
     for task in report["tasks"]:
         assert task["executed_s"] is not None
@@ -70,6 +71,7 @@ def test_replan_scenario_loses_a_vehicle_and_adds_a_target(tmp_path: Path) -> No
     assert {t for t, _ in tasks} == {"t1", "t2", "t3"}
     assert all(t["executed_s"] is not None for t in tasks.values()), tasks
     assert all(t["precedence_ok"] for t in tasks.values())
+    assert result.report["summary"]["height_separation_ok"] is True
     assert all(t["vehicle"] != "uav2" or t["executed_s"] < 60.0 for t in tasks.values())
     assert result.exit_code == 0
 
@@ -157,3 +159,25 @@ def test_live_view_streams_a_vehicles_fixes_during_a_run(tmp_path: Path) -> None
     finally:
         proc.send_signal(signal.SIGINT)
         proc.communicate(timeout=60)
+
+
+def test_report_flags_two_vehicles_over_a_target_at_one_height(tmp_path: Path) -> None:
+    """The report's height check: two fixes over one target 10 s apart at one height are a conflict; 30 m apart they are not."""
+    from logs.recorder import Recorder
+    from logs.report import build_report
+    from logs import topics
+
+    def record(path: Path, second_alt_m: float) -> None:
+        with Recorder(path, 1.7e9, {}) as rec:
+            rec.routes(topics.routes_geojson({"uav1": [(47.0, 7.99), (47.0, 8.0)]}, {"t1": (47.0, 8.0)}))
+            rec.fix("uav1", 100.0, 47.0, 8.0, 600.0)
+            rec.fix("uav2", 110.0, 47.0005, 8.0, second_alt_m)
+            rec.fix("uav2", 200.0, 47.0, 8.0, 600.0)  # 100 s later: no conflict
+
+    record(tmp_path / "same.mcap", 603.0)
+    record(tmp_path / "apart.mcap", 630.0)
+    same = build_report(load_run(tmp_path / "same.mcap"))
+    apart = build_report(load_run(tmp_path / "apart.mcap"))
+    assert same.summary.height_separation_ok is False
+    assert [(c.target, c.vehicles) for c in same.height_conflicts] == [("t1", ("uav1", "uav2"))]
+    assert apart.summary.height_separation_ok is True and apart.height_conflicts == ()
