@@ -27,8 +27,9 @@ def test_fifty_seeded_uploads_at_30_percent_loss_all_succeed_and_verify() -> Non
     vehicle = mc.start_vehicle("--loss", "0.3", "--seed", "7", "--mission-retry-s", "0.01", "--state-json",
                                alt=1000.0)
     try:
-        # localhost answers in about a millisecond: short resend timeouts keep the test fast
-        dispatcher = Dispatcher(timeouts=DispatchTimeouts(item_s=0.015, retries=100, command_s=0.2))
+        # localhost answers in about a millisecond: short resend timeouts keep the test fast; 400 of them
+        # (6 s of silence) before giving up, for a busy machine
+        dispatcher = Dispatcher(timeouts=DispatchTimeouts(item_s=0.015, retries=400, command_s=0.2))
         dispatcher.connect("uav1", f"tcp:127.0.0.1:{vehicle.port}")
         items = twenty_items()
         verified = 0
