@@ -38,52 +38,57 @@ def _hot_calls(n: int):
     return run, calls
 
 
-def bench_writer(path_ours: Path, path_bare: Path, run, calls) -> tuple[float, float, float]:
-    """msg/s of our Recorder (from values) and of the bare mcap Writer (the same JSON bytes); mean bytes per message."""
-    start = time.perf_counter()
-    with Recorder(path_ours, run.start_unix_s) as rec:
-        # bound once, as a vehicle link holds its recorder's methods
-        methods = {name: getattr(rec, name) for name in ("fix", "state", "mavlink")}
-        for c in calls:
-            methods[c.method](*c.args)
-    ours_s = time.perf_counter() - start
+class Clock:
+    """Wall and CPU seconds of a block (CPU: this process, all threads; other engineers' load does not count)."""
+
+    def __enter__(self) -> "Clock":
+        self.wall0, self.cpu0 = time.perf_counter(), time.process_time()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.wall_s = time.perf_counter() - self.wall0
+        self.cpu_s = time.process_time() - self.cpu0
+
+
+def bench_writer(path_ours: Path, path_bare: Path, run, calls) -> tuple[Clock, Clock, int, float]:
+    """Clocks of our Recorder (from values) and of the bare mcap Writer (the same JSON bytes); messages, mean bytes."""
+    with Clock() as ours:
+        with Recorder(path_ours, run.start_unix_s) as rec:
+            # bound once, as a vehicle link holds its recorder's methods
+            methods = {name: getattr(rec, name) for name in ("fix", "state", "mavlink")}
+            for c in calls:
+                methods[c.method](*c.args)
     # the very bytes our recorder wrote, on the same channels and schemas, for the bare writer
     log = open_log(path_ours)
     messages = [(m.topic, m.log_time_ns, m.publish_time_ns, m.data) for m in log.messages(decode=False)]
-    start = time.perf_counter()
-    with open(path_bare, "wb") as f:
-        writer = Writer(f, compression=CompressionType.ZSTD)
-        writer.start()
-        schema_ids: dict[str, int] = {}
-        channel_ids: dict[str, int] = {}
-        for topic in dict.fromkeys(m[0] for m in messages):
-            name = topics.schema_name_for(topic)
-            if name not in schema_ids:
-                schema_ids[name] = writer.register_schema(name, "jsonschema", topics.schema_bytes(name))
-            channel_ids[topic] = writer.register_channel(topic, "json", schema_ids[name])
-        for topic, log_time_ns, publish_time_ns, data in messages:
-            writer.add_message(channel_ids[topic], log_time_ns, data, publish_time_ns)
-        writer.finish()
-    bare_s = time.perf_counter() - start
-    mean_bytes = statistics.fmean(len(m[3]) for m in messages)
-    return len(calls) / ours_s, len(messages) / bare_s, mean_bytes
+    with Clock() as bare:
+        with open(path_bare, "wb") as f:
+            writer = Writer(f, compression=CompressionType.ZSTD)
+            writer.start()
+            schema_ids: dict[str, int] = {}
+            channel_ids: dict[str, int] = {}
+            for topic in dict.fromkeys(m[0] for m in messages):
+                name = topics.schema_name_for(topic)
+                if name not in schema_ids:
+                    schema_ids[name] = writer.register_schema(name, "jsonschema", topics.schema_bytes(name))
+                channel_ids[topic] = writer.register_channel(topic, "json", schema_ids[name])
+            for topic, log_time_ns, publish_time_ns, data in messages:
+                writer.add_message(channel_ids[topic], log_time_ns, data, publish_time_ns)
+            writer.finish()
+    assert len(messages) == len(calls)
+    return ours, bare, len(messages), statistics.fmean(len(m[3]) for m in messages)
 
 
-def bench_reader(path: Path) -> tuple[float, float, float]:
-    """msg/s of our reader (decoded JSON), of mcap's StreamReader and of mcap's seeking reader (raw bytes)."""
-    start = time.perf_counter()
-    n_ours = sum(1 for _ in open_log(path).messages())
-    ours_s = time.perf_counter() - start
-    start = time.perf_counter()
-    with open(path, "rb") as f:
+def bench_reader(path: Path) -> tuple[Clock, Clock, Clock, int]:
+    """Clocks of our reader (decoded JSON), of mcap's StreamReader and of mcap's seeking reader (raw bytes)."""
+    with Clock() as ours:
+        n_ours = sum(1 for _ in open_log(path).messages())
+    with Clock() as stream, open(path, "rb") as f:
         n_stream = sum(1 for r in StreamReader(f).records if isinstance(r, Message))
-    stream_s = time.perf_counter() - start
-    start = time.perf_counter()
-    with open(path, "rb") as f:
+    with Clock() as seek, open(path, "rb") as f:
         n_seek = sum(1 for _ in make_reader(f).iter_messages())
-    seek_s = time.perf_counter() - start
     assert n_ours == n_stream == n_seek, (n_ours, n_stream, n_seek)
-    return n_ours / ours_s, n_stream / stream_s, n_seek / seek_s
+    return ours, stream, seek, n_ours
 
 
 def bench_run_cost(path: Path, mission_s: float, speedup: float) -> tuple[float, float, int, float]:
@@ -113,20 +118,24 @@ def main(argv: list[str] | None = None) -> int:
     speedups = args.speedup or [10.0, 20.0, 30.0]
     run, calls = _hot_calls(args.messages)
     with tempfile.TemporaryDirectory() as tmp:
-        ours_w, bare_w, ours_r, bare_r, seek_r = [], [], [], [], []
+        rounds = []
         for _ in range(args.repeat):
-            o, b, size = bench_writer(Path(tmp) / "ours.mcap", Path(tmp) / "bare.mcap", run, calls)
-            ours_w.append(o)
-            bare_w.append(b)
-            o, s, k = bench_reader(Path(tmp) / "ours.mcap")
-            ours_r.append(o)
-            bare_r.append(s)
-            seek_r.append(k)
-        w_ratio = statistics.median(o / b for o, b in zip(ours_w, bare_w))
-        r_ratio = statistics.median(o / b for o, b in zip(ours_r, bare_r))
-        print(f"messages: {len(calls):,} fix/state/MAVLink of a 10-vehicle run, mean {size:.0f} bytes of JSON, zstd chunks; {args.repeat} paired rounds")
-        print(f"writer: recorder {max(ours_w):,.0f} msg/s (from values, JSON-encoding included), bare mcap Writer {max(bare_w):,.0f} msg/s (the same bytes): best {max(ours_w) / max(bare_w):.0%}, median of rounds {w_ratio:.0%}")
-        print(f"reader: ours {max(ours_r):,.0f} msg/s (JSON decoded), bare mcap StreamReader {max(bare_r):,.0f} msg/s (bytes): best {max(ours_r) / max(bare_r):.0%}, median of rounds {r_ratio:.0%}; mcap seeking reader {max(seek_r):,.0f} msg/s")
+            w_ours, w_bare, n, size = bench_writer(Path(tmp) / "ours.mcap", Path(tmp) / "bare.mcap", run, calls)
+            r_ours, r_stream, r_seek, _ = bench_reader(Path(tmp) / "ours.mcap")
+            rounds.append((w_ours, w_bare, r_ours, r_stream, r_seek))
+
+        def rate(i: int, cpu: bool) -> float:
+            return max(n / (r[i].cpu_s if cpu else r[i].wall_s) for r in rounds)
+
+        def ratio(i: int, j: int, cpu: bool) -> float:
+            return statistics.median((r[j].cpu_s / r[i].cpu_s) if cpu else (r[j].wall_s / r[i].wall_s) for r in rounds)
+
+        print(f"messages: {n:,} fix/state/MAVLink of a 10-vehicle run, mean {size:.0f} bytes of JSON, zstd chunks; "
+              f"{args.repeat} paired rounds; msg/s per CPU second (best), ratios the median of rounds (wall-clock ratio after /)")
+        print(f"writer: recorder {rate(0, True):,.0f} msg/s (from values, JSON-encoding included), bare mcap Writer "
+              f"{rate(1, True):,.0f} msg/s (the same bytes): {ratio(0, 1, True):.0%} / {ratio(0, 1, False):.0%}")
+        print(f"reader: ours {rate(2, True):,.0f} msg/s (JSON decoded), bare mcap StreamReader {rate(3, True):,.0f} msg/s (bytes): "
+              f"{ratio(2, 3, True):.0%} / {ratio(2, 3, False):.0%}; mcap seeking reader {rate(4, True):,.0f} msg/s")
         for speedup in speedups:
             share, wall, count, rate = bench_run_cost(Path(tmp) / "run.mcap", args.mission_s, speedup)
             print(

@@ -396,7 +396,7 @@ class Recorder:
         """
         topic = self._fix_topics.get(vehicle) or self._vehicle_topic(vehicle, _FIX)
         try:  # inlined _log_time_ns: this is the hot path
-            log_time_ns = self.start_unix_ns + int(round(time_s * 1e9))
+            log_time_ns = self.start_unix_ns + round(time_s * 1e9)  # round() of a float is an int
         except (TypeError, ValueError, OverflowError):
             log_time_ns = self._log_time_ns(time_s, topic)  # raises the error that names the field
         if log_time_ns < 0:
@@ -431,7 +431,7 @@ class Recorder:
         """
         topic = self._state_topics.get(vehicle) or self._vehicle_topic(vehicle, _STATE)
         try:  # inlined _log_time_ns: this is the hot path
-            log_time_ns = self.start_unix_ns + int(round(time_s * 1e9))
+            log_time_ns = self.start_unix_ns + round(time_s * 1e9)  # round() of a float is an int
         except (TypeError, ValueError, OverflowError):
             log_time_ns = self._log_time_ns(time_s, topic)  # raises the error that names the field
         if log_time_ns < 0:
@@ -458,7 +458,7 @@ class Recorder:
         """Record one MAVLink message on /vehicles/<vehicle>/mavlink: raw bytes (base64) plus name and fields."""
         topic = self._mavlink_topics.get(vehicle) or self._vehicle_topic(vehicle, _MAVLINK)
         try:  # inlined _log_time_ns: this is the hot path
-            log_time_ns = self.start_unix_ns + int(round(time_s * 1e9))
+            log_time_ns = self.start_unix_ns + round(time_s * 1e9)  # round() of a float is an int
         except (TypeError, ValueError, OverflowError):
             log_time_ns = self._log_time_ns(time_s, topic)  # raises the error that names the field
         if log_time_ns < 0:
