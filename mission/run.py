@@ -31,7 +31,7 @@ from typing import Any
 
 from dynamics.aircraft import get_aircraft, performance
 from dynamics.fdm import JSBSIM_VERSION
-from dynamics.flight_time import Environment, TargetSite, TaskHeights, VehicleStart, build_table
+from dynamics.flight_time import TargetSite, VehicleStart
 from dynamics.geodesy import GeoPoint
 from logs import topics
 from logs.reader import load_run
@@ -43,7 +43,7 @@ from mission.errors import MissionError
 from mission.executive import Executive, plan_names, planned_tasks
 from mission.fleet import Fleet, VehicleSpec
 from mission.items import AttackEnd, MissionOptions, RoleKind, VehicleMission, build_missions
-from mission.scenario import Scenario, load_scenario
+from mission.scenario import Scenario, flight_time_table, load_scenario
 from planner import InfeasibleError, Problem, Settings, solve
 
 log = logging.getLogger(__name__)
@@ -99,42 +99,28 @@ def _cache_dir() -> Path:
     return Path(base) / "avops" / "tables"
 
 
-def _vehicle_starts(sc: Scenario) -> list[VehicleStart]:
-    return [VehicleStart(v.name, v.aircraft, GeoPoint(v.position.lat_deg, v.position.lon_deg, v.position.alt_m),
-                         v.heading_deg, endurance_s=v.endurance_s, altitude_slot=k + 1)
-            for k, v in enumerate(sc.vehicles)]
-
-
-def _heights(sc: Scenario) -> TaskHeights:
-    t = sc.tasks
-    return TaskHeights(t.classify_agl_m, t.attack_agl_m, t.verify_agl_m, t.altitude_step_m)
-
-
-def _environment(sc: Scenario, opts: RunOptions) -> Environment:
-    e = sc.environment
-    return Environment(
-        wind_speed_m_s=e.wind_speed_m_s if opts.wind_speed_m_s is None else opts.wind_speed_m_s,
-        wind_from_deg=e.wind_from_deg if opts.wind_from_deg is None else opts.wind_from_deg,
-        turbulence=(e.turbulence.value if opts.turbulence is None else opts.turbulence),
-    )
+def with_overrides(sc: Scenario, opts: RunOptions) -> Scenario:
+    """The scenario with the run's environment overrides (batch variations) applied."""
+    changes = {k: v for k, v in (("wind_speed_m_s", opts.wind_speed_m_s), ("wind_from_deg", opts.wind_from_deg),
+                                 ("turbulence", opts.turbulence)) if v is not None}
+    if not changes:
+        return sc
+    env = sc.environment.model_copy(update=changes)
+    return sc.model_copy(update={"environment": env})
 
 
 def flight_table(sc: Scenario, opts: RunOptions, scenario_text: bytes) -> dict[str, Any]:
     """The scenario's flight-time table, cached on disk by scenario content and options."""
     method = opts.method or sc.environment.method.value
     seed = sc.environment.seed if opts.seed is None else opts.seed
-    env = _environment(sc, opts)
+    env = sc.environment
     key_src = json.dumps({"scenario": hashlib.sha256(scenario_text).hexdigest(), "method": method, "seed": seed,
-                          "env": [env.wind_speed_m_s, env.wind_from_deg, env.turbulence], "format": 1})
+                          "env": [env.wind_speed_m_s, env.wind_from_deg, env.turbulence.value], "format": 1})
     path = _cache_dir() / (hashlib.sha256(key_src.encode()).hexdigest()[:32] + ".json")
     if opts.table_cache and path.exists():
         with contextlib.suppress(OSError, ValueError):
             return json.loads(path.read_text())
-    table = build_table(
-        _vehicle_starts(sc), [TargetSite(t.name, GeoPoint(t.position.lat_deg, t.position.lon_deg, t.position.alt_m)) for t in sc.targets],
-        heights=_heights(sc), environment=env, method=method, samples=sc.environment.samples, seed=seed,
-        separation_s=sc.planner.separation_s, task_weight=sc.planner.task_weight,
-    )
+    table = flight_time_table(sc, method=method, seed=seed)
     if opts.table_cache:
         with contextlib.suppress(OSError):
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -195,7 +181,7 @@ class Run:
         self.scenario_path = Path(scenario_path)
         self.opts = opts
         self.scenario_text = self.scenario_path.read_bytes() if self.scenario_path.exists() else b""
-        self.sc = load_scenario(self.scenario_path)
+        self.sc = with_overrides(load_scenario(self.scenario_path), opts)
         self.speedup = opts.speedup or self.sc.run.speedup or DEFAULT_SPEEDUP
         self.seed = self.sc.environment.seed if opts.seed is None else opts.seed
         self.out_path = Path(opts.out_path) if opts.out_path else Path(f"{self.sc.name}.mcap")
@@ -339,7 +325,7 @@ class Run:
         for k, v in enumerate(sc.vehicles):
             if v.autopilot is None:
                 self.sysids[k + 1] = v.name
-        wind = _environment(sc, self.opts)
+        wind = sc.environment
         extra = ["--wind-speed-m-s", repr(wind.wind_speed_m_s), "--wind-from-deg", repr(wind.wind_from_deg)]
         if specs:
             self.fleet = Fleet(specs, speedup=self.speedup, epoch_unix_s=self.epoch_unix_s, seed=self.seed,
@@ -544,13 +530,6 @@ class Run:
     def _replan_table(self, starts: list[VehicleStart], targets: list[str], now_s: float) -> dict[str, Any]:
         ex = self.executive
         assert ex is not None
-        sc = self.sc
-        table = build_table(
-            starts, [TargetSite(n, GeoPoint(*self.targets[n])) for n in targets], heights=_heights(sc),
-            environment=_environment(sc, self.opts), method=self.opts.method or sc.environment.method.value,
-            samples=sc.environment.samples, seed=self.seed, separation_s=sc.planner.separation_s,
-            task_weight=sc.planner.task_weight,
-        )
         names = [s.name for s in starts]
         done = []
         for (target, task), st in ex.status.items():
@@ -558,10 +537,10 @@ class Run:
                 done.append({"target": targets.index(target) + 1, "task": task,
                              "vehicle": names.index(st.done_vehicle) + 1 if st.done_vehicle in names else None,
                              "time": min(0.0, st.done_time_s - now_s)})
-        if done:
-            table["done"] = done
-        table["clock_s"] = now_s
-        return table
+        # model times take milliseconds (simulate would fork a process pool next to our threads)
+        return flight_time_table(self.sc, method="model", seed=self.seed, vehicles=starts,
+                                 targets=[TargetSite(n, GeoPoint(*self.targets[n])) for n in targets],
+                                 done=done or None, clock_s=now_s)
 
     # ------------------------------------------------------------------ ending
 
