@@ -326,7 +326,8 @@ class Run:
             if v.autopilot is None:
                 self.sysids[k + 1] = v.name
         wind = sc.environment
-        extra = ["--wind-speed-m-s", repr(wind.wind_speed_m_s), "--wind-from-deg", repr(wind.wind_from_deg)]
+        extra = ["--wind-speed-m-s", repr(wind.wind_speed_m_s), "--wind-from-deg", repr(wind.wind_from_deg),
+                 "--turbulence", wind.turbulence.value]
         if specs:
             self.fleet = Fleet(specs, speedup=self.speedup, epoch_unix_s=self.epoch_unix_s, seed=self.seed,
                                loss=self.opts.loss, extra_args=extra)

@@ -115,6 +115,7 @@ class VehicleConfig:
     telemetry_hz: float = DEFAULT_TELEMETRY_HZ
     wind_speed_m_s: float = 0.0
     wind_from_deg: float = 0.0
+    turbulence: str = "none"  # none | light | moderate (JSBSim's Milspec model, seeded by `seed`)
     mission_retry_s: float = MISSION_RETRY_DEFAULT_S
     mission_timeout_s: float = MISSION_TIMEOUT_DEFAULT_S
     fdm_rate_hz: float = 120.0  # JSBSim integration rate (dynamics' flight times use 120 Hz)
@@ -563,7 +564,7 @@ class SimVehicle:
                 f"--airspeed-m-s: needed for aircraft {config.aircraft!r} (no characterised cruise airspeed)")
         self.fdm = Fdm(ac["model"], dt_s=1.0 / config.fdm_rate_hz)
         self.fdm.set_atmosphere(Atmosphere(wind_speed_m_s=config.wind_speed_m_s, wind_from_deg=config.wind_from_deg,
-                                           seed=config.seed))
+                                           turbulence=config.turbulence, seed=config.seed))
         start = GeoPoint(config.lat_deg, config.lon_deg, config.alt_m)
         self.fdm.start_trimmed(start, heading_deg=config.heading_deg, airspeed_m_s=cruise, gear_up=ac["gear_up"])
         spec = ac["guidance"] if ac["guidance"] is not None else GuidanceSpec()
@@ -855,7 +856,7 @@ class SimVehicle:
         peer = link.peer_of(msg)
         if cmd == R.MAV_CMD_REQUEST_MESSAGE:
             name = _message_name(p[0])
-            if name is None or (self._build(name) is None and name != "PARAM_VALUE"):
+            if name is None or (self._fields(name) is None and name != "PARAM_VALUE"):
                 return R.MAV_RESULT_UNSUPPORTED if name is None else R.MAV_RESULT_DENIED
             # as ArduPilot: the ACK first, then the message
             self._after_ack.append(lambda: self._send_named(name, peer, param2=p[1]))
@@ -1022,7 +1023,13 @@ class SimVehicle:
             self._sample_t = self.sim_time_s
         return self._sample
 
-    def _build(self, name: str, param2: float = 0.0) -> Any | None:
+    def _build(self, name: str) -> Any | None:
+        """The message `name` as the vehicle would send it now, or None for one it does not send."""
+        fields = self._fields(name)
+        return None if fields is None else link.message(name, **fields)
+
+    def _fields(self, name: str) -> dict[str, Any] | None:
+        """The fields of message `name` now (simulated time), or None for one it does not send."""
         s = self._status
         t_ms = self._time_boot_ms()
         if name == "HEARTBEAT":
@@ -1030,14 +1037,13 @@ class SimVehicle:
                 state = link.MAV_STATE_FLIGHT_TERMINATION
             else:
                 state = link.MAV_STATE_ACTIVE if self.armed else link.MAV_STATE_STANDBY
-            return link.message("HEARTBEAT", type=link.MAV_TYPE_FIXED_WING, autopilot=link.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            return dict(type=link.MAV_TYPE_FIXED_WING, autopilot=link.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                 base_mode=self._base_mode(), custom_mode=int(self.mode), system_status=state,
                                 mavlink_version=3)
         if name == "GLOBAL_POSITION_INT":
             moving = not self.expended
             smp = self._fdm_sample()
-            return link.message(
-                "GLOBAL_POSITION_INT", time_boot_ms=t_ms, lat=round(s.lat_deg * 1e7), lon=round(s.lon_deg * 1e7),
+            return dict(time_boot_ms=t_ms, lat=round(s.lat_deg * 1e7), lon=round(s.lon_deg * 1e7),
                 alt=round(s.alt_m * 1000.0), relative_alt=round((s.alt_m - self.home[2]) * 1000.0),
                 vx=_clamp16(smp[4] * 100.0) if moving else 0,
                 vy=_clamp16(smp[5] * 100.0) if moving else 0,
@@ -1046,11 +1052,11 @@ class SimVehicle:
         if name == "ATTITUDE":
             # (time, alt, hdot, tas, vn, ve, phi, theta, p, q, r, beta, psi): one call for all of it
             _, _, _, _, _, _, phi, theta, p, q, r, _, psi = self._fdm_sample()
-            return link.message("ATTITUDE", time_boot_ms=t_ms, roll=phi, pitch=theta, yaw=_wrap_pi_rad(psi),
+            return dict(time_boot_ms=t_ms, roll=phi, pitch=theta, yaw=_wrap_pi_rad(psi),
                                 rollspeed=p, pitchspeed=q, yawspeed=r)
         if name == "VFR_HUD":
             moving = not self.expended
-            return link.message("VFR_HUD", airspeed=s.tas_m_s if moving else 0.0,
+            return dict(airspeed=s.tas_m_s if moving else 0.0,
                                 groundspeed=s.ground_speed_m_s if moving else 0.0,
                                 heading=round(s.heading_deg) % 360,
                                 throttle=round(self.fdm.throttle_norm * 100) if moving and self.armed else 0,
@@ -1060,7 +1066,7 @@ class SimVehicle:
             total = st.received + st.dropped_rx
             drop = round(10000 * st.dropped_rx / total) if total else 0
             sensors = SENSORS
-            return link.message("SYS_STATUS", onboard_control_sensors_present=sensors,
+            return dict(onboard_control_sensors_present=sensors,
                                 onboard_control_sensors_enabled=sensors,
                                 onboard_control_sensors_health=0 if self.expended else sensors,
                                 load=min(1000, round(1000 * min(1.0, self.lag_s / 10.0))),
@@ -1076,23 +1082,23 @@ class SimVehicle:
                 mstate = link.MISSION_STATE_PAUSED
             else:
                 mstate = link.MISSION_STATE_ACTIVE
-            return link.message("MISSION_CURRENT", seq=self.mission.current_seq, total=count - 1 if count > 1 else 0,
+            return dict(seq=self.mission.current_seq, total=count - 1 if count > 1 else 0,
                                 mission_state=mstate, mission_mode=1 if self.mode == link.PlaneMode.AUTO else 0)
         if name == "SYSTEM_TIME":
             epoch = self.epoch_unix_s if self.epoch_unix_s is not None else time.time()
-            return link.message("SYSTEM_TIME", time_unix_usec=round((epoch + self.sim_time_s) * 1e6),
+            return dict(time_unix_usec=round((epoch + self.sim_time_s) * 1e6),
                                 time_boot_ms=t_ms)
         if name == "GPS_RAW_INT":
-            return link.message("GPS_RAW_INT", time_usec=round(self.sim_time_s * 1e6), fix_type=3,
+            return dict(time_usec=round(self.sim_time_s * 1e6), fix_type=3,
                                 lat=round(s.lat_deg * 1e7), lon=round(s.lon_deg * 1e7), alt=round(s.alt_m * 1000),
                                 eph=100, epv=150, vel=round(s.ground_speed_m_s * 100) if not self.expended else 0,
                                 cog=round(s.track_deg * 100) % 36000, satellites_visible=12)
         if name == "AUTOPILOT_VERSION":
-            return link.message("AUTOPILOT_VERSION", capabilities=CAPABILITIES, flight_sw_version=FLIGHT_SW_VERSION,
+            return dict(capabilities=CAPABILITIES, flight_sw_version=FLIGHT_SW_VERSION,
                                 uid=self.config.sysid, flight_custom_version=list(b"avops\0\0\0"))
         if name == "HOME_POSITION":
             lat, lon, alt = self.home
-            return link.message("HOME_POSITION", latitude=round(lat * 1e7), longitude=round(lon * 1e7),
+            return dict(latitude=round(lat * 1e7), longitude=round(lon * 1e7),
                                 altitude=round(alt * 1000), q=[1.0, 0.0, 0.0, 0.0],
                                 time_usec=round(self.sim_time_s * 1e6))
         if name == "NAV_CONTROLLER_OUTPUT":
@@ -1103,20 +1109,25 @@ class SimVehicle:
                 dist = round(flat_distance_m(s.lat_deg, s.lon_deg, tgt[0], tgt[1]))
                 brg = round(bearing_deg(s.lat_deg, s.lon_deg, tgt[0], tgt[1]))
                 alt_err = tgt[2] - s.alt_m
-            return link.message("NAV_CONTROLLER_OUTPUT", nav_roll=math.degrees(self.fdm.roll_rad),
+            return dict(nav_roll=math.degrees(self.fdm.roll_rad),
                                 nav_pitch=math.degrees(self.fdm.pitch_rad), nav_bearing=_wrap180(brg),
                                 target_bearing=_wrap180(brg), wp_dist=min(65535, dist), alt_error=alt_err,
                                 aspd_error=self.target_airspeed_m_s - s.tas_m_s, xtrack_error=0.0)
         return None
 
     def _send_named(self, name: str, peer: int | None = None, param2: float = 0.0) -> bool:
-        msg = self._build(name, param2)
-        if msg is None:
+        fields = self._fields(name)
+        if fields is None:
             if name == "PARAM_VALUE" and 0 <= _finite_int(param2, -1) < len(_PARAM_SPECS):
                 self._send_param(_finite_int(param2, -1), peer)
                 return True
             return False
-        self._send(msg, peer)
+        try:
+            # straight from the fields: the streams are most of what a vehicle sends
+            self.link.send_message(name, peer=peer, **fields)
+        except link.LinkClosedError:
+            log.warning("vehicle %d: link closed by the remote end", self.config.sysid)
+            self._stop = True
         return True
 
     def _telemetry(self) -> None:
