@@ -288,26 +288,32 @@ def run_child(job_path: str | os.PathLike[str]) -> int:
 
     Returns the run's own exit code (0 every task done, 1 not); the result JSON is written either way.
     """
-    from mission.run import RunOptions, flight_table, planner_settings, run_scenario  # noqa: PLC0415 - the run's world
+    from mission import run as run_api  # noqa: PLC0415 - the run's world
     from planner import Problem, solve  # noqa: PLC0415
 
     job = json.loads(Path(job_path).read_text())
     _die_with_parent(int(job["parent_pid"]))
     var = Variation.from_json(job["variation"])
     scenario_path = Path(job["scenario"])
-    opts = RunOptions(out_path=job["out"], seed=var.seed, speedup=job.get("speedup"), progress=False,
-                      wind_speed_m_s=var.wind_speed_m_s, wind_from_deg=var.wind_from_deg, turbulence=var.turbulence,
-                      loss=var.loss, table_cache=True, command_line=f"avops batch (seed {var.seed})")
+    # the turbulence override goes in as the scenario's enum (a str): mission.run may copy it into the scenario
+    # model unvalidated and then read its `.value`
+    turbulence = None if var.turbulence is None else TurbulenceLevel(var.turbulence)
+    opts = run_api.RunOptions(out_path=job["out"], seed=var.seed, speedup=job.get("speedup"), progress=False,
+                              wind_speed_m_s=var.wind_speed_m_s, wind_from_deg=var.wind_from_deg, turbulence=turbulence,
+                              loss=var.loss, table_cache=True, command_line=f"avops batch (seed {var.seed})")
     fail_at_s = None
     if var.fail_vehicle is not None and var.fail_fraction is not None:
         # the failure time is a fraction of this run's own plan (the table is cached: the run reuses it)
         sc = load_scenario(scenario_path)
-        table = flight_table(sc, opts, scenario_path.read_bytes())
-        plan = solve(Problem.from_table(table, source=f"{scenario_path} (flight-time table)"), planner_settings(sc, opts))
+        overrides = getattr(run_api, "with_overrides", None)  # newer mission.run applies the variation to the scenario
+        if overrides is not None:
+            sc = overrides(sc, opts)
+        table = run_api.flight_table(sc, opts, scenario_path.read_bytes())
+        plan = solve(Problem.from_table(table, source=f"{scenario_path} (flight-time table)"), run_api.planner_settings(sc, opts))
         makespan_s = max([t.time for t in plan.tasks] + [1.0])
         fail_at_s = round(var.fail_fraction * makespan_s, 2)
         opts = dataclasses.replace(opts, fail_vehicle_at_s=(var.fail_vehicle, fail_at_s))
-    result = run_scenario(scenario_path, opts)
+    result = run_api.run_scenario(scenario_path, opts)
     Path(job["result"]).write_text(json.dumps({
         "exit_code": result.exit_code, "timings_s": result.timings_s, "replans": result.replans,
         "plan_status": result.plan_status, "notes": list(result.notes), "fail_at_s": fail_at_s,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import sys
 from pathlib import Path
@@ -24,7 +25,8 @@ def _quiet_dask() -> None:
 
     if not logging.getLogger().isEnabledFor(logging.DEBUG):
         logging.getLogger("distributed").setLevel(logging.WARNING)
-        logging.getLogger("bokeh").setLevel(logging.WARNING)
+        # the dashboard binds to 127.0.0.1; bokeh's warning about its host wildcard is only noise here
+        os.environ.setdefault("BOKEH_PY_LOG_LEVEL", "error")
 
 
 @app.command("batch")
