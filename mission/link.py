@@ -306,6 +306,16 @@ def _fast_spec(cls: type) -> _FastSpec | None:
 
 
 _FAST: dict[type, _FastSpec | None] = {}
+_VALUES: dict[str, tuple[_FastSpec, dict[str, int], tuple[Any, ...]] | None] = {}
+
+
+def _values_spec(name: str) -> tuple[_FastSpec, dict[str, int], tuple[Any, ...]] | None:
+    cls = _BY_NAME.get(name)
+    spec = _fast_spec(cls) if cls is not None else None
+    if spec is None:
+        return None
+    order = list(cls.ordered_fieldnames)
+    return spec, {f: order.index(f) for f in cls.fieldnames}, (0,) * len(order)
 _HEADER_V2 = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 _SIGN_TAIL = struct.Struct("<BQ")
@@ -355,8 +365,36 @@ class Encoder:
         return raw
 
     def _pack(self, spec: _FastSpec, msg: Message) -> bytes:
+        return self._pack_values(spec, spec.get(msg))
+
+    def encode_values(self, name: str, fields: dict[str, Any]) -> bytes | None:
+        """The wire bytes of message `name` with `fields` (others 0) without building a message object;
+        None when `name` is not one this encoder packs itself (arrays, strings): use `encode`."""
+        fast = _VALUES.get(name, False)
+        if fast is False:
+            fast = _VALUES[name] = _values_spec(name)
+        if fast is None:
+            return None
+        spec, wire_index, defaults = fast
+        values = list(defaults)
+        try:
+            for fname, value in fields.items():
+                values[wire_index[fname]] = value
+        except KeyError:
+            return None  # an unknown field: `message` names it
         mav = self._mav
-        payload = spec.pack(*spec.get(msg))
+        if self._key is not None:
+            mav.signing.timestamp = max(mav.signing.timestamp, signing_timestamp_now())
+        try:
+            raw = self._pack_values(spec, values)
+        except struct.error as exc:
+            raise LinkError(f"message {name}: {exc}") from exc
+        mav.seq = (mav.seq + 1) % 256
+        return raw
+
+    def _pack_values(self, spec: _FastSpec, values: Sequence[Any]) -> bytes:
+        mav = self._mav
+        payload = spec.pack(*values)
         # MAVLink 2 drops trailing zero bytes of the payload (at least one byte stays)
         body = payload.rstrip(b"\0") or payload[:1]
         signed = self._key is not None
@@ -617,7 +655,20 @@ class Link:
         return raw
 
     def send_message(self, name: str, peer: int | None = None, **fields: Any) -> bytes:
-        """Build the message `name` from `fields` (see `message`) and send it."""
+        """Build the message `name` from `fields` (see `message`) and send it.
+
+        Without taps, the streamed messages are packed straight from `fields` (no message object),
+        the same bytes as `send(message(name, **fields))` at about half the cost.
+        """
+        if not self._taps and not self._closed:
+            raw = self._encoder.encode_values(name, fields)
+            if raw is not None:
+                self._counts["sent"] += 1
+                if self._loss > 0.0 and self._rng_tx.random() < self._loss:
+                    self._counts["dropped_tx"] += 1
+                    return raw
+                self._write(raw, peer)
+                return raw
         return self.send(message(name, **fields), peer=peer)
 
     def send_bytes(self, raw: bytes, peer: int | None = None) -> None:

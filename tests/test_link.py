@@ -270,3 +270,20 @@ def test_udp_peers_are_bounded_under_many_source_addresses() -> None:
     for s in senders:
         s.close()
     server.close()
+
+
+def test_send_message_from_fields_gives_the_bytes_of_a_built_message(monkeypatch) -> None:
+    """Encoder.encode_values (send_message's path without taps) equals encode(message(...)), signed or not;
+    messages it cannot pack itself (arrays, strings) are left to the message path."""
+    fields = dict(time_boot_ms=123456, lat=470000001, lon=-80000002, alt=1000500, relative_alt=500, vx=-12,
+                  vy=345, vz=-6, hdg=35999)
+    monkeypatch.setattr(link, "signing_timestamp_now", lambda: 5_000_000)  # one signing clock for both
+    for key in (None, bytes(range(32))):
+        a, b = link.Encoder(4, 1, key), link.Encoder(4, 1, key)
+        for _ in range(3):
+            built = a.encode(link.message("GLOBAL_POSITION_INT", **fields))
+            assert b.encode_values("GLOBAL_POSITION_INT", fields) == built
+    assert link.Encoder(1, 1).encode_values("STATUSTEXT", {"text": b"x"}) is None
+    assert link.Encoder(1, 1).encode_values("GLOBAL_POSITION_INT", {"latt": 1}) is None
+    with pytest.raises(link.LinkError, match="GLOBAL_POSITION_INT"):
+        link.Encoder(1, 1).encode_values("GLOBAL_POSITION_INT", {"hdg": 70000})  # uint16 overflow
