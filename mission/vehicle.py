@@ -24,9 +24,11 @@ import math
 import os
 import select
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
+from dynamics.errors import DynamicsError
 from mission import link
 from mission.errors import MissionError
 from mission.items import MissionItem
@@ -50,6 +52,7 @@ LAG_REPORT_S = 2.0  # simulated seconds of lag before the vehicle says it cannot
 LAG_REPORT_INTERVAL_S = 5.0  # wall seconds between lag STATUSTEXTs
 
 FORCE_DISARM_MAGIC = 21196
+MIN_RADIUS_M = 2.0  # a waypoint is reached within this however small its radius (guidance needs a leg >= 1 m)
 TURN_DONE_DEG = 5.0  # waypoint approach: the turn ends when the track is this close to the bearing
 TURN_PHASE_MAX_S = 120.0  # ... or after this long (a point inside the turn circle)  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm in flight
 
@@ -599,7 +602,7 @@ class SimVehicle:
         self.armed = True  # started airborne, engine running
         self.expended = False
         self.target_airspeed_m_s = float(cruise)
-        self.reached: list[int] = []
+        self.reached: deque[int] = deque(maxlen=1000)  # bounded: a DO_JUMP loop may reach items for ever
         self._nav = _Nav()
         self._jumps: dict[int, int] = {}
         self._guided_target: tuple[float, float, float, float] | None = None
@@ -1144,7 +1147,15 @@ class SimVehicle:
     def _advance(self) -> None:
         if not self.expended:
             prev = self.fdm.time_s
-            self._status = self.pilot.step(self.nav_period_s)
+            try:
+                self._status = self.pilot.step(self.nav_period_s)
+            except DynamicsError as exc:
+                # the aircraft hit the ground or left JSBSim's envelope (a mission flown into terrain,
+                # say): the vehicle is lost, and says so, as a real one would be
+                log.error("vehicle %d: %s", self.config.sysid, exc)
+                self.sim_time_s += self.nav_period_s
+                self._terminate(f"Crashed: {exc}"[:50])
+                return
             self.sim_time_s += self.fdm.time_s - prev
         else:
             self.sim_time_s += self.nav_period_s
@@ -1340,7 +1351,7 @@ class SimVehicle:
                 self._reach(seq, f"Takeoff complete at {s.alt_m:.0f} m")
                 return True
             dist = flat_distance_m(s.lat_deg, s.lon_deg, nav.target[0], nav.target[1])
-            if dist <= nav.radius_m:
+            if dist <= max(nav.radius_m, MIN_RADIUS_M):
                 self._reach(seq, f"Reached waypoint #{seq} dist {dist:.0f}m")
                 return True
             if nav.phase == "leg":

@@ -64,3 +64,32 @@ def test_a_vehicle_behind_its_pace_reports_its_lag() -> None:
     state = json.loads(vehicle.final_stdout.strip().splitlines()[-1])
     assert state["sim_time_s"] >= 600.0
     assert state["max_lag_s"] > 100.0  # it cannot do 10000x: it was minutes (simulated) behind
+
+
+def test_a_vehicle_flown_into_the_ground_is_lost_and_keeps_answering() -> None:
+    """A mission below ground ends in a crash: STATUSTEXT, MAV_STATE_FLIGHT_TERMINATION, and the vehicle still
+    answers the link (it does not exit)."""
+    vehicle = mc.start_vehicle(alt=150.0, heading=90.0, speedup=50.0)
+    try:
+        conn = mc.connect(vehicle.port)
+        items = [mc.home_item(47.0, 8.0, 150.0), mc.waypoint(1, 47.0, 8.2, -100.0)]  # 15 km away, 100 m below sea
+        mc.upload(conn, items)
+        assert mc.command_long(conn, mavlink.MAV_CMD_MISSION_START, 1, 0).result == mavlink.MAV_RESULT_ACCEPTED
+        texts = []
+        hb = None
+        deadline = time.monotonic() + 30.0
+        while time.monotonic() < deadline:
+            msg = conn.recv_match(type=["STATUSTEXT", "HEARTBEAT"], blocking=True, timeout=1.0)
+            if msg is None:
+                continue
+            if msg.get_type() == "STATUSTEXT":
+                texts.append(msg.text)
+            elif msg.system_status == mavlink.MAV_STATE_FLIGHT_TERMINATION:
+                hb = msg
+                break
+        assert hb is not None and any(t.startswith("Crashed") for t in texts), texts
+        assert mc.command_long(conn, mavlink.MAV_CMD_REQUEST_MESSAGE,
+                               mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == mavlink.MAV_RESULT_ACCEPTED
+        assert vehicle.proc.poll() is None
+    finally:
+        assert vehicle.stop() == 0
