@@ -31,7 +31,7 @@ DEFAULT_FLUSH_INTERVAL_S = 0.5
 _DRAIN_INTERVAL_S = 0.05  # how often the writer thread takes the queued messages
 _MAX_QUEUED = 2_000  # queued messages before a producer writes them itself (a 30x run queues ~500 per drain)
 _FLUSH = "flush"  # queue marker: close the chunk, then release the waiter
-_ZERO_COVARIANCE = (0.0,) * 9
+_ZERO_COVARIANCE = (0,) * 9  # "unknown" covariance; integers are JSON numbers too, and shorter
 _JSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
 # a dict rather than Direction(value): enum lookups cost more than the rest of a MAVLink record
 _FIX, _STATE, _MAVLINK = topics.VehicleTopic.FIX, topics.VehicleTopic.STATE, topics.VehicleTopic.MAVLINK
@@ -338,8 +338,9 @@ class Recorder:
         if channel_id is None:
             channel_id = self._register(topic)
         # deque.append is atomic: producers on any thread never wait for the writer
-        self._queue.append((channel_id, log_time_ns, data, _wall_ns()))
-        if len(self._queue) > _MAX_QUEUED:
+        queue = self._queue
+        queue.append((channel_id, log_time_ns, data, _wall_ns()))
+        if len(queue) > _MAX_QUEUED:
             self._drain_here()
         if self._live is not None:
             self._live.publish(topic, self._schema_of_topic[topic], data, log_time_ns)
