@@ -170,15 +170,54 @@ def mavlink_share(sim_s: float) -> dict:
             idle += tt
         if "pymavlink" in path:
             pymav += tt
-        if path.endswith("mission/link.py") and func == "send":
-            ours["send"] += ct
-        elif path.endswith("mission/link.py") and func == "_read":
-            ours["read"] += ct
-        elif path.endswith("mission/vehicle.py") and func == "_build":
+        if path.endswith("mission/vehicle.py") and func in ("_send_named", "_send"):
+            ours["send"] += ct  # building the fields, encoding, queueing (telemetry and protocol answers)
+        elif path.endswith("mission/vehicle.py") and func == "_fields":
             ours["build"] += ct
+        elif path.endswith("mission/link.py") and func == "_read":
+            ours["read"] += ct  # receiving and decoding (includes the idle wait, taken off below)
     busy = total - idle
-    return {"busy_s": busy, "mavlink_s": ours["send"] + ours["read"] + ours["build"] - idle, "pymavlink_s": pymav,
-            "parts": ours}
+    return {"busy_s": busy, "mavlink_s": ours["send"] + ours["read"] - idle, "pymavlink_s": pymav, "parts": ours}
+
+
+def cpu_split(sim_s: float, fdm_rate_hz: float = 120.0) -> dict[str, float]:
+    """CPU ms per simulated second of one vehicle flat out (no profiler): JSBSim, telemetry, the rest."""
+    from mission.vehicle import SimVehicle, VehicleConfig
+
+    cfg = VehicleConfig(lat_deg=47.0, lon_deg=8.0, alt_m=1000.0, heading_deg=90.0, address="tcpin:127.0.0.1:0",
+                        speedup=10000.0, epoch_unix_s=time.time() + 1.5, fdm_rate_hz=fdm_rate_hz)
+    vehicle = SimVehicle(cfg)
+    port = int(vehicle.address.rsplit(":", 1)[1])
+    drain = subprocess.Popen([sys.executable, "-c", (
+        "import socket\n"
+        f"s = socket.create_connection(('127.0.0.1', {port}))\n"
+        "while s.recv(1 << 20):\n    pass\n")])
+    while time.time() < vehicle.epoch_unix_s:
+        vehicle.link.poll(0.05)
+    acc = {"jsbsim": 0.0, "telemetry": 0.0}
+    step, telemetry = vehicle.fdm.step, vehicle._telemetry
+
+    def timed_step(n: int = 1) -> None:
+        t0 = time.thread_time()
+        step(n)
+        acc["jsbsim"] += time.thread_time() - t0
+
+    def timed_telemetry() -> None:
+        t0 = time.thread_time()
+        telemetry()
+        acc["telemetry"] += time.thread_time() - t0
+
+    # instance attributes shadow the methods for this one benchmark vehicle
+    vehicle.fdm.step = timed_step  # type: ignore[method-assign]
+    vehicle._telemetry = timed_telemetry  # type: ignore[method-assign]
+    t0 = time.thread_time()
+    state = vehicle.run(max_sim_time_s=sim_s)
+    total = time.thread_time() - t0
+    vehicle.close()
+    drain.wait(10)
+    per = 1000.0 / state.sim_time_s
+    return {"total": total * per, "jsbsim": acc["jsbsim"] * per, "telemetry": acc["telemetry"] * per,
+            "rest": (total - acc["jsbsim"] - acc["telemetry"]) * per}
 
 
 def uploads(loss: float, count: int) -> tuple[float, float]:
@@ -243,8 +282,13 @@ def main() -> None:
               f"({'keeps' if lag < 2.0 else 'does not keep'} the pace); load {_load()}")
     share = mavlink_share(120.0 if args.quick else 300.0)
     print(f"MAVLink share of a vehicle's busy CPU (cProfile): {100 * share['mavlink_s'] / share['busy_s']:.0f}% "
-          f"(build {share['parts']['build']:.2f} s, encode+send {share['parts']['send']:.2f} s of "
-          f"{share['busy_s']:.2f} s busy); inside pymavlink {100 * share['pymavlink_s'] / share['busy_s']:.0f}%")
+          f"(sending {share['parts']['send']:.2f} s, of which building the fields {share['parts']['build']:.2f} s; "
+          f"of {share['busy_s']:.2f} s busy); inside pymavlink {100 * share['pymavlink_s'] / share['busy_s']:.0f}%")
+    for rate in (120.0, 60.0):
+        c = cpu_split(120.0 if args.quick else 600.0, rate)
+        print(f"one vehicle at JSBSim {rate:.0f} Hz, CPU ms per simulated second (thread time, no profiler): total "
+              f"{c['total']:.2f} = JSBSim {c['jsbsim']:.2f} + telemetry (build, encode, queue) {c['telemetry']:.2f} "
+              f"({100 * c['telemetry'] / c['total']:.0f}%) + guidance, navigation, link {c['rest']:.2f}")
     for loss in (0.0, 0.1, 0.3):
         up, both = uploads(loss, 5 if args.quick else 15)
         print(f"upload of 20 items at loss {loss:.1f}: median {up * 1000:.0f} ms; upload+verify {both * 1000:.0f} ms")
