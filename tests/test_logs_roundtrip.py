@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+from json import loads as json_loads
 import math
 import threading
 import time
@@ -184,3 +185,38 @@ def test_recorder_rejects_bad_data_with_the_field(tmp_path: Path) -> None:
     with pytest.raises(RecorderClosedError, match="the recorder is closed"):
         rec.fix("uav1", 1.0, 47.0, 8.0, 100.0)
     assert open_log(tmp_path / "bad.mcap").info().message_count == 0
+
+
+JSON_VALUES = st.recursive(PRIMITIVE, lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=6), inner, max_size=4), max_leaves=12)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    n_targets=st.integers(1, 5),
+    n_vehicles=st.integers(1, 6),
+    separation=st.floats(0, 100),
+    meta=st.dictionaries(st.text(min_size=1, max_size=6), JSON_VALUES, max_size=4),
+    tracks=st.dictionaries(NAMES, st.lists(st.tuples(st.floats(-90, 90), st.floats(-180, 180)), min_size=2, max_size=6), max_size=3),
+    attachment=st.binary(max_size=2000),
+    metadata=st.dictionaries(st.text(min_size=1, max_size=8), st.text(max_size=20), max_size=5),
+)
+def test_tables_routes_attachments_and_metadata_read_back_exactly(tmp_path: Path, n_targets, n_vehicles, separation, meta, tracks, attachment, metadata) -> None:
+    """Tables (with any meta), GeoJSON routes, attachment bytes and metadata records come back unchanged."""
+    path = tmp_path / f"rt2-{time.perf_counter_ns()}.mcap"
+    table = {"targets": n_targets, "vehicles": n_vehicles, "separation": separation,
+             "flight_time": [[1.0] * n_targets for _ in range(n_targets + n_vehicles)], "meta": meta}
+    geo = topics.routes_geojson(tracks, {"t1": (1.0, 2.0)})
+    with Recorder(path, START_S) as rec:
+        rec.table(table, time_s=3.0)
+        rec.routes(geo, time_s=4.0)
+        rec.attach("scenario.toml", attachment, "application/toml", time_s=1.0)
+        rec.add_metadata("extra", metadata)
+    log = open_log(path)
+    messages = {m.topic: m for m in log.messages()}
+    assert messages[topics.TABLE].data == {"time_s": 3.0, "table": table}
+    assert json_loads(messages[topics.ROUTES].data["geojson"]) == geo
+    assert messages[topics.ROUTES].log_time_ns == int(round(START_S * NS_PER_S)) + 4 * NS_PER_S
+    stored = {a.name: a for a in log.attachments()}
+    assert stored["scenario.toml"].data == attachment and stored["scenario.toml"].media_type == "application/toml"
+    assert json_loads(stored["table.json"].data) == table
+    assert log.info().metadata["extra"] == metadata
