@@ -419,7 +419,7 @@ def distribution(records: Sequence[RunRecord]) -> dict[str, Any]:
         "coverage": _percentiles([r.coverage for r in done]),  # type: ignore[misc]
         "replans": _percentiles([float(r.replans) for r in done]),
         "failures": _percentiles([float(r.failures) for r in done]),
-        "wall_s": _percentiles([r.wall_s for r in done if not r.resumed]),  # type: ignore[misc]
+        "wall_s": _percentiles([r.wall_s for r in done]),  # type: ignore[misc]
     }
 
 
