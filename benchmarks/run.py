@@ -50,34 +50,46 @@ def main() -> None:
     ap.add_argument("--targets", type=int, default=5)
     ap.add_argument("--speedup", type=float, default=30.0)
     ap.add_argument("--coverage", type=int, default=0, help="seeded runs of examples/demo.toml for window coverage")
+    ap.add_argument("--no-big", action="store_true", help="skip the 10 x 5 run (coverage only)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        scenario = big_scenario(Path(tmp) / "big.toml", args.vehicles, args.targets)
-        t0 = time.perf_counter()
-        result = run_scenario(scenario, RunOptions(out_path=Path(tmp) / "big.mcap", speedup=args.speedup, progress=False, table_cache=False))
-        wall = time.perf_counter() - t0
-        s = result.report["summary"]
-        flight = result.timings_s.get("flight", float("nan"))
-        print(f"{args.vehicles} vehicles x {args.targets} targets at speedup {args.speedup:g}: exit {result.exit_code}, "
-              f"{s['tasks_executed']}/{s['tasks_planned']} tasks, plan {result.plan_status}, wall {wall:.1f} s")
-        for part in ("table", "plan", "dispatch", "flight", "recording", "report"):
-            print(f"  {part:10s} {result.timings_s.get(part, 0.0):7.1f} s")
-        mission_s = s.get("makespan_executed_s") or 0.0
-        print(f"  flight phase real-time factor: {mission_s / flight:.1f}x (mission {mission_s:.0f} s in {flight:.1f} s)")
+        if not args.no_big:
+            big_run(Path(tmp), args)
         if args.coverage:
-            inside = total = 0
-            errors = []
-            for seed in range(args.coverage):
-                r = run_scenario(ROOT / "examples" / "demo.toml", RunOptions(out_path=Path(tmp) / f"demo-{seed}.mcap", seed=seed, progress=False))
-                for t in r.report["tasks"]:
-                    if t["executed_s"] is None:
-                        continue
-                    total += 1
-                    inside += bool(t["inside_window"])
-                    errors.append(abs(t["error_s"]) / t["planned_time_s"])
-                print(f"  demo seed {seed}: exit {r.exit_code}, coverage so far {inside}/{total}")
-            print(f"demo over {args.coverage} seeds: {inside}/{total} = {inside / max(1, total):.1%} of executed task times inside [l, u]; "
-                  f"median |error| {statistics.median(errors):.1%}")
+            coverage(Path(tmp), args.coverage)
+
+
+def big_run(tmp: Path, args: argparse.Namespace) -> None:
+    """One generated run, its wall time split into parts."""
+    scenario = big_scenario(tmp / "big.toml", args.vehicles, args.targets)
+    t0 = time.perf_counter()
+    result = run_scenario(scenario, RunOptions(out_path=tmp / "big.mcap", speedup=args.speedup, progress=False, table_cache=False))
+    wall = time.perf_counter() - t0
+    s = result.report["summary"]
+    flight = result.timings_s.get("flight", float("nan"))
+    print(f"{args.vehicles} vehicles x {args.targets} targets at speedup {args.speedup:g}: exit {result.exit_code}, "
+          f"{s['tasks_executed']}/{s['tasks_planned']} tasks, plan {result.plan_status}, wall {wall:.1f} s")
+    for part in ("table", "plan", "dispatch", "flight", "recording", "report"):
+        print(f"  {part:10s} {result.timings_s.get(part, 0.0):7.1f} s")
+    mission_s = s.get("makespan_executed_s") or 0.0
+    print(f"  flight phase real-time factor: {mission_s / flight:.1f}x (mission {mission_s:.0f} s in {flight:.1f} s)")
+
+
+def coverage(tmp: Path, runs: int) -> None:
+    """Seeded runs of the demo: how many executed task times fall inside their planned [l, u]."""
+    inside = total = 0
+    errors = []
+    for seed in range(runs):
+        r = run_scenario(ROOT / "examples" / "demo.toml", RunOptions(out_path=tmp / f"demo-{seed}.mcap", seed=seed, progress=False))
+        for t in r.report["tasks"]:
+            if t["executed_s"] is None:
+                continue
+            total += 1
+            inside += bool(t["inside_window"])
+            errors.append(abs(t["error_s"]) / t["planned_time_s"])
+        print(f"  demo seed {seed}: exit {r.exit_code}, precedence {r.report['summary']['precedence_ok']}, coverage so far {inside}/{total}")
+    print(f"demo over {runs} seeds: {inside}/{total} = {inside / max(1, total):.1%} of executed task times inside [l, u]; "
+          f"median |error| {statistics.median(errors):.1%}")
 
 
 if __name__ == "__main__":
