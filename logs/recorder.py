@@ -6,6 +6,7 @@ import binascii
 import contextlib
 import logging
 import math
+import numbers
 import os
 import signal
 import threading
@@ -33,11 +34,12 @@ _MAX_QUEUED = 2_000  # queued messages before a producer writes them itself (a 3
 _FLUSH = "flush"  # queue marker: close the chunk, then release the waiter
 _ZERO_COVARIANCE = (0,) * 9  # "unknown" covariance; integers are JSON numbers too, and shorter
 _JSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
-# a dict rather than Direction(value): enum lookups cost more than the rest of a MAVLink record
 _FIX, _STATE, _MAVLINK = topics.VehicleTopic.FIX, topics.VehicleTopic.STATE, topics.VehicleTopic.MAVLINK
+# module-level names for the per-message path (a global lookup is cheaper than an attribute chain)
 _dumps = orjson.dumps
 _b64 = binascii.b2a_base64
 _wall_ns = time.time_ns
+# a dict rather than Direction(value): enum lookups cost more than the rest of a MAVLink record
 _DIRECTIONS: dict[object, str] = {d.value: d.value for d in topics.Direction}
 
 
@@ -92,7 +94,7 @@ def encode_json(value: Any, what: str) -> bytes:
 
 
 def _check_time(time_s: float, what: str) -> None:
-    if not isinstance(time_s, (int, float)) or isinstance(time_s, bool) or not math.isfinite(time_s):
+    if not isinstance(time_s, numbers.Real) or isinstance(time_s, bool) or not math.isfinite(time_s):
         raise RecordError(f"{what}: time_s: expected a finite number of seconds, found {time_s!r}")
 
 
