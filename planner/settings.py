@@ -46,7 +46,7 @@ class Settings:
 
     objective: Objective = Objective.MAKESPAN
     solver: Solver = Solver.CBC
-    formulation: str = "paper"
+    formulation: str = "fast"
     fuzzy: FuzzyMethod = FuzzyMethod.EXPECTED
     alpha: float = 0.5
     time_limit_s: float | None = None
