@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import typer
@@ -19,6 +21,18 @@ logs_app = typer.Typer(help="Inspect an avops MCAP log: info, report, plot, expo
 app.add_typer(logs_app, name="logs")
 
 _FILE = typer.Argument(..., help="An MCAP file recorded by `avops run` (a truncated one works too).")
+
+
+@contextlib.contextmanager
+def _busy(what: str) -> Iterator[None]:
+    """A spinner on stderr while a long read runs (only when stderr is a terminal)."""
+    if not sys.stderr.isatty():
+        yield
+        return
+    from rich.console import Console  # noqa: PLC0415 - only for terminals
+
+    with Console(stderr=True).status(what):
+        yield
 
 
 def _utc(ns: int) -> str:
@@ -59,7 +73,8 @@ def format_info(info: LogInfo) -> str:
 @logs_app.command("info")
 def info_command(file: Path = _FILE) -> None:
     """Channels, schemas, message counts, time span, metadata and attachments; says what a truncated file lacks."""
-    info = open_log(file).info()
+    with _busy(f"reading {file}"):
+        info = open_log(file).info()
     typer.echo(format_info(info))
 
 
@@ -69,7 +84,8 @@ def report_command(
     as_json: bool = typer.Option(False, "--json", help="Print only the report JSON on stdout."),
 ) -> None:
     """Plan against execution per task and vehicle, and a summary; exit 1 when a planned task was never executed."""
-    report = build_report(load_run(file))
+    with _busy(f"reading {file}"):
+        report = build_report(load_run(file))
     if as_json:
         typer.echo(json.dumps(report.to_json(), indent=1))
         if report.missing:
@@ -88,10 +104,12 @@ def plot_command(
     out: Path = typer.Option(..., "--out", help="Directory for map.png, gantt.png and altitude_airspeed.png."),
 ) -> None:
     """Write PNGs: map of planned vs flown tracks, Gantt of planned windows vs executed times, altitude and airspeed."""
-    run = load_run(file)  # bad files fail before matplotlib is imported
+    with _busy(f"reading {file}"):
+        run = load_run(file)  # bad files fail before matplotlib is imported
     from logs.plot import plot_run  # matplotlib costs ~1 s to import: only the command that draws pays it
 
-    plots = plot_run(run, out)
+    with _busy(f"drawing into {out}"):
+        plots = plot_run(run, out)
     for path in plots.paths:
         typer.echo(str(path))
 
@@ -104,5 +122,6 @@ def export_command(
     out: Path = typer.Option(..., "--out", help="Output file."),
 ) -> None:
     """Export one topic's messages to CSV or JSON Lines."""
-    count = export_topic(file, topic, fmt, out)
+    with _busy(f"exporting {topic} from {file}"):
+        count = export_topic(file, topic, fmt, out)
     print(f"{count} messages of {topic} written to {out}", file=sys.stderr)
