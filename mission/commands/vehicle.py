@@ -53,6 +53,8 @@ def vehicle_command(
     if listen and connect:
         raise VehicleInputError("--listen and --connect: expected one of them, found both")
     if connect:
+        if not connect.startswith(("udpout:", "tcp:")):
+            raise VehicleInputError(f"--connect: expected udpout:HOST:PORT or tcp:HOST:PORT, found {connect!r}")
         address = connect
     else:
         text = listen or "tcp:127.0.0.1:5760"
@@ -60,8 +62,10 @@ def vehicle_command(
             address = "tcpin:" + text[len("tcp:"):]
         elif text.startswith("udp:"):
             address = "udpin:" + text[len("udp:"):]
-        else:
+        elif text.startswith(("tcpin:", "udpin:")):
             address = text
+        else:
+            raise VehicleInputError(f"--listen: expected tcp:HOST:PORT or udp:HOST:PORT, found {text!r}")
     key = link.parse_signing_key(signing_key) if signing_key else None
     config = VehicleConfig(
         lat_deg=lat_deg, lon_deg=lon_deg, alt_m=alt_m, heading_deg=heading_deg, aircraft=aircraft,
