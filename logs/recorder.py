@@ -30,7 +30,7 @@ NS_PER_S = 1_000_000_000
 # leaves room for a flush that is late because the machine is busy.
 DEFAULT_FLUSH_INTERVAL_S = 0.5
 _DRAIN_INTERVAL_S = 0.05  # how often the writer thread takes the queued messages
-_MAX_QUEUED = 2_000  # queued messages before a producer writes them itself (a 30x run queues ~500 per drain)
+_MAX_QUEUED = 256  # queued messages before a producer writes them itself (Ctrl-C held back): few, so their bytes are still in cache
 _FLUSH = "flush"  # queue marker: close the chunk, then release the waiter
 _ZERO_COVARIANCE = (0,) * 9  # "unknown" covariance; integers are JSON numbers too, and shorter
 _JSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
@@ -147,13 +147,16 @@ class Recorder:
         self._schema_of_topic: dict[str, str] = {}
         self._counts_by_id: list[int] = [0]
         self._flush_requested = False
+        self._urgent = False  # a flush is waited for: the writer thread must not skip its turn
+        self._last_drain_s = 0.0
         self._callbacks: list[Any] = []
         # vehicle -> topic, per vehicle channel kind: building the name each time costs as much as JSON
         # (three dicts, not one keyed by the enum: hashing an Enum member runs Python code)
-        self._fix_topics: dict[str, str] = {}
-        self._state_topics: dict[str, str] = {}
-        self._mavlink_topics: dict[str, str] = {}
-        self._vehicle_topics = {_FIX: self._fix_topics, _STATE: self._state_topics, _MAVLINK: self._mavlink_topics}
+        # vehicle -> (topic, channel id, schema name), per kind, filled at a vehicle's first message
+        self._fix_entries: dict[str, tuple[str, int, str]] = {}
+        self._state_entries: dict[str, tuple[str, int, str]] = {}
+        self._mavlink_entries: dict[str, tuple[str, int, str]] = {}
+        self._vehicle_entries = {_FIX: self._fix_entries, _STATE: self._state_entries, _MAVLINK: self._mavlink_entries}
         self._pending = False
         self._error: BaseException | None = None
         self._plan_revision = -1
@@ -224,6 +227,7 @@ class Recorder:
         self._check_open()
         done = threading.Event()
         self._queue.append((None, _FLUSH, done))
+        self._urgent = True
         self._wake.set()
         if not done.wait(timeout_s):
             self._check_open()
@@ -237,14 +241,19 @@ class Recorder:
             return {topic: self._counts_by_id[cid] for topic, cid in self._channels.items()}
 
     def _write_loop(self) -> None:
-        # The mcap writer is only ever driven from this thread, so a KeyboardInterrupt (delivered to
-        # the main thread) can never cut a record in half; a timer rather than a check per message
-        # makes a quiet run reach the disk too.
+        # Writes what producers leave queued and closes chunks on a timer, so a quiet run reaches the
+        # disk too. Producers that write the queue themselves do it with Ctrl-C held back on the
+        # main thread (_sigint_deferred): a KeyboardInterrupt never cuts a record or drops a chunk.
         last_flush = time.monotonic()
         while True:
             self._wake.wait(_DRAIN_INTERVAL_S)
             self._wake.clear()
             stopping = self._stopping
+            now = time.monotonic()
+            if (not stopping and not self._urgent and now - self._last_drain_s < _DRAIN_INTERVAL_S
+                    and now - last_flush < self._flush_interval_s):
+                continue  # producers are writing the queue themselves: do not fight them for the GIL
+            self._urgent = False
             try:
                 with self._lock:
                     writer = self._writer
@@ -291,6 +300,7 @@ class Recorder:
             wrote = True
         if wrote:
             self._pending = True
+        self._last_drain_s = time.monotonic()
         return wrote
 
     def _run_callbacks(self) -> None:
@@ -327,11 +337,13 @@ class Recorder:
             self._channels[topic] = channel_id  # last: other threads read it without the lock
             return channel_id
 
-    def _vehicle_topic(self, vehicle: str, kind: topics.VehicleTopic) -> str:
+    def _vehicle_entry(self, vehicle: str, kind: topics.VehicleTopic) -> tuple[str, int, str]:
         if not isinstance(vehicle, str) or not topics.is_valid_vehicle_name(vehicle):
             raise RecordError(f"vehicle: expected a name without '/' or spaces, found {vehicle!r}")
-        topic = self._vehicle_topics[kind][vehicle] = topics.vehicle_topic(vehicle, kind)
-        return topic
+        topic = topics.vehicle_topic(vehicle, kind)
+        channel_id = self._channels.get(topic) or self._register(topic)
+        entry = self._vehicle_entries[kind][vehicle] = (topic, channel_id, self._schema_of_topic[topic])
+        return entry
 
     def _emit(self, topic: str, log_time_ns: int, data: bytes) -> None:
         if self._closed or self._error is not None:
@@ -397,7 +409,8 @@ class Recorder:
 
         `alt_m` is the altitude the vehicle reports (metres); `heading_rad` is clockwise from north.
         """
-        topic = self._fix_topics.get(vehicle) or self._vehicle_topic(vehicle, _FIX)
+        entry = self._fix_entries.get(vehicle) or self._vehicle_entry(vehicle, _FIX)
+        topic = entry[0]
         try:  # inlined _log_time_ns: this is the hot path
             log_time_ns = self.start_unix_ns + round(time_s * 1e9)  # round() of a float is an int
         except (TypeError, ValueError, OverflowError):
@@ -424,7 +437,15 @@ class Recorder:
             data = _dumps(message, default=_json_default, option=_JSON_OPTIONS)
         except TypeError:
             data = encode_json(message, topic)  # raises the error that names the channel
-        self._emit(topic, log_time_ns, data)
+        # _emit inlined, with the channel known: this is the path nearly every message takes
+        if self._closed or self._error is not None:
+            self._check_open()
+        queue = self._queue
+        queue.append((entry[1], log_time_ns, data, _wall_ns()))
+        if len(queue) > _MAX_QUEUED:
+            self._drain_here()
+        if self._live is not None:
+            self._live.publish(topic, entry[2], data, log_time_ns)
 
     def state(self, vehicle: str, time_s: float, state: Mapping[str, Any]) -> None:
         """Record a vehicle state on /vehicles/<vehicle>/state (avops.VehicleState).
@@ -432,7 +453,8 @@ class Recorder:
         `state` holds flat values with units in their names (roll_rad, airspeed_m_s, mode,
         armed, mission_item, fuel_fraction, ...); `time_s` is added by the recorder.
         """
-        topic = self._state_topics.get(vehicle) or self._vehicle_topic(vehicle, _STATE)
+        entry = self._state_entries.get(vehicle) or self._vehicle_entry(vehicle, _STATE)
+        topic = entry[0]
         try:  # inlined _log_time_ns: this is the hot path
             log_time_ns = self.start_unix_ns + round(time_s * 1e9)  # round() of a float is an int
         except (TypeError, ValueError, OverflowError):
@@ -447,7 +469,15 @@ class Recorder:
             data = _dumps(message, default=_json_default, option=_JSON_OPTIONS)
         except TypeError:
             data = encode_json(message, topic)
-        self._emit(topic, log_time_ns, data)
+        # _emit inlined, with the channel known: this is the path nearly every message takes
+        if self._closed or self._error is not None:
+            self._check_open()
+        queue = self._queue
+        queue.append((entry[1], log_time_ns, data, _wall_ns()))
+        if len(queue) > _MAX_QUEUED:
+            self._drain_here()
+        if self._live is not None:
+            self._live.publish(topic, entry[2], data, log_time_ns)
 
     def mavlink(
         self,
@@ -459,7 +489,8 @@ class Recorder:
         fields: Mapping[str, Any],
     ) -> None:
         """Record one MAVLink message on /vehicles/<vehicle>/mavlink: raw bytes (base64) plus name and fields."""
-        topic = self._mavlink_topics.get(vehicle) or self._vehicle_topic(vehicle, _MAVLINK)
+        entry = self._mavlink_entries.get(vehicle) or self._vehicle_entry(vehicle, _MAVLINK)
+        topic = entry[0]
         try:  # inlined _log_time_ns: this is the hot path
             log_time_ns = self.start_unix_ns + round(time_s * 1e9)  # round() of a float is an int
         except (TypeError, ValueError, OverflowError):
@@ -480,7 +511,15 @@ class Recorder:
             data = _dumps(message, default=_json_default, option=_JSON_OPTIONS)
         except TypeError:
             data = encode_json(message, topic)
-        self._emit(topic, log_time_ns, data)
+        # _emit inlined, with the channel known: this is the path nearly every message takes
+        if self._closed or self._error is not None:
+            self._check_open()
+        queue = self._queue
+        queue.append((entry[1], log_time_ns, data, _wall_ns()))
+        if len(queue) > _MAX_QUEUED:
+            self._drain_here()
+        if self._live is not None:
+            self._live.publish(topic, entry[2], data, log_time_ns)
 
     def plan(
         self,
