@@ -150,7 +150,8 @@ def test_external_scheduler_and_one_worker_give_the_same_runs(four: tuple[Path, 
 def test_killed_run_is_failed_the_others_complete_and_resume_skips_completed(
         four: tuple[Path, subprocess.CompletedProcess[str]], tmp_path: Path) -> None:
     """Re-running a batch skips complete MCAPs (0, 1), runs a missing (2) and a truncated one (3); run 3's process
-    killed with SIGKILL is recorded failed, the batch goes on and exits 1, and run 3's vehicles do not outlive it."""
+    killed with SIGKILL is recorded failed, the batch goes on and exits 1; the worker running run 2 killed with
+    SIGKILL is restarted by Dask, which runs 2 again to completion; no killed run's processes outlive it."""
     out4, proc4 = four
     assert proc4.returncode == 0
     out = tmp_path / "out"
@@ -162,9 +163,14 @@ def test_killed_run_is_failed_the_others_complete_and_resume_skips_completed(
     proc = subprocess.Popen(_cmd(str(SCENARIO), *SLOWER, "--runs", "4", "--workers", "2", "--out", str(out)), cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        victim = _wait_for(lambda: _run_processes(psutil.Process(proc.pid), "avops-batch-3-"), 120, "run 3 to start its vehicles")[0]
+        parent = psutil.Process(proc.pid)
+        victim = _wait_for(lambda: _run_processes(parent, "avops-batch-3-"), 120, "run 3 to start its vehicles")[0]
         vehicles = [c.pid for c in victim.children()]
         victim.send_signal(signal.SIGKILL)
+        # and the Dask worker process running run 2: Dask's nanny restarts it and the scheduler runs 2 again
+        first_2 = _wait_for(lambda: _run_processes(parent, "avops-batch-2-"), 120, "run 2 to start its vehicles")[0]
+        orphans = [first_2.pid] + [c.pid for c in first_2.children()]
+        first_2.parent().send_signal(signal.SIGKILL)
         stdout, stderr = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
@@ -172,7 +178,7 @@ def test_killed_run_is_failed_the_others_complete_and_resume_skips_completed(
             proc.communicate()
     assert proc.returncode == 1, stderr[-3000:]
     assert "4 runs, 2 already complete (skipped), 2 to run" in stderr
-    assert _gone(vehicles, 10) == []
+    assert _gone(vehicles, 10) == [] and _gone(orphans, 10) == []
     runs = {r["seed"]: r for r in _summary(out)["runs"]}
     assert [runs[s]["status"] for s in range(4)] == ["completed", "completed", "completed", "failed"]
     assert [runs[s]["resumed"] for s in range(4)] == [True, True, False, False]
