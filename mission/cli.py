@@ -2,20 +2,36 @@
 
 from __future__ import annotations
 
+import importlib
 import sys
 
 import click
 
 from mission.cliapp import app
 
-# Each module registers its subcommands on `app` when imported.
-from mission.commands import aircraft, batch, dispatch, files, logs, plan, run, times, vehicle  # noqa: F401,E402
+# subcommand -> the module of mission.commands that registers it on `app` when imported
+COMMAND_MODULES = {
+    "aircraft": "aircraft", "batch": "batch", "batch-run": "batch", "dispatch": "dispatch", "export": "files",
+    "import": "files", "logs": "logs", "plan": "plan", "run": "run", "times": "times", "vehicle": "vehicle",
+}
+
+
+def register(args: list[str]) -> None:
+    """Import the module of the subcommand in `args` only (all of them for help or an unknown name).
+
+    A command's module pulls in its libraries (casadi, matplotlib, dask...); `avops vehicle`, started
+    once per simulated vehicle, should not pay for the others."""
+    name = next((a for a in args if not a.startswith("-")), None)
+    wanted = {COMMAND_MODULES[name]} if name in COMMAND_MODULES else set(COMMAND_MODULES.values())
+    for module in sorted(wanted):
+        importlib.import_module(f"mission.commands.{module}")
 
 
 def main(argv: list[str] | None = None) -> None:
     """Run avops with `argv` (default: sys.argv[1:]) and exit with its code."""
     args = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in args
+    register(args)
     try:
         result = app(args=args, prog_name="avops", standalone_mode=False)
     except click.exceptions.Exit as exc:
