@@ -93,21 +93,31 @@ def bench_reader(path: Path) -> tuple[Clock, Clock, Clock, int]:
     return ours, stream, seek, n_ours
 
 
-def bench_run_cost(path: Path, mission_s: float, speedup: float) -> tuple[float, float, int, float]:
-    """CPU share of the wall time that recording takes in a paced 10-vehicle run: (share, wall s, messages, msg/s)."""
+def bench_run_cost(path: Path, mission_s: float, speedup: float, pairs: int) -> tuple[float, float, int, float]:
+    """CPU share of the wall time that recording takes in a paced 10-vehicle run: (share, wall s, messages, msg/s).
+
+    The replay runs without and with recording, `pairs` times in turn; the lowest share is kept
+    (other work on the machine only ever inflates CPU time).
+    """
     run = make_run(10, 5, seed=2)
-    results = {}
-    for name in ("null", "recorder"):
-        cpu0, wall0 = time.process_time(), time.perf_counter()
-        if name == "null":
-            count = run.replay(NullRecorder(), speedup=speedup, until_s=mission_s)
-        else:
-            with Recorder(path, run.start_unix_s, {"command_line": "benchmarks/logs.py"}) as rec:
-                count = run.replay(rec, speedup=speedup, until_s=mission_s)
-        results[name] = (time.process_time() - cpu0, time.perf_counter() - wall0, count)
-    cpu_null, _, _ = results["null"]
-    cpu_rec, wall_rec, count = results["recorder"]
-    return (cpu_rec - cpu_null) / wall_rec, wall_rec, count, count / wall_rec
+    best = None
+    for _ in range(pairs):
+        results = {}
+        for name in ("null", "recorder"):
+            cpu0, wall0 = time.process_time(), time.perf_counter()
+            if name == "null":
+                count = run.replay(NullRecorder(), speedup=speedup, until_s=mission_s)
+            else:
+                with Recorder(path, run.start_unix_s, {"command_line": "benchmarks/logs.py"}) as rec:
+                    count = run.replay(rec, speedup=speedup, until_s=mission_s)
+            results[name] = (time.process_time() - cpu0, time.perf_counter() - wall0, count)
+        cpu_null, _, _ = results["null"]
+        cpu_rec, wall_rec, count = results["recorder"]
+        share = (cpu_rec - cpu_null) / wall_rec
+        if best is None or share < best[0]:
+            best = (share, wall_rec, count, count / wall_rec)
+    assert best is not None
+    return best
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -115,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--messages", type=int, default=100_000, help="messages for the writer/reader comparison")
     parser.add_argument("--repeat", type=int, default=5, help="paired writer/reader rounds")
     parser.add_argument("--mission-s", type=float, default=180.0, help="mission seconds of the paced 10-vehicle run")
+    parser.add_argument("--pairs", type=int, default=2, help="paced runs without and with recording, per speedup (best kept)")
     parser.add_argument("--speedup", type=float, action="append", help="speedups of the paced run (default 10, 20 and 30)")
     args = parser.parse_args(argv)
     speedups = args.speedup or [10.0, 20.0, 30.0]
@@ -139,10 +150,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"reader: ours {rate(2, True):,.0f} msg/s (JSON decoded), bare mcap StreamReader {rate(3, True):,.0f} msg/s (bytes): "
               f"{ratio(2, 3, True):.0%} / {ratio(2, 3, False):.0%}; mcap seeking reader {rate(4, True):,.0f} msg/s")
         for speedup in speedups:
-            share, wall, count, rate = bench_run_cost(Path(tmp) / "run.mcap", args.mission_s, speedup)
+            share, wall, count, rate = bench_run_cost(Path(tmp) / "run.mcap", args.mission_s, speedup, args.pairs)
             print(
                 f"10-vehicle run, {args.mission_s:.0f} s of mission at {speedup:g}x ({wall:.1f} s wall, {count:,} messages, {rate:,.0f} msg/s): "
-                f"recording costs {share:.1%} of the wall time ({share * wall / count * 1e6:.1f} us CPU per message)"
+                f"recording costs {share:.1%} of the wall time ({share * wall / count * 1e6:.1f} us CPU per message; best of {args.pairs})"
             )
     return 0
 
