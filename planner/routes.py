@@ -563,19 +563,19 @@ def _assemble(inst, routes: list[_Route], flight_mode: bool, c: float, sep: floa
         cs = [int(iy[q]) for q in by_v[u]] + [int(iy[q]) for q in by_v[v]]
         vs = [float(rank[routes[q].visits]) for q in by_v[u]] + [-float(rank[routes[q].visits]) for q in by_v[v]]
         add(cs, vs, -math.inf, 0.0)
-    # Cuts (makespan objective only): t_f >= Σ_{q in g} tf_q y_q for each vehicle and each planned task
-    # (exactly one route of g is flown; tf_q bounds the makespan of every plan no worse than the incumbent).
-    if not flight_mode:
-        groups = [by_v[v] for v in range(w)] + [[q for q, _ in cover.get((j, k), [])]
-                                                for j in range(n) for k in (C, A, V) if planned[j, k]]
-        for g in groups:
-            cs, vs = [itf], [1.0]
-            for q in g:
-                if routes[q].tf > 0:
-                    cs.append(int(iy[q]))
-                    vs.append(-routes[q].tf)
-            if len(cs) > 1:
-                add(cs, vs, 0.0, math.inf)
+    # Cuts: t_f >= Σ_{q in g} tf_q y_q for each vehicle and each planned task (exactly one route of g is flown;
+    # tf_q bounds the makespan of every plan no worse than the incumbent on the objective asked for). In
+    # flight-time mode they only bound t_f from below, and give the makespan tie-break a far better LP.
+    groups = [by_v[v] for v in range(w)] + [[q for q, _ in cover.get((j, k), [])]
+                                            for j in range(n) for k in (C, A, V) if planned[j, k]]
+    for g in groups:
+        cs, vs = [itf], [1.0]
+        for q in g:
+            if routes[q].tf > 0:
+                cs.append(int(iy[q]))
+                vs.append(-routes[q].tf)
+        if len(cs) > 1:
+            add(cs, vs, 0.0, math.inf)
     cost = np.zeros(n_vars)
     cost[itf] = 1.0
     for q, rt in enumerate(routes):
