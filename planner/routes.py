@@ -60,8 +60,9 @@ class _Route:
 
 
 def _heuristic_budget(inst, settings: Settings) -> float:
-    n, w = inst.problem.n_targets, inst.problem.n_vehicles
-    budget = min(2.0, 0.0015 * (3 * n) * w * n)  # at most 3x4: 0.16 s, 4x6: 0.43 s, 5x8: 1.8 s
+    """A safety cap on the heuristic's seconds. It normally stops on its patience (12 perturbations without a
+    gain: 0.03-0.05 s of CPU at 3x4, ~0.5 s at 5x8), so its plan does not depend on the machine's load."""
+    budget = 5.0
     if settings.time_limit_s is not None:
         budget = min(budget, 0.2 * settings.time_limit_s)
     return budget
