@@ -1,6 +1,6 @@
 """Benchmark: `avops batch` throughput in runs/hour on a LocalCluster of 1 and of 2 workers, and the ratio (goal >= 1.8x).
 
-    python benchmarks/batch.py [--scenario examples/paper.toml] [--runs 4] [--workers 1,2] [--speedup X] [--vary wind,turbulence]
+    python benchmarks/batch.py [--scenario examples/paper.toml] [--runs 8] [--workers 1,2] [--speedup X] [--vary wind,turbulence]
 
 Each worker count flies the same seeds (0 .. runs-1) into a fresh directory; throughput is completed runs per hour
 of batch wall time, with the cluster start and without it (from the cluster being up to the last result). Also printed: the median wall time of one run and how many failed.
@@ -41,7 +41,7 @@ def measure(scenario: Path, runs: int, workers: int, speedup: float | None, vary
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default=str(ROOT / "examples" / "paper.toml"))
-    ap.add_argument("--runs", type=int, default=4, help="runs per worker count")
+    ap.add_argument("--runs", type=int, default=8, help="runs per worker count (few runs leave a worker idle at the end)")
     ap.add_argument("--workers", default="1,2", help="comma-separated worker counts")
     ap.add_argument("--speedup", type=float, default=None, help="every run's speedup (default: the scenario's)")
     ap.add_argument("--vary", default="wind,turbulence")
