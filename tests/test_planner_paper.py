@@ -148,11 +148,11 @@ def test_all_three_solvers_agree_on_a_two_target_instance() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("solver", ["highs", "cbc"])
 def test_time_limit_returns_the_incumbent_with_status_feasible(solver: str) -> None:
-    """A 4 x 6 per-vehicle instance cut at 3 s returns its incumbent: status feasible, gap a number for HiGHS and
+    """The paper model of a 4 x 6 per-vehicle instance cut at 3 s returns its incumbent: status feasible, gap a number for HiGHS and
     null for CBC (and for the greedy plan returned when the solver found none in time), and the plan is valid."""
     p = Problem.from_table(random_table(np.random.default_rng(7), 4, 6, per_vehicle=True, separation=0.5,
                                         task_weight=0.05))
-    plan = solve(p, Settings(solver=solver, time_limit_s=3.0))
+    plan = solve(p, Settings(solver=solver, formulation="paper", time_limit_s=3.0))
     assert plan.status.value == "feasible"
     assert validate_plan(p, plan) == []
     greedy = any("greedy plan" in note for note in plan.notes)  # the solver found nothing in time (heavy load)
