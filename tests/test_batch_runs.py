@@ -10,6 +10,7 @@ import sys
 import time
 from pathlib import Path
 
+import distributed
 import psutil
 import pytest
 
@@ -121,6 +122,8 @@ def test_external_scheduler_and_one_worker_give_the_same_runs(four: tuple[Path, 
         assert address.startswith("tcp://127.0.0.1:")
         procs.append(subprocess.Popen([dask, "worker", address, "--nworkers", "1", "--nthreads", "1",
                                        "--host", "127.0.0.1", "--no-dashboard"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path))
+        with distributed.Client(address, timeout="30s") as probe:  # the worker registers before the batch starts
+            probe.wait_for_workers(1, timeout=90)
         out = tmp_path / "out"
         proc = _batch(tmp_path, "--runs", "1", "--scheduler", address, "--out", str(out))
     finally:
