@@ -29,7 +29,7 @@ CASES = {
 def test_paper_cases_on_every_solver(case: int, solver: str) -> None:
     """`avops plan examples/paper-caseN.json --json` gives the recomputed J, assignment, times and delays."""
     proc = subprocess.run([sys.executable, "-m", "mission", "plan", str(ROOT / f"examples/paper-case{case}.json"),
-                           "--json", "--solver", solver], capture_output=True, text=True, timeout=120)
+                           "--json", "--solver", solver, "--formulation", "paper"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     plan = json.loads(proc.stdout)
     j, tasks, delays = CASES[case]
