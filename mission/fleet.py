@@ -115,6 +115,7 @@ class Fleet:
         epoch_margin_s: float = DEFAULT_EPOCH_MARGIN_S,
         log_dir: str | os.PathLike[str] | None = None,
         python: str = sys.executable,
+        defer_epoch: bool = False,
     ) -> None:
         names = [s.name for s in specs]
         dupes = sorted({n for n in names if names.count(n) > 1})
@@ -127,6 +128,8 @@ class Fleet:
         self.speedup = speedup
         self.epoch_unix_s = epoch_unix_s
         self._epoch_given = epoch_unix_s is not None
+        # deferred: start() leaves every clock standing until start_clock() (e.g. after the missions are in)
+        self._defer_epoch = defer_epoch and not self._epoch_given
         self.seed = seed
         self.loss = loss
         self.signing_key_hex = signing_key_hex
@@ -184,17 +187,26 @@ class Fleet:
                     self.command(spec, i), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err,
                     env=env, preexec_fn=preexec)  # noqa: PLW1509 - prctl must run in the child
             self._read_ports()
-            if not self._epoch_given:
+            if not self._epoch_given and not self._defer_epoch:
                 # everyone is up: start the shared clock a moment from now
-                self.epoch_unix_s = time.time() + self.epoch_margin_s
-                for proc in self._procs.values():
-                    assert proc.stdin is not None
-                    proc.stdin.write(f"epoch {self.epoch_unix_s!r}\n".encode())
-                    proc.stdin.flush()
+                self.start_clock(time.time() + self.epoch_margin_s)
         except BaseException:
             self.stop()
             raise
         return dict(self.vehicles)
+
+    def start_clock(self, epoch_unix_s: float) -> None:
+        """Start every vehicle's clock at `epoch_unix_s` (sent down their stdin; before it their clocks stand still)."""
+        if self._epoch_given:
+            raise FleetError("fleet: the epoch was given at construction; start_clock() cannot move it")
+        self.epoch_unix_s = epoch_unix_s
+        for name, proc in self._procs.items():
+            assert proc.stdin is not None
+            try:
+                proc.stdin.write(f"epoch {epoch_unix_s!r}\n".encode())
+                proc.stdin.flush()
+            except (BrokenPipeError, OSError) as exc:
+                log.warning("vehicle %s: cannot send the epoch: %s", name, exc)
 
     def _read_ports(self) -> None:
         deadline = time.monotonic() + self.start_timeout_s

@@ -43,14 +43,15 @@ from mission.errors import MissionError
 from mission.executive import Executive, plan_names, planned_tasks
 from mission.fleet import Fleet, VehicleSpec
 from mission.items import AttackEnd, MissionOptions, RoleKind, VehicleMission, build_missions
-from mission.scenario import Scenario, flight_time_table, load_scenario
+from mission.scenario import Scenario, TurbulenceLevel, flight_time_table, load_scenario
 from planner import InfeasibleError, Problem, Settings, solve
 
 log = logging.getLogger(__name__)
 
 DEFAULT_SPEEDUP = 20.0
 FLEET_FDM_RATE_HZ = 60
-REPLAN_TIME_LIMIT_S = 10.0  # wall seconds: the fleet loiters meanwhile
+REPLAN_TIME_LIMIT_S = 10.0
+EPOCH_MARGIN_S = 0.3  # wall seconds between sending the epoch and the mission clock starting  # wall seconds: the fleet loiters meanwhile
 TELEMETRY_STATE_EVERY = 1  # record a state with every GLOBAL_POSITION_INT
 
 
@@ -102,8 +103,10 @@ def _cache_dir() -> Path:
 
 def with_overrides(sc: Scenario, opts: RunOptions) -> Scenario:
     """The scenario with the run's environment overrides (batch variations) applied."""
-    changes = {k: v for k, v in (("wind_speed_m_s", opts.wind_speed_m_s), ("wind_from_deg", opts.wind_from_deg),
-                                 ("turbulence", opts.turbulence)) if v is not None}
+    changes: dict[str, Any] = {k: v for k, v in (("wind_speed_m_s", opts.wind_speed_m_s), ("wind_from_deg", opts.wind_from_deg))
+                               if v is not None}
+    if opts.turbulence is not None:
+        changes["turbulence"] = TurbulenceLevel(getattr(opts.turbulence, "value", opts.turbulence))
     if not changes:
         return sc
     env = sc.environment.model_copy(update=changes)
@@ -301,9 +304,9 @@ class Run:
     def _start(self, table: dict[str, Any]) -> None:
         t0 = time.perf_counter()
         sc = self.sc
-        n_sim = len(self.sim_names)
-        # the vehicles' clocks stand still until the epoch: time to connect, upload and start every one
-        self.epoch_unix_s = time.time() + 4.0 + 2.5 * n_sim
+        # the vehicles' clocks stand still until the epoch, sent once every mission is in and started
+        self.epoch_unix_s = math.inf
+        self.run_start_unix_s = time.time()
         metadata = {"avops_version": _version(), "jsbsim_version": JSBSIM_VERSION, "solver": self.settings.solver.value,
                     "formulation": self.settings.formulation, "seed": self.seed, "speedup": self.speedup,
                     "scenario": sc.name, "command_line": self.opts.command_line or " ".join(sys.argv)}
@@ -314,7 +317,8 @@ class Run:
             self.live.start()
             live_sink = self.live
             print(f"live view: {self.live.url}", file=sys.stderr, flush=True)
-        self.recorder = Recorder(self.out_path, self.epoch_unix_s, metadata, live=live_sink)
+        # log time = run start + mission time (the mission clock starts once the missions are in)
+        self.recorder = Recorder(self.out_path, self.run_start_unix_s, metadata, live=live_sink)
         self.recorder.attach(self.scenario_path.name, self.scenario_text, "application/toml")
         self.recorder.table(table)
         self._record_plan(self.plan, 0.0, "initial plan")
@@ -332,8 +336,8 @@ class Run:
                  # 60 Hz JSBSim flies the same legs within 0.1 % of the 120 Hz the tables use, at half the CPU
                  "--fdm-rate-hz", str(FLEET_FDM_RATE_HZ)]
         if specs:
-            self.fleet = Fleet(specs, speedup=self.speedup, epoch_unix_s=self.epoch_unix_s, seed=self.seed,
-                               loss=self.opts.loss, extra_args=extra)
+            self.fleet = Fleet(specs, speedup=self.speedup, seed=self.seed, loss=self.opts.loss, extra_args=extra,
+                               defer_epoch=True)
             self.fleet.start()
         self.timings_s["fleet_start"] = time.perf_counter() - t0
         self.dispatcher = Dispatcher(tap=self._tap)
@@ -350,7 +354,7 @@ class Run:
             cruise_m_s={v.name: get_aircraft(v.aircraft).cruise_tas_m_s for v in sc.vehicles},
             min_airspeed_m_s={v.name: pacing_floor_m_s(v.aircraft) for v in sc.vehicles}, hold_distance_m={v.name: hold_distance_m(v.aircraft) for v in sc.vehicles},
             on_task=self._on_task, on_log=self._on_log)
-        self.executive.start_clock(time.monotonic() + max(0.0, self.epoch_unix_s - time.time()))
+        self.executive.start_clock(math.inf)  # nobody is silent before the clock runs
         for name in self.sim_names:
             self.executive.set_clock_zero(name, 0.0)
         self.timings_s["connect"] = time.perf_counter() - t0 - self.timings_s["fleet_start"]
@@ -360,8 +364,11 @@ class Run:
         self.timings_s["upload"] = time.perf_counter() - t0 - self.timings_s["fleet_start"] - self.timings_s["connect"]
         self.dispatcher.start_all(list(missions))
         self.timings_s["dispatch"] = time.perf_counter() - t0
-        if time.time() > self.epoch_unix_s:
-            self.notes.append(f"dispatch ended {time.time() - self.epoch_unix_s:.1f} s after the mission epoch")
+        if self.fleet is not None:
+            self.epoch_unix_s = time.time() + EPOCH_MARGIN_S
+            self.fleet.start_clock(self.epoch_unix_s)
+            self.recorder.add_metadata("avops.clock", {"epoch_unix_s": f"{self.epoch_unix_s:.6f}"})
+        self.executive.start_clock(time.monotonic() + max(0.0, self.epoch_unix_s - time.time()) if self.fleet else time.monotonic())
         while time.time() < self.epoch_unix_s:
             self.executive.step(min(0.05, max(0.0, self.epoch_unix_s - time.time())))
 
