@@ -71,8 +71,9 @@ def big_run(tmp: Path, args: argparse.Namespace) -> None:
           f"{s['tasks_executed']}/{s['tasks_planned']} tasks, plan {result.plan_status}, wall {wall:.1f} s")
     for part in ("table", "plan", "dispatch", "flight", "recording", "report"):
         print(f"  {part:10s} {result.timings_s.get(part, 0.0):7.1f} s")
-    mission_s = s.get("makespan_executed_s") or 0.0
-    print(f"  flight phase real-time factor: {mission_s / flight:.1f}x (mission {mission_s:.0f} s in {flight:.1f} s)")
+    print(f"  flight phase real-time factor: {result.mission_s / flight:.1f}x (mission {result.mission_s:.0f} s in "
+          f"{flight:.1f} s, to the last vehicle in the sink; last task at {s.get('makespan_executed_s') or 0:.0f} s); "
+          f"replans {result.replans}")
 
 
 def coverage(tmp: Path, runs: int) -> None:

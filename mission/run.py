@@ -94,6 +94,7 @@ class RunResult:
     replans: int = 0
     plan_status: str = ""
     notes: list[str] = field(default_factory=list)
+    mission_s: float = 0.0  # mission time when the flight phase ended
 
 
 def _cache_dir() -> Path:
@@ -204,6 +205,7 @@ class Run:
         self.epoch_unix_s = 0.0
         self.plan: dict[str, Any] = {}
         self.plan_status = ""
+        self.mission_end_s = 0.0
         self._attitude: dict[str, dict[str, float]] = {}
         self._boot_s: dict[str, float] = {}
         self._record_s = 0.0
@@ -299,7 +301,7 @@ class Run:
             raise KeyboardInterrupt
         not_done = [t for t in report["tasks"] if t.get("executed_s") is None]
         return RunResult(self.out_path, report, 1 if not_done else 0, self.timings_s,
-                         self.executive.replans if self.executive else 0, self.plan_status, self.notes)
+                         self.executive.replans if self.executive else 0, self.plan_status, self.notes, self.mission_end_s)
 
     def _start(self, table: dict[str, Any]) -> None:
         t0 = time.perf_counter()
@@ -427,6 +429,7 @@ class Run:
                 update()
         self.timings_s["flight"] = time.perf_counter() - t0
         self.timings_s["recording"] = self._record_s
+        self.mission_end_s = self.mission_time_s()
 
     def _scenario_events(self, now_s: float) -> list[str]:
         reasons = []
