@@ -1,16 +1,20 @@
-"""The executive of `avops run`: follows task events, holds vehicles that would be early, detects lost vehicles, asks for replans.
+"""The executive of `avops run`: follows task events, paces and holds vehicles that would be early, detects lost vehicles.
 
 It sits on a `Dispatcher` (the MAVLink ground side) and never talks MAVLink itself. Precedence is
-held with ArduPilot's own means, so it works the same on `avops vehicle` and on a real autopilot:
-a vehicle whose current item is a task that another vehicle's task on the same target must
-precede (classify → attack → verify, plus the separation) is switched to LOITER when it comes
-within `hold_distance_m` of the target before it may arrive, and back to AUTO (which resumes the
-same item) as soon as, flying at its best ground speed, it can no longer be early. A vehicle's own
-classify → attack turnaround is ordered by construction and never held.
+held with ArduPilot's own means, so it works the same on `avops vehicle` and on a real autopilot.
+A vehicle flying to a task that another vehicle's task on the same target must precede
+(classify → attack → verify, plus the separation) is *paced*: DO_CHANGE_SPEED, down to its floor,
+so as to arrive `pace_margin_s` after the predecessor's predicted time (its vehicle's remaining
+route at its ground speed). If even at the floor it would be early, it is *held*: LOITER where it
+is, once within `hold_distance_m` of the target, and AUTO again (which resumes the same item) as
+soon as it can no longer be early. While the predecessor is not done, the earliest allowed time is
+never less than now + separation, so a vehicle cannot reach a task before its predecessor is done.
+A vehicle's own classify → attack turnaround is ordered by construction and never held.
 
-A vehicle is lost when it is silent for 3 s of simulated time and at least 1 s of wall time, or when
-it reports flight termination before its attack. Losses, scenario events and new targets go to the
-`replan` callback, which returns the new plan (or None when no plan exists).
+A vehicle is lost when it is silent for 3 s of simulated time and at least 1 s of wall time (counted
+from the mission epoch), when its link closes, or when it reports flight termination before its
+attack. `step()` returns the vehicles newly lost; the caller (mission.run) replans and hands the
+new plan to `set_plan`.
 
 Mission time: each vehicle's mission time is its autopilot clock (`time_boot_ms`) minus that clock's
 value at mission time 0 (`clock_zero_s`): 0 for `avops vehicle` processes that share the run's
