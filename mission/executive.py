@@ -238,9 +238,6 @@ class Executive:
             return False
         return all(self.tracks[n].in_sink or self.tracks[n].expended for n in self.live_vehicles())
 
-    def lost_vehicles(self) -> list[str]:
-        return [n for n, t in self.tracks.items() if t.lost]
-
     # ------------------------------------------------------------------ the loop
 
     def step(self, timeout_s: float = 0.05) -> list[str]:

@@ -52,11 +52,6 @@ DEFAULT_SPEEDUP = 20.0
 FLEET_FDM_RATE_HZ = 60
 REPLAN_TIME_LIMIT_S = 10.0
 EPOCH_MARGIN_S = 0.3  # wall seconds between sending the epoch and the mission clock starting  # wall seconds: the fleet loiters meanwhile
-TELEMETRY_STATE_EVERY = 1  # record a state with every GLOBAL_POSITION_INT
-
-
-class RunError(MissionError):
-    """Raised when a run cannot go on (a vehicle never answers, an upload fails); exit code 1."""
 
 
 @dataclass(frozen=True)
