@@ -356,6 +356,53 @@ def loop_back(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, nee
     return top
 
 
+def detour_point(start: GeoPoint, heading_deg: float, target: GeoPoint, aircraft: str, extra_s: float,
+                 wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0) -> GeoPoint | None:
+    """A via point abeam the middle of the line start → target that makes the flight through it take
+    `extra_s` longer than the direct one (the model's Dubins-in-wind timing, horizontal only).
+
+    It spends a delay flying, where a timed loiter would first have to capture its circle. The
+    point lies on the side the aircraft already heads to; None when `extra_s` <= 0 or a detour
+    of 50 km abeam would not take that long.
+    """
+    if extra_s <= 0.0:
+        return None
+    perf = leg_performance(aircraft)
+    r, v = perf.turn_radius_m, perf.tas_m_s
+    we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
+    frame = LocalFrame(target)
+    e0, n0 = frame.to_enu_deg(start.lat_deg, start.lon_deg)
+    pose = dubins.Pose(e0, n0, heading_deg % 360.0)
+    length = math.hypot(e0, n0)
+    if length < 1.0:
+        return None
+    ue, un = -e0 / length, -n0 / length  # unit vector start → target
+    th = math.radians(90.0 - heading_deg)
+    side = 1.0 if -un * math.cos(th) + ue * math.sin(th) >= 0.0 else -1.0  # left of the line if heading there
+    pe, pn = -un * side, ue * side
+    need = direct_approach(pose, perf, we, wn).time_s + extra_s
+
+    def via(abeam_m: float) -> tuple[float, float]:
+        return e0 + 0.5 * length * ue + abeam_m * pe, n0 + 0.5 * length * un + abeam_m * pn
+
+    def time_through(abeam_m: float) -> float:
+        ve, vn = via(abeam_m)
+        first = direct_approach(dubins.Pose(pose.east_m - ve, pose.north_m - vn, pose.heading_deg), perf, we, wn)
+        second = direct_approach(dubins.Pose(ve, vn, first.arrival_heading_deg), perf, we, wn)
+        return first.time_s + second.time_s
+
+    lo, hi = 0.0, max(2.0 * r, 0.5 * v * extra_s)
+    while time_through(hi) < need:
+        lo, hi = hi, 2.0 * hi
+        if hi > 50_000.0:
+            return None
+    while hi - lo > 1.0:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if time_through(mid) < need else (lo, mid)
+    ve, vn = via(hi)
+    return frame.from_enu(ve, vn, 0.0).with_alt(start.alt_m)
+
+
 @functools.lru_cache(maxsize=65536)
 def _offset_m(target_lat: float, target_lon: float, lat: float, lon: float) -> tuple[float, float]:
     """(east_m, north_m) of a point in the target's local frame (cached: a table's legs share them)."""

@@ -9,6 +9,7 @@ import math
 import numbers
 import os
 import signal
+import struct
 import threading
 import time
 from collections import deque
@@ -18,6 +19,8 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import orjson
+from mcap.records import MessageIndex
+from mcap.opcode import Opcode
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
 
 from logs import topics
@@ -41,6 +44,61 @@ _b64 = binascii.b2a_base64
 _wall_ns = time.time_ns
 # a dict rather than Direction(value): enum lookups cost more than the rest of a MAVLink record
 _DIRECTIONS: dict[object, str] = {d.value: d.value for d in topics.Direction}
+
+
+# a Message record: opcode, record length, then the fields of mcap's Message.write in its order
+_MESSAGE_RECORD = struct.Struct("<BQHIQQ")
+_MESSAGE_FIELDS_LEN = _MESSAGE_RECORD.size - 9
+
+
+class _Writer(Writer):
+    """mcap's Writer, adding queued messages in one loop with one struct.pack each.
+
+    What `Writer.add_message` and its chunk builder do for each message (statistics, chunk message
+    index, the Message record, closing a full chunk), over the writer's own state: the file is
+    byte for byte the one `add_message` writes (tests/test_logs_roundtrip.py compares), at about
+    half its cost, the benchmark's goal. The rest (chunks, compression, indexes, summary) is
+    mcap's code.
+    """
+
+    def add_queued(self, queue: deque[tuple[Any, ...]], counts: list[int]) -> bool:
+        """Add the messages at the head of `queue` ((channel id, log ns, data, publish ns) tuples) up to
+        the first other item; count them per channel id in `counts`. True when any was added."""
+        builder = self._Writer__chunk_builder  # type: ignore[attr-defined]
+        if builder is None or not queue or queue[0][0] is None:
+            return False
+        stats = self._Writer__statistics  # type: ignore[attr-defined]
+        per_channel = stats.channel_message_counts
+        indices = builder.message_indices
+        buf = builder.record_writer._buffer
+        write, tell, pack, popleft = buf.write, buf.tell, _MESSAGE_RECORD.pack, queue.popleft
+        chunk_size = self._Writer__chunk_size  # type: ignore[attr-defined]
+        opcode = int(Opcode.MESSAGE)
+        while queue and queue[0][0] is not None:
+            channel_id, log_time, data, publish_time = popleft()
+            if stats.message_count == 0 or log_time < stats.message_start_time:
+                stats.message_start_time = log_time
+            if log_time > stats.message_end_time:
+                stats.message_end_time = log_time
+            per_channel[channel_id] += 1
+            stats.message_count += 1
+            if builder.num_messages == 0 or log_time < builder.message_start_time:
+                builder.message_start_time = log_time
+            if log_time > builder.message_end_time:
+                builder.message_end_time = log_time
+            index = indices.get(channel_id)
+            if not index:
+                index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+            index.records.append((log_time, tell()))
+            builder.num_messages += 1
+            write(pack(opcode, _MESSAGE_FIELDS_LEN + len(data), channel_id, 0, log_time, publish_time))
+            write(data)
+            counts[channel_id] += 1
+            if tell() > chunk_size:
+                self._Writer__finalize_chunk()  # type: ignore[attr-defined]
+                buf = builder.record_writer._buffer  # a new buffer per chunk
+                write, tell = buf.write, buf.tell
+        return True
 
 
 @contextlib.contextmanager
@@ -167,7 +225,7 @@ class Recorder:
         except OSError as exc:
             raise RecordError(f"{self.path}: cannot create the log: {exc.strerror or exc}") from exc
         try:
-            self._writer: Writer | None = Writer(
+            self._writer: _Writer | None = _Writer(
                 self._file,
                 chunk_size=chunk_size_bytes,
                 compression=CompressionType.ZSTD,
@@ -280,24 +338,21 @@ class Recorder:
                 self._error = exc
                 return
 
-    def _drain(self, writer: Writer) -> bool:
+    def _drain(self, writer: _Writer) -> bool:
         """Write every queued item (under self._lock); True when any was written."""
-        queue, add, counts = self._queue, writer.add_message, self._counts_by_id
+        queue, counts = self._queue, self._counts_by_id
         wrote = False
         while queue:
-            item = queue.popleft()
-            channel_id = item[0]
-            if channel_id is None:
-                if item[1] is _FLUSH:  # a flush waiter, released once the chunk is closed
-                    self._callbacks.append(item[2].set)
-                    self._flush_requested = True
-                else:
-                    getattr(writer, item[1])(*item[2])
-                    self._pending = True
+            if writer.add_queued(queue, counts):
+                wrote = True
                 continue
-            add(*item)
-            counts[channel_id] += 1
-            wrote = True
+            item = queue.popleft()
+            if item[1] is _FLUSH:  # a flush waiter, released once the chunk is closed
+                self._callbacks.append(item[2].set)
+                self._flush_requested = True
+            else:
+                getattr(writer, item[1])(*item[2])
+                self._pending = True
         if wrote:
             self._pending = True
         self._last_drain_s = time.monotonic()

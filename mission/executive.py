@@ -33,11 +33,13 @@ from typing import Any
 
 from dynamics.geodesy import inverse_deg
 from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, TaskEvent
-from mission.items import RoleKind, VehicleMission
+from mission.items import MavCmd, RoleKind, VehicleMission
 
 log = logging.getLogger(__name__)
 
 TASK_ORDER = ("classify", "attack", "verify")
+# how fast the aircraft slow down at constant height (JSBSim, cruise to floor: c172p and T-6 0.7, J3Cub 0.56)
+DECEL_M_S2 = 0.6
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,20 @@ def planned_tasks(plan: Mapping[str, Any], vehicle_names: Sequence[str], target_
     return out
 
 
+def slowest_arrival_s(dist_m: float, airspeed_m_s: float, wind_m_s: float, floor_m_s: float, decel_m_s2: float) -> float:
+    """Seconds to fly `dist_m` slowing down from `airspeed_m_s` to `floor_m_s` at `decel_m_s2` from now on,
+    with `wind_m_s` added to the airspeed along the track (ground speed never below 1 m/s)."""
+    g0 = max(1.0, airspeed_m_s + wind_m_s)
+    gf = max(1.0, floor_m_s + wind_m_s)
+    if g0 <= gf:
+        return dist_m / g0
+    tau_s = (g0 - gf) / decel_m_s2
+    slowing_m = 0.5 * (g0 + gf) * tau_s
+    if dist_m >= slowing_m:
+        return tau_s + (dist_m - slowing_m) / gf
+    return (g0 - math.sqrt(max(0.0, g0 * g0 - 2.0 * decel_m_s2 * dist_m))) / decel_m_s2
+
+
 class Executive:
     """Runs a dispatched fleet to the end of its tasks: events, precedence holds, losses, replans."""
 
@@ -128,10 +144,10 @@ class Executive:
         acceptance_radius_m: float = 50.0,
         cruise_m_s: Mapping[str, float] | None = None,
         min_airspeed_m_s: Mapping[str, float] | None = None,
-        pace_margin_s: float = 3.0,
+        max_airspeed_m_s: Mapping[str, float] | None = None,
+        pace_margin_s: float = 1.0,
         guard_margin_s: float = 0.0,
-        guard_speed_m_s: float = 0.5,
-        slowdown_s: float = 40.0,
+        decel_m_s2: float = DECEL_M_S2,
         silence_sim_s: float = 3.0,
         silence_wall_s: float = 1.0,
         on_task: Callable[[dict[str, Any]], None] | None = None,
@@ -147,10 +163,10 @@ class Executive:
         self.acceptance_radius_m = acceptance_radius_m
         self.cruise_m_s = dict(cruise_m_s or {})
         self.min_airspeed_m_s = dict(min_airspeed_m_s or {})
+        self.max_airspeed_m_s = dict(max_airspeed_m_s or {})  # default: cruise (no catching up)
         self.pace_margin_s = pace_margin_s
         self.guard_margin_s = guard_margin_s
-        self.guard_speed_m_s = guard_speed_m_s
-        self.slowdown_s = slowdown_s  # time an aircraft needs to slow from cruise to its floor (a T-6: ~25 s)
+        self.decel_m_s2 = decel_m_s2
         self.silence_sim_s = silence_sim_s
         self.silence_wall_s = silence_wall_s
         self.epoch_monotonic_s = time.monotonic()  # when mission time started to run (see start_clock)
@@ -407,7 +423,8 @@ class Executive:
             lat, lon = item.lat_deg, item.lon_deg
             if m.roles[i].kind is RoleKind.DEPARTURE:
                 extra_s += max(0.0, item.param1)
-        eta = now + max(0.0, path_m - self.acceptance_radius_m) / gs + extra_s
+        # paced to its planned time, it is not early on it
+        eta = max(now + max(0.0, path_m - self.acceptance_radius_m) / gs + extra_s, -math.inf if planned is None else planned)
         role = m.roles[st.current_seq]
         if depth < 4 and role.kind is RoleKind.TASK and role.target and role.task:
             blocked, ready = self._ready_s(vehicle, role.target, role.task, depth + 1)
@@ -423,7 +440,12 @@ class Executive:
         track = self.tracks[name]
         if mission is None or st.current_seq < 0 or st.current_seq >= len(mission.roles) or math.isnan(st.lat_deg):
             return
-        role = mission.roles[st.current_seq]
+        seq = st.current_seq
+        via = None
+        if (mission.roles[seq].kind is RoleKind.DEPARTURE and mission.items[seq].command == MavCmd.NAV_WAYPOINT
+                and seq + 1 < len(mission.roles)):
+            via, seq = mission.items[seq], seq + 1  # a departure detour: paced as part of the leg to the task after it
+        role = mission.roles[seq]
         now = self.vehicle_time_s(name)
         if role.kind is not RoleKind.TASK or role.target not in self.targets or role.task is None or now is None:
             if track.holding is not None and now is not None:
@@ -431,36 +453,33 @@ class Executive:
             self._pace(name, track, None)
             return
         blocked, ready_s = self._ready_s(name, role.target, role.task)
-        if not blocked:
-            self._pace(name, track, None)
-            if track.holding is not None:
-                self._release(name, track, now, "nothing to wait for")
-            return
         lat, lon, _alt = self.targets[role.target]
-        dist_m = max(0.0, inverse_deg(st.lat_deg, st.lon_deg, lat, lon).distance_m - self.acceptance_radius_m)
+        if via is None:
+            dist_m = inverse_deg(st.lat_deg, st.lon_deg, lat, lon).distance_m
+        else:
+            dist_m = (inverse_deg(st.lat_deg, st.lon_deg, via.lat_deg, via.lon_deg).distance_m
+                      + inverse_deg(via.lat_deg, via.lon_deg, lat, lon).distance_m)
+        dist_m = max(0.0, dist_m - self.acceptance_radius_m)
         gs = st.groundspeed_m_s if math.isfinite(st.groundspeed_m_s) and st.groundspeed_m_s > 1.0 else 1.0
         airspeed = st.airspeed_m_s if math.isfinite(st.airspeed_m_s) and st.airspeed_m_s > 1.0 else gs
-        # pacing: fly slower (never below the vehicle's minimum airspeed) to arrive `pace_margin_s` after the ready time
+        planned = self.status.get((role.target, role.task))
+        schedule_s = planned.planned.planned_time_s if planned and planned.planned and planned.planned.vehicle == name else None
+        if not blocked:
+            if track.holding is not None:
+                self._release(name, track, now, "nothing to wait for")
+            self._pace(name, track, self._paced_airspeed_m_s(name, now, dist_m, gs, airspeed, schedule_s))
+            return
+        # pacing: to its planned time, never before `pace_margin_s` after the ready time
         if ready_s is not None and track.holding is None:
-            slack_s = ready_s + self.pace_margin_s - now
-            eta_s = dist_m / gs
-            wanted = self.cruise_m_s.get(name, airspeed)
-            if slack_s > eta_s > 0:
-                wanted = airspeed * eta_s / slack_s
-            self._pace(name, track, wanted)
-        # the guard: arriving before the ready time even a little faster than planned means a hold. A
-        # vehicle still slowing down to its paced airspeed is judged at that airspeed: near the target
-        # it has reached it, and the ready time is never less than now + separation while the
+            target_s = max(ready_s + self.pace_margin_s, -math.inf if schedule_s is None else schedule_s)
+            self._pace(name, track, self._paced_airspeed_m_s(name, now, dist_m, gs, airspeed, target_s))
+        # the guard: a vehicle that would arrive before the ready time even slowing down to its floor
+        # from now on is held. The ready time is never less than now + separation while the
         # predecessor is not done, so a vehicle cannot reach a task before its predecessor.
-        commanded = track.commanded_airspeed_m_s
-        speed = gs if commanded is None else min(gs, max(1.0, gs - (airspeed - commanded)))
-        floor = self.min_airspeed_m_s.get(name)
-        if floor is not None and dist_m / gs > self.slowdown_s:
-            # far out there is still time to slow down to the floor: only then is it truly early
-            speed = max(1.0, floor + (gs - airspeed))
-        earliest_s = now + dist_m / (speed + self.guard_speed_m_s)
+        floor = self.min_airspeed_m_s.get(name, airspeed)
+        earliest_s = now + slowest_arrival_s(dist_m, airspeed, gs - airspeed, floor, self.decel_m_s2)
         early = ready_s is None or earliest_s < ready_s + self.guard_margin_s
-        if track.holding is None and early and dist_m <= self.hold_distance_m.get(name, 1500.0):
+        if track.holding is None and early and via is None and dist_m <= self.hold_distance_m.get(name, 1500.0):
             why = ("waiting for " + (f"the {TASK_ORDER[TASK_ORDER.index(role.task) - 1]} of {role.target}" if ready_s is None
                    else f"{ready_s:.1f} s (predecessor + separation); earliest arrival {earliest_s:.1f} s, {dist_m:.0f} m out"))
             try:
@@ -477,13 +496,27 @@ class Executive:
             # released as soon as it can no longer be early (paced down to its floor if still far out)
             self._release(name, track, now, "released")
 
+    def _paced_airspeed_m_s(self, name: str, now_s: float, dist_m: float, gs: float, airspeed: float,
+                            target_s: float | None) -> float | None:
+        """The airspeed that reaches the task `dist_m` ahead at `target_s` (None: no time to keep, cruise).
+
+        The ground speed it needs, less the wind's share of the present one; `_pace` clips it to
+        the vehicle's range, so one that cannot be on time is as near as it can be."""
+        if target_s is None:
+            return None
+        slack_s = target_s - now_s
+        if slack_s <= 0.0:
+            return math.inf
+        return airspeed + dist_m / slack_s - gs
+
     def _pace(self, name: str, track: _VehicleTrack, airspeed_m_s: float | None) -> None:
-        """Command `airspeed_m_s` (None: back to cruise), clipped to [min, cruise], when it differs enough."""
+        """Command `airspeed_m_s` (None: back to cruise), clipped to [min, max], when it differs enough."""
         cruise = self.cruise_m_s.get(name)
         if cruise is None:
             return
         floor = self.min_airspeed_m_s.get(name, 0.7 * cruise)
-        wanted = cruise if airspeed_m_s is None else min(cruise, max(floor, airspeed_m_s))
+        top = self.max_airspeed_m_s.get(name, cruise)
+        wanted = cruise if airspeed_m_s is None else min(top, max(floor, airspeed_m_s))
         current = cruise if track.commanded_airspeed_m_s is None else track.commanded_airspeed_m_s
         if abs(wanted - current) < 1.0:
             return

@@ -265,6 +265,12 @@ class MissionOptions:
     turn_radius_m: Mapping[str, float] = field(default_factory=dict)
     # per vehicle name: AMSL altitude of its home (relative frame); default its scenario position's altitude
     home_alt_m: Mapping[str, float] = field(default_factory=dict)
+    # per vehicle name: its own loiter radius (its aircraft's), else loiter_radius_m
+    vehicle_loiter_radius_m: Mapping[str, float] = field(default_factory=dict)
+    # per vehicle name: how its staged departure spends the delay instead of a timed loiter at the source,
+    # which first has to capture its circle: flying through a detour point (lat_deg, lon_deg) at the
+    # height of its first task, or (None) not at all, the executive's pacing absorbing the delay
+    departure_via: Mapping[str, tuple[float, float] | None] = field(default_factory=dict)
 
 
 TASK_NAMES = ("classify", "attack", "verify")
@@ -408,16 +414,12 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             roles.append(ItemRole(RoleKind.HOME))
         if opts.on_ground:
             add(ItemRole(RoleKind.TAKEOFF), MavCmd.NAV_TAKEOFF, src, src.alt_m, param1=opts.takeoff_pitch_deg)
-        # staged departure: loiter d_v seconds at the source, leaving on the tangent toward the next item
-        add(
-            ItemRole(RoleKind.DEPARTURE, planned_time_s=float(route["_delay"])),
-            MavCmd.NAV_LOITER_TIME,
-            src,
-            src.alt_m,
-            param1=float(route["_delay"]),
-            param3=opts.loiter_radius_m,
-            param4=1.0,
-        )
+        loiter_radius_m = float(opts.vehicle_loiter_radius_m.get(vname, opts.loiter_radius_m))
+        departure = ItemRole(RoleKind.DEPARTURE, planned_time_s=float(route["_delay"]))
+        departure_at = len(items)
+        if vname not in opts.departure_via:
+            # staged departure: loiter d_v seconds at the source, leaving on the tangent toward the next item
+            add(departure, MavCmd.NAV_LOITER_TIME, src, src.alt_m, param1=float(route["_delay"]), param3=loiter_radius_m, param4=1.0)
         visits = route.get("visits") or []
         if not isinstance(visits, list):
             raise MissionInputError(f"plan: routes[{route['_index']}].visits: expected a list, found {type(visits).__name__}")
@@ -455,7 +457,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
                     add(role, MavCmd.NAV_WAYPOINT, tpos, amsl, param2=opts.acceptance_radius_m)
                     add(ItemRole(RoleKind.TERMINATE, target=tname), MavCmd.DO_FLIGHTTERMINATION, param1=1.0)
                 else:
-                    add(role, MavCmd.NAV_LOITER_UNLIM, tpos, amsl, param3=opts.loiter_radius_m)
+                    add(role, MavCmd.NAV_LOITER_UNLIM, tpos, amsl, param3=loiter_radius_m)
             else:
                 add(role, MavCmd.NAV_WAYPOINT, tpos, amsl, param2=opts.acceptance_radius_m)
             places.append(tpos)
@@ -467,7 +469,13 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
         if not expended:
             # without a sink in the scenario a vehicle with nothing left to do loiters over its source
             end_place = sink if sink is not None else src
-            add(ItemRole(RoleKind.SINK), MavCmd.NAV_LOITER_UNLIM, end_place, end_place.alt_m + offset_m, param3=opts.loiter_radius_m)
+            add(ItemRole(RoleKind.SINK), MavCmd.NAV_LOITER_UNLIM, end_place, end_place.alt_m + offset_m, param3=loiter_radius_m)
+        via = opts.departure_via.get(vname)
+        if via is not None:
+            # the detour point, at the height of the first item after it (the planned leg changes height from the start)
+            items.insert(departure_at, {"frame": frame, "command": MavCmd.NAV_WAYPOINT, "x": deg_to_e7(via[0]), "y": deg_to_e7(via[1]),
+                                        "z": items[departure_at]["z"], "param2": opts.acceptance_radius_m})
+            roles.insert(departure_at, departure)
         built = tuple(MissionItem(seq=s, **it) for s, it in enumerate(items))
         out[vname] = VehicleMission(
             vehicle=vname,

@@ -31,7 +31,7 @@ from typing import Any
 
 from dynamics.aircraft import get_aircraft, performance
 from dynamics.fdm import JSBSIM_VERSION
-from dynamics.flight_time import TargetSite, VehicleStart
+from dynamics.flight_time import TargetSite, VehicleStart, detour_point
 from dynamics.geodesy import GeoPoint
 from logs import topics
 from logs.reader import load_run
@@ -40,9 +40,9 @@ from logs.report import build_report
 from mission import link as mavlink
 from mission.dispatch import Dispatcher, DispatchError, EventKind, TaskEvent
 from mission.errors import MissionError
-from mission.executive import Executive, plan_names, planned_tasks
+from mission.executive import DECEL_M_S2, Executive, plan_names, planned_tasks, slowest_arrival_s
 from mission.fleet import Fleet, VehicleSpec
-from mission.items import AttackEnd, MissionOptions, RoleKind, VehicleMission, build_missions
+from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
 from mission.scenario import Scenario, TurbulenceLevel, flight_time_table, load_scenario
 from planner import InfeasibleError, Problem, Settings, solve
 
@@ -343,13 +343,15 @@ class Run:
             st = self.dispatcher.connect(v.name, address)
             self.sysids[st.system_id] = v.name
         positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in sc.vehicles}
-        missions = self._missions(self.plan, positions)
+        missions = self._missions(self.plan, positions, {v.name: v.heading_deg for v in sc.vehicles})
         tasks = planned_tasks(self.plan, plan_names(self.plan, "vehicles", [v.name for v in sc.vehicles]),
                               plan_names(self.plan, "targets", [t.name for t in sc.targets]))
         self.executive = Executive(
             self.dispatcher, missions, tasks, self.targets, separation_s=sc.planner.separation_s, speedup=self.speedup,
             cruise_m_s={v.name: get_aircraft(v.aircraft).cruise_tas_m_s for v in sc.vehicles},
-            min_airspeed_m_s={v.name: pacing_floor_m_s(v.aircraft) for v in sc.vehicles}, hold_distance_m={v.name: hold_distance_m(v.aircraft) for v in sc.vehicles},
+            min_airspeed_m_s={v.name: pacing_floor_m_s(v.aircraft) for v in sc.vehicles},
+            max_airspeed_m_s={v.name: pacing_top_m_s(v.aircraft) for v in sc.vehicles},
+            hold_distance_m={v.name: hold_distance_m(v.aircraft) for v in sc.vehicles},
             on_task=self._on_task, on_log=self._on_log)
         self.executive.start_clock(math.inf)  # nobody is silent before the clock runs
         for name in self.sim_names:
@@ -369,18 +371,32 @@ class Run:
         while time.time() < self.epoch_unix_s:
             self.executive.step(min(0.05, max(0.0, self.epoch_unix_s - time.time())))
 
-    def _missions(self, plan: dict[str, Any], positions: dict[str, tuple[float, float, float]]) -> dict[str, VehicleMission]:
+    def _missions(self, plan: dict[str, Any], positions: dict[str, tuple[float, float, float]],
+                  headings: dict[str, float]) -> dict[str, VehicleMission]:
         """One mission per live vehicle: `avops vehicle` ends an attack in flight termination, an autopilot that
-        refuses it gets a loiter (the dispatcher's fallback)."""
+        refuses it gets a loiter (the dispatcher's fallback). Departure delays are flown, not loitered."""
         live = set(self.executive.live_vehicles()) if self.executive else {v.name for v in self.sc.vehicles}
         scenario = _mission_scenario(self.sc, positions, self.targets)
-        out = {}
-        for v in self.sc.vehicles:
-            if v.name in live:
-                # each aircraft loiters on its own circle (a c172p cannot fly ArduPilot's 80 m default)
-                opts = MissionOptions(attack_end=AttackEnd.TERMINATE, loiter_radius_m=get_aircraft(v.aircraft).loiter_radius_m)
-                out[v.name] = _skip_absorbable_departure(build_missions(plan, scenario, opts)[v.name], v.aircraft)
-        return out
+        vehicles = [v for v in self.sc.vehicles if v.name in live]
+        vnames = plan_names(plan, "vehicles", [v.name for v in self.sc.vehicles])
+        tnames = plan_names(plan, "targets", list(self.targets))
+        first_visits = {vnames[r["vehicle"] - 1]: r["visits"][0] for r in plan.get("routes", []) if r.get("visits")}
+        delays = {vnames[d["vehicle"] - 1]: float(d.get("delay") or 0.0) for d in plan.get("departures", [])}
+        via = {}
+        for v in vehicles:
+            first = first_visits.get(v.name)
+            if first is not None and first.get("time") is not None:
+                target = self.targets[tnames[first["target"] - 1]]
+                via[v.name] = departure_via(v.aircraft, positions[v.name], headings[v.name], target, delays.get(v.name, 0.0),
+                                            float(first["time"]), self.sc.environment.wind_speed_m_s, self.sc.environment.wind_from_deg)
+        opts = MissionOptions(
+            attack_end=AttackEnd.TERMINATE,
+            # each aircraft loiters on its own circle (a c172p cannot fly ArduPilot's 80 m default)
+            vehicle_loiter_radius_m={v.name: get_aircraft(v.aircraft).loiter_radius_m for v in vehicles},
+            departure_via=via,
+        )
+        built = build_missions(plan, scenario, opts)
+        return {v.name: built[v.name] for v in vehicles}
 
     def _record_plan(self, plan: dict[str, Any], time_s: float, reason: str) -> None:
         vnames = plan_names(plan, "vehicles", [v.name for v in self.sc.vehicles])
@@ -484,13 +500,14 @@ class Run:
                 self._on_log("warning", f"{name}: LOITER refused while replanning: {exc}", now)
         positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in self.sc.vehicles}
         starts = []
+        headings = {v.name: v.heading_deg for v in self.sc.vehicles}
         slots = {v.name: k + 1 for k, v in enumerate(self.sc.vehicles)}
         for name in live:
             st = self.dispatcher.state(name)
             v = self.sc.vehicle(name)
             positions[name] = (st.lat_deg, st.lon_deg, st.alt_m)
             endurance = None if v.endurance_s is None else max(0.0, v.endurance_s - now)
-            heading = st.heading_deg if math.isfinite(st.heading_deg) else v.heading_deg
+            heading = headings[name] = st.heading_deg if math.isfinite(st.heading_deg) else v.heading_deg
             starts.append(VehicleStart(name, v.aircraft, GeoPoint(st.lat_deg, st.lon_deg, st.alt_m), heading,
                                        endurance_s=endurance, altitude_slot=slots[name]))
         settings = dataclasses.replace(self.settings, time_limit_s=min(self.settings.time_limit_s or REPLAN_TIME_LIMIT_S, REPLAN_TIME_LIMIT_S))
@@ -518,7 +535,7 @@ class Run:
             return
         vnames = plan_names(plan, "vehicles", live)
         tnames = plan_names(plan, "targets", pending_targets)
-        missions = self._missions(plan, positions)
+        missions = self._missions(plan, positions, headings)
         uploaded = {}
         for name, m in missions.items():  # the fleet still loiters: upload everything, then start together
             try:
@@ -580,27 +597,30 @@ def pacing_floor_m_s(aircraft: str) -> float:
     return 1.05 * get_aircraft(aircraft).min_tas_m_s
 
 
-def _skip_absorbable_departure(m: VehicleMission, aircraft: str) -> VehicleMission:
-    """Drop the staged-departure loiter when the executive's pacing can absorb the delay instead.
+def pacing_top_m_s(aircraft: str) -> float:
+    """The fastest airspeed the executive paces a late aircraft to: 20 % above cruise, within its maximum."""
+    ac = get_aircraft(aircraft)
+    return min(ac.max_tas_m_s, 1.2 * ac.cruise_tas_m_s)
 
-    A timed loiter at the source first has to capture its circle (a c172p's is 700 m in radius),
-    which costs far more than a short delay. The executive slows a vehicle that would be early on
-    the leg to a task another vehicle's task must precede (down to `pacing_floor_m_s`), which is
-    why the planner delays it at all; a delay that flying the first leg slowly absorbs needs no
-    loiter (a small shortfall ends in a short hold before the task, still cheaper than a capture).
+
+def departure_via(aircraft: str, start: tuple[float, float, float], heading_deg: float, target: tuple[float, float, float],
+                  delay_s: float, first_task_s: float, wind_speed_m_s: float, wind_from_deg: float) -> tuple[float, float] | None:
+    """How a vehicle spends its planned departure delay (`MissionOptions.departure_via`): None (no departure
+    item) when the executive's pacing absorbs it on the first leg, else a detour point that takes the delay.
+
+    A timed loiter at the source would first have to capture its circle (a T-6's is 1400 m in
+    radius), which costs far more than most delays. The executive paces a vehicle to its planned
+    task times, slowing down (at `DECEL_M_S2`) to `pacing_floor_m_s`; four fifths of what that
+    absorbs on the first leg is left to it, a longer delay is flown as a detour
+    (`dynamics.flight_time.detour_point`) that arrives a second early, the pacing taking the rest.
     """
     ac = get_aircraft(aircraft)
-    stretch = ac.cruise_tas_m_s / pacing_floor_m_s(aircraft) - 1.0
-    first_task_s = next((r.planned_time_s for r in m.roles if r.kind is RoleKind.TASK and r.planned_time_s), None)
-
-    def absorbable(delay_s: float) -> bool:
-        return first_task_s is not None and delay_s <= stretch * max(0.0, first_task_s - delay_s)
-
-    keep = [i for i, r in enumerate(m.roles) if not (r.kind is RoleKind.DEPARTURE and absorbable(r.planned_time_s or 0.0))]
-    if len(keep) == len(m.roles):
-        return m
-    items = tuple(dataclasses.replace(m.items[i], seq=n) for n, i in enumerate(keep))
-    return dataclasses.replace(m, items=items, roles=tuple(m.roles[i] for i in keep))
+    leg_s = max(0.0, first_task_s - delay_s)
+    absorbable_s = slowest_arrival_s(ac.cruise_tas_m_s * leg_s, ac.cruise_tas_m_s, 0.0, pacing_floor_m_s(aircraft), DECEL_M_S2) - leg_s
+    if delay_s <= 0.8 * absorbable_s:
+        return None
+    point = detour_point(GeoPoint(*start), heading_deg, GeoPoint(*target), aircraft, delay_s - 1.0, wind_speed_m_s, wind_from_deg)
+    return None if point is None else (point.lat_deg, point.lon_deg)
 
 
 def hold_distance_m(aircraft: str) -> float:

@@ -79,6 +79,24 @@ def test_ardupilot_layout_of_the_paper_plan() -> None:
     assert u3[2].z == 660.0
 
 
+def test_departure_via_and_per_vehicle_loiter_radius() -> None:
+    """`departure_via`: a detour waypoint at the height of the item after it replaces the timed loiter,
+    or (None) no departure item at all; each vehicle's loiters use its own radius."""
+    opts = MissionOptions(departure_via={"uav2": (47.03, 7.97), "uav1": None}, vehicle_loiter_radius_m={"uav2": 700.0, "uav3": 400.0},
+                          loiter_radius_m=80.0)
+    m = build_missions(PLAN, SCENARIO, opts)
+    u1, u2, u3 = m["uav1"], m["uav2"], m["uav3"]
+    assert _cmds(u1.items) == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_WAYPOINT, MavCmd.NAV_WAYPOINT, MavCmd.NAV_WAYPOINT, MavCmd.DO_FLIGHTTERMINATION]
+    assert [r.kind for r in u1.roles[:2]] == [RoleKind.HOME, RoleKind.TASK]
+    assert _cmds(u2.items) == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_WAYPOINT, MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_UNLIM]
+    via = u2.items[1]
+    assert (via.x, via.y, via.z, via.param2) == (470300000, 79700000, u2.items[2].z, 50.0)
+    assert u2.roles[1] == u2.roles[1].__class__(RoleKind.DEPARTURE, planned_time_s=12.5)
+    assert [it.seq for it in u2.items] == [0, 1, 2, 3] and u2.task_seqs()[2].task == "verify"
+    assert u2.items[3].param3 == 700.0  # the sink loiter, on uav2's own circle
+    assert (u3.items[1].command, u3.items[1].param3, u3.items[2].param3) == (MavCmd.NAV_LOITER_TIME, 400.0, 400.0)
+
+
 def test_roles_carry_targets_tasks_and_planned_times() -> None:
     """Each task item knows its target, task and planned time; the departure knows d_v."""
     vm = build_missions(PLAN, SCENARIO)

@@ -54,6 +54,27 @@ def test_simulated_turnaround_ends_over_the_target_low_enough() -> None:
     assert sim.time_s >= (170.0 - ft.ALT_TOLERANCE_M) / ft.leg_performance("J3Cub").sink_rate_m_s
 
 
+@pytest.mark.parametrize("aircraft, extra_s, wind", [("c172p", 30.0, (0.0, 0.0)), ("t6texan2", 20.0, (5.0, 250.0))])
+def test_detour_through_its_point_takes_the_extra_time_in_jsbsim(aircraft: str, extra_s: float, wind: tuple[float, float]) -> None:
+    """`detour_point`: abeam the middle of the line, on the heading's side; flown in JSBSim (start → via, then
+    via → target from the arrival heading) it takes the direct flight's time plus `extra_s` within 2 s."""
+    start, target = GeoPoint(47.0, 8.0, 800.0), GeoPoint(47.045, 8.0, 800.0)  # 5 km due north
+    heading = 20.0  # a little east of the line: the detour goes east
+    via = ft.detour_point(start, heading, target, aircraft, extra_s, *wind)
+    assert via is not None and via.alt_m == start.alt_m
+    assert inverse(start, via).distance_m == pytest.approx(inverse(via, target).distance_m, abs=1.0)
+    assert via.lon_deg > 8.0
+    assert ft.detour_point(start, heading, target, aircraft, 0.0, *wind) is None
+
+    def flown(a: GeoPoint, hdg: float, b: GeoPoint) -> ft.LegTime:
+        return ft.simulate_leg_time(ft.Leg(aircraft, a, hdg, b, ft.Task.CLASSIFY, False, *wind))
+
+    direct_s = flown(start, heading, target).time_s
+    first = flown(start, heading, via)
+    second = flown(via, first.arrival_heading_deg, target)
+    assert first.time_s + second.time_s == pytest.approx(direct_s + extra_s, abs=2.0)
+
+
 def test_simulate_table_through_the_cli(tmp_path: Path) -> None:
     """`avops times examples/paper.toml --method simulate --samples 4` writes a valid table flown in JSBSim."""
     out = tmp_path / "t.json"

@@ -220,3 +220,46 @@ def test_tables_routes_attachments_and_metadata_read_back_exactly(tmp_path: Path
     assert stored["scenario.toml"].data == attachment and stored["scenario.toml"].media_type == "application/toml"
     assert json_loads(stored["table.json"].data) == table
     assert log.info().metadata["extra"] == metadata
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    messages=st.lists(st.tuples(st.integers(1, 3), st.integers(0, 2**62), st.binary(max_size=300), st.integers(0, 2**62)), max_size=200),
+    chunk_size=st.sampled_from([64, 1000, 1 << 20]),
+    cut=st.integers(0, 200),
+)
+def test_batched_writer_writes_the_bytes_of_mcaps_own(messages, chunk_size, cut) -> None:
+    """The recorder's batched message path writes byte for byte what mcap's Writer.add_message writes,
+    chunks closed at the same places (small chunks), statistics and indexes alike."""
+    import io
+    from collections import deque
+
+    from mcap.writer import CompressionType, IndexType, Writer
+
+    from logs.recorder import _Writer
+
+    def write(cls: type, batched: bool) -> bytes:
+        out = io.BytesIO()
+        w = cls(out, chunk_size=chunk_size, compression=CompressionType.ZSTD, index_types=IndexType.ALL)
+        w.start(profile="", library="test")
+        schema = w.register_schema("s", "jsonschema", b"{}")
+        for k in (1, 2, 3):
+            w.register_channel(f"/c{k}", "json", schema)
+        if batched:
+            counts = [0] * 4
+            queue = deque(messages[:cut])
+            w.add_queued(queue, counts)
+            w.add_metadata("m", {"k": "v"})  # an item between two batches, as flushes and metadata are
+            queue.extend(messages[cut:])
+            w.add_queued(queue, counts)
+            assert not queue and sum(counts) == len(messages)
+        else:
+            for m in messages[:cut]:
+                w.add_message(*m)
+            w.add_metadata("m", {"k": "v"})
+            for m in messages[cut:]:
+                w.add_message(*m)
+        w.finish()
+        return out.getvalue()
+
+    assert write(_Writer, True) == write(Writer, False)
