@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import binascii
 import contextlib
+import itertools
 import logging
 import math
 import numbers
@@ -51,22 +52,40 @@ _MESSAGE_RECORD = struct.Struct("<BQHIQQ")
 _MESSAGE_FIELDS_LEN = _MESSAGE_RECORD.size - 9
 
 
+class _MessageIndex(MessageIndex):
+    """mcap's MessageIndex, its entries written in one struct.pack rather than two calls each."""
+
+    def write(self, stream: Any) -> None:
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        n = len(self.records)
+        stream.write(struct.pack(f"<HI{2 * n}Q", self.channel_id, 16 * n, *itertools.chain.from_iterable(self.records)))
+        stream.finish_record()
+
+
 class _Writer(Writer):
     """mcap's Writer, adding queued messages in one loop with one struct.pack each.
 
     What `Writer.add_message` and its chunk builder do for each message (statistics, chunk message
     index, the Message record, closing a full chunk), over the writer's own state: the file is
-    byte for byte the one `add_message` writes (tests/test_logs_roundtrip.py compares), at about
-    half its cost, the benchmark's goal. The rest (chunks, compression, indexes, summary) is
-    mcap's code.
+    byte for byte the one `add_message` writes (tests/test_logs_roundtrip.py compares), at a third
+    of its cost, which the recording-cost goal needs. The rest (chunks, compression, indexes,
+    summary) is mcap's code. An mcap whose Writer keeps other private state gets `add_message`.
     """
+
+    _PRIVATE = ("_Writer__chunk_builder", "_Writer__statistics", "_Writer__chunk_size", "_Writer__finalize_chunk")
 
     def add_queued(self, queue: deque[tuple[Any, ...]], counts: list[int]) -> bool:
         """Add the messages at the head of `queue` ((channel id, log ns, data, publish ns) tuples) up to
         the first other item; count them per channel id in `counts`. True when any was added."""
-        builder = self._Writer__chunk_builder  # type: ignore[attr-defined]
-        if builder is None or not queue or queue[0][0] is None:
+        if not queue or queue[0][0] is None:
             return False
+        builder = getattr(self, "_Writer__chunk_builder", None)
+        if builder is None or not all(hasattr(self, name) for name in self._PRIVATE) or not hasattr(builder, "record_writer"):
+            while queue and queue[0][0] is not None:
+                item = queue.popleft()
+                self.add_message(*item)
+                counts[item[0]] += 1
+            return True
         stats = self._Writer__statistics  # type: ignore[attr-defined]
         per_channel = stats.channel_message_counts
         indices = builder.message_indices
@@ -88,7 +107,7 @@ class _Writer(Writer):
                 builder.message_end_time = log_time
             index = indices.get(channel_id)
             if not index:
-                index = indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
+                index = indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
             index.records.append((log_time, tell()))
             builder.num_messages += 1
             write(pack(opcode, _MESSAGE_FIELDS_LEN + len(data), channel_id, 0, log_time, publish_time))

@@ -263,3 +263,18 @@ def test_batched_writer_writes_the_bytes_of_mcaps_own(messages, chunk_size, cut)
         return out.getvalue()
 
     assert write(_Writer, True) == write(Writer, False)
+
+
+def test_batched_writer_falls_back_to_add_message(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Against an mcap Writer without the private state the batched path uses, the recorder still writes
+    every message (through add_message) and the file reads back."""
+    from logs.recorder import _Writer
+
+    monkeypatch.setattr(_Writer, "_PRIVATE", (*_Writer._PRIVATE, "_Writer__not_there"))
+    path = tmp_path / "f.mcap"
+    with Recorder(path, START_S) as rec:
+        for k in range(300):
+            rec.fix("uav1", k * 0.25, 47.0, 8.0 + k * 1e-5, 600.0)
+    track = load_run(path).tracks["uav1"]
+    assert track.time_s == tuple(k * 0.25 for k in range(300))
+    assert track.lon_deg == tuple(8.0 + k * 1e-5 for k in range(300))
