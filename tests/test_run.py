@@ -34,6 +34,27 @@ def _vehicle_children(pid: int) -> list[psutil.Process]:
         return []
 
 
+@pytest.mark.slow
+def test_demo_in_wind_keeps_its_schedule(tmp_path: Path) -> None:
+    """examples/demo.toml (5 m/s wind, light turbulence, the T-6's 22 s departure delay flown as a detour):
+    every task inside its planned [l, u], within 5 s of its planned time, precedence held."""
+    result = run_scenario(EXAMPLES / "demo.toml", RunOptions(out_path=tmp_path / "demo.mcap", seed=3, progress=False))
+    assert result.exit_code == 0
+    report = result.report
+    assert report["summary"]["tasks_executed"] == report["summary"]["tasks_planned"] == 6
+    assert report["summary"]["precedence_ok"] is True
+    for task in report["tasks"]:
+        assert task["inside_window"] is True, task
+        assert abs(task["error_s"]) <= 5.0, task
+    run = load_run(tmp_path / "demo.mcap")
+    plan = next(p for p in run.plans if p["revision"] == 0)["plan"]
+    assert plan["departures"][3]["delay"] > 15.0  # the T-6 (vehicle 4) waits for the J3Cub's attack
+    # it flies the delay as a dog-leg east of its line due north to t1 (lon 8.0), not a 1400 m loiter circle
+    track = run.tracks["texan"]
+    first_leg = [lon for t, lon in zip(track.time_s, track.lon_deg) if t < 40.0]
+    assert max(first_leg) > 8.015 and min(first_leg) > 7.999
+
+
 def test_paper_scenario_flies_as_planned(tmp_path: Path) -> None:
     """examples/paper.toml in calm air: every task by its planned vehicle, in order, within 2 % median / 5 % max of its planned time."""
     out = tmp_path / "paper.mcap"
