@@ -2,12 +2,14 @@
 
 It sits on a `Dispatcher` (the MAVLink ground side) and never talks MAVLink itself. Precedence is
 held with ArduPilot's own means, so it works the same on `avops vehicle` and on a real autopilot.
-A vehicle flying to a task that another vehicle's task on the same target must precede
-(classify → attack → verify, plus the separation) is *paced*: DO_CHANGE_SPEED, down to its floor,
-so as to arrive `pace_margin_s` after the predecessor's predicted time (its vehicle's remaining
-route at its ground speed). If even at the floor it would be early, it is *held*: LOITER where it
-is, once within `hold_distance_m` of the target, and AUTO again (which resumes the same item) as
-soon as it can no longer be early. While the predecessor is not done, the earliest allowed time is
+Every vehicle is *paced* (DO_CHANGE_SPEED, between its floor and its top airspeed) to reach each
+task at its planned time, through a departure detour waypoint when one leads there. A task that
+another vehicle's task on the same target must precede (classify → attack → verify, plus the
+separation) is aimed no earlier than `pace_margin_s` after the predecessor's predicted time (its
+vehicle's remaining route at its ground speed, never before its planned time). If even slowing to
+the floor from now on (`slowest_arrival_s`) it would be early, it is *held*: LOITER where it is,
+once within `hold_distance_m` of the target, and AUTO again (which resumes the same item) as soon
+as it can no longer be early. While the predecessor is not done, the earliest allowed time is
 never less than now + separation, so a vehicle cannot reach a task before its predecessor is done.
 A vehicle's own classify → attack turnaround is ordered by construction and never held.
 
