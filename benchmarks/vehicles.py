@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import json
+import logging
 import os
 import pstats
 import statistics
@@ -139,12 +140,15 @@ def paced(n: int, speedup: float, sim_s: float, extra: tuple[str, ...] = ()) -> 
     return worst
 
 
-def mavlink_share(sim_s: float) -> dict:
-    """cProfile one vehicle flat out with telemetry drained by another process: MAVLink's share of busy time."""
+def _drained_vehicle(fdm_rate_hz: float):  # type: ignore[no-untyped-def]
+    """One vehicle in this process, flat out from an epoch 1.5 s ahead, its telemetry read and dropped by
+    a raw socket in another process; returns (vehicle, drain process) once the epoch has come."""
     from mission.vehicle import SimVehicle, VehicleConfig
 
+    # flat out it is always behind its pace, by design: its lag warnings are no news here
+    logging.getLogger("mission.vehicle").setLevel(logging.ERROR)
     cfg = VehicleConfig(lat_deg=47.0, lon_deg=8.0, alt_m=1000.0, heading_deg=90.0, address="tcpin:127.0.0.1:0",
-                        speedup=10000.0, epoch_unix_s=time.time() + 1.5)
+                        speedup=10000.0, epoch_unix_s=time.time() + 1.5, fdm_rate_hz=fdm_rate_hz)
     vehicle = SimVehicle(cfg)
     port = int(vehicle.address.rsplit(":", 1)[1])
     drain = subprocess.Popen([sys.executable, "-c", (
@@ -153,6 +157,12 @@ def mavlink_share(sim_s: float) -> dict:
         "while s.recv(1 << 20):\n    pass\n")])
     while time.time() < vehicle.epoch_unix_s:
         vehicle.link.poll(0.05)
+    return vehicle, drain
+
+
+def mavlink_share(sim_s: float) -> dict:
+    """cProfile one vehicle flat out with telemetry drained by another process: MAVLink's share of busy time."""
+    vehicle, drain = _drained_vehicle(120.0)
     prof = cProfile.Profile()
     prof.enable()
     vehicle.run(max_sim_time_s=sim_s)
@@ -182,18 +192,7 @@ def mavlink_share(sim_s: float) -> dict:
 
 def cpu_split(sim_s: float, fdm_rate_hz: float = 120.0) -> dict[str, float]:
     """CPU ms per simulated second of one vehicle flat out (no profiler): JSBSim, telemetry, the rest."""
-    from mission.vehicle import SimVehicle, VehicleConfig
-
-    cfg = VehicleConfig(lat_deg=47.0, lon_deg=8.0, alt_m=1000.0, heading_deg=90.0, address="tcpin:127.0.0.1:0",
-                        speedup=10000.0, epoch_unix_s=time.time() + 1.5, fdm_rate_hz=fdm_rate_hz)
-    vehicle = SimVehicle(cfg)
-    port = int(vehicle.address.rsplit(":", 1)[1])
-    drain = subprocess.Popen([sys.executable, "-c", (
-        "import socket\n"
-        f"s = socket.create_connection(('127.0.0.1', {port}))\n"
-        "while s.recv(1 << 20):\n    pass\n")])
-    while time.time() < vehicle.epoch_unix_s:
-        vehicle.link.poll(0.05)
+    vehicle, drain = _drained_vehicle(fdm_rate_hz)
     acc = {"jsbsim": 0.0, "telemetry": 0.0}
     step, telemetry = vehicle.fdm.step, vehicle._telemetry
 
