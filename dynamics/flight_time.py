@@ -362,8 +362,9 @@ def detour_point(start: GeoPoint, heading_deg: float, target: GeoPoint, aircraft
     `extra_s` longer than the direct one (the model's Dubins-in-wind timing, horizontal only).
 
     It spends a delay flying, where a timed loiter would first have to capture its circle. The
-    point lies on the side the aircraft already heads to; None when `extra_s` <= 0 or a detour
-    of 50 km abeam would not take that long.
+    point lies on the side the aircraft already heads to, at least two turn radii from both ends;
+    None when `extra_s` <= 0, when even the nearest such point takes longer, or when a detour of
+    50 km abeam would not take that long.
     """
     if extra_s <= 0.0:
         return None
@@ -391,7 +392,12 @@ def detour_point(start: GeoPoint, heading_deg: float, target: GeoPoint, aircraft
         second = direct_approach(dubins.Pose(ve, vn, first.arrival_heading_deg), perf, we, wn)
         return first.time_s + second.time_s
 
-    lo, hi = 0.0, max(2.0 * r, 0.5 * v * extra_s)
+    # at least two turn radii from both ends: a point inside a turning circle is one an autopilot
+    # orbits (or passes by far off) instead of flying through
+    lo = math.sqrt(max(0.0, 4.0 * r * r - 0.25 * length * length))
+    if time_through(lo) > need:
+        return None
+    hi = lo + max(2.0 * r, 0.5 * v * extra_s)
     while time_through(hi) < need:
         lo, hi = hi, 2.0 * hi
         if hi > 50_000.0:

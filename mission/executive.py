@@ -3,7 +3,7 @@
 It sits on a `Dispatcher` (the MAVLink ground side) and never talks MAVLink itself. Precedence is
 held with ArduPilot's own means, so it works the same on `avops vehicle` and on a real autopilot.
 Every vehicle is *paced* (DO_CHANGE_SPEED, between its floor and its top airspeed) to reach each
-task at its planned time, through a departure detour waypoint when one leads there. A task that
+task at its planned time, through the detour waypoint that leads there, if any. A task that
 another vehicle's task on the same target must precede (classify → attack → verify, plus the
 separation) is aimed no earlier than `pace_margin_s` after the predecessor's predicted time (its
 vehicle's remaining route at its ground speed, never before its planned time). If even slowing to
@@ -444,9 +444,10 @@ class Executive:
             return
         seq = st.current_seq
         via = None
-        if (mission.roles[seq].kind is RoleKind.DEPARTURE and mission.items[seq].command == MavCmd.NAV_WAYPOINT
-                and seq + 1 < len(mission.roles)):
-            via, seq = mission.items[seq], seq + 1  # a departure detour: paced as part of the leg to the task after it
+        kind = mission.roles[seq].kind
+        if (kind is RoleKind.DETOUR or kind is RoleKind.DEPARTURE and mission.items[seq].command == MavCmd.NAV_WAYPOINT) \
+                and seq + 1 < len(mission.roles):
+            via, seq = mission.items[seq], seq + 1  # a detour: paced as part of the leg to the task after it
         role = mission.roles[seq]
         now = self.vehicle_time_s(name)
         if role.kind is not RoleKind.TASK or role.target not in self.targets or role.task is None or now is None:
@@ -495,7 +496,8 @@ class Executive:
                            "planned_time_s": None, "planned_s": None, "executed_s": None, "precedence_ok": None,
                            "separation_ok": None, "note": why})
         elif track.holding is not None and not early:
-            # released as soon as it can no longer be early (paced down to its floor if still far out)
+            # released as soon as it can no longer be early: a longer hold turns it further round its
+            # loiter circle, and one held near the target may then orbit the waypoint (measured)
             self._release(name, track, now, "released")
 
     def _paced_airspeed_m_s(self, name: str, now_s: float, dist_m: float, gs: float, airspeed: float,

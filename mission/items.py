@@ -89,6 +89,7 @@ class RoleKind(str, enum.Enum):
     TAKEOFF = "takeoff"
     DEPARTURE = "departure"
     TURNAROUND = "turnaround"  # the point past the target from which a classifier turns back to attack it
+    DETOUR = "detour"  # a waypoint that spends a planned wait flying, on the way to the task after it
     TASK = "task"
     TERMINATE = "terminate"
     SINK = "sink"
@@ -271,6 +272,9 @@ class MissionOptions:
     # which first has to capture its circle: flying through a detour point (lat_deg, lon_deg) at the
     # height of its first task, or (None) not at all, the executive's pacing absorbing the delay
     departure_via: Mapping[str, tuple[float, float] | None] = field(default_factory=dict)
+    # per vehicle name: visit index (1-based order of its route's visits, from the second) -> a detour
+    # point (lat_deg, lon_deg) flown before that visit, at its height, spending a wait the plan has there
+    detours: Mapping[str, Mapping[int, tuple[float, float]]] = field(default_factory=dict)
 
 
 TASK_NAMES = ("classify", "attack", "verify")
@@ -416,7 +420,6 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             add(ItemRole(RoleKind.TAKEOFF), MavCmd.NAV_TAKEOFF, src, src.alt_m, param1=opts.takeoff_pitch_deg)
         loiter_radius_m = float(opts.vehicle_loiter_radius_m.get(vname, opts.loiter_radius_m))
         departure = ItemRole(RoleKind.DEPARTURE, planned_time_s=float(route["_delay"]))
-        departure_at = len(items)
         if vname not in opts.departure_via:
             # staged departure: loiter d_v seconds at the source, leaving on the tangent toward the next item
             add(departure, MavCmd.NAV_LOITER_TIME, src, src.alt_m, param1=float(route["_delay"]), param3=loiter_radius_m, param4=1.0)
@@ -441,6 +444,12 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             tpos = _place(_get(target, "position", f"targets[{tnames.index(tname)}]"), f"targets[{tnames.index(tname)}].position")
             amsl = tpos.alt_m + agl[task] + offset_m
             time_s = visit.get("time")
+            # a detour before the task, at its height (the planned leg changes height from its start)
+            detour, detour_role = opts.detours.get(vname, {}).get(n + 1), ItemRole(RoleKind.DETOUR, target=tname, task=task)
+            if n == 0 and opts.departure_via.get(vname) is not None:
+                detour, detour_role = opts.departure_via[vname], departure
+            if detour is not None:
+                add(detour_role, MavCmd.NAV_WAYPOINT, _Place(detour[0], detour[1], amsl), amsl, param2=opts.acceptance_radius_m)
             role = ItemRole(RoleKind.TASK, target=tname, task=task, planned_time_s=None if time_s is None else float(time_s))
             if task == "attack":
                 expended = True
@@ -470,12 +479,6 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             # without a sink in the scenario a vehicle with nothing left to do loiters over its source
             end_place = sink if sink is not None else src
             add(ItemRole(RoleKind.SINK), MavCmd.NAV_LOITER_UNLIM, end_place, end_place.alt_m + offset_m, param3=loiter_radius_m)
-        via = opts.departure_via.get(vname)
-        if via is not None:
-            # the detour point, at the height of the first item after it (the planned leg changes height from the start)
-            items.insert(departure_at, {"frame": frame, "command": MavCmd.NAV_WAYPOINT, "x": deg_to_e7(via[0]), "y": deg_to_e7(via[1]),
-                                        "z": items[departure_at]["z"], "param2": opts.acceptance_radius_m})
-            roles.insert(departure_at, departure)
         built = tuple(MissionItem(seq=s, **it) for s, it in enumerate(items))
         out[vname] = VehicleMission(
             vehicle=vname,

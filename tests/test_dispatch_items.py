@@ -97,6 +97,17 @@ def test_departure_via_and_per_vehicle_loiter_radius() -> None:
     assert (u3.items[1].command, u3.items[1].param3, u3.items[2].param3) == (MavCmd.NAV_LOITER_TIME, 400.0, 400.0)
 
 
+def test_detours_go_before_their_visit_at_its_height() -> None:
+    """`detours`: a waypoint before visit n (1-based), at that task's height, its role DETOUR naming the task."""
+    m = build_missions(PLAN, SCENARIO, MissionOptions(detours={"uav1": {2: (47.01, 7.99)}}))["uav1"]
+    assert [r.kind for r in m.roles] == [RoleKind.HOME, RoleKind.DEPARTURE, RoleKind.TASK, RoleKind.DETOUR, RoleKind.TURNAROUND,
+                                         RoleKind.TASK, RoleKind.TERMINATE]
+    detour = m.items[3]
+    assert (detour.command, detour.x, detour.y, detour.z) == (MavCmd.NAV_WAYPOINT, 470100000, 79900000, 430.0)
+    assert (m.roles[3].target, m.roles[3].task) == ("t1", "attack")
+    assert [it.seq for it in m.items] == list(range(7))
+
+
 def test_roles_carry_targets_tasks_and_planned_times() -> None:
     """Each task item knows its target, task and planned time; the departure knows d_v."""
     vm = build_missions(PLAN, SCENARIO)
