@@ -553,7 +553,7 @@ class SimVehicle:
     """
 
     def __init__(self, config: VehicleConfig, tap: link.Tap | None = None) -> None:
-        from dynamics.fdm import Atmosphere, Fdm
+        from dynamics.fdm import GRAVITY_M_S2, Atmosphere, Fdm
         from dynamics.geodesy import GeoPoint
         from dynamics.guidance import GuidanceSpec, Pilot, Turn
 
@@ -572,6 +572,8 @@ class SimVehicle:
         self.fdm.start_trimmed(start, heading_deg=config.heading_deg, airspeed_m_s=cruise, gear_up=ac["gear_up"])
         spec = ac["guidance"] if ac["guidance"] is not None else GuidanceSpec()
         self.pilot = Pilot(self.fdm, spec)
+        # the ground-speed turn radius at the bank limit, over V^2 (see _inside_turn)
+        self._turn_radius_per_v2 = 1.0 / (GRAVITY_M_S2 * math.tan(math.radians(spec.bank_limit_deg)))
         steps = max(1, round(1.0 / (spec.rate_hz * self.fdm.dt_s)))
         self.nav_period_s = steps * self.fdm.dt_s
         self._fdm_t0 = self.fdm.time_s
@@ -1393,13 +1395,27 @@ class SimVehicle:
         lat, lon, alt = nav.target
         brg = bearing_deg(s.lat_deg, s.lon_deg, lat, lon)
         err = (brg - s.track_deg + 180.0) % 360.0 - 180.0
-        # a point inside the turn circle is never pointed at by turning: give up turning after a while
         if abs(err) <= TURN_DONE_DEG or self.sim_time_s - nav.phase_start_s > TURN_PHASE_MAX_S:
             nav.phase = "leg"
             self.pilot.fly_leg(None, self._GeoPoint(lat, lon, alt), alt_m=alt, airspeed_m_s=self.target_airspeed_m_s)
             return
         crab = (s.heading_deg - s.track_deg + 180.0) % 360.0 - 180.0  # the nose is this far off the track (wind)
+        if self._inside_turn(err, dist_m, brg):
+            # a point inside the circle this turn flies is never pointed at (the aircraft would orbit it):
+            # straight on until it is outside, then the turn, as the teardrop of a loop back
+            self.pilot.fly_heading((s.track_deg + crab) % 360.0, alt_m=alt, airspeed_m_s=self.target_airspeed_m_s)
+            return
         self.pilot.fly_heading((brg + crab) % 360.0, alt_m=alt, airspeed_m_s=self.target_airspeed_m_s)
+
+    def _inside_turn(self, err_deg: float, dist_m: float, bearing: float) -> bool:
+        """True when the point `dist_m` away on `bearing` lies inside the circle a bank-limited turn toward
+        it (right for err_deg > 0) would fly at the present ground speed."""
+        s = self._status
+        radius_m = s.ground_speed_m_s ** 2 * self._turn_radius_per_v2
+        side = 1.0 if err_deg > 0.0 else -1.0
+        t, b = math.radians(s.track_deg), math.radians(bearing)
+        centre_e, centre_n = side * radius_m * math.cos(t), -side * radius_m * math.sin(t)
+        return math.hypot(dist_m * math.sin(b) - centre_e, dist_m * math.cos(b) - centre_n) < radius_m
 
     def _heading_to_next_ok(self) -> bool:
         """True when the ground track points at the next NAV item (ArduPlane's loiter exit, param4 = 1)."""

@@ -139,3 +139,37 @@ def test_every_item_type_runs_and_termination_expends_the_vehicle() -> None:
         assert nack is not None and nack.type == mavlink.MAV_MISSION_DENIED
     finally:
         vehicle.stop()
+
+
+@pytest.mark.slow
+def test_a_waypoint_inside_the_turn_circle_is_reached_by_a_teardrop() -> None:
+    """A c172p heading east with its next waypoint 250 m to its left (inside the ~470 m circle a left turn
+    at 30° bank flies): it goes straight on until the point is outside that circle, then turns back and
+    reaches it within its acceptance radius in about a teardrop's time (< 75 s), instead of orbiting it."""
+    ac = get_aircraft("c172p")
+    alt = ac.cruise_alt_m
+    vehicle = mc.start_vehicle(alt=alt, heading=90.0, speedup=50.0)
+    try:
+        conn = mc.connect(vehicle.port)
+        lat, lon, _ = direct_deg(LAT0, LON0, 0.0, 250.0)
+        mc.upload(conn, [mc.home_item(LAT0, LON0, alt), mc.waypoint(1, lat, lon, alt, radius_m=50.0)])
+        start = None
+        while start is None:
+            msg = conn.recv_match(type="GLOBAL_POSITION_INT", blocking=True, timeout=5.0)
+            assert msg is not None
+            start = msg.time_boot_ms / 1000.0
+        ack = mc.command_long(conn, mavlink.MAV_CMD_MISSION_START, 0, 0)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        position = reached = None
+        deadline = time.monotonic() + 10.0
+        while reached is None and time.monotonic() < deadline:
+            msg = conn.recv_match(type=["MISSION_ITEM_REACHED", "GLOBAL_POSITION_INT"], blocking=True, timeout=1.0)
+            if msg is not None and msg.get_type() == "GLOBAL_POSITION_INT":
+                position = msg
+            elif msg is not None:
+                reached = position
+        assert reached is not None, "waypoint 1 not reached within 10 s of wall time (500 s simulated)"
+        assert reached.time_boot_ms / 1000.0 - start < 75.0
+        assert flat_distance_m(reached.lat / 1e7, reached.lon / 1e7, lat, lon) <= 51.0
+    finally:
+        vehicle.stop()
