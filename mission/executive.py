@@ -470,12 +470,12 @@ class Executive:
         if not blocked:
             if track.holding is not None:
                 self._release(name, track, now, "nothing to wait for")
-            self._pace(name, track, self._paced_airspeed_m_s(name, now, dist_m, gs, airspeed, schedule_s))
+            self._pace(name, track, self._paced_airspeed_m_s(now, dist_m, gs, airspeed, schedule_s))
             return
         # pacing: to its planned time, never before `pace_margin_s` after the ready time
         if ready_s is not None and track.holding is None:
             target_s = max(ready_s + self.pace_margin_s, -math.inf if schedule_s is None else schedule_s)
-            self._pace(name, track, self._paced_airspeed_m_s(name, now, dist_m, gs, airspeed, target_s))
+            self._pace(name, track, self._paced_airspeed_m_s(now, dist_m, gs, airspeed, target_s))
         # the guard: a vehicle that would arrive before the ready time even slowing down to its floor
         # from now on is held. The ready time is never less than now + separation while the
         # predecessor is not done, so a vehicle cannot reach a task before its predecessor.
@@ -497,11 +497,11 @@ class Executive:
                            "separation_ok": None, "note": why})
         elif track.holding is not None and not early:
             # released as soon as it can no longer be early: a longer hold turns it further round its
-            # loiter circle, and one held near the target may then orbit the waypoint (measured)
+            # loiter circle (a 1 s release margin made two of 120 demo tasks minutes late)
             self._release(name, track, now, "released")
 
-    def _paced_airspeed_m_s(self, name: str, now_s: float, dist_m: float, gs: float, airspeed: float,
-                            target_s: float | None) -> float | None:
+    @staticmethod
+    def _paced_airspeed_m_s(now_s: float, dist_m: float, gs: float, airspeed: float, target_s: float | None) -> float | None:
         """The airspeed that reaches the task `dist_m` ahead at `target_s` (None: no time to keep, cruise).
 
         The ground speed it needs, less the wind's share of the present one; `_pace` clips it to
