@@ -469,6 +469,22 @@ class Recorder:
 
     # -- channels ----------------------------------------------------------------------------
 
+    def _queue_vehicle(self, entry: tuple[str, int, str], log_time_ns: int, message: dict[str, Any]) -> None:
+        """The hot path of fix/state/mavlink: encode `message` and queue it on the channel `entry` names
+        (topic, channel id, schema), with _emit's checks but no lookups."""
+        try:
+            data = _dumps(message, default=_json_default, option=_JSON_OPTIONS)
+        except TypeError:
+            data = encode_json(message, entry[0])  # raises the error that names the channel
+        if self._closed or self._error is not None:
+            self._check_open()
+        queue = self._queue
+        queue.append((entry[1], log_time_ns, data, _wall_ns()))
+        if len(queue) > _MAX_QUEUED:
+            self._drain_here()
+        if self._live is not None:
+            self._live.publish(entry[0], entry[2], data, log_time_ns)
+
     def fix(
         self,
         vehicle: str,
@@ -485,12 +501,7 @@ class Recorder:
         """
         entry = self._fix_entries.get(vehicle) or self._vehicle_entry(vehicle, _FIX)
         topic = entry[0]
-        try:  # inlined _log_time_ns: this is the hot path
-            log_time_ns = self.start_unix_ns + round(time_s * 1e9)  # round() of a float is an int
-        except (TypeError, ValueError, OverflowError):
-            log_time_ns = self._log_time_ns(time_s, topic)  # raises the error that names the field
-        if log_time_ns < 0:
-            self._log_time_ns(time_s, topic)
+        log_time_ns = self._log_time_ns(time_s, topic)
         if not (math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_m)):
             for name, value in (("lat_deg", lat_deg), ("lon_deg", lon_deg), ("alt_m", alt_m)):
                 if not math.isfinite(value):
@@ -507,19 +518,7 @@ class Recorder:
         }
         if heading_rad is not None:
             message["heading"] = heading_rad
-        try:
-            data = _dumps(message, default=_json_default, option=_JSON_OPTIONS)
-        except TypeError:
-            data = encode_json(message, topic)  # raises the error that names the channel
-        # _emit inlined, with the channel known: this is the path nearly every message takes
-        if self._closed or self._error is not None:
-            self._check_open()
-        queue = self._queue
-        queue.append((entry[1], log_time_ns, data, _wall_ns()))
-        if len(queue) > _MAX_QUEUED:
-            self._drain_here()
-        if self._live is not None:
-            self._live.publish(topic, entry[2], data, log_time_ns)
+        self._queue_vehicle(entry, log_time_ns, message)
 
     def state(self, vehicle: str, time_s: float, state: Mapping[str, Any]) -> None:
         """Record a vehicle state on /vehicles/<vehicle>/state (avops.VehicleState).
@@ -529,29 +528,12 @@ class Recorder:
         """
         entry = self._state_entries.get(vehicle) or self._vehicle_entry(vehicle, _STATE)
         topic = entry[0]
-        try:  # inlined _log_time_ns: this is the hot path
-            log_time_ns = self.start_unix_ns + round(time_s * 1e9)  # round() of a float is an int
-        except (TypeError, ValueError, OverflowError):
-            log_time_ns = self._log_time_ns(time_s, topic)  # raises the error that names the field
-        if log_time_ns < 0:
-            self._log_time_ns(time_s, topic)
+        log_time_ns = self._log_time_ns(time_s, topic)
         if "time_s" in state:
             raise RecordError(f"{topic}: state.time_s: expected no time_s key (time_s is its own argument), found one")
         message = {"time_s": time_s}
         message.update(state)
-        try:
-            data = _dumps(message, default=_json_default, option=_JSON_OPTIONS)
-        except TypeError:
-            data = encode_json(message, topic)
-        # _emit inlined, with the channel known: this is the path nearly every message takes
-        if self._closed or self._error is not None:
-            self._check_open()
-        queue = self._queue
-        queue.append((entry[1], log_time_ns, data, _wall_ns()))
-        if len(queue) > _MAX_QUEUED:
-            self._drain_here()
-        if self._live is not None:
-            self._live.publish(topic, entry[2], data, log_time_ns)
+        self._queue_vehicle(entry, log_time_ns, message)
 
     def mavlink(
         self,
@@ -565,12 +547,7 @@ class Recorder:
         """Record one MAVLink message on /vehicles/<vehicle>/mavlink: raw bytes (base64) plus name and fields."""
         entry = self._mavlink_entries.get(vehicle) or self._vehicle_entry(vehicle, _MAVLINK)
         topic = entry[0]
-        try:  # inlined _log_time_ns: this is the hot path
-            log_time_ns = self.start_unix_ns + round(time_s * 1e9)  # round() of a float is an int
-        except (TypeError, ValueError, OverflowError):
-            log_time_ns = self._log_time_ns(time_s, topic)  # raises the error that names the field
-        if log_time_ns < 0:
-            self._log_time_ns(time_s, topic)
+        log_time_ns = self._log_time_ns(time_s, topic)
         direction_name = _DIRECTIONS.get(direction) if direction.__class__ is str else _DIRECTIONS.get(getattr(direction, "value", None))
         if direction_name is None:
             raise RecordError(f"{topic}: direction: expected 'rx' or 'tx', found {direction!r}")
@@ -581,19 +558,7 @@ class Recorder:
             "fields": fields,
             "raw": _b64(raw, newline=False).decode("ascii"),
         }
-        try:
-            data = _dumps(message, default=_json_default, option=_JSON_OPTIONS)
-        except TypeError:
-            data = encode_json(message, topic)
-        # _emit inlined, with the channel known: this is the path nearly every message takes
-        if self._closed or self._error is not None:
-            self._check_open()
-        queue = self._queue
-        queue.append((entry[1], log_time_ns, data, _wall_ns()))
-        if len(queue) > _MAX_QUEUED:
-            self._drain_here()
-        if self._live is not None:
-            self._live.publish(topic, entry[2], data, log_time_ns)
+        self._queue_vehicle(entry, log_time_ns, message)
 
     def plan(
         self,
