@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import ast
+import os
 import re
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("mission", "dynamics", "planner", "logs")
@@ -80,5 +83,9 @@ def test_vendored_table_schema_matches_shared() -> None:
     """planner's copy of table.schema.json is the shared one, byte for byte (when ../shared is beside us)."""
     shared = ROOT.parent / "shared" / "table.schema.json"
     ours = ROOT / "planner" / "table.schema.json"
-    assert shared.exists(), "../shared must sit beside the repository"
+    if not shared.exists():
+        # a user's clone has no ../shared: the vendored copy is then the project's own (CI has it and checks)
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail("../shared/table.schema.json missing beside the clone (CI=true requires it)")
+        pytest.skip("../shared/table.schema.json is not beside this clone: nothing to compare the vendored copy with")
     assert ours.read_bytes() == shared.read_bytes()

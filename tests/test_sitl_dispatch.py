@@ -12,7 +12,7 @@ import pytest
 
 from mission.dispatch import DispatchError, Dispatcher, UploadError
 from mission.items import AltFrame, MavCmd, MavFrame, MissionItem, MissionOptions, build_missions
-from mission.sitl import SitlHome, sitl_available, start_fleet, start_sitl
+from mission.sitl import SitlHome, start_fleet, start_sitl
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
 
@@ -53,8 +53,6 @@ PLAN = {
 
 @pytest.fixture(scope="module")
 def sitls():
-    if not sitl_available():
-        pytest.fail("ArduPlane SITL missing: ../shared/sitl/arduplane is required for the sitl tests")
     fleet = start_fleet([SitlHome(47.0, 8.0, 500.0, 0.0), SitlHome(47.0, 8.003, 500.0, 0.0)], speedup=10.0)
     try:
         yield fleet
