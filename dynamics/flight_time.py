@@ -66,15 +66,10 @@ from typing import Callable, Iterable, Sequence
 from dynamics import dubins
 from dynamics.errors import DynamicsError, DynamicsInputError
 from dynamics.geodesy import GeoPoint, LocalFrame, direct, inverse
+from dynamics.task_geometry import Task, TaskHeights, alt_tolerance_m
 
 log = logging.getLogger(__name__)
 
-#: Vertical tolerance of a task pass in calm air: within this of the task altitude the task counts.
-ALT_TOLERANCE_M = 15.0
-#: ... and per turbulence intensity: the guidance's altitude hold wanders with turbulence (J3Cub,
-#: the worst: sd 10 m and peaks of 30 m in light, sd 35 m and peaks of 80 m in moderate), and a
-#: pass the plan put at the right height is not flown again for a gust.
-ALT_TOLERANCE_BY_TURBULENCE_M = {"none": ALT_TOLERANCE_M, "light": 40.0, "moderate": 100.0}
 #: The plan aims this close to the task altitude, leaving the rest of the tolerance to the aircraft.
 ALT_AIM_M = 5.0
 #: Length of the straight approach that settles a simulated aircraft before the node.
@@ -89,14 +84,6 @@ SIMULATE_MARGIN = 0.01
 TURBULENCE_MARGIN = {"none": 0.0, "light": 0.01, "moderate": 0.025}
 #: Two-sided coverage of the fitted prediction interval for one arrival heading.
 PREDICTION_COVERAGE = 0.99
-
-
-class Task(enum.Enum):
-    """The three tasks on every target, in their order (FORMULATION.md)."""
-
-    CLASSIFY = "classify"
-    ATTACK = "attack"
-    VERIFY = "verify"
 
 
 class Method(enum.Enum):
@@ -151,21 +138,6 @@ class Environment:
         """One (wind_speed_m_s, wind_from_deg) draw."""
         speed = max(0.0, rng.gauss(self.wind_speed_m_s, self.wind_speed_sd_m_s))
         return speed, (self.wind_from_deg + rng.gauss(0.0, self.wind_from_sd_deg)) % 360.0
-
-
-@dataclass(frozen=True)
-class TaskHeights:
-    """Task heights above the target (metres) and the per-vehicle altitude step."""
-
-    classify_agl_m: float = 200.0
-    attack_agl_m: float = 30.0
-    verify_agl_m: float = 200.0
-    altitude_step_m: float = 30.0
-
-    def alt_m(self, target: GeoPoint, task: Task, slot: int) -> float:
-        """Altitude MSL at which the vehicle in altitude slot `slot` (1-based) does `task` over `target`."""
-        agl = {Task.CLASSIFY: self.classify_agl_m, Task.ATTACK: self.attack_agl_m, Task.VERIFY: self.verify_agl_m}[task]
-        return target.alt_m + agl + (slot - 1) * self.altitude_step_m
 
 
 @dataclass(frozen=True)
@@ -519,7 +491,7 @@ def simulate_leg_time(leg: Leg, perf: LegPerformance | None = None) -> LegTime:
         pilot.fly_leg(None, target, alt_m=task_alt, airspeed_m_s=v)
         done = pilot.run_until_leg_done(max_duration_s=4.0 * (a.time_s + 60.0))
         passes += 1
-        if passes >= len(planned) and abs(done.alt_m - task_alt) <= ALT_TOLERANCE_BY_TURBULENCE_M[leg.turbulence]:
+        if passes >= len(planned) and abs(done.alt_m - task_alt) <= alt_tolerance_m(leg.turbulence):
             return LegTime(done.event_time_s - t0, done.heading_deg, passes, "+".join(words))
         if passes >= len(planned) + 3:
             raise DynamicsError(

@@ -51,7 +51,7 @@ def test_simulated_turnaround_ends_over_the_target_low_enough() -> None:
     sim, model = ft.simulate_leg_time(leg), ft.model_leg_time(leg)
     assert sim.passes == model.passes == 1
     assert sim.time_s == pytest.approx(model.time_s, rel=0.05)
-    assert sim.time_s >= (170.0 - ft.ALT_TOLERANCE_M) / ft.leg_performance("J3Cub").sink_rate_m_s
+    assert sim.time_s >= (170.0 - ft.alt_tolerance_m("none")) / ft.leg_performance("J3Cub").sink_rate_m_s
 
 
 @pytest.mark.parametrize("aircraft, extra_s, wind", [("c172p", 30.0, (0.0, 0.0)), ("t6texan2", 20.0, (5.0, 250.0))])
