@@ -71,3 +71,10 @@ class Acceptance:
     def inside_height(self, executed_alt_m: float) -> bool:
         """True when an altitude (AMSL) is within the vertical tolerance of the task altitude."""
         return math.isfinite(executed_alt_m) and abs(executed_alt_m - self.alt_m) <= self.alt_tolerance_m
+
+
+def takeoff_alt_m(home_alt_m: float, takeoff_agl_m: float, first_alt_m: float) -> float:
+    """Altitude (AMSL) a vehicle on the ground climbs to in its takeoff: `takeoff_agl_m` above its
+    home, or the altitude of the mission's first location item after the takeoff if that is higher
+    (clear of the ground first, and no descent right after the takeoff)."""
+    return max(home_alt_m + takeoff_agl_m, first_alt_m)

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from dynamics.geodesy import direct_deg, inverse_deg
+from dynamics.task_geometry import takeoff_alt_m
 from mission.errors import MissionError
 
 log = logging.getLogger(__name__)
@@ -258,6 +259,8 @@ class MissionOptions:
     # 0: the autopilot's own loiter radius (WP_LOITER_RAD), which suits its aircraft
     loiter_radius_m: float = 0.0
     takeoff_pitch_deg: float = 15.0
+    # height above home the takeoff climbs to at least; None: the scenario's [tasks] takeoff_agl_m (default 100)
+    takeoff_agl_m: float | None = None
     # an attack right after classifying the same target first flies out this many turn radii past it
     # (descending to attack height) and comes back: a waypoint is reached on horizontal distance, so
     # without it the vehicle, already over the target, would "attack" at classify height
@@ -416,7 +419,15 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             # ArduPilot keeps home in seq 0 (AMSL, rewritten by the autopilot); we send the vehicle's start
             items.append({"frame": MavFrame.GLOBAL_INT, "command": MavCmd.NAV_WAYPOINT, "x": deg_to_e7(src.lat_deg), "y": deg_to_e7(src.lon_deg), "z": home_alt})
             roles.append(ItemRole(RoleKind.HOME))
-        if opts.on_ground:
+        # a vehicle the scenario puts on the ground (its position is its home) always takes off, and its
+        # mission, like the table's source row, starts where the takeoff ends: over home, at the takeoff altitude
+        home_start = bool(_opt(vehicle, "on_ground", False))
+        on_ground = opts.on_ground or home_start
+        takeoff_agl = float(_opt(tasks_cfg, "takeoff_agl_m", 100.0) if opts.takeoff_agl_m is None else opts.takeoff_agl_m)
+        if home_start:
+            src = _Place(src.lat_deg, src.lon_deg, takeoff_alt_m(home_alt, takeoff_agl, home_alt))
+        takeoff_seq = len(items) if on_ground else None
+        if on_ground:
             add(ItemRole(RoleKind.TAKEOFF), MavCmd.NAV_TAKEOFF, src, src.alt_m, param1=opts.takeoff_pitch_deg)
         loiter_radius_m = float(opts.vehicle_loiter_radius_m.get(vname, opts.loiter_radius_m))
         departure = ItemRole(RoleKind.DEPARTURE, planned_time_s=float(route["_delay"]))
@@ -479,13 +490,18 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             # without a sink in the scenario a vehicle with nothing left to do loiters over its source
             end_place = sink if sink is not None else src
             add(ItemRole(RoleKind.SINK), MavCmd.NAV_LOITER_UNLIM, end_place, end_place.alt_m + offset_m, param3=loiter_radius_m)
+        if takeoff_seq is not None:
+            # the takeoff climbs to where the mission goes on: its first location item (AMSL), at least takeoff_agl_m up
+            first_m = next(it["z"] + (home_alt if opts.frame is AltFrame.RELATIVE else 0.0)
+                           for it in items[takeoff_seq + 1:] if it["command"] in LOCATION_COMMANDS)
+            items[takeoff_seq]["z"] = alt(takeoff_alt_m(home_alt, takeoff_agl, first_m))
         built = tuple(MissionItem(seq=s, **it) for s, it in enumerate(items))
         out[vname] = VehicleMission(
             vehicle=vname,
             items=built,
             roles=tuple(roles),
             end="attack" if expended else "sink",
-            on_ground=opts.on_ground,
+            on_ground=on_ground,
             attack_end=opts.attack_end,
             home_alt_m=home_alt,
         )
