@@ -117,13 +117,15 @@ class EnvironmentSection(_Model):
 
 
 class TasksSection(_Model):
-    """`[tasks]`: task heights above the target, per-vehicle altitude step, and the sink."""
+    """`[tasks]`: task heights above the target, per-vehicle altitude step, the sink, and how high above
+    its home a vehicle on the ground climbs in its takeoff (at least)."""
 
     classify_agl_m: Annotated[float, Field(gt=0.0, le=5000.0)] = 200.0
     attack_agl_m: Annotated[float, Field(ge=0.0, le=5000.0)] = 30.0
     verify_agl_m: Annotated[float, Field(gt=0.0, le=5000.0)] = 200.0
     altitude_step_m: Annotated[float, Field(ge=0.0, le=1000.0)] = 30.0
     sink: Position | None = None
+    takeoff_agl_m: Annotated[float, Field(gt=0.0, le=5000.0)] = 100.0
 
 
 class RunSection(_Model):
@@ -133,7 +135,8 @@ class RunSection(_Model):
 
 
 class Vehicle(_Model):
-    """`[[vehicles]]`: a named aircraft of the registry, airborne at `position` with `heading_deg`."""
+    """`[[vehicles]]`: a named aircraft of the registry, airborne at `position` with `heading_deg`, or
+    (`on_ground`) on the ground there, its home, facing `heading_deg`."""
 
     name: _NonEmpty
     aircraft: _NonEmpty
@@ -141,6 +144,7 @@ class Vehicle(_Model):
     heading_deg: Annotated[float, Field(ge=0.0, le=360.0)] = 0.0
     endurance_s: Annotated[float, Field(gt=0.0)] | None = None
     autopilot: Annotated[str, Field(pattern=r"^(tcp|tcpin|udp|udpin|udpout):[^:\s]+:[0-9]{1,5}$")] | None = None
+    on_ground: bool = False
 
 
 class Target(_Model):
@@ -395,11 +399,23 @@ def _geo(p: Position):  # type: ignore[no-untyped-def]
 
 
 def vehicle_starts(scenario: Scenario) -> list:
-    """The scenario's vehicles as dynamics.flight_time.VehicleStart (slot = 1-based index)."""
+    """The scenario's vehicles as dynamics.flight_time.VehicleStart (slot = 1-based index).
+
+    The mission clock of a vehicle on the ground starts when its takeoff is done, so its start is
+    where the takeoff ends: over its home, at the takeoff altitude, on its heading.
+    """
     from dynamics.flight_time import VehicleStart
+    from dynamics.geodesy import GeoPoint
+    from dynamics.task_geometry import takeoff_alt_m
+
+    def start(v: Vehicle) -> GeoPoint:
+        p = v.position
+        # the table knows no plan: its source row is at the lowest end of the takeoff, home + takeoff_agl_m
+        alt_m = takeoff_alt_m(p.alt_m, scenario.tasks.takeoff_agl_m, p.alt_m) if v.on_ground else p.alt_m
+        return GeoPoint(p.lat_deg, p.lon_deg, alt_m)
 
     return [
-        VehicleStart(v.name, v.aircraft, _geo(v.position), v.heading_deg, v.endurance_s, i + 1)
+        VehicleStart(v.name, v.aircraft, start(v), v.heading_deg, v.endurance_s, i + 1)
         for i, v in enumerate(scenario.vehicles)
     ]
 
