@@ -34,8 +34,9 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from dynamics.geodesy import inverse_deg
+from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, ALT_TOLERANCE_M, Acceptance
 from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, TaskEvent
-from mission.items import MavCmd, RoleKind, VehicleMission
+from mission.items import MavCmd, MavFrame, RoleKind, VehicleMission
 
 log = logging.getLogger(__name__)
 
@@ -117,6 +118,28 @@ def planned_tasks(plan: Mapping[str, Any], vehicle_names: Sequence[str], target_
     return out
 
 
+def task_record(mission: VehicleMission | None, seq: int | None, alt_tolerance_m: float) -> dict[str, float]:
+    """What /tasks records of the task at mission item `seq`, for the report to judge it by: its acceptance
+    (the item's altitude AMSL, its radius, the vertical tolerance) and the altitude its leg starts from
+    (the vehicle's previous task item, else the mission's start: `avops run` builds each mission from
+    the vehicle's position then, its home). Empty when `seq` is no task item."""
+    if mission is None or seq is None or not 0 <= seq < len(mission.roles) or mission.roles[seq].kind is not RoleKind.TASK:
+        return {}
+
+    def amsl_m(k: int) -> float:
+        item = mission.items[k]
+        relative = item.frame in (MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT)
+        return float(item.z) + (mission.home_alt_m if relative else 0.0)
+
+    item = mission.items[seq]
+    radius_m = float(item.param2) if item.command == MavCmd.NAV_WAYPOINT and item.param2 > 0 else ACCEPTANCE_RADIUS_M
+    acceptance = Acceptance(alt_m=amsl_m(seq), radius_m=radius_m, alt_tolerance_m=alt_tolerance_m)
+    previous = next((k for k in range(seq - 1, -1, -1) if mission.roles[k].kind is RoleKind.TASK), None)
+    return {"planned_alt_m": acceptance.alt_m, "acceptance_radius_m": acceptance.radius_m,
+            "alt_tolerance_m": acceptance.alt_tolerance_m,
+            "leg_start_alt_m": amsl_m(previous) if previous is not None else float(mission.home_alt_m)}
+
+
 def slowest_arrival_s(dist_m: float, airspeed_m_s: float, wind_m_s: float, floor_m_s: float, decel_m_s2: float) -> float:
     """Seconds to fly `dist_m` slowing down from `airspeed_m_s` to `floor_m_s` at `decel_m_s2` from now on,
     with `wind_m_s` added to the airspeed along the track (ground speed never below 1 m/s)."""
@@ -154,8 +177,10 @@ class Executive:
         silence_wall_s: float = 1.0,
         on_task: Callable[[dict[str, Any]], None] | None = None,
         on_log: Callable[[str, str, float], None] | None = None,
+        alt_tolerance_m: float = ALT_TOLERANCE_M["none"],
     ):
         self.dispatcher = dispatcher
+        self.alt_tolerance_m = alt_tolerance_m  # recorded with each done task (the scenario's turbulence)
         self.missions: dict[str, VehicleMission] = dict(missions)
         self.targets: dict[str, tuple[float, float, float]] = dict(targets)
         self.separation_s = separation_s
@@ -349,6 +374,7 @@ class Executive:
         }
         if ev.lat_deg is not None and ev.lon_deg is not None and ev.alt_m is not None:
             event.update(lat_deg=ev.lat_deg, lon_deg=ev.lon_deg, alt_m=ev.alt_m)
+        event.update(task_record(self.missions.get(vehicle), ev.seq, self.alt_tolerance_m))
         if planned is not None and planned.vehicle != vehicle:
             event["note"] = f"planned for {planned.vehicle}"
         self._on_task(event)

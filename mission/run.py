@@ -33,6 +33,7 @@ from dynamics.aircraft import get_aircraft, performance
 from dynamics.fdm import JSBSIM_VERSION
 from dynamics.flight_time import Leg, TargetSite, Task, VehicleStart, detour_point, model_leg_time
 from dynamics.geodesy import GeoPoint, inverse_deg
+from dynamics.task_geometry import alt_tolerance_m
 from logs import topics
 from logs.reader import load_run
 from logs.recorder import Recorder
@@ -352,7 +353,7 @@ class Run:
             min_airspeed_m_s={v.name: pacing_floor_m_s(v.aircraft) for v in sc.vehicles},
             max_airspeed_m_s={v.name: pacing_top_m_s(v.aircraft) for v in sc.vehicles},
             hold_distance_m={v.name: hold_distance_m(v.aircraft) for v in sc.vehicles},
-            on_task=self._on_task, on_log=self._on_log)
+            on_task=self._on_task, on_log=self._on_log, alt_tolerance_m=alt_tolerance_m(sc.environment.turbulence))
         self.executive.start_clock(math.inf)  # nobody is silent before the clock runs
         for name in self.sim_names:
             self.executive.set_clock_zero(name, 0.0)
