@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import statistics
 from dataclasses import dataclass
@@ -42,6 +43,23 @@ class TaskRow:
     inside_window: bool | None
     precedence_ok: bool
     executed_by: str | None
+    # height, from the done event's recorded acceptance (None: not recorded, e.g. a log from before it)
+    planned_alt_m: float | None = None
+    executed_alt_m: float | None = None
+    alt_error_m: float | None = None
+    alt_tolerance_m: float | None = None
+    inside_height: bool | None = None
+    # what the task's leg was: the planned altitude it starts from, and whether it is one vehicle's
+    # classify -> attack turnaround on one target (from the plan's route)
+    leg_start_alt_m: float | None = None
+    turnaround: bool = False
+    plan_revision: int | None = None
+    excused: str | None = None  # why the task could not keep its plan (a loss after it was planned)
+
+    @property
+    def on_plan(self) -> bool:
+        """Executed inside its window and not off its height (an unknown height is not held against it)."""
+        return self.executed_s is not None and self.inside_window is not False and self.inside_height is not False
 
     def to_json(self) -> dict[str, Any]:
         """The task's entry of the report JSON."""
@@ -55,6 +73,15 @@ class TaskRow:
             "error_s": self.error_s,
             "inside_window": self.inside_window,
             "precedence_ok": self.precedence_ok,
+            "planned_alt_m": self.planned_alt_m,
+            "executed_alt_m": self.executed_alt_m,
+            "alt_error_m": self.alt_error_m,
+            "alt_tolerance_m": self.alt_tolerance_m,
+            "inside_height": self.inside_height,
+            "leg_start_alt_m": self.leg_start_alt_m,
+            "turnaround": self.turnaround,
+            "plan_revision": self.plan_revision,
+            "excused": self.excused,
         }
 
 
@@ -94,6 +121,11 @@ class ReportSummary:
     precedence_ok: bool
     replans: int
     height_separation_ok: bool = True  # no two vehicles over one target at one height within 30 s
+    height_coverage: float | None = None  # share of executed tasks with a recorded height flown inside it
+    coverage_both: float | None = None  # share of executed tasks inside window and height (both judged)
+    outside_window: int = 0  # executed tasks outside their window
+    outside_height: int = 0  # executed tasks off their height
+    tasks_excused: int = 0
 
     def to_json(self) -> dict[str, Any]:
         """The summary of the report JSON."""
@@ -107,6 +139,11 @@ class ReportSummary:
             "precedence_ok": self.precedence_ok,
             "replans": self.replans,
             "height_separation_ok": self.height_separation_ok,
+            "height_coverage": self.height_coverage,
+            "coverage_both": self.coverage_both,
+            "outside_window": self.outside_window,
+            "outside_height": self.outside_height,
+            "tasks_excused": self.tasks_excused,
         }
 
 
@@ -190,22 +227,50 @@ class _Planned:
     vehicle: str
     time_s: float
     triangle: tuple[float, float, float]
+    revision: int = 0
+    published_s: float = 0.0
+    turnaround: bool = False
 
 
 def planned_tasks(run: RunLog) -> dict[tuple[str, str], _Planned]:
     """(target, task) -> the latest plan's schedule for it, in mission seconds."""
     planned: dict[tuple[str, str], _Planned] = {}
-    for message in run.plans:
+    for revision, message in enumerate(run.plans):
         clock = float(message.get("clock_s", 0.0))
         vehicles, targets = message["vehicle_names"], message["target_names"]
+        # an attack right after the same vehicle classified the same target: a turnaround
+        turnarounds = {(r.get("vehicle"), b.get("target"))
+                       for r in message["plan"].get("routes", [])
+                       for a, b in zip(r.get("visits", []), r.get("visits", [])[1:])
+                       if a.get("task") == "classify" and b.get("task") == "attack" and a.get("target") == b.get("target")}
         for task in message["plan"].get("tasks", []):
             fuzzy = task.get("time_fuzzy") or [task["time"]] * 3
             planned[(targets[task["target"] - 1], task["task"])] = _Planned(
                 vehicle=vehicles[task["vehicle"] - 1],
                 time_s=clock + float(task["time"]),
                 triangle=(clock + fuzzy[0], clock + fuzzy[1], clock + fuzzy[2]),
+                revision=int(message.get("revision", revision)),
+                published_s=float(message.get("time_s", clock)),
+                turnaround=task["task"] == "attack" and (task["vehicle"], task["target"]) in turnarounds,
             )
     return planned
+
+
+def loss_times(run: RunLog, done: dict[tuple[str, str], dict[str, Any]]) -> dict[str, float]:
+    """Vehicle -> when it was lost: a vehicle of one plan missing from the next (a replan names only the
+    live vehicles) that had not done its attack; lost when its last fix was recorded."""
+    attacked = {e.get("vehicle") for (_, task), e in done.items() if task == topics.TaskName.ATTACK.value}
+    lost: dict[str, float] = {}
+    for before, after in zip(run.plans, run.plans[1:]):
+        for name in set(before["vehicle_names"]) - set(after["vehicle_names"]) - attacked:
+            track = run.tracks.get(name)
+            if name not in lost:
+                lost[name] = track.time_s[-1] if track is not None and track.time_s else float(after.get("time_s", 0.0))
+    return lost
+
+
+def _float(value: Any) -> float | None:
+    return None if value is None else float(value)
 
 
 def _separation_s(run: RunLog) -> float:
@@ -251,6 +316,7 @@ def build_report(run: RunLog) -> Report:
         value = event.get("executed_s")
         executed[key] = float(value if value is not None else event["time_s"])
 
+    losses = loss_times(run, done)
     rows: list[TaskRow] = []
     for key in keys:
         target, task = key
@@ -266,7 +332,13 @@ def build_report(run: RunLog) -> Report:
         executed_s = executed.get(key)
         error_s = executed_s - planned_time_s if executed_s is not None and planned_time_s is not None else None
         inside = triangle[0] <= executed_s <= triangle[2] if executed_s is not None and triangle is not None else None
-        rows.append(TaskRow(
+        # height: judged from what the done event recorded (the task item's altitude and tolerance), never recomputed
+        done_event = done.get(key, {})
+        planned_alt_m, executed_alt_m = _float(done_event.get("planned_alt_m")), _float(done_event.get("alt_m"))
+        tolerance_m = _float(done_event.get("alt_tolerance_m"))
+        alt_error_m = executed_alt_m - planned_alt_m if executed_alt_m is not None and planned_alt_m is not None else None
+        inside_height = abs(alt_error_m) <= tolerance_m if alt_error_m is not None and tolerance_m is not None else None
+        row = TaskRow(
             target=target,
             task=task,
             vehicle=vehicle,
@@ -277,12 +349,29 @@ def build_report(run: RunLog) -> Report:
             inside_window=inside,
             precedence_ok=key not in flagged and _precedence_held(key, executed, started, done, separation_s),
             executed_by=done[key]["vehicle"] if key in done else None,
-        ))
+            planned_alt_m=planned_alt_m,
+            executed_alt_m=executed_alt_m,
+            alt_error_m=alt_error_m,
+            alt_tolerance_m=tolerance_m,
+            inside_height=inside_height,
+            leg_start_alt_m=_float(done_event.get("leg_start_alt_m")),
+            turnaround=plan.turnaround if plan is not None else False,
+            plan_revision=plan.revision if plan is not None else None,
+        )
+        if not row.on_plan and plan is not None:
+            # a loss after the task was planned (and before it was done) that no newer plan of it answered
+            hit = [(t, name) for name, t in losses.items()
+                   if plan.published_s <= t and (executed_s is None or t <= executed_s)]
+            if hit:
+                row = dataclasses.replace(row, excused=f"planned before {min(hit)[1]} was lost at {min(hit)[0]:.1f} s")
+        rows.append(row)
 
     vehicles = _vehicle_rows(run, rows)
     conflicts = height_conflicts(run)
     executed_rows = [r for r in rows if r.executed_s is not None]
     windowed = [r for r in executed_rows if r.inside_window is not None]
+    heighted = [r for r in executed_rows if r.inside_height is not None]
+    both = [r for r in heighted if r.inside_window is not None]
     relative = [abs(r.error_s) / r.planned_time_s for r in executed_rows if r.error_s is not None and r.planned_time_s]
     planned_times = [r.planned_time_s for r in rows if r.planned_time_s is not None]
     summary = ReportSummary(
@@ -295,6 +384,11 @@ def build_report(run: RunLog) -> Report:
         precedence_ok=all(r.precedence_ok for r in rows),
         replans=max(0, len(run.plans) - 1),
         height_separation_ok=not conflicts,
+        height_coverage=sum(1 for r in heighted if r.inside_height) / len(heighted) if heighted else None,
+        coverage_both=sum(1 for r in both if r.inside_window and r.inside_height) / len(both) if both else None,
+        outside_window=sum(1 for r in executed_rows if r.inside_window is False),
+        outside_height=sum(1 for r in executed_rows if r.inside_height is False),
+        tasks_excused=sum(1 for r in rows if r.excused is not None),
     )
     return Report(tasks=tuple(rows), vehicles=vehicles, summary=summary, missing=run.info.missing, height_conflicts=conflicts)
 
@@ -363,16 +457,19 @@ def _num(value: float | None, fmt: str = "{:.1f}") -> str:
 def format_report(report: Report) -> str:
     """The report as aligned text (mission seconds, kilometres)."""
     lines: list[str] = []
-    header = ("target", "task", "vehicle", "planned s", "[l, m, u] s", "executed s", "error s", "window", "precedence")
+    header = ("target", "task", "vehicle", "planned s", "[l, m, u] s", "executed s", "error s", "window",
+              "planned alt m", "alt error m", "height", "precedence")
     table = [header]
     for r in report.tasks:
         triangle = "-" if r.planned_s is None else "[" + ", ".join(f"{x:.1f}" for x in r.planned_s) + "]"
         vehicle = r.vehicle if r.executed_by in (None, r.vehicle) else f"{r.vehicle} (done by {r.executed_by})"
         window = "-" if r.inside_window is None else ("inside" if r.inside_window else "OUTSIDE")
+        height = "-" if r.inside_height is None else ("inside" if r.inside_height else "OFF HEIGHT")
+        error_m = "-" if r.alt_error_m is None else f"{r.alt_error_m:+.1f} (±{r.alt_tolerance_m:.0f})"
         table.append((r.target, r.task, vehicle, _num(r.planned_time_s), triangle,
                       "never" if r.executed_s is None else _num(r.executed_s), _num(r.error_s, "{:+.1f}"),
-                      window, "held" if r.precedence_ok else "BROKEN"))
-    lines.append("Tasks (mission time, s)")
+                      window, _num(r.planned_alt_m), error_m, height, "held" if r.precedence_ok else "BROKEN"))
+    lines.append("Tasks (mission time, s; altitudes AMSL, m)")
     lines.extend(_align(table))
     lines.append("")
     lines.append("Vehicles")
@@ -385,17 +482,41 @@ def format_report(report: Report) -> str:
     lines.append("")
     lines.append(
         f"Summary: {s.tasks_executed}/{s.tasks_planned} tasks executed; makespan planned {_num(s.makespan_planned_s)} s, "
-        f"executed {_num(s.makespan_executed_s)} s; inside the fuzzy window {_num(None if s.coverage is None else 100 * s.coverage, '{:.0f}')} %; "
+        f"executed {_num(s.makespan_executed_s)} s; inside the fuzzy window {_pct(s.coverage)} %, "
+        f"at their height {_pct(s.height_coverage)} %, both {_pct(s.coverage_both)} %; "
         f"median |error| {_num(None if s.median_abs_error_rel is None else 100 * s.median_abs_error_rel, '{:.2f}')} %; "
         f"precedence and separation {'held' if s.precedence_ok else 'BROKEN'}; "
         f"heights over targets {'apart' if s.height_separation_ok else 'SHARED'}; replans {s.replans}"
     )
+    # holding precedence is not keeping to the plan: say so whenever a task was not flown as planned
+    if s.outside_window or s.outside_height:
+        lines.append(f"Off plan: {s.outside_window} of {s.tasks_executed} executed tasks outside their window, "
+                     f"{s.outside_height} off their height")
+        for r in report.tasks:
+            if r.executed_s is None or r.on_plan:
+                continue
+            what = []
+            if r.inside_window is False and r.planned_s is not None:
+                early = r.executed_s < r.planned_s[0]
+                off_s = r.planned_s[0] - r.executed_s if early else r.executed_s - r.planned_s[2]
+                what.append(f"{off_s:.1f} s {'before' if early else 'after'} its window")
+            if r.inside_height is False and r.alt_error_m is not None:
+                what.append(f"{abs(r.alt_error_m):.0f} m {'above' if r.alt_error_m > 0 else 'below'} its height "
+                            f"(tolerance {r.alt_tolerance_m:.0f} m)")
+            excuse = f" [{r.excused}]" if r.excused else ""
+            lines.append(f"  {r.target} {r.task} ({r.executed_by or r.vehicle}): {', '.join(what)}{excuse}")
+    if s.height_coverage is None and s.tasks_executed:
+        lines.append("Heights not judged: the log records no task altitudes (written before avops recorded them)")
     for c in report.height_conflicts:
         lines.append(f"Height conflict over {c.target}: {c.vehicles[0]} at {c.time_s[0]:.1f} s ({c.alt_m[0]:.0f} m) and "
                      f"{c.vehicles[1]} at {c.time_s[1]:.1f} s ({c.alt_m[1]:.0f} m)")
     if report.missing:
         lines.append(f"Note: the log is incomplete: {report.missing}")
     return "\n".join(lines)
+
+
+def _pct(value: float | None) -> str:
+    return _num(None if value is None else 100 * value, "{:.0f}")
 
 
 def _align(rows: list[tuple[str, ...]]) -> list[str]:

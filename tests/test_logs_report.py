@@ -58,7 +58,9 @@ def test_report_json_gives_every_planned_task_its_triangle_and_executed_time(syn
     assert len(rows) == len(synthetic.plan["tasks"]) == 6
     for expected in synthetic.expected:
         row = rows[(expected.target, expected.task)]
-        assert set(row) == {"target", "task", "vehicle", "planned_time_s", "planned_s", "executed_s", "error_s", "inside_window", "precedence_ok"}
+        assert set(row) == {"target", "task", "vehicle", "planned_time_s", "planned_s", "executed_s", "error_s", "inside_window", "precedence_ok",
+                            "planned_alt_m", "executed_alt_m", "alt_error_m", "alt_tolerance_m", "inside_height", "leg_start_alt_m",
+                            "turnaround", "plan_revision", "excused"}
         assert row["vehicle"] == expected.vehicle
         assert row["planned_time_s"] == expected.planned_time_s
         assert row["planned_s"] == list(expected.planned_s)
@@ -67,7 +69,8 @@ def test_report_json_gives_every_planned_task_its_triangle_and_executed_time(syn
         assert row["inside_window"] is (expected.planned_s[0] <= expected.executed_s <= expected.planned_s[2])
         assert row["precedence_ok"] is True
     summary = body["summary"]
-    assert set(summary) == {"tasks_planned", "tasks_executed", "makespan_planned_s", "makespan_executed_s", "coverage", "median_abs_error_rel", "precedence_ok", "replans", "height_separation_ok"}
+    assert set(summary) == {"tasks_planned", "tasks_executed", "makespan_planned_s", "makespan_executed_s", "coverage", "median_abs_error_rel", "precedence_ok", "replans", "height_separation_ok",
+                            "height_coverage", "coverage_both", "outside_window", "outside_height", "tasks_excused"}
     assert summary["tasks_planned"] == summary["tasks_executed"] == 6
     assert summary["makespan_planned_s"] == max(e.planned_time_s for e in synthetic.expected)
     assert summary["makespan_executed_s"] == max(e.executed_s for e in synthetic.expected)
