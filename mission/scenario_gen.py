@@ -1,0 +1,344 @@
+"""Seeded random scenarios: `generate_scenario(seed)` draws a whole scenario TOML from the distribution of issue 13.
+
+Usage::
+
+    from mission.scenario_gen import generate_scenario
+    text = generate_scenario(3)                          # the TOML of scenario "gen-3"
+    text = generate_scenario(3, targets=2, vehicles=4, aircraft=["c172p", "J3Cub"])
+    sc = mission.scenario.parse_scenario(text)           # always valid
+
+The distribution (one `random.Random(seed)`, never global state: same seed, same text):
+
+- 1-5 targets. With two or more, two of them lie exactly `spread` apart (2-15 km) and the others
+  inside the circle with that diameter, so the largest distance between two targets is the spread;
+  targets are at least 500 m apart. A single target still gets a spread: it sets the area where a
+  new target may appear.
+- n + 1 to min(2n + 2, 10) vehicles, each of an aircraft drawn from the registry (or `aircraft`),
+  each 2-15 km from its nearest target, any heading. Vehicles are listed by the aircraft's height
+  limit (lowest first), so the aircraft with the lowest limit flies the lowest altitude slots.
+- Target ground heights 0-2000 m AMSL: a regional height plus up to +-300 m of relief per target.
+- Each vehicle starts 0-1000 m above or below its classify height over its nearest target
+  (`TaskHeights.alt_m`, its slot's height), and at least 150 m above the highest ground of the
+  scenario (every target, a new one included: there is no terrain model, so that is the ground
+  within reach).
+- Wind 0 to 40 % of the slowest cruise airspeed of the scenario's aircraft (capped at the
+  scenario schema's 25 m/s), from any direction; turbulence none, light or moderate. One seed in
+  five is calm: wind 0, turbulence none, no events.
+- Separation 3-20 s, task weight 0-1, objective makespan, method model, a sink 1-3 km beyond the
+  target area at the highest ground + the classify height.
+- `lose_vehicle` in 15 % and `new_target` in 15 % of seeds (independently, never in a calm
+  seed), at 30-60 % of a rough makespan estimate (the latest target's earliest straight-line or
+  climb/descent time from its nearest vehicle, at cruise in still air, plus two separations): the
+  event falls inside the mission. A new target lies inside the target area, 500 m from the others.
+- Endurance in 30 % of seeds: the vehicles that could reach a target soonest (the most useful to
+  the plan) get `endurance_s` = 1.05-1.5 x a generous estimate of their time to their nearest target
+  (against the full wind, plus a whole turn circle and 30 s): enough for the nearest target, not
+  for everything. Vehicles enough to fly every task without them (n + 1, one more for a loss and
+  one more for a new target) stay unlimited, so the plan stays feasible.
+
+Altitude limits (measured with JSBSim 1.3.3 and avops guidance, calm air, cruise TAS): at an
+altitude h the aircraft must trim level at its cruise true airspeed, climb *into* h at its guidance
+climb rate (the model's assumption) and hold h in a bank-limit turn. J3Cub: holds to 2100 m
+(1.49 m/s of 1.5 climbing into 2100 m; 1.48 into 2150 m; no trim at 2200 m; the characterised
+climb from 2000 m to 2300 m is 1.19 m/s); c172p: holds to 2400 m (2.98 of 3.0 m/s; 2.74 into
+2500 m, 1.87 into 2600 m, no trim at 2800 m); t6texan2: holds at 4000 m (6.0 m/s, throttle 0.59).
+Down low all three trim and hold 30 m above JSBSim's sea-level ground (J3Cub in moderate
+turbulence within 13 m). So the generator keeps every height an aircraft flies (its start, its
+task heights at its slot, its sink loiter) at or below HEIGHT_LIMIT_M: 2000 m J3Cub, 2400 m c172p,
+4000 m t6texan2. With a J3Cub in the scenario the ground is therefore at most 1800 m (2000 m less
+the classify height), less 30 m per altitude slot below it; with c172p the cap is 2200 m, which
+the 2000 m of the distribution already keeps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import random
+from dataclasses import dataclass
+from typing import Sequence
+
+from dynamics.aircraft import Aircraft, aircraft_names, get_aircraft
+from dynamics.errors import DynamicsInputError
+from dynamics.geodesy import GeoPoint, direct, distance_m
+from dynamics.task_geometry import Task, TaskHeights
+from mission.errors import ScenarioError
+from mission.scenario import (
+    EnvironmentSection, LoseVehicle, Method, NewTarget, Objective, PlannerSection, Position, Scenario, Target,
+    TasksSection, TurbulenceLevel, Vehicle, scenario_to_toml,
+)
+
+#: The highest altitude (AMSL) at which each aircraft's characterised performance holds (see the
+#: module docstring for the measurements); an aircraft missing here is kept to its cruise altitude.
+HEIGHT_LIMIT_M = {"J3Cub": 2000.0, "c172p": 2400.0, "t6texan2": 4000.0}
+
+MIN_TARGETS, MAX_TARGETS = 1, 5
+MAX_VEHICLES = 10
+SPREAD_M = (2000.0, 15000.0)            # largest distance between two targets
+START_DISTANCE_M = (2000.0, 15000.0)    # from a vehicle to its nearest target
+MIN_TARGET_GAP_M = 500.0
+GROUND_M = (0.0, 2000.0)                # target ground heights AMSL
+RELIEF_M = 300.0                        # +- around the scenario's regional ground height
+START_OFFSET_M = 1000.0                 # start altitude within this of the vehicle's task height
+GROUND_CLEARANCE_M = 150.0              # starts at least this above the highest ground
+WIND_FRACTION = 0.4                     # of the slowest cruise airspeed
+WIND_MAX_M_S = 25.0                     # the scenario schema's bound
+SEPARATION_S = (3.0, 20.0)
+P_CALM = 0.2
+P_EVENT = 0.15                          # of all seeds, each of lose_vehicle and new_target
+P_ENDURANCE = 0.3
+EVENT_FRACTION = (0.3, 0.6)             # of the rough makespan estimate
+ENDURANCE_FACTOR = (1.05, 1.5)          # of the generous time to the nearest target
+
+_G_M_S2 = 9.80665
+# positions are written to 1e-7 deg (~1 cm) and heights to 0.1 m: the text does not depend on the
+# last bits of the machine's floating point, and distances drawn 5 m inside their ranges stay inside
+_EDGE_M = 5.0
+
+
+class GeneratorInputError(ScenarioError):
+    """Raised when a generator argument is out of range; `option` names it (targets, vehicles, aircraft, seed)."""
+
+    def __init__(self, option: str, message: str) -> None:
+        super().__init__(f"{option}: {message}")
+        self.option = option
+        self.message = message
+
+
+@dataclass(frozen=True)
+class _Flyer:
+    """What the estimates need of an aircraft: its registry operating point (not the characterised
+    figures, so the text does not change when the performance data are regenerated)."""
+
+    tas_m_s: float
+    climb_m_s: float
+    sink_m_s: float
+    turn_radius_m: float
+    limit_m: float
+
+    @classmethod
+    def of(cls, ac: Aircraft) -> _Flyer:
+        radius = ac.cruise_tas_m_s ** 2 / (_G_M_S2 * math.tan(math.radians(ac.bank_limit_deg)))
+        return cls(ac.cruise_tas_m_s, ac.climb_rate_m_s, ac.sink_rate_m_s, radius, HEIGHT_LIMIT_M.get(ac.name, ac.cruise_alt_m))
+
+
+def height_limit_m(aircraft: str) -> float:
+    """The highest altitude AMSL the generator lets `aircraft` fly (HEIGHT_LIMIT_M, else its cruise altitude)."""
+    ac = get_aircraft(aircraft)
+    return HEIGHT_LIMIT_M.get(ac.name, ac.cruise_alt_m)
+
+
+def vehicle_range(targets: int) -> tuple[int, int]:
+    """The vehicle counts allowed with `targets` targets: n + 1 to min(2n + 2, 10)."""
+    return targets + 1, min(2 * targets + 2, MAX_VEHICLES)
+
+
+def _check_int(option: str, value: object, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise GeneratorInputError(option, f"expected an integer in {lo}..{hi}, found {value!r}")
+    return value
+
+
+def _aircraft_pool(aircraft: Sequence[str] | None) -> list[str]:
+    if aircraft is None:
+        return aircraft_names()
+    if isinstance(aircraft, str):
+        aircraft = [aircraft]
+    names = []
+    for name in aircraft:
+        try:
+            names.append(get_aircraft(name).name)
+        except DynamicsInputError as exc:
+            text = str(exc)
+            raise GeneratorInputError("aircraft", text[len("aircraft: "):] if text.startswith("aircraft: ") else text) from None
+    if not names:
+        raise GeneratorInputError("aircraft", f"expected at least one of {', '.join(aircraft_names())}, found none")
+    return sorted(set(names), key=str.lower)
+
+
+def _round_in(x: float, lo: float, hi: float, digits: int = 1) -> float:
+    """x rounded to `digits` decimals, kept inside [lo, hi] rounded inward."""
+    q = 10.0 ** digits
+    return min(max(round(x, digits), math.ceil(lo * q) / q), math.floor(hi * q) / q)
+
+
+def _place(origin: GeoPoint, bearing_deg: float, dist_m: float, alt_m: float = 0.0) -> GeoPoint:
+    p = direct(origin, bearing_deg, dist_m)
+    return GeoPoint(round(p.lat_deg, 7), round(p.lon_deg, 7), alt_m)
+
+
+def _position(p: GeoPoint) -> Position:
+    return Position(lat_deg=p.lat_deg, lon_deg=p.lon_deg, alt_m=p.alt_m)
+
+
+def _in_disc(rng: random.Random, centre: GeoPoint, radius_m: float, others: list[GeoPoint]) -> GeoPoint:
+    """A point uniform in the disc, MIN_TARGET_GAP_M from `others` (rejection; the discs are roomy)."""
+    for _ in range(10000):
+        p = _place(centre, rng.uniform(0.0, 360.0), radius_m * math.sqrt(rng.random()))
+        if distance_m(centre, p) <= radius_m and all(distance_m(p, o) >= MIN_TARGET_GAP_M + _EDGE_M for o in others):
+            return p
+    raise AssertionError("no room for a target")  # unreachable: 5 points 500 m apart fit any 2 km disc
+
+
+def _reach_s(f: _Flyer, start: GeoPoint, task_alt_m: float, site: GeoPoint, wind_m_s: float, generous: bool) -> float:
+    """Time from `start` to a pass at `task_alt_m` over `site`: the straight line or the height change,
+    whichever is longer, in still air; `generous`: against the full wind, plus a whole turn circle and 30 s."""
+    dh = task_alt_m - start.alt_m
+    vertical = abs(dh) / (f.climb_m_s if dh > 0.0 else f.sink_m_s)
+    if not generous:
+        return max(distance_m(start, site) / f.tas_m_s, vertical)
+    ground = f.tas_m_s - wind_m_s
+    return max(distance_m(start, site) / ground, vertical) + 2.0 * math.pi * f.turn_radius_m / ground + 30.0
+
+
+def generate_scenario(
+    seed: int,
+    *,
+    targets: int | None = None,
+    vehicles: int | None = None,
+    aircraft: Sequence[str] | None = None,
+) -> str:
+    """The TOML text of scenario `gen-<seed>`, drawn from the module's distribution (valid for
+    mission.scenario.parse_scenario). `targets` (1-5), `vehicles` (n + 1 to min(2n + 2, 10)) fix
+    those counts; `aircraft` restricts the registry's aircraft drawn from. GeneratorInputError
+    (a ScenarioError, exit code 2) names a bad argument."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise GeneratorInputError("seed", f"expected an integer >= 0, found {seed!r}")
+    if targets is not None:
+        _check_int("targets", targets, MIN_TARGETS, MAX_TARGETS)
+    pool = _aircraft_pool(aircraft)
+    rng = random.Random(seed)
+    heights = TaskHeights()
+
+    # classes first, so that --targets/--vehicles do not change which classes a seed has
+    calm = rng.random() < P_CALM
+    lose = not calm and rng.random() < P_EVENT / (1.0 - P_CALM)
+    new = not calm and rng.random() < P_EVENT / (1.0 - P_CALM)
+    endurance = rng.random() < P_ENDURANCE
+
+    n_drawn = rng.randint(MIN_TARGETS, MAX_TARGETS)
+    n = n_drawn if targets is None else targets
+    w_lo, w_hi = vehicle_range(n)
+    if vehicles is not None:
+        w = _check_int("vehicles", vehicles, w_lo, w_hi)
+    else:
+        # room for the spare vehicles a loss, a new target and endurance limits need
+        w = rng.randint(min(w_hi, w_lo + lose + new + endurance), w_hi)
+    kinds = [rng.choice(pool) for _ in range(w)]
+    kinds.sort(key=lambda k: (height_limit_m(k), k.lower()))  # lowest limit -> lowest slots
+    flyers = [_Flyer.of(get_aircraft(k)) for k in kinds]
+
+    def task_alt(site: GeoPoint, task: Task, slot: int) -> float:
+        return heights.alt_m(site, task, slot)
+
+    sea = GeoPoint(0.0, 0.0, 0.0)
+    ground_cap = min(
+        [GROUND_M[1]]
+        + [f.limit_m - max(task_alt(sea, t, slot) for t in Task) for slot, f in enumerate(flyers, 1)]
+    )
+    if ground_cap < GROUND_M[0]:
+        raise GeneratorInputError("aircraft", f"expected aircraft that fly {max(task_alt(sea, t, w) for t in Task):.0f} m above the ground, found {', '.join(sorted(set(kinds)))}")
+
+    # the area: a centre away from the poles and the antimeridian, the targets around it
+    centre = GeoPoint(round(rng.uniform(-60.0, 60.0), 7), round(rng.uniform(-170.0, 170.0), 7), 0.0)
+    spread = rng.uniform(SPREAD_M[0] + _EDGE_M, SPREAD_M[1] - _EDGE_M)
+    axis = rng.uniform(0.0, 360.0)
+    sites: list[GeoPoint] = []
+    if n >= 2:
+        sites = [_place(centre, axis, spread / 2.0), _place(centre, axis + 180.0, spread / 2.0)]
+        spread = distance_m(sites[0], sites[1])
+    else:
+        sites = [centre]
+    while len(sites) < n:
+        sites.append(_in_disc(rng, centre, spread / 2.0 - _EDGE_M, sites))
+    regional = rng.uniform(GROUND_M[0], ground_cap)
+
+    def ground() -> float:
+        return _round_in(regional + rng.uniform(-RELIEF_M, RELIEF_M), GROUND_M[0], ground_cap)
+
+    sites = [s.with_alt(ground()) for s in sites]
+    new_site = None
+    if new:
+        new_site = _in_disc(rng, centre, spread / 2.0 - _EDGE_M, sites).with_alt(ground())
+    top_ground = max(s.alt_m for s in sites + ([new_site] if new_site else []))
+
+    # the fleet
+    starts: list[GeoPoint] = []
+    headings: list[float] = []
+    for slot, f in enumerate(flyers, 1):
+        for _ in range(10000):
+            ref = rng.choice(sites)
+            p = _place(ref, rng.uniform(0.0, 360.0), rng.uniform(START_DISTANCE_M[0] + _EDGE_M, START_DISTANCE_M[1] - _EDGE_M))
+            if min(distance_m(p, s) for s in sites) >= START_DISTANCE_M[0] + _EDGE_M:
+                break
+        nearest = min(sites, key=lambda s: distance_m(p, s))
+        home = task_alt(nearest, Task.CLASSIFY, slot)
+        lo = max(home - START_OFFSET_M, top_ground + GROUND_CLEARANCE_M)
+        hi = min(home + START_OFFSET_M, f.limit_m)
+        starts.append(p.with_alt(_round_in(rng.uniform(lo, hi), lo, hi)))
+        headings.append(round(rng.uniform(0.0, 360.0), 1) % 360.0)
+
+    slowest = min(f.tas_m_s for f in flyers)
+    if calm:
+        wind, wind_from, turbulence = 0.0, 0.0, TurbulenceLevel.NONE
+    else:
+        wind_max = min(WIND_FRACTION * slowest, WIND_MAX_M_S)
+        wind = _round_in(rng.uniform(0.0, wind_max), 0.0, wind_max)
+        wind_from = round(rng.uniform(0.0, 360.0), 1) % 360.0
+        turbulence = rng.choice(list(TurbulenceLevel))
+    separation = round(rng.uniform(*SEPARATION_S), 1)
+    task_weight = round(rng.uniform(0.0, 1.0), 3)
+
+    sink = _place(centre, rng.uniform(0.0, 360.0), spread / 2.0 + rng.uniform(1000.0, 3000.0),
+                  round(top_ground + max(heights.agl_m(t) for t in Task), 1))
+
+    # rough makespan: the latest target's earliest first pass by its nearest vehicle, two separations
+    makespan = max(
+        min(_reach_s(f, p, task_alt(s, Task.CLASSIFY, slot), s, 0.0, False) for slot, (f, p) in enumerate(zip(flyers, starts), 1))
+        for s in sites
+    ) + 2.0 * separation
+    names = [f"uav{i}" for i in range(1, w + 1)]
+    events: list[LoseVehicle | NewTarget] = []
+    if lose:
+        events.append(LoseVehicle(time_s=round(rng.uniform(*EVENT_FRACTION) * makespan, 1), kind="lose_vehicle", vehicle=rng.choice(names)))
+    if new_site is not None:
+        events.append(NewTarget(time_s=round(rng.uniform(*EVENT_FRACTION) * makespan, 1), kind="new_target",
+                                target=Target(name=f"t{n + 1}", position=_position(new_site))))
+    events.sort(key=lambda e: e.time_s)
+
+    limits: dict[int, float] = {}
+    spare = w - (n + 1 + lose + (new_site is not None))
+    if endurance and spare >= 1:
+        reach = []
+        for i, (f, p) in enumerate(zip(flyers, starts)):
+            slot = i + 1
+            nearest = min(sites, key=lambda s: distance_m(p, s))
+            soonest = min(_reach_s(f, p, task_alt(s, Task.CLASSIFY, slot), s, 0.0, False) for s in sites)
+            generous = max(_reach_s(f, p, task_alt(nearest, t, slot), nearest, wind, True) for t in Task)
+            reach.append((soonest, i, generous))
+        reach.sort()
+        for _, i, generous in reach[: rng.randint(1, spare)]:
+            limits[i] = float(math.ceil(generous * rng.uniform(*ENDURANCE_FACTOR)))
+
+    scenario = Scenario(
+        name=f"gen-{seed}",
+        planner=PlannerSection(objective=Objective.MAKESPAN, task_weight=task_weight, separation_s=separation),
+        environment=EnvironmentSection(
+            wind_speed_m_s=wind, wind_from_deg=wind_from, turbulence=turbulence, seed=seed, method=Method.MODEL,
+        ),
+        tasks=TasksSection(**dataclasses.asdict(heights), sink=_position(sink)),
+        vehicles=tuple(
+            Vehicle(name=names[i], aircraft=kinds[i], position=_position(starts[i]), heading_deg=headings[i],
+                    endurance_s=limits.get(i))
+            for i in range(w)
+        ),
+        targets=tuple(Target(name=f"t{j + 1}", position=_position(s)) for j, s in enumerate(sites)),
+        events=tuple(events),
+    )
+    classes = ["calm" if calm else f"wind {wind:g} m/s, turbulence {turbulence.value}"]
+    classes += [e.kind for e in events] + (["endurance"] if limits else [])
+    flags = "".join(f" --{k} {v}" for k, v in (("targets", targets), ("vehicles", vehicles)) if v is not None)
+    if aircraft is not None:
+        flags += f" --aircraft {','.join(pool)}"
+    header = f"# avops scenario generate --seed {seed}{flags}\n# {n} targets, {w} vehicles; {'; '.join(classes)}\n"
+    return header + scenario_to_toml(scenario)
