@@ -31,9 +31,9 @@ The distribution (one `random.Random(seed)`, never global state: same seed, same
   climb/descent time from its nearest vehicle, at cruise in still air, plus two separations): the
   event falls inside the mission. A new target lies inside the target area, 500 m from the others.
 - Endurance in 30 % of seeds: the vehicles that could reach a target soonest (the most useful to
-  the plan) get `endurance_s` = 1.05-1.5 x a generous estimate of their time to their nearest target
-  (against the full wind, plus a whole turn circle and 30 s): enough for the nearest target, not
-  for everything. Vehicles enough to fly every task without them (n + 1, one more for a loss and
+  the plan) get `endurance_s` = 1.0-1.4 x a rough time of their first pass over their nearest
+  target (straight line or height change, plus half a turn circle): about room for that pass, rarely
+  for the turnaround or a second target after it. Vehicles enough to fly every task without them (n + 1, one more for a loss and
   one more for a new target) stay unlimited, so the plan stays feasible.
 
 Altitude limits (measured with JSBSim 1.3.3 and avops guidance, calm air, cruise TAS): at an
@@ -88,7 +88,7 @@ P_CALM = 0.2
 P_EVENT = 0.15                          # of all seeds, each of lose_vehicle and new_target
 P_ENDURANCE = 0.3
 EVENT_FRACTION = (0.3, 0.6)             # of the rough makespan estimate
-ENDURANCE_FACTOR = (1.05, 1.5)          # of the generous time to the nearest target
+ENDURANCE_FACTOR = (1.0, 1.4)           # of the rough time of the first pass over the nearest target
 
 _G_M_S2 = 9.80665
 # positions are written to 1e-7 deg (~1 cm) and heights to 0.1 m: the text does not depend on the
@@ -180,15 +180,12 @@ def _in_disc(rng: random.Random, centre: GeoPoint, radius_m: float, others: list
     raise AssertionError("no room for a target")  # unreachable: 5 points 500 m apart fit any 2 km disc
 
 
-def _reach_s(f: _Flyer, start: GeoPoint, task_alt_m: float, site: GeoPoint, wind_m_s: float, generous: bool) -> float:
-    """Time from `start` to a pass at `task_alt_m` over `site`: the straight line or the height change,
-    whichever is longer, in still air; `generous`: against the full wind, plus a whole turn circle and 30 s."""
+def _reach_s(f: _Flyer, start: GeoPoint, task_alt_m: float, site: GeoPoint) -> float:
+    """A rough time from `start` to a pass at `task_alt_m` over `site`: the straight line at cruise in
+    still air or the height change at the guidance's rate, whichever is longer (no turns)."""
     dh = task_alt_m - start.alt_m
     vertical = abs(dh) / (f.climb_m_s if dh > 0.0 else f.sink_m_s)
-    if not generous:
-        return max(distance_m(start, site) / f.tas_m_s, vertical)
-    ground = f.tas_m_s - wind_m_s
-    return max(distance_m(start, site) / ground, vertical) + 2.0 * math.pi * f.turn_radius_m / ground + 30.0
+    return max(distance_m(start, site) / f.tas_m_s, vertical)
 
 
 def generate_scenario(
@@ -294,7 +291,7 @@ def generate_scenario(
 
     # rough makespan: the latest target's earliest first pass by its nearest vehicle, two separations
     makespan = max(
-        min(_reach_s(f, p, task_alt(s, Task.CLASSIFY, slot), s, 0.0, False) for slot, (f, p) in enumerate(zip(flyers, starts), 1))
+        min(_reach_s(f, p, task_alt(s, Task.CLASSIFY, slot), s) for slot, (f, p) in enumerate(zip(flyers, starts), 1))
         for s in sites
     ) + 2.0 * separation
     names = [f"uav{i}" for i in range(1, w + 1)]
@@ -309,16 +306,18 @@ def generate_scenario(
     limits: dict[int, float] = {}
     spare = w - (n + 1 + lose + (new_site is not None))
     if endurance and spare >= 1:
-        reach = []
-        for i, (f, p) in enumerate(zip(flyers, starts)):
-            slot = i + 1
+        # the vehicles that can be first over a target soonest: those the plan wants most
+        soonest = sorted(
+            (min(_reach_s(f, p, task_alt(s, Task.CLASSIFY, i + 1), s) for s in sites), i)
+            for i, (f, p) in enumerate(zip(flyers, starts))
+        )
+        for _, i in soonest[: rng.randint(1, spare)]:
+            f, p = flyers[i], starts[i]
             nearest = min(sites, key=lambda s: distance_m(p, s))
-            soonest = min(_reach_s(f, p, task_alt(s, Task.CLASSIFY, slot), s, 0.0, False) for s in sites)
-            generous = max(_reach_s(f, p, task_alt(nearest, t, slot), nearest, wind, True) for t in Task)
-            reach.append((soonest, i, generous))
-        reach.sort()
-        for _, i, generous in reach[: rng.randint(1, spare)]:
-            limits[i] = float(math.ceil(generous * rng.uniform(*ENDURANCE_FACTOR)))
+            # about its first pass over the nearest target (half a turn circle to face it): room for
+            # that pass, rarely for the turnaround or a second target after it
+            first_s = _reach_s(f, p, task_alt(nearest, Task.CLASSIFY, i + 1), nearest) + math.pi * f.turn_radius_m / f.tas_m_s
+            limits[i] = float(math.ceil(first_s * rng.uniform(*ENDURANCE_FACTOR)))
 
     scenario = Scenario(
         name=f"gen-{seed}",
