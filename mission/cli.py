@@ -12,7 +12,8 @@ from mission.cliapp import app
 # subcommand -> the module of mission.commands that registers it on `app` when imported
 COMMAND_MODULES = {
     "aircraft": "aircraft", "batch": "batch", "batch-run": "batch", "dispatch": "dispatch", "export": "files",
-    "import": "files", "logs": "logs", "plan": "plan", "run": "run", "times": "times", "vehicle": "vehicle",
+    "import": "files", "logs": "logs", "plan": "plan", "run": "run", "scenario": "scenario", "times": "times",
+    "vehicle": "vehicle",
 }
 
 

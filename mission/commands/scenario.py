@@ -1,0 +1,73 @@
+"""`avops scenario generate`: write a seeded random scenario (mission.scenario_gen) as TOML."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from mission.cliapp import app
+from mission.errors import ScenarioError
+from mission.scenario import parse_scenario
+from mission.scenario_gen import GeneratorInputError, generate_scenario
+
+scenario_app = typer.Typer(help="Scenario files: generate seeded random scenarios.", no_args_is_help=True)
+app.add_typer(scenario_app, name="scenario")
+
+
+def write_atomically(path: Path, text: str) -> None:
+    """Write `text` to `path` through a temporary file beside it and a rename: never half a file."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # opened with "x": the umask's permissions
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(tmp, "x", encoding="utf-8") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise ScenarioError(f"{path}: cannot write the scenario: {exc.strerror or exc}") from None
+
+
+def _integer(option: str, text: str | None) -> int | None:
+    # parsed here, not by click, so that the message names the flag as every other one does
+    if text is None:
+        return None
+    try:
+        return int(text.strip())
+    except ValueError:
+        raise typer.BadParameter(f"{option}: expected an integer, found {text!r}") from None
+
+
+@scenario_app.command("generate")
+def generate_command(
+    seed: str = typer.Option(..., "--seed", help="Seed of the draws (integer >= 0): same seed, same file."),
+    targets: Optional[str] = typer.Option(None, "--targets", help="Number of targets, 1-5 (default: drawn)."),
+    vehicles: Optional[str] = typer.Option(
+        None, "--vehicles", help="Number of vehicles, n+1 to min(2n+2, 10) for n targets (default: drawn)."
+    ),
+    aircraft: Optional[str] = typer.Option(
+        None, "--aircraft", help="Comma-separated aircraft of the registry to draw from (default: all; see avops aircraft)."
+    ),
+    out: Optional[Path] = typer.Option(None, "--out", help="Write the scenario here (default: print it on stdout)."),
+) -> None:
+    """Generate a random scenario from SEED: 1-5 targets over 2-15 km, n+1 to 2n+2 vehicles 0-1000 m
+    above or below their task heights, wind, turbulence, endurance limits and events (README,
+    `avops scenario generate`)."""
+    names = None if aircraft is None else [a.strip() for a in aircraft.split(",") if a.strip()]
+    try:
+        text = generate_scenario(
+            _integer("--seed", seed), targets=_integer("--targets", targets), vehicles=_integer("--vehicles", vehicles),
+            aircraft=names,
+        )
+    except GeneratorInputError as exc:
+        raise typer.BadParameter(f"--{exc.option}: {exc.message}") from None
+    if out is None:
+        typer.echo(text, nl=False)
+        return
+    write_atomically(out, text)
+    sc = parse_scenario(text, str(out))
+    kinds = ", ".join(sorted({v.aircraft for v in sc.vehicles}, key=str.lower))
+    typer.echo(f"wrote {out}: {sc.name}, {len(sc.targets)} targets, {len(sc.vehicles)} vehicles ({kinds}), "
+               f"{len(sc.events)} events")
