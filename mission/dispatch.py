@@ -27,6 +27,7 @@ from mission.errors import MissionError
 from mission.items import (
     AttackEnd,
     Flavor,
+    LOCATION_COMMANDS,
     ItemRole,
     MavCmd,
     MavFrame,
@@ -62,6 +63,37 @@ class VerifyError(DispatchError):
 
 class CommandError(DispatchError):
     """Raised when a COMMAND_LONG is refused (COMMAND_ACK result) or never acknowledged."""
+
+
+class StartError(DispatchError):
+    """Raised before any upload when a vehicle on the ground cannot fly its mission from its home; exit code 2."""
+
+    exit_code = 2
+
+
+def check_start(name: str, mission: VehicleMission, home_alt_m: float, start_alt_m: float | None = None) -> None:
+    """Refuse (StartError) the mission of a vehicle on the ground that would fly below the ground at its home.
+
+    `home_alt_m` is the AMSL altitude the autopilot reports as home (HOME_POSITION); `start_alt_m`
+    the scenario's start altitude of a vehicle it places in the air (None for one whose position is
+    its home). Every location item after the takeoff is compared, home-relative ones through the
+    home the mission was built for.
+    """
+    problems = []
+    if start_alt_m is not None and start_alt_m < home_alt_m:
+        problems.append(f"its start altitude {start_alt_m:.1f} m is {home_alt_m - start_alt_m:.1f} m below it")
+    for seq, (item, role) in enumerate(zip(mission.items, mission.roles)):
+        if role.kind in (RoleKind.HOME, RoleKind.TAKEOFF) or item.command not in LOCATION_COMMANDS:
+            continue
+        relative = item.frame in (MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT)
+        alt_m = item.z + (mission.home_alt_m if relative else 0.0)
+        if alt_m < home_alt_m:
+            what = f"{role.task} {role.target}" if role.task else role.kind.value
+            what = what if role.kind is RoleKind.TASK or not role.task else f"{role.kind.value} for {what}"
+            problems.append(f"item {seq} ({what}) at {alt_m:.1f} m is {home_alt_m - alt_m:.1f} m below it")
+    if problems:
+        raise StartError(f"vehicle {name}: cannot fly from its home on the ground at {home_alt_m:.1f} m AMSL (HOME_POSITION): "
+                         + "; ".join(problems))
 
 
 class EventKind(str, enum.Enum):

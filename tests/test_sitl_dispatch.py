@@ -6,11 +6,14 @@ import json
 import math
 import subprocess
 import sys
+import threading
 from pathlib import Path
 
 import pytest
 
+from mission import link as mavlink
 from mission.dispatch import DispatchError, Dispatcher, UploadError
+from mission.errors import MissionError
 from mission.items import AltFrame, MavCmd, MavFrame, MissionItem, MissionOptions, build_missions
 from mission.sitl import SitlHome, start_fleet, start_sitl
 
@@ -105,6 +108,123 @@ def test_dispatch_start_flies_both_sitl_planes_to_the_end(sitls, tmp_path: Path)
     # the attack loiter is over the target at attack height (500 + 40 m), within 15 m
     arrived = next(e for e in by["uav1"] if e["kind"] == "arrived")
     assert abs(arrived["alt_m"] - 540.0) <= 15.0
+
+
+class _Watcher(threading.Thread):
+    """Records a SITL plane's GLOBAL_POSITION_INT (time_boot_ms, lat, lon, alt AMSL) from its second MAVLink port.
+
+    It reads all the while: ArduPlane SITL stops its clock when a connected client stops reading.
+    """
+
+    def __init__(self, address: str) -> None:
+        super().__init__(daemon=True)
+        self.address = address
+        self.track: list[tuple[int, float, float, float]] = []
+        self._done = threading.Event()
+
+    def run(self) -> None:
+        link = None
+        while link is None and not self._done.is_set():
+            try:
+                link = mavlink.open_link(self.address, src_system=250)
+            except (OSError, MissionError):  # SERIAL1 opens once the instance boots
+                self._done.wait(0.2)
+        asked = False
+        while link is not None and not self._done.is_set() and not link.closed:
+            try:
+                msgs = link.poll(0.05)
+            except MissionError:  # the instance is gone
+                break
+            for msg in msgs:
+                if msg.get_type() == "HEARTBEAT" and not asked:
+                    link.send_message("COMMAND_LONG", target_system=msg.get_srcSystem(), target_component=msg.get_srcComponent(),
+                                      command=mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, param1=mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                                      param2=50_000)
+                    asked = True
+                elif msg.get_type() == "GLOBAL_POSITION_INT":
+                    self.track.append((msg.time_boot_ms, msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0))
+        if link is not None:
+            link.close()
+
+    def stop(self) -> None:
+        self._done.set()
+        self.join(timeout=10.0)
+
+
+GROUND_SCENARIO = """
+name = "sitl-ground"
+[tasks]
+classify_agl_m = 100
+attack_agl_m = 40
+verify_agl_m = 100
+altitude_step_m = 20
+takeoff_agl_m = 80
+sink = {lat_deg = 47.0, lon_deg = 8.006, alt_m = 600}
+[[vehicles]]
+name = "uav1"
+aircraft = "c172p"
+position = {lat_deg = 47.0, lon_deg = 8.0, alt_m = 500}
+heading_deg = 0
+on_ground = true
+[[vehicles]]
+name = "uav2"
+aircraft = "c172p"
+position = {lat_deg = 47.0, lon_deg = 8.003, alt_m = 500}
+heading_deg = 0
+on_ground = true
+[[targets]]
+name = "t1"
+position = {lat_deg = 47.005, lon_deg = 8.0015, alt_m = 500}
+"""
+
+
+def test_planes_on_the_ground_at_their_home_take_off_and_fly_the_mission(tmp_path: Path) -> None:
+    """`on_ground = true` at the ground altitude (the issue's case): each takes off to home + takeoff_agl_m, passes its
+    first task within 50 m of the target and 15 m of its height, and goes on to the end of its mission (AMSL frame)."""
+    from dynamics.geodesy import inverse_deg
+
+    (tmp_path / "s.toml").write_text(GROUND_SCENARIO)
+    (tmp_path / "plan.json").write_text(json.dumps(PLAN))
+    fleet = start_fleet([SitlHome(47.0, 8.0, 500.0, 0.0), SitlHome(47.0, 8.003, 500.0, 0.0)], speedup=10.0)
+    watchers = [_Watcher(p.watch_address) for p in fleet]
+    try:
+        for w in watchers:
+            w.start()
+        r = subprocess.run(
+            [sys.executable, "-m", "mission", "dispatch", str(tmp_path / "plan.json"), "--scenario", str(tmp_path / "s.toml"),
+             "--vehicle", f"uav1={fleet[0].address}", "--vehicle", f"uav2={fleet[1].address}", "--start", "--json", "--timeout-s", "240"],
+            capture_output=True, text=True, timeout=360,
+        )
+    finally:
+        for w in watchers:
+            w.stop()
+        for p in fleet:
+            p.stop()
+    tracks = {"uav1": watchers[0].track, "uav2": watchers[1].track}
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "uav1: " in r.stderr and "(takeoff first)" in r.stderr
+    events = [json.loads(line) for line in r.stdout.splitlines() if line.startswith("{")]
+    # planned first task heights: classify 500 + 100 (slot 1), verify 500 + 100 + 20 (slot 2); the takeoffs end at 580 m
+    first_task = {"uav1": ("classify", 600.0), "uav2": ("verify", 620.0)}
+    for name, (task, planned_alt_m) in first_task.items():
+        evs = [e for e in events if e["vehicle"] == name]
+        kinds = [e["kind"] for e in evs]
+        clock = [e for e in evs if e["kind"] == "clock_start"]
+        assert len(clock) == 1 and clock[0]["seq"] == 1 and clock[0]["text"] == "airborne after takeoff", name
+        # off the ground: the takeoff is done 80 m up (ArduPlane calls it done a few metres short)
+        assert 560.0 <= clock[0]["alt_m"] <= 595.0, (name, clock[0])
+        done = [e for e in evs if e["kind"] == "task_done"]
+        assert done and done[0]["task"] == task, (name, done)
+        # its track (20 Hz of simulated time) before the task was done: the closest pass to the target and its height
+        t_done_ms = done[0]["vehicle_time_s"] * 1000.0
+        track = [(inverse_deg(lat, lon, 47.005, 8.0015).distance_m, alt) for t_ms, lat, lon, alt in tracks[name] if t_ms <= t_done_ms + 500]
+        assert track and min(a for _, a in track) < 505.0, name  # it was on the ground
+        dist_m, alt_m = min(track)
+        assert dist_m <= 50.0 and abs(alt_m - planned_alt_m) <= 15.0, (name, dist_m, alt_m)
+        passed = [e["seq"] for e in evs if e["kind"] == "item_passed"]
+        assert passed == list(range(len(passed))) and kinds.index("clock_start") < kinds.index("task_done"), (name, passed)
+    assert "expended" in [e["kind"] for e in events if e["vehicle"] == "uav1"]
+    assert "in_sink" in [e["kind"] for e in events if e["vehicle"] == "uav2"]
 
 
 def test_refusals_name_vehicle_item_and_ack_code() -> None:

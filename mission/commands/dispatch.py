@@ -16,9 +16,10 @@ from rich.table import Table
 
 from mission import link as mavlink
 from mission.cliapp import app
-from mission.dispatch import Dispatcher, EventKind, TaskEvent
+from mission.dispatch import Dispatcher, EventKind, TaskEvent, check_start
 from mission.errors import MissionError
 from mission.items import AltFrame, AttackEnd, Flavor, MissionOptions, RoleKind, VehicleMission, build_missions
+from mission.commands.files import takeoff_height
 from mission.qgc import MissionFileError, is_mission_json, read_mission_json
 
 
@@ -103,7 +104,9 @@ def dispatch_command(
     frame: AltFrame = typer.Option(AltFrame.AMSL, "--frame", help="Altitudes AMSL (MAV_FRAME_GLOBAL_INT) or relative to home."),
     flavor: Flavor = typer.Option(Flavor.ARDUPILOT, "--flavor", help="Autopilot conventions: ArduPilot (home in item 0) or PX4."),
     signing_key: Optional[str] = typer.Option(None, "--signing-key", help="MAVLink 2 signing key, 64 hex digits."),
-    on_ground: str = typer.Option("auto", "--on-ground", help="auto (from telemetry), yes (takeoff item first) or no."),
+    on_ground: str = typer.Option("auto", "--on-ground", help="auto (the scenario's on_ground, else from telemetry), yes (takeoff item first) or no."),
+    takeoff_agl_m: Optional[float] = typer.Option(None, "--takeoff-agl-m", callback=takeoff_height,
+                                                  help="Height above home a takeoff climbs to at least (> 0); default the scenario's tasks.takeoff_agl_m."),
     attack_end: str = typer.Option("auto", "--attack-end", help="auto (termination, else a loiter where the autopilot has none), terminate or loiter."),
     timeout_s: float = typer.Option(900.0, "--timeout-s", help="Wall-clock limit for following started missions."),
     json_events: bool = typer.Option(False, "--json", help="Print events as JSON lines on stdout."),
@@ -131,9 +134,11 @@ def dispatch_command(
 
         scen = load_scenario(scenario)
         names = [v.name for v in scen.vehicles]
-        for v in scen.vehicles:
+        for i, v in enumerate(scen.vehicles):
             if v.name not in addresses and v.autopilot:
                 addresses[v.name] = v.autopilot
+            if v.on_ground and on_ground == "no":
+                raise DispatchUsageError(f"--on-ground no: {scenario}: vehicles[{i}].on_ground is true ({v.name} starts on the ground at its home)")
     unknown = sorted(set(addresses) - set(names))
     if unknown:
         raise DispatchUsageError(f"--vehicle: {unknown} not in {'the mission file' if fixed is not None else scenario} (vehicles: {names})")
@@ -154,21 +159,27 @@ def dispatch_command(
             for name in names:
                 status.update(f"connecting to {name} at {addresses[name]}")
                 d.connect(name, addresses[name])
+            # every mission is built and checked against its vehicle's home before anything is uploaded
+            built: dict[str, VehicleMission] = {}
+            for name in names if fixed is None else []:
+                status.update(f"building the mission of {name}")
+                v = scen.vehicle(name)
+                ground = v.on_ground or (d.on_ground(name) if on_ground == "auto" else on_ground == "yes")
+                home_alt = d.home_alt_m(name) if ground else v.position.alt_m
+                opts = MissionOptions(
+                    frame=frame, flavor=flavor, on_ground=ground, takeoff_agl_m=takeoff_agl_m,
+                    attack_end=AttackEnd.LOITER if attack_end == "loiter" else AttackEnd.TERMINATE,
+                    home_alt_m={name: home_alt}, turn_radius_m={name: d.loiter_radius_m(name)},
+                )
+                built[name] = build_missions(data, scen, opts)[name]
+                if ground:
+                    check_start(name, built[name], home_alt, None if v.on_ground else v.position.alt_m)
             for name in names:
-                status.update(f"building and uploading the mission of {name}")
+                status.update(f"uploading the mission of {name}")
                 if fixed is not None:
                     vm = d.upload_and_verify(name, fixed[name], attack_fallback=False)
                 else:
-                    ground = d.on_ground(name) if on_ground == "auto" else on_ground == "yes"
-                    src_alt = next(v.position.alt_m for v in scen.vehicles if v.name == name)
-                    home_alt = d.home_alt_m(name) if ground else src_alt
-                    opts = MissionOptions(
-                        frame=frame, flavor=flavor, on_ground=ground,
-                        attack_end=AttackEnd.LOITER if attack_end == "loiter" else AttackEnd.TERMINATE,
-                        home_alt_m={name: home_alt}, turn_radius_m={name: d.loiter_radius_m(name)},
-                    )
-                    vm = build_missions(data, scen, opts)[name]
-                    vm = d.upload_and_verify(name, vm, attack_fallback=attack_end == "auto")
+                    vm = d.upload_and_verify(name, built[name], attack_fallback=attack_end == "auto")
                 missions[name] = vm
                 err.print(f"{name}: {len(vm.items)} items uploaded and verified"
                           + (" (takeoff first)" if vm.on_ground else "")

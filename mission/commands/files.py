@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Optional
@@ -25,6 +26,13 @@ def _formats(text: str) -> list[str]:
     return names
 
 
+def takeoff_height(value: float | None) -> float | None:
+    """--takeoff-agl-m: a finite height above 0 m (None: the scenario's)."""
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise typer.BadParameter(f"--takeoff-agl-m: expected a height > 0 m, found {value:g}", param_hint="--takeoff-agl-m")
+    return value
+
+
 @app.command("export")
 def export_command(
     plan: Path = typer.Argument(..., help="Plan JSON (avops plan --out)."),
@@ -35,6 +43,8 @@ def export_command(
     flavor: Flavor = typer.Option(Flavor.ARDUPILOT, "--flavor", help="ArduPilot (home in item 0) or PX4."),
     on_ground: bool = typer.Option(False, "--on-ground", help="Vehicles start on the ground: takeoff item first."),
     attack_end: AttackEnd = typer.Option(AttackEnd.TERMINATE, "--attack-end", help="terminate (DO_FLIGHTTERMINATION) or loiter over the target."),
+    takeoff_agl_m: Optional[float] = typer.Option(None, "--takeoff-agl-m", callback=takeoff_height,
+                                                  help="Height above home a takeoff climbs to at least (> 0); default the scenario's tasks.takeoff_agl_m."),
 ) -> None:
     """Write each vehicle's mission of a plan as QGroundControl and MAVProxy files."""
     from mission.qgc import MissionFileError
@@ -48,7 +58,8 @@ def export_command(
     except json.JSONDecodeError as exc:
         raise MissionFileError(f"{plan}: not JSON (line {exc.lineno}: {exc.msg})") from exc
     scen = load_scenario(scenario)
-    missions = build_missions(data, scen, MissionOptions(frame=frame, flavor=flavor, on_ground=on_ground, attack_end=attack_end))
+    opts = MissionOptions(frame=frame, flavor=flavor, on_ground=on_ground, attack_end=attack_end, takeoff_agl_m=takeoff_agl_m)
+    missions = build_missions(data, scen, opts)
     out.mkdir(parents=True, exist_ok=True)
     console = Console(file=sys.stdout, highlight=False)
     for name, vm in missions.items():
