@@ -60,7 +60,7 @@ from typing import Sequence
 
 from dynamics.aircraft import Aircraft, aircraft_names, get_aircraft
 from dynamics.errors import DynamicsInputError
-from dynamics.geodesy import GeoPoint, direct, distance_m
+from dynamics.geodesy import GeoPoint, LocalFrame
 from dynamics.task_geometry import Task, TaskHeights
 from mission.errors import ScenarioError
 from mission.scenario import (
@@ -162,30 +162,40 @@ def _round_in(x: float, lo: float, hi: float, digits: int = 1) -> float:
     return min(max(round(x, digits), math.ceil(lo * q) / q), math.floor(hi * q) / q)
 
 
-def _place(origin: GeoPoint, bearing_deg: float, dist_m: float, alt_m: float = 0.0) -> GeoPoint:
-    p = direct(origin, bearing_deg, dist_m)
-    return GeoPoint(round(p.lat_deg, 7), round(p.lon_deg, 7), alt_m)
+@dataclass(frozen=True)
+class _Spot:
+    """A point of the scenario in the local plane around its centre (metres east, north) at alt_m AMSL."""
+
+    east_m: float
+    north_m: float
+    alt_m: float = 0.0
+
+    def gap_m(self, other: _Spot) -> float:
+        return math.hypot(self.east_m - other.east_m, self.north_m - other.north_m)
+
+    def moved(self, bearing_deg: float, dist_m: float) -> _Spot:
+        b = math.radians(bearing_deg)
+        return _Spot(self.east_m + dist_m * math.sin(b), self.north_m + dist_m * math.cos(b), self.alt_m)
+
+    def at(self, alt_m: float) -> _Spot:
+        return _Spot(self.east_m, self.north_m, alt_m)
 
 
-def _position(p: GeoPoint) -> Position:
-    return Position(lat_deg=p.lat_deg, lon_deg=p.lon_deg, alt_m=p.alt_m)
-
-
-def _in_disc(rng: random.Random, centre: GeoPoint, radius_m: float, others: list[GeoPoint]) -> GeoPoint:
-    """A point uniform in the disc, MIN_TARGET_GAP_M from `others` (rejection; the discs are roomy)."""
-    for _ in range(10000):
-        p = _place(centre, rng.uniform(0.0, 360.0), radius_m * math.sqrt(rng.random()))
-        if distance_m(centre, p) <= radius_m and all(distance_m(p, o) >= MIN_TARGET_GAP_M + _EDGE_M for o in others):
+def _in_disc(rng: random.Random, radius_m: float, others: list[_Spot]) -> _Spot:
+    """A point uniform in the disc around the centre, MIN_TARGET_GAP_M from `others` (rejection; roomy discs)."""
+    for _ in range(100000):
+        p = _Spot(0.0, 0.0).moved(rng.uniform(0.0, 360.0), radius_m * math.sqrt(rng.random()))
+        if all(p.gap_m(o) >= MIN_TARGET_GAP_M + _EDGE_M for o in others):
             return p
-    raise AssertionError("no room for a target")  # unreachable: 5 points 500 m apart fit any 2 km disc
+    raise AssertionError("no room for a target")  # unreachable: 6 points 500 m apart fit any 2 km disc
 
 
-def _reach_s(f: _Flyer, start: GeoPoint, task_alt_m: float, site: GeoPoint) -> float:
+def _reach_s(f: _Flyer, start: _Spot, task_alt_m: float, site: _Spot) -> float:
     """A rough time from `start` to a pass at `task_alt_m` over `site`: the straight line at cruise in
     still air or the height change at the guidance's rate, whichever is longer (no turns)."""
     dh = task_alt_m - start.alt_m
     vertical = abs(dh) / (f.climb_m_s if dh > 0.0 else f.sink_m_s)
-    return max(distance_m(start, site) / f.tas_m_s, vertical)
+    return max(start.gap_m(site) / f.tas_m_s, vertical)
 
 
 def generate_scenario(
@@ -236,43 +246,39 @@ def generate_scenario(
     if ground_cap < GROUND_M[0]:
         raise GeneratorInputError("aircraft", f"expected aircraft that fly {max(task_alt(sea, t, w) for t in Task):.0f} m above the ground, found {', '.join(sorted(set(kinds)))}")
 
-    # the area: a centre away from the poles and the antimeridian, the targets around it
-    centre = GeoPoint(round(rng.uniform(-60.0, 60.0), 7), round(rng.uniform(-170.0, 170.0), 7), 0.0)
+    # the area: the targets in the plane around a centre away from the poles and the antimeridian
     spread = rng.uniform(SPREAD_M[0] + _EDGE_M, SPREAD_M[1] - _EDGE_M)
     axis = rng.uniform(0.0, 360.0)
-    sites: list[GeoPoint] = []
-    if n >= 2:
-        sites = [_place(centre, axis, spread / 2.0), _place(centre, axis + 180.0, spread / 2.0)]
-        spread = distance_m(sites[0], sites[1])
-    else:
-        sites = [centre]
+    origin = _Spot(0.0, 0.0)
+    sites = [origin.moved(axis, spread / 2.0), origin.moved(axis + 180.0, spread / 2.0)] if n >= 2 else [origin]
     while len(sites) < n:
-        sites.append(_in_disc(rng, centre, spread / 2.0 - _EDGE_M, sites))
+        sites.append(_in_disc(rng, spread / 2.0 - _EDGE_M, sites))
     regional = rng.uniform(GROUND_M[0], ground_cap)
 
     def ground() -> float:
         return _round_in(regional + rng.uniform(-RELIEF_M, RELIEF_M), GROUND_M[0], ground_cap)
 
-    sites = [s.with_alt(ground()) for s in sites]
-    new_site = None
-    if new:
-        new_site = _in_disc(rng, centre, spread / 2.0 - _EDGE_M, sites).with_alt(ground())
-    top_ground = max(s.alt_m for s in sites + ([new_site] if new_site else []))
+    sites = [p.at(ground()) for p in sites]
+    new_site = _in_disc(rng, spread / 2.0 - _EDGE_M, sites).at(ground()) if new else None
+    top_ground = max(p.alt_m for p in sites + ([new_site] if new_site else []))
 
-    # the fleet
-    starts: list[GeoPoint] = []
+    def task_alt(site: _Spot, task: Task, slot: int) -> float:
+        return heights.alt_m(GeoPoint(0.0, 0.0, site.alt_m), task, slot)
+
+    # the fleet: 2-15 km from the nearest target, 0-1000 m off its classify height there
+    starts: list[_Spot] = []
+    nearest: list[_Spot] = []
     headings: list[float] = []
     for slot, f in enumerate(flyers, 1):
-        for _ in range(10000):
-            ref = rng.choice(sites)
-            p = _place(ref, rng.uniform(0.0, 360.0), rng.uniform(START_DISTANCE_M[0] + _EDGE_M, START_DISTANCE_M[1] - _EDGE_M))
-            if min(distance_m(p, s) for s in sites) >= START_DISTANCE_M[0] + _EDGE_M:
+        for _ in range(100000):
+            p = rng.choice(sites).moved(rng.uniform(0.0, 360.0), rng.uniform(START_DISTANCE_M[0] + _EDGE_M, START_DISTANCE_M[1] - _EDGE_M))
+            if min(p.gap_m(q) for q in sites) >= START_DISTANCE_M[0] + _EDGE_M:
                 break
-        nearest = min(sites, key=lambda s: distance_m(p, s))
-        home = task_alt(nearest, Task.CLASSIFY, slot)
+        nearest.append(min(sites, key=p.gap_m))
+        home = task_alt(nearest[-1], Task.CLASSIFY, slot)
         lo = max(home - START_OFFSET_M, top_ground + GROUND_CLEARANCE_M)
         hi = min(home + START_OFFSET_M, f.limit_m)
-        starts.append(p.with_alt(_round_in(rng.uniform(lo, hi), lo, hi)))
+        starts.append(p.at(_round_in(rng.uniform(lo, hi), lo, hi)))
         headings.append(round(rng.uniform(0.0, 360.0), 1) % 360.0)
 
     slowest = min(f.tas_m_s for f in flyers)
@@ -280,44 +286,50 @@ def generate_scenario(
         wind, wind_from, turbulence = 0.0, 0.0, TurbulenceLevel.NONE
     else:
         wind_max = min(WIND_FRACTION * slowest, WIND_MAX_M_S)
-        wind = _round_in(rng.uniform(0.0, wind_max), 0.0, wind_max)
+        wind = _round_in(rng.uniform(0.0, wind_max), 0.1, wind_max)  # 0 only in a calm seed
         wind_from = round(rng.uniform(0.0, 360.0), 1) % 360.0
         turbulence = rng.choice(list(TurbulenceLevel))
     separation = round(rng.uniform(*SEPARATION_S), 1)
     task_weight = round(rng.uniform(0.0, 1.0), 3)
+    sink = origin.moved(rng.uniform(0.0, 360.0), spread / 2.0 + rng.uniform(1000.0, 3000.0)).at(
+        round(top_ground + max(heights.agl_m(t) for t in Task), 1))
 
-    sink = _place(centre, rng.uniform(0.0, 360.0), spread / 2.0 + rng.uniform(1000.0, 3000.0),
-                  round(top_ground + max(heights.agl_m(t) for t in Task), 1))
-
-    # rough makespan: the latest target's earliest first pass by its nearest vehicle, two separations
-    makespan = max(
-        min(_reach_s(f, p, task_alt(s, Task.CLASSIFY, slot), s) for slot, (f, p) in enumerate(zip(flyers, starts), 1))
-        for s in sites
-    ) + 2.0 * separation
+    # rough makespan: the latest target's earliest first pass by any vehicle, then two separations
+    first_pass = [[_reach_s(f, p, task_alt(q, Task.CLASSIFY, slot), q) for q in sites]
+                  for slot, (f, p) in enumerate(zip(flyers, starts), 1)]
+    makespan = max(min(row[j] for row in first_pass) for j in range(n)) + 2.0 * separation
     names = [f"uav{i}" for i in range(1, w + 1)]
-    events: list[LoseVehicle | NewTarget] = []
+    events: list[tuple[float, str, object]] = []
     if lose:
-        events.append(LoseVehicle(time_s=round(rng.uniform(*EVENT_FRACTION) * makespan, 1), kind="lose_vehicle", vehicle=rng.choice(names)))
+        events.append((round(rng.uniform(*EVENT_FRACTION) * makespan, 1), "lose_vehicle", rng.choice(names)))
     if new_site is not None:
-        events.append(NewTarget(time_s=round(rng.uniform(*EVENT_FRACTION) * makespan, 1), kind="new_target",
-                                target=Target(name=f"t{n + 1}", position=_position(new_site))))
-    events.sort(key=lambda e: e.time_s)
+        events.append((round(rng.uniform(*EVENT_FRACTION) * makespan, 1), "new_target", new_site))
+    events.sort(key=lambda e: e[0])
 
     limits: dict[int, float] = {}
-    spare = w - (n + 1 + lose + (new_site is not None))
+    spare = w - (n + 1 + lose + new)
     if endurance and spare >= 1:
         # the vehicles that can be first over a target soonest: those the plan wants most
-        soonest = sorted(
-            (min(_reach_s(f, p, task_alt(s, Task.CLASSIFY, i + 1), s) for s in sites), i)
-            for i, (f, p) in enumerate(zip(flyers, starts))
-        )
+        soonest = sorted((min(row), i) for i, row in enumerate(first_pass))
         for _, i in soonest[: rng.randint(1, spare)]:
-            f, p = flyers[i], starts[i]
-            nearest = min(sites, key=lambda s: distance_m(p, s))
+            f, p, q = flyers[i], starts[i], nearest[i]
             # about its first pass over the nearest target (half a turn circle to face it): room for
             # that pass, rarely for the turnaround or a second target after it
-            first_s = _reach_s(f, p, task_alt(nearest, Task.CLASSIFY, i + 1), nearest) + math.pi * f.turn_radius_m / f.tas_m_s
+            first_s = _reach_s(f, p, task_alt(q, Task.CLASSIFY, i + 1), q) + math.pi * f.turn_radius_m / f.tas_m_s
             limits[i] = float(math.ceil(first_s * rng.uniform(*ENDURANCE_FACTOR)))
+
+    # to WGS-84 last: the draws above do not depend on the geodesy's last bits
+    centre = GeoPoint(rng.uniform(-60.0, 60.0), rng.uniform(-170.0, 170.0), 0.0)
+    frame = LocalFrame(centre)
+
+    def position(p: _Spot) -> Position:
+        g = frame.from_enu(p.east_m, p.north_m)
+        return Position(lat_deg=round(g.lat_deg, 7), lon_deg=round(g.lon_deg, 7), alt_m=p.alt_m)
+
+    def event(time_s: float, kind: str, what: object) -> LoseVehicle | NewTarget:
+        if kind == "lose_vehicle":
+            return LoseVehicle(time_s=time_s, kind="lose_vehicle", vehicle=str(what))
+        return NewTarget(time_s=time_s, kind="new_target", target=Target(name=f"t{n + 1}", position=position(what)))  # type: ignore[arg-type]
 
     scenario = Scenario(
         name=f"gen-{seed}",
@@ -325,17 +337,17 @@ def generate_scenario(
         environment=EnvironmentSection(
             wind_speed_m_s=wind, wind_from_deg=wind_from, turbulence=turbulence, seed=seed, method=Method.MODEL,
         ),
-        tasks=TasksSection(**dataclasses.asdict(heights), sink=_position(sink)),
+        tasks=TasksSection(**dataclasses.asdict(heights), sink=position(sink)),
         vehicles=tuple(
-            Vehicle(name=names[i], aircraft=kinds[i], position=_position(starts[i]), heading_deg=headings[i],
+            Vehicle(name=names[i], aircraft=kinds[i], position=position(starts[i]), heading_deg=headings[i],
                     endurance_s=limits.get(i))
             for i in range(w)
         ),
-        targets=tuple(Target(name=f"t{j + 1}", position=_position(s)) for j, s in enumerate(sites)),
-        events=tuple(events),
+        targets=tuple(Target(name=f"t{j + 1}", position=position(p)) for j, p in enumerate(sites)),
+        events=tuple(event(*e) for e in events),
     )
     classes = ["calm" if calm else f"wind {wind:g} m/s, turbulence {turbulence.value}"]
-    classes += [e.kind for e in events] + (["endurance"] if limits else [])
+    classes += [e[1] for e in events] + (["endurance"] if limits else [])
     flags = "".join(f" --{k} {v}" for k, v in (("targets", targets), ("vehicles", vehicles)) if v is not None)
     if aircraft is not None:
         flags += f" --aircraft {','.join(pool)}"
