@@ -45,9 +45,9 @@ climb from 2000 m to 2300 m is 1.19 m/s); c172p: holds to 2400 m (2.98 of 3.0 m/
 Down low all three trim and hold 30 m above JSBSim's sea-level ground (J3Cub in moderate
 turbulence within 13 m). So the generator keeps every height an aircraft flies (its start, its
 task heights at its slot, its sink loiter) at or below HEIGHT_LIMIT_M: 2000 m J3Cub, 2400 m c172p,
-4000 m t6texan2. With a J3Cub in the scenario the ground is therefore at most 1800 m (2000 m less
-the classify height), less 30 m per altitude slot below it; with c172p the cap is 2200 m, which
-the 2000 m of the distribution already keeps.
+4000 m t6texan2. The ground is therefore capped at the lowest, over the fleet, of the limit less
+the classify height less 30 m per slot above the first: 1800 m with a J3Cub in slot 1 (1710 m with
+J3Cubs in slots 1-4), and below 2000 m with a c172p in slot 8-10 (1930 m in slot 10).
 """
 
 from __future__ import annotations
