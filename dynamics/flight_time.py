@@ -66,16 +66,13 @@ from typing import Callable, Iterable, Sequence
 from dynamics import dubins
 from dynamics.errors import DynamicsError, DynamicsInputError
 from dynamics.geodesy import GeoPoint, LocalFrame, direct, inverse
-from dynamics.task_geometry import Task, TaskHeights, alt_tolerance_m
+from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, SMALL_TURN_DEG, LegPath, LegPerformance, Task, TaskHeights,
+                                    PointKind, accepted_at, alt_tolerance_m, direct_approach, leg_path)
 
 log = logging.getLogger(__name__)
 
-#: The plan aims this close to the task altitude, leaving the rest of the tolerance to the aircraft.
-ALT_AIM_M = 5.0
 #: Length of the straight approach that settles a simulated aircraft before the node.
 APPROACH_M = 800.0
-#: A turn smaller than this is flown by the leg-following law alone (no roll-in lag modelled).
-SMALL_TURN_DEG = 15.0
 #: Relative margin on [l, u] per method: the model's error against JSBSim (benchmarks/flight_times.py
 #: measures it) and, for simulate, a small allowance for turbulence seeds not drawn.
 MODEL_MARGIN = 0.03
@@ -169,7 +166,8 @@ class TargetSite:
 class Leg:
     """One timed flight: from `start` (alt = start altitude) with `heading_deg` to the task at `target`.
 
-    target.alt_m is the task altitude; loop_back marks the turnaround (start over the target);
+    target.alt_m is the task altitude; loop_back marks the turnaround (start where the classify of the
+    same target was accepted, `task_geometry.accepted_at`);
     wind/turbulence are this draw's; seed seeds the turbulence.
     """
 
@@ -197,28 +195,6 @@ class LegTime:
 
 
 # --- aircraft performance for legs -----------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class LegPerformance:
-    """What a leg needs of an aircraft: model, airspeed, turn, vertical rates, guidance limits.
-
-    turn_rate_deg_s is the characterised rate at the guidance's bank limit (so the air-frame turn
-    radius is tas / rate); turn_entry_lag_s the time lost rolling into the first turn.
-    """
-
-    aircraft: str
-    tas_m_s: float
-    turn_rate_deg_s: float
-    turn_entry_lag_s: float
-    climb_rate_m_s: float
-    sink_rate_m_s: float
-    loiter_radius_m: float
-
-    @property
-    def turn_radius_m(self) -> float:
-        """Air-frame turn radius at the bank limit, metres."""
-        return self.tas_m_s / math.radians(self.turn_rate_deg_s)
 
 
 _PERF_CACHE: dict[str, LegPerformance] = {}
@@ -250,137 +226,6 @@ def _registry_performance(name: str) -> LegPerformance:
     )
 
 
-# --- the plan both methods fly ----------------------------------------------------------------
-
-
-def _altitude_time_s(perf: LegPerformance, start_alt_m: float, task_alt_m: float) -> float:
-    """Time to come within ALT_AIM_M of the task altitude at the guidance's constant climb/sink rate."""
-    dh = task_alt_m - start_alt_m
-    rate = perf.climb_rate_m_s if dh > 0.0 else perf.sink_rate_m_s
-    return max(0.0, (abs(dh) - ALT_AIM_M) / rate)
-
-
-def _straight(pose: dubins.Pose, time_s: float, v: float, we: float, wn: float) -> dubins.Pose:
-    """The ground pose after holding the heading for `time_s` at airspeed v in the wind."""
-    th = math.radians(90.0 - pose.heading_deg)
-    return dubins.Pose(pose.east_m + (v * math.cos(th) + we) * time_s, pose.north_m + (v * math.sin(th) + wn) * time_s, pose.heading_deg)
-
-
-@dataclass(frozen=True)
-class Approach:
-    """One approach to the target: straight on for `straight_s`, the roll-in lag `lag_s`, then the
-    Dubins-in-wind `path` (turn, straight) to the target. time_s is the whole."""
-
-    straight_s: float
-    lag_s: float
-    path: dubins.WindPath
-
-    @property
-    def time_s(self) -> float:
-        return self.straight_s + self.lag_s + self.path.time_s
-
-    @property
-    def arrival_heading_deg(self) -> float:
-        return self.path.arrival_heading_deg
-
-
-def direct_approach(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, straight_s: float = 0.0) -> Approach:
-    """Straight on for `straight_s`, then the minimum-time turn-then-straight path to the target at
-    the origin. When that path starts with a real turn, the aircraft is taken to go on straight
-    for the turn-entry lag before the ideal turn begins."""
-    r, v = perf.turn_radius_m, perf.tas_m_s
-    p0 = _straight(pose, straight_s, v, we, wn) if straight_s > 0.0 else pose
-    lag = perf.turn_entry_lag_s
-    if lag > 0.0:
-        # planned as if it turns (the usual case); kept if the path from the lag point does turn
-        wp = dubins.path_to_point_in_wind(_straight(p0, lag, v, we, wn), 0.0, 0.0, r, v, we, wn, cc=False)
-        if wp.air_path.word.turns[0] is not dubins.Turn.STRAIGHT and wp.air_path.turn_angles_deg[0] >= SMALL_TURN_DEG:
-            return Approach(straight_s, lag, wp)
-    return Approach(straight_s, 0.0, dubins.path_to_point_in_wind(p0, 0.0, 0.0, r, v, we, wn, cc=False))
-
-
-def loop_out_s(perf: LegPerformance) -> float:
-    """The shortest straight a loop back flies on past the target before turning back: two turn
-    radii (a teardrop), so that the way back is an ordinary turn-and-straight clear of the circles."""
-    return 2.0 * perf.turn_radius_m / perf.tas_m_s
-
-
-def loop_back(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, need_s: float) -> Approach:
-    """The teardrop from over the target (`pose` at the origin) back to it: straight on for at least
-    `loop_out_s`, longer if the altitude change needs more than `need_s`; the time grows by about
-    2 s per second of straight, continuously, so it meets the need without whole extra loops."""
-    s_min = loop_out_s(perf)
-    best = direct_approach(pose, perf, we, wn, s_min)
-    if best.time_s >= need_s:
-        return best
-    lo, hi = s_min, s_min + max(1.0, need_s - best.time_s)
-    top = direct_approach(pose, perf, we, wn, hi)
-    while top.time_s < need_s:
-        lo, hi = hi, hi + max(1.0, need_s - top.time_s)
-        top = direct_approach(pose, perf, we, wn, hi)
-    while hi - lo > 1e-3:
-        mid = 0.5 * (lo + hi)
-        a = direct_approach(pose, perf, we, wn, mid)
-        if a.time_s >= need_s:
-            hi, top = mid, a
-        else:
-            lo = mid
-    return top
-
-
-def detour_point(start: GeoPoint, heading_deg: float, target: GeoPoint, aircraft: str, extra_s: float,
-                 wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0) -> GeoPoint | None:
-    """A via point abeam the middle of the line start → target that makes the flight through it take
-    `extra_s` longer than the direct one (the model's Dubins-in-wind timing, horizontal only).
-
-    It spends a delay flying, where a timed loiter would first have to capture its circle. The
-    point lies on the side the aircraft already heads to, at least two turn radii from both ends;
-    None when `extra_s` <= 0, when even the nearest such point takes longer, or when a detour of
-    50 km abeam would not take that long.
-    """
-    if extra_s <= 0.0:
-        return None
-    perf = leg_performance(aircraft)
-    r, v = perf.turn_radius_m, perf.tas_m_s
-    we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
-    frame = LocalFrame(target)
-    e0, n0 = frame.to_enu_deg(start.lat_deg, start.lon_deg)
-    pose = dubins.Pose(e0, n0, heading_deg % 360.0)
-    length = math.hypot(e0, n0)
-    if length < 1.0:
-        return None
-    ue, un = -e0 / length, -n0 / length  # unit vector start → target
-    th = math.radians(90.0 - heading_deg)
-    side = 1.0 if -un * math.cos(th) + ue * math.sin(th) >= 0.0 else -1.0  # left of the line if heading there
-    pe, pn = -un * side, ue * side
-    need = direct_approach(pose, perf, we, wn).time_s + extra_s
-
-    def via(abeam_m: float) -> tuple[float, float]:
-        return e0 + 0.5 * length * ue + abeam_m * pe, n0 + 0.5 * length * un + abeam_m * pn
-
-    def time_through(abeam_m: float) -> float:
-        ve, vn = via(abeam_m)
-        first = direct_approach(dubins.Pose(pose.east_m - ve, pose.north_m - vn, pose.heading_deg), perf, we, wn)
-        second = direct_approach(dubins.Pose(ve, vn, first.arrival_heading_deg), perf, we, wn)
-        return first.time_s + second.time_s
-
-    # at least two turn radii from both ends: a point inside a turning circle is one an autopilot
-    # orbits (or passes by far off) instead of flying through
-    lo = math.sqrt(max(0.0, 4.0 * r * r - 0.25 * length * length))
-    if time_through(lo) > need:
-        return None
-    hi = lo + max(2.0 * r, 0.5 * v * extra_s)
-    while time_through(hi) < need:
-        lo, hi = hi, 2.0 * hi
-        if hi > 50_000.0:
-            return None
-    while hi - lo > 1.0:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if time_through(mid) < need else (lo, mid)
-    ve, vn = via(hi)
-    return frame.from_enu(ve, vn, 0.0).with_alt(start.alt_m)
-
-
 @functools.lru_cache(maxsize=65536)
 def _offset_m(target_lat: float, target_lon: float, lat: float, lon: float) -> tuple[float, float]:
     """(east_m, north_m) of a point in the target's local frame (cached: a table's legs share them)."""
@@ -389,36 +234,25 @@ def _offset_m(target_lat: float, target_lon: float, lat: float, lon: float) -> t
 
 def _leg_pose(leg: Leg) -> tuple[dubins.Pose, float, float]:
     """The leg's start pose in the target-centred frame and the wind (east, north) in m/s."""
-    e, n = (0.0, 0.0) if leg.loop_back else _offset_m(leg.target.lat_deg, leg.target.lon_deg, leg.start.lat_deg, leg.start.lon_deg)
+    e, n = _offset_m(leg.target.lat_deg, leg.target.lon_deg, leg.start.lat_deg, leg.start.lon_deg)
     we, wn = dubins.wind_vector_m_s(leg.wind_speed_m_s, leg.wind_from_deg)
     return dubins.Pose(e, n, leg.heading_deg % 360.0), we, wn
 
 
-def plan_leg(leg: Leg, perf: LegPerformance | None = None) -> tuple[Approach, ...]:
-    """The approaches a leg flies, in order (both methods fly this plan).
-
-    A turnaround is one teardrop. Any other leg flies the direct path; if that is too short for
-    the altitude change, it passes over the target off height and comes back by a teardrop
-    stretched to the need.
-    """
+def plan_leg(leg: Leg, perf: LegPerformance | None = None) -> LegPath:
+    """The waypoints a leg flies and their model times (`dynamics.task_geometry.leg_path`; both
+    methods fly this plan)."""
     perf = perf or leg_performance(leg.aircraft)
     pose, we, wn = _leg_pose(leg)
-    need = _altitude_time_s(perf, leg.start.alt_m, leg.target.alt_m)
-    if leg.loop_back:
-        return (loop_back(pose, perf, we, wn, need),)
-    first = direct_approach(pose, perf, we, wn)
-    if first.time_s >= need:
-        return (first,)
-    over = dubins.Pose(0.0, 0.0, first.arrival_heading_deg)
-    return first, loop_back(over, perf, we, wn, need - first.time_s)
+    return leg_path(pose, leg.start.alt_m, leg.target.alt_m, perf, we, wn, turnaround=leg.loop_back)
 
 
 def model_leg_time(leg: Leg, perf: LegPerformance | None = None) -> LegTime:
     """Time a leg with the characterised performance and Dubins paths in wind (no JSBSim).
 
     `perf` overrides the aircraft's LegPerformance (calibration uses it)."""
-    plan = plan_leg(leg, perf)
-    return LegTime(sum(a.time_s for a in plan), plan[-1].arrival_heading_deg, len(plan), "+".join(a.path.air_path.word.value for a in plan))
+    path = plan_leg(leg, perf)
+    return LegTime(path.time_s, path.end.heading_deg, path.passes, "+".join(p.words for p in path.points))
 
 
 # --- JSBSim flights ---------------------------------------------------------------------------
@@ -434,11 +268,13 @@ def _air_course_deg(heading_deg: float, v: float, we: float, wn: float) -> float
 
 
 def simulate_leg_time(leg: Leg, perf: LegPerformance | None = None) -> LegTime:
-    """Fly a leg in JSBSim with the guidance (see the module docstring); the interpolated task time.
+    """Fly a leg's waypoints (`plan_leg`) in JSBSim with the guidance; the time to the task's acceptance.
 
-    The plan uses `perf` (default: the aircraft's LegPerformance); the flight is JSBSim's. Each
-    approach is planned again from the flown state where it begins (straight, then the turn by
-    bank-limited heading hold in the planned direction, then leg following to the target)."""
+    The waypoints are the model's; the flight is JSBSim's. Each waypoint is flown to from the state
+    where the last one was accepted: the turn planned from there (bank-limited heading hold in the
+    planned direction), then leg following to the point, until it comes within the acceptance
+    radius or crosses the line through it square to the leg. The task counts when accepted within
+    the vertical tolerance of the task altitude; a pass off height flies the loop back again."""
     from dynamics import aircraft as registry
     from dynamics.fdm import Atmosphere, Fdm, Turbulence
     from dynamics.guidance import Pilot
@@ -448,7 +284,7 @@ def simulate_leg_time(leg: Leg, perf: LegPerformance | None = None) -> LegTime:
     v = perf.tas_m_s
     frame = LocalFrame(leg.target)
     _, we, wn = _leg_pose(leg)
-    node = GeoPoint(leg.target.lat_deg, leg.target.lon_deg, leg.start.alt_m) if leg.loop_back else leg.start
+    node = leg.start
     # approach: a straight whose ground course is that of the wanted heading in this wind
     course = _air_course_deg(leg.heading_deg, v, we, wn)
     back = direct(node, course + 180.0, APPROACH_M)
@@ -460,45 +296,43 @@ def simulate_leg_time(leg: Leg, perf: LegPerformance | None = None) -> LegTime:
     pilot.fly_leg(back, node, alt_m=leg.start.alt_m, airspeed_m_s=v)
     t0 = pilot.run_until_leg_done(max_duration_s=4.0 * APPROACH_M / v + 60.0).event_time_s
     task_alt = leg.target.alt_m
-    target = GeoPoint(leg.target.lat_deg, leg.target.lon_deg, task_alt)
     planned = plan_leg(leg, perf)
-    words = []
+    points = list(planned.points)
+    words: list[str] = []
     passes = 0
+    k = 0
     while True:
+        pt = points[k]
+        goal = frame.from_enu(pt.east_m, pt.north_m).with_alt(task_alt)
         s = pilot.status()
         e, n = frame.to_enu_deg(s.lat_deg, s.lon_deg)
-        pose = dubins.Pose(e, n, s.heading_deg)
-        if passes == 0 and not leg.loop_back:
-            a = direct_approach(pose, perf, we, wn)  # if the plan has two approaches, this pass is off height
-        else:
-            a = loop_back(pose, perf, we, wn, _altitude_time_s(perf, s.alt_m, task_alt))
+        a = direct_approach(dubins.Pose(e - pt.east_m, n - pt.north_m, s.heading_deg), perf, we, wn)
         words.append(a.path.air_path.word.value)
-        if a.straight_s > 0.0:
-            pilot.fly_heading(math.degrees(fdm.heading_rad) % 360.0, alt_m=task_alt, airspeed_m_s=v)
-            pilot.step(a.straight_s)
-            # the turn back is planned from where the straight really ended
-            st = pilot.status()
-            ee, nn = frame.to_enu_deg(st.lat_deg, st.lon_deg)
-            a = direct_approach(dubins.Pose(ee, nn, st.heading_deg), perf, we, wn)
         path = a.path.air_path
         first = path.word.turns[0]
         if first is not dubins.Turn.STRAIGHT and path.turn_angles_deg[0] >= SMALL_TURN_DEG:
             end_heading = path.pose_at(path.segments_m[0]).heading_deg
             _turn_to(pilot, fdm, period, -1.0 if first is dubins.Turn.LEFT else 1.0, path.turn_angles_deg[0], end_heading, task_alt, v)
-        if inverse(fdm.position, target).distance_m < 2.0:
-            pilot.fly_heading(math.degrees(fdm.heading_rad) % 360.0, alt_m=task_alt, airspeed_m_s=v)
-            pilot.step(1.0)
-        pilot.fly_leg(None, target, alt_m=task_alt, airspeed_m_s=v)
-        done = pilot.run_until_leg_done(max_duration_s=4.0 * (a.time_s + 60.0))
+        pilot.fly_leg(None, goal, alt_m=task_alt, airspeed_m_s=v)
+        done = pilot.step_until(lambda st: st.leg_done or inverse(GeoPoint(st.lat_deg, st.lon_deg), goal).distance_m <= ACCEPTANCE_RADIUS_M,
+                                max_duration_s=4.0 * (a.time_s + 60.0))
+        if pt.kind is not PointKind.TASK and pt.kind is not PointKind.APPROACH:
+            k += 1
+            continue
         passes += 1
-        if passes >= len(planned) and abs(done.alt_m - task_alt) <= alt_tolerance_m(leg.turbulence):
-            return LegTime(done.event_time_s - t0, done.heading_deg, passes, "+".join(words))
-        if passes >= len(planned) + 3:
+        if pt.kind is PointKind.TASK and abs(done.alt_m - task_alt) <= alt_tolerance_m(leg.turbulence):
+            return LegTime(done.time_s - t0, done.heading_deg, passes, "+".join(words))
+        if passes >= planned.passes + 3:
             raise DynamicsError(
                 f"{leg.aircraft}: {leg.task.value} leg not at {task_alt:.0f} m after {passes} passes (at {done.alt_m:.0f} m)"
             )
-        if passes >= len(planned):
+        if pt.kind is PointKind.TASK:
+            # off height where the plan had it on: the loop back once more, planned from here
             log.debug("pass %d at %.0f m, %.0f m off the task altitude: looping back", passes, done.alt_m, done.alt_m - task_alt)
+            ee, nn = frame.to_enu_deg(done.lat_deg, done.lon_deg)
+            extra = leg_path(dubins.Pose(ee, nn, done.heading_deg), done.alt_m, task_alt, perf, we, wn, turnaround=True)
+            points = points[: k + 1] + list(extra.points)
+        k += 1
 
 
 def _turn_to(pilot, fdm, period_s: float, sign: float, arc_deg: float, end_heading_deg: float, alt_m: float, v: float) -> None:  # type: ignore[no-untyped-def]
@@ -853,7 +687,7 @@ def table_entries(
                 if i == j:
                     continue
                 alt_i = _pass_alts(heights, ti.position, slot)[0]
-                leg = Leg(veh.aircraft, ti.position.with_alt(alt_i), arrive_from_src[i], t.position.with_alt(_pass_alts(heights, t.position, slot)[0]), Task.CLASSIFY, False, *nominal_wind)
+                leg = Leg(veh.aircraft, accepted_at(ti.position.with_alt(alt_i), arrive_from_src[i], perf, we, wn), arrive_from_src[i], t.position.with_alt(_pass_alts(heights, t.position, slot)[0]), Task.CLASSIFY, False, *nominal_wind)
                 hs.append(model_leg_time(leg).arrival_heading_deg)
             arrivals[j] = _dedupe_headings(hs)
 
@@ -873,9 +707,9 @@ def table_entries(
                         continue
                     noms, samps = [], []
                     if i == j:
-                        starts = [(ti.position.with_alt(heights.alt_m(ti.position, Task.CLASSIFY, slot)), h) for h in arrivals[i]]
+                        starts = [(accepted_at(ti.position.with_alt(heights.alt_m(ti.position, Task.CLASSIFY, slot)), h, perf, we, wn), h) for h in arrivals[i]]
                     else:
-                        starts = [(ti.position.with_alt(alt), h) for alt in _pass_alts(heights, ti.position, slot) for h in arrivals[i]]
+                        starts = [(accepted_at(ti.position.with_alt(alt), h, perf, we, wn), h) for alt in _pass_alts(heights, ti.position, slot) for h in arrivals[i]]
                     for start, h in starts:
                         a, b = legs_for(start, h, t.position, task, i == j)
                         noms.append(a)

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
-from dynamics.geodesy import GeoPoint
+from dynamics import dubins
+from dynamics.geodesy import GeoPoint, LocalFrame
 
 
 class Task(enum.Enum):
@@ -58,6 +60,10 @@ class TaskHeights:
         """Altitude MSL at which the vehicle in altitude slot `slot` (1-based) does `task` over `target`."""
         return target.alt_m + self.agl_m(task) + (slot - 1) * self.altitude_step_m
 
+    def sink_alt_m(self, sink_alt_m: float, slot: int) -> float:
+        """Altitude MSL of the sink loiter of the vehicle in altitude slot `slot` (1-based)."""
+        return sink_alt_m + (slot - 1) * self.altitude_step_m
+
 
 @dataclass(frozen=True)
 class Acceptance:
@@ -78,3 +84,332 @@ def takeoff_alt_m(home_alt_m: float, takeoff_agl_m: float, first_alt_m: float) -
     home, or the altitude of the mission's first location item after the takeoff if that is higher
     (clear of the ground first, and no descent right after the takeoff)."""
     return max(home_alt_m + takeoff_agl_m, first_alt_m)
+
+
+#: The plan aims this close to the task altitude, leaving the rest of the tolerance to the aircraft.
+ALT_AIM_M = 5.0
+#: A turn smaller than this is flown by the leg-following law alone (no roll-in lag modelled).
+SMALL_TURN_DEG = 15.0
+#: A wait shorter than this is left to the executive's pacing; a longer one is flown (detour, loop).
+PACED_WAIT_S = 2.0
+#: A flown wait aims to arrive this much before the planned time; the executive's pacing takes the rest.
+WAIT_LEAD_S = 1.0
+
+
+@dataclass(frozen=True)
+class LegPerformance:
+    """What a task flight needs of an aircraft: airspeed, turn, vertical rates, loiter radius.
+
+    turn_rate_deg_s is the characterised rate at the guidance's bank limit (so the air-frame turn
+    radius is tas / rate); turn_entry_lag_s the time lost rolling into the first turn.
+    """
+
+    aircraft: str
+    tas_m_s: float
+    turn_rate_deg_s: float
+    turn_entry_lag_s: float
+    climb_rate_m_s: float
+    sink_rate_m_s: float
+    loiter_radius_m: float
+
+    @property
+    def turn_radius_m(self) -> float:
+        """Air-frame turn radius at the bank limit, metres."""
+        return self.tas_m_s / math.radians(self.turn_rate_deg_s)
+
+
+def altitude_time_s(perf: LegPerformance, start_alt_m: float, task_alt_m: float) -> float:
+    """Time to come within ALT_AIM_M of the task altitude at the guidance's constant climb/sink rate."""
+    dh = task_alt_m - start_alt_m
+    rate = perf.climb_rate_m_s if dh > 0.0 else perf.sink_rate_m_s
+    return max(0.0, (abs(dh) - ALT_AIM_M) / rate)
+
+
+def _ground_velocity(heading_deg: float, v: float, we: float, wn: float) -> tuple[float, float]:
+    th = math.radians(90.0 - heading_deg)
+    return v * math.cos(th) + we, v * math.sin(th) + wn
+
+
+def _straight(pose: dubins.Pose, time_s: float, v: float, we: float, wn: float) -> dubins.Pose:
+    """The ground pose after holding the heading for `time_s` at airspeed v in the wind."""
+    ge, gn = _ground_velocity(pose.heading_deg, v, we, wn)
+    return dubins.Pose(pose.east_m + ge * time_s, pose.north_m + gn * time_s, pose.heading_deg)
+
+
+@dataclass(frozen=True)
+class Approach:
+    """One approach to a point: the roll-in lag `lag_s` flown straight on, then the Dubins-in-wind
+    `path` (turn, straight) to the point. time_s is the whole, to the point itself."""
+
+    lag_s: float
+    path: dubins.WindPath
+
+    @property
+    def time_s(self) -> float:
+        return self.lag_s + self.path.time_s
+
+    @property
+    def arrival_heading_deg(self) -> float:
+        return self.path.arrival_heading_deg
+
+
+def direct_approach(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float) -> Approach:
+    """The minimum-time turn-then-straight path from `pose` to the point at the origin. When that
+    path starts with a real turn, the aircraft is taken to go on straight for the turn-entry lag
+    before the ideal turn begins."""
+    r, v = perf.turn_radius_m, perf.tas_m_s
+    lag = perf.turn_entry_lag_s
+    if lag > 0.0:
+        # planned as if it turns (the usual case); kept if the path from the lag point does turn
+        wp = dubins.path_to_point_in_wind(_straight(pose, lag, v, we, wn), 0.0, 0.0, r, v, we, wn, cc=False)
+        if wp.air_path.word.turns[0] is not dubins.Turn.STRAIGHT and wp.air_path.turn_angles_deg[0] >= SMALL_TURN_DEG:
+            return Approach(lag, wp)
+    return Approach(0.0, dubins.path_to_point_in_wind(pose, 0.0, 0.0, r, v, we, wn, cc=False))
+
+
+class PointKind(enum.Enum):
+    """What a point of a task flight is for."""
+
+    DETOUR = "detour"  # spends a planned wait flying, abeam the way to the task
+    APPROACH = "approach"  # an off-height pass over the target before a loop back to it
+    LOOP = "loop"  # the far point of a loop back: a turnaround, a descent's or a wait's
+    TASK = "task"  # the task itself, over the target at the task altitude
+
+
+@dataclass(frozen=True)
+class PathPoint:
+    """One waypoint of a task flight in the target's local frame (metres east/north of it), the
+    model time from the leg's start to its acceptance, and the pose (ground position, nose) there."""
+
+    kind: PointKind
+    east_m: float
+    north_m: float
+    time_s: float
+    pose: dubins.Pose
+    words: str
+
+
+@dataclass(frozen=True)
+class LegPath:
+    """The waypoints one leg flies to its task, in order; the last is the task."""
+
+    points: tuple[PathPoint, ...]
+
+    @property
+    def time_s(self) -> float:
+        """Model time from the leg's start to the task's acceptance, seconds."""
+        return self.points[-1].time_s
+
+    @property
+    def end(self) -> dubins.Pose:
+        """Where (and heading how) the aircraft is when the task is accepted: the next leg's start."""
+        return self.points[-1].pose
+
+    @property
+    def passes(self) -> int:
+        """How many times the leg comes over the target (2: an approach pass, then the loop back)."""
+        return 1 + sum(p.kind is PointKind.APPROACH for p in self.points)
+
+
+def reach(pose: dubins.Pose, east_m: float, north_m: float, perf: LegPerformance, we: float, wn: float,
+          radius_m: float = ACCEPTANCE_RADIUS_M) -> tuple[float, dubins.Pose, Approach]:
+    """Fly from `pose` to the waypoint (east_m, north_m) as an autopilot does: turn toward it at the
+    bank limit, straight at it, and count it reached on entering its acceptance circle.
+
+    Returns (time_s to acceptance, pose at acceptance, the approach). The acceptance point lies
+    `radius_m` before the point on the final straight (or where the straight begins, if shorter)."""
+    a = direct_approach(dubins.Pose(pose.east_m - east_m, pose.north_m - north_m, pose.heading_deg), perf, we, wn)
+    path = a.path.air_path
+    final_s = path.segments_m[-1] / perf.tas_m_s if path.word.turns[-1] is dubins.Turn.STRAIGHT else 0.0
+    ge, gn = _ground_velocity(a.arrival_heading_deg, perf.tas_m_s, we, wn)
+    gs = math.hypot(ge, gn)
+    cut_s = min(radius_m / gs, final_s) if gs > 0.0 else 0.0
+    end = dubins.Pose(east_m - ge * cut_s, north_m - gn * cut_s, a.arrival_heading_deg)
+    return a.time_s - cut_s, end, a
+
+
+def _point(kind: PointKind, pose: dubins.Pose, east_m: float, north_m: float, perf: LegPerformance, we: float,
+           wn: float, t0_s: float) -> PathPoint:
+    t, end, a = reach(pose, east_m, north_m, perf, we, wn)
+    return PathPoint(kind, east_m, north_m, t0_s + t, end, a.path.air_path.word.value)
+
+
+def _loop(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, need_s: float, t0_s: float) -> tuple[PathPoint, PathPoint]:
+    """The loop back to the target (origin) from `pose` near it: out along the ground track to a far
+    point, then back. The far point lies at least two turn radii (plus the acceptance radius) out,
+    so that the way back is an ordinary turn-and-straight clear of the turn circles; further when
+    the loop must take `need_s` (a height change or a wait): its time grows continuously with it."""
+    ge, gn = _ground_velocity(pose.heading_deg, perf.tas_m_s, we, wn)
+    gs = math.hypot(ge, gn)
+    ue, un = ge / gs, gn / gs
+
+    def flown(out_m: float) -> tuple[PathPoint, PathPoint]:
+        far = _point(PointKind.LOOP, pose, pose.east_m + ue * out_m, pose.north_m + un * out_m, perf, we, wn, t0_s)
+        return far, _point(PointKind.TASK, far.pose, 0.0, 0.0, perf, we, wn, far.time_s)
+
+    lo = 2.0 * perf.turn_radius_m + ACCEPTANCE_RADIUS_M
+    best = flown(lo)
+    if best[1].time_s - t0_s >= need_s:
+        return best
+    hi = lo + max(100.0, 0.5 * gs * (need_s - best[1].time_s + t0_s))
+    top = flown(hi)
+    while top[1].time_s - t0_s < need_s:
+        lo, hi = hi, 2.0 * hi
+        top = flown(hi)
+    while hi - lo > 0.05:
+        mid = 0.5 * (lo + hi)
+        cand = flown(mid)
+        if cand[1].time_s - t0_s >= need_s:
+            hi, top = mid, cand
+        else:
+            lo = mid
+    return top
+
+
+def _detour(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, need_s: float) -> tuple[PathPoint, PathPoint] | None:
+    """A via point abeam the middle of the line pose → target (origin) that makes the flight through it
+    take `need_s`, on the side the aircraft already heads to, at least two turn radii from both
+    ends (a point inside a turning circle is one an autopilot orbits instead of flying through).
+    None when even the nearest such point takes longer, or when 50 km abeam would not take that long."""
+    e0, n0 = pose.east_m, pose.north_m
+    length = math.hypot(e0, n0)
+    if length < 1.0:
+        return None
+    ue, un = -e0 / length, -n0 / length  # unit vector start → target
+    th = math.radians(90.0 - pose.heading_deg)
+    side = 1.0 if -un * math.cos(th) + ue * math.sin(th) >= 0.0 else -1.0  # left of the line if heading there
+    pe, pn = -un * side, ue * side
+    r = perf.turn_radius_m
+
+    def flown(abeam_m: float) -> tuple[PathPoint, PathPoint]:
+        via = _point(PointKind.DETOUR, pose, e0 + 0.5 * length * ue + abeam_m * pe, n0 + 0.5 * length * un + abeam_m * pn,
+                     perf, we, wn, 0.0)
+        return via, _point(PointKind.TASK, via.pose, 0.0, 0.0, perf, we, wn, via.time_s)
+
+    lo = math.sqrt(max(0.0, 4.0 * r * r - 0.25 * length * length))
+    if flown(lo)[1].time_s > need_s:
+        return None
+    hi = lo + max(2.0 * r, 0.5 * perf.tas_m_s * need_s)
+    while flown(hi)[1].time_s < need_s:
+        lo, hi = hi, 2.0 * hi
+        if hi > 50_000.0:
+            return None
+    while hi - lo > 0.5:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if flown(mid)[1].time_s < need_s else (lo, mid)
+    return flown(hi)
+
+
+def leg_path(pose: dubins.Pose, start_alt_m: float, task_alt_m: float, perf: LegPerformance, we: float, wn: float,
+             *, turnaround: bool = False, wait_s: float = 0.0) -> LegPath:
+    """The waypoints a leg flies from `pose` (in the target's local frame, target at the origin) to its
+    task at `task_alt_m`, and their model times.
+
+    - A turnaround (an attack right after classifying the same target: `pose` is the classify's
+      acceptance) is a loop back: out along the track, then back to the target.
+    - Any other leg flies straight at the target. When that is too short for the height change at
+      the guidance's climb/sink rate, it passes over the target off height (an APPROACH point) and
+      loops back, the loop stretched to what the height change needs.
+    - `wait_s` is how long the plan wants the leg to take beyond the path above (a departure
+      delay, a wait for another vehicle): longer than `PACED_WAIT_S`, it is flown, by stretching a
+      loop, else by a detour abeam the way; it aims `WAIT_LEAD_S` early, the executive's pacing
+      taking the rest. Waits no flown path can give are left to the pacing.
+    """
+    need_s = altitude_time_s(perf, start_alt_m, task_alt_m)
+    if turnaround:
+        base = LegPath(_loop(pose, perf, we, wn, need_s, 0.0))
+        if wait_s <= PACED_WAIT_S:
+            return base
+        return LegPath(_loop(pose, perf, we, wn, base.time_s + wait_s - WAIT_LEAD_S, 0.0))
+    task = _point(PointKind.TASK, pose, 0.0, 0.0, perf, we, wn, 0.0)
+    if task.time_s >= need_s:
+        if wait_s > PACED_WAIT_S:
+            detour = _detour(pose, perf, we, wn, task.time_s + wait_s - WAIT_LEAD_S)
+            if detour is not None:
+                return LegPath(detour)
+        return LegPath((task,))
+    over = replace(task, kind=PointKind.APPROACH)
+    base = LegPath((over, *_loop(over.pose, perf, we, wn, need_s - over.time_s, over.time_s)))
+    if wait_s <= PACED_WAIT_S:
+        return base
+    return LegPath((over, *_loop(over.pose, perf, we, wn, base.time_s + wait_s - WAIT_LEAD_S - over.time_s, over.time_s)))
+
+
+def accepted_at(target: GeoPoint, heading_deg: float, perf: LegPerformance, we: float, wn: float,
+                radius_m: float = ACCEPTANCE_RADIUS_M) -> GeoPoint:
+    """Where a pass over `target` with the nose on `heading_deg` is accepted: `radius_m` before it on
+    the ground track (the next leg starts there). Altitude: the target's."""
+    ge, gn = _ground_velocity(heading_deg, perf.tas_m_s, we, wn)
+    gs = math.hypot(ge, gn)
+    return LocalFrame(target).from_enu(-radius_m * ge / gs, -radius_m * gn / gs).with_alt(target.alt_m)
+
+
+@dataclass(frozen=True)
+class Visit:
+    """One task of a vehicle's route: the target's ground position, the task, the task altitude
+    (AMSL, `TaskHeights.alt_m`) and the plan's time for it (mission seconds; None: as soon as flown)."""
+
+    target: GeoPoint
+    task: Task
+    alt_m: float
+    planned_time_s: float | None = None
+
+
+@dataclass(frozen=True)
+class FlownPoint:
+    """One waypoint of a route as flown: its kind, position (alt: the altitude commanded there), the
+    model's mission time at its acceptance, the index of the visit it leads to, and, for the loop
+    point of a classify → attack turnaround, `turnaround` True."""
+
+    kind: PointKind
+    position: GeoPoint
+    time_s: float
+    visit: int
+    turnaround: bool = False
+
+
+def is_turnaround(previous: Visit | None, visit: Visit) -> bool:
+    """True when `visit` is an attack right after classifying the same target (the loop back)."""
+    return (previous is not None and previous.task is Task.CLASSIFY and visit.task is Task.ATTACK
+            and previous.target.lat_deg == visit.target.lat_deg and previous.target.lon_deg == visit.target.lon_deg)
+
+
+def route_points(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], perf: LegPerformance,
+                 wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0, start_time_s: float = 0.0) -> list[FlownPoint]:
+    """Every waypoint a vehicle flies through its route from `start` (nose on `heading_deg`, at
+    `start_time_s`), leg by leg (`leg_path`) in the forecast wind: each leg starts where the last
+    task was accepted, and spends the wait the plan has before its task (the planned time less the
+    time the aircraft is expected there: the model's, or the planned time of the task before when
+    it would be early there, the executive pacing it to that)."""
+    we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
+    out: list[FlownPoint] = []
+    here, heading, alt, now = start, heading_deg % 360.0, start.alt_m, start_time_s
+    for k, visit in enumerate(visits):
+        frame = LocalFrame(visit.target)
+        e, n = frame.to_enu_deg(here.lat_deg, here.lon_deg)
+        pose = dubins.Pose(e, n, heading)
+        turn = is_turnaround(visits[k - 1] if k else None, visit)
+        path = leg_path(pose, alt, visit.alt_m, perf, we, wn, turnaround=turn)
+        if visit.planned_time_s is not None and visit.planned_time_s - now - path.time_s > PACED_WAIT_S:
+            path = leg_path(pose, alt, visit.alt_m, perf, we, wn, turnaround=turn, wait_s=visit.planned_time_s - now - path.time_s)
+        for p in path.points:
+            out.append(FlownPoint(p.kind, frame.from_enu(p.east_m, p.north_m).with_alt(visit.alt_m), now + p.time_s, k,
+                                  turn and p.kind is PointKind.LOOP))
+        end = path.end
+        here, heading, alt = frame.from_enu(end.east_m, end.north_m), end.heading_deg, visit.alt_m
+        now += path.time_s
+        if visit.planned_time_s is not None:
+            now = max(now, visit.planned_time_s)
+    return out
+
+
+def time_to_point_s(lat_deg: float, lon_deg: float, heading_deg: float, point: GeoPoint, perf: LegPerformance,
+                    wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0) -> float:
+    """Model time (s, at `perf`'s airspeed) from an aircraft in flight (position, nose) to a waypoint's
+    acceptance: what is left of a leg. No turn-entry lag: the aircraft may be turning already."""
+    e, n = LocalFrame(point).to_enu_deg(lat_deg, lon_deg)
+    if math.hypot(e, n) <= ACCEPTANCE_RADIUS_M:
+        return 0.0
+    we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
+    t, _, _ = reach(dubins.Pose(e, n, heading_deg % 360.0), 0.0, 0.0, replace(perf, turn_entry_lag_s=0.0), we, wn)
+    return max(0.0, t)

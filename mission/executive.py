@@ -13,7 +13,7 @@ as it can no longer be early. While the predecessor is not done, the earliest al
 never less than now + separation, so a vehicle cannot reach a task before its predecessor is done.
 A vehicle's own classify → attack turnaround is ordered by construction and never held.
 
-A vehicle is lost when it is silent for 3 s of simulated time and at least 1 s of wall time (counted
+A vehicle is lost when it is silent for 3 s of simulated time and at least 5 s of wall time (counted
 from the mission epoch), when its link closes, or when it reports flight termination before its
 attack. `step()` returns the vehicles newly lost; the caller (mission.run) replans and hands the
 new plan to `set_plan`.
@@ -33,10 +33,11 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from dynamics.geodesy import inverse_deg
-from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, ALT_TOLERANCE_M, Acceptance
+from dynamics.geodesy import GeoPoint, inverse_deg
+from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, ALT_TOLERANCE_M, Acceptance, LegPerformance, altitude_time_s,
+                                    time_to_point_s)
 from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, TaskEvent
-from mission.items import MavCmd, MavFrame, RoleKind, VehicleMission
+from mission.items import MavCmd, MavFrame, MissionItem, RoleKind, VehicleMission
 
 log = logging.getLogger(__name__)
 
@@ -174,12 +175,20 @@ class Executive:
         guard_margin_s: float = 0.0,
         decel_m_s2: float = DECEL_M_S2,
         silence_sim_s: float = 3.0,
-        silence_wall_s: float = 1.0,
+        silence_wall_s: float = 5.0,
         on_task: Callable[[dict[str, Any]], None] | None = None,
         on_log: Callable[[str, str, float], None] | None = None,
         alt_tolerance_m: float = ALT_TOLERANCE_M["none"],
+        performance: Mapping[str, LegPerformance] | None = None,
+        wind_speed_m_s: float = 0.0,
+        wind_from_deg: float = 0.0,
     ):
         self.dispatcher = dispatcher
+        # per vehicle: the performance its paths were planned with, and the forecast wind: what is left
+        # of a leg is timed with them (`task_geometry.time_to_point_s`)
+        self.performance = dict(performance or {})
+        self.wind = (wind_speed_m_s, wind_from_deg)
+        self.plan_clock_s: dict[str, float] = {}
         self.alt_tolerance_m = alt_tolerance_m  # recorded with each done task (the scenario's turbulence)
         self.missions: dict[str, VehicleMission] = dict(missions)
         self.targets: dict[str, tuple[float, float, float]] = dict(targets)
@@ -207,9 +216,12 @@ class Executive:
 
     # ------------------------------------------------------------------ plan in force
 
-    def set_plan(self, tasks: Sequence[PlannedTask], missions: Mapping[str, VehicleMission]) -> None:
-        """Adopt a (new) plan: its tasks replace the plan of every task not yet done."""
+    def set_plan(self, tasks: Sequence[PlannedTask], missions: Mapping[str, VehicleMission], clock_s: float = 0.0) -> None:
+        """Adopt a (new) plan: its tasks replace the plan of every task not yet done. `clock_s`: the mission time
+        at which `missions` started (their items' planned times count from it)."""
         self.missions.update(missions)
+        for name in missions:
+            self.plan_clock_s[name] = clock_s
         for t in tasks:
             st = self.status.get((t.target, t.task))
             if st is None:
@@ -462,55 +474,70 @@ class Executive:
                 eta += max(0.0, ready - (now + max(0.0, inverse_deg(st.lat_deg, st.lon_deg, *self.targets[role.target][:2]).distance_m - self.acceptance_radius_m) / gs))
         return eta
 
+    def _remaining_s(self, name: str, st: Any, item: MissionItem) -> float | None:
+        """Model seconds at cruise from where vehicle `name` is to the acceptance of `item` (None: unknown)."""
+        perf = self.performance.get(name)
+        if perf is None or not math.isfinite(st.heading_deg):
+            return None
+        return time_to_point_s(st.lat_deg, st.lon_deg, st.heading_deg, GeoPoint(item.lat_deg, item.lon_deg), perf, *self.wind)
+
     def _precedence(self, name: str) -> None:
+        """Pace vehicle `name` to the planned time of the item it flies to, and hold it before a task whose
+        predecessor (another vehicle's) it would otherwise reach too early."""
         st = self.dispatcher.state(name)
         mission = self.missions.get(name)
         track = self.tracks[name]
         if mission is None or st.current_seq < 0 or st.current_seq >= len(mission.roles) or math.isnan(st.lat_deg):
             return
         seq = st.current_seq
-        via = None
-        kind = mission.roles[seq].kind
-        if (kind is RoleKind.DETOUR or kind is RoleKind.DEPARTURE and mission.items[seq].command == MavCmd.NAV_WAYPOINT) \
-                and seq + 1 < len(mission.roles):
-            via, seq = mission.items[seq], seq + 1  # a detour: paced as part of the leg to the task after it
         role = mission.roles[seq]
         now = self.vehicle_time_s(name)
-        if role.kind is not RoleKind.TASK or role.target not in self.targets or role.task is None or now is None:
+        item = mission.items[seq]
+        remaining = self._remaining_s(name, st, item) if role.planned_time_s is not None else None
+        if remaining is None or now is None:
             if track.holding is not None and now is not None:
                 self._release(name, track, now, "item changed")
             self._pace(name, track, None)
             return
-        blocked, ready_s = self._ready_s(name, role.target, role.task)
-        lat, lon, _alt = self.targets[role.target]
-        if via is None:
-            dist_m = inverse_deg(st.lat_deg, st.lon_deg, lat, lon).distance_m
+        cruise = self.cruise_m_s.get(name, st.airspeed_m_s)
+        is_task = role.kind is RoleKind.TASK and role.target in self.targets and role.task is not None
+        planned = self.status.get((role.target, role.task)) if is_task else None
+        if is_task:
+            mine = planned is not None and planned.planned is not None and planned.planned.vehicle == name
+            schedule_s = planned.planned.planned_time_s if mine else None  # type: ignore[union-attr]
         else:
-            dist_m = (inverse_deg(st.lat_deg, st.lon_deg, via.lat_deg, via.lon_deg).distance_m
-                      + inverse_deg(via.lat_deg, via.lon_deg, lat, lon).distance_m)
-        dist_m = max(0.0, dist_m - self.acceptance_radius_m)
-        gs = st.groundspeed_m_s if math.isfinite(st.groundspeed_m_s) and st.groundspeed_m_s > 1.0 else 1.0
-        airspeed = st.airspeed_m_s if math.isfinite(st.airspeed_m_s) and st.airspeed_m_s > 1.0 else gs
-        planned = self.status.get((role.target, role.task))
-        schedule_s = planned.planned.planned_time_s if planned and planned.planned and planned.planned.vehicle == name else None
-        if not blocked:
+            schedule_s = role.planned_time_s + self.plan_clock_s.get(name, 0.0)
+        blocked, ready_s = self._ready_s(name, role.target, role.task) if is_task else (False, None)
+        if blocked and ready_s is not None:
+            schedule_s = max(ready_s + self.pace_margin_s, -math.inf if schedule_s is None else schedule_s)
+        # the height change the path was planned for must still fit: never faster than what leaves the
+        # remaining climb or descent its time; no faster than cruise before the last point of a leg
+        top = self.max_airspeed_m_s.get(name, cruise)
+        if not is_task:
+            top = min(top, cruise)
+        elif math.isfinite(st.alt_m):
+            need_s = altitude_time_s(self.performance[name], st.alt_m, self._item_alt_m(mission, item))
+            if need_s > 0.0:
+                top = min(top, max(cruise, cruise * remaining / need_s))
+        airspeed = self._paced_airspeed_m_s(now, remaining, cruise, schedule_s)
+        if track.holding is None:
+            self._pace(name, track, None if airspeed is None else min(top, airspeed))
+        if not is_task or not blocked:
             if track.holding is not None:
                 self._release(name, track, now, "nothing to wait for")
-            self._pace(name, track, self._paced_airspeed_m_s(now, dist_m, gs, airspeed, schedule_s))
             return
-        # pacing: to its planned time, never before `pace_margin_s` after the ready time
-        if ready_s is not None and track.holding is None:
-            target_s = max(ready_s + self.pace_margin_s, -math.inf if schedule_s is None else schedule_s)
-            self._pace(name, track, self._paced_airspeed_m_s(now, dist_m, gs, airspeed, target_s))
         # the guard: a vehicle that would arrive before the ready time even slowing down to its floor
         # from now on is held. The ready time is never less than now + separation while the
         # predecessor is not done, so a vehicle cannot reach a task before its predecessor.
-        floor = self.min_airspeed_m_s.get(name, airspeed)
-        earliest_s = now + slowest_arrival_s(dist_m, airspeed, gs - airspeed, floor, self.decel_m_s2)
+        gs = st.groundspeed_m_s if math.isfinite(st.groundspeed_m_s) and st.groundspeed_m_s > 1.0 else cruise
+        path_m = remaining * gs
+        air = st.airspeed_m_s if math.isfinite(st.airspeed_m_s) and st.airspeed_m_s > 1.0 else gs
+        floor = self.min_airspeed_m_s.get(name, air)
+        earliest_s = now + slowest_arrival_s(path_m, air, gs - air, floor, self.decel_m_s2)
         early = ready_s is None or earliest_s < ready_s + self.guard_margin_s
-        if track.holding is None and early and via is None and dist_m <= self.hold_distance_m.get(name, 1500.0):
+        if track.holding is None and early and path_m <= self.hold_distance_m.get(name, 1500.0):
             why = ("waiting for " + (f"the {TASK_ORDER[TASK_ORDER.index(role.task) - 1]} of {role.target}" if ready_s is None
-                   else f"{ready_s:.1f} s (predecessor + separation); earliest arrival {earliest_s:.1f} s, {dist_m:.0f} m out"))
+                   else f"{ready_s:.1f} s (predecessor + separation); earliest arrival {earliest_s:.1f} s, {path_m:.0f} m out"))
             try:
                 self.dispatcher.set_mode(name, "LOITER")
             except (CommandError, DispatchError) as exc:
@@ -527,17 +554,22 @@ class Executive:
             self._release(name, track, now, "released")
 
     @staticmethod
-    def _paced_airspeed_m_s(now_s: float, dist_m: float, gs: float, airspeed: float, target_s: float | None) -> float | None:
-        """The airspeed that reaches the task `dist_m` ahead at `target_s` (None: no time to keep, cruise).
+    def _item_alt_m(mission: VehicleMission, item: MissionItem) -> float:
+        relative = item.frame in (MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT)
+        return float(item.z) + (mission.home_alt_m if relative else 0.0)
 
-        The ground speed it needs, less the wind's share of the present one; `_pace` clips it to
-        the vehicle's range, so one that cannot be on time is as near as it can be."""
+    @staticmethod
+    def _paced_airspeed_m_s(now_s: float, remaining_s: float, cruise_m_s: float, target_s: float | None) -> float | None:
+        """The airspeed that reaches the item `remaining_s` ahead at cruise at `target_s` (None: no time to keep).
+
+        The air path is about the same at any airspeed, so its time scales inversely with it; `_pace`
+        clips to the vehicle's range, so one that cannot be on time is as near as it can be."""
         if target_s is None:
             return None
         slack_s = target_s - now_s
         if slack_s <= 0.0:
             return math.inf
-        return airspeed + dist_m / slack_s - gs
+        return cruise_m_s * remaining_s / slack_s
 
     def _pace(self, name: str, track: _VehicleTrack, airspeed_m_s: float | None) -> None:
         """Command `airspeed_m_s` (None: back to cruise), clipped to [min, max], when it differs enough."""

@@ -10,8 +10,10 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from dynamics.geodesy import direct_deg, inverse_deg
-from dynamics.task_geometry import takeoff_alt_m
+from dynamics.flight_time import leg_performance
+from dynamics.geodesy import GeoPoint
+from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, LegPerformance, PointKind, Task, TaskHeights, Visit, route_points,
+                                    takeoff_alt_m)
 from mission.errors import MissionError
 
 log = logging.getLogger(__name__)
@@ -91,6 +93,8 @@ class RoleKind(str, enum.Enum):
     DEPARTURE = "departure"
     TURNAROUND = "turnaround"  # the point past the target from which a classifier turns back to attack it
     DETOUR = "detour"  # a waypoint that spends a planned wait flying, on the way to the task after it
+    APPROACH = "approach"  # an off-height pass over the target before a loop back to it (a height change)
+    LOOP = "loop"  # the far point of a loop back that gives a height change (or a wait) its time
     TASK = "task"
     TERMINATE = "terminate"
     SINK = "sink"
@@ -261,27 +265,29 @@ class MissionOptions:
     takeoff_pitch_deg: float = 15.0
     # height above home the takeoff climbs to at least; None: the scenario's [tasks] takeoff_agl_m (default 100)
     takeoff_agl_m: float | None = None
-    # an attack right after classifying the same target first flies out this many turn radii past it
-    # (descending to attack height) and comes back: a waypoint is reached on horizontal distance, so
-    # without it the vehicle, already over the target, would "attack" at classify height
-    turnaround_radii: float = 2.0
-    # per vehicle name: its turn (loiter) radius, e.g. the autopilot's WP_LOITER_RAD
-    turn_radius_m: Mapping[str, float] = field(default_factory=dict)
-    # per vehicle name: AMSL altitude of its home (relative frame); default its scenario position's altitude
-    home_alt_m: Mapping[str, float] = field(default_factory=dict)
     # per vehicle name: its own loiter radius (its aircraft's), else loiter_radius_m
     vehicle_loiter_radius_m: Mapping[str, float] = field(default_factory=dict)
-    # per vehicle name: how its staged departure spends the delay instead of a timed loiter at the source,
-    # which first has to capture its circle: flying through a detour point (lat_deg, lon_deg) at the
-    # height of its first task, or (None) not at all, the executive's pacing absorbing the delay
-    departure_via: Mapping[str, tuple[float, float] | None] = field(default_factory=dict)
-    # per vehicle name: visit index (1-based order of its route's visits, from the second) -> a detour
-    # point (lat_deg, lon_deg) flown before that visit, at its height, spending a wait the plan has there
-    detours: Mapping[str, Mapping[int, tuple[float, float]]] = field(default_factory=dict)
+    # per vehicle name: AMSL altitude of its home (relative frame); default its scenario position's altitude
+    home_alt_m: Mapping[str, float] = field(default_factory=dict)
+    # the forecast wind the paths are planned in; None: the scenario's [environment]
+    wind_speed_m_s: float | None = None
+    wind_from_deg: float | None = None
+    # per vehicle name: the performance its paths are planned with; default its aircraft's (dynamics)
+    performance: Mapping[str, LegPerformance] = field(default_factory=dict)
+    # mission time at which the missions start (a replanned mission: the replanning clock)
+    start_time_s: float = 0.0
 
 
-TASK_NAMES = ("classify", "attack", "verify")
-DEFAULT_TURN_RADIUS_M = 150.0
+TASK_NAMES = tuple(t.value for t in Task)
+# the role of each waypoint kind of the flight geometry that is not the task itself
+_POINT_ROLES = {PointKind.DETOUR: RoleKind.DETOUR, PointKind.APPROACH: RoleKind.APPROACH, PointKind.LOOP: RoleKind.LOOP}
+
+
+def task_heights_of(tasks_cfg: Any) -> TaskHeights:
+    """The scenario's [tasks] heights (pydantic section or mapping; defaults where absent)."""
+    d = TaskHeights()
+    return TaskHeights(*(float(_opt(tasks_cfg, name, getattr(d, name)))
+                         for name in ("classify_agl_m", "attack_agl_m", "verify_agl_m", "altitude_step_m")))
 
 
 def _get(obj: Any, name: str, where: str) -> Any:
@@ -342,11 +348,13 @@ def _meta_names(plan: Mapping[str, Any], key: str, scenario_names: list[str]) ->
 def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptions | None = None) -> dict[str, VehicleMission]:
     """Plan JSON (issue 2 format) + scenario → one VehicleMission per scenario vehicle, in scenario order.
 
-    Altitudes: task altitude = target altitude + that task's height above the target + (k-1) *
-    altitude_step_m for the vehicle k (1-based, scenario order); the sink loiter is at the sink's
-    altitude + (k-1) * step. With `frame=relative` every altitude is relative to the vehicle's home
-    (`options.home_alt_m`, default its scenario position altitude). Departure delays and planned
-    times are the plan's, in seconds.
+    Each route is flown as `dynamics.task_geometry.route_points` has it (the one flight geometry:
+    task altitudes, approach passes and loops for height changes, turnarounds, detours that spend
+    the plan's waits), from the vehicle's scenario position and heading in the forecast wind; every
+    waypoint carries the acceptance radius, and its role the model's time at acceptance (a task's:
+    the plan's time). The sink loiter is at `TaskHeights.sink_alt_m`. With `frame=relative` every
+    altitude is relative to the vehicle's home (`options.home_alt_m`, default its scenario position
+    altitude).
     """
     opts = options or MissionOptions()
     if not isinstance(plan, Mapping):
@@ -358,30 +366,26 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
     plan_vnames = _meta_names(plan, "vehicles", vnames)
     plan_tnames = _meta_names(plan, "targets", tnames)
     tasks_cfg = _opt(scenario, "tasks", {})
-    agl = {
-        "classify": float(_opt(tasks_cfg, "classify_agl_m", 200.0)),
-        "attack": float(_opt(tasks_cfg, "attack_agl_m", 30.0)),
-        "verify": float(_opt(tasks_cfg, "verify_agl_m", 200.0)),
-    }
-    step_m = float(_opt(tasks_cfg, "altitude_step_m", 30.0))
+    heights = task_heights_of(tasks_cfg)
+    env = _opt(scenario, "environment", {})
+    wind = (float(_opt(env, "wind_speed_m_s", 0.0)) if opts.wind_speed_m_s is None else opts.wind_speed_m_s,
+            float(_opt(env, "wind_from_deg", 0.0)) if opts.wind_from_deg is None else opts.wind_from_deg)
     sink_raw = _opt(tasks_cfg, "sink", None)
     sink = _place(sink_raw, "tasks.sink") if sink_raw is not None else None
 
     routes = plan.get("routes")
     if not isinstance(routes, list):
         raise MissionInputError(f"plan: routes: expected a list, found {type(routes).__name__}")
-    departures = {}
     for i, d in enumerate(plan.get("departures") or []):
         if not isinstance(d, Mapping) or not isinstance(d.get("vehicle"), int):
             raise MissionInputError(f"plan: departures[{i}]: expected {{vehicle, delay}}, found {d!r}")
-        departures[d["vehicle"]] = float(d.get("delay") or 0.0)
 
     route_of: dict[str, Mapping[str, Any]] = {}
     for i, r in enumerate(routes):
         v = r.get("vehicle") if isinstance(r, Mapping) else None
         if not isinstance(v, int) or not 1 <= v <= len(plan_vnames):
             raise MissionInputError(f"plan: routes[{i}].vehicle: expected 1..{len(plan_vnames)}, found {v!r}")
-        route_of[plan_vnames[v - 1]] = {**r, "_delay": departures.get(v, 0.0), "_index": i}
+        route_of[plan_vnames[v - 1]] = {**r, "_index": i}
 
     # the flight-time table may say which altitude slot each vehicle's times were measured at
     slots: dict[str, int] = {}
@@ -395,9 +399,8 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
     for k, (vehicle, vname) in enumerate(zip(vehicles, vnames), start=1):
         where = f"vehicles[{k - 1}]"
         src = _place(_get(vehicle, "position", where), f"{where}.position")
-        route = route_of.get(vname, {"visits": [], "end": "sink", "_delay": 0.0, "_index": None})
+        route = route_of.get(vname, {"visits": [], "end": "sink", "_index": None})
         home_alt = float(opts.home_alt_m.get(vname, src.alt_m))
-        offset_m = (slots.get(vname, k) - 1) * step_m
 
         def alt(amsl_m: float) -> float:
             return amsl_m - home_alt if opts.frame is AltFrame.RELATIVE else amsl_m
@@ -430,15 +433,11 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
         if on_ground:
             add(ItemRole(RoleKind.TAKEOFF), MavCmd.NAV_TAKEOFF, src, src.alt_m, param1=opts.takeoff_pitch_deg)
         loiter_radius_m = float(opts.vehicle_loiter_radius_m.get(vname, opts.loiter_radius_m))
-        departure = ItemRole(RoleKind.DEPARTURE, planned_time_s=float(route["_delay"]))
-        if vname not in opts.departure_via:
-            # staged departure: loiter d_v seconds at the source, leaving on the tangent toward the next item
-            add(departure, MavCmd.NAV_LOITER_TIME, src, src.alt_m, param1=float(route["_delay"]), param3=loiter_radius_m, param4=1.0)
         visits = route.get("visits") or []
         if not isinstance(visits, list):
             raise MissionInputError(f"plan: routes[{route['_index']}].visits: expected a list, found {type(visits).__name__}")
         expended = False
-        places = [src]  # the nodes visited so far
+        flown: list[Visit] = []
         for n, visit in enumerate(visits):
             vwhere = f"plan: routes[{route['_index']}].visits[{n}]"
             if expended:
@@ -450,37 +449,37 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
                 raise MissionInputError(f"{vwhere}.target: expected 1..{len(plan_tnames)}, found {j!r}")
             if task not in TASK_NAMES:
                 raise MissionInputError(f"{vwhere}.task: expected one of {list(TASK_NAMES)}, found {task!r}")
-            tname = plan_tnames[j - 1]
-            target = targets[tnames.index(tname)]
-            tpos = _place(_get(target, "position", f"targets[{tnames.index(tname)}]"), f"targets[{tnames.index(tname)}].position")
-            amsl = tpos.alt_m + agl[task] + offset_m
+            ti = tnames.index(plan_tnames[j - 1])
+            tpos = _place(_get(targets[ti], "position", f"targets[{ti}]"), f"targets[{ti}].position")
+            ground = GeoPoint(tpos.lat_deg, tpos.lon_deg, tpos.alt_m)
             time_s = visit.get("time")
-            # a detour before the task, at its height (the planned leg changes height from its start)
-            detour, detour_role = opts.detours.get(vname, {}).get(n + 1), ItemRole(RoleKind.DETOUR, target=tname, task=task)
-            if n == 0 and opts.departure_via.get(vname) is not None:
-                detour, detour_role = opts.departure_via[vname], departure
-            if detour is not None:
-                add(detour_role, MavCmd.NAV_WAYPOINT, _Place(detour[0], detour[1], amsl), amsl, param2=opts.acceptance_radius_m)
-            role = ItemRole(RoleKind.TASK, target=tname, task=task, planned_time_s=None if time_s is None else float(time_s))
-            if task == "attack":
-                expended = True
-                previous = visits[n - 1] if n > 0 else None
-                if (opts.turnaround_radii > 0 and isinstance(previous, Mapping) and previous.get("target") == j
-                        and previous.get("task") == "classify" and len(places) >= 2):
-                    came_from = places[-2]
-                    arrival_deg = inverse_deg(came_from.lat_deg, came_from.lon_deg, tpos.lat_deg, tpos.lon_deg).azimuth2_deg
-                    out_m = opts.turnaround_radii * float(opts.turn_radius_m.get(vname, DEFAULT_TURN_RADIUS_M))
-                    lat_deg, lon_deg, _ = direct_deg(tpos.lat_deg, tpos.lon_deg, arrival_deg, out_m)
-                    add(ItemRole(RoleKind.TURNAROUND, target=tname), MavCmd.NAV_WAYPOINT, _Place(lat_deg, lon_deg, amsl), amsl,
-                        param2=opts.acceptance_radius_m)
-                if opts.attack_end is AttackEnd.TERMINATE:
-                    add(role, MavCmd.NAV_WAYPOINT, tpos, amsl, param2=opts.acceptance_radius_m)
+            flown.append(Visit(ground, Task(task), heights.alt_m(ground, Task(task), slots.get(vname, k)),
+                               None if time_s is None else float(time_s)))
+            expended = task == "attack"
+        aircraft = str(_opt(vehicle, "aircraft", "")) or None
+        perf = opts.performance.get(vname) or (leg_performance(aircraft) if aircraft else None)
+        if flown and perf is None:
+            raise MissionInputError(f"scenario: {where}.aircraft: missing (the flight geometry needs the aircraft)")
+        heading = float(_opt(vehicle, "heading_deg", 0.0))
+        points = route_points(GeoPoint(src.lat_deg, src.lon_deg, src.alt_m), heading, flown, perf, *wind,
+                              opts.start_time_s) if flown else []
+        names = [plan_tnames[v["target"] - 1] for v in visits]
+        for pt in points:
+            tname, v = names[pt.visit], flown[pt.visit]
+            place = _Place(pt.position.lat_deg, pt.position.lon_deg, pt.position.alt_m)
+            if pt.kind is PointKind.TASK:
+                role = ItemRole(RoleKind.TASK, target=tname, task=v.task.value,
+                                planned_time_s=v.planned_time_s if v.planned_time_s is not None else pt.time_s)
+                if v.task is Task.ATTACK and opts.attack_end is AttackEnd.LOITER:
+                    add(role, MavCmd.NAV_LOITER_UNLIM, place, place.alt_m, param3=loiter_radius_m)
+                    continue
+                add(role, MavCmd.NAV_WAYPOINT, place, place.alt_m, param2=ACCEPTANCE_RADIUS_M)
+                if v.task is Task.ATTACK:
                     add(ItemRole(RoleKind.TERMINATE, target=tname), MavCmd.DO_FLIGHTTERMINATION, param1=1.0)
-                else:
-                    add(role, MavCmd.NAV_LOITER_UNLIM, tpos, amsl, param3=loiter_radius_m)
-            else:
-                add(role, MavCmd.NAV_WAYPOINT, tpos, amsl, param2=opts.acceptance_radius_m)
-            places.append(tpos)
+                continue
+            kind = RoleKind.TURNAROUND if pt.turnaround else _POINT_ROLES[pt.kind]
+            add(ItemRole(kind, target=tname, task=v.task.value, planned_time_s=pt.time_s), MavCmd.NAV_WAYPOINT, place,
+                place.alt_m, param2=ACCEPTANCE_RADIUS_M)
         end = route.get("end", "attack" if expended else "sink")
         if end not in ("attack", "sink"):
             raise MissionInputError(f"plan: routes[{route['_index']}].end: expected 'attack' or 'sink', found {end!r}")
@@ -489,7 +488,8 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
         if not expended:
             # without a sink in the scenario a vehicle with nothing left to do loiters over its source
             end_place = sink if sink is not None else src
-            add(ItemRole(RoleKind.SINK), MavCmd.NAV_LOITER_UNLIM, end_place, end_place.alt_m + offset_m, param3=loiter_radius_m)
+            add(ItemRole(RoleKind.SINK), MavCmd.NAV_LOITER_UNLIM, end_place, heights.sink_alt_m(end_place.alt_m, slots.get(vname, k)),
+                param3=loiter_radius_m)
         if takeoff_seq is not None:
             # the takeoff climbs to where the mission goes on: its first location item (AMSL), at least takeoff_agl_m up
             first_m = next(it["z"] + (home_alt if opts.frame is AltFrame.RELATIVE else 0.0)

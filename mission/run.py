@@ -31,7 +31,7 @@ from typing import Any
 
 from dynamics.aircraft import get_aircraft, performance
 from dynamics.fdm import JSBSIM_VERSION
-from dynamics.flight_time import Leg, TargetSite, Task, VehicleStart, detour_point, model_leg_time
+from dynamics.flight_time import TargetSite, VehicleStart, leg_performance
 from dynamics.geodesy import GeoPoint, inverse_deg
 from dynamics.task_geometry import alt_tolerance_m
 from logs import topics
@@ -41,9 +41,9 @@ from logs.report import build_report
 from mission import link as mavlink
 from mission.dispatch import Dispatcher, DispatchError, EventKind, TaskEvent
 from mission.errors import MissionError
-from mission.executive import DECEL_M_S2, Executive, plan_names, planned_tasks, slowest_arrival_s
+from mission.executive import Executive, plan_names, planned_tasks
 from mission.fleet import Fleet, VehicleSpec
-from mission.items import LOCATION_COMMANDS, AttackEnd, MissionOptions, RoleKind, VehicleMission, build_missions
+from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
 from mission.scenario import Scenario, TurbulenceLevel, flight_time_table, load_scenario
 from planner import InfeasibleError, Problem, Settings, solve
 
@@ -145,14 +145,18 @@ def planner_settings(sc: Scenario, opts: RunOptions) -> Settings:
     return Settings(**kwargs)
 
 
-def _mission_scenario(sc: Scenario, positions: dict[str, tuple[float, float, float]], targets: dict[str, tuple[float, float, float]]) -> dict[str, Any]:
-    """A scenario-shaped mapping for mission building: vehicles at `positions` (their current ones when replanning)."""
+def _mission_scenario(sc: Scenario, positions: dict[str, tuple[float, float, float]], headings: dict[str, float],
+                      targets: dict[str, tuple[float, float, float]]) -> dict[str, Any]:
+    """A scenario-shaped mapping for mission building: vehicles at `positions` on `headings` (their current ones
+    when replanning)."""
     def pos(p: tuple[float, float, float]) -> dict[str, float]:
         return {"lat_deg": p[0], "lon_deg": p[1], "alt_m": p[2]}
     return {
-        "vehicles": [{"name": v.name, "position": pos(positions[v.name])} for v in sc.vehicles],
+        "vehicles": [{"name": v.name, "aircraft": v.aircraft, "position": pos(positions[v.name]), "heading_deg": headings[v.name]}
+                     for v in sc.vehicles],
         "targets": [{"name": n, "position": pos(p)} for n, p in targets.items()],
         "tasks": sc.tasks,
+        "environment": sc.environment,
     }
 
 
@@ -349,11 +353,13 @@ class Run:
                               plan_names(self.plan, "targets", [t.name for t in sc.targets]))
         self.executive = Executive(
             self.dispatcher, missions, tasks, self.targets, separation_s=sc.planner.separation_s, speedup=self.speedup,
-            cruise_m_s={v.name: get_aircraft(v.aircraft).cruise_tas_m_s for v in sc.vehicles},
+            cruise_m_s={v.name: leg_performance(v.aircraft).tas_m_s for v in sc.vehicles},
             min_airspeed_m_s={v.name: pacing_floor_m_s(v.aircraft) for v in sc.vehicles},
             max_airspeed_m_s={v.name: pacing_top_m_s(v.aircraft) for v in sc.vehicles},
             hold_distance_m={v.name: hold_distance_m(v.aircraft) for v in sc.vehicles},
-            on_task=self._on_task, on_log=self._on_log, alt_tolerance_m=alt_tolerance_m(sc.environment.turbulence))
+            on_task=self._on_task, on_log=self._on_log, alt_tolerance_m=alt_tolerance_m(sc.environment.turbulence),
+            performance={v.name: leg_performance(v.aircraft) for v in sc.vehicles},
+            wind_speed_m_s=sc.environment.wind_speed_m_s, wind_from_deg=sc.environment.wind_from_deg)
         self.executive.start_clock(math.inf)  # nobody is silent before the clock runs
         for name in self.sim_names:
             self.executive.set_clock_zero(name, 0.0)
@@ -374,33 +380,18 @@ class Run:
 
     def _missions(self, plan: dict[str, Any], positions: dict[str, tuple[float, float, float]],
                   headings: dict[str, float]) -> dict[str, VehicleMission]:
-        """One mission per live vehicle: `avops vehicle` ends an attack in flight termination, an autopilot that
-        refuses it gets a loiter (the dispatcher's fallback). The plan's waits are flown, not loitered (`wait_via`)."""
+        """One mission per live vehicle, flown from `positions` on `headings` as the one flight geometry has it
+        (`dynamics.task_geometry`: the plan's waits are flown, not loitered). `avops vehicle` ends an attack
+        in flight termination; an autopilot that refuses it gets a loiter (the dispatcher's fallback)."""
         live = set(self.executive.live_vehicles()) if self.executive else {v.name for v in self.sc.vehicles}
-        scenario = _mission_scenario(self.sc, positions, self.targets)
+        scenario = _mission_scenario(self.sc, positions, headings, self.targets)
         vehicles = [v for v in self.sc.vehicles if v.name in live]
-        vnames = plan_names(plan, "vehicles", [v.name for v in self.sc.vehicles])
-        tnames = plan_names(plan, "targets", list(self.targets))
-        first_visits = {vnames[r["vehicle"] - 1]: r["visits"][0] for r in plan.get("routes", []) if r.get("visits")}
-        delays = {vnames[d["vehicle"] - 1]: float(d.get("delay") or 0.0) for d in plan.get("departures", [])}
-        wind = (self.sc.environment.wind_speed_m_s, self.sc.environment.wind_from_deg)
-        via = {}
-        for v in vehicles:
-            first = first_visits.get(v.name)
-            if first is not None and first.get("time") is not None:
-                delay = delays.get(v.name, 0.0)
-                via[v.name] = wait_via(v.aircraft, positions[v.name], headings[v.name], self.targets[tnames[first["target"] - 1]],
-                                       delay, float(first["time"]) - delay, *wind)
         opts = MissionOptions(
             attack_end=AttackEnd.TERMINATE,
             # each aircraft loiters on its own circle (a c172p cannot fly ArduPilot's 80 m default)
             vehicle_loiter_radius_m={v.name: get_aircraft(v.aircraft).loiter_radius_m for v in vehicles},
-            departure_via=via,
         )
         built = build_missions(plan, scenario, opts)
-        detours = {v.name: between_tasks_via(built[v.name], v.aircraft, *wind) for v in vehicles}
-        if any(detours.values()):
-            built = build_missions(plan, scenario, dataclasses.replace(opts, detours=detours))
         return {v.name: built[v.name] for v in vehicles}
 
     def _record_plan(self, plan: dict[str, Any], time_s: float, reason: str) -> None:
@@ -550,7 +541,7 @@ class Run:
         # the new plan's time 0 is when its missions start, not when its table was measured
         start_s = self.mission_time_s()
         plan["clock_s"] = start_s
-        ex.set_plan(planned_tasks(plan, vnames, tnames), uploaded)
+        ex.set_plan(planned_tasks(plan, vnames, tnames), uploaded, clock_s=start_s)
         try:
             self.dispatcher.start_all(list(uploaded), arm=False)
         except MissionError as exc:
@@ -606,51 +597,6 @@ def pacing_top_m_s(aircraft: str) -> float:
     """The fastest airspeed the executive paces a late aircraft to: 20 % above cruise, within its maximum."""
     ac = get_aircraft(aircraft)
     return min(ac.max_tas_m_s, 1.2 * ac.cruise_tas_m_s)
-
-
-def wait_via(aircraft: str, start: tuple[float, float, float], heading_deg: float, target: tuple[float, float, float],
-             wait_s: float, leg_s: float, wind_speed_m_s: float, wind_from_deg: float) -> tuple[float, float] | None:
-    """How a vehicle spends `wait_s` the plan has it wait on a leg of `leg_s` (start → target): None when the
-    executive's pacing absorbs it, else a detour point flown on the way (`MissionOptions.departure_via`,
-    `MissionOptions.detours`).
-
-    A timed loiter would first have to capture its circle (a T-6's is 1400 m in radius), a hold in
-    LOITER flies one, both costing far more than most waits. The executive paces a vehicle to its
-    planned task times, slowing down (at `DECEL_M_S2`) to `pacing_floor_m_s`; four fifths of what
-    that absorbs on the leg is left to it, a longer wait is flown as a detour
-    (`dynamics.flight_time.detour_point`) that arrives a second early, the pacing taking the rest.
-    """
-    ac = get_aircraft(aircraft)
-    leg_s = max(0.0, leg_s)
-    absorbable_s = slowest_arrival_s(ac.cruise_tas_m_s * leg_s, ac.cruise_tas_m_s, 0.0, pacing_floor_m_s(aircraft), DECEL_M_S2) - leg_s
-    if wait_s <= 0.8 * absorbable_s:
-        return None
-    point = detour_point(GeoPoint(*start), heading_deg, GeoPoint(*target), aircraft, wait_s - 1.0, wind_speed_m_s, wind_from_deg)
-    return None if point is None else (point.lat_deg, point.lon_deg)
-
-
-def between_tasks_via(mission: VehicleMission, aircraft: str, wind_speed_m_s: float, wind_from_deg: float) -> dict[int, tuple[float, float]]:
-    """The detours (`MissionOptions.detours`: visit index → point) that spend the waits a mission's plan has
-    between two tasks at different targets: the planned gap less the leg's model time (heights included,
-    leaving on the course it arrived on), when pacing cannot absorb it (`wait_via`)."""
-    tasks = [i for i, r in enumerate(mission.roles) if r.kind is RoleKind.TASK]
-    out = {}
-    for n in range(1, len(tasks)):
-        i, j = tasks[n - 1], tasks[n]
-        a, b, ra, rb = mission.items[i], mission.items[j], mission.roles[i], mission.roles[j]
-        if ra.target == rb.target or ra.planned_time_s is None or rb.planned_time_s is None or rb.task is None:
-            continue
-        came_from = next((it for it in reversed(mission.items[:i]) if it.command in LOCATION_COMMANDS), None)
-        if came_from is None:
-            continue
-        heading = inverse_deg(came_from.lat_deg, came_from.lon_deg, a.lat_deg, a.lon_deg).azimuth2_deg % 360.0
-        start, target = GeoPoint(a.lat_deg, a.lon_deg, a.z), GeoPoint(b.lat_deg, b.lon_deg, b.z)
-        leg_s = model_leg_time(Leg(aircraft, start, heading, target, Task(rb.task), False, wind_speed_m_s, wind_from_deg)).time_s
-        via = wait_via(aircraft, (a.lat_deg, a.lon_deg, a.z), heading, (b.lat_deg, b.lon_deg, b.z),
-                       rb.planned_time_s - ra.planned_time_s - leg_s, leg_s, wind_speed_m_s, wind_from_deg)
-        if via is not None:
-            out[n + 1] = via
-    return out
 
 
 def hold_distance_m(aircraft: str) -> float:

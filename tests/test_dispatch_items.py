@@ -6,7 +6,9 @@ import math
 
 import pytest
 
-from dynamics.geodesy import inverse_deg
+from dynamics.flight_time import leg_performance
+from dynamics.geodesy import GeoPoint, inverse_deg
+from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, WAIT_LEAD_S, Task, Visit, route_points, time_to_point_s
 from mission.errors import MissionError
 from mission.items import (
     AltFrame,
@@ -25,25 +27,26 @@ from mission.items import (
 
 SCENARIO = {
     "vehicles": [
-        {"name": "uav1", "position": {"lat_deg": 47.0, "lon_deg": 7.95, "alt_m": 600.0}},
-        {"name": "uav2", "position": {"lat_deg": 47.01, "lon_deg": 7.95, "alt_m": 610.0}},
-        {"name": "uav3", "position": {"lat_deg": 47.02, "lon_deg": 7.95, "alt_m": 620.0}},
+        {"name": "uav1", "aircraft": "c172p", "heading_deg": 90.0, "position": {"lat_deg": 47.0, "lon_deg": 7.95, "alt_m": 600.0}},
+        {"name": "uav2", "aircraft": "c172p", "heading_deg": 90.0, "position": {"lat_deg": 47.01, "lon_deg": 7.95, "alt_m": 610.0}},
+        {"name": "uav3", "aircraft": "J3Cub", "heading_deg": 90.0, "position": {"lat_deg": 47.02, "lon_deg": 7.95, "alt_m": 620.0}},
     ],
     "targets": [{"name": "t1", "position": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0}}],
     "tasks": {"classify_agl_m": 200.0, "attack_agl_m": 30.0, "verify_agl_m": 150.0, "altitude_step_m": 30.0,
               "sink": {"lat_deg": 47.02, "lon_deg": 8.0, "alt_m": 600.0}},
 }
-# the paper's first case: v1 classifies and attacks, v2 verifies, v3 goes to the sink
+# the paper's first case: v1 classifies and attacks, v2 verifies (a minute later than it could), v3 goes to the sink
 PLAN = {
     "status": "optimal",
     "tasks": [],
-    "departures": [{"vehicle": 1, "delay": 0.0}, {"vehicle": 2, "delay": 12.5}, {"vehicle": 3, "delay": 0.0}],
+    "departures": [{"vehicle": 1, "delay": 0.0}, {"vehicle": 2, "delay": 60.0}, {"vehicle": 3, "delay": 0.0}],
     "routes": [
-        {"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 3.7}, {"target": 1, "task": "attack", "time": 3.81}], "end": "attack"},
-        {"vehicle": 2, "visits": [{"target": 1, "task": "verify", "time": 4.24}], "end": "sink"},
+        {"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 73.0}, {"target": 1, "task": "attack", "time": 150.0}], "end": "attack"},
+        {"vehicle": 2, "visits": [{"target": 1, "task": "verify", "time": 135.0}], "end": "sink"},
         {"vehicle": 3, "visits": [], "end": "sink"},
     ],
 }
+C172 = leg_performance("c172p")
 
 
 def _cmds(items: list[MissionItem]) -> list[int]:
@@ -51,89 +54,88 @@ def _cmds(items: list[MissionItem]) -> list[int]:
 
 
 def test_ardupilot_layout_of_the_paper_plan() -> None:
-    """Home, staged departure loiter, one item per task at its altitude, termination or sink loiter."""
-    m = plan_to_missions(PLAN, SCENARIO)
-    assert _cmds(m["uav1"]) == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_TIME, MavCmd.NAV_WAYPOINT, MavCmd.NAV_WAYPOINT,
-                                MavCmd.NAV_WAYPOINT, MavCmd.DO_FLIGHTTERMINATION]
-    assert _cmds(m["uav2"]) == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_TIME, MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_UNLIM]
-    assert _cmds(m["uav3"]) == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_TIME, MavCmd.NAV_LOITER_UNLIM]
-    for items in m.values():
+    """Home, one waypoint per task at its altitude, the turnaround two turn radii past the target, a detour
+    that spends a wait, termination or sink loiter; every waypoint with the acceptance radius."""
+    m = build_missions(PLAN, SCENARIO)
+    u1, u2, u3 = (m[n].items for n in ("uav1", "uav2", "uav3"))
+    assert [r.kind for r in m["uav1"].roles] == [RoleKind.HOME, RoleKind.TASK, RoleKind.TURNAROUND, RoleKind.TASK, RoleKind.TERMINATE]
+    assert [r.kind for r in m["uav2"].roles] == [RoleKind.HOME, RoleKind.DETOUR, RoleKind.TASK, RoleKind.SINK]
+    assert _cmds(list(u3)) == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_UNLIM]
+    for items in (u1, u2, u3):
         assert [it.seq for it in items] == list(range(len(items)))
-    u1, u2, u3 = m["uav1"], m["uav2"], m["uav3"]
     # home = the source, AMSL
     assert (u1[0].x, u1[0].y, u1[0].z, u1[0].frame) == (470000000, 79500000, 600.0, MavFrame.GLOBAL_INT)
-    # departure: d_v seconds at the source, leaving on the tangent toward the next item
-    assert (u2[1].param1, u2[1].param4, u2[1].x, u2[1].y, u2[1].z) == (12.5, 1.0, 470100000, 79500000, 610.0)
     # task altitudes: target 400 + agl + (k-1) * 30
-    assert (u1[2].x, u1[2].y, u1[2].z, u1[2].param2) == (470000000, 80000000, 600.0, 50.0)
-    # the turnaround: out 2 turn radii (2 x 150 m) past the target along the arrival course (due east
-    # here), descending to attack height, then back over the target where the attack ends
-    out_m = inverse_deg(47.0, 8.0, u1[3].lat_deg, u1[3].lon_deg)
-    assert out_m.distance_m == pytest.approx(300.0, abs=0.02) and out_m.azimuth1_deg == pytest.approx(90.0, abs=0.05)
-    assert (u1[3].z, u1[3].param2) == (430.0, 50.0)
-    assert u1[4].z == 430.0
-    assert u1[5].param1 == 1.0 and u1[5].frame == MavFrame.MISSION
+    assert (u1[1].x, u1[1].y, u1[1].z, u1[1].param2) == (470000000, 80000000, 600.0, ACCEPTANCE_RADIUS_M)
+    # the turnaround: the classify is accepted 50 m short of the target, the loop's far point lies two turn
+    # radii plus the acceptance radius on from there along the arrival course (due east), at attack height
+    out = inverse_deg(47.0, 8.0, u1[2].lat_deg, u1[2].lon_deg)
+    assert out.distance_m == pytest.approx(2.0 * C172.turn_radius_m, abs=0.5) and out.azimuth1_deg == pytest.approx(90.0, abs=0.05)
+    assert (u1[2].z, u1[2].param2, u1[3].z) == (430.0, ACCEPTANCE_RADIUS_M, 430.0)
+    assert u1[4].param1 == 1.0 and u1[4].frame == MavFrame.MISSION
     assert u2[2].z == 400.0 + 150.0 + 30.0
     # sink loiters stacked by vehicle
     assert (u2[3].x, u2[3].y, u2[3].z) == (470200000, 80000000, 630.0)
-    assert u3[2].z == 660.0
+    assert u3[1].z == 660.0
 
 
-def test_departure_via_and_per_vehicle_loiter_radius() -> None:
-    """`departure_via`: a detour waypoint at the height of the item after it replaces the timed loiter,
-    or (None) no departure item at all; each vehicle's loiters use its own radius."""
-    opts = MissionOptions(departure_via={"uav2": (47.03, 7.97), "uav1": None}, vehicle_loiter_radius_m={"uav2": 700.0, "uav3": 400.0},
-                          loiter_radius_m=80.0)
-    m = build_missions(PLAN, SCENARIO, opts)
-    u1, u2, u3 = m["uav1"], m["uav2"], m["uav3"]
-    assert _cmds(u1.items) == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_WAYPOINT, MavCmd.NAV_WAYPOINT, MavCmd.NAV_WAYPOINT, MavCmd.DO_FLIGHTTERMINATION]
-    assert [r.kind for r in u1.roles[:2]] == [RoleKind.HOME, RoleKind.TASK]
-    assert _cmds(u2.items) == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_WAYPOINT, MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_UNLIM]
-    via = u2.items[1]
-    assert (via.x, via.y, via.z, via.param2) == (470300000, 79700000, u2.items[2].z, 50.0)
-    assert u2.roles[1] == u2.roles[1].__class__(RoleKind.DEPARTURE, planned_time_s=12.5)
-    assert [it.seq for it in u2.items] == [0, 1, 2, 3] and u2.task_seqs()[2].task == "verify"
-    assert u2.items[3].param3 == 700.0  # the sink loiter, on uav2's own circle
-    assert (u3.items[1].command, u3.items[1].param3, u3.items[2].param3) == (MavCmd.NAV_LOITER_TIME, 400.0, 400.0)
+def test_a_wait_is_flown_through_a_detour_abeam_the_way() -> None:
+    """uav2 could verify at ~73 s; the plan has it at 135 s: a detour abeam the middle of the way, on the side
+    it heads to, at least two turn radii from both ends, whose flight (model) takes the planned time less the lead."""
+    m = build_missions(PLAN, SCENARIO)["uav2"]
+    via, task = m.items[1], m.items[2]
+    assert m.roles[1].task == "verify" and m.roles[2].planned_time_s == 135.0
+    a = inverse_deg(47.01, 7.95, via.lat_deg, via.lon_deg).distance_m
+    b = inverse_deg(via.lat_deg, via.lon_deg, 47.0, 8.0).distance_m
+    assert a == pytest.approx(b, rel=0.01) and min(a, b) >= 2.0 * C172.turn_radius_m
+    # heading due east, left of the line to the target (which runs east-south-east): the detour lies left of it (north)
+    assert via.lat_deg > 47.005
+    t_via = time_to_point_s(47.01, 7.95, 90.0, GeoPoint(via.lat_deg, via.lon_deg), C172) + C172.turn_entry_lag_s
+    assert m.roles[1].planned_time_s == pytest.approx(t_via, abs=1.5)
+    points = route_points(GeoPoint(47.01, 7.95, 610.0), 90.0, [Visit(GeoPoint(47.0, 8.0, 400.0), Task.VERIFY, 580.0, 135.0)], C172)
+    assert [p.kind.value for p in points] == ["detour", "task"]
+    assert (points[0].position.lat_deg, points[0].position.lon_deg) == pytest.approx((via.lat_deg, via.lon_deg), abs=1e-7)
+    assert points[-1].time_s == pytest.approx(135.0 - WAIT_LEAD_S, abs=0.05)
 
 
-def test_detours_go_before_their_visit_at_its_height() -> None:
-    """`detours`: a waypoint before visit n (1-based), at that task's height, its role DETOUR naming the task."""
-    m = build_missions(PLAN, SCENARIO, MissionOptions(detours={"uav1": {2: (47.01, 7.99)}}))["uav1"]
-    assert [r.kind for r in m.roles] == [RoleKind.HOME, RoleKind.DEPARTURE, RoleKind.TASK, RoleKind.DETOUR, RoleKind.TURNAROUND,
-                                         RoleKind.TASK, RoleKind.TERMINATE]
-    detour = m.items[3]
-    assert (detour.command, detour.x, detour.y, detour.z) == (MavCmd.NAV_WAYPOINT, 470100000, 79900000, 430.0)
-    assert (m.roles[3].target, m.roles[3].task) == ("t1", "attack")
-    assert [it.seq for it in m.items] == list(range(7))
+def test_a_turnaround_stretches_its_loop_to_the_planned_attack() -> None:
+    """A later attack lies further out: the loop's far point moves on along the arrival course, the model time
+    of the attack is the planned time less the lead."""
+    late = {**PLAN, "routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 73.0},
+                                                         {"target": 1, "task": "attack", "time": 250.0}], "end": "attack"}]}
+    m = build_missions(late, SCENARIO)["uav1"]
+    out = inverse_deg(47.0, 8.0, m.items[2].lat_deg, m.items[2].lon_deg)
+    assert out.distance_m > 2.0 * C172.turn_radius_m + 0.25 * C172.tas_m_s * (250.0 - 150.0)
+    assert out.azimuth1_deg == pytest.approx(90.0, abs=0.05)
+    points = route_points(GeoPoint(47.0, 7.95, 600.0), 90.0, [Visit(GeoPoint(47.0, 8.0, 400.0), Task.CLASSIFY, 600.0, 73.0),
+                                                             Visit(GeoPoint(47.0, 8.0, 400.0), Task.ATTACK, 430.0, 250.0)], C172)
+    assert points[-1].time_s == pytest.approx(250.0 - WAIT_LEAD_S, abs=0.05)
 
 
-def test_roles_carry_targets_tasks_and_planned_times() -> None:
-    """Each task item knows its target, task and planned time; the departure knows d_v."""
-    vm = build_missions(PLAN, SCENARIO)
-    roles = vm["uav1"].roles
-    assert [r.kind for r in roles] == [RoleKind.HOME, RoleKind.DEPARTURE, RoleKind.TASK, RoleKind.TURNAROUND, RoleKind.TASK,
-                                       RoleKind.TERMINATE]
-    assert (roles[2].target, roles[2].task, roles[2].planned_time_s) == ("t1", "classify", 3.7)
-    assert (roles[4].task, roles[4].planned_time_s) == ("attack", 3.81)
-    assert vm["uav1"].end == "attack" and vm["uav2"].end == "sink" and vm["uav3"].end == "sink"
-    assert vm["uav2"].roles[1].planned_time_s == 12.5
+def test_a_descent_too_steep_for_the_leg_passes_over_and_loops_back() -> None:
+    """A vehicle 600 m above its classify height, 3.8 km out: the direct leg is too short to descend at the
+    sink rate; it passes over the target (APPROACH), flies out to a loop point and back, the task at its height
+    no earlier than the descent allows."""
+    sc = {**SCENARIO, "vehicles": [{**SCENARIO["vehicles"][0], "position": {"lat_deg": 47.0, "lon_deg": 7.95, "alt_m": 1200.0}}]}
+    plan = {"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify"}], "end": "sink"}]}
+    m = build_missions(plan, sc)["uav1"]
+    assert [r.kind for r in m.roles] == [RoleKind.HOME, RoleKind.APPROACH, RoleKind.LOOP, RoleKind.TASK, RoleKind.SINK]
+    assert [it.z for it in m.items[1:4]] == [600.0, 600.0, 600.0]
+    need_s = (600.0 - 5.0) / C172.sink_rate_m_s
+    assert m.roles[3].planned_time_s == pytest.approx(need_s, abs=0.1)
+    assert m.roles[1].planned_time_s < m.roles[2].planned_time_s < m.roles[3].planned_time_s
 
 
 def test_relative_frame_on_ground_and_px4() -> None:
     """Relative altitudes subtract home; a vehicle on the ground takes off first; PX4 has no home item."""
     opts = MissionOptions(frame=AltFrame.RELATIVE, on_ground=True, home_alt_m={"uav1": 500.0})
     u1 = build_missions(PLAN, SCENARIO, opts)["uav1"]
-    assert _cmds(list(u1.items))[:3] == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_TAKEOFF, MavCmd.NAV_LOITER_TIME]
+    assert _cmds(list(u1.items))[:3] == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_TAKEOFF, MavCmd.NAV_WAYPOINT]
     assert u1.items[0].frame == MavFrame.GLOBAL_INT and u1.items[0].z == 500.0
     assert u1.items[1].frame == MavFrame.GLOBAL_RELATIVE_ALT_INT and u1.items[1].z == 100.0 and u1.items[1].param1 == 15.0
-    assert u1.items[3].z == 100.0  # 400 + 200 - 500
-    no_turn = build_missions(PLAN, SCENARIO, MissionOptions(turnaround_radii=0))["uav1"]
-    assert [r.kind for r in no_turn.roles].count(RoleKind.TURNAROUND) == 0
-    wide = build_missions(PLAN, SCENARIO, MissionOptions(turn_radius_m={"uav1": 400.0}))["uav1"]
-    assert inverse_deg(47.0, 8.0, wide.items[3].lat_deg, wide.items[3].lon_deg).distance_m == pytest.approx(800.0, abs=0.05)
+    assert u1.items[2].z == 100.0  # 400 + 200 - 500
     px4 = plan_to_missions(PLAN, SCENARIO, flavor="px4")
-    assert _cmds(px4["uav3"]) == [MavCmd.NAV_LOITER_TIME, MavCmd.NAV_LOITER_UNLIM]
+    assert _cmds(px4["uav3"]) == [MavCmd.NAV_LOITER_UNLIM]
     assert px4["uav3"][0].seq == 0
 
 

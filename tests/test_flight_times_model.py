@@ -15,6 +15,7 @@ import pytest
 
 from dynamics import dubins
 from dynamics import flight_time as ft
+from dynamics import task_geometry
 from dynamics.errors import DynamicsInputError
 from dynamics.geodesy import GeoPoint, direct, inverse
 from planner import Problem
@@ -33,33 +34,34 @@ def test_calm_straight_leg_is_distance_over_airspeed(aircraft: str) -> None:
     target = direct(START, 63.0, 4321.0)
     heading = inverse(START, target).azimuth1_deg % 360.0
     t = ft.model_leg_time(_leg(aircraft, heading, target))
-    assert t.time_s == pytest.approx(4321.0 / ft.leg_performance(aircraft).tas_m_s, rel=1e-6)
+    assert t.time_s == pytest.approx((4321.0 - ft.ACCEPTANCE_RADIUS_M) / ft.leg_performance(aircraft).tas_m_s, rel=1e-6)
     assert t.passes == 1
 
 
 def test_downwind_straight_leg_is_distance_over_ground_speed() -> None:
-    """With the wind straight behind, the time is distance / (V + W)."""
+    """With the wind straight behind, the time to the acceptance circle is (distance - radius) / (V + W)."""
     target = direct(START, 90.0, 3000.0)
     t = ft.model_leg_time(_leg("c172p", 90.0, target, wind_speed_m_s=7.0, wind_from_deg=270.0))
-    assert t.time_s == pytest.approx(3000.0 / (ft.leg_performance("c172p").tas_m_s + 7.0), rel=1e-6)
+    assert t.time_s == pytest.approx((3000.0 - ft.ACCEPTANCE_RADIUS_M) / (ft.leg_performance("c172p").tas_m_s + 7.0), rel=1e-6)
 
 
 def test_calm_turnaround_has_the_teardrop_closed_form() -> None:
-    """Calm turnaround: 2r out, the lag, then the turn back to a point d = 2r + V lag behind: d + r(2 pi - 2 atan(d/r))."""
+    """Calm turnaround: 2r out (to the far point's acceptance), the lag, then the turn back to a point d = 2r + V lag
+    behind: d + r(2 pi - 2 atan(d/r)), less the acceptance radius on the final straight."""
     p = ft.leg_performance("c172p")
     r, v, lag = p.turn_radius_m, p.tas_m_s, p.turn_entry_lag_s
     t = ft.model_leg_time(_leg("c172p", 30.0, START, task=ft.Task.ATTACK, loop_back=True, start=START))
     d = 2.0 * r + v * lag
-    assert t.time_s == pytest.approx(2.0 * r / v + lag + (d + r * (2.0 * math.pi - 2.0 * math.atan(d / r))) / v, rel=1e-9)
+    assert t.time_s == pytest.approx(2.0 * r / v + lag + (d + r * (2.0 * math.pi - 2.0 * math.atan(d / r)) - ft.ACCEPTANCE_RADIUS_M) / v, rel=1e-9)
 
 
 def test_a_turn_costs_the_dubins_arc_plus_the_entry_lag() -> None:
-    """A target 90 deg off the nose, far away: lag + (arc + tangent straight) / V from the lag-shifted start."""
+    """A target 90 deg off the nose, far away: lag + (arc + tangent straight - acceptance radius) / V from the lag-shifted start."""
     p = ft.leg_performance("J3Cub")
     target = direct(START, 90.0, 4000.0)
     t = ft.model_leg_time(_leg("J3Cub", 0.0, target))
     shifted = dubins.Pose(-4000.0, p.tas_m_s * p.turn_entry_lag_s, 0.0)  # target-centred frame
-    expected = p.turn_entry_lag_s + dubins.path_to_point(shifted, 0.0, 0.0, p.turn_radius_m, cc=False).length_m / p.tas_m_s
+    expected = p.turn_entry_lag_s + (dubins.path_to_point(shifted, 0.0, 0.0, p.turn_radius_m, cc=False).length_m - ft.ACCEPTANCE_RADIUS_M) / p.tas_m_s
     # the legs are planned in the target's azimuthal-equidistant frame, where north at a start 4 km
     # away is ~0.04 deg off the frame's north: hence 2e-4, not 1e-6
     assert t.time_s == pytest.approx(expected, rel=2e-4)
@@ -73,7 +75,7 @@ def test_short_descending_leg_comes_back_and_grows_continuously() -> None:
     for dh in range(200, 320, 5):
         t = ft.model_leg_time(_leg("c172p", 0.0, target.with_alt(START.alt_m - dh), task=ft.Task.ATTACK))
         assert t.passes == 2
-        assert t.time_s >= (dh - ft.ALT_AIM_M) / p.sink_rate_m_s - 1e-6
+        assert t.time_s >= (dh - task_geometry.ALT_AIM_M) / p.sink_rate_m_s - 1e-6
         times.append(t.time_s)
     steps = [b - a for a, b in zip(times, times[1:])]
     assert all(0.0 <= s <= 5.0 / p.sink_rate_m_s + 1e-6 for s in steps)  # at most the descent time of 5 m
@@ -86,7 +88,7 @@ def test_exit_heading_from_a_loiter_flies_straight_at_the_target() -> None:
     we, wn = dubins.wind_vector_m_s(8.0, 270.0)
     h = ft._exit_heading_deg(START, target, p.tas_m_s, we, wn)
     t = ft.model_leg_time(_leg("c172p", h, target, wind_speed_m_s=8.0, wind_from_deg=270.0))
-    assert t.time_s == pytest.approx(4000.0 / math.sqrt(p.tas_m_s**2 - 64.0), rel=1e-6)
+    assert t.time_s == pytest.approx((4000.0 - ft.ACCEPTANCE_RADIUS_M) / math.sqrt(p.tas_m_s**2 - 64.0), rel=1e-6)
 
 
 def test_student_t_quantiles_match_published_values() -> None:
@@ -163,7 +165,7 @@ def test_table_is_deterministic_in_its_seed() -> None:
 
 
 def test_modal_times_follow_the_vehicles_distances() -> None:
-    """In the paper scenario each vehicle's source-to-target classify m is its distance / airspeed (head-on, calm)."""
+    """In the paper scenario each vehicle's source-to-target classify m is (distance - acceptance radius) / airspeed (head-on, calm)."""
     from mission.scenario import environment_model, load_scenario, target_sites, task_heights, vehicle_starts
 
     sc = load_scenario(ROOT / "examples" / "paper.toml")
@@ -172,7 +174,7 @@ def test_modal_times_follow_the_vehicles_distances() -> None:
     for k, d in enumerate((3700.0, 4240.0, 5380.0)):
         l, m, u = table["by_vehicle"][k]["classify"][1 + k][0]
         climb = k * 30.0  # slot k+1 passes (k) * altitude_step higher: never limiting here
-        assert m == pytest.approx(d / v, abs=0.01), (k, climb)
+        assert m == pytest.approx((d - ft.ACCEPTANCE_RADIUS_M) / v, abs=0.01), (k, climb)
 
 
 def test_replanning_table_from_current_states_and_a_subset_of_targets() -> None:

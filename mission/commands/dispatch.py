@@ -169,7 +169,7 @@ def dispatch_command(
                 opts = MissionOptions(
                     frame=frame, flavor=flavor, on_ground=ground, takeoff_agl_m=takeoff_agl_m,
                     attack_end=AttackEnd.LOITER if attack_end == "loiter" else AttackEnd.TERMINATE,
-                    home_alt_m={name: home_alt}, turn_radius_m={name: d.loiter_radius_m(name)},
+                    home_alt_m={name: home_alt},
                 )
                 built[name] = build_missions(data, scen, opts)[name]
                 if ground:
