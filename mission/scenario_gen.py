@@ -235,16 +235,11 @@ def generate_scenario(
     kinds.sort(key=lambda k: (height_limit_m(k), k.lower()))  # lowest limit -> lowest slots
     flyers = [_Flyer.of(get_aircraft(k)) for k in kinds]
 
-    def task_alt(site: GeoPoint, task: Task, slot: int) -> float:
-        return heights.alt_m(site, task, slot)
-
+    # every task height of every slot within its aircraft's limit (the sink loiter is lower)
     sea = GeoPoint(0.0, 0.0, 0.0)
-    ground_cap = min(
-        [GROUND_M[1]]
-        + [f.limit_m - max(task_alt(sea, t, slot) for t in Task) for slot, f in enumerate(flyers, 1)]
-    )
-    if ground_cap < GROUND_M[0]:
-        raise GeneratorInputError("aircraft", f"expected aircraft that fly {max(task_alt(sea, t, w) for t in Task):.0f} m above the ground, found {', '.join(sorted(set(kinds)))}")
+    ground_cap = min([GROUND_M[1]] + [f.limit_m - max(heights.alt_m(sea, t, slot) for t in Task) for slot, f in enumerate(flyers, 1)])
+    if ground_cap < GROUND_M[0]:  # not with the registry's aircraft: the lowest limit is 2000 m
+        raise GeneratorInputError("aircraft", f"expected aircraft that fly {GROUND_M[0] - ground_cap:.0f} m higher, found {', '.join(sorted(set(kinds)))}")
 
     # the area: the targets in the plane around a centre away from the poles and the antimeridian
     spread = rng.uniform(SPREAD_M[0] + _EDGE_M, SPREAD_M[1] - _EDGE_M)
@@ -274,6 +269,8 @@ def generate_scenario(
             p = rng.choice(sites).moved(rng.uniform(0.0, 360.0), rng.uniform(START_DISTANCE_M[0] + _EDGE_M, START_DISTANCE_M[1] - _EDGE_M))
             if min(p.gap_m(q) for q in sites) >= START_DISTANCE_M[0] + _EDGE_M:
                 break
+        else:
+            raise AssertionError("no start 2 km from every target")  # unreachable: most of the ring is clear
         nearest.append(min(sites, key=p.gap_m))
         home = task_alt(nearest[-1], Task.CLASSIFY, slot)
         lo = max(home - START_OFFSET_M, top_ground + GROUND_CLEARANCE_M)
