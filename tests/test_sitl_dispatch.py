@@ -211,8 +211,9 @@ def test_planes_on_the_ground_at_their_home_take_off_and_fly_the_mission(tmp_pat
         kinds = [e["kind"] for e in evs]
         clock = [e for e in evs if e["kind"] == "clock_start"]
         assert len(clock) == 1 and clock[0]["seq"] == 1 and clock[0]["text"] == "airborne after takeoff", name
-        # off the ground: the takeoff is done 80 m up (ArduPlane calls it done a few metres short)
-        assert 560.0 <= clock[0]["alt_m"] <= 595.0, (name, clock[0])
+        # off the ground: the takeoff is done at least 80 m up (ArduPlane calls it done a few metres short of its
+        # altitude), and not above the first task (it climbs to the first location item when that is higher)
+        assert 570.0 <= clock[0]["alt_m"] <= planned_alt_m + 15.0, (name, clock[0])
         done = [e for e in evs if e["kind"] == "task_done"]
         assert done and done[0]["task"] == task, (name, done)
         # its track (20 Hz of simulated time) before the task was done: the closest pass to the target and its height
@@ -239,7 +240,9 @@ def test_refusals_name_vehicle_item_and_ack_code() -> None:
         home = MissionItem(seq=0, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, x=470000000, y=80030000, z=500.0)
         wp = MissionItem(seq=1, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, param2=50.0, x=470010000, y=80030000, z=600.0)
         bad_lat = MissionItem(seq=2, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, x=950000000, y=80030000, z=600.0)
-        with pytest.raises(UploadError, match=r"vehicle uav2: upload refused at item 2 \(NAV_WAYPOINT\): MISSION_ACK MAV_MISSION_INVALID_PARAM5_X \(10\)$") as info:
+        # what the autopilot said meanwhile follows (at boot its EKF messages may come during the upload)
+        with pytest.raises(UploadError, match=r"vehicle uav2: upload refused at item 2 \(NAV_WAYPOINT\): MISSION_ACK MAV_MISSION_INVALID_PARAM5_X \(10\)"
+                                              r"(; autopilot says: .*)?$") as info:
             d.upload("uav2", [home, wp, bad_lat])
         assert (info.value.vehicle, info.value.seq, info.value.result) == ("uav2", 2, 10)
         term = MissionItem(seq=2, frame=MavFrame.MISSION, command=MavCmd.DO_FLIGHTTERMINATION, param1=1.0)
