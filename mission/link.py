@@ -23,7 +23,16 @@ Everything else in avops talks MAVLink through this module:
 
 Signing follows the MAVLink 2 spec (SHA-256, 48-bit signature, 10 us timestamps since 2015-01-01);
 with a key set, unsigned and wrongly signed packets are not delivered: they are counted
-(`LinkStats.signature_rejected`), logged and shown to taps with outcome "rejected".
+(`LinkStats.signature_rejected`), logged and shown to taps with outcome "rejected". The last accepted
+timestamp is kept per stream (link id, system id, component id) for the whole link, across its
+connections: a packet not newer than its stream's last is rejected (a replay), as is one more than
+`SIGNING_WINDOW_S` ahead of this machine's clock, or a new stream's first packet that far behind it.
+
+A listening link (tcpin) waits with `selectors` (epoll: no 1024-descriptor bound), serves at most
+`MAX_CLIENTS` connections, closes one that sends no valid MAVLink frame within `HANDSHAKE_S` of
+connecting, and when full closes the oldest such silent one (else the one quiet the longest) to admit
+a new client. Accept errors (EMFILE...) free a descriptor that way or pause accepting briefly, and are
+logged at most once per `_ACCEPT_LOG_INTERVAL_S`. A udpin link remembers at most `MAX_CLIENTS` senders.
 """
 
 from __future__ import annotations
@@ -33,10 +42,11 @@ import enum
 import errno
 import hashlib
 import logging
+import math
 import operator
 import os
 import random
-import select
+import selectors
 import socket
 import struct
 import time
@@ -165,6 +175,8 @@ class LinkStats:
     bytes_received: int
     peers: int
     tx_overflow_bytes: int
+    clients_closed: int  # clients closed (or UDP senders forgotten) for sending no valid frame, or to make room
+    accept_errors: int  # accept() failures (EMFILE, ...)
 
 
 Tap = Callable[[PacketRecord], None]
@@ -347,6 +359,11 @@ class Encoder:
     def src_component(self) -> int:
         return self._mav.srcComponent
 
+    def follow_timestamp(self, timestamp: int) -> None:
+        """Sign from above `timestamp` on (an accepted incoming timestamp: the spec's rule)."""
+        if self._key is not None:
+            self._mav.signing.timestamp = max(self._mav.signing.timestamp, timestamp + 1)
+
     def encode(self, msg: Message) -> bytes:
         """The wire bytes of `msg` (advances the sequence number and signing timestamp)."""
         mav = self._mav
@@ -435,27 +452,88 @@ except ImportError:  # pragma: no cover - fastcrc is a dependency; keep working 
 _RECV_CHUNK = 65536
 _COMPACT_AT = 65536
 _TX_BUFFER_LIMIT = 4 * 1024 * 1024
-_MAX_UDP_PEERS = 64
+
+#: A listening link serves at most this many TCP connections (a udpin link remembers as many senders).
+MAX_CLIENTS = 32
+#: A client that has sent no valid MAVLink frame this many seconds after connecting is closed.
+HANDSHAKE_S = 5.0
+#: How far (seconds) a signed packet's timestamp may be ahead of our clock, and a new stream's behind it.
+SIGNING_WINDOW_S = 60.0
+_SIGNING_WINDOW = round(SIGNING_WINDOW_S * 100_000)  # in signing timestamp units (10 us): 6,000,000
+_LISTEN_BACKLOG = 1024  # a burst of connections waits in the kernel (not in our descriptors), not dropped
+_ACCEPTS_PER_POLL = 64  # bounded: under a connection flood the vehicle must go on flying
+_ACCEPT_PAUSE_S = 0.25  # out of descriptors with nobody to close: stop watching the listener this long
+_ACCEPT_LOG_INTERVAL_S = 10.0  # at most one accept-error line per interval (the rest are counted in it)
+# accept() errors that concern one connection only (it went away before we took it): take the next
+_ACCEPT_TRANSIENT = {errno.ECONNABORTED, errno.EPROTO, errno.EPERM, errno.ETIMEDOUT, errno.EHOSTUNREACH,
+                     errno.ENETUNREACH, errno.ECONNRESET}
+_LISTENER = "listener"  # selector data of the listening socket
+_UDP = "udp"  # ... and of the UDP socket (peers' sockets carry their _Peer)
 
 
 class _Peer:
-    """One remote end: its socket or UDP address, its parser and its pending output."""
+    """One remote end: its socket or UDP address, its parser, its pending output and when it last spoke.
 
-    __slots__ = ("ident", "sock", "addr", "parser", "txbuf", "closed", "rejected")
+    `valid_s` is the monotonic time of its last valid MAVLink frame (None: none yet); `connected_s` when
+    it connected (or was first heard). Only peers that came to us (accepted, or new UDP senders) must
+    send a valid frame within HANDSHAKE_S.
+    """
 
-    def __init__(self, ident: int, sock: socket.socket | None, addr: Any, signing_key: bytes | None):
+    __slots__ = ("ident", "sock", "addr", "parser", "txbuf", "closed", "rejected", "connected_s", "valid_s")
+
+    def __init__(self, ident: int, sock: socket.socket | None, addr: Any):
         self.ident = ident
         self.sock = sock
         self.addr = addr
+        # no key for pymavlink: signatures are checked by the link's _SignatureCheck (see there why)
         self.parser = _dialect.MAVLink(None)
         self.parser.robust_parsing = True
-        if signing_key is not None:
-            self.parser.signing.secret_key = signing_key
-            # new streams are accepted when at most a minute behind this (MAVLink 2 spec)
-            self.parser.signing.timestamp = signing_timestamp_now()
         self.txbuf = bytearray()
         self.closed = False
         self.rejected = 0
+        self.connected_s = time.monotonic()
+        self.valid_s: float | None = None
+
+
+class _SignatureCheck:
+    """Checks incoming MAVLink 2 signatures as the spec says, with one timestamp per stream for a whole link.
+
+    pymavlink's own check (`MAVLink.check_signature`, what a parser with `signing.secret_key` does)
+    keeps its stream timestamps in that parser, i.e. per connection here, so a packet captured on one
+    connection is accepted again on a new one; it also records a stream's timestamp before verifying
+    the signature (a sender without the key could push a stream ahead and lock its owner out) and does
+    not bound timestamps from the future. So parsers get no key and every decoded frame comes here.
+    """
+
+    __slots__ = ("key", "streams", "highest")
+
+    def __init__(self, key: bytes):
+        self.key = key
+        self.streams: dict[tuple[int, int, int], int] = {}  # (link id, system, component) -> last timestamp
+        self.highest = 0  # the largest timestamp accepted
+
+    def check(self, msg: Message) -> tuple[int, str]:
+        """(timestamp, "") when `msg` is correctly signed and newer than its stream's last; (-1, why) otherwise."""
+        raw = msg.get_msgbuf()
+        if len(raw) < MAVLINK_SIGNATURE_BLOCK_LEN + 12 or raw[0] != 0xFD or not raw[2] & 0x01:
+            return -1, "unsigned packet"
+        if hashlib.sha256(self.key + bytes(raw[:-6])).digest()[:6] != raw[-6:]:
+            return -1, "bad signature (another key, or altered)"
+        link_id = raw[-13]
+        timestamp = int.from_bytes(raw[-12:-6], "little")
+        now = signing_timestamp_now()
+        if timestamp > now + _SIGNING_WINDOW:
+            return -1, f"timestamp {(timestamp - now) / 100_000:.0f} s in the future (more than {SIGNING_WINDOW_S:g} s)"
+        stream = (link_id, msg.get_srcSystem(), msg.get_srcComponent())
+        last = self.streams.get(stream)
+        if last is None:
+            if timestamp < max(now, self.highest) - _SIGNING_WINDOW:
+                return -1, f"timestamp of a new stream {stream} more than {SIGNING_WINDOW_S:g} s old"
+        elif timestamp <= last:
+            return -1, f"timestamp not newer than the last of stream {stream} (a replay)"
+        self.streams[stream] = timestamp
+        self.highest = max(self.highest, timestamp)
+        return timestamp, ""
 
 
 def _parse_address(address: str) -> tuple[str, str, int]:
@@ -515,6 +593,7 @@ class Link:
         # one system call per burst instead of one per packet
         self._batch = bool(batch)
         self._encoder = Encoder(src_system, src_component, signing_key, link_id)
+        self._signature = _SignatureCheck(signing_key) if signing_key is not None else None
         self._loss = float(loss)
         # separate streams so the pattern of drops on one side does not depend on the other's traffic
         self._rng_tx = random.Random(f"{seed}:tx")
@@ -529,10 +608,17 @@ class Link:
         self._last: dict[str, Message] = {}
         self._counts = dict.fromkeys(
             ("sent", "received", "dropped_tx", "dropped_rx", "signature_rejected", "bad_packets",
-             "bytes_sent", "bytes_received", "tx_overflow_bytes"), 0)
+             "bytes_sent", "bytes_received", "tx_overflow_bytes", "clients_closed", "accept_errors"), 0)
         self._closed = False
         self._listener: socket.socket | None = None
         self._udp: socket.socket | None = None
+        self._selector = selectors.DefaultSelector()
+        # peers that came to us and have sent no valid frame yet, oldest first (closed after HANDSHAKE_S)
+        self._silent: dict[int, _Peer] = {}
+        self._new_peers: list[int] = []
+        self._listen_paused_until: float | None = None
+        self._accept_logged_s = -math.inf
+        self._accept_unlogged = 0
         try:
             if self.kind == "tcp":
                 sock = self._connect_tcp(host, port, connect_timeout_s)
@@ -542,9 +628,10 @@ class Link:
                 lsock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
                 lsock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
                 lsock.bind((host, port))
-                lsock.listen(8)
+                lsock.listen(_LISTEN_BACKLOG)
                 lsock.setblocking(False)
                 self._listener = lsock
+                self._selector.register(lsock, selectors.EVENT_READ, _LISTENER)
                 self.address = f"tcp:{host}:{lsock.getsockname()[1]}"
             elif self.kind == "udpin":
                 usock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -552,11 +639,13 @@ class Link:
                 usock.bind((host, port))
                 usock.setblocking(False)
                 self._udp = usock
+                self._selector.register(usock, selectors.EVENT_READ, _UDP)
                 self.address = f"udpin:{host}:{usock.getsockname()[1]}"
             else:  # udpout
                 usock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 usock.setblocking(False)
                 self._udp = usock
+                self._selector.register(usock, selectors.EVENT_READ, _UDP)
                 target = (socket.gethostbyname(host), port)
                 self._udp_target = target  # never forgotten, however many others send
                 self._udp_peers[target] = self._new_peer(None, target).ident
@@ -585,14 +674,19 @@ class Link:
             sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             return sock
 
-    def _new_peer(self, sock: socket.socket | None, addr: Any) -> _Peer:
-        peer = _Peer(self._next_peer, sock, addr, self._signing_key)
+    def _new_peer(self, sock: socket.socket | None, addr: Any, came_to_us: bool = False) -> _Peer:
+        peer = _Peer(self._next_peer, sock, addr)
         self._next_peer += 1
         self._peers[peer.ident] = peer
+        if sock is not None:
+            self._selector.register(sock, selectors.EVENT_READ, peer)
+        if came_to_us:
+            self._silent[peer.ident] = peer
+            self._new_peers.append(peer.ident)
         return peer
 
-    def _add_peer(self, sock: socket.socket, addr: Any) -> _Peer:
-        peer = self._new_peer(sock, addr)
+    def _add_peer(self, sock: socket.socket, addr: Any, came_to_us: bool = False) -> _Peer:
+        peer = self._new_peer(sock, addr, came_to_us)
         log.debug("%s: peer %d connected from %s", getattr(self, "address", "?"), peer.ident, addr)
         return peer
 
@@ -618,6 +712,11 @@ class Link:
     def peer_ids(self) -> list[int]:
         """The ids of the peers currently connected (TCP) or heard from / sent to (UDP)."""
         return [p.ident for p in self._peers.values() if not p.closed]
+
+    def take_new_peers(self) -> list[int]:
+        """The ids of the clients that connected (or, UDP, were first heard) since the last call."""
+        new, self._new_peers = self._new_peers, []
+        return [i for i in new if i in self._peers]
 
     def add_tap(self, tap: Tap) -> None:
         """Call `tap(PacketRecord)` for every packet sent or received from now on."""
@@ -740,14 +839,17 @@ class Link:
                 self._flush_peer(p)
             if time.monotonic() >= deadline:
                 return False
-            socks = [p.sock for p in pending if p.txbuf]
+            socks = [p.sock for p in pending if p.txbuf and not p.closed]
             if socks:
-                select.select([], socks, [], min(0.05, max(0.0, deadline - time.monotonic())))
+                with selectors.DefaultSelector() as sel:
+                    for sock in socks:
+                        sel.register(sock, selectors.EVENT_WRITE)
+                    sel.select(min(0.05, max(0.0, deadline - time.monotonic())))
 
     def fileno_list(self) -> list[int]:
-        """The file descriptors to wait on (for `select` over several links)."""
+        """The file descriptors to wait on (for `select_links` over several links)."""
         fds = [p.sock.fileno() for p in self._peers.values() if p.sock is not None and not p.closed]
-        if self._listener is not None:
+        if self._listener is not None and self._listen_paused_until is None:
             fds.append(self._listener.fileno())
         if self._udp is not None:
             fds.append(self._udp.fileno())
@@ -768,6 +870,7 @@ class Link:
         for s in (self._listener, self._udp):
             if s is not None:
                 s.close()
+        self._selector.close()
 
     def __enter__(self) -> Link:
         return self
@@ -842,14 +945,51 @@ class Link:
             return
         log.debug("%s: peer %d gone (%s)", self.address, p.ident, why)
         p.closed = True
+        self._silent.pop(p.ident, None)
         if p.sock is not None:
+            try:
+                self._selector.unregister(p.sock)
+            except (KeyError, ValueError):
+                pass  # never registered, or its descriptor is already gone
             try:
                 p.sock.close()
             except OSError:
                 log.debug("close of peer %d failed", p.ident, exc_info=True)
+        elif self._udp_peers.get(p.addr) == p.ident:
+            del self._udp_peers[p.addr]
         if self.kind != "tcp":
             # server side: forget it; a client link keeps the closed peer so send() can raise
             self._peers.pop(p.ident, None)
+
+    def _close_client(self, p: _Peer, why: str) -> None:
+        """Close (TCP) or forget (UDP) a client that came to us, counted in `clients_closed`."""
+        self._counts["clients_closed"] += 1
+        log.debug("%s: closing client %d %s: %s", self.address, p.ident, p.addr, why)
+        self._drop_peer(p, why)
+
+    def _make_room(self, why: str, silent_only: bool = False) -> bool:
+        """Close the client that has been silent longest (no valid frame yet), else (not `silent_only`) the one
+        quiet the longest. The udpout target is never chosen. False when there was nobody to close.
+        """
+        victim = next(iter(self._silent.values()), None)
+        if victim is None and not silent_only:
+            spoken = [p for p in self._peers.values()
+                      if not p.closed and p.valid_s is not None and p.addr != self._udp_target]
+            victim = min(spoken, key=lambda p: p.valid_s, default=None)  # type: ignore[arg-type, return-value]
+        if victim is None:
+            return False
+        self._close_client(victim, why)
+        return True
+
+    def _expire_silent(self, now: float) -> float:
+        """Close the clients that have sent no valid frame within HANDSHAKE_S; seconds until the next expires."""
+        while self._silent:
+            p = next(iter(self._silent.values()))
+            left = p.connected_s + HANDSHAKE_S - now
+            if left > 0.0:
+                return left
+            self._close_client(p, f"no valid MAVLink frame within {HANDSHAKE_S:g} s")
+        return math.inf
 
     def _read(self, timeout_s: float) -> list[Message]:
         if self._closed:
@@ -857,43 +997,72 @@ class Link:
         for p in list(self._peers.values()):
             if p.txbuf:
                 self._flush_peer(p)
-        fds: list[Any] = [p.sock for p in self._peers.values() if p.sock is not None and not p.closed]
-        if self._listener is not None:
-            fds.append(self._listener)
-        if self._udp is not None:
-            fds.append(self._udp)
-        if self.kind == "tcp" and not fds:
+        if self.kind == "tcp" and all(p.closed for p in self._peers.values()):
             raise LinkClosedError(f"{self.address}: the remote end closed the connection")
-        try:
-            readable, _, _ = select.select(fds, [], [], max(0.0, timeout_s)) if fds else ([], [], [])
-        except InterruptedError:
-            readable = []
-        out: list[Message] = []
-        for s in readable:
-            if s is self._listener:
-                self._accept()
-            elif s is self._udp:
-                self._read_udp(out)
+        now = time.monotonic()
+        wait_s = min(max(0.0, timeout_s), self._expire_silent(now))
+        if self._listen_paused_until is not None:
+            if now >= self._listen_paused_until:
+                self._listen_paused_until = None
+                self._selector.register(self._listener, selectors.EVENT_READ, _LISTENER)
             else:
-                peer = next((p for p in self._peers.values() if p.sock is s), None)
-                if peer is not None:
-                    self._read_tcp(peer, out)
+                wait_s = min(wait_s, self._listen_paused_until - now)
+        events = self._selector.select(wait_s)  # retried by Python on EINTR
+        out: list[Message] = []
+        for key, _ in events:
+            what = key.data
+            if what is _LISTENER:
+                self._accept(out)
+            elif what is _UDP:
+                self._read_udp(out)
+            elif not what.closed:  # a peer closed earlier in this loop (to make room) is skipped
+                self._read_tcp(what, out)
         return out
 
-    def _accept(self) -> None:
+    def _accept(self, out: list[Message]) -> None:
         assert self._listener is not None
-        for _ in range(16):
+        for _ in range(_ACCEPTS_PER_POLL):
             try:
                 sock, addr = self._listener.accept()
             except (BlockingIOError, InterruptedError):
                 return
             except OSError as exc:
-                if exc.errno in (errno.EMFILE, errno.ENFILE):
-                    log.warning("%s: cannot accept: %s", self.address, exc)
+                self._counts["accept_errors"] += 1
+                self._log_accept_error(exc)
+                if exc.errno in _ACCEPT_TRANSIENT:
+                    continue
+                if exc.errno in (errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM) and \
+                        self._make_room("to free a file descriptor for a new client", silent_only=True):
+                    continue
+                # nothing to free: the pending connection would wake us at once, again and again;
+                # stop watching the listener for a while (the kernel keeps the connections queued)
+                self._selector.unregister(self._listener)
+                self._listen_paused_until = time.monotonic() + _ACCEPT_PAUSE_S
                 return
-            sock.setblocking(False)
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self._add_peer(sock, addr)
+            try:
+                sock.setblocking(False)
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            except OSError as exc:  # reset before we could take it
+                log.debug("%s: new connection from %s failed: %s", self.address, addr, exc)
+                sock.close()
+                continue
+            if sum(1 for p in self._peers.values() if not p.closed) >= MAX_CLIENTS:
+                self._make_room(f"{MAX_CLIENTS} clients already connected")
+            peer = self._add_peer(sock, addr, came_to_us=True)
+            # a client that speaks first is heard at once: under a flood of silent connections it is
+            # then past its handshake before the newer ones can push it out
+            self._read_tcp(peer, out)
+
+    def _log_accept_error(self, exc: OSError) -> None:
+        now = time.monotonic()
+        if now - self._accept_logged_s < _ACCEPT_LOG_INTERVAL_S:
+            self._accept_unlogged += 1
+            return
+        more = f" ({self._accept_unlogged} more in the last {now - self._accept_logged_s:.0f} s)" \
+            if self._accept_unlogged else ""
+        log.warning("%s: cannot accept a connection: %s%s", self.address, exc.strerror or exc, more)
+        self._accept_logged_s = now
+        self._accept_unlogged = 0
 
     def _read_tcp(self, p: _Peer, out: list[Message]) -> None:
         assert p.sock is not None
@@ -922,15 +1091,13 @@ class Link:
                 return
             ident = self._udp_peers.get(addr)
             if ident is None or ident not in self._peers:
-                if len(self._udp_peers) >= _MAX_UDP_PEERS:
-                    # many source addresses (a flood): forget the peer heard from longest ago
-                    old_addr = next(a for a in self._udp_peers if a != self._udp_target)
-                    self._peers.pop(self._udp_peers.pop(old_addr), None)
-                peer = self._new_peer(None, addr)
+                if len(self._udp_peers) >= MAX_CLIENTS:
+                    # many source addresses (a flood): forget a silent one, else the one quiet the longest
+                    self._make_room(f"{MAX_CLIENTS} UDP senders already known")
+                peer = self._new_peer(None, addr, came_to_us=addr != self._udp_target)
                 self._udp_peers[addr] = peer.ident
             else:
                 peer = self._peers[ident]
-                self._udp_peers[addr] = self._udp_peers.pop(addr)  # most recently heard last
             self._parse(peer, data, out)
 
     def _parse(self, p: _Peer, data: bytes, out: list[Message]) -> None:
@@ -950,24 +1117,14 @@ class Link:
             # pymavlink only frees its buffer when it is empty; keep a long stream from growing it
             parser.buf = parser.buf[parser.buf_index:]
             parser.buf_index = 0
+        now_s = time.monotonic() if msgs else 0.0
         for msg in msgs:
             mtype = msg.get_type()
             if mtype == "BAD_DATA":
-                reason = str(getattr(msg, "reason", ""))
-                raw = bytes(msg.get_msgbuf())
-                if "signature" in reason:
-                    self._counts["signature_rejected"] += 1
-                    p.rejected += 1
-                    # the first rejection of a peer is a warning (visible by default), the rest are counted
-                    (log.warning if p.rejected == 1 else log.debug)(
-                        "%s: ignored a packet from peer %d %s: %s (unsigned or wrong key; %d so far)",
-                        self.address, p.ident, p.addr, reason, p.rejected)
-                    if self._taps:
-                        self._tap(Direction.RX, Outcome.REJECTED, raw, None, p.ident, reason)
-                else:
-                    self._counts["bad_packets"] += 1
-                    if self._taps:
-                        self._tap(Direction.RX, Outcome.BAD, raw, None, p.ident, reason)
+                self._counts["bad_packets"] += 1
+                if self._taps:
+                    self._tap(Direction.RX, Outcome.BAD, bytes(msg.get_msgbuf()), None, p.ident,
+                              str(getattr(msg, "reason", "")))
                 continue
             if mtype.startswith("UNKNOWN"):
                 self._counts["bad_packets"] += 1
@@ -975,6 +1132,24 @@ class Link:
                     self._tap(Direction.RX, Outcome.BAD, bytes(msg.get_msgbuf()), None, p.ident, "unknown message id")
                 continue
             raw = bytes(msg.get_msgbuf())
+            if self._signature is not None:
+                timestamp, reason = self._signature.check(msg)
+                if reason:
+                    self._counts["signature_rejected"] += 1
+                    p.rejected += 1
+                    # the first rejection of a peer is a warning (visible by default), the rest are counted
+                    (log.warning if p.rejected == 1 else log.debug)(
+                        "%s: ignored a packet from peer %d %s: %s (%d so far)",
+                        self.address, p.ident, p.addr, reason, p.rejected)
+                    if self._taps:
+                        self._tap(Direction.RX, Outcome.REJECTED, raw, msg, p.ident, reason)
+                    continue
+                msg._avops_signed = True
+                self._encoder.follow_timestamp(timestamp)
+            # a valid frame (the simulated loss below stands for the radio, after it was heard)
+            if p.valid_s is None:
+                self._silent.pop(p.ident, None)
+            p.valid_s = now_s
             if self._loss > 0.0 and self._rng_rx.random() < self._loss:
                 self._counts["dropped_rx"] += 1
                 if self._taps:
@@ -1001,17 +1176,17 @@ def peer_of(msg: Message) -> int:
 
 
 def is_signed(msg: Message) -> bool:
-    """True when a received message carried a valid signature."""
-    return bool(getattr(msg, "_signed", False))
+    """True when a received message carried a valid signature (checked by the link that received it)."""
+    return bool(getattr(msg, "_avops_signed", False))
 
 
 def select_links(links: Sequence[Link], timeout_s: float) -> None:
     """Wait at most `timeout_s` until any of `links` has something to read."""
-    fds = [fd for ln in links if not ln.closed for fd in ln.fileno_list()]
-    if fds:
-        try:
-            select.select(fds, [], [], max(0.0, timeout_s))
-        except InterruptedError:
-            return
-    else:
+    fds = {fd for ln in links if not ln.closed for fd in ln.fileno_list()}
+    if not fds:
         time.sleep(max(0.0, timeout_s))
+        return
+    with selectors.DefaultSelector() as sel:  # epoll: descriptors above 1024 are fine
+        for fd in fds:
+            sel.register(fd, selectors.EVENT_READ)
+        sel.select(max(0.0, timeout_s))

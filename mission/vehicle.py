@@ -787,6 +787,10 @@ class SimVehicle:
             log.warning("vehicle %d: link closed by the remote end", self.config.sysid)
             self._stop = True
             return
+        for peer in self.link.take_new_peers():
+            # greet a new client at once: one that waits for a HEARTBEAT before speaking must not wait a
+            # simulated second (10 wall seconds at --speedup 0.1) and be closed as silent (link.HANDSHAKE_S)
+            self._send_named("HEARTBEAT", peer)
         now = time.time()
         for msg in msgs:
             try:

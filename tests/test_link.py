@@ -254,7 +254,7 @@ def test_fast_encoder_gives_pymavlink_bytes_for_every_eligible_message() -> None
 
 
 def test_udp_peers_are_bounded_under_many_source_addresses() -> None:
-    """A udpin link remembers at most 64 senders (the most recent), so a spoofed flood cannot grow it."""
+    """A udpin link remembers at most 32 senders (the most recent), so a spoofed flood cannot grow it."""
     server = link.open_link("udpin:127.0.0.1:0")
     port = int(server.address.rsplit(":", 1)[1])
     raw = link.Encoder(9, 1).encode(link.message("HEARTBEAT", type=link.MAV_TYPE_GCS))
@@ -265,8 +265,9 @@ def test_udp_peers_are_bounded_under_many_source_addresses() -> None:
         senders.append(s)
     got = _pump(server, until=lambda g: len(g) >= 100, timeout_s=3.0)
     assert len(got) == 100
-    assert len(server.peer_ids()) == 64
-    assert link.peer_of(got[-1]) in server.peer_ids()  # the latest sender is among them
+    # the 32 heard from most recently are kept
+    assert server.peer_ids() == [link.peer_of(m) for m in got[-32:]]
+    assert server.stats().clients_closed == 100 - 32
     for s in senders:
         s.close()
     server.close()
@@ -287,3 +288,91 @@ def test_send_message_from_fields_gives_the_bytes_of_a_built_message(monkeypatch
     assert link.Encoder(1, 1).encode_values("GLOBAL_POSITION_INT", {"latt": 1}) is None
     with pytest.raises(link.LinkError, match="GLOBAL_POSITION_INT"):
         link.Encoder(1, 1).encode_values("GLOBAL_POSITION_INT", {"hdg": 70000})  # uint16 overflow
+
+
+def _signed_frame(key: bytes, timestamp: int, link_id: int = 0, src: tuple[int, int] = (255, 190)) -> bytes:
+    """A PARAM_REQUEST_LIST to system 1 signed by pymavlink itself with the given timestamp and link id."""
+    from pymavlink.dialects.v20 import ardupilotmega as dialect
+
+    mav = dialect.MAVLink(None, srcSystem=src[0], srcComponent=src[1])
+    mav.signing.secret_key, mav.signing.sign_outgoing = key, True
+    mav.signing.link_id, mav.signing.timestamp = link_id, timestamp
+    return dialect.MAVLink_param_request_list_message(1, 1).pack(mav)
+
+
+def test_signed_timestamps_are_kept_per_stream_across_connections() -> None:
+    """Each frame on a new connection: a replay, an older or equal timestamp of a known (link, system, component)
+    stream, one over a minute ahead of our clock, or a new stream's first over a minute behind, is rejected;
+    a frame with a bad signature does not move its stream's timestamp."""
+    key = bytes(range(32))
+    server = link.open_link("tcpin:127.0.0.1:0", src_system=1, signing_key=key)
+    port = int(server.address.rsplit(":", 1)[1])
+    records: list[link.PacketRecord] = []
+    server.add_tap(records.append)
+    now = link.signing_timestamp_now()
+    minute = 6_000_000
+    first = _signed_frame(key, now)
+    cases = [  # (frame, delivered, words of the reason)
+        (first, True, ""),
+        (first, False, "a replay"),  # the same bytes on another connection
+        (_signed_frame(key, now - 1), False, "not newer"),
+        (_signed_frame(key, now + 1), True, ""),
+        (_signed_frame(key, now + 1, src=(255, 191)), True, ""),  # another component: its own stream
+        (_signed_frame(key, now - minute - 500_000, link_id=3), False, "more than 60 s old"),
+        (_signed_frame(key, now - minute + 500_000, link_id=4), True, ""),
+        (_signed_frame(bytes(32), now + minute - 500_000, link_id=5), False, "bad signature"),
+        (_signed_frame(key, now + 2, link_id=5), True, ""),  # the forged frame above did not push stream 5 ahead
+        (_signed_frame(key, now + minute + 500_000, link_id=6), False, "in the future"),
+        (_signed_frame(key, now + minute - 500_000, link_id=7), True, ""),
+    ]
+    for frame, delivered, reason in cases:
+        sock = socket.create_connection(("127.0.0.1", port))
+        sock.sendall(frame)
+        seen = len(records)
+        got = _pump(server, until=lambda g: len(records) > seen)
+        sock.close()
+        rec = records[-1]
+        assert rec.raw == frame and rec.name == "PARAM_REQUEST_LIST"
+        assert (rec.outcome is link.Outcome.OK) == delivered, (rec.outcome, rec.reason)
+        assert reason in rec.reason
+        assert [link.is_signed(m) for m in got] == ([True] if delivered else [])
+    assert server.stats().signature_rejected == sum(1 for _, ok, _ in cases if not ok)
+    server.close()
+
+
+def test_silent_clients_make_room_and_are_closed_after_the_handshake_time(monkeypatch) -> None:
+    """At most 32 clients: a new one closes the oldest that has sent no valid frame (else the one quiet longest);
+    a client sending no valid frame within HANDSHAKE_S is closed; one that spoke stays."""
+    monkeypatch.setattr(link, "HANDSHAKE_S", 1.0, raising=False)
+    server = link.open_link("tcpin:127.0.0.1:0")
+    port = int(server.address.rsplit(":", 1)[1])
+    hb = link.Encoder(9, 1).encode(link.message("HEARTBEAT", type=link.MAV_TYPE_GCS))
+    silent = [socket.create_connection(("127.0.0.1", port)) for _ in range(40)]
+    _pump(server, until=lambda g: server.stats().clients_closed >= 8, timeout_s=2.0)
+    assert len(server.peer_ids()) == 32 and server.stats().clients_closed == 8
+    assert silent[0].recv(100) == b""  # the oldest were closed
+    speaker = socket.create_connection(("127.0.0.1", port))
+    speaker.sendall(hb + b"\0" * 50)  # garbage after a valid frame does not undo it
+    got = _pump(server, until=lambda g: g)
+    assert [m.get_type() for m in got] == ["HEARTBEAT"]
+    speaker_id = link.peer_of(got[0])
+    silent += [socket.create_connection(("127.0.0.1", port)) for _ in range(40)]
+    _pump(server, until=lambda g: server.stats().clients_closed >= 49, timeout_s=2.0)
+    assert len(server.peer_ids()) == 32 and speaker_id in server.peer_ids()
+    # after the handshake time only the client that spoke is left
+    _pump(server, until=lambda g: len(server.peer_ids()) == 1, timeout_s=3.0)
+    assert server.peer_ids() == [speaker_id] and server.stats().clients_closed == 80
+    # full of clients that all spoke: a new one closes the one quiet the longest (the first speaker)
+    speakers = [speaker]
+    for _ in range(31):
+        speakers.append(socket.create_connection(("127.0.0.1", port)))
+        speakers[-1].sendall(hb)
+    _pump(server, until=lambda g: len(server.peer_ids()) == 32)
+    assert len(server.peer_ids()) == 32
+    late = socket.create_connection(("127.0.0.1", port))
+    _pump(server, until=lambda g: speaker_id not in server.peer_ids())
+    assert speaker_id not in server.peer_ids() and len(server.peer_ids()) == 32
+    assert server.stats().clients_closed == 81
+    for s in silent + speakers + [late]:
+        s.close()
+    server.close()
