@@ -6,6 +6,7 @@ import importlib
 import sys
 
 import click
+import typer
 
 from mission.cliapp import app
 
@@ -35,12 +36,13 @@ def main(argv: list[str] | None = None) -> None:
     register(args)
     try:
         result = app(args=args, prog_name="avops", standalone_mode=False)
-    except click.exceptions.Exit as exc:
+    except (click.exceptions.Exit, typer.Exit) as exc:
         sys.exit(exc.exit_code)
-    except click.ClickException as exc:
+    except (click.ClickException, typer.TyperException) as exc:
+        # typer >= 0.20 raises its own copy of click's usage errors: shown alike, naming the flag
         exc.show()
         sys.exit(exc.exit_code)
-    except (click.exceptions.Abort, KeyboardInterrupt):
+    except (click.exceptions.Abort, typer.Abort, KeyboardInterrupt):
         print("interrupted", file=sys.stderr)
         sys.exit(130)
     except Exception as exc:  # mapped at the boundary; library code never exits

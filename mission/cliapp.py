@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import logging
+import math
 
 import typer
+
+# --speedup of run and batch: `avops vehicle` runs at 0.01x to 10000x, the scenario's [run] speedup up to 1000x
+SPEEDUP_RANGE = (0.01, 1000.0)
 
 app = typer.Typer(
     name="avops",
@@ -20,3 +24,19 @@ def _root(
     debug: bool = typer.Option(False, "--debug", help="Show tracebacks and debug logging."),
 ) -> None:
     logging.basicConfig(level=logging.DEBUG if debug else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+
+
+def check_number(flag: str, value: float | None, low: float | None = None, high: float | None = None, *,
+                 above: bool = False, integer: bool = False) -> None:
+    """Refuse (UsageError, exit 2, naming `flag`) a value that is not a finite number in [low, high] (low itself
+    excluded with `above`; a whole number with `integer`); None (the flag not given) passes."""
+    from mission.errors import UsageError  # noqa: PLC0415 - cliapp stays light: every command imports it
+
+    if value is None:
+        return
+    ok = isinstance(value, (int, float)) and math.isfinite(value) and (not integer or float(value).is_integer())
+    ok = ok and (low is None or (value > low if above else value >= low)) and (high is None or value <= high)
+    if not ok:
+        bounds = [f"{'>' if above else '>='} {low:g}" if low is not None else "", f"<= {high:g}" if high is not None else ""]
+        kind = "an integer" if integer else "a finite number"
+        raise UsageError(f"{flag}: expected {kind} {' and '.join(b for b in bounds if b)}, found {value!r}".replace("  ", " "))

@@ -38,6 +38,7 @@ from pathlib import Path
 from typing import IO
 
 from mission.errors import MissionError
+from mission.paths import output_path
 
 log = logging.getLogger(__name__)
 
@@ -174,11 +175,13 @@ class Fleet:
         else:
             log_dir = self._log_dir
             log_dir.mkdir(parents=True, exist_ok=True)
+        # every vehicle's log stays in log_dir, checked before any vehicle starts
+        paths = {spec.name: output_path(log_dir, spec.name, ".stderr.log", "vehicle name") for spec in self.specs}
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
         try:
             for i, spec in enumerate(self.specs):
-                path = log_dir / f"{spec.name}.stderr.log"
+                path = paths[spec.name]
                 err = open(path, "wb")  # noqa: SIM115 - closed in stop()
                 self._stderr[spec.name] = err
                 self._stderr_path[spec.name] = path

@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from mission.errors import MissionError
+from mission.paths import name_problem
 from mission.items import DEG_E7, MissionInputError, LOCATION_COMMANDS, Flavor, MavCmd, MavFrame, MissionItem
 
 log = logging.getLogger(__name__)
@@ -302,6 +303,9 @@ def read_mission_json(data: Any, source: str = "<mission>") -> tuple[dict[str, l
                 items.append(MissionItem.from_dict(raw, f"vehicles.{name}[{n}]"))
             except MissionError as exc:
                 raise MissionFileError(f"{source}: {exc}") from exc
+        problem = name_problem(name)
+        if problem is not None:
+            raise MissionFileError(f"{source}: vehicles: {problem}")
         out[str(name)] = items
     return out, flavor
 
@@ -309,6 +313,27 @@ def read_mission_json(data: Any, source: str = "<mission>") -> tuple[dict[str, l
 def is_mission_json(data: Any) -> bool:
     """True when parsed JSON is an avops mission file (not a plan)."""
     return isinstance(data, Mapping) and data.get("format") == MISSION_FORMAT
+
+
+# ---------------------------------------------------------------- checks ----
+
+def check_sequence(items: Sequence[MissionItem], flavor: Flavor, source: str) -> None:
+    """Refuse (MissionFileError, exit 2, every problem at once) a mission an autopilot cannot fly as written: no
+    item (after home, for ArduPilot), a seq that is not the item's position (a gap or a repeat), or a frame
+    that is not a MAV_FRAME of mission items (mission.items.MavFrame)."""
+    problems = []
+    first = 1 if flavor is Flavor.ARDUPILOT else 0
+    if len(items) <= first:
+        problems.append(f"expected at least one mission item{' after home (item 0)' if first else ''}, found none")
+    frames = ", ".join(f"{f.value} ({f.name})" for f in MavFrame)
+    for k, it in enumerate(items):
+        if it.seq != k:
+            problems.append(f"item {k}: seq: expected {k} (items numbered 0, 1, 2, ... without gaps), found {it.seq}")
+        if it.frame not in MavFrame._value2member_map_:
+            problems.append(f"item {k}: frame: expected one of {frames}, found {it.frame}")
+    if problems:
+        raise MissionFileError("\n".join(f"{source}: {p}" for p in problems[:20])
+                               + (f"\n{source}: ... and {len(problems) - 20} more" if len(problems) > 20 else ""))
 
 
 # ---------------------------------------------------------------- files ----
@@ -324,19 +349,50 @@ def save(path: Path, items: Sequence[MissionItem], flavor: Flavor = Flavor.ARDUP
         raise MissionFileError(f"{path}: expected a .plan or .waypoints file name, found suffix {path.suffix!r}")
 
 
+def read_text(path: Path, expected: str) -> str:
+    """The UTF-8 text of the file at `path`; MissionFileError (exit 2) naming the file and saying what it is instead
+    (unreadable, binary, UTF-16, another 8-bit encoding such as Latin-1)."""
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise MissionFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise MissionFileError(f"{path}: expected {expected} in UTF-8, found UTF-16 text (a byte-order mark); save it as UTF-8")
+    if b"\x00" in raw:
+        raise MissionFileError(f"{path}: expected {expected} in UTF-8, found binary data (a NUL byte at offset {raw.index(0)})")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise MissionFileError(f"{path}: expected {expected} in UTF-8, found a byte that is not UTF-8 at offset {exc.start} "
+                               f"(0x{raw[exc.start]:02x}: another encoding such as Latin-1?)") from None
+
+
+def parse_json(text: str, source: str, expected: str) -> Any:
+    """Parsed JSON text; MissionFileError (exit 2) naming `source` for invalid JSON, nesting too deep for the parser
+    and integers too long to convert (Python's 4300-digit limit)."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise MissionFileError(f"{source}: expected {expected}, found invalid JSON ({exc.msg} at line {exc.lineno} column {exc.colno})") from None
+    except RecursionError:
+        raise MissionFileError(f"{source}: expected {expected}, found JSON nested too deeply to read") from None
+    except ValueError as exc:  # an integer of more than sys.get_int_max_str_digits() digits
+        raise MissionFileError(f"{source}: expected {expected}, found a number that cannot be read: {exc}") from None
+
+
+def read_json(path: Path, expected: str) -> Any:
+    """The parsed JSON of the file at `path` (read_text, then parse_json)."""
+    return parse_json(read_text(path, expected), str(path), expected)
+
+
 def load(path: Path) -> tuple[list[MissionItem], Flavor]:
     """Read a `.plan` (QGroundControl) or WPL 110 file; the kind is told by content, not name."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise MissionFileError(f"{path}: cannot read: {exc.strerror}") from exc
-    except UnicodeDecodeError as exc:
-        raise MissionFileError(f"{path}: not a text file ({exc.reason})") from exc
+    expected = "a QGC WPL 110 or QGroundControl .plan file"
+    text = read_text(path, expected)
     if text.lstrip().startswith("QGC WPL"):
-        return read_wpl(text, str(path)), Flavor.ARDUPILOT
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise MissionFileError(f"{path}: expected a QGC WPL 110 or QGroundControl .plan file, found neither (JSON error at line {exc.lineno}: {exc.msg})") from exc
-    return read_plan(data, str(path))
+        items, flavor = read_wpl(text, str(path)), Flavor.ARDUPILOT
+    else:
+        items, flavor = read_plan(parse_json(text, str(path), expected), str(path))
+    check_sequence(items, flavor, str(path))
+    return items, flavor

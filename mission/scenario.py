@@ -22,9 +22,10 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from mission.errors import ScenarioError
+from mission.paths import NAME_EXPECTED, NAME_RE
 
 
 class Objective(str, enum.Enum):
@@ -72,6 +73,28 @@ class _Model(BaseModel):
 _NonEmpty = Annotated[str, Field(min_length=1)]
 _NonNegative = Annotated[float, Field(ge=0.0)]
 
+# Lowest altitude of a position: Death Valley (-86 m) is in range; the Dead Sea depression (-430 m) is not.
+ALT_FLOOR_M = -100.0
+# A vehicle `avops run` simulates starts airborne: the start altitudes `avops vehicle` accepts.
+AIRBORNE_START_ALT_M = (20.0, 15000.0)
+
+
+def _check_name(name: str) -> str:
+    if not NAME_RE.fullmatch(name):
+        raise ValueError(f"expected {NAME_EXPECTED}")
+    return name
+
+
+def _check_aircraft(name: str) -> str:
+    problem = _aircraft_problem(name)
+    if problem is not None:
+        raise _FieldError("", problem)
+    return name
+
+
+# vehicle, target and scenario names become file names and topics (mission.paths)
+_Name = Annotated[str, AfterValidator(_check_name)]
+
 
 def _enum_field(default: Any) -> Any:
     # strict mode would only take enum instances; TOML gives their string values
@@ -83,7 +106,7 @@ class Position(_Model):
 
     lat_deg: Annotated[float, Field(ge=-90.0, le=90.0)]
     lon_deg: Annotated[float, Field(ge=-180.0, le=180.0)]
-    alt_m: Annotated[float, Field(ge=-500.0, le=20000.0)]
+    alt_m: Annotated[float, Field(ge=ALT_FLOOR_M, le=20000.0)]
 
 
 class PlannerSection(_Model):
@@ -138,19 +161,27 @@ class Vehicle(_Model):
     """`[[vehicles]]`: a named aircraft of the registry, airborne at `position` with `heading_deg`, or
     (`on_ground`) on the ground there, its home, facing `heading_deg`."""
 
-    name: _NonEmpty
-    aircraft: _NonEmpty
+    name: _Name
+    aircraft: Annotated[str, Field(min_length=1), AfterValidator(_check_aircraft)]
     position: Position
     heading_deg: Annotated[float, Field(ge=0.0, le=360.0)] = 0.0
     endurance_s: Annotated[float, Field(gt=0.0)] | None = None
     autopilot: Annotated[str, Field(pattern=r"^(tcp|tcpin|udp|udpin|udpout):[^:\s]+:[0-9]{1,5}$")] | None = None
     on_ground: bool = False
 
+    @model_validator(mode="after")
+    def _airborne_start(self) -> Vehicle:
+        low, high = AIRBORNE_START_ALT_M
+        if self.autopilot is None and not self.on_ground and not low <= self.position.alt_m <= high:
+            raise _FieldError("position.alt_m", f"expected an airborne start altitude in [{low:g}, {high:g}] m "
+                              f"(or on_ground = true), found {self.position.alt_m!r}")
+        return self
+
 
 class Target(_Model):
     """`[[targets]]`: a named target position (tasks are flown at heights above it)."""
 
-    name: _NonEmpty
+    name: _Name
     position: Position
 
 
@@ -175,18 +206,31 @@ _EVENT_KINDS = ("lose_vehicle", "new_target")
 
 
 class _FieldError(ValueError):
-    """A cross-field check failure carrying its JSON path."""
+    """A check failure carrying its JSON path (relative to where pydantic reports it) and the other problems
+    found by the same check (`more`), so that every problem is reported at once."""
 
-    def __init__(self, path: str, message: str) -> None:
+    def __init__(self, path: str, message: str, more: tuple[_FieldError, ...] = ()) -> None:
         super().__init__(message)
         self.path = path
         self.message = message
+        self.more = more
+
+
+def autopilot_key(address: str) -> tuple[str, str, int] | None:
+    """(kind, host, port) of an autopilot address such as tcp:127.0.0.1:5760, for telling two that are one
+    (localhost is 127.0.0.1, tcp and tcpout are one kind, udp and udpin another); None if malformed."""
+    kind, _, rest = address.partition(":")
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit():
+        return None
+    kinds = {"tcpout": "tcp", "udp": "udpin"}
+    return kinds.get(kind, kind), "127.0.0.1" if host.lower() == "localhost" else host.lower(), int(port)
 
 
 class Scenario(_Model):
     """A whole scenario file (see README, File formats: scenario)."""
 
-    name: _NonEmpty
+    name: _Name
     planner: PlannerSection = PlannerSection()
     environment: EnvironmentSection = EnvironmentSection()
     tasks: TasksSection = TasksSection()
@@ -199,27 +243,34 @@ class Scenario(_Model):
 
     @model_validator(mode="after")
     def _cross_checks(self) -> Scenario:
+        problems: list[_FieldError] = []
         seen: dict[str, int] = {}
+        addresses: dict[tuple[str, str, int], int] = {}
         for i, v in enumerate(self.vehicles):
             if v.name in seen:
-                raise _FieldError(f"vehicles[{i}].name", f"expected a unique vehicle name, found {v.name!r} again (first at vehicles[{seen[v.name]}])")
-            seen[v.name] = i
+                problems.append(_FieldError(f"vehicles[{i}].name", f"expected a unique vehicle name, found {v.name!r} again (first at vehicles[{seen[v.name]}])"))
+            seen.setdefault(v.name, i)
+            key = autopilot_key(v.autopilot) if v.autopilot else None
+            if key is not None and key in addresses:
+                # two missions uploaded to one autopilot: the second overwrites the first
+                problems.append(_FieldError(f"vehicles[{i}].autopilot", f"expected one vehicle per autopilot, found {v.autopilot!r} "
+                                            f"also at vehicles[{addresses[key]}].autopilot"))
+            elif key is not None:
+                addresses[key] = i
         tseen: dict[str, str] = {}
         for i, t in enumerate(self.targets):
             if t.name in tseen:
-                raise _FieldError(f"targets[{i}].name", f"expected a unique target name, found {t.name!r} again (first at {tseen[t.name]})")
-            tseen[t.name] = f"targets[{i}]"
+                problems.append(_FieldError(f"targets[{i}].name", f"expected a unique target name, found {t.name!r} again (first at {tseen[t.name]})"))
+            tseen.setdefault(t.name, f"targets[{i}]")
         for i, e in enumerate(self.events):
             if isinstance(e, LoseVehicle) and e.vehicle not in seen:
-                raise _FieldError(f"events[{i}].vehicle", f"expected the name of a vehicle ({', '.join(seen)}), found {e.vehicle!r}")
+                problems.append(_FieldError(f"events[{i}].vehicle", f"expected the name of a vehicle ({', '.join(seen)}), found {e.vehicle!r}"))
             if isinstance(e, NewTarget):
                 if e.target.name in tseen:
-                    raise _FieldError(f"events[{i}].target.name", f"expected a new target name, found {e.target.name!r} (already at {tseen[e.target.name]})")
-                tseen[e.target.name] = f"events[{i}].target"
-        for i, v in enumerate(self.vehicles):
-            problem = _aircraft_problem(v.aircraft)
-            if problem is not None:
-                raise _FieldError(f"vehicles[{i}].aircraft", problem)
+                    problems.append(_FieldError(f"events[{i}].target.name", f"expected a new target name, found {e.target.name!r} (already at {tseen[e.target.name]})"))
+                tseen.setdefault(e.target.name, f"events[{i}].target")
+        if problems:
+            raise _FieldError(problems[0].path, problems[0].message, tuple(problems[1:]))
         return self
 
     def vehicle(self, name: str) -> Vehicle:
@@ -297,8 +348,6 @@ def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:
     """Validate a parsed TOML document; ScenarioError names `source` and every bad field path."""
     try:
         return Scenario.model_validate(data)
-    except _FieldError as exc:
-        raise ScenarioError(f"{source}: {exc.path}: {exc.message}") from None
     except ValidationError as exc:
         errors = exc.errors()
         # a list whose items failed also reports "too short" (nothing valid left): say only the cause
@@ -311,7 +360,10 @@ def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:
         for err in errors:
             ctx_error = (err.get("ctx") or {}).get("error")
             if isinstance(ctx_error, _FieldError):
-                lines.append(f"{source}: {ctx_error.path}: {ctx_error.message}")
+                where = _json_path(tuple(err["loc"])) if err["loc"] else ""
+                for e in (ctx_error, *ctx_error.more):
+                    path = where + ("." if where and e.path and not e.path.startswith("[") else "") + e.path
+                    lines.append(f"{source}: {path or '(top level)'}: {e.message}")
             else:
                 lines.append(f"{source}: {_json_path(tuple(err['loc']))}: {_describe(err)}")
         raise ScenarioError("\n".join(lines)) from None

@@ -100,7 +100,7 @@ BAD = [
     ("nan altitude", _bad("lon_deg = 7.96, alt_m = 600}", "lon_deg = 7.96, alt_m = nan}"), "vehicles[1].position.alt_m", "finite"),
     ("targets not a list", _bad('name = "t"\n', 'name = "t"\ntargets = "all"\n').replace('[[targets]]\nname = "t1"\nposition = {lat_deg = 47.0, lon_deg = 8.0, alt_m = 400}\n', ""), ": targets: ", "found 'all'"),
     ("bad TOML", _bad("[tasks]", "[tasks"), "line", "valid TOML"),
-    ("empty name", _bad('name = "t"', 'name = ""'), "name", "non-empty"),
+    ("empty name", _bad('name = "t"', 'name = ""'), "name", "1 to 64 letters, digits"),
     ("negative alpha", _bad("task_weight = 0.1", "task_weight = 0.1\nalpha = -0.5"), "planner.alpha", ">= 0"),
     ("bad objective", _bad("task_weight = 0.1", 'task_weight = 0.1\nobjective = "fastest"'), "planner.objective", "makespan"),
 ]
@@ -179,14 +179,16 @@ def test_defaults_fill_optional_sections() -> None:
 
 # --- hypothesis round trip -------------------------------------------------------------------
 
-_names = st.text(st.characters(blacklist_categories=("Cs", "Cc")), min_size=1, max_size=12)
+_names = st.from_regex(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,11}", fullmatch=True)  # names are identifiers (mission.paths)
 _finite = dict(allow_nan=False, allow_infinity=False)
 _positions = st.builds(
     Position,
     lat_deg=st.floats(-90, 90, **_finite),
     lon_deg=st.floats(-180, 180, **_finite),
-    alt_m=st.floats(-500, 20000, **_finite),
+    alt_m=st.floats(-100, 20000, **_finite),
 )
+_airborne = st.builds(Position, lat_deg=st.floats(-90, 90, **_finite), lon_deg=st.floats(-180, 180, **_finite),
+                      alt_m=st.floats(20, 15000, **_finite))
 
 
 @st.composite
@@ -197,12 +199,12 @@ def _scenarios(draw) -> Scenario:  # type: ignore[no-untyped-def]
         Vehicle(
             name=n,
             aircraft=draw(st.sampled_from(["c172p", "J3Cub", "t6texan2"])),
-            position=draw(_positions),
+            position=draw(_airborne),
             heading_deg=draw(st.floats(0, 360, **_finite)),
             endurance_s=draw(st.none() | st.floats(0.001, 1e6, **_finite)),
-            autopilot=draw(st.none() | st.sampled_from(["tcp:127.0.0.1:5760", "udpin:0.0.0.0:14550"])),
+            autopilot=draw(st.none() | st.just(f"tcp:127.0.0.1:{5760 + k}")),  # one vehicle per autopilot
         )
-        for n in vnames
+        for k, n in enumerate(vnames)
     )
     targets = tuple(Target(name=n, position=draw(_positions)) for n in tnames[:-1])
     events = []

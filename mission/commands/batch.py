@@ -10,7 +10,8 @@ from pathlib import Path
 
 import typer
 
-from mission.cliapp import app
+from mission.cliapp import SPEEDUP_RANGE, app, check_number
+from mission.paths import output_path
 
 # mission.batch (and Dask) are imported inside the commands: `avops` starts fast for every other command
 
@@ -49,6 +50,13 @@ def batch_command(
     """Run seeded variations of SCENARIO in parallel on Dask; write DIR/run-<seed>.mcap, summary.json/.csv/.png; exit 1 if a run failed."""
     from mission import batch  # noqa: PLC0415
 
+    check_number("--runs", runs, 1, integer=True)
+    check_number("--seed", seed, 0, integer=True)
+    check_number("--workers", workers, 1, integer=True)
+    check_number("--timeout", timeout, 0, above=True)
+    check_number("--retries", retries, 0, integer=True)
+    check_number("--speedup", speedup, *SPEEDUP_RANGE)
+    check_number("--time-limit", time_limit, 0, above=True)
     _quiet_dask()
     if scheduler is not None and workers is not None:
         raise batch.BatchInputError("--workers: sizes the LocalCluster only; with --scheduler the cluster's own workers run the batch")
@@ -63,7 +71,7 @@ def batch_command(
     from mission.scenario import load_scenario  # noqa: PLC0415
 
     sc = load_scenario(scenario)
-    spec = batch.BatchSpec(scenario, runs, out or Path(f"{sc.name}-batch"), seed=seed, vary=batch.parse_vary(vary),
+    spec = batch.BatchSpec(scenario, runs, out or output_path(".", sc.name, "-batch", "name"), seed=seed, vary=batch.parse_vary(vary),
                            timeout_s=timeout, retries=retries, speedup=speedup)
     summary = _with_progress(batch, spec, scheduler, workers)
     if json_out:

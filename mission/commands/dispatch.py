@@ -7,7 +7,7 @@ import math
 import sys
 import time
 from pathlib import Path
-from typing import Any, Optional
+from typing import Optional
 
 import typer
 from rich.console import Console
@@ -15,12 +15,12 @@ from rich.live import Live
 from rich.table import Table
 
 from mission import link as mavlink
-from mission.cliapp import app
+from mission.cliapp import app, check_number
 from mission.dispatch import Dispatcher, EventKind, TaskEvent, check_start
 from mission.errors import MissionError
 from mission.items import AltFrame, AttackEnd, Flavor, MissionOptions, RoleKind, VehicleMission, build_missions
 from mission.commands.files import takeoff_height
-from mission.qgc import MissionFileError, is_mission_json, read_mission_json
+from mission.qgc import check_sequence, is_mission_json, read_json, read_mission_json
 
 
 class DispatchUsageError(MissionError):
@@ -48,13 +48,20 @@ def parse_vehicle_args(values: list[str]) -> dict[str, str]:
     return out
 
 
-def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise MissionFileError(f"{path}: cannot read: {exc.strerror}") from exc
-    except json.JSONDecodeError as exc:
-        raise MissionFileError(f"{path}: not JSON (line {exc.lineno}: {exc.msg})") from exc
+def _one_vehicle_per_autopilot(names: list[str], addresses: dict[str, str]) -> None:
+    """Refuse two vehicles on one autopilot address (the second upload would overwrite the first mission)."""
+    from mission.scenario import autopilot_key  # noqa: PLC0415
+
+    first: dict[object, str] = {}
+    clashes = []
+    for name in names:
+        key = autopilot_key(addresses[name]) or addresses[name]
+        if key in first:
+            clashes.append(f"{first[key]} and {name} both at {addresses[name]}")
+        first.setdefault(key, name)
+    if clashes:
+        raise DispatchUsageError(f"--vehicle: expected one vehicle per autopilot, found {'; '.join(clashes)} "
+                                 "(the second mission would overwrite the first)")
 
 
 def _state_table(d: Dispatcher, missions: dict[str, VehicleMission], last: dict[str, str]) -> Table:
@@ -118,13 +125,16 @@ def dispatch_command(
         raise DispatchUsageError(f"--on-ground: expected auto, yes or no, found {on_ground!r}")
     if attack_end not in ("auto", "terminate", "loiter"):
         raise DispatchUsageError(f"--attack-end: expected auto, terminate or loiter, found {attack_end!r}")
+    check_number("--timeout-s", timeout_s, 0, above=True)
     addresses = parse_vehicle_args(vehicle)
     key = mavlink.parse_signing_key(signing_key) if signing_key else None
-    data = _read_json(plan)
+    data = read_json(plan, "a plan (avops plan --out) or an avops mission JSON (avops import)")
     fixed: dict[str, list] | None = None
     scen = None
     if is_mission_json(data):
         fixed, file_flavor = read_mission_json(data, str(plan))
+        for name, items in fixed.items():
+            check_sequence(items, file_flavor, f"{plan}: vehicles.{name}")
         flavor = file_flavor
         names = list(fixed)
     else:
@@ -145,6 +155,7 @@ def dispatch_command(
     missing = [n for n in names if n not in addresses]
     if missing:
         raise DispatchUsageError(f"no autopilot address for {missing}: give --vehicle NAME=ADDRESS")
+    _one_vehicle_per_autopilot(names, addresses)
 
     emit = (lambda ev: out.print(_event_json(ev))) if json_events else (lambda ev: out.print(_event_text(ev)) if ev.kind in _SHOWN else None)
     missions: dict[str, VehicleMission] = {}

@@ -14,6 +14,7 @@ from rich.console import Console
 from mission import qgc
 from mission.cliapp import app
 from mission.items import AltFrame, AttackEnd, Flavor, MissionOptions, build_missions
+from mission.paths import name_problem, output_path
 
 FORMATS = {"qgc-plan": ".plan", "wpl": ".waypoints"}
 
@@ -51,20 +52,19 @@ def export_command(
     from mission.scenario import load_scenario
 
     kinds = _formats(formats)
-    try:
-        data = json.loads(plan.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise MissionFileError(f"{plan}: cannot read: {exc.strerror}") from exc
-    except json.JSONDecodeError as exc:
-        raise MissionFileError(f"{plan}: not JSON (line {exc.lineno}: {exc.msg})") from exc
+    data = qgc.read_json(plan, "a plan (avops plan --out)")
     scen = load_scenario(scenario)
     opts = MissionOptions(frame=frame, flavor=flavor, on_ground=on_ground, attack_end=attack_end, takeoff_agl_m=takeoff_agl_m)
     missions = build_missions(data, scen, opts)
+    if out.exists() and not out.is_dir():
+        raise MissionFileError(f"--out: expected a directory for the mission files, found the file {out}")
+    # every path is checked before anything is written: a name never leaves --out
+    paths = {(name, kind): output_path(out, name, FORMATS[kind], "vehicle name") for name in missions for kind in kinds}
     out.mkdir(parents=True, exist_ok=True)
     console = Console(file=sys.stdout, highlight=False)
     for name, vm in missions.items():
         for kind in kinds:
-            path = out / f"{name}{FORMATS[kind]}"
+            path = paths[name, kind]
             qgc.save(path, vm.items, flavor)
             console.print(f"{path}: {len(vm.items)} items")
 
@@ -81,12 +81,19 @@ def import_command(
         raise qgc.MissionFileError(f"--vehicle: expected one name per file ({len(files)}), found {len(names)}")
     if len(set(names)) != len(names):
         raise qgc.MissionFileError(f"--vehicle: names must differ, found {names}")
+    problems = [f"--vehicle: {p}" for p in map(name_problem, names) if p is not None]
     missions = {}
     flavors = set()
     for name, path in zip(names, files):
-        items, flavor = qgc.load(path)
+        try:
+            items, flavor = qgc.load(path)
+        except qgc.MissionFileError as exc:  # every file's problems at once
+            problems.append(str(exc))
+            continue
         missions[name] = items
         flavors.add(flavor)
+    if problems:
+        raise qgc.MissionFileError("\n".join(problems))
     if len(flavors) > 1:
         raise qgc.MissionFileError(f"{', '.join(map(str, files))}: mixes ArduPilot and PX4 missions")
     flavor = flavors.pop() if flavors else Flavor.ARDUPILOT

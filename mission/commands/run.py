@@ -9,8 +9,16 @@ from pathlib import Path
 import typer
 
 from logs.report import format_report
-from mission.cliapp import app
+from mission.cliapp import SPEEDUP_RANGE, app, check_number
+from mission.errors import UsageError
 from mission.run import RunOptions, run_scenario
+from mission.scenario import Method, Solver
+
+
+def _udp_address_ok(text: str) -> bool:
+    kind, _, rest = text.partition(":")
+    host, _, port = rest.rpartition(":")
+    return kind in ("udp", "udpout") and bool(host) and port.isdigit() and 1 <= int(port) <= 65535
 
 
 def _sigterm_as_interrupt(signum: int, frame: object) -> None:
@@ -34,6 +42,15 @@ def run_command(
     """Measure flight times, plan, start the fleet, dispatch, hold precedence, replan, record; print the report."""
     if on_abort not in ("loiter", "rtl"):
         raise typer.BadParameter(f"expected loiter or rtl, found {on_abort!r}", param_hint="--on-abort")
+    check_number("--speedup", speedup, *SPEEDUP_RANGE)
+    check_number("--seed", seed, 0, integer=True)
+    check_number("--live-port", live_port, 0, 65535, integer=True)
+    if solver is not None and solver not in [s.value for s in Solver]:
+        raise UsageError(f"--solver: expected one of {', '.join(s.value for s in Solver)}, found {solver!r}")
+    if method is not None and method not in [m.value for m in Method]:
+        raise UsageError(f"--method: expected one of {', '.join(m.value for m in Method)}, found {method!r}")
+    if mavlink_out is not None and not _udp_address_ok(mavlink_out):
+        raise UsageError(f"--mavlink-out: expected udp:HOST:PORT (port 1-65535), found {mavlink_out!r}")
     # Ctrl-C and SIGTERM end the run cleanly (a shell may start us with SIGINT ignored: take it back)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
@@ -53,4 +70,8 @@ def run_command(
             print(f"note: {note}")
         timings = ", ".join(f"{k} {v:.1f} s" for k, v in result.timings_s.items())
         print(f"wrote {result.out_path} ({timings})")
+    not_done = [t for t in result.report.get("tasks", []) if t.get("executed_s") is None]
+    if not_done:  # an outcome that is not what was asked is said on stderr too, whatever stdout is
+        print(f"avops run: {len(not_done)} planned task(s) not executed: "
+              + ", ".join(f"{t['target']} {t['task']}" for t in not_done), file=sys.stderr)
     raise typer.Exit(result.exit_code)
