@@ -96,14 +96,14 @@ def test_dispatch_start_flies_both_sitl_planes_to_the_end(sitls, tmp_path: Path)
         assert kinds.index("clock_start") < kinds.index("arrived")
         assert all(e["time_s"] >= 0 for e in evs if e["kind"] == "task_done")
         assert [e["seq"] for e in evs if e["kind"] == "arrived"] == [passed[-1]]
-    # uav1: home, takeoff, departure, classify, turnaround point, attack loiter (no termination in ArduPilot missions)
-    assert [e["seq"] for e in by["uav1"] if e["kind"] == "item_passed"] == [0, 1, 2, 3, 4, 5]
-    assert [(e["task"], e["seq"]) for e in by["uav1"] if e["kind"] == "task_done"] == [("classify", 3), ("attack", 5)]
+    # uav1: home, takeoff, classify, turnaround point, attack loiter (no termination in ArduPilot missions)
+    assert [e["seq"] for e in by["uav1"] if e["kind"] == "item_passed"] == [0, 1, 2, 3, 4]
+    assert [(e["task"], e["seq"]) for e in by["uav1"] if e["kind"] == "task_done"] == [("classify", 2), ("attack", 4)]
     assert any("no flight termination" in e["text"] for e in by["uav1"] if e["kind"] == "text")
     assert "expended" in [e["kind"] for e in by["uav1"]]
-    # uav2: home, takeoff, departure, verify, sink loiter
-    assert [e["seq"] for e in by["uav2"] if e["kind"] == "item_passed"] == [0, 1, 2, 3, 4]
-    assert [(e["task"], e["seq"]) for e in by["uav2"] if e["kind"] == "task_done"] == [("verify", 3)]
+    # uav2: home, takeoff, verify, sink loiter
+    assert [e["seq"] for e in by["uav2"] if e["kind"] == "item_passed"] == [0, 1, 2, 3]
+    assert [(e["task"], e["seq"]) for e in by["uav2"] if e["kind"] == "task_done"] == [("verify", 2)]
     assert "in_sink" in [e["kind"] for e in by["uav2"]]
     # the attack loiter is over the target at attack height (500 + 40 m), within 15 m
     arrived = next(e for e in by["uav1"] if e["kind"] == "arrived")
@@ -263,15 +263,17 @@ def test_refusals_name_vehicle_item_and_ack_code() -> None:
         assert (back[2].param3, back[2].frame, back[2].z) == (-90.0, MavFrame.GLOBAL, pytest.approx(600.12, abs=1e-4))
         assert back[1].params() == (0.0, 50.0, 0.0, 0.0)
         # the plan's mission in home-relative altitudes, takeoff first, verifies too (frames come back without _INT)
-        scenario = {"vehicles": [{"name": "uav2", "position": {"lat_deg": 47.0, "lon_deg": 8.003, "alt_m": 600.0}}],
+        scenario = {"vehicles": [{"name": "uav2", "aircraft": "c172p", "position": {"lat_deg": 47.0, "lon_deg": 8.003, "alt_m": 600.0}}],
                     "targets": [{"name": "t1", "position": {"lat_deg": 47.005, "lon_deg": 8.0015, "alt_m": 500.0}}],
                     "tasks": {"sink": {"lat_deg": 47.0, "lon_deg": 8.006, "alt_m": 600.0}}}
         plan = {"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "verify", "time": 60.0}], "end": "sink"}]}
         vm = build_missions(plan, scenario, MissionOptions(frame=AltFrame.RELATIVE, on_ground=True, home_alt_m={"uav2": 500.0}))["uav2"]
         d.upload_and_verify("uav2", vm)
         back = d.download("uav2")
-        assert [it.frame for it in back[1:]] == [MavFrame.GLOBAL_RELATIVE_ALT] * 4
-        assert [it.z for it in back[1:]] == [100.0, 100.0, 200.0, 100.0]
+        assert [it.frame for it in back[1:]] == [MavFrame.GLOBAL_RELATIVE_ALT] * (len(vm.items) - 1)
+        assert [it.z for it in back[1:]] == [it.z for it in vm.items[1:]]
+        # the takeoff climbs to the verify height (500 + 200 m, above home + 100 m); the sink loiter is at 600 m
+        assert (back[1].command, back[1].z, back[-1].command, back[-1].z) == (MavCmd.NAV_TAKEOFF, 200.0, MavCmd.NAV_LOITER_UNLIM, 100.0)
 
 
 def test_sitl_instances_are_always_stopped(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
