@@ -41,3 +41,23 @@ class TasksNotExecutedError(LogsError):
     """Raised when a recorded run left some planned task never executed (an outcome, exit code 1)."""
 
     exit_code = 1
+
+
+class OutputError(LogsError):
+    """Raised when an output cannot be written safely: it is one of the inputs, another avops is writing it,
+    it is a directory, or the write failed (nothing half-written is left); exit code 2."""
+
+    exit_code = 2
+
+
+class InputFileError(LogsError):
+    """Raised when an input is not a regular file (a FIFO, a directory, a device) or is missing; exit code 2."""
+
+    exit_code = 2
+
+
+class LimitError(LogsError):
+    """Raised when an input exceeds a size limit (targets, vehicles, samples, MCAP record bytes); names the
+    limit and how to raise it (AVOPS_LIMITS); exit code 2."""
+
+    exit_code = 2

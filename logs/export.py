@@ -12,6 +12,7 @@ from typing import Any
 import orjson
 
 from logs.errors import TopicError
+from logs.files import atomic_open, refuse_input_as_output
 from logs.reader import open_log
 
 
@@ -37,8 +38,10 @@ def export_topic(path: str | os.PathLike[str], topic: str, fmt: ExportFormat, ou
     """Write the messages of `topic` (exact name or glob such as /vehicles/*/fix) to `out`; returns how many.
 
     CSV has the columns topic, log_time_ns, publish_time_ns and one per (dotted) field;
-    JSON Lines one object {topic, log_time_ns, publish_time_ns, message} per line.
+    JSON Lines one object {topic, log_time_ns, publish_time_ns, message} per line. `out` is replaced only once the
+    export is whole (OutputError, exit 2, when it is the log itself).
     """
+    refuse_input_as_output(out, path)
     log = open_log(path)
     names = [c.topic for c in log.info().channels]
     chosen = {n for n in names if n == topic or fnmatch.fnmatchcase(n, topic)}
@@ -48,7 +51,7 @@ def export_topic(path: str | os.PathLike[str], topic: str, fmt: ExportFormat, ou
     count = 0
     target = Path(out)
     if fmt is ExportFormat.JSONL:
-        with open(target, "wb") as f:
+        with atomic_open(target, "wb") as f:
             for m in messages:
                 f.write(orjson.dumps({"topic": m.topic, "log_time_ns": m.log_time_ns, "publish_time_ns": m.publish_time_ns, "message": m.data}))
                 f.write(b"\n")
@@ -61,7 +64,7 @@ def export_topic(path: str | os.PathLike[str], topic: str, fmt: ExportFormat, ou
         _flatten(m.data, "", row)
         columns.update(dict.fromkeys(row))
         rows.append(row)
-    with open(target, "w", newline="", encoding="utf-8") as f:
+    with atomic_open(target, "w", newline="", encoding="utf-8") as f:
         writer = csv.DictWriter(f, fieldnames=list(columns), restval="")
         writer.writeheader()
         writer.writerows(rows)

@@ -6,6 +6,7 @@ import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -13,6 +14,7 @@ matplotlib.use("Agg")  # files only; never a window, whatever the environment sa
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from logs.files import atomic_open, refuse_input_as_output  # noqa: E402
 from logs.reader import RunLog  # noqa: E402
 from logs.report import Report, build_report  # noqa: E402
 
@@ -50,6 +52,11 @@ class Plots:
     def paths(self) -> tuple[Path, Path, Path]:
         """The three PNG files."""
         return (self.map_png, self.gantt_png, self.profile_png)
+
+
+def _save(fig: Any, path: Path) -> None:
+    with atomic_open(path, "wb") as f:  # a reader never sees half a PNG; a failed drawing leaves the old one
+        fig.savefig(f, format="png", dpi=_DPI)
 
 
 def _colors(names: list[str]) -> dict[str, object]:
@@ -153,7 +160,7 @@ def plot_map(run: RunLog, report: Report, path: Path) -> MapExtent:
     fig.canvas.draw()
     x0, x1 = ax.get_xlim()
     y0, y1 = ax.get_ylim()
-    fig.savefig(path, dpi=_DPI)
+    _save(fig, path)
     plt.close(fig)
     return MapExtent(float(x0), float(x1), float(y0), float(y1))
 
@@ -180,7 +187,7 @@ def plot_gantt(run: RunLog, report: Report, path: Path) -> None:
     ax.set_title("Planned fuzzy windows [l, u] with planned time | and executed time \u25c6 (red: outside)")
     ax.grid(True, axis="x", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
+    _save(fig, path)
     plt.close(fig)
 
 
@@ -205,7 +212,7 @@ def plot_profile(run: RunLog, path: Path) -> None:
         if ax.lines:
             ax.legend(fontsize=7, loc="best", ncol=2)
     fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
+    _save(fig, path)
     plt.close(fig)
 
 
@@ -213,6 +220,8 @@ def plot_run(run: RunLog, out_dir: str | os.PathLike[str], report: Report | None
     """Write map.png, gantt.png and altitude_airspeed.png into `out_dir` (created if need be)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    for name in (MAP_PNG, GANTT_PNG, PROFILE_PNG):
+        refuse_input_as_output(out / name, run.info.path)
     report = report if report is not None else build_report(run)
     extent = plot_map(run, report, out / MAP_PNG)
     plot_gantt(run, report, out / GANTT_PNG)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import struct
@@ -18,8 +19,9 @@ from mcap.records import Attachment, Channel, Chunk, DataEnd, Footer, Header, Me
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.summary import Summary
 
-from logs import topics
-from logs.errors import LogFileError
+from logs import limits, topics
+from logs.errors import InputFileError, LimitError, LogFileError
+from logs.files import require_regular
 
 logger = logging.getLogger(__name__)
 
@@ -29,6 +31,57 @@ NS_PER_S = 1_000_000_000
 # What reading an incomplete record can raise: short reads (EndOfFile, struct.error), a cut zstd
 # frame, a chunk whose CRC no longer matches, a length beyond the file's end, a cut string.
 _INCOMPLETE = (McapError, struct.error, zstandard.ZstdError, ValueError, EOFError)
+
+
+class _Clamped:
+    """The log file, refusing reads past its end (EOFError: a record cut short, or a crafted length field): a chunk's
+    data or a string can declare any size, and a plain read(n) allocates n bytes before it finds the end of the file."""
+
+    def __init__(self, f: Any, size: int) -> None:
+        self._f = f
+        self._size = size
+        self.seek = f.seek
+        self.tell = f.tell
+
+    def read(self, n: int = -1) -> bytes:
+        if n > self._size - self._f.tell():
+            raise EOFError(f"a field of {n:,} bytes at byte {self._f.tell():,} runs past the end of the file ({self._size:,} bytes)")
+        return self._f.read(n)
+
+    def seekable(self) -> bool:
+        return True
+
+
+def _chunk_records(chunk: Chunk, cap: int, where: str) -> list[Any]:
+    """The records of a chunk, decompressed into at most its declared size, which must be within `cap` (LimitError):
+    a chunk of a few kB can declare, or decompress to, gigabytes."""
+    size = chunk.uncompressed_size
+    if size > cap:
+        raise LimitError(f"{where}: declares {size:,} bytes uncompressed, above the limit of {cap:,} bytes per MCAP record "
+                         f"({limits.ENV}=mcap_record_mib=N raises it)")
+    if chunk.compression == "zstd":
+        reader = zstandard.ZstdDecompressor().stream_reader(chunk.data, read_across_frames=True)
+        parts, got = [], 0
+        while got <= size:
+            part = reader.read(size + 1 - got)
+            if not part:
+                break
+            parts.append(part)
+            got += len(part)
+        data = b"".join(parts)
+    elif chunk.compression == "lz4":
+        import lz4.frame  # noqa: PLC0415 - avops writes zstd; lz4 chunks come from other writers
+
+        data = lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=size + 1)
+    elif chunk.compression == "":
+        data = chunk.data
+    else:
+        raise ValueError(f"unsupported chunk compression {chunk.compression!r}")
+    if len(data) != size:
+        raise ValueError(f"chunk decompresses to {'more' if len(data) > size else len(data)} bytes, not its declared {size}")
+    return breakup_chunk(Chunk(compression="", data=data, message_end_time=chunk.message_end_time,
+                               message_start_time=chunk.message_start_time, uncompressed_crc=chunk.uncompressed_crc,
+                               uncompressed_size=size), validate_crc=True)
 
 
 @dataclass(frozen=True)
@@ -122,9 +175,12 @@ class LogFile:
         self.path = Path(path)
         self._name = str(path)
         try:
+            require_regular(self.path)
+        except InputFileError as exc:  # a FIFO would block the open below; a directory or device is no log either
+            raise LogFileError(str(exc).replace("a regular file", "an MCAP file", 1)) from None
+        self._record_limit = limits.current().mcap_record_bytes
+        try:
             self.size_bytes = self.path.stat().st_size
-            if self.path.is_dir():
-                raise LogFileError(f"{self._name}: expected an MCAP file, found a directory")
             with open(self.path, "rb") as f:
                 head = f.read(len(MCAP_MAGIC))
         except FileNotFoundError:
@@ -146,9 +202,9 @@ class LogFile:
     # -- opening -------------------------------------------------------------------------------
 
     def _read_header(self) -> Header:
-        with open(self.path, "rb") as f:
+        with self._open() as f:
             try:
-                record = next(StreamReader(f, record_size_limit=self.size_bytes).records)
+                record = next(StreamReader(f, record_size_limit=self._record_size()).records)
             except (StopIteration, *_INCOMPLETE):
                 raise LogFileError(
                     f"{self._name}: truncated in the header: expected a complete header record after the magic, "
@@ -158,14 +214,23 @@ class LogFile:
             raise LogFileError(f"{self._name}: not a valid MCAP file: expected a header record first, found {type(record).__name__}")
         return record
 
-    def _read_summary(self) -> Summary | None:
+    @contextlib.contextmanager
+    def _open(self) -> Iterator[_Clamped]:
         with open(self.path, "rb") as f:
+            yield _Clamped(f, self.size_bytes)
+
+    def _record_size(self) -> int:
+        # no record is longer than the file, nor than the cap
+        return min(self.size_bytes, self._record_limit)
+
+    def _read_summary(self) -> Summary | None:
+        with self._open() as f:
             f.seek(-len(MCAP_MAGIC), os.SEEK_END)
             if f.read() != MCAP_MAGIC:
                 return None  # no closing magic: the writer never finished
             f.seek(0)
             try:
-                return SeekingReader(f, record_size_limit=self.size_bytes).get_summary()
+                return SeekingReader(f, record_size_limit=self._record_size()).get_summary()
             except (*_INCOMPLETE, OSError) as exc:
                 logger.debug("%s: no readable summary (%s); streaming", self._name, exc)
                 return None
@@ -199,12 +264,13 @@ class LogFile:
 
     def _records(self, scan: _Scan) -> Iterator[Any]:
         """Every record in file order, chunks broken up; stops at the first incomplete record."""
-        with open(self.path, "rb") as f:
-            records = StreamReader(f, emit_chunks=True, record_size_limit=self.size_bytes).records
+        with self._open() as f:
+            records = StreamReader(f, emit_chunks=True, record_size_limit=self._record_size()).records
             while True:
                 try:
                     record = next(records)
-                    inner = breakup_chunk(record, validate_crc=True) if type(record) is Chunk else None
+                    inner = _chunk_records(record, self._record_limit, f"{self._name}: the chunk after byte {scan.good_bytes}") \
+                        if type(record) is Chunk else None
                 except StopIteration:
                     return
                 except _INCOMPLETE as exc:
@@ -262,8 +328,8 @@ class LogFile:
             ChannelInfo(c.topic, summary.schemas[c.schema_id].name if c.schema_id in summary.schemas else "", c.message_encoding, counts.get(c.id, 0))
             for c in summary.channels.values()
         )
-        with open(self.path, "rb") as f:
-            metadata = {m.name: dict(m.metadata) for m in SeekingReader(f).iter_metadata()}
+        with self._open() as f:
+            metadata = {m.name: dict(m.metadata) for m in SeekingReader(f, record_size_limit=self._record_size()).iter_metadata()}
         attachments = tuple(AttachmentInfo(a.name, a.media_type, a.data_size, a.log_time) for a in summary.attachment_indexes)
         message_count = stats.message_count if stats is not None else sum(c.message_count for c in channels)
         return LogInfo(
@@ -330,8 +396,9 @@ class LogFile:
     def attachments(self) -> list[StoredAttachment]:
         """Every complete attachment with its bytes."""
         if self._summary is not None:
-            with open(self.path, "rb") as f:
-                return [StoredAttachment(a.name, a.media_type, a.data, a.log_time) for a in SeekingReader(f).iter_attachments()]
+            with self._open() as f:
+                return [StoredAttachment(a.name, a.media_type, a.data, a.log_time)
+                        for a in SeekingReader(f, record_size_limit=self._record_size()).iter_attachments()]
         return [StoredAttachment(r.name, r.media_type, r.data, r.log_time) for r in self._records(_Scan()) if type(r) is Attachment]
 
     def metadata(self) -> dict[str, dict[str, str]]:

@@ -26,6 +26,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, IndexType, Writer
 
 from logs import topics
 from logs.errors import RecordError, RecorderClosedError
+from logs.files import open_locked
 
 logger = logging.getLogger(__name__)
 
@@ -240,7 +241,7 @@ class Recorder:
         self._tables = 0
         self._validators: dict[str, Any] = {}
         try:
-            self._file = open(self.path, "wb")
+            self._file = open_locked(self.path)  # a second writer of the same file is refused (OutputError, exit 2)
         except OSError as exc:
             raise RecordError(f"{self.path}: cannot create the log: {exc.strerror or exc}") from exc
         try:

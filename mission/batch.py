@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 
 from logs.errors import LogsError
+from logs.files import atomic_open, atomic_write, refuse_input_as_output, require_regular
 from logs.reader import load_run, open_log
 from logs.report import build_report
 from mission.errors import MissionError
@@ -429,12 +430,14 @@ CSV_COLUMNS = ("seed", "status", "planned_makespan_s", "executed_makespan_s", "t
 _CSV_STATS = ("planned_makespan_s", "executed_makespan_s", "tasks_done", "coverage", "replans", "failures", "wall_s")
 
 
+SUMMARY_FILES = ("summary.json", "summary.csv", "summary.png")
+
+
 def write_summaries(out_dir: Path, records: Sequence[RunRecord], dist: dict[str, Any], meta: dict[str, Any]) -> None:
     """DIR/summary.json, DIR/summary.csv (one row per run, then rows median, p5, p95) and DIR/summary.png."""
     data = {"batch": meta, "runs": [r.to_json() for r in records], "distribution": dist}
-    _atomic_write(out_dir / "summary.json", json.dumps(data, indent=2).encode())
-    tmp = out_dir / "summary.csv.tmp"
-    with open(tmp, "w", newline="") as f:
+    atomic_write(out_dir / "summary.json", json.dumps(data, indent=2))
+    with atomic_open(out_dir / "summary.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(CSV_COLUMNS)
         for r in records:
@@ -449,7 +452,6 @@ def write_summaries(out_dir: Path, records: Sequence[RunRecord], dist: dict[str,
         for stat in ("median", "p5", "p95"):
             row = {c: dist[c][stat] for c in _CSV_STATS}
             w.writerow([stat if c == "seed" else ("" if row.get(c) is None else row[c]) for c in CSV_COLUMNS])
-    tmp.replace(out_dir / "summary.csv")
     write_plot(out_dir / "summary.png", records)
 
 
@@ -510,43 +512,86 @@ def write_plot(path: Path, records: Sequence[RunRecord]) -> None:
     ax2.set_title("coverage of the fuzzy windows per task")
     fig.suptitle(f"{len(done)} of {len(records)} runs completed")
     fig.tight_layout()
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=100)
+    with atomic_open(path, "wb") as f:
+        fig.savefig(f, format="png", dpi=100)
     plt.close(fig)
-    tmp.replace(path)
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    tmp.replace(path)  # a reader (or a resumed batch) never sees half a file
 
 
 # ---------------------------------------------------------------------------------------------- the cluster
 
 
+def load_security(path: str | os.PathLike[str]) -> Any:
+    """The distributed.Security of a Dask configuration file (YAML with distributed.comm.tls.*: ca-file, client.cert,
+    client.key, require-encryption; the file `dask scheduler` and `dask worker` read through DASK_CONFIG), its
+    certificates loaded now (BatchInputError, exit 2, naming the file and the field when one is missing or bad)."""
+    import dask.config  # noqa: PLC0415
+    import yaml  # noqa: PLC0415 - dask's own YAML library
+    from distributed.security import Security  # noqa: PLC0415
+
+    where = f"--security {path}"
+    try:
+        data = yaml.safe_load(require_regular(path, "--security").read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        raise BatchInputError(f"{where}: expected a Dask configuration file (YAML), found: {exc}") from None
+    tls = data
+    for key in ("distributed", "comm", "tls"):
+        tls = tls.get(key) if isinstance(tls, dict) else None
+    if not isinstance(tls, dict) or not tls:
+        raise BatchInputError(f"{where}: distributed.comm.tls: expected the TLS settings (ca-file, client.cert, client.key), found none")
+    flat: dict[str, Any] = {}
+
+    def walk(prefix: str, value: Any) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), v)
+        else:
+            flat[prefix] = value
+
+    walk("", data)  # dotted keys: setting the nested mapping would replace all of dask's `distributed` defaults
+    for field_name in ("ca-file", "client.cert"):
+        value = flat.get(f"distributed.comm.tls.{field_name}")
+        if not value:
+            raise BatchInputError(f"{where}: distributed.comm.tls.{field_name}: expected a PEM file, found none")
+    with dask.config.set(flat):
+        security = Security()
+    try:
+        security.get_connection_args("client")  # reads and checks the certificates now, not at the first connection
+    except (OSError, ValueError) as exc:
+        raise BatchInputError(f"{where}: distributed.comm.tls: cannot load the certificates: {exc}") from None
+    return security
+
+
 @contextlib.contextmanager
-def open_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
-    """A Dask client: on `scheduler` (e.g. tcp://host:8786), else on a LocalCluster of `workers` worker processes
-    (one thread each) bound to 127.0.0.1 with its dashboard on a free port. Closed (and the cluster stopped) on exit."""
+def open_client(workers: int | None = None, scheduler: str | None = None, security: str | os.PathLike[str] | None = None) -> Iterator[Any]:
+    """A Dask client: on `scheduler` (e.g. tls://host:8786) with the Dask configuration file `security` (load_security),
+    else on a private LocalCluster of `workers` worker processes (one thread each) bound to 127.0.0.1 with its
+    dashboard on a free port. The LocalCluster speaks TLS with a certificate made for it alone
+    (Security.temporary()): a client without it is refused, so no other user of the machine can run code in the
+    batch. Closed (and the cluster stopped) on exit."""
     from distributed import Client, LocalCluster  # noqa: PLC0415 - Dask is only imported by batches
+    from distributed.security import Security  # noqa: PLC0415
 
     if scheduler is not None:
         if not re.match(r"^(tcp|tls|inproc|ucx|ws|wss)://[^\s/]+$", scheduler):
-            raise BatchInputError(f"--scheduler: expected an address like tcp://HOST:8786, found {scheduler!r}")
+            raise BatchInputError(f"--scheduler: expected an address like tls://HOST:8786, found {scheduler!r}")
+        sec = load_security(security) if security is not None else None
+        if scheduler.startswith("tls://") and sec is None:
+            raise BatchInputError(f"--scheduler {scheduler}: a TLS scheduler needs --security FILE (the cluster's Dask configuration)")
         try:
-            client = Client(scheduler, timeout="15s")
+            client = Client(scheduler, timeout="15s", security=sec)
         except (OSError, TimeoutError) as exc:
-            raise BatchError(f"--scheduler {scheduler}: no Dask scheduler answered within 15 s ({exc})") from exc
+            raise BatchError(f"--scheduler {scheduler}: no Dask scheduler answered within 15 s, or it refused our credentials ({exc})") from exc
         try:
             yield client
         finally:
             client.close()
         return
+    if security is not None:
+        raise BatchInputError("--security: configures the connection to --scheduler; the LocalCluster makes its own certificate")
     n = workers or os.cpu_count() or 1
     if n < 1:
         raise BatchInputError(f"--workers: expected a number of worker processes >= 1, found {n}")
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", security=Security.temporary(),
                            dashboard_address="127.0.0.1:0", silence_logs=logging.CRITICAL)  # a failed run is reported by its record
     try:
         client = Client(cluster)
@@ -631,7 +676,7 @@ def _read_sidecar(mcap: Path) -> dict[str, Any] | None:
 
 
 def run_batch(spec: BatchSpec, *, workers: int | None = None, scheduler: str | None = None,
-              on_start: Callable[[BatchStart], None] | None = None,
+              security: str | os.PathLike[str] | None = None, on_start: Callable[[BatchStart], None] | None = None,
               on_record: Callable[[RunRecord], None] | None = None) -> BatchSummary:
     """Run the batch on Dask (see the module docstring); resume skips runs whose MCAP is complete.
 
@@ -647,6 +692,8 @@ def run_batch(spec: BatchSpec, *, workers: int | None = None, scheduler: str | N
         raise BatchInputError(f"--out: expected a directory, found the file {out_dir}")
     out_dir.mkdir(parents=True, exist_ok=True)
     variations = [draw_variation(scenario, spec.seed + i, spec.vary) for i in range(spec.runs)]
+    for written in (*SUMMARY_FILES, *(n for v in variations for n in (run_path(out_dir, v.seed).name, _sidecar_path(run_path(out_dir, v.seed)).name))):
+        refuse_input_as_output(out_dir / written, scenario_path)
     records: dict[int, RunRecord] = {}
     todo: list[Variation] = []
     for var in variations:
@@ -669,7 +716,7 @@ def run_batch(spec: BatchSpec, *, workers: int | None = None, scheduler: str | N
             "vary": sorted(v.value for v in spec.vary), "scheduler": scheduler}
     dashboard = None
     if todo:
-        with open_client(workers, scheduler) as client:
+        with open_client(workers, scheduler, security) as client:
             dashboard = dashboard_link(client)
             n_workers = len(client.scheduler_info().get("workers", {}))
             meta["workers"] = n_workers
@@ -684,7 +731,7 @@ def run_batch(spec: BatchSpec, *, workers: int | None = None, scheduler: str | N
     ordered = tuple(records[v.seed] for v in variations)
     dist = distribution(ordered)
     write_summaries(out_dir, ordered, dist, meta)
-    files = (out_dir / "summary.json", out_dir / "summary.csv", out_dir / "summary.png")
+    files = tuple(out_dir / name for name in SUMMARY_FILES)
     return BatchSummary(ordered, dist, out_dir, dashboard, files)
 
 
@@ -714,8 +761,8 @@ def _run_on(client: Any, spec: BatchSpec, scenario_name: str, scenario_text: byt
                 fut.release()
             side = {"seed": var.seed, "scenario_sha256": digest, "variation": var.to_json(),
                     "result": payload["result"], "wall_s": payload["wall_s"]}
-            _atomic_write(_sidecar_path(path), json.dumps(side, indent=2).encode())
-            _atomic_write(path, payload["mcap"])
+            atomic_write(_sidecar_path(path), json.dumps(side, indent=2))  # a resumed batch never sees half a file
+            atomic_write(path, payload["mcap"])
             try:
                 yield record_from_mcap(path, var, side)
             except LogsError as exc:  # the run ended but left a log its report cannot read: failed, the batch goes on
@@ -827,7 +874,7 @@ class GridSummary:
 
 def run_plan_grid(grid: Grid, *, instances: int, out_dir: str | os.PathLike[str], seed: int = 0,
                   settings: dict[str, Any] | None = None, workers: int | None = None, scheduler: str | None = None,
-                  on_start: Callable[[BatchStart], None] | None = None,
+                  security: str | os.PathLike[str] | None = None, on_start: Callable[[BatchStart], None] | None = None,
                   on_cell: Callable[[dict[str, Any]], None] | None = None) -> GridSummary:
     """Time planner.solve (default formulation; `settings` are planner.Settings keywords) over `instances` generated
     instances per grid cell, each cell one Dask task; writes DIR/plan_grid.json and DIR/plan_grid.csv."""
@@ -842,7 +889,7 @@ def run_plan_grid(grid: Grid, *, instances: int, out_dir: str | os.PathLike[str]
     settings = dict(settings or {})
     seeds = list(range(seed, seed + instances))
     cells: dict[tuple[int, int], dict[str, Any]] = {}
-    with open_client(workers, scheduler) as client:
+    with open_client(workers, scheduler, security) as client:
         dashboard = dashboard_link(client)
         if on_start is not None:
             on_start(BatchStart(len(grid.cells()), len(grid.cells()), (), dashboard, len(client.scheduler_info().get("workers", {}))))
@@ -861,14 +908,12 @@ def run_plan_grid(grid: Grid, *, instances: int, out_dir: str | os.PathLike[str]
                 client.cancel(futures)
             raise
     ordered = tuple(cells[c] for c in grid.cells())
-    _atomic_write(out / "plan_grid.json", json.dumps({"settings": settings, "seeds": seeds, "cells": list(ordered)}, indent=2).encode())
-    tmp = out / "plan_grid.csv.tmp"
-    with open(tmp, "w", newline="") as f:
+    atomic_write(out / "plan_grid.json", json.dumps({"settings": settings, "seeds": seeds, "cells": list(ordered)}, indent=2))
+    with atomic_open(out / "plan_grid.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(("targets", "vehicles", "instances", "median_s", "max_s", "optimal", "feasible", "none", "infeasible"))
         for c in ordered:
             st = c["statuses"]
             w.writerow((c["targets"], c["vehicles"], len(st), round(c["median_s"], 4), round(c["max_s"], 4),
                         st.count("optimal"), st.count("feasible"), st.count("none"), st.count("infeasible")))
-    tmp.replace(out / "plan_grid.csv")
     return GridSummary(ordered, out, settings, dashboard)
