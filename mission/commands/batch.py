@@ -36,7 +36,8 @@ def batch_command(
     runs: int = typer.Option(None, "--runs", help="Number of runs (with --plan-only: generated instances per grid cell, default 3)."),
     seed: int = typer.Option(0, "--seed", help="Run i uses seed S + i."),
     vary: str = typer.Option("wind,turbulence", "--vary", help="What each run draws: a subset of wind,turbulence,loss,vehicle-failure (or none)."),
-    scheduler: str = typer.Option(None, "--scheduler", help="An existing Dask scheduler, e.g. tcp://HOST:8786 (default: a LocalCluster on 127.0.0.1)."),
+    scheduler: str = typer.Option(None, "--scheduler", help="An existing Dask scheduler, e.g. tls://HOST:8786 (default: a private TLS LocalCluster on 127.0.0.1)."),
+    security: Path = typer.Option(None, "--security", help="With --scheduler: the cluster's Dask configuration file (YAML, distributed.comm.tls.*; see README)."),
     workers: int = typer.Option(None, "--workers", help="Worker processes of the LocalCluster (default: the number of cores)."),
     out: Path = typer.Option(None, "--out", help="Results directory (default: <scenario name>-batch, or plan-grid with --plan-only)."),
     timeout: float = typer.Option(900.0, "--timeout", help="Wall-clock seconds after which a run is stopped and recorded failed."),
@@ -62,7 +63,7 @@ def batch_command(
         raise batch.BatchInputError("--workers: sizes the LocalCluster only; with --scheduler the cluster's own workers run the batch")
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     if plan_only:
-        _plan_grid(batch, scenario, runs, seed, grid, scheduler, workers, out, json_out, time_limit)
+        _plan_grid(batch, scenario, runs, seed, grid, scheduler, workers, out, json_out, time_limit, security)
         return
     if scenario is None:
         raise batch.BatchInputError("SCENARIO: expected a scenario TOML (or --plan-only), found none")
@@ -73,7 +74,7 @@ def batch_command(
     sc = load_scenario(scenario)
     spec = batch.BatchSpec(scenario, runs, out or output_path(".", sc.name, "-batch", "name"), seed=seed, vary=batch.parse_vary(vary),
                            timeout_s=timeout, retries=retries, speedup=speedup)
-    summary = _with_progress(batch, spec, scheduler, workers)
+    summary = _with_progress(batch, spec, scheduler, workers, security)
     if json_out:
         import json  # noqa: PLC0415
 
@@ -83,7 +84,7 @@ def batch_command(
     raise typer.Exit(summary.exit_code)
 
 
-def _with_progress(batch, spec, scheduler, workers):  # type: ignore[no-untyped-def]
+def _with_progress(batch, spec, scheduler, workers, security):  # type: ignore[no-untyped-def]
     from rich.console import Console  # noqa: PLC0415
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn  # noqa: PLC0415
 
@@ -113,7 +114,7 @@ def _with_progress(batch, spec, scheduler, workers):  # type: ignore[no-untyped-
         progress.update(state["task"], advance=1, failed=state["failed"])
 
     try:
-        return batch.run_batch(spec, workers=workers, scheduler=scheduler, on_start=on_start, on_record=on_record)
+        return batch.run_batch(spec, workers=workers, scheduler=scheduler, security=security, on_start=on_start, on_record=on_record)
     finally:
         progress.stop()
 
@@ -138,7 +139,7 @@ def _print_summary(summary) -> None:  # type: ignore[no-untyped-def]
     print("wrote " + ", ".join(str(p) for p in summary.files) + f" and {sum(1 for r in summary.records if r.mcap)} MCAP files in {summary.out_dir}")
 
 
-def _plan_grid(batch, scenario, runs, seed, grid_text, scheduler, workers, out, json_out, time_limit) -> None:  # type: ignore[no-untyped-def]
+def _plan_grid(batch, scenario, runs, seed, grid_text, scheduler, workers, out, json_out, time_limit, security) -> None:  # type: ignore[no-untyped-def]
     from rich.console import Console  # noqa: PLC0415
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn  # noqa: PLC0415
 
@@ -170,7 +171,8 @@ def _plan_grid(batch, scenario, runs, seed, grid_text, scheduler, workers, out, 
 
     try:
         result = batch.run_plan_grid(grid, instances=3 if runs is None else runs, out_dir=out or Path("plan-grid"), seed=seed,
-                                     settings=settings, workers=workers, scheduler=scheduler, on_start=on_start, on_cell=on_cell)
+                                     settings=settings, workers=workers, scheduler=scheduler, security=security,
+                                     on_start=on_start, on_cell=on_cell)
     finally:
         progress.stop()
     if json_out:
