@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
+import tomllib
 from dataclasses import dataclass, field
 from enum import IntEnum
 from importlib import resources
@@ -17,7 +19,11 @@ from planner.errors import TableError
 
 log = logging.getLogger(__name__)
 
+# Beyond 1e12 s (31,700 years) the MILP's big-M rows lose the precision to tell one time from another.
+MAX_TIME = 1e12
 TIME_EXPECTED = "a time >= 0 or [l, m, u] with l <= m <= u"
+TIME_TOO_LARGE = "a time below 1e12 (larger times are beyond what the MILP tells apart)"
+MAX_PROBLEMS = 20  # problems listed in one TableError; the rest are counted
 TOP_KEYS = ("targets", "vehicles", "separation", "task_weight", "endurance", "flight_time", "by_vehicle",
             "done", "clock_s", "meta")
 
@@ -80,9 +86,19 @@ class Problem:
         path = Path(path)
         source = str(path)
         try:
-            text = path.read_text(encoding="utf-8")
+            raw = path.read_bytes()
         except OSError as exc:
             raise TableError(f"{source}: cannot read: {exc.strerror or exc}") from exc
+        expected = "a flight-time table (JSON) in UTF-8"
+        if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+            raise TableError(f"{source}: expected {expected}, found UTF-16 text (a byte-order mark); save it as UTF-8")
+        if b"\x00" in raw:
+            raise TableError(f"{source}: expected {expected}, found binary data (a NUL byte at offset {raw.index(0)})")
+        try:
+            text = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise TableError(f"{source}: expected {expected}, found a byte that is not UTF-8 at offset {exc.start} "
+                             f"(0x{raw[exc.start]:02x}: another encoding such as Latin-1?)") from None
         return cls.from_json(text, source)
 
     @classmethod
@@ -91,8 +107,15 @@ class Problem:
         try:
             data = json.loads(text, parse_constant=_nonfinite)
         except json.JSONDecodeError as exc:
+            if _looks_like_scenario(text):
+                raise TableError(f"{source}: expected a flight-time table (JSON), found what looks like a scenario (TOML): "
+                                 f"`avops times {source} --out table.json` makes its table") from None
             raise TableError(f"{source}: expected a JSON object, found invalid JSON ({exc.msg} at line {exc.lineno} "
-                             f"column {exc.colno})") from exc
+                             f"column {exc.colno})") from None
+        except RecursionError:
+            raise TableError(f"{source}: expected a JSON object, found JSON nested too deeply to read") from None
+        except ValueError as exc:  # an integer longer than Python converts (sys.get_int_max_str_digits())
+            raise TableError(f"{source}: expected a JSON object, found a number that cannot be read: {exc}") from None
         return cls.from_table(data, source)
 
     @classmethod
@@ -179,6 +202,14 @@ class Problem:
     __hash__ = None  # type: ignore[assignment]
 
 
+def _looks_like_scenario(text: str) -> bool:
+    try:
+        data = tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, RecursionError, ValueError):
+        return False
+    return "vehicles" in data or "targets" in data
+
+
 def _nonfinite(name: str) -> float:
     # json accepts NaN/Infinity; keep them as floats so the field check reports them with their path.
     return float(name.replace("Infinity", "inf"))
@@ -209,13 +240,35 @@ def _found(value: Any) -> str:
     return text if len(text) <= 60 else text[:57] + "..."
 
 
+class _Skip(Exception):
+    """A problem was recorded: the check that found it stops, the others go on."""
+
+
 class _Checker:
+    """Collects every problem of a table (`fail` records one and skips the rest of its check, `each` goes on
+    with the next); `finish` raises them together as one TableError."""
+
     def __init__(self, source: str) -> None:
         self.source = source
+        self.problems: list[str] = []
 
     def fail(self, path: str, expected: str, found: Any, raw: bool = False) -> None:
         where = f"{self.source}: {path}: " if path else f"{self.source}: "
-        raise TableError(f"{where}expected {expected}, found {found if raw else _found(found)}")
+        self.problems.append(f"{where}expected {expected}, found {found if raw else _found(found)}")
+        raise _Skip
+
+    @contextlib.contextmanager
+    def each(self):  # type: ignore[no-untyped-def]
+        try:
+            yield
+        except _Skip:
+            pass
+
+    def finish(self) -> None:
+        if self.problems:
+            more = len(self.problems) - MAX_PROBLEMS
+            raise TableError("\n".join(self.problems[:MAX_PROBLEMS])
+                             + (f"\n{self.source}: ... and {more} more problems" if more > 0 else ""))
 
     def number(self, value: Any, path: str, expected: str, minimum: float | None = None,
                maximum: float | None = None, integer: bool = False) -> float:
@@ -239,68 +292,93 @@ class _Checker:
             lmu = [self.number(x, f"{path}[{c}]", TIME_EXPECTED, minimum=0.0) for c, x in enumerate(value)]
             if not lmu[0] <= lmu[1] <= lmu[2]:
                 self.fail(path, TIME_EXPECTED, value)
+            if lmu[2] >= MAX_TIME:
+                self.fail(path, TIME_TOO_LARGE, value)
             return lmu[0], lmu[1], lmu[2]
         t = self.number(value, path, TIME_EXPECTED, minimum=0.0)
+        if t >= MAX_TIME:
+            self.fail(path, TIME_TOO_LARGE, value)
         return t, t, t
 
     def matrix(self, value: Any, path: str, n: int, w: int, usable) -> np.ndarray:
         """A (n + w) x n matrix of times; `usable(i, j)` says whether a null is an error there."""
-        out = np.full((n + w, n, 3), np.nan)
         if not isinstance(value, list):
             self.fail(path, f"a list of {n + w} rows (targets, then sources)", value)
-        if len(value) != n + w:
+        if len(value) != n + w:  # before anything is allocated: a table may claim any size
             self.fail(path, f"{n + w} rows (n + w = {n} + {w}: targets, then sources)", f"{len(value)} rows", raw=True)
+        out = np.full((n + w, n, 3), np.nan)
         for i, row in enumerate(value):
-            if not isinstance(row, list):
-                self.fail(f"{path}[{i}]", f"a row of {n} times (one per target)", row)
-            if len(row) != n:
-                self.fail(f"{path}[{i}]", f"{n} entries (one per target)", f"{len(row)} entries", raw=True)
-            for j, cell in enumerate(row):
-                if cell is None:
-                    if usable(i, j):
-                        self.fail(f"{path}[{i}][{j}]", TIME_EXPECTED + " (a route can use this entry)", cell)
-                    continue
-                out[i, j] = self.time(cell, f"{path}[{i}][{j}]")
+            with self.each():
+                if not isinstance(row, list):
+                    self.fail(f"{path}[{i}]", f"a row of {n} times (one per target)", row)
+                if len(row) != n:
+                    self.fail(f"{path}[{i}]", f"{n} entries (one per target)", f"{len(row)} entries", raw=True)
+                for j, cell in enumerate(row):
+                    with self.each():
+                        if cell is None:
+                            if usable(i, j):
+                                self.fail(f"{path}[{i}][{j}]", TIME_EXPECTED + " (a route can use this entry)", cell)
+                            continue
+                        out[i, j] = self.time(cell, f"{path}[{i}][{j}]")
         return out
 
 
 def _build(data: Any, source: str) -> Problem:
     c = _Checker(source)
+    try:
+        problem = _checked(c, data, source)
+    except _Skip:  # a problem that leaves nothing else to check (the table's shape)
+        problem = None
+    c.finish()
+    assert problem is not None
+    _schema_check(data, source)
+    return problem
+
+
+def _checked(c: _Checker, data: Any, source: str) -> Problem:
     if not isinstance(data, dict):
         c.fail("", "a JSON object (the flight-time table)", data)
     for key in data:
-        if key not in TOP_KEYS:
-            c.fail(str(key), "no such key (allowed: " + ", ".join(TOP_KEYS) + ")", f"unknown key {key!r}", raw=True)
+        with c.each():
+            if key not in TOP_KEYS:
+                c.fail(str(key), "no such key (allowed: " + ", ".join(TOP_KEYS) + ")", f"unknown key {key!r}", raw=True)
+    size: dict[str, int] = {}
     for key in ("targets", "vehicles"):
-        if key not in data:
-            c.fail(key, "an integer >= 1 (required)", "nothing", raw=True)
-    n = int(c.number(data["targets"], "targets", "an integer >= 1", minimum=1, integer=True))
-    w = int(c.number(data["vehicles"], "vehicles", "an integer >= 1", minimum=1, integer=True))
-    sep = c.number(data.get("separation", 0.0), "separation", "a number >= 0", minimum=0.0)
-    weight = c.number(data.get("task_weight", 0.0), "task_weight", "a number >= 0", minimum=0.0)
+        with c.each():
+            if key not in data:
+                c.fail(key, "an integer >= 1 (required)", "nothing", raw=True)
+            size[key] = int(c.number(data[key], key, "an integer >= 1", minimum=1, integer=True))
+    if len(size) < 2:
+        raise _Skip
+    n, w = size["targets"], size["vehicles"]
+    sep = weight = 0.0
+    with c.each():
+        sep = c.number(data.get("separation", 0.0), "separation", "a number >= 0", minimum=0.0)
+    with c.each():
+        weight = c.number(data.get("task_weight", 0.0), "task_weight", "a number >= 0", minimum=0.0)
 
-    endurance_raw = data.get("endurance")
-    if endurance_raw is None and "endurance" in data:
-        c.fail("endurance", f"a number >= 0 or a list of {w} numbers >= 0", None)
-    if endurance_raw is None:
-        endurance = (math.inf,) * w
-    elif isinstance(endurance_raw, list):
-        if len(endurance_raw) != w:
-            c.fail("endurance", f"a list of {w} numbers (one per vehicle)", f"{len(endurance_raw)} numbers", raw=True)
-        endurance = tuple(c.number(e, f"endurance[{v}]", "a number >= 0", minimum=0.0) for v, e in enumerate(endurance_raw))
-    else:
-        e = c.number(endurance_raw, "endurance", f"a number >= 0 or a list of {w} numbers >= 0", minimum=0.0)
-        endurance = (e,) * w
+    endurance: tuple[float, ...] = (math.inf,) * w
+    with c.each():
+        endurance_raw = data.get("endurance")
+        if endurance_raw is None and "endurance" in data:
+            c.fail("endurance", f"a number >= 0 or a list of {w} numbers >= 0", None)
+        if isinstance(endurance_raw, list):
+            if len(endurance_raw) != w:
+                c.fail("endurance", f"a list of {w} numbers (one per vehicle)", f"{len(endurance_raw)} numbers", raw=True)
+            endurance = tuple(c.number(e, f"endurance[{v}]", "a number >= 0", minimum=0.0) for v, e in enumerate(endurance_raw))
+        elif endurance_raw is not None:
+            e = c.number(endurance_raw, "endurance", f"a number >= 0 or a list of {w} numbers >= 0", minimum=0.0)
+            endurance = (e,) * w
     # Endurances beyond any representable mission (to_table writes 1e300 for unlimited) are unlimited.
     endurance = tuple(math.inf if e >= 1e300 else e for e in endurance)
 
     has_ft, has_bv = "flight_time" in data, "by_vehicle" in data
     if has_ft == has_bv:
         c.fail("", "exactly one of flight_time or by_vehicle", "both" if has_ft else "neither", raw=True)
-    times = np.full((w, 3, n + w, n, 3), np.nan)
+    matrices: dict[tuple[int, Task], np.ndarray] = {}
     if has_ft:
         m = c.matrix(data["flight_time"], "flight_time", n, w, lambda i, j: True)
-        times[:] = m[None, None]
+        matrices = {(v, k): m for v in range(w) for k in Task}
     else:
         bv = data["by_vehicle"]
         if not isinstance(bv, list):
@@ -309,22 +387,43 @@ def _build(data: Any, source: str) -> Problem:
             c.fail("by_vehicle", f"{w} objects (one per vehicle)", f"{len(bv)} objects", raw=True)
         for v, entry in enumerate(bv):
             path = f"by_vehicle[{v}]"
-            if not isinstance(entry, dict):
-                c.fail(path, "an object with classify, attack and verify matrices", entry)
-            for key in entry:
-                if key not in TASK_LABELS:
-                    c.fail(f"{path}.{key}", "no such key (allowed: classify, attack, verify)", f"unknown key {key!r}",
-                           raw=True)
-            for k in Task:
-                if k.label not in entry:
-                    c.fail(f"{path}.{k.label}", f"a {n + w} x {n} matrix of times (required)", "nothing", raw=True)
+            with c.each():
+                if not isinstance(entry, dict):
+                    c.fail(path, "an object with classify, attack and verify matrices", entry)
+                for key in entry:
+                    with c.each():
+                        if key not in TASK_LABELS:
+                            c.fail(f"{path}.{key}", "no such key (allowed: classify, attack, verify)",
+                                   f"unknown key {key!r}", raw=True)
+                for k in Task:
+                    with c.each():
+                        if k.label not in entry:
+                            c.fail(f"{path}.{k.label}", f"a {n + w} x {n} matrix of times (required)", "nothing", raw=True)
 
-                def usable(i: int, j: int, k: Task = k, v: int = v) -> bool:
-                    if i < n:
-                        return i != j or k == Task.ATTACK
-                    return i - n == v
+                        def usable(i: int, j: int, k: Task = k, v: int = v) -> bool:
+                            if i < n:
+                                return i != j or k == Task.ATTACK
+                            return i - n == v
 
-                times[v, k] = c.matrix(entry[k.label], f"{path}.{k.label}", n, w, usable)
+                        matrices[v, k] = c.matrix(entry[k.label], f"{path}.{k.label}", n, w, usable)
+
+    done: tuple[DoneTask, ...] = ()
+    with c.each():
+        done = _done(c, data.get("done", []), "done" in data, n, w)
+    clock = data.get("clock_s")
+    with c.each():
+        if "clock_s" in data:
+            clock = c.number(clock, "clock_s", "a number (mission time of this table's time 0)")
+    meta = data.get("meta")
+    with c.each():
+        if "meta" in data and not isinstance(meta, dict):
+            c.fail("meta", "an object", meta)
+    if c.problems:
+        raise _Skip
+    # allocated once every matrix has been checked to have its n + w rows of n entries
+    times = np.full((w, 3, n + w, n, 3), np.nan)
+    for (v, k), m in matrices.items():
+        times[v, k] = m
     # Entries no route can use are NaN, whatever the table said (they are ignored).
     for j in range(n):
         times[:, Task.CLASSIFY, j, j] = np.nan
@@ -333,16 +432,6 @@ def _build(data: Any, source: str) -> Problem:
         for u in range(w):
             if u != v:
                 times[v, :, n + u] = np.nan
-
-    done = _done(c, data.get("done", []), "done" in data, n, w)
-    clock = data.get("clock_s")
-    if "clock_s" in data:
-        clock = c.number(clock, "clock_s", "a number (mission time of this table's time 0)")
-    meta = data.get("meta")
-    if "meta" in data and not isinstance(meta, dict):
-        c.fail("meta", "an object", meta)
-
-    _schema_check(data, source)
     times.setflags(write=False)
     return Problem(n_targets=n, n_vehicles=w, separation=sep, task_weight=weight, endurance=endurance, times=times,
                    done=done, clock_s=clock, meta=meta, source=source)
