@@ -267,6 +267,8 @@ def test_refusals_name_vehicle_item_and_ack_code() -> None:
                     "targets": [{"name": "t1", "position": {"lat_deg": 47.005, "lon_deg": 8.0015, "alt_m": 500.0}}],
                     "tasks": {"sink": {"lat_deg": 47.0, "lon_deg": 8.006, "alt_m": 600.0}}}
         plan = {"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "verify", "time": 60.0}], "end": "sink"}]}
+        # home as `avops dispatch` takes it for a vehicle on the ground: HOME_POSITION, set at the GPS fix
+        assert d.home_alt_m("uav2") == pytest.approx(500.0, abs=0.5)
         vm = build_missions(plan, scenario, MissionOptions(frame=AltFrame.RELATIVE, on_ground=True, home_alt_m={"uav2": 500.0}))["uav2"]
         d.upload_and_verify("uav2", vm)
         back = d.download("uav2")
