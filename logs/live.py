@@ -22,7 +22,11 @@ DEFAULT_LIVE_PORT = 8765
 SUBPROTOCOL = "foxglove.websocket.v1"
 SDK_SUBPROTOCOL = "foxglove.sdk.v1"
 _MAX_HANDSHAKE_BYTES = 64 * 1024
-_HANDSHAKE_TIMEOUT_S = 10.0
+# as avops vehicle's link: at most 32 clients; one that has not finished its WebSocket handshake within
+# 5 s is closed, and a new client arriving when 32 are connected closes the oldest such one (else the
+# oldest viewer). asyncio's own accept backs off for a second when out of descriptors and logs it.
+_MAX_CLIENTS = 32
+_HANDSHAKE_TIMEOUT_S = 5.0
 _PROTOCOL_HEADER = re.compile(rb"(?im)^(sec-websocket-protocol:)([^\r\n]*)")
 
 
@@ -49,7 +53,7 @@ class _FrontDoor:
         self._upstream_port = upstream_port
         self._loop = asyncio.new_event_loop()
         self._server: asyncio.base_events.Server | None = None
-        self._tasks: set[asyncio.Task[None]] = set()
+        self._clients: dict[asyncio.Task[None], bool] = {}  # connection -> handshake done, oldest first
         self._ready = threading.Event()
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="foxglove-live-frontdoor", daemon=True)
@@ -81,7 +85,13 @@ class _FrontDoor:
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         task = asyncio.current_task()
         assert task is not None
-        self._tasks.add(task)
+        if len(self._clients) >= _MAX_CLIENTS:
+            victim = next((t for t, done in self._clients.items() if not done), None) or next(iter(self._clients))
+            logger.info("live view: %d clients connected, closing the oldest %s", _MAX_CLIENTS,
+                        "viewer" if self._clients[victim] else "unfinished handshake")
+            del self._clients[victim]
+            victim.cancel()
+        self._clients[task] = False
         upstream_writer: asyncio.StreamWriter | None = None
         try:
             request = await asyncio.wait_for(reader.readuntil(b"\r\n\r\n"), _HANDSHAKE_TIMEOUT_S)
@@ -96,6 +106,8 @@ class _FrontDoor:
                 response, _ = _rename_protocols(response, SDK_SUBPROTOCOL, SUBPROTOCOL)
             writer.write(response)
             await writer.drain()
+            if task in self._clients:
+                self._clients[task] = True
             await asyncio.gather(_pipe(reader, upstream_writer), _pipe(upstream_reader, writer))
         except (asyncio.IncompleteReadError, asyncio.LimitOverrunError, asyncio.TimeoutError, ConnectionError) as exc:
             logger.debug("live connection closed: %s", exc)
@@ -103,7 +115,7 @@ class _FrontDoor:
             for w in (writer, upstream_writer):
                 if w is not None:
                     w.close()
-            self._tasks.discard(task)
+            self._clients.pop(task, None)
 
     def stop(self) -> None:
         if not self._thread.is_alive():
@@ -112,7 +124,7 @@ class _FrontDoor:
         def shutdown() -> None:
             if self._server is not None:
                 self._server.close()
-            for task in list(self._tasks):
+            for task in list(self._clients):
                 task.cancel()
             self._loop.call_later(0.05, self._loop.stop)
 

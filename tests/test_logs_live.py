@@ -105,3 +105,29 @@ def test_live_server_refuses_a_taken_port() -> None:
         port = s.getsockname()[1]
         with pytest.raises(LiveError, match=rf"cannot serve the live view on 127\.0\.0\.1:{port}"):
             LiveServer(port=port).start()
+
+
+def test_silent_connections_are_capped_and_closed_while_a_viewer_gets_in(monkeypatch, caplog) -> None:
+    """At most 32 clients: 40 connections that never send a handshake close the oldest 8 as they come, a
+    WebSocket viewer still gets in (closing one more), and the rest are closed after the handshake time."""
+    from logs import live
+
+    monkeypatch.setattr(live, "_HANDSHAKE_TIMEOUT_S", 2.0)
+    caplog.set_level("INFO", logger="logs.live")
+    with LiveServer(port=0) as server:
+        silent = [socket.create_connection(("127.0.0.1", server.port)) for _ in range(40)]
+        for s in silent[:8]:
+            s.settimeout(10.0)
+            assert s.recv(1) == b""
+
+        async def first_op() -> str:
+            async with websockets.connect(server.url, subprotocols=[SUBPROTOCOL], open_timeout=10) as ws:
+                return json.loads(await asyncio.wait_for(ws.recv(), 10))["op"]
+
+        assert asyncio.run(first_op()) == "serverInfo"
+        for s in silent[8:]:
+            s.settimeout(10.0)
+            assert s.recv(1) == b""
+            s.close()
+    closed = [r for r in caplog.records if "closing the oldest unfinished handshake" in r.getMessage()]
+    assert len(closed) == 9
