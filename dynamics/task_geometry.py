@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 from dynamics import dubins
@@ -248,22 +248,43 @@ def _loop(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, need_s:
         return far, _point(PointKind.TASK, far.pose, 0.0, 0.0, perf, we, wn, far.time_s)
 
     lo = 2.0 * perf.turn_radius_m + ACCEPTANCE_RADIUS_M
-    best = flown(lo)
-    if best[1].time_s - t0_s >= need_s:
-        return best
-    hi = lo + max(100.0, 0.5 * gs * (need_s - best[1].time_s + t0_s))
-    top = flown(hi)
-    while top[1].time_s - t0_s < need_s:
-        lo, hi = hi, 2.0 * hi
-        top = flown(hi)
-    while hi - lo > 0.05:
-        mid = 0.5 * (lo + hi)
-        cand = flown(mid)
-        if cand[1].time_s - t0_s >= need_s:
-            hi, top = mid, cand
+    out = _stretch(flown, lo, lo + max(100.0, 0.5 * gs * need_s), t0_s + need_s, math.inf)
+    assert out is not None  # unbounded: a loop can always be made long enough
+    return out
+
+
+def _stretch(flown: Callable[[float], tuple[PathPoint, PathPoint]], lo: float, hi: float, need_s: float,
+             limit: float) -> tuple[PathPoint, PathPoint] | None:
+    """The flight `flown(x)` whose task time is `need_s` (to 0.02 s, not less), for the smallest such x >= lo:
+    the time grows about linearly with x, so regula falsi (Illinois) takes a handful of flights. None when
+    even `limit` is not enough."""
+    a, fa = lo, flown(lo)
+    if fa[1].time_s >= need_s:
+        return fa
+    b, fb = hi, flown(hi)
+    while fb[1].time_s < need_s:
+        if b >= limit:
+            return None
+        a, fa, b = b, fb, min(limit, 2.0 * b - lo)
+        fb = flown(b)
+    ga, gb = fa[1].time_s - need_s, fb[1].time_s - need_s
+    side = 0
+    while gb > 0.02 and b - a > 0.05:
+        x = b - gb * (b - a) / (gb - ga)
+        x = min(max(x, a + 0.01 * (b - a)), b - 0.01 * (b - a))
+        fx = flown(x)
+        gx = fx[1].time_s - need_s
+        if gx >= 0.0:
+            b, fb, gb = x, fx, gx
+            if side == 1:
+                ga *= 0.5
+            side = 1
         else:
-            lo = mid
-    return top
+            a, fa, ga = x, fx, gx
+            if side == -1:
+                gb *= 0.5
+            side = -1
+    return fb
 
 
 def _detour(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, need_s: float) -> tuple[PathPoint, PathPoint] | None:
@@ -287,17 +308,7 @@ def _detour(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, need_
         return via, _point(PointKind.TASK, via.pose, 0.0, 0.0, perf, we, wn, via.time_s)
 
     lo = math.sqrt(max(0.0, 4.0 * r * r - 0.25 * length * length))
-    if flown(lo)[1].time_s > need_s:
-        return None
-    hi = lo + max(2.0 * r, 0.5 * perf.tas_m_s * need_s)
-    while flown(hi)[1].time_s < need_s:
-        lo, hi = hi, 2.0 * hi
-        if hi > 50_000.0:
-            return None
-    while hi - lo > 0.5:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if flown(mid)[1].time_s < need_s else (lo, mid)
-    return flown(hi)
+    return _stretch(flown, lo, lo + max(2.0 * r, 0.5 * perf.tas_m_s * need_s), need_s, 50_000.0)
 
 
 def leg_path(pose: dubins.Pose, start_alt_m: float, task_alt_m: float, perf: LegPerformance, we: float, wn: float,
