@@ -496,6 +496,23 @@ def _not_mavlink(topic: str) -> bool:
     return parsed is not None and parsed.kind is not topics.VehicleTopic.MAVLINK
 
 
+# the report and the plots rely on these channels' schemas: a message that does not fit is bad input, said with its field
+_CHECKED = {topics.PLAN: "avops.Plan", topics.TABLE: "avops.Table", topics.TASKS: "avops.TaskEvent"}
+_VALIDATORS: dict[str, Any] = {}
+
+
+def _check_message(schema_name: str, data: dict[str, Any], where: str) -> None:
+    import jsonschema  # noqa: PLC0415 - only the few structured messages need it
+
+    validator = _VALIDATORS.get(schema_name)
+    if validator is None:
+        validator = _VALIDATORS[schema_name] = jsonschema.Draft202012Validator(topics.schema(schema_name))
+    error = jsonschema.exceptions.best_match(validator.iter_errors(data))
+    if error is not None:
+        field = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in error.absolute_path).lstrip(".")
+        raise LogFileError(f"{where}: {field or '(message)'}: expected what {schema_name} allows, found {error.message}")
+
+
 def load_run(path: str | os.PathLike[str]) -> RunLog:
     """Read a recorded run (whole or truncated) into a RunLog."""
     log = open_log(path)
@@ -509,7 +526,12 @@ def load_run(path: str | os.PathLike[str]) -> RunLog:
     states: dict[str, list[dict[str, Any]]] = {}
     for message in log.messages(_not_mavlink):
         topic, data = message.topic, message.data
+        where = f"{path}: {topic}: message at log time {message.log_time_ns}"
         try:
+            if not isinstance(data, dict):
+                raise LogFileError(f"{where}: expected a JSON object, found {type(data).__name__ if data is not None else 'null'}")
+            if topic in _CHECKED:
+                _check_message(_CHECKED[topic], data, where)
             if topic == topics.PLAN:
                 plans.append(data)
             elif topic == topics.TASKS:
@@ -517,7 +539,10 @@ def load_run(path: str | os.PathLike[str]) -> RunLog:
             elif topic == topics.TABLE:
                 tables.append(data)
             elif topic == topics.ROUTES:
-                routes.append(orjson.loads(data["geojson"]))
+                geojson = orjson.loads(data["geojson"])
+                if not isinstance(geojson, dict) or not isinstance(geojson.get("features", []), list):
+                    raise LogFileError(f"{where}: geojson: expected a GeoJSON FeatureCollection, found {type(geojson).__name__}")
+                routes.append(geojson)
             elif topic == topics.LOG:
                 lines.append(data)
             else:
@@ -527,11 +552,16 @@ def load_run(path: str | os.PathLike[str]) -> RunLog:
                     time_s = data.get("time_s")
                     if time_s is None:
                         time_s = info.mission_time_s(message.log_time_ns)
-                    fixes.setdefault(parsed.vehicle, []).append((time_s, data["latitude"], data["longitude"], data["altitude"]))
+                    row = (time_s, data["latitude"], data["longitude"], data["altitude"])
+                    if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in row):
+                        raise LogFileError(f"{where}: expected numbers time_s, latitude, longitude, altitude, found {row}")
+                    fixes.setdefault(parsed.vehicle, []).append(row)
                 else:
+                    if not isinstance(data.get("time_s", 0.0), (int, float)):
+                        raise LogFileError(f"{where}: time_s: expected a number, found {data.get('time_s')!r}")
                     states.setdefault(parsed.vehicle, []).append(data)
         except (KeyError, TypeError, orjson.JSONDecodeError) as exc:
-            raise LogFileError(f"{path}: {topic}: message at log time {message.log_time_ns}: expected the channel's schema, found {type(exc).__name__}: {exc}") from None
+            raise LogFileError(f"{where}: expected the channel's schema, found {type(exc).__name__}: {exc}") from None
     tracks = {}
     for vehicle, rows in fixes.items():
         rows.sort(key=lambda row: row[0])

@@ -310,7 +310,10 @@ def build_report(run: RunLog) -> Report:
         elif kind == topics.TaskEventKind.DONE.value and key not in done:
             done[key] = event
 
-    keys = sorted(set(planned) | set(done) | {k for k, e in from_events.items() if e.get("planned_time_s") is not None}, key=_task_sort_key)
+    # a dropped task is a planned-but-never-executed row too (a new target no plan could take has no plan of its own)
+    dropped = {(e["target"], e["task"]) for e in run.tasks if e["event"] == topics.TaskEventKind.DROPPED.value}
+    keys = sorted(set(planned) | set(done) | dropped | {k for k, e in from_events.items() if e.get("planned_time_s") is not None},
+                  key=_task_sort_key)
     executed: dict[tuple[str, str], float] = {}
     for key, event in done.items():
         value = event.get("executed_s")

@@ -24,6 +24,8 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from logs import limits
+from logs.files import require_regular
 from mission.errors import ScenarioError
 from mission.paths import NAME_EXPECTED, NAME_RE
 
@@ -375,12 +377,16 @@ def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{source}: expected valid TOML, found a syntax error: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(f"{source}: expected a scenario (TOML), found arrays or tables nested too deeply to read") from None
+    except ValueError as exc:  # an integer longer than Python converts (sys.get_int_max_str_digits())
+        raise ScenarioError(f"{source}: expected a scenario (TOML), found a value that cannot be read: {exc}") from None
     return scenario_from_dict(data, source)
 
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate the scenario file at `path` (TOML); ScenarioError names the file and field."""
-    p = Path(path)
+    p = require_regular(path)  # a FIFO would block the read, a device never end it (InputFileError, exit 2)
     try:
         raw = p.read_bytes()
     except OSError as exc:
@@ -389,7 +395,10 @@ def load_scenario(path: str | Path) -> Scenario:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise ScenarioError(f"{p}: expected UTF-8 TOML, found a byte that is not UTF-8 at offset {exc.start}") from None
-    return parse_scenario(text, str(p))
+    sc = parse_scenario(text, str(p))
+    limits.check("targets", len(sc.targets), f"{p}: targets")
+    limits.check("vehicles", len(sc.vehicles), f"{p}: vehicles")
+    return sc
 
 
 # --- writing -----------------------------------------------------------------------------------
@@ -495,6 +504,13 @@ def task_heights(scenario: Scenario):  # type: ignore[no-untyped-def]
     return TaskHeights(t.classify_agl_m, t.attack_agl_m, t.verify_agl_m, t.altitude_step_m)
 
 
+def table_legs_estimate(targets: int, vehicles: int, samples: int) -> int:
+    """About how many legs build_table keeps in memory (some 0.6 kB each), known before the first is made: each
+    vehicle flies to each target from its source and from every target (two heights, an arrival heading from every
+    other target), nominal and per sample. Measured: the legs timed are 0.83-0.85 of this (6x6 to 10x10, 8 samples)."""
+    return 2 * vehicles * targets**2 * (targets + 1) * (samples + 1)
+
+
 def flight_time_table(
     scenario: Scenario,
     *,
@@ -518,6 +534,12 @@ def flight_time_table(
     from dynamics.flight_time import build_table
 
     env = scenario.environment
+    n_samples = env.samples if samples is None else samples
+    limits.check("samples", n_samples, "samples (--samples or environment.samples)")
+    n_targets = len(scenario.targets if targets is None else targets)
+    n_vehicles = len(scenario.vehicles if vehicles is None else vehicles)
+    limits.check("legs", table_legs_estimate(n_targets, n_vehicles, n_samples),
+                 f"{scenario.name}: the flight-time table of {n_targets} targets x {n_vehicles} vehicles x {n_samples} samples")
     chosen = env.method if method is None else Method(getattr(method, "value", method))
     return build_table(
         vehicle_starts(scenario) if vehicles is None else vehicles,

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import typer
 
-from logs.errors import TasksNotExecutedError
+from logs.errors import LogFileError, TasksNotExecutedError
 from logs.export import ExportFormat, export_topic
 from logs.reader import LogInfo, load_run, open_log
 from logs.report import build_report, format_report
@@ -33,6 +33,17 @@ def _busy(what: str) -> Iterator[None]:
 
     with Console(stderr=True).status(what):
         yield
+
+
+@contextlib.contextmanager
+def _shape_errors(file: Path) -> Iterator[None]:
+    """A message the reader's schema checks let through but the report or the plots cannot use is bad input
+    (exit 2, naming the file), not an internal error."""
+    try:
+        yield
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+        raise LogFileError(f"{file}: expected messages as avops records them, found one the report cannot use "
+                           f"({type(exc).__name__}: {exc})") from None
 
 
 def _utc(ns: int) -> str:
@@ -85,7 +96,13 @@ def report_command(
 ) -> None:
     """Plan against execution per task and vehicle, and a summary; exit 1 when a planned task was never executed."""
     with _busy(f"reading {file}"):
-        report = build_report(load_run(file))
+        run = load_run(file)
+        with _shape_errors(file):
+            report = build_report(run)
+    if not report.tasks:
+        # nothing planned and nothing done is no run to report on ("0/0 tasks executed" would read as success)
+        lost = f": {report.missing}" if report.missing else ""
+        raise LogFileError(f"{file}: expected a recorded run (a /plan message and its tasks), found no plan and no task{lost}")
     if as_json:
         typer.echo(json.dumps(report.to_json(), indent=1))
         if report.missing:
@@ -108,7 +125,7 @@ def plot_command(
         run = load_run(file)  # bad files fail before matplotlib is imported
     from logs.plot import plot_run  # matplotlib costs ~1 s to import: only the command that draws pays it
 
-    with _busy(f"drawing into {out}"):
+    with _busy(f"drawing into {out}"), _shape_errors(file):
         plots = plot_run(run, out)
     for path in plots.paths:
         typer.echo(str(path))
