@@ -206,6 +206,7 @@ class Executive:
         self.silence_sim_s = silence_sim_s
         self.silence_wall_s = silence_wall_s
         self.epoch_monotonic_s = time.monotonic()  # when mission time started to run (see start_clock)
+        self._last_step_wall_s = self._listen_from_s = time.monotonic()
         self._on_task = on_task or (lambda event: None)
         self._on_log = on_log or (lambda level, text, time_s: None)
         self.tracks: dict[str, _VehicleTrack] = {name: _VehicleTrack(name) for name in missions}
@@ -298,6 +299,11 @@ class Executive:
     def step(self, timeout_s: float = 0.05) -> list[str]:
         """Poll every link once, handle events, holds and losses. Returns vehicles newly lost."""
         newly_lost: list[str] = []
+        started = time.monotonic()
+        if started - self._last_step_wall_s > 1.0:
+            # we were not listening (a replan, a stalled machine): silence counts from now, not from then
+            self._listen_from_s = started
+        self._last_step_wall_s = started
         try:
             events = self.dispatcher.poll(timeout_s)
         except DispatchError as exc:
@@ -312,7 +318,7 @@ class Executive:
         silence_wall = max(self.silence_wall_s, self.silence_sim_s / self.speedup)
         for name in self.live_vehicles():
             # before the mission epoch simulated time stands still: silence counts from the epoch on
-            quiet_s = wall - max(self.tracks[name].last_heard_wall_s, self.epoch_monotonic_s)
+            quiet_s = wall - max(self.tracks[name].last_heard_wall_s, self.epoch_monotonic_s, self._listen_from_s)
             if quiet_s > silence_wall:
                 if self._lose(name, f"silent for {quiet_s:.1f} s of wall time ({quiet_s * self.speedup:.0f} s simulated)"):
                     newly_lost.append(name)
