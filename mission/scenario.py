@@ -171,14 +171,6 @@ class Vehicle(_Model):
     autopilot: Annotated[str, Field(pattern=r"^(tcp|tcpin|udp|udpin|udpout):[^:\s]+:[0-9]{1,5}$")] | None = None
     on_ground: bool = False
 
-    @model_validator(mode="after")
-    def _airborne_start(self) -> Vehicle:
-        low, high = AIRBORNE_START_ALT_M
-        if self.autopilot is None and not self.on_ground and not low <= self.position.alt_m <= high:
-            raise _FieldError("position.alt_m", f"expected an airborne start altitude in [{low:g}, {high:g}] m "
-                              f"(or on_ground = true), found {self.position.alt_m!r}")
-        return self
-
 
 class Target(_Model):
     """`[[targets]]`: a named target position (tasks are flown at heights above it)."""
@@ -245,32 +237,7 @@ class Scenario(_Model):
 
     @model_validator(mode="after")
     def _cross_checks(self) -> Scenario:
-        problems: list[_FieldError] = []
-        seen: dict[str, int] = {}
-        addresses: dict[tuple[str, str, int], int] = {}
-        for i, v in enumerate(self.vehicles):
-            if v.name in seen:
-                problems.append(_FieldError(f"vehicles[{i}].name", f"expected a unique vehicle name, found {v.name!r} again (first at vehicles[{seen[v.name]}])"))
-            seen.setdefault(v.name, i)
-            key = autopilot_key(v.autopilot) if v.autopilot else None
-            if key is not None and key in addresses:
-                # two missions uploaded to one autopilot: the second overwrites the first
-                problems.append(_FieldError(f"vehicles[{i}].autopilot", f"expected one vehicle per autopilot, found {v.autopilot!r} "
-                                            f"also at vehicles[{addresses[key]}].autopilot"))
-            elif key is not None:
-                addresses[key] = i
-        tseen: dict[str, str] = {}
-        for i, t in enumerate(self.targets):
-            if t.name in tseen:
-                problems.append(_FieldError(f"targets[{i}].name", f"expected a unique target name, found {t.name!r} again (first at {tseen[t.name]})"))
-            tseen.setdefault(t.name, f"targets[{i}]")
-        for i, e in enumerate(self.events):
-            if isinstance(e, LoseVehicle) and e.vehicle not in seen:
-                problems.append(_FieldError(f"events[{i}].vehicle", f"expected the name of a vehicle ({', '.join(seen)}), found {e.vehicle!r}"))
-            if isinstance(e, NewTarget):
-                if e.target.name in tseen:
-                    problems.append(_FieldError(f"events[{i}].target.name", f"expected a new target name, found {e.target.name!r} (already at {tseen[e.target.name]})"))
-                tseen.setdefault(e.target.name, f"events[{i}].target")
+        problems = [_FieldError(path, message) for path, message in _cross_problems(self.model_dump())]
         if problems:
             raise _FieldError(problems[0].path, problems[0].message, tuple(problems[1:]))
         return self
@@ -281,6 +248,60 @@ class Scenario(_Model):
             if v.name == name:
                 return v
         raise KeyError(name)
+
+
+def _cross_problems(data: Any) -> list[tuple[str, str]]:
+    """(path, message) of every check across fields: unique names, one vehicle per autopilot, an airborne start
+    altitude, events naming known vehicles and new targets. Run on the raw document too (scenario_from_dict), so
+    that these problems are reported with the field errors that keep pydantic from reaching its model checks."""
+    def entries(key: str) -> list[tuple[int, dict[str, Any]]]:
+        value = data.get(key) if isinstance(data, dict) else None
+        return [(i, x) for i, x in enumerate(value) if isinstance(x, dict)] if isinstance(value, (list, tuple)) else []
+
+    def number(x: Any) -> bool:
+        return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+    problems: list[tuple[str, str]] = []
+    seen: dict[str, int] = {}
+    addresses: dict[tuple[str, str, int], int] = {}
+    low, high = AIRBORNE_START_ALT_M
+    for i, v in entries("vehicles"):
+        name, autopilot = v.get("name"), v.get("autopilot")
+        if isinstance(name, str) and name in seen:
+            problems.append((f"vehicles[{i}].name", f"expected a unique vehicle name, found {name!r} again (first at vehicles[{seen[name]}])"))
+        if isinstance(name, str):
+            seen.setdefault(name, i)
+        key = autopilot_key(autopilot) if isinstance(autopilot, str) else None
+        if key is not None and key in addresses:
+            # two missions uploaded to one autopilot: the second overwrites the first
+            problems.append((f"vehicles[{i}].autopilot", f"expected one vehicle per autopilot, found {autopilot!r} "
+                             f"also at vehicles[{addresses[key]}].autopilot"))
+        elif key is not None:
+            addresses[key] = i
+        position = v.get("position")
+        alt = position.get("alt_m") if isinstance(position, dict) else None
+        # a vehicle avops simulates starts airborne (out of the position's own range is that field's error)
+        if autopilot is None and v.get("on_ground", False) is False and number(alt) and ALT_FLOOR_M <= alt <= 20000.0 \
+                and not low <= alt <= high:
+            problems.append((f"vehicles[{i}].position.alt_m", f"expected an airborne start altitude in [{low:g}, {high:g}] m "
+                             f"(or on_ground = true), found {float(alt):g}"))
+    tseen: dict[str, str] = {}
+    for i, t in entries("targets"):
+        name = t.get("name")
+        if isinstance(name, str) and name in tseen:
+            problems.append((f"targets[{i}].name", f"expected a unique target name, found {name!r} again (first at {tseen[name]})"))
+        if isinstance(name, str):
+            tseen.setdefault(name, f"targets[{i}]")
+    for i, e in entries("events"):
+        vehicle, target = e.get("vehicle"), e.get("target")
+        if e.get("kind") == "lose_vehicle" and isinstance(vehicle, str) and vehicle not in seen:
+            problems.append((f"events[{i}].vehicle", f"expected the name of a vehicle ({', '.join(seen)}), found {vehicle!r}"))
+        name = target.get("name") if e.get("kind") == "new_target" and isinstance(target, dict) else None
+        if isinstance(name, str) and name in tseen:
+            problems.append((f"events[{i}].target.name", f"expected a new target name, found {name!r} (already at {tseen[name]})"))
+        if isinstance(name, str):
+            tseen.setdefault(name, f"events[{i}].target")
+    return problems
 
 
 def _aircraft_problem(name: str) -> str | None:
@@ -351,6 +372,7 @@ def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:
+        cross = [f"{source}: {path}: {message}" for path, message in _cross_problems(data)]
         errors = exc.errors()
         # a list whose items failed also reports "too short" (nothing valid left): say only the cause
         failed = {tuple(e["loc"]) for e in errors}
@@ -368,7 +390,8 @@ def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:
                     lines.append(f"{source}: {path or '(top level)'}: {e.message}")
             else:
                 lines.append(f"{source}: {_json_path(tuple(err['loc']))}: {_describe(err)}")
-        raise ScenarioError("\n".join(lines)) from None
+        # the model's own cross-checks said the same when every field was valid: each line once
+        raise ScenarioError("\n".join(dict.fromkeys(lines + cross))) from None
 
 
 def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
