@@ -424,3 +424,14 @@ def time_to_point_s(lat_deg: float, lon_deg: float, heading_deg: float, point: G
     we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
     t, _, _ = reach(dubins.Pose(e, n, heading_deg % 360.0), 0.0, 0.0, replace(perf, turn_entry_lag_s=0.0), we, wn)
     return max(0.0, t)
+
+
+def straight_on(lat_deg: float, lon_deg: float, heading_deg: float, perf: LegPerformance, time_s: float,
+                wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0) -> tuple[GeoPoint, GeoPoint]:
+    """Where an aircraft holding its ground track (nose on `heading_deg`, at `perf`'s airspeed) is after
+    `time_s`, and a point an hour on along that track to send it toward meanwhile (a GUIDED go-to): the
+    predictable way to spend a replanning, whose table starts where the straight ends."""
+    we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
+    ge, gn = _ground_velocity(heading_deg, perf.tas_m_s, we, wn)
+    frame = LocalFrame(GeoPoint(lat_deg, lon_deg))
+    return frame.from_enu(ge * time_s, gn * time_s), frame.from_enu(ge * (time_s + 3600.0), gn * (time_s + 3600.0))

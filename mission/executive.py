@@ -2,16 +2,20 @@
 
 It sits on a `Dispatcher` (the MAVLink ground side) and never talks MAVLink itself. Precedence is
 held with ArduPilot's own means, so it works the same on `avops vehicle` and on a real autopilot.
-Every vehicle is *paced* (DO_CHANGE_SPEED, between its floor and its top airspeed) to reach each
-task at its planned time, through the detour waypoint that leads there, if any. A task that
-another vehicle's task on the same target must precede (classify → attack → verify, plus the
-separation) is aimed no earlier than `pace_margin_s` after the predecessor's predicted time (its
-vehicle's remaining route at its ground speed, never before its planned time). If even slowing to
-the floor from now on (`slowest_arrival_s`) it would be early, it is *held*: LOITER where it is,
-once within `hold_distance_m` of the target, and AUTO again (which resumes the same item) as soon
-as it can no longer be early. While the predecessor is not done, the earliest allowed time is
-never less than now + separation, so a vehicle cannot reach a task before its predecessor is done.
-A vehicle's own classify → attack turnaround is ordered by construction and never held.
+Every vehicle is *paced* (DO_CHANGE_SPEED, between its floor and its top airspeed) to reach the item it
+flies to at the time the plan has it there: a task at its plan time, any other point of the flight
+geometry (a detour, an approach pass, a loop point) at the model's time. What is left of the way to it
+is timed by the model from where the vehicle is (`task_geometry.time_to_point_s`); a vehicle is never
+paced faster than what leaves a remaining climb or descent its time. A task that another vehicle's
+task on the same target must precede (classify → attack → verify, plus the separation) is aimed no
+earlier than `pace_margin_s` after the predecessor's predicted time (the model's time for the rest of
+its vehicle's way there, never before its planned time). If even slowing to the floor from now on
+(`slowest_arrival_s`) it would be early, it is *held*: LOITER where it is, once within
+`hold_distance_m` of the target, and AUTO again (which resumes the same item) as soon as it can no
+longer be early. While the predecessor is not done, the earliest allowed time is never less than now
++ separation, so a vehicle cannot reach a task before its predecessor is done. A vehicle's own
+classify → attack turnaround is ordered by construction and never held. While a replan is made the
+executive is suspended (`suspend`): the fleet flies straight on at cruise.
 
 A vehicle is lost when it is silent for 3 s of simulated time and at least 5 s of wall time (counted
 from the mission epoch), when its link closes, or when it reports flight termination before its
@@ -33,7 +37,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from dynamics.geodesy import GeoPoint, inverse_deg
+from dynamics.geodesy import GeoPoint
 from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, ALT_TOLERANCE_M, Acceptance, LegPerformance, altitude_time_s,
                                     time_to_point_s)
 from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, TaskEvent
@@ -167,7 +171,6 @@ class Executive:
         separation_s: float,
         speedup: float,
         hold_distance_m: Mapping[str, float] | None = None,
-        acceptance_radius_m: float = 50.0,
         cruise_m_s: Mapping[str, float] | None = None,
         min_airspeed_m_s: Mapping[str, float] | None = None,
         max_airspeed_m_s: Mapping[str, float] | None = None,
@@ -196,7 +199,6 @@ class Executive:
         self.speedup = speedup
         # per vehicle: how near the target a hold may begin (its loiter circle must not reach the target)
         self.hold_distance_m = dict(hold_distance_m or {})
-        self.acceptance_radius_m = acceptance_radius_m
         self.cruise_m_s = dict(cruise_m_s or {})
         self.min_airspeed_m_s = dict(min_airspeed_m_s or {})
         self.max_airspeed_m_s = dict(max_airspeed_m_s or {})  # default: cruise (no catching up)
@@ -207,6 +209,7 @@ class Executive:
         self.silence_wall_s = silence_wall_s
         self.epoch_monotonic_s = time.monotonic()  # when mission time started to run (see start_clock)
         self._last_step_wall_s = self._listen_from_s = time.monotonic()
+        self._suspended_until_s = -math.inf  # no pacing or holds before this mission time (see suspend)
         self._on_task = on_task or (lambda event: None)
         self._on_log = on_log or (lambda level, text, time_s: None)
         self.tracks: dict[str, _VehicleTrack] = {name: _VehicleTrack(name) for name in missions}
@@ -236,6 +239,17 @@ class Executive:
             track.in_sink = False
             if track.holding is not None:
                 self._end_hold(track, self.now_s(), "new plan")
+
+    def suspend(self, until_s: float) -> None:
+        """Stop pacing and holding until mission time `until_s` (a replan flies the fleet straight on at cruise
+        meanwhile): every live vehicle back to cruise, holds ended."""
+        self._suspended_until_s = until_s
+        now = self.now_s()
+        for name in self.live_vehicles():
+            track = self.tracks[name]
+            if track.holding is not None:
+                self._end_hold(track, now, "replanning")
+            self._pace(name, track, None)
 
     def add_target(self, name: str, position: tuple[float, float, float]) -> None:
         """A new target appears: its three tasks are to be done (by the next plan)."""
@@ -322,8 +336,9 @@ class Executive:
             if quiet_s > silence_wall:
                 if self._lose(name, f"silent for {quiet_s:.1f} s of wall time ({quiet_s * self.speedup:.0f} s simulated)"):
                     newly_lost.append(name)
-        for name in self.live_vehicles():
-            self._precedence(name)
+        if self.now_s() >= self._suspended_until_s:
+            for name in self.live_vehicles():
+                self._precedence(name)
         return newly_lost
 
     def heard(self, name: str) -> None:
@@ -446,8 +461,8 @@ class Executive:
         return True, max(predicted, now) + self.separation_s
 
     def _predict_s(self, vehicle: str, target: str, task: str, depth: int) -> float | None:
-        """When `vehicle` will do `task` at `target`: now + its remaining route to that item at its ground
-        speed (no earlier than the ready time of the task it holds for, nor than the plan)."""
+        """When `vehicle` will do `task` at `target`: now + the model's time for the rest of its way there at
+        cruise (no earlier than the ready time of the task it holds for, nor than the plan)."""
         st = self.dispatcher.state(vehicle)
         m = self.missions.get(vehicle)
         now = self.vehicle_time_s(vehicle)
@@ -458,26 +473,21 @@ class Executive:
         seq = next((i for i, r in enumerate(m.roles) if r.kind is RoleKind.TASK and r.target == target and r.task == task), None)
         if seq is None or seq < st.current_seq:
             return planned
-        gs = st.groundspeed_m_s if math.isfinite(st.groundspeed_m_s) and st.groundspeed_m_s > 1.0 else 1.0
-        lat, lon = st.lat_deg, st.lon_deg
-        path_m, extra_s = 0.0, 0.0
-        for i in range(st.current_seq, seq + 1):
-            item = m.items[i]
-            if item.x == 0 and item.y == 0:
-                continue
-            path_m += inverse_deg(lat, lon, item.lat_deg, item.lon_deg).distance_m
-            lat, lon = item.lat_deg, item.lon_deg
-            if m.roles[i].kind is RoleKind.DEPARTURE:
-                extra_s += max(0.0, item.param1)
+        cur = m.roles[st.current_seq]
+        remaining = self._remaining_s(vehicle, st, m.items[st.current_seq]) if cur.flown_time_s is not None else None
+        flown = m.roles[seq].flown_time_s
+        if remaining is None or flown is None:
+            return planned
+        # the model's time from the item it flies to on to the task, after what is left of the way to that item
+        to_task_s = remaining + flown - cur.flown_time_s  # type: ignore[operator]
         # paced to its planned time, it is not early on it
-        eta = max(now + max(0.0, path_m - self.acceptance_radius_m) / gs + extra_s, -math.inf if planned is None else planned)
-        role = m.roles[st.current_seq]
-        if depth < 4 and role.kind is RoleKind.TASK and role.target and role.task:
-            blocked, ready = self._ready_s(vehicle, role.target, role.task, depth + 1)
+        eta = max(now + to_task_s, -math.inf if planned is None else planned)
+        if depth < 4 and cur.kind is RoleKind.TASK and cur.target and cur.task:
+            blocked, ready = self._ready_s(vehicle, cur.target, cur.task, depth + 1)
             if blocked and ready is None:
                 return None
             if blocked and ready is not None:
-                eta += max(0.0, ready - (now + max(0.0, inverse_deg(st.lat_deg, st.lon_deg, *self.targets[role.target][:2]).distance_m - self.acceptance_radius_m) / gs))
+                eta += max(0.0, ready - (now + remaining))
         return eta
 
     def _remaining_s(self, name: str, st: Any, item: MissionItem) -> float | None:

@@ -226,12 +226,15 @@ class MissionItem:
 
 @dataclass(frozen=True)
 class ItemRole:
-    """What one mission item does in the plan: its kind and, for task items, the target, task and planned time."""
+    """What one mission item does in the plan: its kind, the target and task it leads to, when the plan has it
+    there (`planned_time_s`: a task's plan time, else the model's) and when the model flies it there at
+    cruise (`flown_time_s`), both in seconds from the mission's start."""
 
     kind: RoleKind
     target: str | None = None
     task: str | None = None
     planned_time_s: float | None = None
+    flown_time_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -469,7 +472,8 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             place = _Place(pt.position.lat_deg, pt.position.lon_deg, pt.position.alt_m)
             if pt.kind is PointKind.TASK:
                 role = ItemRole(RoleKind.TASK, target=tname, task=v.task.value,
-                                planned_time_s=v.planned_time_s if v.planned_time_s is not None else pt.time_s)
+                                planned_time_s=v.planned_time_s if v.planned_time_s is not None else pt.time_s,
+                                flown_time_s=pt.time_s)
                 if v.task is Task.ATTACK and opts.attack_end is AttackEnd.LOITER:
                     add(role, MavCmd.NAV_LOITER_UNLIM, place, place.alt_m, param3=loiter_radius_m)
                     continue
@@ -478,7 +482,8 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
                     add(ItemRole(RoleKind.TERMINATE, target=tname), MavCmd.DO_FLIGHTTERMINATION, param1=1.0)
                 continue
             kind = RoleKind.TURNAROUND if pt.turnaround else _POINT_ROLES[pt.kind]
-            add(ItemRole(kind, target=tname, task=v.task.value, planned_time_s=pt.time_s), MavCmd.NAV_WAYPOINT, place,
+            add(ItemRole(kind, target=tname, task=v.task.value, planned_time_s=pt.time_s, flown_time_s=pt.time_s),
+                MavCmd.NAV_WAYPOINT, place,
                 place.alt_m, param2=ACCEPTANCE_RADIUS_M)
         end = route.get("end", "attack" if expended else "sink")
         if end not in ("attack", "sink"):

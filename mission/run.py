@@ -33,8 +33,10 @@ from dynamics.aircraft import get_aircraft, performance
 from dynamics.fdm import JSBSIM_VERSION
 from dynamics.flight_time import TargetSite, VehicleStart, leg_performance
 from dynamics.geodesy import GeoPoint, inverse_deg
-from dynamics.task_geometry import alt_tolerance_m
+from dynamics.task_geometry import alt_tolerance_m, straight_on
 from logs import topics
+from logs.errors import OutputError
+from logs.files import atomic_write
 from logs.reader import load_run
 from logs.recorder import Recorder
 from logs.report import build_report
@@ -46,12 +48,15 @@ from mission.fleet import Fleet, VehicleSpec
 from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
 from mission.scenario import Scenario, TurbulenceLevel, flight_time_table, load_scenario
 from planner import InfeasibleError, Problem, Settings, solve
+from planner.errors import TableError
 
 log = logging.getLogger(__name__)
 
 DEFAULT_SPEEDUP = 20.0
 FLEET_FDM_RATE_HZ = 60
-REPLAN_TIME_LIMIT_S = 10.0
+REPLAN_TIME_LIMIT_S = 2.0  # wall seconds per solve of a replan (the fleet flies straight on meanwhile)
+# wall seconds the survivors fly straight on while a replan is made and uploaded (see Run._replan)
+REPLAN_BUDGET_S = 3.0
 EPOCH_MARGIN_S = 0.3  # wall seconds between sending the epoch and the mission clock starting  # wall seconds: the fleet loiters meanwhile
 
 
@@ -119,15 +124,20 @@ def flight_table(sc: Scenario, opts: RunOptions, scenario_text: bytes) -> dict[s
                           "env": [env.wind_speed_m_s, env.wind_from_deg, env.turbulence.value], "format": 1})
     path = _cache_dir() / (hashlib.sha256(key_src.encode()).hexdigest()[:32] + ".json")
     if opts.table_cache and path.exists():
-        with contextlib.suppress(OSError, ValueError):
-            return json.loads(path.read_text())
+        try:  # the cache is ours, not the user's: a damaged entry is rebuilt, never blamed on the scenario
+            cached = json.loads(path.read_text())
+            cells = Problem.from_table(cached, source=str(path))
+            if (cells.n_targets, cells.n_vehicles) != (len(sc.targets), len(sc.vehicles)):
+                raise ValueError(f"{cells.n_targets} targets x {cells.n_vehicles} vehicles, the scenario has "
+                                 f"{len(sc.targets)} x {len(sc.vehicles)}")
+            return cached
+        except (OSError, ValueError, RecursionError, TableError) as exc:
+            log.warning("%s: damaged table cache entry discarded (%s); timing the table again", path, exc)
     table = flight_time_table(sc, method=method, seed=seed)
     if opts.table_cache:
-        with contextlib.suppress(OSError):
+        with contextlib.suppress(OSError, OutputError):
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text(json.dumps(table))
-            tmp.replace(path)  # atomic: a concurrent run never reads half a file
+            atomic_write(path, json.dumps(table))  # a concurrent run never reads half a file
     return table
 
 
@@ -487,24 +497,27 @@ class Run:
                 ex.drop(target, task, "no vehicle left")
             return
         pending_targets = list(dict.fromkeys(t for t, _ in pending))
-        # the survivors circle where they are while the planner works (ArduPilot's LOITER): the
-        # table's sources are those positions, left on an exit from a loiter there
-        for name in live:
-            try:
-                self.dispatcher.set_mode(name, "LOITER")
-            except MissionError as exc:
-                self._on_log("warning", f"{name}: LOITER refused while replanning: {exc}", now)
+        # While the planner works the survivors fly straight on at cruise (a GUIDED go-to far ahead on their
+        # track): where each will be when the new missions start is then known, and the table starts there.
+        start_s = now + REPLAN_BUDGET_S * self.speedup
+        ex.suspend(start_s)
         positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in self.sc.vehicles}
         starts = []
         headings = {v.name: v.heading_deg for v in self.sc.vehicles}
         slots = {v.name: k + 1 for k, v in enumerate(self.sc.vehicles)}
+        wind = (self.sc.environment.wind_speed_m_s, self.sc.environment.wind_from_deg)
         for name in live:
             st = self.dispatcher.state(name)
             v = self.sc.vehicle(name)
-            positions[name] = (st.lat_deg, st.lon_deg, st.alt_m)
-            endurance = None if v.endurance_s is None else max(0.0, v.endurance_s - now)
             heading = headings[name] = st.heading_deg if math.isfinite(st.heading_deg) else v.heading_deg
-            starts.append(VehicleStart(name, v.aircraft, GeoPoint(st.lat_deg, st.lon_deg, st.alt_m), heading,
+            there, far = straight_on(st.lat_deg, st.lon_deg, heading, leg_performance(v.aircraft), start_s - now, *wind)
+            try:
+                self.dispatcher.reposition(name, far.lat_deg, far.lon_deg, st.alt_m)
+            except MissionError as exc:
+                self._on_log("warning", f"{name}: GUIDED go-to refused while replanning: {exc}", now)
+            positions[name] = (there.lat_deg, there.lon_deg, st.alt_m)
+            endurance = None if v.endurance_s is None else max(0.0, v.endurance_s - start_s)
+            starts.append(VehicleStart(name, v.aircraft, GeoPoint(there.lat_deg, there.lon_deg, st.alt_m), heading,
                                        endurance_s=endurance, altitude_slot=slots[name]))
         settings = dataclasses.replace(self.settings, time_limit_s=min(self.settings.time_limit_s or REPLAN_TIME_LIMIT_S, REPLAN_TIME_LIMIT_S))
         plan = None
@@ -513,7 +526,7 @@ class Run:
         candidates = [list(c) for k in range(len(pending_targets), 0, -1) for c in itertools.combinations(pending_targets, k)]
         t0 = time.perf_counter()
         for attempt, subset in enumerate(candidates[:32]):
-            table = self._replan_table(starts, subset, now)
+            table = self._replan_table(starts, subset, start_s)
             try:
                 plan = solve(Problem.from_table(table, source="replanning table"), settings).to_dict()
             except InfeasibleError as exc:
@@ -533,13 +546,19 @@ class Run:
         tnames = plan_names(plan, "targets", pending_targets)
         missions = self._missions(plan, positions, headings)
         uploaded = {}
-        for name, m in missions.items():  # the fleet still loiters: upload everything, then start together
+        for name, m in missions.items():  # the fleet still flies straight on: upload everything, then start together
             try:
                 uploaded[name] = self.dispatcher.upload_and_verify(name, m, keep_clock=True)
             except MissionError as exc:
                 self._on_log("error", f"{name}: new mission not taken: {exc}", self.mission_time_s())
-        # the new plan's time 0 is when its missions start, not when its table was measured
-        start_s = self.mission_time_s()
+        # the new plan's time 0 is when its missions start from where the table starts them
+        late_s = self.mission_time_s() - start_s
+        if late_s > 0.0:
+            self._on_log("warning", f"the new missions start {late_s:.1f} s late: the planner and the uploads took longer "
+                         f"than the {REPLAN_BUDGET_S:g} s of wall time the fleet flies straight on", self.mission_time_s())
+        lost_meanwhile: list[str] = []
+        while self.mission_time_s() < start_s:
+            lost_meanwhile += ex.step(0.01)
         plan["clock_s"] = start_s
         ex.set_plan(planned_tasks(plan, vnames, tnames), uploaded, clock_s=start_s)
         try:
@@ -548,6 +567,8 @@ class Run:
             self._on_log("error", f"new missions not all started: {exc}", self.mission_time_s())
         self.recorder.table(table, start_s)
         self._record_plan(plan, start_s, f"replan: {reason}")
+        if lost_meanwhile:
+            self._replan("; ".join(f"{n} lost ({ex.tracks[n].lost_reason})" for n in lost_meanwhile))
 
     def _replan_table(self, starts: list[VehicleStart], targets: list[str], now_s: float) -> dict[str, Any]:
         ex = self.executive
