@@ -122,7 +122,7 @@ def open_locked(path: PathLike) -> IO[bytes]:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
             if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                raise OutputError(f"another avops is writing {p}: wait for it to end or choose another output") from None
+                raise _busy(p) from None
             raise OutputError(f"{p}: cannot lock: {exc.strerror or exc}") from None
         os.ftruncate(fd, 0)
         os.set_blocking(fd, True)
@@ -132,19 +132,22 @@ def open_locked(path: PathLike) -> IO[bytes]:
         raise
 
 
-def being_written(path: PathLike) -> bool:
-    """True when another process holds the writer's lock of `path` (an MCAP that a run is recording)."""
+def _busy(path: Path) -> OutputError:
+    return OutputError(f"another avops is writing {path}: wait for it to end or choose another output")
+
+
+def refuse_busy(path: PathLike) -> None:
+    """OutputError (exit 2) when another process holds the writer's lock of `path` (a run recording that MCAP): lets a
+    command refuse at its start rather than after its table and plan; open_locked is what guarantees it."""
     try:
-        fd = os.open(path, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_NONBLOCK", 0))
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
     except OSError:
-        return False
+        return
     try:
-        if not stat.S_ISREG(os.fstat(fd).st_mode):
-            return False
-        try:
-            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
-        except OSError:
-            return True
-        return False
+        if stat.S_ISREG(os.fstat(fd).st_mode):
+            try:
+                fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except OSError:
+                raise _busy(Path(path)) from None
     finally:
         os.close(fd)

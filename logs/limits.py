@@ -23,7 +23,7 @@ class Limits:
     targets: int = 40  # per scenario, table, grid cell
     vehicles: int = 40
     samples: int = 1000  # wind/turbulence draws per table entry
-    legs: int = 3_000_000  # flights `avops times` keeps in memory: entries x (samples + 1), about 1 kB each
+    legs: int = 5_000_000  # flights a flight-time table keeps in memory (estimated up front), about 0.6 kB each: < 4 GB
     mcap_record_mib: int = 64  # one MCAP record (a chunk uncompressed); avops writes 1 MiB chunks
 
     @property

@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from logs import limits
 from logs.errors import LogsError
 from logs.files import atomic_open, atomic_write, refuse_input_as_output, require_regular
 from logs.reader import load_run, open_log
@@ -798,6 +799,7 @@ def _parse_range(key: str, text: str) -> tuple[int, ...]:
     lo, hi = int(m.group(1)), int(m.group(2) or m.group(1))
     if lo < 1 or hi < lo:
         raise BatchInputError(f"--grid: {key}: expected 1 <= N <= M, found {text!r}")
+    limits.check(key, hi, f"--grid: {key}")  # before any cell: its table and MILP grow with targets^2 x vehicles
     return tuple(range(lo, hi + 1))
 
 

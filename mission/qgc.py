@@ -11,6 +11,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from logs.errors import InputFileError
+from logs.files import atomic_write, require_regular
 from mission.errors import MissionError
 from mission.paths import name_problem
 from mission.items import DEG_E7, MissionInputError, LOCATION_COMMANDS, Flavor, MavCmd, MavFrame, MissionItem
@@ -342,9 +344,9 @@ def save(path: Path, items: Sequence[MissionItem], flavor: Flavor = Flavor.ARDUP
     """Write `items` to `path`: `.plan` as QGroundControl JSON, `.waypoints`/`.txt` as WPL 110."""
     path = Path(path)
     if path.suffix == ".plan":
-        path.write_text(json.dumps(write_plan(items, flavor), indent=4, allow_nan=False) + "\n", encoding="utf-8")
+        atomic_write(path, json.dumps(write_plan(items, flavor), indent=4, allow_nan=False) + "\n")
     elif path.suffix in (".waypoints", ".txt", ".wpl"):
-        path.write_text(write_wpl(items), encoding="utf-8")
+        atomic_write(path, write_wpl(items))
     else:
         raise MissionFileError(f"{path}: expected a .plan or .waypoints file name, found suffix {path.suffix!r}")
 
@@ -353,7 +355,9 @@ def read_text(path: Path, expected: str) -> str:
     """The UTF-8 text of the file at `path`; MissionFileError (exit 2) naming the file and saying what it is instead
     (unreadable, binary, UTF-16, another 8-bit encoding such as Latin-1)."""
     try:
-        raw = Path(path).read_bytes()
+        raw = require_regular(path).read_bytes()  # a FIFO would block the read, a device never end it
+    except InputFileError as exc:
+        raise MissionFileError(str(exc)) from None
     except OSError as exc:
         raise MissionFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
     if raw.startswith((b"\xff\xfe", b"\xfe\xff")):

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import typer
 
+from logs.files import refuse_busy, refuse_input_as_output, require_regular
 from logs.report import format_report
 from mission.cliapp import SPEEDUP_RANGE, app, check_number
 from mission.errors import UsageError
@@ -51,6 +52,10 @@ def run_command(
         raise UsageError(f"--method: expected one of {', '.join(m.value for m in Method)}, found {method!r}")
     if mavlink_out is not None and not _udp_address_ok(mavlink_out):
         raise UsageError(f"--mavlink-out: expected udp:HOST:PORT (port 1-65535), found {mavlink_out!r}")
+    require_regular(scenario, "SCENARIO")  # a FIFO would block the run's first read
+    if out is not None:
+        refuse_input_as_output(out, scenario)
+        refuse_busy(out)
     # Ctrl-C and SIGTERM end the run cleanly (a shell may start us with SIGINT ignored: take it back)
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)

@@ -13,6 +13,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from dynamics import flight_time
+from logs.files import atomic_write, refuse_input_as_output
 from mission.cliapp import app
 from mission.errors import ScenarioError
 from mission.scenario import Method, flight_time_table, load_scenario
@@ -79,6 +80,7 @@ def times_command(
     if out is None:
         raise typer.BadParameter("--out: expected the path of the table to write, found none")
     sc = load_scenario(scenario)
+    refuse_input_as_output(out, scenario)
     env = sc.environment
     try:
         chosen = Method(method.lower()) if method is not None else env.method
@@ -113,9 +115,9 @@ def times_command(
     table["meta"]["wall_s"] = round(wall, 3)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(table_json(table) + "\n", encoding="utf-8")
     except OSError as exc:
         raise ScenarioError(f"{out}: cannot write the table: {exc.strerror or exc}") from None
+    atomic_write(out, table_json(table) + "\n")  # OutputError (exit 2) when it cannot; an old table stays whole
     typer.echo(
         f"wrote {out}: {table['targets']} targets, {table['vehicles']} vehicles, {table['meta']['legs']} legs "
         f"timed by {chosen.value} in {wall:.1f} s"
