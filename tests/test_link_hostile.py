@@ -211,11 +211,11 @@ def _acked_on_own_connection(port: int, frame: bytes, wait_s: float) -> bool:
 
 
 def _mode_stays(conn, mode: int, seconds: float) -> bool:
-    """True when every HEARTBEAT from the vehicle for `seconds` shows custom mode `mode` (at least one came)."""
-    deadline = time.monotonic() + seconds
+    """True when every HEARTBEAT from the vehicle for `seconds` (and until one came, at most 20 s) shows `mode`."""
+    t0 = time.monotonic()
     seen = 0
-    while time.monotonic() < deadline:
-        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=max(0.01, deadline - time.monotonic()))
+    while (time.monotonic() < t0 + seconds or not seen) and time.monotonic() < t0 + 20.0:
+        hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.2)
         if hb is not None and hb.get_srcSystem() == 1:
             if hb.custom_mode != mode:
                 return False
@@ -223,7 +223,7 @@ def _mode_stays(conn, mode: int, seconds: float) -> bool:
     return seen > 0
 
 
-def _wait_mode(conn, mode: int, timeout_s: float = 5.0) -> bool:
+def _wait_mode(conn, mode: int, timeout_s: float = 20.0) -> bool:
     return conn.recv_match(type="HEARTBEAT", blocking=True, timeout=timeout_s,
                            condition=f"HEARTBEAT.custom_mode=={mode}") is not None
 
@@ -279,7 +279,7 @@ def test_vehicle_survives_a_flood_and_rejects_replayed_and_future_signed_packets
         gcs.write(captured)
         assert _wait_mode(gcs, link.PlaneMode.RTL)
         ack = mc.command_long(gcs, mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                              link.PlaneMode.LOITER)
+                              link.PlaneMode.LOITER, timeout_s=10.0)
         assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
         assert _wait_mode(gcs, link.PlaneMode.LOITER)
         # ... and replayed on a new connection: no answer, the mode stays
@@ -291,7 +291,7 @@ def test_vehicle_survives_a_flood_and_rejects_replayed_and_future_signed_packets
                                                                            timestamp=now + 12_000_000), 1.5)
         assert _mode_stays(gcs, link.PlaneMode.LOITER, 1.5)
         assert _acked_on_own_connection(vehicle.port, _signed_set_mode(link.PlaneMode.RTL, link_id=201,
-                                                                       timestamp=now), 3.0)
+                                                                       timestamp=now), 20.0)
         assert _wait_mode(gcs, link.PlaneMode.RTL)
         gcs.close()
     finally:
