@@ -975,7 +975,7 @@ class Link:
         if victim is None and not silent_only:
             spoken = [p for p in self._peers.values()
                       if not p.closed and p.valid_s is not None and p.addr != self._udp_target]
-            victim = min(spoken, key=lambda p: p.valid_s, default=None)  # type: ignore[arg-type, return-value]
+            victim = min(spoken, key=lambda p: p.valid_s or 0.0, default=None)
         if victim is None:
             return False
         self._close_client(victim, why)
