@@ -46,6 +46,8 @@ from mission.items import MavCmd, MavFrame, MissionItem, RoleKind, VehicleMissio
 log = logging.getLogger(__name__)
 
 TASK_ORDER = ("classify", "attack", "verify")
+# simulated seconds between two looks at a vehicle's pacing and holds
+PACE_PERIOD_SIM_S = 0.5
 # how fast the aircraft slow down at constant height (JSBSim, cruise to floor: c172p and T-6 0.7, J3Cub 0.56)
 DECEL_M_S2 = 0.6
 
@@ -97,6 +99,7 @@ class _VehicleTrack:
     in_sink: bool = False
     holding: Hold | None = None
     commanded_airspeed_m_s: float | None = None  # None: cruise
+    paced_wall_s: float = -math.inf  # when its pacing was last looked at
 
 
 def plan_names(plan: Mapping[str, Any], key: str, fallback: Sequence[str]) -> list[str]:
@@ -338,7 +341,11 @@ class Executive:
                     newly_lost.append(name)
         if self.now_s() >= self._suspended_until_s:
             for name in self.live_vehicles():
-                self._precedence(name)
+                # a few times a second of simulated time is all pacing needs; each look times the rest of a leg
+                track = self.tracks[name]
+                if wall - track.paced_wall_s >= PACE_PERIOD_SIM_S / self.speedup:
+                    track.paced_wall_s = wall
+                    self._precedence(name)
         return newly_lost
 
     def heard(self, name: str) -> None:

@@ -43,7 +43,7 @@ from logs.report import build_report
 from mission import link as mavlink
 from mission.dispatch import Dispatcher, DispatchError, EventKind, TaskEvent
 from mission.errors import MissionError
-from mission.executive import Executive, plan_names, planned_tasks
+from mission.executive import TASK_ORDER, Executive, plan_names, planned_tasks
 from mission.fleet import Fleet, VehicleSpec
 from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
 from mission.scenario import Scenario, TurbulenceLevel, flight_time_table, load_scenario
@@ -575,8 +575,13 @@ class Run:
         assert ex is not None
         names = [s.name for s in starts]
         done = []
-        for (target, task), st in ex.status.items():
-            if target in targets and st.done_time_s is not None:
+        for target in targets:
+            # only an unbroken classify → attack → verify prefix counts as done: a task flown before its
+            # predecessor (a broken precedence) is flown again after it
+            for task in TASK_ORDER:
+                st = ex.status.get((target, task))
+                if st is None or st.done_time_s is None:
+                    break
                 done.append({"target": targets.index(target) + 1, "task": task,
                              "vehicle": names.index(st.done_vehicle) + 1 if st.done_vehicle in names else None,
                              "time": min(0.0, st.done_time_s - now_s)})
