@@ -43,6 +43,8 @@ from mission.fleet import Fleet, VehicleSpec  # noqa: E402
 def _ground(ports: list[int], seconds: float) -> None:
     """Ground process: connect to every port, decode everything for `seconds`, print per-port figures as JSON."""
     links = [link.open_link(f"tcp:127.0.0.1:{p}", connect_timeout_s=10.0) for p in ports]
+    for ln in links:  # a client that never speaks is closed after link.HANDSHAKE_S: say hello as GCSs do
+        ln.send_message("HEARTBEAT", type=link.MAV_TYPE_GCS, autopilot=link.MAV_AUTOPILOT_INVALID)
     first: dict[int, tuple[float, float]] = {}
     last: dict[int, tuple[float, float]] = {}
     counts = [0] * len(links)
@@ -151,9 +153,11 @@ def _drained_vehicle(fdm_rate_hz: float):  # type: ignore[no-untyped-def]
                         speedup=10000.0, epoch_unix_s=time.time() + 1.5, fdm_rate_hz=fdm_rate_hz)
     vehicle = SimVehicle(cfg)
     port = int(vehicle.address.rsplit(":", 1)[1])
+    hello = link.Encoder(255, 190).encode(link.message("HEARTBEAT", type=link.MAV_TYPE_GCS))  # see _ground
     drain = subprocess.Popen([sys.executable, "-c", (
         "import socket\n"
         f"s = socket.create_connection(('127.0.0.1', {port}))\n"
+        f"s.sendall({hello!r})\n"
         "while s.recv(1 << 20):\n    pass\n")])
     while time.time() < vehicle.epoch_unix_s:
         vehicle.link.poll(0.05)

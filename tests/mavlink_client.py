@@ -70,6 +70,8 @@ def connect(port: int, *, signing_key: bytes | None = None, source_system: int =
                                       source_component=mavlink.MAV_COMP_ID_MISSIONPLANNER)
     if signing_key is not None:
         conn.setup_signing(signing_key, sign_outgoing=True)
+    # speak first, as ground stations do: a client silent for 5 s is closed (mission.link.HANDSHAKE_S)
+    conn.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     hb = conn.wait_heartbeat(timeout=timeout_s)
     if hb is None:
         raise AssertionError("no heartbeat from the vehicle")
