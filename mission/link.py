@@ -683,6 +683,8 @@ class Link:
         if came_to_us:
             self._silent[peer.ident] = peer
             self._new_peers.append(peer.ident)
+            if len(self._new_peers) > 4 * MAX_CLIENTS:  # nobody takes them (a ground link): keep it bounded
+                self._new_peers = [i for i in self._new_peers if i in self._peers]
         return peer
 
     def _add_peer(self, sock: socket.socket, addr: Any, came_to_us: bool = False) -> _Peer:

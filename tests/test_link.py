@@ -1,4 +1,4 @@
-"""mission/link.py: MAVLink 2 over TCP and UDP, the message factory, signing, seeded loss, taps, bad input."""
+"""mission/link.py: MAVLink 2 over TCP and UDP, the message factory, signing, client limits, loss, taps, bad input."""
 
 from __future__ import annotations
 

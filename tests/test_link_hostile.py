@@ -1,5 +1,4 @@
-"""Hostile clients on a listening link: floods of idle connections, garbage, descriptors beyond select()'s 1024,
-accept errors, and replayed or future-dated signed packets on a real `avops vehicle`."""
+"""Hostile clients on a listening link: idle floods, garbage, descriptors above 1024, EMFILE, replayed signatures."""
 
 from __future__ import annotations
 
