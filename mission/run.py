@@ -48,7 +48,6 @@ from mission.fleet import Fleet, VehicleSpec
 from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
 from mission.scenario import Scenario, TurbulenceLevel, flight_time_table, load_scenario
 from planner import InfeasibleError, Problem, Settings, solve
-from planner.errors import TableError
 
 log = logging.getLogger(__name__)
 
@@ -121,23 +120,25 @@ def flight_table(sc: Scenario, opts: RunOptions, scenario_text: bytes) -> dict[s
     seed = sc.environment.seed if opts.seed is None else opts.seed
     env = sc.environment
     key_src = json.dumps({"scenario": hashlib.sha256(scenario_text).hexdigest(), "method": method, "seed": seed,
-                          "env": [env.wind_speed_m_s, env.wind_from_deg, env.turbulence.value], "format": 1})
+                          "env": [env.wind_speed_m_s, env.wind_from_deg, env.turbulence.value], "format": 2})
     path = _cache_dir() / (hashlib.sha256(key_src.encode()).hexdigest()[:32] + ".json")
     if opts.table_cache and path.exists():
-        try:  # the cache is ours, not the user's: a damaged entry is rebuilt, never blamed on the scenario
-            cached = json.loads(path.read_text())
-            cells = Problem.from_table(cached, source=str(path))
-            if (cells.n_targets, cells.n_vehicles) != (len(sc.targets), len(sc.vehicles)):
-                raise ValueError(f"{cells.n_targets} targets x {cells.n_vehicles} vehicles, the scenario has "
-                                 f"{len(sc.targets)} x {len(sc.vehicles)}")
-            return cached
-        except (OSError, ValueError, RecursionError, TableError) as exc:
-            log.warning("%s: damaged table cache entry discarded (%s); timing the table again", path, exc)
+        # the cache is ours, not the user's: an entry whose table does not match its digest (`{}`, cut, edited) is
+        # rebuilt, never blamed on the scenario (a digest: validating a 30x40 table costs minutes)
+        try:
+            entry = json.loads(path.read_text())
+            text = json.dumps(entry["table"])
+            if hashlib.sha256(text.encode()).hexdigest() != entry["table_sha256"]:
+                raise ValueError("the table does not match its sha256")
+            return entry["table"]
+        except (OSError, ValueError, RecursionError, KeyError, TypeError) as exc:
+            log.warning("%s: damaged table cache entry discarded (%s: %s); timing the table again", path, type(exc).__name__, exc)
     table = flight_time_table(sc, method=method, seed=seed)
     if opts.table_cache:
         with contextlib.suppress(OSError, OutputError):
             path.parent.mkdir(parents=True, exist_ok=True)
-            atomic_write(path, json.dumps(table))  # a concurrent run never reads half a file
+            text = json.dumps(table)  # a concurrent run never reads half a file (atomic_write)
+            atomic_write(path, json.dumps({"table_sha256": hashlib.sha256(text.encode()).hexdigest(), "table": table}))
     return table
 
 

@@ -290,8 +290,8 @@ def test_a_fifo_as_input_is_refused_at_once(tmp_path: Path, command: str) -> Non
 
 
 def test_a_damaged_table_cache_entry_is_rebuilt(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture) -> None:
-    """A cache entry holding `{}` (or a table of another size) is discarded with a warning naming it, the table is
-    computed again (the same as the first time) and the entry rewritten; the scenario is never blamed."""
+    """A cache entry holding `{}`, cut short, or with its table edited is discarded with a warning naming it, the
+    table is timed again (the same as the first time) and the entry rewritten; the scenario is never blamed."""
     from mission.run import RunOptions, _cache_dir, flight_table
     from mission.scenario import load_scenario
 
@@ -300,12 +300,15 @@ def test_a_damaged_table_cache_entry_is_rebuilt(tmp_path: Path, monkeypatch: pyt
     sc, text, opts = load_scenario(path), path.read_bytes(), RunOptions()
     first = flight_table(sc, opts, text)
     (entry,) = list(_cache_dir().iterdir())
-    assert json.loads(entry.read_text()) == first
-    for damage in ("{}", json.dumps({**first, "targets": 7})):
+    whole = entry.read_text()
+    assert flight_table(sc, opts, text) == first and not caplog.text  # a sound entry is used as it is
+    edited = json.loads(whole)
+    edited["table"]["separation"] = 99.0
+    for damage in ("{}", whole[: len(whole) // 2], json.dumps(edited)):
         entry.write_text(damage)
         with caplog.at_level(logging.WARNING, logger="mission.run"):
             again = flight_table(sc, opts, text)
         assert again == first
         assert f"{entry}: damaged table cache entry discarded" in caplog.text
-        assert json.loads(entry.read_text()) == first
+        assert entry.read_text() == whole
         caplog.clear()
