@@ -6,11 +6,13 @@ from planner.plan import (Departure, ModelSize, Plan, PlanFormatError, PlannedTa
                           SolverReport, Visit, validate_plan)
 from planner.problem import DoneTask, Problem, Task
 from planner.settings import FuzzyMethod, Objective, Settings, SettingsError, Solver
-from planner.solve import FORMULATIONS, Instance, Model, NoPlanInTimeError, earliest_schedule, make_instance, solve
+from planner.solve import (FORMULATIONS, Instance, Model, NoPlanInTimeError, Progress, earliest_schedule,
+                           make_instance, solve)
 
 __all__ = [
     "FORMULATIONS", "Departure", "DoneTask", "FuzzyMethod", "InfeasibleError", "Instance", "Model", "ModelSize",
     "NoPlanInTimeError", "Objective", "Plan", "PlanFormatError", "PlanStatus", "PlannedTask", "PlannerError",
+    "Progress",
     "Problem", "Route",
     "RouteEnd", "Settings", "SettingsError", "Solver", "SolverReport", "TableError", "Task", "Triangle", "Visit",
     "earliest_schedule", "make_instance", "solve", "validate_plan",

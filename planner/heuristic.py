@@ -217,7 +217,9 @@ def _local_search(tm: Timing, routes: list[list[tuple[int, int]]], deadline: flo
         return routes, None
     while time.perf_counter() < deadline:
         improved = False
-        for a, ra, b, rb in _neighbours(routes):
+        for count, (a, ra, b, rb) in enumerate(_neighbours(routes)):
+            if count % 256 == 255 and time.perf_counter() > deadline:
+                break
             if tm.offsets(a, tuple(ra)) is None or (b is not None and tm.offsets(b, tuple(rb)) is None):
                 continue
             trial = list(routes)
@@ -233,28 +235,49 @@ def _local_search(tm: Timing, routes: list[list[tuple[int, int]]], deadline: flo
     return routes, best
 
 
-def _greedy(tm: Timing, rng: np.random.Generator) -> list[list[tuple[int, int]]] | None:
+def _greedy(tm: Timing, rng: np.random.Generator, deadline: float = math.inf) -> list[list[tuple[int, int]]] | None:
     """Insert the planned tasks target by target (random order), each where it raises the cost least."""
-    routes: list[list[tuple[int, int]]] = [[] for _ in range(tm.w)]
-    for j in rng.permutation(tm.n):
-        for k in (C, A, V):
-            if not tm.planned[j, k]:
-                continue
-            best = None
-            for b in range(tm.w):
-                for q in range(len(routes[b]) + 1):
-                    rb = routes[b][:q] + [(int(j), k)] + routes[b][q:]
-                    if tm.offsets(b, tuple(rb)) is None:
-                        continue
-                    trial = list(routes)
-                    trial[b] = rb
-                    ev = tm.evaluate(_key(trial))
-                    if ev is not None and (best is None or ev.cost < best[0]):
-                        best = (ev.cost, trial)
-            if best is None:
-                return None
-            routes = best[1]
+    tasks = [(int(j), k) for j in rng.permutation(tm.n) for k in (C, A, V) if tm.planned[j, k]]
+    return _insert(tm, [[] for _ in range(tm.w)], tasks, deadline)
+
+
+def _insert(tm: Timing, routes: list[list[tuple[int, int]]], tasks, deadline: float = math.inf):
+    """Insert `tasks` one by one into `routes`, each where it raises the cost least; None if one fits nowhere or
+    the deadline passes."""
+    for j, k in tasks:
+        best = None
+        for b in range(tm.w):
+            for q in range(len(routes[b]) + 1):
+                rb = routes[b][:q] + [(j, k)] + routes[b][q:]
+                if tm.offsets(b, tuple(rb)) is None:
+                    continue
+                trial = list(routes)
+                trial[b] = rb
+                ev = tm.evaluate(_key(trial))
+                if ev is not None and (best is None or ev.cost < best[0]):
+                    best = (ev.cost, trial)
+        if best is None or time.perf_counter() > deadline:
+            return None
+        routes = best[1]
     return routes
+
+
+def _repair(tm: Timing, start) -> list[list[tuple[int, int]]] | None:
+    """A plan from `start` (one visit sequence per vehicle, e.g. what survives of an earlier plan): visits of
+    tasks no longer planned, or that break a route rule, are dropped; missing tasks are inserted greedily."""
+    routes: list[list[tuple[int, int]]] = []
+    seen: set[tuple[int, int]] = set()
+    for v in range(tm.w):
+        keep: list[tuple[int, int]] = []
+        for j, k in (start[v] if v < len(start) else ()):
+            jk = (int(j), int(k))
+            if jk in seen or not tm.planned[jk] or tm.offsets(v, tuple(keep + [jk])) is None:
+                continue
+            keep.append(jk)
+            seen.add(jk)
+        routes.append(keep)
+    missing = [(j, k) for j in range(tm.n) for k in (C, A, V) if tm.planned[j, k] and (j, k) not in seen]
+    return _insert(tm, routes, missing)
 
 
 def _perturb(tm: Timing, routes, rng: np.random.Generator, moves: int):
@@ -280,17 +303,24 @@ def _perturb(tm: Timing, routes, rng: np.random.Generator, moves: int):
 
 
 def incumbent(inst, flight_time: bool = False, budget_s: float = 1.0, seed: int = 0,
-              patience: int = 30) -> tuple[tuple[Visits, ...], Evaluation] | None:
+              patience: int = 30, start_routes=None) -> tuple[tuple[Visits, ...], Evaluation] | None:
     """The best plan found in about `budget_s` seconds (or after `patience` perturbations without a gain):
     routes as (target, task) visits per vehicle (0-based, tasks as ints) and their Evaluation; None if none
-    was found. Deterministic for a given seed and budget up to the clock."""
+    was found. `start_routes` (one visit sequence per vehicle, e.g. the surviving part of an earlier plan) is
+    repaired into the first plan searched from. Deterministic for a given seed and budget up to the clock."""
     tm = Timing(inst, flight_time)
     rng = np.random.default_rng(seed)
     start = time.perf_counter()
     deadline = start + budget_s
     current = None
-    for _ in range(5):
-        init = _greedy(tm, rng)
+    if start_routes is not None:
+        init = _repair(tm, start_routes)
+        if init is not None:
+            current = _local_search(tm, init, deadline)
+            if current[1] is None or current[1].cost >= _UNCOVERED:
+                current = None
+    for attempt in range(0 if current is not None else 5):
+        init = _greedy(tm, rng, deadline if attempt else math.inf)  # the first plan is built whatever the clock
         if init is not None:
             current = _local_search(tm, init, deadline)
             if current[1] is not None and current[1].cost < _UNCOVERED:

@@ -113,11 +113,18 @@ def solve_milp(
     time_limit_s: float | None = None,
     relax: bool = False,
     x0: np.ndarray | None = None,
+    gap: float | None = None,
+    cpu_share: float = 1.0,
 ) -> MilpResult:
-    """Solve `milp` with one of SOLVERS. With `relax`, integrality is dropped (the LP relaxation).
+    """Solve `milp` with one of SOLVERS. With `relax`, integrality is dropped (the LP relaxation). The time
+    limit is wall-clock time for every solver. `gap` (relative) lets CBC and HiGHS stop once their own bound
+    proves the incumbent within it: the result is then `feasible` with that bound (CBC's, which CasADi does not
+    report, as objective - gap |objective|, what its stopping rule guarantees).
 
-    `x0`, a feasible solution, starts CBC from that incumbent (CasADi's `hot_start`) and seeds Bonmin;
-    CasADi's HiGHS interface takes no MIP start, so HiGHS ignores it. An infeasible x0 is dropped."""
+    `x0`, a feasible solution, gives CBC its value as a cutoff (CBC then prunes every node that cannot beat it;
+    CasADi's `hot_start` does the same but crashes CBC when the time limit strikes early) and seeds Bonmin;
+    CasADi's HiGHS interface takes no MIP start, so HiGHS ignores it. With a cutoff, x0 is the result when the
+    solver finds nothing better (optimal if its search completed). An infeasible x0 is dropped."""
     if solver not in SOLVERS:
         raise PlannerError(f"unknown solver {solver!r}: expected one of {', '.join(SOLVERS)}")
     if x0 is not None and not _feasible(milp, np.asarray(x0, dtype=float), relax):
@@ -129,6 +136,7 @@ def solve_milp(
     lba, uba = ca.DM(milp.row_lb), ca.DM(milp.row_ub)
     g = ca.DM(milp.cost)
     limit = float(time_limit_s) if time_limit_s else 1e9
+    cpu_limit = limit * min(1.0, max(0.05, cpu_share)) if time_limit_s else 1e9
     start = time.perf_counter()
     if solver == "bonmin":
         x = ca.MX.sym("x", milp.n_vars)
@@ -137,7 +145,7 @@ def solve_milp(
             "discrete": discrete,
             "print_time": False,
             "error_on_fail": False,
-            "bonmin": {"time_limit": limit, "print_level": 0, "bb_log_level": 0, "nlp_log_level": 0,
+            "bonmin": {"time_limit": cpu_limit, "print_level": 0, "bb_log_level": 0, "nlp_log_level": 0,
                        "lp_log_level": 0, "milp_log_level": 0,
                        # Outer approximation: exact for a linear model and robust; B-BB (Ipopt at every node)
                        # was seen to abort with "Uncaught error in Bonmin" on a 2 x 3 instance.
@@ -167,11 +175,16 @@ def solve_milp(
 
     opts: dict = {"discrete": discrete, "error_on_fail": False, "verbose": False}
     if solver == "cbc":
-        opts["cbc"] = {"loglevel": 0, "MaximumSeconds": limit}
+        opts["cbc"] = {"loglevel": 0, "MaximumSeconds": cpu_limit}
+        if gap and not relax:
+            opts["cbc"]["AllowableFractionGap"] = float(gap)
         if x0 is not None and not relax:
-            opts["hot_start"] = True
+            u = float(milp.cost @ x0)
+            opts["cbc"]["cutoff"] = u + 1e-7 * (1.0 + abs(u))
     else:
         opts["highs"] = {"time_limit": limit, "output_flag": False, "threads": 1}
+        if gap and not relax:
+            opts["highs"]["mip_rel_gap"] = float(gap)
     opts[solver].update((milp.options or {}).get(solver, {}))
     h = ca.Sparsity(milp.n_vars, milp.n_vars)
     fn = ca.conic("avops_milp", solver, {"a": a.sparsity(), "h": h}, opts)
@@ -180,6 +193,24 @@ def solve_milp(
     stats = fn.stats()
     seconds = time.perf_counter() - start
     raw = f"{stats.get('return_status')} / {stats.get('secondary_return_status', '')}".strip(" /")
+    result = _conic_result(milp, solver, relax, gap, stats, res, seconds, raw)
+    if solver == "cbc" and x0 is not None and not relax and result.x is None and result.status in (
+            "infeasible", "no_solution", "error"):
+        # Nothing beats the cutoff: x0 is optimal (search completed), within the gap, or the best known (limit).
+        u = float(milp.cost @ x0)
+        x0 = np.asarray(x0, dtype=float)
+        if "stopped on gap" in raw and gap:
+            return MilpResult("feasible", x0, u, u - gap * abs(u), gap, seconds, raw + " (nothing beats x0)")
+        if result.status == "infeasible":
+            return MilpResult("optimal", x0, u, u, 0.0, seconds, raw + " (nothing beats x0)")
+        if result.status == "no_solution":
+            return MilpResult("feasible", x0, u, None, None, seconds, raw)
+    return result
+
+
+def _conic_result(milp: Milp, solver: str, relax: bool, gap: float | None, stats: dict, res, seconds: float,
+                  raw: str) -> MilpResult:
+    """Read a CBC or HiGHS outcome (CasADi's conic interface) into a MilpResult."""
     unified = str(stats.get("unified_return_status"))
     xval = np.array(res["x"]).ravel()
     obj = float(res["cost"])
@@ -193,8 +224,13 @@ def solve_milp(
             obj = float(milp.cost @ xval)
     bound = stats.get("mip_dual_bound") if solver == "highs" else None
     bound = float(bound) if bound is not None else None
-    if unified == "SOLVER_RET_SUCCESS" and _feasible(milp, xval, relax):
-        return MilpResult("optimal", xval, obj, obj if solver == "cbc" or relax else bound, 0.0, seconds, raw)
+    stopped_on_gap = solver == "cbc" and "stopped on gap" in raw and bool(gap) and not relax
+    if (unified == "SOLVER_RET_SUCCESS" or stopped_on_gap) and _feasible(milp, xval, relax):
+        if relax or not gap:
+            return MilpResult("optimal", xval, obj, obj, 0.0, seconds, raw)
+        if solver == "cbc" or bound is None:
+            bound = obj - float(gap) * abs(obj)
+        return MilpResult("feasible", xval, obj, min(bound, obj), _gap(obj, min(bound, obj)), seconds, raw)
     if solver == "cbc" and "completed" in raw.lower() and not stats.get("success", False):
         # CBC through CasADi reports a completed search that proved infeasibility as "finished / search
         # completed with solution", success False and cost 1e50 (seen with casadi 3.8.2).

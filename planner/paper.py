@@ -55,8 +55,9 @@ class _Rows:
         self.add(terms, rhs, rhs)
 
 
-def build(inst, settings: Settings):
-    """Build the paper's model for `inst` (a planner.solve.Instance); returns a planner.solve.Model."""
+def build(inst, settings: Settings, start=None):
+    """Build the paper's model for `inst` (a planner.solve.Instance); returns a planner.solve.Model. The
+    model is complete whatever the `start` (a planner.solve.Start: solve() encodes its plan as the start)."""
     from planner.solve import Model  # solve imports this module lazily; avoid the cycle at import time
 
     p = inst.problem

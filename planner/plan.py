@@ -82,12 +82,17 @@ class ModelSize:
 
 @dataclass(frozen=True)
 class SolverReport:
-    """Which solver, wall seconds over all its calls, relative gap (None when the solver proves no bound: CBC)."""
+    """Which solver, wall seconds of the whole solve, and the proof: `bound` a proven lower bound on the plan's
+    objective (for survivors, which is constant, the objective itself) and `gap` = (objective - bound) /
+    |objective|, 0 when proven optimal. `bound` comes from the solver where it reports one, else avops proves it
+    (planner.solve: the route model's LP relaxation, or each task's earliest time). Plans read from files written
+    before bounds existed carry None."""
 
     name: str
     seconds: float
     gap: float | None
     status: str = ""
+    bound: float | None = None
 
 
 @dataclass(frozen=True)
@@ -144,7 +149,7 @@ class Plan:
                       "continuous": self.model.continuous, "equality": self.model.equality,
                       "inequality": self.model.inequality},
             "solver": {"name": self.solver.name, "seconds": self.solver.seconds, "gap": self.solver.gap,
-                       "status": self.solver.status},
+                       "bound": self.solver.bound, "status": self.solver.status},
             "settings": {"objective": self.objective_name, "fuzzy": self.fuzzy, "alpha": self.alpha,
                          "separation": self.separation},
             "survivors": self.survivors,
@@ -208,7 +213,8 @@ def _plan_from_dict(d: dict) -> Plan:
                         int(d["model"]["equality"]), int(d["model"]["inequality"])),
         solver=SolverReport(d["solver"]["name"], float(d["solver"]["seconds"]),
                             None if d["solver"].get("gap") is None else float(d["solver"]["gap"]),
-                            str(d["solver"].get("status", ""))),
+                            str(d["solver"].get("status", "")),
+                            None if d["solver"].get("bound") is None else float(d["solver"]["bound"])),
         fuzzy=settings.get("fuzzy", "expected"),
         alpha=settings.get("alpha"),
         separation=float(settings.get("separation", 0.0)),

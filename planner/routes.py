@@ -33,7 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.heuristic import Timing, incumbent
+from planner.bounds import TaskBounds, min_arcs_in
+from planner.heuristic import Timing
 from planner.milp import Milp
 from planner.problem import Task
 from planner.settings import Objective, Settings
@@ -59,145 +60,12 @@ class _Route:
     lb: float = 0.0  # lower bound on the objective of any plan flying it
 
 
-def _heuristic_budget(inst, settings: Settings) -> float:
-    """A safety cap on the heuristic's seconds. It normally stops on its patience (12 perturbations without a
-    gain: 0.03-0.05 s of CPU at 3x4, ~0.5 s at 5x8), so its plan does not depend on the machine's load."""
-    budget = 5.0
-    if settings.time_limit_s is not None:
-        budget = min(budget, 0.2 * settings.time_limit_s)
-    return budget
 
-
-class _Bounds:
-    """Lower bounds on task times, per track, used to prune routes and derive delay windows."""
-
-    def __init__(self, tm: Timing) -> None:
-        inst = tm.inst
-        self.tm = tm
-        self.n, self.w, self.sep, self.c = tm.n, tm.w, tm.sep, tm.c
-        self.crisp = not inst.robust
-        self.lo, self.hi, self.mean = tm.lo, tm.hi, tm.mean
-        self.planned = inst.planned
-        self.earliest = inst.earliest
-        self.done_time = np.nan_to_num(inst.done_time, nan=-math.inf)
-
-    def relaxed_earliest(self) -> np.ndarray:
-        """(w, n, 3, R): per vehicle, a lower bound on each track of each task at delay 0 (shortest paths that
-        may revisit targets: a relaxation of the routes)."""
-        tr = self.tm.tracks
-        n, w, R = self.n, self.w, tr.shape[0]
-        out = np.full((w, n, 3, R), math.inf)
-        for v in range(w):
-            for r in range(R):
-                # at[i]: earliest track value on arrival at node i after a classify/verify visit (or the source)
-                at = np.full(n + w, math.inf)
-                at[n + v] = 0.0
-                for _ in range(n + 1):
-                    for i in list(range(n)) + [n + v]:
-                        if not math.isfinite(at[i]):
-                            continue
-                        for j in range(n):
-                            for k in (C, V):
-                                a = tr[r, v, k, i, j]
-                                if i != j and not np.isnan(a) and at[i] + a < at[j]:
-                                    at[j] = at[i] + a
-                for j in range(n):
-                    for k in (C, A, V):
-                        best = math.inf
-                        for i in list(range(n)) + [n + v]:
-                            a = tr[r, v, k, i, j]
-                            if np.isnan(a) or not math.isfinite(at[i]):
-                                continue
-                            if i == j and k != A:
-                                continue
-                            base = at[i]
-                            if i == j:  # turnaround: after classifying j
-                                cj = min((at[ii] + tr[r, v, C, ii, j] for ii in list(range(n)) + [n + v]
-                                          if ii != j and not np.isnan(tr[r, v, C, ii, j])), default=math.inf)
-                                base = cj
-                            best = min(best, base + a)
-                        out[v, j, k, r] = best
-        return out
-
-    def chain(self, oth: np.ndarray, own: dict[int, dict[int, np.ndarray]]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Lower bounds (n, 3) on LOW, HIGH and MEAN of every task, given `own` exact track vectors of some
-        tasks ({target: {task: (R,)}}) and `oth` (n, 3, R) bounds for the tasks others do."""
-        n, sep = self.n, self.sep
-        lo, hi, mean = self.lo, self.hi, self.mean
-        L = np.zeros((n, 3))
-        H = np.zeros((n, 3))
-        M = np.zeros((n, 3))
-        for j in range(n):
-            mine = own.get(j, {})
-            for k in (C, A, V):
-                if not self.planned[j, k]:
-                    L[j, k] = H[j, k] = M[j, k] = self.done_time[j, k]
-                    continue
-                if k in mine:
-                    L[j, k], H[j, k], M[j, k] = mine[k][lo], mine[k][hi], mine[k][mean]
-                    continue
-                low, high, me = oth[j, k, lo], oth[j, k, hi], oth[j, k, mean]
-                low = max(low, self.earliest[j, k])
-                if k > 0:
-                    # later task of another vehicle: LOW >= HIGH(prev) + sep; the turnaround of some other
-                    # vehicle only guarantees LOW >= LOW(prev) + sep, HIGH >= HIGH(prev) + sep.
-                    turn_possible = k == A and k - 1 not in mine
-                    low = max(low, (L[j, k - 1] if turn_possible else H[j, k - 1]) + sep)
-                    high = max(high, H[j, k - 1] + sep)
-                high = max(high, low)
-                if self.crisp:
-                    low = high = me = max(low, high, me)
-                L[j, k], H[j, k], M[j, k] = low, high, me
-        return L, H, M
-
-    def route(self, rt: _Route, oth: np.ndarray) -> None:
-        """Set rt.dmin, rt.tf and rt.lb (makespan objective) from `oth` (n, 3, R) bounds of other vehicles."""
-        sep = self.sep
-        lo, hi = self.lo, self.hi
-        visits = rt.visits
-        need = 0.0
-        # First the bounds of the other vehicles' tasks alone, to get the delay this route must take.
-        base_own: dict[int, dict[int, np.ndarray]] = {}
-        for q, (j, k) in enumerate(visits):
-            base_own.setdefault(j, {})[k] = rt.off[q]
-        L0, H0, _ = self.chain(oth, {})
-        for q, (j, k) in enumerate(visits):
-            req = self.earliest[j, k]
-            mine = base_own[j]
-            if k == A and C not in mine and self.planned[j, C]:
-                req = max(req, H0[j, C] + sep)
-            elif k == V and self.planned[j, A]:
-                req = max(req, H0[j, A] + sep)
-            need = max(need, req - rt.off[q, lo])
-        rt.dmin = max(0.0, need)
-        own = {j: {k: vec + rt.dmin for k, vec in ks.items()} for j, ks in base_own.items()}
-        _, _, M = self.chain(oth, own)
-        planned = self.planned
-        verify = M[:, V][planned[:, V]]
-        rt.tf = max(0.0, float(verify.max()) if verify.size else 0.0)
-        total = float(M[planned].sum())
-        if not (math.isfinite(rt.tf) and math.isfinite(total) and math.isfinite(rt.dmin)):
-            rt.lb = math.inf  # some task no vehicle can do alongside this route
-        else:
-            rt.lb = rt.tf + self.c * total
-
-    def others(self, best: np.ndarray) -> np.ndarray:
-        """(w, n, 3, R): for each vehicle v, the elementwise minimum of `best` over the other vehicles."""
-        w = self.w
-        out = np.full_like(best, math.inf)
-        if w == 1:
-            return out
-        order = np.argsort(best, axis=0)
-        first = np.take_along_axis(best, order[:1], axis=0)[0]
-        second = np.take_along_axis(best, order[1:2], axis=0)[0]
-        for v in range(w):
-            out[v] = np.where(order[0] == v, second, first)
-        return out
-
-
-def _enumerate(tm: Timing, bounds: _Bounds, ub: float, flight_ub: float | None,
-               es_all: np.ndarray, min_in: np.ndarray) -> list[_Route]:
-    """All routes of every vehicle whose prefix bound stays within the upper bound (DFS)."""
+def _enumerate(tm: Timing, bounds: TaskBounds, ub: float, flight_ub: float | None, es_all: np.ndarray,
+               min_in: np.ndarray, deadline: float = math.inf,
+               max_routes: int = 10**9) -> tuple[list[_Route], bool]:
+    """All routes of every vehicle whose prefix bound stays within the upper bound, and True; or, when the
+    deadline passes or more than `max_routes` are found first, the routes found so far and False."""
     n, w, sep, c = tm.n, tm.w, tm.sep, tm.c
     lo, hi, mean = tm.lo, tm.hi, tm.mean
     planned = tm.planned
@@ -234,13 +102,21 @@ def _enumerate(tm: Timing, bounds: _Bounds, ub: float, flight_ub: float | None,
         off = np.array(offs) if offs else np.zeros((0, tracks.shape[0]))
         out.append(_Route(v, tuple(visits), off))
 
+    # Level by level (all vehicles' routes of one visit, then of two, ...), so that a deadline or the size cap
+    # leaves every vehicle its short routes rather than some vehicles all of theirs and others none.
+    frontier = []
     for v in range(w):
-        src = n + v
-        T = tm.endurance[v]
-        t_tol = 1e-9 * (1.0 + abs(T)) if math.isfinite(T) else 0.0
-
-        def rec(node, visited, visits, offs):
-            emit(v, visits, offs)  # end here: on to the sink
+        emit(v, [], [])  # straight to the sink
+        frontier.append((v, n + v, frozenset(), [], []))
+    expanded = 0
+    while frontier:
+        nxt = []
+        for v, node, visited, visits, offs in frontier:
+            expanded += 1
+            if expanded % 256 == 0 and (time.perf_counter() > deadline or len(out) > max_routes):
+                return out, False
+            T = tm.endurance[v]
+            t_tol = 1e-9 * (1.0 + abs(T)) if math.isfinite(T) else 0.0
             cur = offs[-1] if offs else np.zeros(tracks.shape[0])
             for j in range(n):
                 if j in visited:
@@ -267,17 +143,17 @@ def _enumerate(tm: Timing, bounds: _Bounds, ub: float, flight_ub: float | None,
                             vs2, os2 = vs + [(j, A)], os_ + [o2]
                             if prefix_ok(vs2, os2):
                                 emit(v, vs2, os2)
-                    visited.add(j)
-                    rec(j, visited, vs, os_)
-                    visited.discard(j)
-
-        rec(src, set(), [], [])
-    return out
+                    emit(v, vs, os_)  # end here: on to the sink
+                    nxt.append((v, j, visited | {j}, vs, os_))
+        frontier = nxt
+    return out, True
 
 
-def _prune(bounds: _Bounds, routes: list[_Route], ub: float, rounds: int = 8) -> tuple[list[_Route], np.ndarray]:
+def _prune(bounds: TaskBounds, routes: list[_Route], ub: float, rounds: int = 8,
+           deadline: float = math.inf) -> tuple[list[_Route], np.ndarray]:
     """Iterate: bounds of other vehicles from the surviving routes -> delay windows -> drop routes whose
-    objective bound exceeds ub. Returns the survivors and the final `others` array (w, n, 3, R)."""
+    objective bound exceeds ub, until the deadline. Returns the survivors and the final `others` array
+    (w, n, 3, R)."""
     n, w = bounds.n, bounds.w
     R = routes[0].off.shape[1] if routes and routes[0].off.ndim == 2 else 1
     tol = (1e-9 * (1.0 + abs(ub)) + 1e-9) if math.isfinite(ub) else 0.0
@@ -288,7 +164,11 @@ def _prune(bounds: _Bounds, routes: list[_Route], ub: float, rounds: int = 8) ->
                 np.minimum(best[rt.v, j, k], rt.off[q] + rt.dmin, out=best[rt.v, j, k])
         oth = bounds.others(best)
         keep = []
-        for rt in routes:
+        for count, rt in enumerate(routes):
+            if count % 64 == 63 and time.perf_counter() > deadline:
+                # Out of time: the rest keep the (weaker, still valid) bounds of the round before, or none.
+                keep.extend(routes[count:])
+                return keep, oth
             bounds.route(rt, oth[rt.v])
             if not math.isfinite(rt.lb) or rt.lb > ub + tol:
                 continue
@@ -298,13 +178,19 @@ def _prune(bounds: _Bounds, routes: list[_Route], ub: float, rounds: int = 8) ->
             keep.append(rt)
         dropped = len(routes) - len(keep)
         routes = keep
-        if dropped == 0:
+        if dropped == 0 or time.perf_counter() > deadline:
             break
     return routes, oth
 
 
-def build(inst, settings: Settings):
-    """Build the route formulation for `inst` (a planner.solve.Instance); returns a planner.solve.Model."""
+# Route enumeration stops past this many routes (memory, and the pruning's time): the model is then a restriction.
+MAX_ROUTES = 60_000
+
+
+def build(inst, settings: Settings, start=None):
+    """Build the route formulation for `inst` (a planner.solve.Instance) from `start` (a planner.solve.Start:
+    the heuristic's plan, whose value prunes the routes, and the deadline); returns a planner.solve.Model,
+    `complete=False` when the deadline or MAX_ROUTES stopped the enumeration."""
     from planner.solve import Model  # solve imports this module lazily; avoid the cycle at import time
 
     started = time.perf_counter()
@@ -313,11 +199,12 @@ def build(inst, settings: Settings):
     H = inst.horizon
     flight_mode = settings.objective == Objective.FLIGHT_TIME
     tm = Timing(inst, flight_time=flight_mode)
-    bounds = _Bounds(tm)
+    bounds = TaskBounds(tm)
     lo, hi, mean = tm.lo, tm.hi, tm.mean
     R = inst.n_tracks
 
-    found = incumbent(inst, flight_time=flight_mode, budget_s=_heuristic_budget(inst, settings), patience=12)
+    found = None if start is None else start.found
+    deadline = math.inf if start is None or start.deadline is None else start.deadline
     ub = math.inf
     flight_ub = None
     if found is not None:
@@ -325,14 +212,20 @@ def build(inst, settings: Settings):
             flight_ub = sum(tm.flight(v, r) for v, r in enumerate(found[0]))
         else:
             ub = found[1].makespan_objective
-    t_heur = time.perf_counter() - started
 
     es = bounds.relaxed_earliest()  # (w, n, 3, R)
     es_all = es.min(axis=0)
-    min_in = _min_arcs_in(inst)
-    routes = _enumerate(tm, bounds, ub, flight_ub, es_all, min_in)
+    min_in = min_arcs_in(inst)
+    routes, complete = _enumerate(tm, bounds, ub, flight_ub, es_all, min_in, deadline, MAX_ROUTES)
     n_enum = len(routes)
-    routes, oth = _prune(bounds, routes, ub if not flight_mode else math.inf)
+    if not complete and found is not None:
+        # A restriction: make sure it holds the heuristic's plan (its routes may be longer than those found).
+        have = {(rt.v, rt.visits) for rt in routes}
+        for v, visits in enumerate(found[0]):
+            if (v, tuple(visits)) not in have:
+                off = tm.offsets(v, tuple(visits))
+                routes.append(_Route(v, tuple(visits), np.zeros((0, R)) if off is None or not len(off) else off))
+    routes, oth = _prune(bounds, routes, ub if not flight_mode else math.inf, deadline=deadline)
     if flight_mode and flight_ub is not None:
         min_oth = _min_arcs_in_others(inst, min_in)
         keep = []
@@ -352,8 +245,9 @@ def build(inst, settings: Settings):
         what = (f"vehicle {uncovered[0] + 1} has no route the others can complete" if uncovered else
                 f"no route can {Task(missing[0][1]).label} target {missing[0][0] + 1} alongside routes that "
                 f"do the rest")
-        log.info("fast: no plan exists: %s; handing the solver a model that says so", what)
-        return _infeasible_model(Model, n, w)
+        log.info("fast: no plan exists%s: %s; handing the solver a model that says so",
+                 "" if complete else " among the routes enumerated in time", what)
+        return _infeasible_model(Model, n, w, complete)
 
     # Delay windows.
     tol = 1e-9 * (1.0 + abs(ub)) if math.isfinite(ub) else 0.0
@@ -445,17 +339,11 @@ def build(inst, settings: Settings):
             out.append(tuple((j, Task(k)) for j, k in routes[q].visits))
         return tuple(out)
 
-    log.info("fast: heuristic %.3f s (U=%s), %d routes enumerated, %d kept, built in %.3f s", t_heur,
-             f"{ub:.6g}" if math.isfinite(ub) else flight_ub, n_enum, nr, time.perf_counter() - started)
+    log.info("fast: U=%s, %d routes enumerated%s, %d kept, built in %.3f s",
+             f"{ub:.6g}" if math.isfinite(ub) else flight_ub, n_enum, "" if complete else " (stopped early)", nr,
+             time.perf_counter() - started)
     return Model(name=NAME, milp=milp, costs={"makespan": (makespan, 0.0), "flight-time": (flight, 0.0)},
-                 decode=decode, encode=encode)
-
-
-def _min_arcs_in(inst) -> np.ndarray:
-    """(n, 3): the least MEAN arc value into each task over all vehicles (a flight-time lower bound)."""
-    mean = inst.tracks[inst.mean]  # (w, 3, n + w, n)
-    m = np.where(np.isnan(mean), np.inf, mean).min(axis=2).min(axis=0)  # (3, n)
-    return m.T.copy()
+                 decode=decode, encode=encode, complete=complete)
 
 
 def _min_arcs_in_others(inst, min_in: np.ndarray) -> list[np.ndarray]:
@@ -623,7 +511,7 @@ def _label(visits) -> str:
     return ",".join(f"{'cav'[k]}{j + 1}" for j, k in visits) or "sink"
 
 
-def _infeasible_model(model_cls, n: int, w: int):
+def _infeasible_model(model_cls, n: int, w: int, complete: bool = True):
     """A well-posed model with no solution (one binary that must reach 2), for the solver to report infeasible:
     the route enumeration already proved that no plan exists."""
     milp = Milp(cost=np.zeros(1), a_row=np.array([0]), a_col=np.array([0]), a_val=np.array([1.0]),
@@ -634,4 +522,4 @@ def _infeasible_model(model_cls, n: int, w: int):
         return tuple(() for _ in range(w))
 
     return model_cls(name=NAME, milp=milp, costs={"makespan": (np.zeros(1), 0.0), "flight-time": (np.zeros(1), 0.0)},
-                     decode=decode, encode=None)
+                     decode=decode, encode=None, complete=complete)

@@ -1,4 +1,4 @@
-"""How to plan: objective, solver, formulation, fuzzy method, alpha level and time limit."""
+"""How to plan: objective, solver, formulation, fuzzy method, alpha level, time limit and gap."""
 
 from __future__ import annotations
 
@@ -41,8 +41,9 @@ class SettingsError(PlannerError):
 @dataclass(frozen=True)
 class Settings:
     """Planner settings. `alpha` is the possibility level of the robust method (0 widest cut, 1 modal values);
-    `time_limit_s` bounds each solver call (None: no limit). `formulation` names an entry of
-    planner.solve.FORMULATIONS."""
+    `time_limit_s` bounds the whole solve in wall seconds (heuristic, model building and every solver call;
+    None: no limit); `gap` stops as soon as the proven relative gap (objective - bound) / |objective| is at
+    most this (None: prove optimality). `formulation` names an entry of planner.solve.FORMULATIONS."""
 
     objective: Objective = Objective.MAKESPAN
     solver: Solver = Solver.CBC
@@ -50,6 +51,7 @@ class Settings:
     fuzzy: FuzzyMethod = FuzzyMethod.EXPECTED
     alpha: float = 0.5
     time_limit_s: float | None = None
+    gap: float | None = None
 
     def __post_init__(self) -> None:
         # Accept plain strings for the enum fields (CLI, JSON) and normalise them.
@@ -65,3 +67,5 @@ class Settings:
             raise SettingsError(f"alpha: expected a number in [0, 1], found {self.alpha!r}")
         if self.time_limit_s is not None and not (self.time_limit_s > 0 and math.isfinite(self.time_limit_s)):
             raise SettingsError(f"time_limit_s: expected a number of seconds > 0, found {self.time_limit_s!r}")
+        if self.gap is not None and not (isinstance(self.gap, (int, float)) and 0.0 <= self.gap < 1.0):
+            raise SettingsError(f"gap: expected a relative gap in [0, 1), found {self.gap!r}")

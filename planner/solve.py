@@ -35,8 +35,10 @@ from typing import Callable
 
 import numpy as np
 
+from planner.bounds import combinatorial_bound
 from planner.errors import InfeasibleError, PlannerError
 from planner.fuzzy import cut_high, cut_low, expected
+from planner.heuristic import incumbent
 from planner.milp import Milp, MilpResult, solve_milp
 from planner.plan import (Departure, ModelSize, Plan, PlannedTask, PlanStatus, Route, RouteEnd, SolverReport, Visit,
                           validate_plan)
@@ -97,6 +99,9 @@ class Model:
     decode: Callable[[np.ndarray], Routes] = field(repr=False)
     # Optional: routes and their earliest Schedule -> a feasible x (used as the solver's start).
     encode: Callable[[Routes, "Schedule"], np.ndarray] | None = field(default=None, repr=False)
+    # The MILP holds every plan better than the Start's (False: the time limit cut the building short, so the
+    # MILP is a restriction whose optimum and bounds speak only for itself).
+    complete: bool = True
 
     @property
     def size(self) -> ModelSize:
@@ -106,14 +111,19 @@ class Model:
         return ModelSize(self.name, binary, m.n_vars - binary, equality, m.n_rows - equality)
 
 
-Builder = Callable[[Instance, Settings], Model]
+Builder = Callable[[Instance, Settings, "Start"], Model]
+
+# A model with nothing in it, for plans that no solver made (the heuristic's, when the bound proves it).
+_EMPTY = Milp(cost=np.zeros(0), a_row=np.zeros(0, dtype=int), a_col=np.zeros(0, dtype=int), a_val=np.zeros(0),
+              row_lb=np.zeros(0), row_ub=np.zeros(0), var_lb=np.zeros(0), var_ub=np.zeros(0),
+              integer=np.zeros(0, dtype=bool))
 
 
 def _lazy(module: str) -> Builder:
-    """A builder that imports `module` (which defines `build(inst, settings) -> Model`) on first use."""
+    """A builder that imports `module` (which defines `build(inst, settings, start) -> Model`) on first use."""
 
-    def builder(inst: Instance, settings: Settings) -> Model:
-        return importlib.import_module(module).build(inst, settings)
+    def builder(inst: Instance, settings: Settings, start: "Start | None" = None) -> Model:
+        return importlib.import_module(module).build(inst, settings, start)
 
     builder.__doc__ = f"{module}.build"
     return builder
@@ -304,66 +314,106 @@ def earliest_schedule(inst: Instance, routes: Routes, tol: float = 1e-9) -> Sche
     return Schedule(delays, tracks, triangles)
 
 
-def greedy_routes(inst: Instance) -> tuple[Routes, float] | None:
-    """A quick incumbent: targets one by one, each given the (classifier, attacker, verifier) appended to the
-    vehicles' routes that keeps the makespan objective (expected values) lowest. None if it finds no plan."""
-    p = inst.problem
-    n, w = p.n_targets, p.n_vehicles
-    routes: list[list[tuple[int, Task]]] = [[] for _ in range(w)]
-
-    def value(rs: list[list[tuple[int, Task]]]) -> float | None:
-        sched = earliest_schedule(inst, tuple(tuple(r) for r in rs))
-        if sched is None:
-            return None
-        mean = inst.mean
-        times = [float(sched.tracks[v][q, mean]) for v in range(w) for q in range(len(rs[v]))]
-        verify = [float(sched.tracks[v][q, mean]) for v in range(w) for q, (_, k) in enumerate(rs[v])
-                  if k == Task.VERIFY]
-        return max(verify + [0.0]) + p.task_weight * sum(times)
-
-    for j in range(n):
-        todo = [k for k in Task if inst.planned[j, k]]
-        best: tuple[float, list] | None = None
-        for combo in _combos(todo, w):
-            trial = [list(r) for r in routes]
-            ok = True
-            for k, v in zip(todo, combo):
-                if trial[v] and trial[v][-1][1] == Task.ATTACK:  # expended
-                    ok = False
-                    break
-                prev = trial[v][-1][0] if trial[v] else p.source_node(v)
-                if not inst.allowed[v, k, prev, j] or (prev == j and k != Task.ATTACK):
-                    ok = False
-                    break
-                trial[v].append((j, k))
-            if not ok:
-                continue
-            val = value(trial)
-            if val is not None and (best is None or val < best[0]):
-                best = (val, trial)
-        if best is None:
-            return None
-        routes = best[1]
-    final = tuple(tuple(r) for r in routes)
-    val = value(routes)
-    return None if val is None else (final, val)
-
-
-def _combos(todo: list[Task], w: int):
-    import itertools
-
-    return itertools.product(range(w), repeat=len(todo))
-
-
 # ---- solve -----------------------------------------------------------------------------------
 
 
-def solve(problem: Problem, settings: Settings | None = None) -> Plan:
-    """Plan `problem`: the optimal (or, on a time limit, best found) assignment and schedule.
+@dataclass(frozen=True)
+class Start:
+    """What solve() hands a formulation besides the instance: the heuristic's plan `found` (routes as (target,
+    task) int visits per vehicle and their planner.heuristic.Evaluation; None when it found none) and the
+    `deadline` (a time.perf_counter() value) by which building must end, None without a time limit. A
+    formulation that cannot finish by then returns a Model with `complete=False`."""
 
-    Raises InfeasibleError (exit 1) with the reason when no plan exists or none was found in the time
-    limit, SettingsError (exit 2) for an unknown formulation, PlannerError on a solver failure."""
+    found: tuple | None = None
+    deadline: float | None = None
+
+
+@dataclass(frozen=True)
+class Progress:
+    """The state of a solve as it goes, for a live display: `phase`, the best plan's value `incumbent` (None
+    before any), the proven `bound` on the optimum (-inf before any), both on the plan's objective, and `gap`."""
+
+    phase: str
+    incumbent: float | None
+    bound: float
+    gap: float | None
+    elapsed_s: float
+
+
+def relative_gap(value: float | None, bound: float) -> float | None:
+    """(value - bound) / |value|, clipped at 0; None without a value or a finite bound."""
+    if value is None or not math.isfinite(bound):
+        return None
+    return max(0.0, value - bound) / max(abs(value), 1e-9)
+
+
+class _Tracker:
+    """Incumbent, bound and deadline of one solve; reports every improvement to `progress`."""
+
+    def __init__(self, time_limit_s: float | None, progress: Callable[[Progress], None] | None) -> None:
+        self.started = time.perf_counter()
+        self.cpu_started = time.process_time()
+        self.deadline = None if time_limit_s is None else self.started + time_limit_s
+        self.progress = progress
+        self.incumbent: float | None = None
+        self.bound = -math.inf
+        self.phase = "start"
+
+    def cpu_share(self) -> float:
+        """CPU seconds this process got per wall second so far (CBC and Bonmin count CPU time against a limit)."""
+        wall = time.perf_counter() - self.started
+        return 1.0 if wall < 0.05 else (time.process_time() - self.cpu_started) / wall
+
+    def remaining(self) -> float | None:
+        return None if self.deadline is None else max(0.0, self.deadline - time.perf_counter())
+
+    def share(self, fraction: float, cap: float = math.inf) -> float:
+        """`fraction` of the remaining time (at most `cap` seconds; `cap` without a limit)."""
+        left = self.remaining()
+        return cap if left is None else min(cap, fraction * left)
+
+    def update(self, phase: str, incumbent: float | None = None, bound: float | None = None) -> None:
+        if incumbent is not None and (self.incumbent is None or incumbent < self.incumbent):
+            self.incumbent = incumbent
+        if bound is not None and bound > self.bound:
+            self.bound = bound
+        if self.incumbent is not None and self.bound > self.incumbent:
+            self.bound = self.incumbent  # both proven: equal up to rounding
+        self.phase = phase
+        if self.progress is not None:
+            self.progress(Progress(phase, self.incumbent, self.bound, self.gap, time.perf_counter() - self.started))
+
+    @property
+    def gap(self) -> float | None:
+        return relative_gap(self.incumbent, self.bound)
+
+    def within(self, gap: float | None) -> bool:
+        """The incumbent is proven within `gap` (None: optimal, up to a relative 1e-9)."""
+        g = self.gap
+        return g is not None and g <= max(gap or 0.0, 1e-9)
+
+
+# The heuristic's share of the time limit and its cap in seconds: it normally stops on its patience (12
+# perturbations without a gain: 0.03-0.05 s of CPU at 3x4, ~0.5 s at 5x8), so its plan does not depend on load.
+HEURISTIC_SHARE, HEURISTIC_CAP_S = 0.2, 5.0
+# Of what is left after the heuristic, the share a formulation may spend building (route enumeration).
+BUILD_SHARE = 0.6
+# Seconds kept back for the schedule, validation and write-out after the last solver call.
+FINISH_S = 0.2
+
+
+def solve(problem: Problem, settings: Settings | None = None, progress: Callable[[Progress], None] | None = None,
+          start_routes: Routes | None = None) -> Plan:
+    """Plan `problem`: the optimal (or, on the time limit or the gap, the best found) assignment and schedule,
+    with a proven bound and gap (solver.bound, solver.gap) whatever stopped it.
+
+    `settings.time_limit_s` bounds the whole solve; `progress` is called with a Progress whenever the
+    incumbent or the bound improves; `start_routes` (one visit sequence per vehicle, e.g. what survives of an
+    earlier plan) seeds the heuristic. Raises InfeasibleError (exit 1) with the reason when no plan exists or
+    none was found in the time limit, SettingsError (exit 2) for an unknown formulation, PlannerError on a
+    solver failure."""
     settings = settings or Settings()
+    track = _Tracker(settings.time_limit_s, progress)
     build = formulation(settings.formulation)
     inst = make_instance(problem, settings)
     reasons = infeasibility_reasons(inst)
@@ -374,58 +424,148 @@ def solve(problem: Problem, settings: Settings | None = None) -> Plan:
         survivors = problem.n_vehicles - int(inst.planned[:, Task.ATTACK].sum())
         notes.append(f"with perishable munitions every attack expends its vehicle, so the survivors are "
                      f"w - n = {survivors} whatever the plan; planned for the makespan objective instead")
-    greedy = greedy_routes(inst)
-    if greedy is not None and not inst.robust and settings.objective != Objective.FLIGHT_TIME:
-        # No task of an optimal plan is later than its t_f <= J* <= J(greedy): a tighter horizon, smaller Ms.
-        inst = replace(inst, horizon=min(inst.horizon, greedy[1] * (1 + 1e-9) + 1e-9))
-    model = build(inst, settings)
     primary = "flight-time" if settings.objective == Objective.FLIGHT_TIME else "makespan"
-    started = time.perf_counter()
+    flight_mode = primary == "flight-time"
+
+    # 1. A heuristic plan (the incumbent every later step starts from) and avops's own bound.
+    start_ints = None if start_routes is None else [[(int(j), int(k)) for j, k in r] for r in start_routes]
+    found = incumbent(inst, flight_time=flight_mode, budget_s=track.share(HEURISTIC_SHARE, HEURISTIC_CAP_S),
+                      patience=12, start_routes=start_ints)
+    heuristic_routes = None if found is None else _as_routes(found[0])
+    u_start = math.inf
+    if found is not None:
+        sched0 = earliest_schedule(inst, heuristic_routes)
+        u_start = _primary_value(inst, primary, heuristic_routes, sched0)
+    track.update("heuristic", incumbent=None if found is None else u_start,
+                 bound=combinatorial_bound(inst, flight_time=flight_mode))
+    if found is not None and not inst.robust and not flight_mode:
+        # No task of an optimal plan is later than its t_f <= J* <= J(heuristic): a tighter horizon, smaller Ms.
+        inst = replace(inst, horizon=min(inst.horizon, found[1].makespan_objective * (1 + 1e-9) + 1e-9))
+    if found is not None and track.within(settings.gap):
+        return _heuristic_plan(inst, settings, None, heuristic_routes, track, notes,
+                               "the bound proves the heuristic plan")
+
+    # 2. The model, and its LP relaxation's bound (valid for the problem when the model holds every plan better
+    # than the heuristic's: the optimum is either such a plan or the heuristic's own).
+    model = build(inst, settings, Start(found, None if track.deadline is None else
+                                        time.perf_counter() + track.share(BUILD_SHARE)))
+    track.update("model built")
+    if model.complete and not _expired(track):
+        try:
+            lp = _run(model, primary, settings, _solver_limit(track), relax=True)
+            track.update("LP bound", bound=min(u_start, float(lp.objective)))
+        except (PlannerError, InfeasibleError) as exc:  # an LP that stops early proves nothing; go on
+            log.info("LP relaxation gave no bound: %s", exc)
+    if found is not None and (track.within(settings.gap) or _expired(track)):
+        return _heuristic_plan(inst, settings, model, heuristic_routes, track, notes,
+                               "the bound proves the heuristic plan" if track.within(settings.gap) else
+                               "the time limit struck before the solver ran; this is the heuristic plan")
+
+    # 3. The MILP, started from the heuristic plan.
     x0 = None
-    if greedy is not None and model.encode is not None:
-        sched0 = earliest_schedule(inst, greedy[0])
-        x0 = model.encode(greedy[0], sched0) if sched0 is not None else None
+    if found is not None and model.encode is not None:
+        x0 = model.encode(heuristic_routes, earliest_schedule(inst, heuristic_routes))
+    track.update(f"solving ({settings.solver.value})")
     try:
-        res = _run(model, primary, settings, settings.time_limit_s, x0=x0)
+        try:
+            res = _run(model, primary, settings, _solver_limit(track), x0=x0, gap=settings.gap,
+                       cpu_share=track.cpu_share())
+        except InfeasibleError as exc:
+            if model.complete or isinstance(exc, NoPlanInTimeError):
+                raise
+            raise NoPlanInTimeError("no plan found within the time limit among the routes enumerated in time") \
+                from exc
     except NoPlanInTimeError:
-        if greedy is None:
+        if found is None:
             raise
-        # The limit struck before the solver found an incumbent: the greedy plan is ours.
-        log.info("no incumbent from %s in %g s: returning the greedy plan", settings.solver.value,
-                 settings.time_limit_s)
-        res = MilpResult("feasible", None, None, None, None, time.perf_counter() - started, "time limit, no incumbent")
-        notes.append("the solver found no plan within the time limit; this is the greedy plan")
-        return _finish(inst, settings, model, greedy[0], PlanStatus.FEASIBLE, notes, [res])
+        return _heuristic_plan(inst, settings, model, heuristic_routes, track, notes,
+                               "the solver found no plan within the time limit; this is the heuristic plan")
+    routes = model.decode(res.x)
+    value = _primary_value(inst, primary, routes, earliest_schedule(inst, routes))
+    proven = model.complete and res.status == "optimal"
+    solver_bound = res.bound if model.complete and res.bound is not None else -math.inf
+    track.update("solved", incumbent=value, bound=value if proven else min(u_start, solver_bound))
+    if found is not None and u_start < value - 1e-9 * (1 + abs(value)):
+        routes, value = heuristic_routes, u_start  # the solver stopped on something worse than its start
     results = [res]
-    x = res.x
-    status = PlanStatus.OPTIMAL if res.status == "optimal" else PlanStatus.FEASIBLE
+    status = PlanStatus.OPTIMAL if proven else PlanStatus.FEASIBLE
     if primary != "makespan":
-        # Lexicographic tie-break: the best makespan objective among plans with the optimal primary value.
-        remaining = None
-        if settings.time_limit_s is not None:
-            remaining = max(1.0, settings.time_limit_s - (time.perf_counter() - started))
-        cost, const = model.costs[primary]
-        j1 = float(cost @ res.x)
+        # Lexicographic tie-break: the best makespan objective among plans with the primary value found.
+        x = model.encode(routes, earliest_schedule(inst, routes)) if model.encode is not None else res.x
+        cost, _ = model.costs[primary]
+        j1 = float(cost @ (x if x is not None else res.x))
         cap = j1 + 1e-7 * (1.0 + abs(j1))
         try:
-            res2 = _run(model, "makespan", settings, remaining, extra=(cost, cap))
+            res2 = _run(model, "makespan", settings, _solver_limit(track, floor=1.0), extra=(cost, cap), x0=x,
+                        cpu_share=track.cpu_share())
         except NoPlanInTimeError:
             res2 = MilpResult("no_solution", None, None, None, None, 0.0, "tie-break: no incumbent in time")
         results.append(res2)
         if res2.x is not None:
-            x = res2.x
+            routes = model.decode(res2.x)
             if res2.status != "optimal":
                 status = PlanStatus.FEASIBLE
-    return _finish(inst, settings, model, model.decode(x), status, notes, results)
+        else:
+            status = PlanStatus.FEASIBLE
+    if status == PlanStatus.FEASIBLE and track.within(None) and model.complete and primary == "makespan":
+        status = PlanStatus.OPTIMAL  # the bound closed the gap (e.g. the LP bound equals the solver's plan)
+    return _finish(inst, settings, model, routes, status, notes, results, track)
+
+
+def _as_routes(visits) -> Routes:
+    return tuple(tuple((int(j), Task(k)) for j, k in r) for r in visits)
+
+
+def _primary_value(inst: Instance, primary: str, routes: Routes, sched: "Schedule | None") -> float:
+    """The primary objective (makespan objective or flight time, expected values) of routes at `sched`."""
+    if sched is None:
+        return math.inf
+    p = inst.problem
+    mean = inst.mean
+    if primary == "flight-time":
+        total = 0.0
+        for v, visits in enumerate(routes):
+            prev = p.source_node(v)
+            for j, k in visits:
+                total += float(inst.tracks[mean, v, k, prev, j])
+                prev = j
+        return total
+    times = [float(sched.tracks[v][q, mean]) for v in range(len(routes)) for q in range(len(routes[v]))]
+    verify = [float(sched.tracks[v][q, mean]) for v in range(len(routes)) for q, (_, k) in enumerate(routes[v])
+              if k == Task.VERIFY]
+    return max(verify + [0.0]) + p.task_weight * sum(times)
+
+
+def _expired(track: _Tracker) -> bool:
+    left = track.remaining()
+    return left is not None and left <= FINISH_S
+
+
+def _solver_limit(track: _Tracker, floor: float = 0.05) -> float | None:
+    left = track.remaining()
+    return None if left is None else max(floor, left - FINISH_S)
+
+
+def _heuristic_plan(inst: Instance, settings: Settings, model: Model | None, routes: Routes, track: _Tracker,
+                    notes: list[str], why: str) -> Plan:
+    """The heuristic's plan, returned when the bound proves it (within the gap asked for) or time ran out."""
+    status = PlanStatus.OPTIMAL if track.within(None) and settings.objective != Objective.FLIGHT_TIME \
+        else PlanStatus.FEASIBLE  # flight-time: its makespan tie-break is not proven
+    if status == PlanStatus.FEASIBLE:
+        notes.append(why)
+    log.info("%s (gap %s)", why, track.gap)
+    if model is None:
+        model = Model(name=settings.formulation, milp=_EMPTY, costs={}, decode=lambda x: routes)
+    res = MilpResult("feasible", None, None, None, None, 0.0, why)
+    return _finish(inst, settings, model, routes, status, notes, [res], track)
 
 
 def _finish(inst: Instance, settings: Settings, model: Model, routes: Routes, status: PlanStatus, notes: list[str],
-            results: list[MilpResult]) -> Plan:
+            results: list[MilpResult], track: _Tracker) -> Plan:
     sched = earliest_schedule(inst, routes)
     if sched is None:
         raise PlannerError(f"formulation {model.name!r} returned routes that admit no schedule: {routes}")
-    seconds = sum(r.seconds for r in results)
-    plan = _assemble(inst, settings, model, routes, sched, status, notes, results, seconds)
+    plan = _assemble(inst, settings, model, routes, sched, status, notes, results, track)
     problems = validate_plan(inst.problem, plan)
     if problems:
         raise PlannerError(f"formulation {model.name!r} produced an invalid plan: " + "; ".join(problems[:5]))
@@ -437,7 +577,8 @@ class NoPlanInTimeError(InfeasibleError):
 
 
 def _run(model: Model, objective: str, settings: Settings, limit: float | None,
-         extra: tuple[np.ndarray, float] | None = None, x0: np.ndarray | None = None) -> MilpResult:
+         extra: tuple[np.ndarray, float] | None = None, x0: np.ndarray | None = None, relax: bool = False,
+         gap: float | None = None, cpu_share: float = 1.0) -> MilpResult:
     milp = model.milp
     cost, _ = model.costs[objective]
     milp = replace(milp, cost=np.asarray(cost, dtype=float))
@@ -451,20 +592,24 @@ def _run(model: Model, objective: str, settings: Settings, limit: float | None,
                        a_val=np.concatenate([milp.a_val, row_cost[nz]]),
                        row_lb=np.append(milp.row_lb, -math.inf),
                        row_ub=np.append(milp.row_ub, cap))
-    res = solve_milp(milp, settings.solver.value, limit, x0=x0)
-    log.info("%s/%s on %s: %s in %.3f s (%s)", model.name, settings.solver.value, objective, res.status, res.seconds,
-             res.raw_status)
+    # Bonmin solves no plain LP through CasADi's MILP path: the relaxation goes to HiGHS whatever the solver.
+    solver = "highs" if relax else settings.solver.value
+    res = solve_milp(milp, solver, limit, x0=x0, relax=relax, gap=gap, cpu_share=cpu_share)
+    log.info("%s/%s on %s%s: %s in %.3f s (%s)", model.name, solver, objective, " (LP)" if relax else "", res.status,
+             res.seconds, res.raw_status)
     if res.status == "infeasible":
         raise InfeasibleError("no plan exists: the solver proved no plan exists")
     if res.status == "no_solution":
         raise NoPlanInTimeError(f"no plan found within the time limit of {limit:g} s")
+    if relax and res.status != "optimal":
+        raise PlannerError(f"LP relaxation: {res.raw_status}")
     if res.status not in ("optimal", "feasible") or res.x is None:
-        raise PlannerError(f"solver {settings.solver.value} failed: {res.raw_status}")
+        raise PlannerError(f"solver {solver} failed: {res.raw_status}")
     return res
 
 
 def _assemble(inst: Instance, settings: Settings, model: Model, routes: Routes, sched: Schedule,
-              status: PlanStatus, notes: list[str], results: list[MilpResult], seconds: float) -> Plan:
+              status: PlanStatus, notes: list[str], results: list[MilpResult], track: _Tracker) -> Plan:
     p = inst.problem
     mean = inst.mean
     tasks: list[PlannedTask] = []
@@ -494,15 +639,20 @@ def _assemble(inst: Instance, settings: Settings, model: Model, routes: Routes, 
                 prev = j
     else:
         objective = float(sum(1 for r in plan_routes if r.end == RouteEnd.SINK))
-    gap: float | None = 0.0
-    if status == PlanStatus.FEASIBLE:
-        last = results[-1] if results[-1].x is not None else results[0]
-        gap = last.gap  # None when the solver proves no bound (CBC through CasADi)
+    # The proof: the tracker's bound is on the primary objective of the plans it saw; the plan returned is the
+    # best of them up to the tie-break, which does not change the primary value.
+    primary = _primary_value(inst, "flight-time" if settings.objective == Objective.FLIGHT_TIME else "makespan",
+                             routes, sched)
+    bound = primary if status == PlanStatus.OPTIMAL else min(track.bound, primary)
+    if settings.objective == Objective.SURVIVORS:
+        bound = objective  # constant whatever the plan: proven
+    gap = 0.0 if status == PlanStatus.OPTIMAL else relative_gap(objective, bound)
+    seconds = time.perf_counter() - track.started
     raw = " | ".join(r.raw_status for r in results)
     return Plan(
         status=status, objective_name=settings.objective.value, objective=objective, makespan=makespan,
         tasks=tuple(tasks), departures=tuple(Departure(v, delays[v]) for v in range(p.n_vehicles)),
         routes=tuple(plan_routes), model=model.size,
-        solver=SolverReport(settings.solver.value, seconds, gap, raw),
+        solver=SolverReport(settings.solver.value, seconds, gap, raw, bound),
         fuzzy=settings.fuzzy.value, alpha=inst.alpha, separation=p.separation, notes=tuple(notes), done=p.done,
         clock_s=p.clock_s, meta=p.meta)

@@ -149,14 +149,16 @@ def test_lp_relaxation_is_tighter_than_the_papers() -> None:
 
 def test_time_limit_returns_a_valid_incumbent() -> None:
     """With a time limit far too short to prove a 5 x 8 instance, fast returns a valid plan (the heuristic's or
-    the solver's incumbent, status feasible with a gap, None for CBC) or proves it; never nothing."""
+    the solver's incumbent, status feasible) with a proven gap, or proves it; never nothing."""
     rng = np.random.default_rng(5)
     problem = Problem.from_table(random_table(rng, 5, 8, per_vehicle=True))
     plan = solve(problem, Settings(formulation="fast", solver="cbc", time_limit_s=0.3))
     assert validate_plan(problem, plan) == []
     assert plan.status.value in ("optimal", "feasible")
-    if plan.status.value == "feasible":
-        assert plan.solver.gap is None
+    assert plan.solver.gap is not None and plan.solver.bound is not None
+    assert plan.solver.bound <= plan.objective + 1e-9
+    if plan.status.value == "optimal":
+        assert plan.solver.gap == 0.0
 
 
 def test_cli_plans_with_fast_on_every_solver(tmp_path: Path) -> None:

@@ -148,19 +148,18 @@ def test_all_three_solvers_agree_on_a_two_target_instance() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("solver", ["highs", "cbc"])
 def test_time_limit_returns_the_incumbent_with_status_feasible(solver: str) -> None:
-    """The paper model of a 4 x 6 per-vehicle instance cut at 3 s returns its incumbent: status feasible, gap a number for HiGHS and
-    null for CBC (and for the greedy plan returned when the solver found none in time), and the plan is valid."""
+    """The paper model of a 4 x 6 per-vehicle instance cut at 3 s returns its incumbent: status feasible, a proven
+    bound and gap for both solvers (avops's own where the solver reports none), and the plan is valid."""
     p = Problem.from_table(random_table(np.random.default_rng(7), 4, 6, per_vehicle=True, separation=0.5,
                                         task_weight=0.05))
     plan = solve(p, Settings(solver=solver, formulation="paper", time_limit_s=3.0))
     assert plan.status.value == "feasible"
     assert validate_plan(p, plan) == []
-    greedy = any("greedy plan" in note for note in plan.notes)  # the solver found nothing in time (heavy load)
-    if solver == "highs" and not greedy:
-        assert plan.solver.gap is not None and plan.solver.gap > 0
-    else:
-        assert plan.solver.gap is None
-        assert json.loads(plan.to_json())["solver"]["gap"] is None
+    assert plan.solver.gap is not None and plan.solver.gap > 0
+    data = json.loads(plan.to_json())["solver"]
+    assert data["gap"] == pytest.approx(plan.solver.gap) and data["bound"] <= plan.objective
+    best = solve(p, Settings(formulation="fast"))  # the proven optimum
+    assert best.status.value == "optimal" and plan.solver.bound <= best.objective + 1e-6
 
 
 def test_unknown_formulation_is_a_usage_error() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Optional
 
@@ -13,7 +14,7 @@ from rich.table import Table
 from logs import limits
 from logs.files import atomic_write, refuse_input_as_output, require_regular
 from mission.cliapp import app, check_number
-from planner import FORMULATIONS, Objective, Plan, Problem, Settings, solve
+from planner import FORMULATIONS, Objective, Plan, Problem, Progress, Settings, solve
 from planner.settings import FuzzyMethod, Solver
 
 
@@ -55,9 +56,10 @@ def _print_plan(console: Console, problem: Problem, plan: Plan) -> None:
         tasks.add_row(str(d.target + 1), d.task.label, "-" if d.vehicle is None else str(d.vehicle + 1),
                       _fmt(d.time), "done")
     console.print(tasks)
-    gap = "unknown (CBC reports no bound)" if plan.solver.gap is None else f"{plan.solver.gap:.3g}"
+    gap = "unknown" if plan.solver.gap is None else f"{100 * plan.solver.gap:.3g} %"
+    bound = "" if plan.solver.bound is None else f" (bound {plan.solver.bound:.6g})"
     console.print(f"objective ({plan.objective_name}) [bold]{plan.objective:.6g}[/bold], makespan "
-                  f"{plan.makespan:.6g}, survivors {plan.survivors}; status {plan.status.value}, gap {gap}")
+                  f"{plan.makespan:.6g}, survivors {plan.survivors}; status {plan.status.value}, gap {gap}{bound}")
     m = plan.model
     console.print(f"model {m.formulation}: {m.binary} binary + {m.continuous} continuous variables, "
                   f"{m.equality} equality + {m.inequality} inequality rows; solver {plan.solver.name} "
@@ -82,13 +84,17 @@ def plan_command(
     alpha_sweep: Optional[str] = typer.Option(None, "--alpha-sweep",
                                               help="Solve robust at each of A,B,.. and print makespan against alpha."),
     time_limit: Optional[float] = typer.Option(None, "--time-limit",
-                                               help="Seconds per solver call; the best plan found is returned."),
+                                               help="Wall seconds for the whole solve; the best plan found is "
+                                                    "returned with its proven gap."),
+    gap: Optional[float] = typer.Option(None, "--gap",
+                                        help="Stop as soon as the proven relative gap is at most this (e.g. 0.01)."),
     out: Optional[Path] = typer.Option(None, "--out", help="Write the plan JSON to this file."),
     as_json: bool = typer.Option(False, "--json", help="Print only the plan JSON on stdout."),
 ) -> None:
     """Plan a flight-time table: the optimal assignment and schedule of classify, attack and verify tasks."""
     check_number("--alpha", alpha, 0.0, 1.0)
     check_number("--time-limit", time_limit, 0.0, above=True)
+    check_number("--gap", gap, 0.0, 0.999)
     if formulation not in FORMULATIONS:
         raise typer.BadParameter(f"expected one of {', '.join(FORMULATIONS)}, found {formulation!r}",
                                  param_hint="--formulation")
@@ -106,7 +112,8 @@ def plan_command(
     limits.check("vehicles", problem.n_vehicles, f"{table}: vehicles")
     stdout = Console(highlight=False, soft_wrap=True)
     stderr = Console(stderr=True, highlight=False)
-    base = dict(objective=objective, solver=solver, formulation=formulation, fuzzy=fuzzy, time_limit_s=time_limit)
+    base = dict(objective=objective, solver=solver, formulation=formulation, fuzzy=fuzzy, time_limit_s=time_limit,
+                gap=gap)
 
     if alpha_sweep is not None:
         rows = []
@@ -131,9 +138,10 @@ def plan_command(
         return
 
     settings = Settings(alpha=0.5 if alpha is None else alpha, **base)
-    with stderr.status(f"solving {problem.n_targets} targets x {problem.n_vehicles} vehicles with "
-                       f"{solver.value} ({formulation}) ..."):
-        plan = solve(problem, settings)
+    what = f"{problem.n_targets} targets x {problem.n_vehicles} vehicles, {solver.value} ({formulation})"
+    # The live line (a terminal only: rich draws nothing otherwise): the incumbent and the bound as they improve.
+    with stderr.status(f"{what}: starting ...") as status:
+        plan = solve(problem, settings, progress=lambda p: status.update(f"{what}: {_progress_text(p)}"))
     text = plan.to_json()
     if out is not None:
         _write(out, text)
@@ -141,6 +149,13 @@ def plan_command(
         print(text)
     else:
         _print_plan(stdout, problem, plan)
+
+
+def _progress_text(p: Progress) -> str:
+    inc = "none yet" if p.incumbent is None else f"{p.incumbent:.6g}"
+    bound = f"{p.bound:.6g}" if math.isfinite(p.bound) else "-"
+    gap = "" if p.gap is None else f" (gap {100 * p.gap:.3g} %)"
+    return f"{p.elapsed_s:.1f} s, {p.phase}: incumbent {inc}, bound {bound}{gap}"
 
 
 def _write(path: Path, text: str) -> None:

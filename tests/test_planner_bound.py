@@ -1,0 +1,114 @@
+"""Every plan's proven bound and gap: bound <= the true optimum (brute force, or a long solve) whether or not the
+time limit struck, for every formulation and solver; --gap stops within the gap asked for; progress reports."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from brute_force import brute_force, random_table
+from planner import InfeasibleError, Problem, Progress, Settings, solve, validate_plan
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# (formulation, solver, time limit s, gap): no limit; a limit that strikes before anything is solved; a paper
+# model cut short; a gap to stop at.
+CONFIGS = [("fast", "cbc", None, None), ("fast", "highs", 1e-3, None), ("paper", "cbc", 0.05, None),
+           ("fast", "cbc", None, 0.3), ("paper", "highs", None, 0.2), ("fast", "bonmin", 1e-3, None)]
+
+
+def _instance(seed: int) -> tuple[Problem, str]:
+    rng = np.random.default_rng(9100 + seed)
+    n = int(rng.integers(1, 3))
+    w = int(rng.integers(n + 1, 5))
+    table = random_table(rng, n, w, per_vehicle=bool(rng.random() < 0.6), fuzzy=bool(rng.random() < 0.2))
+    if rng.random() < 0.2:
+        table["endurance"] = round(float(rng.uniform(6, 20)), 1)
+    return Problem.from_table(table), ["makespan", "makespan", "flight-time"][seed % 3]
+
+
+def _check(problem: Problem, plan, optimum: float, gap: float | None, what: str) -> None:
+    s = plan.solver
+    assert validate_plan(problem, plan) == [], what
+    assert s.bound is not None and s.gap is not None, what
+    tol = 1e-6 * (1 + abs(optimum))
+    assert s.bound <= optimum + tol, f"{what}: bound {s.bound} above the optimum {optimum}"
+    assert s.bound <= plan.objective + tol and plan.objective >= optimum - tol, what
+    assert s.gap == pytest.approx(max(0.0, plan.objective - s.bound) / abs(plan.objective), abs=1e-9), what
+    if plan.status.value == "optimal":
+        assert plan.objective == pytest.approx(optimum, rel=1e-6, abs=1e-6) and s.gap == 0.0, what
+    if gap is not None and plan.status.value == "feasible" and not any("time limit" in n for n in plan.notes):
+        assert s.gap <= gap + 1e-9, what
+
+
+@pytest.mark.slow
+def test_bound_is_below_the_brute_force_optimum_on_every_solver_with_and_without_a_limit() -> None:
+    """On 40 seeded instances (n <= 2, w <= 4; makespan and flight-time; crisp and fuzzy; tight endurance) every
+    plan of every configuration (fast and paper; cbc, highs, bonmin; no limit, a limit that strikes at once, a
+    gap) carries a bound <= the brute-force optimum and the gap (objective - bound) / objective; a plan proven
+    optimal is the optimum, and a plan stopped by --gap is within it."""
+    struck = proven = 0
+    for seed in range(40):
+        problem, objective = _instance(seed)
+        best = brute_force(problem, objective)
+        for k, (form, solver, limit, gap) in enumerate(CONFIGS):
+            if solver == "bonmin" and seed % 4:
+                continue  # Bonmin is the slow one: every fourth instance
+            settings = Settings(objective=objective, solver=solver, formulation=form, time_limit_s=limit, gap=gap)
+            what = f"seed {seed} {objective} {form}/{solver} limit {limit} gap {gap}"
+            try:
+                plan = solve(problem, settings)
+            except InfeasibleError:
+                assert not best.feasible or limit is not None, what
+                continue
+            assert best.feasible, what
+            _check(problem, plan, best.primary, gap, what)
+            struck += plan.status.value == "feasible" and limit is not None
+            proven += plan.status.value == "optimal"
+    assert struck >= 20 and proven >= 60, (struck, proven)
+
+
+def _bench_table(seed: int, n: int, w: int) -> dict:
+    """The benchmark's generator (benchmarks/planner.py): per-vehicle, per-task times around a map."""
+    spec = importlib.util.spec_from_file_location("planner_benchmark", ROOT / "benchmarks" / "planner.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench.random_table(seed, n, w)
+
+
+@pytest.mark.slow
+def test_bound_of_a_cut_solve_is_below_the_long_solves_optimum() -> None:
+    """A 5 x 8 benchmark instance cut at 0.5 s and at 2 s (cbc, highs) carries a bound <= the optimum that a
+    solve without a limit proves; the progress reports never lose ground (incumbent falls, bound rises)."""
+    problem = Problem.from_table(_bench_table(0, 5, 8))
+    exact = solve(problem, Settings())
+    assert exact.status.value == "optimal"
+    for solver, limit in (("cbc", 0.5), ("highs", 2.0), ("cbc", 2.0)):
+        seen: list[Progress] = []
+        plan = solve(problem, Settings(solver=solver, time_limit_s=limit), progress=seen.append)
+        _check(problem, plan, exact.objective, None, f"{solver} limit {limit}")
+        assert seen and all(a.bound <= b.bound + 1e-12 for a, b in zip(seen, seen[1:]))
+        incumbents = [p.incumbent for p in seen if p.incumbent is not None]
+        assert all(a >= b - 1e-12 for a, b in zip(incumbents, incumbents[1:]))
+        assert plan.solver.bound >= seen[-1].bound - 1e-9 or plan.status.value == "optimal"
+
+
+def test_gap_flag_on_the_command_line(tmp_path: Path) -> None:
+    """`avops plan --gap 0.5 --json` stops within 50 % and writes the bound and the gap; a gap outside [0, 1)
+    is a usage error (exit 2)."""
+    table = tmp_path / "t.json"
+    table.write_text(json.dumps(_bench_table(1, 4, 6)))
+    out = subprocess.run([sys.executable, "-m", "mission", "plan", str(table), "--gap", "0.5", "--json"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
+    assert data["solver"]["gap"] <= 0.5 and data["solver"]["bound"] <= data["objective"]
+    bad = subprocess.run([sys.executable, "-m", "mission", "plan", str(table), "--gap", "1.5"],
+                         capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert bad.returncode == 2 and "--gap" in bad.stderr
