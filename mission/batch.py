@@ -578,6 +578,8 @@ def open_client(workers: int | None = None, scheduler: str | None = None, securi
         sec = load_security(security) if security is not None else None
         if scheduler.startswith("tls://") and sec is None:
             raise BatchInputError(f"--scheduler {scheduler}: a TLS scheduler needs --security FILE (the cluster's Dask configuration)")
+        if sec is None:
+            log.warning("--scheduler %s: an unsecured Dask scheduler runs code for anyone who reaches it (README: a secured cluster)", scheduler)
         try:
             client = Client(scheduler, timeout="15s", security=sec)
         except (OSError, TimeoutError) as exc:
@@ -843,15 +845,23 @@ def generated_table(seed: int, targets: int, vehicles: int) -> dict[str, Any]:
 
 
 def time_cell(targets: int, vehicles: int, seeds: Sequence[int], settings: dict[str, Any]) -> dict[str, Any]:
-    """The Dask task of one grid cell: plan each seed's generated instance with planner.solve; seconds and statuses."""
+    """The Dask task of one grid cell: plan each seed's generated instance with planner.solve; seconds and statuses.
+
+    An instance's time limit (settings["time_limit_s"]) covers checking its table and solving: the solver gets what
+    the checks left, and none when they used it all (status "none", as when the limit strikes before any plan)."""
     from planner import InfeasibleError, NoPlanInTimeError, Problem, Settings, solve  # noqa: PLC0415
 
+    limit_s = settings.get("time_limit_s")
     seconds, statuses, objectives = [], [], []
     for seed in seeds:
-        problem = Problem.from_table(generated_table(seed, targets, vehicles), source=f"generated {targets}x{vehicles} seed {seed}")
+        table = generated_table(seed, targets, vehicles)
         start = time.perf_counter()
+        problem = Problem.from_table(table, source=f"generated {targets}x{vehicles} seed {seed}")
+        left_s = None if limit_s is None else limit_s - (time.perf_counter() - start)
         try:
-            plan = solve(problem, Settings(**settings))
+            if left_s is not None and left_s <= 0:
+                raise NoPlanInTimeError(f"checking the table took the whole time limit of {limit_s} s")
+            plan = solve(problem, Settings(**{**settings, **({} if left_s is None else {"time_limit_s": left_s})}))
             status, objective = plan.status.value, plan.objective
         except NoPlanInTimeError:
             status, objective = "none", None  # the time limit struck before any plan

@@ -273,6 +273,17 @@ def test_plan_grid_beyond_the_limits_is_refused_up_front(tmp_path: Path) -> None
     assert not (tmp_path / "g").exists()
 
 
+def test_a_plan_grid_cell_keeps_to_its_time_limit() -> None:
+    """An instance's --time-limit covers checking its table and solving: with a limit shorter than the checks no
+    solver runs (status none, no plan), however quick its heuristic; with room, the same instances are solved."""
+    from mission.batch import time_cell
+
+    tight = time_cell(3, 4, [0, 1], {"time_limit_s": 1e-6})
+    assert tight["statuses"] == ["none", "none"] and tight["objectives"] == [None, None]
+    roomy = time_cell(3, 4, [0, 1], {"time_limit_s": 60.0})
+    assert roomy["statuses"] == ["optimal", "optimal"] and all(o > 0 for o in roomy["objectives"])
+
+
 @pytest.mark.parametrize("command", ["times", "plan", "import", "run"])
 def test_a_fifo_as_input_is_refused_at_once(tmp_path: Path, command: str) -> None:
     """A FIFO as the scenario, table or mission file (reading it would wait for a writer forever): exit 2 at once."""
@@ -302,10 +313,14 @@ def test_a_damaged_table_cache_entry_is_rebuilt(tmp_path: Path, monkeypatch: pyt
     (entry,) = list(_cache_dir().iterdir())
     whole = entry.read_text()
     assert flight_table(sc, opts, text) == first and not caplog.text  # a sound entry is used as it is
-    edited = json.loads(whole)
-    edited["table"]["separation"] = 99.0
-    for damage in ("{}", whole[: len(whole) // 2], json.dumps(edited)):
-        entry.write_text(damage)
+
+    def edited() -> str:
+        entry_data = json.loads(whole)
+        entry_data["table"]["separation"] = 99.0
+        return json.dumps(entry_data)
+
+    for damage in (lambda: "{}", lambda: whole[: len(whole) // 2], edited):
+        entry.write_text(damage())
         with caplog.at_level(logging.WARNING, logger="mission.run"):
             again = flight_table(sc, opts, text)
         assert again == first
