@@ -192,7 +192,7 @@ def test_generated_tables_are_valid_and_seeded() -> None:
     (["batch", "examples/paper.toml", "--runs", "2", "--vary", "gusts"], "BatchInputError: --vary: expected a comma-separated subset"),
     (["batch", "examples/paper.toml"], "BatchInputError: --runs: expected a number of runs >= 1, found none"),
     (["batch", "--runs", "2"], "BatchInputError: SCENARIO: expected a scenario TOML (or --plan-only), found none"),
-    (["batch", "examples/paper.toml", "--runs", "2", "--scheduler", "localhost"], "BatchInputError: --scheduler: expected an address like tcp://HOST:8786, found 'localhost'"),
+    (["batch", "examples/paper.toml", "--runs", "2", "--scheduler", "localhost"], "BatchInputError: --scheduler: expected an address like tls://HOST:8786, found 'localhost'"),
     (["batch", "examples/paper.toml", "--runs", "2", "--scheduler", "tcp://127.0.0.1:1", "--workers", "2"], "BatchInputError: --workers: sizes the LocalCluster only"),
     (["batch", "--plan-only", "--grid", "targets=3..6"], "BatchInputError: --grid: expected targets=N..M,vehicles=N..M, found no vehicles"),
     (["batch", "examples/nope.toml", "--runs", "2"], "nope.toml"),
