@@ -377,6 +377,7 @@ class FlownPoint:
     time_s: float
     visit: int
     turnaround: bool = False
+    leg_start_s: float = 0.0  # the model's time at which the leg to this point's visit begins
 
 
 def is_turnaround(previous: Visit | None, visit: Visit) -> bool:
@@ -405,7 +406,7 @@ def route_points(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], p
             path = leg_path(pose, alt, visit.alt_m, perf, we, wn, turnaround=turn, wait_s=visit.planned_time_s - now - path.time_s)
         for p in path.points:
             out.append(FlownPoint(p.kind, frame.from_enu(p.east_m, p.north_m).with_alt(visit.alt_m), now + p.time_s, k,
-                                  turn and p.kind is PointKind.LOOP))
+                                  turn and p.kind is PointKind.LOOP, now))
         end = path.end
         here, heading, alt = frame.from_enu(end.east_m, end.north_m), end.heading_deg, visit.alt_m
         now += path.time_s

@@ -143,9 +143,12 @@ def task_record(mission: VehicleMission | None, seq: int | None, alt_tolerance_m
     radius_m = float(item.param2) if item.command == MavCmd.NAV_WAYPOINT and item.param2 > 0 else ACCEPTANCE_RADIUS_M
     acceptance = Acceptance(alt_m=amsl_m(seq), radius_m=radius_m, alt_tolerance_m=alt_tolerance_m)
     previous = next((k for k in range(seq - 1, -1, -1) if mission.roles[k].kind is RoleKind.TASK), None)
-    return {"planned_alt_m": acceptance.alt_m, "acceptance_radius_m": acceptance.radius_m,
-            "alt_tolerance_m": acceptance.alt_tolerance_m,
-            "leg_start_alt_m": amsl_m(previous) if previous is not None else float(mission.home_alt_m)}
+    out = {"planned_alt_m": acceptance.alt_m, "acceptance_radius_m": acceptance.radius_m,
+           "alt_tolerance_m": acceptance.alt_tolerance_m,
+           "leg_start_alt_m": amsl_m(previous) if previous is not None else float(mission.home_alt_m)}
+    if mission.roles[seq].model_leg_s is not None:
+        out["model_leg_s"] = mission.roles[seq].model_leg_s  # the model's time of the leg, for model-against-flight checks
+    return out
 
 
 def slowest_arrival_s(dist_m: float, airspeed_m_s: float, wind_m_s: float, floor_m_s: float, decel_m_s2: float) -> float:

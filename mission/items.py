@@ -235,6 +235,7 @@ class ItemRole:
     task: str | None = None
     planned_time_s: float | None = None
     flown_time_s: float | None = None
+    model_leg_s: float | None = None  # a task's: the model's time for the leg that ends in it, at cruise
 
 
 @dataclass(frozen=True)
@@ -473,7 +474,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             if pt.kind is PointKind.TASK:
                 role = ItemRole(RoleKind.TASK, target=tname, task=v.task.value,
                                 planned_time_s=v.planned_time_s if v.planned_time_s is not None else pt.time_s,
-                                flown_time_s=pt.time_s)
+                                flown_time_s=pt.time_s, model_leg_s=pt.time_s - pt.leg_start_s)
                 if v.task is Task.ATTACK and opts.attack_end is AttackEnd.LOITER:
                     add(role, MavCmd.NAV_LOITER_UNLIM, place, place.alt_m, param3=loiter_radius_m)
                     continue

@@ -81,6 +81,7 @@ class RunOptions:
     turbulence: str | None = None
     loss: float = 0.0
     fail_vehicle_at_s: tuple[str, float] | None = None  # planted fault: kill this vehicle at this mission time
+    pace: bool = True  # False: no pacing and no holds (the missions flown as built: model against flight)
 
 
 @dataclass
@@ -372,6 +373,8 @@ class Run:
             performance={v.name: leg_performance(v.aircraft) for v in sc.vehicles},
             wind_speed_m_s=sc.environment.wind_speed_m_s, wind_from_deg=sc.environment.wind_from_deg)
         self.executive.start_clock(math.inf)  # nobody is silent before the clock runs
+        if not self.opts.pace:
+            self.executive.suspend(math.inf)
         for name in self.sim_names:
             self.executive.set_clock_zero(name, 0.0)
         self.timings_s["connect"] = time.perf_counter() - t0 - self.timings_s["fleet_start"]

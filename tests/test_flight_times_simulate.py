@@ -7,10 +7,12 @@ import math
 import statistics
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
+from dynamics import dubins, task_geometry
 from dynamics import flight_time as ft
 from dynamics.aircraft import aircraft_names
 from dynamics.geodesy import GeoPoint, direct, inverse
@@ -40,7 +42,7 @@ def test_simulated_straight_leg_is_distance_over_airspeed() -> None:
     target = direct(start, 40.0, 3000.0)
     leg = ft.Leg("c172p", start, inverse(start, target).azimuth1_deg % 360.0, target, ft.Task.CLASSIFY)
     t = ft.simulate_leg_time(leg)
-    assert t.time_s == pytest.approx(3000.0 / ft.leg_performance("c172p").tas_m_s, rel=0.01)
+    assert t.time_s == pytest.approx((3000.0 - ft.ACCEPTANCE_RADIUS_M) / ft.leg_performance("c172p").tas_m_s, rel=0.01)
     assert t.passes == 1
 
 
@@ -55,24 +57,31 @@ def test_simulated_turnaround_ends_over_the_target_low_enough() -> None:
 
 
 @pytest.mark.parametrize("aircraft, extra_s, wind", [("c172p", 30.0, (0.0, 0.0)), ("t6texan2", 20.0, (5.0, 250.0))])
-def test_detour_through_its_point_takes_the_extra_time_in_jsbsim(aircraft: str, extra_s: float, wind: tuple[float, float]) -> None:
-    """`detour_point`: abeam the middle of the line, on the heading's side; flown in JSBSim (start → via, then
-    via → target from the arrival heading) it takes the direct flight's time plus `extra_s` within 2 s."""
+def test_a_wait_flown_as_a_detour_takes_its_time_in_jsbsim(aircraft: str, extra_s: float, wind: tuple[float, float]) -> None:
+    """A leg the plan wants `extra_s` longer than the direct flight is flown through a detour abeam the middle of
+    the line, on the heading's side (task_geometry.route_points); flown in JSBSim (start → via, then on from the
+    via's acceptance with the arrival heading) it takes the planned time less the lead within 2 s."""
     start, target = GeoPoint(47.0, 8.0, 800.0), GeoPoint(47.045, 8.0, 800.0)  # 5 km due north
     heading = 20.0  # a little east of the line: the detour goes east
-    via = ft.detour_point(start, heading, target, aircraft, extra_s, *wind)
-    assert via is not None and via.alt_m == start.alt_m
-    assert inverse(start, via).distance_m == pytest.approx(inverse(via, target).distance_m, abs=1.0)
+    perf = ft.leg_performance(aircraft)
+    direct_s = ft.model_leg_time(ft.Leg(aircraft, start, heading, target, ft.Task.CLASSIFY, False, *wind)).time_s
+    visit = task_geometry.Visit(target, ft.Task.CLASSIFY, 800.0, direct_s + extra_s)
+    points = task_geometry.route_points(start, heading, [visit], perf, *wind)
+    assert [p.kind for p in points] == [task_geometry.PointKind.DETOUR, task_geometry.PointKind.TASK]
+    via = points[0].position
+    assert inverse(start, via).distance_m == pytest.approx(inverse(via, target).distance_m, rel=0.01)
     assert via.lon_deg > 8.0
-    assert ft.detour_point(start, heading, target, aircraft, 0.0, *wind) is None
+    # no wait, no detour
+    assert len(task_geometry.route_points(start, heading, [replace(visit, planned_time_s=direct_s)], perf, *wind)) == 1
 
     def flown(a: GeoPoint, hdg: float, b: GeoPoint) -> ft.LegTime:
         return ft.simulate_leg_time(ft.Leg(aircraft, a, hdg, b, ft.Task.CLASSIFY, False, *wind))
 
-    direct_s = flown(start, heading, target).time_s
-    first = flown(start, heading, via)
-    second = flown(via, first.arrival_heading_deg, target)
-    assert first.time_s + second.time_s == pytest.approx(direct_s + extra_s, abs=2.0)
+    first = flown(start, heading, via.with_alt(800.0))
+    we, wn = dubins.wind_vector_m_s(*wind)
+    on = task_geometry.accepted_at(via.with_alt(800.0), first.arrival_heading_deg, perf, we, wn)
+    second = flown(on, first.arrival_heading_deg, target)
+    assert first.time_s + second.time_s == pytest.approx(direct_s + extra_s - task_geometry.WAIT_LEAD_S, abs=2.0)
 
 
 def test_simulate_table_through_the_cli(tmp_path: Path) -> None:
