@@ -49,6 +49,7 @@ margin (the model's measured error against JSBSim and the turbulence it cannot f
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import functools
 import json
@@ -806,12 +807,7 @@ def build_table(
             "wind_speed_sd_m_s": environment.wind_speed_sd_m_s,
             "wind_from_sd_deg": environment.wind_from_sd_deg,
         },
-        "heights": {
-            "classify_agl_m": heights.classify_agl_m,
-            "attack_agl_m": heights.attack_agl_m,
-            "verify_agl_m": heights.verify_agl_m,
-            "altitude_step_m": heights.altitude_step_m,
-        },
+        "heights": dataclasses.asdict(heights),
         "targets": [{"name": t.name, "position": _pos(t.position)} for t in targets],
         "vehicles": [
             {

@@ -52,6 +52,15 @@ class TaskHeights:
     verify_agl_m: float = 200.0
     altitude_step_m: float = 30.0
 
+    @classmethod
+    def of(cls, section: object) -> TaskHeights:
+        """The heights of a scenario's [tasks] section (its pydantic model or a mapping); defaults where absent."""
+        values = {}
+        for name in ("classify_agl_m", "attack_agl_m", "verify_agl_m", "altitude_step_m"):
+            value = section.get(name) if isinstance(section, dict) else getattr(section, name, None)
+            values[name] = float(value) if value is not None else getattr(cls, name)
+        return cls(**values)
+
     def agl_m(self, task: Task) -> float:
         """Height of `task` above its target, metres."""
         return {Task.CLASSIFY: self.classify_agl_m, Task.ATTACK: self.attack_agl_m, Task.VERIFY: self.verify_agl_m}[task]

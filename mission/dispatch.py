@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from dynamics.geodesy import inverse_deg
+from dynamics.task_geometry import Acceptance, alt_tolerance_m
 from mission import link as mavlink
 from mission.errors import MissionError
 from mission.items import (
@@ -184,8 +185,6 @@ _PX4_SUB_RTL = 5
 
 #: loiter radius assumed until the autopilot's WP_LOITER_RAD is read (ArduPlane's default)
 DEFAULT_LOITER_RADIUS_M = 60.0
-#: an endless loiter counts as reached within this height of its altitude (the attack's descent has ended)
-ARRIVAL_ALT_TOLERANCE_M = 15.0
 
 _PROTOCOL_TYPES = frozenset(
     {"PARAM_VALUE", "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "COMMAND_ACK"}
@@ -593,7 +592,8 @@ class Dispatcher:
             return
         relative = item.frame in (MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT)
         alt_now_m = veh.relative_alt_m if relative else veh.alt_m
-        if math.isnan(alt_now_m) or abs(alt_now_m - item.z) > ARRIVAL_ALT_TOLERANCE_M:
+        # an endless loiter counts as reached at its height by the one acceptance rule (calm air's tolerance)
+        if not Acceptance(float(item.z), radius_m, alt_tolerance_m("none")).inside_height(alt_now_m):
             return
         veh.arrived.add(seq)
         role = self._role(veh, seq)

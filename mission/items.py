@@ -287,13 +287,6 @@ TASK_NAMES = tuple(t.value for t in Task)
 _POINT_ROLES = {PointKind.DETOUR: RoleKind.DETOUR, PointKind.APPROACH: RoleKind.APPROACH, PointKind.LOOP: RoleKind.LOOP}
 
 
-def task_heights_of(tasks_cfg: Any) -> TaskHeights:
-    """The scenario's [tasks] heights (pydantic section or mapping; defaults where absent)."""
-    d = TaskHeights()
-    return TaskHeights(*(float(_opt(tasks_cfg, name, getattr(d, name)))
-                         for name in ("classify_agl_m", "attack_agl_m", "verify_agl_m", "altitude_step_m")))
-
-
 def _get(obj: Any, name: str, where: str) -> Any:
     """Attribute or key `name` of a scenario part (pydantic model or plain mapping)."""
     if isinstance(obj, Mapping):
@@ -370,7 +363,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
     plan_vnames = _meta_names(plan, "vehicles", vnames)
     plan_tnames = _meta_names(plan, "targets", tnames)
     tasks_cfg = _opt(scenario, "tasks", {})
-    heights = task_heights_of(tasks_cfg)
+    heights = TaskHeights.of(tasks_cfg)
     env = _opt(scenario, "environment", {})
     wind = (float(_opt(env, "wind_speed_m_s", 0.0)) if opts.wind_speed_m_s is None else opts.wind_speed_m_s,
             float(_opt(env, "wind_from_deg", 0.0)) if opts.wind_from_deg is None else opts.wind_from_deg)

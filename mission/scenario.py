@@ -520,11 +520,10 @@ def environment_model(scenario: Scenario):  # type: ignore[no-untyped-def]
 
 
 def task_heights(scenario: Scenario):  # type: ignore[no-untyped-def]
-    """The scenario's [tasks] heights as dynamics.flight_time.TaskHeights."""
-    from dynamics.flight_time import TaskHeights
+    """The scenario's [tasks] heights as dynamics.task_geometry.TaskHeights."""
+    from dynamics.task_geometry import TaskHeights
 
-    t = scenario.tasks
-    return TaskHeights(t.classify_agl_m, t.attack_agl_m, t.verify_agl_m, t.altitude_step_m)
+    return TaskHeights.of(scenario.tasks)
 
 
 def table_legs_estimate(targets: int, vehicles: int, samples: int) -> int:

@@ -89,3 +89,40 @@ def test_vendored_table_schema_matches_shared() -> None:
             pytest.fail("../shared/table.schema.json missing beside the clone (CI=true requires it)")
         pytest.skip("../shared/table.schema.json is not beside this clone: nothing to compare the vendored copy with")
     assert ours.read_bytes() == shared.read_bytes()
+
+
+# the one flight geometry (dynamics/task_geometry.py): who may read the task-height keys, place a point at a
+# bearing and distance, or hold a tolerance or acceptance radius of their own
+HEIGHT_KEYS = {"classify_agl_m", "attack_agl_m", "verify_agl_m", "altitude_step_m"}
+GEOMETRY = "dynamics/task_geometry.py"
+# the scenario's TOML model declares the keys (the file edge); the generator draws scenario positions
+HEIGHT_KEY_EDGES = {GEOMETRY, "mission/scenario.py"}
+POINT_PLACERS = {GEOMETRY, "dynamics/geodesy.py", "dynamics/flight_time.py", "dynamics/aircraft.py", "mission/scenario_gen.py"}
+
+
+def _rel(path: Path) -> str:
+    return path.relative_to(ROOT).as_posix()
+
+
+def test_the_flight_geometry_lives_in_one_module() -> None:
+    """No module but task_geometry reads the task-height keys (the scenario model only declares them), places a
+    point at a bearing and distance (geodesy's direct), or defines a tolerance or acceptance radius of its own."""
+    offenders = []
+    for path in _sources():
+        rel = _rel(path)
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if rel not in HEIGHT_KEY_EDGES:
+                if isinstance(node, ast.Attribute) and node.attr in HEIGHT_KEYS:
+                    offenders.append(f"{rel}:{node.lineno} reads .{node.attr}")
+                if isinstance(node, ast.Constant) and node.value in HEIGHT_KEYS:
+                    offenders.append(f"{rel}:{node.lineno} names {node.value!r}")
+            if rel not in POINT_PLACERS and isinstance(node, ast.ImportFrom) and node.module == "dynamics.geodesy":
+                placed = {a.name for a in node.names} & {"direct", "direct_deg"}
+                if placed:
+                    offenders.append(f"{rel}:{node.lineno} imports {sorted(placed)} (places points)")
+            if rel != GEOMETRY and isinstance(node, ast.Assign):
+                for target in node.targets:
+                    if isinstance(target, ast.Name) and re.search(r"ALT_TOLERANCE|ACCEPTANCE_RADIUS|TURN_RADIUS", target.id):
+                        offenders.append(f"{rel}:{node.lineno} defines {target.id}")
+    assert offenders == [], "\n".join(offenders)
