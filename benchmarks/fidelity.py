@@ -38,6 +38,9 @@ from typing import Any
 # benchmarks/dynamics.py and benchmarks/logs.py are named like packages: keep this directory off the path
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
+from logs import topics  # noqa: E402
+from logs.errors import LogsError  # noqa: E402
+from logs.reader import open_log  # noqa: E402
 from mission.scenario_gen import generate_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -100,22 +103,35 @@ def _scenario_facts(text: str) -> tuple[dict[str, str], bool]:
     return {v["name"]: v["aircraft"] for v in sc.get("vehicles", [])}, calm
 
 
-def _reason(code: int, stderr: str, report: dict[str, Any] | None) -> str:
-    """Why a run did not exit 0: its error line, else what its report and log say."""
+def _log_lines(mcap: Path) -> list[dict[str, Any]]:
+    """The run's /log lines (foxglove.Log: level, message, time_s), [] when the file cannot be read."""
+    try:
+        return [m.data for m in open_log(mcap).messages(lambda topic: topic == topics.LOG)]
+    except (LogsError, OSError):
+        return []
+
+
+def _reason(code: int, stderr: str, report: dict[str, Any] | None, mcap: Path) -> str:
+    """Why a run did not exit 0: what its report and its /log say (errors, losses), else its last stderr line."""
     if code == 0:
         return ""
     lines = [ln.strip() for ln in stderr.splitlines() if ln.strip()]
-    errors = [ln for ln in lines if "Error:" in ln or "error:" in ln or "timed out" in ln]
     parts = []
     if report is not None:
         missing = [f"{t['target']} {t['task']}" for t in report["tasks"] if t["executed_s"] is None]
         if missing:
-            parts.append(f"{len(missing)} task(s) never executed ({', '.join(missing[:4])}{', ...' if len(missing) > 4 else ''})")
-    lost = [ln.split("WARNING mission.executive: ")[-1] for ln in lines if " lost: " in ln]
+            parts.append(f"{len(missing)} task(s) never executed ({', '.join(missing[:3])}{', ...' if len(missing) > 3 else ''})")
+    logged = _log_lines(mcap)
+    lost = [m for m in logged if " lost: " in m["message"]]
     if lost:
-        parts.append(f"{len(lost)} vehicle(s) lost, first: {lost[0]}")
+        parts.append(f"{len(lost)} vehicle(s) lost, first at {lost[0]['time_s']:.0f} s: {lost[0]['message']}")
+    errors = [m for m in logged if m["level"] >= topics.LogLevel.ERROR]
     if errors:
-        parts.append(errors[-1])
+        parts.append(f"{len(errors)} error(s) logged, e.g. at {errors[0]['time_s']:.0f} s: {errors[0]['message']}"
+                     + (f"; last: {errors[-1]['message']}" if len(errors) > 1 else ""))
+    raised = [ln for ln in lines if "Error:" in ln and "TasksNotExecutedError" not in ln]
+    if raised:
+        parts.append(raised[-1])
     return "; ".join(parts) or (lines[-1] if lines else f"exit {code} and nothing on stderr")
 
 
@@ -128,7 +144,7 @@ def run_seed(seed: int, workdir: Path, speedup: float, timeout_s: float = RUN_TI
     out = workdir / f"gen-{seed}.mcap"
     cmd = [sys.executable, "-m", "mission", "run", str(scenario), "--out", str(out), "--speedup", repr(speedup), "--json"]
     t0 = time.perf_counter()
-    # its own session: on a timeout the whole process tree (its vehicles) goes
+    # its own session, killed whole on a timeout (its vehicles watch it and exit when it dies)
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         stdout, stderr = proc.communicate(timeout=timeout_s)
@@ -148,7 +164,7 @@ def run_seed(seed: int, workdir: Path, speedup: float, timeout_s: float = RUN_TI
             report = None
     tasks = [] if report is None else _tasks(seed, report, aircraft, calm)
     summary = (report or {}).get("summary", {})
-    return (RunResult(seed, code, _reason(code, stderr, report), wall_s, len(tasks), sum(t.executed for t in tasks),
+    return (RunResult(seed, code, _reason(code, stderr, report, out), wall_s, len(tasks), sum(t.executed for t in tasks),
                       int(summary.get("replans") or 0)), tasks)
 
 
