@@ -54,7 +54,7 @@ log = logging.getLogger(__name__)
 DEFAULT_SPEEDUP = 20.0
 FLEET_FDM_RATE_HZ = 60
 REPLAN_TIME_LIMIT_S = 2.0  # wall seconds per solve of a replan (the fleet flies straight on meanwhile)
-# wall seconds the survivors fly straight on while a replan is made and uploaded (see Run._replan)
+# wall seconds the survivors fly straight on while a replan is made and uploaded, at least (see Run._replan_budget_s)
 REPLAN_BUDGET_S = 3.0
 EPOCH_MARGIN_S = 0.3  # wall seconds between sending the epoch and the mission clock starting  # wall seconds: the fleet loiters meanwhile
 
@@ -503,7 +503,9 @@ class Run:
         pending_targets = list(dict.fromkeys(t for t, _ in pending))
         # While the planner works the survivors fly straight on at cruise (a GUIDED go-to far ahead on their
         # track): where each will be when the new missions start is then known, and the table starts there.
-        start_s = now + REPLAN_BUDGET_S * self.speedup
+        budget_s = self._replan_budget_s()
+        wall0 = time.perf_counter()
+        start_s = now + budget_s * self.speedup
         ex.suspend(start_s)
         positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in self.sc.vehicles}
         starts = []
@@ -556,10 +558,11 @@ class Run:
             except MissionError as exc:
                 self._on_log("error", f"{name}: new mission not taken: {exc}", self.mission_time_s())
         # the new plan's time 0 is when its missions start from where the table starts them
+        self.timings_s["replan_max"] = max(self.timings_s.get("replan_max", 0.0), time.perf_counter() - wall0)
         late_s = self.mission_time_s() - start_s
         if late_s > 0.0:
             self._on_log("warning", f"the new missions start {late_s:.1f} s late: the planner and the uploads took longer "
-                         f"than the {REPLAN_BUDGET_S:g} s of wall time the fleet flies straight on", self.mission_time_s())
+                         f"than the {budget_s:.1f} s of wall time the fleet flies straight on", self.mission_time_s())
         lost_meanwhile: list[str] = []
         while self.mission_time_s() < start_s:
             lost_meanwhile += ex.step(0.01)
@@ -573,6 +576,12 @@ class Run:
         self._record_plan(plan, start_s, f"replan: {reason}")
         if lost_meanwhile:
             self._replan("; ".join(f"{n} lost ({ex.tracks[n].lost_reason})" for n in lost_meanwhile))
+
+    def _replan_budget_s(self) -> float:
+        """Wall seconds a replan may take: a solve's limit plus what this run's first table and uploads took on
+        this machine (a replan's table and uploads are no bigger), and a second to spare."""
+        measured = self.timings_s.get("table", 0.0) + self.timings_s.get("upload", 0.0)
+        return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + measured + 1.0, 1.2 * self.timings_s.get("replan_max", 0.0))
 
     def _replan_table(self, starts: list[VehicleStart], targets: list[str], now_s: float) -> dict[str, Any]:
         ex = self.executive
