@@ -483,18 +483,19 @@ def format_report(report: Report) -> str:
     lines.extend(_align(vtable))
     s = report.summary
     lines.append("")
+    # holding precedence is not keeping to the plan: the same sentence says when tasks were not flown as planned
+    off_plan = (f", but {s.outside_window} of {s.tasks_executed} executed tasks outside their window and "
+                f"{s.outside_height} off their height") if s.outside_window or s.outside_height else ""
     lines.append(
         f"Summary: {s.tasks_executed}/{s.tasks_planned} tasks executed; makespan planned {_num(s.makespan_planned_s)} s, "
         f"executed {_num(s.makespan_executed_s)} s; inside the fuzzy window {_pct(s.coverage)} %, "
         f"at their height {_pct(s.height_coverage)} %, both {_pct(s.coverage_both)} %; "
         f"median |error| {_num(None if s.median_abs_error_rel is None else 100 * s.median_abs_error_rel, '{:.2f}')} %; "
-        f"precedence and separation {'held' if s.precedence_ok else 'BROKEN'}; "
+        f"precedence and separation {'held' if s.precedence_ok else 'BROKEN'}{off_plan}; "
         f"heights over targets {'apart' if s.height_separation_ok else 'SHARED'}; replans {s.replans}"
     )
-    # holding precedence is not keeping to the plan: say so whenever a task was not flown as planned
     if s.outside_window or s.outside_height:
-        lines.append(f"Off plan: {s.outside_window} of {s.tasks_executed} executed tasks outside their window, "
-                     f"{s.outside_height} off their height")
+        lines.append("Off plan:")
         for r in report.tasks:
             if r.executed_s is None or r.on_plan:
                 continue

@@ -80,7 +80,8 @@ def test_an_off_height_pass_is_reported_off_height_and_an_in_height_one_inside(t
     attack_line = next(line for line in text.splitlines() if line.startswith("x") and " attack " in line)
     assert "OFF HEIGHT" not in attack_line and "-3.0 (±15)" in attack_line
     assert "at their height 50 %, both 50 %" in text
-    assert "Off plan: 0 of 3 executed tasks outside their window, 1 off their height" in text
+    assert "precedence and separation held, but 0 of 3 executed tasks outside their window and 1 off their height;" in text
+    assert "\nOff plan:\n" in text
     assert "x classify (a): 125 m above its height (tolerance 15 m)" in text
 
 
