@@ -37,7 +37,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from dynamics.geodesy import GeoPoint
+from dynamics.geodesy import GeoPoint, inverse_deg
 from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, ALT_TOLERANCE_M, Acceptance, LegPerformance, altitude_time_s,
                                     time_to_point_s)
 from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, TaskEvent
@@ -539,7 +539,9 @@ class Executive:
         # the height change the path was planned for must still fit: never faster than what leaves the
         # remaining climb or descent its time; no faster than cruise before the last point of a leg
         top = self.max_airspeed_m_s.get(name, cruise)
-        if not is_task:
+        if not is_task or not self._heading_for(st, item):
+            # faster than cruise only on the final straight: a faster turn is a wider one (radius ~ v²),
+            # which the path was not planned for
             top = min(top, cruise)
         elif math.isfinite(st.alt_m):
             need_s = altitude_time_s(self.performance[name], st.alt_m, self._item_alt_m(mission, item))
@@ -578,6 +580,14 @@ class Executive:
             # released as soon as it can no longer be early: a longer hold turns it further round its
             # loiter circle (a 1 s release margin made two of 120 demo tasks minutes late)
             self._release(name, track, now, "released")
+
+    @staticmethod
+    def _heading_for(st: Any, item: MissionItem, within_deg: float = 20.0) -> bool:
+        """True when the vehicle's nose points at the item (no real turn left on the way)."""
+        if not math.isfinite(st.heading_deg):
+            return False
+        bearing = inverse_deg(st.lat_deg, st.lon_deg, item.lat_deg, item.lon_deg).azimuth1_deg
+        return abs((bearing - st.heading_deg + 180.0) % 360.0 - 180.0) <= within_deg
 
     @staticmethod
     def _item_alt_m(mission: VehicleMission, item: MissionItem) -> float:
