@@ -68,7 +68,7 @@ def _chunk_records(chunk: Chunk, cap: int, where: str) -> list[Any]:
                 break
             parts.append(part)
             got += len(part)
-        data = b"".join(parts)
+        data = parts[0] if len(parts) == 1 else b"".join(parts)  # one part (the usual case): no second copy
     elif chunk.compression == "lz4":
         import lz4.frame  # noqa: PLC0415 - avops writes zstd; lz4 chunks come from other writers
 

@@ -27,10 +27,9 @@ def _cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]
     return int(exit_info.value.code or 0), out.out, out.err
 
 
-def _avops(*args: str, env: dict[str, str] | None = None, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
-    """avops in a child: for cases that the code before these checks would run for minutes, or hang on."""
-    return subprocess.run([sys.executable, "-m", "mission", *map(str, args)], capture_output=True, text=True, timeout=timeout,
-                          cwd=ROOT, env={**os.environ, **(env or {})})
+# Cases that the code before these checks ran for minutes, or hung on, carry a pytest timeout: they fail
+# there instead of stalling the suite, and take no child process here.
+REFUSED_AT_ONCE = pytest.mark.timeout(60)
 
 
 def _log(path: Path, chunk_size_bytes: int = 1024 * 1024) -> Path:
@@ -208,23 +207,26 @@ def test_a_second_writer_of_an_mcap_is_refused(tmp_path: Path, capsys: pytest.Ca
 # ---------------------------------------------------------------------------------------------- limits
 
 
-def test_times_refuses_200_targets_up_front(tmp_path: Path) -> None:
+@REFUSED_AT_ONCE
+def test_times_refuses_200_targets_up_front(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """200 targets: exit 2 at once, naming the limit and how to raise it (before: 10.7 GB in 5 minutes)."""
     scenario = _scenario(tmp_path / "big.toml", 200, 4)
-    proc = _avops("times", scenario, "--out", tmp_path / "t.json")
-    assert proc.returncode == 2, proc.stderr
-    assert f"{scenario}: targets: 200 targets exceed the limit of 40 (AVOPS_LIMITS=targets=200 raises it)" in proc.stderr
+    code, _, err = _cli(capsys, "times", scenario, "--out", tmp_path / "t.json")
+    assert code == 2, err
+    assert f"{scenario}: targets: 200 targets exceed the limit of 40 (AVOPS_LIMITS=targets=200 raises it)" in err
     assert not (tmp_path / "t.json").exists()
 
 
-def test_samples_beyond_the_limit_are_refused_up_front(tmp_path: Path) -> None:
+@REFUSED_AT_ONCE
+def test_samples_beyond_the_limit_are_refused_up_front(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """--samples 1000000: exit 2 before any leg is timed (before: minutes of work)."""
-    proc = _avops("times", DEMO, "--samples", "1000000", "--out", tmp_path / "t.json")
-    assert proc.returncode == 2, proc.stderr
-    assert "1,000,000 samples exceed the limit of 1,000 (AVOPS_LIMITS=samples=1000000 raises it)" in proc.stderr
+    code, _, err = _cli(capsys, "times", DEMO, "--samples", "1000000", "--out", tmp_path / "t.json")
+    assert code == 2, err
+    assert "1,000,000 samples exceed the limit of 1,000 (AVOPS_LIMITS=samples=1000000 raises it)" in err
     assert not (tmp_path / "t.json").exists()
 
 
+@REFUSED_AT_ONCE
 def test_the_legs_estimate_bounds_the_table_and_its_limit_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """The up-front estimate is at least the legs build_table times (2 targets x 2 vehicles x 1 sample, flown here);
     30 targets x 40 vehicles are admitted as a scenario, their 8-sample table refused naming `legs` (about 20 M legs,
@@ -241,10 +243,10 @@ def test_the_legs_estimate_bounds_the_table_and_its_limit_is_named(tmp_path: Pat
     sc = load_scenario(big)  # admitted: 30 x 40 is within the size limits
     assert (len(sc.targets), len(sc.vehicles)) == (30, 40)
     assert table_legs_estimate(30, 40, 1) <= limits.Limits().legs < table_legs_estimate(30, 40, 8) == 20_088_000
-    proc = _avops("times", big, "--out", tmp_path / "big.json")
-    assert proc.returncode == 2, proc.stderr
+    code, _, err = _cli(capsys, "times", big, "--out", tmp_path / "big.json")
+    assert code == 2, err
     assert ("sized: the flight-time table of 30 targets x 40 vehicles x 8 samples: 20,088,000 legs exceed the limit of "
-            "5,000,000 (AVOPS_LIMITS=legs=20088000 raises it)") in proc.stderr
+            "5,000,000 (AVOPS_LIMITS=legs=20088000 raises it)") in err
     code, _, err = _cli(capsys, "times", _scenario(tmp_path / "over.toml", 41, 1), "--out", tmp_path / "o.json")
     assert code == 2 and "targets: 41 targets exceed the limit of 40" in err
 
@@ -265,11 +267,12 @@ def test_a_raised_limit_admits_what_the_default_refuses(tmp_path: Path, monkeypa
     assert "found 'planes=3'" in err
 
 
-def test_plan_grid_beyond_the_limits_is_refused_up_front(tmp_path: Path) -> None:
+@REFUSED_AT_ONCE
+def test_plan_grid_beyond_the_limits_is_refused_up_front(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """batch --plan-only --grid targets=200: exit 2 before a cluster starts (before: it ran far past --time-limit)."""
-    proc = _avops("batch", "--plan-only", "--grid", "targets=200,vehicles=4", "--time-limit", "5", "--out", tmp_path / "g")
-    assert proc.returncode == 2, proc.stderr
-    assert "--grid: targets: 200 targets exceed the limit of 40 (AVOPS_LIMITS=targets=200 raises it)" in proc.stderr
+    code, _, err = _cli(capsys, "batch", "--plan-only", "--grid", "targets=200,vehicles=4", "--time-limit", "5", "--out", tmp_path / "g")
+    assert code == 2, err
+    assert "--grid: targets: 200 targets exceed the limit of 40 (AVOPS_LIMITS=targets=200 raises it)" in err
     assert not (tmp_path / "g").exists()
 
 
@@ -284,16 +287,17 @@ def test_a_plan_grid_cell_keeps_to_its_time_limit() -> None:
     assert roomy["statuses"] == ["optimal", "optimal"] and all(o > 0 for o in roomy["objectives"])
 
 
+@REFUSED_AT_ONCE
 @pytest.mark.parametrize("command", ["times", "plan", "import", "run"])
-def test_a_fifo_as_input_is_refused_at_once(tmp_path: Path, command: str) -> None:
+def test_a_fifo_as_input_is_refused_at_once(tmp_path: Path, command: str, capsys: pytest.CaptureFixture[str]) -> None:
     """A FIFO as the scenario, table or mission file (reading it would wait for a writer forever): exit 2 at once."""
     fifo = tmp_path / "in.fifo"
     os.mkfifo(fifo)
     args = {"times": ["times", fifo, "--out", tmp_path / "t.json"], "plan": ["plan", fifo],
             "import": ["import", fifo, "--out", tmp_path / "m.json"], "run": ["run", fifo, "--out", tmp_path / "r.mcap"]}[command]
-    proc = _avops(*args, timeout=30)
-    assert proc.returncode == 2, proc.stderr
-    assert f"{fifo}: expected a regular file, found a FIFO" in proc.stderr
+    code, _, err = _cli(capsys, *args)
+    assert code == 2, err
+    assert f"{fifo}: expected a regular file, found a FIFO" in err
     assert _listing(tmp_path) == ["in.fifo"]
 
 

@@ -159,22 +159,15 @@ def _cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str]:
 _LOGS_COMMANDS = (["logs", "info"], ["logs", "report"], ["logs", "export", "--topic", "/tasks", "--out"])
 
 
-def test_logs_commands_refuse_a_fifo_at_once(tmp_path: Path) -> None:
-    """A FIFO as the log (opening it for reading would block until a writer comes): exit 2 at once, naming it."""
-    path = tmp_path / "pipe.mcap"
-    os.mkfifo(path)
-    for command in _LOGS_COMMANDS:
-        args = [*command[:2], str(path), *command[2:]] + ([str(tmp_path / "x.csv")] if command[-1] == "--out" else [])
-        proc = subprocess.run([sys.executable, "-m", "mission", *args], capture_output=True, text=True, timeout=30, cwd=ROOT)
-        assert proc.returncode == 2, (args, proc.stderr)
-        assert f"{path}: expected an MCAP file, found a FIFO" in proc.stderr
-    assert not (tmp_path / "x.csv").exists()
-
-
-@pytest.mark.parametrize("kind", ["directory", "device"])
-def test_logs_commands_refuse_a_directory_or_a_device(tmp_path: Path, kind: str, capsys: pytest.CaptureFixture[str]) -> None:
-    """A directory or /dev/zero (endless) as the log: exit 2, naming it and what it is."""
-    path, found = (tmp_path, "a directory") if kind == "directory" else (Path("/dev/zero"), "a character device")
+@pytest.mark.timeout(60)  # the code before this check waited for a writer on the FIFO forever
+@pytest.mark.parametrize("kind", ["fifo", "directory", "device"])
+def test_logs_commands_refuse_inputs_that_are_not_regular_files(tmp_path: Path, kind: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """A FIFO (opening it would block until a writer comes), a directory or /dev/zero (endless) as the log: exit 2
+    at once, naming it and what it is."""
+    path, found = {"fifo": (tmp_path / "pipe.mcap", "a FIFO"), "directory": (tmp_path, "a directory"),
+                   "device": (Path("/dev/zero"), "a character device")}[kind]
+    if kind == "fifo":
+        os.mkfifo(path)
     for command in _LOGS_COMMANDS:
         args = [*command[:2], str(path), *command[2:]] + ([str(tmp_path / "x.csv")] if command[-1] == "--out" else [])
         code, err = _cli(capsys, *args)
