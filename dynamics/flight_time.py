@@ -601,17 +601,6 @@ class TableEntry:
     samples: tuple[tuple[Leg, ...], ...]
 
 
-def _exit_heading_deg(start: GeoPoint, target: GeoPoint, v: float, we: float, wn: float) -> float:
-    """Heading (nose) whose ground track from `start` runs straight at `target` in the wind."""
-    g = inverse(start, target)
-    th = math.radians(90.0 - g.azimuth1_deg)
-    px, py = g.distance_m * math.cos(th), g.distance_m * math.sin(th)
-    a = v * v - (we * we + wn * wn)
-    b = px * we + py * wn
-    t = (-b + math.sqrt(b * b + a * (px * px + py * py))) / a
-    return (90.0 - math.degrees(math.atan2(py - wn * t, px - we * t))) % 360.0
-
-
 def _dedupe_headings(headings: Iterable[float]) -> tuple[float, ...]:
     out: list[float] = []
     for h in headings:
@@ -643,8 +632,8 @@ def table_entries(
 ) -> list[TableEntry]:
     """The entries of a table and the legs each is made of (what `build_table` times).
 
-    Arrival headings considered: at a source, the vehicle's heading and the exit toward the target
-    from a loiter there; at a target, the arrival heading of the leg from the vehicle's source
+    Arrival headings considered: at a source, the vehicle's heading (it leaves on it: waits are
+    flown, not loitered); at a target, the arrival heading of the leg from the vehicle's source
     and of the leg from every other target (itself reached from the source), in the forecast
     wind. Start altitudes at a target: the vehicle's classify and verify heights there.
     """
@@ -694,8 +683,8 @@ def table_entries(
 
         for j, t in enumerate(targets):
             for task in Task:
-                # from the source: the known heading, and the exit toward j from a loiter there
-                heads = _dedupe_headings([veh.heading_deg, _exit_heading_deg(src, t.position, perf.tas_m_s, we, wn)])
+                # from the source: the known heading
+                heads = (veh.heading_deg % 360.0,)
                 noms, samps = [], []
                 for h in heads:
                     a, b = legs_for(src, h, t.position, task, False)

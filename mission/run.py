@@ -32,7 +32,7 @@ from typing import Any
 from dynamics.aircraft import get_aircraft, performance
 from dynamics.fdm import JSBSIM_VERSION
 from dynamics.flight_time import TargetSite, VehicleStart, leg_performance
-from dynamics.geodesy import GeoPoint, inverse_deg
+from dynamics.geodesy import GeoPoint
 from dynamics.task_geometry import alt_tolerance_m, straight_on
 from logs import topics
 from logs.errors import OutputError
@@ -41,7 +41,7 @@ from logs.reader import load_run
 from logs.recorder import Recorder
 from logs.report import build_report
 from mission import link as mavlink
-from mission.dispatch import Dispatcher, DispatchError, EventKind, TaskEvent
+from mission.dispatch import Dispatcher
 from mission.errors import MissionError
 from mission.executive import TASK_ORDER, Executive, plan_names, planned_tasks
 from mission.fleet import Fleet, VehicleSpec

@@ -13,7 +13,6 @@ from mission.errors import MissionError
 from mission.items import (
     AltFrame,
     AttackEnd,
-    Flavor,
     MavCmd,
     MavFrame,
     MissionItem,
@@ -83,7 +82,7 @@ def test_a_wait_is_flown_through_a_detour_abeam_the_way() -> None:
     """uav2 could verify at ~73 s; the plan has it at 135 s: a detour abeam the middle of the way, on the side
     it heads to, at least two turn radii from both ends, whose flight (model) takes the planned time less the lead."""
     m = build_missions(PLAN, SCENARIO)["uav2"]
-    via, task = m.items[1], m.items[2]
+    via = m.items[1]
     assert m.roles[1].task == "verify" and m.roles[2].planned_time_s == 135.0
     a = inverse_deg(47.01, 7.95, via.lat_deg, via.lon_deg).distance_m
     b = inverse_deg(via.lat_deg, via.lon_deg, 47.0, 8.0).distance_m

@@ -6,8 +6,7 @@ import math
 
 import pytest
 
-from dynamics.geodesy import inverse_deg
-from mission.executive import DECEL_M_S2, slowest_arrival_s
+from mission.executive import slowest_arrival_s
 from mission.run import pacing_floor_m_s, pacing_top_m_s
 
 

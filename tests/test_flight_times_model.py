@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import math
-import statistics
 import subprocess
 import sys
 from dataclasses import replace
@@ -79,16 +78,6 @@ def test_short_descending_leg_comes_back_and_grows_continuously() -> None:
         times.append(t.time_s)
     steps = [b - a for a, b in zip(times, times[1:])]
     assert all(0.0 <= s <= 5.0 / p.sink_rate_m_s + 1e-6 for s in steps)  # at most the descent time of 5 m
-
-
-def test_exit_heading_from_a_loiter_flies_straight_at_the_target() -> None:
-    """The loiter-exit heading crabs into the wind so the leg is one straight: |p - W T| = V T."""
-    p = ft.leg_performance("c172p")
-    target = direct(START, 0.0, 4000.0)
-    we, wn = dubins.wind_vector_m_s(8.0, 270.0)
-    h = ft._exit_heading_deg(START, target, p.tas_m_s, we, wn)
-    t = ft.model_leg_time(_leg("c172p", h, target, wind_speed_m_s=8.0, wind_from_deg=270.0))
-    assert t.time_s == pytest.approx((4000.0 - ft.ACCEPTANCE_RADIUS_M) / math.sqrt(p.tas_m_s**2 - 64.0), rel=1e-6)
 
 
 def test_student_t_quantiles_match_published_values() -> None:
@@ -197,13 +186,7 @@ def test_replanning_table_from_current_states_and_a_subset_of_targets() -> None:
         ft.Leg(cur.aircraft, cur.position, cur.heading_deg, targets[1].position.with_alt(heights.alt_m(targets[1].position, ft.Task.CLASSIFY, 3)),
                ft.Task.CLASSIFY, False, env.wind_speed_m_s, env.wind_from_deg)
     ).time_s
-    exit_h = ft._exit_heading_deg(cur.position, targets[1].position, ft.leg_performance(cur.aircraft).tas_m_s,
-                                  *dubins.wind_vector_m_s(env.wind_speed_m_s, env.wind_from_deg))
-    exit_t = ft.model_leg_time(
-        ft.Leg(cur.aircraft, cur.position, exit_h, targets[1].position.with_alt(heights.alt_m(targets[1].position, ft.Task.CLASSIFY, 3)),
-               ft.Task.CLASSIFY, False, env.wind_speed_m_s, env.wind_from_deg)
-    ).time_s
-    assert m == pytest.approx(statistics.median([nominal, exit_t]), abs=1e-3)
+    assert m == pytest.approx(nominal, abs=1e-3)  # it leaves on its heading: one heading, the nominal leg
     Problem.from_table(table)
 
 
