@@ -45,6 +45,7 @@ from mission.dispatch import Dispatcher
 from mission.errors import MissionError
 from mission.executive import TASK_ORDER, Executive, plan_names, planned_tasks
 from mission.fleet import Fleet, VehicleSpec
+from mission.paths import output_path
 from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
 from mission.scenario import Scenario, TurbulenceLevel, flight_time_table, load_scenario
 from planner import InfeasibleError, Problem, Settings, solve
@@ -201,7 +202,7 @@ class Run:
         self.sc = with_overrides(load_scenario(self.scenario_path), opts)
         self.speedup = opts.speedup or self.sc.run.speedup or DEFAULT_SPEEDUP
         self.seed = self.sc.environment.seed if opts.seed is None else opts.seed
-        self.out_path = Path(opts.out_path) if opts.out_path else Path(f"{self.sc.name}.mcap")
+        self.out_path = Path(opts.out_path) if opts.out_path else output_path(".", self.sc.name, ".mcap", "name")
         self.settings = planner_settings(self.sc, opts)
         self.timings_s: dict[str, float] = {}
         self.notes: list[str] = []
