@@ -39,11 +39,14 @@ class _Clamped:
 
     def __init__(self, f: Any, size: int) -> None:
         self._f = f
+        self._read = f.read
         self._size = size
         self.seek = f.seek
         self.tell = f.tell
 
     def read(self, n: int = -1) -> bytes:
+        if 0 <= n <= 65536:  # small fields (most reads: message index entries) cost no allocation worth checking
+            return self._read(n)
         if n > self._size - self._f.tell():
             raise EOFError(f"a field of {n:,} bytes at byte {self._f.tell():,} runs past the end of the file ({self._size:,} bytes)")
         return self._f.read(n)
@@ -59,7 +62,11 @@ def _chunk_records(chunk: Chunk, cap: int, where: str) -> list[Any]:
     if size > cap:
         raise LimitError(f"{where}: declares {size:,} bytes uncompressed, above the limit of {cap:,} bytes per MCAP record "
                          f"({limits.ENV}=mcap_record_mib=N raises it)")
-    if chunk.compression == "zstd":
+    if chunk.compression == "zstd" and zstandard.get_frame_parameters(chunk.data).content_size == size:
+        # the frame says how big it is, and that is the declared size (within the cap): one call, as mcap does
+        # (a one-shot decompress allocates whatever the frame header says, so that is checked first)
+        data = zstandard.ZstdDecompressor().decompress(chunk.data)
+    elif chunk.compression == "zstd":
         reader = zstandard.ZstdDecompressor().stream_reader(chunk.data, read_across_frames=True)
         parts, got = [], 0
         while got <= size:
