@@ -28,10 +28,12 @@ def _string(text: str) -> bytes:
     return struct.pack("<I", len(raw)) + raw
 
 
-def _zstd_zeros(size: int) -> bytes:
-    """A zstd frame of `size` zero bytes made of RLE blocks (4 bytes per 128 KiB) with no content size in its header:
-    1 GiB in 32 kB, written by hand so that the test needs no second of compression."""
-    frame = bytearray(b"\x28\xb5\x2f\xfd" + bytes([0x00, 0x38]))  # magic; no content size, no checksum; 128 KiB window
+def _zstd_zeros(size: int, *, content_size: bool = False) -> bytes:
+    """A zstd frame of `size` zero bytes made of RLE blocks (4 bytes per 128 KiB), with no content size in its header
+    (or with it): 1 GiB in 32 kB, written by hand so that the test needs no second of compression."""
+    frame = bytearray(b"\x28\xb5\x2f\xfd")  # magic
+    # frame header descriptor: no checksum, not single-segment, an 8-byte content size or none; 128 KiB window
+    frame += bytes([0xC0, 0x38]) + size.to_bytes(8, "little") if content_size else bytes([0x00, 0x38])
     left = size
     while left:
         n = min(BLOCK, left)
@@ -74,6 +76,9 @@ def test_the_zstd_bomb_is_what_it_claims() -> None:
 
     frame = _zstd_zeros(1 << 20)
     assert zstandard.ZstdDecompressor().stream_reader(frame).read(2 << 20) == bytes(1 << 20)
+    framed = _zstd_zeros(1 << 20, content_size=True)
+    assert zstandard.get_frame_parameters(framed).content_size == 1 << 20
+    assert zstandard.ZstdDecompressor().decompress(framed) == bytes(1 << 20)
     assert len(_zstd_zeros(GIB)) == 6 + 4 * (GIB // BLOCK)
 
 
@@ -98,6 +103,16 @@ def test_a_chunk_that_decompresses_beyond_its_declared_size_is_cut_there(tmp_pat
     assert proc.returncode == 0, proc.stderr
     assert "INCOMPLETE" in proc.stdout and "messages: 0 in 0 chunks" in proc.stdout
     assert "are an incomplete record and were skipped" in proc.stdout
+
+
+def test_a_frame_header_that_contradicts_the_chunk_is_not_trusted(tmp_path: Path) -> None:
+    """Declared 4 KiB, the zstd frame's own header says (and holds) 1 GiB: a one-shot decompress would allocate what
+    the frame says, so this chunk is decompressed in bounded steps; a cut log, under 200 MB."""
+    path = _crafted(tmp_path / "framed.mcap", declared=4096, data=_zstd_zeros(GIB, content_size=True))
+    proc, mib = _measured("logs", "info", str(path))
+    assert mib < 200, f"peak {mib:.0f} MiB"
+    assert proc.returncode == 0, proc.stderr
+    assert "INCOMPLETE" in proc.stdout and "messages: 0 in 0 chunks" in proc.stdout
 
 
 def test_a_length_field_beyond_the_file_allocates_nothing(tmp_path: Path) -> None:
