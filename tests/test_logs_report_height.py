@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from dynamics.geodesy import GeoPoint
-from dynamics.task_geometry import TaskHeights, Task
+from dynamics.task_geometry import Task, TaskHeights
 from logs.reader import load_run
 from logs.recorder import Recorder
 from logs.report import build_report, format_report
@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "mission", *args], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    return subprocess.run([sys.executable, "-m", "mission", *args], check=False, capture_output=True, text=True, timeout=300, cwd=ROOT)
 
 
 def _plan(tasks: list[tuple[int, str, int, float]], routes: dict[int, list[tuple[int, str]]]) -> dict:
