@@ -43,7 +43,7 @@ def test_an_anonymous_client_is_refused_by_the_batch_cluster() -> None:
     with open_client(workers=1) as client:
         address = client.scheduler.address
         assert client.submit(_square, 7).result(timeout=60) == 49
-        for attempt in ({"address": "tcp://" + address.removeprefix("tls://")}, {"address": address, "security": Security.temporary()}):
+        for attempt in ({"address": "tcp://" + address.split("://", 1)[1]}, {"address": address, "security": Security.temporary()}):
             with pytest.raises((OSError, TimeoutError)):
                 intruder = Client(**attempt, timeout="3s")
                 intruder.close()  # reached only if the scheduler let it in: the test then fails above
