@@ -54,6 +54,10 @@ log = logging.getLogger(__name__)
 
 DEFAULT_SPEEDUP = 20.0
 FLEET_FDM_RATE_HZ = 60
+# the fast telemetry streams of the vehicles avops starts: 4 Hz of simulated time, fewer at high speedups so that
+# the run reads at most about this many per stream and wall second (what the executive paces on: 2 looks a
+# simulated second; the MCAP keeps what arrives)
+TELEMETRY_WALL_HZ = 40.0
 REPLAN_TIME_LIMIT_S = 2.0  # wall seconds per solve of a replan (the fleet flies straight on meanwhile)
 # wall seconds the survivors fly straight on while a replan is made and uploaded, at least (see Run._replan_budget_s)
 REPLAN_BUDGET_S = 3.0
@@ -352,7 +356,7 @@ class Run:
                  "--fdm-rate-hz", str(FLEET_FDM_RATE_HZ)]
         if specs:
             self.fleet = Fleet(specs, speedup=self.speedup, seed=self.seed, loss=self.opts.loss, extra_args=extra,
-                               defer_epoch=True)
+                               defer_epoch=True, telemetry_hz=min(4.0, max(1.0, TELEMETRY_WALL_HZ / self.speedup)))
             self.fleet.start()
         self.timings_s["fleet_start"] = time.perf_counter() - t0
         self.dispatcher = Dispatcher(tap=self._tap)
