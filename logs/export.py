@@ -12,7 +12,7 @@ from typing import Any
 import orjson
 
 from logs.errors import TopicError
-from logs.files import atomic_open, refuse_input_as_output
+from logs.files import atomic_open, check_output
 from logs.reader import open_log
 
 
@@ -41,7 +41,7 @@ def export_topic(path: str | os.PathLike[str], topic: str, fmt: ExportFormat, ou
     JSON Lines one object {topic, log_time_ns, publish_time_ns, message} per line. `out` is replaced only once the
     export is whole (OutputError, exit 2, when it is the log itself).
     """
-    refuse_input_as_output(out, path)
+    check_output(out, path)
     log = open_log(path)
     names = [c.topic for c in log.info().channels]
     chosen = {n for n in names if n == topic or fnmatch.fnmatchcase(n, topic)}

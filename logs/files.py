@@ -44,9 +44,12 @@ def require_regular(path: PathLike, what: str = "") -> Path:
     return p
 
 
-def refuse_input_as_output(output: PathLike, *inputs: PathLike | None) -> None:
-    """OutputError (exit 2) when `output` is the same file as one of `inputs` (after resolving links: os.path.samefile)."""
+def check_output(output: PathLike, *inputs: PathLike | None) -> None:
+    """OutputError (exit 2) when `output` is a directory or the same file as one of `inputs` (after resolving links:
+    os.path.samefile). Called before a command's work, so that nothing is computed for an output it cannot write."""
     out = Path(output)
+    if out.is_dir():
+        raise OutputError(f"{out}: expected a file to write, found a directory")
     if not out.exists():
         return  # a file that does not exist yet cannot be an input
     for inp in inputs:

@@ -14,7 +14,7 @@ matplotlib.use("Agg")  # files only; never a window, whatever the environment sa
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from logs.files import atomic_open, refuse_input_as_output  # noqa: E402
+from logs.files import atomic_open, check_output  # noqa: E402
 from logs.reader import RunLog  # noqa: E402
 from logs.report import Report, build_report  # noqa: E402
 
@@ -221,7 +221,7 @@ def plot_run(run: RunLog, out_dir: str | os.PathLike[str], report: Report | None
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     for name in (MAP_PNG, GANTT_PNG, PROFILE_PNG):
-        refuse_input_as_output(out / name, run.info.path)
+        check_output(out / name, run.info.path)
     report = report if report is not None else build_report(run)
     extent = plot_map(run, report, out / MAP_PNG)
     plot_gantt(run, report, out / GANTT_PNG)

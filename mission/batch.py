@@ -50,7 +50,7 @@ import numpy as np
 
 from logs import limits
 from logs.errors import LogsError
-from logs.files import atomic_open, atomic_write, refuse_input_as_output, require_regular
+from logs.files import atomic_open, atomic_write, check_output, require_regular
 from logs.reader import load_run, open_log
 from logs.report import build_report
 from mission.errors import MissionError
@@ -696,7 +696,7 @@ def run_batch(spec: BatchSpec, *, workers: int | None = None, scheduler: str | N
     out_dir.mkdir(parents=True, exist_ok=True)
     variations = [draw_variation(scenario, spec.seed + i, spec.vary) for i in range(spec.runs)]
     for written in (*SUMMARY_FILES, *(n for v in variations for n in (run_path(out_dir, v.seed).name, _sidecar_path(run_path(out_dir, v.seed)).name))):
-        refuse_input_as_output(out_dir / written, scenario_path)
+        check_output(out_dir / written, scenario_path)
     records: dict[int, RunRecord] = {}
     todo: list[Variation] = []
     for var in variations:

@@ -11,7 +11,7 @@ from typing import Optional
 import typer
 from rich.console import Console
 
-from logs.files import atomic_write, refuse_input_as_output
+from logs.files import atomic_write, check_output
 from mission import qgc
 from mission.cliapp import app
 from mission.items import AltFrame, AttackEnd, Flavor, MissionOptions, build_missions
@@ -62,7 +62,7 @@ def export_command(
     # every path is checked before anything is written: a name never leaves --out
     paths = {(name, kind): output_path(out, name, FORMATS[kind], "vehicle name") for name in missions for kind in kinds}
     for path in paths.values():
-        refuse_input_as_output(path, plan, scenario)
+        check_output(path, plan, scenario)
     out.mkdir(parents=True, exist_ok=True)
     console = Console(file=sys.stdout, highlight=False)
     for name, vm in missions.items():
@@ -100,6 +100,6 @@ def import_command(
     if len(flavors) > 1:
         raise qgc.MissionFileError(f"{', '.join(map(str, files))}: mixes ArduPilot and PX4 missions")
     flavor = flavors.pop() if flavors else Flavor.ARDUPILOT
-    refuse_input_as_output(out, *files)
+    check_output(out, *files)
     atomic_write(out, json.dumps(qgc.write_mission_json(missions, flavor), indent=2) + "\n")
     Console(file=sys.stdout, highlight=False).print(f"{out}: " + ", ".join(f"{n} {len(m)} items" for n, m in missions.items()))

@@ -12,7 +12,7 @@ from rich.console import Console
 from rich.table import Table
 
 from logs import limits
-from logs.files import atomic_write, refuse_input_as_output, require_regular
+from logs.files import atomic_write, check_output, require_regular
 from mission.cliapp import app, check_number
 from planner import FORMULATIONS, Objective, Plan, Problem, Progress, Settings, solve
 from planner.settings import FuzzyMethod, Solver
@@ -106,7 +106,7 @@ def plan_command(
         fuzzy = FuzzyMethod.ROBUST if (alpha is not None or alpha_sweep is not None) else FuzzyMethod.EXPECTED
     require_regular(table, "TABLE")  # a FIFO would block the read, a device never end it
     if out is not None:
-        refuse_input_as_output(out, table)
+        check_output(out, table)
     problem = Problem.from_file(table)
     limits.check("targets", problem.n_targets, f"{table}: targets")
     limits.check("vehicles", problem.n_vehicles, f"{table}: vehicles")

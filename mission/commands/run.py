@@ -8,7 +8,7 @@ from pathlib import Path
 
 import typer
 
-from logs.files import refuse_busy, refuse_input_as_output, require_regular
+from logs.files import refuse_busy, check_output, require_regular
 from logs.report import format_report
 from mission.cliapp import SPEEDUP_RANGE, app, check_number
 from mission.errors import UsageError
@@ -54,7 +54,7 @@ def run_command(
         raise UsageError(f"--mavlink-out: expected udp:HOST:PORT (port 1-65535), found {mavlink_out!r}")
     require_regular(scenario, "SCENARIO")  # a FIFO would block the run's first read
     if out is not None:
-        refuse_input_as_output(out, scenario)
+        check_output(out, scenario)
         refuse_busy(out)
     # Ctrl-C and SIGTERM end the run cleanly (a shell may start us with SIGINT ignored: take it back)
     signal.signal(signal.SIGINT, signal.default_int_handler)

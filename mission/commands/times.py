@@ -13,7 +13,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
 from dynamics import flight_time
-from logs.files import atomic_write, refuse_input_as_output
+from logs.files import atomic_write, check_output
 from mission.cliapp import app
 from mission.errors import ScenarioError
 from mission.scenario import Method, flight_time_table, load_scenario
@@ -80,7 +80,7 @@ def times_command(
     if out is None:
         raise typer.BadParameter("--out: expected the path of the table to write, found none")
     sc = load_scenario(scenario)
-    refuse_input_as_output(out, scenario)
+    check_output(out, scenario)
     env = sc.environment
     try:
         chosen = Method(method.lower()) if method is not None else env.method
