@@ -14,6 +14,7 @@ matplotlib.use("Agg")  # files only; never a window, whatever the environment sa
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from logs.errors import OutputError  # noqa: E402
 from logs.files import atomic_open, check_output  # noqa: E402
 from logs.reader import RunLog  # noqa: E402
 from logs.report import Report, build_report  # noqa: E402
@@ -219,7 +220,12 @@ def plot_profile(run: RunLog, path: Path) -> None:
 def plot_run(run: RunLog, out_dir: str | os.PathLike[str], report: Report | None = None) -> Plots:
     """Write map.png, gantt.png and altitude_airspeed.png into `out_dir` (created if need be)."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"--out {out}: expected a directory for the PNG files, found a file")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"--out {out}: cannot create the directory: {exc.strerror or exc}") from None
     for name in (MAP_PNG, GANTT_PNG, PROFILE_PNG):
         check_output(out / name, run.info.path)
     report = report if report is not None else build_report(run)

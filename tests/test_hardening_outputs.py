@@ -78,6 +78,21 @@ def test_logs_export_onto_its_own_log_is_refused(tmp_path: Path, capsys: pytest.
     assert _listing(tmp_path) == ["c.mcap", "link.csv"]
 
 
+def test_logs_plot_refuses_to_draw_over_its_log(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`logs plot` into a folder whose map.png is the log itself (a hard link): exit 2 naming both, the log intact;
+    --out an existing file: exit 2."""
+    log = _log(tmp_path / "r.mcap")
+    before = log.read_bytes()
+    (tmp_path / "pics").mkdir()
+    os.link(log, tmp_path / "pics" / "map.png")
+    code, _, err = _cli(capsys, "logs", "plot", log, "--out", tmp_path / "pics")
+    assert code == 2 and f"{tmp_path / 'pics' / 'map.png'}: the output is the input {log}" in err, err
+    assert log.read_bytes() == before and _listing(tmp_path / "pics") == ["map.png"]
+    code, _, err = _cli(capsys, "logs", "plot", log, "--out", log)
+    assert code == 2 and f"--out {log}: expected a directory for the PNG files, found a file" in err, err
+    assert log.read_bytes() == before
+
+
 def test_an_export_that_fails_half_way_leaves_the_old_output(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A complete log whose third chunk is damaged: the JSONL export fails there (exit 2) and the earlier --out file
     is untouched, with no temporary file left beside it."""
