@@ -1,4 +1,4 @@
-"""Safe files for every avops command: outputs written to a temporary file beside them and renamed into place, outputs that are inputs refused, inputs that are not regular files refused, MCAP logs written under an exclusive lock.
+"""Safe files: outputs renamed into place when whole, outputs that are inputs refused, non-regular inputs refused, MCAP logs under a lock.
 
 It lives in logs/ because logs is the lowest package both mission/ and logs/ may import (logs never imports mission).
 """
@@ -87,8 +87,10 @@ def atomic_open(path: PathLike, mode: str = "w", **kwargs: Any) -> Iterator[IO[A
     try:
         tmp, fd = _open_temp(p)
     except OSError as exc:
-        raise OutputError(f"{p}: cannot write: {exc.strerror or exc}") from None
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
     try:
+        with contextlib.suppress(FileNotFoundError):
+            os.fchmod(fd, stat.S_IMODE(os.stat(p).st_mode))  # a file replaced keeps its permissions (a private plan stays private)
         with os.fdopen(fd, mode, **kwargs) as f:
             yield f
             f.flush()
@@ -98,7 +100,7 @@ def atomic_open(path: PathLike, mode: str = "w", **kwargs: Any) -> Iterator[IO[A
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         if isinstance(exc, OSError):
-            raise OutputError(f"{p}: cannot write: {exc.strerror or exc}") from None
+            raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
         raise
 
 
@@ -110,8 +112,9 @@ def atomic_write(path: PathLike, data: str | bytes) -> None:
 
 def open_locked(path: PathLike) -> IO[bytes]:
     """`path` opened for writing in place (it is emptied) under an exclusive flock held until it is closed: a second
-    writer is refused with OutputError (exit 2) before the file is touched; OSError when it cannot be opened. MCAP logs are written this way (not
-    renamed into place) so that a killed run leaves everything up to its last closed chunk."""
+    writer is refused with OutputError (exit 2) before the file is touched; OSError when it cannot be opened. MCAP
+    logs are written this way (not renamed into place) so that a killed run leaves everything up to its last closed
+    chunk."""
     p = Path(path)
     if p.is_dir():
         raise OutputError(f"{p}: expected a file to write, found a directory")

@@ -168,7 +168,7 @@ def test_writes_go_through_a_temporary_file_and_a_rename(tmp_path: Path) -> None
     """atomic_open: readers see the old file until the new one is whole; an exception leaves the old one and no
     temporary file; the temporary file sits beside the target (one file system: the rename is atomic)."""
     from logs.errors import OutputError
-    from logs.files import atomic_open
+    from logs.files import atomic_open, atomic_write
 
     target = tmp_path / "out.txt"
     target.write_text("old\n")
@@ -179,11 +179,14 @@ def test_writes_go_through_a_temporary_file_and_a_rename(tmp_path: Path) -> None
         assert tmp.parent == tmp_path and tmp.name.startswith(".out.txt.") and tmp.name.endswith(".tmp")
         f.write("text\n")
     assert target.read_text() == "new text\n"
+    target.chmod(0o600)
+    atomic_write(target, "private\n")
+    assert target.read_text() == "private\n" and target.stat().st_mode & 0o777 == 0o600  # a replaced file keeps its mode
     with pytest.raises(RuntimeError, match="half way"):
         with atomic_open(target, "w") as f:
             f.write("partial")
             raise RuntimeError("half way")
-    assert target.read_text() == "new text\n"
+    assert target.read_text() == "private\n"
     assert _listing(tmp_path) == ["out.txt"]
     with pytest.raises(OutputError, match=r"expected a file to write, found a directory"):
         with atomic_open(tmp_path, "wb"):
