@@ -205,6 +205,33 @@ _REGISTRY: dict[str, Aircraft] = {
             min_tas_m_s=60.0,
             max_tas_m_s=140.0,
         ),
+        # avops' own models (dynamics/models/, sources cited in each file and in the README).
+        Aircraft(
+            name="aerosonde",
+            model="aerosonde",
+            description="Aerosonde UAV: 11 kg, 2.9 m span, electric (Beard & McLain), 25 m/s cruise",
+            cruise_alt_m=1000.0,
+            cruise_tas_m_s=25.0,
+            bank_limit_deg=40.0,
+            loiter_radius_m=160.0,
+            climb_rate_m_s=2.5,
+            sink_rate_m_s=2.5,
+            min_tas_m_s=20.0,
+            max_tas_m_s=32.0,
+        ),
+        Aircraft(
+            name="x8",
+            model="x8",
+            description="Skywalker X8: 3.4 kg, 2.1 m span electric flying wing (Gryte et al. 2018), 18 m/s cruise",
+            cruise_alt_m=1000.0,
+            cruise_tas_m_s=18.0,
+            bank_limit_deg=35.0,
+            loiter_radius_m=120.0,
+            climb_rate_m_s=2.0,
+            sink_rate_m_s=1.5,
+            min_tas_m_s=14.0,
+            max_tas_m_s=25.0,
+        ),
     )
 }
 

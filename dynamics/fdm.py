@@ -210,20 +210,27 @@ def _quiet_cxx() -> Iterator[None]:
                 log.debug("JSBSim output:\n%s", text)
 
 
+#: avops' own JSBSim models, written from published airframe data (each file cites its source):
+#: `models/<name>/<name>.xml`, engines and propellers in `models/<name>/Engines/`.
+OWN_MODELS_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "models")
+
+
 def root_dir() -> str:
     """The directory of the JSBSim data bundled with the `jsbsim` wheel (aircraft/, engine/, systems/)."""
     return jsbsim.get_default_root_dir()
 
 
 def bundled_aircraft() -> list[str]:
-    """Names of the aircraft bundled with the wheel (directories holding `<name>/<name>.xml`)."""
+    """Names of the loadable aircraft: the wheel's and avops' own (directories holding `<name>/<name>.xml`)."""
     return list(_bundled_aircraft())
 
 
 @functools.lru_cache(maxsize=1)
 def _bundled_aircraft() -> tuple[str, ...]:
-    base = os.path.join(root_dir(), "aircraft")
-    return tuple(sorted(d for d in os.listdir(base) if os.path.isfile(os.path.join(base, d, f"{d}.xml"))))
+    names = set()
+    for base in (os.path.join(root_dir(), "aircraft"), OWN_MODELS_DIR):
+        names.update(d for d in os.listdir(base) if os.path.isfile(os.path.join(base, d, f"{d}.xml")))
+    return tuple(sorted(names))
 
 
 class Fdm:
@@ -264,7 +271,7 @@ class Fdm:
     pitch_trim_norm = _Control("fcs/pitch-trim-cmd-norm", -1.0, 1.0)
 
     def __init__(self, aircraft: str, dt_s: float = DEFAULT_DT_S) -> None:
-        """Create an FGFDMExec on the bundled root and load `aircraft` (a bundled model name) quietly."""
+        """Create an FGFDMExec on the bundled root and load `aircraft` (a bundled or avops model name) quietly."""
         if not (math.isfinite(dt_s) and 0.0 < dt_s <= 0.1):
             raise DynamicsInputError(f"dt_s: expected a step in (0, 0.1] seconds, found {dt_s!r}")
         names = _bundled_aircraft()
@@ -280,6 +287,8 @@ class Fdm:
         with _quiet_cxx():
             self._exec = jsbsim.FGFDMExec(root_dir())
             self._exec.set_debug_level(0)
+            if os.path.isfile(os.path.join(OWN_MODELS_DIR, aircraft, f"{aircraft}.xml")):
+                self._exec.set_aircraft_path(OWN_MODELS_DIR)  # engines: its Engines/, then the wheel's
             ok = self._exec.load_model(aircraft)
         if not ok:
             raise FdmError(f"JSBSim could not load aircraft {aircraft!r} from {root_dir()}")

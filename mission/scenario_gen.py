@@ -41,11 +41,14 @@ altitude h the aircraft must trim level at its cruise true airspeed, climb *into
 climb rate (the model's assumption) and hold h in a bank-limit turn. J3Cub: holds to 2100 m
 (1.49 m/s of 1.5 climbing into 2100 m; 1.48 into 2150 m; no trim at 2200 m; the characterised
 climb from 2000 m to 2300 m is 1.19 m/s); c172p: holds to 2400 m (2.98 of 3.0 m/s; 2.74 into
-2500 m, 1.87 into 2600 m, no trim at 2800 m); t6texan2: holds at 4000 m (6.0 m/s, throttle 0.59).
+2500 m, 1.87 into 2600 m, no trim at 2800 m); t6texan2: holds at 4000 m (6.0 m/s, throttle 0.59);
+aerosonde: holds at 4000 m (2.50 of 2.5 m/s climbing into it, a bank-limit turn within 0.3 m and
+0.07 m/s, throttle 0.78-0.80); x8: holds at 4000 m (2.00 of 2.0 m/s, turn within 0.5 m, throttle
+0.15-0.17).
 Down low all three trim and hold 30 m above JSBSim's sea-level ground (J3Cub in moderate
 turbulence within 13 m). So the generator keeps every height an aircraft flies (its start, its
 task heights at its slot, its sink loiter) at or below HEIGHT_LIMIT_M: 2000 m J3Cub, 2400 m c172p,
-4000 m t6texan2. The ground is therefore capped at the lowest, over the fleet, of the limit less
+4000 m t6texan2, aerosonde and x8. The ground is therefore capped at the lowest, over the fleet, of the limit less
 the classify height less 30 m per slot above the first: 1800 m with a J3Cub in slot 1 (1710 m with
 J3Cubs in slots 1-4), and below 2000 m with a c172p in slot 8-10 (1930 m in slot 10).
 """
@@ -70,7 +73,7 @@ from mission.scenario import (
 
 #: The highest altitude (AMSL) at which each aircraft's characterised performance holds (see the
 #: module docstring for the measurements); an aircraft missing here is kept to its cruise altitude.
-HEIGHT_LIMIT_M = {"J3Cub": 2000.0, "c172p": 2400.0, "t6texan2": 4000.0}
+HEIGHT_LIMIT_M = {"J3Cub": 2000.0, "c172p": 2400.0, "t6texan2": 4000.0, "aerosonde": 4000.0, "x8": 4000.0}
 
 MIN_TARGETS, MAX_TARGETS = 1, 5
 MAX_VEHICLES = 10
