@@ -52,14 +52,16 @@ def _crafted(path: Path, *, declared: int, data: bytes, compression: str = "zstd
     return path
 
 
-# the CLI in a child, which reports its own peak resident memory on stderr after it ends
+# the CLI in a child, which reports its own peak resident memory on stderr after it ends: VmHWM, the high-water mark
+# of this process image (ru_maxrss would carry over the RSS of the pytest process it was forked from)
 _MEASURED = (
-    "import resource, sys\n"
+    "import sys\n"
     "from mission.cli import main\n"
     "try:\n"
     "    main(sys.argv[1:])\n"
     "finally:\n"
-    "    print('maxrss_kib', resource.getrusage(resource.RUSAGE_SELF).ru_maxrss, file=sys.stderr)\n"
+    "    hwm = [line.split()[1] for line in open('/proc/self/status') if line.startswith('VmHWM:')]\n"
+    "    print('maxrss_kib', hwm[0], file=sys.stderr)\n"
 )
 
 
