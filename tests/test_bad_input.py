@@ -426,7 +426,6 @@ def _flag_cases(root: Path) -> dict[str, tuple[list[Any], list[str]]]:
     s = good_scenario(root)
     t = write(root / "in" / "t.json", table_dict())
     m = write(root / "in" / "m.json", mission_json({"uav1": mission_items(), "uav2": mission_items()}))
-    log = synthetic_log(root / "in" / "run.mcap") if False else None  # noqa: F841 - logs flags are below
     out = root / "out"
     return {
         # plan
@@ -502,6 +501,10 @@ def _flag_cases(root: Path) -> dict[str, tuple[list[Any], list[str]]]:
         "times-seed-negative": (["times", s, "--out", out / "t.json", "--seed", "-1"], ["--seed"]),
         "times-method": (["times", s, "--out", out / "t.json", "--method", "guess"], ["--method"]),
         "times-no-out": (["times", s], ["--out"]),
+        "issue14-times-out-a-directory": (["times", s, "--out", root / "in"], [str(root / "in"), "directory"]),
+        "issue14-import-out-a-directory": (["import", write(root / "in" / "uav1.waypoints", wpl_text(mission_items())), "--out", root / "in"],
+                                           [str(root / "in"), "directory"]),
+        "export-out-a-file": (["export", t, "--scenario", s, "--out", t], ["--out"]),
         "times-no-scenario": (["times", "--out", out / "t.json"], ["SCENARIO"]),
         # export
         "export-format": (["export", t, "--scenario", s, "--out", out / "x", "--format", "kml"], ["--format"]),
@@ -689,7 +692,7 @@ def test_issue14_damaged_first_chunk_is_no_silent_report(root: Path, whole_log: 
     assert ("corrupt" in r.stderr) or ("no plan and no task" in r.stderr and "skipped" in r.stderr), r.stderr
 
 
-def test_logs_export_out_a_directory(root: Path, whole_log: bytes) -> None:
+def test_issue14_logs_export_out_a_directory(root: Path, whole_log: bytes) -> None:
     log = write(root / "in" / "run.mcap", whole_log)
     (root / "out").mkdir()
     refused(root, ["logs", "export", log, "--topic", "/tasks", "--out", root / "out"], str(root / "out"))

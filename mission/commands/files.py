@@ -53,12 +53,12 @@ def export_command(
     from mission.scenario import load_scenario
 
     kinds = _formats(formats)
+    if out.exists() and not out.is_dir():
+        raise MissionFileError(f"--out: expected a directory for the mission files, found the file {out}")
     data = qgc.read_json(plan, "a plan (avops plan --out)")
     scen = load_scenario(scenario)
     opts = MissionOptions(frame=frame, flavor=flavor, on_ground=on_ground, attack_end=attack_end, takeoff_agl_m=takeoff_agl_m)
     missions = build_missions(data, scen, opts)
-    if out.exists() and not out.is_dir():
-        raise MissionFileError(f"--out: expected a directory for the mission files, found the file {out}")
     # every path is checked before anything is written: a name never leaves --out
     paths = {(name, kind): output_path(out, name, FORMATS[kind], "vehicle name") for name in missions for kind in kinds}
     for path in paths.values():
