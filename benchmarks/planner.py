@@ -1,11 +1,12 @@
 """Benchmark: solve seconds and status of every formulation and solver on seeded random per-vehicle instances.
 
     python benchmarks/planner.py [--sizes 2x3,3x4,4x5,4x6,5x7,5x8] [--seeds 5] [--solvers cbc,highs]
-                                 [--formulations paper,...] [--time-limit 30] [--no-rss]
+                                 [--formulations paper,...] [--time-limit 30] [--gap G] [--no-rss]
 
-Prints, per size n x w, the median and max wall seconds of `planner.solve` (build + solve + schedule), the
-median CPU seconds of this process (solvers run in it, one thread: less sensitive to a shared machine), and the
-statuses (opt = proven optimal, feas = time limit with an incumbent, none = no plan in time) for each
+Prints, per size n x w, the median and max wall seconds of `planner.solve` (the whole solve: heuristic, model,
+bound, solver, schedule; the time limit bounds all of it), the median CPU seconds of this process (solvers run in
+it, one thread: less sensitive to a shared machine), the statuses (opt = proven optimal, feas = stopped by the
+time limit or the gap with its proven gap, none = no plan in time) and the largest proven gap for each
 formulation/solver side by side, the ratio of each formulation's median to the paper's (same solver), and the
 peak RSS of one `avops plan` subprocess at the largest size. Timing never fails anything: these are figures.
 """
@@ -52,14 +53,17 @@ def random_table(seed: int, n: int, w: int) -> dict:
     return {"targets": n, "vehicles": w, "separation": 0.5, "task_weight": 0.05, "by_vehicle": by_vehicle}
 
 
-def run_one(problem: Problem, formulation: str, solver: str, limit: float) -> tuple[float, str, float | None, float]:
+def run_one(problem: Problem, formulation: str, solver: str, limit: float,
+            gap: float | None = None) -> tuple[float, str, float | None, float, float | None, float | None]:
+    """Wall seconds, status, objective, CPU seconds, proven gap and bound of one solve."""
     start, cpu = time.perf_counter(), time.process_time()
     try:
-        plan = solve(problem, Settings(solver=solver, formulation=formulation, time_limit_s=limit))
+        plan = solve(problem, Settings(solver=solver, formulation=formulation, time_limit_s=limit, gap=gap))
         status, objective = ("opt" if plan.status.value == "optimal" else "feas"), plan.objective
+        proven, bound = plan.solver.gap, plan.solver.bound
     except InfeasibleError:
-        status, objective = "none", None
-    return time.perf_counter() - start, status, objective, time.process_time() - cpu
+        status, objective, proven, bound = "none", None, None, None
+    return time.perf_counter() - start, status, objective, time.process_time() - cpu, proven, bound
 
 
 def peak_rss_mb(table: dict, solver: str, formulation: str, limit: float) -> float:
@@ -81,7 +85,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seeds", type=int, default=5, help="random instances per size")
     ap.add_argument("--solvers", default="cbc,highs", help="comma-separated: cbc, highs, bonmin")
     ap.add_argument("--formulations", default=",".join(FORMULATIONS), help="comma-separated formulation names")
-    ap.add_argument("--time-limit", type=float, default=30.0, help="seconds per solve")
+    ap.add_argument("--time-limit", type=float, default=30.0, help="wall seconds per solve (the whole solve)")
+    ap.add_argument("--gap", type=float, default=None, help="stop each solve once its proven gap is at most this")
     ap.add_argument("--no-rss", action="store_true", help="skip the peak-RSS subprocess")
     args = ap.parse_args(argv)
     sizes = [tuple(int(x) for x in s.split("x")) for s in args.sizes.split(",") if s]
@@ -90,18 +95,19 @@ def main(argv: list[str] | None = None) -> None:
     combos = [(f, s) for f in forms for s in solvers]
 
     print(f"# planner benchmark: {args.seeds} seeded per-vehicle instances per size, time limit "
-          f"{args.time_limit:g} s per solve, wall seconds of planner.solve; cores: {os.cpu_count()}, "
-          f"load average {os.getloadavg()[0]:.1f}", flush=True)
+          f"{args.time_limit:g} s per solve{'' if args.gap is None else f', gap {args.gap:g}'}, wall seconds of "
+          f"planner.solve; cores: {os.cpu_count()}, load average {os.getloadavg()[0]:.1f}", flush=True)
     results: dict[tuple[tuple[int, int], str, str], list[tuple[float, str, float | None, float]]] = {}
     for n, w in sizes:
         problems = [Problem.from_table(random_table(seed, n, w)) for seed in range(args.seeds)]
         for f, s in combos:
             runs = []
             for q, p in enumerate(problems):
-                runs.append(run_one(p, f, s, args.time_limit))
-                print(f"  {n}x{w} {f}/{s} seed {q}: {runs[-1][0]:.2f} s wall, {runs[-1][3]:.2f} s cpu, "
-                      f"{runs[-1][1]} J={runs[-1][2]}",
-                      file=sys.stderr, flush=True)
+                runs.append(run_one(p, f, s, args.time_limit, args.gap))
+                r = runs[-1]
+                gap = "-" if r[4] is None else f"{100 * r[4]:.2f} %"
+                print(f"  {n}x{w} {f}/{s} seed {q}: {r[0]:.2f} s wall, {r[3]:.2f} s cpu, {r[1]} J={r[2]} "
+                      f"bound={r[5]} gap {gap}; load average {os.getloadavg()[0]:.1f}", file=sys.stderr, flush=True)
             results[((n, w), f, s)] = runs
 
     header = ["n x w"] + [f"{f}/{s}" for f, s in combos]
@@ -116,8 +122,10 @@ def main(argv: list[str] | None = None) -> None:
             cpus = [r[3] for r in runs]
             counts = {k: sum(1 for r in runs if r[1] == k) for k in ("opt", "feas", "none")}
             status = " ".join(f"{v} {k}" for k, v in counts.items() if v)
+            gaps = [r[4] for r in runs if r[4] is not None]
+            worst = f", gap <= {100 * max(gaps):.2f} %" if gaps and max(gaps) > 0 else ""
             cells.append(f"{statistics.median(secs):.2f} / {max(secs):.2f} s, cpu {statistics.median(cpus):.2f} "
-                         f"({status})")
+                         f"({status}{worst})")
         print("| " + " | ".join(cells) + " |")
     others = [f for f in forms if f != "paper"]
     if "paper" in forms and others:
@@ -137,6 +145,7 @@ def main(argv: list[str] | None = None) -> None:
         rss = peak_rss_mb(random_table(0, n, w), s, f, args.time_limit)
         print()
         print(f"peak RSS of `avops plan` ({n}x{w}, {f}/{s}, limit {args.time_limit:g} s): {rss:.0f} MB")
+    print(f"load average at the end: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":

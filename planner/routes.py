@@ -158,18 +158,21 @@ def _prune(bounds: TaskBounds, routes: list[_Route], ub: float, rounds: int = 8,
     R = routes[0].off.shape[1] if routes and routes[0].off.ndim == 2 else 1
     tol = (1e-9 * (1.0 + abs(ub)) + 1e-9) if math.isfinite(ub) else 0.0
     for _ in range(rounds):
-        best = np.full((w, n, 3, R), math.inf)
-        for rt in routes:
-            for q, (j, k) in enumerate(rt.visits):
-                np.minimum(best[rt.v, j, k], rt.off[q] + rt.dmin, out=best[rt.v, j, k])
+        best = np.full((w * n * 3, R), math.inf)
+        flat = [(rt.v * n + j) * 3 + k for rt in routes for j, k in rt.visits]
+        if flat:
+            vals = np.concatenate([rt.off + rt.dmin for rt in routes if rt.visits])
+            np.minimum.at(best, np.array(flat), vals)
+        best = best.reshape(w, n, 3, R)
         oth = bounds.others(best)
+        bases = [bounds.base(oth[v]) for v in range(w)]
         keep = []
         for count, rt in enumerate(routes):
             if count % 64 == 63 and time.perf_counter() > deadline:
                 # Out of time: the rest keep the (weaker, still valid) bounds of the round before, or none.
                 keep.extend(routes[count:])
                 return keep, oth
-            bounds.route(rt, oth[rt.v])
+            bounds.route(rt, oth[rt.v], bases[rt.v])
             if not math.isfinite(rt.lb) or rt.lb > ub + tol:
                 continue
             T = bounds.tm.endurance[rt.v]
@@ -184,7 +187,10 @@ def _prune(bounds: TaskBounds, routes: list[_Route], ub: float, rounds: int = 8,
 
 
 # Route enumeration stops past this many routes (memory, and the pruning's time): the model is then a restriction.
-MAX_ROUTES = 60_000
+MAX_ROUTES = 30_000
+# A restriction (enumeration stopped early) keeps at most this many routes, those of least bound, for the solver
+# to search in the time left (CBC overruns its limit by far on 50 000 routes: its root alone takes minutes).
+RESTRICTED_ROUTES = 3_000
 
 
 def build(inst, settings: Settings, start=None):
@@ -226,6 +232,10 @@ def build(inst, settings: Settings, start=None):
                 off = tm.offsets(v, tuple(visits))
                 routes.append(_Route(v, tuple(visits), np.zeros((0, R)) if off is None or not len(off) else off))
     routes, oth = _prune(bounds, routes, ub if not flight_mode else math.inf, deadline=deadline)
+    if not complete and len(routes) > RESTRICTED_ROUTES:
+        mine = {(v, tuple(r)) for v, r in enumerate(found[0])} if found is not None else set()
+        ranked = sorted(routes, key=lambda rt: ((rt.v, rt.visits) not in mine, len(rt.visits) > 0, rt.lb))
+        routes = ranked[:RESTRICTED_ROUTES]
     if flight_mode and flight_ub is not None:
         min_oth = _min_arcs_in_others(inst, min_in)
         keep = []

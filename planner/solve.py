@@ -375,7 +375,7 @@ class _Tracker:
     def update(self, phase: str, incumbent: float | None = None, bound: float | None = None) -> None:
         if incumbent is not None and (self.incumbent is None or incumbent < self.incumbent):
             self.incumbent = incumbent
-        if bound is not None and bound > self.bound:
+        if bound is not None and math.isfinite(bound) and bound > self.bound:  # inf would prove anything
             self.bound = bound
         if self.incumbent is not None and self.bound > self.incumbent:
             self.bound = self.incumbent  # both proven: equal up to rounding
@@ -449,7 +449,21 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
     # than the heuristic's: the optimum is either such a plan or the heuristic's own).
     model = build(inst, settings, Start(found, None if track.deadline is None else
                                         time.perf_counter() + track.share(BUILD_SHARE)))
-    track.update("model built")
+    track.update("model built" if model.complete else "model cut short")
+    if not model.complete and found is not None and not _expired(track):
+        # Too large to enumerate in time: the solver would search a restriction (tried: CBC proves the least-bound
+        # routes hold nothing better and overruns its limit on many more), while the heuristic keeps improving
+        # with time (15 x 20: 23.4 after 5 s, 17.4 after 30 s): give it the rest, from its plan.
+        more = incumbent(inst, flight_time=flight_mode, budget_s=max(0.0, (track.remaining() or 0.0) - FINISH_S),
+                         patience=10**9, start_routes=found[0])
+        if more is not None:
+            more_routes = _as_routes(more[0])
+            value = _primary_value(inst, primary, more_routes, earliest_schedule(inst, more_routes))
+            if value < u_start:
+                heuristic_routes, u_start = more_routes, value
+                track.update("heuristic", incumbent=value)
+        return _heuristic_plan(inst, settings, model, heuristic_routes, track, notes,
+                               "too large to enumerate every route in the time limit: the heuristic's best plan")
     if model.complete and not _expired(track):
         try:
             lp = _run(model, primary, settings, _solver_limit(track), relax=True)

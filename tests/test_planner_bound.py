@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from brute_force import brute_force, random_table
-from planner import InfeasibleError, Problem, Progress, Settings, solve, validate_plan
+from planner import InfeasibleError, Problem, Progress, Settings, make_instance, solve, validate_plan
+from planner.bounds import combinatorial_bound
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -71,7 +72,41 @@ def test_bound_is_below_the_brute_force_optimum_on_every_solver_with_and_without
             _check(problem, plan, best.primary, gap, what)
             struck += plan.status.value == "feasible" and limit is not None
             proven += plan.status.value == "optimal"
+        if problem.times[..., 0].tolist() != problem.times[..., 2].tolist():  # fuzzy: robust too, cut at once
+            alpha = [0.0, 0.5, 1.0][seed % 3]
+            robust = brute_force(problem, objective, "robust", alpha)
+            try:
+                plan = solve(problem, Settings(objective=objective, fuzzy="robust", alpha=alpha, time_limit_s=1e-3))
+            except InfeasibleError as exc:
+                assert not robust.feasible or "time limit" in str(exc), f"seed {seed} robust: {exc}"
+                continue
+            assert robust.feasible, f"seed {seed} robust"
+            _check(problem, plan, robust.primary, None, f"seed {seed} robust alpha {alpha}")
     assert struck >= 20 and proven >= 60, (struck, proven)
+
+
+def test_combinatorial_bound_is_below_the_optimum() -> None:
+    """avops's own bound before any model (each task's earliest time, the assignment of tasks to vehicles'
+    positions, the bottleneck for t_f) never exceeds the brute-force optimum: crisp, expected and robust, makespan
+    and flight-time, replanning tables included."""
+    checked = 0
+    for seed in range(60):
+        rng = np.random.default_rng(9500 + seed)
+        n = int(rng.integers(1, 3))
+        table = random_table(rng, n, int(rng.integers(n + 1, 5)), per_vehicle=bool(seed % 2), fuzzy=seed % 3 == 0)
+        if seed % 5 == 0:
+            table["done"] = [{"target": 1, "task": "classify", "vehicle": 1, "time": -1.0}]
+        problem = Problem.from_table(table)
+        for objective in ("makespan", "flight-time"):
+            for fuzzy, alpha in (("expected", 1.0), ("robust", [0.0, 0.5, 1.0][seed % 3])):
+                best = brute_force(problem, objective, fuzzy, alpha)
+                if not best.feasible:
+                    continue
+                inst = make_instance(problem, Settings(objective=objective, fuzzy=fuzzy, alpha=alpha))
+                bound = combinatorial_bound(inst, flight_time=objective == "flight-time")
+                assert bound <= best.primary + 1e-9 * (1 + abs(best.primary)), (seed, objective, fuzzy, alpha)
+                checked += 1
+    assert checked >= 150
 
 
 def _bench_table(seed: int, n: int, w: int) -> dict:
