@@ -40,7 +40,8 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 
 from logs import topics  # noqa: E402
 from logs.errors import LogsError  # noqa: E402
-from logs.reader import open_log  # noqa: E402
+from logs.reader import load_run, open_log  # noqa: E402
+from logs.report import build_report  # noqa: E402
 from mission.scenario_gen import generate_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -129,7 +130,7 @@ def _reason(code: int, stderr: str, report: dict[str, Any] | None, mcap: Path) -
     if errors:
         parts.append(f"{len(errors)} error(s) logged, e.g. at {errors[0]['time_s']:.0f} s: {errors[0]['message']}"
                      + (f"; last: {errors[-1]['message']}" if len(errors) > 1 else ""))
-    raised = [ln for ln in lines if "Error:" in ln and "TasksNotExecutedError" not in ln]
+    raised = [ln for ln in lines if ("Error:" in ln and "TasksNotExecutedError" not in ln) or ln.startswith("benchmark: killed")]
     if raised:
         parts.append(raised[-1])
     return "; ".join(parts) or (lines[-1] if lines else f"exit {code} and nothing on stderr")
@@ -161,6 +162,12 @@ def run_seed(seed: int, workdir: Path, speedup: float, timeout_s: float = RUN_TI
         try:
             report = json.loads(stdout[start:])
         except json.JSONDecodeError:
+            report = None
+    if report is None and out.exists():
+        # killed or crashed before its report: the MCAP (complete chunks) still says what was planned and done
+        try:
+            report = build_report(load_run(out)).to_json()
+        except (LogsError, OSError, KeyError, ValueError):
             report = None
     tasks = [] if report is None else _tasks(seed, report, aircraft, calm)
     summary = (report or {}).get("summary", {})
