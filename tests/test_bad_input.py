@@ -536,7 +536,8 @@ def _flag_cases(root: Path) -> dict[str, tuple[list[Any], list[str]]]:
     }
 
 
-FLAG_IDS = sorted(_flag_cases(Path(tempfile.mkdtemp(prefix="avops-flag-ids-"))))
+with tempfile.TemporaryDirectory() as _tmp:
+    FLAG_IDS = sorted(_flag_cases(Path(_tmp)))
 
 
 @pytest.mark.parametrize("case", FLAG_IDS)
@@ -859,11 +860,11 @@ def test_generated_bad_plan_messages(field: str, value: Any) -> None:
 
 @HYPOTHESIS
 @given(st.integers(0, 4000), st.integers(1, 255))
-def test_generated_damage_in_the_first_chunk(offset: int, xor: int) -> None:
+def test_generated_damage_in_the_first_chunk(whole_log: bytes, offset: int, xor: int) -> None:
     """A byte of the first chunk of a killed run's log (no summary) flipped: `logs report` exits 2 (damaged, or no
     plan left), never a report of nothing as a success."""
-    data = bytearray(_GENERATED_LOG[0][: int(len(_GENERATED_LOG[0]) * 0.6)])
-    start = _first_chunk(_GENERATED_LOG[0])
+    data = bytearray(whole_log[: int(len(whole_log) * 0.6)])
+    start = _first_chunk(whole_log)
     data[start + offset % 2000] ^= xor
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
@@ -877,10 +878,3 @@ def test_generated_damage_in_the_first_chunk(offset: int, xor: int) -> None:
         # a flip the chunk's CRC misses (it covers the decompressed records) may leave a readable report
         assert r.code == 2 or (r.code in (0, 1) and "0/0 tasks executed" not in r.stdout), (r.code, r.stderr)
 
-
-_GENERATED_LOG: list[bytes] = []
-
-
-@pytest.fixture(autouse=True, scope="module")
-def _generated_log(whole_log: bytes) -> None:
-    _GENERATED_LOG[:] = [whole_log]
