@@ -4,7 +4,7 @@ Usage::
 
     from dynamics.aircraft import get_aircraft, aircraft_names, performance
 
-    aircraft_names()                 # ['J3Cub', 'c172p', 't6texan2']
+    aircraft_names()                 # ['aerosonde', 'c172p', 'J3Cub', 't6texan2', 'x8']
     ac = get_aircraft("c172p")       # Aircraft; a wrong name raises DynamicsInputError with the
                                      # registered names and "did you mean ..."
     ac.cruise_alt_m, ac.cruise_tas_m_s, ac.bank_limit_deg, ac.loiter_radius_m, ac.gear_up
@@ -68,7 +68,9 @@ class Aircraft:
     held in 10 m/s of wind within the bank limit); gear_up: retract the gear before trimming;
     min_tas_m_s / max_tas_m_s: the true-airspeed envelope the guidance accepts (about 1.3-1.45x the
     clean stall, and below what full power reaches level). JSBSim trims these aircraft at their
-    cruise airspeed from near sea level to about 2000 m (J3Cub), 2600 m (c172p), 3000 m+ (t6texan2).
+    cruise airspeed from near sea level to about 2000 m (J3Cub), 2600 m (c172p), 3000 m+ (t6texan2),
+    4000 m+ (aerosonde, x8: electric, no fuel). For the small UAVs, whose models give no stall, the
+    envelope keeps the elevator within its range and the alpha of the linear aerodynamics (about 10 deg).
     """
 
     name: str
