@@ -45,8 +45,10 @@ from logs.report import build_report  # noqa: E402
 from mission.scenario_gen import generate_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-# 60 scenarios in 45 minutes on the 2-core machine: two runs at a time (a run's planner and its fleet
-# each want about a core) at 20x (see README "Fidelity" for the measured timings)
+# 60 scenarios in 45 minutes on the 2-core machine: two runs at a time (a run's planner or its fleet
+# wants about a core; 10 vehicles at 20x are ~0.4 of one) at 20x, where a vehicle still keeps its pace
+# on a loaded machine. Healthy runs took 30-135 s of wall time each (seeds 0-9, load 7-25), so 60 of
+# them at 2 at a time take ~40 min; a run that fails ties its slot up to its own flight time-out.
 DEFAULT_SPEEDUP = 20.0
 DEFAULT_PARALLEL = 2
 DESCENT_M = 300.0  # a "descent over 300 m": the leg starts this much above its task
