@@ -403,7 +403,7 @@ def test_bad_table_to_plan(root: Path, case: tuple[str, bytes, list[str]]) -> No
     refused(root, ["plan", t, "--out", root / "out" / "p.json"], f"{t}: ", *fragments)
 
 
-def test_issue14_plan_out_a_directory(root: Path) -> None:
+def test_plan_out_a_directory(root: Path) -> None:
     """`--out` a directory: exit 2 naming it, the directory left as it was (after a trivial solve)."""
     t = write(root / "in" / "t.json", table_dict())
     (root / "out").mkdir()
@@ -501,7 +501,7 @@ def _flag_cases(root: Path) -> dict[str, tuple[list[Any], list[str]]]:
         "times-seed-negative": (["times", s, "--out", out / "t.json", "--seed", "-1"], ["--seed"]),
         "times-method": (["times", s, "--out", out / "t.json", "--method", "guess"], ["--method"]),
         "times-no-out": (["times", s], ["--out"]),
-        "issue14-times-out-a-directory": (["times", s, "--out", root / "in"], [str(root / "in"), "directory"]),
+        "times-out-a-directory": (["times", s, "--out", root / "in"], [str(root / "in"), "directory"]),
         "issue14-import-out-a-directory": (["import", write(root / "in" / "uav1.waypoints", wpl_text(mission_items())), "--out", root / "in"],
                                            [str(root / "in"), "directory"]),
         "export-out-a-file": (["export", t, "--scenario", s, "--out", t], ["--out"]),
@@ -680,9 +680,9 @@ def _first_chunk(data: bytes) -> int:
     return data.index(b"\x28\xb5\x2f\xfd")  # the first zstd frame: the first chunk's records
 
 
-@pytest.mark.parametrize("cut", [1.0, 0.6])
+@pytest.mark.parametrize("cut", [1.0, 0.6], ids=["whole", "issue14-killed-run"])
 @pytest.mark.parametrize("where", [0, 40, 400])
-def test_issue14_damaged_first_chunk_is_no_silent_report(root: Path, whole_log: bytes, cut: float, where: int) -> None:
+def test_damaged_first_chunk_is_no_silent_report(root: Path, whole_log: bytes, cut: float, where: int) -> None:
     """A log whose first chunk is damaged (whole, or also cut short as a killed run's): `logs report` exits 2 saying
     what was damaged or lost, never '0/0 tasks executed; precedence and separation held' with exit 0."""
     data = bytearray(whole_log[: int(len(whole_log) * cut)])
