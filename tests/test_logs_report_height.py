@@ -10,13 +10,13 @@ from pathlib import Path
 import pytest
 
 from dynamics.geodesy import GeoPoint
-from dynamics.task_geometry import Task, TaskHeights
+from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, Task, TaskHeights
 from logs.reader import load_run
 from logs.recorder import Recorder
 from logs.report import build_report, format_report
 from logs.synthetic import make_run
 from mission.executive import task_record
-from mission.items import AltFrame, MissionOptions, build_missions
+from mission.items import AltFrame, MavCmd, MissionOptions, build_missions
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -136,8 +136,8 @@ def test_a_task_flown_under_a_plan_a_loss_overtook_is_excused_and_others_are_not
 
 def _scenario(start_alt_m: float) -> dict:
     return {
-        "vehicles": [{"name": "a", "position": {"lat_deg": 47.0, "lon_deg": 7.95, "alt_m": start_alt_m}},
-                     {"name": "b", "position": {"lat_deg": 46.96, "lon_deg": 7.98, "alt_m": 1500.0}}],
+        "vehicles": [{"name": "a", "aircraft": "c172p", "position": {"lat_deg": 47.0, "lon_deg": 7.95, "alt_m": start_alt_m}},
+                     {"name": "b", "aircraft": "c172p", "position": {"lat_deg": 46.96, "lon_deg": 7.98, "alt_m": 1500.0}}],
         "targets": [{"name": "x", "position": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 900.0}}],
         "tasks": {},
     }
@@ -150,18 +150,22 @@ def test_task_events_record_the_mission_items_altitude_amsl_radius_and_leg_start
     plan = {"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 50.0}, {"target": 1, "task": "attack", "time": 90.0}], "end": "attack"},
                        {"vehicle": 2, "visits": [{"target": 1, "task": "verify", "time": 120.0}], "end": "sink"}],
              "departures": []}
-    missions = build_missions(plan, _scenario(1400.0), MissionOptions(frame=frame, acceptance_radius_m=35.0))
+    missions = build_missions(plan, _scenario(1400.0), MissionOptions(frame=frame))
     heights, target = TaskHeights(), GeoPoint(47.0, 8.0, 900.0)
+    keys = ("planned_alt_m", "acceptance_radius_m", "alt_tolerance_m", "leg_start_alt_m")
     seen = {}
     for name, mission in missions.items():
         for seq, role in mission.task_seqs().items():
-            seen[(name, role.task)] = task_record(mission, seq, 40.0)
+            record = task_record(mission, seq, 40.0)
+            seen[(name, role.task)] = {k: record[k] for k in keys}
+            if mission.items[seq].command == MavCmd.NAV_WAYPOINT:
+                assert mission.items[seq].param2 == record["acceptance_radius_m"]
         assert task_record(mission, 0, 40.0) == {}  # the home item is no task
-    assert seen[("a", "classify")] == {"planned_alt_m": heights.alt_m(target, Task.CLASSIFY, 1), "acceptance_radius_m": 35.0,
+    assert seen[("a", "classify")] == {"planned_alt_m": heights.alt_m(target, Task.CLASSIFY, 1), "acceptance_radius_m": ACCEPTANCE_RADIUS_M,
                                        "alt_tolerance_m": 40.0, "leg_start_alt_m": 1400.0}
     assert seen[("a", "attack")]["planned_alt_m"] == heights.alt_m(target, Task.ATTACK, 1) == 930.0
     assert seen[("a", "attack")]["leg_start_alt_m"] == heights.alt_m(target, Task.CLASSIFY, 1) == 1100.0
-    assert seen[("b", "verify")] == {"planned_alt_m": heights.alt_m(target, Task.VERIFY, 2), "acceptance_radius_m": 35.0,
+    assert seen[("b", "verify")] == {"planned_alt_m": heights.alt_m(target, Task.VERIFY, 2), "acceptance_radius_m": ACCEPTANCE_RADIUS_M,
                                      "alt_tolerance_m": 40.0, "leg_start_alt_m": 1500.0}
 
 
