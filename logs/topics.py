@@ -299,6 +299,7 @@ TASK_EVENT_SCHEMA: dict[str, Any] = {
         "acceptance_radius_m": {"type": "number", "minimum": 0, "description": "horizontal acceptance radius of the task item"},
         "alt_tolerance_m": {"type": "number", "minimum": 0, "description": "vertical tolerance of the task altitude (the scenario's turbulence)"},
         "leg_start_alt_m": {"type": "number", "description": "planned altitude (AMSL) the leg to the task starts from: the vehicle's previous task, else its mission's start"},
+        "model_leg_s": {"type": "number", "minimum": 0, "description": "the flight-time model's time of the leg to the task (model against flight)"},
         "model_leg_s": {"type": "number", "minimum": 0, "description": "the flight-time model's time for the leg that ends in the task, at cruise"},
         "note": {"type": "string"},
     },
