@@ -145,6 +145,7 @@ def run_seed(seed: int, workdir: Path, speedup: float, timeout_s: float = RUN_TI
     scenario.write_text(text)
     aircraft, calm = _scenario_facts(text)
     out = workdir / f"gen-{seed}.mcap"
+    out.unlink(missing_ok=True)  # a kept directory's old log must not stand in for this run's
     cmd = [sys.executable, "-m", "mission", "run", str(scenario), "--out", str(out), "--speedup", repr(speedup), "--json"]
     t0 = time.perf_counter()
     # its own session, killed whole on a timeout (its vehicles watch it and exit when it dies)
