@@ -26,6 +26,22 @@ _UNCOVERED = 1e6
 Visits = tuple[tuple[int, int], ...]
 
 
+class _Deadline:
+    """The search's budget counts this process's CPU seconds, not wall seconds: its plan (and so the routes it
+    prunes and the solver's work) must not depend on how loaded the machine is; `wall` (a perf_counter value)
+    still stops it for a wall-clock time limit."""
+
+    def __init__(self, cpu_s: float = math.inf, wall: float = math.inf) -> None:
+        self.cpu = time.process_time() + cpu_s
+        self.wall = wall
+
+    def over(self) -> bool:
+        return time.process_time() > self.cpu or time.perf_counter() > self.wall
+
+
+_NEVER = _Deadline()
+
+
 @dataclass(frozen=True)
 class Evaluation:
     """A plan's value: `cost` (the objective asked for), the makespan objective, the least delays (w,)."""
@@ -211,14 +227,14 @@ def _key(routes: list[list[tuple[int, int]]]) -> tuple[Visits, ...]:
     return tuple(tuple(r) for r in routes)
 
 
-def _local_search(tm: Timing, routes: list[list[tuple[int, int]]], deadline: float):
+def _local_search(tm: Timing, routes: list[list[tuple[int, int]]], deadline: _Deadline):
     best = tm.evaluate(_key(routes))
     if best is None:
         return routes, None
-    while time.perf_counter() < deadline:
+    while not deadline.over():
         improved = False
         for count, (a, ra, b, rb) in enumerate(_neighbours(routes)):
-            if count % 256 == 255 and time.perf_counter() > deadline:
+            if count % 256 == 255 and deadline.over():
                 break
             if tm.offsets(a, tuple(ra)) is None or (b is not None and tm.offsets(b, tuple(rb)) is None):
                 continue
@@ -235,13 +251,13 @@ def _local_search(tm: Timing, routes: list[list[tuple[int, int]]], deadline: flo
     return routes, best
 
 
-def _greedy(tm: Timing, rng: np.random.Generator, deadline: float = math.inf) -> list[list[tuple[int, int]]] | None:
+def _greedy(tm: Timing, rng: np.random.Generator, deadline: _Deadline = _NEVER) -> list[list[tuple[int, int]]] | None:
     """Insert the planned tasks target by target (random order), each where it raises the cost least."""
     tasks = [(int(j), k) for j in rng.permutation(tm.n) for k in (C, A, V) if tm.planned[j, k]]
     return _insert(tm, [[] for _ in range(tm.w)], tasks, deadline)
 
 
-def _insert(tm: Timing, routes: list[list[tuple[int, int]]], tasks, deadline: float = math.inf):
+def _insert(tm: Timing, routes: list[list[tuple[int, int]]], tasks, deadline: _Deadline = _NEVER):
     """Insert `tasks` one by one into `routes`, each where it raises the cost least; None if one fits nowhere or
     the deadline passes."""
     for j, k in tasks:
@@ -256,7 +272,7 @@ def _insert(tm: Timing, routes: list[list[tuple[int, int]]], tasks, deadline: fl
                 ev = tm.evaluate(_key(trial))
                 if ev is not None and (best is None or ev.cost < best[0]):
                     best = (ev.cost, trial)
-        if best is None or time.perf_counter() > deadline:
+        if best is None or deadline.over():
             return None
         routes = best[1]
     return routes
@@ -303,15 +319,17 @@ def _perturb(tm: Timing, routes, rng: np.random.Generator, moves: int):
 
 
 def incumbent(inst, flight_time: bool = False, budget_s: float = 1.0, seed: int = 0,
-              patience: int = 30, start_routes=None) -> tuple[tuple[Visits, ...], Evaluation] | None:
-    """The best plan found in about `budget_s` seconds (or after `patience` perturbations without a gain):
+              patience: int = 30, start_routes=None,
+              wall_deadline: float = math.inf) -> tuple[tuple[Visits, ...], Evaluation] | None:
+    """The best plan found in about `budget_s` CPU seconds (or after `patience` perturbations without a gain):
     routes as (target, task) visits per vehicle (0-based, tasks as ints) and their Evaluation; None if none
     was found. `start_routes` (one visit sequence per vehicle, e.g. the surviving part of an earlier plan) is
-    repaired into the first plan searched from. Deterministic for a given seed and budget up to the clock."""
+    repaired into the first plan searched from; `wall_deadline` (a perf_counter value) stops it too.
+    Deterministic for a given seed and budget up to the clock."""
     tm = Timing(inst, flight_time)
     rng = np.random.default_rng(seed)
-    start = time.perf_counter()
-    deadline = start + budget_s
+    start = time.process_time()
+    deadline = _Deadline(budget_s, wall_deadline)
     current = None
     if start_routes is not None:
         init = _repair(tm, start_routes)
@@ -320,20 +338,20 @@ def incumbent(inst, flight_time: bool = False, budget_s: float = 1.0, seed: int 
             if current[1] is None or current[1].cost >= _UNCOVERED:
                 current = None
     for attempt in range(0 if current is not None else 5):
-        init = _greedy(tm, rng, deadline if attempt else math.inf)  # the first plan is built whatever the clock
+        init = _greedy(tm, rng, deadline if attempt else _NEVER)  # the first plan is built whatever the clock
         if init is not None:
             current = _local_search(tm, init, deadline)
             if current[1] is not None and current[1].cost < _UNCOVERED:
                 break
             current = None
-        if time.perf_counter() > deadline:
+        if deadline.over():
             break
     if current is None:
         log.info("heuristic: no plan found")
         return None
     best = current
     idle = 0
-    while time.perf_counter() < deadline and idle < patience:
+    while not deadline.over() and idle < patience:
         cand = _local_search(tm, _perturb(tm, current[0], rng, int(rng.integers(1, 4))), deadline)
         idle += 1
         if cand[1] is None:
@@ -346,5 +364,5 @@ def incumbent(inst, flight_time: bool = False, budget_s: float = 1.0, seed: int 
     routes, ev = best
     if ev.cost >= _UNCOVERED:
         return None
-    log.info("heuristic: cost %.6g in %.3f s", ev.cost, time.perf_counter() - start)
+    log.info("heuristic: cost %.6g in %.3f s", ev.cost, time.process_time() - start)
     return _key(routes), ev

@@ -1,8 +1,11 @@
-"""solve(problem, settings) -> Plan, and the registry of formulations that build the MILP.
+"""solve(problem, settings) -> Plan with a proven bound and gap, and the registry of formulations that build the MILP.
 
 How a formulation plugs in (planner/paper.py is the reference; add yours with one entry in FORMULATIONS):
 
-    def build(inst: Instance, settings: Settings) -> Model
+    def build(inst: Instance, settings: Settings, start: Start | None = None) -> Model
+
+`start` carries the heuristic's plan (found before any model, for pruning and as the solver's start) and
+the deadline by which building must end.
 
 `Instance` is the problem after the common preprocessing: fuzzy times reduced to crisp *tracks*
 (one track, the expected value, for `--fuzzy expected`; three tracks LOW / HIGH / MEAN = lower cut
@@ -16,10 +19,12 @@ drops turnarounds shorter than sep); endurance `HIGH <= T_v`; objective on MEAN.
 
 `Model` returns the Milp whose cost is the makespan objective, the cost vectors of each objective
 (`costs["makespan"]`, `costs["flight-time"]`, each (vector, constant)) and `decode(x)`, which turns a
-solution vector into one route per vehicle: a tuple of (target, Task) visits, 0-based. Everything
-else — infeasibility reasons, the lexicographic tie-break, the solver call and its status/gap, the
-earliest schedule (times and departures without arbitrary delays), triangles and plan assembly,
-validation — is common and done here.
+solution vector into one route per vehicle: a tuple of (target, Task) visits, 0-based; `complete=False`
+when the deadline cut the model short (it then holds only some plans). Everything else — infeasibility
+reasons, the heuristic, the bounds (avops's own and the LP relaxation's), the deadline, progress reports,
+the lexicographic tie-break, the solver call and its status/gap, the earliest schedule (times and departures
+without arbitrary delays), triangles and plan assembly, validation — is common and done here, in solve()'s
+numbered steps.
 """
 
 from __future__ import annotations
@@ -393,8 +398,8 @@ class _Tracker:
         return g is not None and g <= max(gap or 0.0, 1e-9)
 
 
-# The heuristic's share of the time limit and its cap in seconds: it normally stops on its patience (12
-# perturbations without a gain: 0.03-0.05 s of CPU at 3x4, ~0.5 s at 5x8), so its plan does not depend on load.
+# The heuristic's share of the time limit and its cap in CPU seconds: it normally stops on its patience (12
+# perturbations without a gain: 0.03-0.05 s of CPU at 3x4, ~0.5 s at 5x8); from 8 x 12 on the cap binds.
 HEURISTIC_SHARE, HEURISTIC_CAP_S = 0.2, 5.0
 # Of what is left after the heuristic, the share a formulation may spend building (route enumeration).
 BUILD_SHARE = 0.6
@@ -429,8 +434,9 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
 
     # 1. A heuristic plan (the incumbent every later step starts from) and avops's own bound.
     start_ints = None if start_routes is None else [[(int(j), int(k)) for j, k in r] for r in start_routes]
-    found = incumbent(inst, flight_time=flight_mode, budget_s=track.share(HEURISTIC_SHARE, HEURISTIC_CAP_S),
-                      patience=12, start_routes=start_ints)
+    found = incumbent(inst, flight_time=flight_mode, patience=12, start_routes=start_ints, budget_s=HEURISTIC_CAP_S,
+                      wall_deadline=math.inf if track.deadline is None else
+                      time.perf_counter() + track.share(HEURISTIC_SHARE))
     heuristic_routes = None if found is None else _as_routes(found[0])
     u_start = math.inf
     if found is not None:
@@ -454,8 +460,8 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
         # Too large to enumerate in time: the solver would search a restriction (tried: CBC proves the least-bound
         # routes hold nothing better and overruns its limit on many more), while the heuristic keeps improving
         # with time (15 x 20: 23.4 after 5 s, 17.4 after 30 s): give it the rest, from its plan.
-        more = incumbent(inst, flight_time=flight_mode, budget_s=max(0.0, (track.remaining() or 0.0) - FINISH_S),
-                         patience=10**9, start_routes=found[0])
+        more = incumbent(inst, flight_time=flight_mode, patience=10**9, start_routes=found[0], budget_s=math.inf,
+                         wall_deadline=time.perf_counter() + max(0.0, (track.remaining() or 0.0) - FINISH_S))
         if more is not None:
             more_routes = _as_routes(more[0])
             value = _primary_value(inst, primary, more_routes, earliest_schedule(inst, more_routes))
