@@ -17,7 +17,7 @@ longer be early. While the predecessor is not done, the earliest allowed time is
 classify → attack turnaround is ordered by construction and never held. While a replan is made the
 executive is suspended (`suspend`): the fleet flies straight on at cruise.
 
-A vehicle is lost when it is silent for 3 s of simulated time and at least 5 s of wall time (counted
+A vehicle is lost when it is silent for 3 s of simulated time and at least 15 s of wall time (counted
 from the mission epoch), when its link closes, or when it reports flight termination before its
 attack. `step()` returns the vehicles newly lost; the caller (mission.run) replans and hands the
 new plan to `set_plan`.
@@ -184,7 +184,7 @@ class Executive:
         guard_margin_s: float = 0.0,
         decel_m_s2: float = DECEL_M_S2,
         silence_sim_s: float = 3.0,
-        silence_wall_s: float = 5.0,
+        silence_wall_s: float = 15.0,
         on_task: Callable[[dict[str, Any]], None] | None = None,
         on_log: Callable[[str, str, float], None] | None = None,
         alt_tolerance_m: float = ALT_TOLERANCE_M["none"],
