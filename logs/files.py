@@ -29,14 +29,15 @@ def _kind(mode: int) -> str:
 
 
 def require_regular(path: PathLike, what: str = "") -> Path:
-    """`path` if it is a regular file (symlinks followed); InputFileError (exit 2) for a FIFO, directory, device or
-    a missing file. Checked with stat before any open: opening a FIFO for reading would block."""
+    """`path`, unless it exists and is not a regular file (symlinks followed): InputFileError (exit 2) for a FIFO, a
+    directory, a device. Checked with stat before any open: opening a FIFO for reading would block. A missing file
+    is left to the reader, whose own error says what the file was for."""
     p = Path(path)
     label = f"{what}: " if what else ""
     try:
         mode = os.stat(p).st_mode
     except FileNotFoundError:
-        raise InputFileError(f"{label}{p}: no such file") from None
+        return p
     except OSError as exc:
         raise InputFileError(f"{label}{p}: cannot read: {exc.strerror or exc}") from None
     if not stat.S_ISREG(mode):

@@ -409,9 +409,7 @@ def parse_scenario(text: str, source: str = "<scenario>") -> Scenario:
 
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate the scenario file at `path` (TOML); ScenarioError names the file and field."""
-    p = Path(path)
-    if p.exists():
-        require_regular(p)  # a FIFO would block the read, a device never end it (InputFileError, exit 2)
+    p = require_regular(path)  # a FIFO would block the read, a device never end it (InputFileError, exit 2)
     try:
         raw = p.read_bytes()
     except OSError as exc:
