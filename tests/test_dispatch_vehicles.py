@@ -13,7 +13,7 @@ import pytest
 
 from mission.dispatch import DispatchError, Dispatcher, UploadError
 from mission.fleet import Fleet, VehicleSpec
-from mission.items import MavCmd, MavFrame, MissionItem
+from mission.items import MavCmd, MavFrame, MissionItem, build_missions
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "paper.toml"
@@ -92,9 +92,9 @@ def test_paper_plan_flies_on_three_avops_vehicles(tmp_path: Path) -> None:
         kinds = [e["kind"] for e in evs]
         assert kinds.index("uploaded") < kinds.index("started") < kinds.index("clock_start"), name
         passed = [e["seq"] for e in evs if e["kind"] == "item_passed"]
-        # home, departure loiter, one item per task (+ the turnaround point), then termination or sink loiter
-        n_items = 2 + len(route["visits"]) + 1 + sum(
-            1 for a, b in zip(route["visits"], route["visits"][1:]) if a["target"] == b["target"] and b["task"] == "attack")
+        # every item of the mission as the flight geometry builds it (home, the waypoints of each task's leg,
+        # then termination or sink loiter), passed once, in order
+        n_items = len(build_missions(plan_data, scen)[name].items)
         assert passed == list(range(n_items)), (name, passed)
         done = [(e["target"], e["task"]) for e in evs if e["kind"] == "task_done"]
         assert done == [(scen.targets[v["target"] - 1].name, v["task"]) for v in route["visits"]], name
