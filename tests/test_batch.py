@@ -188,7 +188,7 @@ def test_generated_tables_are_valid_and_seeded() -> None:
 
 
 @pytest.mark.parametrize(("args", "message"), [
-    (["batch", "examples/paper.toml", "--runs", "0"], "BatchInputError: --runs: expected a number of runs >= 1, found 0"),
+    (["batch", "examples/paper.toml", "--runs", "0"], "UsageError: --runs: expected an integer >= 1, found 0"),
     (["batch", "examples/paper.toml", "--runs", "2", "--vary", "gusts"], "BatchInputError: --vary: expected a comma-separated subset"),
     (["batch", "examples/paper.toml"], "BatchInputError: --runs: expected a number of runs >= 1, found none"),
     (["batch", "--runs", "2"], "BatchInputError: SCENARIO: expected a scenario TOML (or --plan-only), found none"),
