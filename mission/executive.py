@@ -538,9 +538,8 @@ class Executive:
             schedule_s = max(ready_s + self.pace_margin_s, -math.inf if schedule_s is None else schedule_s)
         # the height change the path was planned for must still fit: never faster than what leaves the
         # remaining climb or descent its time; no faster than cruise before the last point of a leg
-        straight = self._heading_for(st, item)
         top = self.max_airspeed_m_s.get(name, cruise)
-        if not is_task or not straight:
+        if not is_task or not self._heading_for(st, item):
             # faster than cruise only on the final straight: a faster turn is a wider one (radius ~ v²),
             # which the path was not planned for
             top = min(top, cruise)
@@ -549,9 +548,7 @@ class Executive:
             if need_s > 0.0:
                 top = min(top, max(cruise, cruise * remaining / need_s))
         airspeed = self._paced_airspeed_m_s(now, remaining, cruise, schedule_s)
-        # the speed is set on the straight: the remaining time is the model's at cruise, and a slower turn is a
-        # tighter, shorter one, so a speed chosen in a turn would arrive early
-        if track.holding is None and straight:
+        if track.holding is None:
             self._pace(name, track, None if airspeed is None else min(top, airspeed))
         if not is_task or not blocked:
             if track.holding is not None:

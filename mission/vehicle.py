@@ -1413,10 +1413,9 @@ class SimVehicle:
 
     def _inside_turn(self, err_deg: float, dist_m: float, bearing: float) -> bool:
         """True when the point `dist_m` away on `bearing` lies inside the circle a bank-limited turn toward
-        it (right for err_deg > 0) would fly: its radius in the air mass, at the present true airspeed (the
-        wind only drifts the circle; with the ground speed a tailwind would make it far too big)."""
+        it (right for err_deg > 0) would fly at the present ground speed."""
         s = self._status
-        radius_m = s.tas_m_s ** 2 * self._turn_radius_per_v2
+        radius_m = s.ground_speed_m_s ** 2 * self._turn_radius_per_v2
         side = 1.0 if err_deg > 0.0 else -1.0
         t, b = math.radians(s.track_deg), math.radians(bearing)
         centre_e, centre_n = side * radius_m * math.cos(t), -side * radius_m * math.sin(t)
