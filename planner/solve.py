@@ -447,7 +447,8 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
     if found is not None and not inst.robust and not flight_mode:
         # No task of an optimal plan is later than its t_f <= J* <= J(heuristic): a tighter horizon, smaller Ms.
         inst = replace(inst, horizon=min(inst.horizon, found[1].makespan_objective * (1 + 1e-9) + 1e-9))
-    if found is not None and track.within(settings.gap):
+    # (not for --formulation paper: who asks for the seed paper's model gets it built and reported)
+    if found is not None and track.within(settings.gap) and settings.formulation != "paper":
         return _heuristic_plan(inst, settings, None, heuristic_routes, track, notes,
                                "the bound proves the heuristic plan")
 
