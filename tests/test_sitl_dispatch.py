@@ -14,7 +14,8 @@ import pytest
 from mission import link as mavlink
 from mission.dispatch import DispatchError, Dispatcher, UploadError
 from mission.errors import MissionError
-from mission.items import AltFrame, MavCmd, MavFrame, MissionItem, MissionOptions, build_missions
+from mission.items import AltFrame, MavCmd, MavFrame, MissionItem, MissionOptions, RoleKind, build_missions
+from mission.scenario import parse_scenario
 from mission.sitl import SitlHome, start_fleet, start_sitl
 
 pytestmark = [pytest.mark.sitl, pytest.mark.slow]
@@ -96,14 +97,20 @@ def test_dispatch_start_flies_both_sitl_planes_to_the_end(sitls, tmp_path: Path)
         assert kinds.index("clock_start") < kinds.index("arrived")
         assert all(e["time_s"] >= 0 for e in evs if e["kind"] == "task_done")
         assert [e["seq"] for e in evs if e["kind"] == "arrived"] == [passed[-1]]
-    # uav1: home, takeoff, classify, turnaround point, attack loiter (no termination in ArduPilot missions)
-    assert [e["seq"] for e in by["uav1"] if e["kind"] == "item_passed"] == [0, 1, 2, 3, 4]
-    assert [(e["task"], e["seq"]) for e in by["uav1"] if e["kind"] == "task_done"] == [("classify", 2), ("attack", 4)]
+    # the missions as the flight geometry builds them for planes on the ground at 500 m (home, takeoff, the
+    # waypoints of each leg, the attack's loiter: no termination in ArduPilot missions, or the sink loiter)
+    built = build_missions(PLAN, parse_scenario(SCENARIO), MissionOptions(
+        frame=AltFrame.RELATIVE, on_ground=True, home_alt_m={"uav1": 500.0, "uav2": 500.0}))
+    tasks = {n: [(r.task, k) for k, r in enumerate(vm.roles) if r.kind is RoleKind.TASK] for n, vm in built.items()}
+    last = {n: max(k for k, r in enumerate(vm.roles) if r.kind is not RoleKind.TERMINATE) for n, vm in built.items()}
+    assert [e["seq"] for e in by["uav1"] if e["kind"] == "item_passed"] == list(range(last["uav1"] + 1))
+    assert [(e["task"], e["seq"]) for e in by["uav1"] if e["kind"] == "task_done"] == tasks["uav1"]
+    assert [t for t, _ in tasks["uav1"]] == ["classify", "attack"]
     assert any("no flight termination" in e["text"] for e in by["uav1"] if e["kind"] == "text")
     assert "expended" in [e["kind"] for e in by["uav1"]]
-    # uav2: home, takeoff, verify, sink loiter
-    assert [e["seq"] for e in by["uav2"] if e["kind"] == "item_passed"] == [0, 1, 2, 3]
-    assert [(e["task"], e["seq"]) for e in by["uav2"] if e["kind"] == "task_done"] == [("verify", 2)]
+    assert [e["seq"] for e in by["uav2"] if e["kind"] == "item_passed"] == list(range(last["uav2"] + 1))
+    assert [(e["task"], e["seq"]) for e in by["uav2"] if e["kind"] == "task_done"] == tasks["uav2"]
+    assert [t for t, _ in tasks["uav2"]] == ["verify"]
     assert "in_sink" in [e["kind"] for e in by["uav2"]]
     # the attack loiter is over the target at attack height (500 + 40 m), within 15 m
     arrived = next(e for e in by["uav1"] if e["kind"] == "arrived")
