@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -192,6 +193,10 @@ def test_a_lost_vehicle_does_not_stop_the_others(vehicles: _Vehicles) -> None:
     with Dispatcher() as d:
         d.connect("uav1", a)
         d.connect("uav2", b)
+        for _ in range(100):  # connect returns on the first HEARTBEAT, which carries no clock: wait for one
+            if math.isfinite(d.state("uav2").vehicle_time_s):
+                break
+            d.poll(0.05)
         vehicles.procs[0].kill()
         vehicles.procs[0].wait(timeout=10)
         lost, t_before = [], d.state("uav2").vehicle_time_s
