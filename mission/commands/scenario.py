@@ -2,32 +2,18 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Optional
 
 import typer
 
+from logs.files import atomic_write
 from mission.cliapp import app
-from mission.errors import ScenarioError
 from mission.scenario import parse_scenario
 from mission.scenario_gen import GeneratorInputError, generate_scenario
 
 scenario_app = typer.Typer(help="Scenario files: generate seeded random scenarios.", no_args_is_help=True)
 app.add_typer(scenario_app, name="scenario")
-
-
-def write_atomically(path: Path, text: str) -> None:
-    """Write `text` to `path` through a temporary file beside it and a rename: never half a file."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")  # opened with "x": the umask's permissions
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "x", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except OSError as exc:
-        tmp.unlink(missing_ok=True)
-        raise ScenarioError(f"{path}: cannot write the scenario: {exc.strerror or exc}") from None
 
 
 def _integer(option: str, text: str | None) -> int | None:
@@ -66,7 +52,8 @@ def generate_command(
     if out is None:
         typer.echo(text, nl=False)
         return
-    write_atomically(out, text)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write(out, text)  # through a temporary file beside it and a rename: never half a file
     sc = parse_scenario(text, str(out))
     kinds = ", ".join(sorted({v.aircraft for v in sc.vehicles}, key=str.lower))
     typer.echo(f"wrote {out}: {sc.name}, {len(sc.targets)} targets, {len(sc.vehicles)} vehicles ({kinds}), "
