@@ -965,7 +965,13 @@ class Dispatcher:
             self.arm(name)
         has_takeoff = any(r.kind is RoleKind.TAKEOFF for r in veh.mission.roles)
         if not has_takeoff and veh.clock_zero_ms is None:
-            # airborne at the source: the mission clock starts with the mission (a replan keeps it)
+            # airborne at the source: the mission clock starts with the mission (a replan keeps it);
+            # connect returns on the first HEARTBEAT, which carries no clock, so wait for one
+            end = time.monotonic() + self.timeouts.heartbeat_s
+            while veh.time_boot_ms is None and time.monotonic() < end:
+                self._pump(0.05)
+            if veh.time_boot_ms is None:
+                raise DispatchError(f"vehicle {name}: start: no time_boot_ms within {self.timeouts.heartbeat_s:g} s")
             veh.clock_zero_ms = veh.time_boot_ms
         veh.started = True
         self.set_mode(name, "AUTO")
