@@ -260,6 +260,7 @@ class _Vehicle:
         self.started = False
         self.mission_started = False  # MISSION_START acknowledged for the current mission
         self.clock_zero_ms: int | None = None
+        self.clock_zero_pending = False  # started before any clock was heard: the first one is mission time 0
         self.passed: set[int] = set()
         self.arrived: set[int] = set()
         self.end: str | None = None
@@ -489,6 +490,8 @@ class Dispatcher:
             return
         if hasattr(msg, "time_boot_ms") and mtype in ("GLOBAL_POSITION_INT", "ATTITUDE", "SYSTEM_TIME"):
             veh.time_boot_ms = int(msg.time_boot_ms)
+            if veh.clock_zero_pending and veh.clock_zero_ms is None:
+                veh.clock_zero_ms, veh.clock_zero_pending = veh.time_boot_ms, False
         if mtype == "GLOBAL_POSITION_INT":
             veh.lat_deg = msg.lat / 1e7
             veh.lon_deg = msg.lon / 1e7
@@ -867,7 +870,7 @@ class Dispatcher:
         veh.started = False
         veh.mission_started = False
         if not keep_clock:
-            veh.clock_zero_ms = None
+            veh.clock_zero_ms, veh.clock_zero_pending = None, False
         return vm
 
     # ---------------------------------------------------------------- commands
@@ -965,14 +968,8 @@ class Dispatcher:
             self.arm(name)
         has_takeoff = any(r.kind is RoleKind.TAKEOFF for r in veh.mission.roles)
         if not has_takeoff and veh.clock_zero_ms is None:
-            # airborne at the source: the mission clock starts with the mission (a replan keeps it);
-            # connect returns on the first HEARTBEAT, which carries no clock, so wait for one
-            end = time.monotonic() + self.timeouts.heartbeat_s
-            while veh.time_boot_ms is None and time.monotonic() < end:
-                self._pump(0.05)
-            if veh.time_boot_ms is None:
-                raise DispatchError(f"vehicle {name}: start: no time_boot_ms within {self.timeouts.heartbeat_s:g} s")
-            veh.clock_zero_ms = veh.time_boot_ms
+            # airborne at the source: the mission clock starts with the mission (a replan keeps it)
+            self._zero_clock(veh)
         veh.started = True
         self.set_mode(name, "AUTO")
         if not veh.mission_started:
@@ -1008,13 +1005,22 @@ class Dispatcher:
                 self._send(veh, "COMMAND_LONG", target_system=veh.system_id, target_component=veh.component_id,
                            command=command, param1=params[0], param2=params[1], param3=params[2])
             if not self._has_takeoff(veh) and veh.clock_zero_ms is None:
-                veh.clock_zero_ms = veh.time_boot_ms
+                self._zero_clock(veh)
         for veh in vehs:
             ack = self._wait(veh, ("COMMAND_ACK",), 2.0 * self.timeouts.command_s,
                              lambda m: m.command == mavlink.MAV_CMD_MISSION_START)
             veh.mission_started = ack is not None and ack.result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS)
             # what the burst did not get done (a lost packet, a refused mode) is redone with resends
             self.start(veh.name, arm=False)
+
+    @staticmethod
+    def _zero_clock(veh: _Vehicle) -> None:
+        """Mission time 0 is now; with no clock heard yet (connect returns on the first HEARTBEAT, which
+        carries none, and a fleet's clocks stand still until their epoch) it is the first one heard."""
+        if veh.time_boot_ms is None:
+            veh.clock_zero_pending = True
+        else:
+            veh.clock_zero_ms = veh.time_boot_ms
 
     @staticmethod
     def _has_takeoff(veh: _Vehicle) -> bool:

@@ -101,7 +101,8 @@ class Plan:
 
     `objective_name` is makespan | flight-time | survivors; `objective` its value (makespan: t_f + c·Σ t;
     flight-time: Σ flight times of used arcs; survivors: vehicles ending in the sink). `fuzzy` is expected |
-    robust and `alpha` the level of robust (None for expected)."""
+    robust and `alpha` the level of robust (None for expected). `planner` names who made the plan (milp or a
+    baseline of planner.baselines)."""
 
     status: PlanStatus
     objective_name: str
@@ -119,6 +120,7 @@ class Plan:
     done: tuple[DoneTask, ...] = ()
     clock_s: float | None = None
     meta: dict | None = field(default=None, compare=False)
+    planner: str = "milp"
 
     @property
     def survivors(self) -> int:
@@ -151,7 +153,7 @@ class Plan:
             "solver": {"name": self.solver.name, "seconds": self.solver.seconds, "gap": self.solver.gap,
                        "bound": self.solver.bound, "status": self.solver.status},
             "settings": {"objective": self.objective_name, "fuzzy": self.fuzzy, "alpha": self.alpha,
-                         "separation": self.separation},
+                         "separation": self.separation, "planner": self.planner},
             "survivors": self.survivors,
             "notes": list(self.notes),
         }
@@ -224,6 +226,7 @@ def _plan_from_dict(d: dict) -> Plan:
                    for x in d.get("done", ())),
         clock_s=d.get("clock_s"),
         meta=d.get("meta"),
+        planner=str(settings.get("planner", "milp")),
     )
 
 

@@ -1,4 +1,4 @@
-"""How to plan: objective, solver, formulation, fuzzy method, alpha level, time limit and gap."""
+"""How to plan: planner, objective, solver, formulation, fuzzy method, alpha level, time limit and gap."""
 
 from __future__ import annotations
 
@@ -32,6 +32,16 @@ class FuzzyMethod(str, Enum):
     ROBUST = "robust"
 
 
+class Planner(str, Enum):
+    """Who makes the plan: the MILP (proven optimal) or a baseline heuristic (planner.baselines)."""
+
+    MILP = "milp"
+    LOCAL_SEARCH = "local-search"
+    GREEDY = "greedy"
+    AUCTION = "auction"
+    GENETIC = "genetic"
+
+
 class SettingsError(PlannerError):
     """Raised when settings are out of range (bad usage: exit code 2)."""
 
@@ -43,7 +53,9 @@ class Settings:
     """Planner settings. `alpha` is the possibility level of the robust method (0 widest cut, 1 modal values);
     `time_limit_s` bounds the whole solve in wall seconds (heuristic, model building and every solver call;
     None: no limit); `gap` stops as soon as the proven relative gap (objective - bound) / |objective| is at
-    most this (None: prove optimality). `formulation` names an entry of planner.solve.FORMULATIONS."""
+    most this (None: prove optimality). `formulation` names an entry of planner.solve.FORMULATIONS. `planner`
+    picks who plans; for a baseline, `milp_bound` also runs the MILP (same limits) for its proven bound, so the
+    baseline's gap is against the MILP's bound, and `seed` drives its random choices."""
 
     objective: Objective = Objective.MAKESPAN
     solver: Solver = Solver.CBC
@@ -52,10 +64,14 @@ class Settings:
     alpha: float = 0.5
     time_limit_s: float | None = None
     gap: float | None = None
+    planner: Planner = Planner.MILP
+    milp_bound: bool = False
+    seed: int = 0
 
     def __post_init__(self) -> None:
         # Accept plain strings for the enum fields (CLI, JSON) and normalise them.
-        for name, enum in (("objective", Objective), ("solver", Solver), ("fuzzy", FuzzyMethod)):
+        for name, enum in (("objective", Objective), ("solver", Solver), ("fuzzy", FuzzyMethod),
+                           ("planner", Planner)):
             value = getattr(self, name)
             if not isinstance(value, enum):
                 try:
@@ -69,3 +85,5 @@ class Settings:
             raise SettingsError(f"time_limit_s: expected a number of seconds > 0, found {self.time_limit_s!r}")
         if self.gap is not None and not (isinstance(self.gap, (int, float)) and 0.0 <= self.gap < 1.0):
             raise SettingsError(f"gap: expected a relative gap in [0, 1), found {self.gap!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise SettingsError(f"seed: expected an integer >= 0, found {self.seed!r}")

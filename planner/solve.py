@@ -48,7 +48,7 @@ from planner.milp import Milp, MilpResult, solve_milp
 from planner.plan import (Departure, ModelSize, Plan, PlannedTask, PlanStatus, Route, RouteEnd, SolverReport, Visit,
                           validate_plan)
 from planner.problem import Problem, Task
-from planner.settings import FuzzyMethod, Objective, Settings, SettingsError
+from planner.settings import FuzzyMethod, Objective, Planner, Settings, SettingsError
 
 log = logging.getLogger(__name__)
 
@@ -418,6 +418,10 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
     none was found in the time limit, SettingsError (exit 2) for an unknown formulation, PlannerError on a
     solver failure."""
     settings = settings or Settings()
+    if settings.planner != Planner.MILP:
+        from planner.baselines import plan_baseline  # noqa: PLC0415 (the baselines use this module's steps)
+
+        return plan_baseline(problem, settings, progress)
     track = _Tracker(settings.time_limit_s, progress)
     build = formulation(settings.formulation)
     inst = make_instance(problem, settings)
@@ -579,6 +583,24 @@ def _heuristic_plan(inst: Instance, settings: Settings, model: Model | None, rou
         model = Model(name=settings.formulation, milp=_EMPTY, costs={}, decode=lambda x: routes)
     res = MilpResult("feasible", None, None, None, None, 0.0, why)
     return _finish(inst, settings, model, routes, status, notes, [res], track)
+
+
+def routes_plan(inst: Instance, settings: Settings, routes: Routes, started: float, bound: float,
+                notes: list[str]) -> Plan:
+    """The validated plan of fixed `routes` made by a baseline (settings.planner) at their earliest schedule, with
+    the proven lower `bound` on the primary objective; `started` is the solve's perf_counter() start. Status
+    optimal only when the bound proves it (flight-time: never, its makespan tie-break is not proven)."""
+    track = _Tracker(None, None)
+    track.started = started
+    primary = "flight-time" if settings.objective == Objective.FLIGHT_TIME else "makespan"
+    track.update(settings.planner.value, incumbent=_primary_value(inst, primary, routes,
+                                                                  earliest_schedule(inst, routes)), bound=bound)
+    status = PlanStatus.OPTIMAL if track.within(None) and primary == "makespan" else PlanStatus.FEASIBLE
+    name = settings.planner.value
+    model = Model(name=name, milp=_EMPTY, costs={}, decode=lambda x: routes)
+    res = MilpResult("feasible", None, None, None, None, 0.0, name)
+    plan = _finish(inst, settings, model, routes, status, notes, [res], track)
+    return replace(plan, planner=name, solver=replace(plan.solver, name=name))
 
 
 def _finish(inst: Instance, settings: Settings, model: Model, routes: Routes, status: PlanStatus, notes: list[str],
