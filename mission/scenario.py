@@ -53,6 +53,15 @@ class Fuzzy(str, enum.Enum):
     ROBUST = "robust"
 
 
+class PlannerMethod(str, enum.Enum):
+    """Who plans: the MILP or a baseline (planner.Planner)."""
+
+    MILP = "milp"
+    LOCAL_SEARCH = "local-search"
+    GREEDY = "greedy"
+    AUCTION = "auction"
+
+
 class Method(str, enum.Enum):
     """How flight times are estimated: characterised performance + Dubins, or JSBSim flights."""
 
@@ -122,6 +131,7 @@ class PlannerSection(_Model):
     formulation: _NonEmpty | None = None
     fuzzy: Fuzzy | None = _enum_field(None)
     alpha: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
+    planner: PlannerMethod = _enum_field(PlannerMethod.MILP)
 
 
 class EnvironmentSection(_Model):

@@ -39,7 +39,6 @@ class Planner(str, Enum):
     LOCAL_SEARCH = "local-search"
     GREEDY = "greedy"
     AUCTION = "auction"
-    GENETIC = "genetic"
 
 
 class SettingsError(PlannerError):

@@ -428,11 +428,7 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
     reasons = infeasibility_reasons(inst)
     if reasons:
         raise InfeasibleError("no plan exists: " + "; ".join(reasons))
-    notes: list[str] = []
-    if settings.objective == Objective.SURVIVORS:
-        survivors = problem.n_vehicles - int(inst.planned[:, Task.ATTACK].sum())
-        notes.append(f"with perishable munitions every attack expends its vehicle, so the survivors are "
-                     f"w - n = {survivors} whatever the plan; planned for the makespan objective instead")
+    notes = objective_notes(inst, settings)
     primary = "flight-time" if settings.objective == Objective.FLIGHT_TIME else "makespan"
     flight_mode = primary == "flight-time"
 
@@ -535,6 +531,15 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
     if status == PlanStatus.FEASIBLE and track.within(None) and model.complete and primary == "makespan":
         status = PlanStatus.OPTIMAL  # the bound closed the gap (e.g. the LP bound equals the solver's plan)
     return _finish(inst, settings, model, routes, status, notes, results, track)
+
+
+def objective_notes(inst: Instance, settings: Settings) -> list[str]:
+    """What the plan's notes say about its objective (survivors: constant, planned for the makespan)."""
+    if settings.objective != Objective.SURVIVORS:
+        return []
+    survivors = inst.problem.n_vehicles - int(inst.planned[:, Task.ATTACK].sum())
+    return [f"with perishable munitions every attack expends its vehicle, so the survivors are "
+            f"w - n = {survivors} whatever the plan; planned for the makespan objective instead"]
 
 
 def _as_routes(visits) -> Routes:

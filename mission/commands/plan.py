@@ -15,7 +15,7 @@ from logs import limits
 from logs.files import atomic_write, check_output, require_regular
 from mission.cliapp import app, check_number
 from planner import FORMULATIONS, Objective, Plan, Problem, Progress, Settings, solve
-from planner.settings import FuzzyMethod, Solver
+from planner.settings import FuzzyMethod, Planner, Solver
 
 
 def _alphas(text: str) -> list[float]:
@@ -61,9 +61,12 @@ def _print_plan(console: Console, problem: Problem, plan: Plan) -> None:
     console.print(f"objective ({plan.objective_name}) [bold]{plan.objective:.6g}[/bold], makespan "
                   f"{plan.makespan:.6g}, survivors {plan.survivors}; status {plan.status.value}, gap {gap}{bound}")
     m = plan.model
-    console.print(f"model {m.formulation}: {m.binary} binary + {m.continuous} continuous variables, "
-                  f"{m.equality} equality + {m.inequality} inequality rows; solver {plan.solver.name} "
-                  f"{plan.solver.seconds:.3f} s")
+    if plan.planner != "milp":
+        console.print(f"planner {plan.planner}: {plan.solver.seconds:.3f} s")
+    else:
+        console.print(f"model {m.formulation}: {m.binary} binary + {m.continuous} continuous variables, "
+                      f"{m.equality} equality + {m.inequality} inequality rows; solver {plan.solver.name} "
+                      f"{plan.solver.seconds:.3f} s")
     if plan.clock_s is not None:
         console.print(f"time 0 of this plan is mission time {plan.clock_s:g} s")
     for note in plan.notes:
@@ -88,6 +91,11 @@ def plan_command(
                                                     "returned with its proven gap."),
     gap: Optional[float] = typer.Option(None, "--gap",
                                         help="Stop as soon as the proven relative gap is at most this (e.g. 0.01)."),
+    planner: Planner = typer.Option(Planner.MILP, "--planner",
+                                    help="Who plans: milp (proven optimal) or a baseline: local-search, greedy, "
+                                         "auction (CBBA with precedence)."),
+    bound: bool = typer.Option(False, "--bound", help="Baselines: also run the MILP for its proven bound (the gap)."),
+    seed: int = typer.Option(0, "--seed", min=0, help="Baselines: seed of their random choices."),
     out: Optional[Path] = typer.Option(None, "--out", help="Write the plan JSON to this file."),
     as_json: bool = typer.Option(False, "--json", help="Print only the plan JSON on stdout."),
 ) -> None:
@@ -113,7 +121,7 @@ def plan_command(
     stdout = Console(highlight=False, soft_wrap=True)
     stderr = Console(stderr=True, highlight=False)
     base = dict(objective=objective, solver=solver, formulation=formulation, fuzzy=fuzzy, time_limit_s=time_limit,
-                gap=gap)
+                gap=gap, planner=planner, milp_bound=bound, seed=seed)
 
     if alpha_sweep is not None:
         rows = []
@@ -138,7 +146,8 @@ def plan_command(
         return
 
     settings = Settings(alpha=0.5 if alpha is None else alpha, **base)
-    what = f"{problem.n_targets} targets x {problem.n_vehicles} vehicles, {solver.value} ({formulation})"
+    what = f"{problem.n_targets} targets x {problem.n_vehicles} vehicles, " + \
+        (f"{solver.value} ({formulation})" if planner == Planner.MILP else planner.value)
     # The live line (a terminal only: rich draws nothing otherwise): the incumbent and the bound as they improve.
     with stderr.status(f"{what}: starting ...") as status:
         plan = solve(problem, settings, progress=lambda p: status.update(f"{what}: {_progress_text(p)}"))
