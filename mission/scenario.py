@@ -60,6 +60,7 @@ class PlannerMethod(str, enum.Enum):
     LOCAL_SEARCH = "local-search"
     GREEDY = "greedy"
     AUCTION = "auction"
+    GENETIC = "genetic"
 
 
 class Method(str, enum.Enum):

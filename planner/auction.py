@@ -12,18 +12,23 @@ the time-discounted reward of CBBA's papers with a linear discount), or minus it
 objective), never the fleet's objective: it is the decentralised baseline.
 
 Precedence and separation (classify -> attack -> verify of a target, each `separation` after the previous, by
-different vehicles except a vehicle's own classify -> attack turnaround), extended as the literature on coupled
-constraints does (L. B. Johnson, H.-L. Choi, S. S. Ponda, J. P. How, "Allowing non-submodular score functions in
-distributed task allocation", IEEE CDC 2012, and A. K. Whitten, H.-L. Choi, L. B. Johnson, J. P. How,
-"Decentralized task allocation with coupled constraints in complex missions", ACC 2011): (1) a task is open for
-bidding only once its predecessor has a winner (or is done), and a winner that loses a task loses its successors
-with it; (2) every bid is timed by the earliest schedule of all winners' paths with the bid's task inserted (the
-times each winner announces), so a bid that would break precedence, separation or endurance, or make the
-paths' order cyclic, is never placed; (3) when a round's bids, placed at once, together admit no schedule, the
-round's weakest new winning bids are dropped until they do. The plan is the converged paths at their earliest
-schedule: precedence and separation hold by construction and validate_plan checks them. The vehicle rules
-(an attack ends the route; a target entered once, but for the turnaround; the verifier is neither classifier nor
-attacker) are each path's own (planner.heuristic.Timing). Deterministic: no random choice, ties to the lower index.
+different vehicles except a vehicle's own classify -> attack turnaround) enter as the literature on coupled
+constraints has them (A. K. Whitten, H.-L. Choi, L. B. Johnson, J. P. How, "Decentralized task allocation with
+coupled constraints in complex missions", ACC 2011): (1) a task is open for bidding only once its predecessor has
+a winner (or is done), and a winner that loses a task loses its successors with it; (2) every bid is timed by the
+earliest schedule of all winners' paths with the bid's task inserted (the times each winner announces), so a bid
+that would break precedence, separation or endurance, or make the paths' order cyclic, is never placed. Bids are
+warped to be non-increasing along a bundle (L. B. Johnson, H.-L. Choi, S. S. Ponda, J. P. How, "Allowing
+non-submodular score functions in distributed task allocation", IEEE CDC 2012): routing scores lack CBBA's
+diminishing marginal gains, and without the warp two vehicles can outbid each other forever. avops adds two rules
+of its own: (3) a bid is placed only if the tasks nobody holds can still all be added to the paths with a schedule
+after it (a bounded depth-first lookahead, the target's later tasks first; without it a vehicle takes the attack
+that leaves the verification to nobody but the classifier: 30 of the 152 feasible brute-force instances of
+tests/test_planner_fast.py unplanned, 5 with it); (4) when a round's bids, placed at once, together admit no schedule, the round's weakest new winning
+bids are dropped until they do. The plan is the converged paths at their earliest schedule: precedence and
+separation hold by construction, and validate_plan checks them. The vehicle rules (an attack ends the route; a
+target entered once, but for the turnaround; the verifier is neither classifier nor attacker) are each path's own
+(planner.heuristic.Timing). Deterministic: no random choice, ties to the lower vehicle number.
 """
 
 from __future__ import annotations
@@ -39,6 +44,8 @@ from planner.settings import Objective
 Path = list[tuple[int, int]]
 # A bid must beat the winning one by this (relative) to take the task: rounding never makes two vehicles trade.
 EPS = 1e-9
+# Schedules the lookahead of one bid may try (then the bid stands unproven).
+LOOKAHEAD = 300
 
 
 class _Auction:
@@ -54,6 +61,7 @@ class _Auction:
         self.bundles: list[Path] = [[] for _ in range(tm.w)]
         self.win: dict[tuple[int, int], tuple[float, int]] = {}  # task -> (bid, vehicle)
         self.rounds = 0
+        self.built: dict[int, Path] = {}
 
     # ---- scores --------------------------------------------------------------------------------
 
@@ -81,9 +89,8 @@ class _Auction:
 
     def best_bid(self, v: int, mine: Path, others: list[Path], cap: float) -> tuple[float, tuple[int, int], int] | None:
         """Vehicle v's best (bid, task, position) over the tasks it can take from their winners, or None. The bid
-        is the marginal score warped down to `cap`, the last bid of v's bundle (Johnson et al. 2012): routing
-        scores lack CBBA's diminishing marginal gains (a task on the way to another gains from it), and without
-        the warp two vehicles can outbid each other forever."""
+        is the marginal score warped down to `cap`, the last bid of v's bundle (a task on the way to another gains
+        from it: routing scores lack diminishing marginal gains)."""
         tm = self.tm
         routes = list(others)
         routes[v] = mine
@@ -121,15 +128,19 @@ class _Auction:
         return None
 
     def later_possible(self, task: tuple[int, int], routes: list[Path]) -> bool:
-        """After `task` is placed as in `routes`, the target's later tasks nobody has won can still be added to
-        vehicles' paths with a schedule (a depth-first search over their placements: the lookahead that keeps a
-        bid from leaving, say, the verification to nobody but the classifier or the attacker)."""
+        """After `task` is placed as in `routes`, every task nobody holds (the target's later ones first) can still
+        be added to vehicles' paths with a schedule: a depth-first search over their placements, of at most
+        LOOKAHEAD schedules (then the bid stands). The lookahead keeps a bid from leaving, say, the verification
+        to nobody but the classifier or the attacker, or from closing the only order the rest could be flown in."""
         j, k = task
-        later = [(j, m) for m in range(k + 1, 3) if self.tm.planned[j, m] and (j, m) not in self.win]
-        return self._placeable(later, list(routes))
+        held = {x for r in routes for x in r}
+        rest = [x for x in self.tasks if x not in held and x not in self.win]
+        rest.sort(key=lambda x: (x[0] != j, x))
+        self._budget = LOOKAHEAD
+        return self._placeable(rest, list(routes))
 
     def _placeable(self, tasks: list[tuple[int, int]], routes: list[Path]) -> bool:
-        if not tasks:
+        if not tasks or self._budget <= 0:
             return True
         head, rest = tasks[0], tasks[1:]
         for u in range(self.tm.w):
@@ -139,7 +150,10 @@ class _Auction:
                     continue
                 trial = list(routes)
                 trial[u] = cand
+                self._budget -= 1
                 if self.tm.evaluate(_key(trial)) is not None and self._placeable(rest, trial):
+                    return True
+                if self._budget <= 0:
                     return True
         return False
 
@@ -148,6 +162,7 @@ class _Auction:
     def build_bundles(self) -> dict[int, list[tuple[tuple[int, int], float]]]:
         """Phase 1: each vehicle, from the last consensus, adds its best bids one by one; returns its new bids."""
         snapshot = [list(p) for p in self.paths]
+        self.built = {}  # vehicle -> its path with its new bids, where it placed them
         claims: dict[int, list[tuple[tuple[int, int], float]]] = {}
         for v in range(self.tm.w):
             mine = list(snapshot[v])
@@ -163,6 +178,7 @@ class _Auction:
                 new.append((task, bid))
             if new:
                 claims[v] = new
+                self.built[v] = mine
         return claims
 
     def consensus(self, claims: dict[int, list[tuple[tuple[int, int], float]]]) -> bool:
@@ -180,7 +196,7 @@ class _Auction:
         # Rebuild every bundle from its owner's path and claims, in the order the tasks were added.
         for v in range(self.tm.w):
             self.bundles[v] = self.bundles[v] + [t for t, _ in claims.get(v, [])]
-            self.paths[v] = self._path_with(v, claims.get(v, []))
+            self.paths[v] = self.built.get(v, self.paths[v])
         self._release_lost()
         while self.tm.evaluate(_key(self.paths)) is None:
             weakest = min((t for t in added if self.win.get(t, (None, -1))[1] == added[t][1]),
@@ -191,24 +207,6 @@ class _Auction:
             added.pop(weakest, None)
             self._release_lost()
         return (tuple(map(tuple, self.paths)), self.win) != before
-
-    def _path_with(self, v: int, new: list[tuple[tuple[int, int], float]]) -> Path:
-        """v's path after its bundle construction: the tasks it had plus the new ones at their chosen positions
-        (replayed: each bid's position is where best_bid put it)."""
-        path = list(self.paths[v])
-        for task, _ in new:
-            best = None
-            for q in range(len(path) + 1):
-                cand = path[:q] + [task] + path[q:]
-                if self.tm.offsets(v, tuple(cand)) is None:
-                    continue
-                routes = list(self.paths)
-                routes[v] = cand
-                s = self.score(v, routes)
-                if s is not None and (best is None or s > best[0] + EPS * (1 + abs(best[0]))):
-                    best = (s, cand)
-            path = best[1] if best is not None else path + [task]
-        return path
 
     def _release_lost(self) -> None:
         """Until stable: a vehicle keeps the prefix of its bundle it still wins (whose predecessors have winners)."""

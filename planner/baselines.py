@@ -1,4 +1,4 @@
-"""The baseline planners beside the MILP: plan_baseline runs one (greedy, local search, auction) into a Plan.
+"""The baseline planners beside the MILP: plan_baseline runs one (greedy, local search, auction, genetic) into a Plan.
 
 Each baseline is a module of planner/ with `plan_routes(inst, settings, deadline) -> Routes` (one visit sequence
 per vehicle; InfeasibleError with its reason when it finds none; `deadline` a perf_counter() value or None). The
@@ -33,6 +33,7 @@ MODULES = {
     Planner.GREEDY: "planner.greedy",
     Planner.LOCAL_SEARCH: "planner.local_search",
     Planner.AUCTION: "planner.auction",
+    Planner.GENETIC: "planner.genetic",
 }
 
 

@@ -39,6 +39,7 @@ class Planner(str, Enum):
     LOCAL_SEARCH = "local-search"
     GREEDY = "greedy"
     AUCTION = "auction"
+    GENETIC = "genetic"
 
 
 class SettingsError(PlannerError):

@@ -93,7 +93,7 @@ def plan_command(
                                         help="Stop as soon as the proven relative gap is at most this (e.g. 0.01)."),
     planner: Planner = typer.Option(Planner.MILP, "--planner",
                                     help="Who plans: milp (proven optimal) or a baseline: local-search, greedy, "
-                                         "auction (CBBA with precedence)."),
+                                         "auction (CBBA with precedence), genetic."),
     bound: bool = typer.Option(False, "--bound", help="Baselines: also run the MILP for its proven bound (the gap)."),
     seed: int = typer.Option(0, "--seed", min=0, help="Baselines: seed of their random choices."),
     out: Optional[Path] = typer.Option(None, "--out", help="Write the plan JSON to this file."),
