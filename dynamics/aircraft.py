@@ -46,6 +46,7 @@ from pathlib import Path
 from dynamics.errors import DynamicsInputError
 from dynamics.fdm import JSBSIM_VERSION, Fdm
 from dynamics.geodesy import GeoPoint, direct
+from dynamics.guidance import LAWS_VERSION as GUIDANCE_LAWS_VERSION
 from dynamics.guidance import GuidanceSpec, Pilot, Turn
 
 log = logging.getLogger(__name__)
@@ -98,12 +99,13 @@ class Aircraft:
         )
 
     def digest(self) -> str:
-        """A short digest of what the characterisation depends on: the operating point and the
-        guidance spec (the airspeed envelope is left out: characterisation flies inside it)."""
+        """A short digest of what the characterisation depends on: the operating point, the guidance
+        spec (the airspeed envelope is left out: characterisation flies inside it) and the version of
+        the guidance's laws."""
         envelope = {"min_tas_m_s", "max_tas_m_s", "min_airspeed_m_s", "max_airspeed_m_s"}
         own = {k: v for k, v in dataclasses.asdict(self).items() if k not in envelope}
         spec = {k: v for k, v in dataclasses.asdict(self.guidance).items() if k not in envelope}
-        blob = json.dumps([own, spec], sort_keys=True)
+        blob = json.dumps([own, spec, GUIDANCE_LAWS_VERSION], sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     def start_fdm(self, position: GeoPoint | None = None, heading_deg: float = 0.0, dt_s: float | None = None) -> Fdm:
@@ -335,9 +337,10 @@ def characterise(name: str) -> Performance:
     climb = vertical_rate(300.0)
     sink = vertical_rate(-300.0)
 
-    # Max climb at cruise airspeed: demand far more than the aircraft can give.
+    # Max climb at cruise airspeed: demand far more than the aircraft can give; the envelope's floor at
+    # the cruise airspeed keeps the full-power climb from trading airspeed for height.
     fdm_m = ac.start_fdm(heading_deg=0.0)
-    p = Pilot(fdm_m, dataclasses.replace(ac.guidance, climb_rate_m_s=50.0))
+    p = Pilot(fdm_m, dataclasses.replace(ac.guidance, climb_rate_m_s=50.0, min_airspeed_m_s=ac.cruise_tas_m_s))
     p.hold(alt_m=alt + 3000.0)
     s0 = p.step(30.0)
     s1 = p.step(30.0)

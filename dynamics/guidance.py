@@ -44,7 +44,10 @@ Laws (see Beard & McLain, "Small Unmanned Aircraft", ch. 6 and 10, and Lambregts
 - longitudinal (TECS-like): altitude error -> climb-rate demand (limited by the aircraft's
   climb/sink rates), airspeed error -> acceleration demand; throttle acts on the total specific
   energy rate error (flight-path angle + acceleration / g), pitch on the energy balance; both
-  with integrators; pitch attitude -> elevator with pitch-rate damping.
+  with integrators; pitch attitude -> elevator with pitch-rate damping. When the throttle is at
+  idle or full power, height takes priority (TECS's speed weight goes to 0): updrafts, downdrafts
+  and steep descents are absorbed by the airspeed, within the spec's airspeed envelope, near
+  whose edges the airspeed takes priority again.
 """
 
 from __future__ import annotations
@@ -61,6 +64,11 @@ from dynamics.geodesy import GeoPoint, LocalFrame
 
 log = logging.getLogger(__name__)
 
+#: Version of the laws below: part of every digest of characterised or calibrated figures flown with them
+#: (dynamics.aircraft.Aircraft.digest), so a change of what the guidance does never reuses stale figures.
+#: 2: height first when the throttle is saturated (the airspeed absorbs the surplus or deficit of energy).
+LAWS_VERSION = 2
+
 _TWO_PI = 2.0 * math.pi
 _HALF_PI = 0.5 * math.pi
 _WIND_FILTER_S = 5.0  # time constant of the wind estimate
@@ -68,7 +76,10 @@ _ACCEL_FILTER_S = 0.3  # time constant of the airspeed-rate estimate
 _TAS_FILTER_K1 = 0.4  # complementary filter gains: natural frequency 0.2 rad/s, damping 1
 _TAS_FILTER_K2 = 0.04
 _FIX_PERIOD_S = 2.0  # exact geodesic position fix this often; dead reckoning in between
-_PRIORITY_CLIMB_M_S = 0.5  # climb/sink demand above which a saturated throttle gives speed priority
+_PRIORITY_CLIMB_M_S = 0.5  # a saturated throttle against a climb/sink demand beyond this is not an energy surplus/deficit
+_SPEED_BAND = 0.1  # fraction of the airspeed command over which speed takes over from height near the envelope's edge
+_OPEN_ENVELOPE = 0.25  # without an envelope in the spec, airspeed may deviate this fraction of the command for height
+_SPEED_WEIGHT_FILTER_S = 1.0  # time constant of the speed weight
 _ROLL_INTEGRATE_RAD = math.radians(5.0)  # crossover of the airspeed complementary filter
 
 
@@ -211,6 +222,7 @@ class _Loops:
     aileron_i: float = 0.0
     bank_cmd_rad: float = 0.0
     throttle_saturation: int = 0  # +1 full power, -1 idle, 0 in range (last update)
+    speed_weight: float = 1.0  # TECS speed weight: 0 pitch holds height, 1 balance, 2 pitch holds airspeed
     pitch_i: float = 0.0
     tas_f_m_s: float = math.nan  # filtered true airspeed
     accel_m_s2: float = 0.0  # airspeed rate estimate
@@ -572,18 +584,28 @@ class Pilot:
         gamma_err = gamma_cmd - gamma
         accel_err = (acc_cmd - loops.accel_m_s2) / g
         ste_err = gamma_err + accel_err
-        # Energy balance: normally climb and speed weigh alike. When the throttle is saturated the
-        # energy demand cannot be met: climbing on full power (or descending on idle) pitch holds
-        # the airspeed alone (never trade speed for height: no stall, no overspeed); in level
-        # flight it holds the height alone (an airspeed beyond reach is not chased by diving).
+        # Energy balance (TECS's speed weight w: pitch acts on w_h * climb error - w * speed error,
+        # w_h = 2 - w). Normally climb and speed weigh alike (w = 1). When the throttle is saturated
+        # the energy demand cannot be met and height comes first (w -> 0): a surplus on idle (an
+        # updraft, a descent steeper than idle glides) goes into airspeed, a deficit on full power
+        # (a downdraft, a climb beyond the engine) comes out of it, until the airspeed nears the
+        # envelope's edge, where speed takes over (w -> 2: no overspeed, no stall). The weight
+        # moves smoothly: a throttle flickering at its stop in turbulence must not jerk the pitch.
         sat = loops.throttle_saturation
-        speed_priority = (sat > 0 and hdot_cmd > _PRIORITY_CLIMB_M_S) or (sat < 0 and hdot_cmd < -_PRIORITY_CLIMB_M_S)
-        if speed_priority:
-            seb_err = -2.0 * accel_err
-        elif sat != 0:
-            seb_err = 2.0 * gamma_err
+        v_cmd = self._airspeed_cmd_m_s
+        band = max(1.0, _SPEED_BAND * v_cmd)
+        if sat < 0 and hdot_cmd < _PRIORITY_CLIMB_M_S:
+            hi = spec.max_airspeed_m_s if math.isfinite(spec.max_airspeed_m_s) else (1.0 + _OPEN_ENVELOPE) * v_cmd
+            w_target = 2.0 * min(1.0, max(0.0, (tas_f - (hi - band)) / band))
+        elif sat > 0 and hdot_cmd > -_PRIORITY_CLIMB_M_S:
+            lo = spec.min_airspeed_m_s if spec.min_airspeed_m_s > 0.0 else (1.0 - _OPEN_ENVELOPE) * v_cmd
+            w_target = 2.0 * min(1.0, max(0.0, (lo + band - tas_f) / band))
         else:
-            seb_err = gamma_err - accel_err
+            w_target = 1.0
+        loops.speed_weight += (w_target - loops.speed_weight) * min(1.0, dt / _SPEED_WEIGHT_FILTER_S)
+        w = loops.speed_weight
+        seb_err = (2.0 - w) * gamma_err - w * accel_err
+        speed_priority = w > 1.0 and sat != 0
         # Extra drag in a turn (load factor n = 1/cos(bank)) feeds forward into throttle and pitch.
         turn_load = 1.0 / max(math.cos(phi), 0.3) - 1.0
         thr_unclamped = (

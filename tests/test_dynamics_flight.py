@@ -11,6 +11,7 @@ from dynamics.aircraft import aircraft_names, get_aircraft, performance
 from dynamics.fdm import Atmosphere, Fdm
 from dynamics.geodesy import GeoPoint, direct, distance_m, inverse
 from dynamics.guidance import GuidanceTimeout, Pilot, Turn
+from dynamics.task_geometry import alt_tolerance_m
 
 pytestmark = pytest.mark.slow
 
@@ -276,9 +277,44 @@ def test_light_turbulence_leg_stays_on_track(name):
 
     s = pilot.run_until_leg_done(600.0, on_update=track)
     assert s.leg_done
-    # The x8 (3.4 kg, 4.5 kg/m2 of wing, no rudder, 18 m/s) is thrown furthest, and it balloons in
-    # updrafts: at zero throttle it cannot shed the energy, and the guidance then holds its airspeed,
-    # not its height (103 m above on this seed).
+    # The x8 (3.4 kg, 4.5 kg/m2 of wing, no rudder, 18 m/s) is thrown furthest sideways. In height it
+    # holds the light-turbulence tolerance like the others: on idle in an updraft the guidance puts the
+    # surplus energy into airspeed, not height (before it did, the x8 ballooned 103 m on this seed).
     assert worst[0] <= (35.0 if name == "x8" else 30.0)
-    assert worst[1] <= (120.0 if name == "x8" else 40.0)
+    assert worst[1] <= 40.0
     assert worst[0] > 1.0  # the turbulence is really there
+
+
+@pytest.mark.parametrize("name", ["x8", "J3Cub"])
+def test_moderate_turbulence_descent_turn_climb_keeps_the_task_height(name):
+    """Moderate turbulence (seed 1) and a wind of 40 % of cruise: legs through waypoints (5.7 km x8,
+    10.4 km J3Cub: the height change ends at least 1 km before the waypoint), a 300 m descent, a 90 deg
+    turn, a 300 m climb, a turn and a level leg. In the last km before each waypoint the altitude stays
+    within the moderate tolerance of the command (100 m; flown: x8 10 m, J3Cub 49 m), and the airspeed
+    within the envelope plus the gusts (4 m/s). The x8, gliding on idle in updrafts, and the J3Cub, on
+    full power in downdrafts, trade airspeed for height; when they held airspeed instead they were 246 m
+    above (x8) and 234 m below (J3Cub) on this seed, the x8 down to 8.5 m/s."""
+    ac = get_aircraft(name)
+    v = ac.cruise_tas_m_s
+    leg_m = 1.3 * 300.0 / min(ac.climb_rate_m_s, ac.sink_rate_m_s) * v + 1000.0  # the change ends >= 1 km early
+    start = ORIGIN.with_alt(1300.0)
+    fdm = Fdm(ac.model)
+    fdm.set_atmosphere(Atmosphere(wind_speed_m_s=0.4 * v, wind_from_deg=48.0, turbulence="moderate", seed=1))
+    fdm.start_trimmed(start, 90.0, v, gear_up=ac.gear_up)
+    pilot = Pilot(fdm, ac.guidance)
+    w1 = direct(start, 90.0, leg_m)
+    w2 = direct(w1, 0.0, leg_m)
+    w3 = direct(w2, 90.0, leg_m)
+    worst = {"alt": 0.0, "tas_lo": math.inf, "tas_hi": 0.0}
+    for a, b, alt in ((start, w1, 1000.0), (w1, w2, 1300.0), (w2, w3, 1300.0)):
+
+        def track(st, b=b, alt=alt) -> None:
+            if distance_m(st.position, b) <= 1000.0:
+                worst["alt"] = max(worst["alt"], abs(st.alt_m - alt))
+            worst["tas_lo"] = min(worst["tas_lo"], st.tas_m_s)
+            worst["tas_hi"] = max(worst["tas_hi"], st.tas_m_s)
+
+        pilot.fly_leg(a, b, alt_m=alt, airspeed_m_s=v)
+        assert pilot.run_until_leg_done(4.0 * leg_m / v, on_update=track).leg_done
+    assert worst["alt"] <= alt_tolerance_m("moderate")
+    assert ac.min_tas_m_s - 4.0 <= worst["tas_lo"] and worst["tas_hi"] <= ac.max_tas_m_s + 4.0
