@@ -27,9 +27,9 @@ from planner.heuristic import _UNCOVERED, Timing, _key
 from planner.problem import Task
 from planner.settings import Objective
 
-POPULATION = 40
+POPULATION = 30
 GENERATIONS = 400
-PATIENCE = 60
+PATIENCE = 40
 ELITE = 2
 CROSSOVER, MUTATION = 0.9, 0.3
 
