@@ -40,6 +40,7 @@ from planner.errors import InfeasibleError
 from planner.heuristic import _UNCOVERED, Timing, _key
 from planner.problem import Task
 from planner.settings import Objective
+from planner.solve import NoPlanInTimeError
 
 Path = list[tuple[int, int]]
 # A bid must beat the winning one by this (relative) to take the task: rounding never makes two vehicles trade.
@@ -62,6 +63,8 @@ class _Auction:
         self.win: dict[tuple[int, int], tuple[float, int]] = {}  # task -> (bid, vehicle)
         self.rounds = 0
         self.built: dict[int, Path] = {}
+        # CBBA's bundle length L_t: twice a fair share, so the fleet holds every task twice over
+        self.bundle_max = max(3, math.ceil(2 * len(self.tasks) / tm.w))
 
     # ---- scores --------------------------------------------------------------------------------
 
@@ -168,7 +171,7 @@ class _Auction:
             mine = list(snapshot[v])
             new: list[tuple[tuple[int, int], float]] = []
             cap = min((self.win[t][0] for t in self.bundles[v]), default=math.inf)
-            while time.perf_counter() < self.deadline:
+            while len(mine) < self.bundle_max and time.perf_counter() < self.deadline:
                 found = self.best_bid(v, mine, snapshot, cap)
                 if found is None:
                     break
@@ -262,8 +265,10 @@ def plan_routes(inst, settings, deadline: float | None):
     ev = auction.tm.evaluate(_key(paths))
     left = [t for t in auction.tasks if t not in auction.win]
     if ev is None or ev.cost >= _UNCOVERED or left:
+        if time.perf_counter() > auction.deadline:
+            raise NoPlanInTimeError(f"the auction found no plan within the time limit ({auction.rounds} rounds, "
+                                  f"{len(left)} of {len(auction.tasks)} tasks still unassigned)")
         what = ", ".join(f"{Task(k).label} {j + 1}" for j, k in left[:3]) + (" ..." if len(left) > 3 else "")
         raise InfeasibleError(f"the auction found no plan: after {auction.rounds} rounds no vehicle could bid on "
-                              f"{what or 'a task'}" + (" (time limit)" if time.perf_counter() > auction.deadline
-                                                       else ""))
+                              f"{what or 'a task'}")
     return tuple(tuple((j, Task(k)) for j, k in p) for p in paths)

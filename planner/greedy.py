@@ -21,6 +21,7 @@ from planner.errors import InfeasibleError
 from planner.heuristic import _NEVER, _UNCOVERED, Timing, _Deadline, _insert, _key
 from planner.problem import Task
 from planner.settings import Objective
+from planner.solve import NoPlanInTimeError
 
 ATTEMPTS = 6
 # The order a target's tasks are inserted in, per attempt: classify, attack, verify first (planner.heuristic's).
@@ -42,6 +43,7 @@ def plan_routes(inst, settings, deadline: float | None):
             if ev is not None and ev.cost < _UNCOVERED:
                 return tuple(tuple((j, Task(k)) for j, k in r) for r in routes)
         if clock.over():
-            break
+            raise NoPlanInTimeError(f"the greedy planner found no plan within the time limit ({attempt + 1} target "
+                                    f"and task order(s) tried)")
     raise InfeasibleError(f"the greedy planner found no plan: in {attempt + 1} target and task order(s) some "
                           f"task fitted in no vehicle's route")
