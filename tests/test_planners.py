@@ -162,8 +162,12 @@ def test_the_paper_cases_planned_by_each(planner: str) -> None:
 
 
 def test_the_paper_scenario_planned_by_each(tmp_path: Path) -> None:
-    """examples/paper.toml's table (avops times, the model method) planned by each baseline: valid, no better than
-    the MILP's proven optimum, and with --bound the MILP's bound in the plan."""
+    """examples/paper.toml's table (avops times, the model method) planned by each baseline: valid, the MILP's
+    proven optimum (one target, three vehicles: every baseline finds it), with --bound the MILP's bound in the plan,
+    and mission items built from the plan JSON (as avops run builds them) identical to the MILP plan's."""
+    from mission.items import build_missions  # noqa: PLC0415
+    from mission.scenario import load_scenario  # noqa: PLC0415
+
     table = tmp_path / "paper.json"
     proc = subprocess.run([sys.executable, "-m", "mission", "times", str(ROOT / "examples/paper.toml"), "--out",
                            str(table)], capture_output=True, text=True, timeout=120)
@@ -171,12 +175,16 @@ def test_the_paper_scenario_planned_by_each(tmp_path: Path) -> None:
     problem = Problem.from_file(table)
     milp = solve(problem, Settings())
     assert milp.status.value == "optimal"
+    scenario = load_scenario(ROOT / "examples/paper.toml")
+    missions = build_missions(milp.to_dict(), scenario)
     for planner in BASELINES:
         plan = solve(problem, Settings(planner=planner, milp_bound=True))
         assert validate_plan(problem, plan) == []
-        assert plan.objective >= milp.objective - 1e-9
+        assert plan.objective == pytest.approx(milp.objective, rel=1e-12)
         assert plan.solver.bound == pytest.approx(milp.objective, rel=1e-9)
+        assert plan.status.value == "optimal" and plan.solver.gap == 0.0
         assert any("the MILP's" in note for note in plan.notes)
+        assert build_missions(plan.to_dict(), scenario) == missions, planner
 
 
 @pytest.mark.parametrize("planner", BASELINES)
