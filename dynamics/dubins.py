@@ -221,9 +221,11 @@ def shortest_path(start: Pose, end: Pose, radius_m: float) -> DubinsPath:
 
 
 def paths_to_point(
-    start: Pose, east_m: float, north_m: float, radius_m: float, min_first_turn_deg: float = 0.0, cc: bool = True
+    start: Pose, east_m: float, north_m: float, radius_m: float, min_first_turn_deg: float = 0.0, cc: bool = True,
+    first_turn: Turn | None = None,
 ) -> list[DubinsPath]:
-    """Every feasible free-heading path (LS, RS, LR, RL) from `start` to the point, shortest first.
+    """Every feasible free-heading path (LS, RS, LR, RL) from `start` to the point, shortest first
+    (with `first_turn`, only those whose first turn goes that way).
 
     With `cc` False only the turn-then-straight words LS and RS are considered (at least one is
     always feasible): the paths a turn-then-track guidance flies exactly.
@@ -242,6 +244,8 @@ def paths_to_point(
     x0, y0, th0 = start.east_m, start.north_m, _theta(start.heading_deg)
     out: list[DubinsPath] = []
     for turn, sign in ((Turn.LEFT, 1.0), (Turn.RIGHT, -1.0)):
+        if first_turn is not None and turn is not first_turn:
+            continue
         cx, cy = x0 - sign * r * math.sin(th0), y0 + sign * r * math.cos(th0)
         vx, vy = east_m - cx, north_m - cy
         rho = math.hypot(vx, vy)
@@ -275,13 +279,18 @@ def paths_to_point(
 
 
 def path_to_point(
-    start: Pose, east_m: float, north_m: float, radius_m: float, min_first_turn_deg: float = 0.0, cc: bool = True
+    start: Pose, east_m: float, north_m: float, radius_m: float, min_first_turn_deg: float = 0.0, cc: bool = True,
+    first_turn: Turn | None = None,
 ) -> DubinsPath:
     """The shortest path from pose `start` to the point (east_m, north_m), arrival heading free.
 
-    `min_first_turn_deg`, `cc`: see `paths_to_point` (loop-back paths, turn-then-straight only).
+    `min_first_turn_deg`, `cc`, `first_turn`: see `paths_to_point` (loop-back paths, turn-then-straight
+    only, one turn direction). Raises DynamicsInputError when no path turns that way.
     """
-    return paths_to_point(start, east_m, north_m, radius_m, min_first_turn_deg, cc)[0]
+    paths = paths_to_point(start, east_m, north_m, radius_m, min_first_turn_deg, cc, first_turn)
+    if not paths:
+        raise DynamicsInputError(f"no path to the point turns {first_turn.name.lower() if first_turn else 'at all'} first")
+    return paths[0]
 
 
 @dataclass(frozen=True)
@@ -337,6 +346,7 @@ def path_to_point_in_wind(
     wind_north_m_s: float = 0.0,
     min_first_turn_deg: float = 0.0,
     cc: bool = True,
+    first_turn: Turn | None = None,
 ) -> WindPath:
     """Minimum-time free-heading path from `start` to a fixed ground point in a steady wind.
 
@@ -345,7 +355,8 @@ def path_to_point_in_wind(
     air goes) must be slower than the airspeed. Raises DynamicsInputError otherwise.
     `min_first_turn_deg` > 0 asks for a loop back (see `paths_to_point`): use it when the point is
     the start itself, where the zero-length path would otherwise be the answer. `cc` False
-    restricts the air path to LS and RS (see `paths_to_point`).
+    restricts the air path to LS and RS (see `paths_to_point`); `first_turn` to paths that turn
+    that way first (DynamicsInputError when none reaches the point).
     """
     _check_radius(radius_m)
     v = airspeed_m_s
@@ -357,10 +368,10 @@ def path_to_point_in_wind(
 
     def air_path(t: float) -> DubinsPath:
         return path_to_point(
-            start, east_m - wind_east_m_s * t, north_m - wind_north_m_s * t, radius_m, min_first_turn_deg, cc
+            start, east_m - wind_east_m_s * t, north_m - wind_north_m_s * t, radius_m, min_first_turn_deg, cc, first_turn
         )
 
-    if cc or min_first_turn_deg > 0.0:
+    if cc or min_first_turn_deg > 0.0 or first_turn is not None:
 
         def g(t: float) -> float:
             return air_path(t).length_m / v
@@ -383,7 +394,17 @@ def path_to_point_in_wind(
     if w == 0.0:
         return WindPath(air_path(0.0), t, v, wind_east_m_s, wind_north_m_s)
     t = _earliest_root(g, _breakpoints(start, east_m, north_m, wind_east_m_s, wind_north_m_s, radius_m), w / v)
-    return WindPath(air_path(t), t, v, wind_east_m_s, wind_north_m_s)
+    path = air_path(t)
+    if first_turn is None and path.length_m < v * t * (1.0 - 1e-6) - 1e-6:
+        # a root at a jump: the path becomes possible there (the virtual target crosses a turn circle) but
+        # would arrive early, which no aircraft can (it cannot stop to wait): fly the other way round
+        other = Turn.RIGHT if path.word.turns[0] is Turn.LEFT else Turn.LEFT
+        try:
+            return path_to_point_in_wind(start, east_m, north_m, radius_m, airspeed_m_s, wind_east_m_s, wind_north_m_s,
+                                         min_first_turn_deg, cc, other)
+        except DynamicsInputError:
+            pass
+    return WindPath(path, t, v, wind_east_m_s, wind_north_m_s)
 
 
 def _cs_length(x0: float, y0: float, th0: float, s0: float, c0: float, px: float, py: float, r: float) -> float:

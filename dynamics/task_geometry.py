@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 from dynamics import dubins
+from dynamics.errors import DynamicsInputError
 from dynamics.geodesy import GeoPoint, LocalFrame
 
 
@@ -103,6 +104,11 @@ SMALL_TURN_DEG = 15.0
 PACED_WAIT_S = 2.0
 #: A flown wait aims to arrive this much before the planned time; the executive's pacing takes the rest.
 WAIT_LEAD_S = 1.0
+#: A left turn wins only when it is this much shorter than the right one: with the point about astern
+#: (a loop's far point), the model and an aircraft a little off its pose then still turn the same way.
+TURN_TIE_S = 3.0
+#: A detour's via point lies at least this many turn radii from both ends of its leg.
+DETOUR_CLEARANCE = 2.5
 
 
 @dataclass(frozen=True)
@@ -162,6 +168,18 @@ class Approach:
         return self.path.arrival_heading_deg
 
 
+def _turn_then_straight(pose: dubins.Pose, r: float, v: float, we: float, wn: float) -> dubins.WindPath:
+    """The minimum-time turn-then-straight path to the origin, near-ties going right (TURN_TIE_S)."""
+    wp = dubins.path_to_point_in_wind(pose, 0.0, 0.0, r, v, we, wn, cc=False)
+    if wp.air_path.word.turns[0] is not dubins.Turn.LEFT or wp.air_path.turn_angles_deg[0] < 120.0:
+        return wp  # a tie needs the point about astern: both turns long
+    try:
+        right = dubins.path_to_point_in_wind(pose, 0.0, 0.0, r, v, we, wn, cc=False, first_turn=dubins.Turn.RIGHT)
+    except DynamicsInputError:
+        return wp
+    return right if right.time_s <= wp.time_s + TURN_TIE_S else wp
+
+
 def direct_approach(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float) -> Approach:
     """The minimum-time turn-then-straight path from `pose` to the point at the origin. When that
     path starts with a real turn, the aircraft is taken to go on straight for the turn-entry lag
@@ -170,10 +188,10 @@ def direct_approach(pose: dubins.Pose, perf: LegPerformance, we: float, wn: floa
     lag = perf.turn_entry_lag_s
     if lag > 0.0:
         # planned as if it turns (the usual case); kept if the path from the lag point does turn
-        wp = dubins.path_to_point_in_wind(_straight(pose, lag, v, we, wn), 0.0, 0.0, r, v, we, wn, cc=False)
+        wp = _turn_then_straight(_straight(pose, lag, v, we, wn), r, v, we, wn)
         if wp.air_path.word.turns[0] is not dubins.Turn.STRAIGHT and wp.air_path.turn_angles_deg[0] >= SMALL_TURN_DEG:
             return Approach(lag, wp)
-    return Approach(0.0, dubins.path_to_point_in_wind(pose, 0.0, 0.0, r, v, we, wn, cc=False))
+    return Approach(0.0, _turn_then_straight(pose, r, v, we, wn))
 
 
 class PointKind(enum.Enum):
@@ -298,9 +316,10 @@ def _stretch(flown: Callable[[float], tuple[PathPoint, PathPoint]], lo: float, h
 
 def _detour(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, need_s: float) -> tuple[PathPoint, PathPoint] | None:
     """A via point abeam the middle of the line pose → target (origin) that makes the flight through it
-    take `need_s`, on the side the aircraft already heads to, at least two turn radii from both
-    ends (a point inside a turning circle is one an autopilot orbits instead of flying through).
-    None when even the nearest such point takes longer, or when 50 km abeam would not take that long."""
+    take `need_s`, on the side the aircraft already heads to, at least DETOUR_CLEARANCE turn radii
+    from both ends, so that the turn at either end meets its point well outside the turn circle
+    (near its edge, a gust decides whether the autopilot meets it or flies a loop). None when even
+    the nearest such point makes the task late, or when 50 km abeam would not take that long."""
     e0, n0 = pose.east_m, pose.north_m
     length = math.hypot(e0, n0)
     if length < 1.0:
@@ -316,8 +335,12 @@ def _detour(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, need_
                      perf, we, wn, 0.0)
         return via, _point(PointKind.TASK, via.pose, 0.0, 0.0, perf, we, wn, via.time_s)
 
-    lo = math.sqrt(max(0.0, 4.0 * r * r - 0.25 * length * length))
-    return _stretch(flown, lo, lo + max(2.0 * r, 0.5 * perf.tas_m_s * need_s), need_s, 50_000.0)
+    clear = DETOUR_CLEARANCE * r
+    lo = math.sqrt(max(0.0, clear * clear - 0.25 * length * length))
+    out = _stretch(flown, lo, lo + max(2.0 * r, 0.5 * perf.tas_m_s * need_s), need_s, 50_000.0)
+    if out is not None and out[1].time_s > need_s + WAIT_LEAD_S:
+        return None  # the shortest detour is longer than the wait: the pacing spends it instead
+    return out
 
 
 def leg_path(pose: dubins.Pose, start_alt_m: float, task_alt_m: float, perf: LegPerformance, we: float, wn: float,
@@ -434,6 +457,21 @@ def time_to_point_s(lat_deg: float, lon_deg: float, heading_deg: float, point: G
     we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
     t, _, _ = reach(dubins.Pose(e, n, heading_deg % 360.0), 0.0, 0.0, replace(perf, turn_entry_lag_s=0.0), we, wn)
     return max(0.0, t)
+
+
+def approach_turn(lat_deg: float, lon_deg: float, heading_deg: float, point: GeoPoint, perf: LegPerformance,
+                  wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0) -> tuple[int, float]:
+    """How the model's way to a waypoint begins from an aircraft in flight (position, nose): the turn's
+    direction (+1 right, -1 left, 0 none) and angle (degrees). An autopilot that turns this way, at its
+    bank limit, until its ground track points at the waypoint flies the model's path; turning the short
+    way instead can meet a point inside its turn circle, which it then never points at."""
+    e, n = LocalFrame(point).to_enu_deg(lat_deg, lon_deg)
+    we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
+    a = direct_approach(dubins.Pose(e, n, heading_deg % 360.0), replace(perf, turn_entry_lag_s=0.0), we, wn)
+    first, angle = a.path.air_path.word.turns[0], a.path.air_path.turn_angles_deg[0]
+    if first is dubins.Turn.STRAIGHT or angle <= 0.0:
+        return 0, 0.0
+    return (1 if first is dubins.Turn.RIGHT else -1), angle
 
 
 def straight_on(lat_deg: float, lon_deg: float, heading_deg: float, perf: LegPerformance, time_s: float,

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import itertools
 import json
@@ -120,13 +121,27 @@ def with_overrides(sc: Scenario, opts: RunOptions) -> Scenario:
     return sc.model_copy(update={"environment": env})
 
 
+@functools.cache
+def _dynamics_digest() -> str:
+    """A digest of the code and aircraft models that time the legs: a cached table is reused only by the
+    dynamics that made it (a changed geometry or guidance times legs differently)."""
+    import dynamics
+
+    root = Path(dynamics.__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*") if p.is_file() and p.suffix in (".py", ".xml", ".json")):
+        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()
+
+
 def flight_table(sc: Scenario, opts: RunOptions, scenario_text: bytes) -> dict[str, Any]:
     """The scenario's flight-time table, cached on disk by scenario content and options."""
     method = opts.method or sc.environment.method.value
     seed = sc.environment.seed if opts.seed is None else opts.seed
     env = sc.environment
     key_src = json.dumps({"scenario": hashlib.sha256(scenario_text).hexdigest(), "method": method, "seed": seed,
-                          "env": [env.wind_speed_m_s, env.wind_from_deg, env.turbulence.value], "format": 2})
+                          "env": [env.wind_speed_m_s, env.wind_from_deg, env.turbulence.value], "format": 2,
+                          "dynamics": _dynamics_digest()})
     path = _cache_dir() / (hashlib.sha256(key_src.encode()).hexdigest()[:32] + ".json")
     if opts.table_cache and path.exists():
         # the cache is ours, not the user's: an entry whose table does not match its digest (`{}`, cut, edited) is
@@ -297,6 +312,12 @@ class Run:
         problem = Problem.from_table(table, source=f"{self.scenario_path} (flight-time table)")
         plan = solve(problem, self.settings)  # InfeasibleError: exit 1 with the reason
         self.timings_s["plan"] = time.perf_counter() - t1
+        if self.sc.events:
+            # a replan's model table costs what the whole scenario's does: timed now, while no clock runs, so
+            # that the first replan's straight-on budget is known (a cached table was timed at nothing)
+            t2 = time.perf_counter()
+            flight_time_table(self.sc, method="model", seed=self.seed)
+            self.timings_s["model_table"] = time.perf_counter() - t2
         self.plan = plan.to_dict()
         self.plan_status = self.plan["status"]
         if self.plan_status != "optimal":
@@ -536,8 +557,11 @@ class Run:
         # the largest set of remaining targets that has a plan (all of them, if possible)
         candidates = [list(c) for k in range(len(pending_targets), 0, -1) for c in itertools.combinations(pending_targets, k)]
         t0 = time.perf_counter()
+        table_s = 0.0
         for attempt, subset in enumerate(candidates[:32]):
+            t_table = time.perf_counter()
             table = self._replan_table(starts, subset, start_s)
+            table_s += time.perf_counter() - t_table
             try:
                 plan = solve(Problem.from_table(table, source="replanning table"), settings).to_dict()
             except InfeasibleError as exc:
@@ -546,7 +570,9 @@ class Run:
                 continue
             dropped = [t for t in pending_targets if t not in subset]
             break
-        self.timings_s["plan"] = self.timings_s.get("plan", 0.0) + time.perf_counter() - t0
+        plan_s = time.perf_counter() - t0
+        self.timings_s["plan"] = self.timings_s.get("plan", 0.0) + plan_s
+        self.timings_s["model_table"] = max(self.timings_s.get("model_table", 0.0), table_s)
         for target in (pending_targets if plan is None else dropped):
             for tgt, task in pending:
                 if tgt == target:
@@ -557,17 +583,25 @@ class Run:
         tnames = plan_names(plan, "targets", pending_targets)
         missions = self._missions(plan, positions, headings)
         uploaded = {}
+        t_upload = time.perf_counter()
         for name, m in missions.items():  # the fleet still flies straight on: upload everything, then start together
             try:
                 uploaded[name] = self.dispatcher.upload_and_verify(name, m, keep_clock=True)
             except MissionError as exc:
                 self._on_log("error", f"{name}: new mission not taken: {exc}", self.mission_time_s())
+        upload_s = time.perf_counter() - t_upload
+        self.timings_s["replan_upload"] = max(self.timings_s.get("replan_upload", 0.0), upload_s)
         # the new plan's time 0 is when its missions start from where the table starts them
-        self.timings_s["replan_max"] = max(self.timings_s.get("replan_max", 0.0), time.perf_counter() - wall0)
+        took_s = time.perf_counter() - wall0
+        self.timings_s["replan_max"] = max(self.timings_s.get("replan_max", 0.0), took_s)
         late_s = self.mission_time_s() - start_s
+        parts = f"tables {table_s:.1f} s, planning {plan_s - table_s:.1f} s, uploads {upload_s:.1f} s"
         if late_s > 0.0:
-            self._on_log("warning", f"the new missions start {late_s:.1f} s late: the planner and the uploads took longer "
-                         f"than the {budget_s:.1f} s of wall time the fleet flies straight on", self.mission_time_s())
+            self._on_log("warning", f"the new missions start {late_s:.1f} s late: the replan took {took_s:.1f} s of wall time "
+                         f"({parts}), the fleet flew straight on for {budget_s:.1f} s", self.mission_time_s())
+        else:
+            self._on_log("info", f"replanned in {took_s:.1f} s of wall time ({parts}) of the {budget_s:.1f} s the fleet "
+                         "flies straight on", self.mission_time_s())
         lost_meanwhile: list[str] = []
         while self.mission_time_s() < start_s:
             lost_meanwhile += ex.step(0.01)
@@ -583,10 +617,14 @@ class Run:
             self._replan("; ".join(f"{n} lost ({ex.tracks[n].lost_reason})" for n in lost_meanwhile))
 
     def _replan_budget_s(self) -> float:
-        """Wall seconds a replan may take: a solve's limit plus what this run's first table and uploads took on
-        this machine (a replan's table and uploads are no bigger), and a second to spare."""
-        measured = self.timings_s.get("table", 0.0) + self.timings_s.get("upload", 0.0)
-        return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + measured + 1.0, 1.2 * self.timings_s.get("replan_max", 0.0))
+        """Wall seconds the fleet flies straight on while it is replanned: a solve's limit plus the slowest model
+        table and uploads measured in this run (a replan's are no bigger; uploads to a fleet in flight take
+        longer than the first ones, before the clock started), half as much again to spare, and at least
+        the slowest replan so far."""
+        t = self.timings_s
+        table_s = max(t.get("model_table", 0.0), t.get("table", 0.0) if (self.opts.method or self.sc.environment.method.value) == "model" else 0.0)
+        upload_s = max(t.get("replan_upload", 0.0), 2.0 * t.get("upload", 0.0))
+        return max(REPLAN_BUDGET_S, 1.5 * (REPLAN_TIME_LIMIT_S + table_s + upload_s) + 1.0, 1.2 * t.get("replan_max", 0.0))
 
     def _replan_table(self, starts: list[VehicleStart], targets: list[str], now_s: float) -> dict[str, Any]:
         ex = self.executive

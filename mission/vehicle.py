@@ -29,6 +29,8 @@ from collections.abc import Callable
 from typing import Any
 
 from dynamics.errors import DynamicsError
+from dynamics.flight_time import leg_performance
+from dynamics.task_geometry import LegPerformance, approach_turn
 from mission import link
 from mission.errors import MissionError
 from mission.items import MissionItem
@@ -54,6 +56,7 @@ LAG_REPORT_INTERVAL_S = 5.0  # wall seconds between lag STATUSTEXTs
 FORCE_DISARM_MAGIC = 21196
 MIN_RADIUS_M = 2.0  # a waypoint is reached within this however small its radius (guidance needs a leg >= 1 m)
 TURN_DONE_DEG = 5.0  # waypoint approach: the turn ends when the track is this close to the bearing
+TURN_REDECIDE_DEG = 60.0  # an approach turn this much past the model's angle is decided again
 TURN_PHASE_MAX_S = 120.0  # ... or after this long (a point inside the turn circle)  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm in flight
 
 EARTH_A_M = 6378137.0
@@ -531,7 +534,8 @@ _PARAM_SPECS = (
 class _Nav:
     """What the navigator is doing for the current mission item (mutable, private to SimVehicle)."""
 
-    __slots__ = ("seq", "started", "kind", "target", "radius_m", "loiter_start_s", "phase", "phase_start_s")
+    __slots__ = ("seq", "started", "kind", "target", "radius_m", "loiter_start_s", "phase", "phase_start_s",
+                 "turn_sign", "turn_left_deg", "last_heading_deg")
 
     def __init__(self) -> None:
         self.seq = -1
@@ -542,6 +546,9 @@ class _Nav:
         self.loiter_start_s: float | None = None
         self.phase = ""  # waypoints: "turn" (heading hold toward it), then "leg" (straight-line following)
         self.phase_start_s = 0.0
+        self.turn_sign: int | None = None  # the approach turn's direction (+1 right), None: not decided yet
+        self.turn_left_deg = 0.0  # how much more of it (nose, as the model's air-frame angle) before it is decided again
+        self.last_heading_deg = 0.0
 
 
 class SimVehicle:
@@ -572,8 +579,7 @@ class SimVehicle:
         self.fdm.start_trimmed(start, heading_deg=config.heading_deg, airspeed_m_s=cruise, gear_up=ac["gear_up"])
         spec = ac["guidance"] if ac["guidance"] is not None else GuidanceSpec()
         self.pilot = Pilot(self.fdm, spec)
-        # the ground-speed turn radius at the bank limit, over V^2 (see _inside_turn)
-        self._turn_radius_per_v2 = 1.0 / (GRAVITY_M_S2 * math.tan(math.radians(spec.bank_limit_deg)))
+        self._approach_perf = _approach_performance(config.aircraft, cruise, GRAVITY_M_S2 * math.tan(math.radians(spec.bank_limit_deg)))
         steps = max(1, round(1.0 / (spec.rate_hz * self.fdm.dt_s)))
         self.nav_period_s = steps * self.fdm.dt_s
         self._fdm_t0 = self.fdm.time_s
@@ -1340,6 +1346,7 @@ class SimVehicle:
             nav.radius_m = radius
             nav.phase = "turn"
             nav.phase_start_s = self.sim_time_s
+            nav.turn_sign = None
             self.pilot.hold(alt_m=target[2], airspeed_m_s=self.target_airspeed_m_s)
             return
         # loiters: param3 is the radius (negative: counter-clockwise), 0 -> WP_LOITER_RAD
@@ -1391,35 +1398,38 @@ class SimVehicle:
     def _turn_toward(self, nav: _Nav, dist_m: float) -> None:
         """Waypoint approach: a bank-limited turn toward the point, then the straight line to it.
 
-        This is the minimum-time shape dynamics' flight times assume (a turn at the bank limit,
-        then a straight to the point), so the legs flown here take the times of the plan.
+        The turn goes the way the model's minimum-time path goes (`dynamics.task_geometry.approach_turn`,
+        in the forecast wind): dynamics' flight times assume that path, so the legs flown here take the
+        plan's times. Turning the short way instead would meet a point inside its turn circle, never
+        pointed at. Should gusts or pacing widen the turn so that the point is not met after the model's
+        angle and TURN_REDECIDE_DEG more, the way is decided again from where the aircraft is.
         """
         assert nav.target is not None
         s = self._status
         lat, lon, alt = nav.target
         brg = bearing_deg(s.lat_deg, s.lon_deg, lat, lon)
         err = (brg - s.track_deg + 180.0) % 360.0 - 180.0
-        if abs(err) <= TURN_DONE_DEG or self.sim_time_s - nav.phase_start_s > TURN_PHASE_MAX_S:
+        if nav.turn_sign is not None:
+            nav.turn_left_deg -= abs((s.heading_deg - nav.last_heading_deg + 180.0) % 360.0 - 180.0)
+            nav.last_heading_deg = s.heading_deg
+        if nav.turn_sign is None or nav.turn_left_deg < 0.0:
+            perf = dataclasses.replace(self._approach_perf, tas_m_s=self.target_airspeed_m_s,
+                                       turn_rate_deg_s=self._approach_perf.turn_rate_deg_s * self._approach_perf.tas_m_s
+                                       / self.target_airspeed_m_s)
+            nav.turn_sign, angle = approach_turn(s.lat_deg, s.lon_deg, s.heading_deg, self._GeoPoint(lat, lon), perf,
+                                                 self.config.wind_speed_m_s, self.config.wind_from_deg)
+            nav.turn_left_deg, nav.last_heading_deg = angle + TURN_REDECIDE_DEG, s.heading_deg
+        if nav.turn_sign == 0 or abs(err) <= TURN_DONE_DEG or self.sim_time_s - nav.phase_start_s > TURN_PHASE_MAX_S:
             nav.phase = "leg"
             self.pilot.fly_leg(None, self._GeoPoint(lat, lon, alt), alt_m=alt, airspeed_m_s=self.target_airspeed_m_s)
             return
         crab = (s.heading_deg - s.track_deg + 180.0) % 360.0 - 180.0  # the nose is this far off the track (wind)
-        if self._inside_turn(err, dist_m, brg):
-            # a point inside the circle this turn flies is never pointed at (the aircraft would orbit it):
-            # straight on until it is outside, then the turn, as the teardrop of a loop back
-            self.pilot.fly_heading((s.track_deg + crab) % 360.0, alt_m=alt, airspeed_m_s=self.target_airspeed_m_s)
-            return
-        self.pilot.fly_heading((brg + crab) % 360.0, alt_m=alt, airspeed_m_s=self.target_airspeed_m_s)
-
-    def _inside_turn(self, err_deg: float, dist_m: float, bearing: float) -> bool:
-        """True when the point `dist_m` away on `bearing` lies inside the circle a bank-limited turn toward
-        it (right for err_deg > 0) would fly at the present ground speed."""
-        s = self._status
-        radius_m = s.ground_speed_m_s ** 2 * self._turn_radius_per_v2
-        side = 1.0 if err_deg > 0.0 else -1.0
-        t, b = math.radians(s.track_deg), math.radians(bearing)
-        centre_e, centre_n = side * radius_m * math.cos(t), -side * radius_m * math.sin(t)
-        return math.hypot(dist_m * math.sin(b) - centre_e, dist_m * math.cos(b) - centre_n) < radius_m
+        if err * nav.turn_sign > 0.0:
+            self.pilot.fly_heading((brg + crab) % 360.0, alt_m=alt, airspeed_m_s=self.target_airspeed_m_s)
+        else:
+            # the long way round: keep the bank on until the point comes round to that side
+            self.pilot.fly_heading((s.track_deg + crab + 120.0 * nav.turn_sign) % 360.0, alt_m=alt,
+                                   airspeed_m_s=self.target_airspeed_m_s)
 
     def _heading_to_next_ok(self) -> bool:
         """True when the ground track points at the next NAV item (ArduPlane's loiter exit, param4 = 1)."""
@@ -1486,6 +1496,15 @@ def _process_alive(pid: int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+def _approach_performance(aircraft: str, cruise_m_s: float, g_tan_bank_m_s2: float) -> LegPerformance:
+    """The turn the model plans with for `aircraft` (its characterised LegPerformance), or, for a model
+    the registry has not characterised, the ideal bank-limited turn at `cruise_m_s`."""
+    try:
+        return leg_performance(aircraft)
+    except DynamicsError:
+        return LegPerformance(aircraft, cruise_m_s, math.degrees(g_tan_bank_m_s2 / cruise_m_s), 0.0, 1.0, 1.0, 0.0)
 
 
 def _aircraft_profile(name: str) -> dict[str, Any]:

@@ -173,3 +173,46 @@ def test_a_waypoint_inside_the_turn_circle_is_reached_by_a_teardrop() -> None:
         assert flat_distance_m(reached.lat / 1e7, reached.lon / 1e7, lat, lon) <= 51.0
     finally:
         vehicle.stop()
+
+
+@pytest.mark.parametrize(("distance_m", "relative_deg", "wind_from_deg"), [(985.0, -99.0, 146.0), (784.0, 41.0, 76.0), (1120.0, -119.0, 176.0), (1018.0, 105.0, 3.0), (700.0, 60.0, 90.0), (700.0, -60.0, 270.0), (600.0, 90.0, 0.0), (900.0, 120.0, 180.0)])
+def test_a_waypoint_far_off_the_nose_is_reached_in_the_models_time(distance_m: float, relative_deg: float,
+                                                                   wind_from_deg: float) -> None:
+    """A c172p in a 12 m/s wind, after a 4 km run-in due north, with its next waypoint 1.6-2.9 turn radii away
+    and 41-99° off the run-in: it turns the way the model's minimum-time path does
+    (`task_geometry.approach_turn`) and reaches the point within 5 % of the model's time from where it
+    accepted the run-in point. (Turning the short way, it met such points inside its circle and flew 49-155 %
+    longer.)"""
+    from dynamics import dubins
+    from dynamics.flight_time import leg_performance
+    from dynamics.geodesy import LocalFrame
+    from dynamics.task_geometry import reach
+
+    alt = get_aircraft("c172p").cruise_alt_m
+    vehicle = mc.start_vehicle("--aircraft", "c172p", "--wind-speed-m-s", "12", "--wind-from-deg", str(wind_from_deg),
+                               alt=alt, heading=0.0, speedup=50.0)
+    try:
+        conn = mc.connect(vehicle.port)
+        run_in = direct_deg(LAT0, LON0, 0.0, 4000.0)
+        lat, lon, _ = direct_deg(run_in[0], run_in[1], relative_deg % 360.0, distance_m)
+        mc.upload(conn, [mc.home_item(LAT0, LON0, alt), mc.waypoint(1, run_in[0], run_in[1], alt, radius_m=50.0),
+                         mc.waypoint(2, lat, lon, alt, radius_m=50.0)])
+        ack = mc.command_long(conn, mavlink.MAV_CMD_MISSION_START, 0, 0)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        position, reached = None, {}
+        deadline = time.monotonic() + 20.0
+        while 2 not in reached and time.monotonic() < deadline:
+            msg = conn.recv_match(type=["MISSION_ITEM_REACHED", "GLOBAL_POSITION_INT"], blocking=True, timeout=1.0)
+            if msg is not None and msg.get_type() == "GLOBAL_POSITION_INT":
+                position = msg
+            elif msg is not None:
+                reached[msg.seq] = position  # sent just before MISSION_ITEM_REACHED, at the same time
+        assert 2 in reached, "waypoint 2 not reached within 20 s of wall time (1000 s simulated)"
+        first, last = reached[1], reached[2]
+        flown_s = (last.time_boot_ms - first.time_boot_ms) / 1000.0
+        e, n = LocalFrame(GeoPoint(lat, lon, alt)).to_enu_deg(first.lat / 1e7, first.lon / 1e7)
+        model_s, _, _ = reach(dubins.Pose(e, n, first.hdg / 100.0), 0.0, 0.0, leg_performance("c172p"),
+                              *dubins.wind_vector_m_s(12.0, wind_from_deg))
+        assert abs(flown_s - model_s) <= 0.05 * model_s, (flown_s, model_s)
+    finally:
+        vehicle.stop()
