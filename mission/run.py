@@ -174,6 +174,7 @@ def planner_settings(sc: Scenario, opts: RunOptions) -> Settings:
         kwargs["fuzzy"] = p.fuzzy.value
     if p.alpha is not None:
         kwargs["alpha"] = p.alpha
+    kwargs["planner"] = p.planner.value
     return Settings(**kwargs)
 
 
