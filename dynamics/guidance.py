@@ -41,8 +41,9 @@ Laws (see Beard & McLain, "Small Unmanned Aircraft", ch. 6 and 10, and Lambregts
   field with a bank feed-forward for the ground-speed turn rate; both command the ground course,
   so a steady wind is flown out by crabbing; course error -> bank (bank-limited) -> aileron with
   roll-rate damping; rudder removes sideslip.
-- longitudinal (TECS-like): altitude error -> climb-rate demand (limited by the aircraft's
-  climb/sink rates), airspeed error -> acceleration demand; throttle acts on the total specific
+- longitudinal (TECS-like): an altitude reference approaches the command at the aircraft's
+  climb/sink rates; its rate plus the error to it -> climb-rate demand (up to twice those rates,
+  so height lost to a gust is made up), airspeed error -> acceleration demand; throttle acts on the total specific
   energy rate error (flight-path angle + acceleration / g), pitch on the energy balance; both
   with integrators; pitch attitude -> elevator with pitch-rate damping. When the throttle is at
   idle or full power, height takes priority (TECS's speed weight goes to 0): updrafts, downdrafts
@@ -67,7 +68,8 @@ log = logging.getLogger(__name__)
 #: Version of the laws below: part of every digest of characterised or calibrated figures flown with them
 #: (dynamics.aircraft.Aircraft.digest), so a change of what the guidance does never reuses stale figures.
 #: 2: height first when the throttle is saturated (the airspeed absorbs the surplus or deficit of energy).
-LAWS_VERSION = 2
+#: 3: the aircraft follows an altitude reference profile and makes up height lost to turbulence.
+LAWS_VERSION = 3
 
 _TWO_PI = 2.0 * math.pi
 _HALF_PI = 0.5 * math.pi
@@ -80,6 +82,7 @@ _PRIORITY_CLIMB_M_S = 0.5  # a saturated throttle against a climb/sink demand be
 _SPEED_BAND = 0.1  # fraction of the airspeed command over which speed takes over from height near the envelope's edge
 _OPEN_ENVELOPE = 0.25  # without an envelope in the spec, airspeed may deviate this fraction of the command for height
 _SPEED_WEIGHT_FILTER_S = 1.0  # time constant of the speed weight
+_CATCH_UP = 2.0  # height lost off the altitude profile is made up at up to this times the climb/sink rate
 _ROLL_INTEGRATE_RAD = math.radians(5.0)  # crossover of the airspeed complementary filter
 
 
@@ -255,6 +258,7 @@ class Pilot:
         self._throttle_trim = fdm.throttle_norm
         self._pitch_trim_rad = s[7]
         self._alt_cmd_m = s[1]
+        self._alt_ref_m = s[1]  # the altitude profile the aircraft follows toward the command
         self._airspeed_cmd_m_s = s[3]
         self._heading_cmd_rad = s[12]
         self._mode = Mode.HEADING
@@ -573,8 +577,16 @@ class Pilot:
         # ---- longitudinal: TECS-like ----
         tas_f = loops.tas_f_m_s
         v = max(tas, 1.0)
-        hdot_cmd = spec.alt_gain_1_s * (self._alt_cmd_m - alt_m)
-        hdot_cmd = -spec.sink_rate_m_s if hdot_cmd < -spec.sink_rate_m_s else spec.climb_rate_m_s if hdot_cmd > spec.climb_rate_m_s else hdot_cmd
+        # The altitude reference approaches the command at the climb/sink rates (exponentially over the
+        # last metres); the aircraft follows the reference with its rate as feed-forward, and height lost
+        # to turbulence (an updraft in a descent, a downdraft in a climb) is made up at up to
+        # _CATCH_UP times those rates, so the profile, not just the rate demand, is kept.
+        ref_rate = spec.alt_gain_1_s * (self._alt_cmd_m - self._alt_ref_m)
+        ref_rate = -spec.sink_rate_m_s if ref_rate < -spec.sink_rate_m_s else spec.climb_rate_m_s if ref_rate > spec.climb_rate_m_s else ref_rate
+        self._alt_ref_m += ref_rate * dt
+        hdot_cmd = ref_rate + spec.alt_gain_1_s * (self._alt_ref_m - alt_m)
+        lo_rate, hi_rate = -_CATCH_UP * spec.sink_rate_m_s, _CATCH_UP * spec.climb_rate_m_s
+        hdot_cmd = lo_rate if hdot_cmd < lo_rate else hi_rate if hdot_cmd > hi_rate else hdot_cmd
         acc_cmd = spec.speed_gain_1_s * (self._airspeed_cmd_m_s - tas_f)
         al = spec.accel_limit_m_s2
         acc_cmd = -al if acc_cmd < -al else al if acc_cmd > al else acc_cmd

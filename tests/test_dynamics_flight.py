@@ -290,7 +290,7 @@ def test_moderate_turbulence_descent_turn_climb_keeps_the_task_height(name):
     """Moderate turbulence (seed 1) and a wind of 40 % of cruise: legs through waypoints (5.7 km x8,
     10.4 km J3Cub: the height change ends at least 1 km before the waypoint), a 300 m descent, a 90 deg
     turn, a 300 m climb, a turn and a level leg. In the last km before each waypoint the altitude stays
-    within the moderate tolerance of the command (100 m; flown: x8 10 m, J3Cub 49 m), and the airspeed
+    within the moderate tolerance of the command (100 m; flown: x8 5 m, J3Cub 49 m), and the airspeed
     within the envelope plus the gusts (4 m/s). The x8, gliding on idle in updrafts, and the J3Cub, on
     full power in downdrafts, trade airspeed for height; when they held airspeed instead they were 246 m
     above (x8) and 234 m below (J3Cub) on this seed, the x8 down to 8.5 m/s."""
