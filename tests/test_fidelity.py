@@ -60,10 +60,11 @@ def test_a_replanned_mission_keeps_its_new_times(tmp_path: Path) -> None:
     assert result.report["summary"]["precedence_ok"] is True
 
 
-@pytest.mark.parametrize("seed", [1, 6])
+@pytest.mark.parametrize("seed", [1, 4, 6])
 def test_generated_scenarios_meet_the_fidelity_goals(tmp_path: Path, seed: int) -> None:
-    """Generated scenarios flown end to end (1: calm; 6: 11.6 m/s wind, a vehicle 790 m above its task): every
-    task inside its window and height."""
+    """Generated scenarios flown end to end (1: calm; 4: 13.6 m/s wind, a c172p 413 m above its classify, a
+    turnaround, a vehicle lost and the fleet replanned; 6: 11.6 m/s wind, a vehicle 790 m above its task):
+    every task inside its window and height."""
     text = generate_scenario(seed, aircraft=FULL_SIZE)
     tomllib.loads(text)
     (tmp_path / "g.toml").write_text(text)
