@@ -8,8 +8,9 @@ geometry (a detour, an approach pass, a loop point) at the model's time. What is
 is timed by the model from where the vehicle is (`task_geometry.time_to_point_s`); a vehicle is never
 paced faster than what leaves a remaining climb or descent its time. A task that another vehicle's
 task on the same target must precede (classify → attack → verify, plus the separation) is aimed no
-earlier than `pace_margin_s` after the predecessor's predicted time (the model's time for the rest of
-its vehicle's way there, never before its planned time). If even slowing to the floor from now on
+earlier than `pace_margin_s` (and PACE_MARGIN_FRACTION of the time still to fly) after the
+predecessor's predicted time (the model's time for the rest of its vehicle's way there, never before
+its planned time). If even slowing to the floor from now on
 (`slowest_arrival_s`) it would be early, it is *held*: LOITER where it is, once within
 `hold_distance_m` of the target, and AUTO again (which resumes the same item) as soon as it can no
 longer be early. While the predecessor is not done, the earliest allowed time is never less than now
@@ -48,6 +49,10 @@ log = logging.getLogger(__name__)
 TASK_ORDER = ("classify", "attack", "verify")
 # simulated seconds between two looks at a vehicle's pacing and holds
 PACE_PERIOD_SIM_S = 0.5
+#: A task held for another vehicle's is also aimed this fraction of its remaining time late: the model's
+#: error on the way (a few per cent) is then taken by the pacing, not by a hold close in (a loiter there
+#: turns the point inside its circle: a minute lost).
+PACE_MARGIN_FRACTION = 0.02
 # how fast the aircraft slow down at constant height (JSBSim, cruise to floor: c172p and T-6 0.7, J3Cub 0.56)
 DECEL_M_S2 = 0.6
 
@@ -535,7 +540,8 @@ class Executive:
             schedule_s = role.planned_time_s + self.plan_clock_s.get(name, 0.0)
         blocked, ready_s = self._ready_s(name, role.target, role.task) if is_task else (False, None)
         if blocked and ready_s is not None:
-            schedule_s = max(ready_s + self.pace_margin_s, -math.inf if schedule_s is None else schedule_s)
+            schedule_s = max(ready_s + self.pace_margin_s + PACE_MARGIN_FRACTION * remaining,
+                             -math.inf if schedule_s is None else schedule_s)
         # the height change the path was planned for must still fit: never faster than what leaves the
         # remaining climb or descent its time; no faster than cruise before the last point of a leg
         top = self.max_airspeed_m_s.get(name, cruise)

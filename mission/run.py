@@ -619,13 +619,13 @@ class Run:
 
     def _replan_budget_s(self) -> float:
         """Wall seconds the fleet flies straight on while it is replanned: a solve's limit plus the slowest model
-        table and uploads measured in this run (a replan's are no bigger; uploads to a fleet in flight take
-        longer than the first ones, before the clock started), half as much again to spare, and at least
-        the slowest replan so far."""
+        table and uploads measured in this run, twice over (a replan's are no bigger, but a machine busy
+        flying the fleet takes up to twice as long; uploads to a fleet in flight take longer than the first
+        ones, before the clock started), a second to spare, and at least the slowest replan so far."""
         t = self.timings_s
         table_s = max(t.get("model_table", 0.0), t.get("table", 0.0) if (self.opts.method or self.sc.environment.method.value) == "model" else 0.0)
         upload_s = max(t.get("replan_upload", 0.0), 2.0 * t.get("upload", 0.0))
-        return max(REPLAN_BUDGET_S, 1.5 * (REPLAN_TIME_LIMIT_S + table_s + upload_s) + 1.0, 1.2 * t.get("replan_max", 0.0))
+        return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + 2.0 * (table_s + upload_s) + 1.0, 1.2 * t.get("replan_max", 0.0))
 
     def _replan_table(self, starts: list[VehicleStart], targets: list[str], now_s: float) -> dict[str, Any]:
         ex = self.executive
