@@ -318,7 +318,7 @@ class Run:
             # that the first replan's straight-on budget is known (a cached table was timed at nothing)
             t2 = time.perf_counter()
             flight_time_table(self.sc, method="model", seed=self.seed)
-            self.timings_s["model_table"] = time.perf_counter() - t2
+            self.timings_s["model_table_idle"] = time.perf_counter() - t2
         self.plan = plan.to_dict()
         self.plan_status = self.plan["status"]
         if self.plan_status != "optimal":
@@ -573,7 +573,7 @@ class Run:
             break
         plan_s = time.perf_counter() - t0
         self.timings_s["plan"] = self.timings_s.get("plan", 0.0) + plan_s
-        self.timings_s["model_table"] = max(self.timings_s.get("model_table", 0.0), table_s)
+        self.timings_s["replan_table"] = max(self.timings_s.get("replan_table", 0.0), table_s)
         for target in (pending_targets if plan is None else dropped):
             for tgt, task in pending:
                 if tgt == target:
@@ -618,14 +618,17 @@ class Run:
             self._replan("; ".join(f"{n} lost ({ex.tracks[n].lost_reason})" for n in lost_meanwhile))
 
     def _replan_budget_s(self) -> float:
-        """Wall seconds the fleet flies straight on while it is replanned: a solve's limit plus the slowest model
-        table and uploads measured in this run, twice over (a replan's are no bigger, but a machine busy
-        flying the fleet takes up to twice as long; uploads to a fleet in flight take longer than the first
-        ones, before the clock started), a second to spare, and at least the slowest replan so far."""
+        """Wall seconds the fleet flies straight on while it is replanned: a solve's limit, the model table and
+        the uploads, and a second to spare; at least 1.2 times the slowest replan so far. Before the first
+        replan the table is the one timed before the epoch, on an idle machine: in flight the fleet's
+        vehicles take most of it, and the same table took up to four times as long (6 vehicles x 3
+        targets at speedup 20 on 2 cores); uploads to a fleet in flight take twice the first ones."""
         t = self.timings_s
-        table_s = max(t.get("model_table", 0.0), t.get("table", 0.0) if (self.opts.method or self.sc.environment.method.value) == "model" else 0.0)
-        upload_s = max(t.get("replan_upload", 0.0), 2.0 * t.get("upload", 0.0))
-        return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + 2.0 * (table_s + upload_s) + 1.0, 1.2 * t.get("replan_max", 0.0))
+        idle_s = max(t.get("model_table_idle", 0.0),
+                     t.get("table", 0.0) if (self.opts.method or self.sc.environment.method.value) == "model" else 0.0)
+        table_s = max(1.5 * t.get("replan_table", 0.0), 4.0 * idle_s)
+        upload_s = max(1.5 * t.get("replan_upload", 0.0), 2.0 * t.get("upload", 0.0))
+        return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + table_s + upload_s + 1.0, 1.2 * t.get("replan_max", 0.0))
 
     def _replan_table(self, starts: list[VehicleStart], targets: list[str], now_s: float) -> dict[str, Any]:
         ex = self.executive
