@@ -161,6 +161,7 @@ class VehicleState:
     finished: bool
     end: str | None  # "expended" | "sink" once there
     link_lost: bool = False
+    ground_velocity_m_s: tuple[float, float] = (math.nan, math.nan)  # east, north (GLOBAL_POSITION_INT vy, vx)
 
 
 @dataclass(frozen=True)
@@ -242,6 +243,7 @@ class _Vehicle:
         self.relative_alt_m = math.nan
         self.heading_deg = math.nan
         self.groundspeed_m_s = math.nan
+        self.ground_velocity_m_s = (math.nan, math.nan)  # east, north
         self.airspeed_m_s = math.nan
         self.mode = -1
         self.armed = False
@@ -500,6 +502,7 @@ class Dispatcher:
             if msg.hdg != 65535:
                 veh.heading_deg = msg.hdg / 100.0
             veh.groundspeed_m_s = math.hypot(msg.vx, msg.vy) / 100.0
+            veh.ground_velocity_m_s = (msg.vy / 100.0, msg.vx / 100.0)
             self._check_arrival(veh)
         elif mtype == "VFR_HUD":
             veh.airspeed_m_s = float(msg.airspeed)
@@ -630,6 +633,7 @@ class Dispatcher:
         return VehicleState(
             name=veh.name, system_id=veh.system_id, lat_deg=veh.lat_deg, lon_deg=veh.lon_deg, alt_m=veh.alt_m,
             relative_alt_m=veh.relative_alt_m, heading_deg=veh.heading_deg, groundspeed_m_s=veh.groundspeed_m_s,
+            ground_velocity_m_s=veh.ground_velocity_m_s,
             airspeed_m_s=veh.airspeed_m_s, mode=veh.mode, mode_name=self._mode_name(veh.mode) if veh.mode >= 0 else "",
             armed=veh.armed, system_status=veh.system_status, current_seq=veh.current_seq,
             vehicle_time_s=math.nan if vt is None else vt, time_s=veh.mission_time_s(), terminated=veh.terminated,

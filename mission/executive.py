@@ -53,6 +53,8 @@ PACE_PERIOD_SIM_S = 0.5
 #: error on the way (a few per cent) is then taken by the pacing, not by a hold close in (a loiter there
 #: turns the point inside its circle: a minute lost).
 PACE_MARGIN_FRACTION = 0.02
+#: The time constant (simulated seconds) of each vehicle's wind estimate.
+WIND_ESTIMATE_TAU_S = 20.0
 # how fast the aircraft slow down at constant height (JSBSim, cruise to floor: c172p and T-6 0.7, J3Cub 0.56)
 DECEL_M_S2 = 0.6
 
@@ -105,6 +107,8 @@ class _VehicleTrack:
     holding: Hold | None = None
     commanded_airspeed_m_s: float | None = None  # None: cruise
     paced_wall_s: float = -math.inf  # when its pacing was last looked at
+    wind_m_s: tuple[float, float] | None = None  # estimated (east, north), as an autopilot's wind estimate
+    wind_time_s: float = -math.inf
 
 
 def plan_names(plan: Mapping[str, Any], key: str, fallback: Sequence[str]) -> list[str]:
@@ -506,11 +510,31 @@ class Executive:
         return eta
 
     def _remaining_s(self, name: str, st: Any, item: MissionItem) -> float | None:
-        """Model seconds at cruise from where vehicle `name` is to the acceptance of `item` (None: unknown)."""
+        """Model seconds at cruise from where vehicle `name` is to the acceptance of `item` (None: unknown), in
+        the wind the vehicle meets (its estimate, once there is one), not the forecast's."""
         perf = self.performance.get(name)
         if perf is None or not math.isfinite(st.heading_deg):
             return None
-        return time_to_point_s(st.lat_deg, st.lon_deg, st.heading_deg, GeoPoint(item.lat_deg, item.lon_deg), perf, *self.wind)
+        wind = self.wind
+        est = self.tracks[name].wind_m_s if name in self.tracks else None
+        if est is not None:
+            wind = (math.hypot(*est), math.degrees(math.atan2(-est[0], -est[1])) % 360.0)
+        return time_to_point_s(st.lat_deg, st.lon_deg, st.heading_deg, GeoPoint(item.lat_deg, item.lon_deg), perf, *wind)
+
+    def _estimate_wind(self, track: _VehicleTrack, st: Any, now_s: float) -> None:
+        """The wind a vehicle meets: ground velocity less air velocity (airspeed along the nose), smoothed over
+        WIND_ESTIMATE_TAU_S of its time (gusts average out; the forecast is only the mean of a spread)."""
+        ge, gn = st.ground_velocity_m_s
+        if not all(math.isfinite(x) for x in (ge, gn, st.airspeed_m_s, st.heading_deg)) or st.airspeed_m_s < 1.0:
+            return
+        h = math.radians(st.heading_deg)
+        we, wn = ge - st.airspeed_m_s * math.sin(h), gn - st.airspeed_m_s * math.cos(h)
+        if track.wind_m_s is None:
+            track.wind_m_s, track.wind_time_s = (we, wn), now_s
+            return
+        a = min(1.0, max(0.0, now_s - track.wind_time_s) / WIND_ESTIMATE_TAU_S)
+        track.wind_m_s = (track.wind_m_s[0] + a * (we - track.wind_m_s[0]), track.wind_m_s[1] + a * (wn - track.wind_m_s[1]))
+        track.wind_time_s = now_s
 
     def _precedence(self, name: str) -> None:
         """Pace vehicle `name` to the planned time of the item it flies to, and hold it before a task whose
@@ -523,6 +547,8 @@ class Executive:
         seq = st.current_seq
         role = mission.roles[seq]
         now = self.vehicle_time_s(name)
+        if now is not None:
+            self._estimate_wind(track, st, now)
         item = mission.items[seq]
         remaining = self._remaining_s(name, st, item) if role.planned_time_s is not None else None
         if remaining is None or now is None:
