@@ -975,6 +975,10 @@ class Dispatcher:
             # airborne at the source: the mission clock starts with the mission (a replan keeps it)
             self._zero_clock(veh)
         veh.started = True
+        if not veh.mission_started and veh.current_seq != 1 and len(veh.mission.items) > 1:
+            # a new mission keeps the autopilot's current index: a replan's shorter mission may have its
+            # flight termination there, which AUTO would fly at once (before MISSION_START restarts it)
+            self.set_current(name, 1)
         self.set_mode(name, "AUTO")
         if not veh.mission_started:
             self.command(name, mavlink.MAV_CMD_MISSION_START, 0.0, 0.0)
@@ -1005,6 +1009,8 @@ class Dispatcher:
                 self.arm(veh.name)
         for veh in vehs:
             p = self._auto_mode_params(veh)
+            if not veh.mission_started and veh.mission is not None and len(veh.mission.items) > 1:
+                self._send(veh, "MISSION_SET_CURRENT", target_system=veh.system_id, target_component=veh.component_id, seq=1)
             for command, params in ((mavlink.MAV_CMD_DO_SET_MODE, p), (mavlink.MAV_CMD_MISSION_START, (0.0, 0.0, 0.0))):
                 self._send(veh, "COMMAND_LONG", target_system=veh.system_id, target_component=veh.component_id,
                            command=command, param1=params[0], param2=params[1], param3=params[2])

@@ -494,6 +494,10 @@ class Executive:
             return planned
         cur = m.roles[st.current_seq]
         remaining = self._remaining_s(vehicle, st, m.items[st.current_seq]) if cur.flown_time_s is not None else None
+        item = m.items[st.current_seq]
+        if seq == st.current_seq and inverse_deg(st.lat_deg, st.lon_deg, item.lat_deg, item.lon_deg).distance_m < 3.0 * ACCEPTANCE_RADIUS_M:
+            # at the point, its done on the way (telemetry lags): not the loop back the model times from past it
+            remaining = 0.0
         flown = m.roles[seq].flown_time_s
         if remaining is None or flown is None:
             return planned
