@@ -124,7 +124,9 @@ def test_ctrl_c_while_recording_on_the_main_thread_leaves_a_whole_file(tmp_path:
     """SIGINT at any moment of a busy main-thread recording: closing gives a complete file whose every chunk reads."""
     for attempt in range(3):
         path = tmp_path / f"interrupted-{attempt}.mcap"
-        child = subprocess.Popen([sys.executable, "-c", INTERRUPTED_CHILD, str(path)], stdout=subprocess.PIPE, text=True, cwd=ROOT)
+        # SIGINT back to its default in the child: a suite started as a background job inherits it ignored
+        child = subprocess.Popen([sys.executable, "-c", INTERRUPTED_CHILD, str(path)], stdout=subprocess.PIPE, text=True, cwd=ROOT,
+                                 preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         try:
             assert child.stdout is not None
             assert child.stdout.readline().strip() == "ready"

@@ -62,6 +62,8 @@ def batch_command(
     if scheduler is not None and workers is not None:
         raise batch.BatchInputError("--workers: sizes the LocalCluster only; with --scheduler the cluster's own workers run the batch")
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    # Ctrl-C stops the batch even when it was started with SIGINT ignored (a background job of a script)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     if plan_only:
         _plan_grid(batch, scenario, runs, seed, grid, scheduler, workers, out, json_out, time_limit, security)
         return
