@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import enum
 import logging
 import math
 
@@ -9,6 +10,24 @@ import typer
 
 # --speedup of run and batch: `avops vehicle` runs at 0.01x to 10000x, the scenario's [run] speedup up to 1000x
 SPEEDUP_RANGE = (0.01, 1000.0)
+
+
+
+class OnGround(str, enum.Enum):
+    """--on-ground of dispatch and export: whether the missions start with a takeoff."""
+
+    AUTO = "auto"  # the scenario's on_ground (dispatch: else the autopilot's telemetry)
+    YES = "yes"
+    NO = "no"
+
+
+class AttackEndChoice(str, enum.Enum):
+    """--attack-end of dispatch and export: how an attack ends (mission.items.AttackEnd, or auto)."""
+
+    AUTO = "auto"  # dispatch: termination, a loiter where the autopilot refuses it; export: a loiter
+    TERMINATE = "terminate"
+    LOITER = "loiter"
+
 
 app = typer.Typer(
     name="avops",

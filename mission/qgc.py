@@ -8,6 +8,7 @@ import math
 import struct
 from decimal import Decimal
 from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -27,9 +28,18 @@ MISSION_VERSION = 1
 _FIRMWARE_ARDUPILOT = 3
 _FIRMWARE_PX4 = 12
 _VEHICLE_FIXED_WING = 1
-# QGroundControl's AltitudeMode of a simple item: 1 relative to home, 2 AMSL, 3 above terrain
+# QGroundControl's AltMode (QGroundControlQmlGlobal): 0 mixed (a plan's items differ), 1 relative to home
+# (MAV_FRAME_GLOBAL_RELATIVE_ALT), 2 AMSL (MAV_FRAME_GLOBAL), 4 terrain frame (MAV_FRAME_GLOBAL_TERRAIN_ALT);
+# 3 is QGroundControl's own above-terrain calculation, which avops never writes
+_ALT_MODE_MIXED = 0
 _ALT_MODE = {MavFrame.GLOBAL_RELATIVE_ALT: 1, MavFrame.GLOBAL_RELATIVE_ALT_INT: 1, MavFrame.GLOBAL: 2, MavFrame.GLOBAL_INT: 2,
-             MavFrame.GLOBAL_TERRAIN_ALT: 3, MavFrame.GLOBAL_TERRAIN_ALT_INT: 3}
+             MavFrame.GLOBAL_TERRAIN_ALT: 4, MavFrame.GLOBAL_TERRAIN_ALT_INT: 4}
+# QGroundControl writes the plain frames in a plan (it picks MISSION_ITEM_INT itself when it uploads); avops
+# sends the _INT frames, kept in an `avops_frame` key so that a plan reads back exactly what was written
+_PLAN_FRAME = {MavFrame.GLOBAL_INT: MavFrame.GLOBAL, MavFrame.GLOBAL_RELATIVE_ALT_INT: MavFrame.GLOBAL_RELATIVE_ALT,
+               MavFrame.GLOBAL_TERRAIN_ALT_INT: MavFrame.GLOBAL_TERRAIN_ALT}
+# QGroundControl's default cruise speed of a fixed-wing plan (its time estimates), when the aircraft's is not given
+DEFAULT_CRUISE_SPEED_M_S = 15.0
 
 
 class MissionFileError(MissionInputError):
@@ -79,14 +89,18 @@ def _e7(value: Any, where: str) -> int:
 
 # ---------------------------------------------------------------- WPL 110 ----
 
-def write_wpl(items: Sequence[MissionItem]) -> str:
+def write_wpl(items: Sequence[MissionItem], home: MissionItem | None = None) -> str:
     """QGC WPL 110 text: one tab-separated line per item, columns as MAVProxy writes them.
 
     seq, current, frame, command, param1..4, x (lat deg), y (lon deg), z, autocontinue. MAVProxy
     prints six decimals; avops prints every digit a MISSION_ITEM_INT value needs (1e-7 degree,
     shortest float32 text) so that reading the file back gives the same integers and floats.
+    Line 0 of a WPL 110 file is home for QGroundControl and Mission Planner whatever the
+    firmware: a mission without a home item (PX4's) is written after `home`, renumbered from 1.
     """
     lines = [WPL_HEADER]
+    if home is not None:
+        items = [replace(home, seq=0, current=0)] + [replace(it, seq=it.seq + 1) for it in items]
     for it in items:
         cols = [
             str(it.seq), str(it.current), str(it.frame), str(it.command),
@@ -148,21 +162,29 @@ def _is_home(item: MissionItem) -> bool:
     )
 
 
-def write_plan(items: Sequence[MissionItem], flavor: Flavor = Flavor.ARDUPILOT, cruise_speed_m_s: float = 20.0) -> dict[str, Any]:
+def write_plan(items: Sequence[MissionItem], flavor: Flavor = Flavor.ARDUPILOT,
+               cruise_speed_m_s: float = DEFAULT_CRUISE_SPEED_M_S, home: MissionItem | None = None) -> dict[str, Any]:
     """QGroundControl plan (JSON object) of a mission.
 
     ArduPilot missions keep home in seq 0; QGroundControl keeps it in `plannedHomePosition` and
     inserts it itself when it uploads, so item 0 goes there (it must then be the home item avops
-    writes: NAV_WAYPOINT, GLOBAL_INT, zero params). `params` are the seven MAVLink params with
-    lat/lon in degrees (exactly the 1e-7 integers) and NaN as null. An item with `current` set
-    keeps it in an `avops_current` key, which QGroundControl ignores.
+    writes: NAV_WAYPOINT, GLOBAL_INT, zero params). A PX4 mission has no home item: its
+    `plannedHomePosition` is `home` (lat, lon, AMSL altitude; required). `params` are the seven
+    MAVLink params with lat/lon in degrees (exactly the 1e-7 integers) and NaN as null. Frames
+    are QGroundControl's (0 AMSL, 3 relative, 10 terrain; the _INT frame avops sends in
+    `avops_frame`), each located item says its `AltitudeMode` and `globalPlanAltitudeMode` is
+    theirs when they agree (0, mixed, otherwise). An item with `current` set keeps it in an
+    `avops_current` key; QGroundControl ignores keys it does not know.
     """
     items = list(items)
-    home = None
     if flavor is Flavor.ARDUPILOT:
         if not items or not _is_home(items[0]):
             raise MissionError("write_plan: an ArduPilot mission needs item 0 = home (NAV_WAYPOINT, GLOBAL_INT, zero params)")
         home, items = items[0], items[1:]
+    elif home is None:
+        raise MissionError("write_plan: a PX4 mission needs its home (lat, lon, AMSL altitude) for plannedHomePosition")
+    if not (math.isfinite(cruise_speed_m_s) and cruise_speed_m_s > 0):
+        raise MissionError(f"write_plan: cruise speed: expected > 0 m/s, found {cruise_speed_m_s!r}")
     first_seq = 1 if flavor is Flavor.ARDUPILOT else 0
     out_items = []
     for n, it in enumerate(items):
@@ -172,13 +194,15 @@ def write_plan(items: Sequence[MissionItem], flavor: Flavor = Flavor.ARDUPILOT, 
             "autoContinue": bool(it.autocontinue),
             "command": it.command,
             "doJumpId": n + 1,
-            "frame": it.frame,
+            "frame": int(_PLAN_FRAME.get(it.frame, it.frame)),
             "params": [_json_float(it.param1), _json_float(it.param2), _json_float(it.param3), _json_float(it.param4),
                        it.x / DEG_E7, it.y / DEG_E7, _json_float(it.z)],
             "type": "SimpleItem",
         }
         if it.command in LOCATION_COMMANDS and it.frame in _ALT_MODE:
             entry.update(Altitude=_json_float(it.z), AltitudeMode=_ALT_MODE[MavFrame(it.frame)], AMSLAltAboveTerrain=None)
+        if it.frame in _PLAN_FRAME:
+            entry["avops_frame"] = int(it.frame)
         if it.autocontinue not in (0, 1):
             entry["avops_autocontinue"] = it.autocontinue
         if it.current:
@@ -186,7 +210,8 @@ def write_plan(items: Sequence[MissionItem], flavor: Flavor = Flavor.ARDUPILOT, 
         if it.mission_type:
             entry["avops_mission_type"] = it.mission_type
         out_items.append(entry)
-    home_pos = [home.x / DEG_E7, home.y / DEG_E7, home.z] if home is not None else [0.0, 0.0, 0.0]
+    home_pos = [home.x / DEG_E7, home.y / DEG_E7, home.z]
+    modes = {e["AltitudeMode"] for e in out_items if "AltitudeMode" in e}
     return {
         "fileType": "Plan",
         "geoFence": {"circles": [], "polygons": [], "version": 2},
@@ -194,7 +219,7 @@ def write_plan(items: Sequence[MissionItem], flavor: Flavor = Flavor.ARDUPILOT, 
         "mission": {
             "cruiseSpeed": cruise_speed_m_s,
             "firmwareType": _FIRMWARE_ARDUPILOT if flavor is Flavor.ARDUPILOT else _FIRMWARE_PX4,
-            "globalPlanAltitudeMode": 1,
+            "globalPlanAltitudeMode": modes.pop() if len(modes) == 1 else _ALT_MODE_MIXED,
             "hoverSpeed": 5,
             "items": out_items,
             "plannedHomePosition": home_pos,
@@ -244,14 +269,15 @@ def read_plan(data: Any, source: str = "<plan>") -> tuple[list[MissionItem], Fla
         params = raw.get("params")
         if not isinstance(params, list) or len(params) != 7:
             raise MissionFileError(f"{where}.params: expected a list of 7, found {params!r}")
-        for key in ("command", "frame"):
+        for key in ("command", "frame") + (("avops_frame",) if "avops_frame" in raw else ()):
             if isinstance(raw.get(key), bool) or not isinstance(raw.get(key), int):
                 raise MissionFileError(f"{where}.{key}: expected an integer, found {raw.get(key)!r}")
         autocontinue = raw.get("avops_autocontinue", int(bool(raw.get("autoContinue", True))))
+        frame = raw.get("avops_frame", raw["frame"])
         try:
             items.append(
                 MissionItem(
-                    seq=seq, frame=raw["frame"], command=raw["command"],
+                    seq=seq, frame=frame, command=raw["command"],
                     current=raw.get("avops_current", 0), autocontinue=autocontinue,
                     param1=_num(params[0], f"{where}.params[0]"), param2=_num(params[1], f"{where}.params[1]"),
                     param3=_num(params[2], f"{where}.params[2]"), param4=_num(params[3], f"{where}.params[3]"),
@@ -340,13 +366,18 @@ def check_sequence(items: Sequence[MissionItem], flavor: Flavor, source: str) ->
 
 # ---------------------------------------------------------------- files ----
 
-def save(path: Path, items: Sequence[MissionItem], flavor: Flavor = Flavor.ARDUPILOT) -> None:
-    """Write `items` to `path`: `.plan` as QGroundControl JSON, `.waypoints`/`.txt` as WPL 110."""
+def save(path: Path, items: Sequence[MissionItem], flavor: Flavor = Flavor.ARDUPILOT, *,
+         home: MissionItem | None = None, cruise_speed_m_s: float = DEFAULT_CRUISE_SPEED_M_S) -> None:
+    """Write `items` to `path`: `.plan` as QGroundControl JSON, `.waypoints`/`.txt` as WPL 110.
+
+    A PX4 mission (no home item) needs `home`: the plan's `plannedHomePosition`, the WPL file's line 0."""
     path = Path(path)
     if path.suffix == ".plan":
-        atomic_write(path, json.dumps(write_plan(items, flavor), indent=4, allow_nan=False) + "\n")
+        atomic_write(path, json.dumps(write_plan(items, flavor, cruise_speed_m_s, home), indent=4, allow_nan=False) + "\n")
     elif path.suffix in (".waypoints", ".txt", ".wpl"):
-        atomic_write(path, write_wpl(items))
+        if flavor is Flavor.PX4 and home is None:
+            raise MissionError(f"{path}: a PX4 mission needs its home for line 0 of a WPL 110 file")
+        atomic_write(path, write_wpl(items, home if flavor is Flavor.PX4 else None))
     else:
         raise MissionFileError(f"{path}: expected a .plan or .waypoints file name, found suffix {path.suffix!r}")
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import struct
+from dataclasses import replace
 from decimal import Decimal
 import subprocess
 import sys
@@ -15,6 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from mission import qgc
+from mission.errors import MissionError
 from mission.items import Flavor, MavCmd, MavFrame, MissionItem
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,7 +74,8 @@ def test_wpl_round_trip_is_exact(items: list[MissionItem]) -> None:
 def test_qgc_plan_round_trip_is_exact(case: tuple[Flavor, list[MissionItem]]) -> None:
     """A QGroundControl .plan, through JSON text, reads back bit-identical items and the same flavor."""
     flavor, items = case
-    text = json.dumps(qgc.write_plan(items, flavor), allow_nan=False)
+    home = MissionItem(seq=0, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, x=470000000, y=80000000, z=400.0)
+    text = json.dumps(qgc.write_plan(items, flavor, home=None if flavor is Flavor.ARDUPILOT else home), allow_nan=False)
     back, back_flavor = qgc.read_plan(json.loads(text))
     assert back_flavor is flavor
     assert _same(back, items)
@@ -140,7 +143,8 @@ def test_wpl_loads_in_mavproxys_loader(tmp_path: Path) -> None:
 
 
 def test_plan_structure_is_qgroundcontrols() -> None:
-    """Home goes to plannedHomePosition, items are SimpleItems with 7 params (lat/lon degrees, NaN as null)."""
+    """Home goes to plannedHomePosition, items are SimpleItems with 7 params (lat/lon degrees, NaN as null), in the frame
+    QGroundControl writes (0 for AMSL; the _INT frame avops sends in avops_frame) and the altitude mode of every item."""
     items = [
         MissionItem(seq=0, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, x=470000000, y=80000000, z=500.0),
         MissionItem(seq=1, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, param2=50.0, param4=math.nan, x=470012345, y=80000000, z=650.0),
@@ -150,7 +154,15 @@ def test_plan_structure_is_qgroundcontrols() -> None:
     assert plan["mission"]["firmwareType"] == 3 and plan["mission"]["vehicleType"] == 1 and plan["mission"]["version"] == 2
     assert plan["mission"]["plannedHomePosition"] == [47.0, 8.0, 500.0]
     (entry,) = plan["mission"]["items"]
-    assert entry["type"] == "SimpleItem" and entry["command"] == 16 and entry["frame"] == 5 and entry["doJumpId"] == 1
+    assert entry["type"] == "SimpleItem" and entry["command"] == 16 and entry["frame"] == 0 and entry["doJumpId"] == 1
+    assert entry["avops_frame"] == 5 and plan["mission"]["globalPlanAltitudeMode"] == 2
+    assert plan["mission"]["cruiseSpeed"] == qgc.DEFAULT_CRUISE_SPEED_M_S
+    relative = qgc.write_plan([items[0], replace(items[1], frame=MavFrame.GLOBAL_RELATIVE_ALT_INT)], Flavor.ARDUPILOT)
+    assert (relative["mission"]["items"][0]["frame"], relative["mission"]["globalPlanAltitudeMode"]) == (3, 1)
+    mixed = qgc.write_plan([*items, replace(items[1], seq=2, frame=MavFrame.GLOBAL_TERRAIN_ALT_INT)], Flavor.ARDUPILOT)
+    assert [it["AltitudeMode"] for it in mixed["mission"]["items"]] == [2, 4] and mixed["mission"]["globalPlanAltitudeMode"] == 0
+    with pytest.raises(MissionError, match="a PX4 mission needs its home"):
+        qgc.write_plan(items[1:], Flavor.PX4)
     assert entry["params"] == [0.0, 50.0, 0.0, None, 47.0012345, 8.0, 650.0]
     assert entry["AltitudeMode"] == 2 and entry["autoContinue"] is True
 
@@ -234,7 +246,11 @@ def test_export_cli_writes_both_files_per_vehicle_and_import_reads_them_back(tmp
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     assert sorted(p.name for p in out.iterdir()) == ["uav1.plan", "uav1.waypoints", "uav2.plan", "uav2.waypoints", "uav3.plan", "uav3.waypoints"]
-    expected = build_missions(plan, load_scenario(scenario))
+    from mission.items import AttackEnd, MissionOptions
+
+    # what export writes by default: the attack ends in a loiter, home on the lowest ground of the scenario
+    scen = load_scenario(scenario)
+    expected = build_missions(plan, scen, MissionOptions(attack_end=AttackEnd.LOITER, home_alt_m={v.name: 400.0 for v in scen.vehicles}))
     for name, vm in expected.items():
         for suffix in (".plan", ".waypoints"):
             items, flavor = qgc.load(out / f"{name}{suffix}")

@@ -15,7 +15,7 @@ from rich.live import Live
 from rich.table import Table
 
 from mission import link as mavlink
-from mission.cliapp import app, check_number
+from mission.cliapp import AttackEndChoice, OnGround, app, check_number
 from mission.dispatch import Dispatcher, EventKind, TaskEvent, check_start
 from mission.errors import MissionError
 from mission.items import AltFrame, AttackEnd, Flavor, MissionOptions, RoleKind, VehicleMission, build_missions
@@ -111,20 +111,18 @@ def dispatch_command(
     frame: AltFrame = typer.Option(AltFrame.AMSL, "--frame", help="Altitudes AMSL (MAV_FRAME_GLOBAL_INT) or relative to home."),
     flavor: Flavor = typer.Option(Flavor.ARDUPILOT, "--flavor", help="Autopilot conventions: ArduPilot (home in item 0) or PX4."),
     signing_key: Optional[str] = typer.Option(None, "--signing-key", help="MAVLink 2 signing key, 64 hex digits."),
-    on_ground: str = typer.Option("auto", "--on-ground", help="auto (the scenario's on_ground, else from telemetry), yes (takeoff item first) or no."),
+    on_ground: OnGround = typer.Option(OnGround.AUTO, "--on-ground", help="auto (the scenario's on_ground, else from telemetry), yes (takeoff item first) or no."),
     takeoff_agl_m: Optional[float] = typer.Option(None, "--takeoff-agl-m", callback=takeoff_height,
                                                   help="Height above home a takeoff climbs to at least (> 0); default the scenario's tasks.takeoff_agl_m."),
-    attack_end: str = typer.Option("auto", "--attack-end", help="auto (termination, else a loiter where the autopilot has none), terminate or loiter."),
+    attack_end: AttackEndChoice = typer.Option(AttackEndChoice.AUTO, "--attack-end",
+                                               help="auto (termination, else a loiter where the autopilot has none), terminate or loiter."),
     timeout_s: float = typer.Option(900.0, "--timeout-s", help="Wall-clock limit for following started missions."),
     json_events: bool = typer.Option(False, "--json", help="Print events as JSON lines on stdout."),
 ) -> None:
     """Upload one mission per vehicle, read each back and compare it; with --start fly and follow them."""
     err = Console(stderr=True)
     out = Console(file=sys.stdout, soft_wrap=True, highlight=False)
-    if on_ground not in ("auto", "yes", "no"):
-        raise DispatchUsageError(f"--on-ground: expected auto, yes or no, found {on_ground!r}")
-    if attack_end not in ("auto", "terminate", "loiter"):
-        raise DispatchUsageError(f"--attack-end: expected auto, terminate or loiter, found {attack_end!r}")
+    on_ground, attack_end = OnGround(on_ground).value, AttackEndChoice(attack_end).value
     check_number("--timeout-s", timeout_s, 0, above=True)
     addresses = parse_vehicle_args(vehicle)
     key = mavlink.parse_signing_key(signing_key) if signing_key else None

@@ -13,11 +13,13 @@ from rich.console import Console
 
 from logs.files import atomic_write, check_output
 from mission import qgc
-from mission.cliapp import app
-from mission.items import AltFrame, AttackEnd, Flavor, MissionOptions, build_missions
+from mission.cliapp import AttackEndChoice, OnGround, app
+from mission.items import (LOCATION_COMMANDS, AltFrame, AttackEnd, Flavor, MavCmd, MavFrame, MissionItem, MissionOptions, build_missions,
+                           deg_to_e7)
 from mission.paths import name_problem, output_path
 
 FORMATS = {"qgc-plan": ".plan", "wpl": ".waypoints"}
+RELATIVE_FRAMES = (MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT)
 
 
 def _formats(text: str) -> list[str]:
@@ -35,6 +37,19 @@ def takeoff_height(value: float | None) -> float | None:
     return value
 
 
+def export_home_alt_m(vehicle, targets) -> float:
+    """AMSL altitude of the home an exported mission is written for.
+
+    A vehicle on the ground starts at its home. An airborne start has no home under it in the
+    scenario (the autopilot sets one where it armed): the lowest ground the scenario names (its
+    start, else the lowest target's ground) stands for it, so that no altitude relative to home
+    is below home."""
+    alt = float(vehicle.position.alt_m)
+    if vehicle.on_ground:
+        return alt
+    return min([alt] + [float(t.position.alt_m) for t in targets])
+
+
 @app.command("export")
 def export_command(
     plan: Path = typer.Argument(..., help="Plan JSON (avops plan --out)."),
@@ -42,13 +57,17 @@ def export_command(
     out: Path = typer.Option(..., "--out", help="Directory for <vehicle>.plan and <vehicle>.waypoints."),
     formats: str = typer.Option("qgc-plan,wpl", "--format", help="Comma-separated: qgc-plan, wpl."),
     frame: AltFrame = typer.Option(AltFrame.AMSL, "--frame", help="Altitudes AMSL or relative to home."),
-    flavor: Flavor = typer.Option(Flavor.ARDUPILOT, "--flavor", help="ArduPilot (home in item 0) or PX4."),
-    on_ground: bool = typer.Option(False, "--on-ground", help="Vehicles start on the ground: takeoff item first."),
-    attack_end: AttackEnd = typer.Option(AttackEnd.TERMINATE, "--attack-end", help="terminate (DO_FLIGHTTERMINATION) or loiter over the target."),
+    flavor: Flavor = typer.Option(Flavor.ARDUPILOT, "--flavor", help="ArduPilot (home in item 0) or PX4 (home in the file only)."),
+    on_ground: OnGround = typer.Option(OnGround.AUTO, "--on-ground",
+                                       help="auto (the scenario's on_ground), yes (every mission takes off first) or no."),
+    attack_end: AttackEndChoice = typer.Option(AttackEndChoice.AUTO, "--attack-end",
+                                               help="auto (a loiter: neither ArduPilot nor PX4 takes DO_FLIGHTTERMINATION in a mission), "
+                                                    "terminate (DO_FLIGHTTERMINATION) or loiter over the target."),
     takeoff_agl_m: Optional[float] = typer.Option(None, "--takeoff-agl-m", callback=takeoff_height,
                                                   help="Height above home a takeoff climbs to at least (> 0); default the scenario's tasks.takeoff_agl_m."),
 ) -> None:
     """Write each vehicle's mission of a plan as QGroundControl and MAVProxy files."""
+    from dynamics.aircraft import get_aircraft
     from mission.qgc import MissionFileError
     from mission.scenario import load_scenario
 
@@ -57,8 +76,19 @@ def export_command(
         raise MissionFileError(f"--out: expected a directory for the mission files, found the file {out}")
     data = qgc.read_json(plan, "a plan (avops plan --out)")
     scen = load_scenario(scenario)
-    opts = MissionOptions(frame=frame, flavor=flavor, on_ground=on_ground, attack_end=attack_end, takeoff_agl_m=takeoff_agl_m)
+    if on_ground is OnGround.NO:
+        grounded = [f"vehicles[{i}].on_ground is true ({v.name} starts on the ground at its home)" for i, v in enumerate(scen.vehicles) if v.on_ground]
+        if grounded:
+            raise MissionFileError(f"--on-ground no: {scenario}: {'; '.join(grounded)}")
+    homes = {v.name: export_home_alt_m(v, scen.targets) for v in scen.vehicles}
+    opts = MissionOptions(frame=frame, flavor=flavor, on_ground=on_ground is OnGround.YES,
+                          attack_end=AttackEnd.TERMINATE if attack_end is AttackEndChoice.TERMINATE else AttackEnd.LOITER,
+                          takeoff_agl_m=takeoff_agl_m, home_alt_m=homes)
     missions = build_missions(data, scen, opts)
+    below = [f"{name}: item {it.seq}: altitude relative to home: expected >= 0 m, found {it.z:g}"
+             for name, vm in missions.items() for it in vm.items if it.command in LOCATION_COMMANDS and it.frame in RELATIVE_FRAMES and it.z < 0]
+    if below:
+        raise MissionFileError("\n".join(f"{plan}: {b}" for b in below))
     # every path is checked before anything is written: a name never leaves --out
     paths = {(name, kind): output_path(out, name, FORMATS[kind], "vehicle name") for name in missions for kind in kinds}
     for path in paths.values():
@@ -66,9 +96,12 @@ def export_command(
     out.mkdir(parents=True, exist_ok=True)
     console = Console(file=sys.stdout, highlight=False)
     for name, vm in missions.items():
+        v = scen.vehicle(name)
+        home = MissionItem(seq=0, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, x=deg_to_e7(v.position.lat_deg),
+                           y=deg_to_e7(v.position.lon_deg), z=homes[name])
         for kind in kinds:
             path = paths[name, kind]
-            qgc.save(path, vm.items, flavor)
+            qgc.save(path, vm.items, flavor, home=home, cruise_speed_m_s=get_aircraft(v.aircraft).cruise_tas_m_s)
             console.print(f"{path}: {len(vm.items)} items")
 
 
