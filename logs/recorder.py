@@ -239,6 +239,7 @@ class Recorder:
         self._error: BaseException | None = None
         self._plan_revision = -1
         self._tables = 0
+        self._table_names: set[str] = set()
         self._validators: dict[str, Any] = {}
         try:
             self._file = open_locked(self.path)  # a second writer of the same file is refused (OutputError, exit 2)
@@ -606,7 +607,9 @@ class Recorder:
         name = "plan.json" if revision == 0 else f"plan-r{revision}.json"
         self.attach(name, encode_json(plan, name), "application/json", time_s=time_s)
         makespan = plan.get("makespan")
-        self.log(topics.LogLevel.INFO, f"plan r{revision} ({reason}): status {plan.get('status')}, makespan {makespan}", time_s)
+        # what people read: 214.0305, not the sum's 214.03050000000002 (the plan attachment keeps every digit)
+        shown = f"{makespan:.7g} s" if isinstance(makespan, (int, float)) and not isinstance(makespan, bool) else str(makespan)
+        self.log(topics.LogLevel.INFO, f"plan r{revision} ({reason}): status {plan.get('status')}, makespan {shown}", time_s)
         self.flush()  # a plan change closes the chunk: the plan must survive a crash right after it
         return revision
 
@@ -616,7 +619,12 @@ class Recorder:
         self._structured(topics.TABLE, time_s, {"time_s": time_s, "table": dict(table)}, topics.TABLE)
         with self._lock:
             self._tables += 1
-            name = "table.json" if self._tables == 1 else f"table-{self._tables}.json"
+            # named for the plan it is for, as the plans are: table.json for plan.json, table-r1.json for plan-r1.json
+            revision = self._plan_revision + 1
+            name = "table.json" if revision == 0 else f"table-r{revision}.json"
+            if name in self._table_names:  # a second table for the same plan
+                name = name.removesuffix(".json") + f"-{self._tables}.json"
+            self._table_names.add(name)
         self.attach(name, encode_json(dict(table), name), "application/json", time_s=time_s)
 
     def task(self, event: Mapping[str, Any]) -> None:

@@ -434,6 +434,16 @@ _CSV_STATS = ("planned_makespan_s", "executed_makespan_s", "tasks_done", "covera
 SUMMARY_FILES = ("summary.json", "summary.csv", "summary.png")
 
 
+def _csv_cell(value: Any) -> Any:
+    """A summary.csv cell: '' for None, a float to the millisecond / thousandth (143.429, not a median's
+    143.42925000000002); summary.json keeps every digit."""
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return round(value, 3)
+    return value
+
+
 def write_summaries(out_dir: Path, records: Sequence[RunRecord], dist: dict[str, Any], meta: dict[str, Any]) -> None:
     """DIR/summary.json, DIR/summary.csv (one row per run, then rows median, p5, p95) and DIR/summary.png."""
     data = {"batch": meta, "runs": [r.to_json() for r in records], "distribution": dist}
@@ -449,10 +459,10 @@ def write_summaries(out_dir: Path, records: Sequence[RunRecord], dist: dict[str,
                    "wind_from_deg": v.wind_from_deg, "turbulence": v.turbulence, "loss": v.loss, "fail_vehicle": v.fail_vehicle,
                    "fail_at_s": r.fail_at_s, "wall_s": None if r.wall_s is None else round(r.wall_s, 2),
                    "resumed": int(r.resumed), "error": r.error}
-            w.writerow(["" if row[c] is None else row[c] for c in CSV_COLUMNS])
+            w.writerow([_csv_cell(row[c]) for c in CSV_COLUMNS])
         for stat in ("median", "p5", "p95"):
             row = {c: dist[c][stat] for c in _CSV_STATS}
-            w.writerow([stat if c == "seed" else ("" if row.get(c) is None else row[c]) for c in CSV_COLUMNS])
+            w.writerow([stat if c == "seed" else _csv_cell(row.get(c)) for c in CSV_COLUMNS])
     write_plot(out_dir / "summary.png", records)
 
 

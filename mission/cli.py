@@ -32,6 +32,8 @@ def register(args: list[str]) -> None:
 def main(argv: list[str] | None = None) -> None:
     """Run avops with `argv` (default: sys.argv[1:]) and exit with its code."""
     args = list(sys.argv[1:] if argv is None else argv)
+    if not args:  # a bare `avops` asks what there is: the help, and success (click's no_args_is_help exits 2)
+        args = ["--help"]
     debug = "--debug" in args
     register(args)
     try:

@@ -322,24 +322,27 @@ def deg_to_e7(value_deg: float) -> int:
     return int(round(value_deg * DEG_E7))
 
 
-def _names(plan: Mapping[str, Any], key: str, scenario_names: list[str]) -> list[str]:
-    meta = plan.get("meta") if isinstance(plan.get("meta"), Mapping) else None
-    if meta and isinstance(meta.get(key), list) and meta[key] and all(isinstance(n, str) for n in meta[key]):
-        names = list(meta[key])
-        unknown = [n for n in names if n not in scenario_names]
-        if unknown:
-            raise MissionInputError(f"plan: meta.{key}: {unknown} not in the scenario (has {scenario_names})")
-        return names
-    return scenario_names
+def meta_names(meta: Any, key: str) -> list[str] | None:
+    """Names a table's or plan's `meta` gives under `key` ("vehicles", "targets"): a list of strings or of
+    {"name": ...} objects; None when it gives none."""
+    raw = meta.get(key) if isinstance(meta, Mapping) else None
+    if not isinstance(raw, list) or not raw:
+        return None
+    if all(isinstance(r, str) for r in raw):
+        return list(raw)
+    if all(isinstance(r, Mapping) and isinstance(r.get("name"), str) for r in raw):
+        return [r["name"] for r in raw]
+    return None
 
 
 def _meta_names(plan: Mapping[str, Any], key: str, scenario_names: list[str]) -> list[str]:
-    # table meta may hold names as a list of strings or as a list of {"name": ...} objects
-    meta = plan.get("meta") if isinstance(plan.get("meta"), Mapping) else None
-    raw = meta.get(key) if meta else None
-    if isinstance(raw, list) and raw and all(isinstance(r, Mapping) and isinstance(r.get("name"), str) for r in raw):
-        return _names({"meta": {key: [r["name"] for r in raw]}}, key, scenario_names)
-    return _names(plan, key, scenario_names)
+    names = meta_names(plan.get("meta"), key)
+    if names is None:
+        return scenario_names
+    unknown = [n for n in names if n not in scenario_names]
+    if unknown:
+        raise MissionInputError(f"plan: meta.{key}: {unknown} not in the scenario (has {scenario_names})")
+    return names
 
 
 def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptions | None = None) -> dict[str, VehicleMission]:

@@ -160,7 +160,9 @@ def test_summaries_json_csv_png(tmp_path: Path) -> None:
     assert tuple(rows[0]) == batch.CSV_COLUMNS
     assert [r["seed"] for r in rows] == ["0", "1", "2", "3", "4", "5", "median", "p5", "p95"]
     assert rows[2]["executed_makespan_s"] == "102.0" and rows[5]["status"] == "failed" and rows[5]["executed_makespan_s"] == ""
-    assert float(rows[6]["executed_makespan_s"]) == 102.0 and float(rows[7]["executed_makespan_s"]) == pytest.approx(100.2)
+    assert float(rows[6]["executed_makespan_s"]) == 102.0
+    # what people read: to the millisecond, not the percentile's 100.19999999999999 (summary.json keeps it)
+    assert rows[7]["executed_makespan_s"] == "100.2"
     assert (tmp_path / "summary.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

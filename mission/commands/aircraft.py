@@ -6,6 +6,7 @@ import json
 from typing import Optional
 
 import typer
+from rich import box
 from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
@@ -17,7 +18,7 @@ from mission.cliapp import app
 
 @app.command("aircraft")
 def aircraft_command(
-    name: Optional[str] = typer.Argument(None, help="Show (or with --characterise, regenerate) only this aircraft."),
+    name: Optional[str] = typer.Argument(None, metavar="NAME", help="Show (or with --characterise, regenerate) only this aircraft."),
     characterise_: bool = typer.Option(
         False, "--characterise", help="Fly the aircraft in JSBSim again and rewrite dynamics/aircraft_data.json."
     ),
@@ -41,31 +42,31 @@ def aircraft_command(
     if as_json:
         typer.echo(json.dumps({p.aircraft: p.to_json() for p in perfs}, indent=2))
         return
-    table = Table(title=f"Aircraft (JSBSim {JSBSIM_VERSION}, characterised at cruise, calm air)", title_justify="left")
-    columns = (
-        "name", "cruise alt m", "TAS m/s", "throttle", "bank deg", "turn R m", "turn deg/s",
-        "loiter R m", "loiter 360 s", "climb m/s", "max climb m/s", "sink m/s", "fuel kg/h", "endurance h",
-    )
-    for c in columns:
-        table.add_column(c, justify="left" if c == "name" else "right")
+    # one column per aircraft and one row per figure: five aircraft fit 80 columns, fourteen figures did not
+    table = Table(title=f"Aircraft (JSBSim {JSBSIM_VERSION}, characterised at cruise, calm air)", title_justify="left",
+                  box=box.SIMPLE_HEAD, pad_edge=False)
+    table.add_column("", justify="left", no_wrap=True)
     for p in perfs:
-        table.add_row(
-            p.aircraft,
-            f"{p.cruise_alt_m:.0f}",
-            f"{p.cruise_tas_m_s:.1f}",
-            f"{p.cruise_throttle_norm:.2f}",
-            f"{p.bank_limit_deg:.0f}",
-            f"{p.turn_radius_m:.0f}",
-            f"{p.turn_rate_deg_s:.2f}",
-            f"{p.loiter_radius_m:.0f}",
-            f"{p.loiter_period_s:.1f}",
-            f"{p.climb_rate_m_s:.2f}",
-            f"{p.max_climb_rate_m_s:.2f}",
-            f"{p.sink_rate_m_s:.2f}",
-            f"{p.fuel_flow_kg_s * 3600.0:.1f}",
-            f"{p.endurance_s / 3600.0:.1f}",
-        )
-    Console().print(table)
+        table.add_column(p.aircraft, justify="right", no_wrap=True)
+    rows = (
+        ("cruise alt m", lambda p: f"{p.cruise_alt_m:.0f}"),
+        ("cruise TAS m/s", lambda p: f"{p.cruise_tas_m_s:.1f}"),
+        ("throttle", lambda p: f"{p.cruise_throttle_norm:.2f}"),
+        ("bank limit deg", lambda p: f"{p.bank_limit_deg:.0f}"),
+        ("turn radius m", lambda p: f"{p.turn_radius_m:.0f}"),
+        ("turn rate deg/s", lambda p: f"{p.turn_rate_deg_s:.2f}"),
+        ("loiter radius m", lambda p: f"{p.loiter_radius_m:.0f}"),
+        ("loiter 360 s", lambda p: f"{p.loiter_period_s:.1f}"),
+        ("climb m/s", lambda p: f"{p.climb_rate_m_s:.2f}"),
+        ("max climb m/s", lambda p: f"{p.max_climb_rate_m_s:.2f}"),
+        ("sink m/s", lambda p: f"{p.sink_rate_m_s:.2f}"),
+        ("fuel kg/h", lambda p: f"{p.fuel_flow_kg_s * 3600.0:.1f}"),
+        ("endurance h", lambda p: f"{p.endurance_s / 3600.0:.1f}"),
+    )
+    for label, cell in rows:
+        table.add_row(label, *(cell(p) for p in perfs))
+    console = Console(highlight=False)
+    console.print(table)
     for n in names:
         ac = get_aircraft(n)
-        typer.echo(f"{ac.name}: {ac.description} (JSBSim model {ac.model}{', gear up' if ac.gear_up else ''})")
+        console.print(f"{ac.name}: {ac.description} (JSBSim model {ac.model}{', gear up' if ac.gear_up else ''})")

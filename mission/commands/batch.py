@@ -32,7 +32,7 @@ def _quiet_dask() -> None:
 
 @app.command("batch")
 def batch_command(
-    scenario: Path = typer.Argument(None, help="Scenario TOML (optional with --plan-only: it then only gives planner settings)."),
+    scenario: Path = typer.Argument(None, metavar="SCENARIO", help="Scenario TOML (optional with --plan-only: it then only gives planner settings)."),
     runs: int = typer.Option(None, "--runs", help="Number of runs (with --plan-only: generated instances per grid cell, default 3)."),
     seed: int = typer.Option(0, "--seed", help="Run i uses seed S + i."),
     vary: str = typer.Option("wind,turbulence", "--vary", help="What each run draws: a subset of wind,turbulence,loss,vehicle-failure (or none)."),
@@ -40,7 +40,7 @@ def batch_command(
     security: Path = typer.Option(None, "--security", help="With --scheduler: the cluster's Dask configuration file (YAML, distributed.comm.tls.*; see README)."),
     workers: int = typer.Option(None, "--workers", help="Worker processes of the LocalCluster (default: the number of cores)."),
     out: Path = typer.Option(None, "--out", help="Results directory (default: <scenario name>-batch, or plan-grid with --plan-only)."),
-    timeout: float = typer.Option(900.0, "--timeout", help="Wall-clock seconds after which a run is stopped and recorded failed."),
+    timeout: float = typer.Option(900.0, "--timeout-s", help="Wall-clock seconds after which a run is stopped and recorded failed."),
     retries: int = typer.Option(0, "--retries", help="Dask retries of a failed run (a killed worker is retried by Dask's allowed-failures anyway)."),
     speedup: float = typer.Option(None, "--speedup", help="Simulated seconds per wall second of every run (default: the scenario's, else 20)."),
     plan_only: bool = typer.Option(False, "--plan-only", help="Time the planner over generated instances instead of flying runs."),
@@ -54,7 +54,7 @@ def batch_command(
     check_number("--runs", runs, 1, integer=True)
     check_number("--seed", seed, 0, integer=True)
     check_number("--workers", workers, 1, integer=True)
-    check_number("--timeout", timeout, 0, above=True)
+    check_number("--timeout-s", timeout, 0, above=True)
     check_number("--retries", retries, 0, integer=True)
     check_number("--speedup", speedup, *SPEEDUP_RANGE)
     check_number("--time-limit", time_limit, 0, above=True)
@@ -191,7 +191,7 @@ def _plan_grid(batch, scenario, runs, seed, grid_text, scheduler, workers, out, 
 
 
 @app.command("batch-run", hidden=True)
-def batch_run_command(job: Path = typer.Argument(..., help="The job file a batch task wrote.")) -> None:
+def batch_run_command(job: Path = typer.Argument(..., metavar="JOB", help="The job file a batch task wrote.")) -> None:
     """One run of a batch, in its own process (started by the Dask task of `avops batch`)."""
     from mission import batch  # noqa: PLC0415
 

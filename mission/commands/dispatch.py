@@ -104,7 +104,7 @@ _SHOWN = {EventKind.CLOCK_START, EventKind.STARTED, EventKind.ITEM_PASSED, Event
 
 @app.command("dispatch")
 def dispatch_command(
-    plan: Path = typer.Argument(..., help="Plan JSON (avops plan --out) or avops mission JSON (avops import)."),
+    plan: Path = typer.Argument(..., metavar="PLAN", help="Plan JSON (avops plan --out) or avops mission JSON (avops import)."),
     scenario: Optional[Path] = typer.Option(None, "--scenario", help="Scenario TOML (needed with a plan)."),
     vehicle: list[str] = typer.Option([], "--vehicle", help="NAME=ADDRESS of an autopilot, e.g. uav1=tcp:127.0.0.1:5760; default the scenario's `autopilot`."),
     start: bool = typer.Option(False, "--start", help="Arm, switch to AUTO, start the missions and follow them to their end."),

@@ -52,7 +52,7 @@ def export_home_alt_m(vehicle, targets) -> float:
 
 @app.command("export")
 def export_command(
-    plan: Path = typer.Argument(..., help="Plan JSON (avops plan --out)."),
+    plan: Path = typer.Argument(..., metavar="PLAN", help="Plan JSON (avops plan --out)."),
     scenario: Path = typer.Option(..., "--scenario", help="Scenario TOML the plan was made from."),
     out: Path = typer.Option(..., "--out", help="Directory for <vehicle>.plan and <vehicle>.waypoints."),
     formats: str = typer.Option("qgc-plan,wpl", "--format", help="Comma-separated: qgc-plan, wpl."),
@@ -107,7 +107,7 @@ def export_command(
 
 @app.command("import")
 def import_command(
-    files: list[Path] = typer.Argument(..., help="QGroundControl .plan or WPL 110 .waypoints files (one vehicle each, named by file stem)."),
+    files: list[Path] = typer.Argument(..., metavar="FILES", help="QGroundControl .plan or WPL 110 .waypoints files (one vehicle each, named by file stem)."),
     out: Path = typer.Option(..., "--out", help="avops mission JSON to write (what `avops dispatch` uploads)."),
     vehicle: Optional[list[str]] = typer.Option(None, "--vehicle", help="Vehicle names, one per file (default: the file stems)."),
 ) -> None:

@@ -20,7 +20,7 @@ from mission.cliapp import app
 logs_app = typer.Typer(help="Inspect an avops MCAP log: info, report, plot, export.", no_args_is_help=True)
 app.add_typer(logs_app, name="logs")
 
-_FILE = typer.Argument(..., help="An MCAP file recorded by `avops run` (a truncated one works too).")
+_FILE = typer.Argument(..., metavar="FILE", help="An MCAP file recorded by `avops run` (a truncated one works too).")
 
 
 @contextlib.contextmanager

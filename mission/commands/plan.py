@@ -9,11 +9,13 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from logs import limits
 from logs.files import atomic_write, check_output, require_regular
 from mission.cliapp import app, check_number
+from mission.items import meta_names
 from planner import FORMULATIONS, Objective, Plan, Problem, Progress, Settings, solve
 from planner.settings import FuzzyMethod, Planner, Solver
 
@@ -34,7 +36,15 @@ def _fmt(t: float) -> str:
     return f"{t:.4g}" if abs(t) < 1e4 else f"{t:.6g}"
 
 
+def _labels(problem: Problem, key: str, count: int) -> list[str]:
+    # the table's meta names vehicles and targets (avops times writes them); numbers (1-based) otherwise
+    names = meta_names(problem.meta, key)
+    return names if names is not None and len(names) == count else [str(k + 1) for k in range(count)]
+
+
 def _print_plan(console: Console, problem: Problem, plan: Plan) -> None:
+    vname = _labels(problem, "vehicles", problem.n_vehicles)
+    tname = _labels(problem, "targets", problem.n_targets)
     console.print(f"[bold]{problem.source}[/bold]: {problem.n_targets} targets, {problem.n_vehicles} vehicles, "
                   f"{plan.objective_name} objective, fuzzy {plan.fuzzy}"
                   + (f" (alpha {plan.alpha:g})" if plan.alpha is not None else ""))
@@ -43,17 +53,17 @@ def _print_plan(console: Console, problem: Problem, plan: Plan) -> None:
         routes.add_column(name)
     delays = {d.vehicle: d.delay for d in plan.departures}
     for r in plan.routes:
-        visits = ", ".join(f"{v.task.label} {v.target + 1} @ {_fmt(v.time)}" for v in r.visits) or "-"
-        routes.add_row(str(r.vehicle + 1), f"+{_fmt(delays.get(r.vehicle, 0.0))}", visits, r.end.value)
+        visits = ", ".join(f"{v.task.label} {tname[v.target]} @ {_fmt(v.time)}" for v in r.visits) or "-"
+        routes.add_row(vname[r.vehicle], f"+{_fmt(delays.get(r.vehicle, 0.0))}", visits, r.end.value)
     console.print(routes)
     tasks = Table(title="Task times", title_justify="left")
     for name in ("target", "task", "vehicle", "time", "fuzzy [l, m, u]"):
-        tasks.add_column(name)
+        tasks.add_column(escape(name))  # rich would read "[l, m, u]" as markup and drop it
     for t in plan.tasks:
         tri = "" if t.time_fuzzy[0] == t.time_fuzzy[2] else "[" + ", ".join(_fmt(c) for c in t.time_fuzzy) + "]"
-        tasks.add_row(str(t.target + 1), t.task.label, str(t.vehicle + 1), _fmt(t.time), tri)
+        tasks.add_row(tname[t.target], t.task.label, vname[t.vehicle], _fmt(t.time), tri)
     for d in plan.done:
-        tasks.add_row(str(d.target + 1), d.task.label, "-" if d.vehicle is None else str(d.vehicle + 1),
+        tasks.add_row(tname[d.target], d.task.label, "-" if d.vehicle is None else vname[d.vehicle],
                       _fmt(d.time), "done")
     console.print(tasks)
     gap = "unknown" if plan.solver.gap is None else f"{100 * plan.solver.gap:.3g} %"
@@ -75,7 +85,7 @@ def _print_plan(console: Console, problem: Problem, plan: Plan) -> None:
 
 @app.command("plan")
 def plan_command(
-    table: Path = typer.Argument(..., help="Flight-time table (JSON, see README 'File formats')."),
+    table: Path = typer.Argument(..., metavar="TABLE", help="Flight-time table (JSON, see README 'File formats')."),
     objective: Objective = typer.Option(Objective.MAKESPAN, "--objective", help="What to optimise."),
     solver: Solver = typer.Option(Solver.CBC, "--solver", help="MILP solver (through CasADi)."),
     formulation: str = typer.Option(Settings().formulation, "--formulation",

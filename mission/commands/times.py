@@ -48,44 +48,43 @@ def _workers() -> int:
     return max(1, min(2, os.cpu_count() or 1))
 
 
+def _calibrate(value: bool) -> None:
+    # eager, as --help is: it needs neither SCENARIO nor --out, and ends the command
+    if not value:
+        return
+    from dynamics.aircraft import aircraft_names
+
+    with Console(stderr=True).status("fitting turn-entry lags to JSBSim flights"):
+        lags = flight_time.write_calibration(aircraft_names())
+    for name, lag in lags.items():
+        typer.echo(f"{name}: turn-entry lag {lag:.2f} s")
+    typer.echo(f"wrote {flight_time.CALIBRATION_PATH}")
+    raise typer.Exit(0)
+
+
 @app.command("times")
 def times_command(
-    scenario: Optional[Path] = typer.Argument(None, help="Scenario TOML file (see README, File formats: scenario)."),
-    out: Optional[Path] = typer.Option(None, "--out", help="Write the flight-time table (JSON) here."),
-    method: Optional[str] = typer.Option(
+    scenario: Path = typer.Argument(..., metavar="SCENARIO", help="Scenario TOML file (see README, File formats: scenario)."),
+    out: Path = typer.Option(..., "--out", help="Write the flight-time table (JSON) here."),
+    method: Optional[Method] = typer.Option(
         None, "--method", help="model (characterised performance + Dubins in wind) or simulate (JSBSim flights). "
         "Scenario key: environment.method."
     ),
     samples: Optional[int] = typer.Option(None, "--samples", help="Wind/turbulence draws per entry. Scenario key: environment.samples."),
     seed: Optional[int] = typer.Option(None, "--seed", help="Seed of the draws. Scenario key: environment.seed."),
     calibrate: bool = typer.Option(
-        False, "--calibrate", help="Refit every aircraft's turn-entry lag to JSBSim flights and rewrite "
-        "dynamics/flight_time_data.json (no scenario needed)."
+        False, "--calibrate", callback=_calibrate, is_eager=True,
+        help="Instead: refit every aircraft's turn-entry lag to JSBSim flights and rewrite "
+        "dynamics/flight_time_data.json (no SCENARIO or --out needed)."
     ),
 ) -> None:
     """Estimate the flight-time table of SCENARIO: triangles [l, m, u] in seconds for every vehicle,
     task, start node and target, with the scenario's separation, task weight and endurance."""
     err = Console(stderr=True)
-    if calibrate:
-        from dynamics.aircraft import aircraft_names
-
-        with err.status("fitting turn-entry lags to JSBSim flights"):
-            lags = flight_time.write_calibration(aircraft_names())
-        for name, lag in lags.items():
-            typer.echo(f"{name}: turn-entry lag {lag:.2f} s")
-        typer.echo(f"wrote {flight_time.CALIBRATION_PATH}")
-        return
-    if scenario is None:
-        raise typer.BadParameter("SCENARIO: expected a scenario file, found none")
-    if out is None:
-        raise typer.BadParameter("--out: expected the path of the table to write, found none")
     sc = load_scenario(scenario)
     check_output(out, scenario)
     env = sc.environment
-    try:
-        chosen = Method(method.lower()) if method is not None else env.method
-    except ValueError:
-        raise typer.BadParameter(f"--method: expected 'model' or 'simulate', found {method!r}") from None
+    chosen = method if method is not None else env.method
     n_samples = env.samples if samples is None else samples
     n_seed = env.seed if seed is None else seed
     if n_samples < 1:

@@ -9,6 +9,7 @@ import sys
 
 import typer
 
+from dynamics.fdm import Turbulence
 from mission.cliapp import app
 
 log = logging.getLogger(__name__)
@@ -33,7 +34,7 @@ def vehicle_command(
     telemetry_hz: float = typer.Option(4.0, "--telemetry-hz", help="Rate of SYS_STATUS, GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD, MISSION_CURRENT (simulated time)."),
     wind_speed_m_s: float = typer.Option(0.0, "--wind-speed-m-s", help="Steady wind speed, m/s."),
     wind_from_deg: float = typer.Option(0.0, "--wind-from-deg", help="Direction the wind blows from, degrees true."),
-    turbulence: str = typer.Option("none", "--turbulence", help="none | light | moderate (seeded by --seed)."),
+    turbulence: Turbulence = typer.Option(Turbulence.NONE, "--turbulence", help="Turbulence, seeded by --seed."),
     mission_retry_s: float = typer.Option(0.1, "--mission-retry-s", help="Wall seconds before a missing mission item is requested again."),
     mission_timeout_s: float = typer.Option(8.0, "--mission-timeout-s", help="Wall seconds without progress before an upload is cancelled."),
     fdm_rate_hz: float = typer.Option(120.0, "--fdm-rate-hz", help="JSBSim integration rate; 60 halves the physics cost (flight times assume 120)."),
@@ -71,7 +72,7 @@ def vehicle_command(
         lat_deg=lat_deg, lon_deg=lon_deg, alt_m=alt_m, heading_deg=heading_deg, aircraft=aircraft,
         airspeed_m_s=airspeed_m_s, sysid=sysid, address=address, speedup=speedup, epoch_unix_s=epoch_unix_s,
         seed=seed, loss=loss, signing_key=key, telemetry_hz=telemetry_hz, wind_speed_m_s=wind_speed_m_s,
-        wind_from_deg=wind_from_deg, turbulence=turbulence, mission_retry_s=mission_retry_s, mission_timeout_s=mission_timeout_s,
+        wind_from_deg=wind_from_deg, turbulence=turbulence.value, mission_retry_s=mission_retry_s, mission_timeout_s=mission_timeout_s,
         fdm_rate_hz=fdm_rate_hz, parent_pid=parent_pid, control_fd=0 if control_stdin else None,
     )
     vehicle = SimVehicle(config)
