@@ -136,6 +136,7 @@ def solve_milp(
     lba, uba = ca.DM(milp.row_lb), ca.DM(milp.row_ub)
     g = ca.DM(milp.cost)
     limit = float(time_limit_s) if time_limit_s else 1e9
+    # Bonmin counts CPU seconds: its limit is the wall limit times the CPU share this process has had so far.
     cpu_limit = limit * min(1.0, max(0.05, cpu_share)) if time_limit_s else 1e9
     start = time.perf_counter()
     if solver == "bonmin":
@@ -175,7 +176,9 @@ def solve_milp(
 
     opts: dict = {"discrete": discrete, "error_on_fail": False, "verbose": False}
     if solver == "cbc":
-        opts["cbc"] = {"loglevel": 0, "MaximumSeconds": cpu_limit}
+        # Wall-clock seconds (CBC counts CPU seconds by default, which overran the limit on a loaded machine).
+        # This crashed CBC together with CasADi's hot start, which avops no longer uses (a cutoff instead).
+        opts["cbc"] = {"loglevel": 0, "MaximumSeconds": limit, "timeMode": "elapsed"}
         if gap and not relax:
             opts["cbc"]["AllowableFractionGap"] = float(gap)
         if x0 is not None and not relax:

@@ -365,7 +365,7 @@ class _Tracker:
         self.phase = "start"
 
     def cpu_share(self) -> float:
-        """CPU seconds this process got per wall second so far (CBC and Bonmin count CPU time against a limit)."""
+        """CPU seconds this process got per wall second so far (Bonmin counts CPU time against its limit)."""
         wall = time.perf_counter() - self.started
         return 1.0 if wall < 0.05 else (time.process_time() - self.cpu_started) / wall
 
