@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,9 +13,14 @@ matplotlib.use("Agg")  # files only; never a window, whatever the environment sa
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Patch  # noqa: E402
+
 from logs.errors import OutputError  # noqa: E402
+from logs.events import LocalFrame, RunEvents, local_frame, position_at, run_events, until  # noqa: E402
 from logs.files import atomic_open, check_output  # noqa: E402
-from logs.reader import RunLog  # noqa: E402
+from logs.reader import RunLog, open_log  # noqa: E402
 from logs.report import Report, build_report  # noqa: E402
 
 MAP_PNG = "map.png"
@@ -65,11 +69,26 @@ def _colors(names: list[str]) -> dict[str, object]:
     return {name: cmap(i % cmap.N) for i, name in enumerate(names)}
 
 
-def _planned_tracks(run: RunLog) -> tuple[dict[str, np.ndarray], dict[str, tuple[float, float]]]:
-    """vehicle -> (k, 2) array of (lon, lat) from the latest /routes; target -> (lat, lon)."""
-    tracks: dict[str, np.ndarray] = {}
+# the planned route of each plan revision: r0 dashed, r1 dotted, r2 dash-dot, ... (the flown track is solid)
+_REVISION_STYLES = ("--", ":", "-.", (0, (5, 1, 1, 1, 1, 1)), (0, (1, 3)))
+_HOLD_COLOR = "tab:orange"
+_LOITER_COLOR = "0.6"
+_LOST_COLOR = "tab:red"
+
+
+def _revision_style(revision: int) -> Any:
+    return _REVISION_STYLES[revision % len(_REVISION_STYLES)]
+
+
+def _planned_routes(run: RunLog) -> tuple[list[tuple[int, dict[str, np.ndarray]]], dict[str, tuple[float, float]]]:
+    """[(plan revision, vehicle -> (k, 2) array of (lon, lat))] of every /routes message; target -> (lat, lon).
+
+    The k-th /routes message is the route of the k-th plan (mission/run.py records them together)."""
+    revisions = [int(p.get("revision", k)) for k, p in enumerate(run.plans)]
+    out: list[tuple[int, dict[str, np.ndarray]]] = []
     targets: dict[str, tuple[float, float]] = {}
-    for collection in run.routes:
+    for k, collection in enumerate(run.routes):
+        tracks: dict[str, np.ndarray] = {}
         for feature in collection.get("features", []):
             geometry = feature.get("geometry") or {}
             properties = feature.get("properties") or {}
@@ -78,7 +97,8 @@ def _planned_tracks(run: RunLog) -> tuple[dict[str, np.ndarray], dict[str, tuple
             elif geometry.get("type") == "Point" and "target" in properties:
                 lon, lat = geometry["coordinates"][:2]
                 targets[properties["target"]] = (float(lat), float(lon))
-    return tracks, targets
+        out.append((revisions[k] if k < len(revisions) else k, tracks))
+    return out, targets
 
 
 def _task_points(run: RunLog, report: Report) -> list[tuple[str, str, str, float, float]]:
@@ -96,125 +116,256 @@ def _task_points(run: RunLog, report: Report) -> list[tuple[str, str, str, float
         track = run.tracks.get(vehicle)
         if track is None:
             continue
-        lat = float(np.interp(row.executed_s, track.time_s, track.lat_deg))
-        lon = float(np.interp(row.executed_s, track.time_s, track.lon_deg))
+        lat, lon, _ = position_at(track, row.executed_s)
         points.append((row.target, row.task, vehicle, lat, lon))
     return points
 
 
-def plot_map(run: RunLog, report: Report, path: Path) -> MapExtent:
-    """Planned (dashed) and flown (solid) tracks per vehicle, targets and task points; returns the axis limits."""
+def events_of(run: RunLog) -> RunEvents:
+    """The run's events, with the sink from the scenario the log carries (read from its file)."""
+    try:
+        attachments = [(a.name, a.media_type, a.data) for a in open_log(run.info.path).attachments()]
+    except Exception:  # noqa: BLE001 - a log without readable attachments still draws, without its sink
+        attachments = []
+    return run_events(run, attachments)
+
+
+def map_figure(run: RunLog, report: Report, events: RunEvents) -> tuple[Figure, MapExtent]:
+    """The map in km east/north of the first target: each plan revision's route (r0 dashed, r1 dotted, ...), the
+    flown tracks (solid, up to where the vehicle was expended or lost), targets, task points, the sink, losses and
+    holds. Artists carry gids ("target:t1", "sink", "lost:uav2", "hold:uav4", "plan:r1:uav1", "flown:uav1")."""
     vehicles = run.vehicles
     colors = _colors(vehicles)
-    planned, targets = _planned_tracks(run)
-    fig, ax = plt.subplots(figsize=(9, 8))
-    lons: list[np.ndarray] = []
-    lats: list[np.ndarray] = []
+    routes, targets = _planned_routes(run)
+    frame = local_frame(run, targets)
+    fig, ax = plt.subplots(figsize=(11, 8))
+    xs: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
+
+    def draw(lat: Any, lon: Any, *args: Any, gid: str, **kwargs: Any) -> None:
+        x, y = frame.km(lat, lon)
+        (line,) = ax.plot(x, y, *args, **kwargs)
+        line.set_gid(gid)
+        xs.append(np.atleast_1d(x))
+        ys.append(np.atleast_1d(y))
+
+    for revision, tracks in routes:
+        for name in vehicles:
+            xy = tracks.get(name)
+            if xy is not None and len(xy):
+                draw(xy[:, 1], xy[:, 0], linestyle=_revision_style(revision), linewidth=1.1, color=colors[name], alpha=0.85,
+                     gid=f"plan:r{revision}:{name}")
     for name in vehicles:
-        color = colors[name]
-        if name in planned and len(planned[name]):
-            xy = planned[name]
-            ax.plot(xy[:, 0], xy[:, 1], linestyle="--", linewidth=1.0, color=color, alpha=0.8, label=f"{name} planned")
-            lons.append(xy[:, 0])
-            lats.append(xy[:, 1])
         track = run.tracks.get(name)
-        if track is not None:
-            ax.plot(track.lon_deg, track.lat_deg, linewidth=1.6, color=color, label=f"{name} flown")
-            ax.plot(track.lon_deg[0], track.lat_deg[0], marker=">", color=color, markersize=6)
-            lons.append(np.asarray(track.lon_deg))
-            lats.append(np.asarray(track.lat_deg))
-    for name, (lat, lon) in targets.items():
-        ax.plot(lon, lat, marker="X", color="black", markersize=10)
-        ax.annotate(name, (lon, lat), textcoords="offset points", xytext=(6, 6), fontsize=9, weight="bold")
-        lons.append(np.array([lon]))
-        lats.append(np.array([lat]))
+        if track is None or not track.time_s:
+            continue
+        flown = until(track, events.end_s(name))
+        draw(flown.lat_deg, flown.lon_deg, linewidth=1.7, color=colors[name], gid=f"flown:{name}")
+        draw(flown.lat_deg[0], flown.lon_deg[0], marker=">", color=colors[name], markersize=7, linestyle="none", gid=f"start:{name}")
+        if name in events.lost_s:
+            lat, lon, _ = position_at(track, events.lost_s[name])
+            draw(lat, lon, marker="x", color=_LOST_COLOR, markersize=14, markeredgewidth=3, linestyle="none", zorder=6, gid=f"lost:{name}")
+            x, y = frame.km(lat, lon)
+            ax.annotate(f"{name} lost", (float(x), float(y)), textcoords="offset points", xytext=(8, -12), color=_LOST_COLOR, fontsize=9)
+    for hold in events.holds:
+        track = run.tracks.get(hold.vehicle)
+        if track is not None and track.time_s:
+            lat, lon, _ = position_at(track, hold.start_s)
+            draw(lat, lon, marker="o", markersize=11, markerfacecolor="none", markeredgecolor=_HOLD_COLOR, markeredgewidth=2.2,
+                 linestyle="none", zorder=5, gid=f"hold:{hold.vehicle}")
     for target, task, vehicle, lat, lon in _task_points(run, report):
-        ax.plot(lon, lat, marker=_TASK_MARKERS.get(task, "*"), markerfacecolor="none", markeredgecolor=colors.get(vehicle, "black"), markersize=9, markeredgewidth=1.6)
-        lons.append(np.array([lon]))
-        lats.append(np.array([lat]))
-    for task, marker in _TASK_MARKERS.items():
-        ax.plot([], [], marker=marker, linestyle="none", markerfacecolor="none", markeredgecolor="gray", label=task)
-    if lons:
-        all_lon, all_lat = np.concatenate(lons), np.concatenate(lats)
-        lon_min, lon_max = float(all_lon.min()), float(all_lon.max())
-        lat_min, lat_max = float(all_lat.min()), float(all_lat.max())
-    else:
-        lon_min = lon_max = lat_min = lat_max = 0.0
-    # equal metres on both axes: widen the narrower extent (never shrink one) and fix the limits;
-    # the aspect is then kept by the axes box, so the limits stay exactly these
-    aspect = 1.0 / max(math.cos(math.radians(0.5 * (lat_min + lat_max))), 1e-3)
-    half_lon = max(0.55 * (lon_max - lon_min), 1e-4)
-    half_lat = max(0.55 * (lat_max - lat_min), 1e-4)
-    half_lon = max(half_lon, half_lat * aspect)
-    half_lat = max(half_lat, half_lon / aspect)
-    mid_lon, mid_lat = 0.5 * (lon_min + lon_max), 0.5 * (lat_min + lat_max)
-    ax.set_xlim(mid_lon - half_lon, mid_lon + half_lon)
-    ax.set_ylim(mid_lat - half_lat, mid_lat + half_lat)
-    ax.set_aspect(aspect, adjustable="box")
-    ax.set_xlabel("longitude, deg")
-    ax.set_ylabel("latitude, deg")
-    ax.set_title("Planned (dashed) and flown (solid) tracks, targets (X), task points")
+        # hollow and wider than the target's X, which is drawn over them: both stay visible
+        draw(lat, lon, marker=_TASK_MARKERS.get(task, "*"), markerfacecolor="none", markeredgecolor=colors.get(vehicle, "black"),
+             markersize=20, markeredgewidth=1.8, linestyle="none", zorder=4, gid=f"task:{target}:{task}")
+    for name, (lat, lon) in targets.items():
+        # above the task markers (drawn last, higher zorder, a white edge): the X stays visible under a pass
+        draw(lat, lon, marker="X", color="black", markeredgecolor="white", markersize=11, linestyle="none", zorder=7, gid=f"target:{name}")
+        x, y = frame.km(lat, lon)
+        ax.annotate(name, (float(x), float(y)), textcoords="offset points", xytext=(8, 8), fontsize=10, weight="bold", zorder=8)
+    if events.sink is not None:
+        draw(*events.sink, marker="*", color="tab:purple", markeredgecolor="black", markersize=16, linestyle="none", zorder=7, gid="sink")
+        x, y = frame.km(*events.sink)
+        ax.annotate("sink", (float(x), float(y)), textcoords="offset points", xytext=(10, -4), fontsize=9, color="tab:purple")
+
+    all_x, all_y = (np.concatenate(xs), np.concatenate(ys)) if xs else (np.zeros(1), np.zeros(1))
+    # equal km on both axes: the data with a margin; the axes box takes the shape of the limits
+    half_x, half_y = max(0.55 * float(np.ptp(all_x)), 0.05), max(0.55 * float(np.ptp(all_y)), 0.05)
+    mid_x, mid_y = 0.5 * float(all_x.min() + all_x.max()), 0.5 * float(all_y.min() + all_y.max())
+    ax.set_xlim(mid_x - half_x, mid_x + half_x)
+    ax.set_ylim(mid_y - half_y, mid_y + half_y)
+    ax.set_aspect("equal", adjustable="box")
+    # the figure takes the map's shape (the legend beside it), so a wide map is not a strip in a square
+    fig.set_size_inches(11.0, min(10.0, max(5.0, 8.5 * half_y / half_x + 1.2)))
+    ax.set_xlabel(f"km east of {frame.ref_name} ({frame.ref_lat_deg:.5f}, {frame.ref_lon_deg:.5f})")
+    ax.set_ylabel(f"km north of {frame.ref_name}")
+    ax.set_title("Planned routes per plan revision and flown tracks")
     ax.grid(True, alpha=0.3)
-    ax.ticklabel_format(useOffset=False)
-    ax.legend(fontsize=7, loc="best", ncol=2)
+
+    handles = [Line2D([], [], color=colors[n], linewidth=2.5, label=n) for n in vehicles]
+    handles.append(Line2D([], [], color="black", linewidth=1.7, label="flown"))
+    handles += [Line2D([], [], color="black", linewidth=1.1, linestyle=_revision_style(r), label=f"plan r{r}") for r, _ in routes]
+    handles += [Line2D([], [], marker=m, linestyle="none", markerfacecolor="none", markeredgecolor="gray", label=t)
+                for t, m in _TASK_MARKERS.items()]
+    handles.append(Line2D([], [], marker="X", linestyle="none", color="black", markersize=10, label="target"))
+    if events.sink is not None:
+        handles.append(Line2D([], [], marker="*", linestyle="none", color="tab:purple", markeredgecolor="black", markersize=12, label="sink"))
+    if events.lost_s:
+        handles.append(Line2D([], [], marker="x", linestyle="none", color=_LOST_COLOR, markeredgewidth=3, markersize=10, label="lost"))
+    if events.holds:
+        handles.append(Line2D([], [], marker="o", linestyle="none", markerfacecolor="none", markeredgecolor=_HOLD_COLOR,
+                              markeredgewidth=2, markersize=9, label="hold"))
+    ax.legend(handles=handles, fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
     fig.tight_layout()
     fig.canvas.draw()
-    x0, x1 = ax.get_xlim()
-    y0, y1 = ax.get_ylim()
-    _save(fig, path)
-    plt.close(fig)
-    return MapExtent(float(x0), float(x1), float(y0), float(y1))
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    lat0, lon0 = frame.degrees(x0, y0)
+    lat1, lon1 = frame.degrees(x1, y1)
+    return fig, MapExtent(float(lon0), float(lon1), float(lat0), float(lat1))
 
 
-def plot_gantt(run: RunLog, report: Report, path: Path) -> None:
-    """One row per task: planned fuzzy window (bar l..u, whiskers, tick at the planned time) and the executed time."""
-    rows = list(report.tasks)
-    colors = _colors(run.vehicles)
-    fig, ax = plt.subplots(figsize=(10, max(3.0, 0.35 * len(rows) + 1.5)))
-    for i, row in enumerate(rows):
-        color = colors.get(row.vehicle, "gray")
+def _lane_spans(run: RunLog, report: Report, events: RunEvents, vehicle: str) -> list[tuple[str, float, float]]:
+    """(kind, start_s, end_s) of a vehicle's lane: transit, then (a sink vehicle) its loiter in the sink; holds apart."""
+    track = run.tracks.get(vehicle)
+    if track is None or not track.time_s:
+        return []
+    start, last = float(track.time_s[0]), float(track.time_s[-1])
+    end = events.end_s(vehicle)
+    if end is not None:
+        return [("transit", start, end)]
+    done = [r.executed_s for r in report.tasks if (r.executed_by or r.vehicle) == vehicle and r.executed_s is not None]
+    loiter_from = max(done, default=start)
+    if events.sink is not None:
+        # in the sink from the first fix within 1.5 km of it after the last task
+        frame = LocalFrame(events.sink[0], events.sink[1], "sink")
+        x, y = frame.km(track.lat_deg, track.lon_deg)
+        near = np.nonzero((np.hypot(x, y) < 1.5) & (np.asarray(track.time_s) >= loiter_from))[0]
+        loiter_from = float(track.time_s[near[0]]) if len(near) else last
+    return [("transit", start, loiter_from), ("loiter", loiter_from, last)] if loiter_from < last else [("transit", start, last)]
+
+
+def gantt_figure(run: RunLog, report: Report, events: RunEvents) -> Figure:
+    """One lane per vehicle: transit, hold and sink-loiter segments, its executed tasks (classify o, attack ^, verify s;
+    red edge outside the window) on their planned windows, precedence arrows between vehicles, the loss and replan
+    instants, and a legend. Artists carry gids ("lane:uav1:transit", "task:t1:attack", "arrow:t1:classify>attack",
+    "lost:uav2", "replan:r1")."""
+    vehicles = run.vehicles
+    colors = _colors(vehicles)
+    lane = {name: k for k, name in enumerate(vehicles)}
+    fig, ax = plt.subplots(figsize=(11, max(3.2, 0.75 * len(vehicles) + 2.2)))
+    times: list[float] = [0.0]
+    for name in vehicles:
+        y = lane[name]
+        for kind, t0, t1 in _lane_spans(run, report, events, name):
+            bar = ax.barh(y, max(t1 - t0, 1e-9), left=t0, height=0.5, color=colors[name] if kind == "transit" else _LOITER_COLOR,
+                          alpha=0.45 if kind == "transit" else 0.6, edgecolor=colors[name], linewidth=0.8)
+            bar.patches[0].set_gid(f"lane:{name}:{kind}")
+            times += [t0, t1]
+    for hold in events.holds:
+        if hold.vehicle in lane:
+            bar = ax.barh(lane[hold.vehicle], max(hold.end_s - hold.start_s, 1e-9), left=hold.start_s, height=0.5,
+                          color=_HOLD_COLOR, hatch="//", edgecolor="black", linewidth=0.6)
+            bar.patches[0].set_gid(f"lane:{hold.vehicle}:hold")
+    executed: dict[tuple[str, str], tuple[float, int]] = {}
+    for row in report.tasks:
+        vehicle = row.executed_by or row.vehicle
+        if vehicle not in lane:
+            continue
+        y = lane[vehicle]
         if row.planned_s is not None:
             l, m, u = row.planned_s
-            ax.barh(i, max(u - l, 1e-9), left=l, height=0.5, color=color, alpha=0.35, edgecolor=color)
-            ax.errorbar([m], [i], xerr=[[m - l], [u - m]], fmt="|", color=color, capsize=4, markersize=12)
-        if row.planned_time_s is not None:
-            ax.plot(row.planned_time_s, i, marker="|", color="black", markersize=14)
+            ax.plot([l, u], [y - 0.36, y - 0.36], color=colors[vehicle], linewidth=3, solid_capstyle="butt", alpha=0.9)
+            ax.plot([m], [y - 0.36], marker="|", color="black", markersize=9)
+            times += [l, u]
         if row.executed_s is not None:
-            ax.plot(row.executed_s, i, marker="D", color="black" if row.inside_window is not False else "red", markersize=6)
-    ax.set_yticks(range(len(rows)))
-    ax.set_yticklabels([f"{r.target} {r.task} ({r.vehicle})" for r in rows], fontsize=8)
-    ax.invert_yaxis()
+            (mark,) = ax.plot(row.executed_s, y, marker=_TASK_MARKERS.get(row.task, "*"), markersize=10, linestyle="none",
+                              markerfacecolor=colors[vehicle], markeredgewidth=1.8,
+                              markeredgecolor=_LOST_COLOR if row.inside_window is False else "black", zorder=5)
+            mark.set_gid(f"task:{row.target}:{row.task}")
+            executed[(row.target, row.task)] = (row.executed_s, y)
+            times.append(row.executed_s)
+    order = list(_TASK_MARKERS)
+    for target in sorted({t for t, _ in executed}):
+        chain = [(task, executed[(target, task)]) for task in order if (target, task) in executed]
+        for (task_a, (ta, ya)), (task_b, (tb, yb)) in zip(chain, chain[1:]):
+            if ya != yb:  # one vehicle's own order needs no arrow
+                arrow = ax.annotate("", xy=(tb, yb), xytext=(ta, ya), zorder=4,
+                                    arrowprops=dict(arrowstyle="-|>", color="0.25", linewidth=1.2, shrinkA=6, shrinkB=6))
+                arrow.set_gid(f"arrow:{target}:{task_a}>{task_b}")
+    top = len(vehicles) - 0.4
+    for name, t in events.lost_s.items():
+        line = ax.axvline(t, color=_LOST_COLOR, linestyle="--", linewidth=1.3)
+        line.set_gid(f"lost:{name}")
+        ax.text(t, top, f" {name} lost", color=_LOST_COLOR, fontsize=8, va="bottom", rotation=0)
+        times.append(t)
+    for r in events.replans:
+        line = ax.axvline(r.time_s, color="0.35", linestyle=":", linewidth=1.5)
+        line.set_gid(f"replan:r{r.revision}")
+        ax.text(r.time_s, top + 0.35, f" plan r{r.revision}", color="0.25", fontsize=8, va="bottom")
+        times.append(r.time_s)
+    span = max(times) - min(times)
+    ax.set_xlim(min(times) - 0.02 * span, max(times) + 0.04 * span + 1.0)
+    ax.set_ylim(len(vehicles) - 0.2 + 0.6, -0.8)
+    ax.set_yticks(range(len(vehicles)))
+    ax.set_yticklabels(vehicles)
     ax.set_xlabel("mission time, s")
-    ax.set_title("Planned fuzzy windows [l, u] with planned time | and executed time \u25c6 (red: outside)")
+    ax.set_title("Vehicle lanes: transit, holds, sink loiter; tasks on their planned windows; precedence between vehicles")
     ax.grid(True, axis="x", alpha=0.3)
+    handles = [Patch(facecolor="0.8", edgecolor="0.3", label="transit (vehicle colour)"),
+               Patch(facecolor=_HOLD_COLOR, hatch="//", edgecolor="black", label="hold"),
+               Patch(facecolor=_LOITER_COLOR, edgecolor="0.3", label="sink loiter")]
+    handles += [Line2D([], [], marker=m, linestyle="none", markerfacecolor="0.8", markeredgecolor="black", markersize=9, label=t)
+                for t, m in _TASK_MARKERS.items()]
+    handles += [Line2D([], [], color="0.5", linewidth=3, label="planned window [l, u], | planned"),
+                Line2D([], [], marker="o", linestyle="none", markerfacecolor="0.8", markeredgecolor=_LOST_COLOR, markeredgewidth=1.8,
+                       label="outside its window"),
+                Line2D([], [], color="0.25", marker=">", markersize=5, label="precedence (between vehicles)")]
+    if events.lost_s:
+        handles.append(Line2D([], [], color=_LOST_COLOR, linestyle="--", label="vehicle lost"))
+    if events.replans:
+        handles.append(Line2D([], [], color="0.35", linestyle=":", linewidth=1.5, label="replan"))
+    ax.legend(handles=handles, fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=4, frameon=False)
     fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
+    return fig
 
 
-def plot_profile(run: RunLog, path: Path) -> None:
-    """Altitude (from the fixes) and airspeed (from the states) of every vehicle against mission time."""
+def profile_figure(run: RunLog, events: RunEvents) -> Figure:
+    """Altitude AMSL (from the fixes) and airspeed (from the states) of every vehicle against mission time, each line
+    stopping where its vehicle was expended or lost (marked x). Lines carry gids ("alt:uav1", "speed:uav1")."""
     vehicles = run.vehicles
     colors = _colors(vehicles)
     fig, (ax_alt, ax_speed) = plt.subplots(2, 1, sharex=True, figsize=(10, 7))
     for name in vehicles:
+        end = events.end_s(name)
         track = run.tracks.get(name)
-        if track is not None:
-            ax_alt.plot(track.time_s, track.alt_m, color=colors[name], label=name, linewidth=1.2)
-        states = [s for s in run.states.get(name, ()) if isinstance(s.get("airspeed_m_s"), (int, float))]
+        if track is not None and track.time_s:
+            flown = until(track, end)
+            (line,) = ax_alt.plot(flown.time_s, flown.alt_m, color=colors[name], label=name, linewidth=1.2)
+            line.set_gid(f"alt:{name}")
+            if end is not None:
+                ax_alt.plot(flown.time_s[-1], flown.alt_m[-1], marker="x", color=colors[name], markersize=9, markeredgewidth=2)
+        states = [s for s in run.states.get(name, ()) if isinstance(s.get("airspeed_m_s"), (int, float))
+                  and (end is None or s["time_s"] <= end)]
         if states:
-            ax_speed.plot([s["time_s"] for s in states], [s["airspeed_m_s"] for s in states], color=colors[name], label=name, linewidth=1.2)
-    ax_alt.set_ylabel("altitude, m")
+            (line,) = ax_speed.plot([s["time_s"] for s in states], [s["airspeed_m_s"] for s in states], color=colors[name],
+                                    label=name, linewidth=1.2)
+            line.set_gid(f"speed:{name}")
+    ax_alt.set_ylabel("altitude AMSL, m")
     ax_speed.set_ylabel("airspeed, m/s")
     ax_speed.set_xlabel("mission time, s")
-    ax_alt.set_title("Altitude and airspeed")
+    ax_alt.set_title("Altitude (AMSL) and airspeed; x: expended or lost")
     for ax in (ax_alt, ax_speed):
         ax.grid(True, alpha=0.3)
         if ax.lines:
             ax.legend(fontsize=7, loc="best", ncol=2)
     fig.tight_layout()
-    _save(fig, path)
-    plt.close(fig)
+    return fig
+
+
+def _draw(fig: Figure, path: Path) -> None:
+    try:
+        _save(fig, path)
+    finally:
+        plt.close(fig)
 
 
 def plot_run(run: RunLog, out_dir: str | os.PathLike[str], report: Report | None = None) -> Plots:
@@ -229,7 +380,9 @@ def plot_run(run: RunLog, out_dir: str | os.PathLike[str], report: Report | None
     for name in (MAP_PNG, GANTT_PNG, PROFILE_PNG):
         check_output(out / name, run.info.path)
     report = report if report is not None else build_report(run)
-    extent = plot_map(run, report, out / MAP_PNG)
-    plot_gantt(run, report, out / GANTT_PNG)
-    plot_profile(run, out / PROFILE_PNG)
+    events = events_of(run)
+    fig, extent = map_figure(run, report, events)
+    _draw(fig, out / MAP_PNG)
+    _draw(gantt_figure(run, report, events), out / GANTT_PNG)
+    _draw(profile_figure(run, events), out / PROFILE_PNG)
     return Plots(out / MAP_PNG, out / GANTT_PNG, out / PROFILE_PNG, extent)

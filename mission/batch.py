@@ -473,38 +473,48 @@ def _membership(x: np.ndarray, tri: tuple[float, float, float]) -> np.ndarray:
     return np.clip(np.minimum(up, down), 0.0, 1.0)
 
 
-def write_plot(path: Path, records: Sequence[RunRecord]) -> None:
-    """Executed makespans (histogram) against the planned makespan triangle(s), and each task's window coverage."""
+def summary_figure(records: Sequence[RunRecord]) -> Any:
+    """The matplotlib Figure of summary.png: executed makespans (a histogram with edged bars) against the planned
+    makespan triangle(s) (a filled, thick curve on its own axis), and each task's window coverage; the legends sit
+    below the axes, never over the bars."""
     import matplotlib  # noqa: PLC0415 - only batches that finish need it
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
     done = [r for r in records if r.status is RunStatus.COMPLETED]
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 4.5))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5.2))
     executed = [r.executed_makespan_s for r in done if r.executed_makespan_s is not None]
     tris = [r.planned_makespan_fuzzy_s for r in done if r.planned_makespan_fuzzy_s is not None]
     lo = min(executed + [t[0] for t in tris], default=0.0)
     hi = max(executed + [t[2] for t in tris], default=1.0)
     pad = max(1.0, 0.05 * (hi - lo))
+    handles = []
     if executed:
-        ax1.hist(executed, bins=max(10, min(40, len(executed))), range=(lo - pad, hi + pad), color="tab:blue", alpha=0.7,
-                 label=f"executed ({len(executed)} runs)")
+        *_, patches = ax1.hist(executed, bins=max(10, min(40, len(executed))), range=(lo - pad, hi + pad), color="tab:blue",
+                               alpha=0.75, edgecolor="black", linewidth=0.7, label=f"executed ({len(executed)} runs)")
+        handles.append(patches[0] if hasattr(patches, "__getitem__") else patches)
+        ax1.set_ylim(0.0, 1.3 * ax1.get_ylim()[1])  # headroom: the bars stay below the triangle's l, m, u labels
     ax1.set_xlabel("makespan (mission s)")
     ax1.set_ylabel("runs")
     if tris:
         twin = ax1.twinx()
         x = np.linspace(lo - pad, hi + pad, 400)
-        if len(set(tris)) == 1:
-            twin.plot(x, _membership(x, tris[0]), color="tab:red", label="planned triangle")
-        else:
-            twin.plot(x, np.mean([_membership(x, t) for t in tris], axis=0), color="tab:red",
-                      label=f"planned triangles (mean of {len(tris)})")
-        twin.set_ylim(0.0, 1.05)
+        same = len(set(tris)) == 1
+        y = _membership(x, tris[0]) if same else np.mean([_membership(x, t) for t in tris], axis=0)
+        label = "planned triangle" if same else f"planned triangles (mean of {len(tris)})"
+        twin.fill_between(x, y, color="tab:red", alpha=0.12, linewidth=0)
+        (curve,) = twin.plot(x, y, color="tab:red", linewidth=2.4, label=label)
+        handles.append(curve)
+        if same:
+            for v, name in zip(tris[0], ("l", "m", "u")):
+                twin.axvline(v, color="tab:red", linestyle=":", linewidth=1.0)
+                twin.text(v, 1.12, name, color="tab:red", ha="center", fontsize=9)
+        twin.set_ylim(0.0, 1.2)
         twin.set_ylabel("membership of the planned makespan")
-        twin.legend(loc="upper right")
-    ax1.legend(loc="upper left")
-    ax1.set_title("executed makespan against the planned triangle")
+    if handles:
+        ax1.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
+    ax1.set_title("executed makespan against the planned triangle", pad=18)
     cover: dict[str, list[int]] = {}
     for r in done:
         for t in r.tasks:
@@ -514,18 +524,30 @@ def write_plot(path: Path, records: Sequence[RunRecord]) -> None:
     if cover:
         keys = list(cover)
         xs = np.arange(len(keys))
-        ax2.bar(xs - 0.2, [cover[k][1] / cover[k][2] for k in keys], width=0.4, color="tab:gray", label="executed")
-        ax2.bar(xs + 0.2, [cover[k][0] / cover[k][2] for k in keys], width=0.4, color="tab:green", label="inside [l, u]")
+        ax2.bar(xs - 0.2, [cover[k][1] / cover[k][2] for k in keys], width=0.4, color="tab:gray", edgecolor="black", linewidth=0.6,
+                label="executed")
+        ax2.bar(xs + 0.2, [cover[k][0] / cover[k][2] for k in keys], width=0.4, color="tab:green", edgecolor="black", linewidth=0.6,
+                label="inside [l, u]")
         ax2.set_xticks(xs, keys, rotation=45, ha="right")
-        ax2.legend(loc="lower right")
+        ax2.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, frameon=False)
     ax2.set_ylim(0.0, 1.05)
     ax2.set_ylabel("fraction of completed runs")
-    ax2.set_title("coverage of the fuzzy windows per task")
+    ax2.set_title("coverage of the fuzzy windows per task", pad=24)
     fig.suptitle(f"{len(done)} of {len(records)} runs completed")
     fig.tight_layout()
-    with atomic_open(path, "wb") as f:
-        fig.savefig(f, format="png", dpi=100)
-    plt.close(fig)
+    return fig
+
+
+def write_plot(path: Path, records: Sequence[RunRecord]) -> None:
+    """summary.png: `summary_figure` as a PNG."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig = summary_figure(records)
+    try:
+        with atomic_open(path, "wb") as f:
+            fig.savefig(f, format="png", dpi=100)
+    finally:
+        plt.close(fig)
 
 
 # ---------------------------------------------------------------------------------------------- the cluster

@@ -166,6 +166,24 @@ def test_summaries_json_csv_png(tmp_path: Path) -> None:
     assert (tmp_path / "summary.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_summary_figure_keeps_legends_off_the_bars() -> None:
+    """summary.png's Figure: edged histogram bars, a thick triangle with l, m, u marked, legends outside the axes."""
+    import matplotlib.pyplot as plt
+
+    fig = batch.summary_figure([_rec(i, 100.0 + 3 * i) for i in range(12)])
+    ax1, ax2, twin = fig.axes
+    fig.canvas.draw()
+    bars = [p for p in ax1.patches]
+    assert bars and all(p.get_edgecolor()[:3] == (0.0, 0.0, 0.0) and p.get_linewidth() > 0 for p in bars)
+    curve = twin.lines[0]  # then the l, m, u verticals
+    assert curve.get_linewidth() >= 2 and [t.get_text() for t in twin.texts] == ["l", "m", "u"]
+    for ax in (ax1, ax2):
+        legend = ax.get_legend().get_window_extent()
+        assert not legend.overlaps(ax.get_window_extent()), ax.get_title()
+    assert [t.get_text() for t in ax1.get_legend().get_texts()] == ["executed (12 runs)", "planned triangle"]
+    plt.close(fig)
+
+
 def test_resume_refuses_a_directory_of_another_batch(recorded: Path, tmp_path: Path) -> None:
     """A complete MCAP whose sidecar says another variation is not silently reused nor overwritten: exit 2."""
     shutil.copy(recorded, tmp_path / "run-0.mcap")

@@ -1,0 +1,147 @@
+"""What happened to each vehicle of a recorded run, as the pictures and the HTML report draw it: losses,
+expenditures, holds, replans, the sink, and positions in km east/north of a reference."""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from logs.reader import RunLog, Track
+
+# mean Earth radius: the local east/north projection of a map a few tens of km wide (error well under 0.1 %)
+_EARTH_RADIUS_M = 6_371_008.8
+# the /log line mission/run.py writes when a vehicle is lost ("uav2 lost: scenario event at 60 s")
+_LOST = re.compile(r"^(?P<vehicle>\S+) lost\b")
+
+
+@dataclass(frozen=True)
+class Hold:
+    """A vehicle held (loitering for a predecessor) from `start_s` to `end_s`, mission seconds."""
+
+    vehicle: str
+    start_s: float
+    end_s: float
+
+
+@dataclass(frozen=True)
+class Replan:
+    """Plan revision `revision` (>= 1), recorded at mission time `time_s`, and why."""
+
+    revision: int
+    time_s: float
+    reason: str
+
+
+@dataclass(frozen=True)
+class LocalFrame:
+    """Kilometres east and north of a reference point (an equirectangular projection at its latitude)."""
+
+    ref_lat_deg: float
+    ref_lon_deg: float
+    ref_name: str
+
+    def km(self, lat_deg: Any, lon_deg: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(east_km, north_km) of the points."""
+        lat = np.asarray(lat_deg, dtype=float)
+        lon = np.asarray(lon_deg, dtype=float)
+        east = np.radians(lon - self.ref_lon_deg) * math.cos(math.radians(self.ref_lat_deg)) * _EARTH_RADIUS_M / 1000.0
+        north = np.radians(lat - self.ref_lat_deg) * _EARTH_RADIUS_M / 1000.0
+        return east, north
+
+    def degrees(self, east_km: Any, north_km: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(lat_deg, lon_deg) of points given in km east/north (the inverse of `km`)."""
+        north = np.asarray(north_km, dtype=float) * 1000.0 / _EARTH_RADIUS_M
+        east = np.asarray(east_km, dtype=float) * 1000.0 / (_EARTH_RADIUS_M * math.cos(math.radians(self.ref_lat_deg)))
+        return self.ref_lat_deg + np.degrees(north), self.ref_lon_deg + np.degrees(east)
+
+
+@dataclass(frozen=True)
+class RunEvents:
+    """Per vehicle: when it was lost or expended, its holds; the replans; the sink (lat, lon) if the scenario had one."""
+
+    lost_s: dict[str, float]
+    expended_s: dict[str, float]
+    holds: tuple[Hold, ...]
+    replans: tuple[Replan, ...]
+    sink: tuple[float, float] | None
+
+    def end_s(self, vehicle: str) -> float | None:
+        """When the vehicle stopped flying its mission (lost or expended), None if it flew to the end."""
+        ends = [t for t in (self.lost_s.get(vehicle), self.expended_s.get(vehicle)) if t is not None]
+        return min(ends) if ends else None
+
+
+def _sink(attachments: list[tuple[str, str, bytes]]) -> tuple[float, float] | None:
+    # the scenario the run recorded (its TOML attachment) says where the sink is; nothing else does
+    for _name, media_type, data in attachments:
+        if media_type != "application/toml":
+            continue
+        try:
+            sink = tomllib.loads(data.decode("utf-8")).get("tasks", {}).get("sink")
+        except (UnicodeDecodeError, tomllib.TOMLDecodeError, AttributeError):
+            return None
+        if isinstance(sink, dict) and all(isinstance(sink.get(k), (int, float)) for k in ("lat_deg", "lon_deg")):
+            return float(sink["lat_deg"]), float(sink["lon_deg"])
+    return None
+
+
+def run_events(run: RunLog, attachments: list[tuple[str, str, bytes]] | None = None) -> RunEvents:
+    """The events of `run`; `attachments` (name, media type, bytes) give the scenario's sink."""
+    lost: dict[str, float] = {}
+    for line in run.logs:
+        m = _LOST.match(str(line.get("message", "")))
+        if m and isinstance(line.get("time_s"), (int, float)):
+            lost.setdefault(m.group("vehicle"), float(line["time_s"]))
+    expended: dict[str, float] = {}
+    holds: list[Hold] = []
+    for vehicle, states in run.states.items():
+        start = None
+        for s in states:
+            t = s.get("time_s")
+            if not isinstance(t, (int, float)):
+                continue
+            if s.get("terminated") is True and vehicle not in expended:
+                expended[vehicle] = float(t)
+            if s.get("holding") is True and start is None:
+                start = float(t)
+            elif s.get("holding") is not True and start is not None:
+                holds.append(Hold(vehicle, start, float(t)))
+                start = None
+        if start is not None:
+            holds.append(Hold(vehicle, start, float(states[-1]["time_s"])))
+    replans = tuple(Replan(int(p["revision"]), float(p["time_s"]), str(p.get("reason", "")).removeprefix("replan: "))
+                    for p in run.plans if int(p.get("revision", 0)) >= 1)
+    return RunEvents(lost, expended, tuple(holds), replans, _sink(attachments or []))
+
+
+def local_frame(run: RunLog, targets: dict[str, tuple[float, float]]) -> LocalFrame:
+    """The map's reference: the first target (by name), else the first vehicle's first fix, else 0, 0."""
+    if targets:
+        name = sorted(targets)[0]
+        lat, lon = targets[name]
+        return LocalFrame(lat, lon, name)
+    for name in sorted(run.tracks):
+        track = run.tracks[name]
+        if track.time_s:
+            return LocalFrame(track.lat_deg[0], track.lon_deg[0], f"{name}'s start")
+    return LocalFrame(0.0, 0.0, "0 N 0 E")
+
+
+def position_at(track: Track, time_s: float) -> tuple[float, float, float]:
+    """(lat, lon, alt) of a track at `time_s`, interpolated (held at its ends)."""
+    return (float(np.interp(time_s, track.time_s, track.lat_deg)), float(np.interp(time_s, track.time_s, track.lon_deg)),
+            float(np.interp(time_s, track.time_s, track.alt_m)))
+
+
+def until(track: Track, end_s: float | None) -> Track:
+    """The track's fixes up to `end_s` (all of them for None): a vehicle's line stops where it was expended or lost."""
+    if end_s is None:
+        return track
+    n = int(np.searchsorted(np.asarray(track.time_s), end_s, side="right"))
+    n = max(n, min(1, len(track.time_s)))
+    return Track(track.time_s[:n], track.lat_deg[:n], track.lon_deg[:n], track.alt_m[:n])

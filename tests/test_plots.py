@@ -1,0 +1,114 @@
+"""Pins the pictures of a run as the matplotlib Figures logs.plot draws (lanes, markers, legend entries), not only
+their files: a hand-made run with a loss, a replan, a hold, an expended attacker and a vehicle in the sink."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+
+from logs.events import run_events
+from logs.plot import events_of, gantt_figure, map_figure, plot_run, profile_figure
+from logs.reader import load_run
+from logs.report import build_report
+from run_fixture import EXPENDED_S, HOLD_S, LOST_S, SINK, TARGET, record_run
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory):
+    return load_run(record_run(tmp_path_factory.mktemp("plots") / "tiny.mcap"))
+
+
+def _by_gid(fig) -> dict[str, list]:
+    out: dict[str, list] = {}
+    for artist in fig.findobj():
+        gid = artist.get_gid() if hasattr(artist, "get_gid") else None
+        if gid:
+            out.setdefault(gid, []).append(artist)
+    return out
+
+
+def _legend(ax) -> list[str]:
+    return [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_events_say_loss_expenditure_hold_replan_and_sink(run) -> None:
+    events = events_of(run)
+    assert events.lost_s == {"c": LOST_S} and events.expended_s == {"b": EXPENDED_S}
+    assert [(h.vehicle, h.start_s, h.end_s) for h in events.holds] == [("a", *HOLD_S)]
+    assert [(r.revision, r.time_s, r.reason) for r in events.replans] == [(1, 61.0, "c lost (scenario event)")]
+    assert events.sink == SINK and run_events(run).sink is None  # the sink comes from the scenario attachment
+
+
+def test_map_is_in_km_from_the_target_with_sink_loss_hold_and_each_revision_apart(run) -> None:
+    events = events_of(run)
+    fig, extent = map_figure(run, build_report(run), events)
+    ax = fig.axes[0]
+    assert ax.get_xlabel().startswith("km east of t1") and ax.get_ylabel() == "km north of t1"
+    found = _by_gid(fig)
+    (target,) = found["target:t1"]
+    assert (target.get_xdata()[0], target.get_ydata()[0]) == (0.0, 0.0) and target.get_marker() == "X"
+    # above every task marker drawn on the same spot
+    assert all(target.get_zorder() > m.get_zorder() for g, ms in found.items() if g.startswith("task:") for m in ms)
+    (sink,) = found["sink"]
+    assert sink.get_ydata()[0] == pytest.approx((SINK[0] - TARGET[0]) * np.pi / 180 * 6371.0088, rel=1e-6)
+    (lost,) = found["lost:c"]
+    track = run.tracks["c"]
+    assert lost.get_marker() == "x"
+    flown_c = found["flown:c"][0]
+    assert (flown_c.get_xdata()[-1], flown_c.get_ydata()[-1]) == pytest.approx((lost.get_xdata()[0], lost.get_ydata()[0]), abs=1e-9)
+    assert len(found["hold:a"]) == 1
+    # each plan revision's route in its own line style: r0 dashed, r1 dotted
+    assert found["plan:r0:a"][0].get_linestyle() == "--" and found["plan:r1:a"][0].get_linestyle() == ":"
+    assert "plan:r1:c" not in found  # the lost vehicle has no route in r1
+    # the expended attacker's flown line stops at its expenditure
+    b = found["flown:b"][0]
+    assert len(b.get_xdata()) == int(EXPENDED_S) + 1
+    legend = _legend(ax)
+    assert {"a", "b", "c", "flown", "plan r0", "plan r1", "classify", "attack", "verify", "target", "sink", "lost", "hold"} <= set(legend)
+    assert all(extent.covers(lat, lon) for lat, lon in zip(track.lat_deg, track.lon_deg))
+    plt.close(fig)
+
+
+def test_gantt_has_a_lane_per_vehicle_with_holds_loiter_tasks_arrows_loss_and_replan(run) -> None:
+    events = events_of(run)
+    fig = gantt_figure(run, build_report(run), events)
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.get_yticklabels()] == ["a", "b", "c"]
+    found = _by_gid(fig)
+    (hold,) = found["lane:a:hold"]
+    assert (hold.get_x(), hold.get_x() + hold.get_width(), hold.get_y() + hold.get_height() / 2) == pytest.approx((*HOLD_S, 0.0))
+    (loiter,) = found["lane:a:loiter"]
+    assert 205.0 < loiter.get_x() <= 260.0 and loiter.get_x() + loiter.get_width() == pytest.approx(300.0)
+    (transit_b,) = found["lane:b:transit"]
+    assert transit_b.get_x() + transit_b.get_width() == pytest.approx(EXPENDED_S) and "lane:b:loiter" not in found
+    (transit_c,) = found["lane:c:transit"]
+    assert transit_c.get_x() + transit_c.get_width() == pytest.approx(LOST_S)
+    markers = {g: m[0] for g, m in found.items() if g.startswith("task:")}
+    assert {g: (m.get_marker(), m.get_xdata()[0], m.get_ydata()[0]) for g, m in markers.items()} == {
+        "task:t1:classify": ("o", 101.0, 0), "task:t1:attack": ("^", EXPENDED_S, 1), "task:t1:verify": ("s", 205.0, 0)}
+    # precedence between vehicles: classify (a) -> attack (b) -> verify (a)
+    assert {"arrow:t1:classify>attack", "arrow:t1:attack>verify"} <= set(found)
+    assert found["lost:c"][0].get_xdata()[0] == LOST_S and found["replan:r1"][0].get_xdata()[0] == 61.0
+    assert ax.get_xlim()[0] <= 0.0 and ax.get_xlim()[1] >= 300.0  # no clipped bar
+    assert {"transit (vehicle colour)", "hold", "sink loiter", "classify", "attack", "verify", "precedence (between vehicles)",
+            "vehicle lost", "replan"} <= set(_legend(ax))
+    plt.close(fig)
+
+
+def test_profile_says_amsl_and_stops_a_line_where_its_vehicle_ended(run) -> None:
+    fig = profile_figure(run, events_of(run))
+    alt, speed = fig.axes
+    assert "AMSL" in alt.get_ylabel()
+    found = _by_gid(fig)
+    assert max(found["alt:b"][0].get_xdata()) == EXPENDED_S and max(found["alt:c"][0].get_xdata()) == LOST_S
+    assert max(found["alt:a"][0].get_xdata()) == 300.0 and max(found["speed:b"][0].get_xdata()) == EXPENDED_S
+    assert _legend(alt) == ["a", "b", "c"]
+    plt.close(fig)
+
+
+def test_plot_run_writes_the_three_pictures(run, tmp_path: Path) -> None:
+    plots = plot_run(run, tmp_path)
+    assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in plots.paths)
