@@ -132,6 +132,13 @@ class LegPerformance:
         """Air-frame turn radius at the bank limit, metres."""
         return self.tas_m_s / math.radians(self.turn_rate_deg_s)
 
+    def at_airspeed(self, tas_m_s: float) -> LegPerformance:
+        """The same aircraft flown at `tas_m_s`: at the same bank limit the turn rate goes as 1 / airspeed
+        (so the radius as airspeed squared); what a paced aircraft turns with."""
+        if tas_m_s == self.tas_m_s:
+            return self
+        return replace(self, tas_m_s=tas_m_s, turn_rate_deg_s=self.turn_rate_deg_s * self.tas_m_s / tas_m_s)
+
 
 def altitude_time_s(perf: LegPerformance, start_alt_m: float, task_alt_m: float) -> float:
     """Time to come within ALT_AIM_M of the task altitude at the guidance's constant climb/sink rate."""

@@ -513,12 +513,24 @@ class Executive:
                 eta += max(0.0, ready - (now + remaining))
         return eta
 
+    def _airspeed_m_s(self, name: str) -> float | None:
+        """The airspeed vehicle `name` was last told to fly (its cruise until paced)."""
+        track = self.tracks.get(name)
+        if track is not None and track.commanded_airspeed_m_s is not None:
+            return track.commanded_airspeed_m_s
+        return self.cruise_m_s.get(name)
+
     def _remaining_s(self, name: str, st: Any, item: MissionItem) -> float | None:
-        """Model seconds at cruise from where vehicle `name` is to the acceptance of `item` (None: unknown), in
-        the wind the vehicle meets (its estimate, once there is one), not the forecast's."""
+        """Model seconds from where vehicle `name` is to the acceptance of `item` (None: unknown), at the airspeed
+        it was told to fly and with the turns that airspeed gives (a paced aircraft turns tighter: timed at
+        cruise, a point it reaches turning the short way would be timed the long way round), in the wind the
+        vehicle meets (its estimate, once there is one), not the forecast's."""
         perf = self.performance.get(name)
         if perf is None or not math.isfinite(st.heading_deg):
             return None
+        airspeed = self._airspeed_m_s(name)
+        if airspeed is not None and airspeed > 0.0:
+            perf = perf.at_airspeed(airspeed)
         wind = self.wind
         est = self.tracks[name].wind_m_s if name in self.tracks else None
         if est is not None:
@@ -575,6 +587,7 @@ class Executive:
         # the height change the path was planned for must still fit: never faster than what leaves the
         # remaining climb or descent its time; no faster than cruise before the last point of a leg
         top = self.max_airspeed_m_s.get(name, cruise)
+        flying = self._airspeed_m_s(name) or cruise  # what `remaining` is timed at
         if not is_task or not self._heading_for(st, item):
             # faster than cruise only on the final straight: a faster turn is a wider one (radius ~ v²),
             # which the path was not planned for
@@ -582,8 +595,8 @@ class Executive:
         elif math.isfinite(st.alt_m):
             need_s = altitude_time_s(self.performance[name], st.alt_m, self._item_alt_m(mission, item))
             if need_s > 0.0:
-                top = min(top, max(cruise, cruise * remaining / need_s))
-        airspeed = self._paced_airspeed_m_s(now, remaining, cruise, schedule_s)
+                top = min(top, max(cruise, flying * remaining / need_s))
+        airspeed = self._paced_airspeed_m_s(now, remaining, flying, schedule_s)
         if track.holding is None:
             self._pace(name, track, None if airspeed is None else min(top, airspeed))
         if not is_task or not blocked:
@@ -631,8 +644,8 @@ class Executive:
         return float(item.z) + (mission.home_alt_m if relative else 0.0)
 
     @staticmethod
-    def _paced_airspeed_m_s(now_s: float, remaining_s: float, cruise_m_s: float, target_s: float | None) -> float | None:
-        """The airspeed that reaches the item `remaining_s` ahead at cruise at `target_s` (None: no time to keep).
+    def _paced_airspeed_m_s(now_s: float, remaining_s: float, airspeed_m_s: float, target_s: float | None) -> float | None:
+        """The airspeed that reaches the item `remaining_s` ahead at `airspeed_m_s` at `target_s` (None: no time to keep).
 
         The air path is about the same at any airspeed, so its time scales inversely with it; `_pace`
         clips to the vehicle's range, so one that cannot be on time is as near as it can be."""
@@ -641,7 +654,7 @@ class Executive:
         slack_s = target_s - now_s
         if slack_s <= 0.0:
             return math.inf
-        return cruise_m_s * remaining_s / slack_s
+        return airspeed_m_s * remaining_s / slack_s
 
     def _pace(self, name: str, track: _VehicleTrack, airspeed_m_s: float | None) -> None:
         """Command `airspeed_m_s` (None: back to cruise), clipped to [min, max], when it differs enough."""

@@ -1413,9 +1413,7 @@ class SimVehicle:
             nav.turn_left_deg -= abs((s.heading_deg - nav.last_heading_deg + 180.0) % 360.0 - 180.0)
             nav.last_heading_deg = s.heading_deg
         if nav.turn_sign is None or nav.turn_left_deg < 0.0:
-            perf = dataclasses.replace(self._approach_perf, tas_m_s=self.target_airspeed_m_s,
-                                       turn_rate_deg_s=self._approach_perf.turn_rate_deg_s * self._approach_perf.tas_m_s
-                                       / self.target_airspeed_m_s)
+            perf = self._approach_perf.at_airspeed(self.target_airspeed_m_s)
             nav.turn_sign, angle = approach_turn(s.lat_deg, s.lon_deg, s.heading_deg, self._GeoPoint(lat, lon), perf,
                                                  self.config.wind_speed_m_s, self.config.wind_from_deg)
             nav.turn_left_deg, nav.last_heading_deg = angle + TURN_REDECIDE_DEG, s.heading_deg
