@@ -304,7 +304,8 @@ def gantt_figure(run: RunLog, report: Report, events: RunEvents) -> Figure:
         times.append(r.time_s)
     span = max(times) - min(times)
     ax.set_xlim(min(times) - 0.02 * span, max(times) + 0.04 * span + 1.0)
-    ax.set_ylim(len(vehicles) - 0.2 + 0.6, -0.8)
+    room = 0.9 if events.lost_s or events.replans else 0.0  # below the lanes: the loss and replan labels
+    ax.set_ylim(len(vehicles) - 0.5 + room, -0.8)
     ax.set_yticks(range(len(vehicles)))
     ax.set_yticklabels(vehicles)
     ax.set_xlabel("mission time, s")
