@@ -11,7 +11,8 @@ from typing import Any
 
 import numpy as np
 
-from logs.reader import RunLog, Track
+from logs.reader import RunLog, Track, open_log
+from logs.report import Report
 
 # mean Earth radius: the local east/north projection of a map a few tens of km wide (error well under 0.1 %)
 _EARTH_RADIUS_M = 6_371_008.8
@@ -145,3 +146,82 @@ def until(track: Track, end_s: float | None) -> Track:
     n = int(np.searchsorted(np.asarray(track.time_s), end_s, side="right"))
     n = max(n, min(1, len(track.time_s)))
     return Track(track.time_s[:n], track.lat_deg[:n], track.lon_deg[:n], track.alt_m[:n])
+
+
+def planned_routes(run: RunLog) -> tuple[list[tuple[int, dict[str, np.ndarray]]], dict[str, tuple[float, float]]]:
+    """[(plan revision, vehicle -> (k, 2) array of (lon, lat))] of every /routes message; target -> (lat, lon).
+
+    The k-th /routes message is the route of the k-th plan (mission/run.py records them together)."""
+    revisions = [int(p.get("revision", k)) for k, p in enumerate(run.plans)]
+    out: list[tuple[int, dict[str, np.ndarray]]] = []
+    targets: dict[str, tuple[float, float]] = {}
+    for k, collection in enumerate(run.routes):
+        tracks: dict[str, np.ndarray] = {}
+        for feature in collection.get("features", []):
+            geometry = feature.get("geometry") or {}
+            properties = feature.get("properties") or {}
+            if geometry.get("type") == "LineString" and "vehicle" in properties:
+                tracks[properties["vehicle"]] = np.asarray(geometry.get("coordinates", []), dtype=float).reshape(-1, 2)
+            elif geometry.get("type") == "Point" and "target" in properties:
+                lon, lat = geometry["coordinates"][:2]
+                targets[properties["target"]] = (float(lat), float(lon))
+        out.append((revisions[k] if k < len(revisions) else k, tracks))
+    return out, targets
+
+
+def task_points(run: RunLog, report: Report) -> list[tuple[str, str, str, float, float]]:
+    """(target, task, vehicle, lat, lon) of every executed task: its event's point, else the track at that time."""
+    points = []
+    located = {(e["target"], e["task"]): e for e in run.tasks if e["event"] == "done" and "lat_deg" in e and "lon_deg" in e}
+    for row in report.tasks:
+        if row.executed_s is None:
+            continue
+        vehicle = row.executed_by or row.vehicle
+        event = located.get((row.target, row.task))
+        if event is not None:
+            points.append((row.target, row.task, vehicle, float(event["lat_deg"]), float(event["lon_deg"])))
+            continue
+        track = run.tracks.get(vehicle)
+        if track is None:
+            continue
+        lat, lon, _ = position_at(track, row.executed_s)
+        points.append((row.target, row.task, vehicle, lat, lon))
+    return points
+
+
+def lane_spans(run: RunLog, report: Report, events: RunEvents, vehicle: str) -> list[tuple[str, float, float]]:
+    """(kind, start_s, end_s) of a vehicle's lane: transit, then (a sink vehicle) its loiter in the sink; holds apart."""
+    track = run.tracks.get(vehicle)
+    if track is None or not track.time_s:
+        return []
+    start, last = float(track.time_s[0]), float(track.time_s[-1])
+    end = events.end_s(vehicle)
+    if end is not None:
+        return [("transit", start, end)]
+    done = [r.executed_s for r in report.tasks if (r.executed_by or r.vehicle) == vehicle and r.executed_s is not None]
+    loiter_from = max(done, default=start)
+    if events.sink is not None:
+        # in the sink from the first fix within 1.5 km of it after the last task
+        frame = LocalFrame(events.sink[0], events.sink[1], "sink")
+        x, y = frame.km(track.lat_deg, track.lon_deg)
+        near = np.nonzero((np.hypot(x, y) < 1.5) & (np.asarray(track.time_s) >= loiter_from))[0]
+        loiter_from = float(track.time_s[near[0]]) if len(near) else last
+    return [("transit", start, loiter_from), ("loiter", loiter_from, last)] if loiter_from < last else [("transit", start, last)]
+
+
+def events_of(run: RunLog) -> RunEvents:
+    """The run's events, with the sink from the scenario the log carries (read from its file)."""
+    try:
+        attachments = [(a.name, a.media_type, a.data) for a in open_log(run.info.path).attachments()]
+    except Exception:  # noqa: BLE001 - a log without readable attachments still draws, without its sink
+        attachments = []
+    return run_events(run, attachments)
+
+
+# matplotlib's tab10, by sorted vehicle name: the PNGs, the HTML report and the Foxglove layout agree
+TAB10 = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+
+
+def vehicle_colors(names: list[str]) -> dict[str, str]:
+    """Each vehicle's colour (hex), in the order given (RunLog.vehicles is sorted)."""
+    return {name: TAB10[k % len(TAB10)] for k, name in enumerate(names)}

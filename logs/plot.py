@@ -18,9 +18,9 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 from logs.errors import OutputError  # noqa: E402
-from logs.events import LocalFrame, RunEvents, local_frame, position_at, run_events, until  # noqa: E402
+from logs.events import RunEvents, events_of, vehicle_colors, lane_spans, local_frame, planned_routes, position_at, run_events, task_points, until  # noqa: E402
 from logs.files import atomic_open, check_output  # noqa: E402
-from logs.reader import RunLog, open_log  # noqa: E402
+from logs.reader import RunLog  # noqa: E402
 from logs.report import Report, build_report  # noqa: E402
 
 MAP_PNG = "map.png"
@@ -64,9 +64,8 @@ def _save(fig: Any, path: Path) -> None:
         fig.savefig(f, format="png", dpi=_DPI)
 
 
-def _colors(names: list[str]) -> dict[str, object]:
-    cmap = plt.get_cmap("tab10" if len(names) <= 10 else "tab20")
-    return {name: cmap(i % cmap.N) for i, name in enumerate(names)}
+def _colors(names: list[str]) -> dict[str, str]:
+    return vehicle_colors(names)
 
 
 # the planned route of each plan revision: r0 dashed, r1 dotted, r2 dash-dot, ... (the flown track is solid)
@@ -80,63 +79,13 @@ def _revision_style(revision: int) -> Any:
     return _REVISION_STYLES[revision % len(_REVISION_STYLES)]
 
 
-def _planned_routes(run: RunLog) -> tuple[list[tuple[int, dict[str, np.ndarray]]], dict[str, tuple[float, float]]]:
-    """[(plan revision, vehicle -> (k, 2) array of (lon, lat))] of every /routes message; target -> (lat, lon).
-
-    The k-th /routes message is the route of the k-th plan (mission/run.py records them together)."""
-    revisions = [int(p.get("revision", k)) for k, p in enumerate(run.plans)]
-    out: list[tuple[int, dict[str, np.ndarray]]] = []
-    targets: dict[str, tuple[float, float]] = {}
-    for k, collection in enumerate(run.routes):
-        tracks: dict[str, np.ndarray] = {}
-        for feature in collection.get("features", []):
-            geometry = feature.get("geometry") or {}
-            properties = feature.get("properties") or {}
-            if geometry.get("type") == "LineString" and "vehicle" in properties:
-                tracks[properties["vehicle"]] = np.asarray(geometry.get("coordinates", []), dtype=float).reshape(-1, 2)
-            elif geometry.get("type") == "Point" and "target" in properties:
-                lon, lat = geometry["coordinates"][:2]
-                targets[properties["target"]] = (float(lat), float(lon))
-        out.append((revisions[k] if k < len(revisions) else k, tracks))
-    return out, targets
-
-
-def _task_points(run: RunLog, report: Report) -> list[tuple[str, str, str, float, float]]:
-    """(target, task, vehicle, lat, lon) of every executed task: its event's point, else the track at that time."""
-    points = []
-    located = {(e["target"], e["task"]): e for e in run.tasks if e["event"] == "done" and "lat_deg" in e and "lon_deg" in e}
-    for row in report.tasks:
-        if row.executed_s is None:
-            continue
-        vehicle = row.executed_by or row.vehicle
-        event = located.get((row.target, row.task))
-        if event is not None:
-            points.append((row.target, row.task, vehicle, float(event["lat_deg"]), float(event["lon_deg"])))
-            continue
-        track = run.tracks.get(vehicle)
-        if track is None:
-            continue
-        lat, lon, _ = position_at(track, row.executed_s)
-        points.append((row.target, row.task, vehicle, lat, lon))
-    return points
-
-
-def events_of(run: RunLog) -> RunEvents:
-    """The run's events, with the sink from the scenario the log carries (read from its file)."""
-    try:
-        attachments = [(a.name, a.media_type, a.data) for a in open_log(run.info.path).attachments()]
-    except Exception:  # noqa: BLE001 - a log without readable attachments still draws, without its sink
-        attachments = []
-    return run_events(run, attachments)
-
-
 def map_figure(run: RunLog, report: Report, events: RunEvents) -> tuple[Figure, MapExtent]:
     """The map in km east/north of the first target: each plan revision's route (r0 dashed, r1 dotted, ...), the
     flown tracks (solid, up to where the vehicle was expended or lost), targets, task points, the sink, losses and
     holds. Artists carry gids ("target:t1", "sink", "lost:uav2", "hold:uav4", "plan:r1:uav1", "flown:uav1")."""
     vehicles = run.vehicles
     colors = _colors(vehicles)
-    routes, targets = _planned_routes(run)
+    routes, targets = planned_routes(run)
     frame = local_frame(run, targets)
     fig, ax = plt.subplots(figsize=(11, 8))
     xs: list[np.ndarray] = []
@@ -173,7 +122,7 @@ def map_figure(run: RunLog, report: Report, events: RunEvents) -> tuple[Figure, 
             lat, lon, _ = position_at(track, hold.start_s)
             draw(lat, lon, marker="o", markersize=11, markerfacecolor="none", markeredgecolor=_HOLD_COLOR, markeredgewidth=2.2,
                  linestyle="none", zorder=5, gid=f"hold:{hold.vehicle}")
-    for target, task, vehicle, lat, lon in _task_points(run, report):
+    for target, task, vehicle, lat, lon in task_points(run, report):
         # hollow and wider than the target's X, which is drawn over them: both stay visible
         draw(lat, lon, marker=_TASK_MARKERS.get(task, "*"), markerfacecolor="none", markeredgecolor=colors.get(vehicle, "black"),
              markersize=20, markeredgewidth=1.8, linestyle="none", zorder=4, gid=f"task:{target}:{task}")
@@ -223,26 +172,6 @@ def map_figure(run: RunLog, report: Report, events: RunEvents) -> tuple[Figure, 
     return fig, MapExtent(float(lon0), float(lon1), float(lat0), float(lat1))
 
 
-def _lane_spans(run: RunLog, report: Report, events: RunEvents, vehicle: str) -> list[tuple[str, float, float]]:
-    """(kind, start_s, end_s) of a vehicle's lane: transit, then (a sink vehicle) its loiter in the sink; holds apart."""
-    track = run.tracks.get(vehicle)
-    if track is None or not track.time_s:
-        return []
-    start, last = float(track.time_s[0]), float(track.time_s[-1])
-    end = events.end_s(vehicle)
-    if end is not None:
-        return [("transit", start, end)]
-    done = [r.executed_s for r in report.tasks if (r.executed_by or r.vehicle) == vehicle and r.executed_s is not None]
-    loiter_from = max(done, default=start)
-    if events.sink is not None:
-        # in the sink from the first fix within 1.5 km of it after the last task
-        frame = LocalFrame(events.sink[0], events.sink[1], "sink")
-        x, y = frame.km(track.lat_deg, track.lon_deg)
-        near = np.nonzero((np.hypot(x, y) < 1.5) & (np.asarray(track.time_s) >= loiter_from))[0]
-        loiter_from = float(track.time_s[near[0]]) if len(near) else last
-    return [("transit", start, loiter_from), ("loiter", loiter_from, last)] if loiter_from < last else [("transit", start, last)]
-
-
 def gantt_figure(run: RunLog, report: Report, events: RunEvents) -> Figure:
     """One lane per vehicle: transit, hold and sink-loiter segments, its executed tasks (classify o, attack ^, verify s;
     red edge outside the window) on their planned windows, precedence arrows between vehicles, the loss and replan
@@ -255,7 +184,7 @@ def gantt_figure(run: RunLog, report: Report, events: RunEvents) -> Figure:
     times: list[float] = [0.0]
     for name in vehicles:
         y = lane[name]
-        for kind, t0, t1 in _lane_spans(run, report, events, name):
+        for kind, t0, t1 in lane_spans(run, report, events, name):
             bar = ax.barh(y, max(t1 - t0, 1e-9), left=t0, height=0.5, color=colors[name] if kind == "transit" else _LOITER_COLOR,
                           alpha=0.45 if kind == "transit" else 0.6, edgecolor=colors[name], linewidth=0.8)
             bar.patches[0].set_gid(f"lane:{name}:{kind}")

@@ -8,6 +8,7 @@ import json
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Optional
 
 import typer
 
@@ -93,6 +94,8 @@ def info_command(file: Path = _FILE) -> None:
 def report_command(
     file: Path = _FILE,
     as_json: bool = typer.Option(False, "--json", help="Print only the report JSON on stdout."),
+    html_out: Optional[Path] = typer.Option(None, "--html", help="Also write the report as one self-contained HTML page "
+                                            "(summary, tasks, map, vehicle lanes, altitude and airspeed; no network needed)."),
 ) -> None:
     """Plan against execution per task and vehicle, and a summary; exit 1 when a planned task was never executed."""
     with _busy(f"reading {file}"):
@@ -103,6 +106,11 @@ def report_command(
         # nothing planned and nothing done is no run to report on ("0/0 tasks executed" would read as success)
         lost = f": {report.missing}" if report.missing else ""
         raise LogFileError(f"{file}: expected a recorded run (a /plan message and its tasks), found no plan and no task{lost}")
+    if html_out is not None:
+        from logs.html import write_html  # noqa: PLC0415 - bokeh: only the command that writes a page pays for it
+
+        with _busy(f"writing {html_out}"), _shape_errors(file):
+            write_html(run, report, html_out)
     if as_json:
         typer.echo(json.dumps(report.to_json(), indent=1))
         if report.missing:

@@ -1,0 +1,132 @@
+"""Pins `avops logs report RUN.mcap --html OUT.html`: one self-contained page that headless Chromium (driven over its
+DevTools protocol) opens with no console error and no network request, every section drawn."""
+
+from __future__ import annotations
+
+import base64
+import io
+import json
+import os
+import re
+import shutil
+import subprocess
+import time
+import urllib.request
+from pathlib import Path
+
+import matplotlib.image
+import numpy as np
+import pytest
+
+from logs.html import SECTIONS
+from mission.cli import main
+from run_fixture import record_run
+
+# every element of a section, into the shadow roots Bokeh draws in: its table rows and canvases
+_DOM_PROBE = """(() => {
+  const walk = (node, out) => { for (const el of node.querySelectorAll('*')) {
+      if (el.tagName === 'TR') out.rows += 1; if (el.tagName === 'CANVAS') out.canvases += 1;
+      if (el.shadowRoot) walk(el.shadowRoot, out); } return out; };
+  const out = {};
+  for (const s of document.querySelectorAll('section')) out[s.id] = walk(s, {rows: 0, canvases: 0});
+  out.idle = typeof Bokeh !== 'undefined' && Bokeh.documents.length > 0 && Bokeh.documents.every(d => d.is_idle);
+  return JSON.stringify(out); })()"""
+
+
+def _chromium() -> str | None:
+    return os.environ.get("AVOPS_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.fixture(scope="module")
+def page(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    tmp = tmp_path_factory.mktemp("html")
+    log = record_run(tmp / "tiny.mcap")
+    with pytest.raises(SystemExit) as info:
+        main(["logs", "report", str(log), "--html", str(tmp / "report.html")])
+    assert info.value.code == 0
+    return tmp / "report.html"
+
+
+def test_the_page_is_self_contained(page: Path) -> None:
+    text = page.read_text(encoding="utf-8")
+    assert not re.search(r"<script[^>]*\ssrc=|<link[^>]*\shref=", text)  # BokehJS is inlined, nothing is fetched
+    assert [m for m in re.findall(r'<section id="(\w+)">', text)] == [sid for sid, _ in SECTIONS]
+
+
+class DevTools:
+    """One page of a headless Chromium, over the DevTools protocol (websockets, 127.0.0.1)."""
+
+    def __init__(self, binary: str, profile: Path) -> None:
+        self.proc = subprocess.Popen([binary, "--headless=new", "--no-sandbox", "--disable-gpu", "--remote-debugging-address=127.0.0.1",
+                                      "--remote-debugging-port=0", f"--user-data-dir={profile}", "--window-size=1200,900", "about:blank"],
+                                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 60
+        url = None
+        while url is None and time.monotonic() < deadline:
+            line = self.proc.stderr.readline()
+            if not line and self.proc.poll() is not None:
+                raise RuntimeError(f"chromium exited with {self.proc.returncode}")
+            m = re.search(r"DevTools listening on ws://127\.0\.0\.1:(\d+)/", line)
+            if m:
+                targets = json.load(urllib.request.urlopen(f"http://127.0.0.1:{m.group(1)}/json/list", timeout=10))
+                url = next(t["webSocketDebuggerUrl"] for t in targets if t["type"] == "page")
+        from websockets.sync.client import connect
+
+        self.ws = connect(url, max_size=None, open_timeout=10)
+        self.events: list[dict] = []
+        self.n = 0
+
+    def call(self, method: str, **params: object) -> dict:
+        self.n += 1
+        self.ws.send(json.dumps({"id": self.n, "method": method, "params": params}))
+        while True:
+            msg = json.loads(self.ws.recv(timeout=30))
+            if msg.get("id") == self.n:
+                assert "error" not in msg, msg
+                return msg["result"]
+            self.events.append(msg)
+
+    def wait_for(self, method: str) -> None:
+        while not any(e.get("method") == method for e in self.events):
+            self.events.append(json.loads(self.ws.recv(timeout=30)))
+
+    def close(self) -> None:
+        self.ws.close()
+        self.proc.terminate()
+        self.proc.wait(timeout=20)
+
+
+def test_chromium_draws_every_section_without_a_console_error(page: Path, tmp_path: Path) -> None:
+    binary = _chromium()
+    if binary is None:
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail("no Chromium (chromium or chromium-browser on PATH, or $AVOPS_CHROMIUM): .ci/run installs Debian's chromium")
+        pytest.skip("no Chromium found (chromium or chromium-browser on PATH, or $AVOPS_CHROMIUM): apt-get install chromium")
+    browser = DevTools(binary, tmp_path / "profile")
+    try:
+        for domain in ("Runtime", "Log", "Page", "Network"):
+            browser.call(f"{domain}.enable")
+        browser.call("Page.navigate", url=page.as_uri())
+        browser.wait_for("Page.loadEventFired")
+        drawn = {}
+        for _ in range(100):  # BokehJS draws after the load event
+            drawn = json.loads(browser.call("Runtime.evaluate", expression=_DOM_PROBE, returnByValue=True)["result"]["value"])
+            if drawn["idle"]:
+                break
+            time.sleep(0.1)
+        shot = base64.b64decode(browser.call("Page.captureScreenshot", format="png", captureBeyondViewport=True)["data"])
+    finally:
+        browser.close()
+    assert drawn.pop("idle") is True
+    assert drawn["summary"]["rows"] >= 7 and drawn["tasks"]["rows"] == 1 + 3  # the header and the three tasks
+    assert all(drawn[sid]["canvases"] >= 1 for sid in ("map", "gantt", "profile")), drawn
+    errors = [e["params"] for e in browser.events if e.get("method") == "Runtime.exceptionThrown"
+              or (e.get("method") == "Runtime.consoleAPICalled" and e["params"]["type"] in ("error", "assert"))
+              or (e.get("method") == "Log.entryAdded" and e["params"]["entry"]["level"] == "error")]
+    assert errors == []
+    fetched = {e["params"]["request"]["url"].split(":", 1)[0] for e in browser.events if e.get("method") == "Network.requestWillBeSent"}
+    assert fetched <= {"file", "data", "blob"}, fetched
+    image = matplotlib.image.imread(io.BytesIO(shot), format="png")
+    assert image.shape[0] > 1500 and image.shape[1] >= 1000  # the whole page, every section
+    rgb = (image[..., :3] * 255).astype(np.uint8).reshape(-1, 3)
+    assert len(np.unique(rgb, axis=0)) > 100
