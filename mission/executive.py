@@ -480,8 +480,8 @@ class Executive:
         return True, max(predicted, now) + self.separation_s
 
     def _predict_s(self, vehicle: str, target: str, task: str, depth: int) -> float | None:
-        """When `vehicle` will do `task` at `target`: now + the model's time for the rest of its way there at
-        cruise (no earlier than the ready time of the task it holds for, nor than the plan)."""
+        """When `vehicle` will do `task` at `target`: now + the model's time for the rest of its way there at the
+        airspeed it flies (no earlier than the ready time of the task it holds for, nor than the plan)."""
         st = self.dispatcher.state(vehicle)
         m = self.missions.get(vehicle)
         now = self.vehicle_time_s(vehicle)
@@ -492,9 +492,8 @@ class Executive:
         seq = next((i for i, r in enumerate(m.roles) if r.kind is RoleKind.TASK and r.target == target and r.task == task), None)
         if seq is None or seq < st.current_seq:
             return planned
-        cur = m.roles[st.current_seq]
-        remaining = self._remaining_s(vehicle, st, m.items[st.current_seq]) if cur.flown_time_s is not None else None
-        item = m.items[st.current_seq]
+        cur, item = m.roles[st.current_seq], m.items[st.current_seq]
+        remaining = self._remaining_s(vehicle, st, item) if cur.flown_time_s is not None else None
         if seq == st.current_seq and inverse_deg(st.lat_deg, st.lon_deg, item.lat_deg, item.lon_deg).distance_m < 3.0 * ACCEPTANCE_RADIUS_M:
             # at the point, its done on the way (telemetry lags): not the loop back the model times from past it
             remaining = 0.0

@@ -1373,7 +1373,7 @@ class SimVehicle:
                     self._reach(seq, f"Passed waypoint #{seq} dist {dist:.0f}m")
                     return True
                 return False
-            self._turn_toward(nav, dist)
+            self._turn_toward(nav)
             return False
         if nav.kind == "loiter_time":
             if nav.loiter_start_s is None:
@@ -1395,7 +1395,7 @@ class SimVehicle:
             return True
         return False  # loiter_unlim, rtl: never done
 
-    def _turn_toward(self, nav: _Nav, dist_m: float) -> None:
+    def _turn_toward(self, nav: _Nav) -> None:
         """Waypoint approach: a bank-limited turn toward the point, then the straight line to it.
 
         The turn goes the way the model's minimum-time path goes (`dynamics.task_geometry.approach_turn`,
