@@ -134,15 +134,22 @@ def _dynamics_digest() -> str:
     return h.hexdigest()
 
 
-def flight_table(sc: Scenario, opts: RunOptions, scenario_text: bytes) -> dict[str, Any]:
-    """The scenario's flight-time table, cached on disk by scenario content and options."""
+def table_cache_path(sc: Scenario, opts: RunOptions, scenario_text: bytes) -> Path:
+    """Where `flight_table` caches the scenario's table: keyed by scenario content, options and dynamics."""
     method = opts.method or sc.environment.method.value
     seed = sc.environment.seed if opts.seed is None else opts.seed
     env = sc.environment
     key_src = json.dumps({"scenario": hashlib.sha256(scenario_text).hexdigest(), "method": method, "seed": seed,
                           "env": [env.wind_speed_m_s, env.wind_from_deg, env.turbulence.value], "format": 2,
                           "dynamics": _dynamics_digest()})
-    path = _cache_dir() / (hashlib.sha256(key_src.encode()).hexdigest()[:32] + ".json")
+    return _cache_dir() / (hashlib.sha256(key_src.encode()).hexdigest()[:32] + ".json")
+
+
+def flight_table(sc: Scenario, opts: RunOptions, scenario_text: bytes) -> dict[str, Any]:
+    """The scenario's flight-time table, cached on disk by scenario content and options."""
+    method = opts.method or sc.environment.method.value
+    seed = sc.environment.seed if opts.seed is None else opts.seed
+    path = table_cache_path(sc, opts, scenario_text)
     if opts.table_cache and path.exists():
         # the cache is ours, not the user's: an entry whose table does not match its digest (`{}`, cut, edited) is
         # rebuilt, never blamed on the scenario (a digest: validating a 30x40 table costs minutes)
@@ -307,13 +314,16 @@ class Run:
     def execute(self) -> RunResult:
         """Run the whole loop; always stops the fleet and closes the MCAP."""
         t0 = time.perf_counter()
+        timed_now = not (self.opts.table_cache and table_cache_path(self.sc, self.opts, self.scenario_text).exists())
         table = flight_table(self.sc, self.opts, self.scenario_text)
         self.timings_s["table"] = time.perf_counter() - t0
         t1 = time.perf_counter()
         problem = Problem.from_table(table, source=f"{self.scenario_path} (flight-time table)")
         plan = solve(problem, self.settings)  # InfeasibleError: exit 1 with the reason
         self.timings_s["plan"] = time.perf_counter() - t1
-        if self.sc.events:
+        if self.sc.events and timed_now and table.get("meta", {}).get("method") == "model":
+            self.timings_s["model_table_idle"] = self.timings_s["table"]
+        elif self.sc.events:
             # a replan's model table costs what the whole scenario's does: timed now, while no clock runs, so
             # that the first replan's straight-on budget is known (a cached table was timed at nothing)
             t2 = time.perf_counter()
