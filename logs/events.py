@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from logs.reader import RunLog, Track, open_log
+from logs.topics import vehicle_colors  # noqa: F401 - the pictures' and the report's colours
 from logs.report import Report
 
 # mean Earth radius: the local east/north projection of a map a few tens of km wide (error well under 0.1 %)
@@ -216,12 +217,3 @@ def events_of(run: RunLog) -> RunEvents:
     except Exception:  # noqa: BLE001 - a log without readable attachments still draws, without its sink
         attachments = []
     return run_events(run, attachments)
-
-
-# matplotlib's tab10, by sorted vehicle name: the PNGs, the HTML report and the Foxglove layout agree
-TAB10 = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
-
-
-def vehicle_colors(names: list[str]) -> dict[str, str]:
-    """Each vehicle's colour (hex), in the order given (RunLog.vehicles is sorted)."""
-    return {name: TAB10[k % len(TAB10)] for k, name in enumerate(names)}

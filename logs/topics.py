@@ -358,28 +358,42 @@ def schema(name: str) -> dict[str, Any]:
     return json.loads(schema_bytes(name))
 
 
+# matplotlib's tab10, by sorted vehicle name: the PNGs, the HTML report and the Foxglove layout agree
+TAB10 = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+
+
+def vehicle_colors(names: list[str]) -> dict[str, str]:
+    """Each vehicle's colour (hex), in the order given (RunLog.vehicles is sorted)."""
+    return {name: TAB10[k % len(TAB10)] for k, name in enumerate(names)}
+
+
 def routes_geojson(
     tracks: Mapping[str, Sequence[tuple[float, float]]],
     targets: Mapping[str, tuple[float, float]] | None = None,
+    colors: Mapping[str, str] | None = None,
 ) -> dict[str, Any]:
     """A GeoJSON FeatureCollection of planned tracks and targets, the form /routes carries.
 
     `tracks` maps a vehicle name to its planned track as (lat_deg, lon_deg) points;
     `targets` maps a target name to its (lat_deg, lon_deg). GeoJSON orders coordinates
     [lon, lat]; the report reads LineStrings with a `vehicle` property and Points with a
-    `target` property.
+    `target` property. Each feature carries `name` and a Leaflet `style`, which Foxglove's Map
+    panel draws: a route dashed in its vehicle's colour (`colors`, default `vehicle_colors` of
+    the sorted track names, as the PNGs colour them), a target black.
     """
+    colors = dict(colors) if colors is not None else vehicle_colors(sorted(tracks))
     features: list[dict[str, Any]] = []
     for vehicle, points in tracks.items():
         features.append({
             "type": "Feature",
-            "properties": {"vehicle": vehicle, "kind": "planned track"},
+            "properties": {"vehicle": vehicle, "kind": "planned track", "name": f"{vehicle} planned route",
+                           "style": {"color": colors.get(vehicle, "#7f7f7f"), "weight": 3, "opacity": 0.9, "dashArray": "8 6"}},
             "geometry": {"type": "LineString", "coordinates": [[lon, lat] for lat, lon in points]},
         })
     for name, (lat, lon) in (targets or {}).items():
         features.append({
             "type": "Feature",
-            "properties": {"target": name, "kind": "target"},
+            "properties": {"target": name, "kind": "target", "name": f"target {name}", "style": {"color": "#000000", "weight": 4}},
             "geometry": {"type": "Point", "coordinates": [lon, lat]},
         })
     return {"type": "FeatureCollection", "features": features}

@@ -18,7 +18,7 @@ from logs.reader import LogInfo, load_run, open_log
 from logs.report import build_report, format_report
 from mission.cliapp import app
 
-logs_app = typer.Typer(help="Inspect an avops MCAP log: info, report, plot, export.", no_args_is_help=True)
+logs_app = typer.Typer(help="Inspect an avops MCAP log: info, report, plot, export, layout.", no_args_is_help=True)
 app.add_typer(logs_app, name="logs")
 
 _FILE = typer.Argument(..., metavar="FILE", help="An MCAP file recorded by `avops run` (a truncated one works too).")
@@ -150,3 +150,22 @@ def export_command(
     with _busy(f"exporting {topic} from {file}"):
         count = export_topic(file, topic, fmt, out)
     print(f"{count} messages of {topic} written to {out}", file=sys.stderr)
+
+
+@logs_app.command("layout")
+def layout_command(
+    file: Path = _FILE,
+    out: Path = typer.Option(..., "--out", help="Foxglove layout JSON to write (Layouts > Import from file)."),
+) -> None:
+    """Write a Foxglove layout for the run's vehicles: map of fixes and planned routes, altitude and airspeed, log, tasks."""
+    from logs.files import atomic_write, check_output  # noqa: PLC0415
+    from logs.layout import layout_json  # noqa: PLC0415
+    from logs.events import planned_routes  # noqa: PLC0415
+
+    with _busy(f"reading {file}"):
+        run = load_run(file)
+    _, targets = planned_routes(run)
+    center = targets[sorted(targets)[0]] if targets else None
+    check_output(out, file)
+    atomic_write(out, layout_json(run.vehicles, center))
+    typer.echo(str(out))
