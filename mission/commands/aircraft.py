@@ -60,8 +60,9 @@ def aircraft_command(
         ("climb m/s", lambda p: f"{p.climb_rate_m_s:.2f}"),
         ("max climb m/s", lambda p: f"{p.max_climb_rate_m_s:.2f}"),
         ("sink m/s", lambda p: f"{p.sink_rate_m_s:.2f}"),
-        ("fuel kg/h", lambda p: f"{p.fuel_flow_kg_s * 3600.0:.1f}"),
-        ("endurance h", lambda p: f"{p.endurance_s / 3600.0:.1f}"),
+        # electric models burn no fuel: their endurance is not a fuel figure (0 in the data), say so
+        ("fuel kg/h", lambda p: f"{p.fuel_flow_kg_s * 3600.0:.1f}" if p.fuel_flow_kg_s > 0 else "none"),
+        ("endurance h", lambda p: f"{p.endurance_s / 3600.0:.1f}" if p.fuel_flow_kg_s > 0 else "unlimited"),
     )
     for label, cell in rows:
         table.add_row(label, *(cell(p) for p in perfs))
