@@ -2,6 +2,8 @@
 
     python benchmarks/run.py                     # 10 vehicles x 5 targets, one run, wall-time split
     python benchmarks/run.py --coverage 20       # + 20 seeded runs of examples/demo.toml: coverage of [l, u]
+    python benchmarks/run.py --lose-at 0.5       # the vehicle with the most tasks left at half the planned
+                                                 # makespan is lost then: the replan's time split too
 
 Prints the figures the README's Performance section quotes. Never fails on timing.
 """
@@ -19,7 +21,9 @@ from pathlib import Path
 # benchmarks/dynamics.py and benchmarks/logs.py are named like packages: keep this directory off the path
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
-from mission.run import RunOptions, run_scenario  # noqa: E402
+from mission.run import RunOptions, planner_settings, run_scenario  # noqa: E402
+from mission.scenario import flight_time_table, load_scenario  # noqa: E402
+from planner import Problem, solve  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,6 +55,8 @@ def main() -> None:
     ap.add_argument("--speedup", type=float, default=30.0)
     ap.add_argument("--coverage", type=int, default=0, help="seeded runs of examples/demo.toml for window coverage")
     ap.add_argument("--no-big", action="store_true", help="skip the 10 x 5 run (coverage only)")
+    ap.add_argument("--lose-at", type=float, default=None, metavar="F",
+                    help="lose the vehicle with the most tasks left at F times the planned makespan (0 < F < 1)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         if not args.no_big:
@@ -59,9 +65,27 @@ def main() -> None:
             coverage(Path(tmp), args.coverage)
 
 
+def lose_busiest(scenario: Path, fraction: float) -> str:
+    """Append to `scenario` the loss of the vehicle with the most planned tasks after `fraction` of the planned
+    makespan, at that time (planned with the scenario's own table and settings, as `avops run` plans it)."""
+    sc = load_scenario(scenario)
+    table = flight_time_table(sc, method=sc.environment.method.value, seed=sc.environment.seed)
+    plan = solve(Problem.from_table(table), planner_settings(sc, RunOptions()))
+    at_s = fraction * plan.makespan
+    left = [sum(1 for visit in r.visits if visit.time > at_s) for r in plan.routes]
+    name = sc.vehicles[max(range(len(left)), key=lambda v: left[v])].name
+    with scenario.open("a") as f:
+        f.write(f'[[events]]\ntime_s = {at_s:.1f}\nkind = "lose_vehicle"\nvehicle = "{name}"\n')
+    print(f"losing {name} ({max(left)} tasks left) at {at_s:.1f} s, {fraction:g} of the planned makespan "
+          f"{plan.makespan:.1f} s")
+    return name
+
+
 def big_run(tmp: Path, args: argparse.Namespace) -> None:
     """One generated run, its wall time split into parts."""
     scenario = big_scenario(tmp / "big.toml", args.vehicles, args.targets)
+    if args.lose_at is not None:
+        lose_busiest(scenario, args.lose_at)
     t0 = time.perf_counter()
     result = run_scenario(scenario, RunOptions(out_path=tmp / "big.mcap", speedup=args.speedup, progress=False, table_cache=False))
     wall = time.perf_counter() - t0
@@ -69,8 +93,10 @@ def big_run(tmp: Path, args: argparse.Namespace) -> None:
     flight = result.timings_s.get("flight", float("nan"))
     print(f"{args.vehicles} vehicles x {args.targets} targets at speedup {args.speedup:g}: exit {result.exit_code}, "
           f"{s['tasks_executed']}/{s['tasks_planned']} tasks, plan {result.plan_status}, wall {wall:.1f} s")
-    for part in ("table", "plan", "dispatch", "flight", "recording", "report"):
-        print(f"  {part:10s} {result.timings_s.get(part, 0.0):7.1f} s")
+    for part in ("table", "plan", "dispatch", "flight", "recording", "report", "replan_max", "replan_table",
+                 "replan_upload"):
+        if part in result.timings_s or not part.startswith("replan"):
+            print(f"  {part:13s} {result.timings_s.get(part, 0.0):7.1f} s")
     print(f"  flight phase real-time factor: {result.mission_s / flight:.1f}x (mission {result.mission_s:.0f} s in "
           f"{flight:.1f} s, to the last vehicle in the sink; last task at {s.get('makespan_executed_s') or 0:.0f} s); "
           f"replans {result.replans}")
