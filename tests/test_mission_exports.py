@@ -8,10 +8,13 @@ import json
 from pathlib import Path
 
 import pytest
-from pymavlink import mavwp
 
 from dynamics.aircraft import get_aircraft
+# mission.link first: it selects MAVLink 2 before pymavlink loads its dialect (imported first at collection, mavwp
+# would load the v1 dialect while MAVLINK20 is set later, and every later mavwp load fails)
+from mission import link  # noqa: F401
 from mission import qgc
+from pymavlink import mavwp  # isort: skip
 from mission.cli import main
 from mission.items import MavCmd, MavFrame
 from mission.scenario import load_scenario
