@@ -20,6 +20,7 @@ Never fails on its figures: exit 0 once every run was tried.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -28,6 +29,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import tomllib
 from concurrent.futures import ThreadPoolExecutor
@@ -138,6 +140,27 @@ def _reason(code: int, stderr: str, report: dict[str, Any] | None, mcap: Path) -
     return "; ".join(parts) or (lines[-1] if lines else f"exit {code} and nothing on stderr")
 
 
+# the `avops run` processes under way: each runs in its own session (so that a time-out kills it whole), which
+# also keeps it from the benchmark's own Ctrl-C or SIGTERM; `main` ends them itself then
+_LIVE: set[subprocess.Popen] = set()
+_LIVE_LOCK = threading.Lock()
+
+
+def _end_live_runs() -> None:
+    """SIGTERM every run under way (avops run stops its fleet on it), SIGKILL what is left 10 s later."""
+    with _LIVE_LOCK:
+        procs = list(_LIVE)
+    for proc in procs:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGTERM)
+    deadline = time.monotonic() + 10.0
+    for proc in procs:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+
+
 def run_seed(seed: int, workdir: Path, speedup: float, timeout_s: float = RUN_TIMEOUT_S) -> tuple[RunResult, list[TaskResult]]:
     """Generate seed's scenario, fly it with `avops run`, and class its report's tasks."""
     text = generate_scenario(seed)
@@ -150,6 +173,8 @@ def run_seed(seed: int, workdir: Path, speedup: float, timeout_s: float = RUN_TI
     t0 = time.perf_counter()
     # its own session, killed whole on a timeout (its vehicles watch it and exit when it dies)
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    with _LIVE_LOCK:
+        _LIVE.add(proc)
     try:
         stdout, stderr = proc.communicate(timeout=timeout_s)
         code = proc.returncode
@@ -157,6 +182,9 @@ def run_seed(seed: int, workdir: Path, speedup: float, timeout_s: float = RUN_TI
         os.killpg(proc.pid, signal.SIGKILL)
         stdout, stderr = proc.communicate()
         code, stderr = -1, stderr + f"\nbenchmark: killed after {timeout_s:.0f} s of wall time (timed out)"
+    finally:
+        with _LIVE_LOCK:
+            _LIVE.discard(proc)
     wall_s = time.perf_counter() - t0
     (workdir / f"gen-{seed}.stderr").write_text(stderr)
     report = None
@@ -319,6 +347,8 @@ def main() -> None:
     if args.scenarios < 1 or args.seed < 0 or args.parallel < 1 or not args.speedup > 0:
         ap.error("expected --scenarios >= 1, --seed >= 0, --parallel >= 1, --speedup > 0")
     seeds = list(range(args.seed, args.seed + args.scenarios))
+    signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
+    signal.signal(signal.SIGINT, signal.default_int_handler)  # a background job of a script starts with it ignored
     t0 = time.perf_counter()
     load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as tmp:
@@ -327,11 +357,17 @@ def main() -> None:
         runs: list[RunResult] = []
         tasks: list[TaskResult] = []
         with ThreadPoolExecutor(max_workers=args.parallel) as pool:
-            for run, seed_tasks in pool.map(lambda s: run_seed(s, workdir, args.speedup, args.run_timeout), seeds):
-                runs.append(run)
-                tasks.extend(seed_tasks)
-                print(f"seed {run.seed}: exit {run.exit_code}, {run.executed}/{run.tasks} tasks executed, "
-                      f"{run.wall_s:.0f} s wall{', ' + run.reason if run.reason else ''}", file=sys.stderr, flush=True)
+            try:
+                for run, seed_tasks in pool.map(lambda s: run_seed(s, workdir, args.speedup, args.run_timeout), seeds):
+                    runs.append(run)
+                    tasks.extend(seed_tasks)
+                    print(f"seed {run.seed}: exit {run.exit_code}, {run.executed}/{run.tasks} tasks executed, "
+                          f"{run.wall_s:.0f} s wall{', ' + run.reason if run.reason else ''}", file=sys.stderr, flush=True)
+            except BaseException:
+                # Ctrl-C or SIGTERM: no run may outlive the benchmark (seeds not started yet are dropped)
+                pool.shutdown(wait=False, cancel_futures=True)
+                _end_live_runs()
+                raise
     result = summarise(runs, tasks)
     result.update(seeds=[seeds[0], seeds[-1]], speedup=args.speedup, parallel=args.parallel,
                   elapsed_s=time.perf_counter() - t0, load_average=[load0, os.getloadavg()[0]])
