@@ -5,6 +5,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import pickle
+import select
 import signal
 import sys
 import threading
@@ -121,8 +123,10 @@ def solve_milp(
     proves the incumbent within it: the result is then `feasible` with that bound (CBC's, which CasADi does not
     report, as objective - gap |objective|, what its stopping rule guarantees).
 
-    `x0`, a feasible solution, gives CBC its value as a cutoff (CBC then prunes every node that cannot beat it;
-    CasADi's `hot_start` does the same but crashes CBC when the time limit strikes early) and seeds Bonmin;
+    `x0`, a feasible solution, gives CBC its value as a cutoff (CBC then prunes every node that cannot beat it)
+    and CasADi's `hot_start` (CBC searches from it; since that crashes CBC when the time limit strikes early, CBC
+    then runs in a forked child, killed CHILD_GRACE_S past the limit; a dead child leaves x0 as the result) and
+    seeds Bonmin;
     CasADi's HiGHS interface takes no MIP start, so HiGHS ignores it. With a cutoff, x0 is the result when the
     solver finds nothing better (optimal if its search completed). An infeasible x0 is dropped."""
     if solver not in SOLVERS:
@@ -190,10 +194,24 @@ def solve_milp(
             opts["highs"]["mip_rel_gap"] = float(gap)
     opts[solver].update((milp.options or {}).get(solver, {}))
     h = ca.Sparsity(milp.n_vars, milp.n_vars)
+    hot = solver == "cbc" and x0 is not None and not relax and hasattr(os, "fork")
+    if hot:
+        # CasADi's hot start: CBC then searches best-first from the start's value instead of diving for a first
+        # plan of its own (10 x 15 seed 0 of benchmarks/planner.py: proven in 24.5 s against 87.4 s with the
+        # cutoff alone). It crashes CBC (SIGSEGV) when the limit strikes early, so it runs in a child process.
+        opts["hot_start"] = True
     fn = ca.conic("avops_milp", solver, {"a": a.sparsity(), "h": h}, opts)
-    with _quiet_stdout():
-        res = fn(g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx, **({} if x0 is None else {"x0": ca.DM(x0)}))
-    stats = fn.stats()
+    args = dict(g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx, **({} if x0 is None else {"x0": ca.DM(x0)}))
+    if hot:
+        out = _in_child(lambda: _call(fn, args, quiet_in_child=True), limit + CHILD_GRACE_S)
+        if out is None:  # the child died or overran: the start is the best plan known, nothing proven
+            u = float(milp.cost @ x0)
+            return MilpResult("feasible", np.asarray(x0, dtype=float), u, None, None, time.perf_counter() - start,
+                              "CBC stopped without a result (the time limit struck early); the start is kept")
+        stats, res = out
+    else:
+        with _quiet_stdout():
+            stats, res = _call(fn, args)
     seconds = time.perf_counter() - start
     raw = f"{stats.get('return_status')} / {stats.get('secondary_return_status', '')}".strip(" /")
     result = _conic_result(milp, solver, relax, gap, stats, res, seconds, raw)
@@ -209,6 +227,72 @@ def solve_milp(
         if result.status == "no_solution":
             return MilpResult("feasible", x0, u, None, None, seconds, raw)
     return result
+
+
+# Seconds a child solver may run past its own limit before it is killed (CBC stops on its own well within).
+CHILD_GRACE_S = 2.0
+
+
+def _call(fn, args: dict, quiet_in_child: bool = False) -> tuple[dict, dict]:
+    """Call a CasADi conic function: (the stats _conic_result reads, {"x", "cost"})."""
+    if quiet_in_child:
+        # In a forked child: no Python stdout (another thread of the parent may have held its lock at the fork).
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, 1)
+    res = fn(**args)
+    raw = fn.stats()
+    stats = {k: raw.get(k) for k in ("return_status", "secondary_return_status", "unified_return_status", "success",
+                                      "mip_dual_bound")}
+    stats = {k: (v if isinstance(v, (bool, int, float)) else str(v)) for k, v in stats.items() if v is not None}
+    return stats, {"x": np.array(res["x"]).ravel(), "cost": float(res["cost"])}
+
+
+def _in_child(call, timeout_s: float):
+    """call() in a forked child process, its result pickled back; None if the child died or ran past timeout_s
+    (then killed). The parent keeps its SIGINT: Ctrl-C while waiting kills the child and propagates."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: solve, write, leave without running the parent's exit handlers
+        code = 1
+        try:
+            os.close(r)
+            data = pickle.dumps(call())
+            view = memoryview(data)
+            while view:
+                view = view[os.write(w, view):]
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(w)
+    chunks: list[bytes] = []
+    finished = False  # the child closed its end: it wrote everything and is exiting
+    deadline = time.perf_counter() + timeout_s
+    try:
+        while True:
+            left = deadline - time.perf_counter()
+            if left <= 0 or not select.select([r], [], [], left)[0]:
+                break
+            chunk = os.read(r, 1 << 20)
+            if not chunk:
+                finished = True
+                break
+            chunks.append(chunk)
+    finally:
+        os.close(r)
+        if not finished:  # overran, or Ctrl-C here
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        _, status = os.waitpid(pid, 0)
+    if not finished:
+        status = None
+    if status is None or not os.WIFEXITED(status) or os.WEXITSTATUS(status) != 0 or not chunks:
+        how = ("overran its limit" if status is None else f"died of signal {os.WTERMSIG(status)}"
+               if os.WIFSIGNALED(status) else f"exited with {os.WEXITSTATUS(status)}")
+        log.warning("solver child process %s: no result", how)
+        return None
+    return pickle.loads(b"".join(chunks))
 
 
 def _conic_result(milp: Milp, solver: str, relax: bool, gap: float | None, stats: dict, res, seconds: float,
