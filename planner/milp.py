@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import faulthandler
 import logging
 import os
 import pickle
@@ -258,6 +259,7 @@ def _in_child(call, timeout_s: float):
         code = 1
         try:
             os.close(r)
+            faulthandler.disable()  # a crash here is expected and handled: no traceback dump on stderr
             data = pickle.dumps(call())
             view = memoryview(data)
             while view:
