@@ -4,8 +4,8 @@
                                  [--formulations paper,...] [--time-limit 30] [--gap G] [--no-rss]
 
 Prints, per size n x w, the median and max wall seconds of `planner.solve` (the whole solve: heuristic, model,
-bound, solver, schedule; the time limit bounds all of it), the median CPU seconds of this process (solvers run in
-it, one thread: less sensitive to a shared machine), the statuses (opt = proven optimal, feas = stopped by the
+bound, solver, schedule; the time limit bounds all of it), the median CPU seconds of this process and its solver
+children (one thread each: less sensitive to a shared machine), the statuses (opt = proven optimal, feas = stopped by the
 time limit or the gap with its proven gap, none = no plan in time) and the largest proven gap for each
 formulation/solver side by side, the ratio of each formulation's median to the paper's (same solver), and the
 peak RSS of one `avops plan` subprocess at the largest size. Timing never fails anything: these are figures.
@@ -55,19 +55,27 @@ def random_table(seed: int, n: int, w: int) -> dict:
 
 def run_one(problem: Problem, formulation: str, solver: str, limit: float,
             gap: float | None = None) -> tuple[float, str, float | None, float, float | None, float | None]:
-    """Wall seconds, status, objective, CPU seconds, proven gap and bound of one solve."""
-    start, cpu = time.perf_counter(), time.process_time()
+    """Wall seconds, status, objective, CPU seconds (this process's and its solver children's), proven gap and
+    bound of one solve."""
+    start, cpu = time.perf_counter(), _cpu_s()
     try:
         plan = solve(problem, Settings(solver=solver, formulation=formulation, time_limit_s=limit, gap=gap))
         status, objective = ("opt" if plan.status.value == "optimal" else "feas"), plan.objective
         proven, bound = plan.solver.gap, plan.solver.bound
     except InfeasibleError:
         status, objective, proven, bound = "none", None, None, None
-    return time.perf_counter() - start, status, objective, time.process_time() - cpu, proven, bound
+    return time.perf_counter() - start, status, objective, _cpu_s() - cpu, proven, bound
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and of its children waited for (CBC with a start runs in a forked child)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
 
 
 def peak_rss_mb(table: dict, solver: str, formulation: str, limit: float) -> float:
-    """Peak resident set size of one `avops plan` process (the only child this script waits for)."""
+    """Peak resident set size of one `avops plan` process: the largest of this script's children, which also
+    counts its forked CBC children and the benchmark's own (copies of this process: with --no-rss, none of them)."""
     with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
         json.dump(table, f)
     try:
