@@ -74,8 +74,8 @@ def _cpu_s() -> float:
 
 
 def peak_rss_mb(table: dict, solver: str, formulation: str, limit: float) -> float:
-    """Peak resident set size of one `avops plan` process: the largest of this script's children, which also
-    counts its forked CBC children and the benchmark's own (copies of this process: with --no-rss, none of them)."""
+    """Peak resident set size of one `avops plan` process: the largest of this script's children (which also
+    counts the forked CBC children of that process and of this one)."""
     with tempfile.NamedTemporaryFile("w", suffix=".json", delete=False) as f:
         json.dump(table, f)
     try:
