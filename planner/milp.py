@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import faulthandler
 import logging
 import os
@@ -254,11 +255,13 @@ def _in_child(call, timeout_s: float):
     sys.stdout.flush()
     sys.stderr.flush()
     r, w = os.pipe()
+    parent = os.getpid()
     pid = os.fork()
     if pid == 0:  # the child: solve, write, leave without running the parent's exit handlers
         code = 1
         try:
             os.close(r)
+            _die_with_parent(parent)
             faulthandler.disable()  # a crash here is expected and handled: no traceback dump on stderr
             data = pickle.dumps(call())
             view = memoryview(data)
@@ -295,6 +298,14 @@ def _in_child(call, timeout_s: float):
         log.warning("solver child process %s: no result", how)
         return None
     return pickle.loads(b"".join(chunks))
+
+
+def _die_with_parent(parent: int) -> None:
+    """Linux: the kernel kills this child when its parent dies (a killed `avops plan` leaves no CBC running)."""
+    with contextlib.suppress(OSError, AttributeError):
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the parent died before that took effect
+        os._exit(1)
 
 
 def _conic_result(milp: Milp, solver: str, relax: bool, gap: float | None, stats: dict, res, seconds: float,
