@@ -10,12 +10,14 @@ paced faster than what leaves a remaining climb or descent its time. A task that
 task on the same target must precede (classify → attack → verify, plus the separation) is aimed no
 earlier than `pace_margin_s` (and PACE_MARGIN_FRACTION of the time still to fly) after the
 predecessor's predicted time (the model's time for the rest of its vehicle's way there, never before
-its planned time). If even slowing to the floor from now on
-(`slowest_arrival_s`) it would be early, it is *held*: LOITER where it is, once within
-`hold_distance_m` of the target, and AUTO again (which resumes the same item) as soon as it can no
-longer be early. While the predecessor is not done, the earliest allowed time is never less than now
-+ separation, so a vehicle cannot reach a task before its predecessor is done. A vehicle's own
-classify → attack turnaround is ordered by construction and never held. While a replan is made the
+its planned time). If even slowing to the floor from now on (`slowest_arrival_s`) it would be early
+for its predecessor, or for its own window (before EARLY_HOLD_FRACTION of the way from the window's
+lower end to its planned time: an x8 gliding down in turbulence is faster than asked), it is *held*:
+LOITER where it is, once within `hold_distance_m` of the target, and AUTO again (which resumes the
+same item) as soon as it can no longer be early. While the predecessor is not done, the earliest
+allowed time is never less than now + separation, so a vehicle cannot reach a task before its
+predecessor is done. A vehicle's own classify → attack turnaround is ordered by construction and
+needs no predecessor hold. While a replan is made the
 executive is suspended (`suspend`): the fleet flies straight on at cruise.
 
 A vehicle is lost when it is silent for 3 s of simulated time and at least 15 s of wall time (counted
@@ -53,6 +55,13 @@ PACE_PERIOD_SIM_S = 0.5
 #: error on the way (a few per cent) is then taken by the pacing, not by a hold close in (a loiter there
 #: turns the point inside its circle: a minute lost).
 PACE_MARGIN_FRACTION = 0.02
+#: A task is held when it would come before this fraction of the way from its window's lower end l to its
+#: planned time. Small: a hold costs a loop where the loiter circle is wide (a T-6 held 1.5 km out to be 10 s
+#: later flew its classify 30 s late); the release margin keeps the task clear of l.
+EARLY_HOLD_FRACTION = 0.1
+#: A hold ends once the vehicle, at its slowest, would be this much (plus PACE_MARGIN_FRACTION of what is left)
+#: past the time it waits for.
+RELEASE_MARGIN_S = 2.0
 #: The time constant (simulated seconds) of each vehicle's wind estimate.
 WIND_ESTIMATE_TAU_S = 20.0
 # how fast the aircraft slow down at constant height (JSBSim, cruise to floor: c172p and T-6 0.7, J3Cub 0.56)
@@ -553,7 +562,8 @@ class Executive:
 
     def _precedence(self, name: str) -> None:
         """Pace vehicle `name` to the planned time of the item it flies to, and hold it before a task whose
-        predecessor (another vehicle's) it would otherwise reach too early."""
+        predecessor (another vehicle's) it would otherwise reach too early, or that it would reach before its
+        window even at its slowest."""
         st = self.dispatcher.state(name)
         mission = self.missions.get(name)
         track = self.tracks[name]
@@ -574,9 +584,13 @@ class Executive:
         cruise = self.cruise_m_s.get(name, st.airspeed_m_s)
         is_task = role.kind is RoleKind.TASK and role.target in self.targets and role.task is not None
         planned = self.status.get((role.target, role.task)) if is_task else None
+        window_floor_s = None  # a task of its own: the time before which it would be too early for its window
         if is_task:
             mine = planned is not None and planned.planned is not None and planned.planned.vehicle == name
             schedule_s = planned.planned.planned_time_s if mine else None  # type: ignore[union-attr]
+            if mine:
+                low_s = planned.planned.planned_s[0]  # type: ignore[union-attr]
+                window_floor_s = low_s + EARLY_HOLD_FRACTION * max(0.0, schedule_s - low_s)  # type: ignore[operator]
         else:
             schedule_s = role.planned_time_s + self.plan_clock_s.get(name, 0.0)
         blocked, ready_s = self._ready_s(name, role.target, role.task) if is_task else (False, None)
@@ -598,22 +612,36 @@ class Executive:
         airspeed = self._paced_airspeed_m_s(now, remaining, flying, schedule_s)
         if track.holding is None:
             self._pace(name, track, None if airspeed is None else min(top, airspeed))
-        if not is_task or not blocked:
+        if not is_task or not (blocked or window_floor_s is not None):
             if track.holding is not None:
                 self._release(name, track, now, "nothing to wait for")
             return
         # the guard: a vehicle that would arrive before the ready time even slowing down to its floor
         # from now on is held. The ready time is never less than now + separation while the
-        # predecessor is not done, so a vehicle cannot reach a task before its predecessor.
+        # predecessor is not done, so a vehicle cannot reach a task before its predecessor. A task that
+        # waits for nothing but its own window is held the same way when it would come before the window:
+        # an aircraft that cannot be slowed enough (an x8 descending in turbulence glides faster than asked
+        # at idle) loiters rather than flies its task early, and high.
         gs = st.groundspeed_m_s if math.isfinite(st.groundspeed_m_s) and st.groundspeed_m_s > 1.0 else cruise
-        path_m = remaining * gs
         air = st.airspeed_m_s if math.isfinite(st.airspeed_m_s) and st.airspeed_m_s > 1.0 else gs
+        # the way left, in metres over the ground: `remaining` is timed at the airspeed asked for, not the one flown
+        path_m = remaining * max(1.0, flying + gs - air)
         floor = self.min_airspeed_m_s.get(name, air)
         earliest_s = now + slowest_arrival_s(path_m, air, gs - air, floor, self.decel_m_s2)
-        early = ready_s is None or earliest_s < ready_s + self.guard_margin_s
+        # a held vehicle is released with a margin, so that it can still be paced (to the predecessor's time plus
+        # the pace margins) and a wobble of its estimate does not hold it again close in, where a loiter makes
+        # it miss the point and loop (a T-6 held 700 m out: 140 s late)
+        margin_s = RELEASE_MARGIN_S + PACE_MARGIN_FRACTION * remaining if track.holding is not None else 0.0
+        early_for_predecessor = blocked and (ready_s is None or earliest_s < ready_s + self.guard_margin_s + margin_s)
+        early_for_window = window_floor_s is not None and earliest_s < window_floor_s + margin_s
+        early = early_for_predecessor or early_for_window
         if track.holding is None and early and path_m <= self.hold_distance_m.get(name, 1500.0):
-            why = ("waiting for " + (f"the {TASK_ORDER[TASK_ORDER.index(role.task) - 1]} of {role.target}" if ready_s is None
-                   else f"{ready_s:.1f} s (predecessor + separation); earliest arrival {earliest_s:.1f} s, {path_m:.0f} m out"))
+            if not early_for_predecessor:
+                why = f"ahead of its window: earliest arrival {earliest_s:.1f} s, window {window_floor_s:.1f} s on, {path_m:.0f} m out"
+            elif ready_s is None:
+                why = f"waiting for the {TASK_ORDER[TASK_ORDER.index(role.task) - 1]} of {role.target}"
+            else:
+                why = f"waiting for {ready_s:.1f} s (predecessor + separation); earliest arrival {earliest_s:.1f} s, {path_m:.0f} m out"
             try:
                 self.dispatcher.set_mode(name, "LOITER")
             except (CommandError, DispatchError) as exc:
@@ -625,8 +653,6 @@ class Executive:
                            "planned_time_s": None, "planned_s": None, "executed_s": None, "precedence_ok": None,
                            "separation_ok": None, "note": why})
         elif track.holding is not None and not early:
-            # released as soon as it can no longer be early: a longer hold turns it further round its
-            # loiter circle (a 1 s release margin made two of 120 demo tasks minutes late)
             self._release(name, track, now, "released")
 
     @staticmethod

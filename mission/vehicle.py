@@ -57,6 +57,10 @@ FORCE_DISARM_MAGIC = 21196
 MIN_RADIUS_M = 2.0  # a waypoint is reached within this however small its radius (guidance needs a leg >= 1 m)
 TURN_DONE_DEG = 5.0  # waypoint approach: the turn ends when the track is this close to the bearing
 TURN_REDECIDE_DEG = 60.0  # an approach turn this much past the model's angle is decided again
+# an approach turn is decided again when the airspeed asked for moves this fraction away from the one it was
+# decided at: a waypoint reached at a paced-up speed is turned from at cruise a moment later (a T-6 that
+# decided at 108 m/s, where the next point lay inside its circle, flew 310 deg the long way at 90 m/s)
+TURN_REDECIDE_AIRSPEED_FRACTION = 0.05
 TURN_PHASE_MAX_S = 120.0  # ... or after this long (a point inside the turn circle)  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm in flight
 
 EARTH_A_M = 6378137.0
@@ -535,7 +539,7 @@ class _Nav:
     """What the navigator is doing for the current mission item (mutable, private to SimVehicle)."""
 
     __slots__ = ("seq", "started", "kind", "target", "radius_m", "loiter_start_s", "phase", "phase_start_s",
-                 "turn_sign", "turn_left_deg", "last_heading_deg")
+                 "turn_sign", "turn_left_deg", "last_heading_deg", "turn_airspeed_m_s")
 
     def __init__(self) -> None:
         self.seq = -1
@@ -549,6 +553,7 @@ class _Nav:
         self.turn_sign: int | None = None  # the approach turn's direction (+1 right), None: not decided yet
         self.turn_left_deg = 0.0  # how much more of it (nose, as the model's air-frame angle) before it is decided again
         self.last_heading_deg = 0.0
+        self.turn_airspeed_m_s = 0.0  # the airspeed the turn was decided at (its radius goes as its square)
 
 
 class SimVehicle:
@@ -1402,7 +1407,8 @@ class SimVehicle:
         in the forecast wind): dynamics' flight times assume that path, so the legs flown here take the
         plan's times. Turning the short way instead would meet a point inside its turn circle, never
         pointed at. Should gusts or pacing widen the turn so that the point is not met after the model's
-        angle and TURN_REDECIDE_DEG more, the way is decided again from where the aircraft is.
+        angle and TURN_REDECIDE_DEG more, or the airspeed asked for change (a turn's radius goes as its square),
+        the way is decided again from where the aircraft is.
         """
         assert nav.target is not None
         s = self._status
@@ -1412,7 +1418,9 @@ class SimVehicle:
         if nav.turn_sign is not None:
             nav.turn_left_deg -= abs((s.heading_deg - nav.last_heading_deg + 180.0) % 360.0 - 180.0)
             nav.last_heading_deg = s.heading_deg
-        if nav.turn_sign is None or nav.turn_left_deg < 0.0:
+        speed_moved = abs(self.target_airspeed_m_s - nav.turn_airspeed_m_s) > TURN_REDECIDE_AIRSPEED_FRACTION * nav.turn_airspeed_m_s
+        if nav.turn_sign is None or nav.turn_left_deg < 0.0 or speed_moved:
+            nav.turn_airspeed_m_s = self.target_airspeed_m_s
             perf = self._approach_perf.at_airspeed(self.target_airspeed_m_s)
             nav.turn_sign, angle = approach_turn(s.lat_deg, s.lon_deg, s.heading_deg, self._GeoPoint(lat, lon), perf,
                                                  self.config.wind_speed_m_s, self.config.wind_from_deg)
