@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 
 from dynamics import dubins
@@ -425,15 +425,10 @@ def is_turnaround(previous: Visit | None, visit: Visit) -> bool:
             and previous.target.lat_deg == visit.target.lat_deg and previous.target.lon_deg == visit.target.lon_deg)
 
 
-def route_points(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], perf: LegPerformance,
-                 wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0, start_time_s: float = 0.0) -> list[FlownPoint]:
-    """Every waypoint a vehicle flies through its route from `start` (nose on `heading_deg`, at
-    `start_time_s`), leg by leg (`leg_path`) in the forecast wind: each leg starts where the last
-    task was accepted, and spends the wait the plan has before its task (the planned time less the
-    time the aircraft is expected there: the model's, or the planned time of the task before when
-    it would be early there, the executive pacing it to that)."""
-    we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
-    out: list[FlownPoint] = []
+def _route_legs(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], perf: LegPerformance, we: float, wn: float,
+                start_time_s: float) -> Iterator[tuple[int, LocalFrame, dubins.Pose, LegPath, float, bool]]:
+    """Each leg of a route as `route_points` flies it: (visit index, the target's frame, the leg's start pose in
+    it, the leg, its start time, whether it is a turnaround)."""
     here, heading, alt, now = start, heading_deg % 360.0, start.alt_m, start_time_s
     for k, visit in enumerate(visits):
         frame = LocalFrame(visit.target)
@@ -443,15 +438,51 @@ def route_points(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], p
         path = leg_path(pose, alt, visit.alt_m, perf, we, wn, turnaround=turn)
         if visit.planned_time_s is not None and visit.planned_time_s - now - path.time_s > PACED_WAIT_S:
             path = leg_path(pose, alt, visit.alt_m, perf, we, wn, turnaround=turn, wait_s=visit.planned_time_s - now - path.time_s)
-        for p in path.points:
-            out.append(FlownPoint(p.kind, frame.from_enu(p.east_m, p.north_m).with_alt(visit.alt_m), now + p.time_s, k,
-                                  turn and p.kind is PointKind.LOOP, now))
+        yield k, frame, pose, path, now, turn
         end = path.end
         here, heading, alt = frame.from_enu(end.east_m, end.north_m), end.heading_deg, visit.alt_m
         now += path.time_s
         if visit.planned_time_s is not None:
             now = max(now, visit.planned_time_s)
-    return out
+
+
+def route_points(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], perf: LegPerformance,
+                 wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0, start_time_s: float = 0.0) -> list[FlownPoint]:
+    """Every waypoint a vehicle flies through its route from `start` (nose on `heading_deg`, at
+    `start_time_s`), leg by leg (`leg_path`) in the forecast wind: each leg starts where the last
+    task was accepted, and spends the wait the plan has before its task (the planned time less the
+    time the aircraft is expected there: the model's, or the planned time of the task before when
+    it would be early there, the executive pacing it to that)."""
+    we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
+    return [FlownPoint(p.kind, frame.from_enu(p.east_m, p.north_m).with_alt(visits[k].alt_m), now + p.time_s, k,
+                       turn and p.kind is PointKind.LOOP, now)
+            for k, frame, _, path, now, turn in _route_legs(start, heading_deg, visits, perf, we, wn, start_time_s)
+            for p in path.points]
+
+
+def route_track(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], perf: LegPerformance,
+                wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0, step_s: float = 2.0) -> list[GeoPoint]:
+    """The ground track the model flies through `route_points`' waypoints (its turns and straights, each way
+    point by `reach`), sampled every `step_s` of model time and at every waypoint: what a map draws as a
+    planned route."""
+    we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
+    track = [start]
+    for _, frame, pose, path, _, _ in _route_legs(start, heading_deg, visits, perf, we, wn, 0.0):
+        prev_s = 0.0
+        for p in path.points:
+            a = reach(pose, p.east_m, p.north_m, perf, we, wn)[2]
+            ge, gn = _ground_velocity(pose.heading_deg, perf.tas_m_s, we, wn)
+            for i in range(1, int((p.time_s - prev_s) / step_s) + 1):
+                t = i * step_s
+                if t < a.lag_s:  # the roll-in, flown straight on
+                    e, n = pose.east_m + ge * t, pose.north_m + gn * t
+                else:
+                    e, n = a.path.ground_at(t - a.lag_s)
+                    e, n = e + p.east_m, n + p.north_m
+                track.append(frame.from_enu(e, n))
+            track.append(frame.from_enu(p.pose.east_m, p.pose.north_m))
+            pose, prev_s = p.pose, p.time_s
+    return track
 
 
 def time_to_point_s(lat_deg: float, lon_deg: float, heading_deg: float, point: GeoPoint, perf: LegPerformance,

@@ -12,7 +12,7 @@ from typing import Any
 
 from dynamics.flight_time import leg_performance
 from dynamics.geodesy import GeoPoint
-from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, LegPerformance, PointKind, Task, TaskHeights, Visit, route_points,
+from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, LegPerformance, PointKind, Task, TaskHeights, Visit, route_points, route_track,
                                     takeoff_alt_m)
 from mission.errors import MissionError
 
@@ -249,6 +249,8 @@ class VehicleMission:
     on_ground: bool = False
     attack_end: AttackEnd = AttackEnd.TERMINATE
     home_alt_m: float = 0.0
+    # the ground track the model flies through the items (lat_deg, lon_deg): what a map draws as planned
+    track: tuple[tuple[float, float], ...] = ()
 
     def task_seqs(self) -> dict[int, ItemRole]:
         """Seq → role of the items that complete a task (the pass or the attack descent)."""
@@ -461,8 +463,9 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
         if flown and perf is None:
             raise MissionInputError(f"scenario: {where}.aircraft: missing (the flight geometry needs the aircraft)")
         heading = float(_opt(vehicle, "heading_deg", 0.0))
-        points = route_points(GeoPoint(src.lat_deg, src.lon_deg, src.alt_m), heading, flown, perf, *wind,
-                              opts.start_time_s) if flown else []
+        origin = GeoPoint(src.lat_deg, src.lon_deg, src.alt_m)
+        points = route_points(origin, heading, flown, perf, *wind, opts.start_time_s) if flown else []
+        track = tuple((g.lat_deg, g.lon_deg) for g in route_track(origin, heading, flown, perf, *wind)) if flown else ()
         names = [plan_tnames[v["target"] - 1] for v in visits]
         for pt in points:
             tname, v = names[pt.visit], flown[pt.visit]
@@ -506,6 +509,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             on_ground=on_ground,
             attack_end=opts.attack_end,
             home_alt_m=home_alt,
+            track=track,
         )
     unknown = set(route_of) - set(out)
     if unknown:

@@ -25,7 +25,7 @@ import signal
 import socket
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -372,7 +372,9 @@ class Run:
         self.recorder = Recorder(self.out_path, self.run_start_unix_s, metadata, live=live_sink)
         self.recorder.attach(self.scenario_path.name, self.scenario_text, "application/toml")
         self.recorder.table(table)
-        self._record_plan(self.plan, 0.0, "initial plan")
+        positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in sc.vehicles}
+        missions = self._missions(self.plan, positions, {v.name: v.heading_deg for v in sc.vehicles})
+        self._record_plan(self.plan, 0.0, "initial plan", missions)
         if self.opts.mavlink_out:
             self.forwarder = _Forwarder(self.opts.mavlink_out)
         specs = [VehicleSpec(v.name, v.position.lat_deg, v.position.lon_deg, v.position.alt_m, v.heading_deg,
@@ -396,8 +398,6 @@ class Run:
             address = v.autopilot or self.fleet.address(v.name)  # type: ignore[union-attr]
             st = self.dispatcher.connect(v.name, address)
             self.sysids[st.system_id] = v.name
-        positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in sc.vehicles}
-        missions = self._missions(self.plan, positions, {v.name: v.heading_deg for v in sc.vehicles})
         tasks = planned_tasks(self.plan, plan_names(self.plan, "vehicles", [v.name for v in sc.vehicles]),
                               plan_names(self.plan, "targets", [t.name for t in sc.targets]))
         self.executive = Executive(
@@ -445,22 +445,16 @@ class Run:
         built = build_missions(plan, scenario, opts)
         return {v.name: built[v.name] for v in vehicles}
 
-    def _record_plan(self, plan: dict[str, Any], time_s: float, reason: str) -> None:
+    def _record_plan(self, plan: dict[str, Any], time_s: float, reason: str, missions: Mapping[str, VehicleMission]) -> None:
+        """The plan and, in /routes, the ground track the model flies for each mission (turns included), coloured
+        as the PNGs colour every vehicle of the scenario."""
         vnames = plan_names(plan, "vehicles", [v.name for v in self.sc.vehicles])
         tnames = plan_names(plan, "targets", [t.name for t in self.sc.targets])
         assert self.recorder is not None
         self.recorder.plan(plan, time_s, reason, clock_s=float(plan.get("clock_s") or 0.0), vehicle_names=vnames, target_names=tnames)
-        tracks: dict[str, list[tuple[float, float]]] = {}
-        for r in plan.get("routes", []):
-            name = vnames[r["vehicle"] - 1]
-            v = next(x for x in self.sc.vehicles if x.name == name)
-            start = (v.position.lat_deg, v.position.lon_deg)
-            if self.dispatcher is not None and time_s > 0:
-                st = self.dispatcher.state(name)
-                start = (st.lat_deg, st.lon_deg)
-            pts = [start] + [self.targets[tnames[vi["target"] - 1]][:2] for vi in r.get("visits", [])]
-            tracks[name] = pts
-        self.recorder.routes(topics.routes_geojson(tracks, {n: p[:2] for n, p in self.targets.items()}), time_s)
+        tracks = {name: list(m.track) for name, m in missions.items() if m.track}
+        colors = topics.vehicle_colors(sorted(v.name for v in self.sc.vehicles))
+        self.recorder.routes(topics.routes_geojson(tracks, {n: p[:2] for n, p in self.targets.items()}, colors), time_s)
 
     def _plan_wall_limit_s(self) -> float:
         makespan = max([t.planned_s[2] for st in self.executive.status.values() if (t := st.planned)] + [60.0])  # type: ignore[union-attr]
@@ -623,7 +617,7 @@ class Run:
         except MissionError as exc:
             self._on_log("error", f"new missions not all started: {exc}", self.mission_time_s())
         self.recorder.table(table, start_s)
-        self._record_plan(plan, start_s, f"replan: {reason}")
+        self._record_plan(plan, start_s, f"replan: {reason}", missions)
         if lost_meanwhile:
             self._replan("; ".join(f"{n} lost ({ex.tracks[n].lost_reason})" for n in lost_meanwhile))
 

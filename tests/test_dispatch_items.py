@@ -237,3 +237,27 @@ def test_item_values_are_mission_item_int_types() -> None:
         MissionItem(seq=1, frame=5, command=16, param2=math.inf)
     with pytest.raises(MissionError, match="z: expected a float32"):
         MissionItem(seq=1, frame=5, command=16, z=1e39)
+
+
+def test_the_route_track_is_the_models_path_through_the_waypoints() -> None:
+    """`route_track` (what /routes and the map draw): starts at the start, no gap longer than a step's flight, passes
+    every waypoint of `route_points` at its acceptance, and flies the turns (a c172p heading north to a target 4 km
+    east turns through about a turn radius off the straight line)."""
+    from dynamics.geodesy import direct, inverse
+    from dynamics.task_geometry import route_track
+
+    start = GeoPoint(47.0, 8.0, 1500.0)
+    target = direct(start, 90.0, 4000.0).with_alt(900.0)
+    visits = [Visit(target, Task.CLASSIFY, 1100.0, None), Visit(target, Task.ATTACK, 950.0, None)]
+    wind = (8.0, 270.0)
+    points = route_points(start, 0.0, visits, C172, *wind)
+    track = route_track(start, 0.0, visits, C172, *wind, step_s=2.0)
+    assert track[0] == start
+    step_m = 2.0 * (C172.tas_m_s + wind[0])
+    assert max(inverse(a, b).distance_m for a, b in zip(track, track[1:])) <= step_m + 1e-6
+    for p in points:
+        assert min(inverse(p.position, q).distance_m for q in track) <= ACCEPTANCE_RADIUS_M + 1.0, p
+    # the first turn: a quarter circle to the right before the straight east, so the track bulges north of the
+    # start-target line by about the turn radius (the straight line would never leave it)
+    north_of_line = max(inverse_deg(start.lat_deg, q.lon_deg, q.lat_deg, q.lon_deg).distance_m for q in track[: len(track) // 3])
+    assert 0.8 * C172.turn_radius_m < north_of_line < 1.5 * C172.turn_radius_m

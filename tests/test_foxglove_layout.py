@@ -48,3 +48,5 @@ def test_every_topic_of_the_layout_is_in_a_demo_run(tmp_path: Path, capsys: pyte
         vehicle = feature["properties"].get("vehicle")
         if vehicle is not None:
             assert feature["properties"]["style"]["color"] == fix_colors[topics.fix_topic(vehicle)] == topics.vehicle_colors(run.vehicles)[vehicle]
+            # the model's path (its turns sampled every 2 s), not straight lines from target to target
+            assert len(feature["geometry"]["coordinates"]) > 10, feature
