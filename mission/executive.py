@@ -13,7 +13,7 @@ predecessor's predicted time (the model's time for the rest of its vehicle's way
 its planned time). If even slowing to the floor from now on (`slowest_arrival_s`) it would be early
 for its predecessor, or for its own window (before EARLY_HOLD_FRACTION of the way from the window's
 lower end to its planned time: an x8 gliding down in turbulence is faster than asked), it is *held*:
-LOITER where it is, once within `hold_distance_m` of the target, and AUTO again (which resumes the
+a GUIDED loiter where it is (at the task's altitude), once within `hold_distance_m` of the target, and AUTO again (which resumes the
 same item) as soon as it can no longer be early. While the predecessor is not done, the earliest
 allowed time is never less than now + separation, so a vehicle cannot reach a task before its
 predecessor is done. A vehicle's own classify → attack turnaround is ordered by construction and
@@ -643,7 +643,9 @@ class Executive:
             else:
                 why = f"waiting for {ready_s:.1f} s (predecessor + separation); earliest arrival {earliest_s:.1f} s, {path_m:.0f} m out"
             try:
-                self.dispatcher.set_mode(name, "LOITER")
+                # a GUIDED loiter where it is, at the task's altitude (a LOITER would hold the altitude it has: an
+                # aircraft held on its way down would come to its task high)
+                self.dispatcher.reposition(name, st.lat_deg, st.lon_deg, self._item_alt_m(mission, item))
             except (CommandError, DispatchError) as exc:
                 self._on_log("error", f"{name}: cannot hold before {role.task} of {role.target}: {exc}", now)
                 return
