@@ -13,12 +13,12 @@ predecessor's predicted time (the model's time for the rest of its vehicle's way
 its planned time). If even slowing to the floor from now on (`slowest_arrival_s`) it would be early
 for its predecessor, or for its own window (before EARLY_HOLD_FRACTION of the way from the window's
 lower end to its planned time: an x8 gliding down in turbulence is faster than asked), it is *held*:
-a GUIDED loiter where it is (at the task's altitude), once within `hold_distance_m` of the target, and AUTO again (which resumes the
-same item) as soon as it can no longer be early. While the predecessor is not done, the earliest
-allowed time is never less than now + separation, so a vehicle cannot reach a task before its
-predecessor is done. A vehicle's own classify → attack turnaround is ordered by construction and
-needs no predecessor hold. While a replan is made the
-executive is suspended (`suspend`): the fleet flies straight on at cruise.
+a GUIDED loiter where it is (at the task's altitude), once within `hold_distance_m` of the target,
+and AUTO again (which resumes the same item) once, at its slowest, it would be RELEASE_MARGIN_S past
+that time. While the predecessor is not done, the earliest allowed time is never less than now +
+separation, so a vehicle cannot reach a task before its predecessor is done. A vehicle's own classify
+→ attack turnaround is ordered by construction and needs no predecessor hold. While a replan is made
+the executive is suspended (`suspend`): the fleet flies straight on at cruise.
 
 A vehicle is lost when it is silent for 3 s of simulated time and at least 15 s of wall time (counted
 from the mission epoch), when its link closes, or when it reports flight termination before its
