@@ -1016,6 +1016,9 @@ class Dispatcher:
                            command=command, param1=params[0], param2=params[1], param3=params[2])
             if not self._has_takeoff(veh) and veh.clock_zero_ms is None:
                 self._zero_clock(veh)
+            # followed from the burst on: a mission whose first item is already within reach (a replan's straight-on
+            # can end over the next target) reports it while the acknowledgements are awaited, and must count
+            veh.started = True
         for veh in vehs:
             ack = self._wait(veh, ("COMMAND_ACK",), 2.0 * self.timeouts.command_s,
                              lambda m: m.command == mavlink.MAV_CMD_MISSION_START)
