@@ -18,7 +18,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from dynamics.geodesy import inverse_deg
@@ -135,6 +135,9 @@ class TaskEvent:
     lon_deg: float | None = None
     alt_m: float | None = None
     text: str = ""
+    # the mission in force on the vehicle when this happened: an event read after a replan's new mission was
+    # sent (a busy machine reads late) is about the mission it came from, and is judged by that one
+    mission: VehicleMission | None = field(default=None, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -537,7 +540,7 @@ class Dispatcher:
             planned_time_s=role.planned_time_s if role else None,
             lat_deg=None if math.isnan(veh.lat_deg) else veh.lat_deg,
             lon_deg=None if math.isnan(veh.lon_deg) else veh.lon_deg,
-            alt_m=None if math.isnan(veh.alt_m) else veh.alt_m, text=text,
+            alt_m=None if math.isnan(veh.alt_m) else veh.alt_m, text=text, mission=veh.mission,
         )
         self._events.append(ev)
         for cb in self._listeners:

@@ -252,7 +252,8 @@ class Executive:
             self.plan_clock_s[name] = clock_s
         for t in tasks:
             st = self.status.get((t.target, t.task))
-            if st is None:
+            if st is None or (st.done_time_s is not None and not st.precedence_ok):
+                # new, or flown before its predecessor and planned again: the next flight is the one that counts
                 self.status[(t.target, t.task)] = TaskStatus(planned=t)
             elif st.done_time_s is None:
                 st.planned = t
@@ -351,7 +352,7 @@ class Executive:
             if name is not None and self._lose(name, f"link closed: {exc}"):
                 newly_lost.append(name)
         for ev in events:
-            self._handle(ev, newly_lost)
+            newly_lost += self.handle(ev)
         wall = time.monotonic()
         silence_wall = max(self.silence_wall_s, self.silence_sim_s / self.speedup)
         for name in self.live_vehicles():
@@ -375,17 +376,19 @@ class Executive:
         if track is not None:
             track.last_heard_wall_s = time.monotonic()
 
-    def _handle(self, ev: TaskEvent, newly_lost: list[str]) -> None:
+    def handle(self, ev: TaskEvent) -> list[str]:
+        """Take in one event of the dispatcher, judged by the mission it came from; returns vehicles it lost."""
+        newly_lost: list[str] = []
         track = self.tracks.get(ev.vehicle)
         if track is None or track.lost:
-            return
+            return newly_lost
         when = self._event_time_s(ev)
         if ev.kind is EventKind.CLOCK_START and track.clock_zero_s is None and ev.vehicle_time_s is not None:
             track.clock_zero_s = ev.vehicle_time_s
         elif ev.kind is EventKind.TASK_DONE and ev.target and ev.task:
             self._task_done(ev.vehicle, ev.target, ev.task, when, ev)
         elif ev.kind is EventKind.EXPENDED:
-            attack = self.status.get((self._attack_target(ev.vehicle) or "", "attack"))
+            attack = self.status.get((self._attack_target(ev.vehicle, ev.mission) or "", "attack"))
             if attack is not None and attack.done_vehicle == ev.vehicle:
                 track.expended = True
             elif self._lose(ev.vehicle, "flight terminated before its attack"):
@@ -397,6 +400,7 @@ class Executive:
             track.in_sink = True
         elif ev.kind is EventKind.TEXT and ev.text:
             self._on_log("info", f"{ev.vehicle}: {ev.text}", when)
+        return newly_lost
 
     def _event_time_s(self, ev: TaskEvent) -> float:
         zero = self.tracks[ev.vehicle].clock_zero_s
@@ -404,8 +408,9 @@ class Executive:
             return self.now_s()
         return ev.vehicle_time_s - zero
 
-    def _attack_target(self, vehicle: str) -> str | None:
-        m = self.missions.get(vehicle)
+    def _attack_target(self, vehicle: str, mission: VehicleMission | None = None) -> str | None:
+        """The target `mission` (default: the vehicle's latest) attacks."""
+        m = mission or self.missions.get(vehicle)
         if m is None:
             return None
         return next((r.target for r in m.roles if r.kind is RoleKind.TASK and r.task == "attack"), None)
@@ -435,12 +440,13 @@ class Executive:
         }
         if ev.lat_deg is not None and ev.lon_deg is not None and ev.alt_m is not None:
             event.update(lat_deg=ev.lat_deg, lon_deg=ev.lon_deg, alt_m=ev.alt_m)
-        event.update(task_record(self.missions.get(vehicle), ev.seq, self.alt_tolerance_m))
+        mission = ev.mission or self.missions.get(vehicle)
+        event.update(task_record(mission, ev.seq, self.alt_tolerance_m))
         if planned is not None and planned.vehicle != vehicle:
             event["note"] = f"planned for {planned.vehicle}"
         self._on_task(event)
         if task == "attack":
-            self.tracks[vehicle].expended = self.missions[vehicle].attack_end.value == "loiter" or self.tracks[vehicle].expended
+            self.tracks[vehicle].expended = (mission is not None and mission.attack_end.value == "loiter") or self.tracks[vehicle].expended
 
     def _lose(self, name: str, reason: str) -> bool:
         track = self.tracks[name]

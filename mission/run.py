@@ -62,7 +62,8 @@ TELEMETRY_WALL_HZ = 40.0
 REPLAN_TIME_LIMIT_S = 2.0  # wall seconds per solve of a replan (the fleet flies straight on meanwhile)
 # wall seconds the survivors fly straight on while a replan is made and uploaded, at least (see Run._replan_budget_s)
 REPLAN_BUDGET_S = 3.0
-EPOCH_MARGIN_S = 0.3  # wall seconds between sending the epoch and the mission clock starting  # wall seconds: the fleet loiters meanwhile
+MAX_STALE_REPLANS = 2  # plans made again because the fleet changed while one was made, before one is flown as it is
+EPOCH_MARGIN_S = 0.3  # wall seconds between sending the epoch and the mission clock starting
 
 
 @dataclass(frozen=True)
@@ -517,9 +518,12 @@ class Run:
 
     # ------------------------------------------------------------------ replanning
 
-    def _replan(self, reason: str) -> None:
+    def _replan(self, reason: str, stale_replans: int = 0) -> None:
         ex = self.executive
         assert ex is not None and self.dispatcher is not None and self.recorder is not None
+        # what the links already hold happened before now: the plan must start from it (a busy machine reads late)
+        for name in ex.step(0.0):
+            reason += f"; {name} lost ({ex.tracks[name].lost_reason})"
         now = self.mission_time_s()
         self._on_log("warning", f"replanning at {now:.1f} s: {reason}", now)
         ex.replans += 1
@@ -584,6 +588,14 @@ class Run:
                     ex.drop(tgt, task, "no plan exists for it with the vehicles left")
         if plan is None:
             return
+        # what happened while the planner worked (a task flown, a vehicle expended or lost before its straight-on
+        # took hold) makes this plan one of a fleet that is no more: plan again from what is now known
+        lost_meanwhile = ex.step(0.0)
+        changed = [k for k in pending if ex.status[k].done_time_s is not None], sorted(set(live) - set(ex.live_vehicles()))
+        if (changed[0] or changed[1]) and stale_replans < MAX_STALE_REPLANS:
+            what = [f"{t} {k} done" for t, k in changed[0]] + [f"{n} no longer flying" for n in changed[1]]
+            self._replan(f"{reason}; while planning: {', '.join(what)}", stale_replans + 1)
+            return
         vnames = plan_names(plan, "vehicles", live)
         tnames = plan_names(plan, "targets", pending_targets)
         missions = self._missions(plan, positions, headings)
@@ -607,7 +619,9 @@ class Run:
         else:
             self._on_log("info", f"replanned in {took_s:.1f} s of wall time ({parts}) of the {budget_s:.1f} s the fleet "
                          "flies straight on", self.mission_time_s())
-        lost_meanwhile: list[str] = []
+        # events read during the uploads are about the old missions: they are handled before the new plan is
+        # adopted (at least once, also when the replan is late)
+        lost_meanwhile += ex.step(0.0)
         while self.mission_time_s() < start_s:
             lost_meanwhile += ex.step(0.01)
         plan["clock_s"] = start_s
@@ -644,7 +658,7 @@ class Run:
             # predecessor (a broken precedence) is flown again after it
             for task in TASK_ORDER:
                 st = ex.status.get((target, task))
-                if st is None or st.done_time_s is None:
+                if st is None or st.done_time_s is None or not st.precedence_ok:
                     break
                 done.append({"target": targets.index(target) + 1, "task": task,
                              "vehicle": names.index(st.done_vehicle) + 1 if st.done_vehicle in names else None,

@@ -89,12 +89,14 @@ def test_replan_scenario_loses_a_vehicle_and_adds_a_target(tmp_path: Path) -> No
     assert any("uav2 lost" in r for r in reasons[1:]), reasons
     assert any("new target t3" in r for r in reasons[1:]), reasons
     tasks = {(t["target"], t["task"]): t for t in result.report["tasks"]}
+    # what the run logged, to read a failure by (the mechanism is timing: a busy machine reads the fleet late)
+    told = "\n".join(f"{m.get('time_s', 0.0):8.1f} {m['message']}" for m in run.logs)
     assert {t for t, _ in tasks} == {"t1", "t2", "t3"}
-    assert all(t["executed_s"] is not None for t in tasks.values()), tasks
-    assert all(t["precedence_ok"] for t in tasks.values())
+    assert all(t["executed_s"] is not None for t in tasks.values()), f"{tasks}\n{told}"
+    assert all(t["precedence_ok"] for t in tasks.values()), f"{tasks}\n{told}"
     assert result.report["summary"]["height_separation_ok"] is True
-    assert all(t["vehicle"] != "uav2" or t["executed_s"] < 60.0 for t in tasks.values())
-    assert result.exit_code == 0
+    assert all(t["vehicle"] != "uav2" or t["executed_s"] < 60.0 for t in tasks.values()), told
+    assert result.exit_code == 0, told
 
 
 def test_killed_vehicle_process_is_replanned_around(tmp_path: Path) -> None:

@@ -1,0 +1,98 @@
+"""Pins how the executive judges dispatcher events: by the mission they came from, also after a new plan is adopted."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+
+import pytest
+
+from mission.dispatch import Dispatcher, EventKind, TaskEvent
+from mission.executive import Executive, PlannedTask
+from mission.fleet import Fleet, VehicleSpec
+from mission.items import RoleKind, VehicleMission, build_missions
+
+SCENARIO = {
+    "vehicles": [
+        {"name": "uav1", "aircraft": "c172p", "heading_deg": 90.0, "position": {"lat_deg": 47.0, "lon_deg": 7.95, "alt_m": 600.0}},
+        {"name": "uav2", "aircraft": "c172p", "heading_deg": 90.0, "position": {"lat_deg": 47.01, "lon_deg": 7.95, "alt_m": 610.0}},
+    ],
+    "targets": [{"name": "t1", "position": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0}},
+                {"name": "t2", "position": {"lat_deg": 47.01, "lon_deg": 8.02, "alt_m": 450.0}}],
+    "tasks": {"classify_agl_m": 200.0, "attack_agl_m": 30.0, "verify_agl_m": 150.0, "altitude_step_m": 30.0,
+              "sink": {"lat_deg": 47.02, "lon_deg": 8.0, "alt_m": 600.0}},
+}
+
+
+def _plan(routes: list[dict]) -> dict:
+    return {"status": "optimal", "tasks": [], "departures": [{"vehicle": 1, "delay": 0.0}, {"vehicle": 2, "delay": 0.0}],
+            "routes": routes}
+
+
+# first plan: uav1 classifies and attacks t1; the replan (t1's attack not yet heard of) gives uav1 t2's attack instead
+OLD = build_missions(_plan([
+    {"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 73.0}, {"target": 1, "task": "attack", "time": 150.0}], "end": "attack"},
+    {"vehicle": 2, "visits": [], "end": "sink"},
+]), SCENARIO)
+NEW = build_missions(_plan([
+    {"vehicle": 1, "visits": [{"target": 2, "task": "attack", "time": 90.0}], "end": "attack"},
+    {"vehicle": 2, "visits": [{"target": 1, "task": "attack", "time": 120.0}], "end": "attack"},
+]), SCENARIO)
+
+
+@pytest.fixture(scope="module")
+def dispatcher() -> Iterator[Dispatcher]:
+    """Two real simulated vehicles where the scenario has them: the executive reads their clocks."""
+    specs = [VehicleSpec(v["name"], v["position"]["lat_deg"], v["position"]["lon_deg"], v["position"]["alt_m"],
+                         v["heading_deg"], sysid=k + 1) for k, v in enumerate(SCENARIO["vehicles"])]
+    with Fleet(specs, speedup=5.0, epoch_margin_s=0.0) as fleet:
+        d = Dispatcher()
+        try:
+            for spec in specs:
+                d.connect(spec.name, f"tcp:127.0.0.1:{fleet.vehicles[spec.name].port}")
+            yield d
+        finally:
+            d.close()
+
+
+def _task_seq(mission: VehicleMission, target: str, task: str) -> int:
+    return next(k for k, r in enumerate(mission.roles) if r.kind is RoleKind.TASK and (r.target, r.task) == (target, task))
+
+
+def _event(kind: EventKind, mission: VehicleMission, vehicle_time_s: float, seq: int | None = None,
+           target: str | None = None, task: str | None = None, alt_m: float | None = None) -> TaskEvent:
+    return TaskEvent(vehicle="uav1", kind=kind, time_s=None, vehicle_time_s=vehicle_time_s, wall_time_s=time.time(), seq=seq,
+                     target=target, task=task, lat_deg=47.0, lon_deg=8.0, alt_m=alt_m, mission=mission)
+
+
+def test_an_event_read_after_a_replan_is_judged_by_the_mission_it_came_from(dispatcher: Dispatcher) -> None:
+    """uav1 attacked t1 on its first mission, but the event was read after the replan gave it t2: the attack counts
+    for t1 at the first mission's attack height, and the flight termination that follows is its end, not a loss."""
+    done: list[dict] = []
+    ex = Executive(dispatcher, OLD, [PlannedTask("t1", "attack", "uav1", 150.0, (140.0, 150.0, 160.0))],
+                   {"t1": (47.0, 8.0, 400.0), "t2": (47.01, 8.02, 450.0)}, separation_s=5.0, speedup=1.0,
+                   on_task=done.append)
+    ex.set_plan([PlannedTask("t2", "attack", "uav1", 90.0, (80.0, 90.0, 100.0)),
+                 PlannedTask("t1", "attack", "uav2", 120.0, (110.0, 120.0, 130.0))], NEW, clock_s=60.0)
+    seq = _task_seq(OLD["uav1"], "t1", "attack")
+    attack_alt_m = OLD["uav1"].items[seq].z
+    assert seq != _task_seq(NEW["uav1"], "t2", "attack") or NEW["uav1"].items[seq].z != attack_alt_m
+
+    assert ex.handle(_event(EventKind.CLOCK_START, OLD["uav1"], 1000.0)) == []
+    assert ex.handle(_event(EventKind.TASK_DONE, OLD["uav1"], 1151.0, seq, "t1", "attack", alt_m=attack_alt_m)) == []
+    assert ex.handle(_event(EventKind.EXPENDED, OLD["uav1"], 1151.5)) == []
+
+    assert [(d["target"], d["task"], d["vehicle"], d["executed_s"]) for d in done] == [("t1", "attack", "uav1", 151.0)]
+    assert done[0]["planned_alt_m"] == attack_alt_m
+    assert ex.status[("t1", "attack")].done_vehicle == "uav1"
+    assert "uav1" not in ex.live_vehicles() and not ex.tracks["uav1"].lost
+    assert ("t2", "attack") in ex.pending()
+
+
+def test_a_flight_terminated_before_its_missions_attack_is_a_loss(dispatcher: Dispatcher) -> None:
+    """The same termination without the attack done is a vehicle lost, with the reason."""
+    ex = Executive(dispatcher, OLD, [PlannedTask("t1", "attack", "uav1", 150.0, (140.0, 150.0, 160.0))],
+                   {"t1": (47.0, 8.0, 400.0)}, separation_s=5.0, speedup=1.0)
+    ex.handle(_event(EventKind.CLOCK_START, OLD["uav1"], 1000.0))
+    assert ex.handle(_event(EventKind.EXPENDED, OLD["uav1"], 1100.0)) == ["uav1"]
+    assert ex.tracks["uav1"].lost_reason == "flight terminated before its attack"
