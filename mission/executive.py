@@ -33,7 +33,6 @@ ground. It does not restart on replans, unlike the dispatcher's per-upload clock
 
 from __future__ import annotations
 
-import logging
 import math
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -46,7 +45,6 @@ from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, ALT_TOLERANCE_M, Accept
 from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, TaskEvent
 from mission.items import MavCmd, MavFrame, MissionItem, RoleKind, VehicleMission
 
-log = logging.getLogger(__name__)
 
 TASK_ORDER = ("classify", "attack", "verify")
 # simulated seconds between two looks at a vehicle's pacing and holds
@@ -458,7 +456,6 @@ class Executive:
         if track.holding is not None:
             self._end_hold(track, self.now_s(), "vehicle lost")
         self._on_log("warning", f"{name} lost: {reason}", self.now_s())
-        log.warning("%s lost: %s", name, reason)
         return True
 
     def mark_lost(self, name: str, reason: str) -> bool:

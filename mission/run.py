@@ -62,6 +62,7 @@ TELEMETRY_WALL_HZ = 40.0
 REPLAN_TIME_LIMIT_S = 2.0  # wall seconds per solve of a replan (the fleet flies straight on meanwhile)
 # wall seconds the survivors fly straight on while a replan is made and uploaded, at least (see Run._replan_budget_s)
 REPLAN_BUDGET_S = 3.0
+READ_LAG_WARN_S = 10.0  # simulated seconds behind the fleet clock that avops's reading may lag before it warns
 MAX_STALE_REPLANS = 2  # plans made again because the fleet changed while one was made, before one is flown as it is
 EPOCH_MARGIN_S = 0.3  # wall seconds between sending the epoch and the mission clock starting
 
@@ -250,6 +251,7 @@ class Run:
         self._attitude: dict[str, dict[str, float]] = {}
         self._boot_s: dict[str, float] = {}
         self._record_s = 0.0
+        self.read_lag_max_s = 0.0  # the most simulated seconds the latest word of a live vehicle was behind the clock
         self._pending_events = sorted(self.sc.events, key=lambda e: e.time_s)
         self._fault = opts.fail_vehicle_at_s
 
@@ -306,7 +308,8 @@ class Run:
             self.recorder.task(event)
 
     def _on_log(self, level: str, text: str, time_s: float) -> None:
-        log.info("%s", text)
+        # the terminal shows warnings and errors as they happen (a run that goes wrong says so while it runs)
+        log.log(logging.getLevelName(level.upper()), "%s", text)
         if self.recorder is not None and not self.recorder.closed:
             self.recorder.log(level, text, time_s)
 
@@ -475,6 +478,7 @@ class Run:
                     break
                 lost = ex.step(0.02)
                 now = self.mission_time_s()
+                self._watch_read_lag(now)
                 reasons = [f"{n} lost ({ex.tracks[n].lost_reason})" for n in lost]
                 reasons += self._scenario_events(now)
                 if reasons:
@@ -483,6 +487,22 @@ class Run:
         self.timings_s["flight"] = time.perf_counter() - t0
         self.timings_s["recording"] = self._record_s
         self.mission_end_s = self.mission_time_s()
+
+    def _watch_read_lag(self, now_s: float) -> None:
+        """Warn once when avops reads its own vehicles more than READ_LAG_WARN_S late: the machine cannot keep up
+        with the speedup, and holds and pacing then act on a past that the vehicles have flown on from."""
+        ex = self.executive
+        assert ex is not None
+        heard = [t for n in self.sim_names if n in ex.live_vehicles() for t in [ex.vehicle_time_s(n)] if t is not None]
+        if not heard:
+            return
+        lag_s = now_s - min(heard)
+        # telemetry comes TELEMETRY_WALL_HZ times a wall second: at a high speedup its spacing alone is simulated seconds
+        warn_s = max(READ_LAG_WARN_S, 3.0 * self.speedup / TELEMETRY_WALL_HZ)
+        if lag_s > warn_s >= self.read_lag_max_s:
+            self._on_log("warning", f"avops reads its vehicles {lag_s:.0f} s (simulated) late: this machine cannot keep up "
+                         f"with speedup {self.speedup:g}; holds and pacing act late (try a lower --speedup)", now_s)
+        self.read_lag_max_s = max(self.read_lag_max_s, lag_s)
 
     def _scenario_events(self, now_s: float) -> list[str]:
         reasons = []
