@@ -296,14 +296,11 @@ def build_report(run: RunLog) -> Report:
     separation_s = _separation_s(run)
     done: dict[tuple[str, str], dict[str, Any]] = {}
     started: dict[tuple[str, str], float] = {}
-    flagged: set[tuple[str, str]] = set()
     from_events: dict[tuple[str, str], dict[str, Any]] = {}
     for event in sorted(run.tasks, key=lambda e: e["time_s"]):
         key = (event["target"], event["task"])
         if key not in from_events or from_events[key].get("planned_time_s") is None:
             from_events[key] = event  # the first event that says what was planned, else the first
-        if event.get("precedence_ok") is False or event.get("separation_ok") is False:
-            flagged.add(key)
         kind = event["event"]
         if kind == topics.TaskEventKind.START.value:
             started.setdefault(key, float(event["time_s"]))
@@ -350,7 +347,9 @@ def build_report(run: RunLog) -> Report:
             executed_s=executed_s,
             error_s=error_s,
             inside_window=inside,
-            precedence_ok=key not in flagged and _precedence_held(key, executed, started, done, separation_s),
+            # judged from the executed times (the vehicles' clocks), not from the executive's judgement at the time it
+            # read the event: a busy machine can read a successor before its predecessor
+            precedence_ok=_precedence_held(key, executed, started, done, separation_s),
             executed_by=done[key]["vehicle"] if key in done else None,
             planned_alt_m=planned_alt_m,
             executed_alt_m=executed_alt_m,

@@ -420,15 +420,9 @@ class Executive:
         st.done_time_s = when_s
         st.done_vehicle = vehicle
         k = TASK_ORDER.index(task)
-        prev = self.status.get((target, TASK_ORDER[k - 1])) if k > 0 else None
-        if prev is None:
-            st.precedence_ok = st.separation_ok = True
-        elif prev.done_time_s is None:
-            st.precedence_ok = st.separation_ok = False
-        else:
-            st.precedence_ok = prev.done_time_s <= when_s
-            # the turnaround of one vehicle is ordered by construction: it carries no separation
-            st.separation_ok = prev.done_vehicle == vehicle or prev.done_time_s + self.separation_s <= when_s + 1e-6
+        self._judge_order(target, k)
+        if k + 1 < len(TASK_ORDER) and self.status.get((target, TASK_ORDER[k + 1]), TaskStatus(None)).done_time_s is not None:
+            self._judge_order(target, k + 1)  # its successor was read first (a busy machine): judged again by the clocks
         planned = st.planned
         event = {
             "time_s": when_s, "event": "done", "target": target, "task": task, "vehicle": vehicle,
@@ -445,6 +439,20 @@ class Executive:
         self._on_task(event)
         if task == "attack":
             self.tracks[vehicle].expended = (mission is not None and mission.attack_end.value == "loiter") or self.tracks[vehicle].expended
+
+    def _judge_order(self, target: str, k: int) -> None:
+        """Precedence and separation of done task TASK_ORDER[k] at `target`, from the done times known now."""
+        st = self.status[(target, TASK_ORDER[k])]
+        prev = self.status.get((target, TASK_ORDER[k - 1])) if k > 0 else None
+        assert st.done_time_s is not None
+        if prev is None:
+            st.precedence_ok = st.separation_ok = True
+        elif prev.done_time_s is None:
+            st.precedence_ok = st.separation_ok = False
+        else:
+            st.precedence_ok = prev.done_time_s <= st.done_time_s
+            # the turnaround of one vehicle is ordered by construction: it carries no separation
+            st.separation_ok = prev.done_vehicle == st.done_vehicle or prev.done_time_s + self.separation_s <= st.done_time_s + 1e-6
 
     def _lose(self, name: str, reason: str) -> bool:
         track = self.tracks[name]

@@ -96,3 +96,18 @@ def test_a_flight_terminated_before_its_missions_attack_is_a_loss(dispatcher: Di
     ex.handle(_event(EventKind.CLOCK_START, OLD["uav1"], 1000.0))
     assert ex.handle(_event(EventKind.EXPENDED, OLD["uav1"], 1100.0)) == ["uav1"]
     assert ex.tracks["uav1"].lost_reason == "flight terminated before its attack"
+
+
+def test_a_successor_read_before_its_predecessor_is_judged_again_by_the_clocks(dispatcher: Dispatcher) -> None:
+    """uav2's verify (done at 40 s on its clock) is read before uav1's attack (done at 20 s): judged broken when read,
+    held once the attack is known (20 + 5 s separation <= 40)."""
+    ex = Executive(dispatcher, NEW, [PlannedTask("t1", "attack", "uav1", 20.0, (15.0, 20.0, 25.0)),
+                                     PlannedTask("t1", "verify", "uav2", 40.0, (35.0, 40.0, 45.0))],
+                   {"t1": (47.0, 8.0, 400.0)}, separation_s=5.0, speedup=1.0)
+    for name in ("uav1", "uav2"):
+        ex.handle(TaskEvent(vehicle=name, kind=EventKind.CLOCK_START, time_s=None, vehicle_time_s=1000.0, wall_time_s=0.0))
+    done = {"kind": EventKind.TASK_DONE, "time_s": None, "wall_time_s": 0.0, "target": "t1"}
+    ex.handle(TaskEvent(vehicle="uav2", vehicle_time_s=1040.0, task="verify", **done))
+    assert ex.status[("t1", "verify")].precedence_ok is False
+    ex.handle(TaskEvent(vehicle="uav1", vehicle_time_s=1020.0, task="attack", **done))
+    assert ex.status[("t1", "verify")].precedence_ok is True and ex.status[("t1", "verify")].separation_ok is True

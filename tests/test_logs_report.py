@@ -135,6 +135,24 @@ def test_replan_precedence_and_separation_are_checked_from_the_events(tmp_path: 
     assert report.summary.coverage == pytest.approx(2 / 3)
 
 
+def test_precedence_is_judged_by_the_executed_times_not_by_the_order_events_were_read(tmp_path: Path) -> None:
+    """A busy machine read the verify (executed 237.7 s) before the attack (214.4 s): the verify's event said its
+    predecessor was not done, but 237.7 >= 214.4 + 14.6 holds the order and the separation. 225 s would not."""
+    for verify_s, held in ((237.7, True), (225.0, False)):
+        path = tmp_path / f"order-{verify_s}.mcap"
+        with Recorder(path, 1_797_000_000.0) as rec:
+            rec.table({"targets": 1, "vehicles": 2, "separation": 14.6, "flight_time": [[1.0]] * 3})
+            rec.plan(_plan([(1, "classify", 1, 140.0), (1, "attack", 1, 210.0), (1, "verify", 2, 230.0)]), 0.0, "initial",
+                     vehicle_names=["a", "b"], target_names=["x"])
+            base = {"event": "done", "target": "x", "separation_ok": True}
+            rec.task({**base, "time_s": 139.5, "task": "classify", "vehicle": "a", "executed_s": 139.5, "precedence_ok": True})
+            rec.task({**base, "time_s": 250.0, "task": "verify", "vehicle": "b", "executed_s": verify_s,
+                      "precedence_ok": False, "separation_ok": False})
+            rec.task({**base, "time_s": 251.0, "task": "attack", "vehicle": "a", "executed_s": 214.4, "precedence_ok": True})
+        rows = {r.task: r for r in build_report(load_run(path)).tasks}
+        assert rows["verify"].precedence_ok is held and rows["attack"].precedence_ok is True
+
+
 def test_plot_writes_three_nontrivial_pngs_and_the_map_covers_every_position(synthetic: SyntheticRun, recorded: Path, tmp_path: Path) -> None:
     """map.png, gantt.png and altitude_airspeed.png are real pictures; the map's limits hold every fix and target."""
     run = load_run(recorded)
