@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+from scipy import sparse
 
 from planner.errors import PlannerError
 
@@ -94,15 +95,14 @@ def _quiet_stdout():
 
 
 def _matrix(milp: Milp) -> ca.DM:
-    sp = ca.Sparsity.triplet(milp.n_rows, milp.n_vars, [int(i) for i in milp.a_row], [int(j) for j in milp.a_col])
-    # Sparsity.triplet merges duplicates; accumulate values in the same order it does (sum).
-    dense_index: dict[tuple[int, int], float] = {}
-    for i, j, v in zip(milp.a_row, milp.a_col, milp.a_val):
-        key = (int(i), int(j))
-        dense_index[key] = dense_index.get(key, 0.0) + float(v)
-    cols, rows = sp.get_col(), sp.row()
-    values = [dense_index[(rows[k], cols[k])] for k in range(sp.nnz())]
-    return ca.DM(sp, values)
+    """A as a CasADi sparse matrix, duplicates summed (compressed columns, as CasADi stores it)."""
+    a = sparse.csc_matrix((np.asarray(milp.a_val, dtype=float), (np.asarray(milp.a_row, dtype=int),
+                                                               np.asarray(milp.a_col, dtype=int))),
+                          shape=(milp.n_rows, milp.n_vars))
+    a.sum_duplicates()
+    a.sort_indices()
+    sp = ca.Sparsity(milp.n_rows, milp.n_vars, a.indptr.tolist(), a.indices.tolist())
+    return ca.DM(sp, a.data.tolist())
 
 
 def _gap(objective: float | None, bound: float | None) -> float | None:

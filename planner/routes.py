@@ -29,7 +29,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -342,6 +342,34 @@ def build(inst, settings: Settings, start=None):
                 best = x
         return best
 
+    # A lower bound on t_f from each route's own visits at delay 0 (crisp: a classify's verification comes 2 sep
+    # and an attack's sep later at least, as in the enumeration's prefix bound): with t_f <= b its delay is at most
+    # b minus that, and a route whose window is empty, or whose bound tf_q exceeds b, is not flown.
+    tails = {V: 0.0, A: sep, C: 2 * sep} if bounds.crisp else {V: 0.0, A: -math.inf, C: -math.inf}
+    own_tf = np.array([max([0.0] + [float(rt.off[q, mean]) + tails[k] for q, (_, k) in enumerate(rt.visits)])
+                       for rt in routes])
+    route_tf = np.array([rt.tf for rt in routes])
+    route_dmin = np.array([rt.dmin if rt.visits else 0.0 for rt in routes])
+    route_rest = np.array([rt.lb - rt.tf for rt in routes])  # the c Σ T part of each route's objective bound
+    n_visits = np.array([len(rt.visits) for rt in routes])
+
+    def window(tf_lo: float, tf_hi: float, ub: float = math.inf) -> Milp:
+        """The MILP restricted to plans whose makespan t_f lies in [tf_lo, tf_hi] and whose objective is at most
+        `ub` (the same columns; routes that cannot be flown there get upper bound 0, the others' delays shrink:
+        with t_f >= tf_lo a route's objective bound is max(tf_q, tf_lo) + its c Σ T part)."""
+        var_lb, var_ub = milp.var_lb.copy(), milp.var_ub.copy()
+        var_lb[itf], var_ub[itf] = tf_lo, tf_hi
+        slack = 1e-9 * (1.0 + abs(tf_hi))
+        zmax = np.minimum(var_ub[iz], tf_hi - own_tf + slack)
+        lb = np.maximum(route_tf, tf_lo) + route_rest
+        if math.isfinite(ub) and not flight_mode and c > 0:
+            room = (ub - lb + 1e-9 * (1.0 + abs(ub))) / np.maximum(c * n_visits, 1e-300)
+            zmax = np.where(n_visits > 0, np.minimum(zmax, route_dmin + room), zmax)
+        out = (route_tf > tf_hi + slack) | (zmax < route_dmin - slack) | (lb > ub + 1e-9 * (1.0 + abs(ub)))
+        var_ub[iy[out]] = 0.0
+        var_ub[iz] = np.where(out, 0.0, np.maximum(zmax, 0.0))
+        return replace(milp, var_lb=var_lb, var_ub=var_ub)
+
     def decode(xv: np.ndarray):
         out = []
         for v in range(w):
@@ -353,7 +381,7 @@ def build(inst, settings: Settings, start=None):
              f"{ub:.6g}" if math.isfinite(ub) else flight_ub, n_enum, "" if complete else " (stopped early)", nr,
              time.perf_counter() - started)
     return Model(name=NAME, milp=milp, costs={"makespan": (makespan, 0.0), "flight-time": (flight, 0.0)},
-                 decode=decode, encode=encode, complete=complete)
+                 decode=decode, encode=encode, complete=complete, window=None if flight_mode else window)
 
 
 def _min_arcs_in_others(inst, min_in: np.ndarray) -> list[np.ndarray]:

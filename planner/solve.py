@@ -107,6 +107,9 @@ class Model:
     # The MILP holds every plan better than the Start's (False: the time limit cut the building short, so the
     # MILP is a restriction whose optimum and bounds speak only for itself).
     complete: bool = True
+    # Optional (makespan objective): window(a, b) -> the MILP restricted to plans whose makespan t_f is in [a, b]
+    # (same columns), for the search over makespan windows (solve's step 3).
+    window: Callable[[float, float], Milp] | None = field(default=None, repr=False)
 
     @property
     def size(self) -> ModelSize:
@@ -482,7 +485,11 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
                                "the bound proves the heuristic plan" if track.within(settings.gap) else
                                "the time limit struck before the solver ran; this is the heuristic plan")
 
-    # 3. The MILP, started from the heuristic plan.
+    # 3. The MILP, started from the heuristic plan: searched window by window of the makespan where the formulation
+    # offers windows, else as one model.
+    if model.window is not None and model.complete and found is not None and primary == "makespan":
+        routes, status, results = _window_search(inst, settings, model, track, heuristic_routes, u_start)
+        return _finish(inst, settings, model, routes, status, notes, results, track)
     x0 = None
     if found is not None and model.encode is not None:
         x0 = model.encode(heuristic_routes, earliest_schedule(inst, heuristic_routes))
@@ -531,6 +538,106 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
     if status == PlanStatus.FEASIBLE and track.within(None) and model.complete and primary == "makespan":
         status = PlanStatus.OPTIMAL  # the bound closed the gap (e.g. the LP bound equals the solver's plan)
     return _finish(inst, settings, model, routes, status, notes, results, track)
+
+
+# A makespan window narrower than this share of the incumbent's makespan, or with at most WINDOW_ROUTES routes
+# that fit in it, is searched as a MILP; a wider one is halved (each half's LP bound is computed first).
+WINDOW_SHARE, WINDOW_ROUTES = 0.03, 150
+
+
+def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tracker, routes: Routes,
+                   value: float) -> tuple[Routes, PlanStatus, list[MilpResult]]:
+    """Branch on the makespan: best-first over windows [a, b] of t_f, each bounded by the LP relaxation of the
+    model restricted to it (routes that cannot be flown with t_f <= b go, the rest's delays shrink, t_f >= a
+    holds, so the LP no longer averages the makespan over routes far apart). A window whose bound reaches the
+    incumbent is closed; a narrow one is searched by the solver for a plan better than the incumbent (a row
+    cost <= the incumbent's value, less the gap asked for: infeasible closes it); a wide one is halved. The
+    proven bound is the least over the open windows (and what closed windows proved), so it holds whenever the
+    time limit strikes. Returns the best routes, the status and the solver results."""
+    cost, _ = model.costs["makespan"]
+    cost = np.asarray(cost, dtype=float)
+    gap = settings.gap or 0.0
+    sched = earliest_schedule(inst, routes)
+    mean = inst.mean
+    makespan = max([float(sched.tracks[v][q, mean]) for v in range(len(routes))
+                    for q, (_, k) in enumerate(routes[v]) if k == Task.VERIFY] + [0.0])
+    narrow = WINDOW_SHARE * max(makespan, 1e-9)
+    proven = math.inf  # the least bound proven by the closed windows
+    results: list[MilpResult] = []
+    integer = np.asarray(model.milp.integer, dtype=bool)
+
+    def cap_of(v: float) -> tuple[float, float]:
+        """(cap, closed_at): only plans of value <= cap are sought; a window without one proves closed_at (with
+        no gap asked for, the value itself: better by less than 1e-9 relative is rounding)."""
+        cap = v - max(gap * abs(v), 1e-9 * (1.0 + abs(v)))
+        return cap, (cap if gap else v)
+
+    cap, closed_at = cap_of(value)
+
+    def lp_bound(a: float, b: float, floor: float) -> float:
+        """The window's LP bound on plans of value <= cap (inf: none has its makespan there), at least `floor`."""
+        res = solve_milp(replace(model.window(a, b, cap), cost=cost), "highs", _solver_limit(track), relax=True)
+        if res.status == "infeasible":
+            return math.inf
+        return max(floor, float(res.objective)) if res.status == "optimal" else floor
+
+    # t_f <= J <= the incumbent's value (every task time and the weight are >= 0).
+    open_: list[tuple[float, float, float]] = [(track.bound, 0.0, value)]
+    while open_:
+        open_.sort()
+        lb, a, b = open_[0]
+        track.update("windows", bound=min(value, proven, lb))
+        if lb > cap:  # so are all the others
+            proven = min(proven, closed_at, lb)
+            open_.clear()
+            break
+        if _expired(track):
+            break
+        open_.pop(0)
+        m = replace(model.window(a, b, cap), cost=cost)
+        fits = int(np.count_nonzero(m.var_ub[integer] > 0))
+        if b - a > narrow and fits > WINDOW_ROUTES:
+            mid = 0.5 * (a + b)
+            for lo_, hi_ in ((a, mid), (mid, b)):
+                child = lp_bound(lo_, hi_, lb)
+                if _expired(track) and not math.isfinite(child):
+                    child = lb  # an LP cut short proves nothing about the window
+                if child <= cap:
+                    open_.append((child, lo_, hi_))
+                else:
+                    proven = min(proven, closed_at, child)
+            continue
+        # Only a plan better than the incumbent (by the gap asked for) is sought: a row cost <= cap.
+        nz = np.flatnonzero(cost)
+        m = replace(m, a_row=np.concatenate([m.a_row, np.full(nz.size, m.n_rows)]),
+                    a_col=np.concatenate([m.a_col, nz]), a_val=np.concatenate([m.a_val, cost[nz]]),
+                    row_lb=np.append(m.row_lb, -math.inf), row_ub=np.append(m.row_ub, cap))
+        track.update(f"windows ({settings.solver.value})")
+        res = solve_milp(m, settings.solver.value, _solver_limit(track), cpu_share=track.cpu_share())
+        results.append(res)
+        log.info("window [%.6g, %.6g] (%d routes): %s in %.3f s (%s)", a, b, fits, res.status, res.seconds,
+                 res.raw_status)
+        if res.x is not None and res.status in ("optimal", "feasible"):
+            found_routes = model.decode(res.x)
+            found_value = _primary_value(inst, "makespan", found_routes, earliest_schedule(inst, found_routes))
+            if found_value < value:
+                routes, value = found_routes, found_value
+                cap, closed_at = cap_of(value)
+                track.update("windows", incumbent=value)
+        if res.status == "infeasible":
+            proven = min(proven, closed_at)
+        elif res.status == "optimal":
+            proven = min(proven, value)  # the window's optimum (or something within rounding of the incumbent)
+        else:  # cut short: the window stays open at its bound (or the solver's, if higher)
+            open_.append((max(lb, res.bound if res.bound is not None else -math.inf), a, b))
+            break
+    bound = min([value, proven] + [lb for lb, _, _ in open_])
+    track.update("windows", incumbent=value, bound=bound)
+    status = PlanStatus.OPTIMAL if track.within(None) else PlanStatus.FEASIBLE
+    if not results:
+        results.append(MilpResult("feasible" if status == PlanStatus.FEASIBLE else "optimal", None, None, bound,
+                                  None, 0.0, "windows: closed by their LP bounds"))
+    return routes, status, results
 
 
 def objective_notes(inst: Instance, settings: Settings) -> list[str]:
