@@ -3,7 +3,7 @@
 from planner.errors import InfeasibleError, PlannerError, TableError
 from planner.fuzzy import Triangle
 from planner.plan import (Departure, ModelSize, Plan, PlanFormatError, PlannedTask, PlanStatus, Route, RouteEnd,
-                          SolverReport, Visit, validate_plan)
+                          SolverReport, Visit, surviving_routes, validate_plan)
 from planner.problem import DoneTask, Problem, Task
 from planner.settings import FuzzyMethod, Objective, Planner, Settings, SettingsError, Solver
 from planner.solve import (FORMULATIONS, Instance, Model, NoPlanInTimeError, Progress, earliest_schedule,
@@ -15,5 +15,5 @@ __all__ = [
     "Progress",
     "Problem", "Route",
     "RouteEnd", "Settings", "SettingsError", "Solver", "SolverReport", "TableError", "Task", "Triangle", "Visit",
-    "earliest_schedule", "make_instance", "solve", "validate_plan",
+    "earliest_schedule", "make_instance", "solve", "surviving_routes", "validate_plan",
 ]

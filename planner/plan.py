@@ -233,6 +233,39 @@ def _plan_from_dict(d: dict) -> Plan:
 # ---- validate_plan ---------------------------------------------------------------------------
 
 
+def surviving_routes(plan: Plan, problem: Problem) -> tuple[tuple[tuple[int, Task], ...], ...]:
+    """What survives of `plan` (the one being flown) on `problem` (a replanning table): for each of the problem's
+    vehicles, the visits the same vehicle had in the plan to targets the problem still has, in the plan's order,
+    numbered as the problem numbers them. Vehicles and targets are matched by the names in both `meta` (as
+    `avops times` writes them), else by number. For solve(problem, settings, start=...), whose heuristic drops
+    what is done or no longer possible and inserts the rest."""
+    vehicles = _index_by_name(plan.meta, problem.meta, "vehicles", problem.n_vehicles)
+    targets = _index_by_name(plan.meta, problem.meta, "targets", problem.n_targets)
+    routes: list[tuple[tuple[int, Task], ...]] = [() for _ in range(problem.n_vehicles)]
+    for r in plan.routes:
+        v = vehicles.get(r.vehicle)
+        if v is not None:
+            routes[v] = tuple((targets[x.target], x.task) for x in r.visits if x.target in targets)
+    return tuple(routes)
+
+
+def _names(meta: dict | None, key: str) -> list[str] | None:
+    raw = meta.get(key) if isinstance(meta, dict) else None
+    if not isinstance(raw, list) or not raw:
+        return None
+    names = [r.get("name") if isinstance(r, dict) else r for r in raw]
+    return names if all(isinstance(n, str) for n in names) and len(set(names)) == len(names) else None
+
+
+def _index_by_name(old_meta: dict | None, new_meta: dict | None, key: str, count: int) -> dict[int, int]:
+    """Old index -> new index of the vehicles or targets (`key`), by name when both metas name them."""
+    old, new = _names(old_meta, key), _names(new_meta, key)
+    if old is None or new is None:
+        return {i: i for i in range(count)}
+    where = {name: i for i, name in enumerate(new)}
+    return {i: where[name] for i, name in enumerate(old) if name in where}
+
+
 def _close(a: float, b: float) -> bool:
     return abs(a - b) <= TOL * (1.0 + abs(a) + abs(b))
 

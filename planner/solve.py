@@ -411,15 +411,16 @@ FINISH_S = 0.2
 
 
 def solve(problem: Problem, settings: Settings | None = None, progress: Callable[[Progress], None] | None = None,
-          start_routes: Routes | None = None) -> Plan:
+          start: Routes | None = None) -> Plan:
     """Plan `problem`: the optimal (or, on the time limit or the gap, the best found) assignment and schedule,
     with a proven bound and gap (solver.bound, solver.gap) whatever stopped it.
 
     `settings.time_limit_s` bounds the whole solve; `progress` is called with a Progress whenever the
-    incumbent or the bound improves; `start_routes` (one visit sequence per vehicle, e.g. what survives of an
-    earlier plan) seeds the heuristic. Raises InfeasibleError (exit 1) with the reason when no plan exists or
-    none was found in the time limit, SettingsError (exit 2) for an unknown formulation, PlannerError on a
-    solver failure."""
+    incumbent or the bound improves; `start` (one visit sequence per vehicle, the problem's numbering: what
+    survives of the plan being flown, planner.surviving_routes) seeds the heuristic, which repairs it (drops what
+    is done or no longer possible, inserts the rest) and searches from there. Raises InfeasibleError (exit 1)
+    with the reason when no plan exists or none was found in the time limit, SettingsError (exit 2) for an
+    unknown formulation, PlannerError on a solver failure."""
     settings = settings or Settings()
     if settings.planner != Planner.MILP:
         from planner.baselines import plan_baseline  # noqa: PLC0415 (the baselines use this module's steps)
@@ -436,7 +437,7 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
     flight_mode = primary == "flight-time"
 
     # 1. A heuristic plan (the incumbent every later step starts from) and avops's own bound.
-    start_ints = None if start_routes is None else [[(int(j), int(k)) for j, k in r] for r in start_routes]
+    start_ints = None if start is None else [[(int(j), int(k)) for j, k in r] for r in start]
     found = incumbent(inst, flight_time=flight_mode, patience=12, start_routes=start_ints, budget_s=HEURISTIC_CAP_S,
                       wall_deadline=math.inf if track.deadline is None else
                       time.perf_counter() + track.share(HEURISTIC_SHARE))

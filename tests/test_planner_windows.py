@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from brute_force import brute_force, random_table
-from planner import InfeasibleError, Problem, Settings, solve, validate_plan
+from planner import InfeasibleError, Problem, Settings, solve, surviving_routes, validate_plan
 
 solve_module = importlib.import_module("planner.solve")  # the package exports the function under the same name
 
@@ -98,3 +98,62 @@ def test_gap_stops_the_windows_within_it(split_windows: None) -> None:
         plan = solve(problem, Settings(solver="cbc", gap=0.05))
         assert plan.solver.bound <= best.primary + 1e-6 * (1 + abs(best.primary)), seed
         assert plan.solver.gap <= 0.05 + 1e-9 and plan.objective <= best.primary * 1.06 + 1e-6, seed
+
+
+def test_surviving_routes_map_a_plan_onto_a_replanning_table() -> None:
+    """The routes of a plan, mapped by the names in both tables' meta onto a replanning table that lost a vehicle
+    and a target and lists the rest in another order; without names, by number."""
+    names = {"vehicles": [{"name": "a"}, {"name": "b"}, {"name": "c"}], "targets": [{"name": "t1"}, {"name": "t2"}]}
+    rng = np.random.default_rng(3)
+    first = Problem.from_table(random_table(rng, 2, 3, per_vehicle=True) | {"meta": names})
+    plan = solve(first, Settings(solver="cbc"))
+    by_name = {plan.meta["vehicles"][r.vehicle]["name"]: [(plan.meta["targets"][x.target]["name"], x.task)
+                                                         for x in r.visits] for r in plan.routes}
+    table = random_table(rng, 1, 2, per_vehicle=True) | {"meta": {"vehicles": ["c", "a"], "targets": ["t2"]}}
+    later = Problem.from_table(table)
+    assert surviving_routes(plan, later) == tuple(tuple((0, k) for t, k in by_name[v] if t == "t2") for v in "ca")
+    unnamed = Problem.from_table(random_table(rng, 2, 3, per_vehicle=True))
+    assert surviving_routes(plan, unnamed) == tuple(tuple((x.target, x.task) for x in r.visits) for r in plan.routes)
+
+
+def test_a_replan_from_the_surviving_plan_is_the_brute_force_optimum() -> None:
+    """Replanning tables (a prefix of each target's tasks done, a vehicle gone) solved from what survives of the
+    plan being flown (the heuristic repairs it: the done classify and the lost vehicle's visits go) give the brute
+    force's optimum, proven."""
+    checked = 0
+    for seed in range(20):
+        rng = np.random.default_rng(9900 + seed)
+        n, w = int(rng.integers(1, 3)), int(rng.integers(3, 5))
+        table = random_table(rng, n, w, per_vehicle=True)
+        table["meta"] = {"vehicles": [f"v{i}" for i in range(w)], "targets": [f"t{j}" for j in range(n)]}
+        try:
+            plan = solve(Problem.from_table(table), Settings(solver="cbc"))
+        except InfeasibleError:
+            continue
+        # The vehicle 0 is lost; target 0's classify is done; the rest keep their numbers shifted down by one.
+        later = _without_vehicle(table, 0)
+        later["done"] = [{"target": 1, "task": "classify", "vehicle": None, "time": -1.0}]
+        later["clock_s"] = 5.0
+        later["meta"] = {"vehicles": table["meta"]["vehicles"][1:], "targets": table["meta"]["targets"]}
+        problem = Problem.from_table(later)
+        best = brute_force(problem, "makespan")
+        start = surviving_routes(plan, problem)
+        assert len(start) == w - 1
+        try:
+            replan = solve(problem, Settings(solver="cbc"), start=start)
+        except InfeasibleError:
+            assert not best.feasible, seed
+            continue
+        assert best.feasible and validate_plan(problem, replan) == [], seed
+        assert replan.status.value == "optimal" and replan.objective == pytest.approx(best.primary, rel=1e-6), seed
+        checked += 1
+    assert checked >= 10, checked
+
+
+def _without_vehicle(table: dict, v: int) -> dict:
+    """A by_vehicle table without vehicle v (its times and its source's row in the others' matrices)."""
+    n = table["targets"]
+    rows = [m for m in range(n + table["vehicles"]) if m != n + v]
+    by_vehicle = [{task: [matrix[m] for m in rows] for task, matrix in times.items()}
+                  for u, times in enumerate(table["by_vehicle"]) if u != v]
+    return table | {"vehicles": table["vehicles"] - 1, "by_vehicle": by_vehicle}
