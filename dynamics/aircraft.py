@@ -26,7 +26,11 @@ turn — heading hold with a heading demand that stays 120 deg ahead, so bank si
 steady turn rate and radius (TAS / rate); loiter — one captured 360 deg at the loiter radius:
 period; climb/descent — 300 m altitude changes at the guidance's demanded rates: the realised
 mean vertical speed; max climb — full-energy demand at cruise airspeed (the guidance keeps the
-airspeed and climbs with what the throttle gives).
+airspeed and climbs with what the throttle gives); turbulence — straight and level at the cruise
+TAS command in JSBSim's light and moderate turbulence (three seeds, 120 s each): the mean TAS the
+aircraft makes good (a power-limited aircraft falls below its command as the throttle saturates
+in downdrafts, one cruising near idle rises above it in updrafts; the flight-time model times legs
+with it).
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from dynamics.errors import DynamicsInputError
-from dynamics.fdm import JSBSIM_VERSION, Fdm
+from dynamics.fdm import JSBSIM_VERSION, Atmosphere, Fdm, Turbulence
 from dynamics.geodesy import GeoPoint, direct
 from dynamics.guidance import LAWS_VERSION as GUIDANCE_LAWS_VERSION
 from dynamics.guidance import GuidanceSpec, Pilot, Turn
@@ -52,11 +56,12 @@ from dynamics.guidance import GuidanceSpec, Pilot, Turn
 log = logging.getLogger(__name__)
 
 DATA_PATH = Path(__file__).with_name("aircraft_data.json")
-DATA_FORMAT = 1
+DATA_FORMAT = 2  # 2: the mean airspeed made good in turbulence
 CACHE_FILE_NAME = "aircraft_data.json"
 
 # Where characterisation flies: mid-latitudes, sea-level ground; altitude is the aircraft's cruise.
 _CHARACTERISATION_LAT_DEG = 47.0
+TURBULENCE_SEEDS = (1, 2, 3)  # JSBSim turbulence seeds of the turbulence characterisation
 _CHARACTERISATION_LON_DEG = 8.0
 
 
@@ -127,7 +132,8 @@ class Performance:
     realised vertical speeds of the guidance's altitude changes; max_climb_rate_m_s: at full
     energy demand and cruise airspeed; fuel_flow_kg_s at cruise, fuel_kg on board (full tanks),
     endurance_s = fuel_kg / fuel_flow_kg_s (0 if the model has no fuel flow);
-    characterisation_wall_s: how long the characterisation took.
+    light_turbulence_tas_m_s / moderate_turbulence_tas_m_s: the mean TAS made good at the cruise
+    command in that turbulence; characterisation_wall_s: how long the characterisation took.
     """
 
     aircraft: str
@@ -147,7 +153,18 @@ class Performance:
     fuel_flow_kg_s: float
     fuel_kg: float
     endurance_s: float
+    light_turbulence_tas_m_s: float
+    moderate_turbulence_tas_m_s: float
     characterisation_wall_s: float
+
+    def turbulence_tas_m_s(self, turbulence: Turbulence | str) -> float:
+        """The mean TAS made good at the cruise command in `turbulence` (the cruise TAS in calm air)."""
+        level = Turbulence.parse(turbulence)
+        if level is Turbulence.LIGHT:
+            return self.light_turbulence_tas_m_s
+        if level is Turbulence.MODERATE:
+            return self.moderate_turbulence_tas_m_s
+        return self.cruise_tas_m_s
 
     def to_json(self) -> dict:
         """A JSON-ready dict (floats to 9 significant digits: stable diffs, far below the measurement's noise)."""
@@ -346,6 +363,24 @@ def characterise(name: str) -> Performance:
     s1 = p.step(30.0)
     max_climb = (s1.alt_m - s0.alt_m) / (s1.time_s - s0.time_s)
 
+    # Turbulence: straight and level at the cruise command, after 20 s to settle; three seeds of 120 s.
+    def turbulent_tas(level: Turbulence) -> float:
+        total = 0.0
+        n = 0
+        for seed in TURBULENCE_SEEDS:
+            fdm_t = ac.start_fdm(heading_deg=0.0)
+            fdm_t.set_atmosphere(Atmosphere(0.0, 0.0, level, seed))
+            p = Pilot(fdm_t, ac.guidance)
+            p.step(20.0)
+            for _ in range(120):
+                p.step(1.0)
+                total += fdm_t.tas_m_s
+                n += 1
+        return total / n
+
+    light = turbulent_tas(Turbulence.LIGHT)
+    moderate = turbulent_tas(Turbulence.MODERATE)
+
     wall = time.perf_counter() - t_wall
     log.info("characterised %s in %.2f s", name, wall)
     return Performance(
@@ -366,6 +401,8 @@ def characterise(name: str) -> Performance:
         fuel_flow_kg_s=flow,
         fuel_kg=fuel0,
         endurance_s=fuel0 / flow if flow > 0.0 else 0.0,
+        light_turbulence_tas_m_s=light,
+        moderate_turbulence_tas_m_s=moderate,
         characterisation_wall_s=wall,
     )
 
@@ -392,6 +429,9 @@ def _read_data(path: Path) -> dict:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise DynamicsInputError(f"{path}: expected aircraft performance JSON, found invalid JSON ({exc})") from exc
+    if isinstance(data, dict) and isinstance(data.get("format"), int) and data["format"] < DATA_FORMAT:
+        log.info("%s: performance data of format %s, older than %s: characterised again", path, data["format"], DATA_FORMAT)
+        return {}
     if not isinstance(data, dict) or data.get("format") != DATA_FORMAT or not isinstance(data.get("performance"), dict):
         raise DynamicsInputError(f"{path}: expected {{'format': {DATA_FORMAT}, 'performance': {{...}}}}")
     return data["performance"]

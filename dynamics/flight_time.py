@@ -198,15 +198,25 @@ class LegTime:
 # --- aircraft performance for legs -----------------------------------------------------------
 
 
-_PERF_CACHE: dict[str, LegPerformance] = {}
+_PERF_CACHE: dict[tuple[str, str], LegPerformance] = {}
 
 
-def leg_performance(aircraft: str) -> LegPerformance:
-    """The leg performance of a registered aircraft: its characterised Performance (dynamics.aircraft)
-    and its turn-entry lag (this module's calibration data); cached per process."""
-    perf = _PERF_CACHE.get(aircraft)
+def leg_performance(aircraft: str, turbulence: str = "none") -> LegPerformance:
+    """The leg performance of a registered aircraft in `turbulence` (none, light, moderate): its characterised
+    Performance (dynamics.aircraft) with the mean airspeed it makes good at the cruise command there, and its
+    turn-entry lag (this module's calibration data); cached per process."""
+    key = (aircraft, turbulence)
+    perf = _PERF_CACHE.get(key)
     if perf is None:
-        perf = _PERF_CACHE[aircraft] = replace(_registry_performance(aircraft), turn_entry_lag_s=turn_entry_lag_s(aircraft))
+        calm = _PERF_CACHE.get((aircraft, "none"))
+        if calm is None:
+            calm = _PERF_CACHE[(aircraft, "none")] = replace(_registry_performance(aircraft), turn_entry_lag_s=turn_entry_lag_s(aircraft))
+        if turbulence == "none":
+            return calm
+        from dynamics import aircraft as registry
+
+        flown = registry.performance(aircraft).turbulence_tas_m_s(turbulence)
+        perf = _PERF_CACHE[key] = replace(calm, airspeed_ratio=flown / calm.tas_m_s).at_airspeed(calm.tas_m_s)
     return perf
 
 
@@ -243,7 +253,7 @@ def _leg_pose(leg: Leg) -> tuple[dubins.Pose, float, float]:
 def plan_leg(leg: Leg, perf: LegPerformance | None = None) -> LegPath:
     """The waypoints a leg flies and their model times (`dynamics.task_geometry.leg_path`; both
     methods fly this plan)."""
-    perf = perf or leg_performance(leg.aircraft)
+    perf = perf or leg_performance(leg.aircraft, leg.turbulence)
     pose, we, wn = _leg_pose(leg)
     return leg_path(pose, leg.start.alt_m, leg.target.alt_m, perf, we, wn, turnaround=leg.loop_back)
 
@@ -280,9 +290,9 @@ def simulate_leg_time(leg: Leg, perf: LegPerformance | None = None) -> LegTime:
     from dynamics.fdm import Atmosphere, Fdm, Turbulence
     from dynamics.guidance import Pilot
 
-    perf = perf or leg_performance(leg.aircraft)
+    perf = perf or leg_performance(leg.aircraft, leg.turbulence)
     ac = registry.get_aircraft(leg.aircraft)
-    v = perf.tas_m_s
+    v = perf.command_tas_m_s  # JSBSim is told the cruise command; in turbulence it makes good perf.tas_m_s
     frame = LocalFrame(leg.target)
     _, we, wn = _leg_pose(leg)
     node = leg.start
@@ -480,7 +490,8 @@ def write_calibration(aircraft: Sequence[str], path: Path = CALIBRATION_PATH) ->
         version, key = _calibration_key(name)
         out[name] = table.setdefault(version, {})[key] = characterise_turn_entry(name)
         _LAG_MEMO.pop(name, None)
-        _PERF_CACHE.pop(name, None)
+        for level in ("none", "light", "moderate"):
+            _PERF_CACHE.pop((name, level), None)
     _write_calibration(path, table)
     return out
 
@@ -645,17 +656,19 @@ def table_entries(
 
     entries: list[TableEntry] = []
     for vi, veh in enumerate(vehicles):
-        perf = leg_performance(veh.aircraft)
+        perf = leg_performance(veh.aircraft, turb)
         slot = veh.altitude_slot if veh.altitude_slot is not None else vi + 1
         we, wn = dubins.wind_vector_m_s(*nominal_wind)
 
         def legs_for(start: GeoPoint, heading: float, tgt: GeoPoint, task: Task, loop: bool) -> tuple[Leg, tuple[Leg, ...]]:
             task_alt = heights.alt_m(tgt, task, slot)
             goal = tgt.with_alt(task_alt)
-            nom = Leg(veh.aircraft, start, heading, goal, task, loop, nominal_wind[0], nominal_wind[1], "none", 0)
             # the turbulence seed depends on the flight (not on the entry), so entries flying the same
             # leg (classify and verify at one height) share it; no seed matters without turbulence
             geometry = f"{veh.aircraft}|{start}|{heading:.9f}|{goal}|{loop}"
+            # the nominal leg: the forecast wind, in the scenario's turbulence (the airspeed it makes good there)
+            nom = Leg(veh.aircraft, start, heading, goal, task, loop, nominal_wind[0], nominal_wind[1], turb,
+                      0 if turb == "none" else zlib.crc32(f"{seed}|nominal|{geometry}".encode()) & 0x7FFFFFFF)
             samp = tuple(
                 replace(nom, wind_speed_m_s=ws, wind_from_deg=wf, turbulence=turb,
                         seed=0 if turb == "none" else zlib.crc32(f"{seed}|{s}|{geometry}".encode()) & 0x7FFFFFFF)
@@ -667,7 +680,7 @@ def table_entries(
         # (itself reached from the source), all in the forecast wind
         src = veh.position
         arrive_from_src = {
-            j: model_leg_time(Leg(veh.aircraft, src, veh.heading_deg, t.position.with_alt(_pass_alts(heights, t.position, slot)[0]), Task.CLASSIFY, False, *nominal_wind)).arrival_heading_deg
+            j: model_leg_time(Leg(veh.aircraft, src, veh.heading_deg, t.position.with_alt(_pass_alts(heights, t.position, slot)[0]), Task.CLASSIFY, False, *nominal_wind, turb)).arrival_heading_deg
             for j, t in enumerate(targets)
         }
         arrivals: dict[int, tuple[float, ...]] = {}
@@ -677,7 +690,7 @@ def table_entries(
                 if i == j:
                     continue
                 alt_i = _pass_alts(heights, ti.position, slot)[0]
-                leg = Leg(veh.aircraft, accepted_at(ti.position.with_alt(alt_i), arrive_from_src[i], perf, we, wn), arrive_from_src[i], t.position.with_alt(_pass_alts(heights, t.position, slot)[0]), Task.CLASSIFY, False, *nominal_wind)
+                leg = Leg(veh.aircraft, accepted_at(ti.position.with_alt(alt_i), arrive_from_src[i], perf, we, wn), arrive_from_src[i], t.position.with_alt(_pass_alts(heights, t.position, slot)[0]), Task.CLASSIFY, False, *nominal_wind, turb)
                 hs.append(model_leg_time(leg).arrival_heading_deg)
             arrivals[j] = _dedupe_headings(hs)
 

@@ -115,8 +115,10 @@ DETOUR_CLEARANCE = 2.5
 class LegPerformance:
     """What a task flight needs of an aircraft: airspeed, turn, vertical rates, loiter radius.
 
-    turn_rate_deg_s is the characterised rate at the guidance's bank limit (so the air-frame turn
-    radius is tas / rate); turn_entry_lag_s the time lost rolling into the first turn.
+    tas_m_s is the mean true airspeed flown at the cruise command; turn_rate_deg_s the rate at the
+    guidance's bank limit (so the air-frame turn radius is tas / rate); turn_entry_lag_s the time lost
+    rolling into the first turn; airspeed_ratio the mean airspeed made good per commanded airspeed
+    (1 in calm air; in turbulence a power-limited aircraft makes less, one cruising near idle more).
     """
 
     aircraft: str
@@ -126,15 +128,23 @@ class LegPerformance:
     climb_rate_m_s: float
     sink_rate_m_s: float
     loiter_radius_m: float
+    airspeed_ratio: float = 1.0
+
+    @property
+    def command_tas_m_s(self) -> float:
+        """The airspeed commanded to fly tas_m_s (the cruise command)."""
+        return self.tas_m_s / self.airspeed_ratio
 
     @property
     def turn_radius_m(self) -> float:
         """Air-frame turn radius at the bank limit, metres."""
         return self.tas_m_s / math.radians(self.turn_rate_deg_s)
 
-    def at_airspeed(self, tas_m_s: float) -> LegPerformance:
-        """The same aircraft flown at `tas_m_s`: at the same bank limit the turn rate goes as 1 / airspeed
-        (so the radius as airspeed squared); what a paced aircraft turns with."""
+    def at_airspeed(self, command_tas_m_s: float) -> LegPerformance:
+        """The same aircraft commanded `command_tas_m_s` (it flies airspeed_ratio times that): at the same bank
+        limit the turn rate goes as 1 / airspeed (so the radius as airspeed squared); what a paced aircraft
+        turns with."""
+        tas_m_s = command_tas_m_s * self.airspeed_ratio
         if tas_m_s == self.tas_m_s:
             return self
         return replace(self, tas_m_s=tas_m_s, turn_rate_deg_s=self.turn_rate_deg_s * self.tas_m_s / tas_m_s)

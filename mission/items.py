@@ -372,6 +372,8 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
     env = _opt(scenario, "environment", {})
     wind = (float(_opt(env, "wind_speed_m_s", 0.0)) if opts.wind_speed_m_s is None else opts.wind_speed_m_s,
             float(_opt(env, "wind_from_deg", 0.0)) if opts.wind_from_deg is None else opts.wind_from_deg)
+    # the airspeed each aircraft makes good in the scenario's turbulence times its paths (dynamics.flight_time)
+    turbulence = str(getattr(_opt(env, "turbulence", "none"), "value", _opt(env, "turbulence", "none")))
     sink_raw = _opt(tasks_cfg, "sink", None)
     sink = _place(sink_raw, "tasks.sink") if sink_raw is not None else None
 
@@ -459,7 +461,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
                                None if time_s is None else float(time_s)))
             expended = task == "attack"
         aircraft = str(_opt(vehicle, "aircraft", "")) or None
-        perf = opts.performance.get(vname) or (leg_performance(aircraft) if aircraft else None)
+        perf = opts.performance.get(vname) or (leg_performance(aircraft, turbulence) if aircraft else None)
         if flown and perf is None:
             raise MissionInputError(f"scenario: {where}.aircraft: missing (the flight geometry needs the aircraft)")
         heading = float(_opt(vehicle, "heading_deg", 0.0))

@@ -411,7 +411,7 @@ class Run:
             max_airspeed_m_s={v.name: pacing_top_m_s(v.aircraft) for v in sc.vehicles},
             hold_distance_m={v.name: hold_distance_m(v.aircraft) for v in sc.vehicles},
             on_task=self._on_task, on_log=self._on_log, alt_tolerance_m=alt_tolerance_m(sc.environment.turbulence),
-            performance={v.name: leg_performance(v.aircraft) for v in sc.vehicles},
+            performance={v.name: leg_performance(v.aircraft, sc.environment.turbulence.value) for v in sc.vehicles},
             wind_speed_m_s=sc.environment.wind_speed_m_s, wind_from_deg=sc.environment.wind_from_deg)
         self.executive.start_clock(math.inf)  # nobody is silent before the clock runs
         if not self.opts.pace:
@@ -571,7 +571,8 @@ class Run:
             st = self.dispatcher.state(name)
             v = self.sc.vehicle(name)
             heading = headings[name] = st.heading_deg if math.isfinite(st.heading_deg) else v.heading_deg
-            there, far = straight_on(st.lat_deg, st.lon_deg, heading, leg_performance(v.aircraft), start_s - now, *wind)
+            there, far = straight_on(st.lat_deg, st.lon_deg, heading, leg_performance(v.aircraft, self.sc.environment.turbulence.value),
+                                     start_s - now, *wind)
             try:
                 self.dispatcher.reposition(name, far.lat_deg, far.lon_deg, st.alt_m)
             except MissionError as exc:

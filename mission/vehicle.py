@@ -584,7 +584,8 @@ class SimVehicle:
         self.fdm.start_trimmed(start, heading_deg=config.heading_deg, airspeed_m_s=cruise, gear_up=ac["gear_up"])
         spec = ac["guidance"] if ac["guidance"] is not None else GuidanceSpec()
         self.pilot = Pilot(self.fdm, spec)
-        self._approach_perf = _approach_performance(config.aircraft, cruise, GRAVITY_M_S2 * math.tan(math.radians(spec.bank_limit_deg)))
+        self._approach_perf = _approach_performance(config.aircraft, config.turbulence, cruise,
+                                                    GRAVITY_M_S2 * math.tan(math.radians(spec.bank_limit_deg)))
         steps = max(1, round(1.0 / (spec.rate_hz * self.fdm.dt_s)))
         self.nav_period_s = steps * self.fdm.dt_s
         self._fdm_t0 = self.fdm.time_s
@@ -1504,11 +1505,11 @@ def _process_alive(pid: int) -> bool:
     return True
 
 
-def _approach_performance(aircraft: str, cruise_m_s: float, g_tan_bank_m_s2: float) -> LegPerformance:
-    """The turn the model plans with for `aircraft` (its characterised LegPerformance), or, for a model
-    the registry has not characterised, the ideal bank-limited turn at `cruise_m_s`."""
+def _approach_performance(aircraft: str, turbulence: str, cruise_m_s: float, g_tan_bank_m_s2: float) -> LegPerformance:
+    """The turn the model plans with for `aircraft` in `turbulence` (its characterised LegPerformance), or, for a
+    model the registry has not characterised, the ideal bank-limited turn at `cruise_m_s`."""
     try:
-        return leg_performance(aircraft)
+        return leg_performance(aircraft, turbulence)
     except DynamicsError:
         return LegPerformance(aircraft, cruise_m_s, math.degrees(g_tan_bank_m_s2 / cruise_m_s), 0.0, 1.0, 1.0, 0.0)
 

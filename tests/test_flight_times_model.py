@@ -37,6 +37,36 @@ def test_calm_straight_leg_is_distance_over_airspeed(aircraft: str) -> None:
     assert t.passes == 1
 
 
+@pytest.mark.parametrize("aircraft", ["J3Cub", "x8", "c172p"])
+@pytest.mark.parametrize("turbulence", ["light", "moderate"])
+def test_a_leg_in_turbulence_is_flown_at_the_airspeed_made_good_there(aircraft: str, turbulence: str) -> None:
+    """In turbulence a straight leg is the distance / the characterised mean TAS made good at the cruise command
+    there (the J3Cub, power-limited, makes less; the x8, near idle at cruise, more), and the turns go with it."""
+    from dynamics.aircraft import performance
+
+    target = direct(START, 63.0, 4321.0)
+    heading = inverse(START, target).azimuth1_deg % 360.0
+    t = ft.model_leg_time(_leg(aircraft, heading, target, turbulence=turbulence))
+    flown = performance(aircraft).turbulence_tas_m_s(turbulence)
+    assert t.time_s == pytest.approx((4321.0 - ft.ACCEPTANCE_RADIUS_M) / flown, rel=1e-6)
+    calm, turb = ft.leg_performance(aircraft), ft.leg_performance(aircraft, turbulence)
+    assert turb.tas_m_s == pytest.approx(flown, rel=1e-12) and turb.command_tas_m_s == pytest.approx(calm.tas_m_s, rel=1e-12)
+    assert turb.turn_radius_m == pytest.approx(calm.turn_radius_m * (flown / calm.tas_m_s) ** 2, rel=1e-12)
+    # commanded 10 % above cruise, it makes good the same fraction of it
+    assert turb.at_airspeed(1.1 * calm.tas_m_s).tas_m_s == pytest.approx(1.1 * flown, rel=1e-12)
+    assert turb.at_airspeed(calm.tas_m_s) == turb
+
+
+def test_the_turbulence_airspeeds_are_on_the_side_the_power_puts_them() -> None:
+    """The committed characterisation: in moderate turbulence the J3Cub (power-limited) flies below its cruise
+    command, the x8 (cruising near idle) above, the c172p and T-6 (power to spare) within 1 %."""
+    from dynamics.aircraft import performance
+
+    ratio = {a: performance(a).moderate_turbulence_tas_m_s / performance(a).cruise_tas_m_s for a in ("J3Cub", "x8", "c172p", "t6texan2")}
+    assert ratio["J3Cub"] < 0.95 and ratio["x8"] > 1.03, ratio
+    assert abs(ratio["c172p"] - 1.0) < 0.01 and abs(ratio["t6texan2"] - 1.0) < 0.01, ratio
+
+
 def test_downwind_straight_leg_is_distance_over_ground_speed() -> None:
     """With the wind straight behind, the time to the acceptance circle is (distance - radius) / (V + W)."""
     target = direct(START, 90.0, 3000.0)
@@ -184,9 +214,9 @@ def test_replanning_table_from_current_states_and_a_subset_of_targets() -> None:
     l, m, u = table["by_vehicle"][0]["classify"][1][0]
     nominal = ft.model_leg_time(
         ft.Leg(cur.aircraft, cur.position, cur.heading_deg, targets[1].position.with_alt(heights.alt_m(targets[1].position, ft.Task.CLASSIFY, 3)),
-               ft.Task.CLASSIFY, False, env.wind_speed_m_s, env.wind_from_deg)
+               ft.Task.CLASSIFY, False, env.wind_speed_m_s, env.wind_from_deg, env.turbulence)
     ).time_s
-    assert m == pytest.approx(nominal, abs=1e-3)  # it leaves on its heading: one heading, the nominal leg
+    assert m == pytest.approx(nominal, abs=1e-3)  # it leaves on its heading: one heading, the nominal leg (in the turbulence)
     Problem.from_table(table)
 
 
