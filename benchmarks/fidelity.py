@@ -24,6 +24,7 @@ import contextlib
 import json
 import math
 import os
+import re
 import signal
 import statistics
 import subprocess
@@ -44,6 +45,7 @@ from logs import topics  # noqa: E402
 from logs.errors import LogsError  # noqa: E402
 from logs.reader import load_run, open_log  # noqa: E402
 from logs.report import build_report  # noqa: E402
+from mission.run import READ_LAG_WARN_S  # noqa: E402
 from mission.scenario_gen import generate_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -98,6 +100,9 @@ class RunResult:
     tasks: int
     executed: int
     replans: int
+    # the most simulated seconds avops read its vehicles late, as its warning said (None: it never warned):
+    # a machine that cannot keep up with the speedup holds and paces on a past the vehicles have flown on from
+    read_lag_s: float | None = None
 
 
 def _scenario_facts(text: str) -> tuple[dict[str, str], bool]:
@@ -114,6 +119,15 @@ def _log_lines(mcap: Path) -> list[dict[str, Any]]:
         return [m.data for m in open_log(mcap).messages(lambda topic: topic == topics.LOG)]
     except (LogsError, OSError):
         return []
+
+
+def _read_lag_s(mcap: Path) -> float | None:
+    """How late avops read its vehicles when it warned (`mission.run`'s read-lag warning), None without one."""
+    for m in _log_lines(mcap):
+        hit = re.match(r"avops reads its vehicles (\d+) s \(simulated\) late", m["message"])
+        if hit:
+            return float(hit.group(1))
+    return None
 
 
 def _reason(code: int, stderr: str, report: dict[str, Any] | None, mcap: Path) -> str:
@@ -200,13 +214,14 @@ def run_seed(seed: int, workdir: Path, speedup: float, timeout_s: float = RUN_TI
             report = build_report(load_run(out)).to_json()
         except (LogsError, OSError, KeyError, ValueError):
             report = None
-    tasks = [] if report is None else _tasks(seed, report, aircraft, calm)
+    lag_s = _read_lag_s(out)
+    tasks = [] if report is None else _tasks(seed, report, aircraft, calm, lag_s is not None)
     summary = (report or {}).get("summary", {})
     return (RunResult(seed, code, _reason(code, stderr, report, out), wall_s, len(tasks), sum(t.executed for t in tasks),
-                      int(summary.get("replans") or 0)), tasks)
+                      int(summary.get("replans") or 0), lag_s), tasks)
 
 
-def _tasks(seed: int, report: dict[str, Any], aircraft: dict[str, str], calm: bool) -> list[TaskResult]:
+def _tasks(seed: int, report: dict[str, Any], aircraft: dict[str, str], calm: bool, read_late: bool) -> list[TaskResult]:
     out = []
     for row in report["tasks"]:
         planned = row.get("planned_time_s")
@@ -224,6 +239,8 @@ def _tasks(seed: int, report: dict[str, Any], aircraft: dict[str, str], calm: bo
             classes.append("turnaround")
         if (row.get("plan_revision") or 0) > 0:
             classes.append("replanned")
+        if read_late:
+            classes.append("read late")
         vehicle = row["vehicle"]
         kind = aircraft.get(vehicle, "?")
         classes.append(kind)
@@ -326,6 +343,10 @@ def format_figures(result: dict[str, Any]) -> str:
                      f"{t['planned_time_s']:.1f} s {window}, executed {t['executed_s']:.1f} s ({t['error_s']:+.1f} s, "
                      f"{_pct(t['rel_error'])}), height {alt}; {' / '.join(t['classes'])}"
                      + (f" [excused: {t['excused']}]" if t["excused"] else ""))
+    late = [r for r in result["runs"] if r.get("read_lag_s") is not None]
+    lines.append(f"runs where avops read its vehicles more than {READ_LAG_WARN_S:g} s late (the machine did not keep up; "
+                 f"class 'read late'): {len(late)} of {len(result['runs'])}"
+                 + (": " + ", ".join(f"seed {r['seed']} ({r['read_lag_s']:.0f} s)" for r in late) if late else ""))
     codes = [r["exit_code"] for r in result["runs"]]
     lines.append(f"exit codes: {sum(c == 0 for c in codes)} of {len(codes)} runs exited 0")
     for r in result["runs"]:
