@@ -68,6 +68,8 @@ class Timing:
         self.flight_time = flight_time
         self.n_planned = int(inst.planned.sum())
         self._cache: dict[tuple[int, Visits], np.ndarray | None] = {}
+        self._summaries: dict[tuple[int, Visits], tuple | None] = {}
+        self._earliest = inst.earliest.tolist()
 
     # ---- one vehicle ---------------------------------------------------------------------------
 
@@ -127,31 +129,49 @@ class Timing:
 
     # ---- a plan --------------------------------------------------------------------------------
 
+    def _summary(self, v: int, visits: Visits) -> tuple | None:
+        """What evaluate() reads of a route, as Python floats (numpy scalars are slow one by one): per visit the
+        LOW, HIGH and MEAN offsets, their MEAN sum, and the last visit's HIGH and MEAN; None if not a route."""
+        key = (v, visits)
+        if key in self._summaries:
+            return self._summaries[key]
+        off = self.offsets(v, visits)
+        out = None
+        if off is not None:
+            lo, hi, mean = (off[:, r].tolist() for r in (self.lo, self.hi, self.mean))
+            out = (lo, hi, mean, float(off[:, self.mean].sum()) if len(off) else 0.0,
+                   hi[-1] if len(off) else 0.0, mean[-1] if len(off) else 0.0)
+        if len(self._summaries) > 200_000:
+            self._summaries.clear()
+        self._summaries[key] = out
+        return out
+
     def evaluate(self, routes: tuple[Visits, ...]) -> Evaluation | None:
         """Earliest schedule of `routes` (one per vehicle) and its objective; None if no delays work (cyclic
         precedence, endurance). Plans that leave tasks uncovered are charged _UNCOVERED per task."""
-        offs = []
+        sums = []
         where: dict[tuple[int, int], tuple[int, int]] = {}
         for v, visits in enumerate(routes):
-            off = self.offsets(v, visits)
-            if off is None:
+            sm = self._summary(v, visits)
+            if sm is None:
                 return None
-            offs.append(off)
+            sums.append(sm)
             for q, jk in enumerate(visits):
                 if jk in where:
                     return None
                 where[jk] = (v, q)
-        lo, hi, sep = self.lo, self.hi, self.sep
+        sep = self.sep
+        earliest = self._earliest
         cons: list[tuple[int, int, float]] = []  # d[b] >= d[a] + delta  (a = -1: the constant 0)
         for (j, k), (v, q) in where.items():
-            low = offs[v][q, lo]
-            need = self.earliest[j, k]
+            low = sums[v][0][q]
+            need = earliest[j][k]
             if need > low:
                 cons.append((-1, v, need - low))
             if k > 0 and (j, k - 1) in where:
                 u, pq = where[(j, k - 1)]
                 if not (u == v and k == A):  # a vehicle's own turnaround keeps its order by construction
-                    cons.append((u, v, offs[u][pq, hi] + sep - low))
+                    cons.append((u, v, sums[u][1][pq] + sep - low))
         d = [0.0] * self.w
         for _ in range(self.w + 2):
             changed = False
@@ -167,17 +187,16 @@ class Timing:
         tf = 0.0
         total = 0.0
         flight = 0.0
-        mean = self.mean
-        for v, off in enumerate(offs):
-            if not len(off):
+        for v, (_, _, mean, sum_mean, last_hi, last_mean) in enumerate(sums):
+            if not mean:
                 continue
-            if off[-1, hi] + d[v] > self.endurance[v] + 1e-9 * (1.0 + abs(self.endurance[v])):
+            if last_hi + d[v] > self.endurance[v] + 1e-9 * (1.0 + abs(self.endurance[v])):
                 return None
-            total += float(off[:, mean].sum()) + len(off) * d[v]
-            flight += float(off[-1, mean])
+            total += sum_mean + len(mean) * d[v]
+            flight += last_mean
             for q, (j, k) in enumerate(routes[v]):
                 if k == V:
-                    tf = max(tf, float(off[q, mean]) + d[v])
+                    tf = max(tf, mean[q] + d[v])
         makespan_obj = tf + self.c * total
         missing = self.n_planned - len(where)
         cost = (flight + 1e-6 * makespan_obj) if self.flight_time else makespan_obj

@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
-from scipy import sparse
 
 from planner.errors import PlannerError
 
@@ -95,14 +94,15 @@ def _quiet_stdout():
 
 
 def _matrix(milp: Milp) -> ca.DM:
-    """A as a CasADi sparse matrix, duplicates summed (compressed columns, as CasADi stores it)."""
-    a = sparse.csc_matrix((np.asarray(milp.a_val, dtype=float), (np.asarray(milp.a_row, dtype=int),
-                                                               np.asarray(milp.a_col, dtype=int))),
-                          shape=(milp.n_rows, milp.n_vars))
-    a.sum_duplicates()
-    a.sort_indices()
-    sp = ca.Sparsity(milp.n_rows, milp.n_vars, a.indptr.tolist(), a.indices.tolist())
-    return ca.DM(sp, a.data.tolist())
+    """A as a CasADi sparse matrix (compressed columns, as CasADi stores it), duplicates summed."""
+    rows, cols = np.asarray(milp.a_row, dtype=np.int64), np.asarray(milp.a_col, dtype=np.int64)
+    key = cols * max(1, milp.n_rows) + rows  # column-major order
+    order = np.argsort(key, kind="stable")
+    keys, first = np.unique(key[order], return_index=True)
+    values = np.add.reduceat(np.asarray(milp.a_val, dtype=float)[order], first) if keys.size else np.zeros(0)
+    colind = np.searchsorted(keys // max(1, milp.n_rows), np.arange(milp.n_vars + 1))
+    sp = ca.Sparsity(milp.n_rows, milp.n_vars, colind.tolist(), (keys % max(1, milp.n_rows)).tolist())
+    return ca.DM(sp, values.tolist())
 
 
 def _gap(objective: float | None, bound: float | None) -> float | None:
