@@ -636,7 +636,11 @@ class Run:
         parts = f"tables {table_s:.1f} s, planning {plan_s - table_s:.1f} s, uploads {upload_s:.1f} s"
         if late_s > 0.0:
             self._on_log("warning", f"the new missions start {late_s:.1f} s late: the replan took {took_s:.1f} s of wall time "
-                         f"({parts}), the fleet flew straight on for {budget_s:.1f} s", self.mission_time_s())
+                         f"({parts}), the fleet flew straight on for {budget_s:.1f} s; the new plan is timed from then",
+                         self.mission_time_s())
+            # the plan's times count from when its missions start, not from when they were meant to: its windows
+            # then hold for the flight from there (the vehicles flew on along the start headings meanwhile)
+            start_s = self.mission_time_s()
         else:
             self._on_log("info", f"replanned in {took_s:.1f} s of wall time ({parts}) of the {budget_s:.1f} s the fleet "
                          "flies straight on", self.mission_time_s())
