@@ -39,7 +39,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from dynamics.geodesy import GeoPoint, inverse_deg
+from dynamics.geodesy import GeoPoint, direct, inverse_deg
 from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, ALT_TOLERANCE_M, Acceptance, LegPerformance, altitude_time_s,
                                     time_to_point_s)
 from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, TaskEvent
@@ -60,6 +60,7 @@ EARLY_HOLD_FRACTION = 0.1
 #: A hold ends once the vehicle, at its slowest, would be this much (plus PACE_MARGIN_FRACTION of what is left)
 #: past the time it waits for.
 RELEASE_MARGIN_S = 2.0
+HOLD_CLEARANCE_M = 200.0  # metres between a hold's loiter circle plus a turn and the target it holds before
 #: The time constant (simulated seconds) of each vehicle's wind estimate.
 WIND_ESTIMATE_TAU_S = 20.0
 # how fast the aircraft slow down at constant height (JSBSim, cruise to floor: c172p and T-6 0.7, J3Cub 0.56)
@@ -165,6 +166,18 @@ def task_record(mission: VehicleMission | None, seq: int | None, alt_tolerance_m
     if mission.roles[seq].model_leg_s is not None:
         out["model_leg_s"] = mission.roles[seq].model_leg_s  # the model's time of the leg, for model-against-flight checks
     return out
+
+
+def hold_centre_deg(lat_deg: float, lon_deg: float, target_lat_deg: float, target_lon_deg: float,
+                    clearance_m: float) -> tuple[float, float]:
+    """Where a vehicle at (lat, lon) loiters while held before a task at the target: where it is, or, nearer the
+    target than `clearance_m`, that far out on the line from the target through it (so its loiter circle
+    stays clear of the target and a turn onto it fits at release)."""
+    back = inverse_deg(target_lat_deg, target_lon_deg, lat_deg, lon_deg)
+    if back.distance_m >= clearance_m:
+        return lat_deg, lon_deg
+    out = direct(GeoPoint(target_lat_deg, target_lon_deg), back.azimuth1_deg, clearance_m)
+    return out.lat_deg, out.lon_deg
 
 
 def slowest_arrival_s(dist_m: float, airspeed_m_s: float, wind_m_s: float, floor_m_s: float, decel_m_s2: float) -> float:
@@ -653,10 +666,15 @@ class Executive:
                 why = f"waiting for the {TASK_ORDER[TASK_ORDER.index(role.task) - 1]} of {role.target}"
             else:
                 why = f"waiting for {ready_s:.1f} s (predecessor + separation); earliest arrival {earliest_s:.1f} s, {path_m:.0f} m out"
+            perf = self.performance.get(name)
+            # clear of the target by the loiter circle, a turn and a margin (a T-6 held 1.9 km out, nose away, on
+            # its 1.4 km circle passed 600 m from the target and looped at release: +63 s)
+            clearance_m = HOLD_CLEARANCE_M + (perf.loiter_radius_m + perf.turn_radius_m if perf is not None else 0.0)
+            lat, lon = hold_centre_deg(st.lat_deg, st.lon_deg, item.lat_deg, item.lon_deg, clearance_m)
             try:
-                # a GUIDED loiter where it is, at the task's altitude (a LOITER would hold the altitude it has: an
-                # aircraft held on its way down would come to its task high)
-                self.dispatcher.reposition(name, st.lat_deg, st.lon_deg, self._item_alt_m(mission, item))
+                # a GUIDED loiter at the task's altitude (a LOITER would hold the altitude it has: an aircraft held
+                # on its way down would come to its task high)
+                self.dispatcher.reposition(name, lat, lon, self._item_alt_m(mission, item))
             except (CommandError, DispatchError) as exc:
                 self._on_log("error", f"{name}: cannot hold before {role.task} of {role.target}: {exc}", now)
                 return

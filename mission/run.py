@@ -729,8 +729,9 @@ def pacing_top_m_s(aircraft: str) -> float:
 
 
 def hold_distance_m(aircraft: str) -> float:
-    """How far from a target a hold in LOITER may begin: the loiter circle (around the point where the hold
-    begins) must stay clear of the target, and a turn at the bank limit must fit before it."""
+    """How far (along its path) from a target a hold may begin: out to where a loiter circle around the vehicle
+    and a turn at the bank limit still fit before the target (nearer, the executive moves the circle out:
+    `executive.hold_centre_deg`)."""
     return 2.0 * get_aircraft(aircraft).loiter_radius_m + performance(aircraft).turn_radius_m + 300.0
 
 

@@ -54,3 +54,18 @@ def test_a_paced_aircraft_is_timed_with_the_turn_its_airspeed_gives() -> None:
     t_cruise = time_to_point_s(start.lat_deg, start.lon_deg, 0.0, point, perf)
     assert (700.0 - 50.0) / floor < t_slow < 760.0 / floor
     assert t_cruise > 2.0 * math.pi * perf.turn_radius_m / perf.tas_m_s * 0.5  # the long way: over half a circle
+
+
+def test_a_hold_near_its_target_loiters_clear_of_it() -> None:
+    """A vehicle 500 m from its target, to be held with 1200 m of clearance, loiters 1200 m out on the line from the
+    target through it; one 3 km out loiters where it is."""
+    from dynamics.geodesy import GeoPoint, direct, inverse_deg
+    from mission.executive import hold_centre_deg
+
+    target = GeoPoint(47.0, 8.0)
+    near = direct(target, 230.0, 500.0)
+    lat, lon = hold_centre_deg(near.lat_deg, near.lon_deg, target.lat_deg, target.lon_deg, 1200.0)
+    out = inverse_deg(target.lat_deg, target.lon_deg, lat, lon)
+    assert out.distance_m == pytest.approx(1200.0, abs=1e-6) and out.azimuth1_deg % 360.0 == pytest.approx(230.0, abs=1e-6)
+    far = direct(target, 40.0, 3000.0)
+    assert hold_centre_deg(far.lat_deg, far.lon_deg, target.lat_deg, target.lon_deg, 1200.0) == (far.lat_deg, far.lon_deg)
