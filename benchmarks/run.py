@@ -4,6 +4,9 @@
     python benchmarks/run.py --coverage 20       # + 20 seeded runs of examples/demo.toml: coverage of [l, u]
     python benchmarks/run.py --lose-at 0.5       # the vehicle with the most tasks left at half the planned
                                                  # makespan is lost then: the replan's time split too
+    python benchmarks/run.py --plan-only         # the 10 x 5 run's plan phase alone (its table, then what
+                                                 # avops run times as "plan": Problem.from_table and solve)
+    python benchmarks/run.py --plan-only --gap 0.02   # the same, planned to a proven 2 % gap
 
 Prints the figures the README's Performance section quotes. Never fails on timing.
 """
@@ -11,6 +14,8 @@ Prints the figures the README's Performance section quotes. Never fails on timin
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import os
 import random
 import statistics
 import sys
@@ -55,11 +60,15 @@ def main() -> None:
     ap.add_argument("--speedup", type=float, default=30.0)
     ap.add_argument("--coverage", type=int, default=0, help="seeded runs of examples/demo.toml for window coverage")
     ap.add_argument("--no-big", action="store_true", help="skip the 10 x 5 run (coverage only)")
+    ap.add_argument("--plan-only", action="store_true", help="time the 10 x 5 run's plan phase alone, as avops run does")
+    ap.add_argument("--gap", type=float, default=None, help="with --plan-only: plan to this proven gap, not to optimality")
     ap.add_argument("--lose-at", type=float, default=None, metavar="F",
                     help="lose the vehicle with the most tasks left at F times the planned makespan (0 < F < 1)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
-        if not args.no_big:
+        if args.plan_only:
+            plan_phase(Path(tmp), args)
+        elif not args.no_big:
             big_run(Path(tmp), args)
         if args.coverage:
             coverage(Path(tmp), args.coverage)
@@ -79,6 +88,22 @@ def lose_busiest(scenario: Path, fraction: float) -> str:
     print(f"losing {name} ({max(left)} tasks left) at {at_s:.1f} s, {fraction:g} of the planned makespan "
           f"{plan.makespan:.1f} s")
     return name
+
+
+def plan_phase(tmp: Path, args: argparse.Namespace) -> None:
+    """The generated run's plan phase without the flight: its flight-time table, then Problem.from_table and solve
+    with the scenario's settings, timed as `avops run` times its "plan" (in this fresh process, imports included)."""
+    scenario = big_scenario(tmp / "big.toml", args.vehicles, args.targets)
+    sc = load_scenario(scenario)
+    t0 = time.perf_counter()
+    table = flight_time_table(sc, method=sc.environment.method.value, seed=sc.environment.seed)
+    t1 = time.perf_counter()
+    settings = dataclasses.replace(planner_settings(sc, RunOptions()), gap=args.gap)
+    plan = solve(Problem.from_table(table, source="flight-time table"), settings)
+    t2 = time.perf_counter()
+    print(f"{args.vehicles} vehicles x {args.targets} targets: table {t1 - t0:.1f} s, plan {t2 - t1:.2f} s "
+          f"({plan.status.value}, J = {plan.objective:.6g}, proven gap {plan.solver.gap:.2%}, bound "
+          f"{plan.solver.bound:.6g}); load average {os.getloadavg()[0]:.1f}")
 
 
 def big_run(tmp: Path, args: argparse.Namespace) -> None:
