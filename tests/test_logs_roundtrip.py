@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+from enum import Enum
 from json import loads as json_loads
 import math
 import threading
@@ -222,59 +223,106 @@ def test_tables_routes_attachments_and_metadata_read_back_exactly(tmp_path: Path
     assert log.info().metadata["extra"] == metadata
 
 
+# what the recorder asks of its writer, between messages: (method, arguments)
+_WRITER_CALLS = st.sampled_from([
+    ("add_metadata", ("m", {"k": "v"})),
+    ("add_attachment", (5, 7, "a.json", "application/json", b"{}")),
+    ("register_schema", ("s2", "jsonschema", b'{"type": "object"}')),
+    ("register_channel", ("/late", "json", 1)),
+    ("flush", ()),
+])
+
+
 @settings(max_examples=60, deadline=None)
 @given(
-    messages=st.lists(st.tuples(st.integers(1, 3), st.integers(0, 2**62), st.binary(max_size=300), st.integers(0, 2**62)), max_size=200),
+    batches=st.lists(st.tuples(st.lists(st.tuples(st.integers(1, 3), st.integers(0, 2**62), st.binary(max_size=300), st.integers(0, 2**62)),
+                                        max_size=80), _WRITER_CALLS), max_size=5),
     chunk_size=st.sampled_from([64, 1000, 1 << 20]),
-    cut=st.integers(0, 200),
 )
-def test_batched_writer_writes_the_bytes_of_mcaps_own(messages, chunk_size, cut) -> None:
-    """The recorder's batched message path writes byte for byte what mcap's Writer.add_message writes,
-    chunks closed at the same places (small chunks), statistics and indexes alike."""
+def test_recorders_writer_writes_the_bytes_of_mcaps_own(batches, chunk_size) -> None:
+    """The recorder's own MCAP writer (its Message and MessageIndex records packed by avops) writes byte for
+    byte what mcap's public Writer writes for the same calls: chunks closed at the same places (small
+    chunks close mid-batch), schemas and channels in chunks, attachments and metadata between them,
+    statistics, indexes, summary and footer alike."""
     import io
     from collections import deque
 
     from mcap.writer import CompressionType, IndexType, Writer
 
-    from logs.recorder import _Writer
+    from logs.recorder import _McapWriter
 
-    def write(cls: type, batched: bool) -> bytes:
+    def write(ours: bool) -> bytes:
         out = io.BytesIO()
-        w = cls(out, chunk_size=chunk_size, compression=CompressionType.ZSTD, index_types=IndexType.ALL)
+        w = _McapWriter(out, chunk_size) if ours else Writer(out, chunk_size=chunk_size, compression=CompressionType.ZSTD,
+                                                               index_types=IndexType.ALL)
         w.start(profile="", library="test")
         schema = w.register_schema("s", "jsonschema", b"{}")
         for k in (1, 2, 3):
             w.register_channel(f"/c{k}", "json", schema)
-        if batched:
-            counts = [0] * 4
-            queue = deque(messages[:cut])
-            w.add_queued(queue, counts)
-            w.add_metadata("m", {"k": "v"})  # an item between two batches, as flushes and metadata are
-            queue.extend(messages[cut:])
-            w.add_queued(queue, counts)
-            assert not queue and sum(counts) == len(messages)
-        else:
-            for m in messages[:cut]:
-                w.add_message(*m)
-            w.add_metadata("m", {"k": "v"})
-            for m in messages[cut:]:
-                w.add_message(*m)
+        counts = [0] * 5
+        for messages, (method, args) in batches:
+            if ours:
+                queue = deque(messages)
+                queue.append((None, "next"))  # the queue's other items end a batch
+                w.add_queued(queue, counts)
+                assert list(queue) == [(None, "next")]
+            else:
+                for m in messages:
+                    w.add_message(*m)
+            getattr(w, method)(*args)
         w.finish()
+        if ours:
+            assert sum(counts) == sum(len(messages) for messages, _ in batches)
         return out.getvalue()
 
-    assert write(_Writer, True) == write(Writer, False)
+    assert write(True) == write(False)
 
 
-def test_batched_writer_falls_back_to_add_message(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Against an mcap Writer without the private state the batched path uses, the recorder still writes
-    every message (through add_message) and the file reads back."""
-    from logs.recorder import _Writer
+class _NoPrivateAccess:
+    """Mixed into mcap's classes: reading an underscored attribute from outside mcap's own modules fails."""
 
-    monkeypatch.setattr(_Writer, "_PRIVATE", (*_Writer._PRIVATE, "_Writer__not_there"))
+    def __getattribute__(self, name: str):
+        if name.startswith("_") and not (name.startswith("__") and name.endswith("__")):
+            import sys
+
+            caller = sys._getframe(1).f_globals.get("__name__", "")
+            if caller != "mcap" and not caller.startswith("mcap."):
+                raise AssertionError(f"{caller} reads mcap's private {type(self).__mro__[2].__name__}.{name}")
+        return super().__getattribute__(name)
+
+
+def test_recorder_touches_no_private_attribute_of_mcap(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every mcap class the recorder uses, swapped for one that refuses its private attributes to callers
+    outside mcap: a run with every kind of message, attachments, metadata, flushes and small chunks
+    records and reads back (a refused read would fail the writer thread, and close() would raise);
+    nor does the recorder's source name a private attribute of anything but its own objects."""
+    import ast
+
+    import logs.recorder as recorder
+
+    guarded = {}
+    for name, value in vars(recorder).items():
+        if isinstance(value, type) and value.__module__.split(".")[0] == "mcap" and not issubclass(value, Enum):  # an Enum cannot be subclassed
+            guarded[name] = type(value.__name__, (_NoPrivateAccess, value), {})
+            monkeypatch.setattr(recorder, name, guarded[name])
+    assert {"RecordBuilder", "Chunk", "ChunkIndex", "Statistics", "Footer"} <= set(guarded)
     path = tmp_path / "f.mcap"
-    with Recorder(path, START_S) as rec:
-        for k in range(300):
+    with Recorder(path, START_S, {"case": "guarded"}, chunk_size_bytes=2048) as rec:
+        rec.attach("scenario.toml", "a = 1", "application/toml")
+        for k in range(400):
             rec.fix("uav1", k * 0.25, 47.0, 8.0 + k * 1e-5, 600.0)
-    track = load_run(path).tracks["uav1"]
-    assert track.time_s == tuple(k * 0.25 for k in range(300))
-    assert track.lon_deg == tuple(8.0 + k * 1e-5 for k in range(300))
+            rec.state("uav2", k * 0.25, {"airspeed_m_s": 25.0 + k})
+            if k % 100 == 0:
+                rec.log("info", f"k = {k}", k * 0.25)
+                rec.flush()
+        rec.add_metadata("extra", {"k": "v"})
+    run = load_run(path)
+    assert run.tracks["uav1"].lon_deg == tuple(8.0 + k * 1e-5 for k in range(400))
+    log = open_log(path)
+    assert log.info().metadata["extra"] == {"k": "v"}
+    source = Path(recorder.__file__).read_text(encoding="utf-8")
+    assert "_Writer__" not in source and "._buffer" not in source
+    foreign = [ast.unparse(node) for node in ast.walk(ast.parse(source)) if isinstance(node, ast.Attribute)
+               and node.attr.startswith("_") and not node.attr.endswith("__")
+               and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))]
+    assert foreign == []
