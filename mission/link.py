@@ -8,14 +8,15 @@ Everything else in avops talks MAVLink through this module:
 - `message(name, **fields)` builds a message object by its MAVLink name (missing fields are zero);
   `Link.send` encodes it as MAVLink 2 (signed when a key is set) and writes it to every peer.
 - `Link.poll(timeout_s)` reads what has arrived without blocking longer than `timeout_s`, and
-  returns the decoded messages (pymavlink message objects: ``msg.get_type()``, ``msg.seq``, ...).
+  returns the decoded messages (pymavlink message objects: ``msg.get_type()``, ``msg.seq``, ...);
+  `Link.receive(timeout_s)` returns them as `Received` (the message, the peer it came from, signed or not).
   `Link.recv_match` waits for one message of given types, bounded in time.
-- Every MAVLink enum value is re-exported here (``link.MAV_CMD_NAV_WAYPOINT``,
-  ``link.MAV_MISSION_ACCEPTED``, ``link.PLANE_MODE_AUTO``, ...), so no other module imports pymavlink.
+- The MAVLink constants avops uses are re-exported here, imported by name from pymavlink's MAVLink 2
+  dialect (``link.MAV_CMD_NAV_WAYPOINT``, ``link.MAV_MISSION_ACCEPTED``, ...), so no other module imports pymavlink.
 - A tap (`Link.add_tap`) sees every packet sent and received, as raw bytes plus decoded name and
   fields (`PacketRecord`), including those dropped by the simulated loss, rejected for their
   signature or unparseable: the logs recorder records them.
-- Helpers: `peer_of(msg)`, `is_signed(msg)`, `fields_of(msg)`, `enum_name("MAV_CMD", 16)`,
+- Helpers: `fields_of(msg)`, `enum_name("MAV_CMD", 16)`,
   `mode_name(10)`, `PlaneMode`, `parse_signing_key(hex)`, `select_links(links, timeout_s)`,
   `decode_packets(raw)`, `message_names()`, `Encoder` (bytes without a socket), `LinkStats`.
 - ``Link(..., batch=True)`` queues TCP output until `flush_pending()` / the next `poll()` (one
@@ -44,7 +45,6 @@ import hashlib
 import logging
 import math
 import operator
-import os
 import random
 import selectors
 import socket
@@ -52,30 +52,48 @@ import struct
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
+import typing
 from typing import Any
 
-# pymavlink picks MAVLink 1 unless this is set before its first import; we import the v2 dialect
-# directly as well, so the wire format is MAVLink 2 whatever a caller did before.
-os.environ["MAVLINK20"] = "1"
+# pymavlink's MAVLink 2 dialect module (MAVLink 2 whatever mavutil's MAVLINK20 says: avops never uses mavutil)
+from pymavlink.dialects.v20 import ardupilotmega as _dialect
 
-from pymavlink.dialects.v20 import ardupilotmega as _dialect  # noqa: E402
+# The MAVLink constants avops uses, re-exported so that no other module imports pymavlink
+# (``link.MAV_CMD_NAV_WAYPOINT``); a name needed elsewhere is added here.
+from pymavlink.dialects.v20.ardupilotmega import (  # noqa: F401
+    MAVLINK_MSG_ID_ATTITUDE, MAVLINK_MSG_ID_AUTOPILOT_VERSION, MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    MAVLINK_MSG_ID_GPS_RAW_INT, MAVLINK_MSG_ID_HEARTBEAT, MAVLINK_MSG_ID_HOME_POSITION,
+    MAVLINK_MSG_ID_MISSION_CURRENT, MAVLINK_MSG_ID_NAV_CONTROLLER_OUTPUT, MAVLINK_MSG_ID_PARAM_VALUE,
+    MAVLINK_MSG_ID_SET_MODE, MAVLINK_MSG_ID_SYSTEM_TIME, MAVLINK_MSG_ID_SYS_STATUS, MAVLINK_MSG_ID_VFR_HUD,
+    MAV_AUTOPILOT_ARDUPILOTMEGA, MAV_AUTOPILOT_INVALID, MAV_CMD_COMPONENT_ARM_DISARM, MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_DO_DIGICAM_CONTROL, MAV_CMD_DO_FLIGHTTERMINATION, MAV_CMD_DO_JUMP, MAV_CMD_DO_REPOSITION,
+    MAV_CMD_DO_SET_MISSION_CURRENT, MAV_CMD_DO_SET_MODE, MAV_CMD_GET_HOME_POSITION, MAV_CMD_MISSION_START,
+    MAV_CMD_NAV_LAND, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_LOITER_TURNS, MAV_CMD_NAV_LOITER_UNLIM,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_WAYPOINT, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+    MAV_CMD_REQUEST_MESSAGE, MAV_CMD_SET_MESSAGE_INTERVAL, MAV_COMP_ID_AUTOPILOT1, MAV_COMP_ID_MISSIONPLANNER,
+    MAV_DATA_STREAM_ALL, MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, MAV_FRAME_GLOBAL_TERRAIN_ALT,
+    MAV_FRAME_LOCAL_NED, MAV_FRAME_MISSION, MAV_MISSION_ACCEPTED, MAV_MISSION_DENIED, MAV_MISSION_INVALID,
+    MAV_MISSION_INVALID_PARAM1, MAV_MISSION_INVALID_PARAM2, MAV_MISSION_INVALID_PARAM3, MAV_MISSION_INVALID_PARAM4,
+    MAV_MISSION_INVALID_PARAM5_X, MAV_MISSION_INVALID_PARAM6_Y, MAV_MISSION_INVALID_PARAM7,
+    MAV_MISSION_INVALID_SEQUENCE, MAV_MISSION_NO_SPACE, MAV_MISSION_OPERATION_CANCELLED, MAV_MISSION_TYPE_ALL,
+    MAV_MISSION_TYPE_FENCE, MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_RALLY, MAV_MISSION_UNSUPPORTED,
+    MAV_MISSION_UNSUPPORTED_FRAME, MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MAV_MODE_FLAG_GUIDED_ENABLED,
+    MAV_MODE_FLAG_MANUAL_INPUT_ENABLED, MAV_MODE_FLAG_SAFETY_ARMED, MAV_MODE_FLAG_STABILIZE_ENABLED,
+    MAV_PARAM_TYPE_REAL32, MAV_PROTOCOL_CAPABILITY_COMMAND_INT, MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION,
+    MAV_PROTOCOL_CAPABILITY_MAVLINK2, MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT, MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+    MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT, MAV_RESULT_ACCEPTED, MAV_RESULT_DENIED, MAV_RESULT_FAILED,
+    MAV_RESULT_IN_PROGRESS, MAV_RESULT_UNSUPPORTED, MAV_SEVERITY_CRITICAL, MAV_SEVERITY_INFO, MAV_SEVERITY_WARNING,
+    MAV_STATE_ACTIVE, MAV_STATE_FLIGHT_TERMINATION, MAV_STATE_STANDBY, MAV_SYS_STATUS_AHRS,
+    MAV_SYS_STATUS_SENSOR_3D_ACCEL, MAV_SYS_STATUS_SENSOR_3D_GYRO, MAV_SYS_STATUS_SENSOR_3D_MAG,
+    MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE, MAV_SYS_STATUS_SENSOR_DIFFERENTIAL_PRESSURE, MAV_SYS_STATUS_SENSOR_GPS,
+    MAV_TYPE_FIXED_WING, MAV_TYPE_GCS, MISSION_STATE_ACTIVE, MISSION_STATE_COMPLETE, MISSION_STATE_NO_MISSION,
+    MISSION_STATE_PAUSED, PLANE_MODE_AUTO, PLANE_MODE_RTL,
+)
 
-from mission.errors import MissionError  # noqa: E402
+from mission.errors import MissionError
 
 log = logging.getLogger(__name__)
-
-# ----------------------------------------------------------------------------------------------
-# Re-exported MAVLink constants (MAV_CMD_*, MAV_FRAME_*, MAV_MISSION_*, PLANE_MODE_*, ...)
-
-_EXPORT_PREFIXES = (
-    "MAV_", "MAVLINK_MSG_ID_", "PLANE_MODE_", "MISSION_", "PRECISION_LAND_", "SPEED_TYPE_",
-    "POSITION_TARGET_", "PARACHUTE_", "FENCE_", "MAG_CAL_", "GPS_FIX_TYPE_", "STORAGE_",
-    "UTM_", "EKF_", "ESTIMATOR_", "LANDING_TARGET_", "COPTER_MODE_", "HEADING_TYPE_",
-)
-for _name in dir(_dialect):
-    if _name.startswith(_EXPORT_PREFIXES) and isinstance(getattr(_dialect, _name), int):
-        globals()[_name] = getattr(_dialect, _name)
-del _name
 
 MAVLINK_SIGNATURE_BLOCK_LEN = 13
 #: MAVLink 2 signing timestamps count 10 us units from this epoch (2015-01-01T00:00:00Z).
@@ -181,6 +199,17 @@ class LinkStats:
 
 Tap = Callable[[PacketRecord], None]
 Message = Any  # a pymavlink message object: msg.get_type(), msg.to_dict(), fields as attributes
+
+
+class Received(typing.NamedTuple):
+    """A message a Link delivered and where it came from (kept beside pymavlink's object, never on it).
+
+    A NamedTuple rather than a frozen dataclass: one is built per received message, on the telemetry path.
+    """
+
+    msg: Message
+    peer: int  # the id of the peer it came from (`Link.peer_ids`, `Link.send`'s `peer`)
+    signed: bool  # it carried a valid signature (checked by this link; False when signing is off)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -604,7 +633,7 @@ class Link:
         self._udp_peers: dict[Any, int] = {}
         self._udp_target: Any = None
         self._next_peer = 1
-        self._inbox: deque[Message] = deque()
+        self._inbox: deque[Received] = deque()
         self._last: dict[str, Message] = {}
         self._counts = dict.fromkeys(
             ("sent", "received", "dropped_tx", "dropped_rx", "signature_rejected", "bad_packets",
@@ -737,7 +766,7 @@ class Link:
         return LinkStats(peers=len(self.peer_ids()), **self._counts)
 
     def send(self, msg: Message, peer: int | None = None) -> bytes:
-        """Encode `msg` and write it to `peer` (an id from `peer_of`) or to every peer; returns the bytes.
+        """Encode `msg` and write it to `peer` (an id from `Received.peer` or `peer_ids`) or to every peer; returns the bytes.
 
         A packet dropped by the simulated loss is still encoded (and tapped as "dropped").
         Raises LinkClosedError when this is a client link whose remote end has closed.
@@ -783,6 +812,10 @@ class Link:
 
         Messages left queued by `recv` come first. Subscribers and `last` see every message.
         """
+        return [r.msg for r in self.receive(timeout_s)]
+
+    def receive(self, timeout_s: float = 0.0) -> list[Received]:
+        """`poll`, each message with the peer it came from and whether it was signed."""
         out = list(self._inbox)
         self._inbox.clear()
         out.extend(self._read(0.0 if out else timeout_s))
@@ -796,7 +829,7 @@ class Link:
             self._inbox.extend(self._read(max(0.0, remaining)))
             if self._inbox or remaining <= 0:
                 break
-        return self._inbox.popleft() if self._inbox else None
+        return self._inbox.popleft().msg if self._inbox else None
 
     def recv_match(
         self,
@@ -993,7 +1026,7 @@ class Link:
             self._close_client(p, f"no valid MAVLink frame within {HANDSHAKE_S:g} s")
         return math.inf
 
-    def _read(self, timeout_s: float) -> list[Message]:
+    def _read(self, timeout_s: float) -> list[Received]:
         if self._closed:
             raise LinkClosedError(f"{self.address}: link is closed")
         for p in list(self._peers.values()):
@@ -1010,7 +1043,7 @@ class Link:
             else:
                 wait_s = min(wait_s, self._listen_paused_until - now)
         events = self._selector.select(wait_s)  # retried by Python on EINTR
-        out: list[Message] = []
+        out: list[Received] = []
         for key, _ in events:
             what = key.data
             if what is _LISTENER:
@@ -1021,7 +1054,7 @@ class Link:
                 self._read_tcp(what, out)
         return out
 
-    def _accept(self, out: list[Message]) -> None:
+    def _accept(self, out: list[Received]) -> None:
         assert self._listener is not None
         for _ in range(_ACCEPTS_PER_POLL):
             try:
@@ -1066,7 +1099,7 @@ class Link:
         self._accept_logged_s = now
         self._accept_unlogged = 0
 
-    def _read_tcp(self, p: _Peer, out: list[Message]) -> None:
+    def _read_tcp(self, p: _Peer, out: list[Received]) -> None:
         assert p.sock is not None
         try:
             data = p.sock.recv(_RECV_CHUNK)
@@ -1080,7 +1113,7 @@ class Link:
             return
         self._parse(p, data, out)
 
-    def _read_udp(self, out: list[Message]) -> None:
+    def _read_udp(self, out: list[Received]) -> None:
         assert self._udp is not None
         for _ in range(256):  # bounded: other work must go on under a flood
             try:
@@ -1102,7 +1135,7 @@ class Link:
                 peer = self._peers[ident]
             self._parse(peer, data, out)
 
-    def _parse(self, p: _Peer, data: bytes, out: list[Message]) -> None:
+    def _parse(self, p: _Peer, data: bytes, out: list[Received]) -> None:
         self._counts["bytes_received"] += len(data)
         parser = p.parser
         try:
@@ -1134,6 +1167,7 @@ class Link:
                     self._tap(Direction.RX, Outcome.BAD, bytes(msg.get_msgbuf()), None, p.ident, "unknown message id")
                 continue
             raw = bytes(msg.get_msgbuf())
+            signed = False
             if self._signature is not None:
                 timestamp, reason = self._signature.check(msg)
                 if reason:
@@ -1146,7 +1180,7 @@ class Link:
                     if self._taps:
                         self._tap(Direction.RX, Outcome.REJECTED, raw, msg, p.ident, reason)
                     continue
-                msg._avops_signed = True
+                signed = True
                 self._encoder.follow_timestamp(timestamp)
             # a valid frame (the simulated loss below stands for the radio, after it was heard)
             if p.valid_s is None:
@@ -1158,28 +1192,17 @@ class Link:
                     self._tap(Direction.RX, Outcome.DROPPED, raw, msg, p.ident)
                 continue
             self._counts["received"] += 1
-            msg._avops_peer = p.ident
             if self._taps:
                 self._tap(Direction.RX, Outcome.OK, raw, msg, p.ident)
             self._last[mtype] = msg
             for cb in self._subscribers:
                 cb(msg)
-            out.append(msg)
+            out.append(Received(msg, p.ident, signed))
 
 
 def open_link(address: str, **kwargs: Any) -> Link:
     """Open a link (see `Link` for the keyword options: src_system, signing_key, loss, seed, tap, ...)."""
     return Link(address, **kwargs)
-
-
-def peer_of(msg: Message) -> int:
-    """The id of the peer a received message came from (0 if it was not received by a Link)."""
-    return int(getattr(msg, "_avops_peer", 0))
-
-
-def is_signed(msg: Message) -> bool:
-    """True when a received message carried a valid signature (checked by the link that received it)."""
-    return bool(getattr(msg, "_avops_signed", False))
 
 
 def select_links(links: Sequence[Link], timeout_s: float) -> None:

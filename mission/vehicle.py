@@ -293,13 +293,13 @@ class MissionProtocol:
 
     # -- entry points ----------------------------------------------------------------------------
 
-    def handle(self, msg: Any, now_wall_s: float) -> bool:
-        """Handle a mission-protocol message addressed to us; True if it was one."""
+    def handle(self, msg: Any, peer: int, now_wall_s: float) -> bool:
+        """Handle a mission-protocol message addressed to us from link peer `peer`; True if it was one."""
         mtype = msg.get_type()
         handler = self._HANDLERS.get(mtype)
         if handler is None:
             return False
-        handler(self, msg, link.peer_of(msg), (msg.get_srcSystem(), msg.get_srcComponent()), now_wall_s)
+        handler(self, msg, peer, (msg.get_srcSystem(), msg.get_srcComponent()), now_wall_s)
         return True
 
     def tick(self, now_wall_s: float) -> None:
@@ -794,7 +794,7 @@ class SimVehicle:
 
     def _service_link(self, timeout_s: float) -> None:
         try:
-            msgs = self.link.poll(timeout_s)
+            received = self.link.receive(timeout_s)
         except link.LinkClosedError:
             log.warning("vehicle %d: link closed by the remote end", self.config.sysid)
             self._stop = True
@@ -804,9 +804,9 @@ class SimVehicle:
             # simulated second (10 wall seconds at --speedup 0.1) and be closed as silent (link.HANDSHAKE_S)
             self._send_named("HEARTBEAT", peer)
         now = time.time()
-        for msg in msgs:
+        for msg, peer, _signed in received:
             try:
-                self._handle(msg, now)
+                self._handle(msg, peer, now)
             except Exception:  # noqa: BLE001 - hostile input must never stop the vehicle; counted and logged
                 self.handler_errors += 1
                 log.exception("vehicle %d: handling %s failed", self.config.sysid, msg.get_type())
@@ -822,39 +822,39 @@ class SimVehicle:
         tc = getattr(msg, "target_component", 0)
         return tc in (0, link.MAV_COMP_ID_AUTOPILOT1)
 
-    def _handle(self, msg: Any, now_wall_s: float) -> None:
+    def _handle(self, msg: Any, peer: int, now_wall_s: float) -> None:
         mtype = msg.get_type()
         if mtype == "HEARTBEAT" or mtype.startswith("UNKNOWN") or not self._addressed_to_us(msg):
             return
-        if self.mission.handle(msg, now_wall_s):
+        if self.mission.handle(msg, peer, now_wall_s):
             return
         if mtype in ("COMMAND_LONG", "COMMAND_INT"):
-            self._on_command(msg)
+            self._on_command(msg, peer)
         elif mtype == "SET_MODE":
             result = self._set_mode(int(msg.custom_mode), int(msg.base_mode))
-            self._ack_command(msg, link.MAVLINK_MSG_ID_SET_MODE, result)
+            self._ack_command(msg, peer, link.MAVLINK_MSG_ID_SET_MODE, result)
         elif mtype == "PARAM_REQUEST_LIST":
             for i, p in enumerate(_PARAM_SPECS):
-                self._send_param(i, link.peer_of(msg))
+                self._send_param(i, peer)
         elif mtype == "PARAM_REQUEST_READ":
             idx = int(msg.param_index)
             if idx < 0:
                 name = _param_id(msg.param_id)
                 idx = next((i for i, p in enumerate(_PARAM_SPECS) if p.name == name), -1)
             if 0 <= idx < len(_PARAM_SPECS):
-                self._send_param(idx, link.peer_of(msg))
+                self._send_param(idx, peer)
         elif mtype == "PARAM_SET":
-            self._on_param_set(msg)
+            self._on_param_set(msg, peer)
         elif mtype == "REQUEST_DATA_STREAM":
             return  # ArduPilot's legacy stream rates: our streams are set by SET_MESSAGE_INTERVAL
 
     # -- commands ------------------------------------------------------------------------------------
 
-    def _ack_command(self, msg: Any, command: int, result: int) -> None:
+    def _ack_command(self, msg: Any, peer: int, command: int, result: int) -> None:
         self._send(link.message("COMMAND_ACK", command=command, result=result, target_system=msg.get_srcSystem(),
-                                target_component=msg.get_srcComponent()), link.peer_of(msg))
+                                target_component=msg.get_srcComponent()), peer)
 
-    def _on_command(self, msg: Any) -> None:
+    def _on_command(self, msg: Any, peer: int) -> None:
         cmd = int(msg.command)
         p = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4)]
         if msg.get_type() == "COMMAND_INT":
@@ -864,17 +864,16 @@ class SimVehicle:
             lat, lon, alt = float(msg.param5), float(msg.param6), float(msg.param7)
             frame = link.MAV_FRAME_GLOBAL
         self._after_ack.clear()
-        result = self._command(msg, cmd, p, lat, lon, alt, frame)
+        result = self._command(msg, peer, cmd, p, lat, lon, alt, frame)
         if result is not None:
-            self._ack_command(msg, cmd, result)
+            self._ack_command(msg, peer, cmd, result)
         for send in self._after_ack:
             send()
         self._after_ack.clear()
 
-    def _command(self, msg: Any, cmd: int, p: list[float], lat: float, lon: float, alt: float,
+    def _command(self, msg: Any, peer: int, cmd: int, p: list[float], lat: float, lon: float, alt: float,
                  frame: int) -> int | None:
         R = link
-        peer = link.peer_of(msg)
         if cmd == R.MAV_CMD_REQUEST_MESSAGE:
             name = _message_name(p[0])
             if name is None or (self._fields(name) is None and name != "PARAM_VALUE"):
@@ -1003,7 +1002,7 @@ class SimVehicle:
                                 param_type=link.MAV_PARAM_TYPE_REAL32, param_count=len(_PARAM_SPECS),
                                 param_index=index), peer)
 
-    def _on_param_set(self, msg: Any) -> None:
+    def _on_param_set(self, msg: Any, peer: int) -> None:
         name = _param_id(msg.param_id)
         idx = next((i for i, p in enumerate(_PARAM_SPECS) if p.name == name), -1)
         if idx < 0:
@@ -1017,7 +1016,7 @@ class SimVehicle:
                 self.target_airspeed_m_s = value
                 self.pilot.hold(airspeed_m_s=value)
         # ArduPilot answers every PARAM_SET with the value now in force
-        self._send_param(idx, link.peer_of(msg))
+        self._send_param(idx, peer)
 
     # -- telemetry -------------------------------------------------------------------------------
 

@@ -12,12 +12,13 @@ import pytest
 from mission import link
 
 
-def _pump(*links: link.Link, until, timeout_s: float = 2.0) -> list:
-    """Poll `links` until `until(messages_so_far)` holds or the timeout passes; the messages of links[0]."""
+def _pump(*links: link.Link, until, timeout_s: float = 2.0, received: bool = False) -> list:
+    """Poll `links` until `until(messages_so_far)` holds or the timeout passes; the messages of links[0]
+    (as `link.Received`, with their peers, when `received`)."""
     got: list = []
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        got += links[0].poll(0.01)
+        got += links[0].receive(0.01) if received else links[0].poll(0.01)
         for other in links[1:]:
             other.poll(0.0)
         if until(got):
@@ -57,9 +58,9 @@ def test_server_answers_the_peer_that_asked(pair) -> None:
     server, client = pair
     other = link.open_link(server.address)
     client.send_message("PARAM_REQUEST_LIST", target_system=1, target_component=1)
-    got = _pump(server, client, other, until=lambda g: len(g) >= 1)
-    assert [m.get_type() for m in got] == ["PARAM_REQUEST_LIST"]
-    server.send_message("STATUSTEXT", peer=link.peer_of(got[0]), severity=6, text=b"for you")
+    got = _pump(server, client, other, until=lambda g: len(g) >= 1, received=True)
+    assert [r.msg.get_type() for r in got] == ["PARAM_REQUEST_LIST"]
+    server.send_message("STATUSTEXT", peer=got[0].peer, severity=6, text=b"for you")
     assert client.recv_match("STATUSTEXT", timeout_s=1.0).text == "for you"
     assert other.recv_match("STATUSTEXT", timeout_s=0.2) is None
     other.close()
@@ -120,14 +121,14 @@ def test_signing_rejects_unsigned_and_wrong_key_and_counts_them() -> None:
     plain = link.open_link(server.address)
     for c in (good, wrong, plain):
         c.send_message("PARAM_REQUEST_LIST", target_system=1)
-    got = _pump(server, good, wrong, plain, until=lambda g: server.stats().signature_rejected >= 2 and g)
-    assert [link.is_signed(m) for m in got] == [True]
+    got = _pump(server, good, wrong, plain, until=lambda g: server.stats().signature_rejected >= 2 and g, received=True)
+    assert [r.signed for r in got] == [True]
     assert server.stats().signature_rejected == 2
     assert sorted(r.outcome.value for r in records if r.direction is link.Direction.RX) == ["ok", "rejected", "rejected"]
     # what the server sends is signed: a client with the key accepts it, one without rejects it
     server.send_message("STATUSTEXT", severity=6, text=b"signed")
-    msg = good.recv_match("STATUSTEXT", timeout_s=1.0)
-    assert msg is not None and link.is_signed(msg)
+    got = _pump(good, until=lambda g: any(r.msg.get_type() == "STATUSTEXT" for r in g), received=True)
+    assert [r.signed for r in got if r.msg.get_type() == "STATUSTEXT"] == [True]
     for c in (good, wrong, plain):
         c.close()
     server.close()
@@ -263,10 +264,10 @@ def test_udp_peers_are_bounded_under_many_source_addresses() -> None:
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         s.sendto(raw, ("127.0.0.1", port))
         senders.append(s)
-    got = _pump(server, until=lambda g: len(g) >= 100, timeout_s=3.0)
+    got = _pump(server, until=lambda g: len(g) >= 100, timeout_s=3.0, received=True)
     assert len(got) == 100
     # the 32 heard from most recently are kept
-    assert server.peer_ids() == [link.peer_of(m) for m in got[-32:]]
+    assert server.peer_ids() == [r.peer for r in got[-32:]]
     assert server.stats().clients_closed == 100 - 32
     for s in senders:
         s.close()
@@ -329,13 +330,13 @@ def test_signed_timestamps_are_kept_per_stream_across_connections() -> None:
         sock = socket.create_connection(("127.0.0.1", port))
         sock.sendall(frame)
         seen = len(records)
-        got = _pump(server, until=lambda g: len(records) > seen)
+        got = _pump(server, until=lambda g: len(records) > seen, received=True)
         sock.close()
         rec = records[-1]
         assert rec.raw == frame and rec.name == "PARAM_REQUEST_LIST"
         assert (rec.outcome is link.Outcome.OK) == delivered, (rec.outcome, rec.reason)
         assert reason in rec.reason
-        assert [link.is_signed(m) for m in got] == ([True] if delivered else [])
+        assert [r.signed for r in got] == ([True] if delivered else [])
     assert server.stats().signature_rejected == sum(1 for _, ok, _ in cases if not ok)
     server.close()
 
@@ -353,9 +354,9 @@ def test_silent_clients_make_room_and_are_closed_after_the_handshake_time(monkey
     assert silent[0].recv(100) == b""  # the oldest were closed
     speaker = socket.create_connection(("127.0.0.1", port))
     speaker.sendall(hb + b"\0" * 50)  # garbage after a valid frame does not undo it
-    got = _pump(server, until=lambda g: g)
-    assert [m.get_type() for m in got] == ["HEARTBEAT"]
-    speaker_id = link.peer_of(got[0])
+    got = _pump(server, until=lambda g: g, received=True)
+    assert [r.msg.get_type() for r in got] == ["HEARTBEAT"]
+    speaker_id = got[0].peer
     silent += [socket.create_connection(("127.0.0.1", port)) for _ in range(40)]
     _pump(server, until=lambda g: server.stats().clients_closed >= 49, timeout_s=2.0)
     assert len(server.peer_ids()) == 32 and speaker_id in server.peer_ids()

@@ -52,11 +52,11 @@ def _open_fds() -> set[int]:
     return fds
 
 
-def _pump(server: link.Link, until, timeout_s: float) -> list:
-    got: list = []
+def _pump(server: link.Link, until, timeout_s: float) -> list[link.Received]:
+    got: list[link.Received] = []
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline and not until(got):
-        got += server.poll(0.01)
+        got += server.receive(0.01)
     return got
 
 
@@ -71,8 +71,8 @@ def test_links_work_with_descriptors_above_1024(open_files) -> None:
         assert min(server.fileno_list() + client.fileno_list()) > 1024
         client.send_message("PING", seq=7)
         got = _pump(server, lambda g: g, 3.0)
-        assert [(m.get_type(), m.seq) for m in got] == [("PING", 7)]
-        server.send_message("PING", peer=link.peer_of(got[0]), seq=8)
+        assert [(r.msg.get_type(), r.msg.seq) for r in got] == [("PING", 7)]
+        server.send_message("PING", peer=got[0].peer, seq=8)
         assert server.flush(1.0)
         link.select_links([client], 2.0)
         assert client.recv_match("PING", timeout_s=2.0).seq == 8
