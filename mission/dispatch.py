@@ -18,7 +18,7 @@ import math
 import time
 from collections import deque
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from dynamics.geodesy import inverse_deg
@@ -97,6 +97,9 @@ def check_start(name: str, mission: VehicleMission, home_alt_m: float, start_alt
                          + "; ".join(problems))
 
 
+SLOW_TELEMETRY_FACTOR = 4  # MISSION_CURRENT and SYSTEM_TIME come this many times less often than positions
+
+
 class EventKind(str, enum.Enum):
     """What a TaskEvent reports."""
 
@@ -138,6 +141,11 @@ class TaskEvent:
     # the mission in force on the vehicle when this happened: an event read after a replan's new mission was
     # sent (a busy machine reads late) is about the mission it came from, and is judged by that one
     mission: VehicleMission | None = field(default=None, repr=False, compare=False)
+
+    def to_json(self) -> dict[str, Any]:
+        """The event's JSON form (`avops dispatch --json`): its fields, the kind by name, without the mission."""
+        return {f.name: (getattr(self, f.name).value if f.name == "kind" else getattr(self, f.name))
+                for f in fields(self) if f.name != "mission"}
 
 
 @dataclass(frozen=True)
@@ -398,10 +406,13 @@ class Dispatcher:
         self._send(veh, "REQUEST_DATA_STREAM", target_system=veh.system_id, target_component=veh.component_id,
                    req_stream_id=mavlink.MAV_DATA_STREAM_ALL, req_message_rate=rate, start_stop=1)
         interval_us = int(1e6 / max(0.1, self.telemetry_hz))
-        for msg_id in (mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, mavlink.MAVLINK_MSG_ID_MISSION_CURRENT,
-                       mavlink.MAVLINK_MSG_ID_VFR_HUD, mavlink.MAVLINK_MSG_ID_SYSTEM_TIME):
+        # position and airspeed at the full rate; the current item (also sent when it changes) and the clock (also
+        # in every position) a quarter as often: fewer messages for a busy ground side to read
+        for msg_id, every in ((mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 1), (mavlink.MAVLINK_MSG_ID_VFR_HUD, 1),
+                              (mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, SLOW_TELEMETRY_FACTOR),
+                              (mavlink.MAVLINK_MSG_ID_SYSTEM_TIME, SLOW_TELEMETRY_FACTOR)):
             self._send(veh, "COMMAND_LONG", target_system=veh.system_id, target_component=veh.component_id,
-                       command=mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, param1=msg_id, param2=interval_us)
+                       command=mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, param1=msg_id, param2=interval_us * every)
 
     # ---------------------------------------------------------------- reading
 

@@ -94,8 +94,7 @@ def _event_text(ev: TaskEvent) -> str:
 
 
 def _event_json(ev: TaskEvent) -> str:
-    d = {k: (v.value if hasattr(v, "value") else v) for k, v in ev.__dict__.items()}
-    return json.dumps(d)
+    return json.dumps(ev.to_json())
 
 
 _SHOWN = {EventKind.CLOCK_START, EventKind.STARTED, EventKind.ITEM_PASSED, EventKind.TASK_DONE, EventKind.ARRIVED,
