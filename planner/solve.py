@@ -544,6 +544,9 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
 # A makespan window narrower than this share of the incumbent's makespan, or with at most WINDOW_ROUTES routes
 # that fit in it, is searched as a MILP; a wider one is halved (each half's LP bound is computed first).
 WINDOW_SHARE, WINDOW_ROUTES = 0.03, 150
+# A window's solver gets this share of the time left (at least WINDOW_MIN_S); one it cannot settle in that time is
+# halved, so that no single window holds the whole limit while the others wait at their LP bounds.
+WINDOW_TIME_SHARE, WINDOW_MIN_S = 0.25, 1.0
 
 
 def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tracker, routes: Routes,
@@ -597,41 +600,46 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
         open_.pop(0)
         m = replace(model.window(a, b, cap), cost=cost)
         fits = int(np.count_nonzero(m.var_ub[integer] > 0))
-        if b - a > narrow and fits > WINDOW_ROUTES:
-            mid = 0.5 * (a + b)
-            for lo_, hi_ in ((a, mid), (mid, b)):
-                child = lp_bound(lo_, hi_, lb)
-                if _expired(track) and not math.isfinite(child):
-                    child = lb  # an LP cut short proves nothing about the window
-                if child <= cap:
-                    open_.append((child, lo_, hi_))
-                else:
-                    proven = min(proven, closed_at, child)
-            continue
-        # Only a plan better than the incumbent (by the gap asked for) is sought: a row cost <= cap.
-        nz = np.flatnonzero(cost)
-        m = replace(m, a_row=np.concatenate([m.a_row, np.full(nz.size, m.n_rows)]),
-                    a_col=np.concatenate([m.a_col, nz]), a_val=np.concatenate([m.a_val, cost[nz]]),
-                    row_lb=np.append(m.row_lb, -math.inf), row_ub=np.append(m.row_ub, cap))
-        track.update(f"windows ({settings.solver.value})")
-        res = solve_milp(m, settings.solver.value, _solver_limit(track), cpu_share=track.cpu_share())
-        results.append(res)
-        log.info("window [%.6g, %.6g] (%d routes): %s in %.3f s (%s)", a, b, fits, res.status, res.seconds,
-                 res.raw_status)
-        if res.x is not None and res.status in ("optimal", "feasible"):
-            found_routes = model.decode(res.x)
-            found_value = _primary_value(inst, "makespan", found_routes, earliest_schedule(inst, found_routes))
-            if found_value < value:
-                routes, value = found_routes, found_value
-                cap, closed_at = cap_of(value)
-                track.update("windows", incumbent=value)
-        if res.status == "infeasible":
-            proven = min(proven, closed_at)
-        elif res.status == "optimal":
-            proven = min(proven, value)  # the window's optimum (or something within rounding of the incumbent)
-        else:  # cut short: the window stays open at its bound (or the solver's, if higher)
-            open_.append((max(lb, res.bound if res.bound is not None else -math.inf), a, b))
-            break
+        if b - a <= narrow or fits <= WINDOW_ROUTES:
+            # Only a plan better than the incumbent (by the gap asked for) is sought: a row cost <= cap.
+            nz = np.flatnonzero(cost)
+            m = replace(m, a_row=np.concatenate([m.a_row, np.full(nz.size, m.n_rows)]),
+                        a_col=np.concatenate([m.a_col, nz]), a_val=np.concatenate([m.a_val, cost[nz]]),
+                        row_lb=np.append(m.row_lb, -math.inf), row_ub=np.append(m.row_ub, cap))
+            track.update(f"windows ({settings.solver.value})")
+            left = _solver_limit(track)
+            limit = None if left is None else min(left, max(WINDOW_MIN_S, WINDOW_TIME_SHARE * left))
+            res = solve_milp(m, settings.solver.value, limit, cpu_share=track.cpu_share())
+            results.append(res)
+            log.info("window [%.6g, %.6g] (%d routes): %s in %.3f s (%s)", a, b, fits, res.status, res.seconds,
+                     res.raw_status)
+            if res.x is not None and res.status in ("optimal", "feasible"):
+                found_routes = model.decode(res.x)
+                found_value = _primary_value(inst, "makespan", found_routes, earliest_schedule(inst, found_routes))
+                if found_value < value:
+                    routes, value = found_routes, found_value
+                    cap, closed_at = cap_of(value)
+                    track.update("windows", incumbent=value)
+            if res.status == "infeasible":
+                proven = min(proven, closed_at)
+                continue
+            if res.status == "optimal":
+                proven = min(proven, value)  # the window's optimum (or within rounding of the incumbent)
+                continue
+            # Cut short: at its bound (or the solver's, if higher), halved if time is left, else it stays open.
+            lb = max(lb, res.bound if res.bound is not None else -math.inf)
+            if _expired(track) or b - a <= 1e-9 * (1.0 + abs(b)):
+                open_.append((lb, a, b))
+                break
+        mid = 0.5 * (a + b)
+        for lo_, hi_ in ((a, mid), (mid, b)):
+            child = lp_bound(lo_, hi_, lb)
+            if _expired(track) and not math.isfinite(child):
+                child = lb  # an LP cut short proves nothing about the window
+            if child <= cap:
+                open_.append((child, lo_, hi_))
+            else:
+                proven = min(proven, closed_at, child)
     bound = min([value, proven] + [lb for lb, _, _ in open_])
     track.update("windows", incumbent=value, bound=bound)
     status = PlanStatus.OPTIMAL if track.within(None) else PlanStatus.FEASIBLE

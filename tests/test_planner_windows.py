@@ -157,3 +157,23 @@ def _without_vehicle(table: dict, v: int) -> dict:
     by_vehicle = [{task: [matrix[m] for m in rows] for task, matrix in times.items()}
                   for u, times in enumerate(table["by_vehicle"]) if u != v]
     return table | {"vehicles": table["vehicles"] - 1, "by_vehicle": by_vehicle}
+
+
+def test_a_window_cut_short_is_halved_and_the_bound_holds(split_windows: None, monkeypatch: pytest.MonkeyPatch,
+                                                           caplog: pytest.LogCaptureFixture) -> None:
+    """A window the solver cannot settle in its share of the time (here next to none) is halved rather than left
+    to hold the limit; whatever remains open when the limit strikes, the bound is <= the brute force's optimum."""
+    monkeypatch.setattr(solve_module, "WINDOW_TIME_SHARE", 1e-12)
+    monkeypatch.setattr(solve_module, "WINDOW_MIN_S", 0.0)
+    caplog.set_level("INFO", logger="planner.solve")
+    for seed in (0, 3, 6, 9, 12):
+        problem = _instance(seed)
+        best = brute_force(problem, "makespan")
+        if not best.feasible:
+            continue
+        plan = solve(problem, Settings(solver="cbc", time_limit_s=1.5))
+        assert validate_plan(problem, plan) == [], seed
+        assert plan.solver.bound <= best.primary + 1e-6 * (1 + abs(best.primary)), seed
+        assert plan.objective >= best.primary - 1e-6 * (1 + abs(best.primary)), seed
+    cut = [r for r in caplog.messages if r.startswith("window [") and (": no_solution in" in r or ": feasible in" in r)]
+    assert cut, "no window was cut short"
