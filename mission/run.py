@@ -49,7 +49,7 @@ from mission.fleet import Fleet, VehicleSpec
 from mission.paths import output_path
 from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
 from mission.scenario import Scenario, TurbulenceLevel, flight_time_table, load_scenario
-from planner import InfeasibleError, Problem, Settings, solve
+from planner import InfeasibleError, Plan, Problem, Settings, solve, surviving_routes
 
 log = logging.getLogger(__name__)
 
@@ -246,6 +246,7 @@ class Run:
         self.live = None
         self.epoch_unix_s = 0.0
         self.plan: dict[str, Any] = {}
+        self.flying: dict[str, Any] = {}  # the plan the fleet flies now: the initial plan, then each replan's
         self.plan_status = ""
         self.mission_end_s = 0.0
         self._attitude: dict[str, dict[str, float]] = {}
@@ -334,6 +335,7 @@ class Run:
             flight_time_table(self.sc, method="model", seed=self.seed)
             self.timings_s["model_table_idle"] = time.perf_counter() - t2
         self.plan = plan.to_dict()
+        self.flying = self.plan
         self.plan_status = self.plan["status"]
         if self.plan_status != "optimal":
             self.notes.append(f"plan is {self.plan_status} (time limit reached; solver gap {self.plan['solver'].get('gap')})")
@@ -593,7 +595,10 @@ class Run:
             table = self._replan_table(starts, subset, start_s)
             table_s += time.perf_counter() - t_table
             try:
-                plan = solve(Problem.from_table(table, source="replanning table"), settings).to_dict()
+                problem = Problem.from_table(table, source="replanning table")
+                # what survives of the plan being flown (matched by vehicle and target names) starts the search
+                start = surviving_routes(Plan.from_dict(self.flying), problem) if self.flying else None
+                plan = solve(problem, settings, start=start).to_dict()
             except InfeasibleError as exc:
                 if attempt == 0:
                     self._on_log("warning", f"no plan for every remaining task: {exc}", now)
@@ -633,7 +638,9 @@ class Run:
         took_s = time.perf_counter() - wall0
         self.timings_s["replan_max"] = max(self.timings_s.get("replan_max", 0.0), took_s)
         late_s = self.mission_time_s() - start_s
-        parts = f"tables {table_s:.1f} s, planning {plan_s - table_s:.1f} s, uploads {upload_s:.1f} s"
+        gap = plan["solver"].get("gap")
+        parts = (f"tables {table_s:.1f} s, planning {plan_s - table_s:.1f} s ({plan['status']}, proven gap "
+                 f"{'?' if gap is None else f'{gap:.1%}'}), uploads {upload_s:.1f} s")
         if late_s > 0.0:
             self._on_log("warning", f"the new missions start {late_s:.1f} s late: the replan took {took_s:.1f} s of wall time "
                          f"({parts}), the fleet flew straight on for {budget_s:.1f} s; the new plan is timed from then",
@@ -651,6 +658,7 @@ class Run:
             lost_meanwhile += ex.step(0.01)
         plan["clock_s"] = start_s
         ex.set_plan(planned_tasks(plan, vnames, tnames), uploaded, clock_s=start_s)
+        self.flying = plan
         try:
             self.dispatcher.start_all(list(uploaded), arm=False)
         except MissionError as exc:
