@@ -12,6 +12,7 @@ import os
 import signal
 import struct
 import threading
+import io
 import time
 import zlib
 from collections import deque
@@ -74,7 +75,9 @@ class _McapWriter:
         self._out = stream
         self._chunk_size = chunk_size
         self._records = RecordBuilder()
-        self._chunk = bytearray()  # the uncompressed records of the chunk in progress
+        # the uncompressed records of the chunk in progress: a BytesIO, not a bytearray grown by += (whose
+        # resizes copied it, benchmarks/logs.py: 102-103 % of the bare writer against 116-122 %)
+        self._chunk = io.BytesIO()
         self._index: dict[int, list[tuple[int, int]]] = {}  # channel id -> (log ns, offset in the chunk), in first-message order
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
@@ -94,8 +97,8 @@ class _McapWriter:
 
     def _add_to_chunk(self, record: Any) -> None:
         record.write(self._records)
-        self._chunk += self._records.end()
-        if len(self._chunk) > self._chunk_size:
+        self._chunk.write(self._records.end())
+        if self._chunk.tell() > self._chunk_size:
             self._close_chunk()
 
     def start(self, profile: str, library: str) -> None:
@@ -139,25 +142,27 @@ class _McapWriter:
         the first other item; count them per channel id in `counts`. True when any was added."""
         if not queue or queue[0][0] is None:
             return False
-        chunk, index, chunk_size, pack, popleft = self._chunk, self._index, self._chunk_size, _MESSAGE_RECORD.pack, queue.popleft
+        index, chunk_size, pack, popleft = self._index, self._chunk_size, _MESSAGE_RECORD.pack, queue.popleft
+        write, tell = self._chunk.write, self._chunk.tell
         while queue and queue[0][0] is not None:
             channel_id, log_time, data, publish_time = popleft()
             entries = index.get(channel_id)
             if entries is None:
                 entries = index[channel_id] = []
-            entries.append((log_time, len(chunk)))
-            chunk += pack(_OP_MESSAGE, _MESSAGE_FIELDS_LEN + len(data), channel_id, 0, log_time, publish_time)
-            chunk += data
+            entries.append((log_time, tell()))
+            write(pack(_OP_MESSAGE, _MESSAGE_FIELDS_LEN + len(data), channel_id, 0, log_time, publish_time))
+            write(data)
             counts[channel_id] += 1
-            if len(chunk) > chunk_size:
-                self._close_chunk()  # empties `chunk` and `index` in place
+            if tell() > chunk_size:
+                self._close_chunk()  # a new chunk buffer; `index` emptied in place
+                write, tell = self._chunk.write, self._chunk.tell
         return True
 
     def _close_chunk(self) -> None:
         # a chunk without messages stays open (its schemas and channels go with the next messages)
         if not self._index:
             return
-        data = bytes(self._chunk)
+        data = self._chunk.getvalue()
         compressed = zstandard.compress(data)
         index, stats = self._index, self._stats
         start = min(min(entries)[0] for entries in index.values())
@@ -183,7 +188,7 @@ class _McapWriter:
                                               chunk_length=chunk_length, message_index_offsets=offsets,
                                               message_index_length=position - chunk_offset - chunk_length, compression="zstd",
                                               compressed_size=len(compressed), uncompressed_size=len(data)))
-        self._chunk.clear()
+        self._chunk = io.BytesIO()
         index.clear()
 
     def flush(self) -> None:
