@@ -15,7 +15,7 @@ from dataclasses import dataclass, replace
 
 from dynamics import dubins
 from dynamics.errors import DynamicsInputError
-from dynamics.geodesy import GeoPoint, LocalFrame
+from dynamics.geodesy import GeoPoint, LocalFrame, direct, inverse_deg
 
 
 class Task(enum.Enum):
@@ -520,6 +520,18 @@ def approach_turn(lat_deg: float, lon_deg: float, heading_deg: float, point: Geo
     if first is dubins.Turn.STRAIGHT or angle <= 0.0:
         return 0, 0.0
     return (1 if first is dubins.Turn.RIGHT else -1), angle
+
+
+def hold_centre_deg(lat_deg: float, lon_deg: float, target_lat_deg: float, target_lon_deg: float,
+                    clearance_m: float) -> tuple[float, float]:
+    """Where a vehicle at (lat, lon) loiters while held before a task at the target: where it is, or, nearer the
+    target than `clearance_m`, that far out on the line from the target through it (so its loiter circle
+    stays clear of the target and a turn onto it fits at release)."""
+    back = inverse_deg(target_lat_deg, target_lon_deg, lat_deg, lon_deg)
+    if back.distance_m >= clearance_m:
+        return lat_deg, lon_deg
+    out = direct(GeoPoint(target_lat_deg, target_lon_deg), back.azimuth1_deg, clearance_m)
+    return out.lat_deg, out.lon_deg
 
 
 def straight_on(lat_deg: float, lon_deg: float, heading_deg: float, perf: LegPerformance, time_s: float,

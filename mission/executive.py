@@ -39,9 +39,9 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from dynamics.geodesy import GeoPoint, direct, inverse_deg
+from dynamics.geodesy import GeoPoint, inverse_deg
 from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, ALT_TOLERANCE_M, Acceptance, LegPerformance, altitude_time_s,
-                                    time_to_point_s)
+                                    hold_centre_deg, time_to_point_s)
 from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, TaskEvent
 from mission.items import MavCmd, MavFrame, MissionItem, RoleKind, VehicleMission
 
@@ -166,18 +166,6 @@ def task_record(mission: VehicleMission | None, seq: int | None, alt_tolerance_m
     if mission.roles[seq].model_leg_s is not None:
         out["model_leg_s"] = mission.roles[seq].model_leg_s  # the model's time of the leg, for model-against-flight checks
     return out
-
-
-def hold_centre_deg(lat_deg: float, lon_deg: float, target_lat_deg: float, target_lon_deg: float,
-                    clearance_m: float) -> tuple[float, float]:
-    """Where a vehicle at (lat, lon) loiters while held before a task at the target: where it is, or, nearer the
-    target than `clearance_m`, that far out on the line from the target through it (so its loiter circle
-    stays clear of the target and a turn onto it fits at release)."""
-    back = inverse_deg(target_lat_deg, target_lon_deg, lat_deg, lon_deg)
-    if back.distance_m >= clearance_m:
-        return lat_deg, lon_deg
-    out = direct(GeoPoint(target_lat_deg, target_lon_deg), back.azimuth1_deg, clearance_m)
-    return out.lat_deg, out.lon_deg
 
 
 def slowest_arrival_s(dist_m: float, airspeed_m_s: float, wind_m_s: float, floor_m_s: float, decel_m_s2: float) -> float:

@@ -60,7 +60,7 @@ def test_a_hold_near_its_target_loiters_clear_of_it() -> None:
     """A vehicle 500 m from its target, to be held with 1200 m of clearance, loiters 1200 m out on the line from the
     target through it; one 3 km out loiters where it is."""
     from dynamics.geodesy import GeoPoint, direct, inverse_deg
-    from mission.executive import hold_centre_deg
+    from dynamics.task_geometry import hold_centre_deg
 
     target = GeoPoint(47.0, 8.0)
     near = direct(target, 230.0, 500.0)
