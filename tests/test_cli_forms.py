@@ -93,27 +93,32 @@ def test_every_help_fits_80_columns_and_says_what_it_takes(capsys: pytest.Captur
 
 
 def test_flags_have_one_form_everywhere(capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
-    """A flag name takes the same kind of value in every command (a switch, or the same choices); durations are
-    `--…-s`; --on-ground auto|yes|no and --attack-end auto|terminate|loiter (default auto) on dispatch and export."""
+    """A flag name takes the same form in every command (a switch, the same kind of value, the same choices: --seed
+    <int> everywhere, --formulation and --solver their choices); durations are `--…-s`; --on-ground auto|yes|no
+    and --attack-end auto|terminate|loiter (default auto) on dispatch and export."""
     monkeypatch.setenv("COLUMNS", "80")
     forms: dict[str, dict[tuple[str, ...], tuple[str | None, str]]] = {}
     for path, text in helps(capsys).items():
         for flag, block in option_blocks(text).items():
             forms.setdefault(flag, {})[path] = block
     assert "--timeout" not in forms and set(forms["--timeout-s"]) == {("dispatch",), ("batch",)}
+    # two flags name different things in different commands: export's --format is a comma-separated list of
+    # formats, logs export's one of csv|jsonl; import's --vehicle a name per file, dispatch's NAME=ADDRESS
+    differ = {"--format": {"str", "csv|jsonl"}, "--vehicle": {"name", "name=address"}}
     for flag, where in forms.items():
         tags = {tag for tag, _ in where.values()}
-        switch = {tag is None for tag in tags}
-        assert len(switch) == 1, (flag, where)  # a switch everywhere or a value everywhere
-        choices = {tag for tag in tags if tag is not None and "|" in tag}
-        if flag == "--format":  # export takes a comma-separated list of formats, logs export one of csv|jsonl
-            continue
-        assert len(choices) <= 1 and (not choices or tags == choices), (flag, tags)
+        assert tags == differ.get(flag, tags) and (flag in differ or len(tags) == 1), (flag, where)  # one form
+        # the tag is a kind (int, float, str, path) or the choices, never a Python type such as list[str] or click's
+        # "int range"
+        assert all(tag is None or re.fullmatch(r"[a-z=]+|[a-z0-9-]+(\|[a-z0-9-]+)+", tag) for tag in tags), (flag, tags)
     for flag, choices in (("--on-ground", "auto|yes|no"), ("--attack-end", "auto|terminate|loiter")):
         assert set(forms[flag]) == {("dispatch",), ("export",)}
         for path, (tag, help_text) in forms[flag].items():
             assert tag == choices and "[default: auto]" in help_text, (flag, path)
-    assert forms["--solver"][("run",)][0] == "cbc|highs|bonmin"
+    assert forms["--solver"][("run",)][0] == forms["--solver"][("plan",)][0] == "cbc|highs|bonmin"
+    assert forms["--formulation"][("plan",)][0] == "paper|fast"
+    assert {path: tag for path, (tag, _) in forms["--seed"].items()} == {
+        path: "int" for path in (("batch",), ("plan",), ("run",), ("scenario", "generate"), ("times",), ("vehicle",))}
     assert forms["--method"][("run",)][0] == forms["--method"][("times",)][0] == "model|simulate"
 
 

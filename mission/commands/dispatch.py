@@ -105,7 +105,7 @@ _SHOWN = {EventKind.CLOCK_START, EventKind.STARTED, EventKind.ITEM_PASSED, Event
 def dispatch_command(
     plan: Path = typer.Argument(..., metavar="PLAN", help="Plan JSON (avops plan --out) or avops mission JSON (avops import)."),
     scenario: Optional[Path] = typer.Option(None, "--scenario", help="Scenario TOML (needed with a plan)."),
-    vehicle: list[str] = typer.Option([], "--vehicle", help="NAME=ADDRESS of an autopilot, e.g. uav1=tcp:127.0.0.1:5760; default the scenario's `autopilot`."),
+    vehicle: list[str] = typer.Option([], "--vehicle", metavar="<name=address>", help="NAME=ADDRESS of an autopilot, e.g. uav1=tcp:127.0.0.1:5760; default the scenario's `autopilot`."),
     start: bool = typer.Option(False, "--start", help="Arm, switch to AUTO, start the missions and follow them to their end."),
     frame: AltFrame = typer.Option(AltFrame.AMSL, "--frame", help="Altitudes AMSL (MAV_FRAME_GLOBAL_INT) or relative to home."),
     flavor: Flavor = typer.Option(Flavor.ARDUPILOT, "--flavor", help="Autopilot conventions: ArduPilot (home in item 0) or PX4."),

@@ -109,7 +109,7 @@ def export_command(
 def import_command(
     files: list[Path] = typer.Argument(..., metavar="FILES", help="QGroundControl .plan or WPL 110 .waypoints files (one vehicle each, named by file stem)."),
     out: Path = typer.Option(..., "--out", help="avops mission JSON to write (what `avops dispatch` uploads)."),
-    vehicle: Optional[list[str]] = typer.Option(None, "--vehicle", help="Vehicle names, one per file (default: the file stems)."),
+    vehicle: Optional[list[str]] = typer.Option(None, "--vehicle", metavar="<name>", help="Vehicle names, one per file (default: the file stems)."),
 ) -> None:
     """Read mission files back into avops mission JSON (exact MISSION_ITEM_INT values)."""
     names = list(vehicle) if vehicle else [f.stem for f in files]

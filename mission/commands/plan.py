@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import enum
 import json
 import math
 from pathlib import Path
@@ -18,6 +19,9 @@ from mission.cliapp import app, check_number
 from mission.items import meta_names
 from planner import FORMULATIONS, Objective, Plan, Problem, Progress, Settings, solve
 from planner.settings import FuzzyMethod, Planner, Solver
+
+# --formulation's choices, listed in the help as every other flag's (the planner's registry of formulations)
+Formulation = enum.Enum("Formulation", {name.upper(): name for name in FORMULATIONS}, type=str)
 
 
 def _alphas(text: str) -> list[float]:
@@ -88,8 +92,8 @@ def plan_command(
     table: Path = typer.Argument(..., metavar="TABLE", help="Flight-time table (JSON, see README 'File formats')."),
     objective: Objective = typer.Option(Objective.MAKESPAN, "--objective", help="What to optimise."),
     solver: Solver = typer.Option(Solver.CBC, "--solver", help="MILP solver (through CasADi)."),
-    formulation: str = typer.Option(Settings().formulation, "--formulation",
-                                    help=f"MILP formulation: {', '.join(FORMULATIONS)} (paper: the seed's model, the reference)."),
+    formulation: Formulation = typer.Option(Settings().formulation, "--formulation",
+                                            help="MILP formulation (paper: the seed's model, the reference)."),
     fuzzy: Optional[FuzzyMethod] = typer.Option(None, "--fuzzy",
                                                 help="How triangular times are used: expected (default) or robust."),
     alpha: Optional[float] = typer.Option(None, "--alpha",
@@ -105,7 +109,7 @@ def plan_command(
                                     help="Who plans: milp (proven optimal) or a baseline: local-search, greedy, "
                                          "auction (CBBA with precedence), genetic."),
     bound: bool = typer.Option(False, "--bound", help="Baselines: also run the MILP for its proven bound (the gap)."),
-    seed: int = typer.Option(0, "--seed", min=0, help="Baselines: seed of their random choices."),
+    seed: int = typer.Option(0, "--seed", min=0, metavar="<int>", help="Baselines: seed of their random choices."),
     out: Optional[Path] = typer.Option(None, "--out", help="Write the plan JSON to this file."),
     as_json: bool = typer.Option(False, "--json", help="Print only the plan JSON on stdout."),
 ) -> None:
@@ -113,9 +117,6 @@ def plan_command(
     check_number("--alpha", alpha, 0.0, 1.0)
     check_number("--time-limit", time_limit, 0.0, above=True)
     check_number("--gap", gap, 0.0, 0.999)
-    if formulation not in FORMULATIONS:
-        raise typer.BadParameter(f"expected one of {', '.join(FORMULATIONS)}, found {formulation!r}",
-                                 param_hint="--formulation")
     if alpha is not None and alpha_sweep is not None:
         raise typer.BadParameter("give either --alpha or --alpha-sweep, not both", param_hint="--alpha")
     if (alpha is not None or alpha_sweep is not None) and fuzzy == FuzzyMethod.EXPECTED:
@@ -130,7 +131,7 @@ def plan_command(
     limits.check("vehicles", problem.n_vehicles, f"{table}: vehicles")
     stdout = Console(highlight=False, soft_wrap=True)
     stderr = Console(stderr=True, highlight=False)
-    base = dict(objective=objective, solver=solver, formulation=formulation, fuzzy=fuzzy, time_limit_s=time_limit,
+    base = dict(objective=objective, solver=solver, formulation=formulation.value, fuzzy=fuzzy, time_limit_s=time_limit,
                 gap=gap, planner=planner, milp_bound=bound, seed=seed)
 
     if alpha_sweep is not None:
@@ -157,7 +158,7 @@ def plan_command(
 
     settings = Settings(alpha=0.5 if alpha is None else alpha, **base)
     what = f"{problem.n_targets} targets x {problem.n_vehicles} vehicles, " + \
-        (f"{solver.value} ({formulation})" if planner == Planner.MILP else planner.value)
+        (f"{solver.value} ({formulation.value})" if planner == Planner.MILP else planner.value)
     # The live line (a terminal only: rich draws nothing otherwise): the incumbent and the bound as they improve.
     with stderr.status(f"{what}: starting ...") as status:
         plan = solve(problem, settings, progress=lambda p: status.update(f"{what}: {_progress_text(p)}"))

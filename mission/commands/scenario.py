@@ -17,7 +17,8 @@ app.add_typer(scenario_app, name="scenario")
 
 
 def _integer(option: str, text: str | None) -> int | None:
-    # parsed here, not by click, so that the message names the flag as every other one does
+    # parsed here, not by click, so that the message names the flag as every other one does (the help still
+    # shows `<int>`, the form --seed takes in every command)
     if text is None:
         return None
     try:
@@ -28,10 +29,10 @@ def _integer(option: str, text: str | None) -> int | None:
 
 @scenario_app.command("generate")
 def generate_command(
-    seed: str = typer.Option(..., "--seed", help="Seed of the draws (integer >= 0): same seed, same file."),
-    targets: Optional[str] = typer.Option(None, "--targets", help="Number of targets, 1-5 (default: drawn)."),
+    seed: str = typer.Option(..., "--seed", metavar="<int>", help="Seed of the draws (integer >= 0): same seed, same file."),
+    targets: Optional[str] = typer.Option(None, "--targets", metavar="<int>", help="Number of targets, 1-5 (default: drawn)."),
     vehicles: Optional[str] = typer.Option(
-        None, "--vehicles", help="Number of vehicles, n+1 to min(2n+2, 10) for n targets (default: drawn)."
+        None, "--vehicles", metavar="<int>", help="Number of vehicles, n+1 to min(2n+2, 10) for n targets (default: drawn)."
     ),
     aircraft: Optional[str] = typer.Option(
         None, "--aircraft", help="Comma-separated aircraft of the registry to draw from (default: all; see avops aircraft)."
