@@ -34,9 +34,11 @@ _VEHICLE_FIXED_WING = 1
 _ALT_MODE_MIXED = 0
 _ALT_MODE = {MavFrame.GLOBAL_RELATIVE_ALT: 1, MavFrame.GLOBAL_RELATIVE_ALT_INT: 1, MavFrame.GLOBAL: 2, MavFrame.GLOBAL_INT: 2,
              MavFrame.GLOBAL_TERRAIN_ALT: 4, MavFrame.GLOBAL_TERRAIN_ALT_INT: 4}
-# QGroundControl writes the plain frames in a plan (it picks MISSION_ITEM_INT itself when it uploads); avops
-# sends the _INT frames, kept in an `avops_frame` key so that a plan reads back exactly what was written
-_PLAN_FRAME = {MavFrame.GLOBAL_INT: MavFrame.GLOBAL, MavFrame.GLOBAL_RELATIVE_ALT_INT: MavFrame.GLOBAL_RELATIVE_ALT,
+# QGroundControl writes the plain frames in a plan (it picks MISSION_ITEM_INT itself when it uploads), ArduPilot
+# reports them in its MISSION_ITEM_INT (so MAVProxy's `wp save` writes them), and QGroundControl reads any other
+# frame of a .waypoints line as relative to home (SimpleMissionItem); MAVLink deprecates the _INT frames for the
+# plain ones. avops sends the _INT frames: a plan keeps them in an `avops_frame` key, to read back exactly
+_QGC_FRAME = {MavFrame.GLOBAL_INT: MavFrame.GLOBAL, MavFrame.GLOBAL_RELATIVE_ALT_INT: MavFrame.GLOBAL_RELATIVE_ALT,
                MavFrame.GLOBAL_TERRAIN_ALT_INT: MavFrame.GLOBAL_TERRAIN_ALT}
 # QGroundControl's default cruise speed of a fixed-wing plan (its time estimates), when the aircraft's is not given
 DEFAULT_CRUISE_SPEED_M_S = 15.0
@@ -194,14 +196,14 @@ def write_plan(items: Sequence[MissionItem], flavor: Flavor = Flavor.ARDUPILOT,
             "autoContinue": bool(it.autocontinue),
             "command": it.command,
             "doJumpId": n + 1,
-            "frame": int(_PLAN_FRAME.get(it.frame, it.frame)),
+            "frame": int(_QGC_FRAME.get(it.frame, it.frame)),
             "params": [_json_float(it.param1), _json_float(it.param2), _json_float(it.param3), _json_float(it.param4),
                        it.x / DEG_E7, it.y / DEG_E7, _json_float(it.z)],
             "type": "SimpleItem",
         }
         if it.command in LOCATION_COMMANDS and it.frame in _ALT_MODE:
             entry.update(Altitude=_json_float(it.z), AltitudeMode=_ALT_MODE[MavFrame(it.frame)], AMSLAltAboveTerrain=None)
-        if it.frame in _PLAN_FRAME:
+        if it.frame in _QGC_FRAME:
             entry["avops_frame"] = int(it.frame)
         if it.autocontinue not in (0, 1):
             entry["avops_autocontinue"] = it.autocontinue
@@ -366,18 +368,25 @@ def check_sequence(items: Sequence[MissionItem], flavor: Flavor, source: str) ->
 
 # ---------------------------------------------------------------- files ----
 
+def _qgc_frame(item: MissionItem) -> MissionItem:
+    return replace(item, frame=int(_QGC_FRAME.get(item.frame, item.frame)))
+
+
 def save(path: Path, items: Sequence[MissionItem], flavor: Flavor = Flavor.ARDUPILOT, *,
          home: MissionItem | None = None, cruise_speed_m_s: float = DEFAULT_CRUISE_SPEED_M_S) -> None:
     """Write `items` to `path`: `.plan` as QGroundControl JSON, `.waypoints`/`.txt` as WPL 110.
 
-    A PX4 mission (no home item) needs `home`: the plan's `plannedHomePosition`, the WPL file's line 0."""
+    A PX4 mission (no home item) needs `home`: the plan's `plannedHomePosition`, the WPL file's line 0. The WPL
+    file has QGroundControl's frames (0 AMSL, 3 relative, 10 terrain) for the _INT frames avops sends: the same
+    altitudes, read by QGroundControl and Mission Planner as what they are."""
     path = Path(path)
     if path.suffix == ".plan":
         atomic_write(path, json.dumps(write_plan(items, flavor, cruise_speed_m_s, home), indent=4, allow_nan=False) + "\n")
     elif path.suffix in (".waypoints", ".txt", ".wpl"):
         if flavor is Flavor.PX4 and home is None:
             raise MissionError(f"{path}: a PX4 mission needs its home for line 0 of a WPL 110 file")
-        atomic_write(path, write_wpl(items, home if flavor is Flavor.PX4 else None))
+        items, home = [_qgc_frame(it) for it in items], None if flavor is Flavor.ARDUPILOT else _qgc_frame(home)
+        atomic_write(path, write_wpl(items, home))
     else:
         raise MissionFileError(f"{path}: expected a .plan or .waypoints file name, found suffix {path.suffix!r}")
 

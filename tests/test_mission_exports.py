@@ -43,8 +43,8 @@ def export(tmp_path: Path, capsys: pytest.CaptureFixture, scenario: Path, plan: 
 @pytest.mark.parametrize("flavor", ["ardupilot", "px4"])
 @pytest.mark.parametrize("frame", ["amsl", "relative"])
 def test_exports_follow_qgroundcontrol_and_mavproxy_rules(tmp_path: Path, capsys: pytest.CaptureFixture, flavor: str, frame: str) -> None:
-    """Home right for the flavour, QGroundControl's frames and altitude modes, the aircraft's cruise speed, no DO_FLIGHTTERMINATION
-    by default, no altitude below home; the .waypoints (mavwp) and the .plan hold the same items."""
+    """Home right for the flavour, QGroundControl's frames (in both files) and altitude modes, the aircraft's cruise speed, no
+    DO_FLIGHTTERMINATION by default, no altitude below home; the .waypoints (mavwp) and the .plan hold the same items."""
     code, _, err = export(tmp_path, capsys, PAPER, PLAN, "--flavor", flavor, "--frame", frame)
     assert code == 0, err
     scen = load_scenario(PAPER)
@@ -55,12 +55,14 @@ def test_exports_follow_qgroundcontrol_and_mavproxy_rules(tmp_path: Path, capsys
         count = loader.load(str(tmp_path / "out" / f"{v.name}.waypoints"))
         wps = [loader.wp(i) for i in range(count)]
         # line 0 is home for QGroundControl and Mission Planner, whatever the firmware
-        assert (wps[0].seq, wps[0].command, wps[0].frame) == (0, MavCmd.NAV_WAYPOINT, MavFrame.GLOBAL_INT)
+        assert (wps[0].seq, wps[0].command, wps[0].frame) == (0, MavCmd.NAV_WAYPOINT, MavFrame.GLOBAL)
         assert (wps[0].x, wps[0].y, wps[0].z) == (pytest.approx(v.position.lat_deg, abs=1e-7), pytest.approx(v.position.lon_deg, abs=1e-7), home_alt)
         assert [w.seq for w in wps] == list(range(count))
         assert MavCmd.DO_FLIGHTTERMINATION not in [w.command for w in wps]
         located = [w for w in wps[1:] if w.command != MavCmd.DO_JUMP]
-        assert {w.frame for w in located} == {MavFrame.GLOBAL_INT if frame == "amsl" else MavFrame.GLOBAL_RELATIVE_ALT_INT}
+        # QGroundControl's frames, as in the .plan: it reads any other frame of a .waypoints line (the _INT ones
+        # avops sends) as relative to home, and Mission Planner has no altitude mode for them
+        assert {w.frame for w in located} == {MavFrame.GLOBAL if frame == "amsl" else MavFrame.GLOBAL_RELATIVE_ALT}
         assert all(w.z > 0 for w in located)
 
         plan = json.loads((tmp_path / "out" / f"{v.name}.plan").read_text())
@@ -74,7 +76,7 @@ def test_exports_follow_qgroundcontrol_and_mavproxy_rules(tmp_path: Path, capsys
         assert [it["doJumpId"] for it in m["items"]] == list(range(1, len(m["items"]) + 1))
         for it, w in zip(m["items"], wps[1:], strict=True):
             assert it["type"] == "SimpleItem" and isinstance(it["autoContinue"], bool) and len(it["params"]) == 7
-            assert it["frame"] == want_frame and it["AltitudeMode"] == QGC_ALT_MODE[want_frame]
+            assert it["frame"] == w.frame == want_frame and it["AltitudeMode"] == QGC_ALT_MODE[want_frame]
             assert it["Altitude"] == it["params"][6] == pytest.approx(w.z, abs=1e-3)
             assert (it["command"], it["params"][4], it["params"][5]) == (w.command, pytest.approx(w.x, abs=1e-7), pytest.approx(w.y, abs=1e-7))
         # the attacker ends on a loiter over the target at attack height

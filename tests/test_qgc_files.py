@@ -62,6 +62,15 @@ def _same(a: list[MissionItem], b: list[MissionItem]) -> bool:
     return len(a) == len(b) and all(x.identical(y) for x, y in zip(a, b))
 
 
+# a .waypoints file that qgc.save writes has QGroundControl's frames for the _INT ones avops sends (same altitudes)
+QGC_FRAMES = {MavFrame.GLOBAL_INT: MavFrame.GLOBAL, MavFrame.GLOBAL_RELATIVE_ALT_INT: MavFrame.GLOBAL_RELATIVE_ALT,
+              MavFrame.GLOBAL_TERRAIN_ALT_INT: MavFrame.GLOBAL_TERRAIN_ALT}
+
+
+def _qgc_frames(items: list[MissionItem]) -> list[MissionItem]:
+    return [replace(it, frame=int(QGC_FRAMES.get(it.frame, it.frame))) for it in items]
+
+
 @settings(max_examples=300, suppress_health_check=[HealthCheck.too_slow], deadline=None)
 @given(missions(Flavor.ARDUPILOT))
 def test_wpl_round_trip_is_exact(items: list[MissionItem]) -> None:
@@ -135,7 +144,8 @@ def test_wpl_loads_in_mavproxys_loader(tmp_path: Path) -> None:
     assert loader.load(str(path)) == len(items)
     for it in items:
         w = loader.wp(it.seq)
-        assert (w.seq, w.current, w.frame, w.command, w.autocontinue) == (it.seq, it.current, it.frame, it.command, it.autocontinue)
+        frame = QGC_FRAMES.get(it.frame, it.frame)  # 0 for GLOBAL_INT, 3 for GLOBAL_RELATIVE_ALT_INT, 2 (MISSION) kept
+        assert (w.seq, w.current, w.frame, w.command, w.autocontinue) == (it.seq, it.current, frame, it.command, it.autocontinue)
         for name in ("param1", "param2", "param3", "param4", "z"):
             a, b = struct.unpack("<f", struct.pack("<f", getattr(w, name)))[0], getattr(it, name)
             assert (math.isnan(a) and math.isnan(b)) or a == b, (it.seq, name)
@@ -206,7 +216,8 @@ def test_bad_plan_files_name_the_field(data: dict, message: str) -> None:
 
 
 def test_import_cli_reads_both_formats_back(tmp_path: Path) -> None:
-    """`avops import` of a .plan and a .waypoints gives the mission JSON of the same items; bad files exit 2."""
+    """`avops import` of a .plan and a .waypoints gives the mission JSON of the same items (the .waypoints in QGroundControl's
+    frames, 0 for GLOBAL_INT); bad files exit 2."""
     items = [
         MissionItem(seq=0, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, x=470000000, y=80000000, z=500.0),
         MissionItem(seq=1, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_LOITER_TIME, param1=7.25, param3=80.0, param4=1.0, x=470000000, y=80000000, z=600.0),
@@ -220,7 +231,7 @@ def test_import_cli_reads_both_formats_back(tmp_path: Path) -> None:
                         "--out", str(out)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
     back, flavor = qgc.read_mission_json(json.loads(out.read_text()))
-    assert flavor is Flavor.ARDUPILOT and _same(back["uav1"], items) and _same(back["uav2"], items)
+    assert flavor is Flavor.ARDUPILOT and _same(back["uav1"], items) and _same(back["uav2"], _qgc_frames(items))
     (tmp_path / "bad.waypoints").write_text("QGC WPL 110\n1 2 3\n")
     r = subprocess.run([sys.executable, "-m", "mission", "import", str(tmp_path / "bad.waypoints"), "--out", str(out)],
                        capture_output=True, text=True, timeout=60)
@@ -229,7 +240,8 @@ def test_import_cli_reads_both_formats_back(tmp_path: Path) -> None:
 
 
 def test_export_cli_writes_both_files_per_vehicle_and_import_reads_them_back(tmp_path: Path) -> None:
-    """`avops export` of the paper plan writes <vehicle>.plan and .waypoints; both import back to the missions dispatch builds."""
+    """`avops export` of the paper plan writes <vehicle>.plan and .waypoints; both import back to the missions dispatch builds
+    (the .plan exactly, through its avops_frame key; the .waypoints in QGroundControl's frames)."""
     from mission.items import build_missions
     from mission.scenario import load_scenario
 
@@ -254,7 +266,8 @@ def test_export_cli_writes_both_files_per_vehicle_and_import_reads_them_back(tmp
     for name, vm in expected.items():
         for suffix in (".plan", ".waypoints"):
             items, flavor = qgc.load(out / f"{name}{suffix}")
-            assert flavor is Flavor.ARDUPILOT and _same(items, list(vm.items)), (name, suffix)
+            want = list(vm.items) if suffix == ".plan" else _qgc_frames(list(vm.items))
+            assert flavor is Flavor.ARDUPILOT and _same(items, want), (name, suffix)
     r = subprocess.run([sys.executable, "-m", "mission", "export", str(tmp_path / "plan.json"), "--scenario", str(scenario), "--out", str(out),
                         "--format", "kml"], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "expected a comma-separated list of qgc-plan, wpl" in r.stderr
