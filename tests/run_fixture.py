@@ -49,6 +49,14 @@ def _path(time_s: np.ndarray, *points: tuple[float, float, float]) -> tuple[np.n
     return np.interp(time_s, ts, lats), np.interp(time_s, ts, lons)
 
 
+def _bend(start: tuple[float, float], end: tuple[float, float], points: int = 12) -> list[tuple[float, float]]:
+    """A planned track from `start` to `end` that bows to one side (as the model's turns do), `points` points."""
+    f = np.linspace(0.0, 1.0, points)
+    bow = 0.2 * np.sin(np.pi * f)  # off the straight line by up to a fifth of its length
+    dlat, dlon = end[0] - start[0], end[1] - start[1]
+    return [(float(start[0] + k * dlat - b * dlon), float(start[1] + k * dlon + b * dlat)) for k, b in zip(f, bow)]
+
+
 def record_run(path: Path) -> Path:
     """Write the run to `path` (an MCAP file) and return it."""
     t = np.arange(0.0, END_S + 0.5, 1.0)
@@ -62,9 +70,9 @@ def record_run(path: Path) -> Path:
         for revision, time_s, reason in ((0, 0.0, "initial plan"), (1, 61.0, "replan: c lost (scenario event)")):
             rec.plan(_plan(revision), time_s, reason, vehicle_names=["a", "b", "c"] if revision == 0 else ["a", "b"], target_names=["t1"])
             start = {name: (float(lat[int(time_s)]), float(lon[int(time_s)])) for name, (lat, lon) in paths.items()}
-            tracks = {"a": [start["a"], TARGET], "b": [start["b"], TARGET]}
+            tracks = {"a": _bend(start["a"], TARGET), "b": _bend(start["b"], TARGET)}
             if revision == 0:
-                tracks["c"] = [start["c"], TARGET]
+                tracks["c"] = _bend(start["c"], TARGET)
             rec.routes(topics.routes_geojson(tracks, {"t1": TARGET}), time_s)
         rec.log("warning", f"c lost: scenario event at {LOST_S:g} s", LOST_S)
         for name, (lat, lon) in paths.items():

@@ -62,6 +62,16 @@ def test_map_is_in_km_from_the_target_with_sink_loss_hold_and_each_revision_apar
     assert len(found["hold:a"]) == 1
     # each plan revision's route in its own line style: r0 dashed, r1 dotted
     assert found["plan:r0:a"][0].get_linestyle() == "--" and found["plan:r1:a"][0].get_linestyle() == ":"
+    # the planned route is the track /routes records (the model's path, here bowed), point for point, not a straight line
+    for revision, collection in enumerate(run.routes):
+        for feature in collection["features"]:
+            name = feature["properties"].get("vehicle")
+            if name is None:
+                continue
+            lon, lat = np.asarray(feature["geometry"]["coordinates"]).T
+            line = found[f"plan:r{revision}:{name}"][0]
+            assert len(lon) == 12 and np.allclose(line.get_xdata(), (lon - TARGET[1]) * np.pi / 180 * 6371.0088 * np.cos(np.radians(TARGET[0])), rtol=1e-9, atol=1e-9)
+            assert np.allclose(line.get_ydata(), (lat - TARGET[0]) * np.pi / 180 * 6371.0088, rtol=1e-9, atol=1e-9)
     assert "plan:r1:c" not in found  # the lost vehicle has no route in r1
     # the expended attacker's flown line stops at its expenditure
     b = found["flown:b"][0]
