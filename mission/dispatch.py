@@ -98,6 +98,7 @@ def check_start(name: str, mission: VehicleMission, home_alt_m: float, start_alt
 
 
 SLOW_TELEMETRY_FACTOR = 4  # MISSION_CURRENT and SYSTEM_TIME come this many times less often than positions
+MAX_DRAIN_READS = 50  # reads of every link per poll while they still bring messages (a backlog of seconds is a few)
 
 
 class EventKind(str, enum.Enum):
@@ -417,8 +418,14 @@ class Dispatcher:
     # ---------------------------------------------------------------- reading
 
     def poll(self, timeout_s: float = 0.0) -> list[TaskEvent]:
-        """Read every link (waiting at most `timeout_s`), update states; return the events since the last call."""
-        self._pump(timeout_s)
+        """Read every link (waiting at most `timeout_s`) until none has more, update states; return the events
+        since the last call."""
+        # a backlog (after a replan, or on a busy machine) is read whole: what is waiting happened before now
+        read = self._pump(timeout_s)
+        for _ in range(MAX_DRAIN_READS):
+            if not read:
+                break
+            read = self._pump(0.0)
         out = list(self._events)
         self._events.clear()
         return out
@@ -427,13 +434,15 @@ class Dispatcher:
         """Call `callback(event)` for every event as it happens (also during uploads and commands)."""
         self._listeners.append(callback)
 
-    def _pump(self, timeout_s: float) -> None:
+    def _pump(self, timeout_s: float) -> int:
+        """Read every link once (waiting at most `timeout_s` for any); how many messages came."""
         links = [v.link for v in self._vehicles.values() if not v.link.closed]
         if not links:
             time.sleep(max(0.0, timeout_s))
-            return
+            return 0
         mavlink.select_links(links, timeout_s)
         now = time.monotonic()
+        read = 0
         for veh in list(self._vehicles.values()):
             if veh.link.closed:
                 continue
@@ -446,12 +455,14 @@ class Dispatcher:
                 veh.link_lost = True
                 self._emit(veh, EventKind.LINK_LOST, text=f"link closed: {exc}")
                 continue
+            read += len(msgs)
             for msg in msgs:
                 self._handle(veh, msg)
             if (not veh.link_lost and veh.last_heartbeat_wall_s
                     and now - veh.last_heartbeat_wall_s > self.timeouts.link_lost_s):
                 veh.link_lost = True
                 self._emit(veh, EventKind.LINK_LOST, text=f"no HEARTBEAT for {now - veh.last_heartbeat_wall_s:.1f} s")
+        return read
 
     def _wait(self, veh: _Vehicle, types: Iterable[str], timeout_s: float, cond: Callable[[Any], bool] | None = None) -> Any | None:
         """The next protocol message of `types` from `veh` (pumping every link meanwhile), or None at timeout."""

@@ -1052,6 +1052,10 @@ class Link:
                 self._read_udp(out)
             elif not what.closed:  # a peer closed earlier in this loop (to make room) is skipped
                 self._read_tcp(what, out)
+        if not out and self.kind == "tcp" and self._peers and all(p.closed for p in self._peers.values()):
+            # the remote end closed in this read: say so now, not at the next one (a caller draining a backlog
+            # stops at the first read that brings nothing)
+            raise LinkClosedError(f"{self.address}: the remote end closed the connection")
         return out
 
     def _accept(self, out: list[Received]) -> None:

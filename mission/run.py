@@ -495,7 +495,8 @@ class Run:
         with the speedup, and holds and pacing then act on a past that the vehicles have flown on from."""
         ex = self.executive
         assert ex is not None
-        heard = [t for n in self.sim_names if n in ex.live_vehicles() for t in [ex.vehicle_time_s(n)] if t is not None]
+        live = ex.live_vehicles()
+        heard = [t for n in self.sim_names if n in live for t in [ex.vehicle_time_s(n)] if t is not None]
         if not heard:
             return
         lag_s = now_s - min(heard)

@@ -204,3 +204,73 @@ def test_report_flags_two_vehicles_over_a_target_at_one_height(tmp_path: Path) -
     assert same.summary.height_separation_ok is False
     assert [(c.target, c.vehicles) for c in same.height_conflicts] == [("t1", ("uav1", "uav2"))]
     assert apart.summary.height_separation_ok is True and apart.height_conflicts == ()
+
+
+def test_a_replan_slower_than_its_budget_is_planned_again_and_timed_from_its_start(tmp_path: Path, monkeypatch) -> None:
+    """examples/replan.toml (uav2 lost at 60 s) with uav5's process killed while the first replan solves: that plan
+    is for a fleet that is no more, so avops plans again without uav5, and that solve is held 9 wall seconds (180 s
+    simulated at speedup 20, longer than the fleet's straight-on budget): the new missions start late and their plan
+    is timed from when they start. t1 and t2 are flown, in order; t3 (at 120 s) has too few vehicles left."""
+    import mission.run as run_module
+    from mission.fleet import Fleet
+
+    fleets = []
+    real_start = Fleet.start
+
+    def start_and_keep(self):
+        fleets.append(self)
+        return real_start(self)
+
+    real_solve = run_module.solve
+    calls = []
+
+    def slow_replan(problem, settings, **kw):
+        calls.append(time.perf_counter())
+        if len(calls) == 2:  # the first replan (call 1 is the initial plan): uav5 dies meanwhile
+            os.kill(fleets[0].vehicles["uav5"].pid, signal.SIGKILL)
+            time.sleep(1.0)
+        elif len(calls) == 3:  # the replan for the fleet without uav5 takes longer than the straight-on budget
+            time.sleep(9.0)
+        return real_solve(problem, settings, **kw)
+
+    monkeypatch.setattr(Fleet, "start", start_and_keep)
+    monkeypatch.setattr(run_module, "solve", slow_replan)
+    out = tmp_path / "slow.mcap"
+    result = run_scenario(EXAMPLES / "replan.toml", RunOptions(out_path=out, progress=False))
+    run = load_run(out)
+    told = "\n".join(f"{m.get('time_s', 0.0):8.1f} {m['message']}" for m in run.logs)
+    assert any("while planning: uav5 no longer flying" in p["reason"] for p in run.plans), told
+    assert any("the new missions start" in m["message"] and "late" in m["message"] for m in run.logs), told
+    late = next(p for p in run.plans if "while planning: uav5 no longer flying" in p["reason"])
+    assert late["clock_s"] == pytest.approx(late["time_s"], abs=1.0), told  # timed from when its missions started
+    tasks = result.report["tasks"]
+    flown = [t for t in tasks if t["target"] in ("t1", "t2")]
+    assert len(flown) == 6 and all(t["executed_s"] is not None and t["precedence_ok"] for t in flown), f"{tasks}\n{told}"
+    assert all(t["vehicle"] not in ("uav2", "uav5") or t["executed_s"] < 60.0 for t in flown), told
+    assert [t["executed_s"] for t in tasks if t["target"] == "t3"] == [None, None, None], tasks
+    assert result.exit_code == 1, told
+
+
+def test_reading_the_fleet_late_is_warned_once(tmp_path: Path, monkeypatch) -> None:
+    """avops stalled for 1.5 wall seconds (30 s simulated at speedup 20) once after 30 s of mission: it warns once
+    that it reads its vehicles late and names the speedup; the run goes on to fly every task."""
+    from mission.executive import Executive
+
+    real_step = Executive.step
+    stalled = []
+
+    def step_then_stall(self, timeout_s: float = 0.05):
+        lost = real_step(self, timeout_s)
+        if not stalled and self.now_s() > 30.0:
+            stalled.append(self.now_s())
+            time.sleep(1.5)
+        return lost
+
+    monkeypatch.setattr(Executive, "step", step_then_stall)
+    out = tmp_path / "stall.mcap"
+    result = run_scenario(EXAMPLES / "paper.toml", RunOptions(out_path=out, progress=False))
+    warned = [m["message"] for m in load_run(out).logs if "reads its vehicles" in m["message"]]
+    assert stalled
+    assert len(warned) == 1, warned
+    assert "speedup 20" in warned[0]
+    assert all(t["executed_s"] is not None for t in result.report["tasks"])
