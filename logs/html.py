@@ -158,7 +158,9 @@ def _profile_plot(run: RunLog, events: RunEvents) -> Any:
         if track is not None and track.time_s:
             flown = until(track, end)
             alt.line(list(flown.time_s), list(flown.alt_m), color=colors[name], legend_label=name, line_width=1.5)
-        states = [s for s in run.states.get(name, ()) if isinstance(s.get("airspeed_m_s"), (int, float)) and (end is None or s["time_s"] <= end)]
+        # as in the PNG: a terminated vehicle's airspeed 0 is not drawn (the line stops where it was expended)
+        states = [s for s in run.states.get(name, ()) if isinstance(s.get("airspeed_m_s"), (int, float))
+                  and (end is None or s["time_s"] <= end) and s.get("terminated") is not True]
         if states:
             speed.line([s["time_s"] for s in states], [s["airspeed_m_s"] for s in states], color=colors[name], legend_label=name,
                        line_width=1.5)

@@ -273,8 +273,9 @@ def profile_figure(run: RunLog, events: RunEvents) -> Figure:
             line.set_gid(f"alt:{name}")
             if end is not None:
                 ax_alt.plot(flown.time_s[-1], flown.alt_m[-1], marker="x", color=colors[name], markersize=9, markeredgewidth=2)
+        # a terminated vehicle reports airspeed 0 from its expenditure on: its line stops at the last airspeed it flew
         states = [s for s in run.states.get(name, ()) if isinstance(s.get("airspeed_m_s"), (int, float))
-                  and (end is None or s["time_s"] <= end)]
+                  and (end is None or s["time_s"] <= end) and s.get("terminated") is not True]
         if states:
             (line,) = ax_speed.plot([s["time_s"] for s in states], [s["airspeed_m_s"] for s in states], color=colors[name],
                                     label=name, linewidth=1.2)

@@ -80,8 +80,9 @@ def record_run(path: Path) -> Path:
                 if name == "c" and time_s > LOST_S:
                     break
                 rec.fix(name, float(time_s), float(lat[k]), float(lon[k]), 700.0 - 0.2 * time_s)
-                rec.state(name, float(time_s), {"airspeed_m_s": 30.0, "alt_m": 700.0 - 0.2 * time_s, "mode": "AUTO", "armed": True,
-                                                 "terminated": name == "b" and time_s >= EXPENDED_S,
+                terminated = name == "b" and time_s >= EXPENDED_S  # as avops vehicle reports it: airspeed 0 from then on
+                rec.state(name, float(time_s), {"airspeed_m_s": 0.0 if terminated else 30.0, "alt_m": 700.0 - 0.2 * time_s, "mode": "AUTO",
+                                                 "armed": True, "terminated": terminated,
                                                  "holding": name == "a" and HOLD_S[0] <= time_s < HOLD_S[1]})
         done = {"classify": ("a", 101.0), "attack": ("b", EXPENDED_S), "verify": ("a", 205.0)}
         for task, (vehicle, time_s) in done.items():

@@ -20,7 +20,8 @@ import pytest
 
 from logs.html import SECTIONS
 from mission.cli import main
-from run_fixture import record_run
+from logs.events import vehicle_colors
+from run_fixture import EXPENDED_S, LOST_S, record_run
 
 # every element of a section, into the shadow roots Bokeh draws in: its table rows and canvases
 _DOM_PROBE = """(() => {
@@ -45,6 +46,21 @@ def page(tmp_path_factory: pytest.TempPathFactory) -> Path:
         main(["logs", "report", str(log), "--html", str(tmp / "report.html")])
     assert info.value.code == 0
     return tmp / "report.html"
+
+
+def test_the_profile_stops_each_line_where_its_vehicle_ended(tmp_path: Path) -> None:
+    """The page's altitude and airspeed lines end where the vehicle was expended or lost, as in the PNG: no drop to the
+    terminated attacker's 0 m/s (the hand-made run's b is expended at EXPENDED_S, c lost at LOST_S)."""
+    from logs.events import events_of
+    from logs.html import _profile_plot
+    from logs.reader import load_run
+
+    run = load_run(record_run(tmp_path / "tiny.mcap"))
+    alt, speed = _profile_plot(run, events_of(run)).children
+    ends = {p: {r.glyph.line_color: (max(r.data_source.data["x"]), min(r.data_source.data["y"])) for r in p.renderers} for p in (alt, speed)}
+    colors = vehicle_colors(run.vehicles)
+    assert ends[speed] == {colors["a"]: (300.0, 30.0), colors["b"]: (EXPENDED_S - 1.0, 30.0), colors["c"]: (LOST_S, 30.0)}
+    assert {c: x for c, (x, _) in ends[alt].items()} == {colors["a"]: 300.0, colors["b"]: EXPENDED_S, colors["c"]: LOST_S}
 
 
 def test_the_page_is_self_contained(page: Path) -> None:

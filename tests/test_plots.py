@@ -109,12 +109,15 @@ def test_gantt_has_a_lane_per_vehicle_with_holds_loiter_tasks_arrows_loss_and_re
 
 
 def test_profile_says_amsl_and_stops_a_line_where_its_vehicle_ended(run) -> None:
+    """Altitude AMSL; each line ends where its vehicle was expended or lost (no drop to the terminated vehicle's 0 m/s)."""
     fig = profile_figure(run, events_of(run))
     alt, speed = fig.axes
     assert "AMSL" in alt.get_ylabel()
     found = _by_gid(fig)
     assert max(found["alt:b"][0].get_xdata()) == EXPENDED_S and max(found["alt:c"][0].get_xdata()) == LOST_S
-    assert max(found["alt:a"][0].get_xdata()) == 300.0 and max(found["speed:b"][0].get_xdata()) == EXPENDED_S
+    # the airspeed stops at the last one flown, not on the terminated vehicle's 0 at its expenditure
+    speed_b = found["speed:b"][0]
+    assert max(found["alt:a"][0].get_xdata()) == 300.0 and max(speed_b.get_xdata()) == EXPENDED_S - 1.0 and min(speed_b.get_ydata()) == 30.0
     assert _legend(alt) == ["a", "b", "c"]
     plt.close(fig)
 
