@@ -143,8 +143,11 @@ def map_figure(run: RunLog, report: Report, events: RunEvents) -> tuple[Figure, 
     ax.set_xlim(mid_x - half_x, mid_x + half_x)
     ax.set_ylim(mid_y - half_y, mid_y + half_y)
     ax.set_aspect("equal", adjustable="box")
-    # the figure takes the map's shape (the legend beside it), so a wide map is not a strip in a square
-    fig.set_size_inches(11.0, min(10.0, max(5.0, 8.5 * half_y / half_x + 1.2)))
+    # the figure takes the map's shape (the legend beside it), so a wide map is not a strip in a square nor a
+    # tall one a column between white bands
+    ratio = half_y / half_x
+    height = min(10.0, max(5.0, 8.5 * ratio + 1.2))
+    fig.set_size_inches(min(11.0, max(6.0, (height - 1.2) / ratio + 2.2)), height)
     ax.set_xlabel(f"km east of {frame.ref_name} ({frame.ref_lat_deg:.5f}, {frame.ref_lon_deg:.5f})")
     ax.set_ylabel(f"km north of {frame.ref_name}")
     ax.set_title("Planned routes per plan revision and flown tracks")

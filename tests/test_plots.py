@@ -79,6 +79,9 @@ def test_map_is_in_km_from_the_target_with_sink_loss_hold_and_each_revision_apar
     legend = _legend(ax)
     assert {"a", "b", "c", "flown", "plan r0", "plan r1", "classify", "attack", "verify", "target", "sink", "lost", "hold"} <= set(legend)
     assert all(extent.covers(lat, lon) for lat, lon in zip(track.lat_deg, track.lon_deg))
+    # the figure takes the (tall) map's shape: the map and its legend fill the width, no white bands beside them
+    legend_box = ax.get_legend().get_window_extent().transformed(fig.transFigure.inverted())
+    assert fig.get_size_inches()[0] < fig.get_size_inches()[1] and ax.get_position().x0 < 0.15 and 0.9 < legend_box.x1 <= 1.0
     plt.close(fig)
 
 
