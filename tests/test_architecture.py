@@ -17,7 +17,7 @@ WRAPPERS = {
     "casadi": {"planner/milp.py"},
     "jsbsim": {"dynamics/fdm.py"},
     "pymavlink": {"mission/link.py"},
-    "mcap": {"logs/recorder.py", "logs/reader.py"},
+    "mcap": {"logs/mcap_writer.py", "logs/reader.py"},
 }
 FORBIDDEN = {
     "planner": {"mission", "dynamics", "logs"},

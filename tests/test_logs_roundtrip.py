@@ -249,11 +249,11 @@ def test_recorders_writer_writes_the_bytes_of_mcaps_own(batches, chunk_size) -> 
 
     from mcap.writer import CompressionType, IndexType, Writer
 
-    from logs.recorder import _McapWriter
+    from logs.mcap_writer import McapWriter
 
     def write(ours: bool) -> bytes:
         out = io.BytesIO()
-        w = _McapWriter(out, chunk_size) if ours else Writer(out, chunk_size=chunk_size, compression=CompressionType.ZSTD,
+        w = McapWriter(out, chunk_size) if ours else Writer(out, chunk_size=chunk_size, compression=CompressionType.ZSTD,
                                                                index_types=IndexType.ALL)
         w.start(profile="", library="test")
         schema = w.register_schema("s", "jsonschema", b"{}")
@@ -292,19 +292,20 @@ class _NoPrivateAccess:
 
 
 def test_recorder_touches_no_private_attribute_of_mcap(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Every mcap class the recorder uses, swapped for one that refuses its private attributes to callers
+    """Every mcap class the recorder's writer uses, swapped for one that refuses its private attributes to callers
     outside mcap: a run with every kind of message, attachments, metadata, flushes and small chunks
     records and reads back (a refused read would fail the writer thread, and close() would raise);
     nor does the recorder's source name a private attribute of anything but its own objects."""
     import ast
 
+    import logs.mcap_writer as mcap_writer
     import logs.recorder as recorder
 
     guarded = {}
-    for name, value in vars(recorder).items():
+    for name, value in vars(mcap_writer).items():
         if isinstance(value, type) and value.__module__.split(".")[0] == "mcap" and not issubclass(value, Enum):  # an Enum cannot be subclassed
             guarded[name] = type(value.__name__, (_NoPrivateAccess, value), {})
-            monkeypatch.setattr(recorder, name, guarded[name])
+            monkeypatch.setattr(mcap_writer, name, guarded[name])
     assert {"RecordBuilder", "Chunk", "ChunkIndex", "Statistics", "Footer"} <= set(guarded)
     path = tmp_path / "f.mcap"
     with Recorder(path, START_S, {"case": "guarded"}, chunk_size_bytes=2048) as rec:
@@ -320,9 +321,10 @@ def test_recorder_touches_no_private_attribute_of_mcap(tmp_path: Path, monkeypat
     assert run.tracks["uav1"].lon_deg == tuple(8.0 + k * 1e-5 for k in range(400))
     log = open_log(path)
     assert log.info().metadata["extra"] == {"k": "v"}
-    source = Path(recorder.__file__).read_text(encoding="utf-8")
-    assert "_Writer__" not in source and "._buffer" not in source
-    foreign = [ast.unparse(node) for node in ast.walk(ast.parse(source)) if isinstance(node, ast.Attribute)
-               and node.attr.startswith("_") and not node.attr.endswith("__")
-               and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))]
-    assert foreign == []
+    for module in (recorder, mcap_writer):
+        source = Path(module.__file__).read_text(encoding="utf-8")
+        assert "_Writer__" not in source and "._buffer" not in source
+        foreign = [ast.unparse(node) for node in ast.walk(ast.parse(source)) if isinstance(node, ast.Attribute)
+                   and node.attr.startswith("_") and not node.attr.endswith("__")
+                   and not (isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"))]
+        assert foreign == [], module.__name__
