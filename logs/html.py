@@ -11,9 +11,10 @@ from typing import Any
 import numpy as np
 from bokeh.embed import components
 from bokeh.layouts import column
-from bokeh.models import ColumnDataSource, HoverTool, Legend, Range1d, Span
+from bokeh.models import Arrow, ColumnDataSource, HoverTool, Legend, NormalHead, Range1d
 from bokeh.plotting import figure
 from bokeh.resources import INLINE
+from bokeh.transform import dodge
 
 from logs.events import RunEvents, events_of, lane_spans, local_frame, planned_routes, position_at, task_points, until, vehicle_colors
 from logs.files import atomic_write, check_output
@@ -117,34 +118,82 @@ def _map_plot(run: RunLog, report: Report, events: RunEvents) -> Any:
     return p
 
 
+_KIND_COLOR = {"hold": "#ff7f0e", "loiter": "#999999"}
+_KIND_LABEL = {"transit": "transit (vehicle colour)", "hold": "hold", "loiter": "sink loiter"}
+
+
 def _gantt_plot(run: RunLog, report: Report, events: RunEvents) -> Any:
+    """The vehicle lanes as in gantt.png: transit, hold and sink-loiter bars, each task on its lane with its planned
+    window [l, u] above it, precedence arrows between vehicles, the loss and replan instants, a legend (click hides)."""
     vehicles = run.vehicles
     colors = vehicle_colors(vehicles)
-    p = figure(title="vehicle lanes", y_range=list(reversed(vehicles)), tools=_TOOLS, width=900, height=max(220, 70 * len(vehicles) + 90),
+    p = figure(title="vehicle lanes", y_range=list(reversed(vehicles)), tools=_TOOLS, width=900, height=max(260, 70 * len(vehicles) + 130),
                x_axis_label="mission time, s")
-    bars: dict[str, list] = {"vehicle": [], "left": [], "right": [], "kind": [], "color": []}
+    items: list[tuple[str, list]] = []
+    bars: dict[str, dict[str, list]] = {kind: {"vehicle": [], "left": [], "right": [], "color": []} for kind in _KIND_LABEL}
     for name in vehicles:
         for kind, t0, t1 in lane_spans(run, report, events, name):
-            for key, value in zip(bars, (name, t0, t1, kind, colors[name] if kind == "transit" else "#999999")):
-                bars[key].append(value)
+            for key, value in zip(bars[kind], (name, t0, t1, _KIND_COLOR.get(kind, colors[name]))):
+                bars[kind][key].append(value)
     for hold in events.holds:
-        for key, value in zip(bars, (hold.vehicle, hold.start_s, hold.end_s, "hold", "#ff7f0e")):
-            bars[key].append(value)
-    if bars["vehicle"]:
-        p.hbar(y="vehicle", left="left", right="right", height=0.5, color="color", fill_alpha=0.55, source=ColumnDataSource(bars))
-    tasks: dict[str, list] = {"vehicle": [], "t": [], "task": [], "target": [], "marker": [], "color": []}
+        for key, value in zip(bars["hold"], (hold.vehicle, hold.start_s, hold.end_s, _KIND_COLOR["hold"])):
+            bars["hold"][key].append(value)
+    for kind, data in bars.items():
+        if data["vehicle"]:
+            bar = p.hbar(y="vehicle", left="left", right="right", height=0.5, color="color", fill_alpha=0.9 if kind == "hold" else 0.55,
+                         source=ColumnDataSource(data))
+            items.append((_KIND_LABEL[kind], [bar]))
+    above = dodge("vehicle", 0.36, range=p.y_range)  # the planned window just above the lane, as in the PNG
+    windows: dict[str, list] = {"vehicle": [], "l": [], "m": [], "u": [], "color": []}
+    executed: dict[tuple[str, str], tuple[float, str]] = {}
+    tasks: dict[str, dict[str, list]] = {}
     for r in report.tasks:
         v = r.executed_by or r.vehicle
-        if r.executed_s is not None and v in colors:
-            for key, value in zip(tasks, (v, r.executed_s, r.task, r.target, _TASK_GLYPHS.get(r.task, "star"), colors[v])):
-                tasks[key].append(value)
-    if tasks["t"]:
-        p.scatter(x="t", y="vehicle", marker="marker", size=14, fill_color="color", line_color="black", source=ColumnDataSource(tasks))
-        p.add_tools(HoverTool(tooltips=[("task", "@task @target"), ("by", "@vehicle"), ("at, s", "@t{0.0}")]))
-    for t in events.lost_s.values():
-        p.add_layout(Span(location=t, dimension="height", line_color="red", line_dash="dashed", line_width=2))
-    for r in events.replans:
-        p.add_layout(Span(location=r.time_s, dimension="height", line_color="gray", line_dash="dotted", line_width=2))
+        if v not in colors:
+            continue
+        if r.planned_s is not None:
+            for key, value in zip(windows, (v, *r.planned_s, colors[v])):
+                windows[key].append(value)
+        if r.executed_s is not None:
+            executed[(r.target, r.task)] = (r.executed_s, v)
+            row = tasks.setdefault(r.task, {"vehicle": [], "t": [], "task": [], "target": [], "color": [], "edge": []})
+            for key, value in zip(row, (v, r.executed_s, r.task, r.target, colors[v], "red" if r.inside_window is False else "black")):
+                row[key].append(value)
+    if windows["vehicle"]:
+        source = ColumnDataSource(windows)
+        segments = p.segment(x0="l", x1="u", y0=above, y1=above, line_color="color", line_width=3, source=source)
+        ticks = p.scatter(x="m", y=above, marker="dash", angle=np.pi / 2, size=10, line_color="black", source=source)
+        items.append(("planned window [l, u], | planned", [segments, ticks]))
+    for task, row in tasks.items():
+        marks = p.scatter(x="t", y="vehicle", marker=_TASK_GLYPHS.get(task, "star"), size=14, fill_color="color", line_color="edge",
+                          line_width=2, source=ColumnDataSource(row))
+        items.append((task, [marks]))
+    if tasks:
+        p.add_tools(HoverTool(tooltips=[("task", "@task @target"), ("by", "@vehicle"), ("at, s", "@t{0.0}")],
+                              renderers=[r for label, rs in items if label in tasks for r in rs]))
+    # BokehJS draws annotations at numbers only: a lane's factor sits at k + 0.5, k counted from the bottom
+    lane_y = {name: len(vehicles) - k - 0.5 for k, name in enumerate(vehicles)}
+    links: dict[str, list] = {"x0": [], "y0": [], "x1": [], "y1": []}
+    order = list(_TASK_GLYPHS)
+    for target in sorted({t for t, _ in executed}):
+        chain = [executed[(target, task)] for task in order if (target, task) in executed]
+        for (ta, va), (tb, vb) in zip(chain, chain[1:]):
+            if va != vb:  # one vehicle's own order needs no arrow
+                for key, value in zip(links, (ta, lane_y[va], tb, lane_y[vb])):
+                    links[key].append(value)
+    if links["x0"]:
+        source = ColumnDataSource(links)
+        shafts = p.segment(x0="x0", y0="y0", x1="x1", y1="y1", line_color="#404040", line_width=1.5, source=source)
+        p.add_layout(Arrow(end=NormalHead(size=9, fill_color="#404040", line_color="#404040"), line_alpha=0.0, x_start="x0", y_start="y0",
+                           x_end="x1", y_end="y1", source=source))
+        items.append(("precedence (between vehicles)", [shafts]))
+    # the loss and replan instants across every lane, as glyphs: a legend entry each, hidden by a click
+    for label, times, style in (("vehicle lost", list(events.lost_s.values()), dict(line_color="red", line_dash="dashed")),
+                                ("replan", [r.time_s for r in events.replans], dict(line_color="gray", line_dash="dotted"))):
+        if times:
+            items.append((label, [p.segment(x0=times, x1=times, y0=[0.0] * len(times), y1=[float(len(vehicles))] * len(times),
+                                            line_width=2, **style)]))
+    p.add_layout(Legend(items=items, click_policy="hide"), "right")
     return p
 
 

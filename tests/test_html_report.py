@@ -63,6 +63,32 @@ def test_the_profile_stops_each_line_where_its_vehicle_ended(tmp_path: Path) -> 
     assert {c: x for c, (x, _) in ends[alt].items()} == {colors["a"]: 300.0, colors["b"]: EXPENDED_S, colors["c"]: LOST_S}
 
 
+def test_the_lanes_have_windows_precedence_arrows_loss_replan_and_a_legend(tmp_path: Path) -> None:
+    """The page's vehicle lanes are gantt.png's: bars per kind, each task's planned window, arrows classify (a) -> attack (b)
+    -> verify (a) between the lanes, the loss and replan instants across them, and a legend of all of these."""
+    from bokeh.models import Arrow
+
+    from logs.events import events_of
+    from logs.html import _gantt_plot
+    from logs.reader import load_run
+    from logs.report import build_report
+
+    run = load_run(record_run(tmp_path / "tiny.mcap"))
+    lanes = _gantt_plot(run, build_report(run), events_of(run))
+    legend = {item.label.value: item.renderers for item in lanes.legend[0].items}
+    assert list(legend) == ["transit (vehicle colour)", "hold", "sink loiter", "planned window [l, u], | planned", "classify", "attack",
+                            "verify", "precedence (between vehicles)", "vehicle lost", "replan"]
+    (arrow,) = [a for a in lanes.center if isinstance(a, Arrow)]
+    links = arrow.source.data
+    # lanes a, b, c from the top: a's factor at 2.5, b's at 1.5
+    assert list(zip(links["x0"], links["y0"], links["x1"], links["y1"])) == [(101.0, 2.5, EXPENDED_S, 1.5), (EXPENDED_S, 1.5, 205.0, 2.5)]
+    windows = legend["planned window [l, u], | planned"][0].data_source.data
+    assert (list(windows["l"]), list(windows["u"])) == ([92.0, 142.0, 192.0], [110.0, 160.0, 210.0])
+    (hold,) = legend["hold"]
+    assert (list(hold.data_source.data["left"]), list(hold.data_source.data["right"])) == ([160.0], [180.0])
+    assert list(legend["vehicle lost"][0].data_source.data["x0"]) == [LOST_S] and list(legend["replan"][0].data_source.data["x0"]) == [61.0]
+
+
 def test_the_page_is_self_contained(page: Path) -> None:
     text = page.read_text(encoding="utf-8")
     assert not re.search(r"<script[^>]*\ssrc=|<link[^>]*\shref=", text)  # BokehJS is inlined, nothing is fetched
