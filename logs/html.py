@@ -127,7 +127,7 @@ def _gantt_plot(run: RunLog, report: Report, events: RunEvents) -> Any:
     window [l, u] above it, precedence arrows between vehicles, the loss and replan instants, a legend (click hides)."""
     vehicles = run.vehicles
     colors = vehicle_colors(vehicles)
-    p = figure(title="vehicle lanes", y_range=list(reversed(vehicles)), tools=_TOOLS, width=900, height=max(260, 70 * len(vehicles) + 130),
+    p = figure(title="vehicle lanes", y_range=list(reversed(vehicles)), tools=_TOOLS, width=1080, height=max(260, 70 * len(vehicles) + 130),
                x_axis_label="mission time, s")
     items: list[tuple[str, list]] = []
     bars: dict[str, dict[str, list]] = {kind: {"vehicle": [], "left": [], "right": [], "color": []} for kind in _KIND_LABEL}
