@@ -16,8 +16,9 @@ anything: these are figures, with the load average printed beside them.
 (`avops scenario generate --seed S`), each flown by `avops run S.toml --speedup 20 --json` once per planner (the
 scenario's `[planner] planner` set to it; runs one at a time, in their own process). Printed per seed and planner:
 the makespan the report gives as planned and as executed (mission seconds; with replans, the last task's), tasks
-executed / planned, the exit code; then per planner the median and largest executed makespan relative to the MILP's
-run of the same seed, and the share of executed tasks inside their window and height.
+executed / planned, the exit code (a failed run's reason after the tables); then per planner the median and
+largest executed makespan relative to the MILP's run of the same seed, and the share of executed tasks inside
+their window and height.
 """
 
 from __future__ import annotations
@@ -77,11 +78,13 @@ def run_scenario(text: str, planner: str, workdir: Path, speedup: float) -> tupl
         stdout, stderr = proc.communicate()
         code = -1
     wall = time.perf_counter() - start
-    (workdir / f"{planner}.stderr").write_text(stderr)
     try:
         report = json.loads(stdout[stdout.index("{"):])
     except ValueError:
         report = {}
+    if code != 0:  # why, from avops run's last line (e.g. "InfeasibleError: the auction found no plan: ...")
+        lines = [line for line in stderr.splitlines() if line.strip()]
+        report["reason"] = lines[-1].strip() if lines else "no output"
     return code, report, wall
 
 
@@ -92,7 +95,7 @@ def executed(seeds: range, planners: list[str], speedup: float) -> None:
     print(f"# planners benchmark, executed: avops run of generated seeds {seeds.start}-{seeds.stop - 1} with each "
           f"of {', '.join(planners)}; speedup {speedup:g}, one run at a time; cores: {os.cpu_count()}, load average "
           f"{os.getloadavg()[0]:.1f}", flush=True)
-    rows, ratios = [], {p: [] for p in planners}
+    rows, ratios, failures = [], {p: [] for p in planners}, []
     inside = {p: [0, 0] for p in planners}  # tasks inside window and height, tasks judged
     with tempfile.TemporaryDirectory(prefix="avops-planners-") as tmp:
         for seed in seeds:
@@ -117,6 +120,8 @@ def executed(seeds: range, planners: list[str], speedup: float) -> None:
                 rows.append((str(seed), head, planner, fmt(made), fmt(done),
                              f"{s.get('tasks_executed', '-')}/{s.get('tasks_planned', '-')}", str(s.get("replans", "-")),
                              str(code)))
+                if code != 0:
+                    failures.append(f"seed {seed} {planner}: exit {code}: {report['reason']}")
                 print(f"  seed {seed} {planner}: exit {code}, makespan planned {fmt(made)} s, executed {fmt(done)} s, "
                       f"{wall:.0f} s wall; load {os.getloadavg()[0]:.1f}", file=sys.stderr, flush=True)
     print()
@@ -132,6 +137,8 @@ def executed(seeds: range, planners: list[str], speedup: float) -> None:
         print(f"| {planner} | " + ("-" if not r else f"{statistics.median(r):.3f} / {max(r):.3f}")
               + f" | {len(r)}/{len(seeds)} | " + ("-" if not judged else f"{100 * good / judged:.1f} % of {judged}")
               + " |")
+    for line in failures:
+        print(line)
     print(f"load average at the end: {os.getloadavg()[0]:.1f}")
 
 
