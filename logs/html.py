@@ -113,6 +113,15 @@ def _map_plot(run: RunLog, report: Report, events: RunEvents) -> Any:
             lost.append(p.scatter([float(x)], [float(y)], marker="x", size=20, line_width=4, color="red"))
     if lost:
         items.append(("lost", lost))
+    holds = []
+    for hold in events.holds:  # where each hold began, as map.png rings it
+        track = run.tracks.get(hold.vehicle)
+        if track is not None and track.time_s:
+            lat, lon, _ = position_at(track, hold.start_s)
+            x, y = frame.km(lat, lon)
+            holds.append(p.scatter([float(x)], [float(y)], marker="circle", size=16, fill_alpha=0.0, line_color="#ff7f0e", line_width=3))
+    if holds:
+        items.append(("hold", holds))
     p.add_tools(HoverTool(tooltips=[("vehicle", "@vehicle"), ("t, s", "@t{0.0}"), ("alt AMSL, m", "@alt{0}")]))
     p.add_layout(Legend(items=items, click_policy="hide"), "right")
     return p

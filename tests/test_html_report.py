@@ -21,7 +21,7 @@ import pytest
 from logs.html import SECTIONS
 from mission.cli import main
 from logs.events import vehicle_colors
-from run_fixture import EXPENDED_S, LOST_S, record_run
+from run_fixture import EXPENDED_S, LOST_S, TARGET, record_run
 
 # every element of a section, into the shadow roots Bokeh draws in: its table rows and canvases
 _DOM_PROBE = """(() => {
@@ -87,6 +87,24 @@ def test_the_lanes_have_windows_precedence_arrows_loss_replan_and_a_legend(tmp_p
     (hold,) = legend["hold"]
     assert (list(hold.data_source.data["left"]), list(hold.data_source.data["right"])) == ([160.0], [180.0])
     assert list(legend["vehicle lost"][0].data_source.data["x0"]) == [LOST_S] and list(legend["replan"][0].data_source.data["x0"]) == [61.0]
+
+
+def test_the_map_marks_the_sink_the_loss_and_the_hold(tmp_path: Path) -> None:
+    """The page's map, as map.png: each revision's routes, the flown tracks, the sink, where c was lost and where a's hold began."""
+    from logs.events import events_of
+    from logs.html import _map_plot
+    from logs.reader import load_run
+    from logs.report import build_report
+
+    run = load_run(record_run(tmp_path / "tiny.mcap"))
+    fig = _map_plot(run, build_report(run), events_of(run))
+    legend = {item.label.value: item.renderers for item in fig.legend[0].items}
+    assert list(legend) == ["plan r0", "plan r1", "a", "b", "c", "sink", "lost", "hold"]
+    (ring,) = legend["hold"]
+    a = run.tracks["a"]
+    k = a.time_s.index(160.0)  # the hold began at 160 s
+    north_km = (a.lat_deg[k] - TARGET[0]) * np.pi / 180 * 6371.0088
+    assert ring.data_source.data["y"][0] == pytest.approx(north_km, rel=1e-9)
 
 
 def test_the_page_is_self_contained(page: Path) -> None:
