@@ -238,7 +238,8 @@ def test_a_replanned_upload_keeps_the_mission_clock(vehicles: _Vehicles) -> None
 
 
 def test_dispatch_uploads_an_imported_mission_file(vehicles: _Vehicles, tmp_path: Path) -> None:
-    """`avops dispatch MISSION.json` (from `avops import`) uploads the file's items as they are; a read-back matches them exactly."""
+    """`avops dispatch MISSION.json` (from `avops import`) uploads the file's items as they are (the .waypoints'
+    plain frames kept: QGroundControl's and MAVProxy's); a read-back matches them exactly."""
     from mission import qgc
 
     items = _mission(8)
@@ -249,7 +250,10 @@ def test_dispatch_uploads_an_imported_mission_file(vehicles: _Vehicles, tmp_path
     r = _run("dispatch", str(tmp_path / "m.json"), "--vehicle", f"uav1={address}")
     assert r.returncode == 0, r.stderr
     assert "uav1: 8 items uploaded and verified" in r.stderr
+    missions, _ = qgc.read_mission_json(qgc.read_json(tmp_path / "m.json", "an avops mission JSON"))
+    imported = missions["uav1"]
+    assert [(i.x, i.y, i.z) for i in imported] == [(i.x, i.y, i.z) for i in items]
     with Dispatcher() as d:
         d.connect("uav1", address)
         back = d.download("uav1")
-    assert len(back) == 8 and all(a.identical(b) for a, b in zip(items[1:], back[1:]))
+    assert len(back) == 8 and all(a.identical(b) for a, b in zip(imported[1:], back[1:]))
