@@ -331,9 +331,10 @@ def _conic_result(milp: Milp, solver: str, relax: bool, gap: float | None, stats
         if solver == "cbc" or bound is None:
             bound = obj - float(gap) * abs(obj)
         return MilpResult("feasible", xval, obj, min(bound, obj), _gap(obj, min(bound, obj)), seconds, raw)
-    if solver == "cbc" and "completed" in raw.lower() and not stats.get("success", False):
+    if solver == "cbc" and "completed" in raw.lower() and not (stats.get("success", False) and _feasible(milp, xval, relax)):
         # CBC through CasADi reports a completed search that proved infeasibility as "finished / search
-        # completed with solution", success False and cost 1e50 (seen with casadi 3.8.2).
+        # completed with solution", success False and cost 1e50 (seen with casadi 3.8.2), or success True with
+        # an x off the rows (the makespan windows' "cost <= cap" row: the x and cost of the incumbent above cap)
         return MilpResult("infeasible", None, None, None, None, seconds, raw)
     if unified == "SOLVER_RET_INFEASIBLE" or "infeasible" in raw.lower() or "not feasible" in raw.lower():
         return MilpResult("infeasible", None, None, None, None, seconds, raw)
