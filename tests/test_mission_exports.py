@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 
 from dynamics.aircraft import get_aircraft
-# mission.link first: it selects MAVLink 2 before pymavlink loads its dialect (imported first at collection, mavwp
-# would load the v1 dialect while MAVLINK20 is set later, and every later mavwp load fails)
-from mission import link  # noqa: F401
+# mavwp loads mavutil, which picks its dialect once, from MAVLINK20: the vehicle tests' client sets it first, so that
+# mavutil speaks MAVLink 2 whichever test file pytest collects first
+import mavlink_client  # noqa: F401
 from mission import qgc
 from pymavlink import mavwp  # isort: skip
 from mission.cli import main
