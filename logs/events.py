@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from logs.reader import RunLog, Track, open_log
+from logs.topics import TASK_ORDER
 from logs.topics import vehicle_colors  # noqa: F401 - the pictures' and the report's colours
 from logs.report import Report
 
@@ -188,6 +189,32 @@ def task_points(run: RunLog, report: Report) -> list[tuple[str, str, str, float,
         lat, lon, _ = position_at(track, row.executed_s)
         points.append((row.target, row.task, vehicle, lat, lon))
     return points
+
+
+@dataclass(frozen=True)
+class PrecedenceLink:
+    """One task of a target flown by one vehicle and its successor flown by another: the arrow the lanes draw."""
+
+    target: str
+    task: str
+    time_s: float
+    vehicle: str
+    next_task: str
+    next_time_s: float
+    next_vehicle: str
+
+
+def precedence_links(report: Report) -> list[PrecedenceLink]:
+    """Between executed tasks of each target, in classify → attack → verify order, the links from one vehicle to
+    another (one vehicle's own order needs none), targets in name order."""
+    executed = {(r.target, r.task): (r.executed_s, r.executed_by or r.vehicle) for r in report.tasks if r.executed_s is not None}
+    links = []
+    for target in sorted({t for t, _ in executed}):
+        chain = [(task, *executed[(target, task)]) for task in TASK_ORDER if (target, task) in executed]
+        for (task_a, ta, va), (task_b, tb, vb) in zip(chain, chain[1:]):
+            if va != vb:
+                links.append(PrecedenceLink(target, task_a, ta, va, task_b, tb, vb))
+    return links
 
 
 def lane_spans(run: RunLog, report: Report, events: RunEvents, vehicle: str) -> list[tuple[str, float, float]]:

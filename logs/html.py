@@ -16,7 +16,7 @@ from bokeh.plotting import figure
 from bokeh.resources import INLINE
 from bokeh.transform import dodge
 
-from logs.events import RunEvents, events_of, lane_spans, local_frame, planned_routes, position_at, task_points, until, vehicle_colors
+from logs.events import RunEvents, events_of, lane_spans, local_frame, precedence_links, planned_routes, position_at, task_points, until, vehicle_colors
 from logs.files import atomic_write, check_output
 from logs.reader import RunLog
 from logs.report import Report
@@ -154,7 +154,6 @@ def _gantt_plot(run: RunLog, report: Report, events: RunEvents) -> Any:
             items.append((_KIND_LABEL[kind], [bar]))
     above = dodge("vehicle", 0.36, range=p.y_range)  # the planned window just above the lane, as in the PNG
     windows: dict[str, list] = {"vehicle": [], "l": [], "m": [], "u": [], "color": []}
-    executed: dict[tuple[str, str], tuple[float, str]] = {}
     tasks: dict[str, dict[str, list]] = {}
     for r in report.tasks:
         v = r.executed_by or r.vehicle
@@ -164,7 +163,6 @@ def _gantt_plot(run: RunLog, report: Report, events: RunEvents) -> Any:
             for key, value in zip(windows, (v, *r.planned_s, colors[v])):
                 windows[key].append(value)
         if r.executed_s is not None:
-            executed[(r.target, r.task)] = (r.executed_s, v)
             row = tasks.setdefault(r.task, {"vehicle": [], "t": [], "task": [], "target": [], "color": [], "edge": []})
             for key, value in zip(row, (v, r.executed_s, r.task, r.target, colors[v], "red" if r.inside_window is False else "black")):
                 row[key].append(value)
@@ -183,13 +181,10 @@ def _gantt_plot(run: RunLog, report: Report, events: RunEvents) -> Any:
     # BokehJS draws annotations at numbers only: a lane's factor sits at k + 0.5, k counted from the bottom
     lane_y = {name: len(vehicles) - k - 0.5 for k, name in enumerate(vehicles)}
     links: dict[str, list] = {"x0": [], "y0": [], "x1": [], "y1": []}
-    order = list(_TASK_GLYPHS)
-    for target in sorted({t for t, _ in executed}):
-        chain = [executed[(target, task)] for task in order if (target, task) in executed]
-        for (ta, va), (tb, vb) in zip(chain, chain[1:]):
-            if va != vb:  # one vehicle's own order needs no arrow
-                for key, value in zip(links, (ta, lane_y[va], tb, lane_y[vb])):
-                    links[key].append(value)
+    for link in precedence_links(report):
+        if link.vehicle in lane_y and link.next_vehicle in lane_y:
+            for key, value in zip(links, (link.time_s, lane_y[link.vehicle], link.next_time_s, lane_y[link.next_vehicle])):
+                links[key].append(value)
     if links["x0"]:
         source = ColumnDataSource(links)
         shafts = p.segment(x0="x0", y0="y0", x1="x1", y1="y1", line_color="#404040", line_width=1.5, source=source)

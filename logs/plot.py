@@ -18,7 +18,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 from logs.errors import OutputError  # noqa: E402
-from logs.events import RunEvents, events_of, vehicle_colors, lane_spans, local_frame, planned_routes, position_at, run_events, task_points, until  # noqa: E402
+from logs.events import RunEvents, events_of, vehicle_colors, lane_spans, precedence_links, local_frame, planned_routes, position_at, run_events, task_points, until  # noqa: E402
 from logs.files import atomic_open, check_output  # noqa: E402
 from logs.reader import RunLog  # noqa: E402
 from logs.report import Report, build_report  # noqa: E402
@@ -197,7 +197,6 @@ def gantt_figure(run: RunLog, report: Report, events: RunEvents) -> Figure:
             bar = ax.barh(lane[hold.vehicle], max(hold.end_s - hold.start_s, 1e-9), left=hold.start_s, height=0.5,
                           color=_HOLD_COLOR, hatch="//", edgecolor="black", linewidth=0.6)
             bar.patches[0].set_gid(f"lane:{hold.vehicle}:hold")
-    executed: dict[tuple[str, str], tuple[float, int]] = {}
     for row in report.tasks:
         vehicle = row.executed_by or row.vehicle
         if vehicle not in lane:
@@ -213,16 +212,12 @@ def gantt_figure(run: RunLog, report: Report, events: RunEvents) -> Figure:
                               markerfacecolor=colors[vehicle], markeredgewidth=1.8,
                               markeredgecolor=_LOST_COLOR if row.inside_window is False else "black", zorder=5)
             mark.set_gid(f"task:{row.target}:{row.task}")
-            executed[(row.target, row.task)] = (row.executed_s, y)
             times.append(row.executed_s)
-    order = list(_TASK_MARKERS)
-    for target in sorted({t for t, _ in executed}):
-        chain = [(task, executed[(target, task)]) for task in order if (target, task) in executed]
-        for (task_a, (ta, ya)), (task_b, (tb, yb)) in zip(chain, chain[1:]):
-            if ya != yb:  # one vehicle's own order needs no arrow
-                arrow = ax.annotate("", xy=(tb, yb), xytext=(ta, ya), zorder=4,
-                                    arrowprops=dict(arrowstyle="-|>", color="0.25", linewidth=1.2, shrinkA=6, shrinkB=6))
-                arrow.set_gid(f"arrow:{target}:{task_a}>{task_b}")
+    for link in precedence_links(report):
+        if link.vehicle in lane and link.next_vehicle in lane:
+            arrow = ax.annotate("", xy=(link.next_time_s, lane[link.next_vehicle]), xytext=(link.time_s, lane[link.vehicle]), zorder=4,
+                                arrowprops=dict(arrowstyle="-|>", color="0.25", linewidth=1.2, shrinkA=6, shrinkB=6))
+            arrow.set_gid(f"arrow:{link.target}:{link.task}>{link.next_task}")
     top = len(vehicles) - 0.4
     for name, t in events.lost_s.items():
         line = ax.axvline(t, color=_LOST_COLOR, linestyle="--", linewidth=1.3)
