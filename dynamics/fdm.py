@@ -412,7 +412,8 @@ class Fdm:
         self.set_raw("ic/vd-fps", 0.0)
         calm_turbulence = Atmosphere(atmosphere.wind_speed_m_s, atmosphere.wind_from_deg, Turbulence.NONE, atmosphere.seed)
         self.set_atmosphere(calm_turbulence)
-        with _quiet_cxx():
+
+        def trim(mode: int) -> None:
             if not ex.run_ic():
                 raise FdmError(f"{self.aircraft}: JSBSim run_ic() failed")
             self.set_raw("propulsion/set-running", -1)  # -1: every engine
@@ -424,14 +425,25 @@ class Fdm:
                 if self.has_property("gear/gear-pos-norm"):
                     self.set_raw("gear/gear-pos-norm", 0.0)
             self.throttle_norm = 0.7
+            ex.do_trim(mode)
+
+        with _quiet_cxx():
             try:
-                ex.do_trim(1)  # 1: full trim (longitudinal and lateral)
-            except RuntimeError as exc:  # jsbsim.TrimFailureError derives from RuntimeError
-                raise TrimError(
-                    f"{self.aircraft}: JSBSim cannot trim at {position.alt_m:.0f} m, "
-                    f"{airspeed_m_s:.1f} m/s true airspeed, heading {heading_deg:.0f} deg"
-                    f"{' (gear up)' if gear_up else ''}: {exc}"
-                ) from exc
+                trim(1)  # 1: full trim (longitudinal and lateral)
+            except RuntimeError as full:  # jsbsim.TrimFailureError derives from RuntimeError
+                # An aircraft without a rudder (the x8) cannot null the yaw acceleration the full trim meets far from
+                # the equator in a tail wind ("rdot doesn't appear to be trimmable"); wings level and no sideslip
+                # are the start itself, so the longitudinal trim (0) is the level flight asked for: the checks below
+                # hold it to that.
+                try:
+                    trim(0)
+                except RuntimeError as exc:
+                    raise TrimError(
+                        f"{self.aircraft}: JSBSim cannot trim at {position.alt_m:.0f} m, "
+                        f"{airspeed_m_s:.1f} m/s true airspeed, heading {heading_deg:.0f} deg"
+                        f"{' (gear up)' if gear_up else ''}: {full}; longitudinal only: {exc}"
+                    ) from exc
+                log.debug("%s: full trim failed (%s); trimmed longitudinally", self.aircraft, full)
         self.set_atmosphere(atmosphere)
         # JSBSim can report a trim that is not the flight asked for; check what matters.
         tas = self.tas_m_s

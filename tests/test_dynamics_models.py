@@ -56,3 +56,31 @@ def test_trims_at_cruise_with_the_published_thrust(name, tas_m_s, thrust):
     assert applied == pytest.approx(thrust(rho, fdm.get_raw("velocities/vt-fps") * FT_M, fdm.throttle_norm), rel=1e-5)
     drag = fdm.get_raw("forces/fwx-aero-lbs") * N_PER_LBF
     assert applied * math.cos(fdm.alpha_rad) == pytest.approx(abs(drag), rel=0.02)
+
+
+def test_x8_far_north_in_a_tail_wind_trims_longitudinally_and_holds_level():
+    """Generated seed 46's x8 start (59.2 N, 2499 m, heading 258, 6.3 m/s from 66: a tail wind): JSBSim's full trim
+    fails (no rudder to null the yaw acceleration it meets), the longitudinal one gives the level flight asked for,
+    and the guidance holds it: 120 s within 1 m of its height and 0.5 m/s of its airspeed, on its heading."""
+    from dynamics.aircraft import get_aircraft
+    from dynamics.fdm import Atmosphere
+    from dynamics.guidance import Pilot
+
+    ac = get_aircraft("x8")
+    start = GeoPoint(59.2320879, 73.7289023, 2498.9)
+    fdm = Fdm("x8")
+    fdm.set_atmosphere(Atmosphere(6.3, 66.1))
+    fdm.start_trimmed(start, 257.9, ac.cruise_tas_m_s)
+    assert fdm.tas_m_s == pytest.approx(ac.cruise_tas_m_s, abs=0.01)
+    assert abs(fdm.climb_rate_m_s) < 0.01 and abs(math.degrees(fdm.beta_rad)) < 0.5
+    pilot = Pilot(fdm, ac.guidance)
+    worst = {"alt": 0.0, "tas": 0.0}
+
+    def track(st) -> bool:
+        worst["alt"] = max(worst["alt"], abs(st.alt_m - start.alt_m))
+        worst["tas"] = max(worst["tas"], abs(st.tas_m_s - ac.cruise_tas_m_s))
+        return st.time_s >= 120.0 - 1e-9
+
+    pilot.step_until(track, 121.0)
+    assert worst["alt"] < 1.0 and worst["tas"] < 0.5, worst
+    assert abs((math.degrees(fdm.heading_rad) - 257.9 + 180.0) % 360.0 - 180.0) < 2.0
