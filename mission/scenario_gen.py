@@ -45,8 +45,9 @@ climb from 2000 m to 2300 m is 1.19 m/s); c172p: holds to 2400 m (2.98 of 3.0 m/
 aerosonde: holds at 4000 m (2.50 of 2.5 m/s climbing into it, a bank-limit turn within 0.3 m and
 0.07 m/s, throttle 0.78-0.80); x8: holds at 4000 m (2.00 of 2.0 m/s, turn within 0.5 m, throttle
 0.15-0.17). Those were measured at 47 N. Far from the equator the rudderless x8's start can fail
-JSBSim's full trim at any of these heights (seed 46: 59.2 N, 2499 m, a 6.3 m/s tail wind; README,
-`avops aircraft`, "Known limit"): that is no height limit, so it has no HEIGHT_LIMIT_M.
+JSBSim's full trim at any of these heights (seed 46: 59.2 N, 2499 m, a 6.3 m/s tail wind): that is no
+height limit, and Fdm.start_trimmed's longitudinal trim starts it (tests/test_scenario_gen_trims.py:
+every start of seeds 0-59 and each aircraft's corners of the distribution trim).
 Down low all three trim and hold 30 m above JSBSim's sea-level ground (J3Cub in moderate
 turbulence within 13 m). So the generator keeps every height an aircraft flies (its start, its
 task heights at its slot, its sink loiter) at or below HEIGHT_LIMIT_M: 2000 m J3Cub, 2400 m c172p,
