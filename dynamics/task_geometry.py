@@ -498,21 +498,11 @@ def route_track(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], pe
 def time_to_point_s(lat_deg: float, lon_deg: float, heading_deg: float, point: GeoPoint, perf: LegPerformance,
                     wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0) -> float:
     """Model time (s, at `perf`'s airspeed) from an aircraft in flight (position, nose) to a waypoint's
-    acceptance: what is left of a leg. No turn-entry lag: the aircraft may be turning already. An aircraft
-    whose ground track already runs through the acceptance circle ahead enters it flying straight on (a point
-    close in and a little off the nose lies inside the turn circle, where the turn-then-straight way is a loop
-    that the autopilot, counting the point reached on entering the circle, never flies)."""
+    acceptance: what is left of a leg. No turn-entry lag: the aircraft may be turning already."""
     e, n = LocalFrame(point).to_enu_deg(lat_deg, lon_deg)
     if math.hypot(e, n) <= ACCEPTANCE_RADIUS_M:
         return 0.0
     we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
-    ge, gn = _ground_velocity(heading_deg % 360.0, perf.tas_m_s, we, wn)
-    gs = math.hypot(ge, gn)
-    if gs > 0.0:
-        along = -(e * ge + n * gn) / gs  # the point's distance ahead along the ground track
-        cross_sq = e * e + n * n - along * along
-        if along > 0.0 and cross_sq <= ACCEPTANCE_RADIUS_M ** 2:
-            return (along - math.sqrt(ACCEPTANCE_RADIUS_M ** 2 - cross_sq)) / gs
     t, _, _ = reach(dubins.Pose(e, n, heading_deg % 360.0), 0.0, 0.0, replace(perf, turn_entry_lag_s=0.0), we, wn)
     return max(0.0, t)
 

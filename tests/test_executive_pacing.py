@@ -56,24 +56,6 @@ def test_a_paced_aircraft_is_timed_with_the_turn_its_airspeed_gives() -> None:
     assert t_cruise > 2.0 * math.pi * perf.turn_radius_m / perf.tas_m_s * 0.5  # the long way: over half a circle
 
 
-def test_a_point_the_ground_track_already_runs_through_is_reached_straight_on() -> None:
-    """A T-6 300 m short of its waypoint and 30 m beside its track (the point inside its 1 km turn circle) enters
-    the 50 m acceptance circle flying straight on: (300 - 40) m at 90 m/s, not a loop (the demo's verify held for
-    a predecessor read as 83 s from its attack 1 s before it, then looped: +57 s); 60 m beside, the track misses
-    the circle and the way is the turn's."""
-    from dynamics.flight_time import leg_performance
-    from dynamics.geodesy import GeoPoint, direct
-    from dynamics.task_geometry import time_to_point_s
-
-    perf = leg_performance("t6texan2")
-    point = GeoPoint(47.0, 8.0)
-    beside = direct(point, 270.0, 30.0)
-    start = direct(beside, 180.0, 300.0)  # heading north, the point 300 m ahead and 30 m to the right
-    assert time_to_point_s(start.lat_deg, start.lon_deg, 0.0, point, perf) == pytest.approx((300.0 - 40.0) / perf.tas_m_s, abs=1e-3)
-    wide = direct(direct(point, 270.0, 60.0), 180.0, 300.0)
-    assert time_to_point_s(wide.lat_deg, wide.lon_deg, 0.0, point, perf) > 300.0 / perf.tas_m_s + 10.0
-
-
 def test_a_hold_near_its_target_loiters_clear_of_it() -> None:
     """A vehicle 500 m from its target, to be held with 1200 m of clearance, loiters 1200 m out on the line from the
     target through it; one 3 km out loiters where it is."""
