@@ -540,15 +540,15 @@ class Executive:
             return track.commanded_airspeed_m_s
         return self.cruise_m_s.get(name)
 
-    def _remaining_s(self, name: str, st: Any, item: MissionItem) -> float | None:
+    def _remaining_s(self, name: str, st: Any, item: MissionItem, command_m_s: float | None = None) -> float | None:
         """Model seconds from where vehicle `name` is to the acceptance of `item` (None: unknown), at the airspeed
-        it was told to fly and with the turns that airspeed gives (a paced aircraft turns tighter: timed at
-        cruise, a point it reaches turning the short way would be timed the long way round), in the wind the
-        vehicle meets (its estimate, once there is one), not the forecast's."""
+        it was told to fly (or `command_m_s`) and with the turns that airspeed gives (a paced aircraft turns
+        tighter: timed at cruise, a point it reaches turning the short way would be timed the long way round),
+        in the wind the vehicle meets (its estimate, once there is one), not the forecast's."""
         perf = self.performance.get(name)
         if perf is None or not math.isfinite(st.heading_deg):
             return None
-        airspeed = self._airspeed_m_s(name)
+        airspeed = command_m_s if command_m_s is not None else self._airspeed_m_s(name)
         if airspeed is not None and airspeed > 0.0:
             perf = perf.at_airspeed(airspeed)
         wind = self.wind
@@ -636,8 +636,16 @@ class Executive:
         # at idle) loiters rather than flies its task early, and high.
         gs = st.groundspeed_m_s if math.isfinite(st.groundspeed_m_s) and st.groundspeed_m_s > 1.0 else cruise
         air = st.airspeed_m_s if math.isfinite(st.airspeed_m_s) and st.airspeed_m_s > 1.0 else gs
-        # the way left, in metres over the ground: `remaining` is timed at the airspeed asked for, not the one flown
+        # the way left, in metres over the ground: `remaining` is timed at the airspeed asked for, not the one flown.
+        # An aircraft still faster than asked turns at the speed it has (it slows down slower than it turns), on
+        # a wider circle than the one asked for: a c172p reversing after its classify, slowed to 35 m/s from 49,
+        # was timed 1.7 km from its attack on the 35 m/s circle, held for a 4 s "deficit", and flew 2.9 km: 10 s late
         path_m = remaining * max(1.0, flying + gs - air)
+        perf = self.performance.get(name)
+        if perf is not None and air > flying + 1.0:
+            as_flown_s = self._remaining_s(name, st, item, command_m_s=air / perf.airspeed_ratio)
+            if as_flown_s is not None:
+                path_m = max(path_m, as_flown_s * gs)
         floor = self.min_airspeed_m_s.get(name, air)
         earliest_s = now + slowest_arrival_s(path_m, air, gs - air, floor, self.decel_m_s2)
         # a held vehicle is released with a margin, so that it can still be paced (to the predecessor's time plus
