@@ -26,7 +26,10 @@ after it (a bounded depth-first lookahead, the target's later tasks first; witho
 that leaves the verification to nobody but the classifier: 30 of the 152 feasible brute-force instances of
 tests/test_planner_fast.py unplanned, 5 with it); (4) when a round's bids, placed at once, together admit no schedule, the round's weakest new winning
 bids are dropped until they do. The plan is the converged paths at their earliest schedule: precedence and
-separation hold by construction, and validate_plan checks them. The vehicle rules (an attack ends the route; a
+separation hold by construction, and validate_plan checks them. When CBBA converges with tasks nobody could bid on
+(the lookahead's budget ran out, or the bids' order closed every way), the converged paths are completed by
+insertion with backtracking (planner.repair), first keeping every winner, then releasing the incomplete targets'
+tasks: the auction's repair, a centralised step after the decentralised one. The vehicle rules (an attack ends the route; a
 target entered once, but for the turnaround; the verifier is neither classifier nor attacker) are each path's own
 (planner.heuristic.Timing). Deterministic: no random choice, ties to the lower vehicle number.
 """
@@ -37,8 +40,9 @@ import math
 import time
 
 from planner.errors import InfeasibleError
-from planner.heuristic import _UNCOVERED, Timing, _key
+from planner.heuristic import _UNCOVERED, Timing, _Deadline, _key
 from planner.problem import Task
+from planner.repair import complete
 from planner.settings import Objective
 from planner.solve import NoPlanInTimeError
 
@@ -259,16 +263,22 @@ def _beats(bid: float, v: int, holder: tuple[float, int]) -> bool:
 
 
 def plan_routes(inst, settings, deadline: float | None):
-    """The converged CBBA assignment; InfeasibleError when some task is left with no vehicle able to bid on it."""
+    """The converged CBBA assignment, completed by planner.repair when it leaves tasks with no vehicle able to bid on
+    them; InfeasibleError when the repair finds no completion either."""
     auction = _Auction(inst, settings.objective == Objective.FLIGHT_TIME, deadline)
     paths = auction.run(max_rounds=4 * len(auction.tasks) + 10)
     ev = auction.tm.evaluate(_key(paths))
     left = [t for t in auction.tasks if t not in auction.win]
+    if ev is not None and (ev.cost >= _UNCOVERED or left):
+        repaired = complete(auction.tm, [list(p) for p in paths], _Deadline(wall=auction.deadline))
+        if repaired is not None:
+            paths, left = repaired, []
+            ev = auction.tm.evaluate(_key(paths))
     if ev is None or ev.cost >= _UNCOVERED or left:
         if time.perf_counter() > auction.deadline:
             raise NoPlanInTimeError(f"the auction found no plan within the time limit ({auction.rounds} rounds, "
                                   f"{len(left)} of {len(auction.tasks)} tasks still unassigned)")
         what = ", ".join(f"{Task(k).label} {j + 1}" for j, k in left[:3]) + (" ..." if len(left) > 3 else "")
         raise InfeasibleError(f"the auction found no plan: after {auction.rounds} rounds no vehicle could bid on "
-                              f"{what or 'a task'}")
+                              f"{what or 'a task'}, and the repair's search found no completion")
     return tuple(tuple((j, Task(k)) for j, k in p) for p in paths)

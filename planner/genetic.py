@@ -11,8 +11,10 @@ classified the target it would verify, no arc in the table) passes to the next v
 endurance broken anyway makes the chromosome unfit. Fitness is the objective (planner.heuristic.Timing). Search:
 POPULATION chromosomes drawn from the seed, tournament selection of 2, order crossover of the genes (a segment of
 one parent, the rest in the other's order), mutation swapping two genes or changing a gene's vehicle, ELITE kept;
-it stops after PATIENCE generations without a gain, GENERATIONS in all, or the time limit. Deterministic for a
-given seed (no clock in its choices; the time limit only stops it).
+it stops after PATIENCE generations without a gain, GENERATIONS in all, or the time limit. When no chromosome is
+fit (on a tight endurance a random population can hold none, and then selection has nothing to prefer), the
+fittest chromosome's genes are placed in order while they keep a schedule and the rest inserted with backtracking
+(planner.repair). Deterministic for a given seed (no clock in its choices; the time limit only stops it).
 """
 
 from __future__ import annotations
@@ -23,8 +25,9 @@ import time
 import numpy as np
 
 from planner.errors import InfeasibleError
-from planner.heuristic import _UNCOVERED, Timing, _key
+from planner.heuristic import _UNCOVERED, Timing, _Deadline, _key
 from planner.problem import Task
+from planner.repair import complete
 from planner.settings import Objective
 
 POPULATION = 30
@@ -44,8 +47,11 @@ class _Decoder:
         self.todo = {j: [k for k in (0, 1, 2) if tm.planned[j, k]] for j in range(tm.n)}
         self.cache: dict[tuple[Gene, ...], tuple[float, tuple]] = {}
 
-    def decode(self, genes: tuple[Gene, ...]) -> tuple[float, tuple]:
-        if genes in self.cache:
+    def decode(self, genes: tuple[Gene, ...], timed: bool = False) -> tuple[float, tuple]:
+        """(cost, paths) of `genes`; cost inf when unfit. `timed`: a gene is placed only where the paths keep a
+        schedule, and decoding stops at the first that fits nowhere (an unfit chromosome's paths are then the
+        schedulable part the repair starts from)."""
+        if not timed and genes in self.cache:
             return self.cache[genes]
         tm = self.tm
         paths: list[list[tuple[int, int]]] = [[] for _ in range(tm.w)]
@@ -55,7 +61,8 @@ class _Decoder:
             task = (j, self.todo[j][seen[j]])
             seen[j] += 1
             for u in [(v + i) % tm.w for i in range(tm.w)]:
-                if tm.offsets(u, tuple(paths[u] + [task])) is not None:
+                if tm.offsets(u, tuple(paths[u] + [task])) is not None and \
+                        (not timed or tm.evaluate(_key(paths[:u] + [paths[u] + [task]] + paths[u + 1:])) is not None):
                     paths[u].append(task)
                     break
             else:
@@ -65,6 +72,8 @@ class _Decoder:
             if ev is not None:
                 cost = ev.cost
         out = (cost, _key(paths))
+        if timed:
+            return out
         if len(self.cache) > 100_000:
             self.cache.clear()
         self.cache[genes] = out
@@ -139,7 +148,11 @@ def plan_routes(inst, settings, deadline: float | None):
             best_c, best_f, idle = pop[gen_best], fit[gen_best], 0
         else:
             idle += 1
+    paths = dec.decode(best_c)[1]
     if not best_f < _UNCOVERED:
-        raise InfeasibleError("the genetic planner found no plan: no chromosome decoded to routes with a schedule "
-                              "within the endurance")
-    return tuple(tuple((j, Task(k)) for j, k in p) for p in dec.decode(best_c)[1])
+        repaired = complete(tm, [list(p) for p in dec.decode(best_c, timed=True)[1]], _Deadline(wall=stop))
+        if repaired is None:
+            raise InfeasibleError("the genetic planner found no plan: no chromosome decoded to routes with a schedule "
+                                  "within the endurance, and the repair's search found no completion")
+        paths = repaired
+    return tuple(tuple((j, Task(k)) for j, k in p) for p in paths)

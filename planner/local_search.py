@@ -1,7 +1,7 @@
 """Iterated local search baseline (Lourenço, Martin & Stützle 2003): greedy insertion, then moves and perturbations.
 
 The MILP's incumbent search (planner.heuristic.incumbent) exposed on its own: the greedy baseline's plan
-(planner.greedy, same seed) improved by
+(planner.greedy, same seed, with its repair) improved by
 first-improvement local search (move one or two visits, swap two, exchange route tails), then perturbed and
 searched again until PATIENCE perturbations bring no gain or the budget (CPU seconds, so the plan does not depend
 on the machine's load; at most the time limit) is spent. Reference: H. R. Lourenço, O. C. Martin, T. Stützle,
