@@ -9,11 +9,13 @@ task that fits in one place only is placed before a cheaper one takes it), each 
 backtracking as soon as some missing task fits nowhere. When the partial plan admits no completion within the
 budget, the tasks of the targets it left incomplete are taken out and inserted again, then the whole plan is
 searched from empty routes. That insertion search is not exhaustive: the flight-time tables need not obey the
-triangle inequality, so a plan's visits without one of them may break the endurance (a vehicle's classify 1,
-classify 2, attack 2 with classify 2 left out flies 1 -> 2 straight, which can be longer). The last stage is: each
-vehicle's route built in turn by appending tasks (cheapest first, backtracking), which reaches every plan, since
-any prefix of each route of a plan is itself a plan (arcs take no negative time; fewer tasks, fewer waits), so
-it finds a plan whenever one exists and its budget lasts. Every candidate is timed by its earliest schedule
+triangle inequality, so a plan without one of its visits may break the endurance, and a task may fit where the
+plan has it only once another is placed (brute-force instance 188: vehicle 4's classify 1, classify 2, attack 2
+fits its 16.6 endurance, 2.01 + 6.76 + 7.0, but classify 2, attack 2 alone does not, 9.98 + 7.0; the search, which
+places the most constrained task first, puts attack 2 elsewhere before classify 1 is there). The last stage is:
+each vehicle's route built in turn by appending tasks (cheapest first, backtracking), which reaches every plan,
+since the prefixes of a plan's routes are a plan (arcs take no negative time; fewer tasks, fewer waits), so it
+finds a plan whenever one exists and its budget lasts. Every candidate is timed by its earliest schedule
 (planner.heuristic.Timing), so precedence, separation and endurance hold by construction. The budget counts
 schedules, not seconds, so the plan does not depend on the machine's load. No MILP: the repair is a search of the
 baseline's own kind.
@@ -24,8 +26,8 @@ from __future__ import annotations
 from planner.heuristic import _NEVER, _UNCOVERED, Timing, _Deadline, _key
 
 Route = list[tuple[int, int]]
-# Schedules one completion may try (each of its at most three stages): the brute-force instances' hardest repair
-# (tests/test_planners.py) needs a few hundred; a 10 x 15 instance's full pass about 40 000.
+# Schedules each stage may try: the brute-force instances' hardest repair (tests/test_planners.py) tries 302 in
+# all; one insertion pass from empty routes of benchmarks/planner.py's 10 x 15 seed 0 tries 7 664 (0.4 s).
 BUDGET = 60_000
 
 

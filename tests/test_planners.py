@@ -3,6 +3,7 @@ brute-force optimum, optimal where provably so, deterministic, the paper's examp
 
 from __future__ import annotations
 
+import importlib
 import importlib.util
 import json
 import subprocess
@@ -78,32 +79,68 @@ def _precedence_by_times(problem: Problem, plan: Plan) -> None:
 
 @pytest.mark.parametrize("planner", BASELINES)
 def test_baselines_are_valid_and_never_beat_the_brute_force(planner: str) -> None:
-    """On the first 16 of the 200 brute-force instances, every baseline plan passes validate_plan, keeps precedence
-    and separation by its times, is no better than the optimum, carries a bound no higher; infeasible instances
-    are infeasible for it too; how many it plans optimally (as measured: a lower bound)."""
+    """On the first 16 of the 200 brute-force instances, every feasible one gets a baseline plan that passes
+    validate_plan, keeps precedence and separation by its times, is no better than the optimum and carries a bound
+    no higher; the infeasible ones get none; how many it plans optimally (as measured: a lower bound)."""
     outcomes = [_check(seed, planner) for seed in range(16)]
     assert outcomes.count("infeasible") == 3
-    assert outcomes.count("missed") <= 1  # tight endurance: seed 12 for greedy, hence local-search; 7 for genetic
-    assert outcomes.count("optimal") >= {"greedy": 6, "local-search": 12, "auction": 6, "genetic": 10}[planner]
+    assert outcomes.count("missed") == 0
+    assert outcomes.count("optimal") >= {"greedy": 6, "local-search": 12, "auction": 6, "genetic": 11}[planner]
 
 
 @pytest.mark.slow
 def test_baselines_on_the_200_brute_force_instances() -> None:
     """All 200 brute-force instances (test_planner_fast's: crisp and robust, tight endurance, replanning tables,
-    three objectives): every baseline plan is valid and no better than the optimum; the auction never breaks
-    precedence or separation; how many each plans and how many optimally (pinned as measured, lower bounds)."""
+    three objectives): each baseline plans every one of the 152 feasible ones, validly and no better than the
+    optimum (the auction never breaks precedence or separation), and none of the 48 infeasible; how many optimally
+    (pinned as measured, lower bounds)."""
     found = {p: {"optimal": 0, "worse": 0, "missed": 0, "infeasible": 0} for p in BASELINES}
     for seed in range(200):
         for planner in BASELINES:
             found[planner][_check(seed, planner)] += 1
     for planner, counts in found.items():
-        assert counts["infeasible"] == 48, (planner, counts)
-        assert counts["optimal"] + counts["worse"] + counts["missed"] == 152
-    # measured: greedy 149 plans (74 optimal), local-search 149 (132), auction 147 (86), genetic 148 (131)
-    assert found["greedy"]["missed"] <= 3 and found["greedy"]["optimal"] >= 70, found
-    assert found["local-search"]["missed"] <= 3 and found["local-search"]["optimal"] >= 125, found
-    assert found["auction"]["missed"] <= 5 and found["auction"]["optimal"] >= 80, found
-    assert found["genetic"]["missed"] <= 4 and found["genetic"]["optimal"] >= 125, found
+        assert counts["infeasible"] == 48 and counts["missed"] == 0, (planner, counts)
+        assert counts["optimal"] + counts["worse"] == 152
+    optimal = {"greedy": 76, "local-search": 134, "auction": 86, "genetic": 135}
+    assert all(found[p]["optimal"] >= optimal[p] for p in BASELINES), found
+
+
+# The brute-force instances each construction misses on its own (tests/test_planner_fast's seeds; local-search
+# starts from greedy's plan, so it misses greedy's): tight endurances with 1-9 plans, or (auction) CBBA's committed
+# paths leaving a verification no place with a schedule.
+MISSED_ALONE = {"greedy": (12, 137, 197), "auction": (24, 89, 109, 119, 122), "genetic": (7, 16, 137, 188)}
+
+
+@pytest.mark.parametrize("planner", sorted(MISSED_ALONE))
+def test_the_repair_plans_what_the_construction_misses(planner: str, monkeypatch) -> None:
+    """On the instances where the construction alone finds no plan (its repair turned off: InfeasibleError), the
+    repair's completion is a valid plan no better than the brute force's optimum."""
+    module = importlib.import_module(f"planner.{planner}")
+    for seed in MISSED_ALONE[planner]:
+        with monkeypatch.context() as m:
+            m.setattr(module, "complete", lambda *args, **kwargs: None)
+            assert _check(seed, planner) == "missed", seed
+        assert _check(seed, planner) in ("optimal", "worse"), seed
+
+
+def test_the_repairs_last_stage_reaches_what_insertion_misses() -> None:
+    """Brute-force instance 188 has two plans, both with vehicle 4 flying classify 1, classify 2, attack 2 within its
+    endurance, which classify 2, attack 2 alone (from its start straight to target 2) breaks: the insertion search
+    from empty routes, placing the most constrained task first, ends with nothing; appending to each route in turn
+    (the repair's last stage) finds a plan, no better than the optimum."""
+    from planner.heuristic import _NEVER, Timing  # noqa: PLC0415
+    from planner.repair import BUDGET, _Search, complete  # noqa: PLC0415
+    from planner.solve import make_instance  # noqa: PLC0415
+
+    problem, objective, method, _, alpha = _instance(188)
+    best = _optimum(188)
+    tm = Timing(make_instance(problem, Settings(objective=objective, fuzzy=method, alpha=alpha)))
+    tasks = [(j, k) for j in range(tm.n) for k in (0, 1, 2)]
+    assert all(tm.planned[x] for x in tasks)
+    assert _Search(tm, _NEVER, BUDGET).run([[] for _ in range(tm.w)], tasks) is None
+    routes = complete(tm, [[] for _ in range(tm.w)])
+    assert routes is not None and sorted(x for r in routes for x in r) == tasks
+    assert tm.evaluate(tuple(map(tuple, routes))).makespan_objective >= best.primary - 1e-9
 
 
 def _one_target_two_vehicles(seed: int, endurance=None) -> Problem:
