@@ -8,7 +8,8 @@ On the seeded per-vehicle instances of benchmarks/planner.py (same generator), t
 formulation) runs first: its proven bound (its optimum when it proves one) is the reference of the instance. Each
 planner then plans it; printed per size and planner: the median and largest gap (objective - bound) / objective,
 the median and largest wall seconds of planner.solve, how many instances it planned with a plan validate_plan
-accepts (valid / instances) and on how many it found the proven optimum (within 1e-6). The baselines' own
+accepts (valid / instances), on how many it found the proven optimum (within 1e-6) and on how many its own
+construction left tasks out that its repair (planner.repair) then placed. The baselines' own
 seconds exclude the MILP's (their `solver.seconds`; the bound is the one shared run). Timing never fails
 anything: these are figures, with the load average printed beside them.
 
@@ -26,6 +27,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import logging
 import os
 import signal
 import statistics
@@ -49,14 +51,32 @@ DEFAULT_SIZES = "2x3,3x4,5x8,8x12,10x15"
 RUN_TIMEOUT_S = 900.0  # wall seconds: an `avops run` this long is stuck (killed whole, counted as exit -1)
 
 
+class _Repairs(logging.Handler):
+    """Counts planner.repair's completions (its 'placed' records)."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.INFO)
+        self.count = 0
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.count += "placed" in record.getMessage()
+
+
+REPAIRS = _Repairs()
+logging.getLogger("planner.repair").addHandler(REPAIRS)
+logging.getLogger("planner.repair").setLevel(logging.INFO)
+
+
 def run_one(problem: Problem, planner: str, solver: str, limit: float, seed: int):
-    """(wall seconds, objective or None, valid, plan's bound or None) of one plan."""
+    """(wall seconds, objective or None, valid, plan's bound or None, repaired) of one plan."""
     start = time.perf_counter()
+    before = REPAIRS.count
     try:
         plan = solve(problem, Settings(planner=planner, solver=solver, time_limit_s=limit, seed=seed))
     except InfeasibleError:
-        return time.perf_counter() - start, None, False, None
-    return time.perf_counter() - start, plan.objective, validate_plan(problem, plan) == [], plan.solver.bound
+        return time.perf_counter() - start, None, False, None, False
+    return (time.perf_counter() - start, plan.objective, validate_plan(problem, plan) == [], plan.solver.bound,
+            REPAIRS.count > before)
 
 
 def run_scenario(text: str, planner: str, workdir: Path, speedup: float) -> tuple[int, dict, float]:
@@ -174,15 +194,16 @@ def main(argv: list[str] | None = None) -> None:
             problem = Problem.from_table(random_table(seed, n, w))
             ref = None
             for planner in planners:
-                secs, obj, valid, bound = run_one(problem, planner, args.solver, args.time_limit, seed)
+                secs, obj, valid, bound, repaired = run_one(problem, planner, args.solver, args.time_limit, seed)
                 if planner == "milp":
                     ref = (obj, bound)  # the MILP's plan and proven bound
                 gap = None if obj is None or ref[1] is None else max(0.0, obj - ref[1]) / obj
                 optimum = obj is not None and ref[0] is not None and ref[1] is not None and \
                     abs(ref[0] - ref[1]) <= 1e-6 * abs(ref[0]) and obj <= ref[0] * (1 + 1e-6)
-                runs[planner].append((secs, obj, valid, gap, optimum))
+                runs[planner].append((secs, obj, valid, gap, optimum, repaired))
                 print(f"  {n}x{w} seed {seed} {planner}: {secs:.2f} s, J={obj}, valid {valid}, gap "
-                      f"{'-' if gap is None else f'{100 * gap:.2f} %'}; load {os.getloadavg()[0]:.1f}",
+                      f"{'-' if gap is None else f'{100 * gap:.2f} %'}{', repaired' if repaired else ''}; load "
+                      f"{os.getloadavg()[0]:.1f}",
                       file=sys.stderr, flush=True)
         for planner in planners:
             r = runs[planner]
@@ -191,11 +212,12 @@ def main(argv: list[str] | None = None) -> None:
             rows.append((f"{n}x{w}", planner,
                          "-" if not gaps else f"{100 * statistics.median(gaps):.2f} / {100 * max(gaps):.2f} %",
                          f"{statistics.median(secs):.2f} / {max(secs):.2f}",
-                         f"{sum(1 for x in r if x[2])}/{len(r)}", f"{sum(1 for x in r if x[4])}/{len(r)}"))
+                         f"{sum(1 for x in r if x[2])}/{len(r)}", f"{sum(1 for x in r if x[4])}/{len(r)}",
+                         "-" if planner == "milp" else f"{sum(1 for x in r if x[5])}/{len(r)}"))
     print()
     print("| n x w | planner | gap to the MILP's bound, median / max | seconds, median / max | valid plans "
-          "| optimum found |")
-    print("|---|---|---|---|---|---|")
+          "| optimum found | repaired |")
+    print("|---|---|---|---|---|---|---|")
     for row in rows:
         print("| " + " | ".join(row) + " |")
     print(f"load average at the end: {os.getloadavg()[0]:.1f}")

@@ -23,7 +23,11 @@ baseline's own kind.
 
 from __future__ import annotations
 
+import logging
+
 from planner.heuristic import _NEVER, _UNCOVERED, Timing, _Deadline, _key
+
+log = logging.getLogger(__name__)
 
 Route = list[tuple[int, int]]
 # Schedules each stage may try: the brute-force instances' hardest repair (tests/test_planners.py) tries 302 in
@@ -46,15 +50,28 @@ def complete(tm: Timing, routes: list[Route], deadline: _Deadline = _NEVER,
               [[x for x in r if x[0] not in short] for r in routes],
               [[] for _ in routes]]
     seen = []
-    for start in stages:
+    tried = 0
+    for stage, start in enumerate(stages, 1):
         if start in seen or tm.evaluate(_key(start)) is None:
             continue
         seen.append(start)
         have = {x for r in start for x in r}
-        found = _Search(tm, deadline, budget).run(start, [x for x in planned if x not in have])
+        search = _Search(tm, deadline, budget)
+        found = search.run(start, [x for x in planned if x not in have])
+        tried += budget - max(search.left, 0)
         if found is not None or deadline.over():
-            return found
-    return _Search(tm, deadline, budget).run(stages[-1], planned, exhaustive=True)
+            return _told(found, stage, tried, len(planned) - len(held))
+    search = _Search(tm, deadline, budget)
+    found = search.run(stages[-1], planned, exhaustive=True)
+    return _told(found, 4, tried + budget - max(search.left, 0), len(planned) - len(held))
+
+
+def _told(found: list[Route] | None, stage: int, tried: int, missing: int) -> list[Route] | None:
+    if found is None:
+        log.info("repair: no completion of the %d missing task(s) (%d schedules tried)", missing, tried)
+    else:
+        log.info("repair: %d missing task(s) placed at stage %d of 4 (%d schedules tried)", missing, stage, tried)
+    return found
 
 
 class _Search:
