@@ -99,6 +99,10 @@ def check_start(name: str, mission: VehicleMission, home_alt_m: float, start_alt
 
 SLOW_TELEMETRY_FACTOR = 4  # MISSION_CURRENT and SYSTEM_TIME come this many times less often than positions
 MAX_DRAIN_READS = 50  # reads of every link per poll while they still bring messages (a backlog of seconds is a few)
+#: Wall seconds a poll of the flight loop goes on reading a backlog: the executive must look at its vehicles between.
+#: Read until none had more, a poll took seconds on a loaded machine (speedup 20, 9 vehicles, 2 runs on 2 cores), and
+#: the executive, looking once per poll, held and paced 70 simulated seconds late: verifies flown before their attacks.
+DRAIN_BUDGET_S = 0.05
 
 
 class EventKind(str, enum.Enum):
@@ -417,13 +421,14 @@ class Dispatcher:
 
     # ---------------------------------------------------------------- reading
 
-    def poll(self, timeout_s: float = 0.0) -> list[TaskEvent]:
-        """Read every link (waiting at most `timeout_s`) until none has more, update states; return the events
-        since the last call."""
-        # a backlog (after a replan, or on a busy machine) is read whole: what is waiting happened before now
+    def poll(self, timeout_s: float = 0.0, budget_s: float = DRAIN_BUDGET_S) -> list[TaskEvent]:
+        """Read every link (waiting at most `timeout_s`), then again while they bring more and `budget_s` wall
+        seconds last (`math.inf`: until none has more, what a caller that must know the present asks for),
+        update states; return the events since the last call."""
         read = self._pump(timeout_s)
+        deadline = time.monotonic() + budget_s
         for _ in range(MAX_DRAIN_READS):
-            if not read:
+            if not read or time.monotonic() >= deadline:
                 break
             read = self._pump(0.0)
         out = list(self._events)

@@ -334,8 +334,9 @@ class Executive:
 
     # ------------------------------------------------------------------ the loop
 
-    def step(self, timeout_s: float = 0.05) -> list[str]:
-        """Poll every link once, handle events, holds and losses. Returns vehicles newly lost."""
+    def step(self, timeout_s: float = 0.05, catch_up: bool = False) -> list[str]:
+        """Poll every link, handle events, holds and losses. Returns vehicles newly lost. `catch_up` reads every
+        backlog whole first (after a replan, whose decisions need the present: a vehicle killed meanwhile)."""
         newly_lost: list[str] = []
         started = time.monotonic()
         if started - self._last_step_wall_s > 1.0:
@@ -343,7 +344,7 @@ class Executive:
             self._listen_from_s = started
         self._last_step_wall_s = started
         try:
-            events = self.dispatcher.poll(timeout_s)
+            events = self.dispatcher.poll(timeout_s, math.inf) if catch_up else self.dispatcher.poll(timeout_s)
         except DispatchError as exc:
             # a link closed by its peer: the vehicle behind it is gone
             events = []
@@ -636,28 +637,31 @@ class Executive:
         # at idle) loiters rather than flies its task early, and high.
         gs = st.groundspeed_m_s if math.isfinite(st.groundspeed_m_s) and st.groundspeed_m_s > 1.0 else cruise
         air = st.airspeed_m_s if math.isfinite(st.airspeed_m_s) and st.airspeed_m_s > 1.0 else gs
-        # the way left, in metres over the ground: `remaining` is timed at the airspeed asked for, not the one flown.
-        # An aircraft still faster than asked turns at the speed it has (it slows down slower than it turns), on
-        # a wider circle than the one asked for: a c172p reversing after its classify, slowed to 35 m/s from 49,
-        # was timed 1.7 km from its attack on the 35 m/s circle, held for a 4 s "deficit", and flew 2.9 km: 10 s late
+        # the way left, in metres over the ground: `remaining` is timed at the airspeed asked for, not the one flown
         path_m = remaining * max(1.0, flying + gs - air)
+        floor = self.min_airspeed_m_s.get(name, air)
+        earliest_s = now + slowest_arrival_s(path_m, air, gs - air, floor, self.decel_m_s2)
+        # That bounds the arrival from below, as a predecessor's hold needs (before it, a task is a precedence
+        # break). The window is only a goal, and a hold for it costs a loop: it is judged on the way the aircraft
+        # will fly, which, still faster than asked, turns on the wider circle of the speed it has (it slows down
+        # slower than it turns). A c172p reversing after its classify, slowed to 35 m/s from 49, was timed 1.7 km
+        # from its attack on the 35 m/s circle, held for a 4 s "deficit" and flew 2.9 km: 10 s late.
+        likely_s = earliest_s
         perf = self.performance.get(name)
         if perf is not None and air > flying + 1.0:
             as_flown_s = self._remaining_s(name, st, item, command_m_s=air / perf.airspeed_ratio)
-            if as_flown_s is not None:
-                path_m = max(path_m, as_flown_s * gs)
-        floor = self.min_airspeed_m_s.get(name, air)
-        earliest_s = now + slowest_arrival_s(path_m, air, gs - air, floor, self.decel_m_s2)
+            if as_flown_s is not None and as_flown_s * gs > path_m:
+                likely_s = now + slowest_arrival_s(as_flown_s * gs, air, gs - air, floor, self.decel_m_s2)
         # a held vehicle is released with a margin, so that it can still be paced (to the predecessor's time plus
         # the pace margins) and a wobble of its estimate does not hold it again close in, where a loiter makes
         # it miss the point and loop (a T-6 held 700 m out: 140 s late)
         margin_s = RELEASE_MARGIN_S + PACE_MARGIN_FRACTION * remaining if track.holding is not None else 0.0
         early_for_predecessor = blocked and (ready_s is None or earliest_s < ready_s + self.guard_margin_s + margin_s)
-        early_for_window = window_floor_s is not None and earliest_s < window_floor_s + margin_s
+        early_for_window = window_floor_s is not None and likely_s < window_floor_s + margin_s
         early = early_for_predecessor or early_for_window
         if track.holding is None and early and path_m <= self.hold_distance_m.get(name, 1500.0):
             if not early_for_predecessor:
-                why = f"ahead of its window: earliest arrival {earliest_s:.1f} s, window {window_floor_s:.1f} s on, {path_m:.0f} m out"
+                why = f"ahead of its window: earliest arrival {likely_s:.1f} s, window {window_floor_s:.1f} s on, {path_m:.0f} m out"
             elif ready_s is None:
                 why = f"waiting for the {TASK_ORDER[TASK_ORDER.index(role.task) - 1]} of {role.target}"
             else:

@@ -545,7 +545,7 @@ class Run:
         ex = self.executive
         assert ex is not None and self.dispatcher is not None and self.recorder is not None
         # what the links already hold happened before now: the plan must start from it (a busy machine reads late)
-        for name in ex.step(0.0):
+        for name in ex.step(0.0, catch_up=True):
             reason += f"; {name} lost ({ex.tracks[name].lost_reason})"
         now = self.mission_time_s()
         self._on_log("warning", f"replanning at {now:.1f} s: {reason}", now)
@@ -617,7 +617,7 @@ class Run:
             return
         # what happened while the planner worked (a task flown, a vehicle expended or lost before its straight-on
         # took hold) makes this plan one of a fleet that is no more: plan again from what is now known
-        lost_meanwhile = ex.step(0.0)
+        lost_meanwhile = ex.step(0.0, catch_up=True)
         changed = [k for k in pending if ex.status[k].done_time_s is not None], sorted(set(live) - set(ex.live_vehicles()))
         if (changed[0] or changed[1]) and stale_replans < MAX_STALE_REPLANS:
             what = [f"{t} {k} done" for t, k in changed[0]] + [f"{n} no longer flying" for n in changed[1]]
@@ -654,7 +654,7 @@ class Run:
                          "flies straight on", self.mission_time_s())
         # events read during the uploads are about the old missions: they are handled before the new plan is
         # adopted (at least once, also when the replan is late)
-        lost_meanwhile += ex.step(0.0)
+        lost_meanwhile += ex.step(0.0, catch_up=True)
         while self.mission_time_s() < start_s:
             lost_meanwhile += ex.step(0.01)
         plan["clock_s"] = start_s
