@@ -269,7 +269,7 @@ def plan_routes(inst, settings, deadline: float | None):
     paths = auction.run(max_rounds=4 * len(auction.tasks) + 10)
     ev = auction.tm.evaluate(_key(paths))
     left = [t for t in auction.tasks if t not in auction.win]
-    if ev is not None and (ev.cost >= _UNCOVERED or left):
+    if ev is None or ev.cost >= _UNCOVERED or left:
         repaired = complete(auction.tm, [list(p) for p in paths], _Deadline(wall=auction.deadline))
         if repaired is not None:
             paths, left = repaired, []

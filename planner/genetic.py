@@ -7,14 +7,16 @@ planned task; the m-th gene of a target is its m-th planned task, so every order
 tasks in precedence order, and each vehicle's path is its genes in chromosome order. All paths are then
 subsequences of one order that precedence follows, so their earliest schedule has no cyclic wait: precedence and
 separation hold by construction. A gene whose vehicle cannot take the task (an attack already ends its path, it
-classified the target it would verify, no arc in the table) passes to the next vehicle that can (repair);
-endurance broken anyway makes the chromosome unfit. Fitness is the objective (planner.heuristic.Timing). Search:
-POPULATION chromosomes drawn from the seed, tournament selection of 2, order crossover of the genes (a segment of
-one parent, the rest in the other's order), mutation swapping two genes or changing a gene's vehicle, ELITE kept;
-it stops after PATIENCE generations without a gain, GENERATIONS in all, or the time limit. When no chromosome is
-fit (on a tight endurance a random population can hold none, and then selection has nothing to prefer), the
-fittest chromosome's genes are placed in order while they keep a schedule and the rest inserted with backtracking
-(planner.repair). Deterministic for a given seed (no clock in its choices; the time limit only stops it).
+classified the target it would verify, no arc in the table) passes to the next vehicle that can (repair). Fitness
+is the objective (planner.heuristic.Timing), feasibility first: when the paths break the endurance, the genes are
+placed again each only where the paths keep a schedule, those that fit nowhere left out, and the chromosome costs
+_UNCOVERED per task left out on top (without that grading, on a tight endurance a random population can hold no
+fit chromosome and selection has nothing to prefer). Search: POPULATION chromosomes drawn from the seed,
+tournament selection of 2, order crossover of the genes (a segment of one parent, the rest in the other's order),
+mutation swapping two genes or changing a gene's vehicle, ELITE kept; it stops after PATIENCE generations without
+a gain, GENERATIONS in all, or the time limit. When the fittest still leaves tasks out, its paths are completed by
+insertion with backtracking (planner.repair). Deterministic for a given seed (no clock in its choices; the time
+limit only stops it).
 """
 
 from __future__ import annotations
@@ -47,37 +49,38 @@ class _Decoder:
         self.todo = {j: [k for k in (0, 1, 2) if tm.planned[j, k]] for j in range(tm.n)}
         self.cache: dict[tuple[Gene, ...], tuple[float, tuple]] = {}
 
-    def decode(self, genes: tuple[Gene, ...], timed: bool = False) -> tuple[float, tuple]:
-        """(cost, paths) of `genes`; cost inf when unfit. `timed`: a gene is placed only where the paths keep a
-        schedule, and decoding stops at the first that fits nowhere (an unfit chromosome's paths are then the
-        schedulable part the repair starts from)."""
-        if not timed and genes in self.cache:
+    def decode(self, genes: tuple[Gene, ...]) -> tuple[float, tuple]:
+        """(cost, paths) of `genes`. Each gene goes to its vehicle or the next one whose route can take the task; when
+        the paths then have no schedule (endurance) or a gene fits no route, they are decoded again placing each gene
+        only where the paths keep a schedule and leaving out a gene that fits nowhere: such an unfit chromosome
+        costs its plan's objective plus _UNCOVERED per task left out (feasibility first: selection prefers fewer
+        left out), and its paths are the schedulable part the repair starts from."""
+        if genes in self.cache:
             return self.cache[genes]
-        tm = self.tm
-        paths: list[list[tuple[int, int]]] = [[] for _ in range(tm.w)]
-        seen = {j: 0 for j in self.todo}
-        cost = math.inf
-        for j, v in genes:
-            task = (j, self.todo[j][seen[j]])
-            seen[j] += 1
-            for u in [(v + i) % tm.w for i in range(tm.w)]:
-                if tm.offsets(u, tuple(paths[u] + [task])) is not None and \
-                        (not timed or tm.evaluate(_key(paths[:u] + [paths[u] + [task]] + paths[u + 1:])) is not None):
-                    paths[u].append(task)
-                    break
-            else:
-                break  # no vehicle can take it: unfit
-        else:
-            ev = tm.evaluate(_key(paths))
-            if ev is not None:
-                cost = ev.cost
-        out = (cost, _key(paths))
-        if timed:
-            return out
+        out = self._place(genes, timed=False) or self._place(genes, timed=True)
         if len(self.cache) > 100_000:
             self.cache.clear()
         self.cache[genes] = out
         return out
+
+    def _place(self, genes: tuple[Gene, ...], timed: bool) -> tuple[float, tuple] | None:
+        tm = self.tm
+        paths: list[list[tuple[int, int]]] = [[] for _ in range(tm.w)]
+        seen = {j: 0 for j in self.todo}
+        for j, v in genes:
+            task = (j, self.todo[j][seen[j]])
+            seen[j] += 1
+            for u in [(v + i) % tm.w for i in range(tm.w)]:
+                grown = paths[u] + [task]
+                if tm.offsets(u, tuple(grown)) is not None and \
+                        (not timed or tm.evaluate(_key(paths[:u] + [grown] + paths[u + 1:])) is not None):
+                    paths[u] = grown
+                    break
+            else:
+                if not timed:
+                    return None
+        ev = tm.evaluate(_key(paths))
+        return None if ev is None else (ev.cost, _key(paths))
 
 
 def _crossover(a: tuple[Gene, ...], b: tuple[Gene, ...], rng: np.random.Generator) -> tuple[Gene, ...]:
@@ -150,7 +153,7 @@ def plan_routes(inst, settings, deadline: float | None):
             idle += 1
     paths = dec.decode(best_c)[1]
     if not best_f < _UNCOVERED:
-        repaired = complete(tm, [list(p) for p in dec.decode(best_c, timed=True)[1]], _Deadline(wall=stop))
+        repaired = complete(tm, [list(p) for p in paths], _Deadline(wall=stop))
         if repaired is None:
             raise InfeasibleError("the genetic planner found no plan: no chromosome decoded to routes with a schedule "
                                   "within the endurance, and the repair's search found no completion")

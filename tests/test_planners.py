@@ -85,7 +85,7 @@ def test_baselines_are_valid_and_never_beat_the_brute_force(planner: str) -> Non
     outcomes = [_check(seed, planner) for seed in range(16)]
     assert outcomes.count("infeasible") == 3
     assert outcomes.count("missed") == 0
-    assert outcomes.count("optimal") >= {"greedy": 6, "local-search": 12, "auction": 6, "genetic": 11}[planner]
+    assert outcomes.count("optimal") >= {"greedy": 6, "local-search": 12, "auction": 6, "genetic": 12}[planner]
 
 
 @pytest.mark.slow
@@ -101,14 +101,14 @@ def test_baselines_on_the_200_brute_force_instances() -> None:
     for planner, counts in found.items():
         assert counts["infeasible"] == 48 and counts["missed"] == 0, (planner, counts)
         assert counts["optimal"] + counts["worse"] == 152
-    optimal = {"greedy": 76, "local-search": 134, "auction": 86, "genetic": 135}
+    optimal = {"greedy": 76, "local-search": 134, "auction": 86, "genetic": 138}
     assert all(found[p]["optimal"] >= optimal[p] for p in BASELINES), found
 
 
 # The brute-force instances each construction misses on its own (tests/test_planner_fast's seeds; local-search
-# starts from greedy's plan, so it misses greedy's): tight endurances with 1-9 plans, or (auction) CBBA's committed
+# starts from greedy's plan, so it misses greedy's): tight endurances with 2-9 plans, or (auction) CBBA's committed
 # paths leaving a verification no place with a schedule.
-MISSED_ALONE = {"greedy": (12, 137, 197), "auction": (24, 89, 109, 119, 122), "genetic": (7, 16, 137, 188)}
+MISSED_ALONE = {"greedy": (12, 137, 197), "auction": (24, 89, 109, 119, 122)}
 
 
 @pytest.mark.parametrize("planner", sorted(MISSED_ALONE))
@@ -121,6 +121,15 @@ def test_the_repair_plans_what_the_construction_misses(planner: str, monkeypatch
             m.setattr(module, "complete", lambda *args, **kwargs: None)
             assert _check(seed, planner) == "missed", seed
         assert _check(seed, planner) in ("optimal", "worse"), seed
+
+
+def test_the_genetic_search_alone_plans_the_tight_instances(monkeypatch) -> None:
+    """Tight endurances with 1-7 plans, where a random population holds no fit chromosome (instance 7: one plan):
+    the feasibility-first fitness (tasks left out, then the objective) leads the GA to a plan with its repair off."""
+    import planner.genetic  # noqa: PLC0415
+
+    monkeypatch.setattr(planner.genetic, "complete", lambda *args, **kwargs: None)
+    assert [_check(seed, "genetic") for seed in (7, 16, 137, 188)] == ["optimal"] * 4
 
 
 def test_the_repairs_last_stage_reaches_what_insertion_misses() -> None:
