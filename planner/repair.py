@@ -30,8 +30,10 @@ from planner.heuristic import _NEVER, _UNCOVERED, Timing, _Deadline, _key
 log = logging.getLogger(__name__)
 
 Route = list[tuple[int, int]]
-# Schedules each stage may try: the brute-force instances' hardest repair (tests/test_planners.py) tries 302 in
-# all; one insertion pass from empty routes of benchmarks/planner.py's 10 x 15 seed 0 tries 7 664 (0.4 s).
+# Schedules each stage may try. Measured: a brute-force instance's repair (tests/test_planners.py) tries at most 89
+# (instance 188 from empty routes: 300 with the last stage); one insertion pass from empty routes of
+# benchmarks/planner.py's 10 x 15 seed 0 tries 7 664 (0.4 s); where no plan exists and the counts do not prove it
+# (5 x 8 with a short endurance), the stages spend their budgets: 1.3-3.8 s wall at load ~2.
 BUDGET = 60_000
 
 
