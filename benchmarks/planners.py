@@ -1,7 +1,7 @@
 """Benchmark: what optimality buys — each planner's objective gap to the MILP's proven bound, its time, its validity.
 
     python benchmarks/planners.py [--sizes 2x3,3x4,5x8,8x12,10x15] [--seeds 3] [--planners milp,greedy,...]
-                                  [--time-limit 60] [--solver cbc]
+                                  [--time-limit 60] [--solver cbc] [--endurance-factor F]
     python benchmarks/planners.py --executed 10 [--first-seed 0] [--speedup 20] [--planners ...]
 
 On the seeded per-vehicle instances of benchmarks/planner.py (same generator), the MILP (`--planner milp`, fast
@@ -9,7 +9,9 @@ formulation) runs first: its proven bound (its optimum when it proves one) is th
 planner then plans it; printed per size and planner: the median and largest gap (objective - bound) / objective,
 the median and largest wall seconds of planner.solve, how many instances it planned with a plan validate_plan
 accepts (valid / instances), on how many it found the proven optimum (within 1e-6) and on how many its own
-construction left tasks out that its repair (planner.repair) then placed. The baselines' own
+construction left tasks out that its repair (planner.repair) then placed. `--endurance-factor F` gives each
+instance a common endurance, F times the makespan of the MILP's plan without one (solved first, off the clock):
+the tight endurances where the baselines' constructions leave tasks out. The baselines' own
 seconds exclude the MILP's (their `solver.seconds`; the bound is the one shared run). Timing never fails
 anything: these are figures, with the load average printed beside them.
 
@@ -169,6 +171,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--planners", default=",".join(p.value for p in Planner), help="comma-separated planners")
     ap.add_argument("--time-limit", type=float, default=60.0, help="wall seconds per plan (the whole solve)")
     ap.add_argument("--solver", default="cbc", help="the MILP's solver: cbc, highs, bonmin")
+    ap.add_argument("--endurance-factor", type=float, default=None, metavar="F",
+                    help="a common endurance: F x the makespan of the MILP's plan without one")
     ap.add_argument("--executed", type=int, default=0, metavar="N",
                     help="instead: avops run of N generated scenarios with each planner (executed makespans)")
     ap.add_argument("--first-seed", type=int, default=0, help="--executed: the first generated seed")
@@ -184,14 +188,19 @@ def main(argv: list[str] | None = None) -> None:
         return
 
     print(f"# planners benchmark: {args.seeds} seeded per-vehicle instances per size (benchmarks/planner.py's), "
-          f"time limit {args.time_limit:g} s per plan, MILP solver {args.solver}; cores: {os.cpu_count()}, load "
-          f"average {os.getloadavg()[0]:.1f}", flush=True)
+          f"time limit {args.time_limit:g} s per plan, MILP solver {args.solver}"
+          + ("" if args.endurance_factor is None else f", endurance {args.endurance_factor:g} x the MILP's makespan "
+             "without one") + f"; cores: {os.cpu_count()}, load average {os.getloadavg()[0]:.1f}", flush=True)
     solve(Problem.from_table(random_table(0, 2, 3)), Settings())  # imports and first-call set-up, off the clock
     rows = []
     for n, w in sizes:
         runs: dict[str, list] = {p: [] for p in planners}
         for seed in range(args.seeds):
-            problem = Problem.from_table(random_table(seed, n, w))
+            table = random_table(seed, n, w)
+            if args.endurance_factor is not None:
+                free = solve(Problem.from_table(table), Settings(solver=args.solver, time_limit_s=args.time_limit))
+                table = dict(table, endurance=round(args.endurance_factor * free.makespan, 2))
+            problem = Problem.from_table(table)
             ref = None
             for planner in planners:
                 secs, obj, valid, bound, repaired = run_one(problem, planner, args.solver, args.time_limit, seed)
