@@ -35,6 +35,9 @@ Route = list[tuple[int, int]]
 # benchmarks/planner.py's 10 x 15 seed 0 tries 7 664 (0.4 s); where no plan exists and the counts do not prove it
 # (5 x 8 with a short endurance), the stages spend their budgets: 1.3-3.8 s wall at load ~2.
 BUDGET = 60_000
+# The search from empty routes may try ten times more: benchmarks/planners.py's 8 x 12 seed 2 with endurance 1.1 x
+# (--endurance-factor 1.1) needs 418 475 (18 s wall, load ~2), where the partial plans' stages fail fast.
+FROM_EMPTY_BUDGET = 10 * BUDGET
 
 
 class _Out(Exception):
@@ -44,7 +47,8 @@ class _Out(Exception):
 def complete(tm: Timing, routes: list[Route], deadline: _Deadline = _NEVER,
              budget: int = BUDGET) -> list[Route] | None:
     """`routes` (one visit sequence per vehicle, with a schedule) with every planned task they miss inserted; the
-    stages above in turn; None when none completes within `budget` schedules each (or the deadline passes)."""
+    stages above in turn; None when none completes within `budget` schedules each (ten times that from empty
+    routes) or the deadline passes."""
     planned = [(j, k) for j in range(tm.n) for k in (0, 1, 2) if tm.planned[j, k]]
     held = {x for r in routes for x in r}
     short = {j for j, k in planned if (j, k) not in held}
@@ -58,9 +62,10 @@ def complete(tm: Timing, routes: list[Route], deadline: _Deadline = _NEVER,
             continue
         seen.append(start)
         have = {x for r in start for x in r}
-        search = _Search(tm, deadline, budget)
+        allowed = budget if any(start) else FROM_EMPTY_BUDGET * budget // BUDGET
+        search = _Search(tm, deadline, allowed)
         found = search.run(start, [x for x in planned if x not in have])
-        tried += budget - max(search.left, 0)
+        tried += allowed - max(search.left, 0)
         if found is not None or deadline.over():
             return _told(found, stage, tried, len(planned) - len(held))
     search = _Search(tm, deadline, budget)
