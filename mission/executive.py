@@ -666,7 +666,6 @@ class Executive:
                 why = f"waiting for the {TASK_ORDER[TASK_ORDER.index(role.task) - 1]} of {role.target}"
             else:
                 why = f"waiting for {ready_s:.1f} s (predecessor + separation); earliest arrival {earliest_s:.1f} s, {path_m:.0f} m out"
-            perf = self.performance.get(name)
             # clear of the target by the loiter circle, a turn and a margin (a T-6 held 1.9 km out, nose away, on
             # its 1.4 km circle passed 600 m from the target and looped at release: +63 s)
             clearance_m = HOLD_CLEARANCE_M + (perf.loiter_radius_m + perf.turn_radius_m if perf is not None else 0.0)
