@@ -122,6 +122,27 @@ def test_flags_have_one_form_everywhere(capsys: pytest.CaptureFixture, monkeypat
     assert forms["--method"][("run",)][0] == forms["--method"][("times",)][0] == "model|simulate"
 
 
+ARGUMENT_LINE = re.compile(r"^  ([A-Z][A-Z_]*) <([^>]+)>(\.\.\.)?(?:\s|$)")
+
+
+def test_arguments_are_tagged_with_their_kind(capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every argument shows its kind as an option does (`<path>`, `<str>`), a variadic one followed by `...`: import's
+    `FILES <path>...`, not typer's Python type `<list[Path]>`."""
+    monkeypatch.setenv("COLUMNS", "80")
+    paths = commands()
+    tags: dict[tuple[tuple[str, ...], str], str] = {}
+    for path, text in helps(capsys).items():
+        section = text.split("\nArguments:\n", 1)[1].split("\n\n", 1)[0] if "\nArguments:\n" in text else ""
+        for line in section.splitlines():
+            m = ARGUMENT_LINE.match(line)
+            if m:
+                tags[path, m.group(1)] = m.group(2) + (m.group(3) or "")
+    assert set(tags) == {(path, param.metavar) for path, cmd in paths.items() for param in cmd.params
+                         if param.param_type_name == "argument"}
+    assert tags[("import",), "FILES"] == "path..." and tags[("aircraft",), "NAME"] == "str"
+    assert {tag for (path, _), tag in tags.items() if path != ("import",)} <= {"path", "str"}, tags
+
+
 def test_bare_avops_prints_help_and_version_prints_version(capsys: pytest.CaptureFixture) -> None:
     code, out, err = run_cli(capsys)
     assert code == 0 and out.startswith("Usage: avops [OPTIONS] COMMAND") and "Commands:" in out and not err

@@ -6,10 +6,11 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Optional
+from typing import Any, Optional
 
 import typer
 from rich.console import Console
+from typer.core import TyperCommand
 
 from logs.files import atomic_write, check_output
 from mission import qgc
@@ -105,7 +106,18 @@ def export_command(
             console.print(f"{path}: {len(vm.items)} items")
 
 
-@app.command("import")
+class _PathsCommand(TyperCommand):
+    """A command whose variadic argument takes paths: help shows `FILES <path>...` as an option's tag reads (typer
+    tags a list argument with its Python type, `<list[Path]>`)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        for param in self.params:
+            if param.param_type_name == "argument" and param.nargs != 1:
+                param.display_type_rich = lambda ctx: "<path>..."  # type: ignore[method-assign]
+
+
+@app.command("import", cls=_PathsCommand)
 def import_command(
     files: list[Path] = typer.Argument(..., metavar="FILES", help="QGroundControl .plan or WPL 110 .waypoints files (one vehicle each, named by file stem)."),
     out: Path = typer.Option(..., "--out", help="avops mission JSON to write (what `avops dispatch` uploads)."),
