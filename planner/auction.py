@@ -39,12 +39,10 @@ from __future__ import annotations
 import math
 import time
 
-from planner.errors import InfeasibleError
+from planner.errors import InfeasibleError, NoPlanInTimeError
 from planner.heuristic import _UNCOVERED, Timing, _Deadline, _key
-from planner.problem import Task
 from planner.repair import complete
-from planner.settings import Objective
-from planner.solve import NoPlanInTimeError
+from planner.vocabulary import Objective, Task
 
 Path = list[tuple[int, int]]
 # A bid must beat the winning one by this (relative) to take the task: rounding never makes two vehicles trade.

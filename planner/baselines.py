@@ -22,9 +22,10 @@ from planner.bounds import combinatorial_bound
 from planner.errors import InfeasibleError
 from planner.plan import Plan
 from planner.problem import Problem
-from planner.settings import Objective, Planner, Settings
+from planner.settings import Settings
 from planner.solve import (NoPlanInTimeError, Progress, infeasibility_reasons, make_instance, objective_notes,
                            relative_gap, routes_plan, solve)
+from planner.vocabulary import Objective, Planner
 
 log = logging.getLogger(__name__)
 

@@ -9,7 +9,7 @@ import math
 import numpy as np
 
 from planner.heuristic import Timing
-from planner.problem import Task
+from planner.vocabulary import Task
 
 C, A, V = int(Task.CLASSIFY), int(Task.ATTACK), int(Task.VERIFY)
 

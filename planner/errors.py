@@ -17,3 +17,7 @@ class InfeasibleError(PlannerError):
     """Raised when no plan exists (or none was found in the time limit); the message says why."""
 
     exit_code = 1
+
+
+class NoPlanInTimeError(InfeasibleError):
+    """Raised when the time limit struck before the solver found any plan (exit code 1)."""

@@ -28,9 +28,8 @@ import numpy as np
 
 from planner.errors import InfeasibleError
 from planner.heuristic import _UNCOVERED, Timing, _Deadline, _key
-from planner.problem import Task
 from planner.repair import complete
-from planner.settings import Objective
+from planner.vocabulary import Objective, Task
 
 POPULATION = 30
 GENERATIONS = 400

@@ -19,12 +19,10 @@ import math
 
 import numpy as np
 
-from planner.errors import InfeasibleError
+from planner.errors import InfeasibleError, NoPlanInTimeError
 from planner.heuristic import _NEVER, _UNCOVERED, Timing, _Deadline, _insert, _key
-from planner.problem import Task
 from planner.repair import complete
-from planner.settings import Objective
-from planner.solve import NoPlanInTimeError
+from planner.vocabulary import Objective, Task
 
 ATTEMPTS = 6
 # The order a target's tasks are inserted in, per attempt: classify, attack, verify first (planner.heuristic's).

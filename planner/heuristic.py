@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.problem import Task
+from planner.vocabulary import Task
 
 log = logging.getLogger(__name__)
 

@@ -15,8 +15,7 @@ import math
 from planner import greedy
 from planner.errors import InfeasibleError
 from planner.heuristic import incumbent
-from planner.problem import Task
-from planner.settings import Objective
+from planner.vocabulary import Objective, Task
 
 PATIENCE = 30
 BUDGET_S = 10.0  # CPU seconds without a time limit

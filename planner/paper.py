@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner.milp import Milp
-from planner.problem import Task
 from planner.settings import Settings
+from planner.vocabulary import Task
 
 NAME = "paper"
 

@@ -8,7 +8,6 @@ import logging
 import math
 import tomllib
 from dataclasses import dataclass, field
-from enum import IntEnum
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -16,6 +15,8 @@ from typing import Any
 import numpy as np
 
 from planner.errors import TableError
+from planner.plan import DoneTask
+from planner.vocabulary import TASK_LABELS, Task
 
 log = logging.getLogger(__name__)
 
@@ -26,35 +27,6 @@ TIME_TOO_LARGE = "a time below 1e12 (larger times are beyond what the MILP tells
 MAX_PROBLEMS = 20  # problems listed in one TableError; the rest are counted
 TOP_KEYS = ("targets", "vehicles", "separation", "task_weight", "endurance", "flight_time", "by_vehicle",
             "done", "clock_s", "meta")
-
-
-class Task(IntEnum):
-    """The three tasks every target needs, in the order they must happen."""
-
-    CLASSIFY = 0
-    ATTACK = 1
-    VERIFY = 2
-
-    @property
-    def label(self) -> str:
-        return self.name.lower()
-
-    @classmethod
-    def from_label(cls, label: str) -> "Task":
-        return cls[label.upper()]
-
-
-TASK_LABELS = tuple(t.label for t in Task)
-
-
-@dataclass(frozen=True)
-class DoneTask:
-    """A task already performed (replanning tables): 0-based target and vehicle (None if gone), time <= 0."""
-
-    target: int
-    task: Task
-    vehicle: int | None
-    time: float
 
 
 @dataclass(frozen=True, eq=False)

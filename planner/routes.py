@@ -36,8 +36,8 @@ import numpy as np
 from planner.bounds import TaskBounds, min_arcs_in
 from planner.heuristic import Timing
 from planner.milp import Milp
-from planner.problem import Task
-from planner.settings import Objective, Settings
+from planner.settings import Settings
+from planner.vocabulary import Objective, Task
 
 log = logging.getLogger(__name__)
 

@@ -4,42 +4,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import Enum
 
 from planner.errors import PlannerError
-
-
-class Objective(str, Enum):
-    """What the plan optimises (FORMULATION.md "Objectives")."""
-
-    MAKESPAN = "makespan"
-    FLIGHT_TIME = "flight-time"
-    SURVIVORS = "survivors"
-
-
-class Solver(str, Enum):
-    """MILP solvers reached through CasADi."""
-
-    CBC = "cbc"
-    HIGHS = "highs"
-    BONMIN = "bonmin"
-
-
-class FuzzyMethod(str, Enum):
-    """How triangular times enter the crisp MILP (FORMULATION.md "Fuzzy times")."""
-
-    EXPECTED = "expected"
-    ROBUST = "robust"
-
-
-class Planner(str, Enum):
-    """Who makes the plan: the MILP (proven optimal) or a baseline heuristic (planner.baselines)."""
-
-    MILP = "milp"
-    LOCAL_SEARCH = "local-search"
-    GREEDY = "greedy"
-    AUCTION = "auction"
-    GENETIC = "genetic"
+from planner.vocabulary import FuzzyMethod, Objective, Planner, Solver
 
 
 class SettingsError(PlannerError):

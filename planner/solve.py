@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import difflib
 import importlib
-import importlib.util
 import logging
 import math
 import time
@@ -41,14 +40,15 @@ from typing import Callable
 import numpy as np
 
 from planner.bounds import combinatorial_bound
-from planner.errors import InfeasibleError, PlannerError
+from planner.errors import InfeasibleError, NoPlanInTimeError, PlannerError
 from planner.fuzzy import cut_high, cut_low, expected
 from planner.heuristic import incumbent
 from planner.milp import Milp, MilpResult, solve_milp
-from planner.plan import (Departure, ModelSize, Plan, PlannedTask, PlanStatus, Route, RouteEnd, SolverReport, Visit,
-                          validate_plan)
-from planner.problem import Problem, Task
-from planner.settings import FuzzyMethod, Objective, Planner, Settings, SettingsError
+from planner.plan import Departure, ModelSize, Plan, PlannedTask, PlanStatus, Route, RouteEnd, SolverReport, Visit
+from planner.problem import Problem
+from planner.settings import Settings, SettingsError
+from planner.validate import validate_plan
+from planner.vocabulary import Formulation, FuzzyMethod, Objective, Planner, Task
 
 log = logging.getLogger(__name__)
 
@@ -137,18 +137,17 @@ def _lazy(module: str) -> Builder:
     return builder
 
 
-# name -> builder. "fast" (issue 7, planner/routes.py) registers itself here when that module exists.
-FORMULATIONS: dict[str, Builder] = {"paper": _lazy("planner.paper")}
-if importlib.util.find_spec("planner.routes") is not None:
-    FORMULATIONS["fast"] = _lazy("planner.routes")
+# formulation -> builder (planner/paper.py, planner/routes.py); keyed by str-valued members, so a name looks one up
+FORMULATIONS: dict[Formulation, Builder] = {Formulation.PAPER: _lazy("planner.paper"), Formulation.FAST: _lazy("planner.routes")}
 
 
 def formulation(name: str) -> Builder:
     """The builder registered as `name`; SettingsError (exit 2) with a suggestion otherwise."""
     if name not in FORMULATIONS:
-        close = difflib.get_close_matches(name, FORMULATIONS, n=1)
+        names = [f.value for f in FORMULATIONS]
+        close = difflib.get_close_matches(name, names, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise SettingsError(f"formulation: expected one of {', '.join(FORMULATIONS)}, found {name!r}{hint}")
+        raise SettingsError(f"formulation: expected one of {', '.join(names)}, found {name!r}{hint}")
     return FORMULATIONS[name]
 
 
@@ -734,10 +733,6 @@ def _finish(inst: Instance, settings: Settings, model: Model, routes: Routes, st
     if problems:
         raise PlannerError(f"formulation {model.name!r} produced an invalid plan: " + "; ".join(problems[:5]))
     return plan
-
-
-class NoPlanInTimeError(InfeasibleError):
-    """Raised when the time limit struck before the solver found any plan (exit code 1)."""
 
 
 def _run(model: Model, objective: str, settings: Settings, limit: float | None,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import enum
 import json
 import math
 from pathlib import Path
@@ -17,11 +16,7 @@ from logs import limits
 from logs.files import atomic_write, check_output, require_regular
 from mission.cliapp import app, check_number
 from mission.items import meta_names
-from planner import FORMULATIONS, Objective, Plan, Problem, Progress, Settings, solve
-from planner.settings import FuzzyMethod, Planner, Solver
-
-# --formulation's choices, listed in the help as every other flag's (the planner's registry of formulations)
-Formulation = enum.Enum("Formulation", {name.upper(): name for name in FORMULATIONS}, type=str)
+from planner import Formulation, FuzzyMethod, Objective, Plan, Planner, Problem, Progress, Settings, Solver, solve
 
 
 def _alphas(text: str) -> list[float]:
