@@ -29,12 +29,8 @@ def test_the_example_is_the_demos_layout() -> None:
 
 
 @pytest.mark.slow
-def test_every_topic_of_the_layout_is_in_a_demo_run(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
-    from mission.run import RunOptions, run_scenario
-
-    out = tmp_path / "demo.mcap"
-    result = run_scenario(ROOT / "examples" / "demo.toml", RunOptions(out_path=out, seed=3, speedup=40.0, progress=False))
-    assert result.exit_code in (0, 1)
+def test_every_topic_of_the_layout_is_in_a_demo_run(demo_mcap: Path, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    out = demo_mcap
     channels = {c.topic for c in open_log(out).info().channels}
     layout = json.loads(EXAMPLE.read_text())
     assert layout_topics(layout) - channels == set()

@@ -1,5 +1,5 @@
 """Pins the pictures of a run as the matplotlib Figures logs.plot draws (lanes, markers, legend entries), not only
-their files: a hand-made run with a loss, a replan, a hold, an expended attacker and a vehicle in the sink."""
+their files: a hand-made run with a loss, a replan, a hold, an expended attacker and a vehicle in the sink, and the demo's."""
 
 from __future__ import annotations
 
@@ -13,7 +13,10 @@ from logs.events import run_events
 from logs.plot import events_of, gantt_figure, map_figure, plot_run, profile_figure
 from logs.reader import load_run
 from logs.report import build_report
+from mission.scenario import load_scenario
 from run_fixture import EXPENDED_S, HOLD_S, LOST_S, SINK, TARGET, record_run
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -128,3 +131,68 @@ def test_profile_says_amsl_and_stops_a_line_where_its_vehicle_ended(run) -> None
 def test_plot_run_writes_the_three_pictures(run, tmp_path: Path) -> None:
     plots = plot_run(run, tmp_path)
     assert all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in plots.paths)
+
+
+@pytest.mark.slow
+def test_the_demos_pictures_show_its_vehicles_tasks_routes_and_ends(demo_mcap: Path) -> None:
+    """The Figures of a real run, the demo's (README's pictures): a lane per vehicle, each done task where the log's /tasks
+    says, an arrow wherever a target's next task falls to another vehicle, the attackers' lanes and lines ending when
+    their state first says terminated, the sink vehicles' loiter, each route as /routes records it, the legends."""
+    from logs.reader import open_log
+
+    run = load_run(demo_mcap)
+    scen = load_scenario(ROOT / "examples" / "demo.toml")
+    names = sorted(v.name for v in scen.vehicles)
+    done = {(m.data["target"], m.data["task"]): (m.data["vehicle"], m.data["executed_s"])
+            for m in open_log(demo_mcap).messages() if m.topic == "/tasks" and m.data["event"] == "done"}
+    assert done  # a loaded machine may leave a task undone (exit 1): the pictures show what was done
+    terminated = {name: next(s["time_s"] for s in run.states[name] if s.get("terminated")) for name in names
+                  if any(s.get("terminated") for s in run.states[name])}
+    attackers = {vehicle for (_, task), (vehicle, _) in done.items() if task == "attack"}
+    assert set(terminated) == attackers
+    report, events = build_report(run), events_of(run)
+
+    fig = gantt_figure(run, report, events)
+    ax = fig.axes[0]
+    assert [t.get_text() for t in ax.get_yticklabels()] == names
+    found = _by_gid(fig)
+    markers = {g: (m[0].get_marker(), m[0].get_xdata()[0], m[0].get_ydata()[0]) for g, m in found.items() if g.startswith("task:")}
+    shape = {"classify": "o", "attack": "^", "verify": "s"}
+    assert markers == {f"task:{t}:{k}": (shape[k], time_s, names.index(v)) for (t, k), (v, time_s) in done.items()}
+    chains = {t.name: [k for k in ("classify", "attack", "verify") if (t.name, k) in done] for t in scen.targets}
+    arrows = {g for g in found if g.startswith("arrow:")}
+    assert arrows == {f"arrow:{t}:{a}>{b}" for t, chain in chains.items() for a, b in zip(chain, chain[1:]) if done[t, a][0] != done[t, b][0]}
+    assert arrows  # the demo hands each target from vehicle to vehicle
+    for name in names:
+        (transit,) = found[f"lane:{name}:transit"]
+        if name in attackers:
+            assert transit.get_x() + transit.get_width() == pytest.approx(terminated[name], abs=1e-9) and f"lane:{name}:loiter" not in found
+        else:  # to the sink: its loiter there until the last fix
+            (loiter,) = found[f"lane:{name}:loiter"]
+            assert loiter.get_x() + loiter.get_width() == pytest.approx(run.tracks[name].time_s[-1], abs=1e-9)
+    assert not [g for g in found if g.startswith(("lost:", "replan:"))]
+    plt.close(fig)
+
+    fig, _ = map_figure(run, report, events)
+    found = _by_gid(fig)
+    assert {g for g in found if g.startswith("target:")} == {f"target:{t.name}" for t in scen.targets} and "sink" in found
+    routes = {f["properties"]["vehicle"]: f for f in run.routes[0]["features"] if f["properties"].get("vehicle")}
+    assert {g for g in found if g.startswith("plan:")} == {f"plan:r0:{name}" for name in routes}
+    first = min(scen.targets, key=lambda t: t.name).position
+    for name, feature in routes.items():
+        lon, lat = np.asarray(feature["geometry"]["coordinates"]).T
+        line = found[f"plan:r0:{name}"][0]
+        assert np.allclose(line.get_ydata(), (lat - first.lat_deg) * np.pi / 180 * 6371.0088, rtol=1e-9, atol=1e-9)
+    flown_s = {name: [t for t in run.tracks[name].time_s if t <= terminated[name]] for name in attackers}
+    for name in attackers:  # the flown line stops at the expenditure
+        assert len(found[f"flown:{name}"][0].get_xdata()) == len(flown_s[name]) < len(run.tracks[name].time_s)
+    legend = _legend(fig.axes[0])
+    assert legend == [*names, "flown", "plan r0", "classify", "attack", "verify", "target", "sink", *(["hold"] if events.holds else [])]
+    plt.close(fig)
+
+    fig = profile_figure(run, events)
+    found = _by_gid(fig)
+    for name in attackers:
+        assert max(found[f"alt:{name}"][0].get_xdata()) == flown_s[name][-1] and min(found[f"speed:{name}"][0].get_ydata()) > 0.0
+    assert _legend(fig.axes[0]) == names and _legend(fig.axes[1]) == names
+    plt.close(fig)
