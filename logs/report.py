@@ -10,6 +10,7 @@ from typing import Any
 
 from logs import topics
 from logs.reader import RunLog, Track
+from planner.vocabulary import Task
 
 EARTH_RADIUS_M = 6_371_008.8  # IUGG mean radius; a spherical Earth is ~0.5 % off, enough for a report
 # Executive and report read one clock; the slack only absorbs float rounding of sums of seconds.
@@ -259,7 +260,7 @@ def planned_tasks(run: RunLog) -> dict[tuple[str, str], _Planned]:
 def loss_times(run: RunLog, done: dict[tuple[str, str], dict[str, Any]]) -> dict[str, float]:
     """Vehicle -> when it was lost: a vehicle of one plan missing from the next (a replan names only the
     live vehicles) that had not done its attack; lost when its last fix was recorded."""
-    attacked = {e.get("vehicle") for (_, task), e in done.items() if task == topics.TaskName.ATTACK.value}
+    attacked = {e.get("vehicle") for (_, task), e in done.items() if task == Task.ATTACK.label}
     lost: dict[str, float] = {}
     for before, after in zip(run.plans, run.plans[1:]):
         for name in set(before["vehicle_names"]) - set(after["vehicle_names"]) - attacked:

@@ -9,6 +9,8 @@ from functools import lru_cache
 from importlib import resources
 from typing import Any, Mapping, Sequence
 
+from planner.vocabulary import TASK_LABELS
+
 # Versions the layout below; readers accept files of this version or lower.
 FORMAT_VERSION = "1"
 
@@ -41,15 +43,8 @@ class VehicleTopic(enum.Enum):
     MAVLINK = "mavlink"
 
 
-class TaskName(enum.Enum):
-    """The three tasks a target receives, in their precedence order."""
-
-    CLASSIFY = "classify"
-    ATTACK = "attack"
-    VERIFY = "verify"
-
-
-TASK_ORDER: tuple[str, ...] = tuple(t.value for t in TaskName)
+# the three tasks' labels in their precedence order, as /tasks and /routes write them (planner.vocabulary.Task)
+TASK_ORDER: tuple[str, ...] = TASK_LABELS
 
 
 class TaskEventKind(enum.Enum):

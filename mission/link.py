@@ -91,6 +91,7 @@ from pymavlink.dialects.v20.ardupilotmega import (  # noqa: F401
     MISSION_STATE_PAUSED, PLANE_MODE_AUTO, PLANE_MODE_RTL,
 )
 
+from logs.topics import Direction
 from mission.errors import MissionError
 
 log = logging.getLogger(__name__)
@@ -147,13 +148,6 @@ class Outcome(str, enum.Enum):
     DROPPED = "dropped"  # dropped by the simulated loss
     REJECTED = "rejected"  # unsigned or wrongly signed while signing is on
     BAD = "bad"  # not a MAVLink packet: bad CRC, bad length, unknown message id
-
-
-class Direction(str, enum.Enum):
-    """Which way a packet went."""
-
-    TX = "tx"
-    RX = "rx"
 
 
 @dataclasses.dataclass(frozen=True)

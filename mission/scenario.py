@@ -24,58 +24,21 @@ from typing import Annotated, Any, Literal, Union
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from dynamics import aircraft as registry
+from dynamics.errors import DynamicsInputError
+from dynamics.fdm import Turbulence
+from dynamics.flight_time import Environment, Method, TargetSite, VehicleStart, build_table
+from dynamics.geodesy import GeoPoint
+from dynamics.task_geometry import TaskHeights, takeoff_alt_m
 from logs import limits
 from logs.files import require_regular
 from mission.errors import ScenarioError
 from mission.paths import NAME_EXPECTED, NAME_RE
+from planner.vocabulary import FuzzyMethod, Objective, Planner, Solver
 
 
-class Objective(str, enum.Enum):
-    """The planner's objective (FORMULATION.md, Objectives)."""
-
-    MAKESPAN = "makespan"
-    FLIGHT_TIME = "flight-time"
-    SURVIVORS = "survivors"
-
-
-class Solver(str, enum.Enum):
-    """MILP solvers reached through CasADi."""
-
-    CBC = "cbc"
-    HIGHS = "highs"
-    BONMIN = "bonmin"
-
-
-class Fuzzy(str, enum.Enum):
-    """How the planner treats triangular times (FORMULATION.md, Fuzzy times)."""
-
-    EXPECTED = "expected"
-    ROBUST = "robust"
-
-
-class PlannerMethod(str, enum.Enum):
-    """Who plans: the MILP or a baseline (planner.Planner)."""
-
-    MILP = "milp"
-    LOCAL_SEARCH = "local-search"
-    GREEDY = "greedy"
-    AUCTION = "auction"
-    GENETIC = "genetic"
-
-
-class Method(str, enum.Enum):
-    """How flight times are estimated: characterised performance + Dubins, or JSBSim flights."""
-
-    MODEL = "model"
-    SIMULATE = "simulate"
-
-
-class TurbulenceLevel(str, enum.Enum):
-    """Turbulence intensity of the scenario's atmosphere (the values of dynamics.fdm.Turbulence)."""
-
-    NONE = "none"
-    LIGHT = "light"
-    MODERATE = "moderate"
+# the turbulence levels' name in mission/run.py (dynamics.fdm.Turbulence is the one definition)
+TurbulenceLevel = Turbulence
 
 
 class _Model(BaseModel):
@@ -130,9 +93,9 @@ class PlannerSection(_Model):
     solver: Solver = _enum_field(Solver.CBC)
     time_limit_s: Annotated[float, Field(gt=0.0)] = 60.0
     formulation: _NonEmpty | None = None
-    fuzzy: Fuzzy | None = _enum_field(None)
+    fuzzy: FuzzyMethod | None = _enum_field(None)
     alpha: Annotated[float, Field(ge=0.0, le=1.0)] | None = None
-    planner: PlannerMethod = _enum_field(PlannerMethod.MILP)
+    planner: Planner = _enum_field(Planner.MILP)
 
 
 class EnvironmentSection(_Model):
@@ -144,7 +107,7 @@ class EnvironmentSection(_Model):
 
     wind_speed_m_s: Annotated[float, Field(ge=0.0, le=25.0)] = 0.0
     wind_from_deg: Annotated[float, Field(ge=0.0, le=360.0)] = 0.0
-    turbulence: TurbulenceLevel = _enum_field(TurbulenceLevel.NONE)
+    turbulence: Turbulence = _enum_field(Turbulence.NONE)
     wind_speed_sd_m_s: Annotated[float, Field(ge=0.0, le=10.0)] = 1.0
     wind_from_sd_deg: Annotated[float, Field(ge=0.0, le=180.0)] = 15.0
     samples: Annotated[int, Field(ge=1, le=10000)] = 8
@@ -317,9 +280,6 @@ def _cross_problems(data: Any) -> list[tuple[str, str]]:
 
 def _aircraft_problem(name: str) -> str | None:
     """None if `name` is a registered aircraft, else 'expected one of ..., found ...' with a suggestion."""
-    from dynamics import aircraft as registry  # the registry lives in dynamics; imported when needed
-    from dynamics.errors import DynamicsInputError
-
     try:
         registry.get_aircraft(name)
     except DynamicsInputError as exc:
@@ -487,22 +447,16 @@ def scenario_to_toml(scenario: Scenario) -> str:
 # --- what the flight-time estimation takes ------------------------------------------------------
 
 
-def _geo(p: Position):  # type: ignore[no-untyped-def]
-    from dynamics.geodesy import GeoPoint
-
+def _geo(p: Position) -> GeoPoint:
     return GeoPoint(p.lat_deg, p.lon_deg, p.alt_m)
 
 
-def vehicle_starts(scenario: Scenario) -> list:
+def vehicle_starts(scenario: Scenario) -> list[VehicleStart]:
     """The scenario's vehicles as dynamics.flight_time.VehicleStart (slot = 1-based index).
 
     The mission clock of a vehicle on the ground starts when its takeoff is done, so its start is
     where the takeoff ends: over its home, at the takeoff altitude, on its heading.
     """
-    from dynamics.flight_time import VehicleStart
-    from dynamics.geodesy import GeoPoint
-    from dynamics.task_geometry import takeoff_alt_m
-
     def start(v: Vehicle) -> GeoPoint:
         p = v.position
         # the table knows no plan: its source row is at the lowest end of the takeoff, home + takeoff_agl_m
@@ -515,25 +469,19 @@ def vehicle_starts(scenario: Scenario) -> list:
     ]
 
 
-def target_sites(scenario: Scenario, targets: tuple[Target, ...] | None = None) -> list:
+def target_sites(scenario: Scenario, targets: tuple[Target, ...] | None = None) -> list[TargetSite]:
     """The scenario's targets (or `targets`) as dynamics.flight_time.TargetSite."""
-    from dynamics.flight_time import TargetSite
-
     return [TargetSite(t.name, _geo(t.position)) for t in (scenario.targets if targets is None else targets)]
 
 
-def environment_model(scenario: Scenario):  # type: ignore[no-untyped-def]
+def environment_model(scenario: Scenario) -> Environment:
     """The scenario's [environment] as dynamics.flight_time.Environment."""
-    from dynamics.flight_time import Environment
-
     e = scenario.environment
     return Environment(e.wind_speed_m_s, e.wind_from_deg % 360.0, e.turbulence.value, e.wind_speed_sd_m_s, e.wind_from_sd_deg)
 
 
-def task_heights(scenario: Scenario):  # type: ignore[no-untyped-def]
+def task_heights(scenario: Scenario) -> TaskHeights:
     """The scenario's [tasks] heights as dynamics.task_geometry.TaskHeights."""
-    from dynamics.task_geometry import TaskHeights
-
     return TaskHeights.of(scenario.tasks)
 
 
@@ -564,8 +512,6 @@ def flight_time_table(
     `targets` (TargetSite) replace the scenario's for a replanning table, with `done` and
     `clock_s` written as given. progress(done, total) is called as legs finish.
     """
-    from dynamics.flight_time import build_table
-
     env = scenario.environment
     n_samples = env.samples if samples is None else samples
     limits.check("samples", n_samples, "samples (--samples or environment.samples)")

@@ -20,10 +20,11 @@ import casadi as ca
 import numpy as np
 
 from planner.errors import PlannerError
+from planner.vocabulary import Solver
 
 log = logging.getLogger(__name__)
 
-SOLVERS = ("cbc", "highs", "bonmin")
+SOLVERS = tuple(s.value for s in Solver)
 
 
 @dataclass(frozen=True)

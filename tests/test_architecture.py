@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import ast
+import math
 import os
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -24,6 +27,17 @@ FORBIDDEN = {
     "dynamics": {"mission", "planner", "logs"},
     "logs": {"mission", "planner", "dynamics"},
 }
+# the only crossings of FORBIDDEN (issue 15 point 2): the planner's vocabulary is every package's, logs records
+# plans and places fixes with the one geodesy
+ALLOWED_CROSSINGS = {
+    "dynamics": {"planner.vocabulary"},
+    "logs": {"planner.vocabulary", "planner.plan", "dynamics.geodesy"},
+}
+# the modules every package may import: what they may import of the planner themselves
+VOCABULARY_IMPORTS = {
+    "planner/vocabulary.py": set(),
+    "planner/plan.py": {"planner.vocabulary", "planner.errors"},
+}
 
 
 def _imports(path: Path) -> set[str]:
@@ -41,14 +55,68 @@ def _sources() -> list[Path]:
     return [p for pkg in PACKAGES for p in sorted((ROOT / pkg).rglob("*.py"))]
 
 
+def _imported_modules(path: Path) -> list[tuple[int, str, str]]:
+    """(line, module, module.name) of every absolute import in `path` (`import a.b`: ('a.b', 'a.b'))."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            out.extend((node.lineno, alias.name, alias.name) for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.extend((node.lineno, node.module, f"{node.module}.{alias.name}") for alias in node.names)
+    return out
+
+
+def _crossings(path: Path, forbidden: set[str], allowed: set[str]) -> list[str]:
+    bad = []
+    where = _rel(path) if path.is_relative_to(ROOT) else path.name
+    for line, module, named in _imported_modules(path):
+        if module.split(".")[0] in forbidden and module not in allowed and named not in allowed:
+            bad.append(f"{where}:{line} imports {named}")
+    return bad
+
+
 def test_packages_import_one_way() -> None:
-    """planner, dynamics and logs never import mission; planner imports neither dynamics nor logs."""
+    """planner, dynamics and logs never import mission; planner imports neither dynamics nor logs; dynamics
+    imports of the planner only its vocabulary, logs only the vocabulary and the plan types, and of dynamics only
+    the geodesy."""
     bad = []
     for path in _sources():
         pkg = path.relative_to(ROOT).parts[0]
-        for name in _imports(path) & FORBIDDEN.get(pkg, set()):
-            bad.append(f"{path.relative_to(ROOT)} imports {name}")
+        bad += _crossings(path, FORBIDDEN.get(pkg, set()), ALLOWED_CROSSINGS.get(pkg, set()))
+    assert bad == [], "\n".join(bad)
+
+
+def test_the_import_rules_catch_each_wrong_crossing(tmp_path: Path) -> None:
+    """The allowances are exactly the vocabulary, the plan types and the geodesy: a crossing beside them is found."""
+    probe = tmp_path / "probe.py"
+    probe.write_text("from planner import vocabulary\nfrom planner.vocabulary import Task\nfrom planner.plan import Plan\n"
+                     "from planner import Plan\nimport planner.solve\nfrom dynamics.geodesy import GeoPoint\n"
+                     "from dynamics import fdm\nfrom mission.paths import NAME_RE\n", encoding="utf-8")
+    logs_bad = [b.split(" imports ")[1] for b in _crossings(probe, FORBIDDEN["logs"], ALLOWED_CROSSINGS["logs"])]
+    assert logs_bad == ["planner.Plan", "planner.solve", "dynamics.fdm", "mission.paths.NAME_RE"]
+    dynamics_bad = [b.split(" imports ")[1] for b in _crossings(probe, FORBIDDEN["dynamics"], ALLOWED_CROSSINGS["dynamics"])]
+    assert dynamics_bad == ["planner.plan.Plan", "planner.Plan", "planner.solve", "mission.paths.NAME_RE"]
+
+
+def test_the_vocabulary_and_plan_types_stand_alone() -> None:
+    """planner/vocabulary.py imports nothing of avops; planner/plan.py (the plan types) only the vocabulary and the
+    planner's errors: so dynamics and logs importing them load neither casadi nor the rest of the planner."""
+    bad = []
+    for rel, allowed in VOCABULARY_IMPORTS.items():
+        for line, module, _ in _imported_modules(ROOT / rel):
+            if module.split(".")[0] in PACKAGES and module not in allowed:
+                bad.append(f"{rel}:{line} imports {module}")
     assert bad == []
+
+
+def test_importing_planner_does_not_load_casadi() -> None:
+    """`import planner` (the vocabulary, plans, tables, settings) leaves casadi unloaded; planner.solve loads it,
+    and `planner.solve` stays the function however planner/solve.py is first imported."""
+    code = ("import sys, planner; assert 'casadi' not in sys.modules, 'import planner loaded casadi'; "
+            "from planner.solve import make_instance; import planner.solve as s; from planner import solve; "
+            "assert 'casadi' in sys.modules and callable(solve) and s is solve is planner.solve; "
+            "assert planner.make_instance is make_instance and planner.Model.__module__ == 'planner.solve'")
+    subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True, timeout=120)
 
 
 def test_domain_libraries_have_one_wrapper_each() -> None:
@@ -126,3 +194,103 @@ def test_the_flight_geometry_lives_in_one_module() -> None:
                     if isinstance(target, ast.Name) and re.search(r"ALT_TOLERANCE|ACCEPTANCE_RADIUS|TURN_RADIUS", target.id):
                         offenders.append(f"{rel}:{node.lineno} defines {target.id}")
     assert offenders == [], "\n".join(offenders)
+
+
+# where each word is defined (an enum repeated elsewhere is the other module's second definition)
+DEFINERS = ("planner/vocabulary.py", "planner/plan.py", "dynamics/fdm.py", "dynamics/flight_time.py", "logs/topics.py",
+            "mission/link.py")
+# second definitions still held by the lead's files, by dynamics/ (whose every change invalidates the cached
+# flight-time tables) and by files of logs/ other helpers hold: (module, name) -> the change that removes it.
+# Every other second definition fails.
+KNOWN_SECOND_DEFINITIONS = {
+    ("dynamics/task_geometry.py", "Task"): "lead's file: `from planner.vocabulary import Task` (its string values "
+                                           "become .label)",
+    ("mission/executive.py", "TASK_ORDER"): "lead's file: planner.vocabulary.TASK_LABELS",
+    ("dynamics/flight_time.py", "_TURBULENCE"): "dynamics/: Turbulence.parse (dynamics.fdm) instead of the tuple",
+    ("mission/items.py", "MavCmd"): "lead's file: link.MAV_CMD_* (pymavlink's dialect, re-exported by mission/link.py)",
+    ("mission/vehicle.py", "EARTH_A_M"): "lead's file: the local frame of dynamics.geodesy (LocalFrame)",
+    ("mission/vehicle.py", "EARTH_E2"): "lead's file: the local frame of dynamics.geodesy (LocalFrame)",
+    ("logs/report.py", "EARTH_RADIUS_M"): "a spherical distance for the report: dynamics.geodesy.inverse (logs may "
+                                          "import it) moves reported distances by up to 0.5 %, a change of output",
+    ("logs/events.py", "_EARTH_RADIUS_M"): "a spherical local projection for plots: dynamics.geodesy.LocalFrame "
+                                           "moves plotted points, a change of output",
+}
+GEODESY = "dynamics/geodesy.py"
+# WGS-84's semi-major axis, first eccentricity squared, inverse flattening; the mean Earth radius (IUGG)
+EARTH_CONSTANTS = (6378137.0, 6.69437999014e-3, 298.257223563, 6371000.0, 6371008.8)
+LINK = "mission/link.py"
+
+
+def _enums(tree: ast.AST) -> list[tuple[ast.ClassDef, frozenset[str], frozenset]]:
+    """(class, member names, member values) of every Enum subclass in `tree`."""
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ClassDef) and any("Enum" in ast.unparse(b) for b in node.bases):
+            members = [s for s in node.body if isinstance(s, ast.Assign) and len(s.targets) == 1
+                       and isinstance(s.targets[0], ast.Name) and s.targets[0].id.isupper()]
+            values = frozenset(s.value.value for s in members if isinstance(s.value, ast.Constant))
+            out.append((node, frozenset(s.targets[0].id for s in members), values))
+    return out
+
+
+def _string_collections(tree: ast.Module) -> list[tuple[str, int, frozenset[str]]]:
+    """(name, line, strings) of every module- or class-level tuple, list or set of string constants."""
+    out = []
+    for scope in [tree] + [n for n in ast.walk(tree) if isinstance(n, ast.ClassDef)]:
+        for node in scope.body:
+            target = node.targets[0] if isinstance(node, ast.Assign) and len(node.targets) == 1 else (
+                node.target if isinstance(node, ast.AnnAssign) else None)
+            value = node.value if isinstance(node, (ast.Assign, ast.AnnAssign)) else None
+            if isinstance(target, ast.Name) and isinstance(value, (ast.Tuple, ast.List, ast.Set)) and value.elts and all(
+                    isinstance(e, ast.Constant) and isinstance(e.value, str) for e in value.elts):
+                out.append((target.id, node.lineno, frozenset(e.value for e in value.elts)))
+    return out
+
+
+def _link_mav_cmds() -> set[str]:
+    tree = ast.parse((ROOT / LINK).read_text(encoding="utf-8"))
+    return {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module and "pymavlink" in n.module
+            for a in n.names if a.name.startswith("MAV_CMD_")}
+
+
+def _second_definitions() -> dict[tuple[str, str], str]:
+    """(module, name) -> what it defines again: an enum with another enum's members (names or values), a string
+    collection listing an enum's values or member names, a MAVLink command outside mission/link.py, an Earth
+    constant outside dynamics/geodesy.py."""
+    trees = {_rel(p): ast.parse(p.read_text(encoding="utf-8")) for p in _sources()}
+    enums = sorted(((rel, cls, names, values) for rel, tree in trees.items() for cls, names, values in _enums(tree)),
+                   key=lambda e: (e[0] not in DEFINERS, e[0]))
+    mav_cmds = _link_mav_cmds()
+    found: dict[tuple[str, str], str] = {}
+    for i, (rel, cls, names, values) in enumerate(enums):
+        for rel2, cls2, names2, values2 in enums[:i]:
+            if names == names2 or (len(values) > 1 and values == values2 and all(isinstance(v, str) for v in values)):
+                found[(rel, cls.name)] = f"enum {cls.name} repeats {rel2}'s {cls2.name}"
+        if rel != LINK and any(f"MAV_CMD_{n}" in mav_cmds for n in names):
+            found[(rel, cls.name)] = f"enum {cls.name} repeats MAVLink commands (link.MAV_CMD_*)"
+    for rel, tree in trees.items():
+        for name, line, strings in _string_collections(tree):
+            for rel2, cls2, names2, values2 in enums:
+                if len(strings) > 1 and strings in (values2, frozenset(n.lower() for n in names2)):
+                    found[(rel, name)] = f"{name} (line {line}) lists {rel2}'s {cls2.name}"
+        for node in ast.walk(tree):
+            if rel != LINK and isinstance(node, ast.Assign) and any(
+                    isinstance(t, ast.Name) and t.id.startswith("MAV_CMD_") for t in node.targets):
+                found[(rel, node.targets[0].id)] = "a MAVLink command outside mission/link.py"
+            if rel != GEODESY and isinstance(node, ast.Assign) and isinstance(node.value, ast.Constant) and any(
+                    isinstance(node.value.value, float) and math.isclose(node.value.value, c) for c in EARTH_CONSTANTS):
+                for t in node.targets:
+                    if isinstance(t, ast.Name):
+                        found[(rel, t.id)] = f"an Earth constant outside {GEODESY}"
+    return found
+
+
+def test_the_vocabulary_and_geodesy_are_defined_once() -> None:
+    """Each word (the tasks, objectives, solvers, fuzzy methods, planners, formulations, turbulence, methods, link
+    directions, MAVLink commands) and the Earth's figure is defined in one module; the others import it. The
+    second definitions still in the lead's files and in dynamics/ are listed with their fix, and no others exist."""
+    found = _second_definitions()
+    new = {k: v for k, v in found.items() if k not in KNOWN_SECOND_DEFINITIONS}
+    assert new == {}, "\n".join(f"{m}: {n}: {why}" for (m, n), why in new.items())
+    gone = sorted(set(KNOWN_SECOND_DEFINITIONS) - set(found))
+    assert gone == [], f"fixed: remove from KNOWN_SECOND_DEFINITIONS: {gone}"
