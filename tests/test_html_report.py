@@ -4,6 +4,7 @@ DevTools protocol) opens with no console error and no network request, every sec
 from __future__ import annotations
 
 import base64
+import contextlib
 import io
 import json
 import os
@@ -132,7 +133,8 @@ class DevTools:
                 url = next(t["webSocketDebuggerUrl"] for t in targets if t["type"] == "page")
         from websockets.sync.client import connect
 
-        self.ws = connect(url, max_size=None, open_timeout=10)
+        self.stack = contextlib.ExitStack()  # websockets >= 17.1 warns of a connection not entered as a context
+        self.ws = self.stack.enter_context(connect(url, max_size=None, open_timeout=10))
         self.events: list[dict] = []
         self.n = 0
 
@@ -151,7 +153,7 @@ class DevTools:
             self.events.append(json.loads(self.ws.recv(timeout=30)))
 
     def close(self) -> None:
-        self.ws.close()
+        self.stack.close()
         self.proc.terminate()
         self.proc.wait(timeout=20)
 
