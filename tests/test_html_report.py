@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import base64
 import contextlib
+import html
 import io
 import json
 import os
@@ -106,6 +107,39 @@ def test_the_map_marks_the_sink_the_loss_and_the_hold(tmp_path: Path) -> None:
     k = a.time_s.index(160.0)  # the hold began at 160 s
     north_km = (a.lat_deg[k] - TARGET[0]) * np.pi / 180 * 6371.0088
     assert ring.data_source.data["y"][0] == pytest.approx(north_km, rel=1e-9)
+
+
+def _table(text: str, css_class: str) -> list[list[str]]:
+    """The cells of the page's <table class=css_class>, row by row (header cells too)."""
+    table = re.search(rf'<table class="{css_class}">(.*?)</table>', text, re.S).group(1)
+    return [[html.unescape(c) for c in re.findall(r"<t[dh]>(.*?)</t[dh]>", row, re.S)] for row in re.findall(r"<tr[^>]*>(.*?)</tr>", table, re.S)]
+
+
+@pytest.mark.slow
+def test_the_task_table_gives_times_heights_and_inside_or_not(demo_mcap: Path, tmp_path: Path) -> None:
+    """The demo's page: a row per done task with its times, window and heights as the log's /tasks events say, inside or
+    not worked out here (l <= executed <= u; |executed alt - planned alt| <= the recorded tolerance); the summary's counts."""
+    from logs.reader import open_log
+
+    with pytest.raises(SystemExit) as info:
+        main(["logs", "report", str(demo_mcap), "--html", str(tmp_path / "demo.html")])
+    assert info.value.code in (0, 1)
+    text = (tmp_path / "demo.html").read_text(encoding="utf-8")
+    done = [m.data for m in open_log(demo_mcap).messages() if m.topic == "/tasks" and m.data["event"] == "done"]
+    header, *rows = _table(text, "tasks")
+    assert header == ["target", "task", "vehicle", "planned s", "window [l, m, u] s", "executed s", "error s", "inside window",
+                      "planned alt m", "executed alt m", "at its height"]
+    yes = {True: "yes", False: "no"}
+    want = {}
+    for d in done:
+        (l, m, u), t = d["planned_s"], d["executed_s"]
+        want[d["target"], d["task"]] = [d["target"], d["task"], d["vehicle"], f"{d['planned_time_s']:.1f}", f"[{l:.1f}, {m:.1f}, {u:.1f}]",
+                                        f"{t:.1f}", f"{t - d['planned_time_s']:.1f}", yes[l <= t <= u], f"{d['planned_alt_m']:.1f}",
+                                        f"{d['alt_m']:.1f}", yes[abs(d["alt_m"] - d["planned_alt_m"]) <= d["alt_tolerance_m"]]]
+    assert {tuple(r[:2]): r for r in rows} == want and len(rows) == len(done) > 0
+    summary = dict(_table(text, "summary"))
+    assert summary["tasks executed"] == f"{len(done)} of 6" and summary["replans"] == "0"
+    assert summary["makespan planned / executed, s"].endswith(f" / {max(d['executed_s'] for d in done):.1f}")
 
 
 def test_the_page_is_self_contained(page: Path) -> None:
