@@ -315,3 +315,73 @@ def plot_run(run: RunLog, out_dir: str | os.PathLike[str], report: Report | None
     _draw(gantt_figure(run, report, events), out / GANTT_PNG)
     _draw(profile_figure(run, events), out / PROFILE_PNG)
     return Plots(out / MAP_PNG, out / GANTT_PNG, out / PROFILE_PNG, extent)
+
+
+@dataclass(frozen=True)
+class TaskCoverage:
+    """One task ("<target> <task>") over a batch's completed runs: how many flew it, did it, did it inside [l, u]."""
+
+    task: str
+    runs: int
+    executed: int
+    inside: int
+
+
+def batch_figure(executed_s: list[float], planned_fuzzy_s: list[tuple[float, float, float]],
+                 coverage: list[TaskCoverage], completed: int, total: int) -> Figure:
+    """The Figure of a Monte-Carlo batch's summary.png: the completed runs' executed makespans (a histogram with
+    edged bars) against the planned makespan triangle(s) (a filled, thick curve on its own axis; the mean of the
+    memberships when the runs planned differently), and each task's window coverage; legends below the axes."""
+
+    def membership(x: np.ndarray, tri: tuple[float, float, float]) -> np.ndarray:
+        lo, mid, hi = tri
+        up = np.where(mid > lo, (x - lo) / max(mid - lo, 1e-9), (x >= mid).astype(float))
+        down = np.where(hi > mid, (hi - x) / max(hi - mid, 1e-9), (x <= mid).astype(float))
+        return np.clip(np.minimum(up, down), 0.0, 1.0)
+
+    fig = Figure(figsize=(12, 5.2))  # not pyplot's: nothing to close once written
+    ax1, ax2 = fig.subplots(1, 2)
+    executed, tris = list(executed_s), list(planned_fuzzy_s)
+    lo = min(executed + [t[0] for t in tris], default=0.0)
+    hi = max(executed + [t[2] for t in tris], default=1.0)
+    pad = max(1.0, 0.05 * (hi - lo))
+    handles = []
+    if executed:
+        *_, patches = ax1.hist(executed, bins=max(10, min(40, len(executed))), range=(lo - pad, hi + pad), color="tab:blue",
+                               alpha=0.75, edgecolor="black", linewidth=0.7, label=f"executed ({len(executed)} runs)")
+        handles.append(patches[0] if hasattr(patches, "__getitem__") else patches)
+        ax1.set_ylim(0.0, 1.3 * ax1.get_ylim()[1])  # headroom: the bars stay below the triangle's l, m, u labels
+    ax1.set_xlabel("makespan (mission s)")
+    ax1.set_ylabel("runs")
+    if tris:
+        twin = ax1.twinx()
+        x = np.linspace(lo - pad, hi + pad, 400)
+        same = len(set(tris)) == 1
+        y = membership(x, tris[0]) if same else np.mean([membership(x, t) for t in tris], axis=0)
+        label = "planned triangle" if same else f"planned triangles (mean of {len(tris)})"
+        twin.fill_between(x, y, color="tab:red", alpha=0.12, linewidth=0)
+        (curve,) = twin.plot(x, y, color="tab:red", linewidth=2.4, label=label)
+        handles.append(curve)
+        if same:
+            for v, name in zip(tris[0], ("l", "m", "u")):
+                twin.axvline(v, color="tab:red", linestyle=":", linewidth=1.0)
+                twin.text(v, 1.12, name, color="tab:red", ha="center", fontsize=9)
+        twin.set_ylim(0.0, 1.2)
+        twin.set_ylabel("membership of the planned makespan")
+    if handles:
+        ax1.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
+    ax1.set_title("executed makespan against the planned triangle", pad=18)
+    if coverage:
+        xs = np.arange(len(coverage))
+        ax2.bar(xs - 0.2, [c.executed / c.runs for c in coverage], width=0.4, color="tab:gray", edgecolor="black",
+                linewidth=0.6, label="executed")
+        ax2.bar(xs + 0.2, [c.inside / c.runs for c in coverage], width=0.4, color="tab:green", edgecolor="black",
+                linewidth=0.6, label="inside [l, u]")
+        ax2.set_xticks(xs, [c.task for c in coverage], rotation=45, ha="right")
+        ax2.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, frameon=False)
+    ax2.set_ylim(0.0, 1.05)
+    ax2.set_ylabel("fraction of completed runs")
+    ax2.set_title("coverage of the fuzzy windows per task", pad=24)
+    fig.suptitle(f"{completed} of {total} runs completed")
+    fig.tight_layout()
+    return fig

@@ -47,14 +47,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.figure import Figure
 
+from dynamics.fdm import Turbulence
 from logs import limits
 from logs.errors import LogsError
 from logs.files import atomic_open, atomic_write, check_output, require_regular
+from logs.plot import TaskCoverage, batch_figure
 from logs.reader import load_run, open_log
 from logs.report import build_report
 from mission.errors import MissionError
-from mission.scenario import Scenario, TurbulenceLevel, load_scenario
+from mission.scenario import Scenario, load_scenario
 
 log = logging.getLogger(__name__)
 
@@ -156,7 +159,7 @@ def draw_variation(scenario: Scenario, seed: int, vary: frozenset[Vary]) -> Vari
     span = min(WIND_SPEED_MAX_M_S, max(2.0 * scenario.environment.wind_speed_m_s, WIND_SPEED_MIN_SPAN_M_S))
     speed = float(rng.uniform(0.0, span))
     direction = float(rng.uniform(0.0, 360.0))
-    levels = [t.value for t in TurbulenceLevel]
+    levels = [t.value for t in Turbulence]
     turbulence = levels[int(rng.integers(len(levels)))]
     loss = float(rng.uniform(0.0, LOSS_MAX))
     simulated = [v.name for v in scenario.vehicles if v.autopilot is None]
@@ -299,7 +302,7 @@ def run_child(job_path: str | os.PathLike[str]) -> int:
     scenario_path = Path(job["scenario"])
     # the turbulence override goes in as the scenario's enum (a str): mission.run may copy it into the scenario
     # model unvalidated and then read its `.value`
-    turbulence = None if var.turbulence is None else TurbulenceLevel(var.turbulence)
+    turbulence = None if var.turbulence is None else Turbulence(var.turbulence)
     opts = run_api.RunOptions(out_path=job["out"], seed=var.seed, speedup=job.get("speedup"), progress=False,
                               wind_speed_m_s=var.wind_speed_m_s, wind_from_deg=var.wind_from_deg, turbulence=turbulence,
                               loss=var.loss, table_cache=True, command_line=f"avops batch (seed {var.seed})")
@@ -466,88 +469,26 @@ def write_summaries(out_dir: Path, records: Sequence[RunRecord], dist: dict[str,
     write_plot(out_dir / "summary.png", records)
 
 
-def _membership(x: np.ndarray, tri: tuple[float, float, float]) -> np.ndarray:
-    lo, mid, hi = tri
-    up = np.where(mid > lo, (x - lo) / max(mid - lo, 1e-9), (x >= mid).astype(float))
-    down = np.where(hi > mid, (hi - x) / max(hi - mid, 1e-9), (x <= mid).astype(float))
-    return np.clip(np.minimum(up, down), 0.0, 1.0)
-
-
-def summary_figure(records: Sequence[RunRecord]) -> Any:
-    """The matplotlib Figure of summary.png: executed makespans (a histogram with edged bars) against the planned
-    makespan triangle(s) (a filled, thick curve on its own axis), and each task's window coverage; the legends sit
-    below the axes, never over the bars."""
-    import matplotlib  # noqa: PLC0415 - only batches that finish need it
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
+def summary_figure(records: Sequence[RunRecord]) -> Figure:
+    """The Figure of summary.png (logs.plot.batch_figure) from the completed runs: executed makespans, planned
+    triangles and each task's window coverage, tasks in the order the runs first report them."""
     done = [r for r in records if r.status is RunStatus.COMPLETED]
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(12, 5.2))
-    executed = [r.executed_makespan_s for r in done if r.executed_makespan_s is not None]
-    tris = [r.planned_makespan_fuzzy_s for r in done if r.planned_makespan_fuzzy_s is not None]
-    lo = min(executed + [t[0] for t in tris], default=0.0)
-    hi = max(executed + [t[2] for t in tris], default=1.0)
-    pad = max(1.0, 0.05 * (hi - lo))
-    handles = []
-    if executed:
-        *_, patches = ax1.hist(executed, bins=max(10, min(40, len(executed))), range=(lo - pad, hi + pad), color="tab:blue",
-                               alpha=0.75, edgecolor="black", linewidth=0.7, label=f"executed ({len(executed)} runs)")
-        handles.append(patches[0] if hasattr(patches, "__getitem__") else patches)
-        ax1.set_ylim(0.0, 1.3 * ax1.get_ylim()[1])  # headroom: the bars stay below the triangle's l, m, u labels
-    ax1.set_xlabel("makespan (mission s)")
-    ax1.set_ylabel("runs")
-    if tris:
-        twin = ax1.twinx()
-        x = np.linspace(lo - pad, hi + pad, 400)
-        same = len(set(tris)) == 1
-        y = _membership(x, tris[0]) if same else np.mean([_membership(x, t) for t in tris], axis=0)
-        label = "planned triangle" if same else f"planned triangles (mean of {len(tris)})"
-        twin.fill_between(x, y, color="tab:red", alpha=0.12, linewidth=0)
-        (curve,) = twin.plot(x, y, color="tab:red", linewidth=2.4, label=label)
-        handles.append(curve)
-        if same:
-            for v, name in zip(tris[0], ("l", "m", "u")):
-                twin.axvline(v, color="tab:red", linestyle=":", linewidth=1.0)
-                twin.text(v, 1.12, name, color="tab:red", ha="center", fontsize=9)
-        twin.set_ylim(0.0, 1.2)
-        twin.set_ylabel("membership of the planned makespan")
-    if handles:
-        ax1.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, frameon=False)
-    ax1.set_title("executed makespan against the planned triangle", pad=18)
     cover: dict[str, list[int]] = {}
     for r in done:
         for t in r.tasks:
-            key = f"{t['target']} {t['task']}"
-            n_in, n_done, n = cover.setdefault(key, [0, 0, 0])
-            cover[key] = [n_in + int(bool(t.get("inside_window"))), n_done + int(t.get("executed_s") is not None), n + 1]
-    if cover:
-        keys = list(cover)
-        xs = np.arange(len(keys))
-        ax2.bar(xs - 0.2, [cover[k][1] / cover[k][2] for k in keys], width=0.4, color="tab:gray", edgecolor="black", linewidth=0.6,
-                label="executed")
-        ax2.bar(xs + 0.2, [cover[k][0] / cover[k][2] for k in keys], width=0.4, color="tab:green", edgecolor="black", linewidth=0.6,
-                label="inside [l, u]")
-        ax2.set_xticks(xs, keys, rotation=45, ha="right")
-        ax2.legend(loc="lower center", bbox_to_anchor=(0.5, 1.0), ncol=2, frameon=False)
-    ax2.set_ylim(0.0, 1.05)
-    ax2.set_ylabel("fraction of completed runs")
-    ax2.set_title("coverage of the fuzzy windows per task", pad=24)
-    fig.suptitle(f"{len(done)} of {len(records)} runs completed")
-    fig.tight_layout()
-    return fig
+            n_in, n_done, n = cover.setdefault(f"{t['target']} {t['task']}", [0, 0, 0])
+            cover[f"{t['target']} {t['task']}"] = [n_in + int(bool(t.get("inside_window"))),
+                                                   n_done + int(t.get("executed_s") is not None), n + 1]
+    return batch_figure([r.executed_makespan_s for r in done if r.executed_makespan_s is not None],
+                        [r.planned_makespan_fuzzy_s for r in done if r.planned_makespan_fuzzy_s is not None],
+                        [TaskCoverage(task, n, n_done, n_in) for task, (n_in, n_done, n) in cover.items()],
+                        len(done), len(records))
 
 
 def write_plot(path: Path, records: Sequence[RunRecord]) -> None:
     """summary.png: `summary_figure` as a PNG."""
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    fig = summary_figure(records)
-    try:
-        with atomic_open(path, "wb") as f:
-            fig.savefig(f, format="png", dpi=100)
-    finally:
-        plt.close(fig)
+    with atomic_open(path, "wb") as f:
+        summary_figure(records).savefig(f, format="png", dpi=100)
 
 
 # ---------------------------------------------------------------------------------------------- the cluster
