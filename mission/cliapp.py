@@ -6,7 +6,9 @@ import enum
 import logging
 import math
 
+import click
 import typer
+from typer.core import TyperGroup
 
 # --speedup of run and batch: `avops vehicle` runs at 0.01x to 10000x, the scenario's [run] speedup up to 1000x
 SPEEDUP_RANGE = (0.01, 1000.0)
@@ -29,8 +31,17 @@ class AttackEndChoice(str, enum.Enum):
     LOITER = "loiter"
 
 
+class _RootGroup(TyperGroup):
+    """The `avops` group: --help lists the commands by name, as click does (typer lists them in the order their modules
+    happened to register them: export and import before dispatch, logs after vehicle)."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(super().list_commands(ctx))
+
+
 app = typer.Typer(
     name="avops",
+    cls=_RootGroup,
     help="avops: plan, fly and log classify/attack/verify missions of small fixed-wing fleets.",
     no_args_is_help=True,
     add_completion=False,

@@ -146,6 +146,9 @@ def test_arguments_are_tagged_with_their_kind(capsys: pytest.CaptureFixture, mon
 def test_bare_avops_prints_help_and_version_prints_version(capsys: pytest.CaptureFixture) -> None:
     code, out, err = run_cli(capsys)
     assert code == 0 and out.startswith("Usage: avops [OPTIONS] COMMAND") and "Commands:" in out and not err
+    listed = [line.split()[0] for line in out.split("Commands:\n", 1)[1].splitlines() if line.startswith("  ")]
+    # by name, as click lists commands (not in the order their modules registered); batch-run is batch's own, hidden
+    assert listed == sorted(set(COMMAND_MODULES) - {"batch-run"})
     code, out, _ = run_cli(capsys, "--version")
     assert (code, out) == (0, f"avops {version('avops')}\n")
 
