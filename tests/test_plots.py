@@ -3,6 +3,7 @@ their files: a hand-made run with a loss, a replan, a hold, an expended attacker
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import matplotlib.pyplot as plt
@@ -183,6 +184,9 @@ def test_the_demos_pictures_show_its_vehicles_tasks_routes_and_ends(demo_mcap: P
         lon, lat = np.asarray(feature["geometry"]["coordinates"]).T
         line = found[f"plan:r0:{name}"][0]
         assert np.allclose(line.get_ydata(), (lat - first.lat_deg) * np.pi / 180 * 6371.0088, rtol=1e-9, atol=1e-9)
+    layout_colors = json.loads((ROOT / "examples" / "foxglove-layout.json").read_text())["configById"]["map!fleet"]["topicColors"]
+    for name in names:  # the colours of the Foxglove layout's fixes and routes
+        assert found[f"flown:{name}"][0].get_color() == layout_colors[f"/vehicles/{name}/fix"]
     flown_s = {name: [t for t in run.tracks[name].time_s if t <= terminated[name]] for name in attackers}
     for name in attackers:  # the flown line stops at the expenditure
         assert len(found[f"flown:{name}"][0].get_xdata()) == len(flown_s[name]) < len(run.tracks[name].time_s)
