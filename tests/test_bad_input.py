@@ -332,13 +332,12 @@ def _scenario_commands(root: Path, s: Path) -> dict[str, list[Any]]:
         "run-default-out": ["run", s],
         "batch": ["batch", s, "--runs", "2", "--out", root / "out" / "b"],
         "batch-default-out": ["batch", s, "--runs", "2"],
-        "batch-plan-only": ["batch", s, "--plan-only", "--out", root / "out" / "g"],
         "export": ["export", plan, "--scenario", s, "--out", root / "out" / "missions"],
         "dispatch": ["dispatch", plan, "--scenario", s, "--vehicle", "uav1=tcp:127.0.0.1:9"],
     }
 
 
-SCENARIO_COMMANDS = ["times", "run", "run-default-out", "batch", "batch-default-out", "batch-plan-only", "export", "dispatch"]
+SCENARIO_COMMANDS = ["times", "run", "run-default-out", "batch", "batch-default-out", "export", "dispatch"]
 NAME_ESCAPES = [("issue14-scenario-absolute", {"name": "ABS/y"}, "name"),
                 ("issue14-vehicle-absolute", {"vehicles.0.name": "ABS/x"}, "vehicles[0].name"),
                 ("issue14-vehicle-up", {"vehicles.1.name": "../../x"}, "vehicles[1].name"),
@@ -476,9 +475,7 @@ def _flag_cases(root: Path) -> dict[str, tuple[list[Any], list[str]]]:
         "batch-retries-negative": (["batch", s, "--runs", "2", "--retries", "-1", "--out", out / "b"], ["--retries"]),
         "batch-seed-negative": (["batch", s, "--runs", "2", "--seed", "-1", "--out", out / "b"], ["--seed"]),
         "batch-speedup-1e9": (["batch", s, "--runs", "2", "--speedup", "1e9", "--out", out / "b"], ["--speedup"]),
-        "batch-time-limit-negative": (["batch", "--plan-only", "--time-limit", "-1", "--out", out / "g"], ["--time-limit"]),
         "batch-vary": (["batch", s, "--runs", "2", "--vary", "weather", "--out", out / "b"], ["--vary"]),
-        "batch-grid": (["batch", "--plan-only", "--grid", "targets=a..b", "--out", out / "g"], ["--grid"]),
         "batch-scheduler-and-workers": (["batch", s, "--runs", "2", "--scheduler", "tls://127.0.0.1:1", "--workers", "2", "--out", out / "b"], ["--workers"]),
         "batch-no-scenario": (["batch", "--runs", "2", "--out", out / "b"], ["SCENARIO"]),
         # dispatch (a mission JSON: nothing is connected before these are refused)

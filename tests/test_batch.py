@@ -1,4 +1,4 @@
-"""avops batch without flights: --vary/--grid parsing, seeded variations, resume detection, records from MCAPs, summaries, bad input."""
+"""avops batch without flights: --vary parsing, seeded variations, resume detection, records from MCAPs, summaries, bad input."""
 
 from __future__ import annotations
 
@@ -17,7 +17,6 @@ from logs.synthetic import SyntheticRun, make_run
 from mission import batch
 from mission.batch import RunRecord, RunStatus, Variation, Vary
 from mission.scenario import load_scenario
-from planner import Problem, Settings, solve
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "paper.toml"
@@ -60,22 +59,6 @@ def test_parse_vary_names_the_bad_word_and_suggests() -> None:
                        r"vehicle-failure, found 'vehicle_failure' \(did you mean 'vehicle-failure'\?\)") as info:
         batch.parse_vary("wind,vehicle_failure")
     assert info.value.exit_code == 2
-
-
-def test_parse_grid_ranges_and_errors() -> None:
-    """targets=N..M,vehicles=N..M (or a single N) give the inclusive ranges; anything else is exit 2 naming the part."""
-    g = batch.parse_grid("targets=3..6,vehicles=4..10")
-    assert g.targets == (3, 4, 5, 6) and g.vehicles == tuple(range(4, 11))
-    assert len(g.cells()) == 28 and g.cells()[0] == (3, 4) and g.cells()[-1] == (6, 10)
-    assert batch.parse_grid("vehicles=2, targets=1").cells() == [(1, 2)]
-    with pytest.raises(batch.BatchInputError, match=r"--grid: targets: expected 1 <= N <= M, found '6..3'"):
-        batch.parse_grid("targets=6..3,vehicles=4")
-    with pytest.raises(batch.BatchInputError, match=r"--grid: vehicles: expected N or N\.\.M \(integers\), found 'a..b'"):
-        batch.parse_grid("targets=3,vehicles=a..b")
-    with pytest.raises(batch.BatchInputError, match=r"found no vehicles in 'targets=3'"):
-        batch.parse_grid("targets=3")
-    with pytest.raises(batch.BatchInputError, match=r"expected targets=N..M,vehicles=N..M, found 'uavs=3'"):
-        batch.parse_grid("targets=3,uavs=3")
 
 
 def test_variation_depends_on_the_seed_only_and_draws_within_bounds() -> None:
@@ -194,27 +177,13 @@ def test_resume_refuses_a_directory_of_another_batch(recorded: Path, tmp_path: P
     assert (tmp_path / "run-0.mcap").read_bytes() == recorded.read_bytes()
 
 
-def test_generated_tables_are_valid_and_seeded() -> None:
-    """Generated grid instances are valid per-vehicle fuzzy tables, the same for the same arguments; a cell times planner.solve."""
-    t = batch.generated_table(4, 2, 3)
-    assert t == batch.generated_table(4, 2, 3) and t != batch.generated_table(5, 2, 3)
-    problem = Problem.from_table(t, source="generated")
-    assert problem.n_targets == 2 and problem.n_vehicles == 3 and problem.is_fuzzy
-    cell = batch.time_cell(1, 2, [0, 1], {"time_limit_s": 30.0})
-    assert cell["statuses"] == ["optimal", "optimal"] and len(cell["seconds"]) == 2
-    direct = solve(Problem.from_table(batch.generated_table(1, 1, 2)), Settings(time_limit_s=30.0))
-    assert cell["objectives"][1] == pytest.approx(direct.objective)
-    assert batch.time_cell(2, 2, [0], {})["statuses"] == ["infeasible"]  # two attacks expend both vehicles: no verify
-
-
 @pytest.mark.parametrize(("args", "message"), [
     (["batch", "examples/paper.toml", "--runs", "0"], "UsageError: --runs: expected an integer >= 1, found 0"),
     (["batch", "examples/paper.toml", "--runs", "2", "--vary", "gusts"], "BatchInputError: --vary: expected a comma-separated subset"),
     (["batch", "examples/paper.toml"], "BatchInputError: --runs: expected a number of runs >= 1, found none"),
-    (["batch", "--runs", "2"], "BatchInputError: SCENARIO: expected a scenario TOML (or --plan-only), found none"),
+    (["batch", "--runs", "2"], "BatchInputError: SCENARIO: expected a scenario TOML, found none"),
     (["batch", "examples/paper.toml", "--runs", "2", "--scheduler", "localhost"], "BatchInputError: --scheduler: expected an address like tls://HOST:8786, found 'localhost'"),
     (["batch", "examples/paper.toml", "--runs", "2", "--scheduler", "tcp://127.0.0.1:1", "--workers", "2"], "BatchInputError: --workers: sizes the LocalCluster only"),
-    (["batch", "--plan-only", "--grid", "targets=3..6"], "BatchInputError: --grid: expected targets=N..M,vehicles=N..M, found no vehicles"),
     (["batch", "examples/nope.toml", "--runs", "2"], "nope.toml"),
 ])
 def test_bad_input_exits_2_with_the_reason(args: list[str], message: str, tmp_path: Path) -> None:

@@ -1,4 +1,4 @@
-"""avops batch flying real runs on Dask: a 4-run batch, 1 vs 2 workers, an external scheduler and worker, a killed run, resume, Ctrl-C, the planner grid."""
+"""avops batch flying real runs on Dask: a 4-run batch, 1 vs 2 workers, an external scheduler and worker, a killed run, resume, Ctrl-C."""
 
 from __future__ import annotations
 
@@ -207,20 +207,3 @@ def test_interrupt_stops_every_process_it_started(tmp_path: Path) -> None:
             proc.communicate()
     assert proc.returncode == 130, stderr[-3000:]
     assert _gone(started, 15) == []
-
-
-def test_plan_only_grid_times_the_planner_on_dask(tmp_path: Path) -> None:
-    """--plan-only over targets=1..2, vehicles=2..3: each cell one Dask task; objectives equal planning in this process."""
-    proc = subprocess.run(_cmd("--plan-only", "--grid", "targets=1..2,vehicles=2..3", "--runs", "2", "--workers", "2",
-                               "--time-limit", "30", "--json", "--out", str(tmp_path / "grid")),
-                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    cells = json.loads(proc.stdout)["cells"]
-    assert [(c["targets"], c["vehicles"]) for c in cells] == [(1, 2), (1, 3), (2, 2), (2, 3)]
-    assert [c["statuses"] for c in cells] == [["optimal"] * 2, ["optimal"] * 2, ["infeasible"] * 2, ["optimal"] * 2]
-    for c in cells:
-        here = batch.time_cell(c["targets"], c["vehicles"], c["seeds"], {"time_limit_s": 30.0})
-        assert c["objectives"] == pytest.approx(here["objectives"]) if None not in here["objectives"] else c["objectives"] == here["objectives"]
-        assert len(c["seconds"]) == 2 and c["max_s"] >= c["median_s"] >= 0
-    csv_rows = (tmp_path / "grid" / "plan_grid.csv").read_text().splitlines()
-    assert len(csv_rows) == 5 and csv_rows[0].startswith("targets,vehicles,instances,median_s")

@@ -98,8 +98,9 @@ def _cli(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]
 
 @pytest.mark.slow
 def test_a_secured_remote_scheduler_runs_the_batch(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """`dask scheduler` and `dask worker` in their own processes with one TLS configuration (DASK_CONFIG); `avops batch
-    --plan-only --scheduler tls://... --security FILE` plans on that worker; without the file, or over plain TCP, it is refused."""
+    """`dask scheduler` and `dask worker` in their own processes with one TLS configuration (DASK_CONFIG): the batch's
+    client (`--scheduler tls://... --security FILE`) runs a task on that worker; `avops batch` without the file, or
+    over plain TCP, is refused before any run."""
     cert, key = _certificate(tmp_path)
     config = _config(tmp_path, cert, key)
     env = {**os.environ, "DASK_CONFIG": str(config.parent), "DASK_DISTRIBUTED__WORKER__DAEMON": "False"}
@@ -117,19 +118,14 @@ def test_a_secured_remote_scheduler_runs_the_batch(tmp_path: Path, capsys: pytes
         procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--nworkers", "1", "--nthreads", "1",
                                        "--host", "127.0.0.1", "--no-dashboard", "--no-nanny"],
                                       env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        out = tmp_path / "grid"
-        code, stdout, err = _cli(capsys, "batch", "--plan-only", "--grid", "targets=2,vehicles=4", "--runs", "1", "--time-limit", "20",
-                                 "--scheduler", address, "--security", str(config), "--out", str(out), "--json")
-        assert code == 0, err
-        cells = json.loads(stdout)["cells"]
-        assert [(c["targets"], c["vehicles"], c["statuses"]) for c in cells] == [(2, 4, ["optimal"])]
-        assert json.loads((out / "plan_grid.json").read_text())["cells"][0]["statuses"] == ["optimal"]
+        with open_client(scheduler=address, security=config) as client:
+            assert client.submit(pow, 7, 2).result(timeout=60) == 49  # a builtin: the worker imports nothing of the tests
 
-        code, _, err = _cli(capsys, "batch", "--plan-only", "--grid", "targets=2,vehicles=2", "--runs", "1",
-                            "--scheduler", address, "--out", str(tmp_path / "no"))
+        scenario = str(ROOT / "examples" / "paper.toml")
+        code, _, err = _cli(capsys, "batch", scenario, "--runs", "1", "--scheduler", address, "--out", str(tmp_path / "no"))
         assert code == 2 and f"--scheduler {address}: a TLS scheduler needs --security FILE" in err
-        code, _, err = _cli(capsys, "batch", "--plan-only", "--grid", "targets=2,vehicles=2", "--runs", "1",
-                            "--scheduler", "tcp://" + address.removeprefix("tls://"), "--out", str(tmp_path / "plain"))
+        code, _, err = _cli(capsys, "batch", scenario, "--runs", "1", "--scheduler", "tcp://" + address.removeprefix("tls://"),
+                            "--out", str(tmp_path / "plain"))
         assert code == 1 and "no Dask scheduler answered within 15 s, or it refused our credentials" in err
         assert not (tmp_path / "no").exists() or not any((tmp_path / "no").iterdir())
     finally:

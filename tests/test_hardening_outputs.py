@@ -286,26 +286,6 @@ def test_a_raised_limit_admits_what_the_default_refuses(tmp_path: Path, monkeypa
 
 
 @REFUSED_AT_ONCE
-def test_plan_grid_beyond_the_limits_is_refused_up_front(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """batch --plan-only --grid targets=200: exit 2 before a cluster starts (before: it ran far past --time-limit)."""
-    code, _, err = _cli(capsys, "batch", "--plan-only", "--grid", "targets=200,vehicles=4", "--time-limit", "5", "--out", tmp_path / "g")
-    assert code == 2, err
-    assert "--grid: targets: 200 targets exceed the limit of 40 (AVOPS_LIMITS=targets=200 raises it)" in err
-    assert not (tmp_path / "g").exists()
-
-
-def test_a_plan_grid_cell_keeps_to_its_time_limit() -> None:
-    """An instance's --time-limit covers checking its table and solving: with a limit shorter than the checks no
-    solver runs (status none, no plan), however quick its heuristic; with room, the same instances are solved."""
-    from mission.batch import time_cell
-
-    tight = time_cell(3, 4, [0, 1], {"time_limit_s": 1e-6})
-    assert tight["statuses"] == ["none", "none"] and tight["objectives"] == [None, None]
-    roomy = time_cell(3, 4, [0, 1], {"time_limit_s": 60.0})
-    assert roomy["statuses"] == ["optimal", "optimal"] and all(o > 0 for o in roomy["objectives"])
-
-
-@REFUSED_AT_ONCE
 @pytest.mark.parametrize("command", ["times", "plan", "import", "run"])
 def test_a_fifo_as_input_is_refused_at_once(tmp_path: Path, command: str, capsys: pytest.CaptureFixture[str]) -> None:
     """A FIFO as the scenario, table or mission file (reading it would wait for a writer forever): exit 2 at once."""

@@ -1,4 +1,4 @@
-"""`avops batch`: Monte-Carlo runs of a scenario (or the planner over a grid) on Dask, with a progress bar and summaries."""
+"""`avops batch`: Monte-Carlo runs of a scenario on Dask, with a progress bar and summaries."""
 
 from __future__ import annotations
 
@@ -32,21 +32,18 @@ def _quiet_dask() -> None:
 
 @app.command("batch")
 def batch_command(
-    scenario: Path = typer.Argument(None, metavar="SCENARIO", help="Scenario TOML (optional with --plan-only: it then only gives planner settings)."),
-    runs: int = typer.Option(None, "--runs", help="Number of runs (with --plan-only: generated instances per grid cell, default 3)."),
+    scenario: Path = typer.Argument(None, metavar="SCENARIO", help="Scenario TOML."),
+    runs: int = typer.Option(None, "--runs", help="Number of runs."),
     seed: int = typer.Option(0, "--seed", help="Run i uses seed S + i."),
     vary: str = typer.Option("wind,turbulence", "--vary", help="What each run draws: a subset of wind,turbulence,loss,vehicle-failure (or none)."),
     scheduler: str = typer.Option(None, "--scheduler", help="An existing Dask scheduler, e.g. tls://HOST:8786 (default: a private TLS LocalCluster on 127.0.0.1)."),
     security: Path = typer.Option(None, "--security", help="With --scheduler: the cluster's Dask configuration file (YAML, distributed.comm.tls.*; see README)."),
     workers: int = typer.Option(None, "--workers", help="Worker processes of the LocalCluster (default: the number of cores)."),
-    out: Path = typer.Option(None, "--out", help="Results directory (default: <scenario name>-batch, or plan-grid with --plan-only)."),
+    out: Path = typer.Option(None, "--out", help="Results directory (default: <scenario name>-batch)."),
     timeout: float = typer.Option(900.0, "--timeout-s", help="Wall-clock seconds after which a run is stopped and recorded failed."),
     retries: int = typer.Option(0, "--retries", help="Dask retries of a failed run (a killed worker is retried by Dask's allowed-failures anyway)."),
     speedup: float = typer.Option(None, "--speedup", help="Simulated seconds per wall second of every run (default: the scenario's, else 20)."),
-    plan_only: bool = typer.Option(False, "--plan-only", help="Time the planner over generated instances instead of flying runs."),
-    grid: str = typer.Option("targets=3..6,vehicles=4..10", "--grid", help="With --plan-only: targets=N..M,vehicles=N..M."),
-    time_limit: float = typer.Option(None, "--time-limit", help="With --plan-only: seconds per solve (default: the scenario's, else 60)."),
-    json_out: bool = typer.Option(False, "--json", help="Print the summary (or the grid) as JSON instead of text."),
+    json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON instead of text."),
 ) -> None:
     """Run seeded variations of SCENARIO in parallel on Dask; write DIR/run-<seed>.mcap, summary.json/.csv/.png; exit 1 if a run failed."""
     from mission import batch  # noqa: PLC0415
@@ -57,18 +54,14 @@ def batch_command(
     check_number("--timeout-s", timeout, 0, above=True)
     check_number("--retries", retries, 0, integer=True)
     check_number("--speedup", speedup, *SPEEDUP_RANGE)
-    check_number("--time-limit", time_limit, 0, above=True)
     _quiet_dask()
     if scheduler is not None and workers is not None:
         raise batch.BatchInputError("--workers: sizes the LocalCluster only; with --scheduler the cluster's own workers run the batch")
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     # Ctrl-C stops the batch even when it was started with SIGINT ignored (a background job of a script)
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    if plan_only:
-        _plan_grid(batch, scenario, runs, seed, grid, scheduler, workers, out, json_out, time_limit, security)
-        return
     if scenario is None:
-        raise batch.BatchInputError("SCENARIO: expected a scenario TOML (or --plan-only), found none")
+        raise batch.BatchInputError("SCENARIO: expected a scenario TOML, found none")
     if runs is None:
         raise batch.BatchInputError("--runs: expected a number of runs >= 1, found none")
     from mission.scenario import load_scenario  # noqa: PLC0415
@@ -139,55 +132,6 @@ def _print_summary(summary) -> None:  # type: ignore[no-untyped-def]
         if r.status.value == "failed":
             print(f"failed: seed {r.seed}: {r.error}")
     print("wrote " + ", ".join(str(p) for p in summary.files) + f" and {sum(1 for r in summary.records if r.mcap)} MCAP files in {summary.out_dir}")
-
-
-def _plan_grid(batch, scenario, runs, seed, grid_text, scheduler, workers, out, json_out, time_limit, security) -> None:  # type: ignore[no-untyped-def]
-    from rich.console import Console  # noqa: PLC0415
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn  # noqa: PLC0415
-
-    grid = batch.parse_grid(grid_text)
-    settings: dict = {"time_limit_s": 60.0}  # type: ignore[type-arg]
-    if scenario is not None:
-        from mission.run import RunOptions, planner_settings  # noqa: PLC0415
-        from mission.scenario import load_scenario  # noqa: PLC0415
-
-        s = planner_settings(load_scenario(scenario), RunOptions())
-        settings = {"objective": s.objective.value, "solver": s.solver.value, "time_limit_s": s.time_limit_s}
-    if time_limit is not None:
-        if not time_limit > 0:
-            raise batch.BatchInputError(f"--time-limit: expected seconds > 0, found {time_limit}")
-        settings["time_limit_s"] = time_limit
-    console = Console(stderr=True, soft_wrap=True)
-    progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), console=console)
-    state: dict = {}  # type: ignore[type-arg]
-
-    def on_start(start) -> None:  # type: ignore[no-untyped-def]
-        console.print(f"planner grid: {start.total} cells x {runs or 3} instances on {scheduler or f'LocalCluster on 127.0.0.1, {start.workers} workers'}")
-        if start.dashboard:
-            console.print(f"Dask dashboard: {start.dashboard}")
-        progress.start()
-        state["task"] = progress.add_task("cells", total=start.total)
-
-    def on_cell(cell) -> None:  # type: ignore[no-untyped-def]
-        progress.update(state["task"], advance=1)
-
-    try:
-        result = batch.run_plan_grid(grid, instances=3 if runs is None else runs, out_dir=out or Path("plan-grid"), seed=seed,
-                                     settings=settings, workers=workers, scheduler=scheduler, security=security,
-                                     on_start=on_start, on_cell=on_cell)
-    finally:
-        progress.stop()
-    if json_out:
-        import json  # noqa: PLC0415
-
-        print(json.dumps({"settings": result.settings, "cells": list(result.cells)}, indent=2))
-        return
-    print(f"{'targets':>7} {'vehicles':>8} {'median s':>9} {'max s':>8}  statuses")
-    for c in result.cells:
-        st = c["statuses"]
-        counts = ", ".join(f"{k} {st.count(k)}" for k in ("optimal", "feasible", "none", "infeasible") if st.count(k))
-        print(f"{c['targets']:>7} {c['vehicles']:>8} {c['median_s']:>9.3f} {c['max_s']:>8.3f}  {counts}")
-    print(f"wrote {result.out_dir / 'plan_grid.json'}, {result.out_dir / 'plan_grid.csv'}")
 
 
 @app.command("batch-run", hidden=True)
