@@ -49,6 +49,10 @@ from mission.items import MavCmd, MavFrame, MissionItem, RoleKind, VehicleMissio
 TASK_ORDER = ("classify", "attack", "verify")
 # simulated seconds between two looks at a vehicle's pacing and holds
 PACE_PERIOD_SIM_S = 0.5
+# a replan's catch-up: wall seconds it may read for, and how far (simulated seconds) behind the time it reads up
+# to a vehicle may still be (its telemetry comes every 0.25-1 s)
+CATCH_UP_WALL_S = 2.0
+CATCH_UP_SLACK_S = 1.5
 #: A task held for another vehicle's is also aimed this fraction of its remaining time late: the model's
 #: error on the way (a few per cent) is then taken by the pacing, not by a hold close in (a loiter there
 #: turns the point inside its circle: a minute lost).
@@ -334,9 +338,10 @@ class Executive:
 
     # ------------------------------------------------------------------ the loop
 
-    def step(self, timeout_s: float = 0.05, catch_up: bool = False) -> list[str]:
-        """Poll every link, handle events, holds and losses. Returns vehicles newly lost. `catch_up` reads every
-        backlog whole first (after a replan, whose decisions need the present: a vehicle killed meanwhile)."""
+    def step(self, timeout_s: float = 0.05, catch_up_to_s: float | None = None) -> list[str]:
+        """Poll every link, handle events, holds and losses. Returns vehicles newly lost. With `catch_up_to_s`
+        (a mission time) the links are read until every live vehicle has been heard at that time, for at most
+        CATCH_UP_WALL_S: what a replan's decisions need (a vehicle killed or a task flown meanwhile)."""
         newly_lost: list[str] = []
         started = time.monotonic()
         if started - self._last_step_wall_s > 1.0:
@@ -344,7 +349,7 @@ class Executive:
             self._listen_from_s = started
         self._last_step_wall_s = started
         try:
-            events = self.dispatcher.poll(timeout_s, math.inf) if catch_up else self.dispatcher.poll(timeout_s)
+            events = self.dispatcher.poll(timeout_s) if catch_up_to_s is None else self._catch_up(timeout_s, catch_up_to_s)
         except DispatchError as exc:
             # a link closed by its peer: the vehicle behind it is gone
             events = []
@@ -369,6 +374,26 @@ class Executive:
                     track.paced_wall_s = wall
                     self._precedence(name)
         return newly_lost
+
+    def _catch_up(self, timeout_s: float, to_s: float) -> list[TaskEvent]:
+        """Poll until every live vehicle is heard at mission time `to_s` (less a telemetry period), a round
+        brings none of the lagging ones further, or CATCH_UP_WALL_S pass. Reading a backlog until the links
+        are empty never ends on a machine that reads slower than nine vehicles at speedup 20 send: a replan's
+        catch-up took 28 s of wall time there, and its missions started 195 s late."""
+        def lagging() -> dict[str, float]:
+            times = {n: self.vehicle_time_s(n) for n in self.live_vehicles()}
+            return {n: t for n, t in times.items() if t is not None and t < to_s - CATCH_UP_SLACK_S}
+        deadline = time.monotonic() + CATCH_UP_WALL_S
+        events = self.dispatcher.poll(timeout_s)
+        behind = lagging()
+        while behind and time.monotonic() < deadline:
+            events += self.dispatcher.poll(0.01)
+            now_behind = lagging()
+            if all(now_behind.get(n, math.inf) <= t for n, t in behind.items() if n in now_behind) and \
+                    len(now_behind) == len(behind):
+                break  # no lagging vehicle came any further: it is silent (or its process lags the clock)
+            behind = now_behind
+        return events
 
     def heard(self, name: str) -> None:
         """Note that vehicle `name` sent something (called from the link tap)."""

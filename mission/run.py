@@ -44,7 +44,7 @@ from logs.report import build_report
 from mission import link as mavlink
 from mission.dispatch import Dispatcher
 from mission.errors import MissionError
-from mission.executive import TASK_ORDER, Executive, plan_names, planned_tasks
+from mission.executive import CATCH_UP_WALL_S, TASK_ORDER, Executive, plan_names, planned_tasks
 from mission.fleet import Fleet, VehicleSpec
 from mission.paths import output_path
 from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
@@ -545,7 +545,7 @@ class Run:
         ex = self.executive
         assert ex is not None and self.dispatcher is not None and self.recorder is not None
         # what the links already hold happened before now: the plan must start from it (a busy machine reads late)
-        for name in ex.step(0.0, catch_up=True):
+        for name in ex.step(0.0, catch_up_to_s=self.mission_time_s()):
             reason += f"; {name} lost ({ex.tracks[name].lost_reason})"
         now = self.mission_time_s()
         self._on_log("warning", f"replanning at {now:.1f} s: {reason}", now)
@@ -570,6 +570,7 @@ class Run:
         headings = {v.name: v.heading_deg for v in self.sc.vehicles}
         slots = {v.name: k + 1 for k, v in enumerate(self.sc.vehicles)}
         wind = (self.sc.environment.wind_speed_m_s, self.sc.environment.wind_from_deg)
+        t_goto = time.perf_counter()
         for name in live:
             st = self.dispatcher.state(name)
             v = self.sc.vehicle(name)
@@ -584,6 +585,7 @@ class Run:
             endurance = None if v.endurance_s is None else max(0.0, v.endurance_s - start_s)
             starts.append(VehicleStart(name, v.aircraft, GeoPoint(there.lat_deg, there.lon_deg, st.alt_m), heading,
                                        endurance_s=endurance, altitude_slot=slots[name]))
+        goto_s = time.perf_counter() - t_goto
         settings = dataclasses.replace(self.settings, time_limit_s=min(self.settings.time_limit_s or REPLAN_TIME_LIMIT_S, REPLAN_TIME_LIMIT_S))
         plan = None
         dropped: list[str] = []
@@ -617,7 +619,9 @@ class Run:
             return
         # what happened while the planner worked (a task flown, a vehicle expended or lost before its straight-on
         # took hold) makes this plan one of a fleet that is no more: plan again from what is now known
-        lost_meanwhile = ex.step(0.0, catch_up=True)
+        t_catch = time.perf_counter()
+        lost_meanwhile = ex.step(0.0, catch_up_to_s=self.mission_time_s())
+        catch_s = time.perf_counter() - t_catch
         changed = [k for k in pending if ex.status[k].done_time_s is not None], sorted(set(live) - set(ex.live_vehicles()))
         if (changed[0] or changed[1]) and stale_replans < MAX_STALE_REPLANS:
             what = [f"{t} {k} done" for t, k in changed[0]] + [f"{n} no longer flying" for n in changed[1]]
@@ -625,7 +629,9 @@ class Run:
             return
         vnames = plan_names(plan, "vehicles", live)
         tnames = plan_names(plan, "targets", pending_targets)
+        t_missions = time.perf_counter()
         missions = self._missions(plan, positions, headings)
+        missions_s = time.perf_counter() - t_missions
         uploaded = {}
         t_upload = time.perf_counter()
         for name, m in missions.items():  # the fleet still flies straight on: upload everything, then start together
@@ -640,8 +646,8 @@ class Run:
         self.timings_s["replan_max"] = max(self.timings_s.get("replan_max", 0.0), took_s)
         late_s = self.mission_time_s() - start_s
         gap = plan["solver"].get("gap")
-        parts = (f"tables {table_s:.1f} s, planning {plan_s - table_s:.1f} s ({plan['status']}, proven gap "
-                 f"{'?' if gap is None else f'{gap:.1%}'}), uploads {upload_s:.1f} s")
+        parts = (f"go-tos {goto_s:.1f} s, tables {table_s:.1f} s, planning {plan_s - table_s:.1f} s ({plan['status']}, proven gap "
+                 f"{'?' if gap is None else f'{gap:.1%}'}), catch-up {catch_s:.1f} s, missions {missions_s:.1f} s, uploads {upload_s:.1f} s")
         if late_s > 0.0:
             self._on_log("warning", f"the new missions start {late_s:.1f} s late: the replan took {took_s:.1f} s of wall time "
                          f"({parts}), the fleet flew straight on for {budget_s:.1f} s; the new plan is timed from then",
@@ -654,7 +660,7 @@ class Run:
                          "flies straight on", self.mission_time_s())
         # events read during the uploads are about the old missions: they are handled before the new plan is
         # adopted (at least once, also when the replan is late)
-        lost_meanwhile += ex.step(0.0, catch_up=True)
+        lost_meanwhile += ex.step(0.0, catch_up_to_s=self.mission_time_s())
         while self.mission_time_s() < start_s:
             lost_meanwhile += ex.step(0.01)
         plan["clock_s"] = start_s
@@ -674,13 +680,14 @@ class Run:
         the uploads, and a second to spare; at least 1.2 times the slowest replan so far. Before the first
         replan the table is the one timed before the epoch, on an idle machine: in flight the fleet's
         vehicles take most of it, and the same table took up to four times as long (6 vehicles x 3
-        targets at speedup 20 on 2 cores); uploads to a fleet in flight take twice the first ones."""
+        targets at speedup 20 on 2 cores); uploads to a fleet in flight take twice the first ones; the catch-up
+        with the fleet after the solve may take CATCH_UP_WALL_S."""
         t = self.timings_s
         idle_s = max(t.get("model_table_idle", 0.0),
                      t.get("table", 0.0) if (self.opts.method or self.sc.environment.method.value) == "model" else 0.0)
         table_s = max(1.5 * t.get("replan_table", 0.0), 4.0 * idle_s)
         upload_s = max(1.5 * t.get("replan_upload", 0.0), 2.0 * t.get("upload", 0.0))
-        return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + table_s + upload_s + 1.0, 1.2 * t.get("replan_max", 0.0))
+        return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + table_s + upload_s + CATCH_UP_WALL_S, 1.2 * t.get("replan_max", 0.0))
 
     def _replan_table(self, starts: list[VehicleStart], targets: list[str], now_s: float) -> dict[str, Any]:
         ex = self.executive
