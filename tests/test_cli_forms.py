@@ -169,6 +169,22 @@ def test_plan_prints_names_where_the_table_has_them(capsys: pytest.CaptureFixtur
     assert " depot @ " in routes and re.search(r"│ depot +│ classify +│ hawk\d", out)
 
 
+def test_plan_prints_the_names_avops_times_wrote(capsys: pytest.CaptureFixture, tmp_path: Path) -> None:
+    """As a user goes: `avops times examples/demo.toml --out T`, then `avops plan T` names the demo's vehicles and targets."""
+    from mission.scenario import load_scenario
+
+    code, _, err = run_cli(capsys, "times", str(ROOT / "examples" / "demo.toml"), "--out", str(tmp_path / "t.json"))
+    assert code == 0, err
+    code, out, err = run_cli(capsys, "plan", str(tmp_path / "t.json"))
+    assert code == 0, err
+    scen = load_scenario(ROOT / "examples" / "demo.toml")
+    routes = out[out.index("Vehicle routes"):out.index("Task times")]
+    first_cells = [line.split("│")[1].strip() for line in routes.splitlines() if line.startswith("│")]
+    assert [c for c in first_cells if c] == [v.name for v in scen.vehicles]  # (a wrapped row continues with an empty cell)
+    rows = [[c.strip() for c in line.split("│")[1:4]] for line in out[out.index("Task times"):].splitlines() if line.startswith("│")]
+    assert {r[0] for r in rows} == {t.name for t in scen.targets} and {r[2] for r in rows} <= {v.name for v in scen.vehicles}
+
+
 def test_aircraft_fits_80_columns(capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
     """One column per aircraft, one row per figure, within 80 columns; --json as before (figures by aircraft)."""
     from dynamics.aircraft import aircraft_names, performance
