@@ -182,7 +182,7 @@ def test_plan_prints_the_names_avops_times_wrote(capsys: pytest.CaptureFixture, 
     first_cells = [line.split("│")[1].strip() for line in routes.splitlines() if line.startswith("│")]
     assert [c for c in first_cells if c] == [v.name for v in scen.vehicles]  # (a wrapped row continues with an empty cell)
     rows = [[c.strip() for c in line.split("│")[1:4]] for line in out[out.index("Task times"):].splitlines() if line.startswith("│")]
-    assert {r[0] for r in rows} == {t.name for t in scen.targets} and {r[2] for r in rows} <= {v.name for v in scen.vehicles}
+    assert {r[0] for r in rows} - {""} == {t.name for t in scen.targets} and {r[2] for r in rows} - {""} <= {v.name for v in scen.vehicles}
 
 
 def test_aircraft_fits_80_columns(capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch) -> None:
