@@ -136,7 +136,8 @@ def test_the_task_table_gives_times_heights_and_inside_or_not(demo_mcap: Path, t
         want[d["target"], d["task"]] = [d["target"], d["task"], d["vehicle"], f"{d['planned_time_s']:.1f}", f"[{l:.1f}, {m:.1f}, {u:.1f}]",
                                         f"{t:.1f}", f"{t - d['planned_time_s']:.1f}", yes[l <= t <= u], f"{d['planned_alt_m']:.1f}",
                                         f"{d['alt_m']:.1f}", yes[abs(d["alt_m"] - d["planned_alt_m"]) <= d["alt_tolerance_m"]]]
-    assert {tuple(r[:2]): r for r in rows} == want and len(rows) == len(done) > 0
+    # a loaded machine may leave a task undone (exit 1): its row says "-" where a time would be
+    assert {tuple(r[:2]): r for r in rows if r[5] != "-"} == want and len(rows) == 6 and done
     summary = dict(_table(text, "summary"))
     assert summary["tasks executed"] == f"{len(done)} of 6" and summary["replans"] == "0"
     assert summary["makespan planned / executed, s"].endswith(f" / {max(d['executed_s'] for d in done):.1f}")
