@@ -5,8 +5,8 @@ from __future__ import annotations
 import enum
 import logging
 import math
+from typing import Any
 
-import click
 import typer
 from typer.core import TyperGroup
 
@@ -35,7 +35,7 @@ class _RootGroup(TyperGroup):
     """The `avops` group: --help lists the commands by name, as click does (typer lists them in the order their modules
     happened to register them: export and import before dispatch, logs after vehicle)."""
 
-    def list_commands(self, ctx: click.Context) -> list[str]:
+    def list_commands(self, ctx: Any) -> list[str]:  # typer's own copy of click's Context
         return sorted(super().list_commands(ctx))
 
 
