@@ -55,8 +55,10 @@ from logs.files import atomic_open, atomic_write, check_output, require_regular
 from logs.plot import TaskCoverage, batch_figure
 from logs.reader import load_run, open_log
 from logs.report import build_report
+from mission import run as run_api
 from mission.errors import MissionError
 from mission.scenario import Scenario, load_scenario
+from planner import Problem, solve
 
 log = logging.getLogger(__name__)
 
@@ -292,9 +294,6 @@ def run_child(job_path: str | os.PathLike[str]) -> int:
 
     Returns the run's own exit code (0 every task done, 1 not); the result JSON is written either way.
     """
-    from mission import run as run_api  # noqa: PLC0415 - the run's world
-    from planner import Problem, solve  # noqa: PLC0415
-
     job = json.loads(Path(job_path).read_text())
     _die_with_parent(int(job["parent_pid"]))
     var = Variation.from_json(job["variation"])

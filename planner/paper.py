@@ -21,6 +21,7 @@ import numpy as np
 
 from planner.milp import Milp
 from planner.settings import Settings
+from planner.solve import Instance, Model, Start
 from planner.vocabulary import Task
 
 NAME = "paper"
@@ -55,11 +56,9 @@ class _Rows:
         self.add(terms, rhs, rhs)
 
 
-def build(inst, settings: Settings, start=None):
+def build(inst: Instance, settings: Settings, start: Start | None = None) -> Model:
     """Build the paper's model for `inst` (a planner.solve.Instance); returns a planner.solve.Model. The
     model is complete whatever the `start` (a planner.solve.Start: solve() encodes its plan as the start)."""
-    from planner.solve import Model  # solve imports this module lazily; avoid the cycle at import time
-
     p = inst.problem
     n, w, sep, c = p.n_targets, p.n_vehicles, p.separation, p.task_weight
     H = inst.horizon

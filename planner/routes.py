@@ -37,6 +37,7 @@ from planner.bounds import TaskBounds, min_arcs_in
 from planner.heuristic import Timing
 from planner.milp import Milp
 from planner.settings import Settings
+from planner.solve import Instance, Model, Start
 from planner.vocabulary import Objective, Task
 
 log = logging.getLogger(__name__)
@@ -193,12 +194,10 @@ MAX_ROUTES = 30_000
 RESTRICTED_ROUTES = 3_000
 
 
-def build(inst, settings: Settings, start=None):
+def build(inst: Instance, settings: Settings, start: Start | None = None) -> Model:
     """Build the route formulation for `inst` (a planner.solve.Instance) from `start` (a planner.solve.Start:
     the heuristic's plan, whose value prunes the routes, and the deadline); returns a planner.solve.Model,
     `complete=False` when the deadline or MAX_ROUTES stopped the enumeration."""
-    from planner.solve import Model  # solve imports this module lazily; avoid the cycle at import time
-
     started = time.perf_counter()
     p = inst.problem
     n, w, sep, c = p.n_targets, p.n_vehicles, p.separation, p.task_weight

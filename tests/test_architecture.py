@@ -294,3 +294,82 @@ def test_the_vocabulary_and_geodesy_are_defined_once() -> None:
     assert new == {}, "\n".join(f"{m}: {n}: {why}" for (m, n), why in new.items())
     gone = sorted(set(KNOWN_SECOND_DEFINITIONS) - set(found))
     assert gone == [], f"fixed: remove from KNOWN_SECOND_DEFINITIONS: {gone}"
+
+
+# function-local imports of avops' own modules that remain (issue 15 point 5), each with its reason:
+# (module, function, what it imports) -> why. Every other one fails, and so does an entry no longer found.
+_COMMAND = ("the CLI's per-command registration: mission.cli imports only the subcommand's module, and a command "
+            "imports its own libraries when it runs, so `avops vehicle` (one per simulated vehicle) and every other "
+            "command start light")
+_DYNAMICS = ("dynamics/: every change there invalidates the cached flight-time tables (the lead's benchmarks); "
+             "to the top when flight_time.py splits by job (issue 15 point 3)")
+_LEAD = "the lead's file (issue 15 points 3 and 5 there): to the top when it is split"
+LOCAL_IMPORTS = {
+    ("mission/cliapp.py", "check_number", "mission.errors"): "not this change's file: mission.errors imports nothing, "
+                                                             "so it can go to the top",
+    ("mission/commands/batch.py", "batch_command", "mission.batch"): _COMMAND,
+    ("mission/commands/batch.py", "batch_command", "mission.scenario"): _COMMAND,
+    ("mission/commands/batch.py", "batch_run_command", "mission.batch"): _COMMAND,
+    ("mission/commands/dispatch.py", "_one_vehicle_per_autopilot", "mission.scenario"): _COMMAND,
+    ("mission/commands/dispatch.py", "dispatch_command", "mission.scenario"): _COMMAND,
+    ("mission/commands/files.py", "export_command", "dynamics.aircraft"): _COMMAND,
+    ("mission/commands/files.py", "export_command", "mission.qgc"): _COMMAND,
+    ("mission/commands/files.py", "export_command", "mission.scenario"): _COMMAND,
+    ("mission/commands/logs.py", "report_command", "logs.html"): _COMMAND,
+    ("mission/commands/logs.py", "plot_command", "logs.plot"): _COMMAND,
+    ("mission/commands/logs.py", "layout_command", "logs.files"): _COMMAND,
+    ("mission/commands/logs.py", "layout_command", "logs.layout"): _COMMAND,
+    ("mission/commands/logs.py", "layout_command", "logs.events"): _COMMAND,
+    ("mission/commands/run.py", "run_command", "logs.reader"): _COMMAND,
+    ("mission/commands/run.py", "run_command", "logs.report"): _COMMAND,
+    ("mission/commands/times.py", "_calibrate", "dynamics.aircraft"): _COMMAND,
+    ("mission/commands/vehicle.py", "vehicle_command", "mission.link"): _COMMAND,
+    ("mission/commands/vehicle.py", "vehicle_command", "mission.vehicle"): _COMMAND,
+    ("mission/run.py", "_dynamics_digest", "dynamics"): _LEAD,
+    ("mission/run.py", "_start", "logs.live"): _LEAD,
+    ("mission/vehicle.py", "_aircraft_profile", "dynamics.aircraft"): _LEAD,
+    ("mission/vehicle.py", "__init__", "dynamics.fdm"): _LEAD,
+    ("mission/vehicle.py", "__init__", "dynamics.geodesy"): _LEAD,
+    ("mission/vehicle.py", "__init__", "dynamics.guidance"): _LEAD,
+    ("dynamics/flight_time.py", "leg_performance", "dynamics.aircraft"): _DYNAMICS,
+    ("dynamics/flight_time.py", "_registry_performance", "dynamics.aircraft"): _DYNAMICS,
+    ("dynamics/flight_time.py", "simulate_leg_time", "dynamics.aircraft"): _DYNAMICS,
+    ("dynamics/flight_time.py", "simulate_leg_time", "dynamics.fdm"): _DYNAMICS,
+    ("dynamics/flight_time.py", "simulate_leg_time", "dynamics.guidance"): _DYNAMICS,
+    ("dynamics/flight_time.py", "calibration_legs", "dynamics.aircraft"): _DYNAMICS,
+    ("dynamics/flight_time.py", "_calibration_key", "dynamics.aircraft"): _DYNAMICS,
+    ("dynamics/flight_time.py", "_calibration_key", "dynamics.fdm"): _DYNAMICS,
+    ("dynamics/flight_time.py", "turn_entry_lag_s", "dynamics.aircraft"): _DYNAMICS,
+    ("dynamics/flight_time.py", "_endurance_s", "dynamics.aircraft"): _DYNAMICS,
+    ("planner/solve.py", "solve", "planner.baselines"): "a cycle: planner.baselines plans with solve's own steps "
+                                                        "(make_instance, routes_plan, ...); it goes when those steps "
+                                                        "leave solve.py",
+}
+
+
+def _local_imports() -> set[tuple[str, str, str]]:
+    """(module, function, imported module) of every import of avops' own modules inside a function."""
+    found = set()
+    for path in _sources():
+        for fn in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                continue
+            for node in ast.walk(fn):
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                    # `from pkg import mod` imports the module pkg.mod
+                    names = [f"{node.module}.{a.name}" if (ROOT / node.module.replace(".", "/") / f"{a.name}.py").exists()
+                             else node.module for a in node.names]
+                else:
+                    continue
+                found.update((_rel(path), fn.name, name) for name in names if name.split(".")[0] in PACKAGES)
+    return found
+
+
+def test_own_modules_are_imported_at_the_top() -> None:
+    """Package code imports avops' own modules at the top of the module; the function-local imports that remain
+    are exactly LOCAL_IMPORTS, each with its reason (55 at f037cea, before issue 15's imports moved; 36 now)."""
+    found = _local_imports()
+    assert sorted(found - set(LOCAL_IMPORTS)) == [], "import these at the top (or allowlist them with the reason)"
+    assert sorted(set(LOCAL_IMPORTS) - found) == [], "gone: remove from LOCAL_IMPORTS"
