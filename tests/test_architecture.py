@@ -373,3 +373,58 @@ def test_own_modules_are_imported_at_the_top() -> None:
     found = _local_imports()
     assert sorted(found - set(LOCAL_IMPORTS)) == [], "import these at the top (or allowlist them with the reason)"
     assert sorted(set(LOCAL_IMPORTS) - found) == [], "gone: remove from LOCAL_IMPORTS"
+
+
+# issue 15 acceptance 3: no class over 300 lines, no module over 600, in mission/, dynamics/ and logs/, but these
+MAX_CLASS_LINES = 300
+MAX_MODULE_LINES = 600
+SIZED_PACKAGES = ("mission", "dynamics", "logs")
+_SPLIT = "to be split by issue 15 point 3"
+_SPLIT_DYNAMICS = ("to be split by issue 15 point 3 (by job); every change under dynamics/ invalidates the cached "
+                   "flight-time tables, so it waits for the lead's benchmarks")
+OVERSIZED = {
+    "mission/batch.py": _SPLIT + " (the Monte-Carlo runs alone now: its plot and planner grid are gone; the cluster "
+                                 "and the records/summaries sections are the next modules)",
+    "mission/dispatch.py": _SPLIT + " (the ground side after MAVSDK: one module per capability)",
+    "mission/dispatch.py:Dispatcher": _SPLIT + " (links, telemetry, parameters, upload/download, commands, modes, "
+                                               "task-event inference)",
+    "mission/executive.py": _SPLIT,
+    "mission/executive.py:Executive": _SPLIT,
+    "mission/items.py": _SPLIT,
+    "mission/link.py": _SPLIT + " (the pymavlink wrapper: connections, signing, loss, taps)",
+    "mission/link.py:Link": _SPLIT,
+    "mission/run.py": _SPLIT + " (mission-shaping physics, the display and the loop)",
+    "mission/run.py:Run": _SPLIT,
+    "mission/vehicle.py": _SPLIT + " (the simulated autopilot subpackage: protocol, navigation, telemetry, loop)",
+    "mission/vehicle.py:SimVehicle": _SPLIT,
+    "dynamics/flight_time.py": _SPLIT_DYNAMICS + " (legs, simulation, calibration, triangles, the table)",
+    "dynamics/guidance.py": _SPLIT_DYNAMICS,
+    "dynamics/guidance.py:Pilot": _SPLIT_DYNAMICS + " (issue 15 names Pilot)",
+    "dynamics/fdm.py:Fdm": _SPLIT_DYNAMICS + " (the one jsbsim wrapper: trim, stepping, state, atmosphere)",
+    "logs/recorder.py:Recorder": _SPLIT + " (issue 15 names the Recorder: channels, writer thread, run files)",
+}
+
+
+def _oversized() -> dict[str, int]:
+    """'module' or 'module:Class' -> its lines, for every module and class over the limits."""
+    found = {}
+    for pkg in SIZED_PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            text = path.read_text(encoding="utf-8")
+            if len(text.splitlines()) > MAX_MODULE_LINES:
+                found[_rel(path)] = len(text.splitlines())
+            for node in ast.walk(ast.parse(text)):
+                if isinstance(node, ast.ClassDef) and node.end_lineno is not None:
+                    lines = node.end_lineno - node.lineno + 1
+                    if lines > MAX_CLASS_LINES:
+                        found[f"{_rel(path)}:{node.name}"] = lines
+    return found
+
+
+def test_no_god_classes_or_modules() -> None:
+    """No class over 300 lines and no module over 600 in mission/, dynamics/ and logs/, except those OVERSIZED
+    names with the reason; an entry back within the limits must leave the list."""
+    found = _oversized()
+    new = {name: lines for name, lines in found.items() if name not in OVERSIZED}
+    assert new == {}, f"over {MAX_CLASS_LINES} lines a class / {MAX_MODULE_LINES} a module: split them"
+    assert sorted(set(OVERSIZED) - set(found)) == [], "within the limits now: remove from OVERSIZED"
