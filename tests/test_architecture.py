@@ -428,3 +428,35 @@ def test_no_god_classes_or_modules() -> None:
     new = {name: lines for name, lines in found.items() if name not in OVERSIZED}
     assert new == {}, f"over {MAX_CLASS_LINES} lines a class / {MAX_MODULE_LINES} a module: split them"
     assert sorted(set(OVERSIZED) - set(found)) == [], "within the limits now: remove from OVERSIZED"
+
+
+# issue 15 acceptance 5: the new wrong-way imports. The simulated autopilot (mission/vehicle.py, and the subpackage
+# it becomes) knows MAVLink and dynamics, never plans, the ground side or the executive; the executive sees the
+# ground side (mission.dispatch, the facade), never a socket.
+AUTOPILOT_FORBIDDEN = ("planner", "mission.executive", "mission.dispatch", "mission.run", "mission.batch")
+SOCKET_MODULES = ("socket", "select", "selectors", "socketserver", "asyncio", "mission.link")
+
+
+def _wrong_way(path: Path, forbidden: tuple[str, ...]) -> list[str]:
+    where = _rel(path) if path.is_relative_to(ROOT) else path.name
+    return [f"{where}:{line} imports {named}" for line, module, named in _imported_modules(path)
+            if any(m == f or m.startswith(f + ".") for f in forbidden for m in (module, named))]
+
+
+def test_the_autopilot_and_the_executive_import_one_way() -> None:
+    """The simulated autopilot imports neither the planner nor the ground side, the executive or the runner; the
+    executive imports no socket library nor the link (it talks to vehicles through the dispatcher)."""
+    autopilot = [ROOT / "mission" / "vehicle.py", *sorted((ROOT / "mission" / "autopilot").rglob("*.py"))]
+    bad = [b for path in autopilot if path.exists() for b in _wrong_way(path, AUTOPILOT_FORBIDDEN)]
+    bad += _wrong_way(ROOT / "mission" / "executive.py", SOCKET_MODULES)
+    assert bad == [], "\n".join(bad)
+
+
+def test_the_wrong_way_rules_catch_a_wrong_import(tmp_path: Path) -> None:
+    """The rules above find a planner import in an autopilot, a socket in the executive, and pass the allowed ones."""
+    probe = tmp_path / "probe.py"
+    probe.write_text("import socket\nfrom mission import link\nfrom mission.dispatch import Dispatcher\n"
+                     "from planner.vocabulary import Task\nfrom dynamics.fdm import Fdm\n", encoding="utf-8")
+    assert _wrong_way(probe, AUTOPILOT_FORBIDDEN) == ["probe.py:3 imports mission.dispatch.Dispatcher",
+                                                      "probe.py:4 imports planner.vocabulary.Task"]
+    assert _wrong_way(probe, SOCKET_MODULES) == ["probe.py:1 imports socket", "probe.py:2 imports mission.link"]
