@@ -19,7 +19,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from mission.batch import BatchSpec, RunStatus, parse_vary, run_batch  # noqa: E402
+from mission.batch import BatchSpec, run_batch  # noqa: E402
+from mission.batch_results import RunStatus, parse_vary  # noqa: E402
 
 
 def measure(scenario: Path, runs: int, workers: int, speedup: float | None, vary: str) -> dict:

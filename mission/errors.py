@@ -18,3 +18,19 @@ class UsageError(MissionError):
     its folder; the message names the flag (or the name) and says what was expected and what was found."""
 
     exit_code = 2
+
+
+class BatchError(MissionError):
+    """Raised when a batch cannot go on as a whole (no scheduler, a results directory made by another batch); exit code 1."""
+
+    exit_code = 1
+
+
+class BatchInputError(BatchError):
+    """Raised on bad batch input (a --vary value, a run count, a directory); the message says what was expected and found; exit code 2."""
+
+    exit_code = 2
+
+
+class RunFailedError(BatchError):
+    """Raised in a Dask worker when one run fails (its process crashed, was killed or timed out); the batch records it and goes on."""

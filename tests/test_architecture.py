@@ -308,6 +308,7 @@ LOCAL_IMPORTS = {
     ("mission/cliapp.py", "check_number", "mission.errors"): "not this change's file: mission.errors imports nothing, "
                                                              "so it can go to the top",
     ("mission/commands/batch.py", "batch_command", "mission.batch"): _COMMAND,
+    ("mission/commands/batch.py", "batch_command", "mission.batch_results"): _COMMAND,
     ("mission/commands/batch.py", "batch_command", "mission.scenario"): _COMMAND,
     ("mission/commands/batch.py", "batch_run_command", "mission.batch"): _COMMAND,
     ("mission/commands/dispatch.py", "_one_vehicle_per_autopilot", "mission.scenario"): _COMMAND,
@@ -369,7 +370,7 @@ def _local_imports() -> set[tuple[str, str, str]]:
 
 def test_own_modules_are_imported_at_the_top() -> None:
     """Package code imports avops' own modules at the top of the module; the function-local imports that remain
-    are exactly LOCAL_IMPORTS, each with its reason (55 at f037cea, before issue 15's imports moved; 36 now)."""
+    are exactly LOCAL_IMPORTS, each with its reason (55 at f037cea, before issue 15's imports moved; 37 now)."""
     found = _local_imports()
     assert sorted(found - set(LOCAL_IMPORTS)) == [], "import these at the top (or allowlist them with the reason)"
     assert sorted(set(LOCAL_IMPORTS) - found) == [], "gone: remove from LOCAL_IMPORTS"
@@ -383,8 +384,6 @@ _SPLIT = "to be split by issue 15 point 3"
 _SPLIT_DYNAMICS = ("to be split by issue 15 point 3 (by job); every change under dynamics/ invalidates the cached "
                    "flight-time tables, so it waits for the lead's benchmarks")
 OVERSIZED = {
-    "mission/batch.py": _SPLIT + " (the Monte-Carlo runs alone now: its plot and planner grid are gone; the cluster "
-                                 "and the records/summaries sections are the next modules)",
     "mission/dispatch.py": _SPLIT + " (the ground side after MAVSDK: one module per capability)",
     "mission/dispatch.py:Dispatcher": _SPLIT + " (links, telemetry, parameters, upload/download, commands, modes, "
                                                "task-event inference)",

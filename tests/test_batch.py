@@ -14,8 +14,8 @@ import pytest
 
 from logs.recorder import Recorder
 from logs.synthetic import SyntheticRun, make_run
-from mission import batch
-from mission.batch import RunRecord, RunStatus, Variation, Vary
+from mission import batch, batch_results
+from mission.batch_results import RunRecord, RunStatus, Variation, Vary
 from mission.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -48,16 +48,16 @@ def recorded(synthetic: SyntheticRun, tmp_path_factory: pytest.TempPathFactory) 
 
 def test_parse_vary_takes_any_subset_and_none() -> None:
     """--vary names a subset of the four quantities, in any order and case; none or '' is the empty set."""
-    assert batch.parse_vary("wind,turbulence") == batch.DEFAULT_VARY == {Vary.WIND, Vary.TURBULENCE}
-    assert batch.parse_vary(" Loss , vehicle-failure,wind ") == {Vary.LOSS, Vary.VEHICLE_FAILURE, Vary.WIND}
-    assert batch.parse_vary("none") == frozenset() == batch.parse_vary("")
+    assert batch_results.parse_vary("wind,turbulence") == batch_results.DEFAULT_VARY == {Vary.WIND, Vary.TURBULENCE}
+    assert batch_results.parse_vary(" Loss , vehicle-failure,wind ") == {Vary.LOSS, Vary.VEHICLE_FAILURE, Vary.WIND}
+    assert batch_results.parse_vary("none") == frozenset() == batch_results.parse_vary("")
 
 
 def test_parse_vary_names_the_bad_word_and_suggests() -> None:
     """A wrong word is bad input (exit 2) quoting it, the choices, and the closest one."""
     with pytest.raises(batch.BatchInputError, match=r"--vary: expected a comma-separated subset of wind, turbulence, loss, "
                        r"vehicle-failure, found 'vehicle_failure' \(did you mean 'vehicle-failure'\?\)") as info:
-        batch.parse_vary("wind,vehicle_failure")
+        batch_results.parse_vary("wind,vehicle_failure")
     assert info.value.exit_code == 2
 
 
@@ -65,39 +65,39 @@ def test_variation_depends_on_the_seed_only_and_draws_within_bounds() -> None:
     """A seed's draws are the same every time and whatever else is varied; over 300 seeds they stay in their ranges and differ."""
     sc = load_scenario(PAPER)
     everything = frozenset(Vary)
-    assert batch.draw_variation(sc, 7, everything) == batch.draw_variation(sc, 7, everything)
-    only_wind = batch.draw_variation(sc, 7, frozenset({Vary.WIND}))
-    full = batch.draw_variation(sc, 7, everything)
+    assert batch_results.draw_variation(sc, 7, everything) == batch_results.draw_variation(sc, 7, everything)
+    only_wind = batch_results.draw_variation(sc, 7, frozenset({Vary.WIND}))
+    full = batch_results.draw_variation(sc, 7, everything)
     assert (only_wind.wind_speed_m_s, only_wind.wind_from_deg) == (full.wind_speed_m_s, full.wind_from_deg)
     assert only_wind.turbulence is None and only_wind.loss == 0.0 and only_wind.fail_vehicle is None
-    assert batch.draw_variation(sc, 7, frozenset()) == Variation(seed=7)
-    draws = [batch.draw_variation(sc, s, everything) for s in range(300)]
-    span = max(2.0 * sc.environment.wind_speed_m_s, batch.WIND_SPEED_MIN_SPAN_M_S)
+    assert batch_results.draw_variation(sc, 7, frozenset()) == Variation(seed=7)
+    draws = [batch_results.draw_variation(sc, s, everything) for s in range(300)]
+    span = max(2.0 * sc.environment.wind_speed_m_s, batch_results.WIND_SPEED_MIN_SPAN_M_S)
     assert all(0.0 <= d.wind_speed_m_s <= span and 0.0 <= d.wind_from_deg < 360.0 for d in draws)  # type: ignore[operator]
     assert {d.turbulence for d in draws} == {"none", "light", "moderate"}
     assert {d.fail_vehicle for d in draws} == {"uav1", "uav2", "uav3"}
-    assert all(0.0 <= d.loss <= batch.LOSS_MAX and 0.2 <= d.fail_fraction <= 0.6 for d in draws)  # type: ignore[operator]
+    assert all(0.0 <= d.loss <= batch_results.LOSS_MAX and 0.2 <= d.fail_fraction <= 0.6 for d in draws)  # type: ignore[operator]
     assert len({(d.wind_speed_m_s, d.wind_from_deg) for d in draws}) == 300
     assert Variation.from_json(json.loads(json.dumps(full.to_json()))) == full
 
 
 def test_is_complete_only_for_a_whole_avops_mcap(recorded: Path, tmp_path: Path) -> None:
     """Resume skips a run only when its MCAP has its summary: a truncated, foreign or missing file is run again."""
-    assert batch.is_complete(recorded)
+    assert batch_results.is_complete(recorded)
     data = recorded.read_bytes()
     truncated = tmp_path / "run-1.mcap"
     truncated.write_bytes(data[: len(data) // 2])
-    assert not batch.is_complete(truncated)
+    assert not batch_results.is_complete(truncated)
     (tmp_path / "run-2.mcap").write_bytes(b"not an mcap file at all")
-    assert not batch.is_complete(tmp_path / "run-2.mcap")
-    assert not batch.is_complete(tmp_path / "run-9.mcap")
-    assert not batch.is_complete(tmp_path)
+    assert not batch_results.is_complete(tmp_path / "run-2.mcap")
+    assert not batch_results.is_complete(tmp_path / "run-9.mcap")
+    assert not batch_results.is_complete(tmp_path)
 
 
 def test_record_from_mcap_takes_the_report_figures(synthetic: SyntheticRun, recorded: Path) -> None:
     """A run's record carries its report's makespans, tasks and coverage, the makespan triangle and the vehicles lost."""
     var = Variation(seed=3, wind_speed_m_s=4.0, wind_from_deg=10.0)
-    rec = batch.record_from_mcap(recorded, var, {"result": {"exit_code": 0, "replans": 2, "fail_at_s": None}, "wall_s": 12.5})
+    rec = batch_results.record_from_mcap(recorded, var, {"result": {"exit_code": 0, "replans": 2, "fail_at_s": None}, "wall_s": 12.5})
     exp = synthetic.expected
     assert rec.status is RunStatus.COMPLETED and rec.seed == 3 and rec.variation == var
     assert rec.tasks_planned == rec.tasks_done == len(exp) == 6
@@ -121,26 +121,26 @@ def _rec(seed: int, makespan: float | None, status: RunStatus = RunStatus.COMPLE
 def test_distribution_is_over_completed_runs_with_linear_percentiles() -> None:
     """Makespans 1..21 over 21 completed runs: median 11, 5th percentile 2, 95th 20 (linear); failed runs are only counted."""
     records = [_rec(i, float(i + 1)) for i in range(21)] + [_rec(99, None, RunStatus.FAILED)]
-    d = batch.distribution(records)
+    d = batch_results.distribution(records)
     assert (d["runs"], d["completed"], d["failed"]) == (22, 21, 1)
     assert d["executed_makespan_s"] == {"n": 21, "median": 11.0, "p5": 2.0, "p95": 20.0, "mean": 11.0}
     assert d["all_tasks_done"] == 10
     assert d["replans"]["median"] == float(np.median([i % 3 for i in range(21)]))
-    assert batch.distribution([_rec(1, None, RunStatus.FAILED)])["executed_makespan_s"]["median"] is None
+    assert batch_results.distribution([_rec(1, None, RunStatus.FAILED)])["executed_makespan_s"]["median"] is None
 
 
 def test_summaries_json_csv_png(tmp_path: Path) -> None:
     """summary.json holds runs and distribution; summary.csv a row per run then median/p5/p95 rows; summary.png is a PNG."""
     records = [_rec(i, 100.0 + i) for i in range(5)] + [_rec(5, None, RunStatus.FAILED)]
-    dist = batch.distribution(records)
-    batch.write_summaries(tmp_path, records, dist, {"scenario": "x.toml"})
+    dist = batch_results.distribution(records)
+    batch_results.write_summaries(tmp_path, records, dist, {"scenario": "x.toml"})
     data = json.loads((tmp_path / "summary.json").read_text())
     assert [r["seed"] for r in data["runs"]] == [0, 1, 2, 3, 4, 5]
     assert [r["status"] for r in data["runs"]] == ["completed"] * 5 + ["failed"]
     assert data["runs"][5]["error"].endswith("killed by signal 9 (SIGKILL)")
     assert data["distribution"]["executed_makespan_s"]["median"] == 102.0
     rows = list(csv.DictReader(open(tmp_path / "summary.csv")))
-    assert tuple(rows[0]) == batch.CSV_COLUMNS
+    assert tuple(rows[0]) == batch_results.CSV_COLUMNS
     assert [r["seed"] for r in rows] == ["0", "1", "2", "3", "4", "5", "median", "p5", "p95"]
     assert rows[2]["executed_makespan_s"] == "102.0" and rows[5]["status"] == "failed" and rows[5]["executed_makespan_s"] == ""
     assert float(rows[6]["executed_makespan_s"]) == 102.0
@@ -153,7 +153,7 @@ def test_summary_figure_keeps_legends_off_the_bars() -> None:
     """summary.png's Figure: edged histogram bars, a thick triangle with l, m, u marked, legends outside the axes."""
     import matplotlib.pyplot as plt
 
-    fig = batch.summary_figure([_rec(i, 100.0 + 3 * i) for i in range(12)])
+    fig = batch_results.summary_figure([_rec(i, 100.0 + 3 * i) for i in range(12)])
     ax1, ax2, twin = fig.axes
     fig.canvas.draw()
     bars = [p for p in ax1.patches]

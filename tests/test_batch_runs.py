@@ -16,7 +16,7 @@ import pytest
 
 from logs import topics
 from logs.reader import load_run, open_log
-from mission import batch
+from mission import batch, batch_results
 from mission.scenario import load_scenario
 
 pytestmark = pytest.mark.slow
@@ -92,7 +92,7 @@ def test_four_run_batch_writes_every_mcap_and_the_summaries(four: tuple[Path, su
     assert [r["seed"] for r in data["runs"]] == [0, 1, 2, 3]
     for r in data["runs"]:
         assert r["status"] == "completed" and r["resumed"] is False, r
-        assert r["variation"] == batch.draw_variation(sc, r["seed"], batch.DEFAULT_VARY).to_json()
+        assert r["variation"] == batch_results.draw_variation(sc, r["seed"], batch_results.DEFAULT_VARY).to_json()
         path = out / f"run-{r['seed']}.mcap"
         info = open_log(path).info()
         run_meta = info.metadata[topics.RUN_METADATA]
@@ -187,7 +187,7 @@ def test_killed_run_is_failed_the_others_complete_and_resume_skips_completed(
     assert [runs[s]["resumed"] for s in range(4)] == [True, True, False, False]
     assert "seed 3: the run process killed by signal 9 (SIGKILL)" in runs[3]["error"]
     assert {s: (out / f"run-{s}.mcap").stat().st_mtime_ns for s in (0, 1)} == kept
-    assert batch.is_complete(out / "run-2.mcap") and runs[2]["tasks_planned"] == 3
+    assert batch_results.is_complete(out / "run-2.mcap") and runs[2]["tasks_planned"] == 3
     assert "failed: seed 3: RunFailedError: seed 3: the run process killed by signal 9" in stdout
 
 

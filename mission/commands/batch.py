@@ -46,7 +46,7 @@ def batch_command(
     json_out: bool = typer.Option(False, "--json", help="Print the summary as JSON instead of text."),
 ) -> None:
     """Run seeded variations of SCENARIO in parallel on Dask; write DIR/run-<seed>.mcap, summary.json/.csv/.png; exit 1 if a run failed."""
-    from mission import batch  # noqa: PLC0415
+    from mission import batch, batch_results  # noqa: PLC0415
 
     check_number("--runs", runs, 1, integer=True)
     check_number("--seed", seed, 0, integer=True)
@@ -67,7 +67,7 @@ def batch_command(
     from mission.scenario import load_scenario  # noqa: PLC0415
 
     sc = load_scenario(scenario)
-    spec = batch.BatchSpec(scenario, runs, out or output_path(".", sc.name, "-batch", "name"), seed=seed, vary=batch.parse_vary(vary),
+    spec = batch.BatchSpec(scenario, runs, out or output_path(".", sc.name, "-batch", "name"), seed=seed, vary=batch_results.parse_vary(vary),
                            timeout_s=timeout, retries=retries, speedup=speedup)
     summary = _with_progress(batch, spec, scheduler, workers, security)
     if json_out:
