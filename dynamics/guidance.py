@@ -304,9 +304,15 @@ class Pilot:
         """Change only the altitude (m MSL) and/or true airspeed (m/s) commands."""
         self._set_vertical(alt_m, airspeed_m_s)
 
-    def fly_heading(self, heading_deg: float, alt_m: float | None = None, airspeed_m_s: float | None = None) -> None:
-        """Hold the true heading `heading_deg` (of the nose) with bank-limited turns."""
+    def fly_heading(self, heading_deg: float, alt_m: float | None = None, airspeed_m_s: float | None = None,
+                    bank_limit_deg: float | None = None) -> None:
+        """Hold the true heading `heading_deg` (of the nose) with turns limited to `bank_limit_deg` (None: the
+        spec's; more only for as long as this command lasts)."""
         self._set_vertical(alt_m, airspeed_m_s)
+        limit_deg = self.spec.bank_limit_deg if bank_limit_deg is None else bank_limit_deg
+        if not (0.0 < limit_deg < 75.0):
+            raise DynamicsInputError(f"bank_limit_deg: expected 0-75 degrees, found {bank_limit_deg!r}")
+        self._bank_limit_rad = math.radians(limit_deg)
         self._mode = Mode.HEADING
         self._heading_cmd_rad = math.radians(heading_deg)
         self._event_time_s = math.nan
@@ -332,6 +338,7 @@ class Pilot:
         self._leg_u = (e / length, n / length)
         self._leg_course_rad = math.atan2(e, n)
         self._leg_length_m = length
+        self._bank_limit_rad = math.radians(self.spec.bank_limit_deg)
         self._mode = Mode.LEG
         self._leg_done = False
         self._event_time_s = math.nan
@@ -353,6 +360,7 @@ class Pilot:
         self._frame = LocalFrame(center)
         self._radius_m = float(radius_m)
         self._turn = Turn.parse(turn).value
+        self._bank_limit_rad = math.radians(self.spec.bank_limit_deg)
         self._mode = Mode.LOITER
         self._captured = False
         self._loiter_angle_rad = 0.0

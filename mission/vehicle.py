@@ -61,6 +61,10 @@ TURN_REDECIDE_DEG = 60.0  # an approach turn this much past the model's angle is
 # decided at: a waypoint reached at a paced-up speed is turned from at cruise a moment later (a T-6 that
 # decided at 108 m/s, where the next point lay inside its circle, flew 310 deg the long way at 90 m/s)
 TURN_REDECIDE_AIRSPEED_FRACTION = 0.05
+# degrees of bank past the aircraft's limit an approach turn may use to meet a point that has slid inside its turn
+# circle (see SimVehicle._approach_bank_deg)
+BANK_RESERVE_DEG = 8.0
+FASTER_FRACTION = 1.03  # ... while it flies this many times the airspeed asked for, or more
 TURN_PHASE_MAX_S = 120.0  # ... or after this long (a point inside the turn circle)  # MAV_CMD_COMPONENT_ARM_DISARM param2 that forces a disarm in flight
 
 EARTH_A_M = 6378137.0
@@ -1431,11 +1435,32 @@ class SimVehicle:
             return
         crab = (s.heading_deg - s.track_deg + 180.0) % 360.0 - 180.0  # the nose is this far off the track (wind)
         if err * nav.turn_sign > 0.0:
-            self.pilot.fly_heading((brg + crab) % 360.0, alt_m=alt, airspeed_m_s=self.target_airspeed_m_s)
+            self.pilot.fly_heading((brg + crab) % 360.0, alt_m=alt, airspeed_m_s=self.target_airspeed_m_s,
+                                   bank_limit_deg=self._approach_bank_deg(flat_distance_m(s.lat_deg, s.lon_deg, lat, lon), err))
         else:
             # the long way round: keep the bank on until the point comes round to that side
             self.pilot.fly_heading((s.track_deg + crab + 120.0 * nav.turn_sign) % 360.0, alt_m=alt,
                                    airspeed_m_s=self.target_airspeed_m_s)
+
+    def _approach_bank_deg(self, distance_m: float, off_track_deg: float) -> float | None:
+        """The bank an approach turn may use: the spec's, or up to BANK_RESERVE_DEG more (within the load factor
+        the airspeed allows over the minimum's) while the aircraft is still faster than asked and the point lies
+        inside the turn circle the spec's bank flies at that speed. The way was decided at the airspeed asked for
+        (as the model plans), but an aircraft slows down slower than it turns: a T-6 paced up to 99 m/s for its
+        verify and slowed to cruise for the next, 130° round a turn that met it with nothing to spare at 90 m/s,
+        passed it 150 m off and looped twice (+131 s)."""
+        spec = self.pilot.spec
+        s = self._status
+        sine = abs(math.sin(math.radians(off_track_deg)))
+        if sine < 1e-6 or not (math.isfinite(s.tas_m_s) and s.tas_m_s > FASTER_FRACTION * self.target_airspeed_m_s):
+            return None  # at the airspeed asked for, the turn is the one the way was decided on
+        perf = self._approach_perf
+        radius_m = perf.at_airspeed(s.tas_m_s / perf.airspeed_ratio).turn_radius_m  # the model's, at the speed flown
+        if distance_m >= 2.0 * radius_m * sine:  # on or outside that circle: the bank limit meets the point
+            return None
+        floor = spec.min_airspeed_m_s
+        ratio = (floor / s.tas_m_s) ** 2 if math.isfinite(s.tas_m_s) and s.tas_m_s > floor else 1.0
+        return max(spec.bank_limit_deg, min(spec.bank_limit_deg + BANK_RESERVE_DEG, math.degrees(math.acos(ratio))))
 
     def _heading_to_next_ok(self) -> bool:
         """True when the ground track points at the next NAV item (ArduPlane's loiter exit, param4 = 1)."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import pytest
@@ -214,5 +215,56 @@ def test_a_waypoint_far_off_the_nose_is_reached_in_the_models_time(distance_m: f
         model_s, _, _ = reach(dubins.Pose(e, n, first.hdg / 100.0), 0.0, 0.0, leg_performance("c172p"),
                               *dubins.wind_vector_m_s(12.0, wind_from_deg))
         assert abs(flown_s - model_s) <= 0.05 * model_s, (flown_s, model_s)
+    finally:
+        vehicle.stop()
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_a_point_at_the_end_of_a_turn_is_met_by_an_aircraft_still_faster_than_planned(seed: int) -> None:
+    """A T-6 in moderate turbulence, 10 % faster than cruise on its run-in and slowed to cruise at the run-in
+    point (DO_CHANGE_SPEED), whose next waypoint lies 2 % outside its cruise turn circle, 130° round it: the
+    model's path is that turn with nothing to spare. Still fast (it slows down slower than it turns), the
+    aircraft turns wider; at its bank limit it passed the point and looped (seed 1: 103 s for the model's 27).
+    With the approach's bank reserve (`vehicle.BANK_RESERVE_DEG`) it meets the point in the model's time from
+    the run-in point, less what the extra speed saves (at most 10 %), never more than 5 % longer."""
+    from dynamics import dubins
+    from dynamics.flight_time import leg_performance
+    from dynamics.geodesy import LocalFrame
+    from dynamics.task_geometry import reach
+    from mission.items import MissionItem
+
+    perf = leg_performance("t6texan2", "moderate")
+    alt = get_aircraft("t6texan2").cruise_alt_m
+    vehicle = mc.start_vehicle("--aircraft", "t6texan2", "--turbulence", "moderate", "--seed", str(seed),
+                               "--airspeed-m-s", str(round(1.1 * perf.tas_m_s, 1)), alt=alt, heading=0.0, speedup=50.0)
+    try:
+        conn = mc.connect(vehicle.port)
+        run_in = direct_deg(LAT0, LON0, 0.0, 4000.0)
+        # the left turn circle after the roll-in lag, from the run-in point northbound; the point 130° round it
+        r = 1.02 * perf.turn_radius_m
+        lag_m = perf.turn_entry_lag_s * perf.tas_m_s
+        e, n = -r + r * math.cos(math.radians(130.0)), lag_m + r * math.sin(math.radians(130.0))
+        point = LocalFrame(GeoPoint(run_in[0], run_in[1], alt)).from_enu(e, n)
+        slow = MissionItem(seq=2, frame=mavlink.MAV_FRAME_MISSION, command=mavlink.MAV_CMD_DO_CHANGE_SPEED,
+                           param2=perf.tas_m_s, param3=-1.0)
+        mc.upload(conn, [mc.home_item(LAT0, LON0, alt), mc.waypoint(1, run_in[0], run_in[1], alt, radius_m=50.0), slow,
+                         mc.waypoint(3, point.lat_deg, point.lon_deg, alt, radius_m=50.0)])
+        ack = mc.command_long(conn, mavlink.MAV_CMD_MISSION_START, 0, 0)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        position, reached = None, {}
+        deadline = time.monotonic() + 20.0
+        while 3 not in reached and time.monotonic() < deadline:
+            msg = conn.recv_match(type=["MISSION_ITEM_REACHED", "GLOBAL_POSITION_INT"], blocking=True, timeout=1.0)
+            if msg is not None and msg.get_type() == "GLOBAL_POSITION_INT":
+                position = msg
+            elif msg is not None:
+                reached[msg.seq] = position
+        assert 3 in reached, "waypoint 3 not reached within 20 s of wall time (1000 s simulated)"
+        first, last = reached[1], reached[3]
+        flown_s = (last.time_boot_ms - first.time_boot_ms) / 1000.0
+        e0, n0 = LocalFrame(GeoPoint(point.lat_deg, point.lon_deg, alt)).to_enu_deg(first.lat / 1e7, first.lon / 1e7)
+        model_s, _, approach = reach(dubins.Pose(e0, n0, first.hdg / 100.0), 0.0, 0.0, perf, 0.0, 0.0)
+        assert approach.path.air_path.turn_angles_deg[0] < 180.0  # at cruise the model turns toward it: no loop
+        assert 0.9 * model_s <= flown_s <= 1.05 * model_s, (flown_s, model_s)
     finally:
         vehicle.stop()
