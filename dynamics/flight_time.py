@@ -66,6 +66,7 @@ from typing import Callable, Iterable, Sequence
 
 from dynamics import dubins
 from dynamics.errors import DynamicsError, DynamicsInputError
+from dynamics.fdm import Turbulence
 from dynamics.geodesy import GeoPoint, LocalFrame, direct, inverse
 from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, SMALL_TURN_DEG, LegPath, LegPerformance, Task, TaskHeights,
                                     PointKind, accepted_at, alt_tolerance_m, direct_approach, leg_path)
@@ -101,9 +102,6 @@ class Method(enum.Enum):
             raise DynamicsInputError(f"method: expected 'model' or 'simulate', found {value!r}") from None
 
 
-_TURBULENCE = ("none", "light", "moderate")
-
-
 @dataclass(frozen=True)
 class Environment:
     """The scenario's atmosphere and how uncertain it is.
@@ -128,8 +126,8 @@ class Environment:
         if not math.isfinite(self.wind_from_deg):
             raise DynamicsInputError(f"environment.wind_from_deg: expected a finite direction, found {self.wind_from_deg!r}")
         turbulence = getattr(self.turbulence, "value", self.turbulence)
-        if turbulence not in _TURBULENCE:
-            raise DynamicsInputError(f"environment.turbulence: expected one of {list(_TURBULENCE)}, found {self.turbulence!r}")
+        if turbulence not in [t.value for t in Turbulence]:
+            raise DynamicsInputError(f"environment.turbulence: expected one of {[t.value for t in Turbulence]}, found {self.turbulence!r}")
         object.__setattr__(self, "turbulence", turbulence)
 
     def draw(self, rng: random.Random) -> tuple[float, float]:
@@ -335,7 +333,7 @@ def simulate_leg_time(leg: Leg, perf: LegPerformance | None = None) -> LegTime:
             return LegTime(done.time_s - t0, done.heading_deg, passes, "+".join(words))
         if passes >= planned.passes + 3:
             raise DynamicsError(
-                f"{leg.aircraft}: {leg.task.value} leg not at {task_alt:.0f} m after {passes} passes (at {done.alt_m:.0f} m)"
+                f"{leg.aircraft}: {leg.task.label} leg not at {task_alt:.0f} m after {passes} passes (at {done.alt_m:.0f} m)"
             )
         if pt.kind is PointKind.TASK:
             # off height where the plan had it on: the loop back once more, planned from here
@@ -774,12 +772,12 @@ def build_table(
     times = leg_times(legs, method, workers=workers, progress=progress)
     margin = (MODEL_MARGIN + TURBULENCE_MARGIN[turb]) if method is Method.MODEL else SIMULATE_MARGIN
 
-    by_vehicle = [{task.value: [[None] * n for _ in range(n + w)] for task in Task} for _ in range(w)]
+    by_vehicle = [{task.label: [[None] * n for _ in range(n + w)] for task in Task} for _ in range(w)]
     for e in entries:
         nom = [times[unique[_flight_key(leg)]].time_s for leg in e.nominal]
         smp = [[(times[unique[_flight_key(leg)]].time_s, times[unique[_flight_key(leg)]].passes) for leg in s] for s in e.samples]
         l, m, u = triangle(nom, smp, margin)
-        by_vehicle[e.vehicle][e.task.value][e.row][e.col] = [round(l, 3), round(m, 3), round(u, 3)]
+        by_vehicle[e.vehicle][e.task.label][e.row][e.col] = [round(l, 3), round(m, 3), round(u, 3)]
 
     table: dict = {
         "targets": n,

@@ -16,14 +16,7 @@ from dataclasses import dataclass, replace
 from dynamics import dubins
 from dynamics.errors import DynamicsInputError
 from dynamics.geodesy import GeoPoint, LocalFrame, direct, inverse_deg
-
-
-class Task(enum.Enum):
-    """The three tasks on every target, in their order (FORMULATION.md)."""
-
-    CLASSIFY = "classify"
-    ATTACK = "attack"
-    VERIFY = "verify"
+from planner.vocabulary import Task
 
 
 #: Horizontal acceptance radius of a task waypoint: the task is done when the aircraft comes this

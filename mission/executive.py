@@ -44,9 +44,10 @@ from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, ALT_TOLERANCE_M, Accept
                                     hold_centre_deg, time_to_point_s)
 from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, TaskEvent
 from mission.items import MavCmd, MavFrame, MissionItem, RoleKind, VehicleMission
+from planner.vocabulary import TASK_LABELS
 
 
-TASK_ORDER = ("classify", "attack", "verify")
+TASK_ORDER = TASK_LABELS  # the tasks' labels in their precedence order
 # simulated seconds between two looks at a vehicle's pacing and holds
 PACE_PERIOD_SIM_S = 0.5
 # a replan's catch-up: wall seconds it may read for, and how far (simulated seconds) behind the time it reads up

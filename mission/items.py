@@ -12,9 +12,10 @@ from typing import Any
 
 from dynamics.flight_time import leg_performance
 from dynamics.geodesy import GeoPoint
-from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, LegPerformance, PointKind, Task, TaskHeights, Visit, route_points, route_track,
+from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, LegPerformance, PointKind, TaskHeights, Visit, route_points, route_track,
                                     takeoff_alt_m)
 from mission.errors import MissionError
+from planner.vocabulary import TASK_LABELS, Task
 
 log = logging.getLogger(__name__)
 
@@ -284,7 +285,7 @@ class MissionOptions:
     start_time_s: float = 0.0
 
 
-TASK_NAMES = tuple(t.value for t in Task)
+TASK_NAMES = TASK_LABELS
 # the role of each waypoint kind of the flight geometry that is not the task itself
 _POINT_ROLES = {PointKind.DETOUR: RoleKind.DETOUR, PointKind.APPROACH: RoleKind.APPROACH, PointKind.LOOP: RoleKind.LOOP}
 
@@ -457,7 +458,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             tpos = _place(_get(targets[ti], "position", f"targets[{ti}]"), f"targets[{ti}].position")
             ground = GeoPoint(tpos.lat_deg, tpos.lon_deg, tpos.alt_m)
             time_s = visit.get("time")
-            flown.append(Visit(ground, Task(task), heights.alt_m(ground, Task(task), slots.get(vname, k)),
+            flown.append(Visit(ground, Task.from_label(task), heights.alt_m(ground, Task.from_label(task), slots.get(vname, k)),
                                None if time_s is None else float(time_s)))
             expended = task == "attack"
         aircraft = str(_opt(vehicle, "aircraft", "")) or None
@@ -473,7 +474,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             tname, v = names[pt.visit], flown[pt.visit]
             place = _Place(pt.position.lat_deg, pt.position.lon_deg, pt.position.alt_m)
             if pt.kind is PointKind.TASK:
-                role = ItemRole(RoleKind.TASK, target=tname, task=v.task.value,
+                role = ItemRole(RoleKind.TASK, target=tname, task=v.task.label,
                                 planned_time_s=v.planned_time_s if v.planned_time_s is not None else pt.time_s,
                                 flown_time_s=pt.time_s, model_leg_s=pt.time_s - pt.leg_start_s)
                 if v.task is Task.ATTACK and opts.attack_end is AttackEnd.LOITER:
@@ -484,7 +485,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
                     add(ItemRole(RoleKind.TERMINATE, target=tname), MavCmd.DO_FLIGHTTERMINATION, param1=1.0)
                 continue
             kind = RoleKind.TURNAROUND if pt.turnaround else _POINT_ROLES[pt.kind]
-            add(ItemRole(kind, target=tname, task=v.task.value, planned_time_s=pt.time_s, flown_time_s=pt.time_s),
+            add(ItemRole(kind, target=tname, task=v.task.label, planned_time_s=pt.time_s, flown_time_s=pt.time_s),
                 MavCmd.NAV_WAYPOINT, place,
                 place.alt_m, param2=ACCEPTANCE_RADIUS_M)
         end = route.get("end", "attack" if expended else "sink")

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from dynamics.aircraft import get_aircraft, performance
-from dynamics.fdm import JSBSIM_VERSION
+from dynamics.fdm import JSBSIM_VERSION, Turbulence
 from dynamics.flight_time import TargetSite, VehicleStart, leg_performance
 from dynamics.geodesy import GeoPoint
 from dynamics.task_geometry import alt_tolerance_m, straight_on
@@ -48,7 +48,7 @@ from mission.executive import CATCH_UP_WALL_S, TASK_ORDER, Executive, plan_names
 from mission.fleet import Fleet, VehicleSpec
 from mission.paths import output_path
 from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
-from mission.scenario import Scenario, TurbulenceLevel, flight_time_table, load_scenario
+from mission.scenario import Scenario, flight_time_table, load_scenario
 from planner import InfeasibleError, Plan, Problem, Settings, solve, surviving_routes
 
 log = logging.getLogger(__name__)
@@ -116,7 +116,7 @@ def with_overrides(sc: Scenario, opts: RunOptions) -> Scenario:
     changes: dict[str, Any] = {k: v for k, v in (("wind_speed_m_s", opts.wind_speed_m_s), ("wind_from_deg", opts.wind_from_deg))
                                if v is not None}
     if opts.turbulence is not None:
-        changes["turbulence"] = TurbulenceLevel(getattr(opts.turbulence, "value", opts.turbulence))
+        changes["turbulence"] = Turbulence.parse(opts.turbulence)
     if not changes:
         return sc
     env = sc.environment.model_copy(update=changes)

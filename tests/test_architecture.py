@@ -203,10 +203,6 @@ DEFINERS = ("planner/vocabulary.py", "planner/plan.py", "dynamics/fdm.py", "dyna
 # flight-time tables) and by files of logs/ other helpers hold: (module, name) -> the change that removes it.
 # Every other second definition fails.
 KNOWN_SECOND_DEFINITIONS = {
-    ("dynamics/task_geometry.py", "Task"): "lead's file: `from planner.vocabulary import Task` (its string values "
-                                           "become .label)",
-    ("mission/executive.py", "TASK_ORDER"): "lead's file: planner.vocabulary.TASK_LABELS",
-    ("dynamics/flight_time.py", "_TURBULENCE"): "dynamics/: Turbulence.parse (dynamics.fdm) instead of the tuple",
     ("mission/items.py", "MavCmd"): "lead's file: link.MAV_CMD_* (pymavlink's dialect, re-exported by mission/link.py)",
     ("mission/vehicle.py", "EARTH_A_M"): "lead's file: the local frame of dynamics.geodesy (LocalFrame)",
     ("mission/vehicle.py", "EARTH_E2"): "lead's file: the local frame of dynamics.geodesy (LocalFrame)",

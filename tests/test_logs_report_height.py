@@ -182,7 +182,7 @@ def test_avops_run_records_each_task_altitude_and_the_report_judges_it(tmp_path:
     heights, target = TaskHeights(), GeoPoint(47.0, 8.0, 400.0)
     slots = {"uav1": 1, "uav2": 2, "uav3": 3}
     for (_, task), event in done.items():
-        assert event["planned_alt_m"] == heights.alt_m(target, Task(task), slots[event["vehicle"]])
+        assert event["planned_alt_m"] == heights.alt_m(target, Task.from_label(task), slots[event["vehicle"]])
         assert event["alt_tolerance_m"] == 15.0 and event["acceptance_radius_m"] == 50.0
         assert event["leg_start_alt_m"] == 600.0  # each vehicle's one task, from its start
     body = json.loads(result.stdout)
