@@ -176,6 +176,21 @@ def test_a_waypoint_inside_the_turn_circle_is_reached_by_a_teardrop() -> None:
         vehicle.stop()
 
 
+def _positions_when_reached(conn, last_seq: int, wall_s: float = 20.0) -> dict:
+    """Each item's GLOBAL_POSITION_INT when it was reached (the vehicle sends one just before its
+    MISSION_ITEM_REACHED, at the same time), until `last_seq` is, for at most `wall_s` of wall time."""
+    position, reached = None, {}
+    deadline = time.monotonic() + wall_s
+    while last_seq not in reached and time.monotonic() < deadline:
+        msg = conn.recv_match(type=["MISSION_ITEM_REACHED", "GLOBAL_POSITION_INT"], blocking=True, timeout=1.0)
+        if msg is not None and msg.get_type() == "GLOBAL_POSITION_INT":
+            position = msg
+        elif msg is not None:
+            reached[msg.seq] = position
+    assert last_seq in reached, f"waypoint {last_seq} not reached within {wall_s:.0f} s of wall time"
+    return reached
+
+
 @pytest.mark.parametrize(("distance_m", "relative_deg", "wind_from_deg"), [(985.0, -99.0, 146.0), (784.0, 41.0, 76.0), (1120.0, -119.0, 176.0), (1018.0, 105.0, 3.0), (700.0, 60.0, 90.0), (700.0, -60.0, 270.0), (600.0, 90.0, 0.0), (900.0, 120.0, 180.0)])
 def test_a_waypoint_far_off_the_nose_is_reached_in_the_models_time(distance_m: float, relative_deg: float,
                                                                    wind_from_deg: float) -> None:
@@ -200,15 +215,7 @@ def test_a_waypoint_far_off_the_nose_is_reached_in_the_models_time(distance_m: f
                          mc.waypoint(2, lat, lon, alt, radius_m=50.0)])
         ack = mc.command_long(conn, mavlink.MAV_CMD_MISSION_START, 0, 0)
         assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
-        position, reached = None, {}
-        deadline = time.monotonic() + 20.0
-        while 2 not in reached and time.monotonic() < deadline:
-            msg = conn.recv_match(type=["MISSION_ITEM_REACHED", "GLOBAL_POSITION_INT"], blocking=True, timeout=1.0)
-            if msg is not None and msg.get_type() == "GLOBAL_POSITION_INT":
-                position = msg
-            elif msg is not None:
-                reached[msg.seq] = position  # sent just before MISSION_ITEM_REACHED, at the same time
-        assert 2 in reached, "waypoint 2 not reached within 20 s of wall time (1000 s simulated)"
+        reached = _positions_when_reached(conn, 2)
         first, last = reached[1], reached[2]
         flown_s = (last.time_boot_ms - first.time_boot_ms) / 1000.0
         e, n = LocalFrame(GeoPoint(lat, lon, alt)).to_enu_deg(first.lat / 1e7, first.lon / 1e7)
@@ -251,15 +258,7 @@ def test_a_point_at_the_end_of_a_turn_is_met_by_an_aircraft_still_faster_than_pl
                          mc.waypoint(3, point.lat_deg, point.lon_deg, alt, radius_m=50.0)])
         ack = mc.command_long(conn, mavlink.MAV_CMD_MISSION_START, 0, 0)
         assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
-        position, reached = None, {}
-        deadline = time.monotonic() + 20.0
-        while 3 not in reached and time.monotonic() < deadline:
-            msg = conn.recv_match(type=["MISSION_ITEM_REACHED", "GLOBAL_POSITION_INT"], blocking=True, timeout=1.0)
-            if msg is not None and msg.get_type() == "GLOBAL_POSITION_INT":
-                position = msg
-            elif msg is not None:
-                reached[msg.seq] = position
-        assert 3 in reached, "waypoint 3 not reached within 20 s of wall time (1000 s simulated)"
+        reached = _positions_when_reached(conn, 3)
         first, last = reached[1], reached[3]
         flown_s = (last.time_boot_ms - first.time_boot_ms) / 1000.0
         e0, n0 = LocalFrame(GeoPoint(point.lat_deg, point.lon_deg, alt)).to_enu_deg(first.lat / 1e7, first.lon / 1e7)
