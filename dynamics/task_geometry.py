@@ -527,6 +527,15 @@ def hold_centre_deg(lat_deg: float, lon_deg: float, target_lat_deg: float, targe
     return out.lat_deg, out.lon_deg
 
 
+def hold_counter_clockwise(lat_deg: float, lon_deg: float, heading_deg: float, target_lat_deg: float,
+                           target_lon_deg: float) -> bool:
+    """Which way a vehicle at (lat, lon), nose on `heading_deg`, circles while held before a task at the target:
+    away from it (counter-clockwise when the target lies to the right of the nose). Circling toward it, a T-6 held
+    1.4 km out, inside its loiter circle, turned onto the target, flew over it and was released there, 64 s early."""
+    bearing = inverse_deg(lat_deg, lon_deg, target_lat_deg, target_lon_deg).azimuth1_deg
+    return (bearing - heading_deg) % 360.0 < 180.0
+
+
 def straight_on(lat_deg: float, lon_deg: float, heading_deg: float, perf: LegPerformance, time_s: float,
                 wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0) -> tuple[GeoPoint, GeoPoint]:
     """Where an aircraft holding its ground track (nose on `heading_deg`, at `perf`'s airspeed) is after

@@ -1096,14 +1096,16 @@ class Dispatcher:
         """Back to AUTO: the autopilot continues the mission at its current item."""
         self.set_mode(name, "AUTO")
 
-    def reposition(self, name: str, lat_deg: float, lon_deg: float, alt_m: float) -> None:
-        """GUIDED go-to (COMMAND_INT DO_REPOSITION, AMSL altitude); the vehicle then loiters there."""
+    def reposition(self, name: str, lat_deg: float, lon_deg: float, alt_m: float, counter_clockwise: bool = False) -> None:
+        """GUIDED go-to (COMMAND_INT DO_REPOSITION, AMSL altitude); the vehicle then loiters there, on its default
+        radius, clockwise or `counter_clockwise` (param4 1; 0 is clockwise: ArduPlane reads NaN as clockwise since
+        4.x and as counter-clockwise before)."""
         veh = self._vehicle(name)
         command = mavlink.MAV_CMD_DO_REPOSITION
         for _ in range(self.timeouts.retries + 1):
             self._send(veh, "COMMAND_INT", target_system=veh.system_id, target_component=veh.component_id,
                        frame=mavlink.MAV_FRAME_GLOBAL_INT, command=command, param1=-1.0,
-                       param2=float(mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), param4=math.nan,
+                       param2=float(mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), param4=1.0 if counter_clockwise else 0.0,
                        x=int(round(lat_deg * 1e7)), y=int(round(lon_deg * 1e7)), z=float(alt_m))
             ack = self._wait(veh, ("COMMAND_ACK",), self.timeouts.command_s, lambda m: m.command == command)
             if ack is None:

@@ -41,7 +41,7 @@ from typing import Any
 
 from dynamics.geodesy import GeoPoint, inverse_deg
 from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, ALT_TOLERANCE_M, Acceptance, LegPerformance, altitude_time_s,
-                                    hold_centre_deg, time_to_point_s)
+                                    hold_centre_deg, hold_counter_clockwise, time_to_point_s)
 from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, TaskEvent
 from mission.items import MavCmd, MavFrame, MissionItem, RoleKind, VehicleMission
 from planner.vocabulary import TASK_LABELS
@@ -682,7 +682,14 @@ class Executive:
         # the pace margins) and a wobble of its estimate does not hold it again close in, where a loiter makes
         # it miss the point and loop (a T-6 held 700 m out: 140 s late)
         margin_s = RELEASE_MARGIN_S + PACE_MARGIN_FRACTION * remaining if track.holding is not None else 0.0
-        early_for_predecessor = blocked and (ready_s is None or earliest_s < ready_s + self.guard_margin_s + margin_s)
+        # ... and only once it would come in time at the middle of its pacing range, not only at its floor: the rest
+        # of the range absorbs the predecessor's later slips. Released when only the floor made it, a T-6 had no
+        # slowing left when its predecessor slipped 3 s more, was held again 1.1 km out and looped (+74 s).
+        arrival_s = earliest_s
+        if track.holding is not None:
+            reserve = 0.5 * (floor + cruise)
+            arrival_s = now + slowest_arrival_s(path_m, max(air, reserve), gs - air, reserve, self.decel_m_s2)
+        early_for_predecessor = blocked and (ready_s is None or arrival_s < ready_s + self.guard_margin_s + margin_s)
         early_for_window = window_floor_s is not None and likely_s < window_floor_s + margin_s
         early = early_for_predecessor or early_for_window
         if track.holding is None and early and path_m <= self.hold_distance_m.get(name, 1500.0):
@@ -696,10 +703,11 @@ class Executive:
             # its 1.4 km circle passed 600 m from the target and looped at release: +63 s)
             clearance_m = HOLD_CLEARANCE_M + (perf.loiter_radius_m + perf.turn_radius_m if perf is not None else 0.0)
             lat, lon = hold_centre_deg(st.lat_deg, st.lon_deg, item.lat_deg, item.lon_deg, clearance_m)
+            ccw = hold_counter_clockwise(st.lat_deg, st.lon_deg, st.heading_deg, item.lat_deg, item.lon_deg)
             try:
                 # a GUIDED loiter at the task's altitude (a LOITER would hold the altitude it has: an aircraft held
                 # on its way down would come to its task high)
-                self.dispatcher.reposition(name, lat, lon, self._item_alt_m(mission, item))
+                self.dispatcher.reposition(name, lat, lon, self._item_alt_m(mission, item), counter_clockwise=ccw)
             except (CommandError, DispatchError) as exc:
                 self._on_log("error", f"{name}: cannot hold before {role.task} of {role.target}: {exc}", now)
                 return

@@ -928,10 +928,14 @@ class SimVehicle:
                 alt = self._status.alt_m
             elif frame in RELATIVE_FRAMES:
                 alt += self.home[2]
-            radius = p[2] if math.isfinite(p[2]) and p[2] != 0 else self.params["WP_LOITER_RAD"]
+            # ArduPlane's rules: param3 > 0 is the loiter radius, else WP_LOITER_RAD's; param4 (yaw) other than 0 or
+            # NaN loiters counter-clockwise, as does a negative WP_LOITER_RAD
+            default = self.params["WP_LOITER_RAD"]
+            radius = p[2] if math.isfinite(p[2]) and p[2] > 0 else abs(default)
+            ccw = (math.isfinite(p[3]) and p[3] != 0) or default < 0
             if math.isfinite(p[0]) and p[0] > 0:
                 self._change_speed(p[0])
-            self._guided_target = (lat, lon, alt, radius)
+            self._guided_target = (lat, lon, alt, -radius if ccw else radius)
             self._enter_mode(R.PlaneMode.GUIDED)
             return R.MAV_RESULT_ACCEPTED
         if cmd == R.MAV_CMD_DO_SET_MISSION_CURRENT:

@@ -69,3 +69,15 @@ def test_a_hold_near_its_target_loiters_clear_of_it() -> None:
     assert out.distance_m == pytest.approx(1200.0, abs=1e-6) and out.azimuth1_deg % 360.0 == pytest.approx(230.0, abs=1e-6)
     far = direct(target, 40.0, 3000.0)
     assert hold_centre_deg(far.lat_deg, far.lon_deg, target.lat_deg, target.lon_deg, 1200.0) == (far.lat_deg, far.lon_deg)
+
+
+@pytest.mark.parametrize(("heading_deg", "ccw"), [(0.0, True), (100.0, False), (20.0, True), (260.0, False), (200.0, False)])
+def test_a_held_vehicle_circles_away_from_its_target(heading_deg: float, ccw: bool) -> None:
+    """The target 1.4 km due east of the vehicle: nose north (target 90 deg right) or 20 deg (70 deg right), it circles
+    counter-clockwise (left, away); nose 100, 200 or 260 deg (target to the left), clockwise."""
+    from dynamics.geodesy import GeoPoint, direct
+    from dynamics.task_geometry import hold_counter_clockwise
+
+    vehicle = GeoPoint(47.0, 8.0)
+    target = direct(vehicle, 90.0, 1400.0)
+    assert hold_counter_clockwise(vehicle.lat_deg, vehicle.lon_deg, heading_deg, target.lat_deg, target.lon_deg) is ccw

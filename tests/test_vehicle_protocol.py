@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 
 import pytest
@@ -176,6 +177,32 @@ def test_reposition_goes_guided_and_change_speed_takes_hold(conn) -> None:
             break
     assert hud is not None and abs(hud.airspeed - 44.0) < 1.0
     mc.command_long(conn, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 51.4, -1)
+
+
+@pytest.mark.parametrize(("param4", "turn"), [(0.0, 1.0), (math.nan, 1.0), (1.0, -1.0)])
+def test_reposition_loiters_the_way_param4_says(param4: float, turn: float) -> None:
+    """As ArduPlane 4.x: DO_REPOSITION's param3 > 0 is the loiter radius and its param4 (yaw) other than 0 or NaN
+    loiters counter-clockwise, else clockwise (the executive holds an aircraft circling away from its target)."""
+    from dynamics.geodesy import direct_deg
+
+    vehicle = mc.start_vehicle(alt=HOME[2], heading=0.0, speedup=50.0)
+    try:
+        c = mc.connect(vehicle.port)
+        lat, lon, _ = direct_deg(HOME[0], HOME[1], 0.0, 600.0)
+        c.mav.command_int_send(c.target_system, c.target_component, mavlink.MAV_FRAME_GLOBAL_INT,
+                               mavlink.MAV_CMD_DO_REPOSITION, 0, 0, -1, mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE,
+                               400.0, param4, round(lat * 1e7), round(lon * 1e7), HOME[2])
+        ack = c.recv_match(type="COMMAND_ACK", blocking=True, timeout=2.0, condition="COMMAND_ACK.command==192")
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        rates = []
+        deadline = time.monotonic() + 6.0  # 300 s simulated: out to the circle, then round it
+        while time.monotonic() < deadline:
+            att = c.recv_match(type="ATTITUDE", blocking=True, timeout=1.0)
+            if att is not None and att.time_boot_ms > 90_000:  # on the circle by then (600 m, then 400 m out)
+                rates.append(att.yawspeed)
+        assert len(rates) > 20 and turn * sum(rates) / len(rates) > 0.05  # rad/s: a c172p's 400 m circle is 0.13
+    finally:
+        vehicle.stop()
 
 
 def test_params_list_read_set(conn) -> None:
