@@ -423,8 +423,8 @@ class Dispatcher:
 
     def poll(self, timeout_s: float = 0.0, budget_s: float = DRAIN_BUDGET_S) -> list[TaskEvent]:
         """Read every link (waiting at most `timeout_s`), then again while they bring more and `budget_s` wall
-        seconds last (`math.inf`: until none has more, what a caller that must know the present asks for),
-        update states; return the events since the last call."""
+        seconds last (a caller that must know the present polls until its vehicles are heard there:
+        `Executive.step(catch_up_to_s=...)`), update states; return the events since the last call."""
         read = self._pump(timeout_s)
         deadline = time.monotonic() + budget_s
         for _ in range(MAX_DRAIN_READS):

@@ -390,8 +390,7 @@ class Executive:
         while behind and time.monotonic() < deadline:
             events += self.dispatcher.poll(0.01)
             now_behind = lagging()
-            if all(now_behind.get(n, math.inf) <= t for n, t in behind.items() if n in now_behind) and \
-                    len(now_behind) == len(behind):
+            if now_behind == behind:
                 break  # no lagging vehicle came any further: it is silent (or its process lags the clock)
             behind = now_behind
         return events
