@@ -1440,13 +1440,13 @@ class SimVehicle:
         crab = (s.heading_deg - s.track_deg + 180.0) % 360.0 - 180.0  # the nose is this far off the track (wind)
         if err * nav.turn_sign > 0.0:
             self.pilot.fly_heading((brg + crab) % 360.0, alt_m=alt, airspeed_m_s=self.target_airspeed_m_s,
-                                   bank_limit_deg=self._approach_bank_deg(flat_distance_m(s.lat_deg, s.lon_deg, lat, lon), err))
+                                   bank_limit_deg=self._approach_bank_deg(lat, lon, err))
         else:
             # the long way round: keep the bank on until the point comes round to that side
             self.pilot.fly_heading((s.track_deg + crab + 120.0 * nav.turn_sign) % 360.0, alt_m=alt,
                                    airspeed_m_s=self.target_airspeed_m_s)
 
-    def _approach_bank_deg(self, distance_m: float, off_track_deg: float) -> float | None:
+    def _approach_bank_deg(self, lat_deg: float, lon_deg: float, off_track_deg: float) -> float | None:
         """The bank an approach turn may use: the spec's, or up to BANK_RESERVE_DEG more (within the load factor
         the airspeed allows over the minimum's) while the aircraft is still faster than asked and the point lies
         inside the turn circle the spec's bank flies at that speed. The way was decided at the airspeed asked for
@@ -1460,10 +1460,10 @@ class SimVehicle:
             return None  # at the airspeed asked for, the turn is the one the way was decided on
         perf = self._approach_perf
         radius_m = perf.at_airspeed(s.tas_m_s / perf.airspeed_ratio).turn_radius_m  # the model's, at the speed flown
-        if distance_m >= 2.0 * radius_m * sine:  # on or outside that circle: the bank limit meets the point
-            return None
+        if flat_distance_m(s.lat_deg, s.lon_deg, lat_deg, lon_deg) >= 2.0 * radius_m * sine:
+            return None  # on or outside that circle: the bank limit meets the point
         floor = spec.min_airspeed_m_s
-        ratio = (floor / s.tas_m_s) ** 2 if math.isfinite(s.tas_m_s) and s.tas_m_s > floor else 1.0
+        ratio = (floor / s.tas_m_s) ** 2 if s.tas_m_s > floor else 1.0
         return max(spec.bank_limit_deg, min(spec.bank_limit_deg + BANK_RESERVE_DEG, math.degrees(math.acos(ratio))))
 
     def _heading_to_next_ok(self) -> bool:
