@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import atexit
+import ctypes
 import logging
 import os
 import shutil
@@ -31,10 +32,53 @@ class SitlError(MissionError):
     exit_code = 1
 
 
+class SitlMissingError(SitlError):
+    """Raised when the SITL folder has no `arduplane` binary or no `plane.parm`: a setup problem, exit code 2."""
+
+    exit_code = 2
+
+
+#: Parameters avops loads on top of plane.parm: the values the shipped `arduplane-sitl` flight times were measured
+#: with (plane.parm's own today), pinned so that a different plane.parm cannot silently change what avops assumes.
+AVOPS_PARAMS: dict[str, float] = {
+    "AIRSPEED_CRUISE": 22.0,  # m/s, the cruise of AUTO, LOITER, RTL and GUIDED
+    "AIRSPEED_MIN": 10.0,  # DO_CHANGE_SPEED is clamped to [AIRSPEED_MIN, AIRSPEED_MAX]
+    "AIRSPEED_MAX": 30.0,
+    "ROLL_LIMIT_DEG": 65.0,
+    "WP_LOITER_RAD": 80.0,
+    "WP_RADIUS": 50.0,
+    "NAVL1_PERIOD": 15.0,
+    "TECS_CLMB_MAX": 5.0,  # m/s: ArduPlane's defaults, the climb and sink limits TECS flies height changes at
+    "TECS_SINK_MAX": 5.0,
+}
+
+SITL_HOWTO = ("build one from ArduPilot 4.5.6 (./waf configure --board sitl && ./waf plane) and put build/sitl/bin/arduplane "
+              "and Tools/autotest/default_params/plane.parm there, or set AVOPS_SITL_DIR")
+
+
+@dataclass(frozen=True)
+class SitlWind:
+    """Wind and turbulence of a SITL instance: SIM_WIND_SPD (m/s), SIM_WIND_DIR (deg, where it blows from), SIM_WIND_TURB (m/s)."""
+
+    speed_m_s: float = 0.0
+    from_deg: float = 0.0
+    turbulence_m_s: float = 0.0
+
+    def params(self) -> dict[str, float]:
+        return {"SIM_WIND_SPD": self.speed_m_s, "SIM_WIND_DIR": self.from_deg % 360.0, "SIM_WIND_TURB": self.turbulence_m_s}
+
+
 def sitl_dir() -> Path:
     """The directory holding `arduplane` and `plane.parm`: $AVOPS_SITL_DIR, else <repo>/../shared/sitl."""
     env = os.environ.get("AVOPS_SITL_DIR")
     return Path(env) if env else (REPO_ROOT.parent / "shared" / "sitl").resolve()
+
+
+def check_sitl() -> None:
+    """SitlMissingError (exit code 2), one line saying where avops looked and how to get a binary, unless it is there."""
+    if not sitl_available():
+        d = sitl_dir()
+        raise SitlMissingError(f"ArduPlane SITL not found: expected an executable {d / 'arduplane'} and {d / 'plane.parm'}; {SITL_HOWTO}")
 
 
 def sitl_available() -> bool:
@@ -159,6 +203,22 @@ def _stop_all() -> None:
             log.exception("stopping SITL instance %d failed", p.instance)
 
 
+_PR_SET_PDEATHSIG = 1
+
+
+def _die_with_parent(parent_pid: int):  # type: ignore[no-untyped-def]
+    """A preexec_fn: the child gets SIGKILL when its parent dies (Linux), so a SIGKILLed avops leaves no SITL behind."""
+    libc = ctypes.CDLL(None, use_errno=True)  # loaded here: the child between fork and exec should do little
+
+    def preexec() -> None:
+        if hasattr(libc, "prctl"):  # Linux only
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+        if os.getppid() != parent_pid:  # the parent died before prctl took hold
+            os._exit(1)
+
+    return preexec
+
+
 def start_sitl(
     home: SitlHome,
     instance: int | None = None,
@@ -166,26 +226,26 @@ def start_sitl(
     workdir: Path | None = None,
     params: dict[str, float] | None = None,
     model: str = "plane",
+    wind: SitlWind = SitlWind(),
 ) -> SitlProcess:
     """Start one ArduPlane SITL instance on the ground at `home`; returns once it listens on its port.
 
-    `instance` None picks a free one (`free_instance`). `params` are written to a parameter file
-    loaded after ../shared/sitl/plane.parm. The instance boots only when a client connects to
-    `address`; it keeps its eeprom and logs in `workdir` (a temp dir removed on stop by default).
+    `instance` None picks a free one (`free_instance`). AVOPS_PARAMS, then `params`, then `wind`'s are written to
+    a parameter file loaded after ../shared/sitl/plane.parm. The instance boots only when a client connects to
+    `address`; it keeps its eeprom and logs in `workdir` (a temp dir removed on stop by default). It dies with
+    this process, even a SIGKILLed one (PR_SET_PDEATHSIG: with the thread that started it, so start instances
+    from a thread that outlives them).
     """
-    if not sitl_available():
-        raise SitlError(f"ArduPlane SITL not found: expected an executable {sitl_dir() / 'arduplane'} and {sitl_dir() / 'plane.parm'}")
+    check_sitl()
     if speedup <= 0:
         raise SitlError(f"speedup: expected > 0, found {speedup}")
     n = free_instance() if instance is None else instance
     own = workdir is None
     wd = Path(tempfile.mkdtemp(prefix=f"avops-sitl-{n}-")) if workdir is None else Path(workdir)
     wd.mkdir(parents=True, exist_ok=True)
-    defaults = [str(sitl_dir() / "plane.parm")]
-    if params:
-        extra = wd / "avops.parm"
-        extra.write_text("".join(f"{k} {v}\n" for k, v in params.items()))
-        defaults.append(str(extra))
+    extra = wd / "avops.parm"
+    extra.write_text("".join(f"{k} {v:g}\n" for k, v in {**AVOPS_PARAMS, **(params or {}), **wind.params()}.items()))
+    defaults = [str(sitl_dir() / "plane.parm"), str(extra)]
     cmd = [
         str(sitl_dir() / "arduplane"), "--model", model, "--speedup", f"{speedup:g}",
         "--defaults", ",".join(defaults), f"-I{n}", "--home", home.arg(), "--wipe",
@@ -193,7 +253,8 @@ def start_sitl(
     log.info("starting SITL: %s (in %s)", " ".join(cmd), wd)
     logf = open(wd / "sitl.log", "wb")  # noqa: SIM115 - handed to the child, closed below
     try:
-        proc = subprocess.Popen(cmd, cwd=wd, stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+        proc = subprocess.Popen(cmd, cwd=wd, stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True, preexec_fn=_die_with_parent(os.getpid()))
     finally:
         logf.close()
     sp = SitlProcess(n, home, speedup, wd, proc, own)
@@ -213,7 +274,8 @@ def start_sitl(
         time.sleep(0.05)
 
 
-def start_fleet(homes: list[SitlHome], speedup: float = 5.0, params: dict[str, float] | None = None) -> list[SitlProcess]:
+def start_fleet(homes: list[SitlHome], speedup: float = 5.0, params: dict[str, float] | None = None,
+                wind: SitlWind = SitlWind()) -> list[SitlProcess]:
     """Start one instance per home on distinct free instance numbers; stops the started ones if one fails."""
     started: list[SitlProcess] = []
     used: set[int] = set()
@@ -221,7 +283,7 @@ def start_fleet(homes: list[SitlHome], speedup: float = 5.0, params: dict[str, f
         for home in homes:
             n = free_instance(exclude=used)
             used.add(n)
-            started.append(start_sitl(home, instance=n, speedup=speedup, params=params))
+            started.append(start_sitl(home, instance=n, speedup=speedup, params=params, wind=wind))
     except BaseException:
         for p in started:
             p.stop()
