@@ -31,6 +31,12 @@ TAS command in JSBSim's light and moderate turbulence (three seeds, 120 s each):
 aircraft makes good (a power-limited aircraft falls below its command as the throttle saturates
 in downdrafts, one cruising near idle rises above it in updrafts; the flight-time model times legs
 with it).
+
+Autopilot entries (`autopilot_names()`, e.g. `arduplane-sitl`) are measured on a real autopilot by
+`avops aircraft --characterise --autopilot ADDR` (mission.characterise) and kept in the data file's
+"autopilot" section (and the user cache's): `get_aircraft` and `performance` serve them like the
+JSBSim ones, with their turn-entry lag (`autopilot_entry`); they fly in no JSBSim, so
+`jsbsim_aircraft` refuses them (exit code 2) for what needs a JSBSim model.
 """
 
 from __future__ import annotations
@@ -91,6 +97,7 @@ class Aircraft:
     gear_up: bool = False
     min_tas_m_s: float = 0.0
     max_tas_m_s: float = math.inf
+    source: str = "JSBSim"  # what flies it: "JSBSim", or the autopilot an entry was measured on
 
     @property
     def guidance(self) -> GuidanceSpec:
@@ -108,7 +115,7 @@ class Aircraft:
         spec (the airspeed envelope is left out: characterisation flies inside it) and the version of
         the guidance's laws."""
         envelope = {"min_tas_m_s", "max_tas_m_s", "min_airspeed_m_s", "max_airspeed_m_s"}
-        own = {k: v for k, v in dataclasses.asdict(self).items() if k not in envelope}
+        own = {k: v for k, v in dataclasses.asdict(self).items() if k not in envelope | {"source"}}
         spec = {k: v for k, v in dataclasses.asdict(self.guidance).items() if k not in envelope}
         blob = json.dumps([own, spec, GUIDANCE_LAWS_VERSION], sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
@@ -258,8 +265,13 @@ _REGISTRY: dict[str, Aircraft] = {
 
 
 def aircraft_names() -> list[str]:
-    """Names of the registered aircraft, sorted case-insensitively."""
+    """Names of the registered JSBSim aircraft, sorted case-insensitively (`autopilot_names` has the others)."""
     return sorted(_REGISTRY, key=str.lower)
+
+
+def autopilot_names() -> list[str]:
+    """Names of the autopilot-measured entries (committed data and user cache), sorted case-insensitively."""
+    return sorted(_autopilot_entries(), key=str.lower)
 
 
 def registry() -> dict[str, Aircraft]:
@@ -273,11 +285,103 @@ def get_aircraft(name: str) -> Aircraft:
         return _REGISTRY[name]
     except (KeyError, TypeError):
         pass
+    entry = _autopilot_entries().get(name) if isinstance(name, str) else None
+    if entry is not None:
+        return entry.aircraft
+    # the list names the JSBSim aircraft (`avops aircraft` lists the autopilot entries too); suggestions come from both
     names = aircraft_names()
-    lower = {n.lower(): n for n in names}
+    lower = {n.lower(): n for n in names + autopilot_names()}
     close = difflib.get_close_matches(str(name).lower(), list(lower), n=2, cutoff=0.4)
     hint = f"; did you mean {' or '.join(repr(lower[c]) for c in close)}?" if close else ""
     raise DynamicsInputError(f"aircraft: expected one of {', '.join(names)}, found {name!r}{hint}")
+
+
+def jsbsim_aircraft(name: str) -> Aircraft:
+    """The registered aircraft `name` when JSBSim flies it; DynamicsInputError (exit code 2) for an autopilot entry,
+    which has no JSBSim model (`--method simulate`, `avops vehicle`, characterisation in JSBSim need one)."""
+    ac = get_aircraft(name)
+    if ac.source != "JSBSim":
+        raise DynamicsInputError(
+            f"aircraft {ac.name}: measured on {ac.source}, not a JSBSim aircraft: it has flight times (avops times "
+            f"--method model) but nothing to simulate; fly it on its autopilot, or pick one of {', '.join(aircraft_names())}")
+    return ac
+
+
+@dataclass(frozen=True)
+class AirspeedPoint:
+    """One commanded airspeed of an autopilot characterisation: what it flew level (calm air) and turned at."""
+
+    command_m_s: float
+    tas_m_s: float
+    turn_rate_deg_s: float
+    turn_radius_m: float
+    turn_entry_lag_s: float
+
+
+@dataclass(frozen=True)
+class AutopilotEntry:
+    """A registry entry measured on an autopilot: the Aircraft and Performance the flight-time model reads, the
+    turn-entry lag, the airspeeds flown, and the autopilot parameters (name, value) it was measured with."""
+
+    aircraft: Aircraft
+    performance: Performance
+    turn_entry_lag_s: float
+    airspeeds: tuple[AirspeedPoint, ...]
+    params: tuple[tuple[str, float], ...]
+
+    def to_json(self) -> dict:
+        ac = dataclasses.asdict(self.aircraft)
+        ac["max_tas_m_s"] = float(ac["max_tas_m_s"])
+        return {"aircraft": ac, "performance": self.performance.to_json(), "turn_entry_lag_s": round(self.turn_entry_lag_s, 3),
+                "airspeeds": [{k: round(v, 4) for k, v in dataclasses.asdict(a).items()} for a in self.airspeeds],
+                "params": dict(self.params)}
+
+    @classmethod
+    def from_json(cls, data: dict) -> AutopilotEntry:
+        try:
+            return cls(Aircraft(**data["aircraft"]), Performance.from_json(data["performance"]), float(data["turn_entry_lag_s"]),
+                       tuple(AirspeedPoint(**a) for a in data["airspeeds"]),
+                       tuple((str(k), float(v)) for k, v in data["params"].items()))
+        except (KeyError, TypeError) as exc:
+            raise DynamicsInputError(f"autopilot aircraft entry: expected aircraft, performance, turn_entry_lag_s, airspeeds "
+                                     f"and params, found {sorted(data) if isinstance(data, dict) else data!r} ({exc})") from exc
+
+
+_AUTOPILOT_MEMO: dict[str, AutopilotEntry] | None = None
+
+
+def _read_autopilot(path: Path) -> dict[str, AutopilotEntry]:
+    try:
+        data = json.loads(path.read_text())
+    except (FileNotFoundError, json.JSONDecodeError):  # a broken file is reported by _read_data when read for figures
+        return {}
+    section = data.get("autopilot", {}) if isinstance(data, dict) else {}
+    return {name: AutopilotEntry.from_json(rec) for name, rec in section.items()}
+
+
+def _autopilot_entries() -> dict[str, AutopilotEntry]:
+    """The autopilot entries: the user cache's, overridden by the committed data's (memoised per process)."""
+    global _AUTOPILOT_MEMO
+    if _AUTOPILOT_MEMO is None:
+        _AUTOPILOT_MEMO = {**_read_autopilot(cache_dir() / CACHE_FILE_NAME), **_read_autopilot(DATA_PATH)}
+    return _AUTOPILOT_MEMO
+
+
+def autopilot_entry(name: str) -> AutopilotEntry | None:
+    """The autopilot entry `name`, None for a JSBSim aircraft (or an unknown name)."""
+    return _autopilot_entries().get(name)
+
+
+def write_autopilot_entry(entry: AutopilotEntry, path: Path | None = None) -> Path:
+    """Merge `entry` into the "autopilot" section of a data file (default: the user cache's, where avops finds it)."""
+    global _AUTOPILOT_MEMO
+    path = path or cache_dir() / CACHE_FILE_NAME
+    section = {name: e.to_json() for name, e in _read_autopilot(path).items()}
+    section[entry.aircraft.name] = entry.to_json()
+    _write_data(path, _read_data(path), autopilot=section)
+    _AUTOPILOT_MEMO = None
+    _MEMO.pop(entry.aircraft.name, None)
+    return path
 
 
 # -- characterisation --------------------------------------------------------------------------------
@@ -285,7 +389,7 @@ def get_aircraft(name: str) -> Aircraft:
 
 def characterise(name: str) -> Performance:
     """Fly aircraft `name` in JSBSim (calm air) and measure its Performance; see the module docstring."""
-    ac = get_aircraft(name)
+    ac = jsbsim_aircraft(name)
     t_wall = time.perf_counter()
     alt = ac.cruise_alt_m
 
@@ -437,15 +541,20 @@ def _read_data(path: Path) -> dict:
     return data["performance"]
 
 
-def _write_data(path: Path, performance_map: dict) -> None:
-    """Write the map atomically (temp file + rename), keys sorted for stable diffs."""
+def _write_data(path: Path, performance_map: dict, autopilot: dict | None = None) -> None:
+    """Write the map atomically (temp file + rename), keys sorted for stable diffs; the file's autopilot entries are
+    kept unless `autopilot` replaces them."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    if autopilot is None:
+        autopilot = {name: e.to_json() for name, e in _read_autopilot(path).items()}
     payload = {
         "format": DATA_FORMAT,
         "about": "Aircraft performance characterised from JSBSim runs by dynamics.aircraft.characterise; "
         "keyed by JSBSim version then aircraft. Regenerate: avops aircraft --characterise",
         "performance": performance_map,
     }
+    if autopilot:
+        payload["autopilot"] = autopilot
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
     with os.fdopen(fd, "w") as fh:
         json.dump(payload, fh, indent=2, sort_keys=True)
@@ -474,6 +583,9 @@ def performance(name: str) -> Performance:
     memo = _MEMO.get(ac.name)
     if memo is not None:
         return memo
+    entry = autopilot_entry(ac.name)
+    if entry is not None:
+        return entry.performance
     perf = _lookup(DATA_PATH, ac)
     if perf is None:
         cache = cache_dir() / CACHE_FILE_NAME
