@@ -330,8 +330,7 @@ class AutopilotEntry:
     params: tuple[tuple[str, float], ...]
 
     def to_json(self) -> dict:
-        ac = dataclasses.asdict(self.aircraft)
-        ac["max_tas_m_s"] = float(ac["max_tas_m_s"])
+        ac = {k: float(f"{v:.9g}") if isinstance(v, float) else v for k, v in dataclasses.asdict(self.aircraft).items()}
         return {"aircraft": ac, "performance": self.performance.to_json(), "turn_entry_lag_s": round(self.turn_entry_lag_s, 3),
                 "airspeeds": [{k: round(v, 4) for k, v in dataclasses.asdict(a).items()} for a in self.airspeeds],
                 "params": dict(self.params)}

@@ -153,7 +153,11 @@ def vertical_rate_m_s(samples: Sequence[Sample], from_m: float, to_m: float) -> 
     return 0.6 * abs(to_m - from_m) / (_time_at(samples, heights, b) - _time_at(samples, heights, a))
 
 
-def _take_off(d: Dispatcher, flight: _Flight, home_alt_m: float, alt_agl_m: float) -> None:
+def take_off(d: Dispatcher, alt_agl_m: float, timeout_s: float = 600.0) -> None:
+    """Take the connected vehicle on the ground off (AUTO: NAV_TAKEOFF to `alt_agl_m` above home, then an endless
+    loiter 1.5 km ahead) and return once it is within 15 m of that height."""
+    flight = _Flight(d, timeout_s)
+    home_alt_m = d.home_alt_m(VEHICLE)
     here = flight.now()
     lat7, lon7 = int(round(here.lat_deg * 1e7)), int(round(here.lon_deg * 1e7))
     ahead = direct(GeoPoint(here.lat_deg, here.lon_deg, home_alt_m), here.heading_deg, 1500.0)
@@ -193,7 +197,7 @@ def characterise_autopilot(d: Dispatcher, address: str, opts: CharacteriseOption
     home = d.home_alt_m(VEHICLE)
     alt = home + opts.alt_agl_m
     if d.on_ground(VEHICLE):
-        _take_off(d, flight, home, opts.alt_agl_m)
+        take_off(d, opts.alt_agl_m, opts.timeout_s)
 
     points: list[AirspeedPoint] = []
     for v in sorted(speeds, key=lambda s: (s != cruise, s)):  # cruise first: the loiter and the climbs follow it
@@ -233,6 +237,9 @@ def characterise_autopilot(d: Dispatcher, address: str, opts: CharacteriseOption
     circle = flight.until(lambda ss: abs(_unwrapped_turn_deg(ss)[-1]) >= 360.0, 300.0, "loiter circle")
     turned = [abs(x) for x in _unwrapped_turn_deg(circle)]
     period = _time_at(circle, turned, 360.0) - circle[0].t_s
+    # the circle it flies, not the one it is told: ArduPlane's L1 loiter settles outside a radius short for its
+    # NAVL1_PERIOD (the plane model: about 105 m on WP_LOITER_RAD 80), and holds and loops take that room
+    flown_radius = sum(inverse_deg(s.lat_deg, s.lon_deg, centre.lat_deg, centre.lon_deg).distance_m for s in circle) / len(circle)
 
     # climb and descent on that circle: ArduPlane spreads a height change over the way to a go-to (its glide slope)
     # and goes at its limits (TECS_CLMB_MAX, TECS_SINK_MAX) only where the way is short, as to a loiter it is on
@@ -248,13 +255,13 @@ def characterise_autopilot(d: Dispatcher, address: str, opts: CharacteriseOption
         log.warning("could not switch to LOITER after the characterisation: %s", exc)
 
     ac = Aircraft(name=opts.name, model="", description=opts.description or f"measured on {opts.source}", cruise_alt_m=alt,
-                  cruise_tas_m_s=at_cruise.tas_m_s, bank_limit_deg=params["ROLL_LIMIT_DEG"], loiter_radius_m=radius,
+                  cruise_tas_m_s=at_cruise.tas_m_s, bank_limit_deg=params["ROLL_LIMIT_DEG"], loiter_radius_m=flown_radius,
                   climb_rate_m_s=climb, sink_rate_m_s=sink, min_tas_m_s=lo, max_tas_m_s=hi, source=opts.source)
     perf = Performance(
         aircraft=opts.name, jsbsim_version="", digest=ac.digest(), cruise_alt_m=alt, cruise_tas_m_s=at_cruise.tas_m_s,
         cruise_throttle_norm=0.0,  # not read: MAVLink telemetry avops asks for has no throttle it keeps
         turn_radius_m=at_cruise.turn_radius_m, turn_rate_deg_s=at_cruise.turn_rate_deg_s, bank_limit_deg=params["ROLL_LIMIT_DEG"],
-        loiter_radius_m=radius, loiter_period_s=period, climb_rate_m_s=climb, sink_rate_m_s=sink, max_climb_rate_m_s=climb,
+        loiter_radius_m=flown_radius, loiter_period_s=period, climb_rate_m_s=climb, sink_rate_m_s=sink, max_climb_rate_m_s=climb,
         fuel_flow_kg_s=0.0, fuel_kg=0.0, endurance_s=0.0,  # no fuel model: endurance unlimited, as for avops's electric models
         light_turbulence_tas_m_s=at_cruise.tas_m_s, moderate_turbulence_tas_m_s=at_cruise.tas_m_s,  # calm air only
         characterisation_wall_s=time.perf_counter() - wall0,

@@ -37,11 +37,12 @@ def aircraft_command(
         help="With --autopilot: commanded airspeeds, m/s (default: AIRSPEED_MIN + 25 % of its range, AIRSPEED_CRUISE, AIRSPEED_MAX - 25 %)."),
     source: str = typer.Option("autopilot", "--source", help="With --autopilot: what it is, as the listing shows it (e.g. 'ArduPlane 4.5.6 SITL')."),
     description: str = typer.Option("", "--description", help="With --autopilot: a line on the airframe the listing shows."),
+    alt_agl_m: float = typer.Option(150.0, "--alt-agl-m", help="With --autopilot: the pattern's height above home, m (it flies up to 120 m above)."),
 ) -> None:
     """The registered aircraft: operating point and performance characterised from JSBSim runs or measured on an autopilot."""
     err = Console(stderr=True)
     if autopilot is not None:
-        _characterise_autopilot(autopilot, entry_name, out, airspeeds, source, description, characterise_, err)
+        _characterise_autopilot(autopilot, entry_name, out, airspeeds, source, description, alt_agl_m, characterise_, err)
         return
     names = [get_aircraft(name).name] if name is not None else aircraft_names()
     if characterise_:
@@ -108,7 +109,7 @@ def _table(title: str, perfs: list) -> Table:
 
 
 def _characterise_autopilot(address: str, name: str | None, out: Path | None, airspeeds: str | None, source: str,
-                            description: str, characterise_: bool, err: Console) -> None:
+                            description: str, alt_agl_m: float, characterise_: bool, err: Console) -> None:
     from mission.characterise import CharacteriseOptions, characterise_autopilot
     from mission.dispatch import Dispatcher
 
@@ -116,6 +117,8 @@ def _characterise_autopilot(address: str, name: str | None, out: Path | None, ai
         raise UsageError("--autopilot: expected together with --characterise, found it alone")
     if not name:
         raise UsageError("--name: expected the name of the entry --autopilot measures, found none")
+    if not alt_agl_m >= 50.0:
+        raise UsageError(f"--alt-agl-m: expected >= 50 m above home, found {alt_agl_m:g}")
     if name in aircraft_names():
         raise UsageError(f"--name: expected a name that is not a JSBSim aircraft's, found {name!r}")
     try:
@@ -125,7 +128,7 @@ def _characterise_autopilot(address: str, name: str | None, out: Path | None, ai
     with Dispatcher() as d:
         err.print(f"characterising {name} on the autopilot at {address} (takes off first if on the ground)")
         entry = characterise_autopilot(d, address, CharacteriseOptions(name=name, description=description, source=source,
-                                                                             airspeeds_m_s=speeds))
+                                                                             airspeeds_m_s=speeds, alt_agl_m=alt_agl_m))
     path = write_autopilot_entry(entry, out)
     err.print(f"wrote {name} to {path} ({entry.performance.characterisation_wall_s:.0f} s)")
     typer.echo(json.dumps(entry.to_json(), indent=2))
