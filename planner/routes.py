@@ -291,7 +291,7 @@ def build(inst: Instance, settings: Settings, start: Start | None = None) -> Mod
         else:
             log.warning("fast: the heuristic plan's routes were pruned (rounding); solving without a start")
 
-    milp, iy, iz, itf, pairs = _assemble(inst, routes, flight_mode, c, sep)
+    milp, iy, iz, itf, pairs, dmax_at, groups = _assemble(inst, routes, flight_mode, c, sep)
     chains: list[list[int]] = []
     for u, v in pairs:
         if chains and chains[-1][-1] == u:
@@ -352,22 +352,91 @@ def build(inst: Instance, settings: Settings, start: Start | None = None) -> Mod
     route_rest = np.array([rt.lb - rt.tf for rt in routes])  # the c Σ T part of each route's objective bound
     n_visits = np.array([len(rt.visits) for rt in routes])
 
-    def window(tf_lo: float, tf_hi: float, ub: float = math.inf) -> Milp:
-        """The MILP restricted to plans whose makespan t_f lies in [tf_lo, tf_hi] and whose objective is at most
-        `ub` (the same columns; routes that cannot be flown there get upper bound 0, the others' delays shrink:
-        with t_f >= tf_lo a route's objective bound is max(tf_q, tf_lo) + its c Σ T part)."""
+    cover_mean: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+    for q, rt in enumerate(routes):
+        for pos, jk in enumerate(rt.visits):
+            cover_mean.setdefault(jk, ([], []))
+            cover_mean[jk][0].append(q)
+            cover_mean[jk][1].append(float(rt.off[pos, mean]))
+    cover_mean = {jk: (np.array(qs, dtype=int), np.array(os_)) for jk, (qs, os_) in cover_mean.items()}
+
+    def window(tf_lo: float, tf_hi: float, ub: float = math.inf, boxes: tuple = ()) -> Milp:
+        """The MILP restricted to plans whose makespan t_f lies in [tf_lo, tf_hi], whose objective is at most
+        `ub` and whose task (j, k) is done (MEAN) within [lo, hi] for each ((j, k), lo, hi) of `boxes` (the same
+        columns; routes that cannot be flown there get upper bound 0, the others' delays shrink: with t_f >=
+        tf_lo a route's objective bound is max(tf_q, tf_lo) + its c Σ T part, more for a delay a box forces)."""
         var_lb, var_ub = milp.var_lb.copy(), milp.var_ub.copy()
         var_lb[itf], var_ub[itf] = tf_lo, tf_hi
         slack = 1e-9 * (1.0 + abs(tf_hi))
+        zmin = route_dmin.copy()
         zmax = np.minimum(var_ub[iz], tf_hi - own_tf + slack)
-        lb = np.maximum(route_tf, tf_lo) + route_rest
+        for jk, b_lo, b_hi in boxes:
+            qs, os_ = cover_mean.get(jk, (np.zeros(0, dtype=int), np.zeros(0)))
+            zmin[qs] = np.maximum(zmin[qs], b_lo - os_)
+            zmax[qs] = np.minimum(zmax[qs], b_hi - os_ + slack)
+        lb = np.maximum(route_tf, tf_lo) + route_rest + c * n_visits * (zmin - route_dmin)
         if math.isfinite(ub) and not flight_mode and c > 0:
             room = (ub - lb + 1e-9 * (1.0 + abs(ub))) / np.maximum(c * n_visits, 1e-300)
-            zmax = np.where(n_visits > 0, np.minimum(zmax, route_dmin + room), zmax)
-        out = (route_tf > tf_hi + slack) | (zmax < route_dmin - slack) | (lb > ub + 1e-9 * (1.0 + abs(ub)))
+            zmax = np.where(n_visits > 0, np.minimum(zmax, zmin + room), zmax)
+        out = (route_tf > tf_hi + slack) | (zmax < zmin - slack) | (lb > ub + 1e-9 * (1.0 + abs(ub)))
         var_ub[iy[out]] = 0.0
         var_ub[iz] = np.where(out, 0.0, np.maximum(zmax, 0.0))
-        return replace(milp, var_lb=var_lb, var_ub=var_ub)
+        a_row, a_col, a_val = milp.a_row, milp.a_col, milp.a_val
+        row_lb, row_ub = milp.row_lb, milp.row_ub
+        # z_q <= zmax_q y_q, not only z_q <= zmax_q: a route flown in part carries its delay in part (the convex
+        # hull of "z_q in [zmin_q, zmax_q] if flown, 0 otherwise"); and z_q >= zmin_q y_q where a box raised zmin_q.
+        a_val = a_val.copy()
+        has = dmax_at >= 0
+        a_val[dmax_at[has]] = -np.minimum(-a_val[dmax_at[has]], np.maximum(zmax[has], zmin[has]))
+        extra_r, extra_c, extra_v, extra_lb = [], [], [], []
+        nrow = milp.n_rows
+        for q in np.flatnonzero(~out & (zmin > route_dmin + slack)):
+            extra_r += [nrow] * 2
+            extra_c += [int(iz[q]), int(iy[q])]
+            extra_v += [1.0, -float(zmin[q])]
+            extra_lb.append(0.0)
+            nrow += 1
+        if tf_lo > 0:
+            # Exactly one route of each group is flown and t_f >= max(tf_q, tf_lo) when it is.
+            for g in groups:
+                extra_r += [nrow] * (len(g) + 1)
+                extra_c += [itf] + [int(iy[q]) for q in g]
+                extra_v += [1.0] + [-max(float(route_tf[q]), tf_lo) for q in g]
+                extra_lb.append(0.0)
+                nrow += 1
+        # t_f >= z_q + own_tf_q when q is flown, t_f >= tf_lo always: t_f - z_q - (own_tf_q - tf_lo) y_q >= tf_lo
+        # (one route's makespan, not the average over the routes of a task that the rows of the whole model see).
+        for q in np.flatnonzero(~out & (n_visits > 0) & (own_tf > tf_lo)):
+            extra_r += [nrow] * 3
+            extra_c += [itf, int(iz[q]), int(iy[q])]
+            extra_v += [1.0, -1.0, -(float(own_tf[q]) - tf_lo)]
+            extra_lb.append(tf_lo)
+            nrow += 1
+        if extra_lb:
+            a_row = np.concatenate([a_row, np.array(extra_r, dtype=int)])
+            a_col = np.concatenate([a_col, np.array(extra_c, dtype=int)])
+            a_val = np.concatenate([a_val, np.array(extra_v)])
+            row_lb = np.concatenate([row_lb, np.array(extra_lb)])
+            row_ub = np.concatenate([row_ub, np.full(len(extra_lb), math.inf)])
+        return replace(milp, var_lb=var_lb, var_ub=var_ub, a_row=a_row, a_col=a_col, a_val=a_val, row_lb=row_lb,
+                       row_ub=row_ub)
+
+    def split(xv: np.ndarray):
+        """From a window's LP solution: the task whose time the LP averages most over routes far apart (the
+        y-weighted mean absolute deviation of its routes' times) and that mean, or None when no task is split."""
+        best, at = 1e-6 * (1.0 + abs(float(xv[itf]))), None
+        for jk, (qs, os_) in cover_mean.items():
+            yq = xv[iy[qs]]
+            on = yq > 1e-6
+            if np.count_nonzero(on) < 2:
+                continue
+            yq = yq[on]
+            tq = xv[iz[qs[on]]] / yq + os_[on]
+            m = float(yq @ tq / yq.sum())
+            spread = float(yq @ np.abs(tq - m))
+            if spread > best:
+                best, at = spread, (jk, m)
+        return at
 
     def decode(xv: np.ndarray):
         out = []
@@ -380,7 +449,8 @@ def build(inst: Instance, settings: Settings, start: Start | None = None) -> Mod
              f"{ub:.6g}" if math.isfinite(ub) else flight_ub, n_enum, "" if complete else " (stopped early)", nr,
              time.perf_counter() - started)
     return Model(name=NAME, milp=milp, costs={"makespan": (makespan, 0.0), "flight-time": (flight, 0.0)},
-                 decode=decode, encode=encode, complete=complete, window=None if flight_mode else window)
+                 decode=decode, encode=encode, complete=complete, window=None if flight_mode else window,
+                 split=None if flight_mode else split)
 
 
 def _min_arcs_in_others(inst, min_in: np.ndarray) -> list[np.ndarray]:
@@ -421,15 +491,18 @@ def _assemble(inst, routes: list[_Route], flight_mode: bool, c: float, sep: floa
             r = seen[key]
             rlb[r] = max(rlb[r], lb)
             rub[r] = min(rub[r], ub)
-            return
+            return starts[r]
         seen[key] = len(rlb)
         r = len(rlb)
+        starts.append(len(vals))
         rows.extend([r] * len(cs))
         cols.extend(cs)
         vals.extend(vs)
         rlb.append(lb)
         rub.append(ub)
+        return starts[r]
 
+    starts: list[int] = []
     by_v: list[list[int]] = [[] for _ in range(w)]
     cover: dict[tuple[int, int], list[tuple[int, int]]] = {}
     for q, rt in enumerate(routes):
@@ -473,11 +546,12 @@ def _assemble(inst, routes: list[_Route], flight_mode: bool, c: float, sep: floa
                 cs += [int(iz[q]), int(iy[q])]
                 vs += [-1.0, -float(routes[q].off[pos, mean])]
             add(cs, vs, 0.0, math.inf)
-    # Delay windows.
+    # Delay windows (the position of each -dmax coefficient, which a makespan window tightens).
+    dmax_at = np.full(nr, -1)
     for q, rt in enumerate(routes):
         if not rt.visits:
             continue
-        add([int(iz[q]), int(iy[q])], [1.0, -rt.dmax], -math.inf, 0.0)
+        dmax_at[q] = add([int(iz[q]), int(iy[q])], [1.0, -rt.dmax], -math.inf, 0.0) + 1
         if rt.dmin > 0:
             add([int(iz[q]), int(iy[q])], [1.0, -rt.dmin], 0.0, math.inf)
     # Identical vehicles (same arcs from their sources and between targets, same endurance and restrictions)
@@ -521,7 +595,7 @@ def _assemble(inst, routes: list[_Route], flight_mode: bool, c: float, sep: floa
                 a_val=np.array(vals, dtype=float), row_lb=np.array(rlb, dtype=float),
                 row_ub=np.array(rub, dtype=float), var_lb=var_lb, var_ub=var_ub, integer=integer, names=names,
                 options=SOLVER_OPTIONS)
-    return milp, iy, iz, itf, pairs
+    return milp, iy, iz, itf, pairs, dmax_at, groups
 
 
 def _identical_pairs(inst, routes: list[_Route], by_v: list[list[int]]) -> list[tuple[int, int]]:

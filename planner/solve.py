@@ -109,7 +109,10 @@ class Model:
     complete: bool = True
     # Optional (makespan objective): window(a, b) -> the MILP restricted to plans whose makespan t_f is in [a, b]
     # (same columns), for the search over makespan windows (solve's step 3).
-    window: Callable[[float, float], Milp] | None = field(default=None, repr=False)
+    window: Callable[..., Milp] | None = field(default=None, repr=False)
+    # Optional, with window: split(x) -> ((target, task), time) from a window's LP solution x: the task time to
+    # branch on (time <= that, time >= that: window(a, b, ub, boxes) with boxes ((target, task), lo, hi)), or None.
+    split: Callable[[np.ndarray], tuple[tuple[int, int], float] | None] | None = field(default=None, repr=False)
 
     @property
     def size(self) -> ModelSize:
@@ -546,6 +549,9 @@ WINDOW_SHARE, WINDOW_ROUTES = 0.03, 150
 # A window's solver gets this share of the time left (at least WINDOW_MIN_S); one it cannot settle in that time is
 # halved, so that no single window holds the whole limit while the others wait at their LP bounds.
 WINDOW_TIME_SHARE, WINDOW_MIN_S = 0.25, 1.0
+# A narrow window's first look by the solver, before it is split on task times (measured at 8 x 12 and 10 x 15: 1 s
+# beats 3 s and the quarter of the time left; the LPs of the splits, ~0.1 s each, move the bound faster).
+WINDOW_FIRST_S = 1.0
 
 
 def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tracker, routes: Routes,
@@ -577,18 +583,53 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
 
     cap, closed_at = cap_of(value)
 
-    def lp_bound(a: float, b: float, floor: float) -> float:
-        """The window's LP bound on plans of value <= cap (inf: none has its makespan there), at least `floor`."""
-        res = solve_milp(replace(model.window(a, b, cap), cost=cost), "highs", _solver_limit(track), relax=True)
+    def lp_bound(a: float, b: float, boxes: tuple, floor: float) -> tuple[float, np.ndarray | None]:
+        """The window's LP bound on plans of value <= cap (inf: none has its makespan there), at least `floor`,
+        and the LP's solution (None if it has none)."""
+        res = solve_milp(replace(model.window(a, b, cap, boxes), cost=cost), "highs", _solver_limit(track),
+                         relax=True)
         if res.status == "infeasible":
-            return math.inf
-        return max(floor, float(res.objective)) if res.status == "optimal" else floor
+            return math.inf, None
+        if res.status != "optimal":
+            return floor, None
+        return max(floor, float(res.objective)), res.x
+
+    def children(a: float, b: float, boxes: tuple, at) -> list[tuple[float, float, tuple]]:
+        """Two halves of the window: on the task time `at` ((target, task), time) where given, else on t_f."""
+        if at is None:
+            mid = 0.5 * (a + b)
+            return [(a, mid, boxes), (mid, b, boxes)]
+        jk, t = at
+        log.debug("window [%.6g, %.6g] split on %s%d at %.6g", a, b, "cav"[jk[1]], jk[0] + 1, t)
+        old = {k: (lo_, hi_) for k, lo_, hi_ in boxes}
+        lo_, hi_ = old.get(jk, (-math.inf, math.inf))
+        rest = tuple(box for box in boxes if box[0] != jk)
+        return [(a, b, rest + ((jk, lo_, t),)), (a, b, rest + ((jk, t, hi_),))]
+
+    planned = sorted((int(j), int(k)) for j, k in zip(*np.nonzero(inst.planned)))
+
+    def rounded(x: np.ndarray | None) -> None:
+        """A plan from an LP solution: each vehicle's heaviest route, when these do every task once and beat
+        the incumbent (a cheap search at every window the LP bounds)."""
+        nonlocal routes, value, cap, closed_at
+        if x is None:
+            return
+        cand = model.decode(x)
+        if sorted((int(j), int(k)) for r in cand for j, k in r) != planned:
+            return
+        cand_value = _primary_value(inst, "makespan", cand, earliest_schedule(inst, cand))
+        if cand_value < value:
+            routes, value = cand, cand_value
+            cap, closed_at = cap_of(value)
+            track.update("windows", incumbent=value)
 
     # t_f <= J <= the incumbent's value (every task time and the weight are >= 0).
-    open_: list[tuple[float, float, float]] = [(track.bound, 0.0, value)]
+    root, root_x = lp_bound(0.0, value, (), track.bound)
+    rounded(root_x)
+    open_: list[tuple[float, float, float, tuple, np.ndarray | None]] = [(root, 0.0, value, (), root_x)]
     while open_:
-        open_.sort()
-        lb, a, b = open_[0]
+        open_.sort(key=lambda item: item[0])
+        lb, a, b, boxes, x = open_[0]
         track.update("windows", bound=min(value, proven, lb))
         if lb > cap:  # so are all the others
             proven = min(proven, closed_at, lb)
@@ -597,9 +638,13 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
         if _expired(track):
             break
         open_.pop(0)
-        m = replace(model.window(a, b, cap), cost=cost)
+        m = replace(model.window(a, b, cap, boxes), cost=cost)
         fits = int(np.count_nonzero(m.var_ub[integer] > 0))
-        if b - a <= narrow or fits <= WINDOW_ROUTES:
+        # A narrow window is split on the task time its LP averages most (halving t_f further leaves the LP where
+        # it was: what it averages then is the Σ T part); the solver sees it first, briefly, and again once the
+        # LP averages no task or few routes are left.
+        at = model.split(x) if (model.split is not None and x is not None and b - a <= narrow) else None
+        if fits <= WINDOW_ROUTES or (b - a <= narrow and (not boxes or at is None)):
             # Only a plan better than the incumbent (by the gap asked for) is sought: a row cost <= cap.
             nz = np.flatnonzero(cost)
             m = replace(m, a_row=np.concatenate([m.a_row, np.full(nz.size, m.n_rows)]),
@@ -608,10 +653,13 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
             track.update(f"windows ({settings.solver.value})")
             left = _solver_limit(track)
             limit = None if left is None else min(left, max(WINDOW_MIN_S, WINDOW_TIME_SHARE * left))
+            if at is not None and fits > WINDOW_ROUTES:  # a first look: the split is there to fall back on
+                limit = WINDOW_FIRST_S if limit is None else min(limit, WINDOW_FIRST_S)
             res = solve_milp(m, settings.solver.value, limit, cpu_share=track.cpu_share())
             results.append(res)
-            log.info("window [%.6g, %.6g] (%d routes): %s in %.3f s (%s)", a, b, fits, res.status, res.seconds,
-                     res.raw_status)
+            log.info("window [%.6g, %.6g]%s (%d routes): %s in %.3f s (%s)", a, b,
+                     "".join(f" {'cav'[k]}{j + 1} in [{lo_:.4g}, {hi_:.4g}]" for (j, k), lo_, hi_ in boxes), fits,
+                     res.status, res.seconds, res.raw_status)
             if res.x is not None and res.status in ("optimal", "feasible"):
                 found_routes = model.decode(res.x)
                 found_value = _primary_value(inst, "makespan", found_routes, earliest_schedule(inst, found_routes))
@@ -625,21 +673,21 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
             if res.status == "optimal":
                 proven = min(proven, value)  # the window's optimum (or within rounding of the incumbent)
                 continue
-            # Cut short: at its bound (or the solver's, if higher), halved if time is left, else it stays open.
+            # Cut short: at its bound (or the solver's, if higher), split if time is left, else it stays open.
             lb = max(lb, res.bound if res.bound is not None else -math.inf)
-            if _expired(track) or b - a <= 1e-9 * (1.0 + abs(b)):
-                open_.append((lb, a, b))
+            if _expired(track) or (b - a <= 1e-9 * (1.0 + abs(b)) and at is None):
+                open_.append((lb, a, b, boxes, x))
                 break
-        mid = 0.5 * (a + b)
-        for lo_, hi_ in ((a, mid), (mid, b)):
-            child = lp_bound(lo_, hi_, lb)
+        for lo_, hi_, bx in children(a, b, boxes, at):
+            child, cx = lp_bound(lo_, hi_, bx, lb)
+            rounded(cx)
             if _expired(track) and not math.isfinite(child):
                 child = lb  # an LP cut short proves nothing about the window
             if child <= cap:
-                open_.append((child, lo_, hi_))
+                open_.append((child, lo_, hi_, bx, cx))
             else:
                 proven = min(proven, closed_at, child)
-    bound = min([value, proven] + [lb for lb, _, _ in open_])
+    bound = min([value, proven] + [item[0] for item in open_])
     track.update("windows", incumbent=value, bound=bound)
     status = PlanStatus.OPTIMAL if track.within(None) else PlanStatus.FEASIBLE
     if not results:

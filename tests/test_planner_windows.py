@@ -54,6 +54,30 @@ def test_windows_find_the_brute_force_optimum(split_windows: None) -> None:
     assert searched >= 20, searched  # the windows, not the heuristic's proof, decided most of them
 
 
+def test_task_time_splits_find_the_brute_force_optimum(monkeypatch: pytest.MonkeyPatch,
+                                                        caplog: pytest.LogCaptureFixture) -> None:
+    """Every window narrow from the start and the solver's first look next to nothing: the windows are split on
+    task times (boxes) until their LPs close them or average no task, and still prove the brute force's optimum
+    on 40 seeded instances (crisp and fuzzy, some tight endurance)."""
+    monkeypatch.setattr(solve_module, "WINDOW_SHARE", 10.0)
+    monkeypatch.setattr(solve_module, "WINDOW_ROUTES", 0)
+    monkeypatch.setattr(solve_module, "WINDOW_FIRST_S", 1e-3)
+    caplog.set_level("DEBUG", logger="planner.solve")
+    for seed in range(40):
+        problem = _instance(seed)
+        fuzzy = "robust" if seed % 4 == 3 else "expected"
+        best = brute_force(problem, "makespan", fuzzy, 0.5)
+        try:
+            plan = solve(problem, Settings(solver="cbc", fuzzy=fuzzy, alpha=0.5))
+        except InfeasibleError:
+            assert not best.feasible, seed
+            continue
+        assert best.feasible and validate_plan(problem, plan) == [], seed
+        assert plan.status.value == "optimal" and plan.solver.gap == 0.0, seed
+        assert plan.objective == pytest.approx(best.primary, rel=1e-6, abs=1e-6), seed
+    assert sum(" split on " in r for r in caplog.messages) >= 20, "the windows were not split on task times"
+
+
 @pytest.mark.parametrize("strike", [1, 3, 5, 8, 13])
 def test_bound_holds_whenever_the_limit_strikes(split_windows: None, monkeypatch: pytest.MonkeyPatch,
                                                  strike: int) -> None:
@@ -159,14 +183,15 @@ def _without_vehicle(table: dict, v: int) -> dict:
     return table | {"vehicles": table["vehicles"] - 1, "by_vehicle": by_vehicle}
 
 
-def test_a_window_cut_short_is_halved_and_the_bound_holds(split_windows: None, monkeypatch: pytest.MonkeyPatch,
-                                                           caplog: pytest.LogCaptureFixture) -> None:
-    """A window the solver cannot settle in its share of the time (here next to none) is halved rather than left
-    to hold the limit; whatever remains open when the limit strikes, the bound is <= the brute force's optimum."""
+def test_a_window_cut_short_is_split_and_the_bound_holds(split_windows: None, monkeypatch: pytest.MonkeyPatch,
+                                                          caplog: pytest.LogCaptureFixture) -> None:
+    """A window the solver cannot settle in its share of the time (here next to none) is split rather than left
+    to hold the limit; whatever remains open when the limit strikes, the bound is <= the brute force's optimum
+    (seed 2 is one whose windows' LPs leave some to the solver)."""
     monkeypatch.setattr(solve_module, "WINDOW_TIME_SHARE", 1e-12)
     monkeypatch.setattr(solve_module, "WINDOW_MIN_S", 0.0)
     caplog.set_level("INFO", logger="planner.solve")
-    for seed in (0, 3, 6, 9, 12):
+    for seed in (2, 3, 6, 9, 12):
         problem = _instance(seed)
         best = brute_force(problem, "makespan")
         if not best.feasible:
