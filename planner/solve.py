@@ -586,13 +586,17 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
     def lp_bound(a: float, b: float, boxes: tuple, floor: float) -> tuple[float, np.ndarray | None]:
         """The window's LP bound on plans of value <= cap (inf: none has its makespan there), at least `floor`,
         and the LP's solution (None if it has none)."""
-        res = solve_milp(replace(model.window(a, b, cap, boxes), cost=cost), "highs", _solver_limit(track),
-                         relax=True)
+        small, keep = _without_fixed_zeros(replace(model.window(a, b, cap, boxes), cost=cost))
+        if small is None:
+            return math.inf, None
+        res = solve_milp(small, "highs", _solver_limit(track), relax=True)
         if res.status == "infeasible":
             return math.inf, None
         if res.status != "optimal":
             return floor, None
-        return max(floor, float(res.objective)), res.x
+        x = np.zeros(len(cost))
+        x[keep] = res.x
+        return max(floor, float(res.objective)), x
 
     def children(a: float, b: float, boxes: tuple, at) -> list[tuple[float, float, tuple]]:
         """Two halves of the window: on the task time `at` ((target, task), time) where given, else on t_f."""
@@ -694,6 +698,27 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
         results.append(MilpResult("feasible" if status == PlanStatus.FEASIBLE else "optimal", None, None, bound,
                                   None, 0.0, "windows: closed by their LP bounds"))
     return routes, status, results
+
+
+def _without_fixed_zeros(milp: Milp) -> tuple[Milp | None, np.ndarray]:
+    """`milp` without its columns fixed at 0 (a window's routes that cannot be flown there: most of them in a narrow
+    one, and HiGHS's LP time grows with them) nor the rows they leave empty, and the kept columns' indices; None
+    when an emptied row cannot hold (0 outside its bounds)."""
+    keep = np.flatnonzero((milp.var_lb != 0) | (milp.var_ub != 0))
+    new_col = np.full(milp.n_vars, -1)
+    new_col[keep] = np.arange(keep.size)
+    on = new_col[milp.a_col] >= 0
+    used = np.unique(milp.a_row[on])
+    empty = np.setdiff1d(np.arange(milp.n_rows), used)
+    if np.any(milp.row_lb[empty] > 1e-9) or np.any(milp.row_ub[empty] < -1e-9):
+        return None, keep
+    new_row = np.full(milp.n_rows, -1)
+    new_row[used] = np.arange(used.size)
+    small = replace(milp, cost=milp.cost[keep], a_row=new_row[milp.a_row[on]], a_col=new_col[milp.a_col[on]],
+                    a_val=milp.a_val[on], row_lb=milp.row_lb[used], row_ub=milp.row_ub[used],
+                    var_lb=milp.var_lb[keep], var_ub=milp.var_ub[keep], integer=np.asarray(milp.integer)[keep],
+                    names=tuple(milp.names[i] for i in keep) if milp.names else ())
+    return small, keep
 
 
 def objective_notes(inst: Instance, settings: Settings) -> list[str]:
