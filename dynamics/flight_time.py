@@ -49,6 +49,7 @@ margin (the model's measured error against JSBSim and the turbulence it cannot f
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import enum
 import functools
@@ -68,8 +69,9 @@ from dynamics import dubins
 from dynamics.errors import DynamicsError, DynamicsInputError
 from dynamics.fdm import Turbulence
 from dynamics.geodesy import GeoPoint, LocalFrame, direct, inverse
-from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, SMALL_TURN_DEG, LegPath, LegPerformance, Task, TaskHeights,
-                                    PointKind, accepted_at, alt_tolerance_m, direct_approach, leg_path)
+from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, SMALL_TURN_DEG, LegPath, LegPerformance, PointKind, Task,
+                                    TaskHeights, Visit, accepted_at, alt_tolerance_m, direct_approach, is_turnaround,
+                                    leg_path, leg_starts)
 
 log = logging.getLogger(__name__)
 
@@ -630,6 +632,24 @@ def _flight_key(leg: Leg) -> Leg:
     return leg if leg.task is Task.CLASSIFY else replace(leg, task=Task.CLASSIFY)
 
 
+def _entry_legs(aircraft: str, start: GeoPoint, heading: float, goal: GeoPoint, task: Task, loop: bool,
+                environment: Environment, draws: Sequence[tuple[float, float]], seed: int) -> tuple[Leg, tuple[Leg, ...]]:
+    """The nominal leg of an entry (the forecast wind) and its sampled legs (`draws`), to the task at `goal`."""
+    turb = environment.turbulence
+    # the turbulence seed depends on the flight (not on the entry), so entries flying the same
+    # leg (classify and verify at one height) share it; no seed matters without turbulence
+    geometry = f"{aircraft}|{start}|{heading:.9f}|{goal}|{loop}"
+    # the nominal leg: the forecast wind, in the scenario's turbulence (the airspeed it makes good there)
+    nom = Leg(aircraft, start, heading, goal, task, loop, environment.wind_speed_m_s, environment.wind_from_deg % 360.0,
+              turb, 0 if turb == "none" else zlib.crc32(f"{seed}|nominal|{geometry}".encode()) & 0x7FFFFFFF)
+    samp = tuple(
+        replace(nom, wind_speed_m_s=ws, wind_from_deg=wf, turbulence=turb,
+                seed=0 if turb == "none" else zlib.crc32(f"{seed}|{s}|{geometry}".encode()) & 0x7FFFFFFF)
+        for s, (ws, wf) in enumerate(draws)
+    )
+    return nom, samp
+
+
 def table_entries(
     vehicles: Sequence[VehicleStart],
     targets: Sequence[TargetSite],
@@ -659,20 +679,8 @@ def table_entries(
         we, wn = dubins.wind_vector_m_s(*nominal_wind)
 
         def legs_for(start: GeoPoint, heading: float, tgt: GeoPoint, task: Task, loop: bool) -> tuple[Leg, tuple[Leg, ...]]:
-            task_alt = heights.alt_m(tgt, task, slot)
-            goal = tgt.with_alt(task_alt)
-            # the turbulence seed depends on the flight (not on the entry), so entries flying the same
-            # leg (classify and verify at one height) share it; no seed matters without turbulence
-            geometry = f"{veh.aircraft}|{start}|{heading:.9f}|{goal}|{loop}"
-            # the nominal leg: the forecast wind, in the scenario's turbulence (the airspeed it makes good there)
-            nom = Leg(veh.aircraft, start, heading, goal, task, loop, nominal_wind[0], nominal_wind[1], turb,
-                      0 if turb == "none" else zlib.crc32(f"{seed}|nominal|{geometry}".encode()) & 0x7FFFFFFF)
-            samp = tuple(
-                replace(nom, wind_speed_m_s=ws, wind_from_deg=wf, turbulence=turb,
-                        seed=0 if turb == "none" else zlib.crc32(f"{seed}|{s}|{geometry}".encode()) & 0x7FFFFFFF)
-                for s, (ws, wf) in enumerate(draws)
-            )
-            return nom, samp
+            return _entry_legs(veh.aircraft, start, heading, tgt.with_alt(heights.alt_m(tgt, task, slot)), task, loop,
+                               environment, draws, seed)
 
         # arrival headings at each target: from this vehicle's source, and from every other target
         # (itself reached from the source), all in the forecast wind
@@ -829,6 +837,78 @@ def build_table(
         ),
     }
     return table
+
+
+@dataclass(frozen=True)
+class RouteStop:
+    """One visit of a planned route in a table's numbering: the target (0-based), the task, the plan's time (s)."""
+
+    target: int
+    task: Task
+    planned_time_s: float | None = None
+
+
+RouteKey = tuple[int, Task, int, int]  # (vehicle, task, row, column) of a table entry, as `by_vehicle` holds it
+
+
+def route_entries(
+    vehicles: Sequence[VehicleStart],
+    targets: Sequence[TargetSite],
+    routes: Sequence[Sequence[RouteStop]],
+    *,
+    heights: TaskHeights = TaskHeights(),
+    environment: Environment = Environment(),
+    samples: int = 8,
+    seed: int = 0,
+    start_time_s: float = 0.0,
+) -> dict[RouteKey, tuple[float, float, float]]:
+    """The entries planned routes fly from a target, each leg timed from where and on what nose heading its
+    route starts it (`task_geometry.leg_starts`: the previous visit's acceptance, after that leg's waits, detours
+    and loops), not over the arrival headings a table can foresee there (a T-6's 1 km turns make a leg's time
+    depend on that heading by half a minute). `routes[v]` is vehicle v's route (the table's vehicles and targets,
+    in its order); legs from a source are left out (the table's own entry starts on the vehicle's heading). The
+    model method and the table's wind and turbulence draws (same `samples`, `seed`): a triangle as `build_table`
+    makes one, over the one heading. Raises DynamicsInputError on a route of an unknown vehicle or target."""
+    if len(routes) > len(vehicles):
+        raise DynamicsInputError(f"routes: expected at most {len(vehicles)} (one per vehicle), found {len(routes)}")
+    rng = random.Random(seed)
+    draws = [environment.draw(rng) for _ in range(samples)]
+    wanted: list[tuple[RouteKey, Leg, tuple[Leg, ...]]] = []
+    for vi, (veh, stops) in enumerate(zip(vehicles, routes)):
+        if any(not 0 <= stop.target < len(targets) for stop in stops):
+            raise DynamicsInputError(f"routes[{vi}]: a target outside 0..{len(targets) - 1}")
+        slot = veh.altitude_slot if veh.altitude_slot is not None else vi + 1
+        perf = leg_performance(veh.aircraft, environment.turbulence)
+        visits = [Visit(targets[s.target].position, s.task, heights.alt_m(targets[s.target].position, s.task, slot),
+                        s.planned_time_s) for s in stops]
+        starts = leg_starts(veh.position, veh.heading_deg, visits, perf, environment.wind_speed_m_s,
+                            environment.wind_from_deg, start_time_s)
+        for q in range(1, len(stops)):
+            (start, heading), visit = starts[q], visits[q]
+            nom, samp = _entry_legs(veh.aircraft, start, heading, visit.target.with_alt(visit.alt_m), visit.task,
+                                    is_turnaround(visits[q - 1], visit), environment, draws, seed)
+            wanted.append(((vi, stops[q].task, stops[q - 1].target, stops[q].target), nom, samp))
+    unique: dict[Leg, int] = {}
+    for _, nom, samp in wanted:
+        for leg in (nom, *samp):
+            unique.setdefault(_flight_key(leg), len(unique))
+    times = leg_times(list(unique), Method.MODEL)
+    margin = MODEL_MARGIN + TURBULENCE_MARGIN[environment.turbulence]
+
+    def timed(leg: Leg) -> LegTime:
+        return times[unique[_flight_key(leg)]]
+
+    return {key: triangle([timed(nom).time_s], [[(timed(x).time_s, timed(x).passes) for x in samp]], margin)
+            for key, nom, samp in wanted}
+
+
+def with_route_entries(table: dict, entries: dict[RouteKey, tuple[float, float, float]]) -> dict:
+    """A copy of `table` (build_table's) with `entries` (`route_entries`) in place of its own; its meta counts them."""
+    out = copy.deepcopy(table)
+    for (v, task, row, col), (l, m, u) in entries.items():
+        out["by_vehicle"][v][task.label][row][col] = [round(l, 3), round(m, 3), round(u, 3)]
+    out.setdefault("meta", {})["route_entries"] = len(entries)
+    return out
 
 
 #: Endurance written for a vehicle whose endurance is unknown when others' are known (seconds).

@@ -463,6 +463,16 @@ def route_points(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], p
             for p in path.points]
 
 
+def leg_starts(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], perf: LegPerformance,
+               wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0, start_time_s: float = 0.0) -> list[tuple[GeoPoint, float]]:
+    """Where each visit's leg starts as `route_points` flies the route: the position (alt: the altitude flown
+    there) and nose heading at the previous visit's acceptance, after that leg's waits, detours and loops; the
+    first leg starts at `start` on `heading_deg`."""
+    we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
+    return [(frame.from_enu(pose.east_m, pose.north_m).with_alt(visits[k - 1].alt_m if k else start.alt_m), pose.heading_deg)
+            for k, frame, pose, _, _, _ in _route_legs(start, heading_deg, visits, perf, we, wn, start_time_s)]
+
+
 def route_track(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], perf: LegPerformance,
                 wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0, step_s: float = 2.0) -> list[GeoPoint]:
     """The ground track the model flies through `route_points`' waypoints (its turns and straights, each way

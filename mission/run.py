@@ -32,7 +32,7 @@ from typing import Any
 
 from dynamics.aircraft import get_aircraft, performance
 from dynamics.fdm import JSBSIM_VERSION, Turbulence
-from dynamics.flight_time import TargetSite, VehicleStart, leg_performance
+from dynamics.flight_time import RouteStop, TargetSite, VehicleStart, leg_performance, route_entries, with_route_entries
 from dynamics.geodesy import GeoPoint
 from dynamics.task_geometry import alt_tolerance_m, straight_on
 from logs import topics
@@ -48,8 +48,9 @@ from mission.executive import CATCH_UP_WALL_S, TASK_ORDER, Executive, plan_names
 from mission.fleet import Fleet, VehicleSpec
 from mission.paths import output_path
 from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
-from mission.scenario import Scenario, flight_time_table, load_scenario
-from planner import InfeasibleError, Plan, Problem, Settings, solve, surviving_routes
+from mission.scenario import (Scenario, environment_model, flight_time_table, load_scenario, target_sites, task_heights,
+                              vehicle_starts)
+from planner import InfeasibleError, Plan, Problem, Settings, solve, surviving_routes, time_routes
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +64,8 @@ REPLAN_TIME_LIMIT_S = 2.0  # wall seconds per solve of a replan (the fleet flies
 # wall seconds the survivors fly straight on while a replan is made and uploaded, at least (see Run._replan_budget_s)
 REPLAN_BUDGET_S = 3.0
 READ_LAG_WARN_S = 10.0  # simulated seconds behind the fleet clock that avops's reading may lag before it warns
+ROUTE_TIMINGS = 3  # rounds of timing a plan's legs on its routes' own headings (timed_on_routes)
+WAIT_GROWTH_S = 1.0  # more departure wait than the solved plan's that keeps a vehicle on the table's legs (timed_on_routes)
 MAX_STALE_REPLANS = 2  # plans made again because the fleet changed while one was made, before one is flown as it is
 EPOCH_MARGIN_S = 0.3  # wall seconds between sending the epoch and the mission clock starting
 
@@ -325,6 +328,7 @@ class Run:
         t1 = time.perf_counter()
         problem = Problem.from_table(table, source=f"{self.scenario_path} (flight-time table)")
         plan = solve(problem, self.settings)  # InfeasibleError: exit 1 with the reason
+        plan, table = timed_on_routes(self.sc, self.settings, plan, table, vehicle_starts(self.sc), target_sites(self.sc))
         self.timings_s["plan"] = time.perf_counter() - t1
         if self.sc.events and timed_now and table.get("meta", {}).get("method") == "model":
             self.timings_s["model_table_idle"] = self.timings_s["table"]
@@ -595,13 +599,15 @@ class Run:
         table_s = 0.0
         for attempt, subset in enumerate(candidates[:32]):
             t_table = time.perf_counter()
-            table = self._replan_table(starts, subset, start_s)
+            sites = [TargetSite(n, GeoPoint(*self.targets[n])) for n in subset]
+            table = self._replan_table(starts, sites, start_s)
             table_s += time.perf_counter() - t_table
             try:
                 problem = Problem.from_table(table, source="replanning table")
                 # what survives of the plan being flown (matched by vehicle and target names) starts the search
                 start = surviving_routes(Plan.from_dict(self.flying), problem) if self.flying else None
-                plan = solve(problem, settings, start=start).to_dict()
+                solved, table = timed_on_routes(self.sc, settings, solve(problem, settings, start=start), table, starts, sites)
+                plan = solved.to_dict()
             except InfeasibleError as exc:
                 if attempt == 0:
                     self._on_log("warning", f"no plan for every remaining task: {exc}", now)
@@ -689,10 +695,11 @@ class Run:
         upload_s = max(1.5 * t.get("replan_upload", 0.0), 2.0 * t.get("upload", 0.0))
         return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + table_s + upload_s + CATCH_UP_WALL_S, 1.2 * t.get("replan_max", 0.0))
 
-    def _replan_table(self, starts: list[VehicleStart], targets: list[str], now_s: float) -> dict[str, Any]:
+    def _replan_table(self, starts: list[VehicleStart], sites: list[TargetSite], now_s: float) -> dict[str, Any]:
         ex = self.executive
         assert ex is not None
         names = [s.name for s in starts]
+        targets = [t.name for t in sites]
         done = []
         for target in targets:
             # only an unbroken classify → attack → verify prefix counts as done: a task flown before its
@@ -705,8 +712,7 @@ class Run:
                              "vehicle": names.index(st.done_vehicle) + 1 if st.done_vehicle in names else None,
                              "time": min(0.0, st.done_time_s - now_s)})
         # model times take milliseconds (simulate would fork a process pool next to our threads)
-        return flight_time_table(self.sc, method="model", seed=self.seed, vehicles=starts,
-                                 targets=[TargetSite(n, GeoPoint(*self.targets[n])) for n in targets],
+        return flight_time_table(self.sc, method="model", seed=self.seed, vehicles=starts, targets=sites,
                                  done=done or None, clock_s=now_s)
 
     # ------------------------------------------------------------------ ending
@@ -731,6 +737,53 @@ class Run:
                 closer()
             except Exception:  # every part must get its chance to stop; the first error is logged
                 log.exception("while shutting the run down")
+
+
+def timed_on_routes(sc: Scenario, settings: Settings, plan: Plan, table: dict[str, Any], vehicles: list[VehicleStart],
+                    sites: list[TargetSite]) -> tuple[Plan, dict[str, Any]]:
+    """`plan` (solved with `settings` on `table`, of `sc`'s `vehicles` and `sites`) with each leg from a target timed
+    as its route flies it (dynamics.flight_time.route_entries: from that route's own arrival heading, not the blend
+    of the headings the table foresees there), and the table so timed; the missions fly the same geometry.
+
+    A vehicle whose legs so timed would wait longer at its departure than in `plan` keeps the table's legs: a plan
+    has no slack en route (FORMULATION.md), so a precedence later in its route that its shorter legs reach too soon
+    becomes a wait at its first task, which an aircraft may have no way to fly there (a T-6 cannot lose 10 s in a
+    30 s leg: no detour fits, pacing takes half of it, a hold costs a loop); with the table's longer legs the
+    executive spends it by pacing along the whole route. A wait changes the heading the next leg starts on, so the
+    timing is repeated until the legs repeat (ROUTE_TIMINGS rounds at most). A simulated table is left as it is
+    (its legs are JSBSim flights)."""
+    meta = table.get("meta", {})
+    if meta.get("method") != "model":
+        return plan, table
+    delay = {d.vehicle: d.delay for d in plan.departures}
+    timed, timed_table, last = plan, table, None
+    for _ in range(ROUTE_TIMINGS):
+        routes = [[] for _ in vehicles]
+        for r in timed.routes:
+            routes[r.vehicle] = [RouteStop(x.target, x.task, x.time) for x in r.visits]
+        entries = route_entries(vehicles, sites, routes, heights=task_heights(sc),
+                                environment=environment_model(sc), samples=meta["samples"], seed=meta["seed"])
+        rounded = {k: tuple(round(x, 1) for x in v) for k, v in entries.items()}
+        if rounded == last:
+            break
+        last = rounded
+        kept = set(range(len(vehicles)))
+        while True:
+            mine = {k: v for k, v in entries.items() if k[0] in kept}
+            candidate_table = with_route_entries(table, mine)
+            candidate = time_routes(Problem.from_table(candidate_table, source="flight-time table timed on the plan's routes"),
+                                    settings, plan, f"timed on its routes' own arrival headings ({len(mine)} legs from "
+                                    f"targets); status, bound and gap are of the solve on the table before, objective "
+                                    f"{plan.objective:.6g} there")
+            waiting = {d.vehicle for d in candidate.departures if d.delay > delay.get(d.vehicle, 0.0) + WAIT_GROWTH_S} \
+                if candidate is not None else set()
+            if not waiting & kept:
+                break
+            kept -= waiting
+        if candidate is None:
+            break  # the routes keep no schedule on their own times: fly the plan as solved
+        timed, timed_table = candidate, candidate_table
+    return timed, timed_table
 
 
 def pacing_floor_m_s(aircraft: str) -> float:

@@ -16,7 +16,8 @@ from planner.vocabulary import Formulation, FuzzyMethod, Objective, Planner, Sol
 
 # planner.solve imports casadi (planner.milp): its names load on first use, so `import planner` (the vocabulary,
 # plans, tables) stays light for every command that never solves
-_SOLVE_NAMES = ("FORMULATIONS", "Instance", "Model", "Progress", "earliest_schedule", "make_instance", "solve")
+_SOLVE_NAMES = ("FORMULATIONS", "Instance", "Model", "Progress", "earliest_schedule", "make_instance", "solve",
+                "time_routes")
 
 
 class _Package(types.ModuleType):
@@ -47,5 +48,5 @@ __all__ = [
     "ModelSize", "NoPlanInTimeError", "Objective", "Plan", "PlanFormatError", "Planner", "PlanStatus", "PlannedTask",
     "PlannerError", "Progress", "Problem", "Route", "RouteEnd", "Settings", "SettingsError", "Solver", "SolverReport",
     "TableError", "Task", "Triangle", "Visit", "earliest_schedule", "make_instance", "solve", "surviving_routes",
-    "validate_plan",
+    "time_routes", "validate_plan",
 ]

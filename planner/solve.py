@@ -796,6 +796,26 @@ def routes_plan(inst: Instance, settings: Settings, routes: Routes, started: flo
     return replace(plan, planner=name, solver=replace(plan.solver, name=name))
 
 
+def time_routes(problem: Problem, settings: Settings, plan: Plan, note: str) -> Plan | None:
+    """`plan`'s routes (who does which task, in which order) at their earliest schedule on `problem`, another
+    table of the same vehicles and targets (its legs timed on the headings these routes fly them with, say): the
+    plan as that table times it, with `note` saying so; None when the routes keep no schedule there (endurance) or
+    break one of its rules (a turnaround shorter than the separation). The status and the solver's report (bound,
+    gap) stay `plan`'s: they prove the assignment on the table it was solved on."""
+    routes: list[RouteVisits] = [() for _ in range(problem.n_vehicles)]
+    for r in plan.routes:
+        routes[r.vehicle] = tuple((x.target, x.task) for x in r.visits)
+    inst = make_instance(problem, settings)
+    sched = earliest_schedule(inst, tuple(routes))
+    if sched is None:
+        return None
+    model = Model(name=plan.model.formulation, milp=_EMPTY, costs={}, decode=lambda x: tuple(routes))
+    timed = _assemble(inst, settings, model, tuple(routes), sched, plan.status, [], [], _Tracker(None, None))
+    out = replace(plan, objective=timed.objective, makespan=timed.makespan, tasks=timed.tasks,
+                  departures=timed.departures, routes=timed.routes, notes=(*plan.notes, note), meta=problem.meta)
+    return None if validate_plan(problem, out) else out
+
+
 def _finish(inst: Instance, settings: Settings, model: Model, routes: Routes, status: PlanStatus, notes: list[str],
             results: list[MilpResult], track: _Tracker) -> Plan:
     sched = earliest_schedule(inst, routes)
