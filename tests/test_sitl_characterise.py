@@ -46,7 +46,7 @@ def test_mean_speed_is_the_distance_made_good_over_time() -> None:
 
 
 def test_the_shipped_entry_is_served_with_its_source_and_refused_for_jsbsim() -> None:
-    assert autopilot_names() == ["arduplane-sitl"]
+    assert "arduplane-sitl" in autopilot_names()  # a user cache may hold more
     ac = get_aircraft("arduplane-sitl")
     entry = autopilot_entry("arduplane-sitl")
     assert entry is not None and ac.source == "ArduPlane 4.5.6 SITL" and ac.model == ""
