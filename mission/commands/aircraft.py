@@ -23,7 +23,7 @@ from mission.errors import UsageError
 def aircraft_command(
     name: Optional[str] = typer.Argument(None, metavar="NAME", help="Show (or with --characterise, regenerate) only this aircraft."),
     characterise_: bool = typer.Option(
-        False, "--characterise", help="Fly the aircraft in JSBSim again and rewrite dynamics/aircraft_data.json."
+        False, "--characterise", help="Fly the aircraft in JSBSim again and rewrite dynamics/aircraft_data.json (with --autopilot: on that autopilot)."
     ),
     as_json: bool = typer.Option(False, "--json", help="Print the figures as JSON instead of a table."),
     autopilot: Optional[str] = typer.Option(
@@ -34,10 +34,13 @@ def aircraft_command(
         None, "--out", help="With --autopilot: the data file the entry goes into (default: the user cache's, where avops finds it)."),
     airspeeds: Optional[str] = typer.Option(
         None, "--airspeeds", metavar="M_S,...",
-        help="With --autopilot: commanded airspeeds, m/s (default: AIRSPEED_MIN + 25 % of its range, AIRSPEED_CRUISE, AIRSPEED_MAX - 25 %)."),
-    source: str = typer.Option("autopilot", "--source", help="With --autopilot: what it is, as the listing shows it (e.g. 'ArduPlane 4.5.6 SITL')."),
+        help="With --autopilot: commanded airspeeds, m/s "
+             "(default: AIRSPEED_MIN + 25 % of its range, AIRSPEED_CRUISE, AIRSPEED_MAX - 25 %)."),
+    source: str = typer.Option("autopilot", "--source",
+                               help="With --autopilot: what it is, as the listing shows it (e.g. 'ArduPlane 4.5.6 SITL')."),
     description: str = typer.Option("", "--description", help="With --autopilot: a line on the airframe the listing shows."),
-    alt_agl_m: float = typer.Option(150.0, "--alt-agl-m", help="With --autopilot: the pattern's height above home, m (it flies up to 120 m above)."),
+    alt_agl_m: float = typer.Option(150.0, "--alt-agl-m",
+                                    help="With --autopilot: the pattern's height above home, m (it climbs 120 m above it too)."),
 ) -> None:
     """The registered aircraft: operating point and performance characterised from JSBSim runs or measured on an autopilot."""
     err = Console(stderr=True)
