@@ -503,8 +503,11 @@ class Executive:
         """(another vehicle's task must precede this one, the earliest mission time this one may happen).
 
         Once the predecessor is done: its time plus the separation. Before: its predicted time plus the
-        separation, never earlier than now plus the separation (so a vehicle can never reach a task
-        whose predecessor is not done). None when nothing can be predicted (its vehicle is lost)."""
+        separation, never earlier than its vehicle's clock (as last heard) plus the separation (so a vehicle can
+        never reach a task whose predecessor is not done). None when nothing can be predicted (its vehicle is
+        lost). The predecessor's clock, not this vehicle's: a link read later than the others says only that the
+        predecessor was not done when last heard (seed 28 of a loaded sitting: a T-6 held 500 m out for a 0.2 s
+        "deficit" because an attack done 1.6 s before was not read yet, looped and came 148 s late)."""
         k = TASK_ORDER.index(task)
         if k == 0:
             return False, None
@@ -521,10 +524,10 @@ class Executive:
         if who is None or who not in self.tracks or self.tracks[who].lost:
             return True, None
         predicted = self._predict_s(who, target, TASK_ORDER[k - 1], depth)
-        now = self.vehicle_time_s(vehicle) or 0.0
+        heard_s = self.vehicle_time_s(who)
         if predicted is None:
             return True, None
-        return True, max(predicted, now) + self.separation_s
+        return True, max(predicted, heard_s or 0.0) + self.separation_s
 
     def _predict_s(self, vehicle: str, target: str, task: str, depth: int) -> float | None:
         """When `vehicle` will do `task` at `target`: now + the model's time for the rest of its way there at the

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterator
 
@@ -40,8 +41,7 @@ NEW = build_missions(_plan([
 ]), SCENARIO)
 
 
-@pytest.fixture(scope="module")
-def dispatcher() -> Iterator[Dispatcher]:
+def _connected() -> Iterator[Dispatcher]:
     """Two real simulated vehicles where the scenario has them: the executive reads their clocks."""
     specs = [VehicleSpec(v["name"], v["position"]["lat_deg"], v["position"]["lon_deg"], v["position"]["alt_m"],
                          v["heading_deg"], sysid=k + 1) for k, v in enumerate(SCENARIO["vehicles"])]
@@ -53,6 +53,10 @@ def dispatcher() -> Iterator[Dispatcher]:
             yield d
         finally:
             d.close()
+
+
+dispatcher = pytest.fixture(scope="module")(_connected)
+fresh_dispatcher = pytest.fixture(_connected)  # one whose vehicles no test has expended
 
 
 def _task_seq(mission: VehicleMission, target: str, task: str) -> int:
@@ -111,3 +115,22 @@ def test_a_successor_read_before_its_predecessor_is_judged_again_by_the_clocks(d
     assert ex.status[("t1", "verify")].precedence_ok is False
     ex.handle(TaskEvent(vehicle="uav1", vehicle_time_s=1020.0, task="attack", **done))
     assert ex.status[("t1", "verify")].precedence_ok is True and ex.status[("t1", "verify")].separation_ok is True
+
+
+def test_a_predecessor_not_yet_done_is_bounded_by_its_own_clock(fresh_dispatcher: Dispatcher) -> None:
+    """uav1's attack (planned at 20 s, not done) precedes uav2's verify; uav1's link is read 20 s behind uav2's: the
+    verify may come at uav1's clock plus the separation, not at uav2's (uav1 may have attacked since it was heard)."""
+    ex = Executive(fresh_dispatcher, NEW, [PlannedTask("t1", "attack", "uav1", 20.0, (15.0, 20.0, 25.0)),
+                                           PlannedTask("t1", "verify", "uav2", 40.0, (35.0, 40.0, 45.0))],
+                   {"t1": (47.0, 8.0, 400.0)}, separation_s=5.0, speedup=1.0)
+    for _ in range(200):  # until both clocks are heard (10 s at most)
+        ex.step(0.05)
+        if all(math.isfinite(fresh_dispatcher.state(n).vehicle_time_s) for n in ("uav1", "uav2")):
+            break
+    assert all(math.isfinite(fresh_dispatcher.state(n).vehicle_time_s) for n in ("uav1", "uav2")), \
+        [fresh_dispatcher.state(n).vehicle_time_s for n in ("uav1", "uav2")]
+    for name, mission_time_s in (("uav1", 50.0), ("uav2", 70.0)):
+        ex.set_clock_zero(name, fresh_dispatcher.state(name).vehicle_time_s - mission_time_s)
+    blocked, ready_s = ex._ready_s("uav2", "t1", "verify")
+    assert blocked and ready_s == pytest.approx(ex.vehicle_time_s("uav1") + 5.0, abs=1e-9)
+    assert ex.vehicle_time_s("uav2") - ex.vehicle_time_s("uav1") == pytest.approx(20.0, abs=2.0)
