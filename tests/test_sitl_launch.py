@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import textwrap
@@ -66,11 +67,14 @@ def test_a_sigkilled_parent_leaves_no_sitl_within_5_s() -> None:
         from mission.sitl import SitlHome, start_fleet
         fleet = start_fleet([SitlHome(47.0, 8.0, 500.0, 0.0), SitlHome(47.0, 8.003, 500.0, 0.0)], speedup=1.0)
         print(" ".join(str(p.pid) for p in fleet), flush=True)
+        print(" ".join(str(p.workdir) for p in fleet), flush=True)
         time.sleep(120)
     """)
     parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True, cwd=REPO)
+    workdirs: list[str] = []
     try:
         pids = [int(x) for x in parent.stdout.readline().split()]  # type: ignore[union-attr]
+        workdirs = parent.stdout.readline().split()  # type: ignore[union-attr]
         assert len(pids) == 2 and all(_alive(p) for p in pids)
         parent.kill()
         parent.wait(timeout=10)
@@ -81,3 +85,5 @@ def test_a_sigkilled_parent_leaves_no_sitl_within_5_s() -> None:
     finally:
         if parent.poll() is None:
             parent.kill()
+        for w in workdirs:
+            shutil.rmtree(w, ignore_errors=True)  # a SIGKILLed parent removes nothing: its temp folders are left
