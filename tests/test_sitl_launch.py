@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import textwrap
@@ -56,6 +57,34 @@ def test_avops_params_and_wind_reach_the_autopilot() -> None:
         assert d.read_param("p", "WP_LOITER_RAD") == pytest.approx(95.0)
         assert d.read_param("p", "AIRSPEED_CRUISE") == pytest.approx(AVOPS_PARAMS["AIRSPEED_CRUISE"])
         assert d.read_param("p", "TECS_SINK_MAX") == pytest.approx(AVOPS_PARAMS["TECS_SINK_MAX"])
+
+
+@pytest.mark.sitl
+@pytest.mark.slow
+def test_ctrl_c_stops_the_instances_and_removes_their_folders() -> None:
+    """SIGINT to a process that started instances and never stops them: KeyboardInterrupt, then the atexit hook stops
+    every instance and removes its temp folder."""
+    script = textwrap.dedent("""
+        import time
+        from mission.sitl import SitlHome, start_fleet
+        fleet = start_fleet([SitlHome(47.0, 8.0, 500.0, 0.0), SitlHome(47.0, 8.003, 500.0, 0.0)], speedup=1.0)
+        print(" ".join(str(p.pid) for p in fleet), flush=True)
+        print(" ".join(str(p.workdir) for p in fleet), flush=True)
+        time.sleep(120)
+    """)
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    try:
+        pids = [int(x) for x in parent.stdout.readline().split()]  # type: ignore[union-attr]
+        workdirs = [Path(w) for w in parent.stdout.readline().split()]  # type: ignore[union-attr]
+        assert len(pids) == 2 and all(_alive(p) for p in pids) and all(w.is_dir() for w in workdirs)
+        parent.send_signal(signal.SIGINT)
+        _, err = parent.communicate(timeout=30)
+        # Python ends an uncaught KeyboardInterrupt by dying of SIGINT itself, after the atexit hooks
+        assert parent.returncode == -signal.SIGINT and "KeyboardInterrupt" in err
+        assert not any(_alive(p) for p in pids) and not any(w.exists() for w in workdirs)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
 
 
 @pytest.mark.sitl
