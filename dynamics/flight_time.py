@@ -291,7 +291,7 @@ def simulate_leg_time(leg: Leg, perf: LegPerformance | None = None) -> LegTime:
     from dynamics.guidance import Pilot
 
     perf = perf or leg_performance(leg.aircraft, leg.turbulence)
-    ac = registry.get_aircraft(leg.aircraft)
+    ac = registry.jsbsim_aircraft(leg.aircraft)  # an autopilot's entry has no JSBSim model: exit 2 with the reason
     v = perf.command_tas_m_s  # JSBSim is told the cruise command; in turbulence it makes good perf.tas_m_s
     frame = LocalFrame(leg.target)
     _, we, wn = _leg_pose(leg)
@@ -465,6 +465,11 @@ def turn_entry_lag_s(aircraft: str) -> float:
     memo = _LAG_MEMO.get(aircraft)
     if memo is not None:
         return memo
+    from dynamics import aircraft as registry
+
+    entry = registry.autopilot_entry(aircraft)
+    if entry is not None:  # measured on its autopilot with its other figures: nothing to fit in JSBSim
+        return entry.turn_entry_lag_s
     version, key = _calibration_key(aircraft)
     lag = _read_calibration(CALIBRATION_PATH).get(version, {}).get(key)
     if lag is None:
@@ -511,6 +516,11 @@ def leg_times(
     progress(done, total) is called as legs finish.
     """
     method = Method.parse(method)
+    if method is Method.SIMULATE:
+        from dynamics import aircraft as registry
+
+        for name in sorted({leg.aircraft for leg in legs}):
+            registry.jsbsim_aircraft(name)  # refused here, before any flight, not in a worker
     total = len(legs)
     out: list[LegTime | None] = [None] * total
     if method is Method.MODEL or workers <= 1 or total <= 1:

@@ -1550,7 +1550,7 @@ def _aircraft_profile(name: str) -> dict[str, Any]:
         log.warning("dynamics.aircraft is not available; flying JSBSim model %r on default guidance", name)
         return {"model": name, "cruise_tas_m_s": None, "loiter_radius_m": None, "guidance": None,
                 "gear_up": False, "min_tas_m_s": None, "max_tas_m_s": None}
-    ac = registry.get_aircraft(name)
+    ac = registry.jsbsim_aircraft(name)  # an autopilot's entry has no JSBSim model to fly: exit 2 with the reason
     return {
         "model": ac.model,
         "cruise_tas_m_s": ac.cruise_tas_m_s,

@@ -165,7 +165,9 @@ HEIGHT_KEYS = {"classify_agl_m", "attack_agl_m", "verify_agl_m", "altitude_step_
 GEOMETRY = "dynamics/task_geometry.py"
 # the scenario's TOML model declares the keys (the file edge); the generator draws scenario positions
 HEIGHT_KEY_EDGES = {GEOMETRY, "mission/scenario.py"}
-POINT_PLACERS = {GEOMETRY, "dynamics/geodesy.py", "dynamics/flight_time.py", "dynamics/aircraft.py", "mission/scenario_gen.py"}
+# mission/characterise.py places the pattern it flies on an autopilot to measure it: no task, no turnaround
+POINT_PLACERS = {GEOMETRY, "dynamics/geodesy.py", "dynamics/flight_time.py", "dynamics/aircraft.py", "mission/scenario_gen.py",
+                 "mission/characterise.py"}
 
 
 def _rel(path: Path) -> str:
@@ -303,6 +305,8 @@ _LEAD = "the lead's file (issue 15 points 3 and 5 there): to the top when it is 
 LOCAL_IMPORTS = {
     ("mission/cliapp.py", "check_number", "mission.errors"): "not this change's file: mission.errors imports nothing, "
                                                              "so it can go to the top",
+    ("mission/commands/aircraft.py", "_characterise_autopilot", "mission.characterise"): _COMMAND,
+    ("mission/commands/aircraft.py", "_characterise_autopilot", "mission.dispatch"): _COMMAND,
     ("mission/commands/batch.py", "batch_command", "mission.batch"): _COMMAND,
     ("mission/commands/batch.py", "batch_command", "mission.batch_results"): _COMMAND,
     ("mission/commands/batch.py", "batch_command", "mission.scenario"): _COMMAND,
@@ -328,6 +332,7 @@ LOCAL_IMPORTS = {
     ("mission/vehicle.py", "__init__", "dynamics.fdm"): _LEAD,
     ("mission/vehicle.py", "__init__", "dynamics.geodesy"): _LEAD,
     ("mission/vehicle.py", "__init__", "dynamics.guidance"): _LEAD,
+    ("dynamics/flight_time.py", "leg_times", "dynamics.aircraft"): _DYNAMICS,
     ("dynamics/flight_time.py", "leg_performance", "dynamics.aircraft"): _DYNAMICS,
     ("dynamics/flight_time.py", "_registry_performance", "dynamics.aircraft"): _DYNAMICS,
     ("dynamics/flight_time.py", "simulate_leg_time", "dynamics.aircraft"): _DYNAMICS,
@@ -380,6 +385,8 @@ _SPLIT = "to be split by issue 15 point 3"
 _SPLIT_DYNAMICS = ("to be split by issue 15 point 3 (by job); every change under dynamics/ invalidates the cached "
                    "flight-time tables, so it waits for the lead's benchmarks")
 OVERSIZED = {
+    "dynamics/aircraft.py": ("the JSBSim registry and the autopilots' measured entries (issue 16); " + _SPLIT_DYNAMICS
+                             + ": the autopilot entries to a module of their own"),
     "mission/dispatch.py": _SPLIT + " (the ground side after MAVSDK: one module per capability)",
     "mission/dispatch.py:Dispatcher": _SPLIT + " (links, telemetry, parameters, upload/download, commands, modes, "
                                                "task-event inference)",

@@ -120,3 +120,29 @@ def test_one_airspeed_flown_on_sitl_gives_the_shipped_figures(tmp_path: Path) ->
     assert p.climb_rate_m_s == pytest.approx(q.climb_rate_m_s, rel=0.05)
     assert p.sink_rate_m_s == pytest.approx(q.sink_rate_m_s, rel=0.05)
     assert dict(entry.params) == dict(shipped.params)
+
+
+def test_times_model_serves_the_entry_and_simulate_and_vehicle_refuse_it(tmp_path: Path) -> None:
+    """`avops times --method model` times a scenario of arduplane-sitl vehicles with the entry's own figures (its lag, no
+    JSBSim fit); `--method simulate` and `avops vehicle` exit 2 saying it is not a JSBSim aircraft."""
+    from dynamics.flight_time import leg_performance
+
+    perf = leg_performance("arduplane-sitl")
+    entry = autopilot_entry("arduplane-sitl")
+    assert entry is not None
+    assert (perf.tas_m_s, perf.turn_entry_lag_s, perf.loiter_radius_m) == (
+        entry.performance.cruise_tas_m_s, entry.turn_entry_lag_s, entry.aircraft.loiter_radius_m)
+    scenario = tmp_path / "s.toml"
+    scenario.write_text(
+        'name = "sitl-times"\n[tasks]\nclassify_agl_m = 100\nattack_agl_m = 40\nverify_agl_m = 100\naltitude_step_m = 20\n'
+        'sink = {lat_deg = 47.0, lon_deg = 8.006, alt_m = 600}\n'
+        '[[vehicles]]\nname = "uav1"\naircraft = "arduplane-sitl"\nposition = {lat_deg = 47.0, lon_deg = 8.0, alt_m = 650}\nheading_deg = 0\n'
+        '[[targets]]\nname = "t1"\nposition = {lat_deg = 47.01, lon_deg = 8.003, alt_m = 500}\n')
+    model = subprocess.run([sys.executable, "-m", "mission", "times", str(scenario), "--method", "model", "--out", str(tmp_path / "t.json")],
+                           capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert model.returncode == 0, model.stderr
+    for args in (["times", str(scenario), "--method", "simulate", "--out", str(tmp_path / "t2.json")],
+                 ["vehicle", "--aircraft", "arduplane-sitl", "--lat-deg", "47", "--lon-deg", "8", "--alt-m", "600", "--heading-deg", "0",
+                  "--listen", "tcp:127.0.0.1:0"]):
+        r = subprocess.run([sys.executable, "-m", "mission", *args], capture_output=True, text=True, timeout=120, cwd=REPO)
+        assert r.returncode == 2 and "aircraft arduplane-sitl: measured on ArduPlane 4.5.6 SITL, not a JSBSim aircraft" in r.stderr, args
