@@ -505,7 +505,6 @@ def flight_time_table(
     done: list | None = None,
     clock_s: float | None = None,
     workers: int = 2,
-    every_heading: bool = True,
 ) -> dict:
     """The flight-time table of `scenario` (dynamics.flight_time.build_table with its settings).
 
@@ -536,5 +535,4 @@ def flight_time_table(
         meta={"scenario": scenario.name, **(meta or {})},
         done=done,
         clock_s=clock_s,
-        every_heading=every_heading,
     )
