@@ -387,9 +387,6 @@ _SPLIT_DYNAMICS = ("to be split by issue 15 point 3 (by job); every change under
 OVERSIZED = {
     "dynamics/aircraft.py": ("the JSBSim registry and the autopilots' measured entries (issue 16); " + _SPLIT_DYNAMICS
                              + ": the autopilot entries to a module of their own"),
-    "mission/dispatch.py": _SPLIT + " (the ground side after MAVSDK: one module per capability)",
-    "mission/dispatch.py:Dispatcher": _SPLIT + " (links, telemetry, parameters, upload/download, commands, modes, "
-                                               "task-event inference)",
     "mission/executive.py": _SPLIT,
     "mission/executive.py:Executive": _SPLIT,
     "mission/items.py": _SPLIT,
@@ -433,9 +430,10 @@ def test_no_god_classes_or_modules() -> None:
 
 
 # issue 15 acceptance 5: the new wrong-way imports. The simulated autopilot (mission/vehicle.py, and the subpackage
-# it becomes) knows MAVLink and dynamics, never plans, the ground side or the executive; the executive sees the
-# ground side (mission.dispatch, the facade), never a socket.
-AUTOPILOT_FORBIDDEN = ("planner", "mission.executive", "mission.dispatch", "mission.run", "mission.batch")
+# it becomes) knows MAVLink and dynamics, never plans, the ground side (mission.dispatch, the facade, and
+# mission/ground/, its capabilities) or the executive; the executive sees the ground side's facade, never a socket.
+AUTOPILOT_FORBIDDEN = ("planner", "mission.executive", "mission.dispatch", "mission.ground", "mission.run",
+                       "mission.batch")
 SOCKET_MODULES = ("socket", "select", "selectors", "socketserver", "asyncio", "mission.link")
 
 
