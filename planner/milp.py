@@ -1,4 +1,4 @@
-"""The one module that imports CasADi: solve a sparse mixed-integer linear program with CBC, HiGHS or Bonmin."""
+"""The one module that imports the solvers: a sparse mixed-integer linear program with CBC, HiGHS or Bonmin (CasADi), and LPs warm-started from a basis (HiGHS)."""
 
 from __future__ import annotations
 
@@ -18,6 +18,9 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
+# HiGHS as scipy ships it (scipy.optimize's linprog and milp run on it): the one HiGHS in reach whose basis can
+# be read and set, which CasADi's interface cannot (pinned with scipy in pyproject.toml).
+from scipy.optimize._highspy import _core as highs
 
 from planner.errors import PlannerError
 from planner.vocabulary import Solver
@@ -94,16 +97,58 @@ def _quiet_stdout():
             signal.signal(signal.SIGINT, sigint)
 
 
-def _matrix(milp: Milp) -> ca.DM:
-    """A as a CasADi sparse matrix (compressed columns, as CasADi stores it), duplicates summed."""
+def _compressed_columns(milp: Milp) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A in compressed columns, duplicates summed: (column starts, row indices, values)."""
     rows, cols = np.asarray(milp.a_row, dtype=np.int64), np.asarray(milp.a_col, dtype=np.int64)
     key = cols * max(1, milp.n_rows) + rows  # column-major order
     order = np.argsort(key, kind="stable")
     keys, first = np.unique(key[order], return_index=True)
     values = np.add.reduceat(np.asarray(milp.a_val, dtype=float)[order], first) if keys.size else np.zeros(0)
     colind = np.searchsorted(keys // max(1, milp.n_rows), np.arange(milp.n_vars + 1))
-    sp = ca.Sparsity(milp.n_rows, milp.n_vars, colind.tolist(), (keys % max(1, milp.n_rows)).tolist())
+    return colind, keys % max(1, milp.n_rows), values
+
+
+def _matrix(milp: Milp) -> ca.DM:
+    """A as a CasADi sparse matrix (compressed columns, as CasADi stores it), duplicates summed."""
+    colind, rows, values = _compressed_columns(milp)
+    sp = ca.Sparsity(milp.n_rows, milp.n_vars, colind.tolist(), rows.tolist())
     return ca.DM(sp, values.tolist())
+
+
+def solve_lp(milp: Milp, basis=None, time_limit_s: float | None = None) -> tuple[MilpResult, object | None]:
+    """The LP relaxation of `milp` by HiGHS's simplex, from `basis` (what an earlier call returned for an LP of the
+    same shape: the same columns and rows, any bounds and coefficients) when given, and the final basis (None
+    unless optimal). Statuses as solve_milp's with relax=True. From the basis of a window's LP its children's
+    (a few bounds tightened) take a tenth of the iterations of a solve from scratch."""
+    h = highs._Highs()
+    h.setOptionValue("output_flag", False)
+    h.setOptionValue("threads", 1)
+    if time_limit_s:
+        h.setOptionValue("time_limit", float(time_limit_s))
+    lp = highs.HighsLp()
+    lp.num_col_, lp.num_row_ = milp.n_vars, milp.n_rows
+    lp.col_cost_, lp.col_lower_, lp.col_upper_ = milp.cost, milp.var_lb, milp.var_ub
+    lp.row_lower_, lp.row_upper_ = milp.row_lb, milp.row_ub
+    start, index, value = _compressed_columns(milp)
+    a = lp.a_matrix_
+    a.format_ = highs.MatrixFormat.kColwise
+    a.num_col_, a.num_row_ = milp.n_vars, milp.n_rows
+    a.start_, a.index_, a.value_ = start, index, value
+    began = time.perf_counter()
+    h.passModel(lp)
+    if basis is not None:
+        h.setBasis(basis)
+    h.run()
+    seconds = time.perf_counter() - began
+    status = h.getModelStatus()
+    raw = h.modelStatusToString(status)
+    if status == highs.HighsModelStatus.kOptimal:
+        x = np.asarray(h.getSolution().col_value, dtype=float)
+        obj = float(h.getInfo().objective_function_value)
+        return MilpResult("optimal", x, obj, obj, 0.0, seconds, raw), h.getBasis()
+    if status == highs.HighsModelStatus.kInfeasible:
+        return MilpResult("infeasible", None, None, None, None, seconds, raw), None
+    return MilpResult("no_solution", None, None, None, None, seconds, raw), None
 
 
 def _gap(objective: float | None, bound: float | None) -> float | None:

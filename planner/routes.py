@@ -360,6 +360,14 @@ def build(inst: Instance, settings: Settings, start: Start | None = None) -> Mod
             cover_mean[jk][1].append(float(rt.off[pos, mean]))
     cover_mean = {jk: (np.array(qs, dtype=int), np.array(os_)) for jk, (qs, os_) in cover_mean.items()}
 
+    visited = np.flatnonzero(n_visits > 0)  # the routes with a delay
+    box_rows = milp.n_rows + np.arange(visited.size)
+    group_rows_tf = milp.n_rows + visited.size + np.arange(len(groups))
+    group_q = np.array([q for g in groups for q in g], dtype=int)
+    group_y = iy[group_q]
+    group_rows_y = np.repeat(group_rows_tf, [len(g) for g in groups])
+    tf_rows = milp.n_rows + visited.size + len(groups) + np.arange(visited.size)
+
     def window(tf_lo: float, tf_hi: float, ub: float = math.inf, boxes: tuple = ()) -> Milp:
         """The MILP restricted to plans whose makespan t_f lies in [tf_lo, tf_hi], whose objective is at most
         `ub` and whose task (j, k) is done (MEAN) within [lo, hi] for each ((j, k), lo, hi) of `boxes` (the same
@@ -388,36 +396,25 @@ def build(inst: Instance, settings: Settings, start: Start | None = None) -> Mod
         a_val = a_val.copy()
         has = dmax_at >= 0
         a_val[dmax_at[has]] = -np.minimum(-a_val[dmax_at[has]], np.maximum(zmax[has], zmin[has]))
-        extra_r, extra_c, extra_v, extra_lb = [], [], [], []
-        nrow = milp.n_rows
-        for q in np.flatnonzero(~out & (zmin > route_dmin + slack)):
-            extra_r += [nrow] * 2
-            extra_c += [int(iz[q]), int(iy[q])]
-            extra_v += [1.0, -float(zmin[q])]
-            extra_lb.append(0.0)
-            nrow += 1
-        if tf_lo > 0:
-            # Exactly one route of each group is flown and t_f >= max(tf_q, tf_lo) when it is.
-            for g in groups:
-                extra_r += [nrow] * (len(g) + 1)
-                extra_c += [itf] + [int(iy[q]) for q in g]
-                extra_v += [1.0] + [-max(float(route_tf[q]), tf_lo) for q in g]
-                extra_lb.append(0.0)
-                nrow += 1
+        # Every window's rows are the same ones, only their coefficients and bounds move (so that a child window's
+        # LP starts from its parent's basis, planner.milp.solve_lp): z_q >= zmin_q y_q per route;
+        extra_r = [box_rows, box_rows]
+        extra_c = [iz[visited], iy[visited]]
+        extra_v = [np.ones(visited.size), -zmin[visited]]
+        # exactly one route of each group is flown and t_f >= max(tf_q, tf_lo) when it is;
+        extra_r += [group_rows_tf, group_rows_y]
+        extra_c += [np.full(len(groups), itf), group_y]
+        extra_v += [np.ones(len(groups)), -np.maximum(route_tf[group_q], tf_lo)]
         # t_f >= z_q + own_tf_q when q is flown, t_f >= tf_lo always: t_f - z_q - (own_tf_q - tf_lo) y_q >= tf_lo
         # (one route's makespan, not the average over the routes of a task that the rows of the whole model see).
-        for q in np.flatnonzero(~out & (n_visits > 0) & (own_tf > tf_lo)):
-            extra_r += [nrow] * 3
-            extra_c += [itf, int(iz[q]), int(iy[q])]
-            extra_v += [1.0, -1.0, -(float(own_tf[q]) - tf_lo)]
-            extra_lb.append(tf_lo)
-            nrow += 1
-        if extra_lb:
-            a_row = np.concatenate([a_row, np.array(extra_r, dtype=int)])
-            a_col = np.concatenate([a_col, np.array(extra_c, dtype=int)])
-            a_val = np.concatenate([a_val, np.array(extra_v)])
-            row_lb = np.concatenate([row_lb, np.array(extra_lb)])
-            row_ub = np.concatenate([row_ub, np.full(len(extra_lb), math.inf)])
+        extra_r += [tf_rows, tf_rows, tf_rows]
+        extra_c += [np.full(visited.size, itf), iz[visited], iy[visited]]
+        extra_v += [np.ones(visited.size), -np.ones(visited.size), -(own_tf[visited] - tf_lo)]
+        a_row = np.concatenate([a_row] + extra_r)
+        a_col = np.concatenate([a_col] + extra_c)
+        a_val = np.concatenate([a_val] + extra_v)
+        row_lb = np.concatenate([row_lb, np.zeros(visited.size + len(groups)), np.full(visited.size, tf_lo)])
+        row_ub = np.concatenate([row_ub, np.full(2 * visited.size + len(groups), math.inf)])
         return replace(milp, var_lb=var_lb, var_ub=var_ub, a_row=a_row, a_col=a_col, a_val=a_val, row_lb=row_lb,
                        row_ub=row_ub)
 

@@ -43,7 +43,7 @@ from planner.bounds import combinatorial_bound
 from planner.errors import InfeasibleError, NoPlanInTimeError, PlannerError
 from planner.fuzzy import cut_high, cut_low, expected
 from planner.heuristic import incumbent
-from planner.milp import Milp, MilpResult, solve_milp
+from planner.milp import Milp, MilpResult, solve_lp, solve_milp
 from planner.plan import Departure, ModelSize, Plan, PlannedTask, PlanStatus, Route, RouteEnd, SolverReport, Visit
 from planner.problem import Problem
 from planner.settings import Settings, SettingsError
@@ -583,20 +583,16 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
 
     cap, closed_at = cap_of(value)
 
-    def lp_bound(a: float, b: float, boxes: tuple, floor: float) -> tuple[float, np.ndarray | None]:
+    def lp_bound(a: float, b: float, boxes: tuple, floor: float, basis=None) -> tuple[float, np.ndarray | None, object]:
         """The window's LP bound on plans of value <= cap (inf: none has its makespan there), at least `floor`,
-        and the LP's solution (None if it has none)."""
-        small, keep = _without_fixed_zeros(replace(model.window(a, b, cap, boxes), cost=cost))
-        if small is None:
-            return math.inf, None
-        res = solve_milp(small, "highs", _solver_limit(track), relax=True)
+        the LP's solution (None if it has none) and its basis (None if none), from the parent window's `basis`
+        (every window's LP has the same rows and columns)."""
+        res, out = solve_lp(replace(model.window(a, b, cap, boxes), cost=cost), basis, _solver_limit(track))
         if res.status == "infeasible":
-            return math.inf, None
+            return math.inf, None, None
         if res.status != "optimal":
-            return floor, None
-        x = np.zeros(len(cost))
-        x[keep] = res.x
-        return max(floor, float(res.objective)), x
+            return floor, None, None
+        return max(floor, float(res.objective)), res.x, out
 
     def children(a: float, b: float, boxes: tuple, at) -> list[tuple[float, float, tuple]]:
         """Two halves of the window: on the task time `at` ((target, task), time) where given, else on t_f."""
@@ -628,12 +624,13 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
             track.update("windows", incumbent=value)
 
     # t_f <= J <= the incumbent's value (every task time and the weight are >= 0).
-    root, root_x = lp_bound(0.0, value, (), track.bound)
+    root, root_x, root_basis = lp_bound(0.0, value, (), track.bound)
     rounded(root_x)
-    open_: list[tuple[float, float, float, tuple, np.ndarray | None]] = [(root, 0.0, value, (), root_x)]
+    open_: list[tuple[float, float, float, tuple, np.ndarray | None, object]] = [(root, 0.0, value, (), root_x,
+                                                                                   root_basis)]
     while open_:
         open_.sort(key=lambda item: item[0])
-        lb, a, b, boxes, x = open_[0]
+        lb, a, b, boxes, x, basis = open_[0]
         track.update("windows", bound=min(value, proven, lb))
         if lb > cap:  # so are all the others
             proven = min(proven, closed_at, lb)
@@ -680,15 +677,15 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
             # Cut short: at its bound (or the solver's, if higher), split if time is left, else it stays open.
             lb = max(lb, res.bound if res.bound is not None else -math.inf)
             if _expired(track) or (b - a <= 1e-9 * (1.0 + abs(b)) and at is None):
-                open_.append((lb, a, b, boxes, x))
+                open_.append((lb, a, b, boxes, x, basis))
                 break
         for lo_, hi_, bx in children(a, b, boxes, at):
-            child, cx = lp_bound(lo_, hi_, bx, lb)
+            child, cx, cbasis = lp_bound(lo_, hi_, bx, lb, basis)
             rounded(cx)
             if _expired(track) and not math.isfinite(child):
                 child = lb  # an LP cut short proves nothing about the window
             if child <= cap:
-                open_.append((child, lo_, hi_, bx, cx))
+                open_.append((child, lo_, hi_, bx, cx, cbasis))
             else:
                 proven = min(proven, closed_at, child)
     bound = min([value, proven] + [item[0] for item in open_])

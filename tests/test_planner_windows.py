@@ -202,3 +202,32 @@ def test_a_window_cut_short_is_split_and_the_bound_holds(split_windows: None, mo
         assert plan.objective >= best.primary - 1e-6 * (1 + abs(best.primary)), seed
     cut = [r for r in caplog.messages if r.startswith("window [") and (": no_solution in" in r or ": feasible in" in r)]
     assert cut, "no window was cut short"
+
+
+def test_window_lps_from_the_parent_basis_agree_with_a_cold_solve(split_windows: None,
+                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every window LP solved from its parent window's basis (planner.milp.solve_lp) has the status and optimum
+    that CasADi's HiGHS gives it from scratch, on 24 seeded instances split to the smallest windows."""
+    from planner import milp  # noqa: PLC0415 (the solver module, loaded with planner.solve)
+
+    warm_calls = []
+    original = milp.solve_lp
+
+    def checked(m, basis=None, time_limit_s=None):
+        res, out = original(m, basis, time_limit_s)
+        if basis is not None:
+            cold = milp.solve_milp(m, "highs", relax=True)
+            warm_calls.append((res.status, res.objective, cold.status, cold.objective))
+        return res, out
+
+    monkeypatch.setattr(solve_module, "solve_lp", checked)
+    for seed in range(24):
+        try:
+            solve(_instance(seed), Settings(solver="highs"))
+        except InfeasibleError:
+            continue
+    assert len(warm_calls) >= 50, len(warm_calls)
+    for status, obj, cold_status, cold_obj in warm_calls:
+        assert status == cold_status
+        if status == "optimal":
+            assert obj == pytest.approx(cold_obj, rel=1e-7, abs=1e-7)
