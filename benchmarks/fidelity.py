@@ -103,6 +103,8 @@ class RunResult:
     # the most simulated seconds avops read its vehicles late, as its warning said (None: it never warned):
     # a machine that cannot keep up with the speedup holds and paces on a past the vehicles have flown on from
     read_lag_s: float | None = None
+    # the report saw two vehicles over one target within 30 s and 10 m of height (logs.report.height_conflicts)
+    heights_shared: bool = False
 
 
 def _scenario_facts(text: str) -> tuple[dict[str, str], bool]:
@@ -218,7 +220,7 @@ def run_seed(seed: int, workdir: Path, speedup: float, timeout_s: float = RUN_TI
     tasks = [] if report is None else _tasks(seed, report, aircraft, calm, lag_s is not None)
     summary = (report or {}).get("summary", {})
     return (RunResult(seed, code, _reason(code, stderr, report, out), wall_s, len(tasks), sum(t.executed for t in tasks),
-                      int(summary.get("replans") or 0), lag_s), tasks)
+                      int(summary.get("replans") or 0), lag_s, summary.get("height_separation_ok") is False), tasks)
 
 
 def _tasks(seed: int, report: dict[str, Any], aircraft: dict[str, str], calm: bool, read_late: bool) -> list[TaskResult]:
@@ -347,6 +349,9 @@ def format_figures(result: dict[str, Any]) -> str:
     lines.append(f"runs where avops read its vehicles more than {READ_LAG_WARN_S:g} s late (the machine did not keep up; "
                  f"class 'read late'): {len(late)} of {len(result['runs'])}"
                  + (": " + ", ".join(f"seed {r['seed']} ({r['read_lag_s']:.0f} s)" for r in late) if late else ""))
+    shared = [r for r in result["runs"] if r.get("heights_shared")]
+    lines.append(f"runs whose report saw two vehicles over one target within 30 s at one height (10 m): {len(shared)} of "
+                 f"{len(result['runs'])}" + (": " + ", ".join(f"seed {r['seed']}" for r in shared) if shared else ""))
     codes = [r["exit_code"] for r in result["runs"]]
     lines.append(f"exit codes: {sum(c == 0 for c in codes)} of {len(codes)} runs exited 0")
     for r in result["runs"]:

@@ -668,13 +668,16 @@ def table_entries(
     environment: Environment = Environment(),
     samples: int = 8,
     seed: int = 0,
+    every_heading: bool = True,
 ) -> list[TableEntry]:
     """The entries of a table and the legs each is made of (what `build_table` times).
 
     Arrival headings considered: at a source, the vehicle's heading (it leaves on it: waits are
     flown, not loitered); at a target, the arrival heading of the leg from the vehicle's source
     and of the leg from every other target (itself reached from the source), in the forecast
-    wind. Start altitudes at a target: the vehicle's classify and verify heights there.
+    wind; with `every_heading` False only the one from the source (a replan's table, whose plan is then
+    timed on its routes' own headings: `route_entries`). Start altitudes at a target: the vehicle's
+    classify and verify heights there.
     """
     n = len(targets)
     rng = random.Random(seed)
@@ -703,7 +706,7 @@ def table_entries(
         for j, t in enumerate(targets):
             hs = [arrive_from_src[j]]
             for i, ti in enumerate(targets):
-                if i == j:
+                if i == j or not every_heading:
                     continue
                 alt_i = _pass_alts(heights, ti.position, slot)[0]
                 leg = Leg(veh.aircraft, accepted_at(ti.position.with_alt(alt_i), arrive_from_src[i], perf, we, wn), arrive_from_src[i], t.position.with_alt(_pass_alts(heights, t.position, slot)[0]), Task.CLASSIFY, False, *nominal_wind, turb)
@@ -754,6 +757,7 @@ def build_table(
     meta: dict | None = None,
     done: Sequence[dict] | None = None,
     clock_s: float | None = None,
+    every_heading: bool = True,
 ) -> dict:
     """The flight-time table of FORMULATION.md (a JSON-ready dict; seconds; triangles; `by_vehicle`).
 
@@ -778,7 +782,8 @@ def build_table(
             raise DynamicsInputError(f"{name}: expected a finite number >= 0, found {value!r}")
     n, w = len(targets), len(vehicles)
     turb = environment.turbulence
-    entries = table_entries(vehicles, targets, heights=heights, environment=environment, samples=samples, seed=seed)
+    entries = table_entries(vehicles, targets, heights=heights, environment=environment, samples=samples, seed=seed,
+                            every_heading=every_heading)
 
     # time every distinct leg once
     # (the task only names a leg: classify and verify at one height are one flight)
@@ -818,6 +823,7 @@ def build_table(
         "samples": samples,
         "seed": seed,
         "margin": margin,
+        "arrival_headings": "every" if every_heading else "source",
         "environment": {
             "wind_speed_m_s": environment.wind_speed_m_s,
             "wind_from_deg": environment.wind_from_deg,

@@ -39,25 +39,45 @@ def alt_tolerance_m(turbulence: str) -> float:
 
 @dataclass(frozen=True)
 class TaskHeights:
-    """Task heights above the target (metres) and the per-vehicle altitude step."""
+    """Task heights above the target (metres), the per-vehicle altitude step, and the fleet's slots.
+
+    Vehicle k (1-based slot) does a task `(k - 1) * altitude_step_m` above the task's band. Tasks of one
+    height above the target share a band; a band lies at least `slots` steps above the band below it
+    (raised there when the configured heights are closer), so that every slot of one band clears every
+    other vehicle's slot of the next by a step: the attacker in the top slot and the verifier in the
+    first are over one target seconds apart, and the report would see them at one height.
+    """
 
     classify_agl_m: float = 200.0
     attack_agl_m: float = 30.0
     verify_agl_m: float = 200.0
     altitude_step_m: float = 30.0
+    slots: int = 1
 
     @classmethod
-    def of(cls, section: object) -> TaskHeights:
-        """The heights of a scenario's [tasks] section (its pydantic model or a mapping); defaults where absent."""
+    def of(cls, section: object, slots: int = 1) -> TaskHeights:
+        """The heights of a scenario's [tasks] section (its pydantic model or a mapping) for a fleet of
+        `slots` vehicles; defaults where absent."""
         values = {}
         for name in ("classify_agl_m", "attack_agl_m", "verify_agl_m", "altitude_step_m"):
             value = section.get(name) if isinstance(section, dict) else getattr(section, name, None)
             values[name] = float(value) if value is not None else getattr(cls, name)
-        return cls(**values)
+        return cls(**values, slots=max(1, slots))
 
     def agl_m(self, task: Task) -> float:
-        """Height of `task` above its target, metres."""
-        return {Task.CLASSIFY: self.classify_agl_m, Task.ATTACK: self.attack_agl_m, Task.VERIFY: self.verify_agl_m}[task]
+        """Height of `task`'s band above its target (slot 1), metres."""
+        return self._bands()[{Task.CLASSIFY: self.classify_agl_m, Task.ATTACK: self.attack_agl_m,
+                              Task.VERIFY: self.verify_agl_m}[task]]
+
+    def _bands(self) -> dict[float, float]:
+        """Each configured height above the target -> its band's base, raised clear of the band below."""
+        bands: dict[float, float] = {}
+        below = None
+        for agl in sorted({self.classify_agl_m, self.attack_agl_m, self.verify_agl_m}):
+            # one vehicle cannot meet itself; with more, slot 1 of this band must clear the top slot of the last
+            base = agl if below is None or self.slots == 1 else max(agl, below + self.slots * self.altitude_step_m)
+            bands[agl] = below = base
+        return bands
 
     def alt_m(self, target: GeoPoint, task: Task, slot: int) -> float:
         """Altitude MSL at which the vehicle in altitude slot `slot` (1-based) does `task` over `target`."""

@@ -369,7 +369,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
     plan_vnames = _meta_names(plan, "vehicles", vnames)
     plan_tnames = _meta_names(plan, "targets", tnames)
     tasks_cfg = _opt(scenario, "tasks", {})
-    heights = TaskHeights.of(tasks_cfg)
+    heights = TaskHeights.of(tasks_cfg, slots=len(vehicles))
     env = _opt(scenario, "environment", {})
     wind = (float(_opt(env, "wind_speed_m_s", 0.0)) if opts.wind_speed_m_s is None else opts.wind_speed_m_s,
             float(_opt(env, "wind_from_deg", 0.0)) if opts.wind_from_deg is None else opts.wind_from_deg)

@@ -44,7 +44,8 @@ from logs.report import build_report
 from mission import link as mavlink
 from mission.dispatch import Dispatcher
 from mission.errors import MissionError
-from mission.executive import CATCH_UP_WALL_S, TASK_ORDER, Executive, plan_names, planned_tasks
+from mission.executive import (CATCH_UP_WALL_S, DECEL_M_S2, TASK_ORDER, Executive, plan_names, planned_tasks,
+                               slowest_arrival_s)
 from mission.fleet import Fleet, VehicleSpec
 from mission.paths import output_path
 from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
@@ -65,7 +66,10 @@ REPLAN_TIME_LIMIT_S = 2.0  # wall seconds per solve of a replan (the fleet flies
 REPLAN_BUDGET_S = 3.0
 READ_LAG_WARN_S = 10.0  # simulated seconds behind the fleet clock that avops's reading may lag before it warns
 ROUTE_TIMINGS = 3  # rounds of timing a plan's legs on its routes' own headings (timed_on_routes)
-WAIT_GROWTH_S = 1.0  # more departure wait than the solved plan's that keeps a vehicle on the table's legs (timed_on_routes)
+# a vehicle keeps the table's legs when they so timed would make it wait more at its departure than in the solved plan,
+# by more than this and more than this share of what slowing to its pacing floor over its first leg absorbs
+WAIT_GROWTH_S = 1.0
+PACING_SHARE = 0.5
 MAX_STALE_REPLANS = 2  # plans made again because the fleet changed while one was made, before one is flown as it is
 EPOCH_MARGIN_S = 0.3  # wall seconds between sending the epoch and the mission clock starting
 
@@ -711,9 +715,12 @@ class Run:
                 done.append({"target": targets.index(target) + 1, "task": task,
                              "vehicle": names.index(st.done_vehicle) + 1 if st.done_vehicle in names else None,
                              "time": min(0.0, st.done_time_s - now_s)})
-        # model times take milliseconds (simulate would fork a process pool next to our threads)
+        # model times take milliseconds (simulate would fork a process pool next to our threads); at each target only
+        # the arrival heading from the vehicle's position: the plan is timed on its routes' own headings after
+        # (timed_on_routes), and every other heading cost a leg per target, per vehicle and sample (10 vehicles x 6
+        # targets took 25 s of a 29 s replan budget while the fleet flew: the new missions started 330 s late)
         return flight_time_table(self.sc, method="model", seed=self.seed, vehicles=starts, targets=sites,
-                                 done=done or None, clock_s=now_s)
+                                 done=done or None, clock_s=now_s, every_heading=False)
 
     # ------------------------------------------------------------------ ending
 
@@ -745,11 +752,13 @@ def timed_on_routes(sc: Scenario, settings: Settings, plan: Plan, table: dict[st
     as its route flies it (dynamics.flight_time.route_entries: from that route's own arrival heading, not the blend
     of the headings the table foresees there), and the table so timed; the missions fly the same geometry.
 
-    A vehicle whose legs so timed would wait longer at its departure than in `plan` keeps the table's legs: a plan
-    has no slack en route (FORMULATION.md), so a precedence later in its route that its shorter legs reach too soon
-    becomes a wait at its first task, which an aircraft may have no way to fly there (a T-6 cannot lose 10 s in a
-    30 s leg: no detour fits, pacing takes half of it, a hold costs a loop); with the table's longer legs the
-    executive spends it by pacing along the whole route. A wait changes the heading the next leg starts on, so the
+    A vehicle whose legs so timed would wait longer at its departure than in `plan`, by more than pacing can absorb
+    over its first leg (PACING_SHARE of it), keeps the table's legs: a plan has no slack en route (FORMULATION.md),
+    so a precedence later in its route that its shorter legs reach too soon becomes a wait at its first task, which
+    an aircraft may have no way to fly there (seed 43: a T-6 cannot lose 10 s on a 29 s leg, slowing to its floor
+    gains 3.5 s there, no detour fits, a hold costs a loop); with the table's longer legs the executive spends it by
+    pacing along the whole route. On a long first leg the wait is flown there (seed 28: 21 s on a T-6's 128 s,
+    where slowing gains 45 s; on the table's legs it came 21 s early to a verify, was held and looped). A wait changes the heading the next leg starts on, so the
     timing is repeated until the legs repeat (ROUTE_TIMINGS rounds at most). A simulated table is left as it is
     (its legs are JSBSim flights)."""
     meta = table.get("meta", {})
@@ -775,7 +784,9 @@ def timed_on_routes(sc: Scenario, settings: Settings, plan: Plan, table: dict[st
                                     settings, plan, f"timed on its routes' own arrival headings ({len(mine)} legs from "
                                     f"targets); status, bound and gap are of the solve on the table before, objective "
                                     f"{plan.objective:.6g} there")
-            waiting = {d.vehicle for d in candidate.departures if d.delay > delay.get(d.vehicle, 0.0) + WAIT_GROWTH_S} \
+            waiting = {d.vehicle for d in candidate.departures
+                       if d.delay - delay.get(d.vehicle, 0.0) > max(WAIT_GROWTH_S, PACING_SHARE * _pacing_slack_s(
+                           vehicles[d.vehicle].aircraft, _first_leg_s(candidate, d.vehicle, d.delay), sc))} \
                 if candidate is not None else set()
             if not waiting & kept:
                 break
@@ -784,6 +795,18 @@ def timed_on_routes(sc: Scenario, settings: Settings, plan: Plan, table: dict[st
             break  # the routes keep no schedule on their own times: fly the plan as solved
         timed, timed_table = candidate, candidate_table
     return timed, timed_table
+
+
+def _first_leg_s(plan: Plan, vehicle: int, delay_s: float) -> float:
+    route = next(r for r in plan.routes if r.vehicle == vehicle)
+    return route.visits[0].time - delay_s if route.visits else 0.0
+
+
+def _pacing_slack_s(aircraft: str, leg_s: float, sc: Scenario) -> float:
+    """How much longer a leg flown in `leg_s` at cruise lasts when the aircraft slows down to its pacing floor
+    from its start (at the executive's deceleration), in calm air."""
+    cruise = leg_performance(aircraft, sc.environment.turbulence.value).tas_m_s
+    return slowest_arrival_s(cruise * leg_s, cruise, 0.0, pacing_floor_m_s(aircraft), DECEL_M_S2) - leg_s
 
 
 def pacing_floor_m_s(aircraft: str) -> float:

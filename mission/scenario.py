@@ -481,8 +481,8 @@ def environment_model(scenario: Scenario) -> Environment:
 
 
 def task_heights(scenario: Scenario) -> TaskHeights:
-    """The scenario's [tasks] heights as dynamics.task_geometry.TaskHeights."""
-    return TaskHeights.of(scenario.tasks)
+    """The scenario's [tasks] heights as dynamics.task_geometry.TaskHeights, for its fleet's altitude slots."""
+    return TaskHeights.of(scenario.tasks, slots=len(scenario.vehicles))
 
 
 def table_legs_estimate(targets: int, vehicles: int, samples: int) -> int:
@@ -505,6 +505,7 @@ def flight_time_table(
     done: list | None = None,
     clock_s: float | None = None,
     workers: int = 2,
+    every_heading: bool = True,
 ) -> dict:
     """The flight-time table of `scenario` (dynamics.flight_time.build_table with its settings).
 
@@ -535,4 +536,5 @@ def flight_time_table(
         meta={"scenario": scenario.name, **(meta or {})},
         done=done,
         clock_s=clock_s,
+        every_heading=every_heading,
     )

@@ -52,8 +52,9 @@ Down low all three trim and hold 30 m above JSBSim's sea-level ground (J3Cub in 
 turbulence within 13 m). So the generator keeps every height an aircraft flies (its start, its
 task heights at its slot, its sink loiter) at or below HEIGHT_LIMIT_M: 2000 m J3Cub, 2400 m c172p,
 4000 m t6texan2, aerosonde and x8. The ground is therefore capped at the lowest, over the fleet, of the limit less
-the classify height less 30 m per slot above the first: 1800 m with a J3Cub in slot 1 (1710 m with
-J3Cubs in slots 1-4), and below 2000 m with a c172p in slot 8-10 (1930 m in slot 10).
+the classify height at its slot (200 m, raised to 30 m per vehicle above the attack height in a fleet of
+more than 5: `TaskHeights`' bands) less 30 m per slot above the first: 1800 m with a J3Cub in slot 1 of
+up to 5 vehicles (1710 m with J3Cubs in slots 1-4), 1800 m with a c172p in slot 10 of 10.
 """
 
 from __future__ import annotations
@@ -221,7 +222,6 @@ def generate_scenario(
         _check_int("targets", targets, MIN_TARGETS, MAX_TARGETS)
     pool = _aircraft_pool(aircraft)
     rng = random.Random(seed)
-    heights = TaskHeights()
 
     # classes first, so that --targets/--vehicles do not change which classes a seed has
     calm = rng.random() < P_CALM
@@ -240,6 +240,7 @@ def generate_scenario(
     kinds = [rng.choice(pool) for _ in range(w)]
     kinds.sort(key=lambda k: (height_limit_m(k), k.lower()))  # lowest limit -> lowest slots
     flyers = [_Flyer.of(get_aircraft(k)) for k in kinds]
+    heights = TaskHeights(slots=w)  # the defaults' bands, raised clear of each other for this fleet
 
     # every task height of every slot within its aircraft's limit (the sink loiter is lower)
     sea = GeoPoint(0.0, 0.0, 0.0)
@@ -340,7 +341,7 @@ def generate_scenario(
         environment=EnvironmentSection(
             wind_speed_m_s=wind, wind_from_deg=wind_from, turbulence=turbulence, seed=seed, method=Method.MODEL,
         ),
-        tasks=TasksSection(**dataclasses.asdict(heights), sink=position(sink)),
+        tasks=TasksSection(**{k: v for k, v in dataclasses.asdict(heights).items() if k != "slots"}, sink=position(sink)),
         vehicles=tuple(
             Vehicle(name=names[i], aircraft=kinds[i], position=position(starts[i]), heading_deg=headings[i],
                     endurance_s=limits.get(i))

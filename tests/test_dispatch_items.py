@@ -31,7 +31,7 @@ SCENARIO = {
         {"name": "uav3", "aircraft": "J3Cub", "heading_deg": 90.0, "position": {"lat_deg": 47.02, "lon_deg": 7.95, "alt_m": 620.0}},
     ],
     "targets": [{"name": "t1", "position": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 400.0}}],
-    "tasks": {"classify_agl_m": 200.0, "attack_agl_m": 30.0, "verify_agl_m": 150.0, "altitude_step_m": 30.0,
+    "tasks": {"classify_agl_m": 200.0, "attack_agl_m": 30.0, "verify_agl_m": 300.0, "altitude_step_m": 30.0,
               "sink": {"lat_deg": 47.02, "lon_deg": 8.0, "alt_m": 600.0}},
 }
 # the paper's first case: v1 classifies and attacks, v2 verifies (a minute later than it could), v3 goes to the sink
@@ -72,7 +72,7 @@ def test_ardupilot_layout_of_the_paper_plan() -> None:
     assert out.distance_m == pytest.approx(2.0 * C172.turn_radius_m, abs=0.5) and out.azimuth1_deg == pytest.approx(90.0, abs=0.05)
     assert (u1[2].z, u1[2].param2, u1[3].z) == (430.0, ACCEPTANCE_RADIUS_M, 430.0)
     assert u1[4].param1 == 1.0 and u1[4].frame == MavFrame.MISSION
-    assert u2[2].z == 400.0 + 150.0 + 30.0
+    assert u2[2].z == 400.0 + 300.0 + 30.0  # verify above classify: three slots of each band apart (TaskHeights)
     # sink loiters stacked by vehicle
     assert (u2[3].x, u2[3].y, u2[3].z) == (470200000, 80000000, 630.0)
     assert u3[1].z == 660.0
@@ -91,7 +91,7 @@ def test_a_wait_is_flown_through_a_detour_abeam_the_way() -> None:
     assert via.lat_deg > 47.005
     t_via = time_to_point_s(47.01, 7.95, 90.0, GeoPoint(via.lat_deg, via.lon_deg), C172) + C172.turn_entry_lag_s
     assert m.roles[1].planned_time_s == pytest.approx(t_via, abs=1.5)
-    points = route_points(GeoPoint(47.01, 7.95, 610.0), 90.0, [Visit(GeoPoint(47.0, 8.0, 400.0), Task.VERIFY, 580.0, 135.0)], C172)
+    points = route_points(GeoPoint(47.01, 7.95, 610.0), 90.0, [Visit(GeoPoint(47.0, 8.0, 400.0), Task.VERIFY, 730.0, 135.0)], C172)
     assert [p.kind.value for p in points] == ["detour", "task"]
     assert (points[0].position.lat_deg, points[0].position.lon_deg) == pytest.approx((via.lat_deg, via.lon_deg), abs=1e-7)
     assert points[-1].time_s == pytest.approx(135.0 - WAIT_LEAD_S, abs=0.05)

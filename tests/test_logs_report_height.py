@@ -192,3 +192,26 @@ def test_avops_run_records_each_task_altitude_and_the_report_judges_it(tmp_path:
         assert row["inside_height"] is (abs(event["alt_m"] - event["planned_alt_m"]) <= 15.0)
     judged = [r for r in body["tasks"] if r["inside_height"] is not None]
     assert body["summary"]["height_coverage"] == sum(r["inside_height"] for r in judged) / len(judged)
+
+
+def test_task_bands_keep_every_other_vehicle_a_step_away_at_one_target() -> None:
+    """Brute force over configured heights and fleets of 1-12: two vehicles' task heights over one target differ by
+    at least a step unless both fly one band (one height above the target, so their slots part them); a fleet of
+    up to 5 with the defaults keeps the configured heights, and one vehicle is never raised."""
+    target = GeoPoint(47.0, 8.0, 500.0)
+    for config in ((200.0, 30.0, 200.0), (200.0, 60.0, 200.0), (150.0, 60.0, 240.0), (100.0, 100.0, 90.0)):
+        for slots in range(1, 13):
+            heights = TaskHeights(*config, altitude_step_m=30.0, slots=slots)
+            for a in Task:
+                for b in Task:
+                    for j in range(1, slots + 1):
+                        for k in range(1, slots + 1):
+                            gap = abs(heights.alt_m(target, a, j) - heights.alt_m(target, b, k))
+                            if j != k:
+                                assert gap >= 30.0 - 1e-9 or heights.agl_m(a) == heights.agl_m(b), (config, slots, a, b, j, k)
+            if slots == 1:
+                assert [heights.agl_m(t) for t in Task] == list(config)
+    assert [TaskHeights(slots=n).agl_m(t) for n in (5, 6, 10) for t in Task] == [200.0, 30.0, 200.0, 210.0, 30.0, 210.0,
+                                                                                 330.0, 30.0, 330.0]
+    # examples/replan.toml's five vehicles: attack 60 + 4 steps = 180 m, so classify and verify from 210 m
+    assert TaskHeights(200.0, 60.0, 200.0, 30.0, slots=5).agl_m(Task.VERIFY) == 210.0
