@@ -697,27 +697,6 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
     return routes, status, results
 
 
-def _without_fixed_zeros(milp: Milp) -> tuple[Milp | None, np.ndarray]:
-    """`milp` without its columns fixed at 0 (a window's routes that cannot be flown there: most of them in a narrow
-    one, and HiGHS's LP time grows with them) nor the rows they leave empty, and the kept columns' indices; None
-    when an emptied row cannot hold (0 outside its bounds)."""
-    keep = np.flatnonzero((milp.var_lb != 0) | (milp.var_ub != 0))
-    new_col = np.full(milp.n_vars, -1)
-    new_col[keep] = np.arange(keep.size)
-    on = new_col[milp.a_col] >= 0
-    used = np.unique(milp.a_row[on])
-    empty = np.setdiff1d(np.arange(milp.n_rows), used)
-    if np.any(milp.row_lb[empty] > 1e-9) or np.any(milp.row_ub[empty] < -1e-9):
-        return None, keep
-    new_row = np.full(milp.n_rows, -1)
-    new_row[used] = np.arange(used.size)
-    small = replace(milp, cost=milp.cost[keep], a_row=new_row[milp.a_row[on]], a_col=new_col[milp.a_col[on]],
-                    a_val=milp.a_val[on], row_lb=milp.row_lb[used], row_ub=milp.row_ub[used],
-                    var_lb=milp.var_lb[keep], var_ub=milp.var_ub[keep], integer=np.asarray(milp.integer)[keep],
-                    names=tuple(milp.names[i] for i in keep) if milp.names else ())
-    return small, keep
-
-
 def objective_notes(inst: Instance, settings: Settings) -> list[str]:
     """What the plan's notes say about its objective (survivors: constant, planned for the makespan)."""
     if settings.objective != Objective.SURVIVORS:
