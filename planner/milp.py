@@ -125,17 +125,13 @@ def solve_lp(milp: Milp, basis=None, time_limit_s: float | None = None) -> tuple
     h.setOptionValue("threads", 1)
     if time_limit_s:
         h.setOptionValue("time_limit", float(time_limit_s))
-    lp = highs.HighsLp()
-    lp.num_col_, lp.num_row_ = milp.n_vars, milp.n_rows
-    lp.col_cost_, lp.col_lower_, lp.col_upper_ = milp.cost, milp.var_lb, milp.var_ub
-    lp.row_lower_, lp.row_upper_ = milp.row_lb, milp.row_ub
     start, index, value = _compressed_columns(milp)
-    a = lp.a_matrix_
-    a.format_ = highs.MatrixFormat.kColwise
-    a.num_col_, a.num_row_ = milp.n_vars, milp.n_rows
-    a.start_, a.index_, a.value_ = start, index, value
     began = time.perf_counter()
-    h.passModel(lp)
+    # The arrays' overload (a HighsLp's fields would be copied element by element: ~10 ms per window LP at 8 x 12).
+    h.passModel(milp.n_vars, milp.n_rows, value.size, int(highs.MatrixFormat.kColwise), int(highs.ObjSense.kMinimize),
+                0.0, *(np.asarray(a, dtype=float) for a in (milp.cost, milp.var_lb, milp.var_ub, milp.row_lb,
+                                                            milp.row_ub)),
+                start.astype(np.int32), index.astype(np.int32), value, np.zeros(milp.n_vars, dtype=np.int32))
     if basis is not None:
         h.setBasis(basis)
     h.run()
