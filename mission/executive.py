@@ -620,7 +620,8 @@ class Executive:
         if remaining is None or now is None:
             if track.holding is not None and now is not None:
                 self._release(name, track, now, "item changed")
-            self._pace(name, track, None)
+            if role.kind is not RoleKind.TERMINATE:  # a terminating autopilot takes no commands (ArduPilot denies them)
+                self._pace(name, track, None)
             return
         cruise = self.cruise_m_s.get(name, st.airspeed_m_s)
         is_task = role.kind is RoleKind.TASK and role.target in self.targets and role.task is not None

@@ -8,10 +8,13 @@ from collections.abc import Iterator
 
 import pytest
 
+from dynamics.flight_time import leg_performance
+from dynamics.geodesy import GeoPoint, direct
 from mission.dispatch import Dispatcher, EventKind, TaskEvent
 from mission.executive import Executive, PlannedTask
 from mission.fleet import Fleet, VehicleSpec
 from mission.items import RoleKind, VehicleMission, build_missions
+from mission.run import pacing_floor_m_s, pacing_top_m_s
 
 SCENARIO = {
     "vehicles": [
@@ -134,3 +137,38 @@ def test_a_predecessor_not_yet_done_is_bounded_by_its_own_clock(fresh_dispatcher
     blocked, ready_s = ex._ready_s("uav2", "t1", "verify")
     assert blocked and ready_s == pytest.approx(ex.vehicle_time_s("uav1") + 5.0, abs=1e-9)
     assert ex.vehicle_time_s("uav2") - ex.vehicle_time_s("uav1") == pytest.approx(20.0, abs=2.0)
+
+
+def test_an_attacker_on_its_termination_is_not_commanded(fresh_dispatcher: Dispatcher) -> None:
+    """uav1, paced below cruise, passes its attack: its current item is the flight termination, where an autopilot
+    takes no more commands (ArduPilot and `avops vehicle` deny them). The executive, looking at it before it has
+    read the expended event (a loaded machine reads late), sends no airspeed back to cruise and logs no refusal
+    (11 of 60 generated runs logged one)."""
+    fresh_dispatcher.position_alt_m("uav1")
+    st = fresh_dispatcher.state("uav1")
+    ahead = direct(GeoPoint(st.lat_deg, st.lon_deg), st.heading_deg, 800.0)
+    target = {"name": "t1", "position": {"lat_deg": ahead.lat_deg, "lon_deg": ahead.lon_deg, "alt_m": st.alt_m - 30.0}}
+    scenario = {**SCENARIO, "vehicles": [{**SCENARIO["vehicles"][0], "heading_deg": st.heading_deg,
+                                          "position": {"lat_deg": st.lat_deg, "lon_deg": st.lon_deg, "alt_m": st.alt_m}}],
+                "targets": [target]}
+    perf = leg_performance("c172p")
+    plan = {"status": "optimal", "tasks": [], "departures": [{"vehicle": 1, "delay": 0.0}],
+            "routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "attack", "time": 20.0}], "end": "attack"}]}
+    mission = build_missions(plan, scenario)["uav1"]
+    assert mission.roles[-1].kind is RoleKind.TERMINATE
+    logs: list[tuple[str, str]] = []
+    ex = Executive(fresh_dispatcher, {"uav1": mission}, [PlannedTask("t1", "attack", "uav1", 20.0, (15.0, 20.0, 25.0))],
+                   {"t1": (ahead.lat_deg, ahead.lon_deg, st.alt_m - 30.0)}, separation_s=5.0, speedup=5.0,
+                   cruise_m_s={"uav1": perf.tas_m_s}, performance={"uav1": perf},
+                   on_log=lambda level, text, _t: logs.append((level, text)))
+    ex.missions["uav1"] = fresh_dispatcher.upload_and_verify("uav1", mission)
+    fresh_dispatcher.start_all(["uav1"])
+    ex.set_clock_zero("uav1", fresh_dispatcher.state("uav1").vehicle_time_s)
+    for _ in range(600):  # the dispatcher reads on; the executive hears nothing of it (30 s at most)
+        fresh_dispatcher.poll(0.05)
+        if fresh_dispatcher.finished("uav1"):
+            break
+    assert fresh_dispatcher.state("uav1").current_seq == len(mission.roles) - 1 and fresh_dispatcher.finished("uav1")
+    ex.tracks["uav1"].commanded_airspeed_m_s = 0.8 * perf.tas_m_s  # as paced on its way
+    ex._precedence("uav1")
+    assert not [text for level, text in logs if level == "error"], logs
