@@ -11,7 +11,7 @@ import pytest
 from dynamics.flight_time import leg_performance
 from dynamics.geodesy import GeoPoint, direct
 from mission.dispatch import Dispatcher, EventKind, TaskEvent
-from mission.executive import Executive, PlannedTask
+from mission.executive import Executive, Hold, PlannedTask
 from mission.fleet import Fleet, VehicleSpec
 from mission.items import RoleKind, VehicleMission, build_missions
 from mission.run import pacing_floor_m_s, pacing_top_m_s
@@ -139,36 +139,63 @@ def test_a_predecessor_not_yet_done_is_bounded_by_its_own_clock(fresh_dispatcher
     assert ex.vehicle_time_s("uav2") - ex.vehicle_time_s("uav1") == pytest.approx(20.0, abs=2.0)
 
 
-def test_an_attacker_on_its_termination_is_not_commanded(fresh_dispatcher: Dispatcher) -> None:
-    """uav1, paced below cruise, passes its attack: its current item is the flight termination, where an autopilot
-    takes no more commands (ArduPilot and `avops vehicle` deny them). The executive, looking at it before it has
-    read the expended event (a loaded machine reads late), sends no airspeed back to cruise and logs no refusal
-    (11 of 60 generated runs logged one)."""
-    fresh_dispatcher.position_alt_m("uav1")
-    st = fresh_dispatcher.state("uav1")
-    ahead = direct(GeoPoint(st.lat_deg, st.lon_deg), st.heading_deg, 800.0)
+def _attack_ahead(dispatcher: Dispatcher, distance_m: float, planned_s: float,
+                  window_s: tuple[float, float, float] | None = None) -> tuple[Executive, VehicleMission, list]:
+    """uav1's mission to attack a target `distance_m` ahead of it at `planned_s`, uploaded and started; the executive
+    of it (its log lines collected; the attack's window `window_s`, else planned +- 5 s) with uav1's clock zero at
+    the start."""
+    dispatcher.position_alt_m("uav1")
+    st = dispatcher.state("uav1")
+    ahead = direct(GeoPoint(st.lat_deg, st.lon_deg), st.heading_deg, distance_m)
     target = {"name": "t1", "position": {"lat_deg": ahead.lat_deg, "lon_deg": ahead.lon_deg, "alt_m": st.alt_m - 30.0}}
     scenario = {**SCENARIO, "vehicles": [{**SCENARIO["vehicles"][0], "heading_deg": st.heading_deg,
                                           "position": {"lat_deg": st.lat_deg, "lon_deg": st.lon_deg, "alt_m": st.alt_m}}],
                 "targets": [target]}
     perf = leg_performance("c172p")
     plan = {"status": "optimal", "tasks": [], "departures": [{"vehicle": 1, "delay": 0.0}],
-            "routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "attack", "time": 20.0}], "end": "attack"}]}
+            "routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "attack", "time": planned_s}], "end": "attack"}]}
     mission = build_missions(plan, scenario)["uav1"]
-    assert mission.roles[-1].kind is RoleKind.TERMINATE
     logs: list[tuple[str, str]] = []
-    ex = Executive(fresh_dispatcher, {"uav1": mission}, [PlannedTask("t1", "attack", "uav1", 20.0, (15.0, 20.0, 25.0))],
+    ex = Executive(dispatcher, {"uav1": mission}, [PlannedTask("t1", "attack", "uav1", planned_s, window_s or (planned_s - 5.0, planned_s, planned_s + 5.0))],
                    {"t1": (ahead.lat_deg, ahead.lon_deg, st.alt_m - 30.0)}, separation_s=5.0, speedup=5.0,
-                   cruise_m_s={"uav1": perf.tas_m_s}, performance={"uav1": perf},
+                   cruise_m_s={"uav1": perf.tas_m_s}, min_airspeed_m_s={"uav1": pacing_floor_m_s("c172p")},
+                   max_airspeed_m_s={"uav1": pacing_top_m_s("c172p")}, performance={"uav1": perf},
                    on_log=lambda level, text, _t: logs.append((level, text)))
-    ex.missions["uav1"] = fresh_dispatcher.upload_and_verify("uav1", mission)
-    fresh_dispatcher.start_all(["uav1"])
-    ex.set_clock_zero("uav1", fresh_dispatcher.state("uav1").vehicle_time_s)
+    ex.missions["uav1"] = dispatcher.upload_and_verify("uav1", mission)
+    dispatcher.start_all(["uav1"])
+    ex.set_clock_zero("uav1", dispatcher.state("uav1").vehicle_time_s)
+    return ex, mission, logs
+
+
+def test_a_hold_for_a_task_the_vehicle_is_past_is_released(fresh_dispatcher: Dispatcher) -> None:
+    """A hold is for one task. uav1 is held for a classify (its hold came late, as on a link read 40 s behind: seed 17
+    of the generator, a c172p put in GUIDED two items past its held verify, looped there 180 s and attacked 255 s late);
+    its current item is an attack it is early for: the stale hold is released, and a hold, if any, is the attack's."""
+    cruise_s = 1200.0 / leg_performance("c172p").tas_m_s  # flown at cruise (no detour), the attack's window 100 s on
+    ex, mission, logs = _attack_ahead(fresh_dispatcher, 1200.0, cruise_s, (cruise_s + 100.0, cruise_s + 120.0, cruise_s + 140.0))
+    for _ in range(100):
+        fresh_dispatcher.poll(0.05)
+        if fresh_dispatcher.state("uav1").current_seq == 1:
+            break
+    assert mission.roles[fresh_dispatcher.state("uav1").current_seq].kind is RoleKind.TASK
+    ex.tracks["uav1"].holding = Hold("uav1", "t1", "classify", 0.0, None, "a hold read late")
+    ex._precedence("uav1")
+    assert [h.task for h in ex.holds] == ["classify"] and "item changed" in " ".join(t for _, t in logs), logs
+    assert ex.tracks["uav1"].holding is None or ex.tracks["uav1"].holding.task == "attack"
+
+
+def test_an_attacker_on_its_termination_is_not_commanded(fresh_dispatcher: Dispatcher) -> None:
+    """uav1, paced below cruise, passes its attack: its current item is the flight termination, where an autopilot
+    takes no more commands (ArduPilot and `avops vehicle` deny them). The executive, looking at it before it has
+    read the expended event (a loaded machine reads late), sends no airspeed back to cruise and logs no refusal
+    (11 of 60 generated runs logged one)."""
+    ex, mission, logs = _attack_ahead(fresh_dispatcher, 800.0, 20.0)
+    assert mission.roles[-1].kind is RoleKind.TERMINATE
     for _ in range(600):  # the dispatcher reads on; the executive hears nothing of it (30 s at most)
         fresh_dispatcher.poll(0.05)
         if fresh_dispatcher.finished("uav1"):
             break
     assert fresh_dispatcher.state("uav1").current_seq == len(mission.roles) - 1 and fresh_dispatcher.finished("uav1")
-    ex.tracks["uav1"].commanded_airspeed_m_s = 0.8 * perf.tas_m_s  # as paced on its way
+    ex.tracks["uav1"].commanded_airspeed_m_s = 0.8 * leg_performance("c172p").tas_m_s  # as paced on its way
     ex._precedence("uav1")
     assert not [text for level, text in logs if level == "error"], logs
