@@ -18,9 +18,8 @@ from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
-# HiGHS as scipy ships it (scipy.optimize's linprog and milp run on it): the one HiGHS in reach whose basis can
-# be read and set, which CasADi's interface cannot (pinned with scipy in pyproject.toml).
-from scipy.optimize._highspy import _core as highs
+# HiGHS's own Python interface: the one HiGHS in reach whose basis can be read and set, which CasADi's cannot
+import highspy
 
 from planner.errors import PlannerError
 from planner.vocabulary import Solver
@@ -120,7 +119,7 @@ def solve_lp(milp: Milp, basis=None, time_limit_s: float | None = None) -> tuple
     same shape: the same columns and rows, any bounds and coefficients) when given, and the final basis (None
     unless optimal). Statuses as solve_milp's with relax=True. From the basis of a window's LP its children's
     (a few bounds tightened) take a tenth of the iterations of a solve from scratch."""
-    h = highs._Highs()
+    h = highspy.Highs()
     h.setOptionValue("output_flag", False)
     h.setOptionValue("threads", 1)
     if time_limit_s:
@@ -128,7 +127,7 @@ def solve_lp(milp: Milp, basis=None, time_limit_s: float | None = None) -> tuple
     start, index, value = _compressed_columns(milp)
     began = time.perf_counter()
     # The arrays' overload (a HighsLp's fields would be copied element by element: ~10 ms per window LP at 8 x 12).
-    h.passModel(milp.n_vars, milp.n_rows, value.size, int(highs.MatrixFormat.kColwise), int(highs.ObjSense.kMinimize),
+    h.passModel(milp.n_vars, milp.n_rows, value.size, int(highspy.MatrixFormat.kColwise), int(highspy.ObjSense.kMinimize),
                 0.0, *(np.asarray(a, dtype=float) for a in (milp.cost, milp.var_lb, milp.var_ub, milp.row_lb,
                                                             milp.row_ub)),
                 start.astype(np.int32), index.astype(np.int32), value, np.zeros(milp.n_vars, dtype=np.int32))
@@ -138,11 +137,11 @@ def solve_lp(milp: Milp, basis=None, time_limit_s: float | None = None) -> tuple
     seconds = time.perf_counter() - began
     status = h.getModelStatus()
     raw = h.modelStatusToString(status)
-    if status == highs.HighsModelStatus.kOptimal:
+    if status == highspy.HighsModelStatus.kOptimal:
         x = np.asarray(h.getSolution().col_value, dtype=float)
         obj = float(h.getInfo().objective_function_value)
         return MilpResult("optimal", x, obj, obj, 0.0, seconds, raw), h.getBasis()
-    if status == highs.HighsModelStatus.kInfeasible:
+    if status == highspy.HighsModelStatus.kInfeasible:
         return MilpResult("infeasible", None, None, None, None, seconds, raw), None
     return MilpResult("no_solution", None, None, None, None, seconds, raw), None
 
