@@ -617,16 +617,15 @@ class Executive:
             self._estimate_wind(track, st, now)
         item = mission.items[seq]
         remaining = self._remaining_s(name, st, item) if role.planned_time_s is not None else None
-        if remaining is None or now is None:
-            if track.holding is not None and now is not None:
-                self._release(name, track, now, "item changed")
-            if role.kind is not RoleKind.TERMINATE:  # a terminating autopilot takes no commands (ArduPilot denies them)
-                self._pace(name, track, None)
-            return
-        if track.holding is not None and (role.target, role.task) != (track.holding.target, track.holding.task):
+        hold = track.holding
+        if hold is not None and now is not None and (remaining is None or (role.target, role.task) != (hold.target, hold.task)):
             # a hold is for one task: a vehicle past it (its hold came late, on a link read behind the vehicle, and
             # put it in GUIDED on a later leg) goes back to its mission at once, not on that later task's judgement
             self._release(name, track, now, "item changed")
+        if remaining is None or now is None:
+            if role.kind is not RoleKind.TERMINATE:  # a terminating autopilot takes no commands (ArduPilot denies them)
+                self._pace(name, track, None)
+            return
         cruise = self.cruise_m_s.get(name, st.airspeed_m_s)
         is_task = role.kind is RoleKind.TASK and role.target in self.targets and role.task is not None
         planned = self.status.get((role.target, role.task)) if is_task else None

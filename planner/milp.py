@@ -118,7 +118,8 @@ def solve_lp(milp: Milp, basis=None, time_limit_s: float | None = None) -> tuple
     """The LP relaxation of `milp` by HiGHS's simplex, from `basis` (what an earlier call returned for an LP of the
     same shape: the same columns and rows, any bounds and coefficients) when given, and the final basis (None
     unless optimal). Statuses as solve_milp's with relax=True. From the basis of a window's LP its children's
-    (a few bounds tightened) take a tenth of the iterations of a solve from scratch."""
+    (bounds and coefficients moved) take about 40 % of the iterations of a solve from scratch (167 against 419 at
+    8 x 12)."""
     h = highspy.Highs()
     h.setOptionValue("output_flag", False)
     h.setOptionValue("threads", 1)
