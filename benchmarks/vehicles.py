@@ -37,6 +37,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from mission import link  # noqa: E402
+from mission.autopilot.telemetry import FIELDS  # noqa: E402
 from mission.fleet import Fleet, VehicleSpec  # noqa: E402
 
 
@@ -148,7 +149,7 @@ def _drained_vehicle(fdm_rate_hz: float):  # type: ignore[no-untyped-def]
     from mission.vehicle import SimVehicle, VehicleConfig
 
     # flat out it is always behind its pace, by design: its lag warnings are no news here
-    logging.getLogger("mission.vehicle").setLevel(logging.ERROR)
+    logging.getLogger("mission.autopilot").setLevel(logging.ERROR)
     cfg = VehicleConfig(lat_deg=47.0, lon_deg=8.0, alt_m=1000.0, heading_deg=90.0, address="tcpin:127.0.0.1:0",
                         speedup=10000.0, epoch_unix_s=time.time() + 1.5, fdm_rate_hz=fdm_rate_hz)
     vehicle = SimVehicle(cfg)
@@ -178,16 +179,18 @@ def mavlink_share(sim_s: float) -> dict:
     idle = 0.0
     pymav = 0.0
     ours = {"send": 0.0, "read": 0.0, "build": 0.0}
+    builders = {build.__name__ for build in FIELDS.values()}
     for (path, _line, func), (_cc, _nc, tt, ct, _callers) in stats.stats.items():  # type: ignore[attr-defined]
         total += tt
         if func == "<built-in method select.select>":
             idle += tt
         if "pymavlink" in path:
             pymav += tt
-        if path.endswith("mission/vehicle.py") and func in ("_send_named", "_send"):
+        if path.endswith(("mission/autopilot/loop.py", "mission/autopilot/telemetry.py")) and func in ("_send_named",
+                                                                                                        "_send"):
             ours["send"] += ct  # building the fields, encoding, queueing (telemetry and protocol answers)
-        elif path.endswith("mission/vehicle.py") and func == "_fields":
-            ours["build"] += ct
+        elif path.endswith("mission/autopilot/telemetry.py") and func in builders:
+            ours["build"] += ct  # the message's field builder (telemetry.FIELDS)
         elif path.endswith("mission/link.py") and func == "_read":
             ours["read"] += ct  # receiving and decoding (includes the idle wait, taken off below)
     busy = total - idle

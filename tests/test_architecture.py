@@ -204,10 +204,13 @@ DEFINERS = ("planner/vocabulary.py", "planner/plan.py", "dynamics/fdm.py", "dyna
 # second definitions still held by the lead's files, by dynamics/ (whose every change invalidates the cached
 # flight-time tables) and by files of logs/ other helpers hold: (module, name) -> the change that removes it.
 # Every other second definition fails.
+_FLAT_EARTH = ("the simulated autopilot's flat-earth distances and bearings (reached, pointing at, every update): "
+               "dynamics.geodesy's LocalFrame moves those decisions and the MAVLink the vehicle sends, a change of "
+               "behaviour")
 KNOWN_SECOND_DEFINITIONS = {
     ("mission/items.py", "MavCmd"): "lead's file: link.MAV_CMD_* (pymavlink's dialect, re-exported by mission/link.py)",
-    ("mission/vehicle.py", "EARTH_A_M"): "lead's file: the local frame of dynamics.geodesy (LocalFrame)",
-    ("mission/vehicle.py", "EARTH_E2"): "lead's file: the local frame of dynamics.geodesy (LocalFrame)",
+    ("mission/autopilot/geometry.py", "EARTH_A_M"): _FLAT_EARTH,
+    ("mission/autopilot/geometry.py", "EARTH_E2"): _FLAT_EARTH,
     ("logs/report.py", "EARTH_RADIUS_M"): "a spherical distance for the report: dynamics.geodesy.inverse (logs may "
                                           "import it) moves reported distances by up to 0.5 %, a change of output",
     ("logs/events.py", "_EARTH_RADIUS_M"): "a spherical local projection for plots: dynamics.geodesy.LocalFrame "
@@ -328,10 +331,6 @@ LOCAL_IMPORTS = {
     ("mission/commands/vehicle.py", "vehicle_command", "mission.vehicle"): _COMMAND,
     ("mission/run.py", "_dynamics_digest", "dynamics"): _LEAD,
     ("mission/run.py", "_start", "logs.live"): _LEAD,
-    ("mission/vehicle.py", "_aircraft_profile", "dynamics.aircraft"): _LEAD,
-    ("mission/vehicle.py", "__init__", "dynamics.fdm"): _LEAD,
-    ("mission/vehicle.py", "__init__", "dynamics.geodesy"): _LEAD,
-    ("mission/vehicle.py", "__init__", "dynamics.guidance"): _LEAD,
     ("dynamics/flight_time.py", "leg_times", "dynamics.aircraft"): _DYNAMICS,
     ("dynamics/flight_time.py", "leg_performance", "dynamics.aircraft"): _DYNAMICS,
     ("dynamics/flight_time.py", "_registry_performance", "dynamics.aircraft"): _DYNAMICS,
@@ -371,7 +370,7 @@ def _local_imports() -> set[tuple[str, str, str]]:
 
 def test_own_modules_are_imported_at_the_top() -> None:
     """Package code imports avops' own modules at the top of the module; the function-local imports that remain
-    are exactly LOCAL_IMPORTS, each with its reason (55 at f037cea, before issue 15's imports moved; 37 now)."""
+    are exactly LOCAL_IMPORTS, each with its reason (55 at f037cea, before issue 15's imports moved; 33 now)."""
     found = _local_imports()
     assert sorted(found - set(LOCAL_IMPORTS)) == [], "import these at the top (or allowlist them with the reason)"
     assert sorted(set(LOCAL_IMPORTS) - found) == [], "gone: remove from LOCAL_IMPORTS"
@@ -394,8 +393,6 @@ OVERSIZED = {
     "mission/link.py:Link": _SPLIT,
     "mission/run.py": _SPLIT + " (mission-shaping physics, the display and the loop)",
     "mission/run.py:Run": _SPLIT,
-    "mission/vehicle.py": _SPLIT + " (the simulated autopilot subpackage: protocol, navigation, telemetry, loop)",
-    "mission/vehicle.py:SimVehicle": _SPLIT,
     "dynamics/flight_time.py": _SPLIT_DYNAMICS + " (legs, simulation, calibration, triangles, the table)",
     "dynamics/guidance.py": _SPLIT_DYNAMICS,
     "dynamics/guidance.py:Pilot": _SPLIT_DYNAMICS + " (issue 15 names Pilot)",
