@@ -1,4 +1,4 @@
-"""The one module that imports the solvers: a sparse mixed-integer linear program with CBC, HiGHS or Bonmin (CasADi), and LPs warm-started from a basis (HiGHS)."""
+"""The one module that imports the solvers: a sparse mixed-integer linear program with CBC, HiGHS or Bonmin (CasADi), and LPs priced over a restricted master (HiGHS)."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ import sys
 import threading
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -114,26 +114,262 @@ def _matrix(milp: Milp) -> ca.DM:
     return ca.DM(sp, values.tolist())
 
 
-def solve_lp(milp: Milp, basis=None, time_limit_s: float | None = None) -> tuple[MilpResult, object | None]:
-    """The LP relaxation of `milp` by HiGHS's simplex, from `basis` (what an earlier call returned for an LP of the
-    same shape: the same columns and rows, any bounds and coefficients) when given, and the final basis (None
-    unless optimal). Statuses as solve_milp's with relax=True. From the basis of a window's LP its children's
-    (bounds and coefficients moved) take about 40 % of the iterations of a solve from scratch (167 against 419 at
-    8 x 12)."""
+@dataclass(frozen=True)
+class LpStart:
+    """The columns a priced LP ended with (solve_lp): a like LP (same columns and rows, any bounds and
+    coefficients) starts its restricted master from them."""
+
+    columns: np.ndarray  # int, the master's columns in increasing order
+    rows: np.ndarray  # int, the master's rows in increasing order
+    basis: object  # highspy.HighsBasis of the master over those columns and rows
+
+
+# Priced LPs: a column enters the restricted master when its reduced cost is below -PRICE_TOL (at most
+# PRICE_BATCH per round, the most negative first); a master with more than FULL_SHARE of the columns is solved whole.
+PRICE_TOL, PRICE_BATCH, FULL_SHARE = 1e-9, 400, 0.5
+
+
+def _highs() -> highspy.Highs:
     h = highspy.Highs()
     h.setOptionValue("output_flag", False)
     h.setOptionValue("threads", 1)
+    return h
+
+
+def _pass(h: highspy.Highs, cost, var_lb, var_ub, row_lb, row_ub, start, index, value) -> None:
+    """The arrays' overload of passModel (a HighsLp's fields would be copied element by element: ~10 ms per window
+    LP at 8 x 12)."""
+    h.passModel(len(cost), len(row_lb), value.size, int(highspy.MatrixFormat.kColwise),
+                int(highspy.ObjSense.kMinimize), 0.0,
+                *(np.asarray(a, dtype=float) for a in (cost, var_lb, var_ub, row_lb, row_ub)),
+                np.asarray(start, dtype=np.int32), np.asarray(index, dtype=np.int32), np.asarray(value, dtype=float),
+                np.zeros(len(cost), dtype=np.int32))
+
+
+def _row_terms(y: np.ndarray, row_lb: np.ndarray, row_ub: np.ndarray) -> float:
+    """Σ_i min over row i's range of y_i r_i (the rows' part of the Lagrangian bound); y_i of the wrong sign for a
+    one-sided row must be 0 (see _clean)."""
+    return float(np.sum(np.where(y > 0, y * np.where(y > 0, row_lb, 0.0), 0.0))
+                 + np.sum(np.where(y < 0, y * np.where(y < 0, row_ub, 0.0), 0.0)))
+
+
+def _box_terms(d: np.ndarray, lb: np.ndarray, ub: np.ndarray) -> float:
+    """Σ_j min over x_j in [lb_j, ub_j] of d_j x_j (-inf when some d_j pushes toward an infinite bound)."""
+    lo = np.where(d > 0, d * np.where(d > 0, lb, 0.0), 0.0)
+    hi = np.where(d < 0, d * np.where(d < 0, ub, 0.0), 0.0)
+    return float(np.sum(lo) + np.sum(hi))
+
+
+def _clean(y: np.ndarray, row_lb: np.ndarray, row_ub: np.ndarray) -> np.ndarray:
+    """y with the multipliers of the wrong sign for a one-sided row set to 0 (any y gives a valid bound then)."""
+    return np.where(((y > 0) & ~np.isfinite(row_lb)) | ((y < 0) & ~np.isfinite(row_ub)), 0.0, y)
+
+
+def solve_lp(milp: Milp, start: LpStart | None = None, time_limit_s: float | None = None
+             ) -> tuple[MilpResult, LpStart | None]:
+    """The LP relaxation of `milp` by HiGHS's dual simplex over a restricted master: the columns of `start`
+    (what an earlier call returned for an LP of the same shape), routes priced in by their reduced costs against
+    the master's duals (at most PRICE_BATCH a round, the master kept and re-solved from its basis) until none
+    prices below -PRICE_TOL; without `start`, all columns at once. The result's `objective` is the master's
+    optimum (the LP's up to the pricing tolerance); its `bound` is the Lagrangian bound of the master's duals over
+    every column (a lower bound on the LP's optimum whatever the tolerances); `infeasible` only when a dual ray
+    of the master proves it over every column (else the LP is solved whole). Returns the start for a like LP
+    (_start_of; None when the LP was solved whole). Statuses as solve_milp's with relax=True.
+
+    Measured (8 x 12 seed 0, 30 s, load 3-4, the same window LPs both ways): 229 LPs in 8.9 s against 11.6 s
+    from the parent's basis over all 5701 columns; masters end with ~100-900 columns and ~200-1200 of 9158 rows."""
+    began = time.perf_counter()
+    n, m = milp.n_vars, milp.n_rows
+    colind, rowidx, values = _compressed_columns(milp)
+    cost = np.asarray(milp.cost, dtype=float)
+    lb, ub = np.asarray(milp.var_lb, dtype=float), np.asarray(milp.var_ub, dtype=float)
+    row_lb, row_ub = np.asarray(milp.row_lb, dtype=float), np.asarray(milp.row_ub, dtype=float)
+    col_of = np.repeat(np.arange(n), np.diff(colind))
+    never = (lb == 0) & (ub == 0)  # fixed at 0: outside every master
+    must = ((lb != 0) | (ub < 0)) & ~never  # cannot rest at 0 outside the master
+    active = ~never
+    if start is not None:
+        # The start's columns stay in even where now fixed at 0, so that its basis still fits the master.
+        active = must.copy()
+        active[start.columns] = True
+        if np.count_nonzero(active) > FULL_SHARE * max(1, np.count_nonzero(~never)):
+            active, start = ~never, None
+    limit = time_limit_s if time_limit_s else None
+
+    def a_t(y: np.ndarray) -> np.ndarray:
+        return np.bincount(col_of, weights=values * y[rowidx], minlength=n)
+
+    # Rows in the master: those its columns' bounds do not already keep (a row of routes outside, such as
+    # t_f >= z_q + ..., would hold a column of the master alone): the least and greatest activity over its columns.
+    act_lo, act_hi = np.zeros(m), np.zeros(m)
+    row_in = np.zeros(m, dtype=bool)
+    row_pos = np.full(m, -1, dtype=np.int64)
+    cols_in: list[int] = []
+    h = _highs()
+
+    def add(cols: np.ndarray, first: bool, rows_too: np.ndarray | None = None) -> None:
+        nonlocal cols_in
+        cols = np.sort(cols)
+        mask = np.zeros(n, dtype=bool)
+        mask[cols] = True
+        sel = np.flatnonzero(mask[col_of])  # their entries, column by column (compressed columns)
+        with np.errstate(invalid="ignore"):
+            lo_e = np.minimum(values[sel] * lb[col_of[sel]], values[sel] * ub[col_of[sel]])
+            hi_e = np.maximum(values[sel] * lb[col_of[sel]], values[sel] * ub[col_of[sel]])
+        lo_e, hi_e = np.nan_to_num(lo_e, nan=0.0), np.nan_to_num(hi_e, nan=0.0)  # 0 * inf: an entry 0
+        act_lo[:] += np.bincount(rowidx[sel], weights=lo_e, minlength=m)
+        act_hi[:] += np.bincount(rowidx[sel], weights=hi_e, minlength=m)
+        binding = ~row_in & ((act_lo < row_lb) | (act_hi > row_ub))
+        if rows_too is not None:
+            binding[rows_too] = True
+        new_rows = np.flatnonzero(binding)
+        base = int(np.count_nonzero(row_in))
+        row_pos[new_rows] = base + np.arange(new_rows.size)
+        row_in[new_rows] = True
+        # The new columns' entries in the master's rows (those in rows left out are kept by the bounds).
+        sel = sel[row_in[rowidx[sel]]]
+        rows = rowidx[sel]
+        lens = np.bincount(np.searchsorted(cols, col_of[sel]), minlength=cols.size)
+        cstart = np.concatenate([[0], np.cumsum(lens)]).astype(np.int32)
+        if first:
+            _pass(h, cost[cols], lb[cols], ub[cols], row_lb[new_rows], row_ub[new_rows], cstart,
+                  row_pos[rows], values[sel])
+        else:
+            if new_rows.size:
+                # Rows new to the master get the entries of its earlier columns too.
+                old = np.zeros(n, dtype=bool)
+                old[np.asarray(cols_in, dtype=np.int64)] = True
+                r_sel = np.flatnonzero(binding[rowidx] & old[col_of])
+                order = np.argsort(row_pos[rowidx[r_sel]], kind="stable")
+                r_sel = r_sel[order]
+                r_lens = np.bincount(row_pos[rowidx[r_sel]] - base, minlength=new_rows.size)
+                r_start = np.concatenate([[0], np.cumsum(r_lens)[:-1]]).astype(np.int32)
+                col_pos = np.full(n, -1, dtype=np.int64)
+                col_pos[np.asarray(cols_in, dtype=np.int64)] = np.arange(len(cols_in))
+                h.addRows(int(new_rows.size), row_lb[new_rows], row_ub[new_rows], int(r_sel.size), r_start,
+                          col_pos[col_of[r_sel]].astype(np.int32), values[r_sel])
+            h.addCols(int(cols.size), cost[cols], lb[cols], ub[cols], int(sel.size), cstart[:-1],
+                      row_pos[rows].astype(np.int32), values[sel])
+        cols_in = cols_in + cols.tolist()
+
+    add(np.flatnonzero(active), True, None if start is None else start.rows)
+    if start is not None:
+        # The start's basis over the master: its columns and rows as they were, a column new to it at its lower
+        # bound, a row new to it basic (its slack), so that as many are basic as there are rows.
+        cols, rows = np.asarray(cols_in, dtype=np.int64), np.flatnonzero(row_in)
+        basis = highspy.HighsBasis()
+        old_col = dict(zip(start.columns.tolist(), start.basis.col_status))
+        old_row = dict(zip(start.rows.tolist(), start.basis.row_status))
+        lower, basic = highspy.HighsBasisStatus.kLower, highspy.HighsBasisStatus.kBasic
+        basis.col_status = [old_col.get(j, lower) for j in cols.tolist()]
+        basis.row_status = [old_row.get(i, basic) for i in rows.tolist()]
+        basis.valid = True
+        if h.setBasis(basis) != highspy.HighsStatus.kOk:
+            log.debug("priced LP: the start's basis does not fit; from scratch")
+    def rows_of() -> np.ndarray:
+        """The master's rows (indices of the LP's) in the master's order."""
+        return _in_order(row_pos)
+
+    while True:
+        if limit is not None:
+            left = limit - (time.perf_counter() - began)
+            if left <= 0:
+                return MilpResult("no_solution", None, None, None, None, time.perf_counter() - began,
+                                  "time limit"), None
+            h.setOptionValue("time_limit", float(left))
+        h.run()
+        status = h.getModelStatus()
+        raw = h.modelStatusToString(status)
+        rows = rows_of()
+        if status == highspy.HighsModelStatus.kOptimal:
+            sol = h.getSolution()
+            y = np.zeros(m)
+            y[rows] = np.asarray(sol.row_dual, dtype=float)
+            y = _clean(y, row_lb, row_ub)
+            d = cost - a_t(y)
+            enter = np.flatnonzero(~active & ~never & (d < -PRICE_TOL))
+            if enter.size:
+                enter = enter[np.argsort(d[enter])[:PRICE_BATCH]]
+                active[enter] = True
+                add(enter, False)
+                continue
+            x = np.zeros(n)
+            x[np.asarray(cols_in)] = np.asarray(sol.col_value, dtype=float)
+            obj = float(h.getInfo().objective_function_value)
+            bound = _row_terms(y, row_lb, row_ub) + _box_terms(np.where(never, 0.0, d), lb, ub)
+            if not math.isfinite(bound):
+                break  # the duals prove nothing (a column toward an infinite bound): solve the LP whole
+            return MilpResult("optimal", x, obj, min(obj, bound), 0.0, time.perf_counter() - began,
+                              raw + f" (priced, {len(cols_in)} of {n} columns)"), _start_of(h, cols_in, row_pos)
+        if status == highspy.HighsModelStatus.kInfeasible:
+            _, has_ray, ray = h.getDualRay()
+            if not has_ray:
+                break
+            proven = False
+            for sign in (1.0, -1.0):
+                y = np.zeros(m)
+                y[rows] = sign * np.asarray(ray, dtype=float)
+                y = _clean(y, row_lb, row_ub)
+                g = -a_t(y)
+                # y proves the master infeasible when its Lagrangian over the master's columns is > 0; a column
+                # outside with g_j < 0 (and room above 0) may break the proof: those enter.
+                own = np.where(active, g, 0.0)
+                if _row_terms(y, row_lb, row_ub) + _box_terms(own, lb, ub) <= 1e-9 * (1.0 + np.abs(y).sum()):
+                    continue
+                whole = _row_terms(y, row_lb, row_ub) + _box_terms(np.where(never, 0.0, g), lb, ub)
+                if whole > 1e-9 * (1.0 + np.abs(y).sum()):
+                    return MilpResult("infeasible", None, None, None, None, time.perf_counter() - began,
+                                      raw + " (priced: a dual ray proves it)"), None
+                enter = np.flatnonzero(~active & ~never & (g < 0))
+                if enter.size:
+                    enter = enter[np.argsort(g[enter])[:PRICE_BATCH]]
+                    active[enter] = True
+                    add(enter, False)
+                    proven = True
+                break
+            if proven:
+                continue
+            break
+        break
+    res, _ = _solve_whole(milp, None if limit is None else max(0.05, limit - (time.perf_counter() - began)))
+    return replace(res, seconds=time.perf_counter() - began), None
+
+
+def _in_order(pos: np.ndarray) -> np.ndarray:
+    """The indices whose position `pos` is set (>= 0), in the order of their positions."""
+    return np.argsort(np.where(pos >= 0, pos, np.iinfo(np.int64).max))[:int(np.count_nonzero(pos >= 0))]
+
+
+def _start_of(h: highspy.Highs, cols_in: list[int], row_pos: np.ndarray) -> LpStart:
+    """The start a like LP takes from master `h`: its basic and nonbasic-at-upper columns (the others rest at 0
+    and are priced again) and its rows whose slack is not basic, with the basis over them (dropping nonbasic
+    columns and basic rows keeps it a basis)."""
+    b = h.getBasis()
+    col_status, row_status = b.col_status, b.row_status  # (each read of these copies the whole list)
+    lower = highspy.HighsBasisStatus.kLower
+    keep = [q for q, s_ in enumerate(col_status) if s_ != lower]
+    cols = np.asarray(cols_in, dtype=np.int64)[keep]
+    order = np.argsort(cols)
+    rows = _in_order(row_pos)
+    # Rows whose slack is basic go too (that keeps a basis as well); the child adds back what its bounds need.
+    basic = highspy.HighsBasisStatus.kBasic
+    tight = np.array([s_ != basic for s_ in row_status], dtype=bool)
+    r_order = np.flatnonzero(tight)[np.argsort(rows[tight])]
+    basis = highspy.HighsBasis()
+    basis.col_status = [col_status[keep[q]] for q in order.tolist()]
+    basis.row_status = [row_status[q] for q in r_order.tolist()]
+    basis.valid = True
+    return LpStart(cols[order], rows[r_order], basis)
+
+
+def _solve_whole(milp: Milp, time_limit_s: float | None = None) -> tuple[MilpResult, object | None]:
+    """The LP relaxation of `milp` by HiGHS's simplex from scratch, all columns at once, and its basis."""
+    h = _highs()
     if time_limit_s:
         h.setOptionValue("time_limit", float(time_limit_s))
     start, index, value = _compressed_columns(milp)
     began = time.perf_counter()
-    # The arrays' overload (a HighsLp's fields would be copied element by element: ~10 ms per window LP at 8 x 12).
-    h.passModel(milp.n_vars, milp.n_rows, value.size, int(highspy.MatrixFormat.kColwise), int(highspy.ObjSense.kMinimize),
-                0.0, *(np.asarray(a, dtype=float) for a in (milp.cost, milp.var_lb, milp.var_ub, milp.row_lb,
-                                                            milp.row_ub)),
-                start.astype(np.int32), index.astype(np.int32), value, np.zeros(milp.n_vars, dtype=np.int32))
-    if basis is not None:
-        h.setBasis(basis)
+    _pass(h, milp.cost, milp.var_lb, milp.var_ub, milp.row_lb, milp.row_ub, start, index, value)
     h.run()
     seconds = time.perf_counter() - began
     status = h.getModelStatus()

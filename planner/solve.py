@@ -585,14 +585,14 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
 
     def lp_bound(a: float, b: float, boxes: tuple, floor: float, basis=None) -> tuple[float, np.ndarray | None, object]:
         """The window's LP bound on plans of value <= cap (inf: none has its makespan there), at least `floor`,
-        the LP's solution (None if it has none) and its basis (None if none), from the parent window's `basis`
-        (every window's LP has the same rows and columns)."""
+        the LP's solution (None if it has none) and the columns it ended with (None if none), priced from the
+        parent window's (every window's LP has the same rows and columns: planner.milp.solve_lp)."""
         res, out = solve_lp(replace(model.window(a, b, cap, boxes), cost=cost), basis, _solver_limit(track))
         if res.status == "infeasible":
             return math.inf, None, None
         if res.status != "optimal":
             return floor, None, None
-        return max(floor, float(res.objective)), res.x, out
+        return max(floor, float(res.bound)), res.x, out
 
     def children(a: float, b: float, boxes: tuple, at) -> list[tuple[float, float, tuple]]:
         """Two halves of the window: on the task time `at` ((target, task), time) where given, else on t_f."""

@@ -4,6 +4,7 @@ smallest, and a bound <= the optimum whichever step the time limit strikes at; r
 from __future__ import annotations
 
 import importlib
+import re
 
 import numpy as np
 import pytest
@@ -204,30 +205,40 @@ def test_a_window_cut_short_is_split_and_the_bound_holds(split_windows: None, mo
     assert cut, "no window was cut short"
 
 
-def test_window_lps_from_the_parent_basis_agree_with_a_cold_solve(split_windows: None,
-                                                                  monkeypatch: pytest.MonkeyPatch) -> None:
-    """Every window LP solved from its parent window's basis (planner.milp.solve_lp) has the status and optimum
-    that CasADi's HiGHS gives it from scratch, on 24 seeded instances split to the smallest windows."""
+def test_priced_window_lps_agree_with_a_cold_solve(split_windows: None, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every window LP priced from its parent window's master (planner.milp.solve_lp) has the status and optimum
+    that CasADi's HiGHS gives it from scratch over all columns, and its Lagrangian bound is at most that optimum
+    and within 1e-7 of it, on 24 seeded instances split to the smallest windows."""
     from planner import milp  # noqa: PLC0415 (the solver module, loaded with planner.solve)
 
-    warm_calls = []
+    warm_calls, raws = [], []
     original = milp.solve_lp
 
-    def checked(m, basis=None, time_limit_s=None):
-        res, out = original(m, basis, time_limit_s)
-        if basis is not None:
+    def checked(m, start=None, time_limit_s=None):
+        res, out = original(m, start, time_limit_s)
+        if start is not None:
             cold = milp.solve_milp(m, "highs", relax=True)
-            warm_calls.append((res.status, res.objective, cold.status, cold.objective))
+            warm_calls.append((res.status, res.objective, res.bound, cold.status, cold.objective))
+            raws.append(res.raw_status)
         return res, out
 
     monkeypatch.setattr(solve_module, "solve_lp", checked)
+    # Tiny LPs: every master starts from its parent's columns, and one column enters per round.
+    monkeypatch.setattr(milp, "FULL_SHARE", 1.0)
+    monkeypatch.setattr(milp, "PRICE_BATCH", 1)
     for seed in range(24):
         try:
             solve(_instance(seed), Settings(solver="highs"))
         except InfeasibleError:
             continue
     assert len(warm_calls) >= 50, len(warm_calls)
-    for status, obj, cold_status, cold_obj in warm_calls:
+    # Masters smaller than their LP, and infeasibility proven by a master's dual ray over every column.
+    sizes = [tuple(map(int, m.groups())) for m in (re.search(r"priced, (\d+) of (\d+) columns", raw) for raw in raws)
+             if m]
+    assert sum(k < n for k, n in sizes) >= 20, sizes[:5]
+    assert sum("a dual ray proves it" in raw for raw in raws) >= 5, raws[:5]
+    for status, obj, bound, cold_status, cold_obj in warm_calls:
         assert status == cold_status
         if status == "optimal":
             assert obj == pytest.approx(cold_obj, rel=1e-7, abs=1e-7)
+            assert cold_obj - 1e-7 * (1 + abs(cold_obj)) <= bound <= cold_obj + 1e-9 * (1 + abs(cold_obj))
