@@ -125,6 +125,35 @@ class PlaneMode(enum.IntEnum):
     INITIALISING = 16
 
 
+class MavCmd(enum.IntEnum):
+    """The MAV_CMD values avops sends, flies or answers: the one definition (numbers from pymavlink's dialect).
+
+    `link.MAV_CMD_*` (pymavlink's own constants, re-exported above) are the same numbers for the ground side's
+    callers that have not moved to MavCmd yet.
+    """
+
+    NAV_WAYPOINT = _dialect.MAV_CMD_NAV_WAYPOINT
+    NAV_LOITER_UNLIM = _dialect.MAV_CMD_NAV_LOITER_UNLIM
+    NAV_LOITER_TURNS = _dialect.MAV_CMD_NAV_LOITER_TURNS
+    NAV_LOITER_TIME = _dialect.MAV_CMD_NAV_LOITER_TIME
+    NAV_RETURN_TO_LAUNCH = _dialect.MAV_CMD_NAV_RETURN_TO_LAUNCH
+    NAV_LAND = _dialect.MAV_CMD_NAV_LAND
+    NAV_TAKEOFF = _dialect.MAV_CMD_NAV_TAKEOFF
+    DO_JUMP = _dialect.MAV_CMD_DO_JUMP
+    DO_CHANGE_SPEED = _dialect.MAV_CMD_DO_CHANGE_SPEED
+    DO_SET_MODE = _dialect.MAV_CMD_DO_SET_MODE
+    DO_DIGICAM_CONTROL = _dialect.MAV_CMD_DO_DIGICAM_CONTROL
+    DO_FLIGHTTERMINATION = _dialect.MAV_CMD_DO_FLIGHTTERMINATION
+    DO_SET_MISSION_CURRENT = _dialect.MAV_CMD_DO_SET_MISSION_CURRENT
+    DO_REPOSITION = _dialect.MAV_CMD_DO_REPOSITION
+    COMPONENT_ARM_DISARM = _dialect.MAV_CMD_COMPONENT_ARM_DISARM
+    GET_HOME_POSITION = _dialect.MAV_CMD_GET_HOME_POSITION
+    MISSION_START = _dialect.MAV_CMD_MISSION_START
+    SET_MESSAGE_INTERVAL = _dialect.MAV_CMD_SET_MESSAGE_INTERVAL
+    REQUEST_MESSAGE = _dialect.MAV_CMD_REQUEST_MESSAGE
+    REQUEST_AUTOPILOT_CAPABILITIES = _dialect.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
+
+
 class LinkError(MissionError):
     """Raised when a MAVLink link cannot be opened, is closed, or a message cannot be built."""
 
@@ -204,6 +233,34 @@ class Received(typing.NamedTuple):
     msg: Message
     peer: int  # the id of the peer it came from (`Link.peer_ids`, `Link.send`'s `peer`)
     signed: bool  # it carried a valid signature (checked by this link; False when signing is off)
+
+
+@dataclasses.dataclass(frozen=True, slots=True)
+class CommandView:
+    """A COMMAND_LONG or COMMAND_INT read as one typed command (the position in degrees and metres, either way).
+
+    COMMAND_INT carries the position as 1e-7 degree integers in x, y and its own frame; COMMAND_LONG as floats in
+    param5..7, in MAV_FRAME_GLOBAL.
+    """
+
+    command: int
+    params: tuple[float, float, float, float]  # param1..param4
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    frame: int
+    src_system: int
+    src_component: int
+
+    @classmethod
+    def of(cls, msg: Message) -> CommandView:
+        """The command `msg` (a COMMAND_LONG or COMMAND_INT) carries."""
+        params = (float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4))
+        if msg.get_type() == "COMMAND_INT":
+            lat, lon, alt, frame = int(msg.x) / 1e7, int(msg.y) / 1e7, float(msg.z), int(msg.frame)
+        else:
+            lat, lon, alt, frame = float(msg.param5), float(msg.param6), float(msg.param7), MAV_FRAME_GLOBAL
+        return cls(int(msg.command), params, lat, lon, alt, frame, msg.get_srcSystem(), msg.get_srcComponent())
 
 
 # ----------------------------------------------------------------------------------------------

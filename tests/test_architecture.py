@@ -208,7 +208,8 @@ _FLAT_EARTH = ("the simulated autopilot's flat-earth distances and bearings (rea
                "dynamics.geodesy's LocalFrame moves those decisions and the MAVLink the vehicle sends, a change of "
                "behaviour")
 KNOWN_SECOND_DEFINITIONS = {
-    ("mission/items.py", "MavCmd"): "lead's file: link.MAV_CMD_* (pymavlink's dialect, re-exported by mission/link.py)",
+    ("mission/items.py", "MavCmd"): "lead's file: `from mission.link import MavCmd` (link.MavCmd, from pymavlink's "
+                                    "dialect, has every member with the same number)",
     ("mission/autopilot/geometry.py", "EARTH_A_M"): _FLAT_EARTH,
     ("mission/autopilot/geometry.py", "EARTH_E2"): _FLAT_EARTH,
     ("logs/report.py", "EARTH_RADIUS_M"): "a spherical distance for the report: dynamics.geodesy.inverse (logs may "
@@ -249,9 +250,13 @@ def _string_collections(tree: ast.Module) -> list[tuple[str, int, frozenset[str]
 
 
 def _link_mav_cmds() -> set[str]:
+    """MAV_CMD_<name> of every command mission/link.py defines (its MavCmd) or re-exports from pymavlink."""
     tree = ast.parse((ROOT / LINK).read_text(encoding="utf-8"))
-    return {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module and "pymavlink" in n.module
-            for a in n.names if a.name.startswith("MAV_CMD_")}
+    imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module and "pymavlink" in n.module
+                for a in n.names if a.name.startswith("MAV_CMD_")}
+    defined = {f"MAV_CMD_{name}" for cls, names, _ in _enums(tree) if cls.name == "MavCmd" for name in names}
+    assert defined, "mission/link.py defines MavCmd, the one definition of the MAVLink commands"
+    return imported | defined
 
 
 def _second_definitions() -> dict[tuple[str, str], str]:

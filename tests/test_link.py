@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import random
 import socket
+import struct
 import time
 
 import pytest
@@ -92,6 +93,31 @@ def test_message_factory_rejects_unknown_names_and_fields() -> None:
     assert link.enum_name("MAV_CMD", 16) == "MAV_CMD_NAV_WAYPOINT"
     assert link.mode_name(10) == "AUTO" and link.mode_name(99) == "MODE(99)"
     assert link.PlaneMode.GUIDED == 15 and link.PLANE_MODE_RTL == 11
+
+
+def test_mav_cmd_is_defined_once_with_mavlink_s_numbers() -> None:
+    """link.MavCmd holds MAVLink's numbers under MAVLink's names, every command items.MavCmd writes among them."""
+    from mission import items
+
+    assert all(link.enum_name("MAV_CMD", int(c)) == f"MAV_CMD_{c.name}" for c in link.MavCmd)
+    assert (link.MavCmd.NAV_WAYPOINT, link.MavCmd.NAV_TAKEOFF, link.MavCmd.DO_FLIGHTTERMINATION) == (16, 22, 185)
+    assert {c.name: int(c) for c in items.MavCmd}.items() <= {c.name: int(c) for c in link.MavCmd}.items()
+
+
+def test_command_view_reads_both_command_messages() -> None:
+    """CommandView reads COMMAND_INT's 1e-7 degree x, y and frame, and COMMAND_LONG's param5..7 in MAV_FRAME_GLOBAL,
+    alike; decoded from the wire as a vehicle gets them."""
+    enc = link.Encoder(255, 190)
+    raw = enc.encode(link.message("COMMAND_INT", command=192, frame=6, param1=30.0, param2=1.0, param3=150.0,
+                                  x=470100000, y=80000000, z=300.0))
+    raw += enc.encode(link.message("COMMAND_LONG", command=192, param1=30.0, param2=1.0, param3=150.0, param5=47.01,
+                                   param6=8.0, param7=300.0))
+    as_int, as_long = (link.CommandView.of(m) for m in link.decode_packets(raw))
+    assert as_int == link.CommandView(192, (30.0, 1.0, 150.0, 0.0), 47.01, 8.0, 300.0, 6, 255, 190)
+    # COMMAND_LONG's params are float32 on the wire: its latitude is 47.01's nearest float32 (0.2 m off)
+    lat_f32 = struct.unpack("<f", struct.pack("<f", 47.01))[0]
+    assert as_long == link.CommandView(link.MavCmd.DO_REPOSITION, (30.0, 1.0, 150.0, 0.0), lat_f32, 8.0, 300.0,
+                                       link.MAV_FRAME_GLOBAL, 255, 190)
 
 
 def test_addresses_and_keys_are_validated() -> None:

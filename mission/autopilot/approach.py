@@ -105,7 +105,7 @@ class Approach:
         s = self._status
         for seq in range(self.mission.current_seq + 1, self.mission.count):
             item = self.mission.items[seq]
-            if item.command in NAV_COMMANDS and item.command != link.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            if item.command in NAV_COMMANDS and item.command != link.MavCmd.NAV_RETURN_TO_LAUNCH:
                 lat, lon, _ = self._item_position(item)
                 if flat_distance_m(s.lat_deg, s.lon_deg, lat, lon) < 1.0:
                     return True

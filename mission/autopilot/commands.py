@@ -44,7 +44,7 @@ class Commands:
             self._on_command(msg, peer)
         elif mtype == "SET_MODE":
             result = self._set_mode(int(msg.custom_mode), int(msg.base_mode))
-            self._ack_command(msg, peer, link.MAVLINK_MSG_ID_SET_MODE, result)
+            self._ack_command((msg.get_srcSystem(), msg.get_srcComponent()), peer, link.MAVLINK_MSG_ID_SET_MODE, result)
         elif mtype == "PARAM_REQUEST_LIST":
             self._on_param_request_list(peer)
         elif mtype == "PARAM_REQUEST_READ":
@@ -54,48 +54,43 @@ class Commands:
         elif mtype == "REQUEST_DATA_STREAM":
             return  # ArduPilot's legacy stream rates: our streams are set by SET_MESSAGE_INTERVAL
 
-    def _ack_command(self: SimVehicle, msg: Any, peer: int, command: int, result: int) -> None:
-        self._send(link.message("COMMAND_ACK", command=command, result=result, target_system=msg.get_srcSystem(),
-                                target_component=msg.get_srcComponent()), peer)
+    def _ack_command(self: SimVehicle, src: tuple[int, int], peer: int, command: int, result: int) -> None:
+        self._send(link.message("COMMAND_ACK", command=command, result=result, target_system=src[0],
+                                target_component=src[1]), peer)
 
     def _on_command(self: SimVehicle, msg: Any, peer: int) -> None:
-        cmd = int(msg.command)
-        p = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4)]
-        if msg.get_type() == "COMMAND_INT":
-            lat, lon, alt = int(msg.x) / 1e7, int(msg.y) / 1e7, float(msg.z)
-            frame = int(msg.frame)
-        else:
-            lat, lon, alt = float(msg.param5), float(msg.param6), float(msg.param7)
-            frame = link.MAV_FRAME_GLOBAL
+        command = link.CommandView.of(msg)
         self._after_ack.clear()
-        result = self._command(msg, peer, cmd, p, lat, lon, alt, frame)
+        result = self._command(command, peer)
         if result is not None:
-            self._ack_command(msg, peer, cmd, result)
+            self._ack_command((command.src_system, command.src_component), peer, command.command, result)
         for send in self._after_ack:
             send()
         self._after_ack.clear()
 
-    def _command(self: SimVehicle, msg: Any, peer: int, cmd: int, p: list[float], lat: float, lon: float, alt: float,
-                 frame: int) -> int | None:
+    def _command(self: SimVehicle, command: link.CommandView, peer: int) -> int | None:
+        """What the command does; its COMMAND_ACK result, or None for none."""
+        cmd, p, lat, lon, alt = command.command, command.params, command.lat_deg, command.lon_deg, command.alt_m
+        frame = command.frame
         R = link
-        if cmd == R.MAV_CMD_REQUEST_MESSAGE:
+        if cmd == R.MavCmd.REQUEST_MESSAGE:
             name = message_name(p[0])
             if name is None or (name not in FIELDS and name != "PARAM_VALUE"):
                 return R.MAV_RESULT_UNSUPPORTED if name is None else R.MAV_RESULT_DENIED
             # as ArduPilot: the ACK first, then the message
             self._after_ack.append(lambda: self._send_named(name, peer, param2=p[1]))
             return R.MAV_RESULT_ACCEPTED
-        if cmd == R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+        if cmd == R.MavCmd.REQUEST_AUTOPILOT_CAPABILITIES:
             self._after_ack.append(lambda: self._send_named("AUTOPILOT_VERSION", peer))
             return R.MAV_RESULT_ACCEPTED
-        if cmd == R.MAV_CMD_SET_MESSAGE_INTERVAL:
+        if cmd == R.MavCmd.SET_MESSAGE_INTERVAL:
             return self._set_interval(p[0], p[1])
-        if cmd == R.MAV_CMD_GET_HOME_POSITION:
+        if cmd == R.MavCmd.GET_HOME_POSITION:
             self._after_ack.append(lambda: self._send_named("HOME_POSITION", peer))
             return R.MAV_RESULT_ACCEPTED
         if self.expended:
             return R.MAV_RESULT_DENIED
-        if cmd == R.MAV_CMD_COMPONENT_ARM_DISARM:
+        if cmd == R.MavCmd.COMPONENT_ARM_DISARM:
             if p[0] >= 0.5:
                 self.armed = True
                 return R.MAV_RESULT_ACCEPTED
@@ -105,7 +100,7 @@ class Commands:
             self.armed = False  # forced: the engine stops; the aircraft glides on its guidance
             self._statustext(R.MAV_SEVERITY_WARNING, "Disarmed in flight (forced)")
             return R.MAV_RESULT_ACCEPTED
-        if cmd == R.MAV_CMD_MISSION_START:
+        if cmd == R.MavCmd.MISSION_START:
             if self.mission.count <= 1:
                 self._statustext(R.MAV_SEVERITY_WARNING, "Mission start refused: no mission")
                 return R.MAV_RESULT_FAILED
@@ -115,11 +110,11 @@ class Commands:
             self.mission.current_seq = first
             self._enter_mode(R.PlaneMode.AUTO)
             return R.MAV_RESULT_ACCEPTED
-        if cmd == R.MAV_CMD_DO_SET_MODE:
+        if cmd == R.MavCmd.DO_SET_MODE:
             return self._set_mode(int(p[1]) if math.isfinite(p[1]) else -1, int(p[0]) if math.isfinite(p[0]) else 0)
-        if cmd == R.MAV_CMD_DO_CHANGE_SPEED:
+        if cmd == R.MavCmd.DO_CHANGE_SPEED:
             return R.MAV_RESULT_ACCEPTED if self._change_speed(p[1]) else R.MAV_RESULT_DENIED
-        if cmd == R.MAV_CMD_DO_REPOSITION:
+        if cmd == R.MavCmd.DO_REPOSITION:
             if not (finite_int(p[1]) & R.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE) and self.mode != R.PlaneMode.GUIDED:
                 return R.MAV_RESULT_DENIED
             if not (math.isfinite(lat) and math.isfinite(lon) and -90 <= lat <= 90 and -180 <= lon <= 180):
@@ -138,18 +133,18 @@ class Commands:
             self._guided_target = (lat, lon, alt, -radius if ccw else radius)
             self._enter_mode(R.PlaneMode.GUIDED)
             return R.MAV_RESULT_ACCEPTED
-        if cmd == R.MAV_CMD_DO_SET_MISSION_CURRENT:
+        if cmd == R.MavCmd.DO_SET_MISSION_CURRENT:
             seq = int(p[0]) if math.isfinite(p[0]) else -1
             if not self.mission.set_current(seq):
                 return R.MAV_RESULT_DENIED
             return R.MAV_RESULT_ACCEPTED
-        if cmd == R.MAV_CMD_DO_FLIGHTTERMINATION:
+        if cmd == R.MavCmd.DO_FLIGHTTERMINATION:
             if p[0] >= 0.5:
                 self._terminate("Flight terminated by command")
             return R.MAV_RESULT_ACCEPTED
-        if cmd == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        if cmd == R.MavCmd.NAV_RETURN_TO_LAUNCH:
             return self._set_mode(int(R.PlaneMode.RTL), R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
-        if cmd == R.MAV_CMD_NAV_LOITER_UNLIM:
+        if cmd == R.MavCmd.NAV_LOITER_UNLIM:
             return self._set_mode(int(R.PlaneMode.LOITER), R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)
         return R.MAV_RESULT_UNSUPPORTED
 

@@ -40,8 +40,8 @@ class Phase(enum.Enum):
     LEG = enum.auto()  # straight-line following to it
 
 
-_LOITERS = {link.MAV_CMD_NAV_LOITER_UNLIM: NavKind.LOITER_UNLIM, link.MAV_CMD_NAV_LOITER_TIME: NavKind.LOITER_TIME,
-            link.MAV_CMD_NAV_LOITER_TURNS: NavKind.LOITER_TURNS}
+_LOITERS = {link.MavCmd.NAV_LOITER_UNLIM: NavKind.LOITER_UNLIM, link.MavCmd.NAV_LOITER_TIME: NavKind.LOITER_TIME,
+            link.MavCmd.NAV_LOITER_TURNS: NavKind.LOITER_TURNS}
 
 
 class Nav:
@@ -71,7 +71,7 @@ class Navigator:
 
     def _home_item(self: SimVehicle) -> MissionItem:
         lat, lon, alt = self.home
-        return MissionItem(seq=0, frame=link.MAV_FRAME_GLOBAL, command=link.MAV_CMD_NAV_WAYPOINT, current=0,
+        return MissionItem(seq=0, frame=link.MAV_FRAME_GLOBAL, command=link.MavCmd.NAV_WAYPOINT, current=0,
                            autocontinue=1, x=round(lat * 1e7), y=round(lon * 1e7), z=alt)
 
     def _mission_changed(self: SimVehicle) -> None:
@@ -197,12 +197,12 @@ class Navigator:
     def _do_command(self: SimVehicle, seq: int, item: MissionItem) -> bool:
         """Run a DO item; True to go on with the next item in this period."""
         cmd = item.command
-        if cmd == link.MAV_CMD_DO_CHANGE_SPEED:
+        if cmd == link.MavCmd.DO_CHANGE_SPEED:
             self._change_speed(item.param2)
             self._reach(seq, f"Speed set to {self.target_airspeed_m_s:.1f} m/s")
             self._advance_item()
             return self.mode == link.PlaneMode.AUTO
-        if cmd == link.MAV_CMD_DO_JUMP:
+        if cmd == link.MavCmd.DO_JUMP:
             target = int(item.param1)
             repeat = int(item.param2) if math.isfinite(item.param2) else 0
             left = self._jumps.get(seq, repeat)
@@ -215,7 +215,7 @@ class Navigator:
                 return True
             self._advance_item()
             return self.mode == link.PlaneMode.AUTO
-        if cmd == link.MAV_CMD_DO_FLIGHTTERMINATION:
+        if cmd == link.MavCmd.DO_FLIGHTTERMINATION:
             if item.param1 >= 0.5:
                 self._reach(seq, f"Mission item {seq}: flight terminated")
                 self._terminate("Flight terminated: vehicle expended")
@@ -228,14 +228,14 @@ class Navigator:
     def _start_nav(self: SimVehicle, nav: Nav, item: MissionItem) -> None:
         nav.started = True
         cmd = item.command
-        if cmd == link.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        if cmd == link.MavCmd.NAV_RETURN_TO_LAUNCH:
             nav.kind = NavKind.RTL
             self._rtl()
             return
         target = self._item_position(item)
         nav.target = target
-        if cmd == link.MAV_CMD_NAV_WAYPOINT or cmd == link.MAV_CMD_NAV_TAKEOFF:
-            nav.kind = NavKind.WAYPOINT if cmd == link.MAV_CMD_NAV_WAYPOINT else NavKind.TAKEOFF
+        if cmd == link.MavCmd.NAV_WAYPOINT or cmd == link.MavCmd.NAV_TAKEOFF:
+            nav.kind = NavKind.WAYPOINT if cmd == link.MavCmd.NAV_WAYPOINT else NavKind.TAKEOFF
             radius = item.param2 if math.isfinite(item.param2) and item.param2 > 0 else self.params["WP_RADIUS"]
             nav.radius_m = radius
             nav.phase = Phase.TURN

@@ -21,10 +21,10 @@ RESEND_ACK_WINDOW_S = 10.0  # a re-sent last item within this is answered with t
 STALE_UPLOAD_S = 1.0  # wall seconds without progress after which another client's MISSION_COUNT takes over
 
 NAV_COMMANDS = {
-    link.MAV_CMD_NAV_WAYPOINT, link.MAV_CMD_NAV_LOITER_UNLIM, link.MAV_CMD_NAV_LOITER_TIME,
-    link.MAV_CMD_NAV_LOITER_TURNS, link.MAV_CMD_NAV_TAKEOFF, link.MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    link.MavCmd.NAV_WAYPOINT, link.MavCmd.NAV_LOITER_UNLIM, link.MavCmd.NAV_LOITER_TIME,
+    link.MavCmd.NAV_LOITER_TURNS, link.MavCmd.NAV_TAKEOFF, link.MavCmd.NAV_RETURN_TO_LAUNCH,
 }
-DO_COMMANDS = {link.MAV_CMD_DO_CHANGE_SPEED, link.MAV_CMD_DO_JUMP, link.MAV_CMD_DO_FLIGHTTERMINATION}
+DO_COMMANDS = {link.MavCmd.DO_CHANGE_SPEED, link.MavCmd.DO_JUMP, link.MavCmd.DO_FLIGHTTERMINATION}
 SUPPORTED_COMMANDS = NAV_COMMANDS | DO_COMMANDS
 LOCATION_FRAMES = {
     link.MAV_FRAME_GLOBAL, link.MAV_FRAME_GLOBAL_RELATIVE_ALT, link.MAV_FRAME_GLOBAL_INT,
@@ -235,7 +235,7 @@ class MissionProtocol:
             # MISSION_ITEM carries degrees as float; ArduPilot stores 1e-7 degree integers
             x, y = round(float(msg.x) * 1e7), round(float(msg.y) * 1e7)
         z = float(msg.z)
-        if command in NAV_COMMANDS and command != link.MAV_CMD_NAV_RETURN_TO_LAUNCH or seq == 0:
+        if command in NAV_COMMANDS and command != link.MavCmd.NAV_RETURN_TO_LAUNCH or seq == 0:
             if not -900_000_000 <= x <= 900_000_000:
                 return link.MAV_MISSION_INVALID_PARAM5_X, None
             if not -1_800_000_000 <= y <= 1_800_000_000:
@@ -244,11 +244,11 @@ class MissionProtocol:
                 return link.MAV_MISSION_INVALID_PARAM7, None
         if not math.isfinite(z) and not math.isnan(z):
             return link.MAV_MISSION_INVALID_PARAM7, None
-        if command == link.MAV_CMD_DO_JUMP and not (math.isfinite(params[0]) and 0 <= params[0] < 65536):
+        if command == link.MavCmd.DO_JUMP and not (math.isfinite(params[0]) and 0 <= params[0] < 65536):
             return link.MAV_MISSION_INVALID_PARAM1, None
-        if command == link.MAV_CMD_NAV_LOITER_TIME and not (math.isfinite(params[0]) and params[0] >= 0):
+        if command == link.MavCmd.NAV_LOITER_TIME and not (math.isfinite(params[0]) and params[0] >= 0):
             return link.MAV_MISSION_INVALID_PARAM1, None
-        if command == link.MAV_CMD_NAV_LOITER_TURNS and not (math.isfinite(params[0]) and params[0] >= 0):
+        if command == link.MavCmd.NAV_LOITER_TURNS and not (math.isfinite(params[0]) and params[0] >= 0):
             return link.MAV_MISSION_INVALID_PARAM1, None
         try:
             item = MissionItem(seq=seq, frame=frame, command=command, current=int(msg.current),
