@@ -519,15 +519,36 @@ def route_track(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], pe
 
 
 def time_to_point_s(lat_deg: float, lon_deg: float, heading_deg: float, point: GeoPoint, perf: LegPerformance,
-                    wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0) -> float:
-    """Model time (s, at `perf`'s airspeed) from an aircraft in flight (position, nose) to a waypoint's
-    acceptance: what is left of a leg. No turn-entry lag: the aircraft may be turning already."""
+                    wind_speed_m_s: float = 0.0, wind_from_deg: float = 0.0, roll_deg: float | None = None) -> float:
+    """Model time (s, at `perf`'s airspeed) from an aircraft in flight (position, nose) to a waypoint's acceptance:
+    what is left of a leg, with what rolling from `roll_deg` (right positive, MAVLink's ATTITUDE; None: no lag)
+    leaves of the turn-entry lag (a T-6 timed without it on its way out of a detour point, wings level before a
+    100 deg turn, was read 2 s early and held for a 0.1 s "deficit"). A ground track already running through the
+    acceptance circle ahead enters it straight on (a point close in, a little off the nose, is inside the turn
+    circle: the turn-then-straight way would be a loop the autopilot never flies)."""
     e, n = LocalFrame(point).to_enu_deg(lat_deg, lon_deg)
     if math.hypot(e, n) <= ACCEPTANCE_RADIUS_M:
         return 0.0
     we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
-    t, _, _ = reach(dubins.Pose(e, n, heading_deg % 360.0), 0.0, 0.0, replace(perf, turn_entry_lag_s=0.0), we, wn)
+    ge, gn = _ground_velocity(heading_deg % 360.0, perf.tas_m_s, we, wn)
+    gs = math.hypot(ge, gn)
+    if gs > 0.0:
+        along = -(e * ge + n * gn) / gs  # the point's distance ahead along the ground track
+        cross_sq = e * e + n * n - along * along
+        if along > 0.0 and cross_sq <= ACCEPTANCE_RADIUS_M ** 2:
+            return (along - math.sqrt(ACCEPTANCE_RADIUS_M ** 2 - cross_sq)) / gs
+    known = roll_deg is not None and math.isfinite(roll_deg)
+    sign, angle = approach_turn(lat_deg, lon_deg, heading_deg, point, perf, wind_speed_m_s, wind_from_deg) if known else (0, 0.0)
+    lag_s = remaining_lag_s(perf, sign * roll_deg) if angle >= SMALL_TURN_DEG else 0.0  # type: ignore[operator]
+    t, _, _ = reach(dubins.Pose(e, n, heading_deg % 360.0), 0.0, 0.0, replace(perf, turn_entry_lag_s=lag_s), we, wn)
     return max(0.0, t)
+
+
+def remaining_lag_s(perf: LegPerformance, roll_into_turn_deg: float) -> float:
+    """The turn-entry lag (fitted from wings level) left to an aircraft banked `roll_into_turn_deg` toward its turn
+    (negative: away): rolling at a steady rate, none at the bank limit, twice the whole from the opposite one."""
+    limit_deg = math.degrees(math.atan(perf.tas_m_s * math.radians(perf.turn_rate_deg_s) / 9.80665))
+    return perf.turn_entry_lag_s * min(2.0, max(0.0, 1.0 - roll_into_turn_deg / limit_deg))
 
 
 def approach_turn(lat_deg: float, lon_deg: float, heading_deg: float, point: GeoPoint, perf: LegPerformance,

@@ -584,7 +584,8 @@ class Executive:
         est = self.tracks[name].wind_m_s if name in self.tracks else None
         if est is not None:
             wind = (math.hypot(*est), math.degrees(math.atan2(-est[0], -est[1])) % 360.0)
-        return time_to_point_s(st.lat_deg, st.lon_deg, st.heading_deg, GeoPoint(item.lat_deg, item.lon_deg), perf, *wind)
+        return time_to_point_s(st.lat_deg, st.lon_deg, st.heading_deg, GeoPoint(item.lat_deg, item.lon_deg), perf, *wind,
+                               roll_deg=st.roll_deg)
 
     def _estimate_wind(self, track: _VehicleTrack, st: Any, now_s: float) -> None:
         """The wind a vehicle meets: ground velocity less air velocity (airspeed along the nose), smoothed over

@@ -89,7 +89,7 @@ def test_a_wait_is_flown_through_a_detour_abeam_the_way() -> None:
     assert a == pytest.approx(b, rel=0.01) and min(a, b) >= 2.0 * C172.turn_radius_m
     # heading due east, left of the line to the target (which runs east-south-east): the detour lies left of it (north)
     assert via.lat_deg > 47.005
-    t_via = time_to_point_s(47.01, 7.95, 90.0, GeoPoint(via.lat_deg, via.lon_deg), C172) + C172.turn_entry_lag_s
+    t_via = time_to_point_s(47.01, 7.95, 90.0, GeoPoint(via.lat_deg, via.lon_deg), C172, roll_deg=0.0)
     assert m.roles[1].planned_time_s == pytest.approx(t_via, abs=1.5)
     points = route_points(GeoPoint(47.01, 7.95, 610.0), 90.0, [Visit(GeoPoint(47.0, 8.0, 400.0), Task.VERIFY, 730.0, 135.0)], C172)
     assert [p.kind.value for p in points] == ["detour", "task"]

@@ -56,6 +56,54 @@ def test_a_paced_aircraft_is_timed_with_the_turn_its_airspeed_gives() -> None:
     assert t_cruise > 2.0 * math.pi * perf.turn_radius_m / perf.tas_m_s * 0.5  # the long way: over half a circle
 
 
+def test_a_point_the_ground_track_already_runs_through_is_reached_straight_on() -> None:
+    """A T-6 300 m short of its waypoint and 30 m beside its track (the point inside its 1 km turn circle) enters
+    the 50 m acceptance circle flying straight on: (300 - 40) m at 90 m/s, not a loop (the demo's verify held for
+    a predecessor read as 83 s from its attack 1 s before it, then looped: +57 s); 60 m beside, the track misses
+    the circle and the way is the turn's."""
+    from dynamics.flight_time import leg_performance
+    from dynamics.geodesy import GeoPoint, direct
+    from dynamics.task_geometry import time_to_point_s
+
+    perf = leg_performance("t6texan2")
+    point = GeoPoint(47.0, 8.0)
+    beside = direct(point, 270.0, 30.0)
+    start = direct(beside, 180.0, 300.0)  # heading north, the point 300 m ahead and 30 m to the right
+    assert time_to_point_s(start.lat_deg, start.lon_deg, 0.0, point, perf) == pytest.approx((300.0 - 40.0) / perf.tas_m_s, abs=1e-3)
+    wide = direct(direct(point, 270.0, 60.0), 180.0, 300.0)
+    assert time_to_point_s(wide.lat_deg, wide.lon_deg, 0.0, point, perf) > 300.0 / perf.tas_m_s + 10.0
+
+
+def test_a_wings_level_aircraft_is_timed_with_its_roll_in() -> None:
+    """A T-6 wings level, its target 3.1 km out and 72 deg to the left of its nose (the demo's way out of its detour
+    point), needs the roll-in the model's legs start with: timed from there the rest of its way is the model's leg,
+    to the hundredth; banked at its limit to the left it has none of the lag left, and banked right at the limit
+    twice the lag. Timed without the lag, the demo's T-6 was read 2 s early there and held for a 0.1 s deficit
+    (3.9 s after its window at t1, 0.7 s at t2, in 1 of 3 runs)."""
+    from dynamics.flight_time import leg_performance
+    from dynamics.geodesy import GeoPoint, direct
+    from dynamics.task_geometry import Task, Visit, remaining_lag_s, route_points, time_to_point_s
+
+    perf = leg_performance("t6texan2", "light")
+    start = GeoPoint(46.9775, 8.024, 740.0)
+    target = direct(start, 36.2 - 72.4, 3100.0).with_alt(540.0)
+    model_s = route_points(start, 36.2, [Visit(target, Task.VERIFY, 740.0, None)], perf, 5.0, 250.0)[-1].time_s
+    level_s = time_to_point_s(start.lat_deg, start.lon_deg, 36.2, target, perf, 5.0, 250.0, roll_deg=0.0)
+    assert level_s == pytest.approx(model_s, abs=0.01)
+    unknown_s = time_to_point_s(start.lat_deg, start.lon_deg, 36.2, target, perf, 5.0, 250.0)
+    assert perf.turn_entry_lag_s < level_s - unknown_s < 1.5 * perf.turn_entry_lag_s  # the lag and the wider turn after it
+    limit_deg = math.degrees(math.atan(perf.tas_m_s * math.radians(perf.turn_rate_deg_s) / 9.80665))
+    banked_s = time_to_point_s(start.lat_deg, start.lon_deg, 36.2, target, perf, 5.0, 250.0, roll_deg=-limit_deg)
+    assert banked_s == pytest.approx(unknown_s, abs=1e-9)
+    assert remaining_lag_s(perf, 0.5 * limit_deg) == pytest.approx(0.5 * perf.turn_entry_lag_s, rel=1e-12)
+    assert remaining_lag_s(perf, -limit_deg) == pytest.approx(2.0 * perf.turn_entry_lag_s, rel=1e-12)
+    assert remaining_lag_s(perf, 1.5 * limit_deg) == 0.0
+    # a point straight ahead needs no roll: no lag whatever the bank
+    ahead = direct(start, 36.2, 3100.0)
+    assert time_to_point_s(start.lat_deg, start.lon_deg, 36.2, ahead, perf, roll_deg=0.0) == pytest.approx(
+        time_to_point_s(start.lat_deg, start.lon_deg, 36.2, ahead, perf), abs=1e-9)
+
+
 def test_a_hold_near_its_target_loiters_clear_of_it() -> None:
     """A vehicle 500 m from its target, to be held with 1200 m of clearance, loiters 1200 m out on the line from the
     target through it; one 3 km out loiters where it is."""

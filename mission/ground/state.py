@@ -53,6 +53,7 @@ class VehicleState:
     end: str | None  # "expended" | "sink" once there
     link_lost: bool = False
     ground_velocity_m_s: tuple[float, float] = (math.nan, math.nan)  # east, north (GLOBAL_POSITION_INT vy, vx)
+    roll_deg: float = math.nan  # positive right wing down (ATTITUDE)
 
 
 class GroundVehicle:
@@ -71,6 +72,7 @@ class GroundVehicle:
         self.alt_m = math.nan
         self.relative_alt_m = math.nan
         self.heading_deg = math.nan
+        self.roll_deg = math.nan
         self.groundspeed_m_s = math.nan
         self.ground_velocity_m_s = (math.nan, math.nan)  # east, north
         self.airspeed_m_s = math.nan
@@ -142,7 +144,7 @@ class GroundVehicle:
         return VehicleState(
             name=self.name, system_id=self.system_id, lat_deg=self.lat_deg, lon_deg=self.lon_deg, alt_m=self.alt_m,
             relative_alt_m=self.relative_alt_m, heading_deg=self.heading_deg, groundspeed_m_s=self.groundspeed_m_s,
-            ground_velocity_m_s=self.ground_velocity_m_s,
+            ground_velocity_m_s=self.ground_velocity_m_s, roll_deg=self.roll_deg,
             airspeed_m_s=self.airspeed_m_s, mode=self.mode,
             mode_name=mode_name(self.flavor, self.mode) if self.mode >= 0 else "",
             armed=self.armed, system_status=self.system_status, current_seq=self.current_seq,

@@ -66,6 +66,8 @@ class TelemetryDecoder:
             veh.groundspeed_m_s = math.hypot(msg.vx, msg.vy) / 100.0
             veh.ground_velocity_m_s = (msg.vy / 100.0, msg.vx / 100.0)
             self._progress.check_arrival(veh)
+        elif mtype == "ATTITUDE":
+            veh.roll_deg = math.degrees(msg.roll)
         elif mtype == "VFR_HUD":
             veh.airspeed_m_s = float(msg.airspeed)
             veh.groundspeed_m_s = float(msg.groundspeed)
