@@ -178,13 +178,17 @@ def target_positions(run: RunLog) -> dict[str, tuple[float, float]]:
 
 
 def height_conflicts(run: RunLog) -> tuple[HeightConflict, ...]:
-    """Every pair of recorded fixes of two vehicles over the same target, < 30 s apart and < 10 m apart in height."""
+    """Every pair of recorded fixes of two vehicles over the same target, < 30 s apart and < 10 m apart in height.
+    A vehicle's fixes from its flight termination on are left out: an expended attacker's autopilot goes on
+    reporting the point where it ended, and a verifier passing over it later was counted as sharing its height."""
     found: list[HeightConflict] = []
+    ended_s = {vehicle: next((float(s["time_s"]) for s in states if s.get("terminated")), math.inf)
+               for vehicle, states in run.states.items()}
     for target, (lat, lon) in sorted(target_positions(run).items()):
         over: list[tuple[float, str, float]] = []
         for vehicle, track in run.tracks.items():
             for t, la, lo, alt in zip(track.time_s, track.lat_deg, track.lon_deg, track.alt_m):
-                if haversine_m(la, lo, lat, lon) <= OVERFLIGHT_RADIUS_M:
+                if t < ended_s.get(vehicle, math.inf) and haversine_m(la, lo, lat, lon) <= OVERFLIGHT_RADIUS_M:
                     over.append((t, vehicle, alt))
         over.sort()
         seen: set[tuple[str, str]] = set()

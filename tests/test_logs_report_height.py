@@ -11,6 +11,7 @@ import pytest
 
 from dynamics.geodesy import GeoPoint
 from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, Task, TaskHeights
+from logs import topics
 from logs.reader import load_run
 from logs.recorder import Recorder
 from logs.report import build_report, format_report
@@ -215,3 +216,21 @@ def test_task_bands_keep_every_other_vehicle_a_step_away_at_one_target() -> None
                                                                                  330.0, 30.0, 330.0]
     # examples/replan.toml's five vehicles: attack 60 + 4 steps = 180 m, so classify and verify from 210 m
     assert TaskHeights(200.0, 60.0, 200.0, 30.0, slots=5).agl_m(Task.VERIFY) == 210.0
+
+
+def test_an_expended_attackers_last_fixes_share_no_height(tmp_path: Path) -> None:
+    """An attacker terminated over t1 at 600 m goes on reporting that point; a verifier over t1 at 602 m 20 s
+    later shares no height with it. Before its termination the same pair is a conflict."""
+    def record(path: Path, terminated_at_s: float) -> None:
+        with Recorder(path, 1.7e9, {}) as rec:
+            rec.routes(topics.routes_geojson({"a": [(47.0, 7.99), (47.0, 8.0)]}, {"t1": (47.0, 8.0)}))
+            for t in (100.0, 105.0, 110.0, 115.0, 120.0):
+                rec.fix("a", t, 47.0, 8.0, 600.0)
+                rec.state("a", t, {"terminated": t >= terminated_at_s})
+            rec.fix("v", 120.0, 47.0003, 8.0, 602.0)
+
+    record(tmp_path / "ended.mcap", 100.0)
+    record(tmp_path / "flying.mcap", 200.0)
+    assert build_report(load_run(tmp_path / "ended.mcap")).height_conflicts == ()
+    flying = build_report(load_run(tmp_path / "flying.mcap"))
+    assert [(c.target, c.vehicles) for c in flying.height_conflicts] == [("t1", ("a", "v"))]
