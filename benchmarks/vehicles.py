@@ -191,7 +191,7 @@ def mavlink_share(sim_s: float) -> dict:
             ours["send"] += ct  # building the fields, encoding, queueing (telemetry and protocol answers)
         elif path.endswith("mission/autopilot/telemetry.py") and func in builders:
             ours["build"] += ct  # the message's field builder (telemetry.FIELDS)
-        elif path.endswith("mission/link.py") and func == "_read":
+        elif path.endswith("mission/link/transfer.py") and func == "_read":
             ours["read"] += ct  # receiving and decoding (includes the idle wait, taken off below)
     busy = total - idle
     return {"busy_s": busy, "mavlink_s": ours["send"] + ours["read"] - idle, "pymavlink_s": pymav, "parts": ours}

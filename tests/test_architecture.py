@@ -19,7 +19,7 @@ PACKAGES = ("mission", "dynamics", "planner", "logs")
 WRAPPERS = {
     "casadi": {"planner/milp.py"},
     "jsbsim": {"dynamics/fdm.py"},
-    "pymavlink": {"mission/link.py"},
+    "pymavlink": {"mission/link/mavlink.py"},
     "mcap": {"logs/mcap_writer.py", "logs/reader.py"},
 }
 FORBIDDEN = {
@@ -200,7 +200,7 @@ def test_the_flight_geometry_lives_in_one_module() -> None:
 
 # where each word is defined (an enum repeated elsewhere is the other module's second definition)
 DEFINERS = ("planner/vocabulary.py", "planner/plan.py", "dynamics/fdm.py", "dynamics/flight_time.py", "logs/topics.py",
-            "mission/link.py")
+            "mission/link/mavlink.py")
 # second definitions still held by the lead's files, by dynamics/ (whose every change invalidates the cached
 # flight-time tables) and by files of logs/ other helpers hold: (module, name) -> the change that removes it.
 # Every other second definition fails.
@@ -220,7 +220,7 @@ KNOWN_SECOND_DEFINITIONS = {
 GEODESY = "dynamics/geodesy.py"
 # WGS-84's semi-major axis, first eccentricity squared, inverse flattening; the mean Earth radius (IUGG)
 EARTH_CONSTANTS = (6378137.0, 6.69437999014e-3, 298.257223563, 6371000.0, 6371008.8)
-LINK = "mission/link.py"
+LINK = "mission/link/mavlink.py"
 
 
 def _enums(tree: ast.AST) -> list[tuple[ast.ClassDef, frozenset[str], frozenset]]:
@@ -250,18 +250,18 @@ def _string_collections(tree: ast.Module) -> list[tuple[str, int, frozenset[str]
 
 
 def _link_mav_cmds() -> set[str]:
-    """MAV_CMD_<name> of every command mission/link.py defines (its MavCmd) or re-exports from pymavlink."""
+    """MAV_CMD_<name> of every command mission/link/mavlink.py defines (its MavCmd) or re-exports from pymavlink."""
     tree = ast.parse((ROOT / LINK).read_text(encoding="utf-8"))
     imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module and "pymavlink" in n.module
                 for a in n.names if a.name.startswith("MAV_CMD_")}
     defined = {f"MAV_CMD_{name}" for cls, names, _ in _enums(tree) if cls.name == "MavCmd" for name in names}
-    assert defined, "mission/link.py defines MavCmd, the one definition of the MAVLink commands"
+    assert defined, "mission/link/mavlink.py defines MavCmd, the one definition of the MAVLink commands"
     return imported | defined
 
 
 def _second_definitions() -> dict[tuple[str, str], str]:
     """(module, name) -> what it defines again: an enum with another enum's members (names or values), a string
-    collection listing an enum's values or member names, a MAVLink command outside mission/link.py, an Earth
+    collection listing an enum's values or member names, a MAVLink command outside mission/link/mavlink.py, an Earth
     constant outside dynamics/geodesy.py."""
     trees = {_rel(p): ast.parse(p.read_text(encoding="utf-8")) for p in _sources()}
     enums = sorted(((rel, cls, names, values) for rel, tree in trees.items() for cls, names, values in _enums(tree)),
@@ -282,7 +282,7 @@ def _second_definitions() -> dict[tuple[str, str], str]:
         for node in ast.walk(tree):
             if rel != LINK and isinstance(node, ast.Assign) and any(
                     isinstance(t, ast.Name) and t.id.startswith("MAV_CMD_") for t in node.targets):
-                found[(rel, node.targets[0].id)] = "a MAVLink command outside mission/link.py"
+                found[(rel, node.targets[0].id)] = "a MAVLink command outside mission/link/mavlink.py"
             if rel != GEODESY and isinstance(node, ast.Assign) and isinstance(node.value, ast.Constant) and any(
                     isinstance(node.value.value, float) and math.isclose(node.value.value, c) for c in EARTH_CONSTANTS):
                 for t in node.targets:
@@ -364,9 +364,10 @@ def _local_imports() -> set[tuple[str, str, str]]:
                 if isinstance(node, ast.Import):
                     names = [a.name for a in node.names]
                 elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                    # `from pkg import mod` imports the module pkg.mod
-                    names = [f"{node.module}.{a.name}" if (ROOT / node.module.replace(".", "/") / f"{a.name}.py").exists()
-                             else node.module for a in node.names]
+                    # `from pkg import mod` imports the module (or package) pkg.mod
+                    where = ROOT / node.module.replace(".", "/")
+                    names = [f"{node.module}.{a.name}" if (where / f"{a.name}.py").exists()
+                             or (where / a.name / "__init__.py").exists() else node.module for a in node.names]
                 else:
                     continue
                 found.update((_rel(path), fn.name, name) for name in names if name.split(".")[0] in PACKAGES)
@@ -394,8 +395,6 @@ OVERSIZED = {
     "mission/executive.py": _SPLIT,
     "mission/executive.py:Executive": _SPLIT,
     "mission/items.py": _SPLIT,
-    "mission/link.py": _SPLIT + " (the pymavlink wrapper: connections, signing, loss, taps)",
-    "mission/link.py:Link": _SPLIT,
     "mission/run.py": _SPLIT + " (mission-shaping physics, the display and the loop)",
     "mission/run.py:Run": _SPLIT,
     "dynamics/flight_time.py": _SPLIT_DYNAMICS + " (legs, simulation, calibration, triangles, the table)",

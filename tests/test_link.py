@@ -1,4 +1,4 @@
-"""mission/link.py: MAVLink 2 over TCP and UDP, the message factory, signing, client limits, loss, taps, bad input."""
+"""mission/link/: MAVLink 2 over TCP and UDP, the message factory, signing, client limits, loss, taps, bad input."""
 
 from __future__ import annotations
 
@@ -255,7 +255,7 @@ def test_fast_encoder_gives_pymavlink_bytes_for_every_eligible_message() -> None
     checked = 0
     for key in (None, bytes(range(32))):
         for cls in dialect.mavlink_map.values():
-            if link._fast_spec(cls) is None:
+            if link.mavlink._fast_spec(cls) is None:
                 continue
             for _ in range(3):
                 args = []
@@ -305,7 +305,7 @@ def test_send_message_from_fields_gives_the_bytes_of_a_built_message(monkeypatch
     messages it cannot pack itself (arrays, strings) are left to the message path."""
     fields = dict(time_boot_ms=123456, lat=470000001, lon=-80000002, alt=1000500, relative_alt=500, vx=-12,
                   vy=345, vz=-6, hdg=35999)
-    monkeypatch.setattr(link, "signing_timestamp_now", lambda: 5_000_000)  # one signing clock for both
+    monkeypatch.setattr(link.mavlink, "signing_timestamp_now", lambda: 5_000_000)  # one signing clock for both
     for key in (None, bytes(range(32))):
         a, b = link.Encoder(4, 1, key), link.Encoder(4, 1, key)
         for _ in range(3):
@@ -370,7 +370,7 @@ def test_signed_timestamps_are_kept_per_stream_across_connections() -> None:
 def test_silent_clients_make_room_and_are_closed_after_the_handshake_time(monkeypatch) -> None:
     """At most 32 clients: a new one closes the oldest that has sent no valid frame (else the one quiet longest);
     a client sending no valid frame within HANDSHAKE_S is closed; one that spoke stays."""
-    monkeypatch.setattr(link, "HANDSHAKE_S", 1.0, raising=False)
+    monkeypatch.setattr(link.clients, "HANDSHAKE_S", 1.0)
     server = link.open_link("tcpin:127.0.0.1:0")
     port = int(server.address.rsplit(":", 1)[1])
     hb = link.Encoder(9, 1).encode(link.message("HEARTBEAT", type=link.MAV_TYPE_GCS))

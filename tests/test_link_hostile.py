@@ -112,7 +112,7 @@ def test_accept_errors_free_a_descriptor_or_pause_and_are_logged_once(caplog) ->
     assert len(got) == 3 and len(server.peer_ids()) == 3
     assert st.clients_closed == 10
     # 10 EMFILE that freed a descriptor, then one per pause: a busy loop would be thousands
-    assert 11 <= st.accept_errors <= 10 + elapsed / link._ACCEPT_PAUSE_S + 2
+    assert 11 <= st.accept_errors <= 10 + elapsed / link.clients._ACCEPT_PAUSE_S + 2
     lines = [r.getMessage() for r in caplog.records if "cannot accept" in r.getMessage()]
     assert len(lines) == 1 and "Too many open files" in lines[0]
     # descriptors back: the queued speakers are taken
