@@ -549,9 +549,12 @@ WINDOW_SHARE, WINDOW_ROUTES = 0.03, 150
 # A window's solver gets this share of the time left (at least WINDOW_MIN_S); one it cannot settle in that time is
 # halved, so that no single window holds the whole limit while the others wait at their LP bounds.
 WINDOW_TIME_SHARE, WINDOW_MIN_S = 0.25, 1.0
-# A narrow window's first look by the solver, before it is split on task times (measured at 8 x 12 and 10 x 15: 1 s
-# beats 3 s and the quarter of the time left; the LPs of the splits, ~0.1 s each, move the bound faster).
-WINDOW_FIRST_S = 1.0
+# A narrow window's first look by the solver, before it is split on task times; 0: none, the window is split at
+# once (measured at 8 x 12 and 10 x 15: 1 s beat 3 s and the quarter of the time left while each window LP cost
+# ~40 ms; with the priced LPs, ~25 ms, no look beats 1 s: 8x12 seed 1 16.8 against 33.6 s, seed 4 10.7 against
+# 13.9 s, seed 0 45.4 against 52.5 s, 10x15 seed 1 proven in 55.9 s against 0.32 % open at 60 s, load 2.3-4;
+# most 1 s looks at 8 x 12 ended with nothing).
+WINDOW_FIRST_S = 0.0
 
 
 def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tracker, routes: Routes,
@@ -642,10 +645,10 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
         m = replace(model.window(a, b, cap, boxes), cost=cost)
         fits = int(np.count_nonzero(m.var_ub[integer] > 0))
         # A narrow window is split on the task time its LP averages most (halving t_f further leaves the LP where
-        # it was: what it averages then is the Σ T part); the solver sees it first, briefly, and again once the
-        # LP averages no task or few routes are left.
+        # it was: what it averages then is the Σ T part); the solver sees it first, briefly (WINDOW_FIRST_S > 0),
+        # and again once the LP averages no task or few routes are left.
         at = model.split(x) if (model.split is not None and x is not None and b - a <= narrow) else None
-        if fits <= WINDOW_ROUTES or (b - a <= narrow and (not boxes or at is None)):
+        if fits <= WINDOW_ROUTES or (b - a <= narrow and (at is None or (not boxes and WINDOW_FIRST_S > 0))):
             # Only a plan better than the incumbent (by the gap asked for) is sought: a row cost <= cap.
             nz = np.flatnonzero(cost)
             m = replace(m, a_row=np.concatenate([m.a_row, np.full(nz.size, m.n_rows)]),

@@ -191,6 +191,7 @@ def test_a_window_cut_short_is_split_and_the_bound_holds(split_windows: None, mo
     (seed 2 is one whose windows' LPs leave some to the solver)."""
     monkeypatch.setattr(solve_module, "WINDOW_TIME_SHARE", 1e-12)
     monkeypatch.setattr(solve_module, "WINDOW_MIN_S", 0.0)
+    monkeypatch.setattr(solve_module, "WINDOW_FIRST_S", 1.0)  # narrow windows go to the solver before a split
     caplog.set_level("INFO", logger="planner.solve")
     for seed in (2, 3, 6, 9, 12):
         problem = _instance(seed)
