@@ -1,8 +1,7 @@
-"""Flat-earth distances and bearings over a leg: good to ~1e-4 over a few km, cheaper than geodesics.
+"""Flat-earth distances and bearings over a leg: good to ~1e-4 over a few km, cheaper than geodesics."""
 
-The simulated autopilot decides "reached" and "pointing at" with these every navigation update; switching them to
-dynamics.geodesy's local frame would move those decisions (and the MAVLink the vehicle sends) by a little.
-"""
+# The simulated autopilot decides "reached" and "pointing at" with these every navigation update; switching them to
+# dynamics.geodesy's local frame would move those decisions (and the MAVLink the vehicle sends) by a little.
 
 from __future__ import annotations
 
