@@ -7,7 +7,7 @@ from collections.abc import Callable, Sequence
 
 from mission import link as mavlink
 from mission.ground.commands import Commands, command_result_name
-from mission.ground.connections import DRAIN_BUDGET_S, MAX_DRAIN_READS, Connections, item_to_message
+from mission.ground.connections import DRAIN_BUDGET_S, MAX_DRAIN_READS, Connections, VehicleTap, item_to_message
 from mission.ground.errors import CommandError, DispatchError, StartError, UploadError, VerifyError
 from mission.ground.events import EventKind, EventStream, Progress, TaskEvent
 from mission.ground.mission_client import MissionClient, check_start, item_from_message, mission_result_name
@@ -45,7 +45,7 @@ class Dispatcher:
         signing_key: bytes | None = None,
         timeouts: DispatchTimeouts | None = None,
         source_system: int = mavlink.GCS_SYSTEM_ID,
-        tap: mavlink.Tap | None = None,
+        tap: VehicleTap | None = None,
         telemetry_hz: float = 4.0,
     ):
         self.flavor = Flavor(flavor)

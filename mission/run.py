@@ -244,7 +244,7 @@ class Run:
         self.notes: list[str] = []
         self.targets = {t.name: (t.position.lat_deg, t.position.lon_deg, t.position.alt_m) for t in self.sc.targets}
         self.sim_names = [v.name for v in self.sc.vehicles if v.autopilot is None]
-        self.sysids: dict[int, str] = {}
+        self.system_ids: dict[str, int] = {}  # each vehicle's autopilot's MAVLink system id (the SITL's are all 1)
         self.fleet: Fleet | None = None
         self.dispatcher: Dispatcher | None = None
         self.recorder: Recorder | None = None
@@ -275,13 +275,12 @@ class Run:
             return max(0.0, (time.time() - self.epoch_unix_s) * self.speedup)
         return self.executive.now_s() if self.executive else 0.0
 
-    def _tap(self, rec: mavlink.PacketRecord) -> None:
+    def _tap(self, name: str, rec: mavlink.PacketRecord) -> None:
         start = time.perf_counter()
         incoming = rec.direction is mavlink.Direction.RX
-        sysid = rec.src_system if incoming else int(rec.fields.get("target_system", 0) or 0)
-        name = self.sysids.get(sysid)
-        if name is None:
-            return
+        sysid = self.system_ids.get(name)
+        if sysid is None or incoming and rec.src_system != sysid:
+            return  # before its heartbeat, or another system on its link
         if incoming and self.executive is not None:
             self.executive.heard(name)
         if incoming and self.forwarder is not None:
@@ -394,9 +393,7 @@ class Run:
         specs = [VehicleSpec(v.name, v.position.lat_deg, v.position.lon_deg, v.position.alt_m, v.heading_deg,
                              sysid=k + 1, aircraft=v.aircraft)
                  for k, v in enumerate(sc.vehicles) if v.autopilot is None]
-        for k, v in enumerate(sc.vehicles):
-            if v.autopilot is None:
-                self.sysids[k + 1] = v.name
+        self.system_ids.update({spec.name: spec.sysid for spec in specs})
         wind = sc.environment
         extra = ["--wind-speed-m-s", repr(wind.wind_speed_m_s), "--wind-from-deg", repr(wind.wind_from_deg),
                  "--turbulence", wind.turbulence.value,
@@ -410,8 +407,7 @@ class Run:
         self.dispatcher = Dispatcher(tap=self._tap)
         for v in sc.vehicles:
             address = v.autopilot or self.fleet.address(v.name)  # type: ignore[union-attr]
-            st = self.dispatcher.connect(v.name, address)
-            self.sysids[st.system_id] = v.name
+            self.system_ids[v.name] = self.dispatcher.connect(v.name, address).system_id
         tasks = planned_tasks(self.plan, plan_names(self.plan, "vehicles", [v.name for v in sc.vehicles]),
                               plan_names(self.plan, "targets", [t.name for t in sc.targets]))
         self.executive = Executive(

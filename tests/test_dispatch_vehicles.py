@@ -7,11 +7,13 @@ import math
 import os
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from mission import link as mavlink
 from mission.dispatch import DispatchError, Dispatcher, UploadError
 from mission.fleet import Fleet, VehicleSpec
 from mission.items import MavCmd, MavFrame, MissionItem, build_missions
@@ -257,3 +259,27 @@ def test_dispatch_uploads_an_imported_mission_file(vehicles: _Vehicles, tmp_path
         d.connect("uav1", address)
         back = d.download("uav1")
     assert len(back) == 8 and all(a.identical(b) for a, b in zip(imported[1:], back[1:]))
+
+
+def test_two_autopilots_with_one_system_id_are_told_apart_by_link(vehicles: _Vehicles) -> None:
+    """Two vehicles that are both MAVLink system 1 (as every ArduPlane SITL instance is): the tap sees each packet
+    with the name of the link it came on, so each one's positions are its own (told apart by system id, avops run
+    took both links' telemetry for the vehicle connected last, and the other for lost)."""
+    a = vehicles.start("--lat-deg", "47.0", "--lon-deg", "8.0", "--alt-m", "600", "--heading-deg", "0", "--speedup", "5")
+    b = vehicles.start("--lat-deg", "46.0", "--lon-deg", "7.0", "--alt-m", "600", "--heading-deg", "0", "--speedup", "5")
+    seen: dict[str, list[float]] = {"a": [], "b": []}
+    sent: set[str] = set()
+
+    def tap(name: str, rec: mavlink.PacketRecord) -> None:
+        if rec.direction is mavlink.Direction.TX:
+            sent.add(name)
+        elif rec.name == "GLOBAL_POSITION_INT":
+            seen[name].append(rec.fields["lat"] / 1e7)
+
+    with Dispatcher(tap=tap) as d:
+        assert d.connect("a", a).system_id == d.connect("b", b).system_id == 1
+        deadline = time.monotonic() + 20.0
+        while time.monotonic() < deadline and min(len(v) for v in seen.values()) < 5:
+            d.poll(0.1)
+    assert min(len(v) for v in seen.values()) >= 5 and sent == {"a", "b"}
+    assert all(abs(lat - 47.0) < 0.01 for lat in seen["a"]) and all(abs(lat - 46.0) < 0.01 for lat in seen["b"])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from collections.abc import Callable, Iterable
@@ -23,6 +24,9 @@ DRAIN_BUDGET_S = 0.05
 
 #: what reads a message of a vehicle into its state (the telemetry decoder)
 Handler = Callable[[GroundVehicle, Any], None]
+#: what sees every packet of a vehicle's link, with the vehicle's name: by link, not by system id (two ArduPlane
+#: SITL instances are both system 1: told apart by id, one's telemetry was taken for the other's)
+VehicleTap = Callable[[str, mavlink.PacketRecord], None]
 
 
 def item_to_message(item: MissionItem, target_system: int, target_component: int) -> Any:
@@ -41,7 +45,7 @@ class Connections:
     its simulated clock when a connected client stops reading)."""
 
     def __init__(self, flavor: Flavor, signing_key: bytes | None, timeouts: DispatchTimeouts, source_system: int,
-                 tap: mavlink.Tap | None, stream: EventStream, handle: Handler):
+                 tap: VehicleTap | None, stream: EventStream, handle: Handler):
         self.flavor = flavor
         self.signing_key = signing_key
         self.timeouts = timeouts
@@ -62,7 +66,7 @@ class Connections:
             raise DispatchError(f"vehicle {name}: already connected")
         try:
             link = mavlink.open_link(address, src_system=self.source_system, signing_key=self.signing_key,
-                                     connect_timeout_s=wait_s, tap=self.tap)
+                                     connect_timeout_s=wait_s, tap=None if self.tap is None else functools.partial(self.tap, name))
         except mavlink.LinkError as exc:
             raise DispatchError(f"vehicle {name}: cannot connect to {address}: {exc}") from exc
         veh = GroundVehicle(name, link, self.flavor)
