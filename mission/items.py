@@ -15,6 +15,7 @@ from dynamics.geodesy import GeoPoint
 from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, LegPerformance, PointKind, TaskHeights, Visit, route_points, route_track,
                                     takeoff_alt_m)
 from mission.errors import MissionError
+from mission.link import MavCmd  # noqa: F401 - the one definition of MAVLink's commands, re-exported
 from planner.vocabulary import TASK_LABELS, Task
 
 log = logging.getLogger(__name__)
@@ -28,21 +29,6 @@ class MissionInputError(MissionError):
     """Raised when a plan, scenario or mission item value is malformed; names the field (JSON path, 0-based)."""
 
     exit_code = 2
-
-
-class MavCmd(enum.IntEnum):
-    """The MAV_CMD values avops writes into missions (numbers as in MAVLink's common.xml)."""
-
-    NAV_WAYPOINT = 16
-    NAV_LOITER_UNLIM = 17
-    NAV_LOITER_TURNS = 18
-    NAV_LOITER_TIME = 19
-    NAV_RETURN_TO_LAUNCH = 20
-    NAV_LAND = 21
-    NAV_TAKEOFF = 22
-    DO_JUMP = 177
-    DO_CHANGE_SPEED = 178
-    DO_FLIGHTTERMINATION = 185
 
 
 class MavFrame(enum.IntEnum):

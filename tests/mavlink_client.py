@@ -1,7 +1,7 @@
 """A plain-pymavlink ground-station client for the vehicle tests: start `avops vehicle`, upload/download with retries.
 
 Tests may use pymavlink directly (the point is to check the vehicle against a client that is not
-ours); library code goes through mission/link.py.
+ours); library code goes through mission/link/mavlink.py.
 """
 
 from __future__ import annotations

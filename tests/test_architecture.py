@@ -208,8 +208,6 @@ _FLAT_EARTH = ("the simulated autopilot's flat-earth distances and bearings (rea
                "dynamics.geodesy's LocalFrame moves those decisions and the MAVLink the vehicle sends, a change of "
                "behaviour")
 KNOWN_SECOND_DEFINITIONS = {
-    ("mission/items.py", "MavCmd"): "lead's file: `from mission.link import MavCmd` (link.MavCmd, from pymavlink's "
-                                    "dialect, has every member with the same number)",
     ("mission/autopilot/geometry.py", "EARTH_A_M"): _FLAT_EARTH,
     ("mission/autopilot/geometry.py", "EARTH_E2"): _FLAT_EARTH,
     ("logs/report.py", "EARTH_RADIUS_M"): "a spherical distance for the report: dynamics.geodesy.inverse (logs may "
