@@ -331,7 +331,7 @@ def solve_lp(milp: Milp, start: LpStart | None = None, time_limit_s: float | Non
                 continue
             break
         break
-    res, _ = _solve_whole(milp, None if limit is None else max(0.05, limit - (time.perf_counter() - began)))
+    res = _solve_whole(milp, None if limit is None else max(0.05, limit - (time.perf_counter() - began)))
     return replace(res, seconds=time.perf_counter() - began), None
 
 
@@ -362,8 +362,8 @@ def _start_of(h: highspy.Highs, cols_in: list[int], row_pos: np.ndarray) -> LpSt
     return LpStart(cols[order], rows[r_order], basis)
 
 
-def _solve_whole(milp: Milp, time_limit_s: float | None = None) -> tuple[MilpResult, object | None]:
-    """The LP relaxation of `milp` by HiGHS's simplex from scratch, all columns at once, and its basis."""
+def _solve_whole(milp: Milp, time_limit_s: float | None = None) -> MilpResult:
+    """The LP relaxation of `milp` by HiGHS's simplex from scratch, all columns at once."""
     h = _highs()
     if time_limit_s:
         h.setOptionValue("time_limit", float(time_limit_s))
@@ -377,10 +377,10 @@ def _solve_whole(milp: Milp, time_limit_s: float | None = None) -> tuple[MilpRes
     if status == highspy.HighsModelStatus.kOptimal:
         x = np.asarray(h.getSolution().col_value, dtype=float)
         obj = float(h.getInfo().objective_function_value)
-        return MilpResult("optimal", x, obj, obj, 0.0, seconds, raw), h.getBasis()
+        return MilpResult("optimal", x, obj, obj, 0.0, seconds, raw)
     if status == highspy.HighsModelStatus.kInfeasible:
-        return MilpResult("infeasible", None, None, None, None, seconds, raw), None
-    return MilpResult("no_solution", None, None, None, None, seconds, raw), None
+        return MilpResult("infeasible", None, None, None, None, seconds, raw)
+    return MilpResult("no_solution", None, None, None, None, seconds, raw)
 
 
 def _gap(objective: float | None, bound: float | None) -> float | None:
