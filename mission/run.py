@@ -195,13 +195,15 @@ def planner_settings(sc: Scenario, opts: RunOptions) -> Settings:
 
 
 def _mission_scenario(sc: Scenario, positions: dict[str, tuple[float, float, float]], headings: dict[str, float],
-                      targets: dict[str, tuple[float, float, float]]) -> dict[str, Any]:
+                      targets: dict[str, tuple[float, float, float]], on_ground: bool) -> dict[str, Any]:
     """A scenario-shaped mapping for mission building: vehicles at `positions` on `headings` (their current ones
-    when replanning)."""
+    when replanning, airborne), an autopilot the scenario puts on the ground there when `on_ground` (the first plan's:
+    its mission takes off first; `avops vehicle` always starts airborne)."""
     def pos(p: tuple[float, float, float]) -> dict[str, float]:
         return {"lat_deg": p[0], "lon_deg": p[1], "alt_m": p[2]}
     return {
-        "vehicles": [{"name": v.name, "aircraft": v.aircraft, "position": pos(positions[v.name]), "heading_deg": headings[v.name]}
+        "vehicles": [{"name": v.name, "aircraft": v.aircraft, "position": pos(positions[v.name]), "heading_deg": headings[v.name],
+                      "on_ground": on_ground and v.on_ground and v.autopilot is not None}
                      for v in sc.vehicles],
         "targets": [{"name": n, "position": pos(p)} for n, p in targets.items()],
         "tasks": sc.tasks,
@@ -386,7 +388,7 @@ class Run:
         self.recorder.attach(self.scenario_path.name, self.scenario_text, "application/toml")
         self.recorder.table(table)
         positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in sc.vehicles}
-        missions = self._missions(self.plan, positions, {v.name: v.heading_deg for v in sc.vehicles})
+        missions = self._missions(self.plan, positions, {v.name: v.heading_deg for v in sc.vehicles}, on_ground=True)
         self._record_plan(self.plan, 0.0, "initial plan", missions)
         if self.opts.mavlink_out:
             self.forwarder = _Forwarder(self.opts.mavlink_out)
@@ -440,12 +442,12 @@ class Run:
             self.executive.step(min(0.05, max(0.0, self.epoch_unix_s - time.time())))
 
     def _missions(self, plan: dict[str, Any], positions: dict[str, tuple[float, float, float]],
-                  headings: dict[str, float]) -> dict[str, VehicleMission]:
+                  headings: dict[str, float], on_ground: bool = False) -> dict[str, VehicleMission]:
         """One mission per live vehicle, flown from `positions` on `headings` as the one flight geometry has it
         (`dynamics.task_geometry`: the plan's waits are flown, not loitered). `avops vehicle` ends an attack
         in flight termination; an autopilot that refuses it gets a loiter (the dispatcher's fallback)."""
         live = set(self.executive.live_vehicles()) if self.executive else {v.name for v in self.sc.vehicles}
-        scenario = _mission_scenario(self.sc, positions, headings, self.targets)
+        scenario = _mission_scenario(self.sc, positions, headings, self.targets, on_ground)
         vehicles = [v for v in self.sc.vehicles if v.name in live]
         opts = MissionOptions(
             attack_end=AttackEnd.TERMINATE,
