@@ -433,11 +433,16 @@ class Run:
         self.timings_s["upload"] = time.perf_counter() - t0 - self.timings_s["fleet_start"] - self.timings_s["connect"]
         self.dispatcher.start_all(list(missions))
         self.timings_s["dispatch"] = time.perf_counter() - t0
-        if self.fleet is not None:
-            self.epoch_unix_s = time.time() + EPOCH_MARGIN_S
-            self.fleet.start_clock(self.epoch_unix_s)
-            self.recorder.add_metadata("avops.clock", {"epoch_unix_s": f"{self.epoch_unix_s:.6f}"})
-        self.executive.start_clock(time.monotonic() + max(0.0, self.epoch_unix_s - time.time()) if self.fleet else time.monotonic())
+        if self.fleet is None:
+            # autopilots only: each one's mission clock is its own (from its start or its takeoff), no epoch to wait
+            # for (waited for one, a run of two ArduPlane SITL planes never left this loop)
+            self.epoch_unix_s = time.time()
+            self.executive.start_clock(time.monotonic())
+            return
+        self.epoch_unix_s = time.time() + EPOCH_MARGIN_S
+        self.fleet.start_clock(self.epoch_unix_s)
+        self.recorder.add_metadata("avops.clock", {"epoch_unix_s": f"{self.epoch_unix_s:.6f}"})
+        self.executive.start_clock(time.monotonic() + max(0.0, self.epoch_unix_s - time.time()))
         while time.time() < self.epoch_unix_s:
             self.executive.step(min(0.05, max(0.0, self.epoch_unix_s - time.time())))
 

@@ -283,3 +283,26 @@ def test_two_autopilots_with_one_system_id_are_told_apart_by_link(vehicles: _Veh
             d.poll(0.1)
     assert min(len(v) for v in seen.values()) >= 5 and sent == {"a", "b"}
     assert all(abs(lat - 47.0) < 0.01 for lat in seen["a"]) and all(abs(lat - 46.0) < 0.01 for lat in seen["b"])
+
+
+@pytest.mark.slow
+def test_avops_run_flies_a_fleet_of_autopilots_it_only_connects_to(tmp_path: Path) -> None:
+    """examples/paper.toml with every vehicle an autopilot at an address (`avops vehicle` processes started here, each
+    on its own clock): avops run plans, flies and ends, every task done by its planned vehicle (with no simulated
+    fleet of its own it waited for an epoch that never came: a run of two ArduPlane SITL planes never ended)."""
+    from mission.scenario import load_scenario
+
+    scen = load_scenario(PAPER)
+    specs = [VehicleSpec(name=v.name, lat_deg=v.position.lat_deg, lon_deg=v.position.lon_deg, alt_m=v.position.alt_m,
+                         heading_deg=v.heading_deg, sysid=k, aircraft=v.aircraft) for k, v in enumerate(scen.vehicles, start=1)]
+    with Fleet(specs, speedup=20.0) as fleet:
+        text = PAPER.read_text()
+        for name, fv in fleet.vehicles.items():
+            text = text.replace(f'name = "{name}"\n', f'name = "{name}"\nautopilot = "{fv.address}"\n', 1)
+        (tmp_path / "s.toml").write_text(text)
+        r = _run("run", str(tmp_path / "s.toml"), "--out", str(tmp_path / "s.mcap"), "--json", timeout_s=240)
+    assert r.returncode == 0, r.stderr[-3000:]
+    tasks = json.loads(r.stdout)["tasks"]
+    # done and in order; not judged on their windows: these vehicles flew on from the scenario's positions while the
+    # run planned (an autopilot avops only connects to is planned for from where the scenario says it is)
+    assert len(tasks) == 3 and all(t["executed_s"] is not None and t["precedence_ok"] for t in tasks), tasks
