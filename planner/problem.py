@@ -88,11 +88,17 @@ class Problem:
             raise TableError(f"{source}: expected a JSON object, found JSON nested too deeply to read") from None
         except ValueError as exc:  # an integer longer than Python converts (sys.get_int_max_str_digits())
             raise TableError(f"{source}: expected a JSON object, found a number that cannot be read: {exc}") from None
-        return cls.from_table(data, source)
+        problem = cls.from_table(data, source)
+        # The vendored schema once per file, behind the checks of from_table (which give the better messages); not for
+        # tables built in memory (avops run's, ~0.25 s each for 10 x 5 with jsonschema: a sixth of a replan's budget).
+        _schema_check(data, source)
+        return problem
 
     @classmethod
     def from_table(cls, data: Any, source: str = "table.json") -> "Problem":
-        """Validate a parsed table (dict) and build the Problem; raises TableError(source, path, expected, found)."""
+        """Validate a parsed table (dict) and build the Problem; raises TableError(source, path, expected, found).
+        Every check but the JSON schema's, which from_json adds for files (tests/test_planner_table.py: no table
+        the schema rejects passes these)."""
         return _build(data, source)
 
     # ---- derived --------------------------------------------------------------------------
@@ -303,7 +309,6 @@ def _build(data: Any, source: str) -> Problem:
         problem = None
     c.finish()
     assert problem is not None
-    _schema_check(data, source)
     return problem
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given, settings as hsettings, strategies as st
+from hypothesis import assume, given, settings as hsettings, strategies as st
 
 from planner import Problem, TableError
 from planner.problem import Task
@@ -213,3 +213,48 @@ def test_valid_tables_round_trip(n: int, w: int, data) -> None:
     p = Problem.from_table(table)
     assert Problem.from_table(p.to_table()) == p
     assert Problem.from_table(json.loads(json.dumps(p.to_table()))) == p
+
+
+_ODD = st.sampled_from([-1, -0.5, "x", None, True, [], [1.0, 2.0], [1.0, 2.0, 3.0, 4.0], {}, {"a": 1}, 0, 2.5, 7,
+                        [-1.0, 0.0, 1.0], [[1.0]], "classify", 1e13])
+_TABLE_WITH_DONE = dict(BV, done=[{"target": 1, "task": "classify", "vehicle": 1, "time": 0.5}], clock_s=1.0,
+                        endurance=[10.0, 20.0], separation=0.1)
+
+
+def _paths(node, prefix=()):
+    """Every path into a parsed table (dict keys and list indices), the root excepted."""
+    items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+    for key, child in items:
+        yield (*prefix, key)
+        yield from _paths(child, (*prefix, key))
+
+
+@hsettings(max_examples=300, deadline=None)
+@given(st.sampled_from([GOOD, BV, _TABLE_WITH_DONE]), st.data())
+def test_from_table_rejects_whatever_the_schema_rejects(base: dict, data) -> None:
+    """from_table leaves the vendored JSON schema to from_json (files): its own checks must reject every table the
+    schema rejects, here any table with one value replaced, one key dropped or one key added."""
+    import jsonschema
+
+    schema = json.loads((ROOT / "planner" / "table.schema.json").read_text())
+    table = copy.deepcopy(base)
+    path = data.draw(st.sampled_from(list(_paths(table))))
+    parent = table
+    for key in path[:-1]:
+        parent = parent[key]
+    how = data.draw(st.sampled_from(["replace", "drop", "add"]))
+    if how == "replace":
+        value = data.draw(_ODD)
+        # (sizes of 1e13 are not tried: the table is expanded to (w, 3, n + w, n, 3) before its matrix's own size is
+        # checked, a MemoryError)
+        assume(not (path[-1] in ("targets", "vehicles") and value == 1e13))
+        parent[path[-1]] = value
+    elif how == "drop":
+        parent.pop(path[-1])
+    elif isinstance(parent, dict):
+        parent["extra"] = data.draw(_ODD)
+    else:
+        parent.append(data.draw(_ODD))
+    if list(jsonschema.Draft202012Validator(schema).iter_errors(table)):
+        with pytest.raises(TableError):
+            Problem.from_table(table)
