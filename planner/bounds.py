@@ -255,14 +255,22 @@ def _slot_costs(inst, chain_mean: np.ndarray):
 
 
 def _min_assignment(cost: np.ndarray) -> float:
-    """The least Σ cost of giving every row its own column (inf if impossible)."""
-    from scipy.optimize import linear_sum_assignment
+    """The least Σ cost of giving every row its own column (inf if impossible). scipy.sparse.csgraph's matching,
+    not scipy.optimize.linear_sum_assignment: _bottleneck loads csgraph anyway, and scipy.optimize costs another
+    0.2-0.3 s of import in every process that plans (avops run's plan phase)."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 
-    big = 1e12
-    finite = np.where(np.isfinite(cost), cost, big)
-    rows, cols = linear_sum_assignment(finite)
-    total = float(finite[rows, cols].sum())
-    return math.inf if total >= big else total
+    rows, cols = np.nonzero(np.isfinite(cost))
+    if np.unique(rows).size < cost.shape[0]:
+        return math.inf
+    # +1 on every edge (each row takes exactly one): zero costs stay explicit edges of the sparse graph.
+    graph = csr_matrix((cost[rows, cols] + 1.0, (rows, cols)), shape=cost.shape)
+    try:
+        r, c = min_weight_full_bipartite_matching(graph)
+    except ValueError:  # no matching covers every row
+        return math.inf
+    return float(cost[r, c].sum())
 
 
 def _bottleneck(cost: np.ndarray, tails: np.ndarray) -> float:

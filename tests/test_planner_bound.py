@@ -4,7 +4,9 @@ time limit struck, for every formulation and solver; --gap stops within the gap 
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -14,7 +16,7 @@ import pytest
 
 from brute_force import brute_force, random_table
 from planner import InfeasibleError, Problem, Progress, Settings, make_instance, solve, validate_plan
-from planner.bounds import combinatorial_bound
+from planner.bounds import _min_assignment, combinatorial_bound
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -147,3 +149,17 @@ def test_gap_flag_on_the_command_line(tmp_path: Path) -> None:
     bad = subprocess.run([sys.executable, "-m", "mission", "plan", str(table), "--gap", "1.5"],
                          capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert bad.returncode == 2 and "--gap" in bad.stderr
+
+
+def test_min_assignment_is_the_least_cost_matching() -> None:
+    """The assignment inside the combinatorial bound: on 400 random matrices (rows <= columns, inf where a row may
+    not take a column, ties and zeros) the least Σ cost over every injection of rows into columns, inf if none."""
+    rng = np.random.default_rng(5)
+    for trial in range(400):
+        k = int(rng.integers(1, 7))
+        m = int(rng.integers(1, k + 1))
+        cost = rng.choice([0.0, 1.0, 2.5, 4.0], size=(m, k)) if trial % 2 else rng.random((m, k)) * 10.0
+        cost[rng.random((m, k)) < rng.random() * 0.6] = math.inf
+        best = min((sum(cost[r, c] for r, c in enumerate(cols)) for cols in itertools.permutations(range(k), m)),
+                   default=math.inf)
+        assert _min_assignment(cost) == pytest.approx(best, rel=1e-12, abs=1e-12), (trial, cost)
