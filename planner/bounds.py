@@ -64,17 +64,25 @@ class TaskBounds:
         """Lower bounds (n, 3) on LOW, HIGH and MEAN of every task, given `own` exact track vectors of some
         tasks ({target: {task: (R,)}}) and `oth` (n, 3, R) bounds for the tasks others do. Targets are
         independent: with `targets`, only their rows are computed (the others stay 0)."""
-        n, sep = self.n, self.sep
-        lo, hi, mean = self.lo, self.hi, self.mean
+        n = self.n
         L = np.zeros((n, 3))
         H = np.zeros((n, 3))
         M = np.zeros((n, 3))
-        rows = range(n) if targets is None else targets
-        oth_l = oth if isinstance(oth, list) else oth.tolist()  # Python floats: this runs once per route
+        oth_l = oth if isinstance(oth, list) else oth.tolist()
+        for j, (lj, hj, mj) in self._chain_rows(oth_l, own, range(n) if targets is None else targets).items():
+            L[j], H[j], M[j] = lj, hj, mj
+        return L, H, M
+
+    def _chain_rows(self, oth_l: list, own: dict, rows) -> dict[int, tuple[list, list, list]]:
+        """chain's rows of `rows` as Python floats, {target: (LOW, HIGH, MEAN) per task} (this runs once per route
+        and round of the pruning: numpy scalars one by one would cost twice the time)."""
+        sep = self.sep
+        lo, hi, mean = self.lo, self.hi, self.mean
         planned, done, earliest = self.planned_l, self.done_l, self.earliest_l
+        out = {}
         for j in rows:
             mine = own.get(j, {})
-            lj, hj, mj = L[j], H[j], M[j]
+            lj, hj, mj = [0.0] * 3, [0.0] * 3, [0.0] * 3
             pl, hl = -math.inf, -math.inf  # LOW and HIGH of the previous task of j
             for k in (C, A, V):
                 if not planned[j][k]:
@@ -97,11 +105,13 @@ class TaskBounds:
                         low = high = me = max(low, high, me)
                 lj[k], hj[k], mj[k] = low, high, me
                 pl, hl = low, high
-        return L, H, M
+            out[j] = (lj, hj, mj)
+        return out
 
     def base(self, oth: np.ndarray):
-        """What route() needs of `oth` (n, 3, R) alone, computed once per vehicle: the chain without own tasks,
-        each target's planned MEAN sum, and the targets by their verification bound, latest first."""
+        """What route() needs of `oth` (n, 3, R) alone, computed once per vehicle: the chain without own tasks
+        (HIGH and MEAN as lists), each target's planned MEAN sum, and the targets by their verification bound,
+        latest first."""
         oth = oth.tolist()
         L0, H0, M0 = self.chain(oth, {})
         planned = self.planned
@@ -110,7 +120,7 @@ class TaskBounds:
         order = [int(j) for j in np.argsort(-verify, kind="stable") if planned[j, V]]
         infinite = {int(j) for j in np.flatnonzero(~np.isfinite(sums))}
         finite_total = float(sums[np.isfinite(sums)].sum())
-        return oth, L0, H0, M0, sums, order, infinite, finite_total
+        return oth, H0.tolist(), M0.tolist(), sums.tolist(), order, infinite, finite_total
 
     def route(self, rt, oth: np.ndarray, base=None) -> None:
         """Set rt.dmin, rt.tf and rt.lb (makespan objective) from `oth` (n, 3, R) bounds of other vehicles
@@ -119,40 +129,39 @@ class TaskBounds:
         lo = self.lo
         visits = rt.visits
         need = 0.0
-        oth, L0, H0, M0, sums, order, infinite, finite_total = base if base is not None else self.base(oth)
+        oth, H0, M0, sums, order, infinite, finite_total = base if base is not None else self.base(oth)
+        planned, earliest = self.planned_l, self.earliest_l
+        offs = rt.off.tolist()
         # First the bounds of the other vehicles' tasks alone, to get the delay this route must take.
-        base_own: dict[int, dict[int, np.ndarray]] = {}
-        for q, (j, k) in enumerate(visits):
-            base_own.setdefault(j, {})[k] = rt.off[q]
-        for q, (j, k) in enumerate(visits):
-            req = self.earliest[j, k]
+        base_own: dict[int, dict[int, list]] = {}
+        for (j, k), o in zip(visits, offs):
+            base_own.setdefault(j, {})[k] = o
+        for (j, k), o in zip(visits, offs):
+            req = earliest[j][k]
             mine = base_own[j]
-            if k == A and C not in mine and self.planned[j, C]:
-                req = max(req, H0[j, C] + sep)
-            elif k == V and self.planned[j, A]:
-                req = max(req, H0[j, A] + sep)
-            need = max(need, req - rt.off[q, lo])
-        rt.dmin = max(0.0, need)
-        own = {j: {k: vec + rt.dmin for k, vec in ks.items()} for j, ks in base_own.items()}
-        targets = list(own)
-        _, _, M = self.chain(oth, own, targets)
-        planned = self.planned
-        if infinite - set(targets):
+            if k == A and C not in mine and planned[j][C]:
+                req = max(req, H0[j][C] + sep)
+            elif k == V and planned[j][A]:
+                req = max(req, H0[j][A] + sep)
+            need = max(need, req - o[lo])
+        rt.dmin = dmin = max(0.0, need)
+        own = {j: {k: [x + dmin for x in vec] for k, vec in ks.items()} for j, ks in base_own.items()}
+        rows = self._chain_rows(oth, own, own)
+        if infinite - set(own):
             total = math.inf
         else:
-            total = finite_total - sum(float(sums[j]) for j in targets if j not in infinite)
-            pl = self.planned_l
-            for j in targets:
-                mj = M[j].tolist()
-                total += sum(mj[k] for k in (C, A, V) if pl[j][k])
+            total = finite_total - sum(sums[j] for j in own if j not in infinite)
+            for j, (_, _, mj) in rows.items():
+                pj = planned[j]
+                total += sum(mj[k] for k in (C, A, V) if pj[k])
         tf = 0.0
         for j in order:  # the latest verification of a target the route leaves to others
             if j not in own:
-                tf = max(tf, float(M0[j, V]))
+                tf = max(tf, M0[j][V])
                 break
-        for j in targets:
-            if planned[j, V]:
-                tf = max(tf, float(M[j, V]))
+        for j, (_, _, mj) in rows.items():
+            if planned[j][V]:
+                tf = max(tf, mj[V])
         rt.tf = tf
         if not (math.isfinite(rt.tf) and math.isfinite(total) and math.isfinite(rt.dmin)):
             rt.lb = math.inf  # some task no vehicle can do alongside this route

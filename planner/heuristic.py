@@ -69,6 +69,9 @@ class Timing:
         self.n_planned = int(inst.planned.sum())
         self._cache: dict[tuple[int, Visits], np.ndarray | None] = {}
         self._summaries: dict[tuple[int, Visits], tuple | None] = {}
+        # evaluate() by plan: a search revisits plans (~30 % of its calls at 10 x 5: a perturbation's local search
+        # comes back by the plans around the optimum it left)
+        self._evaluations: dict[tuple[Visits, ...], Evaluation | None] = {}
         self._earliest = inst.earliest.tolist()
 
     # ---- one vehicle ---------------------------------------------------------------------------
@@ -149,6 +152,15 @@ class Timing:
     def evaluate(self, routes: tuple[Visits, ...]) -> Evaluation | None:
         """Earliest schedule of `routes` (one per vehicle) and its objective; None if no delays work (cyclic
         precedence, endurance). Plans that leave tasks uncovered are charged _UNCOVERED per task."""
+        if routes in self._evaluations:
+            return self._evaluations[routes]
+        out = self._evaluate(routes)
+        if len(self._evaluations) > 30_000:  # ~1.3 kB each at 10 x 5
+            self._evaluations.clear()
+        self._evaluations[routes] = out
+        return out
+
+    def _evaluate(self, routes: tuple[Visits, ...]) -> Evaluation | None:
         sums = []
         where: dict[tuple[int, int], tuple[int, int]] = {}
         for v, visits in enumerate(routes):
