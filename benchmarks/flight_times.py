@@ -34,7 +34,7 @@ from dynamics.geodesy import GeoPoint, direct  # noqa: E402
 
 def _timed_simulate(leg: ft.Leg) -> tuple[float, float]:
     t0 = time.process_time()
-    t = ft.simulate_leg_time(leg).time_s
+    t = ft.simulate_leg_time(leg, ft.leg_performance(leg.aircraft, leg.turbulence)).time_s
     return t, time.process_time() - t0
 
 
@@ -47,7 +47,7 @@ def model_vs_simulate(n_legs: int, seed: int) -> None:
     model = []
     t0 = time.process_time()
     for leg in legs:
-        model.append(ft.model_leg_time(leg).time_s)
+        model.append(ft.model_leg_time(leg, ft.leg_performance(leg.aircraft, leg.turbulence)).time_s)
     model_cpu = (time.process_time() - t0) / len(legs)
     sim_cpu = statistics.fmean(c for _, c in flown)
     errs = [(m - s) / s for m, (s, _) in zip(model, flown)]
@@ -71,7 +71,7 @@ def model_vs_simulate(n_legs: int, seed: int) -> None:
 
 def _coverage_run(args: tuple[ft.Leg, float, float]) -> tuple[float, float, float, ft.Leg]:
     leg, lo, hi = args
-    return ft.simulate_leg_time(leg).time_s, lo, hi, leg
+    return ft.simulate_leg_time(leg, ft.leg_performance(leg.aircraft, leg.turbulence)).time_s, lo, hi, leg
 
 
 def coverage(runs: int, seed: int, table_method: str = "model", table_path: Path | None = None) -> None:

@@ -165,9 +165,11 @@ HEIGHT_KEYS = {"classify_agl_m", "attack_agl_m", "verify_agl_m", "altitude_step_
 GEOMETRY = "dynamics/task_geometry.py"
 # the scenario's TOML model declares the keys (the file edge); the generator draws scenario positions
 HEIGHT_KEY_EDGES = {GEOMETRY, "mission/scenario.py"}
-# mission/characterise.py places the pattern it flies on an autopilot to measure it: no task, no turnaround
-POINT_PLACERS = {GEOMETRY, "dynamics/geodesy.py", "dynamics/flight_time.py", "dynamics/aircraft.py", "mission/scenario_gen.py",
-                 "mission/characterise.py"}
+# the random and calibration legs (dynamics/legs.py, calibration.py) and the simulated approach to a leg's start
+# (simulation.py) place their points; mission/characterise.py places the pattern it flies on an autopilot to measure
+# it: no task, no turnaround
+POINT_PLACERS = {GEOMETRY, "dynamics/geodesy.py", "dynamics/legs.py", "dynamics/simulation.py", "dynamics/calibration.py",
+                 "dynamics/aircraft.py", "mission/scenario_gen.py", "mission/characterise.py"}
 
 
 def _rel(path: Path) -> str:
@@ -199,7 +201,7 @@ def test_the_flight_geometry_lives_in_one_module() -> None:
 
 
 # where each word is defined (an enum repeated elsewhere is the other module's second definition)
-DEFINERS = ("planner/vocabulary.py", "planner/plan.py", "dynamics/fdm.py", "dynamics/flight_time.py", "logs/topics.py",
+DEFINERS = ("planner/vocabulary.py", "planner/plan.py", "dynamics/fdm.py", "dynamics/table.py", "logs/topics.py",
             "mission/link/mavlink.py")
 # second definitions still held by the lead's files, by dynamics/ (whose every change invalidates the cached
 # flight-time tables) and by files of logs/ other helpers hold: (module, name) -> the change that removes it.
@@ -305,8 +307,6 @@ def test_the_vocabulary_and_geodesy_are_defined_once() -> None:
 _COMMAND = ("the CLI's per-command registration: mission.cli imports only the subcommand's module, and a command "
             "imports its own libraries when it runs, so `avops vehicle` (one per simulated vehicle) and every other "
             "command start light")
-_DYNAMICS = ("dynamics/: every change there invalidates the cached flight-time tables (the lead's benchmarks); "
-             "to the top when flight_time.py splits by job (issue 15 point 3)")
 _LEAD = "the lead's file (issue 15 points 3 and 5 there): to the top when it is split"
 LOCAL_IMPORTS = {
     ("mission/cliapp.py", "check_number", "mission.errors"): "not this change's file: mission.errors imports nothing, "
@@ -334,17 +334,6 @@ LOCAL_IMPORTS = {
     ("mission/commands/vehicle.py", "vehicle_command", "mission.vehicle"): _COMMAND,
     ("mission/run.py", "_dynamics_digest", "dynamics"): _LEAD,
     ("mission/run.py", "_start", "logs.live"): _LEAD,
-    ("dynamics/flight_time.py", "leg_times", "dynamics.aircraft"): _DYNAMICS,
-    ("dynamics/flight_time.py", "leg_performance", "dynamics.aircraft"): _DYNAMICS,
-    ("dynamics/flight_time.py", "_registry_performance", "dynamics.aircraft"): _DYNAMICS,
-    ("dynamics/flight_time.py", "simulate_leg_time", "dynamics.aircraft"): _DYNAMICS,
-    ("dynamics/flight_time.py", "simulate_leg_time", "dynamics.fdm"): _DYNAMICS,
-    ("dynamics/flight_time.py", "simulate_leg_time", "dynamics.guidance"): _DYNAMICS,
-    ("dynamics/flight_time.py", "calibration_legs", "dynamics.aircraft"): _DYNAMICS,
-    ("dynamics/flight_time.py", "_calibration_key", "dynamics.aircraft"): _DYNAMICS,
-    ("dynamics/flight_time.py", "_calibration_key", "dynamics.fdm"): _DYNAMICS,
-    ("dynamics/flight_time.py", "turn_entry_lag_s", "dynamics.aircraft"): _DYNAMICS,
-    ("dynamics/flight_time.py", "_endurance_s", "dynamics.aircraft"): _DYNAMICS,
     ("planner/solve.py", "solve", "planner.baselines"): "a cycle: planner.baselines plans with solve's own steps "
                                                         "(make_instance, routes_plan, ...); it goes when those steps "
                                                         "leave solve.py",
@@ -374,7 +363,7 @@ def _local_imports() -> set[tuple[str, str, str]]:
 
 def test_own_modules_are_imported_at_the_top() -> None:
     """Package code imports avops' own modules at the top of the module; the function-local imports that remain
-    are exactly LOCAL_IMPORTS, each with its reason (55 at f037cea, before issue 15's imports moved; 33 now)."""
+    are exactly LOCAL_IMPORTS, each with its reason (55 at f037cea, before issue 15's imports moved; 22 now)."""
     found = _local_imports()
     assert sorted(found - set(LOCAL_IMPORTS)) == [], "import these at the top (or allowlist them with the reason)"
     assert sorted(set(LOCAL_IMPORTS) - found) == [], "gone: remove from LOCAL_IMPORTS"
@@ -395,7 +384,6 @@ OVERSIZED = {
     "mission/items.py": _SPLIT,
     "mission/run.py": _SPLIT + " (mission-shaping physics, the display and the loop)",
     "mission/run.py:Run": _SPLIT,
-    "dynamics/flight_time.py": _SPLIT_DYNAMICS + " (legs, simulation, calibration, triangles, the table)",
     "dynamics/guidance.py": _SPLIT_DYNAMICS,
     "dynamics/guidance.py:Pilot": _SPLIT_DYNAMICS + " (issue 15 names Pilot)",
     "dynamics/fdm.py:Fdm": _SPLIT_DYNAMICS + " (the one jsbsim wrapper: trim, stepping, state, atmosphere)",

@@ -27,13 +27,18 @@ def _leg(aircraft: str, heading_deg: float, target: GeoPoint, **kw) -> ft.Leg:  
     return ft.Leg(aircraft, kw.pop("start", START), heading_deg, target, kw.pop("task", ft.Task.CLASSIFY), **kw)
 
 
+def _model(leg: ft.Leg) -> ft.LegTime:
+    """The model's time of `leg` with the performance a table times it with."""
+    return ft.model_leg_time(leg, ft.leg_performance(leg.aircraft, leg.turbulence))
+
+
 @pytest.mark.parametrize("aircraft", ["c172p", "J3Cub", "t6texan2"])
 def test_calm_straight_leg_is_distance_over_airspeed(aircraft: str) -> None:
     """Heading straight at a level target in calm air the time is the WGS-84 distance / true airspeed."""
     target = direct(START, 63.0, 4321.0)
     heading = inverse(START, target).azimuth1_deg % 360.0
-    t = ft.model_leg_time(_leg(aircraft, heading, target))
-    assert t.time_s == pytest.approx((4321.0 - ft.ACCEPTANCE_RADIUS_M) / ft.leg_performance(aircraft).tas_m_s, rel=1e-6)
+    t = _model(_leg(aircraft, heading, target))
+    assert t.time_s == pytest.approx((4321.0 - task_geometry.ACCEPTANCE_RADIUS_M) / ft.leg_performance(aircraft).tas_m_s, rel=1e-6)
     assert t.passes == 1
 
 
@@ -46,9 +51,9 @@ def test_a_leg_in_turbulence_is_flown_at_the_airspeed_made_good_there(aircraft: 
 
     target = direct(START, 63.0, 4321.0)
     heading = inverse(START, target).azimuth1_deg % 360.0
-    t = ft.model_leg_time(_leg(aircraft, heading, target, turbulence=turbulence))
+    t = _model(_leg(aircraft, heading, target, turbulence=turbulence))
     flown = performance(aircraft).turbulence_tas_m_s(turbulence)
-    assert t.time_s == pytest.approx((4321.0 - ft.ACCEPTANCE_RADIUS_M) / flown, rel=1e-6)
+    assert t.time_s == pytest.approx((4321.0 - task_geometry.ACCEPTANCE_RADIUS_M) / flown, rel=1e-6)
     calm, turb = ft.leg_performance(aircraft), ft.leg_performance(aircraft, turbulence)
     assert turb.tas_m_s == pytest.approx(flown, rel=1e-12) and turb.command_tas_m_s == pytest.approx(calm.tas_m_s, rel=1e-12)
     assert turb.turn_radius_m == pytest.approx(calm.turn_radius_m * (flown / calm.tas_m_s) ** 2, rel=1e-12)
@@ -70,8 +75,8 @@ def test_the_turbulence_airspeeds_are_on_the_side_the_power_puts_them() -> None:
 def test_downwind_straight_leg_is_distance_over_ground_speed() -> None:
     """With the wind straight behind, the time to the acceptance circle is (distance - radius) / (V + W)."""
     target = direct(START, 90.0, 3000.0)
-    t = ft.model_leg_time(_leg("c172p", 90.0, target, wind_speed_m_s=7.0, wind_from_deg=270.0))
-    assert t.time_s == pytest.approx((3000.0 - ft.ACCEPTANCE_RADIUS_M) / (ft.leg_performance("c172p").tas_m_s + 7.0), rel=1e-6)
+    t = _model(_leg("c172p", 90.0, target, wind_speed_m_s=7.0, wind_from_deg=270.0))
+    assert t.time_s == pytest.approx((3000.0 - task_geometry.ACCEPTANCE_RADIUS_M) / (ft.leg_performance("c172p").tas_m_s + 7.0), rel=1e-6)
 
 
 def test_calm_turnaround_has_the_teardrop_closed_form() -> None:
@@ -79,18 +84,18 @@ def test_calm_turnaround_has_the_teardrop_closed_form() -> None:
     behind: d + r(2 pi - 2 atan(d/r)), less the acceptance radius on the final straight."""
     p = ft.leg_performance("c172p")
     r, v, lag = p.turn_radius_m, p.tas_m_s, p.turn_entry_lag_s
-    t = ft.model_leg_time(_leg("c172p", 30.0, START, task=ft.Task.ATTACK, loop_back=True, start=START))
+    t = _model(_leg("c172p", 30.0, START, task=ft.Task.ATTACK, loop_back=True, start=START))
     d = 2.0 * r + v * lag
-    assert t.time_s == pytest.approx(2.0 * r / v + lag + (d + r * (2.0 * math.pi - 2.0 * math.atan(d / r)) - ft.ACCEPTANCE_RADIUS_M) / v, rel=1e-9)
+    assert t.time_s == pytest.approx(2.0 * r / v + lag + (d + r * (2.0 * math.pi - 2.0 * math.atan(d / r)) - task_geometry.ACCEPTANCE_RADIUS_M) / v, rel=1e-9)
 
 
 def test_a_turn_costs_the_dubins_arc_plus_the_entry_lag() -> None:
     """A target 90 deg off the nose, far away: lag + (arc + tangent straight - acceptance radius) / V from the lag-shifted start."""
     p = ft.leg_performance("J3Cub")
     target = direct(START, 90.0, 4000.0)
-    t = ft.model_leg_time(_leg("J3Cub", 0.0, target))
+    t = _model(_leg("J3Cub", 0.0, target))
     shifted = dubins.Pose(-4000.0, p.tas_m_s * p.turn_entry_lag_s, 0.0)  # target-centred frame
-    expected = p.turn_entry_lag_s + (dubins.path_to_point(shifted, 0.0, 0.0, p.turn_radius_m, cc=False).length_m - ft.ACCEPTANCE_RADIUS_M) / p.tas_m_s
+    expected = p.turn_entry_lag_s + (dubins.path_to_point(shifted, 0.0, 0.0, p.turn_radius_m, cc=False).length_m - task_geometry.ACCEPTANCE_RADIUS_M) / p.tas_m_s
     # the legs are planned in the target's azimuthal-equidistant frame, where north at a start 4 km
     # away is ~0.04 deg off the frame's north: hence 2e-4, not 1e-6
     assert t.time_s == pytest.approx(expected, rel=2e-4)
@@ -102,7 +107,7 @@ def test_short_descending_leg_comes_back_and_grows_continuously() -> None:
     target = direct(START, 0.0, 1500.0)
     times = []
     for dh in range(200, 320, 5):
-        t = ft.model_leg_time(_leg("c172p", 0.0, target.with_alt(START.alt_m - dh), task=ft.Task.ATTACK))
+        t = _model(_leg("c172p", 0.0, target.with_alt(START.alt_m - dh), task=ft.Task.ATTACK))
         assert t.passes == 2
         assert t.time_s >= (dh - task_geometry.ALT_AIM_M) / p.sink_rate_m_s - 1e-6
         times.append(t.time_s)
@@ -193,7 +198,7 @@ def test_modal_times_follow_the_vehicles_distances() -> None:
     for k, d in enumerate((3700.0, 4240.0, 5380.0)):
         l, m, u = table["by_vehicle"][k]["classify"][1 + k][0]
         climb = k * 30.0  # slot k+1 passes (k) * altitude_step higher: never limiting here
-        assert m == pytest.approx((d - ft.ACCEPTANCE_RADIUS_M) / v, abs=0.01), (k, climb)
+        assert m == pytest.approx((d - task_geometry.ACCEPTANCE_RADIUS_M) / v, abs=0.01), (k, climb)
 
 
 def test_replanning_table_from_current_states_and_a_subset_of_targets() -> None:
@@ -212,7 +217,7 @@ def test_replanning_table_from_current_states_and_a_subset_of_targets() -> None:
     # the source row is the vehicle's current position: compare with a leg flown from there
     cur = now[0]
     l, m, u = table["by_vehicle"][0]["classify"][1][0]
-    nominal = ft.model_leg_time(
+    nominal = _model(
         ft.Leg(cur.aircraft, cur.position, cur.heading_deg, targets[1].position.with_alt(heights.alt_m(targets[1].position, ft.Task.CLASSIFY, 3)),
                ft.Task.CLASSIFY, False, env.wind_speed_m_s, env.wind_from_deg, env.turbulence)
     ).time_s

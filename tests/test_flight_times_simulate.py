@@ -22,6 +22,11 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
 
+def _perf(leg: ft.Leg) -> task_geometry.LegPerformance:
+    """The performance a table times `leg` with."""
+    return ft.leg_performance(leg.aircraft, leg.turbulence)
+
+
 def test_model_matches_jsbsim_on_seeded_random_legs() -> None:
     """A small version of acceptance 4: 12 random legs over every aircraft, wind 0-10 m/s: median <= 2%, max <= 5%."""
     legs = ft.random_legs(aircraft_names(), 12, seed=2024)
@@ -41,8 +46,8 @@ def test_simulated_straight_leg_is_distance_over_airspeed() -> None:
     start = GeoPoint(47.0, 8.0, 800.0)
     target = direct(start, 40.0, 3000.0)
     leg = ft.Leg("c172p", start, inverse(start, target).azimuth1_deg % 360.0, target, ft.Task.CLASSIFY)
-    t = ft.simulate_leg_time(leg)
-    assert t.time_s == pytest.approx((3000.0 - ft.ACCEPTANCE_RADIUS_M) / ft.leg_performance("c172p").tas_m_s, rel=0.01)
+    t = ft.simulate_leg_time(leg, _perf(leg))
+    assert t.time_s == pytest.approx((3000.0 - task_geometry.ACCEPTANCE_RADIUS_M) / ft.leg_performance("c172p").tas_m_s, rel=0.01)
     assert t.passes == 1
 
 
@@ -50,10 +55,10 @@ def test_simulated_turnaround_ends_over_the_target_low_enough() -> None:
     """A turnaround with a 170 m descent in a 10 m/s wind is flown in one teardrop within 5% of the model."""
     start = GeoPoint(47.0, 8.0, 800.0)
     leg = ft.Leg("J3Cub", start, 123.0, start.with_alt(630.0), ft.Task.ATTACK, True, 10.0, 200.0)
-    sim, model = ft.simulate_leg_time(leg), ft.model_leg_time(leg)
+    sim, model = ft.simulate_leg_time(leg, _perf(leg)), ft.model_leg_time(leg, _perf(leg))
     assert sim.passes == model.passes == 1
     assert sim.time_s == pytest.approx(model.time_s, rel=0.05)
-    assert sim.time_s >= (170.0 - ft.alt_tolerance_m("none")) / ft.leg_performance("J3Cub").sink_rate_m_s
+    assert sim.time_s >= (170.0 - task_geometry.alt_tolerance_m("none")) / ft.leg_performance("J3Cub").sink_rate_m_s
 
 
 @pytest.mark.parametrize("aircraft, extra_s, wind", [("c172p", 30.0, (0.0, 0.0)), ("t6texan2", 20.0, (5.0, 250.0))])
@@ -64,7 +69,7 @@ def test_a_wait_flown_as_a_detour_takes_its_time_in_jsbsim(aircraft: str, extra_
     start, target = GeoPoint(47.0, 8.0, 800.0), GeoPoint(47.045, 8.0, 800.0)  # 5 km due north
     heading = 20.0  # a little east of the line: the detour goes east
     perf = ft.leg_performance(aircraft)
-    direct_s = ft.model_leg_time(ft.Leg(aircraft, start, heading, target, ft.Task.CLASSIFY, False, *wind)).time_s
+    direct_s = ft.model_leg_time(ft.Leg(aircraft, start, heading, target, ft.Task.CLASSIFY, False, *wind), perf).time_s
     visit = task_geometry.Visit(target, ft.Task.CLASSIFY, 800.0, direct_s + extra_s)
     points = task_geometry.route_points(start, heading, [visit], perf, *wind)
     assert [p.kind for p in points] == [task_geometry.PointKind.DETOUR, task_geometry.PointKind.TASK]
@@ -75,7 +80,7 @@ def test_a_wait_flown_as_a_detour_takes_its_time_in_jsbsim(aircraft: str, extra_
     assert len(task_geometry.route_points(start, heading, [replace(visit, planned_time_s=direct_s)], perf, *wind)) == 1
 
     def flown(a: GeoPoint, hdg: float, b: GeoPoint) -> ft.LegTime:
-        return ft.simulate_leg_time(ft.Leg(aircraft, a, hdg, b, ft.Task.CLASSIFY, False, *wind))
+        return ft.simulate_leg_time(ft.Leg(aircraft, a, hdg, b, ft.Task.CLASSIFY, False, *wind), perf)
 
     first = flown(start, heading, via.with_alt(800.0))
     we, wn = dubins.wind_vector_m_s(*wind)

@@ -9,7 +9,7 @@ import pytest
 
 import mavlink_client as mc
 from dynamics.aircraft import get_aircraft
-from dynamics.flight_time import Leg, Task, simulate_leg_time
+from dynamics.flight_time import Leg, Task, leg_performance, simulate_leg_time
 from dynamics.geodesy import GeoPoint, direct_deg
 from mission.vehicle import flat_distance_m
 
@@ -61,7 +61,7 @@ def test_ten_item_mission_round_trips_and_flies_in_order_in_simulated_leg_times(
         for (s0, t0, _, _, h0), (s1, t1, _, _, _) in zip(reached, reached[1:]):
             a, b = items[s0], items[s1]
             sim = simulate_leg_time(Leg("c172p", GeoPoint(a.x / 1e7, a.y / 1e7, alt), h0,
-                                        GeoPoint(b.x / 1e7, b.y / 1e7, alt), Task.CLASSIFY))
+                                        GeoPoint(b.x / 1e7, b.y / 1e7, alt), Task.CLASSIFY), leg_performance("c172p"))
             assert abs((t1 - t0) - sim.time_s) <= 0.02 * sim.time_s, (s1, t1 - t0, sim.time_s)
     finally:
         vehicle.stop()
@@ -200,7 +200,6 @@ def test_a_waypoint_far_off_the_nose_is_reached_in_the_models_time(distance_m: f
     accepted the run-in point. (Turning the short way, it met such points inside its circle and flew 49-155 %
     longer.)"""
     from dynamics import dubins
-    from dynamics.flight_time import leg_performance
     from dynamics.geodesy import LocalFrame
     from dynamics.task_geometry import reach
 
@@ -235,7 +234,6 @@ def test_a_point_at_the_end_of_a_turn_is_met_by_an_aircraft_still_faster_than_pl
     With the approach's bank reserve (`vehicle.BANK_RESERVE_DEG`) it meets the point in the model's time from
     the run-in point, less what the extra speed saves (at most 10 %), never more than 5 % longer."""
     from dynamics import dubins
-    from dynamics.flight_time import leg_performance
     from dynamics.geodesy import LocalFrame
     from dynamics.task_geometry import reach
     from mission.items import MissionItem
