@@ -96,15 +96,30 @@ def _quiet_stdout():
             signal.signal(signal.SIGINT, sigint)
 
 
+# The last matrix pattern _compressed_columns sorted: (a_row, a_col, n_rows, n_vars, order, first, column starts,
+# row indices), one tuple (read once: threads may call). Every window LP of a model has the same pattern with other
+# values (routes.build's window()), and the sort is most of the set-up of a small LP (~3 ms of ~15 at 10 x 5).
+_PATTERN: list[tuple] = []
+
+
 def _compressed_columns(milp: Milp) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A in compressed columns, duplicates summed: (column starts, row indices, values)."""
     rows, cols = np.asarray(milp.a_row, dtype=np.int64), np.asarray(milp.a_col, dtype=np.int64)
-    key = cols * max(1, milp.n_rows) + rows  # column-major order
-    order = np.argsort(key, kind="stable")
-    keys, first = np.unique(key[order], return_index=True)
-    values = np.add.reduceat(np.asarray(milp.a_val, dtype=float)[order], first) if keys.size else np.zeros(0)
-    colind = np.searchsorted(keys // max(1, milp.n_rows), np.arange(milp.n_vars + 1))
-    return colind, keys % max(1, milp.n_rows), values
+    last = _PATTERN[0] if _PATTERN else None
+    if last is not None and last[2:4] == (milp.n_rows, milp.n_vars) and np.array_equal(last[0], rows) \
+            and np.array_equal(last[1], cols):
+        order, first, colind, rowidx = last[4:]
+    else:
+        key = cols * max(1, milp.n_rows) + rows  # column-major order
+        order = np.argsort(key, kind="stable")
+        keys, first = np.unique(key[order], return_index=True)
+        colind = np.searchsorted(keys // max(1, milp.n_rows), np.arange(milp.n_vars + 1))
+        rowidx = keys % max(1, milp.n_rows)
+        for a in (order, first, colind, rowidx):
+            a.setflags(write=False)  # shared with every later call of the same pattern
+        _PATTERN[:] = [(rows.copy(), cols.copy(), milp.n_rows, milp.n_vars, order, first, colind, rowidx)]
+    values = np.add.reduceat(np.asarray(milp.a_val, dtype=float)[order], first) if first.size else np.zeros(0)
+    return colind, rowidx, values
 
 
 def _matrix(milp: Milp) -> ca.DM:

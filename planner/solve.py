@@ -477,7 +477,10 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
                 track.update("heuristic", incumbent=value)
         return _heuristic_plan(inst, settings, model, heuristic_routes, track, notes,
                                "too large to enumerate every route in the time limit: the heuristic's best plan")
-    if model.complete and not _expired(track):
+    windows = model.window is not None and model.complete and found is not None and primary == "makespan"
+    # (not before the window search, whose first LP is this one restricted to plans better than the incumbent, with
+    # the window rows: ~0.1 s of CasADi's HiGHS at 10 x 5 for a bound the search's first LP already gives)
+    if model.complete and not windows and not _expired(track):
         try:
             lp = _run(model, primary, settings, _solver_limit(track), relax=True)
             track.update("LP bound", bound=min(u_start, float(lp.objective)))
@@ -490,7 +493,7 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
 
     # 3. The MILP, started from the heuristic plan: searched window by window of the makespan where the formulation
     # offers windows, else as one model.
-    if model.window is not None and model.complete and found is not None and primary == "makespan":
+    if windows:
         routes, status, results = _window_search(inst, settings, model, track, heuristic_routes, u_start)
         return _finish(inst, settings, model, routes, status, notes, results, track)
     x0 = None
@@ -634,7 +637,9 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
     while open_:
         open_.sort(key=lambda item: item[0])
         lb, a, b, boxes, x, basis = open_[0]
-        track.update("windows", bound=min(value, proven, lb))
+        # (lb bounds the window's plans of value <= cap only: with a gap asked for, the others are bounded by
+        # closed_at, not by the incumbent's value)
+        track.update("windows", bound=min(value, proven, lb, closed_at))
         if lb > cap:  # so are all the others
             proven = min(proven, closed_at, lb)
             open_.clear()
@@ -691,7 +696,7 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
                 open_.append((child, lo_, hi_, bx, cx, cbasis))
             else:
                 proven = min(proven, closed_at, child)
-    bound = min([value, proven] + [item[0] for item in open_])
+    bound = min([value, proven] + [min(item[0], closed_at) for item in open_])  # (closed_at: as in the loop)
     track.update("windows", incumbent=value, bound=bound)
     status = PlanStatus.OPTIMAL if track.within(None) else PlanStatus.FEASIBLE
     if not results:
