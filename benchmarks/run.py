@@ -26,6 +26,7 @@ from pathlib import Path
 # benchmarks/dynamics.py and benchmarks/logs.py are named like packages: keep this directory off the path
 sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 
+import mission.run  # noqa: E402
 from mission.run import RunOptions, planner_settings, run_scenario  # noqa: E402
 from mission.scenario import flight_time_table, load_scenario  # noqa: E402
 from planner import Problem, solve  # noqa: E402
@@ -111,8 +112,23 @@ def big_run(tmp: Path, args: argparse.Namespace) -> None:
     scenario = big_scenario(tmp / "big.toml", args.vehicles, args.targets)
     if args.lose_at is not None:
         lose_busiest(scenario, args.lose_at)
+    # Every planner.solve of the run timed (mission.run calls it by that name): the initial plan and each replan's
+    # solve alone, apart from the tables, the timing on the routes' headings and the uploads around them.
+    solves: list[tuple[float, object, bool]] = []
+
+    def timed_solve(problem, settings=None, progress=None, start=None):
+        began = time.perf_counter()
+        plan = solve(problem, settings, progress, start)
+        solves.append((time.perf_counter() - began, plan, start is not None))
+        return plan
+
+    mission.run.solve = timed_solve
     t0 = time.perf_counter()
-    result = run_scenario(scenario, RunOptions(out_path=tmp / "big.mcap", speedup=args.speedup, progress=False, table_cache=False))
+    try:
+        result = run_scenario(scenario, RunOptions(out_path=tmp / "big.mcap", speedup=args.speedup, progress=False,
+                                                   table_cache=False))
+    finally:
+        mission.run.solve = solve
     wall = time.perf_counter() - t0
     s = result.report["summary"]
     flight = result.timings_s.get("flight", float("nan"))
@@ -122,6 +138,9 @@ def big_run(tmp: Path, args: argparse.Namespace) -> None:
                  "replan_upload"):
         if part in result.timings_s or not part.startswith("replan"):
             print(f"  {part:13s} {result.timings_s.get(part, 0.0):7.1f} s")
+    for k, (seconds, plan, started) in enumerate(solves):
+        print(f"  solve {k} ({'replan, from the surviving plan' if started else 'initial' if k == 0 else 'replan'}): "
+              f"{seconds:.2f} s, {plan.status.value}, J = {plan.objective:.6g}, proven gap {plan.solver.gap:.2%}")
     print(f"  flight phase real-time factor: {result.mission_s / flight:.1f}x (mission {result.mission_s:.0f} s in "
           f"{flight:.1f} s, to the last vehicle in the sink; last task at {s.get('makespan_executed_s') or 0:.0f} s); "
           f"replans {result.replans}")

@@ -142,8 +142,10 @@ class Timing:
         out = None
         if off is not None:
             lo, hi, mean = (off[:, r].tolist() for r in (self.lo, self.hi, self.mean))
+            # (the latest verification's MEAN offset: max(m + d) over them is max(m) + d, rounding being monotone)
+            last_verify = max((m for m, (_, k) in zip(mean, visits) if k == V), default=None)
             out = (lo, hi, mean, float(off[:, self.mean].sum()) if len(off) else 0.0,
-                   hi[-1] if len(off) else 0.0, mean[-1] if len(off) else 0.0)
+                   hi[-1] if len(off) else 0.0, mean[-1] if len(off) else 0.0, last_verify)
         if len(self._summaries) > 200_000:
             self._summaries.clear()
         self._summaries[key] = out
@@ -199,16 +201,15 @@ class Timing:
         tf = 0.0
         total = 0.0
         flight = 0.0
-        for v, (_, _, mean, sum_mean, last_hi, last_mean) in enumerate(sums):
+        for v, (_, _, mean, sum_mean, last_hi, last_mean, last_verify) in enumerate(sums):
             if not mean:
                 continue
             if last_hi + d[v] > self.endurance[v] + 1e-9 * (1.0 + abs(self.endurance[v])):
                 return None
             total += sum_mean + len(mean) * d[v]
             flight += last_mean
-            for q, (j, k) in enumerate(routes[v]):
-                if k == V:
-                    tf = max(tf, mean[q] + d[v])
+            if last_verify is not None:
+                tf = max(tf, last_verify + d[v])
         makespan_obj = tf + self.c * total
         missing = self.n_planned - len(where)
         cost = (flight + 1e-6 * makespan_obj) if self.flight_time else makespan_obj
