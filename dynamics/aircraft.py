@@ -43,151 +43,29 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import hashlib
-import json
 import logging
 import math
-import os
-import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
+from dynamics.aircraft_data import (CACHE_FILE_NAME, DATA_FORMAT, DATA_PATH, Aircraft, Performance, cache_dir, read_data,
+                                    write_data)
+from dynamics.autopilots import (AirspeedPoint, AutopilotEntry, autopilot_entries, autopilot_entry, autopilot_names,
+                                 autopilot_section, write_autopilot_entry)
 from dynamics.errors import DynamicsInputError
-from dynamics.fdm import JSBSIM_VERSION, Atmosphere, Fdm, Turbulence
-from dynamics.geodesy import GeoPoint, direct
-from dynamics.guidance import LAWS_VERSION as GUIDANCE_LAWS_VERSION
-from dynamics.guidance import GuidanceSpec, Pilot, Turn
+from dynamics.fdm import JSBSIM_VERSION, Atmosphere, Turbulence
+from dynamics.geodesy import direct
+from dynamics.guidance import Pilot, Turn
 
 log = logging.getLogger(__name__)
 
-DATA_PATH = Path(__file__).with_name("aircraft_data.json")
-DATA_FORMAT = 2  # 2: the mean airspeed made good in turbulence
-CACHE_FILE_NAME = "aircraft_data.json"
-
-# Where characterisation flies: mid-latitudes, sea-level ground; altitude is the aircraft's cruise.
-_CHARACTERISATION_LAT_DEG = 47.0
 TURBULENCE_SEEDS = (1, 2, 3)  # JSBSim turbulence seeds of the turbulence characterisation
-_CHARACTERISATION_LON_DEG = 8.0
 
-
-@dataclass(frozen=True)
-class Aircraft:
-    """A registered aircraft: the JSBSim model, its operating point and the guidance that flies it.
-
-    cruise_alt_m (MSL) and cruise_tas_m_s (true airspeed) are where it is trimmed and characterised;
-    bank_limit_deg bounds every turn; loiter_radius_m is its standard loiter (wide enough to be
-    held in 10 m/s of wind within the bank limit); gear_up: retract the gear before trimming;
-    min_tas_m_s / max_tas_m_s: the true-airspeed envelope the guidance accepts (about 1.3-1.45x the
-    clean stall, and below what full power reaches level). JSBSim trims these aircraft at their
-    cruise airspeed from near sea level to about 2000 m (J3Cub), 2600 m (c172p), 3000 m+ (t6texan2),
-    4000 m+ (aerosonde, x8: electric, no fuel). For the small UAVs, whose models give no stall, the
-    envelope keeps the elevator within its range and the alpha of the linear aerodynamics (about 10 deg).
-    """
-
-    name: str
-    model: str
-    description: str
-    cruise_alt_m: float
-    cruise_tas_m_s: float
-    bank_limit_deg: float
-    loiter_radius_m: float
-    climb_rate_m_s: float
-    sink_rate_m_s: float
-    gear_up: bool = False
-    min_tas_m_s: float = 0.0
-    max_tas_m_s: float = math.inf
-    source: str = "JSBSim"  # what flies it: "JSBSim", or the autopilot an entry was measured on
-
-    @property
-    def guidance(self) -> GuidanceSpec:
-        """The GuidanceSpec of this aircraft (bank limit, climb/sink rates, airspeed envelope, default gains)."""
-        return GuidanceSpec(
-            bank_limit_deg=self.bank_limit_deg,
-            climb_rate_m_s=self.climb_rate_m_s,
-            sink_rate_m_s=self.sink_rate_m_s,
-            min_airspeed_m_s=self.min_tas_m_s,
-            max_airspeed_m_s=self.max_tas_m_s,
-        )
-
-    def digest(self) -> str:
-        """A short digest of what the characterisation depends on: the operating point, the guidance
-        spec (the airspeed envelope is left out: characterisation flies inside it) and the version of
-        the guidance's laws."""
-        envelope = {"min_tas_m_s", "max_tas_m_s", "min_airspeed_m_s", "max_airspeed_m_s"}
-        own = {k: v for k, v in dataclasses.asdict(self).items() if k not in envelope | {"source"}}
-        spec = {k: v for k, v in dataclasses.asdict(self.guidance).items() if k not in envelope}
-        blob = json.dumps([own, spec, GUIDANCE_LAWS_VERSION], sort_keys=True)
-        return hashlib.sha256(blob.encode()).hexdigest()[:16]
-
-    def start_fdm(self, position: GeoPoint | None = None, heading_deg: float = 0.0, dt_s: float | None = None) -> Fdm:
-        """A new Fdm of this aircraft trimmed at `position` (default: the characterisation point at
-        cruise altitude), `heading_deg`, cruise TAS, gear as the operating point says."""
-        fdm = Fdm(self.model) if dt_s is None else Fdm(self.model, dt_s=dt_s)
-        pos = position or GeoPoint(_CHARACTERISATION_LAT_DEG, _CHARACTERISATION_LON_DEG, self.cruise_alt_m)
-        fdm.start_trimmed(pos, heading_deg, self.cruise_tas_m_s, gear_up=self.gear_up)
-        return fdm
-
-
-@dataclass(frozen=True)
-class Performance:
-    """Performance of an aircraft at its operating point, characterised from JSBSim runs (calm air).
-
-    cruise_tas_m_s: mean true airspeed held at cruise power; cruise_throttle_norm: that power;
-    turn_radius_m / turn_rate_deg_s: steady level turn at the bank limit and cruise TAS;
-    loiter_period_s: one 360 deg loiter at the loiter radius; climb_rate_m_s / sink_rate_m_s:
-    realised vertical speeds of the guidance's altitude changes; max_climb_rate_m_s: at full
-    energy demand and cruise airspeed; fuel_flow_kg_s at cruise, fuel_kg on board (full tanks),
-    endurance_s = fuel_kg / fuel_flow_kg_s (0 if the model has no fuel flow);
-    light_turbulence_tas_m_s / moderate_turbulence_tas_m_s: the mean TAS made good at the cruise
-    command in that turbulence; characterisation_wall_s: how long the characterisation took.
-    """
-
-    aircraft: str
-    jsbsim_version: str
-    digest: str
-    cruise_alt_m: float
-    cruise_tas_m_s: float
-    cruise_throttle_norm: float
-    turn_radius_m: float
-    turn_rate_deg_s: float
-    bank_limit_deg: float
-    loiter_radius_m: float
-    loiter_period_s: float
-    climb_rate_m_s: float
-    sink_rate_m_s: float
-    max_climb_rate_m_s: float
-    fuel_flow_kg_s: float
-    fuel_kg: float
-    endurance_s: float
-    light_turbulence_tas_m_s: float
-    moderate_turbulence_tas_m_s: float
-    characterisation_wall_s: float
-
-    def turbulence_tas_m_s(self, turbulence: Turbulence | str) -> float:
-        """The mean TAS made good at the cruise command in `turbulence` (the cruise TAS in calm air)."""
-        level = Turbulence.parse(turbulence)
-        if level is Turbulence.LIGHT:
-            return self.light_turbulence_tas_m_s
-        if level is Turbulence.MODERATE:
-            return self.moderate_turbulence_tas_m_s
-        return self.cruise_tas_m_s
-
-    def to_json(self) -> dict:
-        """A JSON-ready dict (floats to 9 significant digits: stable diffs, far below the measurement's noise)."""
-        out = {}
-        for k, v in dataclasses.asdict(self).items():
-            out[k] = float(f"{v:.9g}") if isinstance(v, float) else v
-        return out
-
-    @classmethod
-    def from_json(cls, data: dict) -> Performance:
-        """Build from `to_json` output; DynamicsInputError names a missing field."""
-        names = [f.name for f in dataclasses.fields(cls)]
-        missing = [n for n in names if n not in data]
-        if missing:
-            raise DynamicsInputError(f"aircraft performance data: missing fields {missing}")
-        return cls(**{n: data[n] for n in names})
+__all__ = [
+    "CACHE_FILE_NAME", "DATA_FORMAT", "DATA_PATH", "TURBULENCE_SEEDS", "Aircraft", "AirspeedPoint", "AutopilotEntry",
+    "Performance", "aircraft_names", "autopilot_entry", "autopilot_names", "cache_dir", "characterise", "get_aircraft",
+    "jsbsim_aircraft", "performance", "registry", "write_autopilot_entry", "write_committed_data",
+]
 
 
 _REGISTRY: dict[str, Aircraft] = {
@@ -269,11 +147,6 @@ def aircraft_names() -> list[str]:
     return sorted(_REGISTRY, key=str.lower)
 
 
-def autopilot_names() -> list[str]:
-    """Names of the autopilot-measured entries (committed data and user cache), sorted case-insensitively."""
-    return sorted(_autopilot_entries(), key=str.lower)
-
-
 def registry() -> dict[str, Aircraft]:
     """A copy of the registry, name -> Aircraft."""
     return dict(_REGISTRY)
@@ -285,7 +158,7 @@ def get_aircraft(name: str) -> Aircraft:
         return _REGISTRY[name]
     except (KeyError, TypeError):
         pass
-    entry = _autopilot_entries().get(name) if isinstance(name, str) else None
+    entry = autopilot_entries().get(name) if isinstance(name, str) else None
     if entry is not None:
         return entry.aircraft
     # the list names the JSBSim aircraft (`avops aircraft` lists the autopilot entries too); suggestions come from both
@@ -305,82 +178,6 @@ def jsbsim_aircraft(name: str) -> Aircraft:
             f"aircraft {ac.name}: measured on {ac.source}, not a JSBSim aircraft: it has flight times (avops times "
             f"--method model) but nothing to simulate; fly it on its autopilot, or pick one of {', '.join(aircraft_names())}")
     return ac
-
-
-@dataclass(frozen=True)
-class AirspeedPoint:
-    """One commanded airspeed of an autopilot characterisation: what it flew level (calm air) and turned at."""
-
-    command_m_s: float
-    tas_m_s: float
-    turn_rate_deg_s: float
-    turn_radius_m: float
-    turn_entry_lag_s: float
-
-
-@dataclass(frozen=True)
-class AutopilotEntry:
-    """A registry entry measured on an autopilot: the Aircraft and Performance the flight-time model reads, the
-    turn-entry lag, the airspeeds flown, and the autopilot parameters (name, value) it was measured with."""
-
-    aircraft: Aircraft
-    performance: Performance
-    turn_entry_lag_s: float
-    airspeeds: tuple[AirspeedPoint, ...]
-    params: tuple[tuple[str, float], ...]
-
-    def to_json(self) -> dict:
-        ac = {k: float(f"{v:.9g}") if isinstance(v, float) else v for k, v in dataclasses.asdict(self.aircraft).items()}
-        return {"aircraft": ac, "performance": self.performance.to_json(), "turn_entry_lag_s": round(self.turn_entry_lag_s, 3),
-                "airspeeds": [{k: round(v, 4) for k, v in dataclasses.asdict(a).items()} for a in self.airspeeds],
-                "params": dict(self.params)}
-
-    @classmethod
-    def from_json(cls, data: dict) -> AutopilotEntry:
-        try:
-            return cls(Aircraft(**data["aircraft"]), Performance.from_json(data["performance"]), float(data["turn_entry_lag_s"]),
-                       tuple(AirspeedPoint(**a) for a in data["airspeeds"]),
-                       tuple((str(k), float(v)) for k, v in data["params"].items()))
-        except (KeyError, TypeError) as exc:
-            raise DynamicsInputError(f"autopilot aircraft entry: expected aircraft, performance, turn_entry_lag_s, airspeeds "
-                                     f"and params, found {sorted(data) if isinstance(data, dict) else data!r} ({exc})") from exc
-
-
-_AUTOPILOT_MEMO: dict[str, AutopilotEntry] | None = None
-
-
-def _read_autopilot(path: Path) -> dict[str, AutopilotEntry]:
-    try:
-        data = json.loads(path.read_text())
-    except (FileNotFoundError, json.JSONDecodeError):  # a broken file is reported by _read_data when read for figures
-        return {}
-    section = data.get("autopilot", {}) if isinstance(data, dict) else {}
-    return {name: AutopilotEntry.from_json(rec) for name, rec in section.items()}
-
-
-def _autopilot_entries() -> dict[str, AutopilotEntry]:
-    """The autopilot entries: the user cache's, overridden by the committed data's (memoised per process)."""
-    global _AUTOPILOT_MEMO
-    if _AUTOPILOT_MEMO is None:
-        _AUTOPILOT_MEMO = {**_read_autopilot(cache_dir() / CACHE_FILE_NAME), **_read_autopilot(DATA_PATH)}
-    return _AUTOPILOT_MEMO
-
-
-def autopilot_entry(name: str) -> AutopilotEntry | None:
-    """The autopilot entry `name`, None for a JSBSim aircraft (or an unknown name)."""
-    return _autopilot_entries().get(name)
-
-
-def write_autopilot_entry(entry: AutopilotEntry, path: Path | None = None) -> Path:
-    """Merge `entry` into the "autopilot" section of a data file (default: the user cache's, where avops finds it)."""
-    global _AUTOPILOT_MEMO
-    path = path or cache_dir() / CACHE_FILE_NAME
-    section = {name: e.to_json() for name, e in _read_autopilot(path).items()}
-    section[entry.aircraft.name] = entry.to_json()
-    _write_data(path, _read_data(path), autopilot=section)
-    _AUTOPILOT_MEMO = None
-    _MEMO.pop(entry.aircraft.name, None)
-    return path
 
 
 # -- characterisation --------------------------------------------------------------------------------
@@ -513,56 +310,8 @@ def characterise(name: str) -> Performance:
 # -- data file and cache -----------------------------------------------------------------------------
 
 
-def cache_dir() -> Path:
-    """The user cache directory of avops ($AVOPS_CACHE_DIR, $XDG_CACHE_HOME/avops or ~/.cache/avops)."""
-    env = os.environ.get("AVOPS_CACHE_DIR")
-    if env:
-        return Path(env)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "avops"
-
-
-def _read_data(path: Path) -> dict:
-    """The {version: {aircraft: record}} map in a data file, {} if the file is absent."""
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        return {}
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise DynamicsInputError(f"{path}: expected aircraft performance JSON, found invalid JSON ({exc})") from exc
-    if isinstance(data, dict) and isinstance(data.get("format"), int) and data["format"] < DATA_FORMAT:
-        log.info("%s: performance data of format %s, older than %s: characterised again", path, data["format"], DATA_FORMAT)
-        return {}
-    if not isinstance(data, dict) or data.get("format") != DATA_FORMAT or not isinstance(data.get("performance"), dict):
-        raise DynamicsInputError(f"{path}: expected {{'format': {DATA_FORMAT}, 'performance': {{...}}}}")
-    return data["performance"]
-
-
-def _write_data(path: Path, performance_map: dict, autopilot: dict | None = None) -> None:
-    """Write the map atomically (temp file + rename), keys sorted for stable diffs; the file's autopilot entries are
-    kept unless `autopilot` replaces them."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if autopilot is None:
-        autopilot = {name: e.to_json() for name, e in _read_autopilot(path).items()}
-    payload = {
-        "format": DATA_FORMAT,
-        "about": "Aircraft performance characterised from JSBSim runs by dynamics.aircraft.characterise; "
-        "keyed by JSBSim version then aircraft. Regenerate: avops aircraft --characterise",
-        "performance": performance_map,
-    }
-    if autopilot:
-        payload["autopilot"] = autopilot
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(payload, fh, indent=2, sort_keys=True)
-        fh.write("\n")
-    os.replace(tmp, path)
-
-
 def _lookup(path: Path, ac: Aircraft) -> Performance | None:
-    rec = _read_data(path).get(JSBSIM_VERSION, {}).get(ac.name)
+    rec = read_data(path).get(JSBSIM_VERSION, {}).get(ac.name)
     if rec is None:
         return None
     perf = Performance.from_json(rec)
@@ -579,12 +328,12 @@ def performance(name: str) -> Performance:
     """The characterised Performance of aircraft `name` for this JSBSim version: committed data,
     else the user cache, else characterised now and cached on disk."""
     ac = get_aircraft(name)
+    entry = autopilot_entry(ac.name)
+    if entry is not None:  # first: an entry written in this process (write_autopilot_entry) outranks the memo
+        return entry.performance
     memo = _MEMO.get(ac.name)
     if memo is not None:
         return memo
-    entry = autopilot_entry(ac.name)
-    if entry is not None:
-        return entry.performance
     perf = _lookup(DATA_PATH, ac)
     if perf is None:
         cache = cache_dir() / CACHE_FILE_NAME
@@ -592,10 +341,10 @@ def performance(name: str) -> Performance:
         if perf is None:
             log.warning("no performance data for %s on JSBSim %s: characterising (cached in %s)", ac.name, JSBSIM_VERSION, cache)
             perf = characterise(ac.name)
-            data = _read_data(cache)
+            data = read_data(cache)
             data.setdefault(JSBSIM_VERSION, {})[ac.name] = perf.to_json()
             try:
-                _write_data(cache, data)
+                write_data(cache, data, autopilot_section(cache))
             except OSError as exc:  # a read-only home still gets its figures, only not cached
                 log.warning("could not cache performance of %s in %s: %s", ac.name, cache, exc)
     _MEMO[ac.name] = perf
@@ -604,9 +353,9 @@ def performance(name: str) -> Performance:
 
 def write_committed_data(performances: list[Performance], path: Path = DATA_PATH) -> Path:
     """Merge `performances` into the committed data file (what `avops aircraft --characterise` does)."""
-    data = _read_data(path)
+    data = read_data(path)
     for perf in performances:
         data.setdefault(perf.jsbsim_version, {})[perf.aircraft] = perf.to_json()
         _MEMO.pop(perf.aircraft, None)
-    _write_data(path, data)
+    write_data(path, data, autopilot_section(path))
     return path

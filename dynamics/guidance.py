@@ -59,31 +59,23 @@ import math
 from dataclasses import dataclass
 from typing import Callable
 
+from dynamics.control import GuidanceSpec, InnerLoops
 from dynamics.errors import DynamicsError, DynamicsInputError
 from dynamics.fdm import GRAVITY_M_S2, Fdm
 from dynamics.geodesy import GeoPoint, LocalFrame
 
 log = logging.getLogger(__name__)
 
-#: Version of the laws below: part of every digest of characterised or calibrated figures flown with them
-#: (dynamics.aircraft.Aircraft.digest), so a change of what the guidance does never reuses stale figures.
+#: Version of the laws below and of dynamics.control's inner loops: part of every digest of characterised or
+#: calibrated figures flown with them (dynamics.aircraft.Aircraft.digest), so a change of what the guidance does
+#: never reuses stale figures.
 #: 2: height first when the throttle is saturated (the airspeed absorbs the surplus or deficit of energy).
 #: 3: the aircraft follows an altitude reference profile and makes up height lost to turbulence.
 LAWS_VERSION = 3
 
 _TWO_PI = 2.0 * math.pi
 _HALF_PI = 0.5 * math.pi
-_WIND_FILTER_S = 5.0  # time constant of the wind estimate
-_ACCEL_FILTER_S = 0.3  # time constant of the airspeed-rate estimate
-_TAS_FILTER_K1 = 0.4  # complementary filter gains: natural frequency 0.2 rad/s, damping 1
-_TAS_FILTER_K2 = 0.04
 _FIX_PERIOD_S = 2.0  # exact geodesic position fix this often; dead reckoning in between
-_PRIORITY_CLIMB_M_S = 0.5  # a saturated throttle against a climb/sink demand beyond this is not an energy surplus/deficit
-_SPEED_BAND = 0.1  # fraction of the airspeed command over which speed takes over from height near the envelope's edge
-_OPEN_ENVELOPE = 0.25  # without an envelope in the spec, airspeed may deviate this fraction of the command for height
-_SPEED_WEIGHT_FILTER_S = 1.0  # time constant of the speed weight
-_CATCH_UP = 2.0  # height lost off the altitude profile is made up at up to this times the climb/sink rate
-_ROLL_INTEGRATE_RAD = math.radians(5.0)  # crossover of the airspeed complementary filter
 
 
 class GuidanceTimeout(DynamicsError):
@@ -115,60 +107,6 @@ class Mode(enum.Enum):
     HEADING = "heading"
     LEG = "leg"
     LOITER = "loiter"
-
-
-@dataclass(frozen=True)
-class GuidanceSpec:
-    """Limits and gains of the guidance for one aircraft (angles in degrees, rates SI).
-
-    bank_limit_deg: largest bank the guidance commands; climb_rate_m_s / sink_rate_m_s: the climb
-    and descent rates demanded for altitude changes (kept inside what the aircraft can do at its
-    cruise airspeed, so altitude changes fly at these constant rates); rate_hz: guidance rate.
-    min_airspeed_m_s / max_airspeed_m_s: the true-airspeed envelope airspeed commands are clamped
-    into (with the throttle saturated in level flight pitch holds height, so an airspeed below the
-    stall must be refused here). The remaining fields are loop gains with defaults for light aircraft.
-    """
-
-    bank_limit_deg: float = 30.0
-    climb_rate_m_s: float = 2.5
-    sink_rate_m_s: float = 2.5
-    rate_hz: float = 10.0
-    min_airspeed_m_s: float = 0.0  # airspeed commands are clamped into [min, max] (true airspeed)
-    max_airspeed_m_s: float = math.inf
-    # lateral
-    course_gain_1_s: float = 0.5  # course error (rad) -> turn rate demand (rad/s)
-    path_time_s: float = 10.0  # time constant of cross-track convergence on a leg
-    path_approach_deg: float = 60.0  # approach angle to a leg from far away
-    orbit_gain: float = 2.5  # orbit vector-field gain (radial error / radius -> course offset)
-    roll_gain: float = 1.5  # aileron per rad of bank error
-    roll_rate_gain_s: float = 0.25  # aileron per rad/s of roll rate
-    bank_slew_deg_s: float = 20.0  # fastest change of the bank demand
-    roll_integral_1_s: float = 0.5  # integral of bank error (trims out engine torque)
-    sideslip_gain: float = 2.0  # rudder per rad of sideslip
-    yaw_damper_gain_s: float = 0.0  # rudder per rad/s of (yaw rate - coordinated yaw rate)
-    # longitudinal
-    alt_gain_1_s: float = 0.25  # altitude error (m) -> climb rate demand (m/s)
-    speed_gain_1_s: float = 0.25  # airspeed error (m/s) -> acceleration demand (m/s2)
-    accel_limit_m_s2: float = 1.0
-    throttle_gain: float = 3.0  # throttle per unit total-energy-rate error (dimensionless)
-    throttle_integral_1_s: float = 1.0
-    throttle_per_gamma: float = 4.0  # feed-forward: throttle per rad of demanded flight-path angle
-    pitch_gain: float = 1.0  # pitch (rad) per unit energy-balance-rate error
-    pitch_integral_1_s: float = 0.3
-    pitch_att_gain: float = 2.5  # elevator per rad of pitch error
-    pitch_rate_gain_s: float = 0.6  # elevator per rad/s of pitch rate
-
-    def __post_init__(self) -> None:
-        for name in ("bank_limit_deg", "climb_rate_m_s", "sink_rate_m_s", "rate_hz"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0.0):
-                raise DynamicsInputError(f"{name}: expected a positive number, found {v!r}")
-        if not (0.0 <= self.min_airspeed_m_s < self.max_airspeed_m_s):
-            raise DynamicsInputError(
-                f"min_airspeed_m_s, max_airspeed_m_s: expected 0 <= min < max, found {self.min_airspeed_m_s!r}, {self.max_airspeed_m_s!r}"
-            )
-        if self.bank_limit_deg >= 75.0:
-            raise DynamicsInputError(f"bank_limit_deg: expected < 75 degrees, found {self.bank_limit_deg!r}")
 
 
 @dataclass(frozen=True)
@@ -217,22 +155,31 @@ def _wrap_pi(angle_rad: float) -> float:
     return (angle_rad + math.pi) % _TWO_PI - math.pi
 
 
-@dataclass(slots=True)
-class _Loops:
-    """Mutable controller memory (integrators, filters); private to Pilot."""
+def _leg_coords(u: tuple[float, float], east_m: float, north_m: float) -> tuple[float, float]:
+    """(along, cross) of a point on a leg of unit direction `u` (east, north) from its start; cross right positive."""
+    ue, un = u
+    return east_m * ue + north_m * un, east_m * un - north_m * ue
 
-    throttle_i: float = 0.0
-    aileron_i: float = 0.0
-    bank_cmd_rad: float = 0.0
-    throttle_saturation: int = 0  # +1 full power, -1 idle, 0 in range (last update)
-    speed_weight: float = 1.0  # TECS speed weight: 0 pitch holds height, 1 balance, 2 pitch holds airspeed
-    pitch_i: float = 0.0
-    tas_f_m_s: float = math.nan  # filtered true airspeed
-    accel_m_s2: float = 0.0  # airspeed rate estimate
-    accel_bias_m_s2: float = 0.0  # learnt bias of the projected inertial acceleration
-    wind_n_m_s: float = 0.0  # wind estimate (ground velocity - air velocity)
-    wind_e_m_s: float = 0.0
-    hdot_prev_m_s: float = 0.0
+
+def _leg_course_error(leg_course_rad: float, chi_inf_rad: float, path_time_s: float, gs: float, cross: float,
+                      course: float) -> float:
+    """The course error (rad) of the leg-following vector field at `cross` metres right of the leg."""
+    k_path = 1.0 / (path_time_s * max(gs, 1.0) * chi_inf_rad * (2.0 / math.pi))
+    chi_cmd = leg_course_rad - chi_inf_rad * (2.0 / math.pi) * math.atan(k_path * cross)
+    return _wrap_pi(chi_cmd - course)
+
+
+def _orbit_command(az: float, d: float, radius: float, lam: int, orbit_gain: float, gs: float,
+                   course: float) -> tuple[float, float]:
+    """(course error, bank feed-forward) in rad of the orbit vector field, `d` from the centre at azimuth `az`,
+    circling `radius` in direction `lam` (+1 clockwise)."""
+    chi_cmd = az + lam * (_HALF_PI + math.atan(orbit_gain * (d - radius) / radius))
+    err = _wrap_pi(chi_cmd - course)
+    bank_ff = 0.0
+    if abs(d - radius) < 0.5 * radius:
+        # Bank that keeps the ground track on the circle at the current ground speed.
+        bank_ff = lam * math.atan(gs * gs / (GRAVITY_M_S2 * radius))
+    return err, bank_ff
 
 
 class Pilot:
@@ -251,14 +198,10 @@ class Pilot:
         self._dt_update_s = self._steps_per_update * fdm.dt_s
         self._fix_every = max(1, round(_FIX_PERIOD_S / self._dt_update_s))  # exact geodesic fixes
         self._bank_limit_rad = math.radians(spec.bank_limit_deg)
-        self._loops = _Loops()
         # Trim values, taken as the references of the loops.
         s = fdm.guidance_sample()
-        self._loops.bank_cmd_rad = s[6]
-        self._throttle_trim = fdm.throttle_norm
-        self._pitch_trim_rad = s[7]
+        self._loops = InnerLoops(spec, self._dt_update_s, s[6], s[7], fdm.throttle_norm, s[1])
         self._alt_cmd_m = s[1]
-        self._alt_ref_m = s[1]  # the altitude profile the aircraft follows toward the command
         self._airspeed_cmd_m_s = s[3]
         self._heading_cmd_rad = s[12]
         self._mode = Mode.HEADING
@@ -343,7 +286,7 @@ class Pilot:
         self._leg_done = False
         self._event_time_s = math.nan
         self._fix()
-        self._along_m, self._cross_m = self._leg_coords(self._east_m, self._north_m)
+        self._along_m, self._cross_m = _leg_coords(self._leg_u, self._east_m, self._north_m)
 
     def loiter(
         self,
@@ -475,10 +418,6 @@ class Pilot:
         fdm = self.fdm
         self._east_m, self._north_m = self._frame.to_enu_deg(fdm.lat_deg, fdm.lon_deg)
 
-    def _leg_coords(self, east_m: float, north_m: float) -> tuple[float, float]:
-        ue, un = self._leg_u
-        return east_m * ue + north_m * un, east_m * un - north_m * ue  # along, cross (right positive)
-
     def _period(self) -> None:
         """Hold the controls for one guidance period, then run one guidance update."""
         self.fdm.step(self._steps_per_update)
@@ -495,32 +434,7 @@ class Pilot:
         else:
             self._east_m += 0.5 * (ve + self._ve_prev) * dt
             self._north_m += 0.5 * (vn + self._vn_prev) * dt
-        # Airspeed rate from the inertial acceleration along the air-relative velocity (gusts move
-        # the measured airspeed by metres per second in a fraction of a second; the aircraft's
-        # inertia does not), with the wind estimated as ground velocity minus air velocity.
-        loops = self._loops
-        if math.isnan(loops.tas_f_m_s):
-            loops.tas_f_m_s = tas
-            loops.wind_n_m_s = vn - tas * math.cos(psi)
-            loops.wind_e_m_s = ve - tas * math.sin(psi)
-            loops.hdot_prev_m_s = hdot
-        loops.wind_n_m_s += (vn - tas * math.cos(psi) - loops.wind_n_m_s) * (dt / _WIND_FILTER_S)
-        loops.wind_e_m_s += (ve - tas * math.sin(psi) - loops.wind_e_m_s) * (dt / _WIND_FILTER_S)
-        # Project the mean acceleration of the period on the mid-period air velocity.
-        un = 0.5 * (vn + self._vn_prev) - loops.wind_n_m_s
-        ue = 0.5 * (ve + self._ve_prev) - loops.wind_e_m_s
-        ud = 0.5 * (hdot + loops.hdot_prev_m_s)
-        norm = math.sqrt(un * un + ue * ue + ud * ud) or 1.0
-        a_along = ((vn - self._vn_prev) * un + (ve - self._ve_prev) * ue + (hdot - loops.hdot_prev_m_s) * ud) / (dt * norm)
-        loops.hdot_prev_m_s = hdot
-        # Second-order complementary filter: integrated acceleration at high frequency, measured TAS
-        # at low frequency, and an integrator that learns the bias of the projected acceleration (a
-        # steady turn leaks some centripetal acceleration into it).
-        tas_err = tas - loops.tas_f_m_s
-        loops.accel_bias_m_s2 -= _TAS_FILTER_K2 * tas_err * dt
-        accel = a_along - loops.accel_bias_m_s2
-        loops.tas_f_m_s += (accel + _TAS_FILTER_K1 * tas_err) * dt
-        loops.accel_m_s2 += (accel - loops.accel_m_s2) * min(1.0, dt / _ACCEL_FILTER_S)
+        self._loops.estimate(tas, vn, ve, hdot, psi, self._vn_prev, self._ve_prev)
         self._vn_prev = vn
         self._ve_prev = ve
         east, north = self._east_m, self._north_m
@@ -532,7 +446,7 @@ class Pilot:
         bank_ff = 0.0
         if mode is Mode.LEG:
             along_prev = self._along_m
-            along, cross = self._leg_coords(east, north)
+            along, cross = _leg_coords(self._leg_u, east, north)
             self._along_m, self._cross_m = along, cross
             if not self._leg_done and along >= self._leg_length_m:
                 self._leg_done = True
@@ -540,10 +454,7 @@ class Pilot:
                 frac = (self._leg_length_m - along_prev) / span if span > 0.0 else 1.0
                 frac = min(1.0, max(0.0, frac))
                 self._event_time_s = time_s - (1.0 - frac) * dt
-            chi_inf = self._chi_inf_rad
-            k_path = 1.0 / (spec.path_time_s * max(gs, 1.0) * chi_inf * (2.0 / math.pi))
-            chi_cmd = self._leg_course_rad - chi_inf * (2.0 / math.pi) * math.atan(k_path * cross)
-            err = _wrap_pi(chi_cmd - course)
+            err = _leg_course_error(self._leg_course_rad, self._chi_inf_rad, spec.path_time_s, gs, cross, course)
         elif mode is Mode.LOITER:
             d = math.hypot(east, north)
             lam = self._turn
@@ -558,97 +469,12 @@ class Pilot:
                 # Captured: on the circle and flying along it (course within 30 deg of the tangent).
                 tangent = az + lam * _HALF_PI
                 self._captured = abs(_wrap_pi(tangent - course)) <= math.radians(30.0)
-            chi_cmd = az + lam * (_HALF_PI + math.atan(spec.orbit_gain * (d - radius) / radius))
-            err = _wrap_pi(chi_cmd - course)
-            if abs(d - radius) < 0.5 * radius:
-                # Bank that keeps the ground track on the circle at the current ground speed.
-                bank_ff = lam * math.atan(gs * gs / (GRAVITY_M_S2 * radius))
+            err, bank_ff = _orbit_command(az, d, radius, lam, spec.orbit_gain, gs, course)
         else:
             err = _wrap_pi(self._heading_cmd_rad - psi)
-        turn_rate = spec.course_gain_1_s * err
-        bank_cmd = bank_ff + math.atan(max(gs, 1.0) * turn_rate / GRAVITY_M_S2)
-        lim = self._bank_limit_rad
-        bank_cmd = -lim if bank_cmd < -lim else lim if bank_cmd > lim else bank_cmd
-        # Slew-limit the bank demand: a step to the limit would overshoot it with fast-rolling aircraft.
-        step = spec.bank_slew_deg_s * (math.pi / 180.0) * dt
-        prev_cmd = loops.bank_cmd_rad
-        bank_cmd = prev_cmd - step if bank_cmd < prev_cmd - step else prev_cmd + step if bank_cmd > prev_cmd + step else bank_cmd
-        loops.bank_cmd_rad = bank_cmd
-        bank_err = bank_cmd - phi
-        if abs(bank_err) < _ROLL_INTEGRATE_RAD:  # integrate trim errors only, not roll-ins (overshoot)
-            loops.aileron_i += spec.roll_integral_1_s * spec.roll_gain * bank_err * dt
-        loops.aileron_i = -0.2 if loops.aileron_i < -0.2 else 0.2 if loops.aileron_i > 0.2 else loops.aileron_i
-        aileron = spec.roll_gain * bank_err - spec.roll_rate_gain_s * p + loops.aileron_i
-        r_coord = GRAVITY_M_S2 * math.tan(phi) / max(tas, 1.0)
-        rudder = -spec.sideslip_gain * beta - spec.yaw_damper_gain_s * (r - r_coord * math.cos(phi))
 
-        # ---- longitudinal: TECS-like ----
-        tas_f = loops.tas_f_m_s
-        v = max(tas, 1.0)
-        # The altitude reference approaches the command at the climb/sink rates (exponentially over the
-        # last metres); the aircraft follows the reference with its rate as feed-forward, and height lost
-        # to turbulence (an updraft in a descent, a downdraft in a climb) is made up at up to
-        # _CATCH_UP times those rates, so the profile, not just the rate demand, is kept.
-        ref_rate = spec.alt_gain_1_s * (self._alt_cmd_m - self._alt_ref_m)
-        ref_rate = -spec.sink_rate_m_s if ref_rate < -spec.sink_rate_m_s else spec.climb_rate_m_s if ref_rate > spec.climb_rate_m_s else ref_rate
-        self._alt_ref_m += ref_rate * dt
-        hdot_cmd = ref_rate + spec.alt_gain_1_s * (self._alt_ref_m - alt_m)
-        lo_rate, hi_rate = -_CATCH_UP * spec.sink_rate_m_s, _CATCH_UP * spec.climb_rate_m_s
-        hdot_cmd = lo_rate if hdot_cmd < lo_rate else hi_rate if hdot_cmd > hi_rate else hdot_cmd
-        acc_cmd = spec.speed_gain_1_s * (self._airspeed_cmd_m_s - tas_f)
-        al = spec.accel_limit_m_s2
-        acc_cmd = -al if acc_cmd < -al else al if acc_cmd > al else acc_cmd
-        gamma_cmd = hdot_cmd / v
-        gamma = hdot / v
-        g = GRAVITY_M_S2
-        gamma_err = gamma_cmd - gamma
-        accel_err = (acc_cmd - loops.accel_m_s2) / g
-        ste_err = gamma_err + accel_err
-        # Energy balance (TECS's speed weight w: pitch acts on w_h * climb error - w * speed error,
-        # w_h = 2 - w). Normally climb and speed weigh alike (w = 1). When the throttle is saturated
-        # the energy demand cannot be met and height comes first (w -> 0): a surplus on idle (an
-        # updraft, a descent steeper than idle glides) goes into airspeed, a deficit on full power
-        # (a downdraft, a climb beyond the engine) comes out of it, until the airspeed nears the
-        # envelope's edge, where speed takes over (w -> 2: no overspeed, no stall). The weight
-        # moves smoothly: a throttle flickering at its stop in turbulence must not jerk the pitch.
-        sat = loops.throttle_saturation
-        v_cmd = self._airspeed_cmd_m_s
-        band = max(1.0, _SPEED_BAND * v_cmd)
-        if sat < 0 and hdot_cmd < _PRIORITY_CLIMB_M_S:
-            hi = spec.max_airspeed_m_s if math.isfinite(spec.max_airspeed_m_s) else (1.0 + _OPEN_ENVELOPE) * v_cmd
-            w_target = 2.0 * min(1.0, max(0.0, (tas_f - (hi - band)) / band))
-        elif sat > 0 and hdot_cmd > -_PRIORITY_CLIMB_M_S:
-            lo = spec.min_airspeed_m_s if spec.min_airspeed_m_s > 0.0 else (1.0 - _OPEN_ENVELOPE) * v_cmd
-            w_target = 2.0 * min(1.0, max(0.0, (lo + band - tas_f) / band))
-        else:
-            w_target = 1.0
-        loops.speed_weight += (w_target - loops.speed_weight) * min(1.0, dt / _SPEED_WEIGHT_FILTER_S)
-        w = loops.speed_weight
-        seb_err = (2.0 - w) * gamma_err - w * accel_err
-        speed_priority = w > 1.0 and sat != 0
-        # Extra drag in a turn (load factor n = 1/cos(bank)) feeds forward into throttle and pitch.
-        turn_load = 1.0 / max(math.cos(phi), 0.3) - 1.0
-        thr_unclamped = (
-            self._throttle_trim
-            + spec.throttle_per_gamma * (gamma_cmd + acc_cmd / g)
-            + spec.throttle_gain * ste_err
-            + loops.throttle_i
-            + 0.5 * turn_load
-        )
-        # Anti-windup: integrate only while the throttle is not saturated in the error's direction.
-        if not ((thr_unclamped >= 1.0 and ste_err > 0.0) or (thr_unclamped <= 0.0 and ste_err < 0.0)):
-            loops.throttle_i += spec.throttle_integral_1_s * spec.throttle_gain * ste_err * dt
-        throttle = 0.0 if thr_unclamped < 0.0 else 1.0 if thr_unclamped > 1.0 else thr_unclamped
-        loops.throttle_saturation = 1 if thr_unclamped > 1.0 else -1 if thr_unclamped < 0.0 else 0
-        # Flight-path feed-forward, limited to the flight path being flown under speed priority
-        # (a climb the engine cannot power must not be asked of the pitch).
-        gamma_ff = gamma_cmd
-        if speed_priority:
-            gamma_ff = min(gamma_cmd, gamma) if sat > 0 else max(gamma_cmd, gamma)
-        pitch_cmd = self._pitch_trim_rad + gamma_ff + spec.pitch_gain * seb_err + loops.pitch_i
-        loops.pitch_i += spec.pitch_integral_1_s * spec.pitch_gain * seb_err * dt
-        pi_lim = math.radians(15.0)
-        loops.pitch_i = -pi_lim if loops.pitch_i < -pi_lim else pi_lim if loops.pitch_i > pi_lim else loops.pitch_i
-        # JSBSim: elevator +1 is nose down.
-        elevator = spec.pitch_att_gain * (theta - pitch_cmd) + spec.pitch_rate_gain_s * q
+        # ---- the inner loops (dynamics.control): bank, height and speed -> the controls ----
+        aileron, rudder = self._loops.roll(err, bank_ff, gs, self._bank_limit_rad, tas, phi, p, r, beta)
+        elevator, throttle = self._loops.pitch_and_throttle(self._alt_cmd_m, self._airspeed_cmd_m_s, alt_m, hdot, tas,
+                                                            phi, theta, q)
         self.fdm.apply_controls(aileron, elevator, rudder, throttle)

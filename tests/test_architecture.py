@@ -165,11 +165,12 @@ HEIGHT_KEYS = {"classify_agl_m", "attack_agl_m", "verify_agl_m", "altitude_step_
 GEOMETRY = "dynamics/task_geometry.py"
 # the scenario's TOML model declares the keys (the file edge); the generator draws scenario positions
 HEIGHT_KEY_EDGES = {GEOMETRY, "mission/scenario.py"}
-# the random and calibration legs (dynamics/legs.py, calibration.py) and the simulated approach to a leg's start
+# the flight geometry's in-flight queries (dynamics/in_flight.py: where to hold), the random and calibration legs
+# (dynamics/legs.py, calibration.py) and the simulated approach to a leg's start
 # (simulation.py) place their points; mission/characterise.py places the pattern it flies on an autopilot to measure
 # it: no task, no turnaround
-POINT_PLACERS = {GEOMETRY, "dynamics/geodesy.py", "dynamics/legs.py", "dynamics/simulation.py", "dynamics/calibration.py",
-                 "dynamics/aircraft.py", "mission/scenario_gen.py", "mission/characterise.py"}
+POINT_PLACERS = {GEOMETRY, "dynamics/in_flight.py", "dynamics/geodesy.py", "dynamics/legs.py", "dynamics/simulation.py",
+                 "dynamics/calibration.py", "dynamics/aircraft.py", "mission/scenario_gen.py", "mission/characterise.py"}
 
 
 def _rel(path: Path) -> str:
@@ -334,6 +335,10 @@ LOCAL_IMPORTS = {
     ("mission/commands/vehicle.py", "vehicle_command", "mission.vehicle"): _COMMAND,
     ("mission/run.py", "_dynamics_digest", "dynamics"): _LEAD,
     ("mission/run.py", "_start", "logs.live"): _LEAD,
+    ("dynamics/task_geometry.py", "__getattr__", "dynamics.in_flight"): (
+        "the in-flight queries' old names (time_to_point_s, straight_on, hold_*...), served lazily for the lead's "
+        "mission/executive.py and mission/run.py until they import dynamics.in_flight: dynamics.in_flight imports "
+        "task_geometry, so a top import would be a cycle"),
     ("planner/solve.py", "solve", "planner.baselines"): "a cycle: planner.baselines plans with solve's own steps "
                                                         "(make_instance, routes_plan, ...); it goes when those steps "
                                                         "leave solve.py",
@@ -363,7 +368,7 @@ def _local_imports() -> set[tuple[str, str, str]]:
 
 def test_own_modules_are_imported_at_the_top() -> None:
     """Package code imports avops' own modules at the top of the module; the function-local imports that remain
-    are exactly LOCAL_IMPORTS, each with its reason (55 at f037cea, before issue 15's imports moved; 22 now)."""
+    are exactly LOCAL_IMPORTS, each with its reason (55 at f037cea, before issue 15's imports moved; 23 now)."""
     found = _local_imports()
     assert sorted(found - set(LOCAL_IMPORTS)) == [], "import these at the top (or allowlist them with the reason)"
     assert sorted(set(LOCAL_IMPORTS) - found) == [], "gone: remove from LOCAL_IMPORTS"
@@ -377,15 +382,11 @@ _SPLIT = "to be split by issue 15 point 3"
 _SPLIT_DYNAMICS = ("to be split by issue 15 point 3 (by job); every change under dynamics/ invalidates the cached "
                    "flight-time tables, so it waits for the lead's benchmarks")
 OVERSIZED = {
-    "dynamics/aircraft.py": ("the JSBSim registry and the autopilots' measured entries (issue 16); " + _SPLIT_DYNAMICS
-                             + ": the autopilot entries to a module of their own"),
     "mission/executive.py": _SPLIT,
     "mission/executive.py:Executive": _SPLIT,
     "mission/items.py": _SPLIT,
     "mission/run.py": _SPLIT + " (mission-shaping physics, the display and the loop)",
     "mission/run.py:Run": _SPLIT,
-    "dynamics/guidance.py": _SPLIT_DYNAMICS,
-    "dynamics/guidance.py:Pilot": _SPLIT_DYNAMICS + " (issue 15 names Pilot)",
     "dynamics/fdm.py:Fdm": _SPLIT_DYNAMICS + " (the one jsbsim wrapper: trim, stepping, state, atmosphere)",
     "logs/recorder.py:Recorder": _SPLIT + " (issue 15 names the Recorder: channels, writer thread, run files)",
 }

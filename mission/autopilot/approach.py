@@ -8,7 +8,8 @@ from typing import TYPE_CHECKING
 from dynamics.errors import DynamicsError
 from dynamics.flight_time import leg_performance
 from dynamics.geodesy import GeoPoint
-from dynamics.task_geometry import LegPerformance, approach_turn
+from dynamics.in_flight import approach_turn
+from dynamics.task_geometry import LegPerformance
 from mission import link
 from mission.autopilot.geometry import bearing_deg, flat_distance_m
 from mission.autopilot.navigator import Nav, Phase
@@ -45,7 +46,7 @@ class Approach:
     def _turn_toward(self: SimVehicle, nav: Nav) -> None:
         """Waypoint approach: a bank-limited turn toward the point, then the straight line to it.
 
-        The turn goes the way the model's minimum-time path goes (`dynamics.task_geometry.approach_turn`,
+        The turn goes the way the model's minimum-time path goes (`dynamics.in_flight.approach_turn`,
         in the forecast wind): dynamics' flight times assume that path, so the legs flown here take the
         plan's times. Turning the short way instead would meet a point inside its turn circle, never
         pointed at. Should gusts or pacing widen the turn so that the point is not met after the model's
