@@ -23,6 +23,7 @@ from logs import topics
 from logs.errors import RecordError, RecorderClosedError
 from logs.files import open_locked
 from logs.mcap_writer import LIBRARY_IDENTIFIER, McapWriter
+from planner.plan import FleetPlan
 
 logger = logging.getLogger(__name__)
 
@@ -480,34 +481,10 @@ class Recorder:
         }
         self._queue_vehicle(entry, log_time_ns, message)
 
-    def plan(
-        self,
-        plan: Mapping[str, Any],
-        time_s: float,
-        reason: str,
-        *,
-        clock_s: float | None = None,
-        vehicle_names: list[str] | None = None,
-        target_names: list[str] | None = None,
-    ) -> int:
-        """Publish a plan (the planner's plan JSON) on /plan, attach it, and close the chunk.
-
-        `clock_s` is the mission time of the plan's time 0 (default: the plan's own `clock_s`,
-        else 0); `vehicle_names[k-1]` / `target_names[j-1]` name the plan's vehicle k / target j
-        (default uav<k>, t<j>). Returns the plan's revision: 0, then +1 per replan.
-        """
+    def plan(self, plan: FleetPlan, time_s: float, reason: str) -> int:
+        """Publish a fleet plan on /plan (its JSON, clock and names), attach its plan JSON, and close the chunk.
+        Returns the plan's revision: 0, then +1 per replan."""
         _check_time(time_s, topics.PLAN)
-        plan = dict(plan)
-        if clock_s is None:
-            clock_s = float(plan.get("clock_s", 0.0) or 0.0)
-        n_vehicles = max([int(x.get("vehicle", 0)) for x in plan.get("tasks", [])] + [int(r.get("vehicle", 0)) for r in plan.get("routes", [])] + [0])
-        n_targets = max([int(x.get("target", 0)) for x in plan.get("tasks", [])] + [0])
-        vehicle_names = list(vehicle_names) if vehicle_names is not None else [f"uav{k}" for k in range(1, n_vehicles + 1)]
-        target_names = list(target_names) if target_names is not None else [f"t{j}" for j in range(1, n_targets + 1)]
-        if len(vehicle_names) < n_vehicles:
-            raise RecordError(f"{topics.PLAN}: vehicle_names: expected a name for each of the plan's {n_vehicles} vehicles, found {len(vehicle_names)}")
-        if len(target_names) < n_targets:
-            raise RecordError(f"{topics.PLAN}: target_names: expected a name for each of the plan's {n_targets} targets, found {len(target_names)}")
         with self._lock:
             self._check_open()
             revision = self._plan_revision + 1
@@ -515,19 +492,18 @@ class Recorder:
             "time_s": time_s,
             "revision": revision,
             "reason": reason,
-            "clock_s": clock_s,
-            "vehicle_names": vehicle_names,
-            "target_names": target_names,
-            "plan": plan,
+            "clock_s": plan.clock_s,
+            "vehicle_names": list(plan.vehicle_names),
+            "target_names": list(plan.target_names),
+            "plan": plan.to_dict(),
         }
         self._structured(topics.PLAN, time_s, message, topics.PLAN)
         self._plan_revision = revision
         name = "plan.json" if revision == 0 else f"plan-r{revision}.json"
-        self.attach(name, encode_json(plan, name), "application/json", time_s=time_s)
-        makespan = plan.get("makespan")
+        self.attach(name, encode_json(message["plan"], name), "application/json", time_s=time_s)
         # what people read: 214.0305, not the sum's 214.03050000000002 (the plan attachment keeps every digit)
-        shown = f"{makespan:.7g} s" if isinstance(makespan, (int, float)) and not isinstance(makespan, bool) else str(makespan)
-        self.log(topics.LogLevel.INFO, f"plan r{revision} ({reason}): status {plan.get('status')}, makespan {shown}", time_s)
+        self.log(topics.LogLevel.INFO, f"plan r{revision} ({reason}): status {plan.plan.status.value}, makespan "
+                 f"{plan.plan.makespan:.7g} s", time_s)
         self.flush()  # a plan change closes the chunk: the plan must survive a crash right after it
         return revision
 
@@ -545,16 +521,10 @@ class Recorder:
             self._table_names.add(name)
         self.attach(name, encode_json(dict(table), name), "application/json", time_s=time_s)
 
-    def task(self, event: Mapping[str, Any]) -> None:
-        """Publish a task event on /tasks (avops.TaskEvent; validated against its schema).
-
-        Keys: time_s, event (start|done|hold|dropped), target, task, vehicle (names),
-        planned_time_s, planned_s [l, m, u], executed_s (mission seconds), precedence_ok,
-        separation_ok, optionally lat_deg/lon_deg/alt_m of the task point and a note.
-        """
-        time_s = event.get("time_s")
-        _check_time(time_s, topics.TASKS)  # type: ignore[arg-type]
-        self._structured(topics.TASKS, time_s, dict(event), topics.TASKS)  # type: ignore[arg-type]
+    def task(self, event: topics.TaskEvent) -> None:
+        """Publish a task event on /tasks (avops.TaskEvent, its JSON form validated against the schema)."""
+        _check_time(event.time_s, topics.TASKS)
+        self._structured(topics.TASKS, event.time_s, event.to_json(), topics.TASKS)
 
     def routes(self, geojson: Mapping[str, Any] | str, time_s: float = 0.0) -> None:
         """Publish planned tracks as foxglove.GeoJSON on /routes (see topics.routes_geojson)."""

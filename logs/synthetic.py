@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from logs import topics
+from planner.plan import FleetPlan, Plan
+from planner.vocabulary import Task
 
 _M_PER_DEG_LAT = 111_320.0
 _TASK_S = 0.5  # from a task's start event to its done event; the executive holds the start
@@ -57,7 +59,7 @@ class SyntheticRun:
     vehicles: tuple[str, ...]
     targets: dict[str, tuple[float, float]]
     table: dict[str, Any]
-    plan: dict[str, Any]
+    plan: FleetPlan
     routes: dict[str, Any]
     calls: tuple[Call, ...]
     expected: tuple[ExpectedTask, ...]
@@ -152,7 +154,7 @@ def make_run(
         plan_routes.append({"vehicle": vehicle_no[v], "visits": visits, "end": end})
     plan_tasks.sort(key=lambda x: (x["time"], x["target"]))
     makespan = max(x["time"] for x in plan_tasks)
-    plan = {
+    plan = FleetPlan(Plan.from_dict({
         "status": "optimal",
         "objective": round(makespan + 0.1 * sum(x["time"] for x in plan_tasks), 3),
         "makespan": makespan,
@@ -161,7 +163,7 @@ def make_run(
         "routes": plan_routes,
         "model": {"formulation": "paper", "binary": 0, "continuous": 0, "equality": 0, "inequality": 0},
         "solver": {"name": "cbc", "seconds": 0.05, "gap": 0.0},
-    }
+    }), tuple(vehicles), tuple(targets_xy))
     n_rows = n_targets + n_vehicles
     table = {
         "targets": n_targets,
@@ -215,7 +217,7 @@ def make_run(
     )
     calls: list[Call] = [
         Call(0.0, "table", (table,), {"time_s": 0.0}),
-        Call(0.0, "plan", (plan, 0.0, "initial"), {"vehicle_names": list(vehicles), "target_names": list(targets_xy)}),
+        Call(0.0, "plan", (plan, 0.0, "initial"), {}),
         Call(0.0, "routes", (geo,), {"time_s": 0.0}),
         Call(0.0, "log", ("info", f"synthetic run: {n_vehicles} vehicles, {n_targets} targets", 0.0)),
     ]
@@ -257,14 +259,12 @@ def make_run(
     for (target, task), t in executed.items():
         vehicle = next(v for v in vehicles if any(x[0] == target and x[1] == task for x in routes[v]))
         planned = next(x[2] for x in routes[vehicle] if x[0] == target and x[1] == task)
-        event = {
-            "target": target, "task": task, "vehicle": vehicle,
-            "planned_time_s": round(planned, 3), "planned_s": list(triangle(planned)),
-        }
+        event = dict(target=target, task=Task.from_label(task), vehicle=vehicle, planned_time_s=round(planned, 3),
+                     planned_s=tuple(triangle(planned)), precedence_ok=True, separation_ok=True)
         start_t = max(0.0, t - _TASK_S)
-        calls.append(Call(start_t, "task", ({**event, "time_s": start_t, "event": "start", "executed_s": None, "precedence_ok": True, "separation_ok": True},)))
+        calls.append(Call(start_t, "task", (topics.TaskEvent(start_t, topics.TaskEventKind.START, **event),)))
         lat, lon = targets_ll[target]
-        calls.append(Call(t, "task", ({**event, "time_s": t, "event": "done", "executed_s": t, "precedence_ok": True, "separation_ok": True, "lat_deg": lat, "lon_deg": lon},)))
+        calls.append(Call(t, "task", (topics.TaskEvent(t, topics.TaskEventKind.DONE, executed_s=t, lat_deg=lat, lon_deg=lon, **event),)))
     calls.sort(key=lambda c: c.time_s)
     return SyntheticRun(start, vehicles, targets_ll, table, plan, geo, tuple(calls), tuple(expected), duration_s)
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import enum
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import lru_cache
 from importlib import resources
 from typing import Any, Mapping, Sequence
 
-from planner.vocabulary import TASK_LABELS
+from planner.vocabulary import TASK_LABELS, Task
 
 # Versions the layout below; readers accept files of this version or lower.
 FORMAT_VERSION = "1"
@@ -54,6 +54,54 @@ class TaskEventKind(enum.Enum):
     DONE = "done"  # the task was performed; its executed time is the event's executed_s
     HOLD = "hold"  # the executive held the vehicle so precedence/separation hold
     DROPPED = "dropped"  # the task cannot be done any more (no plan exists for it)
+
+
+@dataclass(frozen=True)
+class TaskEvent:
+    """One /tasks event (avops.TaskEvent): a task's start, done, hold or drop, with its plan and what happened.
+    Times are mission seconds; where the vehicle was (`lat_deg`, `lon_deg`, `alt_m`) and the task item's acceptance
+    (`planned_alt_m` to `model_leg_s`) are a done event's."""
+
+    time_s: float
+    event: TaskEventKind
+    target: str
+    task: Task
+    vehicle: str
+    planned_time_s: float | None = None
+    planned_s: tuple[float, float, float] | None = None
+    executed_s: float | None = None
+    precedence_ok: bool | None = None
+    separation_ok: bool | None = None
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    alt_m: float | None = None
+    planned_alt_m: float | None = None
+    acceptance_radius_m: float | None = None
+    alt_tolerance_m: float | None = None
+    leg_start_alt_m: float | None = None
+    model_leg_s: float | None = None
+    note: str | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """Its JSON form: the plan and the judgement always (null when unknown), the rest where known."""
+        out: dict[str, Any] = {"time_s": self.time_s, "event": self.event.value, "target": self.target,
+                               "task": self.task.label, "vehicle": self.vehicle, "planned_time_s": self.planned_time_s,
+                               "planned_s": None if self.planned_s is None else list(self.planned_s),
+                               "executed_s": self.executed_s, "precedence_ok": self.precedence_ok,
+                               "separation_ok": self.separation_ok}
+        out.update((f.name, getattr(self, f.name)) for f in fields(self)[len(out):] if getattr(self, f.name) is not None)
+        return out
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> "TaskEvent":
+        """The event a /tasks message holds (its JSON form, as `to_json` writes it)."""
+        known = {f.name for f in fields(cls)}
+        values = {k: v for k, v in data.items() if k in known}
+        values["event"] = TaskEventKind(values["event"])
+        values["task"] = Task.from_label(values["task"])
+        if values.get("planned_s") is not None:
+            values["planned_s"] = tuple(values["planned_s"])
+        return cls(**values)
 
 
 class Direction(enum.Enum):
@@ -294,7 +342,6 @@ TASK_EVENT_SCHEMA: dict[str, Any] = {
         "acceptance_radius_m": {"type": "number", "minimum": 0, "description": "horizontal acceptance radius of the task item"},
         "alt_tolerance_m": {"type": "number", "minimum": 0, "description": "vertical tolerance of the task altitude (the scenario's turbulence)"},
         "leg_start_alt_m": {"type": "number", "description": "planned altitude (AMSL) the leg to the task starts from: the vehicle's previous task, else its mission's start"},
-        "model_leg_s": {"type": "number", "minimum": 0, "description": "the flight-time model's time of the leg to the task (model against flight)"},
         "model_leg_s": {"type": "number", "minimum": 0, "description": "the flight-time model's time for the leg that ends in the task, at cruise"},
         "note": {"type": "string"},
     },

@@ -9,7 +9,7 @@ from mission import link as mavlink
 from mission.ground.commands import Commands, command_result_name
 from mission.ground.connections import DRAIN_BUDGET_S, MAX_DRAIN_READS, Connections, VehicleTap, item_to_message
 from mission.ground.errors import CommandError, DispatchError, StartError, UploadError, VerifyError
-from mission.ground.events import EventKind, EventStream, Progress, TaskEvent
+from mission.ground.events import EventKind, EventStream, Progress, VehicleEvent
 from mission.ground.mission_client import MissionClient, check_start, item_from_message, mission_result_name
 from mission.ground.state import DEFAULT_LOITER_RADIUS_M, DispatchTimeouts, VehicleState
 from mission.ground.telemetry import SLOW_TELEMETRY_FACTOR, Telemetry, TelemetryDecoder
@@ -17,7 +17,7 @@ from mission.items import Flavor, MissionItem, VehicleMission
 
 __all__ = [
     "CommandError", "DEFAULT_LOITER_RADIUS_M", "DRAIN_BUDGET_S", "DispatchError", "DispatchTimeouts", "Dispatcher",
-    "EventKind", "MAX_DRAIN_READS", "SLOW_TELEMETRY_FACTOR", "StartError", "TaskEvent", "UploadError", "VehicleState",
+    "EventKind", "MAX_DRAIN_READS", "SLOW_TELEMETRY_FACTOR", "StartError", "VehicleEvent", "UploadError", "VehicleState",
     "VerifyError", "check_start", "command_result_name", "item_from_message", "item_to_message", "mission_result_name",
 ]
 
@@ -104,24 +104,24 @@ class Dispatcher:
 
     # ---------------------------------------------------------------- reading and events
 
-    def poll(self, timeout_s: float = 0.0, budget_s: float = DRAIN_BUDGET_S) -> list[TaskEvent]:
+    def poll(self, timeout_s: float = 0.0, budget_s: float = DRAIN_BUDGET_S) -> list[VehicleEvent]:
         """Read every link (waiting at most `timeout_s`), then again while they bring more and `budget_s` wall
         seconds last (a caller that must know the present polls until its vehicles are heard there:
         `Executive.step(catch_up_to_s=...)`), update states; return the events since the last call."""
         self.connections.drain(timeout_s, budget_s)
         return self._stream.take()
 
-    def subscribe(self, callback: Callable[[TaskEvent], None]) -> None:
+    def subscribe(self, callback: Callable[[VehicleEvent], None]) -> None:
         """Call `callback(event)` for every event as it happens (also during uploads and commands)."""
         self._stream.subscribe(callback)
 
     def follow(self, until: Callable[[], bool] | None = None, timeout_s: float = 600.0,
-               on_event: Callable[[TaskEvent], None] | None = None) -> list[TaskEvent]:
+               on_event: Callable[[VehicleEvent], None] | None = None) -> list[VehicleEvent]:
         """Poll until `until()` (default: every started vehicle finished) or `timeout_s`; returns the events."""
         vehicles = self.connections.vehicles
         started = [n for n, v in vehicles.items() if v.started]
         done = until or (lambda: all(vehicles[n].end is not None or vehicles[n].link.closed for n in started))
-        events: list[TaskEvent] = []
+        events: list[VehicleEvent] = []
         deadline = time.monotonic() + timeout_s
         while not done():
             if time.monotonic() > deadline:

@@ -42,9 +42,11 @@ from typing import Any
 from dynamics.geodesy import GeoPoint, inverse_deg
 from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, ALT_TOLERANCE_M, Acceptance, LegPerformance, altitude_time_s,
                                     hold_centre_deg, hold_counter_clockwise, time_to_point_s)
-from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, TaskEvent
+from logs.topics import TaskEvent, TaskEventKind
+from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, VehicleEvent
 from mission.items import MavCmd, MavFrame, MissionItem, RoleKind, VehicleMission
-from planner.vocabulary import TASK_LABELS
+from planner.plan import FleetPlan, FleetTask
+from planner.vocabulary import TASK_LABELS, Task
 
 
 TASK_ORDER = TASK_LABELS  # the tasks' labels in their precedence order
@@ -72,22 +74,11 @@ WIND_ESTIMATE_TAU_S = 20.0
 DECEL_M_S2 = 0.6
 
 
-@dataclass(frozen=True)
-class PlannedTask:
-    """One task of the plan in force: who does it, when (mission seconds) and its triangle."""
-
-    target: str
-    task: str
-    vehicle: str
-    planned_time_s: float
-    planned_s: tuple[float, float, float]
-
-
 @dataclass
 class TaskStatus:
     """What happened to one (target, task): the plan for it and, once done, when and by whom."""
 
-    planned: PlannedTask | None
+    planned: FleetTask | None
     done_time_s: float | None = None
     done_vehicle: str | None = None
     precedence_ok: bool | None = None
@@ -122,30 +113,6 @@ class _VehicleTrack:
     paced_wall_s: float = -math.inf  # when its pacing was last looked at
     wind_m_s: tuple[float, float] | None = None  # estimated (east, north), as an autopilot's wind estimate
     wind_time_s: float = -math.inf
-
-
-def plan_names(plan: Mapping[str, Any], key: str, fallback: Sequence[str]) -> list[str]:
-    """Names of the plan's vehicles or targets (`key`), from its `meta` (lists of names or of {name}); else `fallback`."""
-    meta = plan.get("meta") if isinstance(plan.get("meta"), Mapping) else {}
-    raw = meta.get(key) if meta else None
-    if isinstance(raw, list) and raw:
-        names = [r["name"] if isinstance(r, Mapping) else r for r in raw]
-        if all(isinstance(n, str) for n in names):
-            return names
-    return list(fallback)
-
-
-def planned_tasks(plan: Mapping[str, Any], vehicle_names: Sequence[str], target_names: Sequence[str]) -> list[PlannedTask]:
-    """The plan's tasks on the mission clock (plan time + its `clock_s`), with names instead of numbers."""
-    clock_s = float(plan.get("clock_s") or 0.0)
-    out = []
-    for t in plan.get("tasks", []):
-        fuzzy = t.get("time_fuzzy") or [t["time"]] * 3
-        out.append(PlannedTask(
-            target=target_names[t["target"] - 1], task=t["task"], vehicle=vehicle_names[t["vehicle"] - 1],
-            planned_time_s=float(t["time"]) + clock_s, planned_s=tuple(float(x) + clock_s for x in fuzzy),
-        ))
-    return out
 
 
 def task_record(mission: VehicleMission | None, seq: int | None, alt_tolerance_m: float) -> dict[str, float]:
@@ -194,7 +161,7 @@ class Executive:
         self,
         dispatcher: Dispatcher,
         missions: Mapping[str, VehicleMission],
-        tasks: Sequence[PlannedTask],
+        plan: FleetPlan,
         targets: Mapping[str, tuple[float, float, float]],
         separation_s: float,
         speedup: float,
@@ -207,7 +174,7 @@ class Executive:
         decel_m_s2: float = DECEL_M_S2,
         silence_sim_s: float = 3.0,
         silence_wall_s: float = 15.0,
-        on_task: Callable[[dict[str, Any]], None] | None = None,
+        on_task: Callable[[TaskEvent], None] | None = None,
         on_log: Callable[[str, str, float], None] | None = None,
         alt_tolerance_m: float = ALT_TOLERANCE_M["none"],
         performance: Mapping[str, LegPerformance] | None = None,
@@ -244,21 +211,22 @@ class Executive:
         self.status: dict[tuple[str, str], TaskStatus] = {}
         self.holds: list[Hold] = []
         self.replans = 0
-        self.set_plan(tasks, missions)
+        self.set_plan(plan, missions)
 
     # ------------------------------------------------------------------ plan in force
 
-    def set_plan(self, tasks: Sequence[PlannedTask], missions: Mapping[str, VehicleMission], clock_s: float = 0.0) -> None:
-        """Adopt a (new) plan: its tasks replace the plan of every task not yet done. `clock_s`: the mission time
-        at which `missions` started (their items' planned times count from it)."""
+    def set_plan(self, plan: FleetPlan, missions: Mapping[str, VehicleMission]) -> None:
+        """Adopt a (new) plan: its tasks replace the plan of every task not yet done. `missions` started at the
+        plan's `clock_s` (their items' planned times count from it)."""
         self.missions.update(missions)
         for name in missions:
-            self.plan_clock_s[name] = clock_s
-        for t in tasks:
-            st = self.status.get((t.target, t.task))
+            self.plan_clock_s[name] = plan.clock_s
+        for t in plan.tasks:
+            key = (t.target, t.task.label)
+            st = self.status.get(key)
             if st is None or (st.done_time_s is not None and not st.precedence_ok):
                 # new, or flown before its predecessor and planned again: the next flight is the one that counts
-                self.status[(t.target, t.task)] = TaskStatus(planned=t)
+                self.status[key] = TaskStatus(planned=t)
             elif st.done_time_s is None:
                 st.planned = t
                 st.dropped = False
@@ -292,10 +260,8 @@ class Executive:
         if st.done_time_s is None and not st.dropped:
             st.dropped = True
             now = self.now_s()
-            self._on_task({"time_s": now, "event": "dropped", "target": target, "task": task,
-                           "vehicle": st.planned.vehicle if st.planned else "", "planned_time_s": None,
-                           "planned_s": None, "executed_s": None, "precedence_ok": None, "separation_ok": None,
-                           "note": reason})
+            self._on_task(TaskEvent(now, TaskEventKind.DROPPED, target, Task.from_label(task),
+                                    st.planned.vehicle if st.planned else "", note=reason))
             self._on_log("warning", f"{target} {task} cannot be done: {reason}", now)
 
     # ------------------------------------------------------------------ clocks
@@ -376,7 +342,7 @@ class Executive:
                     self._precedence(name)
         return newly_lost
 
-    def _catch_up(self, timeout_s: float, to_s: float) -> list[TaskEvent]:
+    def _catch_up(self, timeout_s: float, to_s: float) -> list[VehicleEvent]:
         """Poll until every live vehicle is heard at mission time `to_s` (less a telemetry period), a round
         brings none of the lagging ones further, or CATCH_UP_WALL_S pass. Reading a backlog until the links
         are empty never ends on a machine that reads slower than nine vehicles at speedup 20 send: a replan's
@@ -401,7 +367,7 @@ class Executive:
         if track is not None:
             track.last_heard_wall_s = time.monotonic()
 
-    def handle(self, ev: TaskEvent) -> list[str]:
+    def handle(self, ev: VehicleEvent) -> list[str]:
         """Take in one event of the dispatcher, judged by the mission it came from; returns vehicles it lost."""
         newly_lost: list[str] = []
         track = self.tracks.get(ev.vehicle)
@@ -427,7 +393,7 @@ class Executive:
             self._on_log("info", f"{ev.vehicle}: {ev.text}", when)
         return newly_lost
 
-    def _event_time_s(self, ev: TaskEvent) -> float:
+    def _event_time_s(self, ev: VehicleEvent) -> float:
         zero = self.tracks[ev.vehicle].clock_zero_s
         if zero is None or ev.vehicle_time_s is None:
             return self.now_s()
@@ -440,7 +406,7 @@ class Executive:
             return None
         return next((r.target for r in m.roles if r.kind is RoleKind.TASK and r.task == "attack"), None)
 
-    def _task_done(self, vehicle: str, target: str, task: str, when_s: float, ev: TaskEvent) -> None:
+    def _task_done(self, vehicle: str, target: str, task: str, when_s: float, ev: VehicleEvent) -> None:
         st = self.status.setdefault((target, task), TaskStatus(planned=None))
         if st.done_time_s is not None:
             return
@@ -451,19 +417,15 @@ class Executive:
         if k + 1 < len(TASK_ORDER) and self.status.get((target, TASK_ORDER[k + 1]), TaskStatus(None)).done_time_s is not None:
             self._judge_order(target, k + 1)  # its successor was read first (a busy machine): judged again by the clocks
         planned = st.planned
-        event = {
-            "time_s": when_s, "event": "done", "target": target, "task": task, "vehicle": vehicle,
-            "planned_time_s": planned.planned_time_s if planned else None,
-            "planned_s": list(planned.planned_s) if planned else None,
-            "executed_s": when_s, "precedence_ok": st.precedence_ok, "separation_ok": st.separation_ok,
-        }
-        if ev.lat_deg is not None and ev.lon_deg is not None and ev.alt_m is not None:
-            event.update(lat_deg=ev.lat_deg, lon_deg=ev.lon_deg, alt_m=ev.alt_m)
         mission = ev.mission or self.missions.get(vehicle)
-        event.update(task_record(mission, ev.seq, self.alt_tolerance_m))
-        if planned is not None and planned.vehicle != vehicle:
-            event["note"] = f"planned for {planned.vehicle}"
-        self._on_task(event)
+        where = (dict(lat_deg=ev.lat_deg, lon_deg=ev.lon_deg, alt_m=ev.alt_m)
+                 if ev.lat_deg is not None and ev.lon_deg is not None and ev.alt_m is not None else {})
+        self._on_task(TaskEvent(
+            when_s, TaskEventKind.DONE, target, Task.from_label(task), vehicle,
+            planned_time_s=planned.planned_time_s if planned else None, planned_s=planned.planned_s if planned else None,
+            executed_s=when_s, precedence_ok=st.precedence_ok, separation_ok=st.separation_ok,
+            note=f"planned for {planned.vehicle}" if planned is not None and planned.vehicle != vehicle else None,
+            **where, **task_record(mission, ev.seq, self.alt_tolerance_m)))
         if task == "attack":
             self.tracks[vehicle].expended = (mission is not None and mission.attack_end.value == "loiter") or self.tracks[vehicle].expended
 
@@ -720,9 +682,7 @@ class Executive:
                 return
             track.holding = Hold(name, role.target, role.task, now, None, why)
             self._on_log("info", f"{name} holds before {role.task} of {role.target}: {why}", now)
-            self._on_task({"time_s": now, "event": "hold", "target": role.target, "task": role.task, "vehicle": name,
-                           "planned_time_s": None, "planned_s": None, "executed_s": None, "precedence_ok": None,
-                           "separation_ok": None, "note": why})
+            self._on_task(TaskEvent(now, TaskEventKind.HOLD, role.target, Task.from_label(role.task), name, note=why))
         elif track.holding is not None and not early:
             self._release(name, track, now, "released")
 

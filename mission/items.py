@@ -16,6 +16,7 @@ from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, LegPerformance, PointKi
                                     takeoff_alt_m)
 from mission.errors import MissionError
 from mission.link import MavCmd  # noqa: F401 - the one definition of MAVLink's commands, re-exported
+from planner.plan import FleetPlan, Plan, PlanFormatError, RouteEnd
 from planner.vocabulary import TASK_LABELS, Task
 
 log = logging.getLogger(__name__)
@@ -311,31 +312,18 @@ def deg_to_e7(value_deg: float) -> int:
     return int(round(value_deg * DEG_E7))
 
 
-def meta_names(meta: Any, key: str) -> list[str] | None:
-    """Names a table's or plan's `meta` gives under `key` ("vehicles", "targets"): a list of strings or of
-    {"name": ...} objects; None when it gives none."""
-    raw = meta.get(key) if isinstance(meta, Mapping) else None
-    if not isinstance(raw, list) or not raw:
-        return None
-    if all(isinstance(r, str) for r in raw):
-        return list(raw)
-    if all(isinstance(r, Mapping) and isinstance(r.get("name"), str) for r in raw):
-        return [r["name"] for r in raw]
-    return None
+def read_fleet_plan(data: object, source: str, scenario: Any) -> FleetPlan:
+    """A plan file's JSON (`avops plan --out`) as the fleet of `scenario` flies it: the names its meta gives, else
+    the scenario's vehicles and targets in order; PlanFormatError (exit 2) names what is malformed."""
+    if not isinstance(data, Mapping):
+        raise PlanFormatError(f"{source}: expected a plan object (avops plan --out), found {type(data).__name__}")
+    names = [[str(_get(x, "name", f"{key}[{i}]")) for i, x in enumerate(_get(scenario, key, "scenario"))]
+             for key in ("vehicles", "targets")]
+    return FleetPlan.of(Plan.from_dict(dict(data), source), *names)
 
 
-def _meta_names(plan: Mapping[str, Any], key: str, scenario_names: list[str]) -> list[str]:
-    names = meta_names(plan.get("meta"), key)
-    if names is None:
-        return scenario_names
-    unknown = [n for n in names if n not in scenario_names]
-    if unknown:
-        raise MissionInputError(f"plan: meta.{key}: {unknown} not in the scenario (has {scenario_names})")
-    return names
-
-
-def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptions | None = None) -> dict[str, VehicleMission]:
-    """Plan JSON (issue 2 format) + scenario → one VehicleMission per scenario vehicle, in scenario order.
+def build_missions(plan: FleetPlan, scenario: Any, options: MissionOptions | None = None) -> dict[str, VehicleMission]:
+    """A fleet plan + scenario → one VehicleMission per scenario vehicle, in scenario order.
 
     Each route is flown as `dynamics.task_geometry.route_points` has it (the one flight geometry:
     task altitudes, approach passes and loops for height changes, turnarounds, detours that spend
@@ -346,14 +334,14 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
     altitude).
     """
     opts = options or MissionOptions()
-    if not isinstance(plan, Mapping):
-        raise MissionInputError(f"plan: expected an object, found {type(plan).__name__}")
     vehicles = list(_get(scenario, "vehicles", "scenario"))
     targets = list(_get(scenario, "targets", "scenario"))
     vnames = [str(_get(v, "name", f"vehicles[{i}]")) for i, v in enumerate(vehicles)]
     tnames = [str(_get(t, "name", f"targets[{i}]")) for i, t in enumerate(targets)]
-    plan_vnames = _meta_names(plan, "vehicles", vnames)
-    plan_tnames = _meta_names(plan, "targets", tnames)
+    for key, names, known in (("vehicles", plan.vehicle_names, vnames), ("targets", plan.target_names, tnames)):
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise MissionInputError(f"plan: meta.{key}: {unknown} not in the scenario (has {known})")
     tasks_cfg = _opt(scenario, "tasks", {})
     heights = TaskHeights.of(tasks_cfg, slots=len(vehicles))
     env = _opt(scenario, "environment", {})
@@ -364,33 +352,13 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
     sink_raw = _opt(tasks_cfg, "sink", None)
     sink = _place(sink_raw, "tasks.sink") if sink_raw is not None else None
 
-    routes = plan.get("routes")
-    if not isinstance(routes, list):
-        raise MissionInputError(f"plan: routes: expected a list, found {type(routes).__name__}")
-    for i, d in enumerate(plan.get("departures") or []):
-        if not isinstance(d, Mapping) or not isinstance(d.get("vehicle"), int):
-            raise MissionInputError(f"plan: departures[{i}]: expected {{vehicle, delay}}, found {d!r}")
-
-    route_of: dict[str, Mapping[str, Any]] = {}
-    for i, r in enumerate(routes):
-        v = r.get("vehicle") if isinstance(r, Mapping) else None
-        if not isinstance(v, int) or not 1 <= v <= len(plan_vnames):
-            raise MissionInputError(f"plan: routes[{i}].vehicle: expected 1..{len(plan_vnames)}, found {v!r}")
-        route_of[plan_vnames[v - 1]] = {**r, "_index": i}
-
-    # the flight-time table may say which altitude slot each vehicle's times were measured at
-    slots: dict[str, int] = {}
-    meta = plan.get("meta") if isinstance(plan.get("meta"), Mapping) else {}
-    meta_vehicles = meta.get("vehicles") if isinstance(meta.get("vehicles"), list) else []
-    for entry in meta_vehicles:
-        if isinstance(entry, Mapping) and isinstance(entry.get("name"), str) and isinstance(entry.get("altitude_slot"), int):
-            slots[entry["name"]] = entry["altitude_slot"]
-
     out: dict[str, VehicleMission] = {}
     for k, (vehicle, vname) in enumerate(zip(vehicles, vnames), start=1):
         where = f"vehicles[{k - 1}]"
         src = _place(_get(vehicle, "position", where), f"{where}.position")
-        route = route_of.get(vname, {"visits": [], "end": "sink", "_index": None})
+        route = plan.route(vname)
+        index = None if route is None else plan.plan.routes.index(route)
+        slot = k if (given := plan.altitude_slot(vname)) is None else given
         home_alt = float(opts.home_alt_m.get(vname, src.alt_m))
 
         def alt(amsl_m: float) -> float:
@@ -424,29 +392,18 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
         if on_ground:
             add(ItemRole(RoleKind.TAKEOFF), MavCmd.NAV_TAKEOFF, src, src.alt_m, param1=opts.takeoff_pitch_deg)
         loiter_radius_m = float(opts.vehicle_loiter_radius_m.get(vname, opts.loiter_radius_m))
-        visits = route.get("visits") or []
-        if not isinstance(visits, list):
-            raise MissionInputError(f"plan: routes[{route['_index']}].visits: expected a list, found {type(visits).__name__}")
+        visits = route.visits if route is not None else ()
         expended = False
         flown: list[Visit] = []
         for n, visit in enumerate(visits):
-            vwhere = f"plan: routes[{route['_index']}].visits[{n}]"
             if expended:
-                raise MissionInputError(f"{vwhere}: a visit after the attack that expended {vname}")
-            if not isinstance(visit, Mapping):
-                raise MissionInputError(f"{vwhere}: expected an object, found {visit!r}")
-            j, task = visit.get("target"), visit.get("task")
-            if not isinstance(j, int) or not 1 <= j <= len(plan_tnames):
-                raise MissionInputError(f"{vwhere}.target: expected 1..{len(plan_tnames)}, found {j!r}")
-            if task not in TASK_NAMES:
-                raise MissionInputError(f"{vwhere}.task: expected one of {list(TASK_NAMES)}, found {task!r}")
-            ti = tnames.index(plan_tnames[j - 1])
+                raise MissionInputError(f"plan: routes[{index}].visits[{n}]: a visit after the attack that expended {vname}")
+            ti = tnames.index(plan.target_names[visit.target])
             tpos = _place(_get(targets[ti], "position", f"targets[{ti}]"), f"targets[{ti}].position")
             ground = GeoPoint(tpos.lat_deg, tpos.lon_deg, tpos.alt_m)
-            time_s = visit.get("time")
-            flown.append(Visit(ground, Task.from_label(task), heights.alt_m(ground, Task.from_label(task), slots.get(vname, k)),
-                               None if time_s is None else float(time_s)))
-            expended = task == "attack"
+            flown.append(Visit(ground, visit.task, heights.alt_m(ground, visit.task, slot),
+                               None if math.isnan(visit.time) else visit.time))
+            expended = visit.task is Task.ATTACK
         aircraft = str(_opt(vehicle, "aircraft", "")) or None
         perf = opts.performance.get(vname) or (leg_performance(aircraft, turbulence) if aircraft else None)
         if flown and perf is None:
@@ -455,7 +412,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
         origin = GeoPoint(src.lat_deg, src.lon_deg, src.alt_m)
         points = route_points(origin, heading, flown, perf, *wind, opts.start_time_s) if flown else []
         track = tuple((g.lat_deg, g.lon_deg) for g in route_track(origin, heading, flown, perf, *wind)) if flown else ()
-        names = [plan_tnames[v["target"] - 1] for v in visits]
+        names = [plan.target_names[v.target] for v in visits]
         for pt in points:
             tname, v = names[pt.visit], flown[pt.visit]
             place = _Place(pt.position.lat_deg, pt.position.lon_deg, pt.position.alt_m)
@@ -474,15 +431,13 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             add(ItemRole(kind, target=tname, task=v.task.label, planned_time_s=pt.time_s, flown_time_s=pt.time_s),
                 MavCmd.NAV_WAYPOINT, place,
                 place.alt_m, param2=ACCEPTANCE_RADIUS_M)
-        end = route.get("end", "attack" if expended else "sink")
-        if end not in ("attack", "sink"):
-            raise MissionInputError(f"plan: routes[{route['_index']}].end: expected 'attack' or 'sink', found {end!r}")
-        if (end == "attack") != expended:
-            raise MissionInputError(f"plan: routes[{route['_index']}].end: says {end!r} but the visits {'end' if expended else 'do not end'} in an attack")
+        if route is not None and (route.end is RouteEnd.ATTACK) != expended:
+            raise MissionInputError(f"plan: routes[{index}].end: says {route.end.value!r} but the visits "
+                                    f"{'end' if expended else 'do not end'} in an attack")
         if not expended:
             # without a sink in the scenario a vehicle with nothing left to do loiters over its source
             end_place = sink if sink is not None else src
-            add(ItemRole(RoleKind.SINK), MavCmd.NAV_LOITER_UNLIM, end_place, heights.sink_alt_m(end_place.alt_m, slots.get(vname, k)),
+            add(ItemRole(RoleKind.SINK), MavCmd.NAV_LOITER_UNLIM, end_place, heights.sink_alt_m(end_place.alt_m, slot),
                 param3=loiter_radius_m)
         if takeoff_seq is not None:
             # the takeoff climbs to where the mission goes on: its first location item (AMSL), at least takeoff_agl_m up
@@ -500,23 +455,7 @@ def build_missions(plan: Mapping[str, Any], scenario: Any, options: MissionOptio
             home_alt_m=home_alt,
             track=track,
         )
-    unknown = set(route_of) - set(out)
-    if unknown:
-        raise MissionInputError(f"plan: routes name vehicles {sorted(unknown)} not in the scenario")
     return out
-
-
-def plan_to_missions(
-    plan_json: Mapping[str, Any],
-    scenario: Any,
-    frame: AltFrame | str = AltFrame.AMSL,
-    flavor: Flavor | str = Flavor.ARDUPILOT,
-    on_ground: bool = False,
-    attack_end: AttackEnd | str = AttackEnd.TERMINATE,
-) -> dict[str, list[MissionItem]]:
-    """Plan JSON + scenario → {vehicle name: [MissionItem, ...]} (see `build_missions` for the layout)."""
-    opts = MissionOptions(frame=AltFrame(frame), flavor=Flavor(flavor), on_ground=on_ground, attack_end=AttackEnd(attack_end))
-    return {name: list(m.items) for name, m in build_missions(plan_json, scenario, opts).items()}
 
 
 def with_attack_end(mission: VehicleMission, attack_end: AttackEnd, loiter_radius_m: float = 0.0) -> VehicleMission:

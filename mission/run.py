@@ -44,7 +44,7 @@ from logs.report import build_report
 from mission import link as mavlink
 from mission.dispatch import Dispatcher
 from mission.errors import MissionError
-from mission.executive import (CATCH_UP_WALL_S, DECEL_M_S2, TASK_ORDER, Executive, plan_names, planned_tasks,
+from mission.executive import (CATCH_UP_WALL_S, DECEL_M_S2, TASK_ORDER, Executive,
                                slowest_arrival_s)
 from mission.fleet import Fleet, VehicleSpec
 from mission.paths import output_path
@@ -52,6 +52,7 @@ from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missi
 from mission.scenario import (Scenario, environment_model, flight_time_table, load_scenario, target_sites, task_heights,
                               vehicle_starts)
 from planner import InfeasibleError, Plan, Problem, Settings, solve, surviving_routes, time_routes
+from planner.plan import FleetPlan, PlanStatus
 
 log = logging.getLogger(__name__)
 
@@ -254,8 +255,8 @@ class Run:
         self.forwarder: _Forwarder | None = None
         self.live = None
         self.epoch_unix_s = 0.0
-        self.plan: dict[str, Any] = {}
-        self.flying: dict[str, Any] = {}  # the plan the fleet flies now: the initial plan, then each replan's
+        self.plan: FleetPlan | None = None  # the initial plan
+        self.flying: FleetPlan | None = None  # the plan the fleet flies now: the initial plan, then each replan's
         self.plan_status = ""
         self.mission_end_s = 0.0
         self._attitude: dict[str, dict[str, float]] = {}
@@ -312,7 +313,7 @@ class Run:
                 r.state(name, t, state)
         self._record_s += time.perf_counter() - start
 
-    def _on_task(self, event: dict[str, Any]) -> None:
+    def _on_task(self, event: topics.TaskEvent) -> None:
         if self.recorder is not None and not self.recorder.closed:
             self.recorder.task(event)
 
@@ -343,11 +344,11 @@ class Run:
             t2 = time.perf_counter()
             flight_time_table(self.sc, method="model", seed=self.seed)
             self.timings_s["model_table_idle"] = time.perf_counter() - t2
-        self.plan = plan.to_dict()
+        self.plan = FleetPlan.of(plan, [v.name for v in self.sc.vehicles], [t.name for t in self.sc.targets])
         self.flying = self.plan
-        self.plan_status = self.plan["status"]
-        if self.plan_status != "optimal":
-            self.notes.append(f"plan is {self.plan_status} (time limit reached; solver gap {self.plan['solver'].get('gap')})")
+        self.plan_status = plan.status.value
+        if plan.status is not PlanStatus.OPTIMAL:
+            self.notes.append(f"plan is {self.plan_status} (time limit reached; solver gap {plan.solver.gap})")
         interrupted = False
         try:
             self._start(table)
@@ -410,10 +411,8 @@ class Run:
         for v in sc.vehicles:
             address = v.autopilot or self.fleet.address(v.name)  # type: ignore[union-attr]
             self.system_ids[v.name] = self.dispatcher.connect(v.name, address).system_id
-        tasks = planned_tasks(self.plan, plan_names(self.plan, "vehicles", [v.name for v in sc.vehicles]),
-                              plan_names(self.plan, "targets", [t.name for t in sc.targets]))
         self.executive = Executive(
-            self.dispatcher, missions, tasks, self.targets, separation_s=sc.planner.separation_s, speedup=self.speedup,
+            self.dispatcher, missions, self.plan, self.targets, separation_s=sc.planner.separation_s, speedup=self.speedup,
             cruise_m_s={v.name: leg_performance(v.aircraft).tas_m_s for v in sc.vehicles},
             min_airspeed_m_s={v.name: pacing_floor_m_s(v.aircraft) for v in sc.vehicles},
             max_airspeed_m_s={v.name: pacing_top_m_s(v.aircraft) for v in sc.vehicles},
@@ -446,7 +445,7 @@ class Run:
         while time.time() < self.epoch_unix_s:
             self.executive.step(min(0.05, max(0.0, self.epoch_unix_s - time.time())))
 
-    def _missions(self, plan: dict[str, Any], positions: dict[str, tuple[float, float, float]],
+    def _missions(self, plan: FleetPlan, positions: dict[str, tuple[float, float, float]],
                   headings: dict[str, float], on_ground: bool = False) -> dict[str, VehicleMission]:
         """One mission per live vehicle, flown from `positions` on `headings` as the one flight geometry has it
         (`dynamics.task_geometry`: the plan's waits are flown, not loitered). `avops vehicle` ends an attack
@@ -462,13 +461,11 @@ class Run:
         built = build_missions(plan, scenario, opts)
         return {v.name: built[v.name] for v in vehicles}
 
-    def _record_plan(self, plan: dict[str, Any], time_s: float, reason: str, missions: Mapping[str, VehicleMission]) -> None:
+    def _record_plan(self, plan: FleetPlan, time_s: float, reason: str, missions: Mapping[str, VehicleMission]) -> None:
         """The plan and, in /routes, the ground track the model flies for each mission (turns included), coloured
         as the PNGs colour every vehicle of the scenario."""
-        vnames = plan_names(plan, "vehicles", [v.name for v in self.sc.vehicles])
-        tnames = plan_names(plan, "targets", [t.name for t in self.sc.targets])
         assert self.recorder is not None
-        self.recorder.plan(plan, time_s, reason, clock_s=float(plan.get("clock_s") or 0.0), vehicle_names=vnames, target_names=tnames)
+        self.recorder.plan(plan, time_s, reason)
         tracks = {name: list(m.track) for name, m in missions.items() if m.track}
         colors = topics.vehicle_colors(sorted(v.name for v in self.sc.vehicles))
         self.recorder.routes(topics.routes_geojson(tracks, {n: p[:2] for n, p in self.targets.items()}, colors), time_s)
@@ -612,9 +609,9 @@ class Run:
             try:
                 problem = Problem.from_table(table, source="replanning table")
                 # what survives of the plan being flown (matched by vehicle and target names) starts the search
-                start = surviving_routes(Plan.from_dict(self.flying), problem) if self.flying else None
+                start = surviving_routes(self.flying.plan, problem) if self.flying else None
                 solved, table = timed_on_routes(self.sc, settings, solve(problem, settings, start=start), table, starts, sites)
-                plan = solved.to_dict()
+                plan = FleetPlan.of(solved, live, subset)
             except InfeasibleError as exc:
                 if attempt == 0:
                     self._on_log("warning", f"no plan for every remaining task: {exc}", now)
@@ -640,8 +637,6 @@ class Run:
             what = [f"{t} {k} done" for t, k in changed[0]] + [f"{n} no longer flying" for n in changed[1]]
             self._replan(f"{reason}; while planning: {', '.join(what)}", stale_replans + 1)
             return
-        vnames = plan_names(plan, "vehicles", live)
-        tnames = plan_names(plan, "targets", pending_targets)
         t_missions = time.perf_counter()
         missions = self._missions(plan, positions, headings)
         missions_s = time.perf_counter() - t_missions
@@ -658,8 +653,8 @@ class Run:
         took_s = time.perf_counter() - wall0
         self.timings_s["replan_max"] = max(self.timings_s.get("replan_max", 0.0), took_s)
         late_s = self.mission_time_s() - start_s
-        gap = plan["solver"].get("gap")
-        parts = (f"go-tos {goto_s:.1f} s, tables {table_s:.1f} s, planning {plan_s - table_s:.1f} s ({plan['status']}, proven gap "
+        gap = plan.plan.solver.gap
+        parts = (f"go-tos {goto_s:.1f} s, tables {table_s:.1f} s, planning {plan_s - table_s:.1f} s ({plan.plan.status.value}, proven gap "
                  f"{'?' if gap is None else f'{gap:.1%}'}), catch-up {catch_s:.1f} s, missions {missions_s:.1f} s, uploads {upload_s:.1f} s")
         if late_s > 0.0:
             self._on_log("warning", f"the new missions start {late_s:.1f} s late: the replan took {took_s:.1f} s of wall time "
@@ -676,8 +671,8 @@ class Run:
         lost_meanwhile += ex.step(0.0, catch_up_to_s=self.mission_time_s())
         while self.mission_time_s() < start_s:
             lost_meanwhile += ex.step(0.01)
-        plan["clock_s"] = start_s
-        ex.set_plan(planned_tasks(plan, vnames, tnames), uploaded, clock_s=start_s)
+        plan = plan.at(start_s)
+        ex.set_plan(plan, uploaded)
         self.flying = plan
         try:
             self.dispatcher.start_all(list(uploaded), arm=False)

@@ -1,10 +1,12 @@
-"""The plan types (routes, task times, departures, tasks done) and their JSON; imports only the planner's vocabulary."""
+"""The plan types (routes, task times, departures, tasks done, the plan a fleet flies) and their JSON; imports only the
+planner's vocabulary."""
 
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
 from enum import Enum
 from typing import Any
 
@@ -190,6 +192,88 @@ class Plan:
             raise PlanFormatError(f"{source}: expected a JSON object, found invalid JSON ({exc.msg} at line "
                                   f"{exc.lineno} column {exc.colno})") from exc
         return cls.from_dict(data, source)
+
+
+def meta_names(meta: object, key: str) -> list[str] | None:
+    """Names a table's or plan's `meta` gives under `key` ("vehicles", "targets"): a list of strings or of
+    {"name": ...} objects (avops times writes these); None when it gives none."""
+    raw = meta.get(key) if isinstance(meta, Mapping) else None
+    if not isinstance(raw, list) or not raw:
+        return None
+    if all(isinstance(r, str) for r in raw):
+        return list(raw)
+    if all(isinstance(r, Mapping) and isinstance(r.get("name"), str) for r in raw):
+        return [r["name"] for r in raw]
+    return None
+
+
+@dataclass(frozen=True)
+class FleetTask:
+    """One task of a fleet plan: by the names of its target and vehicle, on the mission clock (seconds)."""
+
+    target: str
+    task: Task
+    vehicle: str
+    planned_time_s: float
+    planned_s: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class FleetPlan:
+    """A plan as a fleet flies it: the planner's plan, the names its 0-based vehicles and targets stand for, and
+    the mission time of its time 0 (`clock_s`: 0 for the first plan, the replan's start for a replan). Built once
+    per plan and handed to the missions, the executive and the recorder (which writes `to_dict`)."""
+
+    plan: Plan
+    vehicle_names: tuple[str, ...]
+    target_names: tuple[str, ...]
+    clock_s: float = 0.0
+
+    @classmethod
+    def of(cls, plan: Plan, vehicle_names: Sequence[str], target_names: Sequence[str],
+           clock_s: float | None = None) -> "FleetPlan":
+        """The plan with the names its `meta` gives (the table's), else `vehicle_names` / `target_names`;
+        `clock_s` defaults to the plan's own. PlanFormatError when a route or task names a vehicle or target
+        beyond them."""
+        vnames = tuple(meta_names(plan.meta, "vehicles") or vehicle_names)
+        tnames = tuple(meta_names(plan.meta, "targets") or target_names)
+        problems = [f"routes[{i}].vehicle: expected 1..{len(vnames)}, found {r.vehicle + 1}"
+                    for i, r in enumerate(plan.routes) if not 0 <= r.vehicle < len(vnames)]
+        problems += [f"routes[{i}].visits[{n}].target: expected 1..{len(tnames)}, found {v.target + 1}"
+                     for i, r in enumerate(plan.routes) for n, v in enumerate(r.visits) if not 0 <= v.target < len(tnames)]
+        problems += [f"tasks[{i}]: expected vehicle 1..{len(vnames)} and target 1..{len(tnames)}, found "
+                     f"{t.vehicle + 1} and {t.target + 1}" for i, t in enumerate(plan.tasks)
+                     if not (0 <= t.vehicle < len(vnames) and 0 <= t.target < len(tnames))]
+        if problems:
+            raise PlanFormatError("plan: " + "; ".join(problems))
+        return cls(plan, vnames, tnames, float(plan.clock_s or 0.0) if clock_s is None else float(clock_s))
+
+    def at(self, clock_s: float) -> "FleetPlan":
+        """The same plan with its time 0 at mission time `clock_s`."""
+        return replace(self, clock_s=float(clock_s))
+
+    @property
+    def tasks(self) -> tuple[FleetTask, ...]:
+        """The plan's tasks by name, on the mission clock (plan time + `clock_s`)."""
+        return tuple(FleetTask(self.target_names[t.target], t.task, self.vehicle_names[t.vehicle],
+                               t.time + self.clock_s, tuple(x + self.clock_s for x in t.time_fuzzy))  # type: ignore[arg-type]
+                     for t in self.plan.tasks)
+
+    def route(self, vehicle: str) -> Route | None:
+        """The route of the vehicle named `vehicle`, None when the plan gives it none."""
+        return next((r for r in self.plan.routes if self.vehicle_names[r.vehicle] == vehicle), None)
+
+    def altitude_slot(self, vehicle: str) -> int | None:
+        """The altitude slot the table timed `vehicle` at (its meta's `altitude_slot`), None when it says none."""
+        entries = self.plan.meta.get("vehicles") if isinstance(self.plan.meta, Mapping) else None
+        for entry in entries if isinstance(entries, list) else []:
+            if isinstance(entry, Mapping) and entry.get("name") == vehicle and isinstance(entry.get("altitude_slot"), int):
+                return int(entry["altitude_slot"])
+        return None
+
+    def to_dict(self) -> dict:
+        """The plan's JSON (as `Plan.to_dict`) with this clock."""
+        return {**self.plan.to_dict(), "clock_s": self.clock_s}
 
 
 class PlanFormatError(PlannerError):

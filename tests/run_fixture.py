@@ -7,7 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
+from tests.plans import named_plan
 from logs import topics
+from logs.topics import TaskEvent
 from logs.recorder import Recorder
 
 START_UNIX_S = 1_797_000_000.0
@@ -68,7 +70,7 @@ def record_run(path: Path) -> Path:
     with Recorder(path, START_UNIX_S) as rec:
         rec.attach("tiny.toml", SCENARIO_TOML, "application/toml")
         for revision, time_s, reason in ((0, 0.0, "initial plan"), (1, 61.0, "replan: c lost (scenario event)")):
-            rec.plan(_plan(revision), time_s, reason, vehicle_names=["a", "b", "c"] if revision == 0 else ["a", "b"], target_names=["t1"])
+            rec.plan(named_plan(_plan(revision), ["a", "b", "c"] if revision == 0 else ["a", "b"], ["t1"]), time_s, reason)
             start = {name: (float(lat[int(time_s)]), float(lon[int(time_s)])) for name, (lat, lon) in paths.items()}
             tracks = {"a": _bend(start["a"], TARGET), "b": _bend(start["b"], TARGET)}
             if revision == 0:
@@ -87,9 +89,9 @@ def record_run(path: Path) -> Path:
         done = {"classify": ("a", 101.0), "attack": ("b", EXPENDED_S), "verify": ("a", 205.0)}
         for task, (vehicle, time_s) in done.items():
             planned = {"classify": 100.0, "attack": 150.0, "verify": 200.0}[task]
-            rec.task({"time_s": time_s, "event": "done", "target": "t1", "task": task, "vehicle": vehicle, "planned_time_s": planned,
+            rec.task(TaskEvent.from_json({"time_s": time_s, "event": "done", "target": "t1", "task": task, "vehicle": vehicle, "planned_time_s": planned,
                       "planned_s": _tri(planned), "executed_s": time_s, "precedence_ok": True, "separation_ok": True,
-                      "lat_deg": TARGET[0], "lon_deg": TARGET[1], "alt_m": 650.0})
-        rec.task({"time_s": HOLD_S[0], "event": "hold", "target": "t1", "task": "verify", "vehicle": "a", "planned_time_s": None,
-                  "planned_s": None, "executed_s": None, "precedence_ok": None, "separation_ok": None, "note": "waiting"})
+                      "lat_deg": TARGET[0], "lon_deg": TARGET[1], "alt_m": 650.0}))
+        rec.task(TaskEvent.from_json({"time_s": HOLD_S[0], "event": "hold", "target": "t1", "task": "verify", "vehicle": "a", "planned_time_s": None,
+                  "planned_s": None, "executed_s": None, "precedence_ok": None, "separation_ok": None, "note": "waiting"}))
     return path

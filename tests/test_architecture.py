@@ -384,7 +384,6 @@ _SPLIT_DYNAMICS = ("to be split by issue 15 point 3 (by job); every change under
 OVERSIZED = {
     "mission/executive.py": _SPLIT,
     "mission/executive.py:Executive": _SPLIT,
-    "mission/items.py": _SPLIT,
     "mission/run.py": _SPLIT + " (mission-shaping physics, the display and the loop)",
     "mission/run.py:Run": _SPLIT,
     "dynamics/fdm.py:Fdm": _SPLIT_DYNAMICS + " (the one jsbsim wrapper: trim, stepping, state, atmosphere)",

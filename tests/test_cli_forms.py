@@ -13,6 +13,7 @@ import typer
 
 from logs.reader import open_log
 from logs.recorder import Recorder
+from tests.plans import named_plan
 from mission.cli import COMMAND_MODULES, main, register
 from mission.cliapp import app
 
@@ -204,7 +205,7 @@ def test_log_numbers_are_readable_and_tables_named_like_their_plans(tmp_path: Pa
     """The plan's log line shows makespan 214.0305 s (the attachment keeps every digit); the replan's table is table-r1.json."""
     path = tmp_path / "r.mcap"
     table = {"targets": 1, "vehicles": 1, "separation": 0.0, "flight_time": [[1.0], [1.0]]}
-    plan = {"status": "optimal", "makespan": 100.0 + 114.0305 + 1e-13, "tasks": [], "routes": []}
+    plan = named_plan({"makespan": 100.0 + 114.0305 + 1e-13}, ["uav1"], [])
     with Recorder(path, 1_797_000_000.0) as rec:
         rec.table(table, 0.0)
         rec.plan(plan, 1.0, "initial")
@@ -214,4 +215,4 @@ def test_log_numbers_are_readable_and_tables_named_like_their_plans(tmp_path: Pa
     assert sorted(a.name for a in log.attachments()) == ["plan-r1.json", "plan.json", "table-r1.json", "table.json"]
     lines = [m.data["message"] for m in log.messages() if m.topic == "/log"]
     assert "plan r0 (initial): status optimal, makespan 214.0305 s" in lines
-    assert json.loads(next(a for a in log.attachments() if a.name == "plan.json").data)["makespan"] == plan["makespan"]
+    assert json.loads(next(a for a in log.attachments() if a.name == "plan.json").data)["makespan"] == plan.plan.makespan

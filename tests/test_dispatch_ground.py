@@ -10,7 +10,7 @@ from typing import Any
 import pytest
 
 from mission.ground.errors import DispatchError
-from mission.ground.events import EventKind, EventStream, Progress, TaskEvent
+from mission.ground.events import EventKind, EventStream, Progress, VehicleEvent
 from mission.ground.mission_client import bare_mission
 from mission.ground.modes import auto_mode_params, mode_name, mode_request
 from mission.ground.state import GroundVehicle
@@ -73,9 +73,9 @@ def _heartbeat(src: int = 7, **fields: Any) -> _Msg:
     return _Msg("HEARTBEAT", src=src, **values)
 
 
-def _decoder() -> tuple[TelemetryDecoder, GroundVehicle, list[TaskEvent]]:
+def _decoder() -> tuple[TelemetryDecoder, GroundVehicle, list[VehicleEvent]]:
     stream = EventStream()
-    events: list[TaskEvent] = []
+    events: list[VehicleEvent] = []
     stream.subscribe(events.append)
     veh = GroundVehicle("uav1", link=None, flavor=Flavor.ARDUPILOT)  # type: ignore[arg-type]  # the decoder never sends
     return TelemetryDecoder(stream, Progress(stream), GCS), veh, events
@@ -113,9 +113,9 @@ def _item(seq: int, command: int, lat_deg: float = 47.0, lon_deg: float = 8.0, z
     return MissionItem(seq=seq, frame=MavFrame.GLOBAL_INT, command=command, x=round(lat_deg * 1e7), y=round(lon_deg * 1e7), z=z)
 
 
-def _started(items: list[MissionItem]) -> tuple[Progress, GroundVehicle, list[TaskEvent]]:
+def _started(items: list[MissionItem]) -> tuple[Progress, GroundVehicle, list[VehicleEvent]]:
     stream = EventStream()
-    events: list[TaskEvent] = []
+    events: list[VehicleEvent] = []
     stream.subscribe(events.append)
     veh = GroundVehicle("uav1", link=None, flavor=Flavor.ARDUPILOT)  # type: ignore[arg-type]
     veh.track(bare_mission("uav1", items), keep_clock=False)

@@ -9,10 +9,13 @@ import pytest
 from dynamics.flight_time import leg_performance
 from dynamics.geodesy import GeoPoint, inverse_deg
 from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, WAIT_LEAD_S, Task, Visit, route_points, time_to_point_s
+from tests.plans import fleet_plan
 from mission.errors import MissionError
+from planner.errors import PlannerError
 from mission.items import (
     AltFrame,
     AttackEnd,
+    Flavor,
     MavCmd,
     MavFrame,
     MissionItem,
@@ -20,7 +23,6 @@ from mission.items import (
     RoleKind,
     build_missions,
     compare_stored,
-    plan_to_missions,
     with_attack_end,
 )
 
@@ -55,7 +57,7 @@ def _cmds(items: list[MissionItem]) -> list[int]:
 def test_ardupilot_layout_of_the_paper_plan() -> None:
     """Home, one waypoint per task at its altitude, the turnaround two turn radii past the target, a detour
     that spends a wait, termination or sink loiter; every waypoint with the acceptance radius."""
-    m = build_missions(PLAN, SCENARIO)
+    m = build_missions(fleet_plan(PLAN, SCENARIO), SCENARIO)
     u1, u2, u3 = (m[n].items for n in ("uav1", "uav2", "uav3"))
     assert [r.kind for r in m["uav1"].roles] == [RoleKind.HOME, RoleKind.TASK, RoleKind.TURNAROUND, RoleKind.TASK, RoleKind.TERMINATE]
     assert [r.kind for r in m["uav2"].roles] == [RoleKind.HOME, RoleKind.DETOUR, RoleKind.TASK, RoleKind.SINK]
@@ -81,7 +83,7 @@ def test_ardupilot_layout_of_the_paper_plan() -> None:
 def test_a_wait_is_flown_through_a_detour_abeam_the_way() -> None:
     """uav2 could verify at ~73 s; the plan has it at 135 s: a detour abeam the middle of the way, on the side
     it heads to, at least two turn radii from both ends, whose flight (model) takes the planned time less the lead."""
-    m = build_missions(PLAN, SCENARIO)["uav2"]
+    m = build_missions(fleet_plan(PLAN, SCENARIO), SCENARIO)["uav2"]
     via = m.items[1]
     assert m.roles[1].task == "verify" and m.roles[2].planned_time_s == 135.0
     a = inverse_deg(47.01, 7.95, via.lat_deg, via.lon_deg).distance_m
@@ -102,7 +104,7 @@ def test_a_turnaround_stretches_its_loop_to_the_planned_attack() -> None:
     of the attack is the planned time less the lead."""
     late = {**PLAN, "routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 73.0},
                                                          {"target": 1, "task": "attack", "time": 250.0}], "end": "attack"}]}
-    m = build_missions(late, SCENARIO)["uav1"]
+    m = build_missions(fleet_plan(late, SCENARIO), SCENARIO)["uav1"]
     out = inverse_deg(47.0, 8.0, m.items[2].lat_deg, m.items[2].lon_deg)
     assert out.distance_m > 2.0 * C172.turn_radius_m + 0.25 * C172.tas_m_s * (250.0 - 150.0)
     assert out.azimuth1_deg == pytest.approx(90.0, abs=0.05)
@@ -116,8 +118,8 @@ def test_a_descent_too_steep_for_the_leg_passes_over_and_loops_back() -> None:
     sink rate; it passes over the target (APPROACH), flies out to a loop point and back, the task at its height
     no earlier than the descent allows."""
     sc = {**SCENARIO, "vehicles": [{**SCENARIO["vehicles"][0], "position": {"lat_deg": 47.0, "lon_deg": 7.95, "alt_m": 1200.0}}]}
-    plan = {"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify"}], "end": "sink"}]}
-    m = build_missions(plan, sc)["uav1"]
+    plan = {"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": math.nan}], "end": "sink"}]}
+    m = build_missions(fleet_plan(plan, sc), sc)["uav1"]
     assert [r.kind for r in m.roles] == [RoleKind.HOME, RoleKind.APPROACH, RoleKind.LOOP, RoleKind.TASK, RoleKind.SINK]
     assert [it.z for it in m.items[1:4]] == [600.0, 600.0, 600.0]
     need_s = (600.0 - 5.0) / C172.sink_rate_m_s
@@ -128,41 +130,44 @@ def test_a_descent_too_steep_for_the_leg_passes_over_and_loops_back() -> None:
 def test_relative_frame_on_ground_and_px4() -> None:
     """Relative altitudes subtract home; a vehicle on the ground takes off first; PX4 has no home item."""
     opts = MissionOptions(frame=AltFrame.RELATIVE, on_ground=True, home_alt_m={"uav1": 500.0})
-    u1 = build_missions(PLAN, SCENARIO, opts)["uav1"]
+    u1 = build_missions(fleet_plan(PLAN, SCENARIO), SCENARIO, opts)["uav1"]
     assert _cmds(list(u1.items))[:3] == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_TAKEOFF, MavCmd.NAV_WAYPOINT]
     assert u1.items[0].frame == MavFrame.GLOBAL_INT and u1.items[0].z == 500.0
     assert u1.items[1].frame == MavFrame.GLOBAL_RELATIVE_ALT_INT and u1.items[1].z == 100.0 and u1.items[1].param1 == 15.0
     assert u1.items[2].z == 100.0  # 400 + 200 - 500
-    px4 = plan_to_missions(PLAN, SCENARIO, flavor="px4")
-    assert _cmds(px4["uav3"]) == [MavCmd.NAV_LOITER_UNLIM]
-    assert px4["uav3"][0].seq == 0
+    px4 = build_missions(fleet_plan(PLAN, SCENARIO), SCENARIO, MissionOptions(flavor=Flavor.PX4))["uav3"].items
+    assert _cmds(list(px4)) == [MavCmd.NAV_LOITER_UNLIM]
+    assert px4[0].seq == 0
 
 
 def test_attack_without_termination_is_a_loiter_at_attack_height() -> None:
     """attack_end=loiter ends the attacker's mission in NAV_LOITER_UNLIM over the target; with_attack_end converts."""
-    loiter = build_missions(PLAN, SCENARIO, MissionOptions(attack_end=AttackEnd.LOITER))["uav1"]
+    loiter = build_missions(fleet_plan(PLAN, SCENARIO), SCENARIO, MissionOptions(attack_end=AttackEnd.LOITER))["uav1"]
     assert _cmds(list(loiter.items))[-1] == MavCmd.NAV_LOITER_UNLIM
     assert (loiter.items[-1].x, loiter.items[-1].y, loiter.items[-1].z) == (470000000, 80000000, 430.0)
     assert loiter.roles[-1].kind is RoleKind.TASK and loiter.roles[-1].task == "attack"
-    converted = with_attack_end(build_missions(PLAN, SCENARIO)["uav1"], AttackEnd.LOITER)
+    converted = with_attack_end(build_missions(fleet_plan(PLAN, SCENARIO), SCENARIO)["uav1"], AttackEnd.LOITER)
     assert all(a.identical(b) for a, b in zip(converted.items, loiter.items)) and len(converted.items) == len(loiter.items)
 
 
 @pytest.mark.parametrize(
     ("plan", "message"),
     [
-        ({"routes": "x"}, "routes: expected a list"),
-        ({"routes": [{"vehicle": 4, "visits": []}]}, r"routes\[0\].vehicle: expected 1..3"),
-        ({"routes": [{"vehicle": 1, "visits": [{"target": 2, "task": "classify"}]}]}, r"visits\[0\].target: expected 1..1"),
-        ({"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "bomb"}]}]}, r"visits\[0\].task: expected one of"),
-        ({"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "attack"}, {"target": 1, "task": "verify"}]}]}, "after the attack"),
-        ({"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify"}], "end": "attack"}]}, "do not end in an attack"),
+        ({"routes": "x"}, "test plan: not a plan written by avops plan"),
+        ({"routes": [{"vehicle": 4, "visits": [], "end": "sink"}]}, r"routes\[0\].vehicle: expected 1..3, found 4"),
+        ({"routes": [{"vehicle": 1, "visits": [{"target": 2, "task": "classify", "time": 1.0}], "end": "sink"}]},
+         r"routes\[0\].visits\[0\].target: expected 1..1, found 2"),
+        ({"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "bomb", "time": 1.0}], "end": "sink"}]}, "BOMB"),
+        ({"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "attack", "time": 1.0},
+                                               {"target": 1, "task": "verify", "time": 2.0}], "end": "attack"}]}, "after the attack"),
+        ({"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 1.0}], "end": "attack"}]},
+         "do not end in an attack"),
     ],
 )
 def test_bad_plans_name_the_field(plan: dict, message: str) -> None:
-    """A malformed plan raises MissionError naming the plan field (0-based JSON path)."""
-    with pytest.raises(MissionError, match=message) as info:
-        build_missions(plan, SCENARIO)
+    """A malformed plan raises a bad-input error (exit 2) naming the plan field (0-based JSON path)."""
+    with pytest.raises((MissionError, PlannerError), match=message) as info:
+        build_missions(fleet_plan(plan, SCENARIO), SCENARIO)
     assert info.value.exit_code == 2  # bad input
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 
 from dynamics.task_geometry import takeoff_alt_m
+from tests.plans import EMPTY_PLAN, fleet_plan
 from mission.dispatch import Dispatcher, StartError, check_start
 from mission.errors import ScenarioError
 from mission.items import LOCATION_COMMANDS, AltFrame, MavCmd, MissionOptions, RoleKind, build_missions
@@ -39,7 +40,7 @@ heading_deg = 30
 name = "t1"
 position = {{lat_deg = 47.02, lon_deg = 8.01, alt_m = {target_alt}}}
 """
-PLAN = {"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 60.0}], "end": "sink"}]}
+PLAN = {**EMPTY_PLAN, "routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 60.0}], "end": "sink"}]}
 
 
 def _scenario(alt: float = 500.0, on_ground: bool = True, agl: float = 80.0, target_alt: float = 500.0):  # type: ignore[no-untyped-def]
@@ -90,23 +91,23 @@ def test_missions_of_a_vehicle_on_the_ground() -> None:
     """Takeoff first, to home + takeoff_agl_m or the first item if higher; the mission goes on from over home at that height."""
     # on the ground at 500 m, takeoff_agl_m 150: the takeoff ends at 650 m (above the classify at 600 m), and
     # the sink loiter over the source (the scenario has no sink) is where the takeoff ended
-    assert _takeoff_and_sink_z(build_missions(PLAN, _scenario(agl=150.0))["uav1"]) == (650.0, 650.0)
+    assert _takeoff_and_sink_z(build_missions(fleet_plan(PLAN, _scenario(agl=150.0)), _scenario(agl=150.0))["uav1"]) == (650.0, 650.0)
     # the option overrides the scenario's height; home-relative altitudes
-    rel = build_missions(PLAN, _scenario(agl=80.0), MissionOptions(frame=AltFrame.RELATIVE, takeoff_agl_m=150.0))["uav1"]
+    rel = build_missions(fleet_plan(PLAN, _scenario(agl=80.0)), _scenario(agl=80.0), MissionOptions(frame=AltFrame.RELATIVE, takeoff_agl_m=150.0))["uav1"]
     assert rel.items[0].z == 500.0 and _takeoff_and_sink_z(rel) == (150.0, 150.0)
     # placed in the air at 600 m, found on the ground at 500 m with takeoff_agl_m 50: the takeoff climbs to where the mission goes on
-    vm = build_missions(PLAN, _scenario(alt=600.0, on_ground=False, agl=50.0), MissionOptions(on_ground=True, home_alt_m={"uav1": 500.0}))["uav1"]
+    vm = build_missions(fleet_plan(PLAN, _scenario(alt=600.0, on_ground=False, agl=50.0)), _scenario(alt=600.0, on_ground=False, agl=50.0), MissionOptions(on_ground=True, home_alt_m={"uav1": 500.0}))["uav1"]
     assert vm.items[0].z == 500.0 and _takeoff_and_sink_z(vm) == (600.0, 600.0)
     # no location item of these is below the takeoff's end
     assert min(it.z for it in vm.items[2:] if it.command in LOCATION_COMMANDS) == 600.0
     # airborne, not on the ground: no takeoff
-    vm = build_missions(PLAN, _scenario(alt=600.0, on_ground=False))["uav1"]
+    vm = build_missions(fleet_plan(PLAN, _scenario(alt=600.0, on_ground=False)), _scenario(alt=600.0, on_ground=False))["uav1"]
     assert not vm.on_ground and RoleKind.TAKEOFF not in [r.kind for r in vm.roles]
 
 
 def test_a_task_below_home_is_refused_with_the_numbers() -> None:
     # home-relative altitudes count from the home the mission was built for (500 m): the classify is at 520 m
-    vm = build_missions(PLAN, _scenario(target_alt=420.0), MissionOptions(frame=AltFrame.RELATIVE))["uav1"]
+    vm = build_missions(fleet_plan(PLAN, _scenario(target_alt=420.0)), _scenario(target_alt=420.0), MissionOptions(frame=AltFrame.RELATIVE))["uav1"]
     check_start("uav1", vm, 500.0)
     check_start("uav1", vm, 520.0)
     with pytest.raises(StartError, match=r"^vehicle uav1: cannot fly from its home on the ground at 530\.0 m AMSL \(HOME_POSITION\): "
@@ -114,7 +115,7 @@ def test_a_task_below_home_is_refused_with_the_numbers() -> None:
         check_start("uav1", vm, 530.0)
     assert info.value.exit_code == 2
     # placed in the air at 480 m, on the ground at 500 m
-    vm = build_missions(PLAN, _scenario(alt=480.0, on_ground=False), MissionOptions(on_ground=True, home_alt_m={"uav1": 500.0}))["uav1"]
+    vm = build_missions(fleet_plan(PLAN, _scenario(alt=480.0, on_ground=False)), _scenario(alt=480.0, on_ground=False), MissionOptions(on_ground=True, home_alt_m={"uav1": 500.0}))["uav1"]
     with pytest.raises(StartError, match=r"at 500\.0 m AMSL \(HOME_POSITION\): its start altitude 480\.0 m is 20\.0 m below it; .*"
                                          r"item \d+ \(sink\) at 480\.0 m is 20\.0 m below it$"):
         check_start("uav1", vm, 500.0, start_alt_m=480.0)
@@ -184,7 +185,7 @@ def test_avops_runs_first_missions_take_an_autopilot_on_the_ground_off() -> None
     targets = {"t1": (47.02, 8.01, 500.0)}
 
     def kinds(on_ground: bool, scenario=sc) -> list[RoleKind]:  # type: ignore[no-untyped-def]
-        return [r.kind for r in build_missions(PLAN, _mission_scenario(scenario, positions, {"uav1": 30.0}, targets, on_ground))["uav1"].roles]
+        return [r.kind for r in build_missions(fleet_plan(PLAN, _mission_scenario(scenario, positions, {"uav1": 30.0}, targets, on_ground)), _mission_scenario(scenario, positions, {"uav1": 30.0}, targets, on_ground))["uav1"].roles]
 
     assert kinds(True)[:2] == [RoleKind.HOME, RoleKind.TAKEOFF]
     assert RoleKind.TAKEOFF not in kinds(False)

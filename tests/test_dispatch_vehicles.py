@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.plans import fleet_plan
 from mission import link as mavlink
 from mission.dispatch import DispatchError, Dispatcher, UploadError
 from mission.fleet import Fleet, VehicleSpec
@@ -97,7 +98,7 @@ def test_paper_plan_flies_on_three_avops_vehicles(tmp_path: Path) -> None:
         passed = [e["seq"] for e in evs if e["kind"] == "item_passed"]
         # every item of the mission as the flight geometry builds it (home, the waypoints of each task's leg,
         # then termination or sink loiter), passed once, in order
-        n_items = len(build_missions(plan_data, scen)[name].items)
+        n_items = len(build_missions(fleet_plan(plan_data, scen), scen)[name].items)
         assert passed == list(range(n_items)), (name, passed)
         done = [(e["target"], e["task"]) for e in evs if e["kind"] == "task_done"]
         assert done == [(scen.targets[v["target"] - 1].name, v["task"]) for v in route["visits"]], name

@@ -10,8 +10,9 @@ import pytest
 
 from dynamics.flight_time import leg_performance
 from dynamics.geodesy import GeoPoint, direct
-from mission.dispatch import Dispatcher, EventKind, TaskEvent
-from mission.executive import Executive, Hold, PlannedTask
+from tests.plans import fleet_plan, tasks_plan
+from mission.dispatch import Dispatcher, EventKind, VehicleEvent
+from mission.executive import Executive, Hold
 from mission.fleet import Fleet, VehicleSpec
 from mission.items import RoleKind, VehicleMission, build_missions
 from mission.run import pacing_floor_m_s, pacing_top_m_s
@@ -34,14 +35,14 @@ def _plan(routes: list[dict]) -> dict:
 
 
 # first plan: uav1 classifies and attacks t1; the replan (t1's attack not yet heard of) gives uav1 t2's attack instead
-OLD = build_missions(_plan([
+OLD = build_missions(fleet_plan(_plan([
     {"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 73.0}, {"target": 1, "task": "attack", "time": 150.0}], "end": "attack"},
     {"vehicle": 2, "visits": [], "end": "sink"},
-]), SCENARIO)
-NEW = build_missions(_plan([
+]), SCENARIO), SCENARIO)
+NEW = build_missions(fleet_plan(_plan([
     {"vehicle": 1, "visits": [{"target": 2, "task": "attack", "time": 90.0}], "end": "attack"},
     {"vehicle": 2, "visits": [{"target": 1, "task": "attack", "time": 120.0}], "end": "attack"},
-]), SCENARIO)
+]), SCENARIO), SCENARIO)
 
 
 def _connected() -> Iterator[Dispatcher]:
@@ -67,8 +68,8 @@ def _task_seq(mission: VehicleMission, target: str, task: str) -> int:
 
 
 def _event(kind: EventKind, mission: VehicleMission, vehicle_time_s: float, seq: int | None = None,
-           target: str | None = None, task: str | None = None, alt_m: float | None = None) -> TaskEvent:
-    return TaskEvent(vehicle="uav1", kind=kind, time_s=None, vehicle_time_s=vehicle_time_s, wall_time_s=time.time(), seq=seq,
+           target: str | None = None, task: str | None = None, alt_m: float | None = None) -> VehicleEvent:
+    return VehicleEvent(vehicle="uav1", kind=kind, time_s=None, vehicle_time_s=vehicle_time_s, wall_time_s=time.time(), seq=seq,
                      target=target, task=task, lat_deg=47.0, lon_deg=8.0, alt_m=alt_m, mission=mission)
 
 
@@ -76,11 +77,11 @@ def test_an_event_read_after_a_replan_is_judged_by_the_mission_it_came_from(disp
     """uav1 attacked t1 on its first mission, but the event was read after the replan gave it t2: the attack counts
     for t1 at the first mission's attack height, and the flight termination that follows is its end, not a loss."""
     done: list[dict] = []
-    ex = Executive(dispatcher, OLD, [PlannedTask("t1", "attack", "uav1", 150.0, (140.0, 150.0, 160.0))],
+    ex = Executive(dispatcher, OLD, tasks_plan([("t1", "attack", "uav1", 150.0, (140.0, 150.0, 160.0))]),
                    {"t1": (47.0, 8.0, 400.0), "t2": (47.01, 8.02, 450.0)}, separation_s=5.0, speedup=1.0,
                    on_task=done.append)
-    ex.set_plan([PlannedTask("t2", "attack", "uav1", 90.0, (80.0, 90.0, 100.0)),
-                 PlannedTask("t1", "attack", "uav2", 120.0, (110.0, 120.0, 130.0))], NEW, clock_s=60.0)
+    ex.set_plan(tasks_plan([("t2", "attack", "uav1", 90.0, (80.0, 90.0, 100.0)),
+                            ("t1", "attack", "uav2", 120.0, (110.0, 120.0, 130.0))], clock_s=60.0), NEW)
     seq = _task_seq(OLD["uav1"], "t1", "attack")
     attack_alt_m = OLD["uav1"].items[seq].z
     assert seq != _task_seq(NEW["uav1"], "t2", "attack") or NEW["uav1"].items[seq].z != attack_alt_m
@@ -89,8 +90,8 @@ def test_an_event_read_after_a_replan_is_judged_by_the_mission_it_came_from(disp
     assert ex.handle(_event(EventKind.TASK_DONE, OLD["uav1"], 1151.0, seq, "t1", "attack", alt_m=attack_alt_m)) == []
     assert ex.handle(_event(EventKind.EXPENDED, OLD["uav1"], 1151.5)) == []
 
-    assert [(d["target"], d["task"], d["vehicle"], d["executed_s"]) for d in done] == [("t1", "attack", "uav1", 151.0)]
-    assert done[0]["planned_alt_m"] == attack_alt_m
+    assert [(d.target, d.task.label, d.vehicle, d.executed_s) for d in done] == [("t1", "attack", "uav1", 151.0)]
+    assert done[0].planned_alt_m == attack_alt_m
     assert ex.status[("t1", "attack")].done_vehicle == "uav1"
     assert "uav1" not in ex.live_vehicles() and not ex.tracks["uav1"].lost
     assert ("t2", "attack") in ex.pending()
@@ -98,7 +99,7 @@ def test_an_event_read_after_a_replan_is_judged_by_the_mission_it_came_from(disp
 
 def test_a_flight_terminated_before_its_missions_attack_is_a_loss(dispatcher: Dispatcher) -> None:
     """The same termination without the attack done is a vehicle lost, with the reason."""
-    ex = Executive(dispatcher, OLD, [PlannedTask("t1", "attack", "uav1", 150.0, (140.0, 150.0, 160.0))],
+    ex = Executive(dispatcher, OLD, tasks_plan([("t1", "attack", "uav1", 150.0, (140.0, 150.0, 160.0))]),
                    {"t1": (47.0, 8.0, 400.0)}, separation_s=5.0, speedup=1.0)
     ex.handle(_event(EventKind.CLOCK_START, OLD["uav1"], 1000.0))
     assert ex.handle(_event(EventKind.EXPENDED, OLD["uav1"], 1100.0)) == ["uav1"]
@@ -108,23 +109,23 @@ def test_a_flight_terminated_before_its_missions_attack_is_a_loss(dispatcher: Di
 def test_a_successor_read_before_its_predecessor_is_judged_again_by_the_clocks(dispatcher: Dispatcher) -> None:
     """uav2's verify (done at 40 s on its clock) is read before uav1's attack (done at 20 s): judged broken when read,
     held once the attack is known (20 + 5 s separation <= 40)."""
-    ex = Executive(dispatcher, NEW, [PlannedTask("t1", "attack", "uav1", 20.0, (15.0, 20.0, 25.0)),
-                                     PlannedTask("t1", "verify", "uav2", 40.0, (35.0, 40.0, 45.0))],
+    ex = Executive(dispatcher, NEW, tasks_plan([("t1", "attack", "uav1", 20.0, (15.0, 20.0, 25.0)),
+                                     ("t1", "verify", "uav2", 40.0, (35.0, 40.0, 45.0))]),
                    {"t1": (47.0, 8.0, 400.0)}, separation_s=5.0, speedup=1.0)
     for name in ("uav1", "uav2"):
-        ex.handle(TaskEvent(vehicle=name, kind=EventKind.CLOCK_START, time_s=None, vehicle_time_s=1000.0, wall_time_s=0.0))
+        ex.handle(VehicleEvent(vehicle=name, kind=EventKind.CLOCK_START, time_s=None, vehicle_time_s=1000.0, wall_time_s=0.0))
     done = {"kind": EventKind.TASK_DONE, "time_s": None, "wall_time_s": 0.0, "target": "t1"}
-    ex.handle(TaskEvent(vehicle="uav2", vehicle_time_s=1040.0, task="verify", **done))
+    ex.handle(VehicleEvent(vehicle="uav2", vehicle_time_s=1040.0, task="verify", **done))
     assert ex.status[("t1", "verify")].precedence_ok is False
-    ex.handle(TaskEvent(vehicle="uav1", vehicle_time_s=1020.0, task="attack", **done))
+    ex.handle(VehicleEvent(vehicle="uav1", vehicle_time_s=1020.0, task="attack", **done))
     assert ex.status[("t1", "verify")].precedence_ok is True and ex.status[("t1", "verify")].separation_ok is True
 
 
 def test_a_predecessor_not_yet_done_is_bounded_by_its_own_clock(fresh_dispatcher: Dispatcher) -> None:
     """uav1's attack (planned at 20 s, not done) precedes uav2's verify; uav1's link is read 20 s behind uav2's: the
     verify may come at uav1's clock plus the separation, not at uav2's (uav1 may have attacked since it was heard)."""
-    ex = Executive(fresh_dispatcher, NEW, [PlannedTask("t1", "attack", "uav1", 20.0, (15.0, 20.0, 25.0)),
-                                           PlannedTask("t1", "verify", "uav2", 40.0, (35.0, 40.0, 45.0))],
+    ex = Executive(fresh_dispatcher, NEW, tasks_plan([("t1", "attack", "uav1", 20.0, (15.0, 20.0, 25.0)),
+                                           ("t1", "verify", "uav2", 40.0, (35.0, 40.0, 45.0))]),
                    {"t1": (47.0, 8.0, 400.0)}, separation_s=5.0, speedup=1.0)
     for _ in range(200):  # until both clocks are heard (10 s at most)
         ex.step(0.05)
@@ -154,9 +155,9 @@ def _attack_ahead(dispatcher: Dispatcher, distance_m: float, planned_s: float,
     perf = leg_performance("c172p")
     plan = {"status": "optimal", "tasks": [], "departures": [{"vehicle": 1, "delay": 0.0}],
             "routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "attack", "time": planned_s}], "end": "attack"}]}
-    mission = build_missions(plan, scenario)["uav1"]
+    mission = build_missions(fleet_plan(plan, scenario), scenario)["uav1"]
     logs: list[tuple[str, str]] = []
-    ex = Executive(dispatcher, {"uav1": mission}, [PlannedTask("t1", "attack", "uav1", planned_s, window_s or (planned_s - 5.0, planned_s, planned_s + 5.0))],
+    ex = Executive(dispatcher, {"uav1": mission}, tasks_plan([("t1", "attack", "uav1", planned_s, window_s or (planned_s - 5.0, planned_s, planned_s + 5.0))]),
                    {"t1": (ahead.lat_deg, ahead.lon_deg, st.alt_m - 30.0)}, separation_s=5.0, speedup=5.0,
                    cruise_m_s={"uav1": perf.tas_m_s}, min_airspeed_m_s={"uav1": pacing_floor_m_s("c172p")},
                    max_airspeed_m_s={"uav1": pacing_top_m_s("c172p")}, performance={"uav1": perf},

@@ -14,7 +14,9 @@ import matplotlib.image
 import numpy as np
 import pytest
 
+from tests.plans import named_plan
 from logs import topics
+from logs.topics import TaskEvent
 from logs.plot import plot_run
 from logs.reader import load_run
 from logs.recorder import Recorder
@@ -31,7 +33,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess[str]:
 def _record(path: Path, run: SyntheticRun, skip: set[tuple[str, str]] = frozenset()) -> Path:
     with Recorder(path, run.start_unix_s, {"avops_version": "0.1.0"}) as rec:
         for call in run.calls:
-            if call.method == "task" and (call.args[0]["target"], call.args[0]["task"]) in skip and call.args[0]["event"] == "done":
+            if call.method == "task" and (call.args[0].target, call.args[0].task.label) in skip and call.args[0].event is topics.TaskEventKind.DONE:
                 continue
             getattr(rec, call.method)(*call.args, **call.kwargs)
     return path
@@ -55,7 +57,7 @@ def test_report_json_gives_every_planned_task_its_triangle_and_executed_time(syn
     body = json.loads(result.stdout)
     assert set(body) == {"tasks", "vehicles", "summary"}
     rows = {(t["target"], t["task"]): t for t in body["tasks"]}
-    assert len(rows) == len(synthetic.plan["tasks"]) == 6
+    assert len(rows) == len(synthetic.plan.plan.tasks) == 6
     for expected in synthetic.expected:
         row = rows[(expected.target, expected.task)]
         assert set(row) == {"target", "task", "vehicle", "planned_time_s", "planned_s", "executed_s", "error_s", "inside_window", "precedence_ok",
@@ -113,16 +115,16 @@ def test_replan_precedence_and_separation_are_checked_from_the_events(tmp_path: 
     path = tmp_path / "replan.mcap"
     with Recorder(path, 1_797_000_000.0) as rec:
         rec.table({"targets": 1, "vehicles": 3, "separation": 10.0, "flight_time": [[1.0]] * 4})
-        rec.plan(_plan([(1, "classify", 1, 100.0), (1, "attack", 1, 150.0), (1, "verify", 2, 200.0)]), 0.0, "initial", vehicle_names=["a", "b", "c"], target_names=["x"])
+        rec.plan(named_plan(_plan([(1, "classify", 1, 100.0), (1, "attack", 1, 150.0), (1, "verify", 2, 200.0)]), ["a", "b", "c"], ["x"]), 0.0, "initial")
         done = {"event": "done", "target": "x", "precedence_ok": True, "separation_ok": True}
-        rec.task({**done, "time_s": 101.0, "task": "classify", "vehicle": "a", "executed_s": 101.0})
+        rec.task(TaskEvent.from_json({**done, "time_s": 101.0, "task": "classify", "vehicle": "a", "executed_s": 101.0}))
         # a's own turnaround (classify -> attack) carries no separation: 4 s is fine
-        rec.task({**done, "time_s": 105.0, "task": "attack", "vehicle": "a", "executed_s": 105.0})
+        rec.task(TaskEvent.from_json({**done, "time_s": 105.0, "task": "attack", "vehicle": "a", "executed_s": 105.0}))
         # vehicle b is lost: the replan at 160 s gives the verify to c (plan vehicle 1 = c, time 0 = 160 s)
-        rec.plan(_plan([(1, "verify", 1, 45.0)]), 160.0, "lost vehicle b", clock_s=160.0, vehicle_names=["c"], target_names=["x"])
+        rec.plan(named_plan(_plan([(1, "verify", 1, 45.0)]), ["c"], ["x"], 160.0), 160.0, "lost vehicle b")
         # c starts verifying 5 s after the attack: the separation between vehicles is 10 s
-        rec.task({"event": "start", "time_s": 110.0, "target": "x", "task": "verify", "vehicle": "c"})
-        rec.task({**done, "time_s": 206.0, "task": "verify", "vehicle": "c", "executed_s": 206.0})
+        rec.task(TaskEvent.from_json({"event": "start", "time_s": 110.0, "target": "x", "task": "verify", "vehicle": "c"}))
+        rec.task(TaskEvent.from_json({**done, "time_s": 206.0, "task": "verify", "vehicle": "c", "executed_s": 206.0}))
     report = build_report(load_run(path))
     rows = {r.task: r for r in report.tasks}
     assert rows["verify"].vehicle == "c" and rows["verify"].planned_time_s == 205.0
@@ -142,13 +144,12 @@ def test_precedence_is_judged_by_the_executed_times_not_by_the_order_events_were
         path = tmp_path / f"order-{verify_s}.mcap"
         with Recorder(path, 1_797_000_000.0) as rec:
             rec.table({"targets": 1, "vehicles": 2, "separation": 14.6, "flight_time": [[1.0]] * 3})
-            rec.plan(_plan([(1, "classify", 1, 140.0), (1, "attack", 1, 210.0), (1, "verify", 2, 230.0)]), 0.0, "initial",
-                     vehicle_names=["a", "b"], target_names=["x"])
+            rec.plan(named_plan(_plan([(1, "classify", 1, 140.0), (1, "attack", 1, 210.0), (1, "verify", 2, 230.0)]), ["a", "b"], ["x"]), 0.0, "initial")
             base = {"event": "done", "target": "x", "separation_ok": True}
-            rec.task({**base, "time_s": 139.5, "task": "classify", "vehicle": "a", "executed_s": 139.5, "precedence_ok": True})
-            rec.task({**base, "time_s": 250.0, "task": "verify", "vehicle": "b", "executed_s": verify_s,
-                      "precedence_ok": False, "separation_ok": False})
-            rec.task({**base, "time_s": 251.0, "task": "attack", "vehicle": "a", "executed_s": 214.4, "precedence_ok": True})
+            rec.task(TaskEvent.from_json({**base, "time_s": 139.5, "task": "classify", "vehicle": "a", "executed_s": 139.5, "precedence_ok": True}))
+            rec.task(TaskEvent.from_json({**base, "time_s": 250.0, "task": "verify", "vehicle": "b", "executed_s": verify_s,
+                      "precedence_ok": False, "separation_ok": False}))
+            rec.task(TaskEvent.from_json({**base, "time_s": 251.0, "task": "attack", "vehicle": "a", "executed_s": 214.4, "precedence_ok": True}))
         rows = {r.task: r for r in build_report(load_run(path)).tasks}
         assert rows["verify"].precedence_ok is held and rows["attack"].precedence_ok is True
 

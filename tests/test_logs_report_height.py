@@ -12,10 +12,12 @@ import pytest
 from dynamics.geodesy import GeoPoint
 from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, Task, TaskHeights
 from logs import topics
+from logs.topics import TaskEvent
 from logs.reader import load_run
 from logs.recorder import Recorder
 from logs.report import build_report, format_report
 from logs.synthetic import make_run
+from tests.plans import fleet_plan, named_plan
 from mission.executive import task_record
 from mission.items import AltFrame, MavCmd, MissionOptions, build_missions
 
@@ -43,14 +45,14 @@ def _height_run(path: Path) -> Path:
     c verifies it from a log that records no task altitude (as logs before it did)."""
     with Recorder(path, 1_797_000_000.0) as rec:
         rec.table({"targets": 1, "vehicles": 2, "separation": 5.0, "flight_time": [[1.0]] * 3})
-        rec.plan(_plan([(1, "classify", 1, 100.0), (1, "attack", 1, 150.0), (1, "verify", 2, 200.0)],
-                       {1: [(1, "classify"), (1, "attack")], 2: [(1, "verify")]}),
-                 0.0, "initial", vehicle_names=["a", "c"], target_names=["x"])
-        rec.task({**DONE, "time_s": 101.0, "task": "classify", "vehicle": "a", "executed_s": 101.0, "alt_m": 1225.0,
-                  "planned_alt_m": 1100.0, "acceptance_radius_m": 50.0, "alt_tolerance_m": 15.0, "leg_start_alt_m": 1500.0})
-        rec.task({**DONE, "time_s": 151.0, "task": "attack", "vehicle": "a", "executed_s": 151.0, "alt_m": 927.0,
-                  "planned_alt_m": 930.0, "acceptance_radius_m": 50.0, "alt_tolerance_m": 15.0, "leg_start_alt_m": 1100.0})
-        rec.task({**DONE, "time_s": 199.0, "task": "verify", "vehicle": "c", "executed_s": 199.0, "alt_m": 1130.0})
+        rec.plan(named_plan(_plan([(1, "classify", 1, 100.0), (1, "attack", 1, 150.0), (1, "verify", 2, 200.0)],
+                                  {1: [(1, "classify"), (1, "attack")], 2: [(1, "verify")]}), ["a", "c"], ["x"]),
+                 0.0, "initial")
+        rec.task(TaskEvent.from_json({**DONE, "time_s": 101.0, "task": "classify", "vehicle": "a", "executed_s": 101.0, "alt_m": 1225.0,
+                  "planned_alt_m": 1100.0, "acceptance_radius_m": 50.0, "alt_tolerance_m": 15.0, "leg_start_alt_m": 1500.0}))
+        rec.task(TaskEvent.from_json({**DONE, "time_s": 151.0, "task": "attack", "vehicle": "a", "executed_s": 151.0, "alt_m": 927.0,
+                  "planned_alt_m": 930.0, "acceptance_radius_m": 50.0, "alt_tolerance_m": 15.0, "leg_start_alt_m": 1100.0}))
+        rec.task(TaskEvent.from_json({**DONE, "time_s": 199.0, "task": "verify", "vehicle": "c", "executed_s": 199.0, "alt_m": 1130.0}))
     return path
 
 
@@ -113,16 +115,15 @@ def test_a_task_flown_under_a_plan_a_loss_overtook_is_excused_and_others_are_not
     path = tmp_path / "loss.mcap"
     with Recorder(path, 1_797_000_000.0) as rec:
         rec.table({"targets": 2, "vehicles": 3, "separation": 5.0, "flight_time": [[1.0, 1.0]] * 5})
-        rec.plan(_plan([(1, "classify", 1, 40.0), (2, "classify", 3, 62.0), (1, "attack", 2, 100.0)],
-                       {1: [(1, "classify")], 2: [(1, "attack")], 3: [(2, "classify")]}),
-                 0.0, "initial", vehicle_names=["a", "b", "c"], target_names=["x", "y"])
+        rec.plan(named_plan(_plan([(1, "classify", 1, 40.0), (2, "classify", 3, 62.0), (1, "attack", 2, 100.0)],
+                                  {1: [(1, "classify")], 2: [(1, "attack")], 3: [(2, "classify")]}), ["a", "b", "c"], ["x", "y"]),
+                 0.0, "initial")
         for t in range(0, 61, 10):
             rec.fix("b", float(t), 47.0, 8.0 + t * 1e-4, 1000.0)
-        rec.task({**DONE, "time_s": 50.0, "task": "classify", "vehicle": "a", "executed_s": 50.0})  # 5 s late, before the loss
-        rec.task({**DONE, "target": "y", "time_s": 75.0, "task": "classify", "vehicle": "c", "executed_s": 75.0})  # late, after it
-        rec.plan(_plan([(1, "attack", 1, 30.0)], {1: [(1, "attack")]}), 70.0, "replan: b lost (scenario event)",
-                 clock_s=70.0, vehicle_names=["a", "c"], target_names=["x"])
-        rec.task({**DONE, "time_s": 120.0, "task": "attack", "vehicle": "a", "executed_s": 120.0})
+        rec.task(TaskEvent.from_json({**DONE, "time_s": 50.0, "task": "classify", "vehicle": "a", "executed_s": 50.0}))  # 5 s late, before the loss
+        rec.task(TaskEvent.from_json({**DONE, "target": "y", "time_s": 75.0, "task": "classify", "vehicle": "c", "executed_s": 75.0}))  # late, after it
+        rec.plan(named_plan(_plan([(1, "attack", 1, 30.0)], {1: [(1, "attack")]}), ["a", "c"], ["x"], 70.0), 70.0, "replan: b lost (scenario event)")
+        rec.task(TaskEvent.from_json({**DONE, "time_s": 120.0, "task": "attack", "vehicle": "a", "executed_s": 120.0}))
     report = build_report(load_run(path))
     rows = {(r.target, r.task): r for r in report.tasks}
     assert rows[("x", "classify")].inside_window is False and rows[("x", "classify")].excused is None
@@ -151,7 +152,7 @@ def test_task_events_record_the_mission_items_altitude_amsl_radius_and_leg_start
     plan = {"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 50.0}, {"target": 1, "task": "attack", "time": 90.0}], "end": "attack"},
                        {"vehicle": 2, "visits": [{"target": 1, "task": "verify", "time": 120.0}], "end": "sink"}],
              "departures": []}
-    missions = build_missions(plan, _scenario(1400.0), MissionOptions(frame=frame))
+    missions = build_missions(fleet_plan(plan, _scenario(1400.0)), _scenario(1400.0), MissionOptions(frame=frame))
     heights, target = TaskHeights(), GeoPoint(47.0, 8.0, 900.0)
     keys = ("planned_alt_m", "acceptance_radius_m", "alt_tolerance_m", "leg_start_alt_m")
     seen = {}

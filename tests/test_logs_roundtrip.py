@@ -18,6 +18,9 @@ from logs import topics
 from logs.errors import RecordError, RecorderClosedError
 from logs.reader import load_run, open_log
 from logs.recorder import NS_PER_S, Recorder
+from planner.plan import FleetPlan, Plan, PlanFormatError
+from planner.vocabulary import Task
+from tests.plans import named_plan
 
 START_S = 1_797_000_000.25
 NAMES = st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_-", min_size=1, max_size=8)
@@ -28,8 +31,8 @@ PRIMITIVE = st.one_of(FINITE, st.integers(-(2**53), 2**53), st.booleans(), st.te
 
 
 @st.composite
-def plans(draw: st.DrawFn) -> dict:
-    """A plan in the planner's JSON form with random tasks, routes and fuzzy times."""
+def plans(draw: st.DrawFn) -> Plan:
+    """A plan (read from the planner's JSON form) with random tasks, routes and fuzzy times."""
     n_vehicles = draw(st.integers(1, 4))
     n_targets = draw(st.integers(1, 3))
     tasks = []
@@ -41,16 +44,16 @@ def plans(draw: st.DrawFn) -> dict:
         {"vehicle": k, "visits": [{"target": t["target"], "task": t["task"], "time": t["time"]} for t in tasks if t["vehicle"] == k], "end": draw(st.sampled_from(["attack", "sink"]))}
         for k in range(1, n_vehicles + 1)
     ]
-    return {
+    return Plan.from_dict({
         "status": draw(st.sampled_from(["optimal", "feasible"])),
         "objective": draw(FINITE),
         "makespan": draw(st.floats(0, 1e4)),
         "tasks": tasks,
         "departures": [{"vehicle": k, "delay": draw(st.floats(0, 100))} for k in range(1, n_vehicles + 1)],
         "routes": routes,
-        "model": {"formulation": "paper", "binary": draw(st.integers(0, 1000)), "continuous": 7},
+        "model": {"formulation": "paper", "binary": draw(st.integers(0, 1000)), "continuous": 7, "equality": 3, "inequality": 9},
         "solver": {"name": "cbc", "seconds": draw(st.floats(0, 10)), "gap": None},
-    }
+    })
 
 
 STATES = st.dictionaries(
@@ -71,7 +74,7 @@ EVENTS = st.fixed_dictionaries(
         "separation_ok": st.one_of(st.none(), st.booleans()),
     },
     optional={"lat_deg": st.floats(-90, 90), "lon_deg": st.floats(-180, 180), "note": st.text(max_size=20)},
-)
+).map(topics.TaskEvent.from_json)
 
 FIXES = st.tuples(NAMES, TIME_S, st.floats(-90, 90), st.floats(-180, 180), st.floats(-500, 1e4))
 MAVLINK = st.tuples(
@@ -93,9 +96,10 @@ def test_recorded_data_reads_back_exactly(tmp_path: Path, plan_list, states, eve
     """Random plans, states, task events, fixes, MAVLink and log lines come back from the reader unchanged."""
     path = tmp_path / f"rt-{time.perf_counter_ns()}.mcap"
     with Recorder(path, START_S, {"seed": 7, "command_line": "avops run x.toml"}) as rec:
-        for i, plan in enumerate(plan_list):
-            names = [f"v{k}" for k in range(1, 5)]
-            assert rec.plan(plan, float(i), f"reason {i}", clock_s=10.0 * i, vehicle_names=names, target_names=["a", "b", "c"]) == i
+        fleet_plans = [FleetPlan(plan, tuple(f"v{k}" for k in range(1, 5)), ("a", "b", "c"), 10.0 * i)
+                       for i, plan in enumerate(plan_list)]
+        for i, plan in enumerate(fleet_plans):
+            assert rec.plan(plan, float(i), f"reason {i}") == i
         for vehicle, time_s, state in states:
             rec.state(vehicle, time_s, state)
         for event in events:
@@ -114,13 +118,13 @@ def test_recorded_data_reads_back_exactly(tmp_path: Path, plan_list, states, eve
         got.setdefault(m.topic, []).append(m)
     # plans: the plan JSON itself, the revision, reason, clock and names
     plan_msgs = [m.data for m in got.get(topics.PLAN, [])]
-    assert [p["plan"] for p in plan_msgs] == plan_list
+    assert [p["plan"] for p in plan_msgs] == [p.to_dict() for p in fleet_plans]
     assert [(p["revision"], p["reason"], p["clock_s"], p["time_s"]) for p in plan_msgs] == [(i, f"reason {i}", 10.0 * i, float(i)) for i in range(len(plan_list))]
     # states per vehicle, in order, with their time
     for vehicle in {s[0] for s in states}:
         expected = [{"time_s": t, **s} for v, t, s in states if v == vehicle]
         assert [m.data for m in got[topics.state_topic(vehicle)]] == expected
-    assert [m.data for m in got.get(topics.TASKS, [])] == events
+    assert [m.data for m in got.get(topics.TASKS, [])] == [e.to_json() for e in events]
     for vehicle in {f[0] for f in fixes}:
         recorded = [(m.data["time_s"], m.data["latitude"], m.data["longitude"], m.data["altitude"], m.data["frame_id"]) for m in got[topics.fix_topic(vehicle)]]
         assert recorded == [(t, la, lo, al, v) for v, t, la, lo, al in fixes if v == vehicle]
@@ -175,10 +179,10 @@ def test_recorder_rejects_bad_data_with_the_field(tmp_path: Path) -> None:
         rec.state("uav1", math.inf, {})
     with pytest.raises(RecordError, match=r"vehicle: expected a name without '/' or spaces, found 'a/b'"):
         rec.fix("a/b", 1.0, 47.0, 8.0, 100.0)
-    with pytest.raises(RecordError, match=r"/tasks: task: 'land' is not one of"):
-        rec.task({"time_s": 1.0, "event": "done", "target": "t1", "task": "land", "vehicle": "uav1"})
-    with pytest.raises(RecordError, match=r"/plan: plan.tasks\[0\].target: 0 is less than the minimum of 1"):
-        rec.plan({"status": "optimal", "tasks": [{"target": 0, "task": "attack", "vehicle": 1, "time": 1.0}], "routes": []}, 0.0, "initial")
+    with pytest.raises(RecordError, match=r"/tasks: acceptance_radius_m: -1.0 is less than the minimum of 0"):
+        rec.task(topics.TaskEvent(1.0, topics.TaskEventKind.DONE, "t1", Task.ATTACK, "uav1", acceptance_radius_m=-1.0))
+    with pytest.raises(PlanFormatError, match=r"plan: tasks\[0\]: expected vehicle 1..1 and target 1..1, found 1 and 0"):
+        named_plan({"tasks": [{"target": 0, "task": "attack", "vehicle": 1, "time": 1.0}]}, ["uav1"], ["t1"])
     with pytest.raises(RecordError, match=r"direction: expected 'rx' or 'tx', found 'up'"):
         rec.mavlink("uav1", 1.0, "up", b"x", "HEARTBEAT", {})
     rec.close()

@@ -13,6 +13,7 @@ from dynamics.aircraft import get_aircraft
 # mavwp loads mavutil, which picks its dialect once, from MAVLINK20: the vehicle tests' client sets it first, so that
 # mavutil speaks MAVLink 2 whichever test file pytest collects first
 import mavlink_client  # noqa: F401
+from tests.plans import EMPTY_PLAN
 from mission import qgc
 from pymavlink import mavwp  # isort: skip
 from mission.cli import main
@@ -22,7 +23,7 @@ from mission.scenario import load_scenario
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "examples" / "paper.toml"
 PLAN = {
-    "status": "optimal", "tasks": [], "departures": [{"vehicle": 1, "delay": 0.0}, {"vehicle": 2, "delay": 3.5}, {"vehicle": 3, "delay": 0.0}],
+    **EMPTY_PLAN, "status": "optimal", "tasks": [], "departures": [{"vehicle": 1, "delay": 0.0}, {"vehicle": 2, "delay": 3.5}, {"vehicle": 3, "delay": 0.0}],
     "routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 70.0}, {"target": 1, "task": "attack", "time": 120.0}], "end": "attack"},
                {"vehicle": 2, "visits": [{"target": 1, "task": "verify", "time": 130.0}], "end": "sink"},
                {"vehicle": 3, "visits": [], "end": "sink"}],

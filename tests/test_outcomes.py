@@ -15,16 +15,17 @@ from logs.reader import load_run
 from logs.recorder import Recorder
 from logs.report import build_report, format_report
 from logs.synthetic import make_run
+from logs.topics import TaskEvent, TaskEventKind
 from mission.cli import main
+from planner.vocabulary import Task
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _dropped(target: str, task: str, time_s: float) -> dict[str, object]:
+def _dropped(target: str, task: str, time_s: float) -> TaskEvent:
     """The /tasks event the executive records for a task no plan could take (mission.executive.Executive.drop)."""
-    return {"time_s": time_s, "event": "dropped", "target": target, "task": task, "vehicle": "", "planned_time_s": None,
-            "planned_s": None, "executed_s": None, "precedence_ok": None, "separation_ok": None,
-            "note": "no plan exists for it with the vehicles left"}
+    return TaskEvent(time_s, TaskEventKind.DROPPED, target, Task.from_label(task), "",
+                     note="no plan exists for it with the vehicles left")
 
 
 def test_a_new_target_nobody_can_reach_is_reported_never_executed(tmp_path: Path) -> None:

@@ -17,6 +17,7 @@ import pytest
 from brute_force import brute_force
 from planner import InfeasibleError, Plan, Problem, Settings, solve, validate_plan
 from planner.problem import Task
+from tests.plans import fleet_plan
 from test_planner_fast import _instance
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -222,7 +223,7 @@ def test_the_paper_scenario_planned_by_each(tmp_path: Path) -> None:
     milp = solve(problem, Settings())
     assert milp.status.value == "optimal"
     scenario = load_scenario(ROOT / "examples/paper.toml")
-    missions = build_missions(milp.to_dict(), scenario)
+    missions = build_missions(fleet_plan(milp.to_dict(), scenario), scenario)
     for planner in BASELINES:
         plan = solve(problem, Settings(planner=planner, milp_bound=True))
         assert validate_plan(problem, plan) == []
@@ -230,7 +231,7 @@ def test_the_paper_scenario_planned_by_each(tmp_path: Path) -> None:
         assert plan.solver.bound == pytest.approx(milp.objective, rel=1e-9)
         assert plan.status.value == "optimal" and plan.solver.gap == 0.0
         assert any("the MILP's" in note for note in plan.notes)
-        assert build_missions(plan.to_dict(), scenario) == missions, planner
+        assert build_missions(fleet_plan(plan.to_dict(), scenario), scenario) == missions, planner
 
 
 @pytest.mark.parametrize("planner", BASELINES)

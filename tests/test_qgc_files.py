@@ -15,6 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from tests.plans import EMPTY_PLAN, fleet_plan
 from mission import qgc
 from mission.errors import MissionError
 from mission.items import Flavor, MavCmd, MavFrame, MissionItem
@@ -247,7 +248,7 @@ def test_export_cli_writes_both_files_per_vehicle_and_import_reads_them_back(tmp
 
     scenario = ROOT / "examples" / "paper.toml"
     plan = {
-        "status": "optimal", "tasks": [], "departures": [{"vehicle": 1, "delay": 0.0}, {"vehicle": 2, "delay": 3.5}, {"vehicle": 3, "delay": 0.0}],
+        **EMPTY_PLAN, "status": "optimal", "tasks": [], "departures": [{"vehicle": 1, "delay": 0.0}, {"vehicle": 2, "delay": 3.5}, {"vehicle": 3, "delay": 0.0}],
         "routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": 70.0}, {"target": 1, "task": "attack", "time": 120.0}], "end": "attack"},
                    {"vehicle": 2, "visits": [{"target": 1, "task": "verify", "time": 130.0}], "end": "sink"},
                    {"vehicle": 3, "visits": [], "end": "sink"}],
@@ -262,7 +263,7 @@ def test_export_cli_writes_both_files_per_vehicle_and_import_reads_them_back(tmp
 
     # what export writes by default: the attack ends in a loiter, home on the lowest ground of the scenario
     scen = load_scenario(scenario)
-    expected = build_missions(plan, scen, MissionOptions(attack_end=AttackEnd.LOITER, home_alt_m={v.name: 400.0 for v in scen.vehicles}))
+    expected = build_missions(fleet_plan(plan, scen), scen, MissionOptions(attack_end=AttackEnd.LOITER, home_alt_m={v.name: 400.0 for v in scen.vehicles}))
     for name, vm in expected.items():
         for suffix in (".plan", ".waypoints"):
             items, flavor = qgc.load(out / f"{name}{suffix}")

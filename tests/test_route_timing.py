@@ -13,6 +13,7 @@ from dynamics.flight_time import (RouteStop, TargetSite, VehicleStart, build_tab
 from dynamics.geodesy import GeoPoint, direct
 from dynamics.task_geometry import Task
 from planner import Problem, Settings, solve, time_routes, validate_plan
+from tests.plans import fleet_plan
 
 SRC = GeoPoint(47.0, 8.0, 700.0)
 
@@ -123,7 +124,7 @@ def test_a_generated_plan_is_timed_as_its_routes_fly(seed: int) -> None:
     assert timed_table["meta"]["route_entries"] > 0 and validate_plan(Problem.from_table(timed_table), timed) == []
     waits = {d.vehicle: d.delay for d in solved.departures}
     assert all(d.delay <= waits[d.vehicle] + 1.0 for d in timed.departures)
-    missions = build_missions(timed.to_dict(), sc, MissionOptions())
+    missions = build_missions(fleet_plan(timed.to_dict(), sc), sc, MissionOptions())
     roles = [r for m in missions.values() for r in m.roles if r.kind is RoleKind.TASK]
     assert len(roles) == len(timed.tasks)
     assert max(abs(r.flown_time_s - r.planned_time_s) / r.planned_time_s for r in roles) <= 0.01

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.plans import EMPTY_PLAN, fleet_plan
 from mission import link as mavlink
 from mission.dispatch import DispatchError, Dispatcher, UploadError
 from mission.errors import MissionError
@@ -44,7 +45,7 @@ position = {lat_deg = 47.005, lon_deg = 8.0015, alt_m = 500}
 """
 # one target, two vehicles: uav1 classifies and attacks, uav2 departs 10 s later and verifies
 PLAN = {
-    "status": "optimal", "objective": 60.0, "makespan": 60.0,
+    **EMPTY_PLAN, "status": "optimal", "objective": 60.0, "makespan": 60.0,
     "tasks": [{"target": 1, "task": "classify", "vehicle": 1, "time": 30.0, "time_fuzzy": [30.0, 30.0, 30.0]},
               {"target": 1, "task": "attack", "vehicle": 1, "time": 50.0, "time_fuzzy": [50.0, 50.0, 50.0]},
               {"target": 1, "task": "verify", "vehicle": 2, "time": 60.0, "time_fuzzy": [60.0, 60.0, 60.0]}],
@@ -99,7 +100,7 @@ def test_dispatch_start_flies_both_sitl_planes_to_the_end(sitls, tmp_path: Path)
         assert [e["seq"] for e in evs if e["kind"] == "arrived"] == [passed[-1]]
     # the missions as the flight geometry builds them for planes on the ground at 500 m (home, takeoff, the
     # waypoints of each leg, the attack's loiter: no termination in ArduPilot missions, or the sink loiter)
-    built = build_missions(PLAN, parse_scenario(SCENARIO), MissionOptions(
+    built = build_missions(fleet_plan(PLAN, parse_scenario(SCENARIO)), parse_scenario(SCENARIO), MissionOptions(
         frame=AltFrame.RELATIVE, on_ground=True, home_alt_m={"uav1": 500.0, "uav2": 500.0}))
     tasks = {n: [(r.task, k) for k, r in enumerate(vm.roles) if r.kind is RoleKind.TASK] for n, vm in built.items()}
     last = {n: max(k for k, r in enumerate(vm.roles) if r.kind is not RoleKind.TERMINATE) for n, vm in built.items()}
@@ -276,7 +277,7 @@ def test_refusals_name_vehicle_item_and_ack_code() -> None:
         plan = {"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "verify", "time": 60.0}], "end": "sink"}]}
         # home as `avops dispatch` takes it for a vehicle on the ground: HOME_POSITION, set at the GPS fix
         assert d.home_alt_m("uav2") == pytest.approx(500.0, abs=0.5)
-        vm = build_missions(plan, scenario, MissionOptions(frame=AltFrame.RELATIVE, on_ground=True, home_alt_m={"uav2": 500.0}))["uav2"]
+        vm = build_missions(fleet_plan(plan, scenario), scenario, MissionOptions(frame=AltFrame.RELATIVE, on_ground=True, home_alt_m={"uav2": 500.0}))["uav2"]
         d.upload_and_verify("uav2", vm)
         back = d.download("uav2")
         assert [it.frame for it in back[1:]] == [MavFrame.GLOBAL_RELATIVE_ALT] * (len(vm.items) - 1)

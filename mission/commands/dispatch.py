@@ -16,9 +16,9 @@ from rich.table import Table
 
 from mission import link as mavlink
 from mission.cliapp import AttackEndChoice, OnGround, app, check_number
-from mission.dispatch import Dispatcher, EventKind, TaskEvent, check_start
+from mission.dispatch import Dispatcher, EventKind, VehicleEvent, check_start
 from mission.errors import MissionError
-from mission.items import AltFrame, AttackEnd, Flavor, MissionOptions, RoleKind, VehicleMission, build_missions
+from mission.items import AltFrame, AttackEnd, Flavor, MissionOptions, RoleKind, VehicleMission, build_missions, read_fleet_plan
 from mission.commands.files import takeoff_height
 from mission.qgc import check_sequence, is_mission_json, read_json, read_mission_json
 
@@ -79,7 +79,7 @@ def _state_table(d: Dispatcher, missions: dict[str, VehicleMission], last: dict[
     return table
 
 
-def _event_text(ev: TaskEvent) -> str:
+def _event_text(ev: VehicleEvent) -> str:
     t = "      -" if ev.time_s is None else f"{ev.time_s:7.1f}"
     what = ev.kind.value
     if ev.seq is not None:
@@ -93,7 +93,7 @@ def _event_text(ev: TaskEvent) -> str:
     return f"t={t} s  {ev.vehicle}  {what}"
 
 
-def _event_json(ev: TaskEvent) -> str:
+def _event_json(ev: VehicleEvent) -> str:
     return json.dumps(ev.to_json())
 
 
@@ -153,12 +153,13 @@ def dispatch_command(
     if missing:
         raise DispatchUsageError(f"no autopilot address for {missing}: give --vehicle NAME=ADDRESS")
     _one_vehicle_per_autopilot(names, addresses)
+    fleet_plan = read_fleet_plan(data, str(plan), scen) if fixed is None else None  # malformed: exit 2 before connecting
 
     emit = (lambda ev: out.print(_event_json(ev))) if json_events else (lambda ev: out.print(_event_text(ev)) if ev.kind in _SHOWN else None)
     missions: dict[str, VehicleMission] = {}
     last: dict[str, str] = {}
     with Dispatcher(flavor=flavor, signing_key=key) as d:
-        def on_event(ev: TaskEvent) -> None:
+        def on_event(ev: VehicleEvent) -> None:
             last[ev.vehicle] = ev.kind.value + (f" {ev.seq}" if ev.seq is not None else "")
             emit(ev)
 
@@ -179,7 +180,7 @@ def dispatch_command(
                     attack_end=AttackEnd.LOITER if attack_end == "loiter" else AttackEnd.TERMINATE,
                     home_alt_m={name: home_alt},
                 )
-                built[name] = build_missions(data, scen, opts)[name]
+                built[name] = build_missions(fleet_plan, scen, opts)[name]  # type: ignore[arg-type]
                 if ground:
                     check_start(name, built[name], home_alt, None if v.on_ground else v.position.alt_m)
             for name in names:

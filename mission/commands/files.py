@@ -16,7 +16,7 @@ from logs.files import atomic_write, check_output
 from mission import qgc
 from mission.cliapp import AttackEndChoice, OnGround, app
 from mission.items import (LOCATION_COMMANDS, AltFrame, AttackEnd, Flavor, MavCmd, MavFrame, MissionItem, MissionOptions, build_missions,
-                           deg_to_e7)
+                           deg_to_e7, read_fleet_plan)
 from mission.paths import name_problem, output_path
 
 FORMATS = {"qgc-plan": ".plan", "wpl": ".waypoints"}
@@ -85,7 +85,7 @@ def export_command(
     opts = MissionOptions(frame=frame, flavor=flavor, on_ground=on_ground is OnGround.YES,
                           attack_end=AttackEnd.TERMINATE if attack_end is AttackEndChoice.TERMINATE else AttackEnd.LOITER,
                           takeoff_agl_m=takeoff_agl_m, home_alt_m=homes)
-    missions = build_missions(data, scen, opts)
+    missions = build_missions(read_fleet_plan(data, str(plan), scen), scen, opts)
     below = [f"{name}: item {it.seq}: altitude relative to home: expected >= 0 m, found {it.z:g}"
              for name, vm in missions.items() for it in vm.items if it.command in LOCATION_COMMANDS and it.frame in RELATIVE_FRAMES and it.z < 0]
     if below:

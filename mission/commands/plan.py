@@ -15,7 +15,7 @@ from rich.table import Table
 from logs import limits
 from logs.files import atomic_write, check_output, require_regular
 from mission.cliapp import app, check_number
-from mission.items import meta_names
+from planner.plan import meta_names
 from planner import Formulation, FuzzyMethod, Objective, Plan, Planner, Problem, Progress, Settings, Solver, solve
 
 

@@ -17,7 +17,7 @@ from mission.items import ItemRole, MavCmd, MavFrame, RoleKind, VehicleMission
 
 
 class EventKind(str, enum.Enum):
-    """What a TaskEvent reports."""
+    """What a VehicleEvent reports."""
 
     CONNECTED = "connected"
     UPLOADED = "uploaded"
@@ -38,7 +38,7 @@ class EventKind(str, enum.Enum):
 
 
 @dataclass(frozen=True)
-class TaskEvent:
+class VehicleEvent:
     """One thing that happened to a vehicle, with the mission clock (`time_s`) and the autopilot clock."""
 
     vehicle: str
@@ -68,14 +68,14 @@ class EventStream:
     """The events of every vehicle, in the order they happened: kept until taken, and told to subscribers at once."""
 
     def __init__(self) -> None:
-        self._events: deque[TaskEvent] = deque()
-        self._listeners: list[Callable[[TaskEvent], None]] = []
+        self._events: deque[VehicleEvent] = deque()
+        self._listeners: list[Callable[[VehicleEvent], None]] = []
 
-    def subscribe(self, callback: Callable[[TaskEvent], None]) -> None:
+    def subscribe(self, callback: Callable[[VehicleEvent], None]) -> None:
         """Call `callback(event)` for every event as it happens."""
         self._listeners.append(callback)
 
-    def take(self) -> list[TaskEvent]:
+    def take(self) -> list[VehicleEvent]:
         """The events since the last take."""
         out = list(self._events)
         self._events.clear()
@@ -84,7 +84,7 @@ class EventStream:
     def emit(self, veh: GroundVehicle, kind: EventKind, seq: int | None = None, role: ItemRole | None = None,
              text: str = "") -> None:
         """An event of `veh` now, at its clocks and position, about the mission in force on it."""
-        ev = TaskEvent(
+        ev = VehicleEvent(
             vehicle=veh.name, kind=kind, time_s=veh.mission_time_s(), vehicle_time_s=veh.vehicle_time_s(),
             wall_time_s=time.time(), seq=seq,
             target=role.target if role else None, task=role.task if role else None,

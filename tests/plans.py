@@ -1,0 +1,37 @@
+"""Fleet plans for tests from the parts of a plan's JSON a test names (the rest: an empty optimal plan)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
+
+from mission.items import read_fleet_plan
+from planner.plan import FleetPlan, Plan, PlannedTask
+from planner.vocabulary import Task
+
+EMPTY_PLAN = {"status": "optimal", "objective": 0.0, "makespan": 0.0, "tasks": [], "departures": [], "routes": [],
+              "model": {"formulation": "test", "binary": 0, "continuous": 0, "equality": 0, "inequality": 0},
+              "solver": {"name": "test", "seconds": 0.0, "gap": 0.0}}
+
+
+def fleet_plan(data: dict[str, Any], scenario: Any) -> FleetPlan:
+    """`data` over EMPTY_PLAN, read as `avops dispatch` reads a plan file for `scenario`."""
+    return read_fleet_plan({**EMPTY_PLAN, **data}, "test plan", scenario)
+
+
+def tasks_plan(tasks: Sequence[tuple[str, str, str, float, tuple[float, float, float]]], clock_s: float = 0.0) -> FleetPlan:
+    """A fleet plan of (target, task, vehicle, planned_time_s, planned_s) on the mission clock, its time 0 at
+    `clock_s`; vehicles and targets named in the order they first appear."""
+    vehicles = list(dict.fromkeys(v for _, _, v, _, _ in tasks))
+    targets = list(dict.fromkeys(t for t, _, _, _, _ in tasks))
+    planned = tuple(PlannedTask(targets.index(t), Task.from_label(k), vehicles.index(v), time_s - clock_s,
+                                tuple(x - clock_s for x in tri)) for t, k, v, time_s, tri in tasks)  # type: ignore[misc]
+    plan = replace(Plan.from_dict(EMPTY_PLAN), tasks=planned)
+    return FleetPlan(plan, tuple(vehicles), tuple(targets), clock_s)
+
+
+def named_plan(data: dict[str, Any], vehicle_names: Sequence[str], target_names: Sequence[str],
+               clock_s: float = 0.0) -> FleetPlan:
+    """`data` over EMPTY_PLAN as a fleet plan of these names, its time 0 at `clock_s`."""
+    return FleetPlan.of(Plan.from_dict({**EMPTY_PLAN, **data}), vehicle_names, target_names, clock_s)
