@@ -5,7 +5,7 @@ held with ArduPilot's own means, so it works the same on `avops vehicle` and on 
 Every vehicle is *paced* (DO_CHANGE_SPEED, between its floor and its top airspeed) to reach the item it
 flies to at the time the plan has it there: a task at its plan time, any other point of the flight
 geometry (a detour, an approach pass, a loop point) at the model's time. What is left of the way to it
-is timed by the model from where the vehicle is (`task_geometry.time_to_point_s`); a vehicle is never
+is timed by the model from where the vehicle is (`in_flight.time_to_point_s`); a vehicle is never
 paced faster than what leaves a remaining climb or descent its time. A task that another vehicle's
 task on the same target must precede (classify → attack → verify, plus the separation) is aimed no
 earlier than `pace_margin_s` (and PACE_MARGIN_FRACTION of the time still to fly) after the
@@ -40,8 +40,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from dynamics.geodesy import GeoPoint, inverse_deg
-from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, ALT_TOLERANCE_M, Acceptance, LegPerformance, altitude_time_s,
-                                    hold_centre_deg, hold_counter_clockwise, time_to_point_s)
+from dynamics.in_flight import hold_centre_deg, hold_counter_clockwise, time_to_point_s
+from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, ALT_TOLERANCE_M, Acceptance, LegPerformance, altitude_time_s
 from logs.topics import TaskEvent, TaskEventKind
 from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, VehicleEvent
 from mission.items import MavCmd, MavFrame, MissionItem, RoleKind, VehicleMission
@@ -183,7 +183,7 @@ class Executive:
     ):
         self.dispatcher = dispatcher
         # per vehicle: the performance its paths were planned with, and the forecast wind: what is left
-        # of a leg is timed with them (`task_geometry.time_to_point_s`)
+        # of a leg is timed with them (`in_flight.time_to_point_s`)
         self.performance = dict(performance or {})
         self.wind = (wind_speed_m_s, wind_from_deg)
         self.plan_clock_s: dict[str, float] = {}

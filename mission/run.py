@@ -34,7 +34,8 @@ from dynamics.aircraft import get_aircraft, performance
 from dynamics.fdm import JSBSIM_VERSION, Turbulence
 from dynamics.flight_time import RouteStop, TargetSite, VehicleStart, leg_performance, route_entries, with_route_entries
 from dynamics.geodesy import GeoPoint
-from dynamics.task_geometry import alt_tolerance_m, straight_on
+from dynamics.in_flight import straight_on
+from dynamics.task_geometry import alt_tolerance_m
 from logs import topics
 from logs.errors import OutputError
 from logs.files import atomic_write

@@ -8,7 +8,8 @@ import pytest
 
 from dynamics.flight_time import leg_performance
 from dynamics.geodesy import GeoPoint, inverse_deg
-from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, WAIT_LEAD_S, Task, Visit, route_points, time_to_point_s
+from dynamics.in_flight import time_to_point_s
+from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, WAIT_LEAD_S, Task, Visit, route_points
 from tests.plans import fleet_plan
 from mission.errors import MissionError
 from planner.errors import PlannerError

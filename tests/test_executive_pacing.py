@@ -38,7 +38,7 @@ def test_a_paced_aircraft_is_timed_with_the_turn_its_airspeed_gives() -> None:
     floor it is reached turning the short way, in about its straight-line time, not the long way round."""
     from dynamics.flight_time import leg_performance
     from dynamics.geodesy import GeoPoint, direct
-    from dynamics.task_geometry import time_to_point_s
+    from dynamics.in_flight import time_to_point_s
 
     perf = leg_performance("t6texan2")
     floor = pacing_floor_m_s("t6texan2")
@@ -63,7 +63,7 @@ def test_a_point_the_ground_track_already_runs_through_is_reached_straight_on() 
     the circle and the way is the turn's."""
     from dynamics.flight_time import leg_performance
     from dynamics.geodesy import GeoPoint, direct
-    from dynamics.task_geometry import time_to_point_s
+    from dynamics.in_flight import time_to_point_s
 
     perf = leg_performance("t6texan2")
     point = GeoPoint(47.0, 8.0)
@@ -82,7 +82,8 @@ def test_a_wings_level_aircraft_is_timed_with_its_roll_in() -> None:
     (3.9 s after its window at t1, 0.7 s at t2, in 1 of 3 runs)."""
     from dynamics.flight_time import leg_performance
     from dynamics.geodesy import GeoPoint, direct
-    from dynamics.task_geometry import Task, Visit, remaining_lag_s, route_points, time_to_point_s
+    from dynamics.in_flight import remaining_lag_s, time_to_point_s
+    from dynamics.task_geometry import Task, Visit, route_points
 
     perf = leg_performance("t6texan2", "light")
     start = GeoPoint(46.9775, 8.024, 740.0)
@@ -108,7 +109,7 @@ def test_a_hold_near_its_target_loiters_clear_of_it() -> None:
     """A vehicle 500 m from its target, to be held with 1200 m of clearance, loiters 1200 m out on the line from the
     target through it; one 3 km out loiters where it is."""
     from dynamics.geodesy import GeoPoint, direct, inverse_deg
-    from dynamics.task_geometry import hold_centre_deg
+    from dynamics.in_flight import hold_centre_deg
 
     target = GeoPoint(47.0, 8.0)
     near = direct(target, 230.0, 500.0)
