@@ -151,6 +151,28 @@ class FdmState:
         return GeoPoint(self.lat_deg, self.lon_deg, self.alt_m)
 
 
+@dataclass(frozen=True, slots=True)
+class GuidanceSample:
+    """What one guidance update reads of JSBSim, SI units (`Fdm.guidance_sample`: one call, not a dozen reads).
+
+    climb_rate_m_s is up positive; roll, pitch and heading (true, of the nose) in radians, the body rates in
+    rad/s, beta (sideslip) in radians."""
+
+    time_s: float
+    alt_m: float  # MSL
+    climb_rate_m_s: float
+    tas_m_s: float
+    velocity_north_m_s: float
+    velocity_east_m_s: float
+    roll_rad: float
+    pitch_rad: float
+    roll_rate_rad_s: float
+    pitch_rate_rad_s: float
+    yaw_rate_rad_s: float
+    beta_rad: float
+    heading_rad: float
+
+
 class _Read:
     """A typed, read-only JSBSim property: SI value = JSBSim value * scale."""
 
@@ -483,25 +505,23 @@ class Fdm:
 
     # -- fast paths for guidance (one call per guidance update instead of a dozen) -------------------
 
-    def guidance_sample(self) -> tuple[float, ...]:
-        """The inputs of a guidance update in one call, SI units, as a plain tuple (for speed):
-        (time_s, alt_m, climb_rate_m_s, tas_m_s, velocity_north_m_s, velocity_east_m_s,
-        roll_rad, pitch_rad, roll_rate_rad_s, pitch_rate_rad_s, yaw_rate_rad_s, beta_rad, heading_rad)."""
+    def guidance_sample(self) -> GuidanceSample:
+        """The inputs of a guidance update in one call (the property nodes read in a row)."""
         n = self._sample_nodes
-        return (
-            n[0].get_double_value(),
-            n[1].get_double_value() * FT_M,
-            n[2].get_double_value() * FT_M,
-            n[3].get_double_value() * FT_M,
-            n[4].get_double_value() * FT_M,
-            n[5].get_double_value() * FT_M,
-            n[6].get_double_value(),
-            n[7].get_double_value(),
-            n[8].get_double_value(),
-            n[9].get_double_value(),
-            n[10].get_double_value(),
-            n[11].get_double_value(),
-            n[12].get_double_value(),
+        return GuidanceSample(
+            time_s=n[0].get_double_value(),
+            alt_m=n[1].get_double_value() * FT_M,
+            climb_rate_m_s=n[2].get_double_value() * FT_M,
+            tas_m_s=n[3].get_double_value() * FT_M,
+            velocity_north_m_s=n[4].get_double_value() * FT_M,
+            velocity_east_m_s=n[5].get_double_value() * FT_M,
+            roll_rad=n[6].get_double_value(),
+            pitch_rad=n[7].get_double_value(),
+            roll_rate_rad_s=n[8].get_double_value(),
+            pitch_rate_rad_s=n[9].get_double_value(),
+            yaw_rate_rad_s=n[10].get_double_value(),
+            beta_rad=n[11].get_double_value(),
+            heading_rad=n[12].get_double_value(),
         )
 
     def apply_controls(self, aileron_norm: float, elevator_norm: float, rudder_norm: float, throttle_norm: float) -> None:

@@ -61,7 +61,7 @@ from typing import Callable
 
 from dynamics.control import GuidanceSpec, InnerLoops
 from dynamics.errors import DynamicsError, DynamicsInputError
-from dynamics.fdm import GRAVITY_M_S2, Fdm
+from dynamics.fdm import GRAVITY_M_S2, Fdm, GuidanceSample
 from dynamics.geodesy import GeoPoint, LocalFrame
 
 log = logging.getLogger(__name__)
@@ -200,10 +200,10 @@ class Pilot:
         self._bank_limit_rad = math.radians(spec.bank_limit_deg)
         # Trim values, taken as the references of the loops.
         s = fdm.guidance_sample()
-        self._loops = InnerLoops(spec, self._dt_update_s, s[6], s[7], fdm.throttle_norm, s[1])
-        self._alt_cmd_m = s[1]
-        self._airspeed_cmd_m_s = s[3]
-        self._heading_cmd_rad = s[12]
+        self._loops = InnerLoops(spec, self._dt_update_s, s.roll_rad, s.pitch_rad, fdm.throttle_norm, s.alt_m)
+        self._alt_cmd_m = s.alt_m
+        self._airspeed_cmd_m_s = s.tas_m_s
+        self._heading_cmd_rad = s.heading_rad
         self._mode = Mode.HEADING
         self._turn = 1
         self._radius_m = 0.0
@@ -222,8 +222,8 @@ class Pilot:
         self._loiter_angle_rad = 0.0
         self._azimuth_prev_rad = math.nan
         self._updates = 0
-        self._vn_prev = s[4]
-        self._ve_prev = s[5]
+        self._vn_prev = s.velocity_north_m_s
+        self._ve_prev = s.velocity_east_m_s
         self._fix()
         # No update here: the controls keep their (trimmed) values until the first period ends.
 
@@ -423,8 +423,10 @@ class Pilot:
         self.fdm.step(self._steps_per_update)
         self._update(self.fdm.guidance_sample())
 
-    def _update(self, s: tuple[float, ...]) -> None:
-        (time_s, alt_m, hdot, tas, vn, ve, phi, theta, p, q, r, beta, psi) = s
+    def _update(self, s: GuidanceSample) -> None:
+        time_s, alt_m, hdot, tas = s.time_s, s.alt_m, s.climb_rate_m_s, s.tas_m_s
+        vn, ve, psi, beta = s.velocity_north_m_s, s.velocity_east_m_s, s.heading_rad, s.beta_rad
+        phi, theta, p, q, r = s.roll_rad, s.pitch_rad, s.roll_rate_rad_s, s.pitch_rate_rad_s, s.yaw_rate_rad_s
         spec = self.spec
         dt = self._dt_update_s
         # Position in the frame: dead reckoning by the trapezoid rule, an exact fix every _FIX_PERIOD_S.

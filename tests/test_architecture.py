@@ -379,14 +379,14 @@ MAX_CLASS_LINES = 300
 MAX_MODULE_LINES = 600
 SIZED_PACKAGES = ("mission", "dynamics", "logs")
 _SPLIT = "to be split by issue 15 point 3"
-_SPLIT_DYNAMICS = ("to be split by issue 15 point 3 (by job); every change under dynamics/ invalidates the cached "
-                   "flight-time tables, so it waits for the lead's benchmarks")
 OVERSIZED = {
     "mission/executive.py": _SPLIT,
     "mission/executive.py:Executive": _SPLIT,
     "mission/run.py": _SPLIT + " (mission-shaping physics, the display and the loop)",
     "mission/run.py:Run": _SPLIT,
-    "dynamics/fdm.py:Fdm": _SPLIT_DYNAMICS + " (the one jsbsim wrapper: trim, stepping, state, atmosphere)",
+    "dynamics/fdm.py:Fdm": ("the one jsbsim wrapper (gym-jsbsim's Simulation): every JSBSim property avops reads or "
+                            "sets, loading, trim, stepping, the atmosphere and the guidance's fast paths in one class, "
+                            "so nothing else touches FGFDMExec"),
     "logs/recorder.py:Recorder": _SPLIT + " (issue 15 names the Recorder: channels, writer thread, run files)",
 }
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import subprocess
 import sys
@@ -9,7 +10,7 @@ import sys
 import pytest
 
 from dynamics.errors import DynamicsInputError
-from dynamics.fdm import FT_M, KT_M_S, Atmosphere, Fdm, FdmError, TrimError, Turbulence, bundled_aircraft
+from dynamics.fdm import FT_M, KT_M_S, Atmosphere, Fdm, FdmError, GuidanceSample, TrimError, Turbulence, bundled_aircraft
 from dynamics.geodesy import GeoPoint
 
 START = GeoPoint(47.0, 8.0, 1000.0)
@@ -67,6 +68,25 @@ def test_trimmed_start_puts_the_aircraft_where_asked_in_si_units():
     f.step(120)
     assert f.time_s == pytest.approx(1.0)
     assert f.alt_m == pytest.approx(1000.0, abs=1.0)  # trimmed: nothing moves in a second
+
+
+def test_the_guidance_sample_reads_what_the_typed_properties_read():
+    """Fdm.guidance_sample (a frozen GuidanceSample, units in its field names) holds exactly the values the SI
+    properties of the same name read, in a turn with the wind on: no field read from the wrong node or scale."""
+    f = Fdm("c172p")
+    f.set_atmosphere(Atmosphere(6.0, 250.0))
+    f.start_trimmed(START, 45.0, 51.4)
+    f.apply_controls(0.3, -0.05, 0.1, 0.9)
+    f.step(240)
+    s = f.guidance_sample()
+    assert s == GuidanceSample(
+        time_s=f.time_s, alt_m=f.alt_m, climb_rate_m_s=f.climb_rate_m_s, tas_m_s=f.tas_m_s,
+        velocity_north_m_s=f.velocity_north_m_s, velocity_east_m_s=f.velocity_east_m_s, roll_rad=f.roll_rad,
+        pitch_rad=f.pitch_rad, roll_rate_rad_s=f.roll_rate_rad_s, pitch_rate_rad_s=f.pitch_rate_rad_s,
+        yaw_rate_rad_s=f.yaw_rate_rad_s, beta_rad=f.beta_rad, heading_rad=f.heading_rad)
+    assert abs(s.roll_rad) > 0.1 and abs(s.roll_rate_rad_s) > 0.0 and s.climb_rate_m_s != 0.0
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.alt_m = 0.0  # type: ignore[misc]
 
 
 def test_controls_clamp_to_their_ranges():

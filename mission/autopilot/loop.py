@@ -13,7 +13,7 @@ from typing import Any
 
 from dynamics.aircraft import jsbsim_aircraft
 from dynamics.errors import DynamicsError
-from dynamics.fdm import GRAVITY_M_S2, Atmosphere, Fdm
+from dynamics.fdm import GRAVITY_M_S2, Atmosphere, Fdm, GuidanceSample
 from dynamics.geodesy import GeoPoint
 from dynamics.guidance import Pilot
 from mission import link
@@ -91,7 +91,7 @@ class SimVehicle(Commands, Parameters, Telemetry, Navigator, Approach):
         self._boot_heartbeat_wall_s = -math.inf
         self._mission_complete = False
         self._after_ack: list[Callable[[], Any]] = []
-        self._sample: tuple[float, ...] = ()
+        self._sample: GuidanceSample | None = None
         self._sample_t = math.nan
         self._enter_mode(link.PlaneMode.LOITER)
 

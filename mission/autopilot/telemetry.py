@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
+from dynamics.fdm import GuidanceSample
 from mission import link
 from mission.autopilot.geometry import bearing_deg, flat_distance_m
 from mission.autopilot.params import PARAM_SPECS, finite_int
@@ -85,17 +86,16 @@ def _global_position_int(v: SimVehicle) -> dict[str, Any]:
     smp = v._fdm_sample()
     return dict(time_boot_ms=_time_boot_ms(v), lat=round(s.lat_deg * 1e7), lon=round(s.lon_deg * 1e7),
                 alt=round(s.alt_m * 1000.0), relative_alt=round((s.alt_m - v.home[2]) * 1000.0),
-                vx=_clamp16(smp[4] * 100.0) if moving else 0,
-                vy=_clamp16(smp[5] * 100.0) if moving else 0,
-                vz=_clamp16(-smp[2] * 100.0) if moving else 0,
+                vx=_clamp16(smp.velocity_north_m_s * 100.0) if moving else 0,
+                vy=_clamp16(smp.velocity_east_m_s * 100.0) if moving else 0,
+                vz=_clamp16(-smp.climb_rate_m_s * 100.0) if moving else 0,
                 hdg=round(s.heading_deg * 100.0) % 36000)
 
 
 def _attitude(v: SimVehicle) -> dict[str, Any]:
-    # (time, alt, hdot, tas, vn, ve, phi, theta, p, q, r, beta, psi): one call for all of it
-    _, _, _, _, _, _, phi, theta, p, q, r, _, psi = v._fdm_sample()
-    return dict(time_boot_ms=_time_boot_ms(v), roll=phi, pitch=theta, yaw=_wrap_pi_rad(psi),
-                rollspeed=p, pitchspeed=q, yawspeed=r)
+    smp = v._fdm_sample()
+    return dict(time_boot_ms=_time_boot_ms(v), roll=smp.roll_rad, pitch=smp.pitch_rad, yaw=_wrap_pi_rad(smp.heading_rad),
+                rollspeed=smp.roll_rate_rad_s, pitchspeed=smp.pitch_rate_rad_s, yawspeed=smp.yaw_rate_rad_s)
 
 
 def _vfr_hud(v: SimVehicle) -> dict[str, Any]:
@@ -105,7 +105,7 @@ def _vfr_hud(v: SimVehicle) -> dict[str, Any]:
                 groundspeed=s.ground_speed_m_s if moving else 0.0,
                 heading=round(s.heading_deg) % 360,
                 throttle=round(v.fdm.throttle_norm * 100) if moving and v.armed else 0,
-                alt=s.alt_m, climb=v._fdm_sample()[2] if moving else 0.0)
+                alt=s.alt_m, climb=v._fdm_sample().climb_rate_m_s if moving else 0.0)
 
 
 def _sys_status(v: SimVehicle) -> dict[str, Any]:
@@ -206,9 +206,9 @@ class Telemetry:
             base |= link.MAV_MODE_FLAG_SAFETY_ARMED
         return base
 
-    def _fdm_sample(self: SimVehicle) -> tuple[float, ...]:
+    def _fdm_sample(self: SimVehicle) -> GuidanceSample:
         """JSBSim's state as `Fdm.guidance_sample()` gives it, read once per simulated instant."""
-        if self._sample_t != self.sim_time_s:
+        if self._sample is None or self._sample_t != self.sim_time_s:
             self._sample = self.fdm.guidance_sample()
             self._sample_t = self.sim_time_s
         return self._sample
