@@ -521,7 +521,7 @@ def route_track(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], pe
 
 
 #: The in-flight queries' old names here (issue 15: they moved to dynamics.in_flight); served lazily, since
-#: dynamics.in_flight imports this module, for the callers not yet moved (mission/executive.py, mission/run.py).
+#: dynamics.in_flight imports this module, for the one caller not yet moved (tests/test_executive_pacing.py).
 _IN_FLIGHT = frozenset({"time_to_point_s", "remaining_lag_s", "approach_turn", "hold_centre_deg", "hold_counter_clockwise",
                         "straight_on"})
 

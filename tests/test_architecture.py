@@ -336,8 +336,8 @@ LOCAL_IMPORTS = {
     ("mission/run.py", "_dynamics_digest", "dynamics"): _LEAD,
     ("mission/run.py", "_start", "logs.live"): _LEAD,
     ("dynamics/task_geometry.py", "__getattr__", "dynamics.in_flight"): (
-        "the in-flight queries' old names (time_to_point_s, straight_on, hold_*...), served lazily for the lead's "
-        "mission/executive.py and mission/run.py until they import dynamics.in_flight: dynamics.in_flight imports "
+        "the in-flight queries' old names (time_to_point_s, straight_on, hold_*...), served lazily for "
+        "tests/test_executive_pacing.py until it imports dynamics.in_flight: dynamics.in_flight imports "
         "task_geometry, so a top import would be a cycle"),
     ("planner/solve.py", "solve", "planner.baselines"): "a cycle: planner.baselines plans with solve's own steps "
                                                         "(make_instance, routes_plan, ...); it goes when those steps "
