@@ -97,7 +97,7 @@ def coverage(runs: int, seed: int, table_method: str = "model", table_path: Path
         nominal = rng.choice(e.nominal)  # an arrival heading (and start height) the table considered
         ws, wf = env.draw(rng)  # a new wind draw
         leg = replace(nominal, wind_speed_m_s=ws, wind_from_deg=wf, turbulence=env.turbulence, seed=rng.randrange(2**31))
-        lo, _, hi = table["by_vehicle"][e.vehicle][e.task.value][e.row][e.col]
+        lo, _, hi = table["by_vehicle"][e.vehicle][e.task.label][e.row][e.col]
         jobs.append((leg, lo, hi))
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=2) as pool:
@@ -111,7 +111,7 @@ def coverage(runs: int, seed: int, table_method: str = "model", table_path: Path
           f"{time.perf_counter() - t0:.1f} s wall")
     for t, lo, hi, leg in results:
         if not lo <= t <= hi:
-            print(f"   outside: {leg.aircraft} {leg.task.value}{' turnaround' if leg.loop_back else ''} flown {t:.1f} s, "
+            print(f"   outside: {leg.aircraft} {leg.task.label}{' turnaround' if leg.loop_back else ''} flown {t:.1f} s, "
                   f"[{lo:.1f}, {hi:.1f}], wind {leg.wind_speed_m_s:.1f} m/s")
 
 
