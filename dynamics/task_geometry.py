@@ -518,17 +518,3 @@ def route_track(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], pe
             track.append(frame.from_enu(p.pose.east_m, p.pose.north_m))
             pose, prev_s = p.pose, p.time_s
     return track
-
-
-#: The in-flight queries' old names here (issue 15: they moved to dynamics.in_flight); served lazily, since
-#: dynamics.in_flight imports this module, for the one caller not yet moved (tests/test_executive_pacing.py).
-_IN_FLIGHT = frozenset({"time_to_point_s", "remaining_lag_s", "approach_turn", "hold_centre_deg", "hold_counter_clockwise",
-                        "straight_on"})
-
-
-def __getattr__(name: str) -> object:
-    if name in _IN_FLIGHT:
-        from dynamics import in_flight
-
-        return getattr(in_flight, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -46,10 +46,10 @@ from logs.topics import TaskEvent, TaskEventKind
 from mission.dispatch import CommandError, DispatchError, Dispatcher, EventKind, VehicleEvent
 from mission.items import MavCmd, MavFrame, MissionItem, RoleKind, VehicleMission
 from planner.plan import FleetPlan, FleetTask
-from planner.vocabulary import TASK_LABELS, Task
+from planner.vocabulary import Task
 
 
-TASK_ORDER = TASK_LABELS  # the tasks' labels in their precedence order
+TASK_ORDER = tuple(Task)  # the tasks in their precedence order
 # simulated seconds between two looks at a vehicle's pacing and holds
 PACE_PERIOD_SIM_S = 0.5
 # a replan's catch-up: wall seconds it may read for, and how far (simulated seconds) behind the time it reads up
@@ -92,7 +92,7 @@ class Hold:
 
     vehicle: str
     target: str
-    task: str
+    task: Task
     start_s: float
     end_s: float | None
     reason: str
@@ -208,7 +208,7 @@ class Executive:
         self._on_task = on_task or (lambda event: None)
         self._on_log = on_log or (lambda level, text, time_s: None)
         self.tracks: dict[str, _VehicleTrack] = {name: _VehicleTrack(name) for name in missions}
-        self.status: dict[tuple[str, str], TaskStatus] = {}
+        self.status: dict[tuple[str, Task], TaskStatus] = {}
         self.holds: list[Hold] = []
         self.replans = 0
         self.set_plan(plan, missions)
@@ -222,7 +222,7 @@ class Executive:
         for name in missions:
             self.plan_clock_s[name] = plan.clock_s
         for t in plan.tasks:
-            key = (t.target, t.task.label)
+            key = (t.target, t.task)
             st = self.status.get(key)
             if st is None or (st.done_time_s is not None and not st.precedence_ok):
                 # new, or flown before its predecessor and planned again: the next flight is the one that counts
@@ -254,13 +254,13 @@ class Executive:
         for task in TASK_ORDER:
             self.status.setdefault((name, task), TaskStatus(planned=None))
 
-    def drop(self, target: str, task: str, reason: str) -> None:
+    def drop(self, target: str, task: Task, reason: str) -> None:
         """Mark a task as one that cannot be done (no plan exists for it)."""
         st = self.status.setdefault((target, task), TaskStatus(planned=None))
         if st.done_time_s is None and not st.dropped:
             st.dropped = True
             now = self.now_s()
-            self._on_task(TaskEvent(now, TaskEventKind.DROPPED, target, Task.from_label(task),
+            self._on_task(TaskEvent(now, TaskEventKind.DROPPED, target, task,
                                     st.planned.vehicle if st.planned else "", note=reason))
             self._on_log("warning", f"{target} {task} cannot be done: {reason}", now)
 
@@ -293,7 +293,7 @@ class Executive:
         """Vehicles neither lost nor expended."""
         return [n for n, t in self.tracks.items() if not t.lost and not t.expended]
 
-    def pending(self) -> list[tuple[str, str]]:
+    def pending(self) -> list[tuple[str, Task]]:
         """(target, task) pairs neither done nor dropped, in target then task order."""
         return [k for k, st in self.status.items() if st.done_time_s is None and not st.dropped]
 
@@ -376,10 +376,10 @@ class Executive:
         when = self._event_time_s(ev)
         if ev.kind is EventKind.CLOCK_START and track.clock_zero_s is None and ev.vehicle_time_s is not None:
             track.clock_zero_s = ev.vehicle_time_s
-        elif ev.kind is EventKind.TASK_DONE and ev.target and ev.task:
+        elif ev.kind is EventKind.TASK_DONE and ev.target is not None and ev.task is not None:
             self._task_done(ev.vehicle, ev.target, ev.task, when, ev)
         elif ev.kind is EventKind.EXPENDED:
-            attack = self.status.get((self._attack_target(ev.vehicle, ev.mission) or "", "attack"))
+            attack = self.status.get((self._attack_target(ev.vehicle, ev.mission) or "", Task.ATTACK))
             if attack is not None and attack.done_vehicle == ev.vehicle:
                 track.expended = True
             elif self._lose(ev.vehicle, "flight terminated before its attack"):
@@ -404,9 +404,9 @@ class Executive:
         m = mission or self.missions.get(vehicle)
         if m is None:
             return None
-        return next((r.target for r in m.roles if r.kind is RoleKind.TASK and r.task == "attack"), None)
+        return next((r.target for r in m.roles if r.kind is RoleKind.TASK and r.task is Task.ATTACK), None)
 
-    def _task_done(self, vehicle: str, target: str, task: str, when_s: float, ev: VehicleEvent) -> None:
+    def _task_done(self, vehicle: str, target: str, task: Task, when_s: float, ev: VehicleEvent) -> None:
         st = self.status.setdefault((target, task), TaskStatus(planned=None))
         if st.done_time_s is not None:
             return
@@ -421,12 +421,12 @@ class Executive:
         where = (dict(lat_deg=ev.lat_deg, lon_deg=ev.lon_deg, alt_m=ev.alt_m)
                  if ev.lat_deg is not None and ev.lon_deg is not None and ev.alt_m is not None else {})
         self._on_task(TaskEvent(
-            when_s, TaskEventKind.DONE, target, Task.from_label(task), vehicle,
+            when_s, TaskEventKind.DONE, target, task, vehicle,
             planned_time_s=planned.planned_time_s if planned else None, planned_s=planned.planned_s if planned else None,
             executed_s=when_s, precedence_ok=st.precedence_ok, separation_ok=st.separation_ok,
             note=f"planned for {planned.vehicle}" if planned is not None and planned.vehicle != vehicle else None,
             **where, **task_record(mission, ev.seq, self.alt_tolerance_m)))
-        if task == "attack":
+        if task is Task.ATTACK:
             self.tracks[vehicle].expended = (mission is not None and mission.attack_end.value == "loiter") or self.tracks[vehicle].expended
 
     def _judge_order(self, target: str, k: int) -> None:
@@ -461,7 +461,7 @@ class Executive:
 
     # ------------------------------------------------------------------ precedence: pacing and holds
 
-    def _ready_s(self, vehicle: str, target: str, task: str, depth: int = 0) -> tuple[bool, float | None]:
+    def _ready_s(self, vehicle: str, target: str, task: Task, depth: int = 0) -> tuple[bool, float | None]:
         """(another vehicle's task must precede this one, the earliest mission time this one may happen).
 
         Once the predecessor is done: its time plus the separation. Before: its predicted time plus the
@@ -491,7 +491,7 @@ class Executive:
             return True, None
         return True, max(predicted, heard_s or 0.0) + self.separation_s
 
-    def _predict_s(self, vehicle: str, target: str, task: str, depth: int) -> float | None:
+    def _predict_s(self, vehicle: str, target: str, task: Task, depth: int) -> float | None:
         """When `vehicle` will do `task` at `target`: now + the model's time for the rest of its way there at the
         airspeed it flies (no earlier than the ready time of the task it holds for, nor than the plan)."""
         st = self.dispatcher.state(vehicle)
@@ -516,7 +516,7 @@ class Executive:
         to_task_s = remaining + flown - cur.flown_time_s  # type: ignore[operator]
         # paced to its planned time, it is not early on it
         eta = max(now + to_task_s, -math.inf if planned is None else planned)
-        if depth < 4 and cur.kind is RoleKind.TASK and cur.target and cur.task:
+        if depth < 4 and cur.kind is RoleKind.TASK and cur.target is not None and cur.task is not None:
             blocked, ready = self._ready_s(vehicle, cur.target, cur.task, depth + 1)
             if blocked and ready is None:
                 return None
@@ -682,7 +682,7 @@ class Executive:
                 return
             track.holding = Hold(name, role.target, role.task, now, None, why)
             self._on_log("info", f"{name} holds before {role.task} of {role.target}: {why}", now)
-            self._on_task(TaskEvent(now, TaskEventKind.HOLD, role.target, Task.from_label(role.task), name, note=why))
+            self._on_task(TaskEvent(now, TaskEventKind.HOLD, role.target, role.task, name, note=why))
         elif track.holding is not None and not early:
             self._release(name, track, now, "released")
 

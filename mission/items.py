@@ -220,7 +220,7 @@ class ItemRole:
 
     kind: RoleKind
     target: str | None = None
-    task: str | None = None
+    task: Task | None = None
     planned_time_s: float | None = None
     flown_time_s: float | None = None
     model_leg_s: float | None = None  # a task's: the model's time for the leg that ends in it, at cruise
@@ -417,7 +417,7 @@ def build_missions(plan: FleetPlan, scenario: Any, options: MissionOptions | Non
             tname, v = names[pt.visit], flown[pt.visit]
             place = _Place(pt.position.lat_deg, pt.position.lon_deg, pt.position.alt_m)
             if pt.kind is PointKind.TASK:
-                role = ItemRole(RoleKind.TASK, target=tname, task=v.task.label,
+                role = ItemRole(RoleKind.TASK, target=tname, task=v.task,
                                 planned_time_s=v.planned_time_s if v.planned_time_s is not None else pt.time_s,
                                 flown_time_s=pt.time_s, model_leg_s=pt.time_s - pt.leg_start_s)
                 if v.task is Task.ATTACK and opts.attack_end is AttackEnd.LOITER:
@@ -428,7 +428,7 @@ def build_missions(plan: FleetPlan, scenario: Any, options: MissionOptions | Non
                     add(ItemRole(RoleKind.TERMINATE, target=tname), MavCmd.DO_FLIGHTTERMINATION, param1=1.0)
                 continue
             kind = RoleKind.TURNAROUND if pt.turnaround else _POINT_ROLES[pt.kind]
-            add(ItemRole(kind, target=tname, task=v.task.label, planned_time_s=pt.time_s, flown_time_s=pt.time_s),
+            add(ItemRole(kind, target=tname, task=v.task, planned_time_s=pt.time_s, flown_time_s=pt.time_s),
                 MavCmd.NAV_WAYPOINT, place,
                 place.alt_m, param2=ACCEPTANCE_RADIUS_M)
         if route is not None and (route.end is RouteEnd.ATTACK) != expended:

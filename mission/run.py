@@ -711,7 +711,7 @@ class Run:
                 st = ex.status.get((target, task))
                 if st is None or st.done_time_s is None or not st.precedence_ok:
                     break
-                done.append({"target": targets.index(target) + 1, "task": task,
+                done.append({"target": targets.index(target) + 1, "task": task.label,
                              "vehicle": names.index(st.done_vehicle) + 1 if st.done_vehicle in names else None,
                              "time": min(0.0, st.done_time_s - now_s)})
         # model times take milliseconds (simulate would fork a process pool next to our threads); at each target only

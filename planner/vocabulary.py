@@ -17,6 +17,9 @@ class Task(IntEnum):
     def label(self) -> str:
         return self.name.lower()
 
+    def __str__(self) -> str:  # messages name the task ("attack"), not its number; JSON writes `label`
+        return self.label
+
     @classmethod
     def from_label(cls, label: str) -> "Task":
         return cls[label.upper()]

@@ -335,10 +335,6 @@ LOCAL_IMPORTS = {
     ("mission/commands/vehicle.py", "vehicle_command", "mission.vehicle"): _COMMAND,
     ("mission/run.py", "_dynamics_digest", "dynamics"): _LEAD,
     ("mission/run.py", "_start", "logs.live"): _LEAD,
-    ("dynamics/task_geometry.py", "__getattr__", "dynamics.in_flight"): (
-        "the in-flight queries' old names (time_to_point_s, straight_on, hold_*...), served lazily for "
-        "tests/test_executive_pacing.py until it imports dynamics.in_flight: dynamics.in_flight imports "
-        "task_geometry, so a top import would be a cycle"),
     ("planner/solve.py", "solve", "planner.baselines"): "a cycle: planner.baselines plans with solve's own steps "
                                                         "(make_instance, routes_plan, ...); it goes when those steps "
                                                         "leave solve.py",
@@ -368,7 +364,7 @@ def _local_imports() -> set[tuple[str, str, str]]:
 
 def test_own_modules_are_imported_at_the_top() -> None:
     """Package code imports avops' own modules at the top of the module; the function-local imports that remain
-    are exactly LOCAL_IMPORTS, each with its reason (55 at f037cea, before issue 15's imports moved; 23 now)."""
+    are exactly LOCAL_IMPORTS, each with its reason (55 at f037cea, before issue 15's imports moved; 22 now)."""
     found = _local_imports()
     assert sorted(found - set(LOCAL_IMPORTS)) == [], "import these at the top (or allowlist them with the reason)"
     assert sorted(set(LOCAL_IMPORTS) - found) == [], "gone: remove from LOCAL_IMPORTS"

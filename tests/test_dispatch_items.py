@@ -86,7 +86,7 @@ def test_a_wait_is_flown_through_a_detour_abeam_the_way() -> None:
     it heads to, at least two turn radii from both ends, whose flight (model) takes the planned time less the lead."""
     m = build_missions(fleet_plan(PLAN, SCENARIO), SCENARIO)["uav2"]
     via = m.items[1]
-    assert m.roles[1].task == "verify" and m.roles[2].planned_time_s == 135.0
+    assert m.roles[1].task is Task.VERIFY and m.roles[2].planned_time_s == 135.0
     a = inverse_deg(47.01, 7.95, via.lat_deg, via.lon_deg).distance_m
     b = inverse_deg(via.lat_deg, via.lon_deg, 47.0, 8.0).distance_m
     assert a == pytest.approx(b, rel=0.01) and min(a, b) >= 2.0 * C172.turn_radius_m
@@ -146,7 +146,7 @@ def test_attack_without_termination_is_a_loiter_at_attack_height() -> None:
     loiter = build_missions(fleet_plan(PLAN, SCENARIO), SCENARIO, MissionOptions(attack_end=AttackEnd.LOITER))["uav1"]
     assert _cmds(list(loiter.items))[-1] == MavCmd.NAV_LOITER_UNLIM
     assert (loiter.items[-1].x, loiter.items[-1].y, loiter.items[-1].z) == (470000000, 80000000, 430.0)
-    assert loiter.roles[-1].kind is RoleKind.TASK and loiter.roles[-1].task == "attack"
+    assert loiter.roles[-1].kind is RoleKind.TASK and loiter.roles[-1].task is Task.ATTACK
     converted = with_attack_end(build_missions(fleet_plan(PLAN, SCENARIO), SCENARIO)["uav1"], AttackEnd.LOITER)
     assert all(a.identical(b) for a, b in zip(converted.items, loiter.items)) and len(converted.items) == len(loiter.items)
 

@@ -16,6 +16,7 @@ from mission.executive import Executive, Hold
 from mission.fleet import Fleet, VehicleSpec
 from mission.items import RoleKind, VehicleMission, build_missions
 from mission.run import pacing_floor_m_s, pacing_top_m_s
+from planner.vocabulary import Task
 
 SCENARIO = {
     "vehicles": [
@@ -63,12 +64,12 @@ dispatcher = pytest.fixture(scope="module")(_connected)
 fresh_dispatcher = pytest.fixture(_connected)  # one whose vehicles no test has expended
 
 
-def _task_seq(mission: VehicleMission, target: str, task: str) -> int:
+def _task_seq(mission: VehicleMission, target: str, task: Task) -> int:
     return next(k for k, r in enumerate(mission.roles) if r.kind is RoleKind.TASK and (r.target, r.task) == (target, task))
 
 
 def _event(kind: EventKind, mission: VehicleMission, vehicle_time_s: float, seq: int | None = None,
-           target: str | None = None, task: str | None = None, alt_m: float | None = None) -> VehicleEvent:
+           target: str | None = None, task: Task | None = None, alt_m: float | None = None) -> VehicleEvent:
     return VehicleEvent(vehicle="uav1", kind=kind, time_s=None, vehicle_time_s=vehicle_time_s, wall_time_s=time.time(), seq=seq,
                      target=target, task=task, lat_deg=47.0, lon_deg=8.0, alt_m=alt_m, mission=mission)
 
@@ -82,19 +83,19 @@ def test_an_event_read_after_a_replan_is_judged_by_the_mission_it_came_from(disp
                    on_task=done.append)
     ex.set_plan(tasks_plan([("t2", "attack", "uav1", 90.0, (80.0, 90.0, 100.0)),
                             ("t1", "attack", "uav2", 120.0, (110.0, 120.0, 130.0))], clock_s=60.0), NEW)
-    seq = _task_seq(OLD["uav1"], "t1", "attack")
+    seq = _task_seq(OLD["uav1"], "t1", Task.ATTACK)
     attack_alt_m = OLD["uav1"].items[seq].z
-    assert seq != _task_seq(NEW["uav1"], "t2", "attack") or NEW["uav1"].items[seq].z != attack_alt_m
+    assert seq != _task_seq(NEW["uav1"], "t2", Task.ATTACK) or NEW["uav1"].items[seq].z != attack_alt_m
 
     assert ex.handle(_event(EventKind.CLOCK_START, OLD["uav1"], 1000.0)) == []
-    assert ex.handle(_event(EventKind.TASK_DONE, OLD["uav1"], 1151.0, seq, "t1", "attack", alt_m=attack_alt_m)) == []
+    assert ex.handle(_event(EventKind.TASK_DONE, OLD["uav1"], 1151.0, seq, "t1", Task.ATTACK, alt_m=attack_alt_m)) == []
     assert ex.handle(_event(EventKind.EXPENDED, OLD["uav1"], 1151.5)) == []
 
     assert [(d.target, d.task.label, d.vehicle, d.executed_s) for d in done] == [("t1", "attack", "uav1", 151.0)]
     assert done[0].planned_alt_m == attack_alt_m
-    assert ex.status[("t1", "attack")].done_vehicle == "uav1"
+    assert ex.status[("t1", Task.ATTACK)].done_vehicle == "uav1"
     assert "uav1" not in ex.live_vehicles() and not ex.tracks["uav1"].lost
-    assert ("t2", "attack") in ex.pending()
+    assert ("t2", Task.ATTACK) in ex.pending()
 
 
 def test_a_flight_terminated_before_its_missions_attack_is_a_loss(dispatcher: Dispatcher) -> None:
@@ -115,10 +116,10 @@ def test_a_successor_read_before_its_predecessor_is_judged_again_by_the_clocks(d
     for name in ("uav1", "uav2"):
         ex.handle(VehicleEvent(vehicle=name, kind=EventKind.CLOCK_START, time_s=None, vehicle_time_s=1000.0, wall_time_s=0.0))
     done = {"kind": EventKind.TASK_DONE, "time_s": None, "wall_time_s": 0.0, "target": "t1"}
-    ex.handle(VehicleEvent(vehicle="uav2", vehicle_time_s=1040.0, task="verify", **done))
-    assert ex.status[("t1", "verify")].precedence_ok is False
-    ex.handle(VehicleEvent(vehicle="uav1", vehicle_time_s=1020.0, task="attack", **done))
-    assert ex.status[("t1", "verify")].precedence_ok is True and ex.status[("t1", "verify")].separation_ok is True
+    ex.handle(VehicleEvent(vehicle="uav2", vehicle_time_s=1040.0, task=Task.VERIFY, **done))
+    assert ex.status[("t1", Task.VERIFY)].precedence_ok is False
+    ex.handle(VehicleEvent(vehicle="uav1", vehicle_time_s=1020.0, task=Task.ATTACK, **done))
+    assert ex.status[("t1", Task.VERIFY)].precedence_ok is True and ex.status[("t1", Task.VERIFY)].separation_ok is True
 
 
 def test_a_predecessor_not_yet_done_is_bounded_by_its_own_clock(fresh_dispatcher: Dispatcher) -> None:
@@ -135,7 +136,7 @@ def test_a_predecessor_not_yet_done_is_bounded_by_its_own_clock(fresh_dispatcher
         [fresh_dispatcher.state(n).vehicle_time_s for n in ("uav1", "uav2")]
     for name, mission_time_s in (("uav1", 50.0), ("uav2", 70.0)):
         ex.set_clock_zero(name, fresh_dispatcher.state(name).vehicle_time_s - mission_time_s)
-    blocked, ready_s = ex._ready_s("uav2", "t1", "verify")
+    blocked, ready_s = ex._ready_s("uav2", "t1", Task.VERIFY)
     assert blocked and ready_s == pytest.approx(ex.vehicle_time_s("uav1") + 5.0, abs=1e-9)
     assert ex.vehicle_time_s("uav2") - ex.vehicle_time_s("uav1") == pytest.approx(20.0, abs=2.0)
 
@@ -179,10 +180,10 @@ def test_a_hold_for_a_task_the_vehicle_is_past_is_released(fresh_dispatcher: Dis
         if fresh_dispatcher.state("uav1").current_seq == 1:
             break
     assert mission.roles[fresh_dispatcher.state("uav1").current_seq].kind is RoleKind.TASK
-    ex.tracks["uav1"].holding = Hold("uav1", "t1", "classify", 0.0, None, "a hold read late")
+    ex.tracks["uav1"].holding = Hold("uav1", "t1", Task.CLASSIFY, 0.0, None, "a hold read late")
     ex._precedence("uav1")
-    assert [h.task for h in ex.holds] == ["classify"] and "item changed" in " ".join(t for _, t in logs), logs
-    assert ex.tracks["uav1"].holding is None or ex.tracks["uav1"].holding.task == "attack"
+    assert [h.task for h in ex.holds] == [Task.CLASSIFY] and "item changed" in " ".join(t for _, t in logs), logs
+    assert ex.tracks["uav1"].holding is None or ex.tracks["uav1"].holding.task is Task.ATTACK
 
 
 def test_an_attacker_on_its_termination_is_not_commanded(fresh_dispatcher: Dispatcher) -> None:

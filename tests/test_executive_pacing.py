@@ -125,7 +125,7 @@ def test_a_held_vehicle_circles_away_from_its_target(heading_deg: float, ccw: bo
     """The target 1.4 km due east of the vehicle: nose north (target 90 deg right) or 20 deg (70 deg right), it circles
     counter-clockwise (left, away); nose 100, 200 or 260 deg (target to the left), clockwise."""
     from dynamics.geodesy import GeoPoint, direct
-    from dynamics.task_geometry import hold_counter_clockwise
+    from dynamics.in_flight import hold_counter_clockwise
 
     vehicle = GeoPoint(47.0, 8.0)
     target = direct(vehicle, 90.0, 1400.0)

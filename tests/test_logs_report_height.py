@@ -159,7 +159,7 @@ def test_task_events_record_the_mission_items_altitude_amsl_radius_and_leg_start
     for name, mission in missions.items():
         for seq, role in mission.task_seqs().items():
             record = task_record(mission, seq, 40.0)
-            seen[(name, role.task)] = {k: record[k] for k in keys}
+            seen[(name, role.task.label)] = {k: record[k] for k in keys}
             if mission.items[seq].command == MavCmd.NAV_WAYPOINT:
                 assert mission.items[seq].param2 == record["acceptance_radius_m"]
         assert task_record(mission, 0, 40.0) == {}  # the home item is no task

@@ -102,7 +102,7 @@ def test_dispatch_start_flies_both_sitl_planes_to_the_end(sitls, tmp_path: Path)
     # waypoints of each leg, the attack's loiter: no termination in ArduPilot missions, or the sink loiter)
     built = build_missions(fleet_plan(PLAN, parse_scenario(SCENARIO)), parse_scenario(SCENARIO), MissionOptions(
         frame=AltFrame.RELATIVE, on_ground=True, home_alt_m={"uav1": 500.0, "uav2": 500.0}))
-    tasks = {n: [(r.task, k) for k, r in enumerate(vm.roles) if r.kind is RoleKind.TASK] for n, vm in built.items()}
+    tasks = {n: [(r.task.label, k) for k, r in enumerate(vm.roles) if r.kind is RoleKind.TASK] for n, vm in built.items()}
     last = {n: max(k for k, r in enumerate(vm.roles) if r.kind is not RoleKind.TERMINATE) for n, vm in built.items()}
     assert [e["seq"] for e in by["uav1"] if e["kind"] == "item_passed"] == list(range(last["uav1"] + 1))
     assert [(e["task"], e["seq"]) for e in by["uav1"] if e["kind"] == "task_done"] == tasks["uav1"]

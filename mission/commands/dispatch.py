@@ -84,7 +84,7 @@ def _event_text(ev: VehicleEvent) -> str:
     what = ev.kind.value
     if ev.seq is not None:
         what += f" item {ev.seq}"
-    if ev.task:
+    if ev.task is not None:
         what += f" {ev.task} {ev.target}"
         if ev.planned_time_s is not None and ev.kind is EventKind.TASK_DONE:
             what += f" (planned {ev.planned_time_s:.1f})"

@@ -14,6 +14,7 @@ from dynamics.geodesy import inverse_deg
 from dynamics.task_geometry import Acceptance, alt_tolerance_m
 from mission.ground.state import GroundVehicle
 from mission.items import ItemRole, MavCmd, MavFrame, RoleKind, VehicleMission
+from planner.vocabulary import Task
 
 
 class EventKind(str, enum.Enum):
@@ -48,7 +49,7 @@ class VehicleEvent:
     wall_time_s: float
     seq: int | None = None
     target: str | None = None
-    task: str | None = None
+    task: Task | None = None
     planned_time_s: float | None = None
     lat_deg: float | None = None
     lon_deg: float | None = None
@@ -59,9 +60,10 @@ class VehicleEvent:
     mission: VehicleMission | None = field(default=None, repr=False, compare=False)
 
     def to_json(self) -> dict[str, Any]:
-        """The event's JSON form (`avops dispatch --json`): its fields, the kind by name, without the mission."""
-        return {f.name: (getattr(self, f.name).value if f.name == "kind" else getattr(self, f.name))
-                for f in fields(self) if f.name != "mission"}
+        """The event's JSON form (`avops dispatch --json`): its fields, the kind and the task by name, without the
+        mission."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "mission"}
+        return {**out, "kind": self.kind.value, "task": None if self.task is None else self.task.label}
 
 
 class EventStream:

@@ -45,8 +45,8 @@ def check_start(name: str, mission: VehicleMission, home_alt_m: float, start_alt
         relative = item.frame in (MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT)
         alt_m = item.z + (mission.home_alt_m if relative else 0.0)
         if alt_m < home_alt_m:
-            what = f"{role.task} {role.target}" if role.task else role.kind.value
-            what = what if role.kind is RoleKind.TASK or not role.task else f"{role.kind.value} for {what}"
+            what = f"{role.task} {role.target}" if role.task is not None else role.kind.value
+            what = what if role.kind is RoleKind.TASK or role.task is None else f"{role.kind.value} for {what}"
             problems.append(f"item {seq} ({what}) at {alt_m:.1f} m is {home_alt_m - alt_m:.1f} m below it")
     if problems:
         raise StartError(f"vehicle {name}: cannot fly from its home on the ground at {home_alt_m:.1f} m AMSL (HOME_POSITION): "
