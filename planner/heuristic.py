@@ -352,12 +352,13 @@ def _perturb(tm: Timing, routes, rng: np.random.Generator, moves: int):
 
 def incumbent(inst, flight_time: bool = False, budget_s: float = 1.0, seed: int = 0,
               patience: int = 30, start_routes=None,
-              wall_deadline: float = math.inf) -> tuple[tuple[Visits, ...], Evaluation] | None:
+              wall_deadline: float = math.inf, stall_s: float | None = None) -> tuple[tuple[Visits, ...], Evaluation] | None:
     """The best plan found in about `budget_s` CPU seconds (or after `patience` perturbations without a gain):
     routes as (target, task) visits per vehicle (0-based, tasks as ints) and their Evaluation; None if none
     was found. `start_routes` (one visit sequence per vehicle, e.g. the surviving part of an earlier plan) is
-    repaired into the first plan searched from; `wall_deadline` (a perf_counter value) stops it too.
-    Deterministic for a given seed and budget up to the clock."""
+    repaired into the first plan searched from; `wall_deadline` (a perf_counter value) stops it too; with
+    `stall_s`, so does a stall: more CPU seconds since the last gain than both `stall_s` and the seconds that
+    gain took. Deterministic for a given seed and budget up to the clock."""
     tm = Timing(inst, flight_time)
     rng = np.random.default_rng(seed)
     start = time.process_time()
@@ -383,7 +384,12 @@ def incumbent(inst, flight_time: bool = False, budget_s: float = 1.0, seed: int 
         return None
     best = current
     idle = 0
-    while not deadline.over() and idle < patience:
+    gained = time.process_time() - start  # CPU seconds to the best plan so far
+
+    def stalled() -> bool:
+        return stall_s is not None and time.process_time() - start - gained > max(stall_s, gained)
+
+    while not deadline.over() and idle < patience and not stalled():
         cand = _local_search(tm, _perturb(tm, current[0], rng, int(rng.integers(1, 4))), deadline)
         idle += 1
         if cand[1] is None:
@@ -393,6 +399,7 @@ def incumbent(inst, flight_time: bool = False, budget_s: float = 1.0, seed: int 
         if cand[1].cost < best[1].cost - 1e-9 * (1.0 + abs(best[1].cost)):
             best = cand
             idle = 0
+            gained = time.process_time() - start
     routes, ev = best
     if ev.cost >= _UNCOVERED:
         return None

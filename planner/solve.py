@@ -406,6 +406,9 @@ class _Tracker:
 # The heuristic's share of the time limit and its cap in CPU seconds: it normally stops on its patience (12
 # perturbations without a gain: 0.03-0.05 s of CPU at 3x4, ~0.5 s at 5x8); from 8 x 12 on the cap binds.
 HEURISTIC_SHARE, HEURISTIC_CAP_S = 0.2, 5.0
+# ... and it stops once it has gone this many CPU seconds, and as long as its best plan took, without a gain
+# (planner.heuristic.incumbent's stall_s: a stop that follows its progress; see the README's planner-scale section).
+HEURISTIC_STALL_S = 1.0
 # Of what is left after the heuristic, the share a formulation may spend building (route enumeration).
 BUILD_SHARE = 0.6
 # Seconds kept back for the schedule, validation and write-out after the last solver call.
@@ -441,6 +444,7 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
     # 1. A heuristic plan (the incumbent every later step starts from) and avops's own bound.
     start_ints = None if start is None else [[(int(j), int(k)) for j, k in r] for r in start]
     found = incumbent(inst, flight_time=flight_mode, patience=12, start_routes=start_ints, budget_s=HEURISTIC_CAP_S,
+                      stall_s=HEURISTIC_STALL_S,
                       wall_deadline=math.inf if track.deadline is None else
                       time.perf_counter() + track.share(HEURISTIC_SHARE))
     heuristic_routes = None if found is None else _as_routes(found[0])
