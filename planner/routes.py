@@ -435,10 +435,12 @@ def build(inst: Instance, settings: Settings, start: Start | None = None) -> Mod
                 best, at = spread, (jk, m)
         return at
 
+    y_of = [iy[np.array(qs, dtype=int)] for qs in on_of]
+
     def decode(xv: np.ndarray):
         out = []
         for v in range(w):
-            q = max(on_of[v], key=lambda qq: xv[iy[qq]])
+            q = on_of[v][int(np.argmax(xv[y_of[v]]))]  # the first of the heaviest, as max() would pick
             out.append(tuple((j, Task(k)) for j, k in routes[q].visits))
         return tuple(out)
 
