@@ -3,16 +3,12 @@
 from __future__ import annotations
 
 import binascii
-import contextlib
-import logging
 import math
 import numbers
 import os
-import signal
 import threading
 import time
-from collections import deque
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from enum import Enum
 from pathlib import Path
 from typing import Any, Protocol
@@ -20,20 +16,15 @@ from typing import Any, Protocol
 import orjson
 
 from logs import topics
-from logs.errors import RecordError, RecorderClosedError
-from logs.files import open_locked
-from logs.mcap_writer import LIBRARY_IDENTIFIER, McapWriter
+from logs.errors import RecordError
+from logs.mcap_writer import LIBRARY_IDENTIFIER
+from logs.writer_thread import MAX_QUEUED, WriterThread
 from planner.plan import FleetPlan
-
-logger = logging.getLogger(__name__)
 
 NS_PER_S = 1_000_000_000
 # The issue allows losing at most the last second of a killed run; closing chunks twice as often
 # leaves room for a flush that is late because the machine is busy.
 DEFAULT_FLUSH_INTERVAL_S = 0.5
-_DRAIN_INTERVAL_S = 0.05  # how often the writer thread takes the queued messages
-_MAX_QUEUED = 256  # queued messages before a producer writes them itself (Ctrl-C held back): few, so their bytes are still in cache
-_FLUSH = "flush"  # queue marker: close the chunk, then release the waiter
 _ZERO_COVARIANCE = (0,) * 9  # "unknown" covariance; integers are JSON numbers too, and shorter
 _JSON_OPTIONS = orjson.OPT_SERIALIZE_NUMPY
 _FIX, _STATE, _MAVLINK = topics.VehicleTopic.FIX, topics.VehicleTopic.STATE, topics.VehicleTopic.MAVLINK
@@ -43,30 +34,6 @@ _b64 = binascii.b2a_base64
 _wall_ns = time.time_ns
 # a dict rather than Direction(value): enum lookups cost more than the rest of a MAVLink record
 _DIRECTIONS: dict[object, str] = {d.value: d.value for d in topics.Direction}
-
-
-@contextlib.contextmanager
-def _sigint_deferred() -> Iterator[None]:
-    """On the main thread, hold a Ctrl-C back until the block is done, then deliver it.
-
-    Python raises KeyboardInterrupt between any two bytecodes of the main thread; inside the mcap
-    writer that can drop a whole chunk (its bytes are taken from the builder before being written).
-    """
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.getsignal(signal.SIGINT)
-    if not callable(previous):  # SIG_IGN or SIG_DFL: nothing of Python's to hold back
-        yield
-        return
-    caught: list[Any] = []
-    signal.signal(signal.SIGINT, lambda signum, frame: caught.append(frame))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-        if caught:
-            previous(signal.SIGINT, caught[-1])  # Python's default handler raises KeyboardInterrupt now
 
 
 class LiveSink(Protocol):
@@ -142,49 +109,26 @@ class Recorder:
         self.path = Path(path)
         self.start_unix_ns = int(round(start_unix_s * NS_PER_S))
         self._live = live
-        self._flush_interval_s = flush_interval_s
-        self._lock = threading.Lock()
-        self._channels: dict[str, int] = {}
-        self._schemas: dict[str, int] = {}
-        self._schema_of_topic: dict[str, str] = {}
-        self._counts_by_id: list[int] = [0]
-        self._flush_requested = False
-        self._urgent = False  # a flush is waited for: the writer thread must not skip its turn
-        self._last_drain_s = 0.0
-        self._callbacks: list[Any] = []
-        # vehicle -> topic, per vehicle channel kind: building the name each time costs as much as JSON
-        # (three dicts, not one keyed by the enum: hashing an Enum member runs Python code)
-        # vehicle -> (topic, channel id, schema name), per kind, filled at a vehicle's first message
+        self._lock = threading.Lock()  # the plan revision and the table names
+        # vehicle -> (topic, channel id, schema name), per vehicle channel kind, filled at a vehicle's first message:
+        # building the topic each time costs as much as JSON (three dicts, not one keyed by the enum: hashing an
+        # Enum member runs Python code)
         self._fix_entries: dict[str, tuple[str, int, str]] = {}
         self._state_entries: dict[str, tuple[str, int, str]] = {}
         self._mavlink_entries: dict[str, tuple[str, int, str]] = {}
         self._vehicle_entries = {_FIX: self._fix_entries, _STATE: self._state_entries, _MAVLINK: self._mavlink_entries}
-        self._pending = False
-        self._error: BaseException | None = None
         self._plan_revision = -1
         self._tables = 0
         self._table_names: set[str] = set()
         self._validators: dict[str, Any] = {}
-        try:
-            self._file = open_locked(self.path)  # a second writer of the same file is refused (OutputError, exit 2)
-        except OSError as exc:
-            raise RecordError(f"{self.path}: cannot create the log: {exc.strerror or exc}") from exc
-        try:
-            self._writer: McapWriter | None = McapWriter(self._file, chunk_size_bytes)
-            self._writer.start(profile="", library=f"{topics.LIBRARY_PREFIX} logs format {topics.FORMAT_VERSION}; {LIBRARY_IDENTIFIER}")
-            run = {topics.START_UNIX_NS_KEY: str(self.start_unix_ns), topics.FORMAT_VERSION_KEY: topics.FORMAT_VERSION}
-            run.update({str(k): str(v) for k, v in (metadata or {}).items()})
-            self._writer.add_metadata(topics.RUN_METADATA, run)
-            self._writer.flush()  # a run killed at once still leaves a file that says what it is
-        except BaseException:
-            self._file.close()
-            raise
-        self._queue: deque[tuple[Any, ...]] = deque()
-        self._wake = threading.Event()
-        self._stopping = False
-        self._closed = False
-        self._thread = threading.Thread(target=self._write_loop, name=f"mcap-writer:{self.path.name}", daemon=True)
-        self._thread.start()
+        run = {topics.START_UNIX_NS_KEY: str(self.start_unix_ns), topics.FORMAT_VERSION_KEY: topics.FORMAT_VERSION}
+        run.update({str(k): str(v) for k, v in (metadata or {}).items()})
+        self._writer = WriterThread(self.path, chunk_size_bytes, flush_interval_s,
+                                    f"{topics.LIBRARY_PREFIX} logs format {topics.FORMAT_VERSION}; {LIBRARY_IDENTIFIER}", run)
+        # the writer's own queue and registry, read on the hot path without a further attribute lookup
+        self._queue = self._writer.queue
+        self._channels = self._writer.channels
+        self._schema_of_topic = self._writer.schema_of_topic
 
     # -- lifecycle ---------------------------------------------------------------------------
 
@@ -197,175 +141,44 @@ class Recorder:
     @property
     def closed(self) -> bool:
         """True once close() has been called."""
-        return self._closed
+        return self._writer.closed
 
     def close(self) -> None:
         """Write what is queued, close the last chunk and write the summary (indexes, statistics); idempotent."""
-        if self._closed:
-            return
-        self._closed = True
-        self._stopping = True
-        self._wake.set()
-        while self._thread.is_alive():
-            self._thread.join(0.1)
-        with _sigint_deferred(), self._lock:
-            writer, self._writer = self._writer, None
-            if writer is not None:  # the writer thread died on an error: finish here, raising what fails
-                try:
-                    self._drain(writer)
-                    writer.finish()
-                finally:
-                    self._file.close()
-        if self._error is not None:
-            raise RecorderClosedError(f"{self.path}: writing failed: {self._error}") from self._error
-        logger.debug("closed %s: %d messages", self.path, sum(self._counts_by_id))
+        self._writer.close()
 
     def flush(self, timeout_s: float = 10.0) -> None:
         """Write what is queued, close the chunk in progress and hand the bytes to the operating system."""
-        self._check_open()
-        done = threading.Event()
-        self._queue.append((None, _FLUSH, done))
-        self._urgent = True
-        self._wake.set()
-        if not done.wait(timeout_s):
-            self._check_open()
-            raise RecorderClosedError(f"{self.path}: the writer did not flush within {timeout_s} s")
+        self._writer.flush(timeout_s)
 
     def message_counts(self) -> dict[str, int]:
         """Messages recorded so far, per topic (waits until the queued ones are written)."""
-        if not self._closed and self._error is None:
-            self.flush()
-        with self._lock:
-            return {topic: self._counts_by_id[cid] for topic, cid in self._channels.items()}
-
-    def _write_loop(self) -> None:
-        # Writes what producers leave queued and closes chunks on a timer, so a quiet run reaches the
-        # disk too. Producers that write the queue themselves do it with Ctrl-C held back on the
-        # main thread (_sigint_deferred): a KeyboardInterrupt never cuts a record or drops a chunk.
-        last_flush = time.monotonic()
-        while True:
-            self._wake.wait(_DRAIN_INTERVAL_S)
-            self._wake.clear()
-            stopping = self._stopping
-            now = time.monotonic()
-            if (not stopping and not self._urgent and now - self._last_drain_s < _DRAIN_INTERVAL_S
-                    and now - last_flush < self._flush_interval_s):
-                continue  # producers are writing the queue themselves: do not fight them for the GIL
-            self._urgent = False
-            try:
-                with self._lock:
-                    writer = self._writer
-                    if writer is None:
-                        return
-                    wrote = self._drain(writer)
-                    now = time.monotonic()
-                    if stopping:
-                        self._writer = None
-                        try:
-                            writer.finish()
-                        finally:
-                            self._file.close()
-                            self._run_callbacks()
-                        return
-                    if self._flush_requested or self._pending and now - last_flush >= self._flush_interval_s:
-                        self._flush_requested = False
-                        writer.flush()
-                        self._pending = False
-                        last_flush = now
-                        self._run_callbacks()
-            except BaseException as exc:  # kept and raised to the next caller and by close(), never dropped
-                logger.exception("writing %s failed", self.path)
-                self._error = exc
-                return
-
-    def _drain(self, writer: McapWriter) -> bool:
-        """Write every queued item (under self._lock); True when any was written."""
-        queue, counts = self._queue, self._counts_by_id
-        wrote = False
-        while queue:
-            if writer.add_queued(queue, counts):
-                wrote = True
-                continue
-            item = queue.popleft()
-            if item[1] is _FLUSH:  # a flush waiter, released once the chunk is closed
-                self._callbacks.append(item[2].set)
-                self._flush_requested = True
-            else:
-                getattr(writer, item[1])(*item[2])
-                self._pending = True
-        if wrote:
-            self._pending = True
-        self._last_drain_s = time.monotonic()
-        return wrote
-
-    def _run_callbacks(self) -> None:
-        callbacks, self._callbacks = self._callbacks, []
-        for callback in callbacks:
-            callback()
-
-    def _check_open(self) -> None:
-        if self._error is not None:
-            raise RecorderClosedError(f"{self.path}: writing failed earlier: {self._error}") from self._error
-        if self._closed:
-            raise RecorderClosedError(f"{self.path}: the recorder is closed")
+        return self._writer.message_counts()
 
     # -- low level ---------------------------------------------------------------------------
-
-    def _register(self, topic: str) -> int:
-        # registering may close a full chunk: hold Ctrl-C back like any write on the main thread
-        with _sigint_deferred(), self._lock:
-            channel_id = self._channels.get(topic)
-            if channel_id is not None:
-                return channel_id
-            self._check_open()
-            writer = self._writer
-            assert writer is not None
-            schema_name = topics.schema_name_for(topic)
-            schema_id = self._schemas.get(schema_name)
-            if schema_id is None:
-                schema_id = writer.register_schema(schema_name, topics.SCHEMA_ENCODING, topics.schema_bytes(schema_name))
-                self._schemas[schema_name] = schema_id
-            channel_id = writer.register_channel(topic, topics.MESSAGE_ENCODING, schema_id)
-            self._schema_of_topic[topic] = schema_name
-            while len(self._counts_by_id) <= channel_id:
-                self._counts_by_id.append(0)
-            self._channels[topic] = channel_id  # last: other threads read it without the lock
-            return channel_id
 
     def _vehicle_entry(self, vehicle: str, kind: topics.VehicleTopic) -> tuple[str, int, str]:
         if not isinstance(vehicle, str) or not topics.is_valid_vehicle_name(vehicle):
             raise RecordError(f"vehicle: expected a name without '/' or spaces, found {vehicle!r}")
         topic = topics.vehicle_topic(vehicle, kind)
-        channel_id = self._channels.get(topic) or self._register(topic)
+        channel_id = self._channels.get(topic) or self._writer.register(topic)
         entry = self._vehicle_entries[kind][vehicle] = (topic, channel_id, self._schema_of_topic[topic])
         return entry
 
     def _emit(self, topic: str, log_time_ns: int, data: bytes) -> None:
-        if self._closed or self._error is not None:
-            self._check_open()
+        writer = self._writer
+        if not writer.accepting:
+            writer.check_open()
         channel_id = self._channels.get(topic)
         if channel_id is None:
-            channel_id = self._register(topic)
+            channel_id = writer.register(topic)
         # deque.append is atomic: producers on any thread never wait for the writer
         queue = self._queue
         queue.append((channel_id, log_time_ns, data, _wall_ns()))
-        if len(queue) > _MAX_QUEUED:
-            self._drain_here()
+        if len(queue) > MAX_QUEUED:
+            writer.drain_here()
         if self._live is not None:
             self._live.publish(topic, self._schema_of_topic[topic], data, log_time_ns)
-
-    def _drain_here(self) -> None:
-        # Producers outrun the writer thread (only when feeding the recorder flat out, never at a
-        # run's rates): write the queue on this thread rather than let it grow or hand the GIL to
-        # and fro; on the main thread with Ctrl-C held back, as a chunk cut there would be lost.
-        with _sigint_deferred(), self._lock:
-            if self._writer is not None and self._error is None:
-                self._drain(self._writer)
-
-    def _enqueue_op(self, method: str, *args: Any) -> None:
-        """Queue a call of the mcap writer's `method` (attachments, metadata) in message order."""
-        self._check_open()
-        self._queue.append((None, method, args))
 
     def _log_time_ns(self, time_s: float, what: str) -> int:
         # round() refuses NaN, infinities and non-numbers: the check costs nothing on good input
@@ -397,12 +210,13 @@ class Recorder:
             data = _dumps(message, default=_json_default, option=_JSON_OPTIONS)
         except TypeError:
             data = encode_json(message, entry[0])  # raises the error that names the channel
-        if self._closed or self._error is not None:
-            self._check_open()
+        writer = self._writer
+        if not writer.accepting:
+            writer.check_open()
         queue = self._queue
         queue.append((entry[1], log_time_ns, data, _wall_ns()))
-        if len(queue) > _MAX_QUEUED:
-            self._drain_here()
+        if len(queue) > MAX_QUEUED:
+            writer.drain_here()
         if self._live is not None:
             self._live.publish(entry[0], entry[2], data, log_time_ns)
 
@@ -486,7 +300,7 @@ class Recorder:
         Returns the plan's revision: 0, then +1 per replan."""
         _check_time(time_s, topics.PLAN)
         with self._lock:
-            self._check_open()
+            self._writer.check_open()
             revision = self._plan_revision + 1
         message = {
             "time_s": time_s,
@@ -558,8 +372,8 @@ class Recorder:
         _check_time(time_s, f"attachment {name}")
         payload = data.encode("utf-8") if isinstance(data, str) else bytes(data)
         log_time_ns = self._log_time_ns(time_s, f"attachment {name}")
-        self._enqueue_op("add_attachment", time.time_ns(), log_time_ns, name, media_type, payload)
+        self._writer.enqueue_op("add_attachment", time.time_ns(), log_time_ns, name, media_type, payload)
 
     def add_metadata(self, name: str, data: Mapping[str, Any]) -> None:
         """Add a metadata record `name` (values are written as strings)."""
-        self._enqueue_op("add_metadata", name, {str(k): str(v) for k, v in data.items()})
+        self._writer.enqueue_op("add_metadata", name, {str(k): str(v) for k, v in data.items()})

@@ -304,6 +304,7 @@ def test_recorder_touches_no_private_attribute_of_mcap(tmp_path: Path, monkeypat
 
     import logs.mcap_writer as mcap_writer
     import logs.recorder as recorder
+    import logs.writer_thread as writer_thread
 
     guarded = {}
     for name, value in vars(mcap_writer).items():
@@ -325,7 +326,7 @@ def test_recorder_touches_no_private_attribute_of_mcap(tmp_path: Path, monkeypat
     assert run.tracks["uav1"].lon_deg == tuple(8.0 + k * 1e-5 for k in range(400))
     log = open_log(path)
     assert log.info().metadata["extra"] == {"k": "v"}
-    for module in (recorder, mcap_writer):
+    for module in (recorder, writer_thread, mcap_writer):
         source = Path(module.__file__).read_text(encoding="utf-8")
         assert "_Writer__" not in source and "._buffer" not in source
         foreign = [ast.unparse(node) for node in ast.walk(ast.parse(source)) if isinstance(node, ast.Attribute)
