@@ -376,13 +376,12 @@ MAX_MODULE_LINES = 600
 SIZED_PACKAGES = ("mission", "dynamics", "logs")
 _SPLIT = "to be split by issue 15 point 3"
 OVERSIZED = {
-    "mission/executive.py": _SPLIT,
-    "mission/executive.py:Executive": _SPLIT,
     "mission/run.py": _SPLIT + " (mission-shaping physics, the display and the loop)",
     "mission/run.py:Run": _SPLIT,
     "dynamics/fdm.py:Fdm": ("the one jsbsim wrapper (gym-jsbsim's Simulation): every JSBSim property avops reads or "
                             "sets, loading, trim, stepping, the atmosphere and the guidance's fast paths in one class, "
                             "so nothing else touches FGFDMExec"),
+    "logs/recorder.py:Recorder": _SPLIT + " (issue 15 names the Recorder: channels, writer thread, run files)",
 }
 
 
@@ -427,10 +426,10 @@ def _wrong_way(path: Path, forbidden: tuple[str, ...]) -> list[str]:
 
 def test_the_autopilot_and_the_executive_import_one_way() -> None:
     """The simulated autopilot imports neither the planner nor the ground side, the executive or the runner; the
-    executive imports no socket library nor the link (it talks to vehicles through the dispatcher)."""
+    executive and its pacing import no socket library nor the link (they talk to vehicles through the dispatcher)."""
     autopilot = [ROOT / "mission" / "vehicle.py", *sorted((ROOT / "mission" / "autopilot").rglob("*.py"))]
     bad = [b for path in autopilot if path.exists() for b in _wrong_way(path, AUTOPILOT_FORBIDDEN)]
-    bad += _wrong_way(ROOT / "mission" / "executive.py", SOCKET_MODULES)
+    bad += [b for name in ("executive.py", "pacing.py") for b in _wrong_way(ROOT / "mission" / name, SOCKET_MODULES)]
     assert bad == [], "\n".join(bad)
 
 

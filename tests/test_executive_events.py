@@ -136,7 +136,7 @@ def test_a_predecessor_not_yet_done_is_bounded_by_its_own_clock(fresh_dispatcher
         [fresh_dispatcher.state(n).vehicle_time_s for n in ("uav1", "uav2")]
     for name, mission_time_s in (("uav1", 50.0), ("uav2", 70.0)):
         ex.set_clock_zero(name, fresh_dispatcher.state(name).vehicle_time_s - mission_time_s)
-    blocked, ready_s = ex._ready_s("uav2", "t1", Task.VERIFY)
+    blocked, ready_s = ex.pacer.ready_s("uav2", "t1", Task.VERIFY)
     assert blocked and ready_s == pytest.approx(ex.vehicle_time_s("uav1") + 5.0, abs=1e-9)
     assert ex.vehicle_time_s("uav2") - ex.vehicle_time_s("uav1") == pytest.approx(20.0, abs=2.0)
 
@@ -181,7 +181,7 @@ def test_a_hold_for_a_task_the_vehicle_is_past_is_released(fresh_dispatcher: Dis
             break
     assert mission.roles[fresh_dispatcher.state("uav1").current_seq].kind is RoleKind.TASK
     ex.tracks["uav1"].holding = Hold("uav1", "t1", Task.CLASSIFY, 0.0, None, "a hold read late")
-    ex._precedence("uav1")
+    ex.pacer.look("uav1")
     assert [h.task for h in ex.holds] == [Task.CLASSIFY] and "item changed" in " ".join(t for _, t in logs), logs
     assert ex.tracks["uav1"].holding is None or ex.tracks["uav1"].holding.task is Task.ATTACK
 
@@ -199,5 +199,5 @@ def test_an_attacker_on_its_termination_is_not_commanded(fresh_dispatcher: Dispa
             break
     assert fresh_dispatcher.state("uav1").current_seq == len(mission.roles) - 1 and fresh_dispatcher.finished("uav1")
     ex.tracks["uav1"].commanded_airspeed_m_s = 0.8 * leg_performance("c172p").tas_m_s  # as paced on its way
-    ex._precedence("uav1")
+    ex.pacer.look("uav1")
     assert not [text for level, text in logs if level == "error"], logs

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from mission.executive import slowest_arrival_s
+from mission.pacing import slowest_arrival_s
 from mission.run import pacing_floor_m_s, pacing_top_m_s
 
 
