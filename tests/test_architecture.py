@@ -381,7 +381,6 @@ OVERSIZED = {
     "dynamics/fdm.py:Fdm": ("the one jsbsim wrapper (gym-jsbsim's Simulation): every JSBSim property avops reads or "
                             "sets, loading, trim, stepping, the atmosphere and the guidance's fast paths in one class, "
                             "so nothing else touches FGFDMExec"),
-    "logs/recorder.py:Recorder": _SPLIT + " (issue 15 names the Recorder: channels, writer thread, run files)",
 }
 
 
