@@ -1,7 +1,10 @@
 """WGS-84 geodesy for avops through geographiclib: geodesic distance/azimuth, direct problem, local offsets.
 
 Everything here delegates the ellipsoid mathematics to `geographiclib.geodesic.Geodesic.WGS84`
-(Karney's algorithms, accurate to nanometres); nothing is hand-written.
+(Karney's algorithms, accurate to nanometres), but for the fast approximations at the end, for where a geodesic
+per call costs too much: the ellipsoid's local radii over a leg (the simulated autopilot's "reached" and
+"pointing at", every navigation update: ~1e-4 over a few km) and a sphere of the mean radius (a report's
+distances over every fix: ~0.5 %). The Earth's figure is defined here and nowhere else.
 
 Usage::
 
@@ -159,3 +162,43 @@ class LocalFrame:
 
     def __repr__(self) -> str:
         return f"LocalFrame({self.origin!r})"
+
+
+# ---- fast approximations (see the module's docstring)
+
+#: WGS-84's semi-major axis and first eccentricity squared: the ellipsoid's local radii of `local_offset_m`
+EARTH_A_M = 6378137.0
+EARTH_E2 = 6.69437999014e-3
+#: The mean Earth radius (IUGG): the sphere of `great_circle_m` and of flat maps a few tens of km wide
+MEAN_EARTH_RADIUS_M = 6_371_008.8
+
+
+def local_offset_m(lat0_deg: float, lon0_deg: float, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+    """(north_m, east_m) of a point from a reference, on the WGS-84 ellipsoid's local radii."""
+    phi = math.radians(0.5 * (lat0_deg + lat_deg))
+    s2 = math.sin(phi) ** 2
+    w = math.sqrt(1.0 - EARTH_E2 * s2)
+    r_meridian = EARTH_A_M * (1.0 - EARTH_E2) / (w * w * w)
+    r_normal = EARTH_A_M / w
+    dlon = (lon_deg - lon0_deg + 540.0) % 360.0 - 180.0
+    return (math.radians(lat_deg - lat0_deg) * r_meridian, math.radians(dlon) * r_normal * math.cos(phi))
+
+
+def flat_distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float) -> float:
+    """Horizontal distance between two points (metres, see `local_offset_m`)."""
+    n, e = local_offset_m(lat1_deg, lon1_deg, lat2_deg, lon2_deg)
+    return math.hypot(n, e)
+
+
+def flat_bearing_deg(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float) -> float:
+    """True bearing from point 1 to point 2 in [0, 360) degrees (see `local_offset_m`)."""
+    n, e = local_offset_m(lat1_deg, lon1_deg, lat2_deg, lon2_deg)
+    return math.degrees(math.atan2(e, n)) % 360.0
+
+
+def great_circle_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float) -> float:
+    """Great-circle distance in metres between two points on a sphere of the mean Earth radius (haversine)."""
+    p1, p2 = math.radians(lat1_deg), math.radians(lat2_deg)
+    dp, dl = p2 - p1, math.radians(lon2_deg - lon1_deg)
+    a = math.sin(dp / 2) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(dl / 2) ** 2
+    return 2 * MEAN_EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(a)))

@@ -11,13 +11,12 @@ from typing import Any
 
 import numpy as np
 
+from dynamics.geodesy import MEAN_EARTH_RADIUS_M
 from logs.reader import RunLog, Track, open_log
 from logs.topics import TASK_ORDER
 from logs.topics import vehicle_colors  # noqa: F401 - the pictures' and the report's colours
 from logs.report import Report
 
-# mean Earth radius: the local east/north projection of a map a few tens of km wide (error well under 0.1 %)
-_EARTH_RADIUS_M = 6_371_008.8
 # the /log line mission/run.py writes when a vehicle is lost ("uav2 lost: scenario event at 60 s")
 _LOST = re.compile(r"^(?P<vehicle>\S+) lost\b")
 
@@ -41,7 +40,7 @@ class Replan:
 
 
 @dataclass(frozen=True)
-class LocalFrame:
+class MapFrame:
     """Kilometres east and north of a reference point (an equirectangular projection at its latitude)."""
 
     ref_lat_deg: float
@@ -52,14 +51,14 @@ class LocalFrame:
         """(east_km, north_km) of the points."""
         lat = np.asarray(lat_deg, dtype=float)
         lon = np.asarray(lon_deg, dtype=float)
-        east = np.radians(lon - self.ref_lon_deg) * math.cos(math.radians(self.ref_lat_deg)) * _EARTH_RADIUS_M / 1000.0
-        north = np.radians(lat - self.ref_lat_deg) * _EARTH_RADIUS_M / 1000.0
+        east = np.radians(lon - self.ref_lon_deg) * math.cos(math.radians(self.ref_lat_deg)) * MEAN_EARTH_RADIUS_M / 1000.0
+        north = np.radians(lat - self.ref_lat_deg) * MEAN_EARTH_RADIUS_M / 1000.0
         return east, north
 
     def degrees(self, east_km: Any, north_km: Any) -> tuple[np.ndarray, np.ndarray]:
         """(lat_deg, lon_deg) of points given in km east/north (the inverse of `km`)."""
-        north = np.asarray(north_km, dtype=float) * 1000.0 / _EARTH_RADIUS_M
-        east = np.asarray(east_km, dtype=float) * 1000.0 / (_EARTH_RADIUS_M * math.cos(math.radians(self.ref_lat_deg)))
+        north = np.asarray(north_km, dtype=float) * 1000.0 / MEAN_EARTH_RADIUS_M
+        east = np.asarray(east_km, dtype=float) * 1000.0 / (MEAN_EARTH_RADIUS_M * math.cos(math.radians(self.ref_lat_deg)))
         return self.ref_lat_deg + np.degrees(north), self.ref_lon_deg + np.degrees(east)
 
 
@@ -122,17 +121,17 @@ def run_events(run: RunLog, attachments: list[tuple[str, str, bytes]] | None = N
     return RunEvents(lost, expended, tuple(holds), replans, _sink(attachments or []))
 
 
-def local_frame(run: RunLog, targets: dict[str, tuple[float, float]]) -> LocalFrame:
+def local_frame(run: RunLog, targets: dict[str, tuple[float, float]]) -> MapFrame:
     """The map's reference: the first target (by name), else the first vehicle's first fix, else 0, 0."""
     if targets:
         name = sorted(targets)[0]
         lat, lon = targets[name]
-        return LocalFrame(lat, lon, name)
+        return MapFrame(lat, lon, name)
     for name in sorted(run.tracks):
         track = run.tracks[name]
         if track.time_s:
-            return LocalFrame(track.lat_deg[0], track.lon_deg[0], f"{name}'s start")
-    return LocalFrame(0.0, 0.0, "0 N 0 E")
+            return MapFrame(track.lat_deg[0], track.lon_deg[0], f"{name}'s start")
+    return MapFrame(0.0, 0.0, "0 N 0 E")
 
 
 def position_at(track: Track, time_s: float) -> tuple[float, float, float]:
@@ -230,7 +229,7 @@ def lane_spans(run: RunLog, report: Report, events: RunEvents, vehicle: str) -> 
     loiter_from = max(done, default=start)
     if events.sink is not None:
         # in the sink from the first fix within 1.5 km of it after the last task
-        frame = LocalFrame(events.sink[0], events.sink[1], "sink")
+        frame = MapFrame(events.sink[0], events.sink[1], "sink")
         x, y = frame.km(track.lat_deg, track.lon_deg)
         near = np.nonzero((np.hypot(x, y) < 1.5) & (np.asarray(track.time_s) >= loiter_from))[0]
         loiter_from = float(track.time_s[near[0]]) if len(near) else last

@@ -8,26 +8,18 @@ import statistics
 from dataclasses import dataclass
 from typing import Any
 
+from dynamics.geodesy import great_circle_m
 from logs import topics
 from logs.reader import RunLog, Track
 from planner.vocabulary import Task
 
-EARTH_RADIUS_M = 6_371_008.8  # IUGG mean radius; a spherical Earth is ~0.5 % off, enough for a report
 # Executive and report read one clock; the slack only absorbs float rounding of sums of seconds.
 PRECEDENCE_TOLERANCE_S = 1e-6
 
 
-def haversine_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float) -> float:
-    """Great-circle distance in metres between two points on a sphere of the mean Earth radius."""
-    p1, p2 = math.radians(lat1_deg), math.radians(lat2_deg)
-    dp, dl = p2 - p1, math.radians(lon2_deg - lon1_deg)
-    a = math.sin(dp / 2) ** 2 + math.cos(p1) * math.cos(p2) * math.sin(dl / 2) ** 2
-    return 2 * EARTH_RADIUS_M * math.asin(min(1.0, math.sqrt(a)))
-
-
 def path_length_m(lat_deg: list[float] | tuple[float, ...], lon_deg: list[float] | tuple[float, ...]) -> float:
     """Length in metres of a polyline of (lat, lon) degrees, along great circles."""
-    return sum(haversine_m(lat_deg[i], lon_deg[i], lat_deg[i + 1], lon_deg[i + 1]) for i in range(len(lat_deg) - 1))
+    return sum(great_circle_m(lat_deg[i], lon_deg[i], lat_deg[i + 1], lon_deg[i + 1]) for i in range(len(lat_deg) - 1))
 
 
 @dataclass(frozen=True)
@@ -188,7 +180,7 @@ def height_conflicts(run: RunLog) -> tuple[HeightConflict, ...]:
         over: list[tuple[float, str, float]] = []
         for vehicle, track in run.tracks.items():
             for t, la, lo, alt in zip(track.time_s, track.lat_deg, track.lon_deg, track.alt_m):
-                if t < ended_s.get(vehicle, math.inf) and haversine_m(la, lo, lat, lon) <= OVERFLIGHT_RADIUS_M:
+                if t < ended_s.get(vehicle, math.inf) and great_circle_m(la, lo, lat, lon) <= OVERFLIGHT_RADIUS_M:
                     over.append((t, vehicle, alt))
         over.sort()
         seen: set[tuple[str, str]] = set()

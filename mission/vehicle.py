@@ -12,8 +12,7 @@ because the ground station lives in wall time. A vehicle that cannot keep the pa
 reports its lag (`AutopilotState.lag_s`, a STATUSTEXT) and catches up; it never drifts silently.
 
 The parts, each importing only those above it: `autopilot.protocol` (the mission micro-service, usable
-without a flight model), `autopilot.config` (VehicleConfig, AutopilotState), `autopilot.geometry`
-(flat-earth distances), `autopilot.params`, `autopilot.telemetry` (one field builder per message),
+without a flight model), `autopilot.config` (VehicleConfig, AutopilotState), `autopilot.params`, `autopilot.telemetry` (one field builder per message),
 `autopilot.commands`, `autopilot.navigator` (modes and items; navigation states as enums),
 `autopilot.approach` (the waypoint approach turn), `autopilot.loop` (SimVehicle: the paced loop).
 
@@ -25,7 +24,6 @@ from __future__ import annotations
 
 from mission.autopilot.approach import BANK_RESERVE_DEG
 from mission.autopilot.config import DEFAULT_TELEMETRY_HZ, AutopilotState, VehicleConfig, VehicleInputError
-from mission.autopilot.geometry import bearing_deg, flat_distance_m, local_offset_m
 from mission.autopilot.loop import SimVehicle
 from mission.autopilot.protocol import (
     MAX_MISSION_ITEMS,
@@ -37,5 +35,5 @@ from mission.autopilot.protocol import (
 __all__ = [
     "BANK_RESERVE_DEG", "DEFAULT_TELEMETRY_HZ", "MAX_MISSION_ITEMS", "MISSION_RETRY_DEFAULT_S",
     "MISSION_TIMEOUT_DEFAULT_S", "AutopilotState", "MissionProtocol", "SimVehicle", "VehicleConfig",
-    "VehicleInputError", "bearing_deg", "flat_distance_m", "local_offset_m",
+    "VehicleInputError",
 ]

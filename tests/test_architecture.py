@@ -204,20 +204,6 @@ def test_the_flight_geometry_lives_in_one_module() -> None:
 # where each word is defined (an enum repeated elsewhere is the other module's second definition)
 DEFINERS = ("planner/vocabulary.py", "planner/plan.py", "dynamics/fdm.py", "dynamics/table.py", "logs/topics.py",
             "mission/link/mavlink.py")
-# second definitions still held by the lead's files, by dynamics/ (whose every change invalidates the cached
-# flight-time tables) and by files of logs/ other helpers hold: (module, name) -> the change that removes it.
-# Every other second definition fails.
-_FLAT_EARTH = ("the simulated autopilot's flat-earth distances and bearings (reached, pointing at, every update): "
-               "dynamics.geodesy's LocalFrame moves those decisions and the MAVLink the vehicle sends, a change of "
-               "behaviour")
-KNOWN_SECOND_DEFINITIONS = {
-    ("mission/autopilot/geometry.py", "EARTH_A_M"): _FLAT_EARTH,
-    ("mission/autopilot/geometry.py", "EARTH_E2"): _FLAT_EARTH,
-    ("logs/report.py", "EARTH_RADIUS_M"): "a spherical distance for the report: dynamics.geodesy.inverse (logs may "
-                                          "import it) moves reported distances by up to 0.5 %, a change of output",
-    ("logs/events.py", "_EARTH_RADIUS_M"): "a spherical local projection for plots: dynamics.geodesy.LocalFrame "
-                                           "moves plotted points, a change of output",
-}
 GEODESY = "dynamics/geodesy.py"
 # WGS-84's semi-major axis, first eccentricity squared, inverse flattening; the mean Earth radius (IUGG)
 EARTH_CONSTANTS = (6378137.0, 6.69437999014e-3, 298.257223563, 6371000.0, 6371008.8)
@@ -294,13 +280,9 @@ def _second_definitions() -> dict[tuple[str, str], str]:
 
 def test_the_vocabulary_and_geodesy_are_defined_once() -> None:
     """Each word (the tasks, objectives, solvers, fuzzy methods, planners, formulations, turbulence, methods, link
-    directions, MAVLink commands) and the Earth's figure is defined in one module; the others import it. The
-    second definitions still in the lead's files and in dynamics/ are listed with their fix, and no others exist."""
+    directions, MAVLink commands) and the Earth's figure is defined in one module; the others import it."""
     found = _second_definitions()
-    new = {k: v for k, v in found.items() if k not in KNOWN_SECOND_DEFINITIONS}
-    assert new == {}, "\n".join(f"{m}: {n}: {why}" for (m, n), why in new.items())
-    gone = sorted(set(KNOWN_SECOND_DEFINITIONS) - set(found))
-    assert gone == [], f"fixed: remove from KNOWN_SECOND_DEFINITIONS: {gone}"
+    assert found == {}, "\n".join(f"{m}: {n}: {why}" for (m, n), why in found.items())
 
 
 # function-local imports of avops' own modules that remain (issue 15 point 5), each with its reason:

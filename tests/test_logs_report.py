@@ -15,12 +15,13 @@ import numpy as np
 import pytest
 
 from tests.plans import named_plan
+from dynamics.geodesy import great_circle_m
 from logs import topics
 from logs.topics import TaskEvent
 from logs.plot import plot_run
 from logs.reader import load_run
 from logs.recorder import Recorder
-from logs.report import build_report, haversine_m
+from logs.report import build_report
 from logs.synthetic import SyntheticRun, make_run
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -83,7 +84,7 @@ def test_report_json_gives_every_planned_task_its_triangle_and_executed_time(syn
     assert vehicles["uav1"]["end"] == "attack" and vehicles["uav4"]["end"] == "sink"
     # planned distance: the /routes LineString along great circles
     line = next(f for f in synthetic.routes["features"] if f["properties"].get("vehicle") == "uav1")["geometry"]["coordinates"]
-    assert vehicles["uav1"]["planned_distance_m"] == pytest.approx(sum(haversine_m(a[1], a[0], b[1], b[0]) for a, b in zip(line, line[1:])))
+    assert vehicles["uav1"]["planned_distance_m"] == pytest.approx(sum(great_circle_m(a[1], a[0], b[1], b[0]) for a, b in zip(line, line[1:])))
     assert vehicles["uav1"]["flown_distance_m"] > 0.9 * vehicles["uav1"]["planned_distance_m"]
 
 

@@ -10,8 +10,7 @@ import pytest
 import mavlink_client as mc
 from dynamics.aircraft import get_aircraft
 from dynamics.flight_time import Leg, Task, leg_performance, simulate_leg_time
-from dynamics.geodesy import GeoPoint, direct_deg
-from mission.vehicle import flat_distance_m
+from dynamics.geodesy import GeoPoint, direct_deg, flat_distance_m
 
 mavlink = mc.mavlink
 LAT0, LON0 = 47.0, 8.0

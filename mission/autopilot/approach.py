@@ -7,11 +7,10 @@ from typing import TYPE_CHECKING
 
 from dynamics.errors import DynamicsError
 from dynamics.flight_time import leg_performance
-from dynamics.geodesy import GeoPoint
+from dynamics.geodesy import GeoPoint, flat_bearing_deg, flat_distance_m
 from dynamics.in_flight import approach_turn
 from dynamics.task_geometry import LegPerformance
 from mission import link
-from mission.autopilot.geometry import bearing_deg, flat_distance_m
 from mission.autopilot.navigator import Nav, Phase
 from mission.autopilot.protocol import NAV_COMMANDS
 
@@ -56,7 +55,7 @@ class Approach:
         assert nav.target is not None
         s = self._status
         lat, lon, alt = nav.target
-        brg = bearing_deg(s.lat_deg, s.lon_deg, lat, lon)
+        brg = flat_bearing_deg(s.lat_deg, s.lon_deg, lat, lon)
         err = (brg - s.track_deg + 180.0) % 360.0 - 180.0
         if nav.turn_sign is not None:
             nav.turn_left_deg -= abs((s.heading_deg - nav.last_heading_deg + 180.0) % 360.0 - 180.0)
@@ -110,7 +109,7 @@ class Approach:
                 lat, lon, _ = self._item_position(item)
                 if flat_distance_m(s.lat_deg, s.lon_deg, lat, lon) < 1.0:
                     return True
-                brg = bearing_deg(s.lat_deg, s.lon_deg, lat, lon)
+                brg = flat_bearing_deg(s.lat_deg, s.lon_deg, lat, lon)
                 return abs((brg - s.track_deg + 180.0) % 360.0 - 180.0) <= 10.0
         return True
 

@@ -6,10 +6,9 @@ import enum
 import math
 from typing import TYPE_CHECKING
 
-from dynamics.geodesy import GeoPoint
+from dynamics.geodesy import GeoPoint, flat_distance_m
 from dynamics.guidance import Turn
 from mission import link
-from mission.autopilot.geometry import flat_distance_m
 from mission.autopilot.params import WP_LOITER_RAD_DEFAULT_M
 from mission.autopilot.protocol import DO_COMMANDS, RELATIVE_FRAMES
 from mission.items import MissionItem

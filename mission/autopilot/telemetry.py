@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 from dynamics.fdm import GuidanceSample
 from mission import link
-from mission.autopilot.geometry import bearing_deg, flat_distance_m
+from dynamics.geodesy import flat_bearing_deg, flat_distance_m
 from mission.autopilot.params import PARAM_SPECS, finite_int
 
 if TYPE_CHECKING:
@@ -164,7 +164,7 @@ def _nav_controller_output(v: SimVehicle) -> dict[str, Any]:
         dist, brg, alt_err = 0, 0, 0.0
     else:
         dist = round(flat_distance_m(s.lat_deg, s.lon_deg, tgt[0], tgt[1]))
-        brg = round(bearing_deg(s.lat_deg, s.lon_deg, tgt[0], tgt[1]))
+        brg = round(flat_bearing_deg(s.lat_deg, s.lon_deg, tgt[0], tgt[1]))
         alt_err = tgt[2] - s.alt_m
     return dict(nav_roll=math.degrees(v.fdm.roll_rad), nav_pitch=math.degrees(v.fdm.pitch_rad),
                 nav_bearing=_wrap180(brg), target_bearing=_wrap180(brg), wp_dist=min(65535, dist), alt_error=alt_err,
