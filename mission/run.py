@@ -8,52 +8,63 @@ Usage::
 
 Every process this starts (the `avops vehicle` fleet) is stopped on success, on error and on
 Ctrl-C; the vehicles also watch this process and exit when it dies (see mission.fleet).
+
+Here: the loop (Run) and its replanning (Replanner). Its parts: `run_options` (RunOptions, RunResult, the
+scenario's overrides), `run_tables` (the flight-time table and its cache, the planner settings), `run_shaping`
+(the missions of a plan, pacing floor and top, hold distance, a plan timed on its routes' headings), `run_tap`
+(what the links carry, recorded and forwarded), `run_display` (the live display); their public names are this
+module's too.
 """
 
 from __future__ import annotations
 
 import contextlib
 import dataclasses
-import functools
-import hashlib
 import itertools
-import json
 import logging
 import math
 import os
 import signal
-import socket
 import sys
 import time
-from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from dynamics.aircraft import get_aircraft, performance
-from dynamics.fdm import JSBSIM_VERSION, Turbulence
-from dynamics.flight_time import RouteStop, TargetSite, VehicleStart, leg_performance, route_entries, with_route_entries
+from dynamics.fdm import JSBSIM_VERSION
+from dynamics.flight_time import TargetSite, VehicleStart, leg_performance
 from dynamics.geodesy import GeoPoint
 from dynamics.in_flight import straight_on
 from dynamics.task_geometry import alt_tolerance_m
 from logs import topics
-from logs.errors import OutputError
-from logs.files import atomic_write
 from logs.reader import load_run
 from logs.recorder import Recorder
 from logs.report import build_report
-from mission import link as mavlink
 from mission.dispatch import Dispatcher
 from mission.errors import MissionError
-from mission.executive import (CATCH_UP_WALL_S, DECEL_M_S2, TASK_ORDER, Executive,
-                               slowest_arrival_s)
+from mission.executive import CATCH_UP_WALL_S, TASK_ORDER, Executive
 from mission.fleet import Fleet, VehicleSpec
+from mission.items import VehicleMission
 from mission.paths import output_path
-from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
-from mission.scenario import (Scenario, environment_model, flight_time_table, load_scenario, target_sites, task_heights,
-                              vehicle_starts)
-from planner import InfeasibleError, Plan, Problem, Settings, solve, surviving_routes, time_routes
+from mission.run_display import progress
+from mission.run_options import RunOptions, RunResult, with_overrides
+from mission.run_shaping import (PACING_SHARE, ROUTE_TIMINGS, WAIT_GROWTH_S, hold_distance_m, pacing_floor_m_s,
+                                 pacing_top_m_s, run_missions, timed_on_routes)
+from mission.run_shaping import mission_scenario as _mission_scenario  # its name before the split (tests import it)
+from mission.run_tables import cache_dir as _cache_dir  # likewise
+from mission.run_tables import flight_table, planner_settings, table_cache_path
+from mission.run_tap import Forwarder, LinkTap
+from mission.scenario import flight_time_table, load_scenario, target_sites, vehicle_starts
+from planner import InfeasibleError, Problem, solve, surviving_routes
 from planner.plan import FleetPlan, PlanStatus
+
+__all__ = [
+    "DEFAULT_SPEEDUP", "EPOCH_MARGIN_S", "FLEET_FDM_RATE_HZ", "MAX_STALE_REPLANS", "PACING_SHARE", "READ_LAG_WARN_S",
+    "REPLAN_BUDGET_S", "REPLAN_TIME_LIMIT_S", "ROUTE_TIMINGS", "TELEMETRY_WALL_HZ", "WAIT_GROWTH_S", "Forwarder",
+    "LinkTap", "Replanner", "Run", "RunOptions", "RunResult", "_cache_dir", "_mission_scenario", "flight_table",
+    "hold_distance_m", "pacing_floor_m_s", "pacing_top_m_s", "planner_settings", "run_scenario", "table_cache_path",
+    "timed_on_routes", "with_overrides",
+]
 
 log = logging.getLogger(__name__)
 
@@ -64,176 +75,16 @@ FLEET_FDM_RATE_HZ = 60
 # simulated second; the MCAP keeps what arrives)
 TELEMETRY_WALL_HZ = 40.0
 REPLAN_TIME_LIMIT_S = 2.0  # wall seconds per solve of a replan (the fleet flies straight on meanwhile)
-# wall seconds the survivors fly straight on while a replan is made and uploaded, at least (see Run._replan_budget_s)
+# wall seconds the survivors fly straight on while a replan is made and uploaded, at least (see Replanner.budget_s)
 REPLAN_BUDGET_S = 3.0
 READ_LAG_WARN_S = 10.0  # simulated seconds behind the fleet clock that avops's reading may lag before it warns
-ROUTE_TIMINGS = 3  # rounds of timing a plan's legs on its routes' own headings (timed_on_routes)
-# a vehicle keeps the table's legs when they so timed would make it wait more at its departure than in the solved plan,
-# by more than this and more than this share of what slowing to its pacing floor over its first leg absorbs
-WAIT_GROWTH_S = 1.0
-PACING_SHARE = 0.5
 MAX_STALE_REPLANS = 2  # plans made again because the fleet changed while one was made, before one is flown as it is
 EPOCH_MARGIN_S = 0.3  # wall seconds between sending the epoch and the mission clock starting
 
 
-@dataclass(frozen=True)
-class RunOptions:
-    """Choices of one run; None means the scenario's value (then avops's default)."""
-
-    out_path: str | os.PathLike[str] | None = None
-    speedup: float | None = None
-    seed: int | None = None
-    solver: str | None = None
-    method: str | None = None
-    mavlink_out: str | None = None
-    live: bool = False
-    live_port: int = 8765
-    on_abort: str = "loiter"
-    command_line: str = ""
-    progress: bool = True
-    timeout_s: float | None = None  # wall-clock cap of the flight phase (None: from the plan)
-    table_cache: bool = True
-    wind_speed_m_s: float | None = None  # overrides of the scenario's environment (batch variations)
-    wind_from_deg: float | None = None
-    turbulence: str | None = None
-    loss: float = 0.0
-    fail_vehicle_at_s: tuple[str, float] | None = None  # planted fault: kill this vehicle at this mission time
-    pace: bool = True  # False: no pacing and no holds (the missions flown as built: model against flight)
-
-
-@dataclass
-class RunResult:
-    """What a run leaves: the MCAP path, the report (the `avops logs report --json` form), timings and the exit code."""
-
-    out_path: Path
-    report: dict[str, Any]
-    exit_code: int
-    timings_s: dict[str, float] = field(default_factory=dict)
-    replans: int = 0
-    plan_status: str = ""
-    notes: list[str] = field(default_factory=list)
-    mission_s: float = 0.0  # mission time when the flight phase ended
-
-
-def _cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "avops" / "tables"
-
-
-def with_overrides(sc: Scenario, opts: RunOptions) -> Scenario:
-    """The scenario with the run's environment overrides (batch variations) applied."""
-    changes: dict[str, Any] = {k: v for k, v in (("wind_speed_m_s", opts.wind_speed_m_s), ("wind_from_deg", opts.wind_from_deg))
-                               if v is not None}
-    if opts.turbulence is not None:
-        changes["turbulence"] = Turbulence.parse(opts.turbulence)
-    if not changes:
-        return sc
-    env = sc.environment.model_copy(update=changes)
-    return sc.model_copy(update={"environment": env})
-
-
-@functools.cache
-def _dynamics_digest() -> str:
-    """A digest of the code and aircraft models that time the legs: a cached table is reused only by the
-    dynamics that made it (a changed geometry or guidance times legs differently)."""
-    import dynamics
-
-    root = Path(dynamics.__file__).resolve().parent
-    h = hashlib.sha256()
-    for path in sorted(p for p in root.rglob("*") if p.is_file() and p.suffix in (".py", ".xml", ".json")):
-        h.update(path.relative_to(root).as_posix().encode() + b"\0" + path.read_bytes())
-    return h.hexdigest()
-
-
-def table_cache_path(sc: Scenario, opts: RunOptions, scenario_text: bytes) -> Path:
-    """Where `flight_table` caches the scenario's table: keyed by scenario content, options and dynamics."""
-    method = opts.method or sc.environment.method.value
-    seed = sc.environment.seed if opts.seed is None else opts.seed
-    env = sc.environment
-    key_src = json.dumps({"scenario": hashlib.sha256(scenario_text).hexdigest(), "method": method, "seed": seed,
-                          "env": [env.wind_speed_m_s, env.wind_from_deg, env.turbulence.value], "format": 2,
-                          "dynamics": _dynamics_digest()})
-    return _cache_dir() / (hashlib.sha256(key_src.encode()).hexdigest()[:32] + ".json")
-
-
-def flight_table(sc: Scenario, opts: RunOptions, scenario_text: bytes) -> dict[str, Any]:
-    """The scenario's flight-time table, cached on disk by scenario content and options."""
-    method = opts.method or sc.environment.method.value
-    seed = sc.environment.seed if opts.seed is None else opts.seed
-    path = table_cache_path(sc, opts, scenario_text)
-    if opts.table_cache and path.exists():
-        # the cache is ours, not the user's: an entry whose table does not match its digest (`{}`, cut, edited) is
-        # rebuilt, never blamed on the scenario (a digest: validating a 30x40 table costs minutes)
-        try:
-            entry = json.loads(path.read_text())
-            text = json.dumps(entry["table"])
-            if hashlib.sha256(text.encode()).hexdigest() != entry["table_sha256"]:
-                raise ValueError("the table does not match its sha256")
-            return entry["table"]
-        except (OSError, ValueError, RecursionError, KeyError, TypeError) as exc:
-            log.warning("%s: damaged table cache entry discarded (%s: %s); timing the table again", path, type(exc).__name__, exc)
-    table = flight_time_table(sc, method=method, seed=seed)
-    if opts.table_cache:
-        with contextlib.suppress(OSError, OutputError):
-            path.parent.mkdir(parents=True, exist_ok=True)
-            text = json.dumps(table)  # a concurrent run never reads half a file (atomic_write)
-            atomic_write(path, json.dumps({"table_sha256": hashlib.sha256(text.encode()).hexdigest(), "table": table}))
-    return table
-
-
-def planner_settings(sc: Scenario, opts: RunOptions) -> Settings:
-    """Planner settings from the scenario's [planner] section and the command line."""
-    p = sc.planner
-    kwargs: dict[str, Any] = {"objective": p.objective.value, "solver": opts.solver or p.solver.value,
-                              "time_limit_s": p.time_limit_s}
-    if p.formulation:
-        kwargs["formulation"] = p.formulation
-    if p.fuzzy is not None:
-        kwargs["fuzzy"] = p.fuzzy.value
-    if p.alpha is not None:
-        kwargs["alpha"] = p.alpha
-    kwargs["planner"] = p.planner.value
-    return Settings(**kwargs)
-
-
-def _mission_scenario(sc: Scenario, positions: dict[str, tuple[float, float, float]], headings: dict[str, float],
-                      targets: dict[str, tuple[float, float, float]], on_ground: bool) -> dict[str, Any]:
-    """A scenario-shaped mapping for mission building: vehicles at `positions` on `headings` (their current ones
-    when replanning, airborne), an autopilot the scenario puts on the ground there when `on_ground` (the first plan's:
-    its mission takes off first; `avops vehicle` always starts airborne)."""
-    def pos(p: tuple[float, float, float]) -> dict[str, float]:
-        return {"lat_deg": p[0], "lon_deg": p[1], "alt_m": p[2]}
-    return {
-        "vehicles": [{"name": v.name, "aircraft": v.aircraft, "position": pos(positions[v.name]), "heading_deg": headings[v.name],
-                      "on_ground": on_ground and v.on_ground and v.autopilot is not None}
-                     for v in sc.vehicles],
-        "targets": [{"name": n, "position": pos(p)} for n, p in targets.items()],
-        "tasks": sc.tasks,
-        "environment": sc.environment,
-    }
-
-
-class _Forwarder:
-    """Copies every MAVLink packet the vehicles send to a UDP address (QGroundControl, MAVProxy)."""
-
-    def __init__(self, address: str):
-        kind, _, rest = address.partition(":")
-        host, _, port = rest.rpartition(":")
-        if kind not in ("udp", "udpout") or not host or not port.isdigit():
-            raise MissionError(f"--mavlink-out: expected udp:HOST:PORT, found {address!r}")
-        self.target = (host, int(port))
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-
-    def send(self, raw: bytes) -> None:
-        with contextlib.suppress(OSError):
-            self.sock.sendto(raw, self.target)
-
-    def close(self) -> None:
-        self.sock.close()
-
-
 class Run:
-    """One `avops run`: owns the fleet, the dispatcher, the recorder and the executive."""
+    """One `avops run`: owns the fleet, the dispatcher, the recorder, the link tap, the executive and the replanner;
+    flies the plan, replanning on a vehicle lost or a scenario event."""
 
     def __init__(self, scenario_path: str | os.PathLike[str], opts: RunOptions):
         self.scenario_path = Path(scenario_path)
@@ -248,78 +99,41 @@ class Run:
         self.notes: list[str] = []
         self.targets = {t.name: (t.position.lat_deg, t.position.lon_deg, t.position.alt_m) for t in self.sc.targets}
         self.sim_names = [v.name for v in self.sc.vehicles if v.autopilot is None]
-        self.system_ids: dict[str, int] = {}  # each vehicle's autopilot's MAVLink system id (the SITL's are all 1)
         self.fleet: Fleet | None = None
         self.dispatcher: Dispatcher | None = None
         self.recorder: Recorder | None = None
         self.executive: Executive | None = None
-        self.forwarder: _Forwarder | None = None
+        self.forwarder: Forwarder | None = None
+        self.tap: LinkTap | None = None  # made with the recorder
         self.live = None
         self.epoch_unix_s = 0.0
         self.plan: FleetPlan | None = None  # the initial plan
         self.flying: FleetPlan | None = None  # the plan the fleet flies now: the initial plan, then each replan's
         self.plan_status = ""
         self.mission_end_s = 0.0
-        self._attitude: dict[str, dict[str, float]] = {}
-        self._boot_s: dict[str, float] = {}
-        self._record_s = 0.0
         self.read_lag_max_s = 0.0  # the most simulated seconds the latest word of a live vehicle was behind the clock
         self._pending_events = sorted(self.sc.events, key=lambda e: e.time_s)
         self._fault = opts.fail_vehicle_at_s
+        self.replanner = Replanner(self)
 
-    # ------------------------------------------------------------------ clock and taps
+    # ------------------------------------------------------------------ clock and log
 
     def mission_time_s(self, vehicle: str | None = None) -> float:
         """Mission time: from the shared epoch for `avops vehicle` processes, else the vehicle's own clock."""
         if vehicle is not None and vehicle not in self.sim_names:
-            boot = self._boot_s.get(vehicle)
+            boot = self.tap.boot_s.get(vehicle) if self.tap else None
             zero = self.executive.tracks[vehicle].clock_zero_s if self.executive and vehicle in self.executive.tracks else None
             return max(0.0, boot - zero) if boot is not None and zero is not None else 0.0
         if self.sim_names:
             return max(0.0, (time.time() - self.epoch_unix_s) * self.speedup)
         return self.executive.now_s() if self.executive else 0.0
 
-    def _tap(self, name: str, rec: mavlink.PacketRecord) -> None:
-        start = time.perf_counter()
-        incoming = rec.direction is mavlink.Direction.RX
-        sysid = self.system_ids.get(name)
-        if sysid is None or incoming and rec.src_system != sysid:
-            return  # before its heartbeat, or another system on its link
-        if incoming and self.executive is not None:
-            self.executive.heard(name)
-        if incoming and self.forwarder is not None:
-            self.forwarder.send(rec.raw)
-        if incoming and "time_boot_ms" in rec.fields:
-            self._boot_s[name] = rec.fields["time_boot_ms"] / 1000.0
-        t = self.mission_time_s(name)
-        r = self.recorder
-        if r is None or r.closed:
-            return
-        r.mavlink(name, t, "rx" if incoming else "tx", rec.raw, rec.name, rec.fields)
-        if incoming and rec.name == "ATTITUDE":
-            f = rec.fields
-            self._attitude[name] = {"roll_rad": f["roll"], "pitch_rad": f["pitch"], "yaw_rad": f["yaw"]}
-        elif incoming and rec.name == "GLOBAL_POSITION_INT":
-            f = rec.fields
-            hdg = f.get("hdg", 65535)
-            r.fix(name, t, f["lat"] / 1e7, f["lon"] / 1e7, f["alt"] / 1000.0,
-                  heading_rad=None if hdg == 65535 else math.radians(hdg / 100.0))
-            if self.dispatcher is not None:
-                st = self.dispatcher.state(name)
-                state = {"airspeed_m_s": _finite(st.airspeed_m_s), "groundspeed_m_s": _finite(st.groundspeed_m_s),
-                         "alt_m": f["alt"] / 1000.0, "mode": st.mode_name, "armed": st.armed,
-                         "mission_item": st.current_seq, "terminated": st.terminated,
-                         "holding": bool(self.executive and self.executive.tracks.get(name) and self.executive.tracks[name].holding)}
-                state.update(self._attitude.get(name, {}))
-                r.state(name, t, state)
-        self._record_s += time.perf_counter() - start
-
     def _on_task(self, event: topics.TaskEvent) -> None:
         if self.recorder is not None and not self.recorder.closed:
             self.recorder.task(event)
 
-    def _on_log(self, level: str, text: str, time_s: float) -> None:
-        # the terminal shows warnings and errors as they happen (a run that goes wrong says so while it runs)
+    def on_log(self, level: str, text: str, time_s: float) -> None:
+        """A line of the run's log, to the MCAP's /log and to the terminal: a run that goes wrong says so while it runs."""
         log.log(logging.getLevelName(level.upper()), "%s", text)
         if self.recorder is not None and not self.recorder.closed:
             self.recorder.log(level, text, time_s)
@@ -390,14 +204,15 @@ class Run:
         self.recorder.attach(self.scenario_path.name, self.scenario_text, "application/toml")
         self.recorder.table(table)
         positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in sc.vehicles}
-        missions = self._missions(self.plan, positions, {v.name: v.heading_deg for v in sc.vehicles}, on_ground=True)
-        self._record_plan(self.plan, 0.0, "initial plan", missions)
+        missions = self.missions_for(self.plan, positions, {v.name: v.heading_deg for v in sc.vehicles}, on_ground=True)
+        self.record_plan(self.plan, 0.0, "initial plan", missions)
         if self.opts.mavlink_out:
-            self.forwarder = _Forwarder(self.opts.mavlink_out)
+            self.forwarder = Forwarder(self.opts.mavlink_out)
+        self.tap = LinkTap(self.recorder, self.forwarder, self.mission_time_s)
         specs = [VehicleSpec(v.name, v.position.lat_deg, v.position.lon_deg, v.position.alt_m, v.heading_deg,
                              sysid=k + 1, aircraft=v.aircraft)
                  for k, v in enumerate(sc.vehicles) if v.autopilot is None]
-        self.system_ids.update({spec.name: spec.sysid for spec in specs})
+        self.tap.system_ids.update({spec.name: spec.sysid for spec in specs})
         wind = sc.environment
         extra = ["--wind-speed-m-s", repr(wind.wind_speed_m_s), "--wind-from-deg", repr(wind.wind_from_deg),
                  "--turbulence", wind.turbulence.value,
@@ -408,17 +223,17 @@ class Run:
                                defer_epoch=True, telemetry_hz=min(4.0, max(1.0, TELEMETRY_WALL_HZ / self.speedup)))
             self.fleet.start()
         self.timings_s["fleet_start"] = time.perf_counter() - t0
-        self.dispatcher = Dispatcher(tap=self._tap)
+        self.dispatcher = self.tap.dispatcher = Dispatcher(tap=self.tap.on_packet)
         for v in sc.vehicles:
             address = v.autopilot or self.fleet.address(v.name)  # type: ignore[union-attr]
-            self.system_ids[v.name] = self.dispatcher.connect(v.name, address).system_id
-        self.executive = Executive(
+            self.tap.system_ids[v.name] = self.dispatcher.connect(v.name, address).system_id
+        self.executive = self.tap.executive = Executive(
             self.dispatcher, missions, self.plan, self.targets, separation_s=sc.planner.separation_s, speedup=self.speedup,
             cruise_m_s={v.name: leg_performance(v.aircraft).tas_m_s for v in sc.vehicles},
             min_airspeed_m_s={v.name: pacing_floor_m_s(v.aircraft) for v in sc.vehicles},
             max_airspeed_m_s={v.name: pacing_top_m_s(v.aircraft) for v in sc.vehicles},
             hold_distance_m={v.name: hold_distance_m(v.aircraft) for v in sc.vehicles},
-            on_task=self._on_task, on_log=self._on_log, alt_tolerance_m=alt_tolerance_m(sc.environment.turbulence),
+            on_task=self._on_task, on_log=self.on_log, alt_tolerance_m=alt_tolerance_m(sc.environment.turbulence),
             performance={v.name: leg_performance(v.aircraft, sc.environment.turbulence.value) for v in sc.vehicles},
             wind_speed_m_s=sc.environment.wind_speed_m_s, wind_from_deg=sc.environment.wind_from_deg)
         self.executive.start_clock(math.inf)  # nobody is silent before the clock runs
@@ -446,23 +261,13 @@ class Run:
         while time.time() < self.epoch_unix_s:
             self.executive.step(min(0.05, max(0.0, self.epoch_unix_s - time.time())))
 
-    def _missions(self, plan: FleetPlan, positions: dict[str, tuple[float, float, float]],
-                  headings: dict[str, float], on_ground: bool = False) -> dict[str, VehicleMission]:
-        """One mission per live vehicle, flown from `positions` on `headings` as the one flight geometry has it
-        (`dynamics.task_geometry`: the plan's waits are flown, not loitered). `avops vehicle` ends an attack
-        in flight termination; an autopilot that refuses it gets a loiter (the dispatcher's fallback)."""
+    def missions_for(self, plan: FleetPlan, positions: dict[str, tuple[float, float, float]],
+                     headings: dict[str, float], on_ground: bool = False) -> dict[str, VehicleMission]:
+        """One mission per live vehicle, flown from `positions` on `headings` (run_shaping.run_missions)."""
         live = set(self.executive.live_vehicles()) if self.executive else {v.name for v in self.sc.vehicles}
-        scenario = _mission_scenario(self.sc, positions, headings, self.targets, on_ground)
-        vehicles = [v for v in self.sc.vehicles if v.name in live]
-        opts = MissionOptions(
-            attack_end=AttackEnd.TERMINATE,
-            # each aircraft loiters on its own circle (a c172p cannot fly ArduPilot's 80 m default)
-            vehicle_loiter_radius_m={v.name: get_aircraft(v.aircraft).loiter_radius_m for v in vehicles},
-        )
-        built = build_missions(plan, scenario, opts)
-        return {v.name: built[v.name] for v in vehicles}
+        return run_missions(self.sc, plan, positions, headings, self.targets, live, on_ground)
 
-    def _record_plan(self, plan: FleetPlan, time_s: float, reason: str, missions: Mapping[str, VehicleMission]) -> None:
+    def record_plan(self, plan: FleetPlan, time_s: float, reason: str, missions: Mapping[str, VehicleMission]) -> None:
         """The plan and, in /routes, the ground track the model flies for each mission (turns included), coloured
         as the PNGs colour every vehicle of the scenario."""
         assert self.recorder is not None
@@ -480,10 +285,10 @@ class Run:
         assert ex is not None and self.dispatcher is not None
         t0 = time.perf_counter()
         deadline = time.monotonic() + (self.opts.timeout_s or self._plan_wall_limit_s())
-        with _progress(self) as update:
+        with progress(self.opts.progress, self.sc.name, ex, self.dispatcher, self.mission_time_s) as update:
             while not ex.finished():
                 if time.monotonic() > deadline:
-                    self._on_log("error", f"flight phase timed out after {time.perf_counter() - t0:.0f} s of wall time", self.mission_time_s())
+                    self.on_log("error", f"flight phase timed out after {time.perf_counter() - t0:.0f} s of wall time", self.mission_time_s())
                     for target, task in ex.pending():
                         ex.drop(target, task, "the run timed out")
                     break
@@ -493,10 +298,10 @@ class Run:
                 reasons = [f"{n} lost ({ex.tracks[n].lost_reason})" for n in lost]
                 reasons += self._scenario_events(now)
                 if reasons:
-                    self._replan("; ".join(reasons))
+                    self.replanner.replan("; ".join(reasons))
                 update()
         self.timings_s["flight"] = time.perf_counter() - t0
-        self.timings_s["recording"] = self._record_s
+        self.timings_s["recording"] = self.tap.record_s if self.tap else 0.0
         self.mission_end_s = self.mission_time_s()
 
     def _watch_read_lag(self, now_s: float) -> None:
@@ -512,8 +317,8 @@ class Run:
         # telemetry comes TELEMETRY_WALL_HZ times a wall second: at a high speedup its spacing alone is simulated seconds
         warn_s = max(READ_LAG_WARN_S, 3.0 * self.speedup / TELEMETRY_WALL_HZ)
         if lag_s > warn_s >= self.read_lag_max_s:
-            self._on_log("warning", f"avops reads its vehicles {lag_s:.0f} s (simulated) late: this machine cannot keep up "
-                         f"with speedup {self.speedup:g}; holds and pacing act late (try a lower --speedup)", now_s)
+            self.on_log("warning", f"avops reads its vehicles {lag_s:.0f} s (simulated) late: this machine cannot keep up "
+                        f"with speedup {self.speedup:g}; holds and pacing act late (try a lower --speedup)", now_s)
         self.read_lag_max_s = max(self.read_lag_max_s, lag_s)
 
     def _scenario_events(self, now_s: float) -> list[str]:
@@ -535,7 +340,7 @@ class Run:
                 self.targets[t.name] = (t.position.lat_deg, t.position.lon_deg, t.position.alt_m)
                 assert self.executive is not None
                 self.executive.add_target(t.name, self.targets[t.name])
-                self._on_log("info", f"new target {t.name} at {t.position.lat_deg:.5f}, {t.position.lon_deg:.5f}", now_s)
+                self.on_log("info", f"new target {t.name} at {t.position.lat_deg:.5f}, {t.position.lon_deg:.5f}", now_s)
                 reasons.append(f"new target {t.name}")
         return reasons
 
@@ -547,179 +352,6 @@ class Run:
         elif self.dispatcher is not None:
             with contextlib.suppress(MissionError):
                 self.dispatcher.set_mode(name, "RTL")
-
-    # ------------------------------------------------------------------ replanning
-
-    def _replan(self, reason: str, stale_replans: int = 0) -> None:
-        ex = self.executive
-        assert ex is not None and self.dispatcher is not None and self.recorder is not None
-        # what the links already hold happened before now: the plan must start from it (a busy machine reads late)
-        for name in ex.step(0.0, catch_up_to_s=self.mission_time_s()):
-            reason += f"; {name} lost ({ex.tracks[name].lost_reason})"
-        now = self.mission_time_s()
-        self._on_log("warning", f"replanning at {now:.1f} s: {reason}", now)
-        ex.replans += 1
-        live = ex.live_vehicles()
-        pending = ex.pending()
-        if not pending:
-            return
-        if not live:
-            for target, task in pending:
-                ex.drop(target, task, "no vehicle left")
-            return
-        pending_targets = list(dict.fromkeys(t for t, _ in pending))
-        # While the planner works the survivors fly straight on at cruise (a GUIDED go-to far ahead on their
-        # track): where each will be when the new missions start is then known, and the table starts there.
-        budget_s = self._replan_budget_s()
-        wall0 = time.perf_counter()
-        start_s = now + budget_s * self.speedup
-        ex.suspend(start_s)
-        positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in self.sc.vehicles}
-        starts = []
-        headings = {v.name: v.heading_deg for v in self.sc.vehicles}
-        slots = {v.name: k + 1 for k, v in enumerate(self.sc.vehicles)}
-        wind = (self.sc.environment.wind_speed_m_s, self.sc.environment.wind_from_deg)
-        t_goto = time.perf_counter()
-        for name in live:
-            st = self.dispatcher.state(name)
-            v = self.sc.vehicle(name)
-            heading = headings[name] = st.heading_deg if math.isfinite(st.heading_deg) else v.heading_deg
-            there, far = straight_on(st.lat_deg, st.lon_deg, heading, leg_performance(v.aircraft, self.sc.environment.turbulence.value),
-                                     start_s - now, *wind)
-            try:
-                self.dispatcher.reposition(name, far.lat_deg, far.lon_deg, st.alt_m)
-            except MissionError as exc:
-                self._on_log("warning", f"{name}: GUIDED go-to refused while replanning: {exc}", now)
-            positions[name] = (there.lat_deg, there.lon_deg, st.alt_m)
-            endurance = None if v.endurance_s is None else max(0.0, v.endurance_s - start_s)
-            starts.append(VehicleStart(name, v.aircraft, GeoPoint(there.lat_deg, there.lon_deg, st.alt_m), heading,
-                                       endurance_s=endurance, altitude_slot=slots[name]))
-        goto_s = time.perf_counter() - t_goto
-        settings = dataclasses.replace(self.settings, time_limit_s=min(self.settings.time_limit_s or REPLAN_TIME_LIMIT_S, REPLAN_TIME_LIMIT_S))
-        plan = None
-        dropped: list[str] = []
-        # the largest set of remaining targets that has a plan (all of them, if possible)
-        candidates = [list(c) for k in range(len(pending_targets), 0, -1) for c in itertools.combinations(pending_targets, k)]
-        t0 = time.perf_counter()
-        table_s = 0.0
-        for attempt, subset in enumerate(candidates[:32]):
-            t_table = time.perf_counter()
-            sites = [TargetSite(n, GeoPoint(*self.targets[n])) for n in subset]
-            table = self._replan_table(starts, sites, start_s)
-            table_s += time.perf_counter() - t_table
-            try:
-                problem = Problem.from_table(table, source="replanning table")
-                # what survives of the plan being flown (matched by vehicle and target names) starts the search
-                start = surviving_routes(self.flying.plan, problem) if self.flying else None
-                solved, table = timed_on_routes(self.sc, settings, solve(problem, settings, start=start), table, starts, sites)
-                plan = FleetPlan.of(solved, live, subset)
-            except InfeasibleError as exc:
-                if attempt == 0:
-                    self._on_log("warning", f"no plan for every remaining task: {exc}", now)
-                continue
-            dropped = [t for t in pending_targets if t not in subset]
-            break
-        plan_s = time.perf_counter() - t0
-        self.timings_s["plan"] = self.timings_s.get("plan", 0.0) + plan_s
-        self.timings_s["replan_table"] = max(self.timings_s.get("replan_table", 0.0), table_s)
-        for target in (pending_targets if plan is None else dropped):
-            for tgt, task in pending:
-                if tgt == target:
-                    ex.drop(tgt, task, "no plan exists for it with the vehicles left")
-        if plan is None:
-            return
-        # what happened while the planner worked (a task flown, a vehicle expended or lost before its straight-on
-        # took hold) makes this plan one of a fleet that is no more: plan again from what is now known
-        t_catch = time.perf_counter()
-        lost_meanwhile = ex.step(0.0, catch_up_to_s=self.mission_time_s())
-        catch_s = time.perf_counter() - t_catch
-        changed = [k for k in pending if ex.status[k].done_time_s is not None], sorted(set(live) - set(ex.live_vehicles()))
-        if (changed[0] or changed[1]) and stale_replans < MAX_STALE_REPLANS:
-            what = [f"{t} {k} done" for t, k in changed[0]] + [f"{n} no longer flying" for n in changed[1]]
-            self._replan(f"{reason}; while planning: {', '.join(what)}", stale_replans + 1)
-            return
-        t_missions = time.perf_counter()
-        missions = self._missions(plan, positions, headings)
-        missions_s = time.perf_counter() - t_missions
-        uploaded = {}
-        t_upload = time.perf_counter()
-        for name, m in missions.items():  # the fleet still flies straight on: upload everything, then start together
-            try:
-                uploaded[name] = self.dispatcher.upload_and_verify(name, m, keep_clock=True)
-            except MissionError as exc:
-                self._on_log("error", f"{name}: new mission not taken: {exc}", self.mission_time_s())
-        upload_s = time.perf_counter() - t_upload
-        self.timings_s["replan_upload"] = max(self.timings_s.get("replan_upload", 0.0), upload_s)
-        # the new plan's time 0 is when its missions start from where the table starts them
-        took_s = time.perf_counter() - wall0
-        self.timings_s["replan_max"] = max(self.timings_s.get("replan_max", 0.0), took_s)
-        late_s = self.mission_time_s() - start_s
-        gap = plan.plan.solver.gap
-        parts = (f"go-tos {goto_s:.1f} s, tables {table_s:.1f} s, planning {plan_s - table_s:.1f} s ({plan.plan.status.value}, proven gap "
-                 f"{'?' if gap is None else f'{gap:.1%}'}), catch-up {catch_s:.1f} s, missions {missions_s:.1f} s, uploads {upload_s:.1f} s")
-        if late_s > 0.0:
-            self._on_log("warning", f"the new missions start {late_s:.1f} s late: the replan took {took_s:.1f} s of wall time "
-                         f"({parts}), the fleet flew straight on for {budget_s:.1f} s; the new plan is timed from then",
-                         self.mission_time_s())
-            # the plan's times count from when its missions start, not from when they were meant to: its windows
-            # then hold for the flight from there (the vehicles flew on along the start headings meanwhile)
-            start_s = self.mission_time_s()
-        else:
-            self._on_log("info", f"replanned in {took_s:.1f} s of wall time ({parts}) of the {budget_s:.1f} s the fleet "
-                         "flies straight on", self.mission_time_s())
-        # events read during the uploads are about the old missions: they are handled before the new plan is
-        # adopted (at least once, also when the replan is late)
-        lost_meanwhile += ex.step(0.0, catch_up_to_s=self.mission_time_s())
-        while self.mission_time_s() < start_s:
-            lost_meanwhile += ex.step(0.01)
-        plan = plan.at(start_s)
-        ex.set_plan(plan, uploaded)
-        self.flying = plan
-        try:
-            self.dispatcher.start_all(list(uploaded), arm=False)
-        except MissionError as exc:
-            self._on_log("error", f"new missions not all started: {exc}", self.mission_time_s())
-        self.recorder.table(table, start_s)
-        self._record_plan(plan, start_s, f"replan: {reason}", missions)
-        if lost_meanwhile:
-            self._replan("; ".join(f"{n} lost ({ex.tracks[n].lost_reason})" for n in lost_meanwhile))
-
-    def _replan_budget_s(self) -> float:
-        """Wall seconds the fleet flies straight on while it is replanned: a solve's limit, the model table and
-        the uploads, and a second to spare; at least 1.2 times the slowest replan so far. Before the first
-        replan the table is the one timed before the epoch, on an idle machine: in flight the fleet's
-        vehicles take most of it, and the same table took up to four times as long (6 vehicles x 3
-        targets at speedup 20 on 2 cores); uploads to a fleet in flight take twice the first ones; the catch-up
-        with the fleet after the solve may take CATCH_UP_WALL_S."""
-        t = self.timings_s
-        idle_s = max(t.get("model_table_idle", 0.0),
-                     t.get("table", 0.0) if (self.opts.method or self.sc.environment.method.value) == "model" else 0.0)
-        table_s = max(1.5 * t.get("replan_table", 0.0), 4.0 * idle_s)
-        upload_s = max(1.5 * t.get("replan_upload", 0.0), 2.0 * t.get("upload", 0.0))
-        return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + table_s + upload_s + CATCH_UP_WALL_S, 1.2 * t.get("replan_max", 0.0))
-
-    def _replan_table(self, starts: list[VehicleStart], sites: list[TargetSite], now_s: float) -> dict[str, Any]:
-        ex = self.executive
-        assert ex is not None
-        names = [s.name for s in starts]
-        targets = [t.name for t in sites]
-        done = []
-        for target in targets:
-            # only an unbroken classify → attack → verify prefix counts as done: a task flown before its
-            # predecessor (a broken precedence) is flown again after it
-            for task in TASK_ORDER:
-                st = ex.status.get((target, task))
-                if st is None or st.done_time_s is None or not st.precedence_ok:
-                    break
-                done.append({"target": targets.index(target) + 1, "task": task.label,
-                             "vehicle": names.index(st.done_vehicle) + 1 if st.done_vehicle in names else None,
-                             "time": min(0.0, st.done_time_s - now_s)})
-        # model times take milliseconds (simulate would fork a process pool next to our threads); at each target only
-        # the arrival heading from the vehicle's position: the plan is timed on its routes' own headings after
-        # (timed_on_routes), and every other heading cost a leg per target, per vehicle and sample (10 vehicles x 6
-        # targets took 25 s of a 29 s replan budget while the fleet flew: the new missions started 330 s late)
-        return flight_time_table(self.sc, method="model", seed=self.seed, vehicles=starts, targets=sites,
-                                 done=done or None, clock_s=now_s, every_heading=False)
 
     # ------------------------------------------------------------------ ending
 
@@ -745,89 +377,189 @@ class Run:
                 log.exception("while shutting the run down")
 
 
-def timed_on_routes(sc: Scenario, settings: Settings, plan: Plan, table: dict[str, Any], vehicles: list[VehicleStart],
-                    sites: list[TargetSite]) -> tuple[Plan, dict[str, Any]]:
-    """`plan` (solved with `settings` on `table`, of `sc`'s `vehicles` and `sites`) with each leg from a target timed
-    as its route flies it (dynamics.flight_time.route_entries: from that route's own arrival heading, not the blend
-    of the headings the table foresees there), and the table so timed; the missions fly the same geometry.
+class Replanner:
+    """The run's replanning: the fleet flies straight on while a plan for what is left is timed, solved (the largest set
+    of targets that has one), uploaded and started together; a plan made for a fleet that changed meanwhile is made
+    again (MAX_STALE_REPLANS times at most)."""
 
-    A vehicle whose legs so timed would wait longer at its departure than in `plan`, by more than pacing can absorb
-    over its first leg (PACING_SHARE of it), keeps the table's legs: a plan has no slack en route (FORMULATION.md),
-    so a precedence later in its route that its shorter legs reach too soon becomes a wait at its first task, which
-    an aircraft may have no way to fly there (seed 43: a T-6 cannot lose 10 s on a 29 s leg, slowing to its floor
-    gains 3.5 s there, no detour fits, a hold costs a loop); with the table's longer legs the executive spends it by
-    pacing along the whole route. On a long first leg the wait is flown there (seed 28: 21 s on a T-6's 128 s,
-    where slowing gains 45 s; on the table's legs it came 21 s early to a verify, was held and looped). A wait changes the heading the next leg starts on, so the
-    timing is repeated until the legs repeat (ROUTE_TIMINGS rounds at most). A simulated table is left as it is
-    (its legs are JSBSim flights)."""
-    meta = table.get("meta", {})
-    if meta.get("method") != "model":
-        return plan, table
-    delay = {d.vehicle: d.delay for d in plan.departures}
-    timed, timed_table, last = plan, table, None
-    for _ in range(ROUTE_TIMINGS):
-        routes = [[] for _ in vehicles]
-        for r in timed.routes:
-            routes[r.vehicle] = [RouteStop(x.target, x.task, x.time) for x in r.visits]
-        entries = route_entries(vehicles, sites, routes, heights=task_heights(sc),
-                                environment=environment_model(sc), samples=meta["samples"], seed=meta["seed"])
-        rounded = {k: tuple(round(x, 1) for x in v) for k, v in entries.items()}
-        if rounded == last:
+    def __init__(self, run: Run) -> None:
+        self.run = run
+
+    def replan(self, reason: str, stale_replans: int = 0) -> None:
+        """Plan again for what is left (the vehicles still flying, the tasks not done) and fly it: while the
+        planner works the fleet flies straight on; `reason` goes to the log."""
+        run = self.run
+        ex = run.executive
+        assert ex is not None and run.dispatcher is not None and run.recorder is not None
+        # what the links already hold happened before now: the plan must start from it (a busy machine reads late)
+        for name in ex.step(0.0, catch_up_to_s=run.mission_time_s()):
+            reason += f"; {name} lost ({ex.tracks[name].lost_reason})"
+        now = run.mission_time_s()
+        run.on_log("warning", f"replanning at {now:.1f} s: {reason}", now)
+        ex.replans += 1
+        live = ex.live_vehicles()
+        pending = ex.pending()
+        if not pending:
+            return
+        if not live:
+            for target, task in pending:
+                ex.drop(target, task, "no vehicle left")
+            return
+        pending_targets = list(dict.fromkeys(t for t, _ in pending))
+        # While the planner works the survivors fly straight on at cruise (a GUIDED go-to far ahead on their
+        # track): where each will be when the new missions start is then known, and the table starts there.
+        budget_s = self.budget_s()
+        wall0 = time.perf_counter()
+        start_s = now + budget_s * run.speedup
+        ex.suspend(start_s)
+        positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in run.sc.vehicles}
+        starts = []
+        headings = {v.name: v.heading_deg for v in run.sc.vehicles}
+        slots = {v.name: k + 1 for k, v in enumerate(run.sc.vehicles)}
+        wind = (run.sc.environment.wind_speed_m_s, run.sc.environment.wind_from_deg)
+        t_goto = time.perf_counter()
+        for name in live:
+            st = run.dispatcher.state(name)
+            v = run.sc.vehicle(name)
+            heading = headings[name] = st.heading_deg if math.isfinite(st.heading_deg) else v.heading_deg
+            there, far = straight_on(st.lat_deg, st.lon_deg, heading, leg_performance(v.aircraft, run.sc.environment.turbulence.value),
+                                     start_s - now, *wind)
+            try:
+                run.dispatcher.reposition(name, far.lat_deg, far.lon_deg, st.alt_m)
+            except MissionError as exc:
+                run.on_log("warning", f"{name}: GUIDED go-to refused while replanning: {exc}", now)
+            positions[name] = (there.lat_deg, there.lon_deg, st.alt_m)
+            endurance = None if v.endurance_s is None else max(0.0, v.endurance_s - start_s)
+            starts.append(VehicleStart(name, v.aircraft, GeoPoint(there.lat_deg, there.lon_deg, st.alt_m), heading,
+                                       endurance_s=endurance, altitude_slot=slots[name]))
+        goto_s = time.perf_counter() - t_goto
+        settings = dataclasses.replace(run.settings, time_limit_s=min(run.settings.time_limit_s or REPLAN_TIME_LIMIT_S, REPLAN_TIME_LIMIT_S))
+        plan = None
+        dropped: list[str] = []
+        # the largest set of remaining targets that has a plan (all of them, if possible)
+        candidates = [list(c) for k in range(len(pending_targets), 0, -1) for c in itertools.combinations(pending_targets, k)]
+        t0 = time.perf_counter()
+        table_s = 0.0
+        for attempt, subset in enumerate(candidates[:32]):
+            t_table = time.perf_counter()
+            sites = [TargetSite(n, GeoPoint(*run.targets[n])) for n in subset]
+            table = self._table(starts, sites, start_s)
+            table_s += time.perf_counter() - t_table
+            try:
+                problem = Problem.from_table(table, source="replanning table")
+                # what survives of the plan being flown (matched by vehicle and target names) starts the search
+                start = surviving_routes(run.flying.plan, problem) if run.flying else None
+                solved, table = timed_on_routes(run.sc, settings, solve(problem, settings, start=start), table, starts, sites)
+                plan = FleetPlan.of(solved, live, subset)
+            except InfeasibleError as exc:
+                if attempt == 0:
+                    run.on_log("warning", f"no plan for every remaining task: {exc}", now)
+                continue
+            dropped = [t for t in pending_targets if t not in subset]
             break
-        last = rounded
-        kept = set(range(len(vehicles)))
-        while True:
-            mine = {k: v for k, v in entries.items() if k[0] in kept}
-            candidate_table = with_route_entries(table, mine)
-            candidate = time_routes(Problem.from_table(candidate_table, source="flight-time table timed on the plan's routes"),
-                                    settings, plan, f"timed on its routes' own arrival headings ({len(mine)} legs from "
-                                    f"targets); status, bound and gap are of the solve on the table before, objective "
-                                    f"{plan.objective:.6g} there")
-            waiting = {d.vehicle for d in candidate.departures
-                       if d.delay - delay.get(d.vehicle, 0.0) > max(WAIT_GROWTH_S, PACING_SHARE * _pacing_slack_s(
-                           vehicles[d.vehicle].aircraft, _first_leg_s(candidate, d.vehicle, d.delay), sc))} \
-                if candidate is not None else set()
-            if not waiting & kept:
-                break
-            kept -= waiting
-        if candidate is None:
-            break  # the routes keep no schedule on their own times: fly the plan as solved
-        timed, timed_table = candidate, candidate_table
-    return timed, timed_table
+        plan_s = time.perf_counter() - t0
+        run.timings_s["plan"] = run.timings_s.get("plan", 0.0) + plan_s
+        run.timings_s["replan_table"] = max(run.timings_s.get("replan_table", 0.0), table_s)
+        for target in (pending_targets if plan is None else dropped):
+            for tgt, task in pending:
+                if tgt == target:
+                    ex.drop(tgt, task, "no plan exists for it with the vehicles left")
+        if plan is None:
+            return
+        # what happened while the planner worked (a task flown, a vehicle expended or lost before its straight-on
+        # took hold) makes this plan one of a fleet that is no more: plan again from what is now known
+        t_catch = time.perf_counter()
+        lost_meanwhile = ex.step(0.0, catch_up_to_s=run.mission_time_s())
+        catch_s = time.perf_counter() - t_catch
+        changed = [k for k in pending if ex.status[k].done_time_s is not None], sorted(set(live) - set(ex.live_vehicles()))
+        if (changed[0] or changed[1]) and stale_replans < MAX_STALE_REPLANS:
+            what = [f"{t} {k} done" for t, k in changed[0]] + [f"{n} no longer flying" for n in changed[1]]
+            self.replan(f"{reason}; while planning: {', '.join(what)}", stale_replans + 1)
+            return
+        t_missions = time.perf_counter()
+        missions = run.missions_for(plan, positions, headings)
+        missions_s = time.perf_counter() - t_missions
+        uploaded = {}
+        t_upload = time.perf_counter()
+        for name, m in missions.items():  # the fleet still flies straight on: upload everything, then start together
+            try:
+                uploaded[name] = run.dispatcher.upload_and_verify(name, m, keep_clock=True)
+            except MissionError as exc:
+                run.on_log("error", f"{name}: new mission not taken: {exc}", run.mission_time_s())
+        upload_s = time.perf_counter() - t_upload
+        run.timings_s["replan_upload"] = max(run.timings_s.get("replan_upload", 0.0), upload_s)
+        # the new plan's time 0 is when its missions start from where the table starts them
+        took_s = time.perf_counter() - wall0
+        run.timings_s["replan_max"] = max(run.timings_s.get("replan_max", 0.0), took_s)
+        late_s = run.mission_time_s() - start_s
+        gap = plan.plan.solver.gap
+        parts = (f"go-tos {goto_s:.1f} s, tables {table_s:.1f} s, planning {plan_s - table_s:.1f} s ({plan.plan.status.value}, proven gap "
+                 f"{'?' if gap is None else f'{gap:.1%}'}), catch-up {catch_s:.1f} s, missions {missions_s:.1f} s, uploads {upload_s:.1f} s")
+        if late_s > 0.0:
+            run.on_log("warning", f"the new missions start {late_s:.1f} s late: the replan took {took_s:.1f} s of wall time "
+                       f"({parts}), the fleet flew straight on for {budget_s:.1f} s; the new plan is timed from then",
+                       run.mission_time_s())
+            # the plan's times count from when its missions start, not from when they were meant to: its windows
+            # then hold for the flight from there (the vehicles flew on along the start headings meanwhile)
+            start_s = run.mission_time_s()
+        else:
+            run.on_log("info", f"replanned in {took_s:.1f} s of wall time ({parts}) of the {budget_s:.1f} s the fleet "
+                       "flies straight on", run.mission_time_s())
+        # events read during the uploads are about the old missions: they are handled before the new plan is
+        # adopted (at least once, also when the replan is late)
+        lost_meanwhile += ex.step(0.0, catch_up_to_s=run.mission_time_s())
+        while run.mission_time_s() < start_s:
+            lost_meanwhile += ex.step(0.01)
+        plan = plan.at(start_s)
+        ex.set_plan(plan, uploaded)
+        run.flying = plan
+        try:
+            run.dispatcher.start_all(list(uploaded), arm=False)
+        except MissionError as exc:
+            run.on_log("error", f"new missions not all started: {exc}", run.mission_time_s())
+        run.recorder.table(table, start_s)
+        run.record_plan(plan, start_s, f"replan: {reason}", missions)
+        if lost_meanwhile:
+            self.replan("; ".join(f"{n} lost ({ex.tracks[n].lost_reason})" for n in lost_meanwhile))
 
+    def budget_s(self) -> float:
+        """Wall seconds the fleet flies straight on while it is replanned: a solve's limit, the model table and
+        the uploads, and a second to spare; at least 1.2 times the slowest replan so far. Before the first
+        replan the table is the one timed before the epoch, on an idle machine: in flight the fleet's
+        vehicles take most of it, and the same table took up to four times as long (6 vehicles x 3
+        targets at speedup 20 on 2 cores); uploads to a fleet in flight take twice the first ones; the catch-up
+        with the fleet after the solve may take CATCH_UP_WALL_S."""
+        run = self.run
+        t = run.timings_s
+        idle_s = max(t.get("model_table_idle", 0.0),
+                     t.get("table", 0.0) if (run.opts.method or run.sc.environment.method.value) == "model" else 0.0)
+        table_s = max(1.5 * t.get("replan_table", 0.0), 4.0 * idle_s)
+        upload_s = max(1.5 * t.get("replan_upload", 0.0), 2.0 * t.get("upload", 0.0))
+        return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + table_s + upload_s + CATCH_UP_WALL_S, 1.2 * t.get("replan_max", 0.0))
 
-def _first_leg_s(plan: Plan, vehicle: int, delay_s: float) -> float:
-    route = next(r for r in plan.routes if r.vehicle == vehicle)
-    return route.visits[0].time - delay_s if route.visits else 0.0
-
-
-def _pacing_slack_s(aircraft: str, leg_s: float, sc: Scenario) -> float:
-    """How much longer a leg flown in `leg_s` at cruise lasts when the aircraft slows down to its pacing floor
-    from its start (at the executive's deceleration), in calm air."""
-    cruise = leg_performance(aircraft, sc.environment.turbulence.value).tas_m_s
-    return slowest_arrival_s(cruise * leg_s, cruise, 0.0, pacing_floor_m_s(aircraft), DECEL_M_S2) - leg_s
-
-
-def pacing_floor_m_s(aircraft: str) -> float:
-    """The slowest airspeed the executive paces an aircraft to: 5 % above its minimum airspeed."""
-    return 1.05 * get_aircraft(aircraft).min_tas_m_s
-
-
-def pacing_top_m_s(aircraft: str) -> float:
-    """The fastest airspeed the executive paces a late aircraft to: 20 % above cruise, within its maximum."""
-    ac = get_aircraft(aircraft)
-    return min(ac.max_tas_m_s, 1.2 * ac.cruise_tas_m_s)
-
-
-def hold_distance_m(aircraft: str) -> float:
-    """How far (along its path) from a target a hold may begin: out to where a loiter circle around the vehicle
-    and a turn at the bank limit still fit before the target (nearer, the executive moves the circle out:
-    `executive.hold_centre_deg`)."""
-    return 2.0 * get_aircraft(aircraft).loiter_radius_m + performance(aircraft).turn_radius_m + 300.0
-
-
-def _finite(x: float) -> float | None:
-    return x if math.isfinite(x) else None
+    def _table(self, starts: list[VehicleStart], sites: list[TargetSite], now_s: float) -> dict[str, Any]:
+        run = self.run
+        ex = run.executive
+        assert ex is not None
+        names = [s.name for s in starts]
+        targets = [t.name for t in sites]
+        done = []
+        for target in targets:
+            # only an unbroken classify → attack → verify prefix counts as done: a task flown before its
+            # predecessor (a broken precedence) is flown again after it
+            for task in TASK_ORDER:
+                st = ex.status.get((target, task))
+                if st is None or st.done_time_s is None or not st.precedence_ok:
+                    break
+                done.append({"target": targets.index(target) + 1, "task": task.label,
+                             "vehicle": names.index(st.done_vehicle) + 1 if st.done_vehicle in names else None,
+                             "time": min(0.0, st.done_time_s - now_s)})
+        # model times take milliseconds (simulate would fork a process pool next to our threads); at each target only
+        # the arrival heading from the vehicle's position: the plan is timed on its routes' own headings after
+        # (timed_on_routes), and every other heading cost a leg per target, per vehicle and sample (10 vehicles x 6
+        # targets took 25 s of a 29 s replan budget while the fleet flew: the new missions started 330 s late)
+        return flight_time_table(run.sc, method="model", seed=run.seed, vehicles=starts, targets=sites,
+                                 done=done or None, clock_s=now_s, every_heading=False)
 
 
 def _version() -> str:
@@ -837,39 +569,6 @@ def _version() -> str:
         return version("avops")
     except PackageNotFoundError:
         return "0+unknown"
-
-
-@contextlib.contextmanager
-def _progress(run: Run) -> Iterator[Callable[[], None]]:
-    """A rich live display on stderr (simulated time, tasks, vehicles) when it is a terminal."""
-    if not run.opts.progress or not sys.stderr.isatty():
-        yield lambda: None
-        return
-    from rich.console import Console  # noqa: PLC0415
-    from rich.live import Live  # noqa: PLC0415
-    from rich.table import Table  # noqa: PLC0415
-
-    ex = run.executive
-    assert ex is not None and run.dispatcher is not None
-    last = [0.0]
-
-    def render() -> Table:
-        done = sum(1 for s in ex.status.values() if s.done_time_s is not None)
-        table = Table(title=f"{run.sc.name}: mission time {run.mission_time_s():7.1f} s, tasks {done}/{len(ex.status)}, replans {ex.replans}")
-        for col in ("vehicle", "mode", "item", "alt m", "airspeed m/s", "state"):
-            table.add_column(col)
-        for name, tr in ex.tracks.items():
-            st = run.dispatcher.state(name)
-            what = "lost" if tr.lost else "expended" if tr.expended else "sink" if tr.in_sink else "holding" if tr.holding else "flying"
-            table.add_row(name, st.mode_name, str(st.current_seq), f"{st.alt_m:.0f}", f"{st.airspeed_m_s:.1f}", what)
-        return table
-
-    with Live(render(), console=Console(stderr=True), refresh_per_second=4, transient=False) as live:
-        def update() -> None:
-            if time.monotonic() - last[0] > 0.25:
-                last[0] = time.monotonic()
-                live.update(render())
-        yield update
 
 
 def run_scenario(scenario_path: str | os.PathLike[str], opts: RunOptions | None = None) -> RunResult:

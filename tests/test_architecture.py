@@ -290,7 +290,6 @@ def test_the_vocabulary_and_geodesy_are_defined_once() -> None:
 _COMMAND = ("the CLI's per-command registration: mission.cli imports only the subcommand's module, and a command "
             "imports its own libraries when it runs, so `avops vehicle` (one per simulated vehicle) and every other "
             "command start light")
-_LEAD = "the lead's file (issue 15 points 3 and 5 there): to the top when it is split"
 LOCAL_IMPORTS = {
     ("mission/cliapp.py", "check_number", "mission.errors"): "not this change's file: mission.errors imports nothing, "
                                                              "so it can go to the top",
@@ -315,8 +314,8 @@ LOCAL_IMPORTS = {
     ("mission/commands/times.py", "_calibrate", "dynamics.aircraft"): _COMMAND,
     ("mission/commands/vehicle.py", "vehicle_command", "mission.link"): _COMMAND,
     ("mission/commands/vehicle.py", "vehicle_command", "mission.vehicle"): _COMMAND,
-    ("mission/run.py", "_dynamics_digest", "dynamics"): _LEAD,
-    ("mission/run.py", "_start", "logs.live"): _LEAD,
+    ("mission/run.py", "_start", "logs.live"): "foxglove-sdk (logs.live's WebSocket server, ~0.2 s to import) "
+                                               "only for `avops run --live`",
     ("planner/solve.py", "solve", "planner.baselines"): "a cycle: planner.baselines plans with solve's own steps "
                                                         "(make_instance, routes_plan, ...); it goes when those steps "
                                                         "leave solve.py",
@@ -356,10 +355,7 @@ def test_own_modules_are_imported_at_the_top() -> None:
 MAX_CLASS_LINES = 300
 MAX_MODULE_LINES = 600
 SIZED_PACKAGES = ("mission", "dynamics", "logs")
-_SPLIT = "to be split by issue 15 point 3"
 OVERSIZED = {
-    "mission/run.py": _SPLIT + " (mission-shaping physics, the display and the loop)",
-    "mission/run.py:Run": _SPLIT,
     "dynamics/fdm.py:Fdm": ("the one jsbsim wrapper (gym-jsbsim's Simulation): every JSBSim property avops reads or "
                             "sets, loading, trim, stepping, the atmosphere and the guidance's fast paths in one class, "
                             "so nothing else touches FGFDMExec"),

@@ -22,7 +22,7 @@ FILE_EDGES = {
 # The flight-time table still passes as its JSON form between dynamics, mission and the recorder: its type is the
 # part of issue 15 point 1 not built yet. This list may only shrink.
 TABLE_NOT_TYPED_YET = {
-    "mission/run.py:flight_table", "mission/run.py:timed_on_routes", "mission/scenario.py:flight_time_table",
+    "mission/run_tables.py:flight_table", "mission/run_shaping.py:timed_on_routes", "mission/scenario.py:flight_time_table",
     "dynamics/table.py:build_table",
     "dynamics/table.py:with_route_entries", "logs/recorder.py:table",
 }
