@@ -7,7 +7,7 @@ from dataclasses import replace
 
 from dynamics import dubins
 from dynamics.geodesy import GeoPoint, LocalFrame, direct, inverse_deg
-from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, SMALL_TURN_DEG, LegPerformance, direct_approach,
+from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, SMALL_TURN_DEG, Approach, LegPerformance, direct_approach,
                                     ground_velocity, reach)
 
 
@@ -30,10 +30,14 @@ def time_to_point_s(lat_deg: float, lon_deg: float, heading_deg: float, point: G
         cross_sq = e * e + n * n - along * along
         if along > 0.0 and cross_sq <= ACCEPTANCE_RADIUS_M ** 2:
             return (along - math.sqrt(ACCEPTANCE_RADIUS_M ** 2 - cross_sq)) / gs
-    known = roll_deg is not None and math.isfinite(roll_deg)
-    sign, angle = approach_turn(lat_deg, lon_deg, heading_deg, point, perf, wind_speed_m_s, wind_from_deg) if known else (0, 0.0)
+    pose = dubins.Pose(e, n, heading_deg % 360.0)
+    # the lag-free approach says how the way begins; it is also the way itself when no roll-in is left (the
+    # executive asks this of every vehicle twice a simulated second: it is solved once)
+    plain = replace(perf, turn_entry_lag_s=0.0)
+    first = direct_approach(pose, plain, we, wn) if roll_deg is not None and math.isfinite(roll_deg) else None
+    sign, angle = _first_turn(first) if first is not None else (0, 0.0)
     lag_s = remaining_lag_s(perf, sign * roll_deg) if angle >= SMALL_TURN_DEG else 0.0  # type: ignore[operator]
-    t, _, _ = reach(dubins.Pose(e, n, heading_deg % 360.0), 0.0, 0.0, replace(perf, turn_entry_lag_s=lag_s), we, wn)
+    t, _, _ = reach(pose, 0.0, 0.0, replace(perf, turn_entry_lag_s=lag_s), we, wn, approach=first if lag_s == 0.0 else None)
     return max(0.0, t)
 
 
@@ -52,7 +56,11 @@ def approach_turn(lat_deg: float, lon_deg: float, heading_deg: float, point: Geo
     way instead can meet a point inside its turn circle, which it then never points at."""
     e, n = LocalFrame(point).to_enu_deg(lat_deg, lon_deg)
     we, wn = dubins.wind_vector_m_s(wind_speed_m_s, wind_from_deg)
-    a = direct_approach(dubins.Pose(e, n, heading_deg % 360.0), replace(perf, turn_entry_lag_s=0.0), we, wn)
+    return _first_turn(direct_approach(dubins.Pose(e, n, heading_deg % 360.0), replace(perf, turn_entry_lag_s=0.0), we, wn))
+
+
+def _first_turn(a: Approach) -> tuple[int, float]:
+    """The first turn of an approach: direction (+1 right, -1 left, 0 none) and angle (degrees)."""
     first, angle = a.path.air_path.word.turns[0], a.path.air_path.turn_angles_deg[0]
     if first is dubins.Turn.STRAIGHT or angle <= 0.0:
         return 0, 0.0

@@ -271,13 +271,14 @@ class LegPath:
 
 
 def reach(pose: dubins.Pose, east_m: float, north_m: float, perf: LegPerformance, we: float, wn: float,
-          radius_m: float = ACCEPTANCE_RADIUS_M) -> tuple[float, dubins.Pose, Approach]:
+          radius_m: float = ACCEPTANCE_RADIUS_M, approach: Approach | None = None) -> tuple[float, dubins.Pose, Approach]:
     """Fly from `pose` to the waypoint (east_m, north_m) as an autopilot does: turn toward it at the
-    bank limit, straight at it, and count it reached on entering its acceptance circle.
+    bank limit, straight at it, and count it reached on entering its acceptance circle. `approach`: the
+    `direct_approach` to it from `pose` with `perf`, when the caller has it already (it is not solved again).
 
     Returns (time_s to acceptance, pose at acceptance, the approach). The acceptance point lies
     `radius_m` before the point on the final straight (or where the straight begins, if shorter)."""
-    a = direct_approach(dubins.Pose(pose.east_m - east_m, pose.north_m - north_m, pose.heading_deg), perf, we, wn)
+    a = approach or direct_approach(dubins.Pose(pose.east_m - east_m, pose.north_m - north_m, pose.heading_deg), perf, we, wn)
     path = a.path.air_path
     final_s = path.segments_m[-1] / perf.tas_m_s if path.word.turns[-1] is dubins.Turn.STRAIGHT else 0.0
     ge, gn = ground_velocity(a.arrival_heading_deg, perf.tas_m_s, we, wn)
