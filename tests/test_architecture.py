@@ -345,7 +345,7 @@ def _local_imports() -> set[tuple[str, str, str]]:
 
 def test_own_modules_are_imported_at_the_top() -> None:
     """Package code imports avops' own modules at the top of the module; the function-local imports that remain
-    are exactly LOCAL_IMPORTS, each with its reason (55 at f037cea, before issue 15's imports moved; 22 now)."""
+    are exactly LOCAL_IMPORTS, each with its reason (55 at f037cea, before issue 15's imports moved; 24 now)."""
     found = _local_imports()
     assert sorted(found - set(LOCAL_IMPORTS)) == [], "import these at the top (or allowlist them with the reason)"
     assert sorted(set(LOCAL_IMPORTS) - found) == [], "gone: remove from LOCAL_IMPORTS"
