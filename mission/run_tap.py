@@ -72,7 +72,9 @@ class LinkTap:
         if incoming and rec.name == "ATTITUDE":
             f = rec.fields
             self._attitude[name] = {"roll_rad": f["roll"], "pitch_rad": f["pitch"], "yaw_rad": f["yaw"]}
-        elif incoming and rec.name == "GLOBAL_POSITION_INT":
+        elif incoming and rec.name == "GLOBAL_POSITION_INT" and (rec.fields["lat"], rec.fields["lon"]) != (0, 0):
+            # an autopilot without a position yet (ArduPilot before GPS) sends 0 N 0 E: no fix (the packet is kept);
+            # taken for one, it added 5286 km to a SITL plane's flown distance
             f = rec.fields
             hdg = f.get("hdg", 65535)
             r.fix(name, t, f["lat"] / 1e7, f["lon"] / 1e7, f["alt"] / 1000.0,
