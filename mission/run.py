@@ -54,7 +54,8 @@ from mission.run_shaping import mission_scenario as _mission_scenario  # its nam
 from mission.run_tables import cache_dir as _cache_dir  # likewise
 from mission.run_tables import flight_table, planner_settings, table_cache_path
 from mission.run_tap import Forwarder, LinkTap
-from mission.scenario import flight_time_table, load_scenario, target_sites, vehicle_starts
+from mission.scenario import Scenario, flight_time_table, load_scenario, target_sites, vehicle_starts
+from mission.sitl import SITL_AUTOPILOT, SITL_TURBULENCE_M_S, SitlHome, SitlProcess, SitlWind, check_sitl, start_fleet
 from planner import InfeasibleError, Problem, solve, surviving_routes
 from planner.plan import FleetPlan, PlanStatus
 
@@ -99,7 +100,10 @@ class Run:
         self.notes: list[str] = []
         self.targets = {t.name: (t.position.lat_deg, t.position.lon_deg, t.position.alt_m) for t in self.sc.targets}
         self.sim_names = [v.name for v in self.sc.vehicles if v.autopilot is None]
+        if any(v.autopilot == SITL_AUTOPILOT for v in self.sc.vehicles):
+            check_sitl()  # no binary: exit 2 saying where avops looked, before anything is planned or written
         self.fleet: Fleet | None = None
+        self.sitl: dict[str, SitlProcess] = {}  # the ArduPlane SITL instances this run started, by vehicle
         self.dispatcher: Dispatcher | None = None
         self.recorder: Recorder | None = None
         self.executive: Executive | None = None
@@ -222,10 +226,12 @@ class Run:
             self.fleet = Fleet(specs, speedup=self.speedup, seed=self.seed, loss=self.opts.loss, extra_args=extra,
                                defer_epoch=True, telemetry_hz=min(4.0, max(1.0, TELEMETRY_WALL_HZ / self.speedup)))
             self.fleet.start()
+        self.sitl = _start_sitl(sc, self.speedup)
         self.timings_s["fleet_start"] = time.perf_counter() - t0
         self.dispatcher = self.tap.dispatcher = Dispatcher(tap=self.tap.on_packet)
         for v in sc.vehicles:
-            address = v.autopilot or self.fleet.address(v.name)  # type: ignore[union-attr]
+            address = (self.sitl[v.name].address if v.name in self.sitl else v.autopilot
+                       or self.fleet.address(v.name))  # type: ignore[union-attr]
             self.tap.system_ids[v.name] = self.dispatcher.connect(v.name, address).system_id
         self.executive = self.tap.executive = Executive(
             self.dispatcher, missions, self.plan, self.targets, separation_s=sc.planner.separation_s, speedup=self.speedup,
@@ -361,7 +367,7 @@ class Run:
             return
         mode = "RTL" if self.opts.on_abort == "rtl" else "LOITER"
         for v in self.sc.vehicles:
-            if v.autopilot is not None and v.name in self.dispatcher.names:
+            if v.autopilot is not None and v.name not in self.sitl and v.name in self.dispatcher.names:
                 with contextlib.suppress(MissionError):
                     self.dispatcher.set_mode(v.name, mode)
         if self.recorder is not None and not self.recorder.closed:
@@ -369,12 +375,27 @@ class Run:
 
     def _shutdown(self) -> None:
         for closer in (lambda: self.dispatcher and self.dispatcher.close(), lambda: self.fleet and self.fleet.stop(),
+                       *(p.stop for p in self.sitl.values()),
                        lambda: self.forwarder and self.forwarder.close(), lambda: self.recorder and self.recorder.close(),
                        lambda: self.live and self.live.stop()):
             try:
                 closer()
             except Exception:  # every part must get its chance to stop; the first error is logged
                 log.exception("while shutting the run down")
+
+
+def _start_sitl(sc: Scenario, speedup: float) -> dict[str, SitlProcess]:
+    """An ArduPlane SITL instance per vehicle on one (`autopilot = "arduplane-sitl"`), by name: each on the ground at
+    its position, in the scenario's wind, at the run's speedup; the run stops them (and the kernel, when avops dies:
+    PR_SET_PDEATHSIG)."""
+    sitl = [v for v in sc.vehicles if v.autopilot == SITL_AUTOPILOT]
+    if not sitl:
+        return {}
+    env = sc.environment
+    homes = [SitlHome(v.position.lat_deg, v.position.lon_deg, v.position.alt_m, v.heading_deg) for v in sitl]
+    started = start_fleet(homes, speedup=speedup, wind=SitlWind(env.wind_speed_m_s, env.wind_from_deg,
+                                                                SITL_TURBULENCE_M_S[env.turbulence.value]))
+    return {v.name: p for v, p in zip(sitl, started)}
 
 
 class Replanner:

@@ -15,6 +15,9 @@ from mission.errors import MissionError
 from mission.executive import Executive
 
 
+GPS_FIX_3D = 3  # GPS_RAW_INT.fix_type (MAVLink's GPS_FIX_TYPE_3D_FIX): a position to record
+
+
 class Forwarder:
     """Copies every MAVLink packet the vehicles send to a UDP address (QGroundControl, MAVProxy)."""
 
@@ -49,6 +52,7 @@ class LinkTap:
         self.executive: Executive | None = None  # set once made: who was heard, who holds
         self.boot_s: dict[str, float] = {}  # each vehicle's latest time_boot_ms, in seconds
         self._attitude: dict[str, dict[str, float]] = {}
+        self._gps_fixed: dict[str, bool] = {}  # per vehicle: its latest GPS_RAW_INT has a 3D fix
         self.record_s = 0.0  # wall seconds spent here
 
     def on_packet(self, name: str, rec: mavlink.PacketRecord) -> None:
@@ -72,9 +76,11 @@ class LinkTap:
         if incoming and rec.name == "ATTITUDE":
             f = rec.fields
             self._attitude[name] = {"roll_rad": f["roll"], "pitch_rad": f["pitch"], "yaw_rad": f["yaw"]}
-        elif incoming and rec.name == "GLOBAL_POSITION_INT" and (rec.fields["lat"], rec.fields["lon"]) != (0, 0):
-            # an autopilot without a position yet (ArduPilot before GPS) sends 0 N 0 E: no fix (the packet is kept);
-            # taken for one, it added 5286 km to a SITL plane's flown distance
+        elif incoming and rec.name == "GPS_RAW_INT":
+            self._gps_fixed[name] = rec.fields["fix_type"] >= GPS_FIX_3D
+        elif incoming and rec.name == "GLOBAL_POSITION_INT" and self._gps_fixed.get(name, False):
+            # before its GPS has a 3D fix an autopilot's position is no fix (the packet is kept): ArduPlane SITL reports
+            # dead reckoning from 0 N 0 E until then, which added 14 953 km to each plane's flown distance
             f = rec.fields
             hdg = f.get("hdg", 65535)
             r.fix(name, t, f["lat"] / 1e7, f["lon"] / 1e7, f["alt"] / 1000.0,

@@ -34,7 +34,8 @@ from logs import limits
 from logs.files import require_regular
 from mission.errors import ScenarioError
 from mission.paths import NAME_EXPECTED, NAME_RE
-from planner.vocabulary import FuzzyMethod, Objective, Planner, Solver
+from mission.sitl import SITL_AUTOPILOT
+from planner.vocabulary import FuzzyMethod, Objective, Planner, Solver, Task
 
 
 # the turbulence levels' name in mission/run.py (dynamics.fdm.Turbulence is the one definition)
@@ -128,21 +129,25 @@ class TasksSection(_Model):
 
 
 class RunSection(_Model):
-    """`[run]`: how `avops run` flies the scenario (speedup: simulated seconds per wall second)."""
+    """`[run]`: how `avops run` flies the scenario (speedup: simulated seconds per wall second; autopilot: the one
+    of every vehicle that names none, "arduplane-sitl" to fly them all on ArduPlane SITL instances avops starts)."""
 
     speedup: Annotated[float, Field(gt=0.0, le=1000.0)] | None = None  # None: avops run's default (20)
+    autopilot: Literal["arduplane-sitl"] | None = None
 
 
 class Vehicle(_Model):
     """`[[vehicles]]`: a named aircraft of the registry, airborne at `position` with `heading_deg`, or
-    (`on_ground`) on the ground there, its home, facing `heading_deg`."""
+    (`on_ground`) on the ground there, its home, facing `heading_deg`. `autopilot`: the address of an autopilot
+    avops run connects to, or "arduplane-sitl" for an ArduPlane SITL instance it starts (on the ground at
+    `position`, flying the registry's `arduplane-sitl` airframe)."""
 
     name: _Name
     aircraft: Annotated[str, Field(min_length=1), AfterValidator(_check_aircraft)]
     position: Position
     heading_deg: Annotated[float, Field(ge=0.0, le=360.0)] = 0.0
     endurance_s: Annotated[float, Field(gt=0.0)] | None = None
-    autopilot: Annotated[str, Field(pattern=r"^(tcp|tcpin|udp|udpin|udpout):[^:\s]+:[0-9]{1,5}$")] | None = None
+    autopilot: Annotated[str, Field(pattern=r"^(arduplane-sitl|(tcp|tcpin|udp|udpin|udpout):[^:\s]+:[0-9]{1,5})$")] | None = None
     on_ground: bool = False
 
 
@@ -209,9 +214,23 @@ class Scenario(_Model):
     targets: tuple[Target, ...] = Field(min_length=1, strict=False)
     events: tuple[Event, ...] = Field((), strict=False)
 
+    @model_validator(mode="before")
+    @classmethod
+    def _sitl_vehicles(cls, data: Any) -> Any:
+        """`[run] autopilot` is every vehicle's that names none; a vehicle on ArduPlane SITL starts on the ground."""
+        if not isinstance(data, dict) or not isinstance(data.get("vehicles"), list):
+            return data
+        default = data.get("run", {}).get("autopilot") if isinstance(data.get("run"), dict) else None
+        vehicles = [({"autopilot": default, **v} if default is not None and "autopilot" not in v else v)
+                    if isinstance(v, dict) else v for v in data["vehicles"]]
+        vehicles = [{"on_ground": True, **v} if isinstance(v, dict) and v.get("autopilot") == SITL_AUTOPILOT else v
+                    for v in vehicles]
+        return {**data, "vehicles": vehicles}
+
     @model_validator(mode="after")
     def _cross_checks(self) -> Scenario:
         problems = [_FieldError(path, message) for path, message in _cross_problems(self.model_dump())]
+        problems += [_FieldError(path, message) for path, message in _sitl_ground_problems(self)]
         if problems:
             raise _FieldError(problems[0].path, problems[0].message, tuple(problems[1:]))
         return self
@@ -239,8 +258,18 @@ def _cross_problems(data: Any) -> list[tuple[str, str]]:
     seen: dict[str, int] = {}
     addresses: dict[tuple[str, str, int], int] = {}
     low, high = AIRBORNE_START_ALT_M
+    run = data.get("run") if isinstance(data, dict) else None
+    default = run.get("autopilot") if isinstance(run, dict) else None
     for i, v in entries("vehicles"):
-        name, autopilot = v.get("name"), v.get("autopilot")
+        name, autopilot = v.get("name"), v.get("autopilot", default)
+        if autopilot == SITL_AUTOPILOT:
+            if v.get("aircraft", SITL_AUTOPILOT) != SITL_AUTOPILOT:
+                problems.append((f"vehicles[{i}].aircraft", f"expected {SITL_AUTOPILOT!r} (the airframe ArduPlane SITL "
+                                 f"flies, whose flight times avops knows) on an {SITL_AUTOPILOT} autopilot, found "
+                                 f"{v.get('aircraft')!r}"))
+            if v.get("on_ground", True) is not True:
+                problems.append((f"vehicles[{i}].on_ground", f"expected true or no value (an {SITL_AUTOPILOT} plane "
+                                 f"starts on the ground at its position), found {v.get('on_ground')!r}"))
         if isinstance(name, str) and name in seen:
             problems.append((f"vehicles[{i}].name", f"expected a unique vehicle name, found {name!r} again (first at vehicles[{seen[name]}])"))
         if isinstance(name, str):
@@ -336,6 +365,24 @@ def _describe(err: dict[str, Any]) -> str:
     else:
         shown = repr(found)
     return f"{msg}, found {shown}"
+
+
+def _sitl_ground_problems(sc: Scenario) -> list[tuple[str, str]]:
+    """(path, message) for each ArduPlane SITL vehicle whose home lies above a task height: SITL's ground is flat at
+    the home altitude, so a task under it would be flown into the ground."""
+    heights = task_heights(sc)
+    problems = []
+    for i, v in enumerate(sc.vehicles):
+        if v.autopilot != SITL_AUTOPILOT:
+            continue
+        below = [f"{t.name}'s {task.label} at {alt:.0f} m" for t in sc.targets for task in Task
+                 if (alt := heights.alt_m(GeoPoint(t.position.lat_deg, t.position.lon_deg, t.position.alt_m), task, i + 1))
+                 < v.position.alt_m]
+        if below:
+            problems.append((f"vehicles[{i}].position.alt_m", f"expected a home no higher than its task heights (ArduPlane "
+                             f"SITL's ground is flat at its home altitude: {', '.join(below)} AMSL would be under it), "
+                             f"found {v.position.alt_m:g}"))
+    return problems
 
 
 def scenario_from_dict(data: Any, source: str = "<scenario>") -> Scenario:

@@ -52,6 +52,12 @@ AVOPS_PARAMS: dict[str, float] = {
     "TECS_SINK_MAX": 5.0,
 }
 
+#: A scenario vehicle's `autopilot` (or `[run] autopilot`) that makes avops run start an ArduPlane SITL instance for it
+SITL_AUTOPILOT = "arduplane-sitl"
+#: SIM_WIND_TURB (m/s) of the scenario's turbulence: MIL-F-8785C's low-altitude gust intensity, 0.1 x the wind at
+#: 20 ft of its light (15 kt) and moderate (30 kt) levels
+SITL_TURBULENCE_M_S = {"none": 0.0, "light": 0.8, "moderate": 1.5}
+
 SITL_HOWTO = ("build one from ArduPilot 4.5.6 (./waf configure --board sitl && ./waf plane) and put build/sitl/bin/arduplane "
               "and Tools/autotest/default_params/plane.parm there, or set AVOPS_SITL_DIR")
 
@@ -276,14 +282,16 @@ def start_sitl(
 
 def start_fleet(homes: list[SitlHome], speedup: float = 5.0, params: dict[str, float] | None = None,
                 wind: SitlWind = SitlWind()) -> list[SitlProcess]:
-    """Start one instance per home on distinct free instance numbers; stops the started ones if one fails."""
+    """Start one instance per home on distinct free instance numbers, the k-th (from 0) with SYSID_THISMAV k + 1 (a
+    ground station watching them all, through --mavlink-out, tells them apart); stops the started ones if one fails."""
     started: list[SitlProcess] = []
     used: set[int] = set()
     try:
-        for home in homes:
+        for k, home in enumerate(homes):
             n = free_instance(exclude=used)
             used.add(n)
-            started.append(start_sitl(home, instance=n, speedup=speedup, params=params, wind=wind))
+            started.append(start_sitl(home, instance=n, speedup=speedup, params={**(params or {}), "SYSID_THISMAV": k + 1},
+                                      wind=wind))
     except BaseException:
         for p in started:
             p.stop()

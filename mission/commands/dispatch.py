@@ -21,6 +21,7 @@ from mission.errors import MissionError
 from mission.items import AltFrame, AttackEnd, Flavor, MissionOptions, RoleKind, VehicleMission, build_missions, read_fleet_plan
 from mission.commands.files import takeoff_height
 from mission.qgc import check_sequence, is_mission_json, read_json, read_mission_json
+from mission.sitl import SITL_AUTOPILOT
 
 
 class DispatchUsageError(MissionError):
@@ -142,7 +143,7 @@ def dispatch_command(
         scen = load_scenario(scenario)
         names = [v.name for v in scen.vehicles]
         for i, v in enumerate(scen.vehicles):
-            if v.name not in addresses and v.autopilot:
+            if v.name not in addresses and v.autopilot and v.autopilot != SITL_AUTOPILOT:  # avops run starts those
                 addresses[v.name] = v.autopilot
             if v.on_ground and on_ground == "no":
                 raise DispatchUsageError(f"--on-ground no: {scenario}: vehicles[{i}].on_ground is true ({v.name} starts on the ground at its home)")

@@ -1,0 +1,147 @@
+"""avops run on ArduPlane SITL instances it starts itself (`autopilot = "arduplane-sitl"`): the scenario's rules, a
+whole run, the instances stopped, a missing binary refused before anything is written."""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from logs.reader import load_run, open_log
+from mission.errors import ScenarioError
+from mission.scenario import parse_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+# two planes on the ground 90 m apart at Canberra's model airfield, one target 900 m east
+SCENARIO = textwrap.dedent("""\
+    name = "sitl-two"
+    [planner]
+    separation_s = 5.0
+    [run]
+    autopilot = "arduplane-sitl"
+    speedup = 10
+    [[vehicles]]
+    name = "p1"
+    aircraft = "arduplane-sitl"
+    position = {{ lat_deg = -35.3632, lon_deg = 149.1652, alt_m = {home} }}
+    heading_deg = 90
+    [[vehicles]]
+    name = "p2"
+    aircraft = "{aircraft}"
+    position = {{ lat_deg = -35.3640, lon_deg = 149.1652, alt_m = 584.0 }}
+    heading_deg = 90
+    {p2_extra}
+    [[targets]]
+    name = "t1"
+    position = {{ lat_deg = -35.3632, lon_deg = 149.1752, alt_m = 584.0 }}
+    """)
+
+
+def _scenario(home: float = 584.0, aircraft: str = "arduplane-sitl", p2_extra: str = "") -> str:
+    return SCENARIO.format(home=home, aircraft=aircraft, p2_extra=p2_extra)
+
+
+def test_run_autopilot_puts_every_vehicle_on_sitl_and_on_the_ground() -> None:
+    """`[run] autopilot` is the autopilot of every vehicle that names none; a SITL vehicle starts on the ground."""
+    sc = parse_scenario(_scenario(p2_extra='autopilot = "tcp:127.0.0.1:5760"\non_ground = true'))
+    assert [(v.autopilot, v.on_ground) for v in sc.vehicles] == [("arduplane-sitl", True), ("tcp:127.0.0.1:5760", True)]
+
+
+def test_a_sitl_vehicle_flies_the_sitl_airframe_from_the_ground_below_its_tasks() -> None:
+    """Every problem at once: another airframe (its flight times would not be SITL's), an airborne start, a home
+    above a task height (SITL's ground is flat at its home: the task would be under it), each with the numbers."""
+    with pytest.raises(ScenarioError) as info:
+        parse_scenario(_scenario(home=700.0, aircraft="c172p", p2_extra="on_ground = false"), "s.toml")
+    assert str(info.value).splitlines() == [
+        "s.toml: vehicles[1].aircraft: expected 'arduplane-sitl' (the airframe ArduPlane SITL flies, whose flight times "
+        "avops knows) on an arduplane-sitl autopilot, found 'c172p'",
+        "s.toml: vehicles[1].on_ground: expected true or no value (an arduplane-sitl plane starts on the ground at its "
+        "position), found False",
+        "s.toml: vehicles[0].position.alt_m: expected a home no higher than its task heights (ArduPlane SITL's ground is "
+        "flat at its home altitude: t1's attack at 614 m AMSL would be under it), found 700",
+    ]
+    assert parse_scenario(_scenario(home=614.0)).vehicles[0].position.alt_m == 614.0  # level with the attack: flown
+
+
+def test_a_missing_sitl_is_exit_2_before_anything_is_written(tmp_path: Path) -> None:
+    """No binary where avops looks: exit 2, one line saying where and how to get one, no MCAP."""
+    (tmp_path / "s.toml").write_text(_scenario())
+    out = tmp_path / "run.mcap"
+    r = subprocess.run([sys.executable, "-m", "mission", "run", str(tmp_path / "s.toml"), "--out", str(out)],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT, env={**os.environ, "AVOPS_SITL_DIR": str(tmp_path)})
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines()[-1].startswith(f"SitlMissingError: ArduPlane SITL not found: expected an executable "
+                                                        f"{tmp_path}/arduplane"), r.stderr
+    assert "Traceback" not in r.stderr and not out.exists()
+
+
+def _arduplanes() -> list[int]:
+    r = subprocess.run(["pgrep", "-f", "arduplane --model"], capture_output=True, text=True)
+    return [int(p) for p in r.stdout.split()]
+
+
+@pytest.mark.sitl
+@pytest.mark.slow
+def test_avops_run_starts_flies_and_stops_two_sitl_planes(tmp_path: Path) -> None:
+    """avops run starts one ArduPlane SITL instance per vehicle (own system id each), both take off and fly their
+    tasks (every task done by its planned vehicle, exit 0), and no instance is left when it ends."""
+    before = _arduplanes()
+    (tmp_path / "s.toml").write_text(_scenario())
+    out = tmp_path / "run.mcap"
+    r = subprocess.run([sys.executable, "-m", "mission", "run", str(tmp_path / "s.toml"), "--out", str(out), "--json"],
+                       capture_output=True, text=True, timeout=400, cwd=ROOT)
+    assert r.returncode == 0, r.stderr[-3000:]
+    report = json.loads(r.stdout)
+    planned = {(t["target"], t["task"]): t["vehicle"] for t in report["tasks"]}
+    done = {(e["target"], e["task"]): e["vehicle"] for e in load_run(out).tasks if e["event"] == "done"}
+    assert len(planned) == 3 and done == planned  # every task, by the vehicle the plan gave it
+    assert all(t["precedence_ok"] and t["executed_s"] is not None for t in report["tasks"])
+    # each plane's heartbeats carry its own system id (a ground station watching both tells them apart)
+    sysids: dict[str, set[int]] = {}
+    for m in open_log(out).messages():
+        if m.topic.endswith("/mavlink") and m.data["direction"] == "rx" and m.data["name"] == "HEARTBEAT":
+            sysids.setdefault(m.topic.split("/")[2], set()).add(base64.b64decode(m.data["raw"])[5])  # MAVLink 2's sysid
+    assert sysids == {"p1": {1}, "p2": {2}}
+    assert _arduplanes() == before, "a SITL instance outlived avops run"
+
+
+@pytest.mark.sitl
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_interrupted_or_killed_avops_run_leaves_no_sitl_instance(tmp_path: Path, sig: signal.Signals) -> None:
+    """Ctrl-C (SIGINT) while both planes fly: exit 130, the MCAP reads, no instance left; SIGKILL: every instance
+    gone within 5 s (the kernel stops them with their parent)."""
+    before = set(_arduplanes())
+    (tmp_path / "s.toml").write_text(_scenario())
+    out = tmp_path / "run.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "mission", "run", str(tmp_path / "s.toml"), "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, cwd=ROOT)
+    try:
+        deadline = time.monotonic() + 120.0
+        while len(set(_arduplanes()) - before) < 2 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.2)
+        assert len(set(_arduplanes()) - before) == 2, "avops run did not start two instances"
+        time.sleep(6.0)  # connected, missions up, flying
+        proc.send_signal(sig)
+        code = proc.wait(timeout=60)
+        gone_by = time.monotonic() + 5.0
+        while set(_arduplanes()) - before and time.monotonic() < gone_by:
+            time.sleep(0.1)
+        assert set(_arduplanes()) - before == set(), "a SITL instance outlived avops run"
+        if sig is signal.SIGINT:
+            assert code == 130, proc.stderr.read().decode()[-2000:] if proc.stderr else code
+            assert open_log(out).info().message_count > 0
+        else:
+            assert code == -signal.SIGKILL
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
