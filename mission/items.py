@@ -17,7 +17,7 @@ from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, LegPerformance, PointKi
 from mission.errors import MissionError
 from mission.link import MavCmd  # noqa: F401 - the one definition of MAVLink's commands, re-exported
 from planner.plan import FleetPlan, Plan, PlanFormatError, RouteEnd
-from planner.vocabulary import TASK_LABELS, Task
+from planner.vocabulary import Task
 
 log = logging.getLogger(__name__)
 
@@ -272,7 +272,6 @@ class MissionOptions:
     start_time_s: float = 0.0
 
 
-TASK_NAMES = TASK_LABELS
 # the role of each waypoint kind of the flight geometry that is not the task itself
 _POINT_ROLES = {PointKind.DETOUR: RoleKind.DETOUR, PointKind.APPROACH: RoleKind.APPROACH, PointKind.LOOP: RoleKind.LOOP}
 
