@@ -101,7 +101,7 @@ class Run:
         self.targets = {t.name: (t.position.lat_deg, t.position.lon_deg, t.position.alt_m) for t in self.sc.targets}
         self.sim_names = [v.name for v in self.sc.vehicles if v.autopilot is None]
         if any(v.autopilot == SITL_AUTOPILOT for v in self.sc.vehicles):
-            check_sitl()  # no binary: exit 2 saying where avops looked, before anything is planned or written
+            check_sitl(opts.sitl_dir)  # no binary: exit 2 saying where avops looked, before anything is planned or written
         self.fleet: Fleet | None = None
         self.sitl: dict[str, SitlProcess] = {}  # the ArduPlane SITL instances this run started, by vehicle
         self.dispatcher: Dispatcher | None = None
@@ -226,7 +226,7 @@ class Run:
             self.fleet = Fleet(specs, speedup=self.speedup, seed=self.seed, loss=self.opts.loss, extra_args=extra,
                                defer_epoch=True, telemetry_hz=min(4.0, max(1.0, TELEMETRY_WALL_HZ / self.speedup)))
             self.fleet.start()
-        self.sitl = _start_sitl(sc, self.speedup)
+        self.sitl = _start_sitl(sc, self.speedup, self.opts.sitl_dir)
         self.timings_s["fleet_start"] = time.perf_counter() - t0
         self.dispatcher = self.tap.dispatcher = Dispatcher(tap=self.tap.on_packet)
         for v in sc.vehicles:
@@ -384,7 +384,7 @@ class Run:
                 log.exception("while shutting the run down")
 
 
-def _start_sitl(sc: Scenario, speedup: float) -> dict[str, SitlProcess]:
+def _start_sitl(sc: Scenario, speedup: float, directory: str | os.PathLike[str] | None) -> dict[str, SitlProcess]:
     """An ArduPlane SITL instance per vehicle on one (`autopilot = "arduplane-sitl"`), by name: each on the ground at
     its position, in the scenario's wind, at the run's speedup; the run stops them (and the kernel, when avops dies:
     PR_SET_PDEATHSIG)."""
@@ -394,7 +394,8 @@ def _start_sitl(sc: Scenario, speedup: float) -> dict[str, SitlProcess]:
     env = sc.environment
     homes = [SitlHome(v.position.lat_deg, v.position.lon_deg, v.position.alt_m, v.heading_deg) for v in sitl]
     started = start_fleet(homes, speedup=speedup, wind=SitlWind(env.wind_speed_m_s, env.wind_from_deg,
-                                                                SITL_TURBULENCE_M_S[env.turbulence.value]))
+                                                                SITL_TURBULENCE_M_S[env.turbulence.value]),
+                         directory=directory)
     return {v.name: p for v, p in zip(sitl, started)}
 
 

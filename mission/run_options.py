@@ -33,6 +33,7 @@ class RunOptions:
     turbulence: str | None = None
     loss: float = 0.0
     fail_vehicle_at_s: tuple[str, float] | None = None  # planted fault: kill this vehicle at this mission time
+    sitl_dir: str | os.PathLike[str] | None = None  # --sitl-dir: the ArduPlane SITL folder (None: sitl_dir()'s)
     pace: bool = True  # False: no pacing and no holds (the missions flown as built: model against flight)
 
 

@@ -58,8 +58,10 @@ SITL_AUTOPILOT = "arduplane-sitl"
 #: 20 ft of its light (15 kt) and moderate (30 kt) levels
 SITL_TURBULENCE_M_S = {"none": 0.0, "light": 0.8, "moderate": 1.5}
 
+#: How to get a SITL folder: said by a missing binary's error and by the tests skipped without one
 SITL_HOWTO = ("build one from ArduPilot 4.5.6 (./waf configure --board sitl && ./waf plane) and put build/sitl/bin/arduplane "
-              "and Tools/autotest/default_params/plane.parm there, or set AVOPS_SITL_DIR")
+              "and Tools/autotest/default_params/plane.parm there, or name their folder with --sitl-dir or AVOPS_SITL_DIR "
+              "(default ../shared/sitl)")
 
 
 @dataclass(frozen=True)
@@ -74,22 +76,25 @@ class SitlWind:
         return {"SIM_WIND_SPD": self.speed_m_s, "SIM_WIND_DIR": self.from_deg % 360.0, "SIM_WIND_TURB": self.turbulence_m_s}
 
 
-def sitl_dir() -> Path:
-    """The directory holding `arduplane` and `plane.parm`: $AVOPS_SITL_DIR, else <repo>/../shared/sitl."""
+def sitl_dir(directory: str | os.PathLike[str] | None = None) -> Path:
+    """The directory holding `arduplane` and `plane.parm`: `directory` (--sitl-dir), else $AVOPS_SITL_DIR, else
+    <repo>/../shared/sitl."""
+    if directory is not None:
+        return Path(directory)
     env = os.environ.get("AVOPS_SITL_DIR")
     return Path(env) if env else (REPO_ROOT.parent / "shared" / "sitl").resolve()
 
 
-def check_sitl() -> None:
+def check_sitl(directory: str | os.PathLike[str] | None = None) -> None:
     """SitlMissingError (exit code 2), one line saying where avops looked and how to get a binary, unless it is there."""
-    if not sitl_available():
-        d = sitl_dir()
+    if not sitl_available(directory):
+        d = sitl_dir(directory)
         raise SitlMissingError(f"ArduPlane SITL not found: expected an executable {d / 'arduplane'} and {d / 'plane.parm'}; {SITL_HOWTO}")
 
 
-def sitl_available() -> bool:
+def sitl_available(directory: str | os.PathLike[str] | None = None) -> bool:
     """True when the ArduPlane SITL binary and its parameters are there and executable."""
-    d = sitl_dir()
+    d = sitl_dir(directory)
     return (d / "arduplane").is_file() and os.access(d / "arduplane", os.X_OK) and (d / "plane.parm").is_file()
 
 
@@ -233,6 +238,7 @@ def start_sitl(
     params: dict[str, float] | None = None,
     model: str = "plane",
     wind: SitlWind = SitlWind(),
+    directory: str | os.PathLike[str] | None = None,
 ) -> SitlProcess:
     """Start one ArduPlane SITL instance on the ground at `home`; returns once it listens on its port.
 
@@ -240,9 +246,10 @@ def start_sitl(
     a parameter file loaded after ../shared/sitl/plane.parm. The instance boots only when a client connects to
     `address`; it keeps its eeprom and logs in `workdir` (a temp dir removed on stop by default). It dies with
     this process, even a SIGKILLed one (PR_SET_PDEATHSIG: with the thread that started it, so start instances
-    from a thread that outlives them).
+    from a thread that outlives them). `directory` is where the binary is (`sitl_dir`).
     """
-    check_sitl()
+    check_sitl(directory)
+    home_dir = sitl_dir(directory).resolve()
     if speedup <= 0:
         raise SitlError(f"speedup: expected > 0, found {speedup}")
     n = free_instance() if instance is None else instance
@@ -251,9 +258,9 @@ def start_sitl(
     wd.mkdir(parents=True, exist_ok=True)
     extra = wd / "avops.parm"
     extra.write_text("".join(f"{k} {v:g}\n" for k, v in {**AVOPS_PARAMS, **(params or {}), **wind.params()}.items()))
-    defaults = [str(sitl_dir() / "plane.parm"), str(extra)]
+    defaults = [str(home_dir / "plane.parm"), str(extra)]
     cmd = [
-        str(sitl_dir() / "arduplane"), "--model", model, "--speedup", f"{speedup:g}",
+        str(home_dir / "arduplane"), "--model", model, "--speedup", f"{speedup:g}",
         "--defaults", ",".join(defaults), f"-I{n}", "--home", home.arg(), "--wipe",
     ]
     log.info("starting SITL: %s (in %s)", " ".join(cmd), wd)
@@ -281,7 +288,7 @@ def start_sitl(
 
 
 def start_fleet(homes: list[SitlHome], speedup: float = 5.0, params: dict[str, float] | None = None,
-                wind: SitlWind = SitlWind()) -> list[SitlProcess]:
+                wind: SitlWind = SitlWind(), directory: str | os.PathLike[str] | None = None) -> list[SitlProcess]:
     """Start one instance per home on distinct free instance numbers, the k-th (from 0) with SYSID_THISMAV k + 1 (a
     ground station watching them all, through --mavlink-out, tells them apart); stops the started ones if one fails."""
     started: list[SitlProcess] = []
@@ -291,7 +298,7 @@ def start_fleet(homes: list[SitlHome], speedup: float = 5.0, params: dict[str, f
             n = free_instance(exclude=used)
             used.add(n)
             started.append(start_sitl(home, instance=n, speedup=speedup, params={**(params or {}), "SYSID_THISMAV": k + 1},
-                                      wind=wind))
+                                      wind=wind, directory=directory))
     except BaseException:
         for p in started:
             p.stop()

@@ -18,6 +18,7 @@ import pytest
 from logs.reader import load_run, open_log
 from mission.errors import ScenarioError
 from mission.scenario import parse_scenario
+from mission.sitl import SITL_HOWTO
 
 ROOT = Path(__file__).resolve().parents[1]
 # two planes on the ground 90 m apart at Canberra's model airfield, one target 900 m east
@@ -81,6 +82,28 @@ def test_a_missing_sitl_is_exit_2_before_anything_is_written(tmp_path: Path) -> 
     assert r.stderr.strip().splitlines()[-1].startswith(f"SitlMissingError: ArduPlane SITL not found: expected an executable "
                                                         f"{tmp_path}/arduplane"), r.stderr
     assert "Traceback" not in r.stderr and not out.exists()
+
+
+def test_sitl_dir_overrides_the_environment_and_a_missing_binary_there_is_exit_2(tmp_path: Path) -> None:
+    """--sitl-dir wins over AVOPS_SITL_DIR (here a folder that has both files): a folder with plane.parm but no
+    arduplane is exit 2, the one line naming the folder looked in and how to get a binary, no MCAP, no traceback."""
+    (tmp_path / "s.toml").write_text(_scenario())
+    empty = tmp_path / "sitl"
+    empty.mkdir()
+    (empty / "plane.parm").write_text("SIM_SPEEDUP 1\n")
+    full = tmp_path / "full"  # what AVOPS_SITL_DIR names: would pass check_sitl, so the run must not look there
+    full.mkdir()
+    (full / "plane.parm").write_text("SIM_SPEEDUP 1\n")
+    (full / "arduplane").write_text("#!/bin/sh\nexit 3\n")
+    (full / "arduplane").chmod(0o755)
+    out = tmp_path / "run.mcap"
+    r = subprocess.run([sys.executable, "-m", "mission", "run", str(tmp_path / "s.toml"), "--out", str(out), "--sitl-dir", str(empty)],
+                       capture_output=True, text=True, timeout=120, cwd=ROOT, env={**os.environ, "AVOPS_SITL_DIR": str(full)})
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines() == [
+        f"SitlMissingError: ArduPlane SITL not found: expected an executable {empty}/arduplane and {empty}/plane.parm; "
+        f"{SITL_HOWTO}"], r.stderr
+    assert r.stdout == "" and not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["full", "s.toml", "sitl"]
 
 
 def _arduplanes() -> list[int]:

@@ -48,6 +48,8 @@ def run_command(
     live_port: int = typer.Option(8765, "--live-port", help="Port of the live view (0: a free one)."),
     on_abort: OnAbort = typer.Option(OnAbort.LOITER, "--on-abort", help="On Ctrl-C, what autopilots avops only connected to do."),
     json_out: bool = typer.Option(False, "--json", help="Print the report as JSON instead of text."),
+    sitl_dir: Path = typer.Option(None, "--sitl-dir", metavar="DIR",
+                                  help="ArduPlane SITL folder (arduplane, plane.parm) for arduplane-sitl vehicles (default: $AVOPS_SITL_DIR, else ../shared/sitl)."),
 ) -> None:
     """Measure flight times, plan, start the fleet, dispatch, hold precedence, replan, record; print the report."""
     check_number("--speedup", speedup, *SPEEDUP_RANGE)
@@ -63,7 +65,8 @@ def run_command(
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     opts = RunOptions(out_path=out, speedup=speedup, seed=seed, solver=solver and solver.value, method=method and method.value,
-                      mavlink_out=mavlink_out, live=live, live_port=live_port, on_abort=on_abort.value, command_line="avops " + " ".join(sys.argv[1:]))
+                      mavlink_out=mavlink_out, live=live, live_port=live_port, on_abort=on_abort.value, sitl_dir=sitl_dir,
+                      command_line="avops " + " ".join(sys.argv[1:]))
     result = run_scenario(scenario, opts)
     if json_out:
         import json  # noqa: PLC0415
