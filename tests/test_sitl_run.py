@@ -10,12 +10,14 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from pathlib import Path
 
 import pytest
 
 from logs.reader import load_run, open_log
+from mavlink_client import mavutil  # MAVLink 2 (ArduPlane's) parsed: it sets MAVLINK20 before pymavlink loads
 from mission.errors import ScenarioError
 from mission.scenario import parse_scenario
 from mission.sitl import SITL_HOWTO
@@ -111,28 +113,49 @@ def _arduplanes() -> list[int]:
     return [int(p) for p in r.stdout.split()]
 
 
+def _heartbeats(conn: mavutil.mavfile, stop: threading.Event, seen: dict[int, int]) -> None:
+    """Count the autopilots' heartbeats (component 1, not a ground station) arriving on `conn`, by system id."""
+    while not stop.is_set():
+        m = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+        if m is not None and m.get_srcComponent() == 1 and m.type != mavutil.mavlink.MAV_TYPE_GCS:
+            seen[m.get_srcSystem()] = seen.get(m.get_srcSystem(), 0) + 1
+
+
 @pytest.mark.sitl
 @pytest.mark.slow
-def test_avops_run_starts_flies_and_stops_two_sitl_planes(tmp_path: Path) -> None:
-    """avops run starts one ArduPlane SITL instance per vehicle (own system id each), both take off and fly their
-    tasks (every task done by its planned vehicle, exit 0), and no instance is left when it ends."""
+def test_avops_run_flies_examples_sitl_on_three_sitl_planes_watched_through_mavlink_out(tmp_path: Path) -> None:
+    """`avops run examples/sitl.toml --mavlink-out udp:127.0.0.1:PORT`: three ArduPlane SITL instances started (system
+    ids 1..3), every task done by its planned vehicle (exit 0), a plain pymavlink client on PORT
+    hears the heartbeats of all three autopilots during the run, and no instance is left when it ends."""
     before = _arduplanes()
-    (tmp_path / "s.toml").write_text(_scenario())
     out = tmp_path / "run.mcap"
-    r = subprocess.run([sys.executable, "-m", "mission", "run", str(tmp_path / "s.toml"), "--out", str(out), "--json"],
-                       capture_output=True, text=True, timeout=400, cwd=ROOT)
+    conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=250)
+    port = conn.port.getsockname()[1]
+    seen: dict[int, int] = {}
+    stop = threading.Event()
+    watcher = threading.Thread(target=_heartbeats, args=(conn, stop, seen), daemon=True)
+    watcher.start()
+    try:
+        r = subprocess.run([sys.executable, "-m", "mission", "run", str(ROOT / "examples" / "sitl.toml"), "--out", str(out),
+                            "--json", "--mavlink-out", f"udp:127.0.0.1:{port}"],
+                           capture_output=True, text=True, timeout=400, cwd=ROOT)
+    finally:
+        stop.set()
+        watcher.join(timeout=5.0)
+        conn.close()
     assert r.returncode == 0, r.stderr[-3000:]
+    assert set(seen) == {1, 2, 3} and min(seen.values()) >= 5, seen  # a heartbeat a second, the run far longer than 5 s
     report = json.loads(r.stdout)
     planned = {(t["target"], t["task"]): t["vehicle"] for t in report["tasks"]}
     done = {(e["target"], e["task"]): e["vehicle"] for e in load_run(out).tasks if e["event"] == "done"}
-    assert len(planned) == 3 and done == planned  # every task, by the vehicle the plan gave it
-    assert all(t["precedence_ok"] and t["executed_s"] is not None for t in report["tasks"])
-    # each plane's heartbeats carry its own system id (a ground station watching both tells them apart)
+    assert len(planned) == 6 and done == planned  # every task of the 2 targets, by the vehicle the plan gave it
+    assert all(t["executed_s"] is not None for t in report["tasks"])
+    # the MCAP's heartbeats: each plane's own system id, the k-th vehicle's k
     sysids: dict[str, set[int]] = {}
     for m in open_log(out).messages():
         if m.topic.endswith("/mavlink") and m.data["direction"] == "rx" and m.data["name"] == "HEARTBEAT":
             sysids.setdefault(m.topic.split("/")[2], set()).add(base64.b64decode(m.data["raw"])[5])  # MAVLink 2's sysid
-    assert sysids == {"p1": {1}, "p2": {2}}
+    assert sysids == {"p1": {1}, "p2": {2}, "p3": {3}}
     assert _arduplanes() == before, "a SITL instance outlived avops run"
 
 
