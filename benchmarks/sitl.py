@@ -1,4 +1,6 @@
-"""Prints the leg-time error of the shipped `arduplane-sitl` entry against ArduPlane SITL flying the same legs (issue 16 acceptance 2)."""
+"""Prints how ArduPlane SITL flies what avops plans (issue 16): `--legs N`, the shipped `arduplane-sitl` entry's leg-time
+error against SITL flying the same legs (acceptance 2); `--scenario`, `avops run examples/sitl.toml` over seeds in the
+scenario's wind and in calm air, tasks inside window and height and |executed - planned| per run and overall (acceptance 1)."""
 
 from __future__ import annotations
 
@@ -7,8 +9,10 @@ import math
 import os
 import statistics
 import sys
+import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -20,6 +24,8 @@ from dynamics.task_geometry import LegPerformance  # noqa: E402
 from mission.characterise import VEHICLE, take_off  # noqa: E402
 from mission.dispatch import Dispatcher, EventKind  # noqa: E402
 from mission.items import MavCmd, MavFrame, MissionItem  # noqa: E402
+from mission.errors import MissionError  # noqa: E402
+from mission.run import RunOptions, run_scenario  # noqa: E402
 from mission.sitl import SitlHome, check_sitl, start_sitl  # noqa: E402
 
 ENTRY = "arduplane-sitl"
@@ -86,18 +92,89 @@ def fly(d: Dispatcher, leg: ft.Leg, perf: LegPerformance, timeout_s: float) -> t
     return moved, path.time_s, t1 - t0, alt - task_alt
 
 
+SCENARIO = ROOT / "examples" / "sitl.toml"
+
+
+def fly_scenario(seed: int, calm: bool, sitl_dir: Path | None) -> tuple[int, list[dict[str, Any]], float]:
+    """One `avops run` of SCENARIO with `seed` (calm: wind 0, no turbulence): (exit code, the report's tasks, wall s)."""
+    wall0 = time.monotonic()
+    with tempfile.TemporaryDirectory(prefix="avops-sitl-bench-") as tmp:
+        opts = RunOptions(out_path=Path(tmp) / "run.mcap", seed=seed, progress=False, sitl_dir=sitl_dir,
+                          wind_speed_m_s=0.0 if calm else None, turbulence="none" if calm else None)
+        try:
+            result = run_scenario(SCENARIO, opts)
+        except MissionError as exc:
+            print(f"seed {seed}: {type(exc).__name__}: {exc}", flush=True)
+            return exc.exit_code, [], time.monotonic() - wall0
+    return result.exit_code, result.report.get("tasks", []), time.monotonic() - wall0
+
+
+def _figures(tasks: list[dict[str, Any]]) -> tuple[int, int, list[float]]:
+    """(tasks inside window and height, tasks planned, |executed - planned| / planned of those executed)."""
+    inside = sum(1 for t in tasks if t.get("inside_window") and t.get("inside_height"))
+    errors = [abs(t["error_s"]) / t["planned_time_s"] for t in tasks if t.get("error_s") is not None and t["planned_time_s"] > 0]
+    return inside, len(tasks), errors
+
+
+def scenario_mode(seeds: int, airs: list[bool], sitl_dir: Path | None) -> int:
+    """Fly SCENARIO over `seeds` seeds in its wind and/or calm (`airs`: calm or not); print per run and overall."""
+    check_sitl(sitl_dir)
+    print(f"avops run {SCENARIO.relative_to(ROOT)} on ArduPlane SITL; a seed changes the flight-time table's wind draws "
+          f"(the plan's times and windows), not SITL's own turbulence")
+    print(f"{'air':<5} {'seed':>4} {'exit':>4} {'inside':>12} {'median err':>10} {'max err':>8} {'wall s':>7}  off plan")
+    ok = True
+    for calm in airs:
+        inside_all = planned_all = 0
+        errors_all: list[float] = []
+        codes: list[int] = []
+        for seed in range(1, seeds + 1):
+            code, tasks, wall_s = fly_scenario(seed, calm, sitl_dir)
+            inside, planned, errors = _figures(tasks)
+            inside_all, planned_all = inside_all + inside, planned_all + planned
+            errors_all += errors
+            codes.append(code)
+            off = ", ".join(f"{t['target']} {t['task']} ({t['vehicle']}) {t['error_s']:+.1f} s"
+                            + ("" if t.get("precedence_ok", True) else " precedence/separation broken")
+                            for t in tasks if t.get("error_s") is not None
+                            and not (t.get("inside_window") and t.get("inside_height") and t.get("precedence_ok", True)))
+            med = f"{100 * statistics.median(errors):.2f}%" if errors else "-"
+            worst = f"{100 * max(errors):.2f}%" if errors else "-"
+            print(f"{'calm' if calm else 'wind':<5} {seed:>4} {code:>4} {inside:>3}/{planned:<3} {100 * inside / max(1, planned):>3.0f}% {med:>10} {worst:>8} {wall_s:>7.0f}  {off}",
+                  flush=True)
+        share = inside_all / planned_all if planned_all else 0.0
+        med_all = statistics.median(errors_all) if errors_all else math.inf
+        print(f"{'calm' if calm else 'wind'} overall: {inside_all}/{planned_all} tasks inside window and height "
+              f"({100 * share:.0f} %), median |executed - planned| {100 * med_all:.2f} %, max "
+              f"{100 * max(errors_all, default=math.inf):.2f} % of planned; exit codes {codes}")
+        ok = ok and all(c == 0 for c in codes) and (med_all <= 0.02 if calm else share >= 0.9)
+    print(f"acceptance 1 ({' and '.join('calm' if c else 'wind' for c in airs)}): >= 90 % inside window and height in "
+          f"wind, median <= 2 % calm, every exit 0: "
+          f"{'met' if ok else 'NOT met'}; load {os.getloadavg()[0]:.2f}")
+    return 0 if ok else 1
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--legs", type=int, default=30)
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--legs", type=int, default=30, help="fly N random legs on one SITL instance (default mode)")
+    mode.add_argument("--scenario", action="store_true", help="fly examples/sitl.toml over --seeds seeds, in wind and calm")
+    ap.add_argument("--seeds", type=int, default=5, help="with --scenario: seeds 1..N of each air")
+    ap.add_argument("--air", choices=("both", "wind", "calm"), default="both",
+                    help="with --scenario: the scenario's wind, calm (--calm: wind 0, no turbulence) or both")
+    ap.add_argument("--calm", action="store_const", const="calm", dest="air", help="with --scenario: calm air only")
     ap.add_argument("--seed", type=int, default=16)
     ap.add_argument("--speedup", type=float, default=10.0)
+    ap.add_argument("--sitl-dir", type=Path, default=None, help="ArduPlane SITL folder (default: $AVOPS_SITL_DIR, else ../shared/sitl)")
     args = ap.parse_args()
-    check_sitl()
+    if args.scenario:
+        airs = {"both": [False, True], "wind": [False], "calm": [True]}[args.air]
+        return scenario_mode(args.seeds, airs, args.sitl_dir)
+    check_sitl(args.sitl_dir)
     perf = leg_performance()
     legs = ft.random_legs([ENTRY], args.legs, args.seed, wind_max_m_s=0.0)
     wall0 = time.monotonic()
     errors: list[float] = []
-    with start_sitl(HOME, speedup=args.speedup) as sp, Dispatcher(telemetry_hz=10.0) as d:
+    with start_sitl(HOME, speedup=args.speedup, directory=args.sitl_dir) as sp, Dispatcher(telemetry_hz=10.0) as d:
         d.connect(VEHICLE, sp.address, timeout_s=60.0)
         take_off(d, 150.0)
         d.change_speed(VEHICLE, dict(autopilot_entry(ENTRY).params)["AIRSPEED_CRUISE"])  # the cruise it was measured at
