@@ -114,7 +114,8 @@ def _enumerate(tm: Timing, bounds: TaskBounds, ub: float, flight_ub: float | Non
         nxt = []
         for v, node, visited, visits, offs in frontier:
             expanded += 1
-            if expanded % 256 == 0 and (time.perf_counter() > deadline or len(out) > max_routes):
+            # (the clock every 256 expansions; the count, which costs nothing, at each)
+            if len(out) > max_routes or (expanded % 256 == 0 and time.perf_counter() > deadline):
                 return out, False
             T = tm.endurance[v]
             t_tol = 1e-9 * (1.0 + abs(T)) if math.isfinite(T) else 0.0

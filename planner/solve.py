@@ -413,6 +413,9 @@ HEURISTIC_STALL_S = 1.0
 BUILD_SHARE = 0.6
 # Seconds kept back for the schedule, validation and write-out after the last solver call.
 FINISH_S = 0.2
+# A model cut short (too many routes under the heuristic's value) is built again after the heuristic has gone on
+# for this share of the time left, as long as it gains and more than RETRY_MIN_S seconds are left.
+RETRY_SHARE, RETRY_MIN_S = 0.25, 5.0
 
 
 def solve(problem: Problem, settings: Settings | None = None, progress: Callable[[Progress], None] | None = None,
@@ -467,6 +470,25 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
     model = build(inst, settings, Start(found, None if track.deadline is None else
                                         time.perf_counter() + track.share(BUILD_SHARE)))
     track.update("model built" if model.complete else "model cut short")
+    while not model.complete and found is not None and track.deadline is not None and \
+            track.remaining() > RETRY_MIN_S:
+        # Too many routes under the heuristic's value to enumerate in time: a better value prunes far more (15 x 20
+        # seed 0: U 17.83, more than 30 000 routes and cut short; U 15.44, 23 358 routes, complete), so the
+        # heuristic goes on from its plan for a share of the time left and the model is built again with its value.
+        more = incumbent(inst, flight_time=flight_mode, patience=10**9, start_routes=found[0], budget_s=math.inf,
+                         wall_deadline=time.perf_counter() + track.share(RETRY_SHARE))
+        if more is None:
+            break
+        more_routes = _as_routes(more[0])
+        value = _primary_value(inst, primary, more_routes, earliest_schedule(inst, more_routes))
+        if not value < u_start - 1e-9 * (1.0 + abs(u_start)):
+            break
+        found, heuristic_routes, u_start = more, more_routes, value
+        track.update("heuristic", incumbent=value)
+        if not inst.robust and not flight_mode:
+            inst = replace(inst, horizon=min(inst.horizon, found[1].makespan_objective * (1 + 1e-9) + 1e-9))
+        model = build(inst, settings, Start(found, time.perf_counter() + track.share(BUILD_SHARE)))
+        track.update("model built" if model.complete else "model cut short")
     if not model.complete and found is not None and not _expired(track):
         # Too large to enumerate in time: the solver would search a restriction (tried: CBC proves the least-bound
         # routes hold nothing better and overruns its limit on many more), while the heuristic keeps improving

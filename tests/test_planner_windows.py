@@ -243,3 +243,32 @@ def test_priced_window_lps_agree_with_a_cold_solve(split_windows: None, monkeypa
         if status == "optimal":
             assert obj == pytest.approx(cold_obj, rel=1e-7, abs=1e-7)
             assert cold_obj - 1e-7 * (1 + abs(cold_obj)) <= bound <= cold_obj + 1e-9 * (1 + abs(cold_obj))
+
+
+def test_a_model_cut_short_is_built_again_from_a_better_plan(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The route enumeration capped at 40 routes and the first heuristic plan its greedy one (its cap 0 s): where
+    the greedy plan's value leaves too many routes, the model cut short is built again once the heuristic, gone
+    on from its plan, has gained; where it is then complete, the windows prove the brute force's optimum; every
+    plan's bound is <= the optimum whatever happened."""
+    monkeypatch.setattr(solve_module, "HEURISTIC_CAP_S", 0.0)
+    monkeypatch.setattr(solve_module, "RETRY_MIN_S", 0.5)
+    monkeypatch.setattr(importlib.import_module("planner.routes"), "MAX_ROUTES", 40)
+    retried = 0
+    for seed in range(40):
+        problem = _instance(seed)
+        best = brute_force(problem, "makespan")
+        if not best.feasible:
+            continue
+        phases: list[str] = []
+        plan = solve(problem, Settings(solver="cbc", time_limit_s=3.0), progress=lambda p: phases.append(p.phase))
+        s = plan.solver
+        tol = 1e-6 * (1 + abs(best.primary))
+        assert validate_plan(problem, plan) == [], seed
+        assert s.bound <= best.primary + tol and plan.objective >= best.primary - tol, (seed, s.bound, best.primary)
+        assert s.gap == pytest.approx(max(0.0, plan.objective - s.bound) / abs(plan.objective), abs=1e-9), seed
+        if plan.status.value == "optimal":
+            assert plan.objective == pytest.approx(best.primary, rel=1e-6, abs=1e-6), seed
+        if "model cut short" in phases and "model built" in phases[phases.index("model cut short"):]:
+            retried += 1
+            assert plan.status.value == "optimal", (seed, phases)
+    assert retried >= 3, retried
