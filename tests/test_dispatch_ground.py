@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import ast
+import math
 import re
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -15,7 +17,8 @@ from mission.ground.mission_client import bare_mission
 from mission.ground.modes import auto_mode_params, mode_name, mode_request
 from mission.ground.state import GroundVehicle
 from mission.ground.telemetry import TelemetryDecoder
-from mission.items import Flavor, MavCmd, MavFrame, MissionItem, RoleKind
+from mission.items import Flavor, ItemRole, MavCmd, MavFrame, MissionItem, RoleKind
+from planner.vocabulary import Task
 
 ROOT = Path(__file__).resolve().parents[1]
 GCS = 255
@@ -140,6 +143,29 @@ def test_items_skipped_over_are_passed_in_order_and_the_sink_ends_on_its_circle(
         (EventKind.ITEM_PASSED, 2, 0.0), (EventKind.TASK_DONE, 2, 0.0),
         (EventKind.ARRIVED, 3, 15.0), (EventKind.ITEM_PASSED, 3, 15.0), (EventKind.IN_SINK, None, 15.0)]
     assert (veh.end, veh.passed) == ("sink", {0, 1, 2, 3})
+
+
+def test_an_attack_loiter_is_done_where_the_aircraft_comes_closest_to_the_target() -> None:
+    """An attack ending in a loiter over its target (no flight termination) is done where the aircraft comes no closer
+    to the target on its way onto the circle, not where it enters the circle's band (within 1.25 r + 25 m): flown in
+    from 121 m to 75 m and out again along its 80 m circle, it is done at the first position farther than the closest
+    (75.4 m, at 18.0 s: 3 s after the band was entered), once; the same instant read twice is no farther."""
+    progress, veh, events = _started([_item(0, MavCmd.NAV_WAYPOINT), _item(1, MavCmd.NAV_TAKEOFF),
+                                      _item(2, MavCmd.NAV_LOITER_UNLIM, lon_deg=8.0)])
+    attack = ItemRole(RoleKind.TASK, target="t1", task=Task.ATTACK, planned_time_s=7.0)
+    veh.track(replace(veh.mission, roles=(veh.mission.roles[0], veh.mission.roles[1], attack), end="attack"), keep_clock=False)
+    veh.started = True
+    veh.loiter_radius_m = 80.0  # the loiter's own radius is 0: the vehicle's WP_LOITER_RAD
+    progress.on_current(veh, 1)
+    progress.on_current(veh, 2)
+    del events[:]
+    m_per_deg = 111_195.0 * math.cos(math.radians(47.0))
+    for t_ms, west_m in ((15_000, 121.0), (16_000, 100.0), (17_000, 75.0), (17_000, 75.0), (18_000, 75.4), (19_000, 76.0)):
+        veh.time_boot_ms, veh.lat_deg, veh.lon_deg, veh.alt_m = t_ms, 47.0, 8.0 - west_m / m_per_deg, 600.0
+        progress.check_arrival(veh)
+    assert [(e.kind, e.seq, e.time_s) for e in events] == [
+        (EventKind.ARRIVED, 2, 8.0), (EventKind.ITEM_PASSED, 2, 8.0), (EventKind.TASK_DONE, 2, 8.0), (EventKind.EXPENDED, None, 8.0)]
+    assert veh.end == "expended"
 
 
 def test_a_loiter_off_its_height_or_circle_is_not_arrived_and_termination_expends() -> None:

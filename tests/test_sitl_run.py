@@ -125,7 +125,7 @@ def _heartbeats(conn: mavutil.mavfile, stop: threading.Event, seen: dict[int, in
 @pytest.mark.slow
 def test_avops_run_flies_examples_sitl_on_three_sitl_planes_watched_through_mavlink_out(tmp_path: Path) -> None:
     """`avops run examples/sitl.toml --mavlink-out udp:127.0.0.1:PORT`: three ArduPlane SITL instances started (system
-    ids 1..3), every task done by its planned vehicle (exit 0), a plain pymavlink client on PORT
+    ids 1..3), every task done by its planned vehicle with precedence and separation held (exit 0), a plain pymavlink client on PORT
     hears the heartbeats of all three autopilots during the run, and no instance is left when it ends."""
     before = _arduplanes()
     out = tmp_path / "run.mcap"
@@ -149,7 +149,7 @@ def test_avops_run_flies_examples_sitl_on_three_sitl_planes_watched_through_mavl
     planned = {(t["target"], t["task"]): t["vehicle"] for t in report["tasks"]}
     done = {(e["target"], e["task"]): e["vehicle"] for e in load_run(out).tasks if e["event"] == "done"}
     assert len(planned) == 6 and done == planned  # every task of the 2 targets, by the vehicle the plan gave it
-    assert all(t["executed_s"] is not None for t in report["tasks"])
+    assert all(t["precedence_ok"] and t["executed_s"] is not None for t in report["tasks"])  # and separation
     # the MCAP's heartbeats: each plane's own system id, the k-th vehicle's k
     sysids: dict[str, set[int]] = {}
     for m in open_log(out).messages():

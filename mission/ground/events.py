@@ -150,7 +150,8 @@ class Progress:
         self.check_arrival(veh)
 
     def check_arrival(self, veh: GroundVehicle) -> None:
-        """An endless loiter never reports reached: call it arrived when the vehicle is on its circle."""
+        """An endless loiter never reports reached: call it arrived when the vehicle is on its circle (an attack's:
+        once it comes no closer to the target, see below)."""
         m = veh.mission
         if m is None or not veh.started or veh.current_seq < 0 or veh.current_seq >= len(m.items):
             return
@@ -162,13 +163,22 @@ class Progress:
         dist_m = inverse_deg(veh.lat_deg, veh.lon_deg, item.lat_deg, item.lon_deg).distance_m
         if dist_m > radius_m * 1.25 + 25.0:
             return
+        role = self.role(veh, seq)
+        if role is not None and role.kind is RoleKind.TASK:
+            # The attack loiter's task is at its centre, the target, which the aircraft never reaches: it turns onto its
+            # circle. It is done where it comes closest, as a waypoint is done where the aircraft passes it, not as it
+            # enters the circle's wide band: an ArduPlane attack was called done there 121 m out, 2.6 s before it came
+            # closest (75 m, 1.3 s after its planned time), and broke a separation its flight held.
+            seen = veh.approach if veh.approach is not None and veh.approach[0] == seq else None
+            if seen is None or dist_m < seen[1] or veh.time_boot_ms == seen[2]:  # closer, or the same instant again
+                veh.approach = (seq, min(dist_m, math.inf if seen is None else seen[1]), veh.time_boot_ms)
+                return
         relative = item.frame in (MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT)
         alt_now_m = veh.relative_alt_m if relative else veh.alt_m
         # an endless loiter counts as reached at its height by the one acceptance rule (calm air's tolerance)
         if not Acceptance(float(item.z), radius_m, alt_tolerance_m("none")).inside_height(alt_now_m):
             return
         veh.arrived.add(seq)
-        role = self.role(veh, seq)
         self._emit(veh, EventKind.ARRIVED, seq, role, text=f"{dist_m:.0f} m from the loiter centre")
         self.pass_through(veh, seq, "on the loiter")
         if role is not None and role.kind is RoleKind.TASK:

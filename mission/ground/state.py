@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
 
 from mission import link as mavlink
 from mission.ground.modes import mode_name
@@ -66,7 +65,7 @@ class GroundVehicle:
         self.system_id = 0
         self.component_id = 0
         self.autopilot = 0
-        self.proto: deque[Any] = deque(maxlen=2000)
+        self.proto: deque[mavlink.View] = deque(maxlen=2000)
         self.lat_deg = math.nan
         self.lon_deg = math.nan
         self.alt_m = math.nan
@@ -96,6 +95,9 @@ class GroundVehicle:
         self.clock_zero_pending = False  # started before any clock was heard: the first one is mission time 0
         self.passed: set[int] = set()
         self.arrived: set[int] = set()
+        # (seq, metres, time_boot_ms): the closest the vehicle has come to the centre of the attack loiter it flies to,
+        # as of its latest position
+        self.approach: tuple[int, float, int | None] | None = None
         self.end: str | None = None
         self.terminated = False
 
@@ -124,6 +126,7 @@ class GroundVehicle:
         self.mission = mission
         self.passed.clear()
         self.arrived.clear()
+        self.approach = None
         self.end = None
         # following starts again with start(), which flies the new mission from its first item
         self.started = False
