@@ -88,7 +88,8 @@ def coverage(runs: int, seed: int, table_method: str = "model", table_path: Path
         if (table["meta"]["samples"], table["meta"]["seed"], table["meta"]["method"]) != (samples, tseed, table_method):
             raise SystemExit(f"{table_path}: expected a {table_method} table of examples/demo.toml with its samples and seed")
     else:
-        table = ft.build_table(vehicles, targets, heights=heights, environment=env, method=table_method, samples=samples, seed=tseed)
+        table = ft.build_table(vehicles, targets, heights=heights, environment=env, method=table_method, samples=samples,
+                               seed=tseed).to_table()
     entries = ft.table_entries(vehicles, targets, heights=heights, environment=env, samples=samples, seed=tseed)
     rng = random.Random(f"coverage:{seed}")
     jobs = []

@@ -5,7 +5,7 @@
     python benchmarks/run.py --lose-at 0.5       # the vehicle with the most tasks left at half the planned
                                                  # makespan is lost then: the replan's time split too
     python benchmarks/run.py --plan-only         # the 10 x 5 run's plan phase alone (its table, then what
-                                                 # avops run times as "plan": Problem.from_table and solve)
+                                                 # avops run times as "plan": the solve)
     python benchmarks/run.py --plan-only --gap 0.02   # the same, planned to a proven 2 % gap
 
 Prints the figures the README's Performance section quotes. Never fails on timing.
@@ -29,7 +29,7 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 import mission.run  # noqa: E402
 from mission.run import RunOptions, planner_settings, run_scenario  # noqa: E402
 from mission.scenario import flight_time_table, load_scenario  # noqa: E402
-from planner import Problem, solve  # noqa: E402
+from planner import solve  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -80,7 +80,7 @@ def lose_busiest(scenario: Path, fraction: float) -> str:
     makespan, at that time (planned with the scenario's own table and settings, as `avops run` plans it)."""
     sc = load_scenario(scenario)
     table = flight_time_table(sc, method=sc.environment.method.value, seed=sc.environment.seed)
-    plan = solve(Problem.from_table(table), planner_settings(sc, RunOptions()))
+    plan = solve(table, planner_settings(sc, RunOptions()))
     at_s = fraction * plan.makespan
     left = [sum(1 for visit in r.visits if visit.time > at_s) for r in plan.routes]
     name = sc.vehicles[max(range(len(left)), key=lambda v: left[v])].name
@@ -92,15 +92,15 @@ def lose_busiest(scenario: Path, fraction: float) -> str:
 
 
 def plan_phase(tmp: Path, args: argparse.Namespace) -> None:
-    """The generated run's plan phase without the flight: its flight-time table, then Problem.from_table and solve
-    with the scenario's settings, timed as `avops run` times its "plan" (in this fresh process, imports included)."""
+    """The generated run's plan phase without the flight: its flight-time table, then the solve with the scenario's
+    settings, timed as `avops run` times its "plan" (in this fresh process, imports included)."""
     scenario = big_scenario(tmp / "big.toml", args.vehicles, args.targets)
     sc = load_scenario(scenario)
     t0 = time.perf_counter()
     table = flight_time_table(sc, method=sc.environment.method.value, seed=sc.environment.seed)
     t1 = time.perf_counter()
     settings = dataclasses.replace(planner_settings(sc, RunOptions()), gap=args.gap)
-    plan = solve(Problem.from_table(table, source="flight-time table"), settings)
+    plan = solve(table, settings)
     t2 = time.perf_counter()
     print(f"{args.vehicles} vehicles x {args.targets} targets: table {t1 - t0:.1f} s, plan {t2 - t1:.2f} s "
           f"({plan.status.value}, J = {plan.objective:.6g}, proven gap {plan.solver.gap:.2%}, bound "

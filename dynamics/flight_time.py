@@ -3,7 +3,7 @@
 A facade: the parts, each importing only those before it, are `dynamics.legs` (a leg, its path, the model's
 time), `dynamics.simulation` (a leg flown in JSBSim), `dynamics.calibration` (a leg's performance: the registry's
 figures and the turn-entry lag fitted to flights, its cache file), `dynamics.triangles` (the fuzzy times) and
-`dynamics.table` (the table's entries, legs timed by a method, its JSON form).
+`dynamics.table` (the table's entries, legs timed by a method, the table).
 
 Usage::
 
@@ -14,7 +14,7 @@ Usage::
     vehicles = [VehicleStart("uav1", "c172p", GeoPoint(47.0, 7.95, 600.0), heading_deg=90.0)]
     targets = [TargetSite("t1", GeoPoint(47.0, 8.0, 400.0))]
     table = build_table(vehicles, targets, environment=Environment(wind_speed_m_s=4.0, wind_from_deg=270.0),
-                        method=Method.MODEL, samples=8, seed=1)      # a JSON-ready dict, seconds
+                        method=Method.MODEL, samples=8, seed=1)      # planner.Problem; .to_table(): JSON
 
 The same call serves replanning: pass the surviving vehicles' *current* states (position,
 altitude, heading, remaining endurance, their original `altitude_slot`) and the targets that still
@@ -58,14 +58,15 @@ from dynamics.calibration import (CALIBRATION_PATH, calibration_legs, characteri
                                   registry_performance, turn_entry_lag_s, write_calibration)
 from dynamics.legs import Leg, LegTime, model_leg_time, plan_leg, random_legs
 from dynamics.simulation import APPROACH_M, simulate_leg_time
-from dynamics.table import (MODEL_MARGIN, SIMULATE_MARGIN, TURBULENCE_MARGIN, UNLIMITED_ENDURANCE_S, Environment,
-                            Method, RouteKey, RouteStop, TableEntry, TargetSite, VehicleStart, build_table, leg_times,
-                            route_entries, table_entries, with_route_entries)
+from dynamics.table import (MODEL_MARGIN, SIMULATE_MARGIN, TABLE_SOURCE, TURBULENCE_MARGIN, UNLIMITED_ENDURANCE_S,
+                            Environment, Method, RouteKey, RouteStop, TableEntry, TargetSite, VehicleStart, build_table,
+                            leg_times, route_entries, table_entries, with_route_entries)
 from dynamics.task_geometry import Task, TaskHeights
 from dynamics.triangles import PREDICTION_COVERAGE, student_t_quantile, triangle
 
 __all__ = [
-    "APPROACH_M", "CALIBRATION_PATH", "MODEL_MARGIN", "PREDICTION_COVERAGE", "SIMULATE_MARGIN", "TURBULENCE_MARGIN",
+    "APPROACH_M", "CALIBRATION_PATH", "MODEL_MARGIN", "PREDICTION_COVERAGE", "SIMULATE_MARGIN", "TABLE_SOURCE",
+    "TURBULENCE_MARGIN",
     "UNLIMITED_ENDURANCE_S", "Environment", "Leg", "LegTime", "Method", "RouteKey", "RouteStop", "TableEntry",
     "TargetSite", "Task", "TaskHeights", "VehicleStart", "build_table", "calibration_legs", "characterise_turn_entry",
     "leg_performance", "leg_times", "model_leg_time", "plan_leg", "random_legs", "registry_performance",

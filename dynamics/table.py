@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 import enum
 import math
@@ -11,6 +10,8 @@ import zlib
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from typing import Callable, Iterable, Sequence
+
+import numpy as np
 
 from dynamics import aircraft as registry
 from dynamics import dubins
@@ -22,6 +23,8 @@ from dynamics.legs import Leg, LegTime, model_leg_time, wrap_deg
 from dynamics.simulation import simulate_leg_time
 from dynamics.task_geometry import Task, TaskHeights, Visit, accepted_at, is_turnaround, leg_starts
 from dynamics.triangles import triangle
+from planner.plan import DoneTask
+from planner.problem import Problem
 
 #: Relative margin on [l, u] per method: the model's error against JSBSim (benchmarks/flight_times.py
 #: measures it) and, for simulate, a small allowance for turbulence seeds not drawn.
@@ -287,19 +290,20 @@ def build_table(
     workers: int = 2,
     progress: Callable[[int, int], None] | None = None,
     meta: dict | None = None,
-    done: Sequence[dict] | None = None,
+    done: Sequence[DoneTask] = (),
     clock_s: float | None = None,
     every_heading: bool = True,
-) -> dict:
-    """The flight-time table of FORMULATION.md (a JSON-ready dict; seconds; triangles; `by_vehicle`).
+) -> Problem:
+    """The flight-time table of FORMULATION.md (the planner's `Problem`, its JSON form `Problem.to_table()`;
+    seconds; triangles).
 
-    Rows: targets 1..n then the vehicles' current positions (sources); columns: targets. Each
-    vehicle's matrices fill its own source row and every target row; the others are null, as are
-    the classify/verify diagonals. `endurance` lists each vehicle's endurance_s (or what its fuel
+    Rows: targets then the vehicles' current positions (sources); columns: targets. Each vehicle's
+    matrices fill its own source row and every target row; the others are NaN (null in JSON), as are
+    the classify/verify diagonals. Each vehicle's endurance is its endurance_s (or what its fuel
     gives) when any is known. `meta` carries names, positions, method, samples, seed, wind and
     the extra `meta` given. For a replanning table pass the current states as `vehicles`, the
-    targets still to serve, and the already done tasks and mission clock as `done` (FORMULATION.md
-    form, vehicle numbers in the new numbering) and `clock_s`: they are written as given.
+    targets still to serve, and the already done tasks and mission clock as `done` (0-based, vehicle
+    numbers in the new numbering) and `clock_s`: they are kept as given.
     Raises DynamicsInputError on bad input.
     """
     method = Method.parse(method)
@@ -327,28 +331,16 @@ def build_table(
     times = leg_times(legs, method, workers=workers, progress=progress)
     margin = (MODEL_MARGIN + TURBULENCE_MARGIN[turb]) if method is Method.MODEL else SIMULATE_MARGIN
 
-    by_vehicle = [{task.label: [[None] * n for _ in range(n + w)] for task in Task} for _ in range(w)]
+    cells = np.full((w, len(Task), n + w, n, 3), np.nan)  # NaN: entries no route of that vehicle uses
     for e in entries:
         nom = [times[unique[_flight_key(leg)]].time_s for leg in e.nominal]
         smp = [[(times[unique[_flight_key(leg)]].time_s, times[unique[_flight_key(leg)]].passes) for leg in s] for s in e.samples]
-        l, m, u = triangle(nom, smp, margin)
-        by_vehicle[e.vehicle][e.task.label][e.row][e.col] = [round(l, 3), round(m, 3), round(u, 3)]
+        cells[e.vehicle, e.task, e.row, e.col] = _rounded(triangle(nom, smp, margin))
+    cells.setflags(write=False)
 
-    table: dict = {
-        "targets": n,
-        "vehicles": w,
-        "separation": float(separation_s),
-        "task_weight": float(task_weight),
-        "by_vehicle": by_vehicle,
-    }
     endurance = [_endurance_s(v) for v in vehicles]
-    if any(e is not None for e in endurance):
-        table["endurance"] = [UNLIMITED_ENDURANCE_S if e is None else float(e) for e in endurance]
-    if done:
-        table["done"] = [dict(d) for d in done]
-    if clock_s is not None:
-        table["clock_s"] = float(clock_s)
-    table["meta"] = {
+    known = any(e is not None for e in endurance)
+    table_meta = {
         **(meta or {}),
         "units": "s",
         "method": method.value,
@@ -384,7 +376,22 @@ def build_table(
             + ("characterised performance and Dubins paths in wind" if method is Method.MODEL else "JSBSim flights with avops guidance")
         ),
     }
-    return table
+    return Problem(
+        n_targets=n, n_vehicles=w, separation=float(separation_s), task_weight=float(task_weight),
+        # unknown beside known endurances: UNLIMITED_ENDURANCE_S, as the table file has always said
+        endurance=tuple((UNLIMITED_ENDURANCE_S if e is None else float(e)) if known else math.inf for e in endurance),
+        times=cells, done=tuple(done), clock_s=None if clock_s is None else float(clock_s), meta=table_meta,
+        source=TABLE_SOURCE)
+
+
+#: What a table built here is called in the planner's messages (a file's table is named by its path).
+TABLE_SOURCE = "flight-time table"
+
+
+def _rounded(triangle: tuple[float, float, float]) -> tuple[float, float, float]:
+    """A triangle to the millisecond, as the table file writes it (a table and its file plan alike)."""
+    l, m, u = triangle
+    return round(l, 3), round(m, 3), round(u, 3)
 
 
 @dataclass(frozen=True)
@@ -450,13 +457,13 @@ def route_entries(
             for key, nom, samp in wanted}
 
 
-def with_route_entries(table: dict, entries: dict[RouteKey, tuple[float, float, float]]) -> dict:
-    """A copy of `table` (build_table's) with `entries` (`route_entries`) in place of its own; its meta counts them."""
-    out = copy.deepcopy(table)
-    for (v, task, row, col), (l, m, u) in entries.items():
-        out["by_vehicle"][v][task.label][row][col] = [round(l, 3), round(m, 3), round(u, 3)]
-    out.setdefault("meta", {})["route_entries"] = len(entries)
-    return out
+def with_route_entries(table: Problem, entries: dict[RouteKey, tuple[float, float, float]]) -> Problem:
+    """`table` (build_table's) with `entries` (`route_entries`) in place of its own; its meta counts them."""
+    cells = table.times.copy()
+    for (v, task, row, col), tri in entries.items():
+        cells[v, task, row, col] = _rounded(tri)
+    cells.setflags(write=False)
+    return replace(table, times=cells, meta={**(table.meta or {}), "route_entries": len(entries)})
 
 
 #: Endurance written for a vehicle whose endurance is unknown when others' are known (seconds).

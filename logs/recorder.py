@@ -20,6 +20,7 @@ from logs.errors import RecordError
 from logs.mcap_writer import LIBRARY_IDENTIFIER
 from logs.writer_thread import MAX_QUEUED, WriterThread
 from planner.plan import FleetPlan
+from planner.problem import Problem
 
 NS_PER_S = 1_000_000_000
 # The issue allows losing at most the last second of a killed run; closing chunks twice as often
@@ -321,10 +322,11 @@ class Recorder:
         self.flush()  # a plan change closes the chunk: the plan must survive a crash right after it
         return revision
 
-    def table(self, table: Mapping[str, Any], time_s: float = 0.0) -> None:
-        """Publish a flight-time table (the planner's table JSON) on /table and attach it."""
+    def table(self, table: Problem, time_s: float = 0.0) -> None:
+        """Publish a flight-time table (its JSON form, FORMULATION.md) on /table and attach it."""
         _check_time(time_s, topics.TABLE)
-        self._structured(topics.TABLE, time_s, {"time_s": time_s, "table": dict(table)}, topics.TABLE)
+        data = table.to_table()
+        self._structured(topics.TABLE, time_s, {"time_s": time_s, "table": data}, topics.TABLE)
         with self._lock:
             self._tables += 1
             # named for the plan it is for, as the plans are: table.json for plan.json, table-r1.json for plan-r1.json
@@ -333,7 +335,7 @@ class Recorder:
             if name in self._table_names:  # a second table for the same plan
                 name = name.removesuffix(".json") + f"-{self._tables}.json"
             self._table_names.add(name)
-        self.attach(name, encode_json(dict(table), name), "application/json", time_s=time_s)
+        self.attach(name, encode_json(data, name), "application/json", time_s=time_s)
 
     def task(self, event: topics.TaskEvent) -> None:
         """Publish a task event on /tasks (avops.TaskEvent, its JSON form validated against the schema)."""

@@ -10,6 +10,7 @@ from typing import Any
 
 from logs import topics
 from planner.plan import FleetPlan, Plan
+from planner.problem import Problem
 from planner.vocabulary import Task
 
 _M_PER_DEG_LAT = 111_320.0
@@ -58,7 +59,7 @@ class SyntheticRun:
     start_unix_s: float
     vehicles: tuple[str, ...]
     targets: dict[str, tuple[float, float]]
-    table: dict[str, Any]
+    table: Problem
     plan: FleetPlan
     routes: dict[str, Any]
     calls: tuple[Call, ...]
@@ -165,14 +166,14 @@ def make_run(
         "solver": {"name": "cbc", "seconds": 0.05, "gap": 0.0},
     }), tuple(vehicles), tuple(targets_xy))
     n_rows = n_targets + n_vehicles
-    table = {
+    table = Problem.from_table({
         "targets": n_targets,
         "vehicles": n_vehicles,
         "separation": separation_s,
         "task_weight": 0.1,
         "flight_time": [[round(flight_s((list(targets_xy.values()) + list(bases.values()))[i], xy), 3) for xy in targets_xy.values()] for i in range(n_rows)],
         "meta": {"vehicle_names": list(vehicles), "target_names": list(targets_xy)},
-    }
+    }, "synthetic run's table")
 
     # executed: each leg takes 1 % +- 1 % longer or shorter (wind); the executive holds verifiers
     # until the attack plus the separation, so precedence holds whatever the wind did

@@ -50,7 +50,7 @@ from mission.batch_results import (DEFAULT_VARY, SUMMARY_FILES, RunRecord, RunSt
 from mission.cluster import dashboard_link, open_client
 from mission.errors import BatchInputError, RunFailedError
 from mission.scenario import load_scenario
-from planner import Problem, solve
+from planner import solve
 
 log = logging.getLogger(__name__)
 
@@ -192,8 +192,8 @@ def run_child(job_path: str | os.PathLike[str]) -> int:
         overrides = getattr(run_api, "with_overrides", None)  # newer mission.run applies the variation to the scenario
         if overrides is not None:
             sc = overrides(sc, opts)
-        table = run_api.flight_table(sc, opts, scenario_path.read_bytes())
-        plan = solve(Problem.from_table(table, source=f"{scenario_path} (flight-time table)"), run_api.planner_settings(sc, opts))
+        table = run_api.flight_table(sc, opts, scenario_path.read_bytes(), source=f"{scenario_path} (flight-time table)")
+        plan = solve(table, run_api.planner_settings(sc, opts))
         makespan_s = max([t.time for t in plan.tasks] + [1.0])
         fail_at_s = round(var.fail_fraction * makespan_s, 2)
         opts = dataclasses.replace(opts, fail_vehicle_at_s=(var.fail_vehicle, fail_at_s))

@@ -29,7 +29,6 @@ import sys
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 from dynamics.fdm import JSBSIM_VERSION
 from dynamics.flight_time import TargetSite, VehicleStart, leg_performance
@@ -57,7 +56,7 @@ from mission.run_tap import Forwarder, LinkTap
 from mission.scenario import Scenario, flight_time_table, load_scenario, target_sites, vehicle_starts
 from mission.sitl import SITL_AUTOPILOT, SITL_TURBULENCE_M_S, SitlHome, SitlProcess, SitlWind, check_sitl, start_fleet
 from planner import InfeasibleError, Problem, solve, surviving_routes
-from planner.plan import FleetPlan, PlanStatus
+from planner.plan import DoneTask, FleetPlan, PlanStatus
 
 __all__ = [
     "DEFAULT_SPEEDUP", "EPOCH_MARGIN_S", "FLEET_FDM_RATE_HZ", "MAX_STALE_REPLANS", "PACING_SHARE", "READ_LAG_WARN_S",
@@ -148,14 +147,13 @@ class Run:
         """Run the whole loop; always stops the fleet and closes the MCAP."""
         t0 = time.perf_counter()
         timed_now = not (self.opts.table_cache and table_cache_path(self.sc, self.opts, self.scenario_text).exists())
-        table = flight_table(self.sc, self.opts, self.scenario_text)
+        table = flight_table(self.sc, self.opts, self.scenario_text, source=f"{self.scenario_path} (flight-time table)")
         self.timings_s["table"] = time.perf_counter() - t0
         t1 = time.perf_counter()
-        problem = Problem.from_table(table, source=f"{self.scenario_path} (flight-time table)")
-        plan = solve(problem, self.settings)  # InfeasibleError: exit 1 with the reason
+        plan = solve(table, self.settings)  # InfeasibleError: exit 1 with the reason
         plan, table = timed_on_routes(self.sc, self.settings, plan, table, vehicle_starts(self.sc), target_sites(self.sc))
         self.timings_s["plan"] = time.perf_counter() - t1
-        if self.sc.events and timed_now and table.get("meta", {}).get("method") == "model":
+        if self.sc.events and timed_now and (table.meta or {}).get("method") == "model":
             self.timings_s["model_table_idle"] = self.timings_s["table"]
         elif self.sc.events:
             # a replan's model table costs what the whole scenario's does: timed now, while no clock runs, so
@@ -187,7 +185,7 @@ class Run:
         return RunResult(self.out_path, report, 1 if not_done else 0, self.timings_s,
                          self.executive.replans if self.executive else 0, self.plan_status, self.notes, self.mission_end_s)
 
-    def _start(self, table: dict[str, Any]) -> None:
+    def _start(self, table: Problem) -> None:
         t0 = time.perf_counter()
         sc = self.sc
         # the vehicles' clocks stand still until the epoch, sent once every mission is in and started
@@ -351,10 +349,13 @@ class Run:
         return reasons
 
     def _kill(self, name: str) -> None:
-        """Take vehicle `name` out of the run: kill its process, or send an autopilot home."""
+        """Take vehicle `name` out of the run: kill its process (an `avops vehicle` or the SITL instance avops started),
+        or send an autopilot it only connected to home."""
         if self.fleet is not None and name in self.fleet.vehicles:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(self.fleet.vehicles[name].pid, signal.SIGKILL)
+        elif name in self.sitl:
+            self.sitl[name].kill()
         elif self.dispatcher is not None:
             with contextlib.suppress(MissionError):
                 self.dispatcher.set_mode(name, "RTL")
@@ -468,10 +469,9 @@ class Replanner:
             table = self._table(starts, sites, start_s)
             table_s += time.perf_counter() - t_table
             try:
-                problem = Problem.from_table(table, source="replanning table")
                 # what survives of the plan being flown (matched by vehicle and target names) starts the search
-                start = surviving_routes(run.flying.plan, problem) if run.flying else None
-                solved, table = timed_on_routes(run.sc, settings, solve(problem, settings, start=start), table, starts, sites)
+                start = surviving_routes(run.flying.plan, table) if run.flying else None
+                solved, table = timed_on_routes(run.sc, settings, solve(table, settings, start=start), table, starts, sites)
                 plan = FleetPlan.of(solved, live, subset)
             except InfeasibleError as exc:
                 if attempt == 0:
@@ -559,7 +559,7 @@ class Replanner:
         upload_s = max(1.5 * t.get("replan_upload", 0.0), 2.0 * t.get("upload", 0.0))
         return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + table_s + upload_s + CATCH_UP_WALL_S, 1.2 * t.get("replan_max", 0.0))
 
-    def _table(self, starts: list[VehicleStart], sites: list[TargetSite], now_s: float) -> dict[str, Any]:
+    def _table(self, starts: list[VehicleStart], sites: list[TargetSite], now_s: float) -> Problem:
         run = self.run
         ex = run.executive
         assert ex is not None
@@ -573,15 +573,15 @@ class Replanner:
                 st = ex.status.get((target, task))
                 if st is None or st.done_time_s is None or not st.precedence_ok:
                     break
-                done.append({"target": targets.index(target) + 1, "task": task.label,
-                             "vehicle": names.index(st.done_vehicle) + 1 if st.done_vehicle in names else None,
-                             "time": min(0.0, st.done_time_s - now_s)})
+                done.append(DoneTask(targets.index(target), task,
+                                     names.index(st.done_vehicle) if st.done_vehicle in names else None,
+                                     min(0.0, st.done_time_s - now_s)))
         # model times take milliseconds (simulate would fork a process pool next to our threads); at each target only
         # the arrival heading from the vehicle's position: the plan is timed on its routes' own headings after
         # (timed_on_routes), and every other heading cost a leg per target, per vehicle and sample (10 vehicles x 6
         # targets took 25 s of a 29 s replan budget while the fleet flew: the new missions started 330 s late)
-        return flight_time_table(run.sc, method="model", seed=run.seed, vehicles=starts, targets=sites,
-                                 done=done or None, clock_s=now_s, every_heading=False)
+        return dataclasses.replace(flight_time_table(run.sc, method="model", seed=run.seed, vehicles=starts, targets=sites,
+                                                     done=done, clock_s=now_s, every_heading=False), source="replanning table")
 
 
 def _version() -> str:

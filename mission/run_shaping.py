@@ -54,8 +54,8 @@ def run_missions(sc: Scenario, plan: FleetPlan, positions: dict[str, tuple[float
     return {v.name: built[v.name] for v in vehicles}
 
 
-def timed_on_routes(sc: Scenario, settings: Settings, plan: Plan, table: dict[str, Any], vehicles: list[VehicleStart],
-                    sites: list[TargetSite]) -> tuple[Plan, dict[str, Any]]:
+def timed_on_routes(sc: Scenario, settings: Settings, plan: Plan, table: Problem, vehicles: list[VehicleStart],
+                    sites: list[TargetSite]) -> tuple[Plan, Problem]:
     """`plan` (solved with `settings` on `table`, of `sc`'s `vehicles` and `sites`) with each leg from a target timed
     as its route flies it (dynamics.flight_time.route_entries: from that route's own arrival heading, not the blend
     of the headings the table foresees there), and the table so timed; the missions fly the same geometry.
@@ -69,7 +69,7 @@ def timed_on_routes(sc: Scenario, settings: Settings, plan: Plan, table: dict[st
     where slowing gains 45 s; on the table's legs it came 21 s early to a verify, was held and looped). A wait changes the heading the next leg starts on, so the
     timing is repeated until the legs repeat (ROUTE_TIMINGS rounds at most). A simulated table is left as it is
     (its legs are JSBSim flights)."""
-    meta = table.get("meta", {})
+    meta = table.meta or {}
     if meta.get("method") != "model":
         return plan, table
     delay = {d.vehicle: d.delay for d in plan.departures}
@@ -88,8 +88,7 @@ def timed_on_routes(sc: Scenario, settings: Settings, plan: Plan, table: dict[st
         while True:
             mine = {k: v for k, v in entries.items() if k[0] in kept}
             candidate_table = with_route_entries(table, mine)
-            candidate = time_routes(Problem.from_table(candidate_table, source="flight-time table timed on the plan's routes"),
-                                    settings, plan, f"timed on its routes' own arrival headings ({len(mine)} legs from "
+            candidate = time_routes(candidate_table, settings, plan, f"timed on its routes' own arrival headings ({len(mine)} legs from "
                                     f"targets); status, bound and gap are of the solve on the table before, objective "
                                     f"{plan.objective:.6g} there")
             waiting = {d.vehicle for d in candidate.departures

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import hashlib
 import json
@@ -12,11 +13,13 @@ from pathlib import Path
 from typing import Any
 
 import dynamics
+from dynamics.flight_time import TABLE_SOURCE
 from logs.errors import OutputError
 from logs.files import atomic_write
 from mission.run_options import RunOptions
 from mission.scenario import Scenario, flight_time_table
-from planner import Settings
+from planner import Problem, Settings
+from planner.errors import TableError
 
 log = logging.getLogger(__name__)
 
@@ -49,8 +52,9 @@ def table_cache_path(sc: Scenario, opts: RunOptions, scenario_text: bytes) -> Pa
     return cache_dir() / (hashlib.sha256(key_src.encode()).hexdigest()[:32] + ".json")
 
 
-def flight_table(sc: Scenario, opts: RunOptions, scenario_text: bytes) -> dict[str, Any]:
-    """The scenario's flight-time table, cached on disk by scenario content and options."""
+def flight_table(sc: Scenario, opts: RunOptions, scenario_text: bytes, source: str = TABLE_SOURCE) -> Problem:
+    """The scenario's flight-time table, cached on disk by scenario content and options; `source` names it in the
+    planner's messages."""
     method = opts.method or sc.environment.method.value
     seed = sc.environment.seed if opts.seed is None else opts.seed
     path = table_cache_path(sc, opts, scenario_text)
@@ -62,15 +66,16 @@ def flight_table(sc: Scenario, opts: RunOptions, scenario_text: bytes) -> dict[s
             text = json.dumps(entry["table"])
             if hashlib.sha256(text.encode()).hexdigest() != entry["table_sha256"]:
                 raise ValueError("the table does not match its sha256")
-            return entry["table"]
-        except (OSError, ValueError, RecursionError, KeyError, TypeError) as exc:
+            return Problem.from_table(entry["table"], source)
+        except (OSError, ValueError, RecursionError, KeyError, TypeError, TableError) as exc:
             log.warning("%s: damaged table cache entry discarded (%s: %s); timing the table again", path, type(exc).__name__, exc)
-    table = flight_time_table(sc, method=method, seed=seed)
+    table = dataclasses.replace(flight_time_table(sc, method=method, seed=seed), source=source)
     if opts.table_cache:
         with contextlib.suppress(OSError, OutputError):
             path.parent.mkdir(parents=True, exist_ok=True)
-            text = json.dumps(table)  # a concurrent run never reads half a file (atomic_write)
-            atomic_write(path, json.dumps({"table_sha256": hashlib.sha256(text.encode()).hexdigest(), "table": table}))
+            data = table.to_table()
+            text = json.dumps(data)  # a concurrent run never reads half a file (atomic_write)
+            atomic_write(path, json.dumps({"table_sha256": hashlib.sha256(text.encode()).hexdigest(), "table": data}))
     return table
 
 

@@ -20,7 +20,7 @@ import json
 import math
 import tomllib
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal, Sequence, Union
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -35,6 +35,8 @@ from logs.files import require_regular
 from mission.errors import ScenarioError
 from mission.paths import NAME_EXPECTED, NAME_RE
 from mission.sitl import SITL_AUTOPILOT
+from planner.plan import DoneTask
+from planner.problem import Problem
 from planner.vocabulary import FuzzyMethod, Objective, Planner, Solver, Task
 
 
@@ -549,16 +551,16 @@ def flight_time_table(
     targets: list | None = None,
     progress=None,  # type: ignore[no-untyped-def]
     meta: dict | None = None,
-    done: list | None = None,
+    done: Sequence[DoneTask] = (),
     clock_s: float | None = None,
     workers: int = 2,
     every_heading: bool = True,
-) -> dict:
+) -> Problem:
     """The flight-time table of `scenario` (dynamics.flight_time.build_table with its settings).
 
     method / samples / seed override [environment]; `vehicles` (VehicleStart states) and
     `targets` (TargetSite) replace the scenario's for a replanning table, with `done` and
-    `clock_s` written as given. progress(done, total) is called as legs finish.
+    `clock_s` kept as given. progress(done, total) is called as legs finish.
     """
     env = scenario.environment
     n_samples = env.samples if samples is None else samples

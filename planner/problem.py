@@ -127,24 +127,18 @@ class Problem:
         return bool(np.any(t[:, 0] != t[:, 2]))
 
     def to_table(self) -> dict:
-        """The table as JSON-ready data (1-based, as files are); Problem.from_table(p.to_table()) == p."""
+        """The table's JSON form (1-based, as files are; FORMULATION.md): per-vehicle matrices (`by_vehicle`, null
+        where no route goes), the endurances as a list when any is limited. Problem.from_table(p.to_table()) == p."""
         n, w = self.n_targets, self.n_vehicles
         out: dict[str, Any] = {"targets": n, "vehicles": w, "separation": self.separation,
                                "task_weight": self.task_weight}
+        out["by_vehicle"] = [
+            {Task(k).label: [[_time_json(self.times[v, k, i, j]) for j in range(n)] for i in range(n + w)]
+             for k in range(3)}
+            for v in range(w)
+        ]
         if any(math.isfinite(e) for e in self.endurance):
-            if len(set(self.endurance)) == 1:
-                out["endurance"] = self.endurance[0]
-            else:
-                out["endurance"] = [e if math.isfinite(e) else 1e300 for e in self.endurance]
-        shared = self._shared_matrix()
-        if shared is not None:
-            out["flight_time"] = shared
-        else:
-            out["by_vehicle"] = [
-                {Task(k).label: [[_time_json(self.times[v, k, i, j]) for j in range(n)] for i in range(n + w)]
-                 for k in range(3)}
-                for v in range(w)
-            ]
+            out["endurance"] = [e if math.isfinite(e) else 1e300 for e in self.endurance]
         if self.done:
             out["done"] = [{"target": d.target + 1, "task": d.task.label,
                             "vehicle": None if d.vehicle is None else d.vehicle + 1, "time": d.time}
@@ -154,20 +148,6 @@ class Problem:
         if self.meta is not None:
             out["meta"] = self.meta
         return out
-
-    def _shared_matrix(self) -> list | None:
-        n, w = self.n_targets, self.n_vehicles
-        rows = []
-        for i in range(n + w):
-            row = []
-            for j in range(n):
-                cells = self.times[:, :, i, j, :].reshape(-1, 3)
-                cells = cells[~np.isnan(cells[:, 0])]
-                if len(cells) == 0 or np.any(cells != cells[0]):
-                    return None
-                row.append(_time_json(cells[0]))
-            rows.append(row)
-        return rows
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Problem):

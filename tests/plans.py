@@ -1,4 +1,5 @@
-"""Fleet plans for tests from the parts of a plan's JSON a test names (the rest: an empty optimal plan)."""
+"""Fleet plans for tests from the parts of a plan's JSON a test names (the rest: an empty optimal plan), and flat
+flight-time tables."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from typing import Any
 
 from mission.items import read_fleet_plan
 from planner.plan import FleetPlan, Plan, PlannedTask
+from planner.problem import Problem
 from planner.vocabulary import Task
 
 EMPTY_PLAN = {"status": "optimal", "objective": 0.0, "makespan": 0.0, "tasks": [], "departures": [], "routes": [],
@@ -35,3 +37,9 @@ def named_plan(data: dict[str, Any], vehicle_names: Sequence[str], target_names:
                clock_s: float = 0.0) -> FleetPlan:
     """`data` over EMPTY_PLAN as a fleet plan of these names, its time 0 at `clock_s`."""
     return FleetPlan.of(Plan.from_dict({**EMPTY_PLAN, **data}), vehicle_names, target_names, clock_s)
+
+
+def flat_table(targets: int, vehicles: int, separation_s: float = 0.0, time_s: float = 1.0) -> Problem:
+    """A table of `time_s` for every leg (one matrix for all vehicles and tasks) and this separation."""
+    return Problem.from_table({"targets": targets, "vehicles": vehicles, "separation": separation_s,
+                               "flight_time": [[time_s] * targets for _ in range(targets + vehicles)]})

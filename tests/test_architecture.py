@@ -28,15 +28,18 @@ FORBIDDEN = {
     "logs": {"mission", "planner", "dynamics"},
 }
 # the only crossings of FORBIDDEN (issue 15 point 2): the planner's vocabulary is every package's, logs records
-# plans and places fixes with the one geodesy
+# plans and places fixes with the one geodesy. The flight-time table is the planner's input type (`Problem`: the
+# planner reads table files into it), so dynamics, which builds it (with the tasks already done), and logs, which
+# records it, name that one type, not its module
 ALLOWED_CROSSINGS = {
-    "dynamics": {"planner.vocabulary"},
-    "logs": {"planner.vocabulary", "planner.plan", "dynamics.geodesy"},
+    "dynamics": {"planner.vocabulary", "planner.problem.Problem", "planner.plan.DoneTask"},
+    "logs": {"planner.vocabulary", "planner.plan", "planner.problem.Problem", "dynamics.geodesy"},
 }
 # the modules every package may import: what they may import of the planner themselves
 VOCABULARY_IMPORTS = {
     "planner/vocabulary.py": set(),
     "planner/plan.py": {"planner.vocabulary", "planner.errors"},
+    "planner/problem.py": {"planner.vocabulary", "planner.plan", "planner.errors"},
 }
 
 
@@ -87,15 +90,18 @@ def test_packages_import_one_way() -> None:
 
 
 def test_the_import_rules_catch_each_wrong_crossing(tmp_path: Path) -> None:
-    """The allowances are exactly the vocabulary, the plan types and the geodesy: a crossing beside them is found."""
+    """The allowances are exactly the vocabulary, the plan types, the table type and the geodesy: a crossing beside
+    them is found."""
     probe = tmp_path / "probe.py"
     probe.write_text("from planner import vocabulary\nfrom planner.vocabulary import Task\nfrom planner.plan import Plan\n"
                      "from planner import Plan\nimport planner.solve\nfrom dynamics.geodesy import GeoPoint\n"
-                     "from dynamics import fdm\nfrom mission.paths import NAME_RE\n", encoding="utf-8")
+                     "from dynamics import fdm\nfrom mission.paths import NAME_RE\n"
+                     "from planner.problem import Problem, MAX_TIME\nfrom planner.plan import DoneTask\n", encoding="utf-8")
     logs_bad = [b.split(" imports ")[1] for b in _crossings(probe, FORBIDDEN["logs"], ALLOWED_CROSSINGS["logs"])]
-    assert logs_bad == ["planner.Plan", "planner.solve", "dynamics.fdm", "mission.paths.NAME_RE"]
+    assert logs_bad == ["planner.Plan", "planner.solve", "dynamics.fdm", "mission.paths.NAME_RE", "planner.problem.MAX_TIME"]
     dynamics_bad = [b.split(" imports ")[1] for b in _crossings(probe, FORBIDDEN["dynamics"], ALLOWED_CROSSINGS["dynamics"])]
-    assert dynamics_bad == ["planner.plan.Plan", "planner.Plan", "planner.solve", "mission.paths.NAME_RE"]
+    assert dynamics_bad == ["planner.plan.Plan", "planner.Plan", "planner.solve", "mission.paths.NAME_RE",
+                            "planner.problem.MAX_TIME"]
 
 
 def test_the_vocabulary_and_plan_types_stand_alone() -> None:

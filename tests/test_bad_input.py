@@ -100,7 +100,8 @@ def _toml_value(x: Any) -> str:
     if isinstance(x, float):
         return repr(x) if math.isfinite(x) else ("nan" if math.isnan(x) else ("inf" if x > 0 else "-inf"))
     if isinstance(x, str):
-        return json.dumps(x, ensure_ascii=False)  # TOML has no surrogate-pair escapes
+        # TOML has no surrogate-pair escapes; DEL (which JSON leaves bare) must be escaped in TOML
+        return json.dumps(x, ensure_ascii=False).replace("\x7f", "\\u007f")
     if isinstance(x, list):
         return "[" + ", ".join(_toml_value(v) for v in x) + "]"
     if isinstance(x, dict):

@@ -13,7 +13,7 @@ import typer
 
 from logs.reader import open_log
 from logs.recorder import Recorder
-from tests.plans import named_plan
+from tests.plans import flat_table, named_plan
 from mission.cli import COMMAND_MODULES, main, register
 from mission.cliapp import app
 
@@ -204,7 +204,7 @@ def test_aircraft_fits_80_columns(capsys: pytest.CaptureFixture, monkeypatch: py
 def test_log_numbers_are_readable_and_tables_named_like_their_plans(tmp_path: Path) -> None:
     """The plan's log line shows makespan 214.0305 s (the attachment keeps every digit); the replan's table is table-r1.json."""
     path = tmp_path / "r.mcap"
-    table = {"targets": 1, "vehicles": 1, "separation": 0.0, "flight_time": [[1.0], [1.0]]}
+    table = flat_table(1, 1)
     plan = named_plan({"makespan": 100.0 + 114.0305 + 1e-13}, ["uav1"], [])
     with Recorder(path, 1_797_000_000.0) as rec:
         rec.table(table, 0.0)

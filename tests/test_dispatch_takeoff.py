@@ -73,11 +73,11 @@ def test_on_ground_source_row_starts_where_the_takeoff_ends() -> None:
     assert (start.position.lat_deg, start.position.lon_deg, start.position.alt_m, start.heading_deg) == (47.0, 8.0, 800.0, 30.0)
     airborne = _scenario(alt=800.0, on_ground=False, agl=300.0)
     assert vehicle_starts(airborne)[0] == start
-    table_ground = flight_time_table(ground, workers=1)
-    assert table_ground["by_vehicle"] == flight_time_table(airborne, workers=1)["by_vehicle"]
+    table_ground = flight_time_table(ground, workers=1).to_table()["by_vehicle"]
+    assert table_ground == flight_time_table(airborne, workers=1).to_table()["by_vehicle"]
     # not the table of one airborne at its home's altitude: from 800 m the first classify (600 m) is 200 m down
-    at_home = flight_time_table(_scenario(alt=500.0, on_ground=False, agl=300.0), workers=1)["by_vehicle"]
-    assert table_ground["by_vehicle"][0]["classify"][1][0][1] > at_home[0]["classify"][1][0][1] + 30.0
+    at_home = flight_time_table(_scenario(alt=500.0, on_ground=False, agl=300.0), workers=1).to_table()["by_vehicle"]
+    assert table_ground[0]["classify"][1][0][1] > at_home[0]["classify"][1][0][1] + 30.0
 
 
 def _takeoff_and_sink_z(vm):  # type: ignore[no-untyped-def]

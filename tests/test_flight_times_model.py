@@ -18,6 +18,7 @@ from dynamics import task_geometry
 from dynamics.errors import DynamicsInputError
 from dynamics.geodesy import GeoPoint, direct, inverse
 from planner import Problem
+from planner.plan import DoneTask
 
 ROOT = Path(__file__).resolve().parents[1]
 START = GeoPoint(47.0, 8.0, 600.0)
@@ -153,7 +154,8 @@ def _paper_inputs():  # type: ignore[no-untyped-def]
 def test_table_has_the_formulation_shape_and_validates() -> None:
     """The demo table: by_vehicle with n+w rows of n columns, nulls where no route goes, l <= m <= u, schema-valid, plannable."""
     vehicles, targets, env, heights = _paper_inputs()
-    table = ft.build_table(vehicles, targets, heights=heights, environment=env, samples=6, seed=3, separation_s=5.0, task_weight=0.1)
+    problem = ft.build_table(vehicles, targets, heights=heights, environment=env, samples=6, seed=3, separation_s=5.0, task_weight=0.1)
+    table = problem.to_table()
     n, w = len(targets), len(vehicles)
     assert (table["targets"], table["vehicles"], table["separation"], table["task_weight"]) == (n, w, 5.0, 0.1)
     schema = json.loads((ROOT / "planner" / "table.schema.json").read_text())
@@ -176,7 +178,7 @@ def test_table_has_the_formulation_shape_and_validates() -> None:
     fuel = [performance(v.aircraft).endurance_s for v in vehicles]
     assert table["endurance"] == [v.endurance_s if v.endurance_s is not None else (f if f > 0 else ft.UNLIMITED_ENDURANCE_S)
                                   for v, f in zip(vehicles, fuel)]
-    Problem.from_table(table)
+    assert Problem.from_table(table) == problem
 
 
 def test_table_is_deterministic_in_its_seed() -> None:
@@ -185,7 +187,7 @@ def test_table_is_deterministic_in_its_seed() -> None:
     a = ft.build_table(vehicles[:2], targets, heights=heights, environment=env, samples=4, seed=1)
     b = ft.build_table(vehicles[:2], targets, heights=heights, environment=env, samples=4, seed=1)
     c = ft.build_table(vehicles[:2], targets, heights=heights, environment=env, samples=4, seed=2)
-    assert a["by_vehicle"] == b["by_vehicle"] != c["by_vehicle"]
+    assert a.to_table()["by_vehicle"] == b.to_table()["by_vehicle"] != c.to_table()["by_vehicle"]
 
 
 def test_modal_times_follow_the_vehicles_distances() -> None:
@@ -196,7 +198,7 @@ def test_modal_times_follow_the_vehicles_distances() -> None:
     table = ft.build_table(vehicle_starts(sc), target_sites(sc), heights=task_heights(sc), environment=environment_model(sc), samples=4)
     v = ft.leg_performance("c172p").tas_m_s
     for k, d in enumerate((3700.0, 4240.0, 5380.0)):
-        l, m, u = table["by_vehicle"][k]["classify"][1 + k][0]
+        l, m, u = table.times[k, ft.Task.CLASSIFY, 1 + k, 0]
         climb = k * 30.0  # slot k+1 passes (k) * altitude_step higher: never limiting here
         assert m == pytest.approx((d - task_geometry.ACCEPTANCE_RADIUS_M) / v, abs=0.01), (k, climb)
 
@@ -208,7 +210,8 @@ def test_replanning_table_from_current_states_and_a_subset_of_targets() -> None:
         replace(vehicles[2], position=GeoPoint(47.005, 8.01, 700.0), heading_deg=200.0, endurance_s=900.0, altitude_slot=3),
         replace(vehicles[0], position=GeoPoint(46.995, 7.99, 650.0), heading_deg=45.0, endurance_s=0.0, altitude_slot=1),
     ]
-    table = ft.build_table(now, targets[1:], heights=heights, environment=env, samples=4, seed=5, meta={"clock_s": 812.5})
+    problem = ft.build_table(now, targets[1:], heights=heights, environment=env, samples=4, seed=5, meta={"clock_s": 812.5})
+    table = problem.to_table()
     assert (table["targets"], table["vehicles"]) == (1, 2)
     assert table["endurance"] == [900.0, 0.0]
     assert [x["name"] for x in table["meta"]["vehicles"]] == [vehicles[2].name, vehicles[0].name]
@@ -222,7 +225,7 @@ def test_replanning_table_from_current_states_and_a_subset_of_targets() -> None:
                ft.Task.CLASSIFY, False, env.wind_speed_m_s, env.wind_from_deg, env.turbulence)
     ).time_s
     assert m == pytest.approx(nominal, abs=1e-3)  # it leaves on its heading: one heading, the nominal leg (in the turbulence)
-    Problem.from_table(table)
+    assert Problem.from_table(table) == problem
 
 
 def test_bad_table_inputs_are_input_errors() -> None:
@@ -269,9 +272,10 @@ def test_scenario_replanning_table_carries_done_and_clock() -> None:
     sc = load_scenario(ROOT / "examples" / "demo.toml")
     now = [replace(v, position=GeoPoint(v.position.lat_deg + 0.01, v.position.lon_deg, v.position.alt_m), endurance_s=1200.0)
            for v in vehicle_starts(sc)[1:]]
-    done = [{"target": 1, "task": "classify", "vehicle": 1, "time": -40.0}]
-    table = flight_time_table(sc, vehicles=now, targets=target_sites(sc), done=done, clock_s=812.5, samples=3)
-    assert table["done"] == done and table["clock_s"] == 812.5 and table["vehicles"] == 3
+    done = [DoneTask(0, ft.Task.CLASSIFY, 0, -40.0)]
+    problem = flight_time_table(sc, vehicles=now, targets=target_sites(sc), done=done, clock_s=812.5, samples=3)
+    table = problem.to_table()  # FORMULATION.md's form: 1-based
+    assert table["done"] == [{"target": 1, "task": "classify", "vehicle": 1, "time": -40.0}]
+    assert table["clock_s"] == 812.5 and table["vehicles"] == 3
     assert table["endurance"] == [1200.0] * 3 and table["meta"]["scenario"] == "demo"
-    problem = Problem.from_table(table)
-    assert problem.n_vehicles == 3
+    assert Problem.from_table(table) == problem and problem.done == tuple(done)

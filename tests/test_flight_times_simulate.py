@@ -97,10 +97,10 @@ def test_simulate_table_through_the_cli(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr
     table = json.loads(out.read_text())
     assert table["meta"]["method"] == "simulate" and table["meta"]["margin"] == ft.SIMULATE_MARGIN
-    model = json.loads(json.dumps(ft.build_table(
+    model = ft.build_table(
         [ft.VehicleStart(v["name"], v["aircraft"], GeoPoint(**v["position"]), v["heading_deg"], v["endurance_s"]) for v in table["meta"]["vehicles"]],
         [ft.TargetSite(t["name"], GeoPoint(**t["position"])) for t in table["meta"]["targets"]],
-        samples=4, seed=1)))
+        samples=4, seed=1).to_table()
     for v, mats in enumerate(table["by_vehicle"]):
         for task, rows in mats.items():
             for i, row in enumerate(rows):

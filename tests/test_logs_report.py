@@ -14,7 +14,7 @@ import matplotlib.image
 import numpy as np
 import pytest
 
-from tests.plans import named_plan
+from tests.plans import flat_table, named_plan
 from dynamics.geodesy import great_circle_m
 from logs import topics
 from logs.topics import TaskEvent
@@ -115,7 +115,7 @@ def test_replan_precedence_and_separation_are_checked_from_the_events(tmp_path: 
     """A replan's schedule (shifted by its clock, renumbered) replaces the old one; a verify started within the separation breaks precedence."""
     path = tmp_path / "replan.mcap"
     with Recorder(path, 1_797_000_000.0) as rec:
-        rec.table({"targets": 1, "vehicles": 3, "separation": 10.0, "flight_time": [[1.0]] * 4})
+        rec.table(flat_table(1, 3, 10.0))
         rec.plan(named_plan(_plan([(1, "classify", 1, 100.0), (1, "attack", 1, 150.0), (1, "verify", 2, 200.0)]), ["a", "b", "c"], ["x"]), 0.0, "initial")
         done = {"event": "done", "target": "x", "precedence_ok": True, "separation_ok": True}
         rec.task(TaskEvent.from_json({**done, "time_s": 101.0, "task": "classify", "vehicle": "a", "executed_s": 101.0}))
@@ -144,7 +144,7 @@ def test_precedence_is_judged_by_the_executed_times_not_by_the_order_events_were
     for verify_s, held in ((237.7, True), (225.0, False)):
         path = tmp_path / f"order-{verify_s}.mcap"
         with Recorder(path, 1_797_000_000.0) as rec:
-            rec.table({"targets": 1, "vehicles": 2, "separation": 14.6, "flight_time": [[1.0]] * 3})
+            rec.table(flat_table(1, 2, 14.6))
             rec.plan(named_plan(_plan([(1, "classify", 1, 140.0), (1, "attack", 1, 210.0), (1, "verify", 2, 230.0)]), ["a", "b"], ["x"]), 0.0, "initial")
             base = {"event": "done", "target": "x", "separation_ok": True}
             rec.task(TaskEvent.from_json({**base, "time_s": 139.5, "task": "classify", "vehicle": "a", "executed_s": 139.5, "precedence_ok": True}))

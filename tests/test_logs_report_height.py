@@ -17,7 +17,7 @@ from logs.reader import load_run
 from logs.recorder import Recorder
 from logs.report import build_report, format_report
 from logs.synthetic import make_run
-from tests.plans import fleet_plan, named_plan
+from tests.plans import fleet_plan, flat_table, named_plan
 from mission.executive import task_record
 from mission.items import AltFrame, MavCmd, MissionOptions, build_missions
 
@@ -44,7 +44,7 @@ def _height_run(path: Path) -> Path:
     """Vehicle a classifies x 125 m above its classify height (tolerance 15 m, calm) and attacks it 3 m low;
     c verifies it from a log that records no task altitude (as logs before it did)."""
     with Recorder(path, 1_797_000_000.0) as rec:
-        rec.table({"targets": 1, "vehicles": 2, "separation": 5.0, "flight_time": [[1.0]] * 3})
+        rec.table(flat_table(1, 2, 5.0))
         rec.plan(named_plan(_plan([(1, "classify", 1, 100.0), (1, "attack", 1, 150.0), (1, "verify", 2, 200.0)],
                                   {1: [(1, "classify"), (1, "attack")], 2: [(1, "verify")]}), ["a", "c"], ["x"]),
                  0.0, "initial")
@@ -114,7 +114,7 @@ def test_a_task_flown_under_a_plan_a_loss_overtook_is_excused_and_others_are_not
     after 60 s is excused, one done late before it is not, and the replanned task is judged by its new plan."""
     path = tmp_path / "loss.mcap"
     with Recorder(path, 1_797_000_000.0) as rec:
-        rec.table({"targets": 2, "vehicles": 3, "separation": 5.0, "flight_time": [[1.0, 1.0]] * 5})
+        rec.table(flat_table(2, 3, 5.0))
         rec.plan(named_plan(_plan([(1, "classify", 1, 40.0), (2, "classify", 3, 62.0), (1, "attack", 2, 100.0)],
                                   {1: [(1, "classify")], 2: [(1, "attack")], 3: [(2, "classify")]}), ["a", "b", "c"], ["x", "y"]),
                  0.0, "initial")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 from enum import Enum
 from json import loads as json_loads
+import dataclasses
 import math
 import threading
 import time
@@ -19,8 +20,9 @@ from logs.errors import RecordError, RecorderClosedError
 from logs.reader import load_run, open_log
 from logs.recorder import NS_PER_S, Recorder
 from planner.plan import FleetPlan, Plan, PlanFormatError
+from planner.problem import Problem
 from planner.vocabulary import Task
-from tests.plans import named_plan
+from tests.plans import flat_table, named_plan
 
 START_S = 1_797_000_000.25
 NAMES = st.text(alphabet="abcdefghijklmnopqrstuvwxyz0123456789_-", min_size=1, max_size=8)
@@ -208,8 +210,7 @@ JSON_VALUES = st.recursive(PRIMITIVE, lambda inner: st.lists(inner, max_size=4) 
 def test_tables_routes_attachments_and_metadata_read_back_exactly(tmp_path: Path, n_targets, n_vehicles, separation, meta, tracks, attachment, metadata) -> None:
     """Tables (with any meta), GeoJSON routes, attachment bytes and metadata records come back unchanged."""
     path = tmp_path / f"rt2-{time.perf_counter_ns()}.mcap"
-    table = {"targets": n_targets, "vehicles": n_vehicles, "separation": separation,
-             "flight_time": [[1.0] * n_targets for _ in range(n_targets + n_vehicles)], "meta": meta}
+    table = dataclasses.replace(flat_table(n_targets, n_vehicles, separation), meta=meta)
     geo = topics.routes_geojson(tracks, {"t1": (1.0, 2.0)})
     with Recorder(path, START_S) as rec:
         rec.table(table, time_s=3.0)
@@ -218,12 +219,13 @@ def test_tables_routes_attachments_and_metadata_read_back_exactly(tmp_path: Path
         rec.add_metadata("extra", metadata)
     log = open_log(path)
     messages = {m.topic: m for m in log.messages()}
-    assert messages[topics.TABLE].data == {"time_s": 3.0, "table": table}
+    assert messages[topics.TABLE].data == {"time_s": 3.0, "table": table.to_table()}
+    assert Problem.from_table(messages[topics.TABLE].data["table"]) == table
     assert json_loads(messages[topics.ROUTES].data["geojson"]) == geo
     assert messages[topics.ROUTES].log_time_ns == int(round(START_S * NS_PER_S)) + 4 * NS_PER_S
     stored = {a.name: a for a in log.attachments()}
     assert stored["scenario.toml"].data == attachment and stored["scenario.toml"].media_type == "application/toml"
-    assert json_loads(stored["table.json"].data) == table
+    assert json_loads(stored["table.json"].data) == table.to_table()
     assert log.info().metadata["extra"] == metadata
 
 

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import copy
 import dataclasses
 
 import pytest
@@ -37,23 +36,24 @@ def test_a_leg_from_a_target_is_timed_from_the_heading_its_route_arrives_with() 
     assert mode == pytest.approx(6000.0 / leg_performance("c172p").tas_m_s, abs=0.01)
     assert low < mode < high
     table = build_table(vehicles, targets, samples=4, seed=1)
-    assert table["by_vehicle"][0]["classify"][0][1][1] > mode + 10.0
+    assert table.times[0, Task.CLASSIFY, 0, 1, 1] > mode + 10.0
 
 
 def test_a_route_entry_replaces_that_entry_of_a_copy_only() -> None:
     vehicles, targets = _in_line()
     table = build_table(vehicles, targets, samples=4, seed=1)
-    before = copy.deepcopy(table)
+    before = table.to_table()
     timed = with_route_entries(table, {(0, Task.CLASSIFY, 0, 1): (1.0, 2.0, 3.0)})
-    assert table == before
-    assert timed["by_vehicle"][0]["classify"][0][1] == [1.0, 2.0, 3.0]
-    assert timed["meta"]["route_entries"] == 1
-    timed["by_vehicle"][0]["classify"][0][1] = before["by_vehicle"][0]["classify"][0][1]
-    del timed["meta"]["route_entries"]
-    assert timed == before
+    assert table.to_table() == before
+    after = timed.to_table()
+    assert after["by_vehicle"][0]["classify"][0][1] == [1.0, 2.0, 3.0]
+    assert after["meta"]["route_entries"] == 1
+    after["by_vehicle"][0]["classify"][0][1] = before["by_vehicle"][0]["classify"][0][1]
+    del after["meta"]["route_entries"]
+    assert after == before
 
 
-def _three_vehicle_table() -> dict:
+def _three_vehicle_table() -> Problem:
     vehicles, targets = _in_line(4.0)
     vehicles = [dataclasses.replace(vehicles[0], name=f"v{k}", altitude_slot=k + 1,
                                     position=direct(SRC, 180.0, 1500.0 * k).with_alt(700.0)) for k in range(3)]
@@ -63,13 +63,12 @@ def _three_vehicle_table() -> dict:
 def test_time_routes_keeps_the_assignment_and_times_it_on_the_other_table() -> None:
     """The plan's routes on a table whose entry for one of its legs from a target is 10 s longer: that visit comes
     exactly 10 s later, the routes and the solver's report stay, the plan is valid on the new table and says why."""
-    table = _three_vehicle_table()
-    problem = Problem.from_table(table)
+    problem = _three_vehicle_table()
     settings = Settings(time_limit_s=30.0)
     plan = solve(problem, settings)
     route, q = next((r, q) for r in plan.routes for q in range(1, len(r.visits)))
     visit, prev = route.visits[q], route.visits[q - 1]
-    longer = copy.deepcopy(table)
+    longer = problem.to_table()
     entry = longer["by_vehicle"][route.vehicle][visit.task.label][prev.target][visit.target]
     longer["by_vehicle"][route.vehicle][visit.task.label][prev.target][visit.target] = [x + 10.0 for x in entry]
     other = Problem.from_table(longer)
@@ -90,10 +89,10 @@ def test_time_routes_gives_nothing_for_routes_the_other_table_cannot_fly() -> No
     schedule keeps their endurance, so no plan (the caller flies the one it solved)."""
     table = _three_vehicle_table()
     settings = Settings(time_limit_s=30.0)
-    plan = solve(Problem.from_table(table), settings)
+    plan = solve(table, settings)
     route, q = next((r, q) for r in plan.routes for q in range(1, len(r.visits)))
     visit, prev = route.visits[q], route.visits[q - 1]
-    longer = copy.deepcopy(table)
+    longer = table.to_table()
     entry = longer["by_vehicle"][route.vehicle][visit.task.label][prev.target][visit.target]
     longer["by_vehicle"][route.vehicle][visit.task.label][prev.target][visit.target] = [x + 1000.0 for x in entry]
     longer["endurance"] = [plan.makespan + 100.0] * 3
@@ -119,9 +118,9 @@ def test_a_generated_plan_is_timed_as_its_routes_fly(seed: int) -> None:
     assert sc.environment.wind_speed_m_s == 0.0
     table = flight_time_table(sc, method="model")
     settings = dataclasses.replace(planner_settings(sc, RunOptions()), time_limit_s=60.0)
-    solved = solve(Problem.from_table(table), settings)
+    solved = solve(table, settings)
     timed, timed_table = timed_on_routes(sc, settings, solved, table, vehicle_starts(sc), target_sites(sc))
-    assert timed_table["meta"]["route_entries"] > 0 and validate_plan(Problem.from_table(timed_table), timed) == []
+    assert timed_table.meta["route_entries"] > 0 and validate_plan(timed_table, timed) == []
     waits = {d.vehicle: d.delay for d in solved.departures}
     assert all(d.delay <= waits[d.vehicle] + 1.0 for d in timed.departures)
     missions = build_missions(fleet_plan(timed.to_dict(), sc), sc, MissionOptions())

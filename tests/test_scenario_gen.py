@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import random
@@ -194,12 +195,12 @@ def test_endurance_binds_in_at_least_10_percent_of_seeds() -> None:
         if not (sc.events or any(v.endurance_s is not None for v in sc.vehicles)):
             continue
         table = flight_time_table(sc, samples=2, workers=1)
-        limited = solve(Problem.from_table(table), Settings())
+        limited = solve(table, Settings())
         for e in sc.events:
             assert e.time_s < limited.makespan, (seed, e.time_s, limited.makespan)
-        if "endurance" not in table or all(v.endurance_s is None for v in sc.vehicles):
+        if all(math.isinf(e) for e in table.endurance) or all(v.endurance_s is None for v in sc.vehicles):
             continue
-        free = solve(Problem.from_table({k: v for k, v in table.items() if k != "endurance"}), Settings())
+        free = solve(dataclasses.replace(table, endurance=(math.inf,) * table.n_vehicles), Settings())
         if abs(limited.objective - free.objective) > 1e-6 * abs(free.objective) or _assignment(limited) != _assignment(free):
             binds.append(seed)
     assert len(binds) >= 2, binds

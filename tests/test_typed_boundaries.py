@@ -16,15 +16,7 @@ UNTYPED = re.compile(r"\b(dict|Dict|Mapping|MutableMapping|Any|object)\b")
 # why. "module:function" -> reason.
 FILE_EDGES = {
     "mission/qgc.py:write_plan": "a QGroundControl .plan file's JSON (QGC's plan, not avops's)",
-    "planner/problem.py:to_table": "the table's JSON form, as `avops times` writes it (FORMULATION.md)",
-    "mission/commands/times.py:table_json": "writes the table file",
-}
-# The flight-time table still passes as its JSON form between dynamics, mission and the recorder: its type is the
-# part of issue 15 point 1 not built yet. This list may only shrink.
-TABLE_NOT_TYPED_YET = {
-    "mission/run_tables.py:flight_table", "mission/run_shaping.py:timed_on_routes", "mission/scenario.py:flight_time_table",
-    "dynamics/table.py:build_table",
-    "dynamics/table.py:with_route_entries", "logs/recorder.py:table",
+    "planner/problem.py:to_table": "the table's JSON form, as table files, the MCAP and the run's cache hold it (FORMULATION.md)",
 }
 
 
@@ -57,11 +49,11 @@ def _untyped_signatures(root: Path) -> dict[str, list[str]]:
 
 def test_plans_tables_and_events_pass_typed() -> None:
     """Every signature that takes or returns a plan, table or event types it (FleetPlan, Plan, TaskEvent, ...),
-    except the file edges FILE_EDGES names with the reason and the table's, still to be typed."""
+    except the file edges FILE_EDGES names with the reason."""
     found = _untyped_signatures(ROOT)
-    bad = {k: v for k, v in found.items() if k not in FILE_EDGES and k not in TABLE_NOT_TYPED_YET}
+    bad = {k: v for k, v in found.items() if k not in FILE_EDGES}
     assert bad == {}, "type these (or name a file edge with its reason)"
-    assert sorted((set(FILE_EDGES) | TABLE_NOT_TYPED_YET) - set(found)) == [], "typed now: remove from the lists"
+    assert sorted(set(FILE_EDGES) - set(found)) == [], "typed now: remove from the list"
 
 
 def test_the_signature_check_finds_an_untyped_plan(tmp_path: Path) -> None:

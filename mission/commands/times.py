@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -17,12 +18,13 @@ from logs.files import atomic_write, check_output
 from mission.cliapp import app
 from mission.errors import ScenarioError
 from mission.scenario import Method, flight_time_table, load_scenario
+from planner import Problem
 
 
-def table_json(table: dict) -> str:
-    """The table as JSON text with one matrix row per line (triangles stay on their row)."""
+def table_json(table: Problem) -> str:
+    """The table's JSON form as text with one matrix row per line (triangles stay on their row)."""
     lines = ["{"]
-    items = list(table.items())
+    items = list(table.to_table().items())
     for k, (key, value) in enumerate(items):
         comma = "," if k < len(items) - 1 else ""
         if key == "by_vehicle":
@@ -111,13 +113,13 @@ def times_command(
             meta={"scenario_file": str(scenario)},
         )
     wall = time.perf_counter() - t0
-    table["meta"]["wall_s"] = round(wall, 3)
+    table = dataclasses.replace(table, meta={**(table.meta or {}), "wall_s": round(wall, 3)})
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ScenarioError(f"{out}: cannot write the table: {exc.strerror or exc}") from None
     atomic_write(out, table_json(table) + "\n")  # OutputError (exit 2) when it cannot; an old table stays whole
     typer.echo(
-        f"wrote {out}: {table['targets']} targets, {table['vehicles']} vehicles, {table['meta']['legs']} legs "
+        f"wrote {out}: {table.n_targets} targets, {table.n_vehicles} vehicles, {table.meta['legs']} legs "
         f"timed by {chosen.value} in {wall:.1f} s"
     )
