@@ -10,7 +10,7 @@ from mission.ground.commands import Commands, command_result_name
 from mission.ground.connections import DRAIN_BUDGET_S, MAX_DRAIN_READS, Connections, VehicleTap, item_to_message
 from mission.ground.errors import CommandError, DispatchError, StartError, UploadError, VerifyError
 from mission.ground.events import EventKind, EventStream, Progress, VehicleEvent
-from mission.ground.mission_client import MissionClient, check_start, item_from_message, mission_result_name
+from mission.ground.mission_client import MissionClient, check_start, item_from_view, mission_result_name
 from mission.ground.state import DEFAULT_LOITER_RADIUS_M, DispatchTimeouts, VehicleState
 from mission.ground.telemetry import SLOW_TELEMETRY_FACTOR, Telemetry, TelemetryDecoder
 from mission.items import Flavor, MissionItem, VehicleMission
@@ -18,7 +18,7 @@ from mission.items import Flavor, MissionItem, VehicleMission
 __all__ = [
     "CommandError", "DEFAULT_LOITER_RADIUS_M", "DRAIN_BUDGET_S", "DispatchError", "DispatchTimeouts", "Dispatcher",
     "EventKind", "MAX_DRAIN_READS", "SLOW_TELEMETRY_FACTOR", "StartError", "VehicleEvent", "UploadError", "VehicleState",
-    "VerifyError", "check_start", "command_result_name", "item_from_message", "item_to_message", "mission_result_name",
+    "VerifyError", "check_start", "command_result_name", "item_from_view", "item_to_message", "mission_result_name",
 ]
 
 

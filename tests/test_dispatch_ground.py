@@ -11,6 +11,7 @@ from typing import Any
 
 import pytest
 
+from mission import link as mavlink
 from mission.ground.errors import DispatchError
 from mission.ground.events import EventKind, EventStream, Progress, VehicleEvent
 from mission.ground.mission_client import bare_mission
@@ -107,9 +108,9 @@ def test_position_and_protocol_messages_are_read_into_the_vehicle() -> None:
     decode(veh, _Msg("GLOBAL_POSITION_INT", **position))
     assert (veh.lat_deg, veh.lon_deg, veh.alt_m, veh.relative_alt_m, veh.heading_deg) == (47.0, 8.0, 612.3, 112.3, 90.0)
     assert (veh.ground_velocity_m_s, veh.groundspeed_m_s, veh.vehicle_time_s()) == ((-4.0, 3.0), 5.0, 12.5)
-    for target in (GCS, 0, 200):
-        decode(veh, _Msg("COMMAND_ACK", command=176, result=0, target_system=target))
-    assert [m.target_system for m in veh.proto] == [GCS, 0]
+    for k, target in enumerate((GCS, 0, 200)):
+        decode(veh, _Msg("COMMAND_ACK", command=176, result=k, target_system=target))
+    assert list(veh.proto) == [mavlink.CommandAckView(176, 0), mavlink.CommandAckView(176, 1)]  # typed, as waits read them
 
 
 def _item(seq: int, command: int, lat_deg: float = 47.0, lon_deg: float = 8.0, z: float = 600.0) -> MissionItem:

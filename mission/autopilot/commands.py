@@ -43,14 +43,15 @@ class Commands:
         if mtype in ("COMMAND_LONG", "COMMAND_INT"):
             self._on_command(msg, peer)
         elif mtype == "SET_MODE":
-            result = self._set_mode(int(msg.custom_mode), int(msg.base_mode))
+            mode = link.SetModeView.of(msg)
+            result = self._set_mode(mode.custom_mode, mode.base_mode)
             self._ack_command((msg.get_srcSystem(), msg.get_srcComponent()), peer, link.MAVLINK_MSG_ID_SET_MODE, result)
         elif mtype == "PARAM_REQUEST_LIST":
             self._on_param_request_list(peer)
         elif mtype == "PARAM_REQUEST_READ":
-            self._on_param_request_read(msg, peer)
+            self._on_param_request_read(link.ParamReadView.of(msg), peer)
         elif mtype == "PARAM_SET":
-            self._on_param_set(msg, peer)
+            self._on_param_set(link.ParamSetView.of(msg), peer)
         elif mtype == "REQUEST_DATA_STREAM":
             return  # ArduPilot's legacy stream rates: our streams are set by SET_MESSAGE_INTERVAL
 

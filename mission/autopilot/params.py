@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from mission import link
 
@@ -59,12 +59,6 @@ def finite_int(value: float, default: int = 0) -> int:
     return round(value)
 
 
-def _param_id(raw: Any) -> str:
-    if isinstance(raw, (bytes, bytearray)):
-        raw = bytes(raw).split(b"\0", 1)[0].decode("ascii", errors="replace")
-    return str(raw).strip()
-
-
 def _index(name: str) -> int:
     return next((i for i, p in enumerate(PARAM_SPECS) if p.name == name), -1)
 
@@ -76,10 +70,10 @@ class Parameters:
         for i in range(len(PARAM_SPECS)):
             self._send_param(i, peer)
 
-    def _on_param_request_read(self: SimVehicle, msg: Any, peer: int) -> None:
-        idx = int(msg.param_index)
+    def _on_param_request_read(self: SimVehicle, read: link.ParamReadView, peer: int) -> None:
+        idx = read.index
         if idx < 0:
-            idx = _index(_param_id(msg.param_id))
+            idx = _index(read.name)
         if 0 <= idx < len(PARAM_SPECS):
             self._send_param(idx, peer)
 
@@ -89,14 +83,14 @@ class Parameters:
                                 param_type=link.MAV_PARAM_TYPE_REAL32, param_count=len(PARAM_SPECS),
                                 param_index=index), peer)
 
-    def _on_param_set(self: SimVehicle, msg: Any, peer: int) -> None:
-        name = _param_id(msg.param_id)
+    def _on_param_set(self: SimVehicle, param: link.ParamSetView, peer: int) -> None:
+        name = param.name
         idx = _index(name)
         if idx < 0:
             self._statustext(link.MAV_SEVERITY_WARNING, f"Unknown parameter {name[:16]}")
             return
         spec = PARAM_SPECS[idx]
-        value = float(msg.param_value)
+        value = param.value
         if not spec.read_only and math.isfinite(value) and spec.low <= value <= spec.high:
             self.params[name] = value
             if name == "AIRSPEED_CRUISE":

@@ -117,7 +117,7 @@ class MissionProtocol:
         handler = self._HANDLERS.get(mtype)
         if handler is None:
             return False
-        handler(self, msg, peer, (msg.get_srcSystem(), msg.get_srcComponent()), now_wall_s)
+        handler(self, link.VIEWS[mtype](msg), peer, (msg.get_srcSystem(), msg.get_srcComponent()), now_wall_s)
         return True
 
     def tick(self, now_wall_s: float) -> None:
@@ -137,9 +137,8 @@ class MissionProtocol:
 
     # -- handlers --------------------------------------------------------------------------------
 
-    def _on_count(self, msg: Any, peer: int, src: tuple[int, int], now: float) -> None:
-        count = int(msg.count)
-        mtype = int(getattr(msg, "mission_type", 0))
+    def _on_count(self, msg: link.MissionCountView, peer: int, src: tuple[int, int], now: float) -> None:
+        count, mtype = msg.count, msg.mission_type
         if self.denied:
             self._ack(peer, src, link.MAV_MISSION_DENIED, mtype)
             return
@@ -170,10 +169,10 @@ class MissionProtocol:
                               last_request_wall_s=now, last_progress_wall_s=now)
         self._request(self.upload)
 
-    def _on_item(self, msg: Any, peer: int, src: tuple[int, int], now: float) -> None:
-        mtype = int(getattr(msg, "mission_type", 0))
+    def _on_item(self, msg: link.MissionItemView, peer: int, src: tuple[int, int], now: float) -> None:
+        mtype = msg.mission_type
         up = self.upload
-        seq = int(msg.seq)
+        seq = msg.seq
         if up is None or (up.peer, up.src) != (peer, src) or mtype != up.mission_type:
             done = self._last_done
             if (done is not None and done[0] == peer and done[1] == src and seq == done[2] - 1
@@ -210,15 +209,11 @@ class MissionProtocol:
         self.uploads_accepted += 1
         self._ack(peer, src, link.MAV_MISSION_ACCEPTED, mtype)
 
-    def _convert(self, msg: Any) -> tuple[int, MissionItem | None]:
+    def _convert(self, msg: link.MissionItemView) -> tuple[int, MissionItem | None]:
         """Validate a MISSION_ITEM(_INT) and convert it to the stored (int) form."""
-        is_int = msg.get_type() == "MISSION_ITEM_INT"
-        frame = int(msg.frame)
-        command = int(msg.command)
-        params = [float(msg.param1), float(msg.param2), float(msg.param3), float(msg.param4)]
+        frame, command, params, seq = msg.frame, msg.command, msg.params, msg.seq
         codes = (link.MAV_MISSION_INVALID_PARAM1, link.MAV_MISSION_INVALID_PARAM2,
                  link.MAV_MISSION_INVALID_PARAM3, link.MAV_MISSION_INVALID_PARAM4)
-        seq = int(msg.seq)
         if seq != 0 and command not in SUPPORTED_COMMANDS:
             return link.MAV_MISSION_UNSUPPORTED, None
         if frame not in MISSION_FRAMES:
@@ -226,15 +221,12 @@ class MissionProtocol:
         for i, p in enumerate(params):
             if math.isinf(p):
                 return codes[i], None
-        if is_int:
-            x, y = int(msg.x), int(msg.y)
-        else:
-            if not (math.isfinite(msg.x) and math.isfinite(msg.y)):
-                return (link.MAV_MISSION_INVALID_PARAM5_X if not math.isfinite(msg.x)
-                        else link.MAV_MISSION_INVALID_PARAM6_Y), None
-            # MISSION_ITEM carries degrees as float; ArduPilot stores 1e-7 degree integers
-            x, y = round(float(msg.x) * 1e7), round(float(msg.y) * 1e7)
-        z = float(msg.z)
+        # MISSION_ITEM carries degrees as float (infinite or NaN, maybe); ArduPilot stores 1e-7 degree integers
+        if not (math.isfinite(msg.x_e7) and math.isfinite(msg.y_e7)):
+            return (link.MAV_MISSION_INVALID_PARAM5_X if not math.isfinite(msg.x_e7)
+                    else link.MAV_MISSION_INVALID_PARAM6_Y), None
+        x, y = round(msg.x_e7), round(msg.y_e7)
+        z = msg.z
         if command in NAV_COMMANDS and command != link.MavCmd.NAV_RETURN_TO_LAUNCH or seq == 0:
             if not -900_000_000 <= x <= 900_000_000:
                 return link.MAV_MISSION_INVALID_PARAM5_X, None
@@ -251,10 +243,9 @@ class MissionProtocol:
         if command == link.MavCmd.NAV_LOITER_TURNS and not (math.isfinite(params[0]) and params[0] >= 0):
             return link.MAV_MISSION_INVALID_PARAM1, None
         try:
-            item = MissionItem(seq=seq, frame=frame, command=command, current=int(msg.current),
-                               autocontinue=int(msg.autocontinue), param1=params[0], param2=params[1],
-                               param3=params[2], param4=params[3], x=x, y=y, z=z,
-                               mission_type=int(getattr(msg, "mission_type", 0)))
+            item = MissionItem(seq=seq, frame=frame, command=command, current=msg.current,
+                               autocontinue=msg.autocontinue, param1=params[0], param2=params[1],
+                               param3=params[2], param4=params[3], x=x, y=y, z=z, mission_type=msg.mission_type)
         except MissionError as exc:
             log.info("mission item %d rejected: %s", seq, exc)
             return link.MAV_MISSION_INVALID, None
@@ -266,15 +257,14 @@ class MissionProtocol:
             self.current_seq = 0
         self._on_changed()
 
-    def _on_request_list(self, msg: Any, peer: int, src: tuple[int, int], now: float) -> None:
-        mtype = int(getattr(msg, "mission_type", 0))
+    def _on_request_list(self, msg: link.MissionListView, peer: int, src: tuple[int, int], now: float) -> None:
+        mtype = msg.mission_type
         count = self.count if mtype == link.MAV_MISSION_TYPE_MISSION else 0
         self._send(link.message("MISSION_COUNT", target_system=src[0], target_component=src[1], count=count,
                                 mission_type=mtype), peer)
 
-    def _on_request(self, msg: Any, peer: int, src: tuple[int, int], now: float) -> None:
-        mtype = int(getattr(msg, "mission_type", 0))
-        seq = int(msg.seq)
+    def _on_request(self, msg: link.MissionRequestView, peer: int, src: tuple[int, int], now: float) -> None:
+        mtype, seq = msg.mission_type, msg.seq
         if mtype != link.MAV_MISSION_TYPE_MISSION or not 0 <= seq < self.count:
             self._ack(peer, src, link.MAV_MISSION_INVALID_SEQUENCE, mtype)
             return
@@ -283,13 +273,13 @@ class MissionProtocol:
                       command=item.command, current=item.current, autocontinue=item.autocontinue,
                       param1=item.param1, param2=item.param2, param3=item.param3, param4=item.param4, z=item.z,
                       mission_type=mtype)
-        if msg.get_type() == "MISSION_REQUEST_INT":
+        if msg.int_items:
             self._send(link.message("MISSION_ITEM_INT", x=item.x, y=item.y, **fields), peer)
         else:
             self._send(link.message("MISSION_ITEM", x=item.x / 1e7, y=item.y / 1e7, **fields), peer)
 
-    def _on_clear_all(self, msg: Any, peer: int, src: tuple[int, int], now: float) -> None:
-        mtype = int(getattr(msg, "mission_type", 0))
+    def _on_clear_all(self, msg: link.MissionListView, peer: int, src: tuple[int, int], now: float) -> None:
+        mtype = msg.mission_type
         if self.denied:
             self._ack(peer, src, link.MAV_MISSION_DENIED, mtype)
             return
@@ -298,8 +288,8 @@ class MissionProtocol:
             self._replace([self._home_item()])
         self._ack(peer, src, link.MAV_MISSION_ACCEPTED, mtype)
 
-    def _on_set_current(self, msg: Any, peer: int, src: tuple[int, int], now: float) -> None:
-        self.set_current(int(msg.seq))
+    def _on_set_current(self, msg: link.MissionSeqView, peer: int, src: tuple[int, int], now: float) -> None:
+        self.set_current(msg.seq)
 
     def set_current(self, seq: int) -> bool:
         """Make `seq` the current item (False when out of range; the caller reports it)."""
@@ -309,7 +299,7 @@ class MissionProtocol:
         self._on_changed()
         return True
 
-    def _on_ack(self, msg: Any, peer: int, src: tuple[int, int], now: float) -> None:
+    def _on_ack(self, msg: link.MissionAckView, peer: int, src: tuple[int, int], now: float) -> None:
         # the end of a download; nothing to do
         return
 

@@ -11,7 +11,6 @@ from mission.ground.connections import Connections
 from mission.ground.errors import CommandError, DispatchError
 from mission.ground.events import EventKind, EventStream, Progress
 from mission.ground.modes import auto_mode_params, mode_name, mode_request
-from mission.ground.telemetry import text_field
 
 log = logging.getLogger(__name__)
 
@@ -36,10 +35,10 @@ class Commands:
         while time.monotonic() < deadline:
             self._conn.send(veh, "PARAM_REQUEST_READ", target_system=veh.system_id, target_component=veh.component_id,
                             param_id=param_id.encode(), param_index=-1)
-            msg = self._conn.wait(veh, ("PARAM_VALUE",), min(1.0, max(0.0, deadline - time.monotonic())),
-                                  lambda m: text_field(m.param_id) == param_id)
-            if msg is not None:
-                return float(msg.param_value)
+            param = self._conn.wait(veh, (mavlink.ParamView,), min(1.0, max(0.0, deadline - time.monotonic())),
+                                    lambda p: p.name == param_id)
+            if param is not None:
+                return param.value
         log.info("%s: no PARAM_VALUE for %s", name, param_id)
         return None
 
@@ -54,14 +53,14 @@ class Commands:
             self._conn.send(veh, "COMMAND_LONG", target_system=veh.system_id, target_component=veh.component_id,
                             command=command, confirmation=min(attempt, 255), param1=p[0], param2=p[1], param3=p[2],
                             param4=p[3], param5=p[4], param6=p[5], param7=p[6])
-            ack = self._conn.wait(veh, ("COMMAND_ACK",), timeouts.command_s, lambda m: m.command == command)
+            ack = self._conn.wait(veh, (mavlink.CommandAckView,), timeouts.command_s, lambda a: a.command == command)
             if ack is None:
                 continue
             ok = ack.result == mavlink.MAV_RESULT_ACCEPTED or (accept_in_progress and ack.result == mavlink.MAV_RESULT_IN_PROGRESS)
             if not ok:
                 raise CommandError(f"vehicle {name}: {cmd_name} refused: COMMAND_ACK {command_result_name(ack.result)} ({ack.result})"
                                    + veh.said_since(texts_before))
-            return int(ack.result)
+            return ack.result
         raise CommandError(f"vehicle {name}: {cmd_name}: no COMMAND_ACK after {timeouts.retries} resends")
 
     def arm(self, name: str, timeout_s: float | None = None) -> None:
@@ -163,8 +162,8 @@ class Commands:
             # can end over the next target) reports it while the acknowledgements are awaited, and must count
             veh.started = True
         for veh in vehs:
-            ack = self._conn.wait(veh, ("COMMAND_ACK",), 2.0 * self._conn.timeouts.command_s,
-                                  lambda m: m.command == mavlink.MAV_CMD_MISSION_START)
+            ack = self._conn.wait(veh, (mavlink.CommandAckView,), 2.0 * self._conn.timeouts.command_s,
+                                  lambda a: a.command == mavlink.MAV_CMD_MISSION_START)
             veh.mission_started = ack is not None and ack.result in (mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_IN_PROGRESS)
             # what the burst did not get done (a lost packet, a refused mode) is redone with resends
             self.start(veh.name, arm=False)
@@ -194,7 +193,7 @@ class Commands:
                             frame=mavlink.MAV_FRAME_GLOBAL_INT, command=command, param1=-1.0,
                             param2=float(mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE), param4=1.0 if counter_clockwise else 0.0,
                             x=int(round(lat_deg * 1e7)), y=int(round(lon_deg * 1e7)), z=float(alt_m))
-            ack = self._conn.wait(veh, ("COMMAND_ACK",), timeouts.command_s, lambda m: m.command == command)
+            ack = self._conn.wait(veh, (mavlink.CommandAckView,), timeouts.command_s, lambda a: a.command == command)
             if ack is None:
                 continue
             if ack.result != mavlink.MAV_RESULT_ACCEPTED:

@@ -5,8 +5,8 @@ from __future__ import annotations
 import functools
 import logging
 import time
-from collections.abc import Callable, Iterable
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 from mission import link as mavlink
 from mission.ground.errors import DispatchError, UploadError
@@ -15,6 +15,8 @@ from mission.ground.state import DispatchTimeouts, GroundVehicle
 from mission.items import Flavor, MissionItem
 
 log = logging.getLogger(__name__)
+
+V = TypeVar("V")  # the typed view a wait is for
 
 MAX_DRAIN_READS = 50  # reads of every link per poll while they still bring messages (a backlog of seconds is a few)
 #: Wall seconds a poll of the flight loop goes on reading a backlog: the executive must look at its vehicles between.
@@ -160,17 +162,18 @@ class Connections:
                 self._stream.emit(veh, EventKind.LINK_LOST, text=f"no HEARTBEAT for {now - veh.last_heartbeat_wall_s:.1f} s")
         return read
 
-    def wait(self, veh: GroundVehicle, types: Iterable[str], timeout_s: float, cond: Callable[[Any], bool] | None = None) -> Any | None:
-        """The next protocol message of `types` from `veh` (pumping every link meanwhile), or None at timeout."""
-        wanted = set(types)
+    def wait(self, veh: GroundVehicle, views: tuple[type[V], ...], timeout_s: float,
+             match: Callable[[V], bool] | None = None) -> V | None:
+        """The next protocol answer from `veh` that is one of `views` (the messages' typed views: `mavlink.VIEWS`) and
+        `match`es (pumping every link meanwhile), or None at timeout."""
         deadline = time.monotonic() + timeout_s
         while True:
             if veh.link.closed:
                 raise DispatchError(f"vehicle {veh.name}: link closed by the autopilot")
             while veh.proto:
-                msg = veh.proto.popleft()
-                if msg.get_type() in wanted and (cond is None or cond(msg)):
-                    return msg
+                view = veh.proto.popleft()
+                if isinstance(view, views) and (match is None or match(view)):
+                    return view
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return None

@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
-from typing import Any
 
 from mission import link as mavlink
 from mission.ground.connections import Connections
@@ -58,16 +57,12 @@ def mission_result_name(code: int) -> str:
     return mavlink.enum_name("MAV_MISSION_RESULT", code)
 
 
-def item_from_message(msg: Any) -> MissionItem:
-    """A MissionItem from a MISSION_ITEM_INT (or MISSION_ITEM, positions converted to 1e-7 degree)."""
-    if msg.get_type() == "MISSION_ITEM":
-        x, y = int(round(msg.x * 1e7)), int(round(msg.y * 1e7))
-    else:
-        x, y = int(msg.x), int(msg.y)
+def item_from_view(item: mavlink.MissionItemView) -> MissionItem:
+    """The MissionItem a MISSION_ITEM_INT (or MISSION_ITEM) read back carries (positions in 1e-7 degree)."""
     return MissionItem(
-        seq=msg.seq, frame=msg.frame, command=msg.command, current=msg.current, autocontinue=msg.autocontinue,
-        param1=msg.param1, param2=msg.param2, param3=msg.param3, param4=msg.param4, x=x, y=y, z=msg.z,
-        mission_type=getattr(msg, "mission_type", 0),
+        seq=item.seq, frame=item.frame, command=item.command, current=item.current, autocontinue=item.autocontinue,
+        param1=item.params[0], param2=item.params[1], param3=item.params[2], param4=item.params[3],
+        x=int(round(item.x_e7)), y=int(round(item.y_e7)), z=item.z, mission_type=item.mission_type,
     )
 
 
@@ -164,7 +159,7 @@ class MissionClient:
         requested: set[int] = set()
         sent_at = time.monotonic()
         while True:
-            msg = self._conn.wait(veh, ("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"),
+            msg = self._conn.wait(veh, (mavlink.MissionRequestView, mavlink.MissionAckView),
                                   t.item_s if last_sent is None else self._answer_timeout_s(veh))
             if msg is None:
                 quiet += 1
@@ -175,14 +170,14 @@ class MissionClient:
                 else:
                     self._conn.send_item(veh, items[last_sent])
                 continue
-            if getattr(msg, "mission_type", 0) != 0:
+            if msg.mission_type != mavlink.MAV_MISSION_TYPE_MISSION:
                 continue
-            if msg.get_type() == "MISSION_ACK":
-                if msg.type == mavlink.MAV_MISSION_ACCEPTED and last_sent is None and count:
+            if isinstance(msg, mavlink.MissionAckView):
+                if msg.result == mavlink.MAV_MISSION_ACCEPTED and last_sent is None and count:
                     # a stale ACK of an earlier exchange: wait for this upload's requests
                     continue
-                return int(msg.type), (last_sent if msg.type != mavlink.MAV_MISSION_ACCEPTED else None)
-            seq = int(msg.seq)
+                return msg.result, (last_sent if msg.result != mavlink.MAV_MISSION_ACCEPTED else None)
+            seq = msg.seq
             if not 0 <= seq < count:
                 log.warning("%s: autopilot requested item %d of %d; ignored", veh.name, seq, count)
                 continue
@@ -203,26 +198,27 @@ class MissionClient:
         count_msg = None
         for _ in range(t.retries + 1):
             send(veh, "MISSION_REQUEST_LIST", target_system=veh.system_id, target_component=veh.component_id, mission_type=0)
-            count_msg = self._conn.wait(veh, ("MISSION_COUNT",), t.item_s, lambda m: getattr(m, "mission_type", 0) == 0)
+            count_msg = self._conn.wait(veh, (mavlink.MissionCountView,), t.item_s,
+                                        lambda c: c.mission_type == mavlink.MAV_MISSION_TYPE_MISSION)
             if count_msg is not None:
                 break
         if count_msg is None:
             raise DispatchError(f"vehicle {name}: no MISSION_COUNT answer to MISSION_REQUEST_LIST after {t.retries} resends")
-        count = int(count_msg.count)
+        count = count_msg.count
         out: list[MissionItem] = []
         for seq in range(count):
             got = None
             for attempt in range(t.retries + 1):
                 sent_at = time.monotonic()
                 send(veh, "MISSION_REQUEST_INT", target_system=veh.system_id, target_component=veh.component_id, seq=seq, mission_type=0)
-                got = self._conn.wait(veh, ("MISSION_ITEM_INT", "MISSION_ITEM"), self._answer_timeout_s(veh) * (1 + attempt // 4),
+                got = self._conn.wait(veh, (mavlink.MissionItemView,), self._answer_timeout_s(veh) * (1 + attempt // 4),
                                       lambda m, s=seq: m.seq == s)
                 if got is not None:
                     self._note_rtt(veh, time.monotonic() - sent_at)
                     break
             if got is None:
                 raise DispatchError(f"vehicle {name}: download: no item {seq} of {count} after {t.retries} resends")
-            out.append(item_from_message(got))
+            out.append(item_from_view(got))
         send(veh, "MISSION_ACK", target_system=veh.system_id, target_component=veh.component_id,
              type=mavlink.MAV_MISSION_ACCEPTED, mission_type=0)
         return out

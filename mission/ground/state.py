@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Any
 
 from mission import link as mavlink
 from mission.ground.modes import mode_name
@@ -66,7 +65,7 @@ class GroundVehicle:
         self.system_id = 0
         self.component_id = 0
         self.autopilot = 0
-        self.proto: deque[Any] = deque(maxlen=2000)
+        self.proto: deque[mavlink.View] = deque(maxlen=2000)
         self.lat_deg = math.nan
         self.lon_deg = math.nan
         self.alt_m = math.nan

@@ -5,7 +5,6 @@ from __future__ import annotations
 import logging
 import math
 import time
-from typing import Any
 
 from mission import link as mavlink
 from mission.ground.connections import Connections
@@ -23,13 +22,6 @@ _PROTOCOL_TYPES = frozenset(
 )
 
 
-def text_field(value: Any) -> str:
-    """A MAVLink char[] field as str (pymavlink gives str or bytes), without trailing NULs."""
-    if isinstance(value, (bytes, bytearray)):
-        value = bytes(value).decode("utf-8", "replace")
-    return str(value).rstrip("\x00")
-
-
 class TelemetryDecoder:
     """Reads one message of a vehicle into its state: ids and mode from HEARTBEAT, clocks, position, mission progress
     (through `Progress`), texts; protocol answers go to the vehicle's inbox for whoever waits on them."""
@@ -39,74 +31,78 @@ class TelemetryDecoder:
         self._progress = progress
         self._source_system = source_system
 
-    def __call__(self, veh: GroundVehicle, msg: Any) -> None:
+    def __call__(self, veh: GroundVehicle, msg: mavlink.Message) -> None:
         mtype = msg.get_type()
-        src = msg.get_srcSystem()
         if mtype == "HEARTBEAT":
-            self._heartbeat(veh, msg, src)
+            self._heartbeat(veh, mavlink.HeartbeatView.of(msg))
             return
-        if veh.system_id == 0 or src != veh.system_id:
+        if veh.system_id == 0 or msg.get_srcSystem() != veh.system_id:
             return
         if mtype in _PROTOCOL_TYPES:
             target = getattr(msg, "target_system", self._source_system)
             if target in (0, self._source_system):
-                veh.proto.append(msg)
+                veh.proto.append(mavlink.VIEWS[mtype](msg))
             return
-        if hasattr(msg, "time_boot_ms") and mtype in ("GLOBAL_POSITION_INT", "ATTITUDE", "SYSTEM_TIME"):
-            veh.time_boot_ms = int(msg.time_boot_ms)
-            if veh.clock_zero_pending and veh.clock_zero_ms is None:
-                veh.clock_zero_ms, veh.clock_zero_pending = veh.time_boot_ms, False
         if mtype == "GLOBAL_POSITION_INT":
-            veh.lat_deg = msg.lat / 1e7
-            veh.lon_deg = msg.lon / 1e7
-            veh.alt_m = msg.alt / 1000.0
-            veh.relative_alt_m = msg.relative_alt / 1000.0
-            if msg.hdg != 65535:
-                veh.heading_deg = msg.hdg / 100.0
-            veh.groundspeed_m_s = math.hypot(msg.vx, msg.vy) / 100.0
-            veh.ground_velocity_m_s = (msg.vy / 100.0, msg.vx / 100.0)
+            p = mavlink.PositionView.of(msg)
+            self._clock(veh, p.time_boot_ms)
+            veh.lat_deg, veh.lon_deg, veh.alt_m, veh.relative_alt_m = p.lat_deg, p.lon_deg, p.alt_m, p.relative_alt_m
+            if p.heading_deg is not None:
+                veh.heading_deg = p.heading_deg
+            veh.groundspeed_m_s = math.hypot(p.north_m_s, p.east_m_s)
+            veh.ground_velocity_m_s = (p.east_m_s, p.north_m_s)
             self._progress.check_arrival(veh)
         elif mtype == "ATTITUDE":
-            veh.roll_deg = math.degrees(msg.roll)
+            a = mavlink.AttitudeView.of(msg)
+            self._clock(veh, a.time_boot_ms)
+            veh.roll_deg = math.degrees(a.roll_rad)
+        elif mtype == "SYSTEM_TIME":
+            self._clock(veh, mavlink.ClockView.of(msg).time_boot_ms)
         elif mtype == "VFR_HUD":
-            veh.airspeed_m_s = float(msg.airspeed)
-            veh.groundspeed_m_s = float(msg.groundspeed)
+            air = mavlink.AirDataView.of(msg)
+            veh.airspeed_m_s, veh.groundspeed_m_s = air.airspeed_m_s, air.groundspeed_m_s
         elif mtype == "HOME_POSITION":
-            veh.home_alt_m = msg.altitude / 1000.0
-        elif mtype == "MISSION_CURRENT":
-            self._progress.on_current(veh, int(msg.seq))
-        elif mtype == "MISSION_ITEM_REACHED":
-            self._progress.on_reached(veh, int(msg.seq))
+            veh.home_alt_m = mavlink.HomeView.of(msg).alt_m
+        elif mtype in ("MISSION_CURRENT", "MISSION_ITEM_REACHED"):
+            item = mavlink.MissionSeqView.of(msg)
+            if item.reached:
+                self._progress.on_reached(veh, item.seq)
+            else:
+                self._progress.on_current(veh, item.seq)
         elif mtype == "STATUSTEXT":
-            text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode("utf-8", "replace")
-            text = text.rstrip("\x00")
+            text = mavlink.TextView.of(msg).text
             veh.texts.append(text)
             veh.text_count += 1
             log.info("%s: %s", veh.name, text)
             self._emit(veh, EventKind.TEXT, text=text)
 
-    def _heartbeat(self, veh: GroundVehicle, msg: Any, src: int) -> None:
-        if msg.type == mavlink.MAV_TYPE_GCS or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+    @staticmethod
+    def _clock(veh: GroundVehicle, time_boot_ms: int) -> None:
+        veh.time_boot_ms = time_boot_ms
+        if veh.clock_zero_pending and veh.clock_zero_ms is None:
+            veh.clock_zero_ms, veh.clock_zero_pending = veh.time_boot_ms, False
+
+    def _heartbeat(self, veh: GroundVehicle, hb: mavlink.HeartbeatView) -> None:
+        if hb.vehicle_type == mavlink.MAV_TYPE_GCS or hb.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
             return
         if veh.system_id == 0:
-            veh.system_id = src
-            veh.component_id = msg.get_srcComponent()
-            veh.autopilot = msg.autopilot
-        if src != veh.system_id:
+            veh.system_id = hb.src_system
+            veh.component_id = hb.src_component
+            veh.autopilot = hb.autopilot
+        if hb.src_system != veh.system_id:
             return
         veh.last_heartbeat_wall_s = time.monotonic()
         if veh.link_lost:
             veh.link_lost = False
             self._emit(veh, EventKind.LINK_REGAINED)
-        armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-        if armed != veh.armed:
-            veh.armed = armed
-            self._emit(veh, EventKind.ARMED if armed else EventKind.DISARMED)
-        if msg.custom_mode != veh.mode:
-            veh.mode = msg.custom_mode
+        if hb.armed != veh.armed:
+            veh.armed = hb.armed
+            self._emit(veh, EventKind.ARMED if hb.armed else EventKind.DISARMED)
+        if hb.custom_mode != veh.mode:
+            veh.mode = hb.custom_mode
             self._emit(veh, EventKind.MODE, text=mode_name(veh.flavor, veh.mode))
-        veh.system_status = msg.system_status
-        if msg.system_status == mavlink.MAV_STATE_FLIGHT_TERMINATION and not veh.terminated:
+        veh.system_status = hb.system_status
+        if hb.system_status == mavlink.MAV_STATE_FLIGHT_TERMINATION and not veh.terminated:
             veh.terminated = True
             self._progress.on_terminated(veh)
 

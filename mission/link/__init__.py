@@ -21,6 +21,9 @@ Everything else in avops talks MAVLink through this module:
 - A tap (`Link.add_tap`) sees every packet sent and received, as raw bytes plus decoded name and
   fields (`PacketRecord`), including those dropped by the simulated loss, rejected for their
   signature or unparseable: the logs recorder records them.
+- `view_of(msg)` (`VIEWS`, by message name) reads a message avops reads as its typed view, units in the names and
+  the wire's scaled integers converted once: `HeartbeatView`, `PositionView`, `MissionItemView`, `CommandView`,
+  `CommandAckView`, ...; the ground side and the simulated autopilot read messages only through them.
 - Helpers: `fields_of(msg)`, `enum_name("MAV_CMD", 16)`,
   `mode_name(10)`, `PlaneMode`, `parse_signing_key(hex)`, `select_links(links, timeout_s)`,
   `decode_packets(raw)`, `message_names()`, `Encoder` (bytes without a socket), `LinkStats`.
