@@ -172,6 +172,15 @@ class SitlProcess:
         except OSError:
             return ""
 
+    def kill(self) -> None:
+        """SIGKILL the instance's process group at once (a vehicle lost in flight); `stop` still removes its temp dir."""
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self.proc.wait(timeout=10.0)
+
     def stop(self, timeout_s: float = 1.0) -> None:
         """Stop the instance (SIGTERM to its process group, SIGKILL after `timeout_s`) and remove its temp dir."""
         if self.proc.poll() is None:
