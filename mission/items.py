@@ -16,6 +16,7 @@ from dynamics.task_geometry import (ACCEPTANCE_RADIUS_M, LegPerformance, PointKi
                                     takeoff_alt_m)
 from mission.errors import MissionError
 from mission.link import MavCmd  # noqa: F401 - the one definition of MAVLink's commands, re-exported
+from mission.scenario import Position, Scenario
 from planner.plan import FleetPlan, Plan, PlanFormatError, RouteEnd
 from planner.vocabulary import Task
 
@@ -276,25 +277,6 @@ class MissionOptions:
 _POINT_ROLES = {PointKind.DETOUR: RoleKind.DETOUR, PointKind.APPROACH: RoleKind.APPROACH, PointKind.LOOP: RoleKind.LOOP}
 
 
-def _get(obj: Any, name: str, where: str) -> Any:
-    """Attribute or key `name` of a scenario part (pydantic model or plain mapping)."""
-    if isinstance(obj, Mapping):
-        if name not in obj:
-            raise MissionInputError(f"scenario: {where}.{name}: missing")
-        return obj[name]
-    if not hasattr(obj, name):
-        raise MissionInputError(f"scenario: {where}.{name}: missing")
-    return getattr(obj, name)
-
-
-def _opt(obj: Any, name: str, default: Any) -> Any:
-    if isinstance(obj, Mapping):
-        value = obj.get(name, default)
-    else:
-        value = getattr(obj, name, default)
-    return default if value is None else value
-
-
 @dataclass(frozen=True)
 class _Place:
     lat_deg: float
@@ -302,8 +284,8 @@ class _Place:
     alt_m: float
 
 
-def _place(obj: Any, where: str) -> _Place:
-    return _Place(float(_get(obj, "lat_deg", where)), float(_get(obj, "lon_deg", where)), float(_get(obj, "alt_m", where)))
+def _place(position: Position) -> _Place:
+    return _Place(position.lat_deg, position.lon_deg, position.alt_m)
 
 
 def deg_to_e7(value_deg: float) -> int:
@@ -311,17 +293,16 @@ def deg_to_e7(value_deg: float) -> int:
     return int(round(value_deg * DEG_E7))
 
 
-def read_fleet_plan(data: object, source: str, scenario: Any) -> FleetPlan:
+def read_fleet_plan(data: object, source: str, scenario: Scenario) -> FleetPlan:
     """A plan file's JSON (`avops plan --out`) as the fleet of `scenario` flies it: the names its meta gives, else
     the scenario's vehicles and targets in order; PlanFormatError (exit 2) names what is malformed."""
     if not isinstance(data, Mapping):
         raise PlanFormatError(f"{source}: expected a plan object (avops plan --out), found {type(data).__name__}")
-    names = [[str(_get(x, "name", f"{key}[{i}]")) for i, x in enumerate(_get(scenario, key, "scenario"))]
-             for key in ("vehicles", "targets")]
-    return FleetPlan.of(Plan.from_dict(dict(data), source), *names)
+    return FleetPlan.of(Plan.from_dict(dict(data), source), [v.name for v in scenario.vehicles],
+                        [t.name for t in scenario.targets])
 
 
-def build_missions(plan: FleetPlan, scenario: Any, options: MissionOptions | None = None) -> dict[str, VehicleMission]:
+def build_missions(plan: FleetPlan, scenario: Scenario, options: MissionOptions | None = None) -> dict[str, VehicleMission]:
     """A fleet plan + scenario → one VehicleMission per scenario vehicle, in scenario order.
 
     Each route is flown as `dynamics.task_geometry.route_points` has it (the one flight geometry:
@@ -333,28 +314,23 @@ def build_missions(plan: FleetPlan, scenario: Any, options: MissionOptions | Non
     altitude).
     """
     opts = options or MissionOptions()
-    vehicles = list(_get(scenario, "vehicles", "scenario"))
-    targets = list(_get(scenario, "targets", "scenario"))
-    vnames = [str(_get(v, "name", f"vehicles[{i}]")) for i, v in enumerate(vehicles)]
-    tnames = [str(_get(t, "name", f"targets[{i}]")) for i, t in enumerate(targets)]
+    vehicles, targets = scenario.vehicles, scenario.targets
+    vnames, tnames = [v.name for v in vehicles], [t.name for t in targets]
     for key, names, known in (("vehicles", plan.vehicle_names, vnames), ("targets", plan.target_names, tnames)):
         unknown = [n for n in names if n not in known]
         if unknown:
             raise MissionInputError(f"plan: meta.{key}: {unknown} not in the scenario (has {known})")
-    tasks_cfg = _opt(scenario, "tasks", {})
+    tasks_cfg, env = scenario.tasks, scenario.environment
     heights = TaskHeights.of(tasks_cfg, slots=len(vehicles))
-    env = _opt(scenario, "environment", {})
-    wind = (float(_opt(env, "wind_speed_m_s", 0.0)) if opts.wind_speed_m_s is None else opts.wind_speed_m_s,
-            float(_opt(env, "wind_from_deg", 0.0)) if opts.wind_from_deg is None else opts.wind_from_deg)
+    wind = (env.wind_speed_m_s if opts.wind_speed_m_s is None else opts.wind_speed_m_s,
+            env.wind_from_deg if opts.wind_from_deg is None else opts.wind_from_deg)
     # the airspeed each aircraft makes good in the scenario's turbulence times its paths (dynamics.flight_time)
-    turbulence = str(getattr(_opt(env, "turbulence", "none"), "value", _opt(env, "turbulence", "none")))
-    sink_raw = _opt(tasks_cfg, "sink", None)
-    sink = _place(sink_raw, "tasks.sink") if sink_raw is not None else None
+    turbulence = env.turbulence.value
+    sink = _place(tasks_cfg.sink) if tasks_cfg.sink is not None else None
 
     out: dict[str, VehicleMission] = {}
     for k, (vehicle, vname) in enumerate(zip(vehicles, vnames), start=1):
-        where = f"vehicles[{k - 1}]"
-        src = _place(_get(vehicle, "position", where), f"{where}.position")
+        src = _place(vehicle.position)
         route = plan.route(vname)
         index = None if route is None else plan.plan.routes.index(route)
         slot = k if (given := plan.altitude_slot(vname)) is None else given
@@ -382,9 +358,9 @@ def build_missions(plan: FleetPlan, scenario: Any, options: MissionOptions | Non
             roles.append(ItemRole(RoleKind.HOME))
         # a vehicle the scenario puts on the ground (its position is its home) always takes off, and its
         # mission, like the table's source row, starts where the takeoff ends: over home, at the takeoff altitude
-        home_start = bool(_opt(vehicle, "on_ground", False))
+        home_start = vehicle.on_ground
         on_ground = opts.on_ground or home_start
-        takeoff_agl = float(_opt(tasks_cfg, "takeoff_agl_m", 100.0) if opts.takeoff_agl_m is None else opts.takeoff_agl_m)
+        takeoff_agl = tasks_cfg.takeoff_agl_m if opts.takeoff_agl_m is None else opts.takeoff_agl_m
         if home_start:
             src = _Place(src.lat_deg, src.lon_deg, takeoff_alt_m(home_alt, takeoff_agl, home_alt))
         takeoff_seq = len(items) if on_ground else None
@@ -398,16 +374,13 @@ def build_missions(plan: FleetPlan, scenario: Any, options: MissionOptions | Non
             if expended:
                 raise MissionInputError(f"plan: routes[{index}].visits[{n}]: a visit after the attack that expended {vname}")
             ti = tnames.index(plan.target_names[visit.target])
-            tpos = _place(_get(targets[ti], "position", f"targets[{ti}]"), f"targets[{ti}].position")
+            tpos = _place(targets[ti].position)
             ground = GeoPoint(tpos.lat_deg, tpos.lon_deg, tpos.alt_m)
             flown.append(Visit(ground, visit.task, heights.alt_m(ground, visit.task, slot),
                                None if math.isnan(visit.time) else visit.time))
             expended = visit.task is Task.ATTACK
-        aircraft = str(_opt(vehicle, "aircraft", "")) or None
-        perf = opts.performance.get(vname) or (leg_performance(aircraft, turbulence) if aircraft else None)
-        if flown and perf is None:
-            raise MissionInputError(f"scenario: {where}.aircraft: missing (the flight geometry needs the aircraft)")
-        heading = float(_opt(vehicle, "heading_deg", 0.0))
+        perf = opts.performance.get(vname) or leg_performance(vehicle.aircraft, turbulence)
+        heading = vehicle.heading_deg
         origin = GeoPoint(src.lat_deg, src.lon_deg, src.alt_m)
         points = route_points(origin, heading, flown, perf, *wind, opts.start_time_s) if flown else []
         track = tuple((g.lat_deg, g.lon_deg) for g in route_track(origin, heading, flown, perf, *wind)) if flown else ()

@@ -49,7 +49,6 @@ from mission.run_display import progress
 from mission.run_options import RunOptions, RunResult, with_overrides
 from mission.run_shaping import (PACING_SHARE, ROUTE_TIMINGS, WAIT_GROWTH_S, hold_distance_m, pacing_floor_m_s,
                                  pacing_top_m_s, run_missions, timed_on_routes)
-from mission.run_shaping import mission_scenario as _mission_scenario  # its name before the split (tests import it)
 from mission.run_tables import cache_dir as _cache_dir  # likewise
 from mission.run_tables import flight_table, planner_settings, table_cache_path
 from mission.run_tap import Forwarder, LinkTap
@@ -61,7 +60,7 @@ from planner.plan import DoneTask, FleetPlan, PlanStatus
 __all__ = [
     "DEFAULT_SPEEDUP", "EPOCH_MARGIN_S", "FLEET_FDM_RATE_HZ", "MAX_STALE_REPLANS", "PACING_SHARE", "READ_LAG_WARN_S",
     "REPLAN_BUDGET_S", "REPLAN_TIME_LIMIT_S", "ROUTE_TIMINGS", "TELEMETRY_WALL_HZ", "WAIT_GROWTH_S", "Forwarder",
-    "LinkTap", "Replanner", "Run", "RunOptions", "RunResult", "_cache_dir", "_mission_scenario", "flight_table",
+    "LinkTap", "Replanner", "Run", "RunOptions", "RunResult", "_cache_dir", "flight_table",
     "hold_distance_m", "pacing_floor_m_s", "pacing_top_m_s", "planner_settings", "run_scenario", "table_cache_path",
     "timed_on_routes", "with_overrides",
 ]
@@ -330,8 +329,7 @@ class Run:
         if self._fault is not None and now_s >= self._fault[1]:
             name, _ = self._fault
             self._fault = None
-            self._kill(name)
-            # the executive notices the silence; nothing else to do here
+            self._kill(name)  # the executive notices the silence
         while self._pending_events and self._pending_events[0].time_s <= now_s:
             ev = self._pending_events.pop(0)
             if ev.kind == "lose_vehicle":

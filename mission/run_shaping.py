@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Collection
-from typing import Any
 
 from dynamics.aircraft import get_aircraft, performance
 from dynamics.flight_time import RouteStop, TargetSite, VehicleStart, leg_performance, route_entries, with_route_entries
 from mission.executive import DECEL_M_S2, slowest_arrival_s
 from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
-from mission.scenario import Scenario, environment_model, task_heights
+from mission.scenario import Position, Scenario, Target, environment_model, task_heights
 from planner import Plan, Problem, Settings, time_routes
 from planner.plan import FleetPlan
 
@@ -21,20 +20,19 @@ PACING_SHARE = 0.5
 
 
 def mission_scenario(sc: Scenario, positions: dict[str, tuple[float, float, float]], headings: dict[str, float],
-                     targets: dict[str, tuple[float, float, float]], on_ground: bool) -> dict[str, Any]:
-    """A scenario-shaped mapping for mission building: vehicles at `positions` on `headings` (their current ones
-    when replanning, airborne), an autopilot the scenario puts on the ground there when `on_ground` (the first plan's:
-    its mission takes off first; `avops vehicle` always starts airborne)."""
-    def pos(p: tuple[float, float, float]) -> dict[str, float]:
-        return {"lat_deg": p[0], "lon_deg": p[1], "alt_m": p[2]}
-    return {
-        "vehicles": [{"name": v.name, "aircraft": v.aircraft, "position": pos(positions[v.name]), "heading_deg": headings[v.name],
-                      "on_ground": on_ground and v.on_ground and v.autopilot is not None}
-                     for v in sc.vehicles],
-        "targets": [{"name": n, "position": pos(p)} for n, p in targets.items()],
-        "tasks": sc.tasks,
-        "environment": sc.environment,
-    }
+                     targets: dict[str, tuple[float, float, float]], on_ground: bool) -> Scenario:
+    """`sc` as its missions are built now: vehicles at `positions` on `headings` (their current ones when
+    replanning, airborne), on the ground there only when `on_ground` (the first plan's: its mission takes off first;
+    `avops vehicle` always starts airborne) and the scenario puts an autopilot there on the ground; `targets` (the
+    scenario's and those events added)."""
+    def pos(p: tuple[float, float, float]) -> Position:
+        # telemetry, not a file: built as it is (model_construct), no range checks
+        return Position.model_construct(lat_deg=p[0], lon_deg=p[1], alt_m=p[2])
+    vehicles = tuple(v.model_copy(update={"position": pos(positions[v.name]), "heading_deg": headings[v.name],
+                                          "on_ground": on_ground and v.on_ground and v.autopilot is not None})
+                     for v in sc.vehicles)
+    return sc.model_copy(update={"vehicles": vehicles,
+                                 "targets": tuple(Target.model_construct(name=n, position=pos(p)) for n, p in targets.items())})
 
 
 def run_missions(sc: Scenario, plan: FleetPlan, positions: dict[str, tuple[float, float, float]],

@@ -8,6 +8,7 @@ from dataclasses import replace
 from typing import Any
 
 from mission.items import read_fleet_plan
+from mission.scenario import Scenario
 from planner.plan import FleetPlan, Plan, PlannedTask
 from planner.problem import Problem
 from planner.vocabulary import Task
@@ -17,7 +18,12 @@ EMPTY_PLAN = {"status": "optimal", "objective": 0.0, "makespan": 0.0, "tasks": [
               "solver": {"name": "test", "seconds": 0.0, "gap": 0.0}}
 
 
-def fleet_plan(data: dict[str, Any], scenario: Any) -> FleetPlan:
+def scenario_of(data: dict[str, Any]) -> Scenario:
+    """A scenario from the parts a test names (its name: 'test'), validated as a scenario file is."""
+    return Scenario.model_validate({"name": "test", **data})
+
+
+def fleet_plan(data: dict[str, Any], scenario: Scenario) -> FleetPlan:
     """`data` over EMPTY_PLAN, read as `avops dispatch` reads a plan file for `scenario`."""
     return read_fleet_plan({**EMPTY_PLAN, **data}, "test plan", scenario)
 

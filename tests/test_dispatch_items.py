@@ -10,7 +10,7 @@ from dynamics.flight_time import leg_performance
 from dynamics.geodesy import GeoPoint, inverse_deg
 from dynamics.in_flight import time_to_point_s
 from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, WAIT_LEAD_S, Task, Visit, route_points
-from tests.plans import fleet_plan
+from tests.plans import fleet_plan, scenario_of
 from mission.errors import MissionError
 from planner.errors import PlannerError
 from mission.items import (
@@ -27,7 +27,7 @@ from mission.items import (
     with_attack_end,
 )
 
-SCENARIO = {
+RAW = {
     "vehicles": [
         {"name": "uav1", "aircraft": "c172p", "heading_deg": 90.0, "position": {"lat_deg": 47.0, "lon_deg": 7.95, "alt_m": 600.0}},
         {"name": "uav2", "aircraft": "c172p", "heading_deg": 90.0, "position": {"lat_deg": 47.01, "lon_deg": 7.95, "alt_m": 610.0}},
@@ -37,6 +37,7 @@ SCENARIO = {
     "tasks": {"classify_agl_m": 200.0, "attack_agl_m": 30.0, "verify_agl_m": 300.0, "altitude_step_m": 30.0,
               "sink": {"lat_deg": 47.02, "lon_deg": 8.0, "alt_m": 600.0}},
 }
+SCENARIO = scenario_of(RAW)
 # the paper's first case: v1 classifies and attacks, v2 verifies (a minute later than it could), v3 goes to the sink
 PLAN = {
     "status": "optimal",
@@ -118,7 +119,7 @@ def test_a_descent_too_steep_for_the_leg_passes_over_and_loops_back() -> None:
     """A vehicle 600 m above its classify height, 3.8 km out: the direct leg is too short to descend at the
     sink rate; it passes over the target (APPROACH), flies out to a loop point and back, the task at its height
     no earlier than the descent allows."""
-    sc = {**SCENARIO, "vehicles": [{**SCENARIO["vehicles"][0], "position": {"lat_deg": 47.0, "lon_deg": 7.95, "alt_m": 1200.0}}]}
+    sc = scenario_of({**RAW, "vehicles": [{**RAW["vehicles"][0], "position": {"lat_deg": 47.0, "lon_deg": 7.95, "alt_m": 1200.0}}]})
     plan = {"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "classify", "time": math.nan}], "end": "sink"}]}
     m = build_missions(fleet_plan(plan, sc), sc)["uav1"]
     assert [r.kind for r in m.roles] == [RoleKind.HOME, RoleKind.APPROACH, RoleKind.LOOP, RoleKind.TASK, RoleKind.SINK]

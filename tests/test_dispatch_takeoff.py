@@ -178,14 +178,14 @@ def test_avops_runs_first_missions_take_an_autopilot_on_the_ground_off() -> None
     """avops run's missions: an autopilot the scenario puts on the ground takes off first in the first plan (its
     on_ground was dropped, and two ArduPlane SITL planes sat in AUTO on a waypoint for 2960 s); a replan's mission
     (flown from where the vehicle is) and an `avops vehicle` (always airborne) have no takeoff."""
-    from mission.run import _mission_scenario
+    from mission.run_shaping import mission_scenario
 
     sc = parse_scenario(SCENARIO.format(alt=500.0, agl=80.0, target_alt=500.0, extra='on_ground = true\nautopilot = "tcp:127.0.0.1:5760"'))
     positions = {"uav1": (47.0, 8.0, 500.0)}
     targets = {"t1": (47.02, 8.01, 500.0)}
 
     def kinds(on_ground: bool, scenario=sc) -> list[RoleKind]:  # type: ignore[no-untyped-def]
-        return [r.kind for r in build_missions(fleet_plan(PLAN, _mission_scenario(scenario, positions, {"uav1": 30.0}, targets, on_ground)), _mission_scenario(scenario, positions, {"uav1": 30.0}, targets, on_ground))["uav1"].roles]
+        return [r.kind for r in build_missions(fleet_plan(PLAN, mission_scenario(scenario, positions, {"uav1": 30.0}, targets, on_ground)), mission_scenario(scenario, positions, {"uav1": 30.0}, targets, on_ground))["uav1"].roles]
 
     assert kinds(True)[:2] == [RoleKind.HOME, RoleKind.TAKEOFF]
     assert RoleKind.TAKEOFF not in kinds(False)

@@ -10,7 +10,7 @@ import pytest
 
 from dynamics.flight_time import leg_performance
 from dynamics.geodesy import GeoPoint, direct
-from tests.plans import fleet_plan, tasks_plan
+from tests.plans import fleet_plan, scenario_of, tasks_plan
 from mission.dispatch import Dispatcher, EventKind, VehicleEvent
 from mission.executive import Executive, Hold
 from mission.fleet import Fleet, VehicleSpec
@@ -18,7 +18,7 @@ from mission.items import RoleKind, VehicleMission, build_missions
 from mission.run import pacing_floor_m_s, pacing_top_m_s
 from planner.vocabulary import Task
 
-SCENARIO = {
+RAW = {
     "vehicles": [
         {"name": "uav1", "aircraft": "c172p", "heading_deg": 90.0, "position": {"lat_deg": 47.0, "lon_deg": 7.95, "alt_m": 600.0}},
         {"name": "uav2", "aircraft": "c172p", "heading_deg": 90.0, "position": {"lat_deg": 47.01, "lon_deg": 7.95, "alt_m": 610.0}},
@@ -28,6 +28,7 @@ SCENARIO = {
     "tasks": {"classify_agl_m": 200.0, "attack_agl_m": 30.0, "verify_agl_m": 150.0, "altitude_step_m": 30.0,
               "sink": {"lat_deg": 47.02, "lon_deg": 8.0, "alt_m": 600.0}},
 }
+SCENARIO = scenario_of(RAW)
 
 
 def _plan(routes: list[dict]) -> dict:
@@ -49,7 +50,7 @@ NEW = build_missions(fleet_plan(_plan([
 def _connected() -> Iterator[Dispatcher]:
     """Two real simulated vehicles where the scenario has them: the executive reads their clocks."""
     specs = [VehicleSpec(v["name"], v["position"]["lat_deg"], v["position"]["lon_deg"], v["position"]["alt_m"],
-                         v["heading_deg"], sysid=k + 1) for k, v in enumerate(SCENARIO["vehicles"])]
+                         v["heading_deg"], sysid=k + 1) for k, v in enumerate(RAW["vehicles"])]
     with Fleet(specs, speedup=5.0, epoch_margin_s=0.0) as fleet:
         d = Dispatcher()
         try:
@@ -150,9 +151,9 @@ def _attack_ahead(dispatcher: Dispatcher, distance_m: float, planned_s: float,
     st = dispatcher.state("uav1")
     ahead = direct(GeoPoint(st.lat_deg, st.lon_deg), st.heading_deg, distance_m)
     target = {"name": "t1", "position": {"lat_deg": ahead.lat_deg, "lon_deg": ahead.lon_deg, "alt_m": st.alt_m - 30.0}}
-    scenario = {**SCENARIO, "vehicles": [{**SCENARIO["vehicles"][0], "heading_deg": st.heading_deg,
-                                          "position": {"lat_deg": st.lat_deg, "lon_deg": st.lon_deg, "alt_m": st.alt_m}}],
-                "targets": [target]}
+    scenario = scenario_of({**RAW, "vehicles": [{**RAW["vehicles"][0], "heading_deg": st.heading_deg,
+                                                 "position": {"lat_deg": st.lat_deg, "lon_deg": st.lon_deg, "alt_m": st.alt_m}}],
+                            "targets": [target]})
     perf = leg_performance("c172p")
     plan = {"status": "optimal", "tasks": [], "departures": [{"vehicle": 1, "delay": 0.0}],
             "routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "attack", "time": planned_s}], "end": "attack"}]}

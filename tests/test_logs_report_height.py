@@ -17,9 +17,10 @@ from logs.reader import load_run
 from logs.recorder import Recorder
 from logs.report import build_report, format_report
 from logs.synthetic import make_run
-from tests.plans import fleet_plan, flat_table, named_plan
+from tests.plans import fleet_plan, flat_table, named_plan, scenario_of
 from mission.executive import task_record
 from mission.items import AltFrame, MavCmd, MissionOptions, build_missions
+from mission.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -136,13 +137,13 @@ def test_a_task_flown_under_a_plan_a_loss_overtook_is_excused_and_others_are_not
     assert "[planned before b was lost at 60.0 s]" in format_report(report)
 
 
-def _scenario(start_alt_m: float) -> dict:
-    return {
+def _scenario(start_alt_m: float) -> Scenario:
+    return scenario_of({
         "vehicles": [{"name": "a", "aircraft": "c172p", "position": {"lat_deg": 47.0, "lon_deg": 7.95, "alt_m": start_alt_m}},
                      {"name": "b", "aircraft": "c172p", "position": {"lat_deg": 46.96, "lon_deg": 7.98, "alt_m": 1500.0}}],
         "targets": [{"name": "x", "position": {"lat_deg": 47.0, "lon_deg": 8.0, "alt_m": 900.0}}],
         "tasks": {},
-    }
+    })
 
 
 @pytest.mark.parametrize("frame", [AltFrame.AMSL, AltFrame.RELATIVE])

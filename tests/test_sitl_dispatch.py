@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.plans import EMPTY_PLAN, fleet_plan
+from tests.plans import EMPTY_PLAN, fleet_plan, scenario_of
 from mission import link as mavlink
 from mission.dispatch import DispatchError, Dispatcher, UploadError
 from mission.errors import MissionError
@@ -271,9 +271,9 @@ def test_refusals_name_vehicle_item_and_ack_code() -> None:
         assert (back[2].param3, back[2].frame, back[2].z) == (-90.0, MavFrame.GLOBAL, pytest.approx(600.12, abs=1e-4))
         assert back[1].params() == (0.0, 50.0, 0.0, 0.0)
         # the plan's mission in home-relative altitudes, takeoff first, verifies too (frames come back without _INT)
-        scenario = {"vehicles": [{"name": "uav2", "aircraft": "c172p", "position": {"lat_deg": 47.0, "lon_deg": 8.003, "alt_m": 600.0}}],
-                    "targets": [{"name": "t1", "position": {"lat_deg": 47.005, "lon_deg": 8.0015, "alt_m": 500.0}}],
-                    "tasks": {"sink": {"lat_deg": 47.0, "lon_deg": 8.006, "alt_m": 600.0}}}
+        scenario = scenario_of({"vehicles": [{"name": "uav2", "aircraft": "c172p", "position": {"lat_deg": 47.0, "lon_deg": 8.003, "alt_m": 600.0}}],
+                                "targets": [{"name": "t1", "position": {"lat_deg": 47.005, "lon_deg": 8.0015, "alt_m": 500.0}}],
+                                "tasks": {"sink": {"lat_deg": 47.0, "lon_deg": 8.006, "alt_m": 600.0}}})
         plan = {"routes": [{"vehicle": 1, "visits": [{"target": 1, "task": "verify", "time": 60.0}], "end": "sink"}]}
         # home as `avops dispatch` takes it for a vehicle on the ground: HOME_POSITION, set at the GPS fix
         assert d.home_alt_m("uav2") == pytest.approx(500.0, abs=0.5)

@@ -171,7 +171,7 @@ def dispatch_command(
                 d.connect(name, addresses[name])
             # every mission is built and checked against its vehicle's home before anything is uploaded
             built: dict[str, VehicleMission] = {}
-            for name in names if fixed is None else []:
+            for name in names if fleet_plan is not None else []:
                 status.update(f"building the mission of {name}")
                 v = scen.vehicle(name)
                 ground = v.on_ground or (d.on_ground(name) if on_ground == "auto" else on_ground == "yes")
@@ -181,7 +181,7 @@ def dispatch_command(
                     attack_end=AttackEnd.LOITER if attack_end == "loiter" else AttackEnd.TERMINATE,
                     home_alt_m={name: home_alt},
                 )
-                built[name] = build_missions(fleet_plan, scen, opts)[name]  # type: ignore[arg-type]
+                built[name] = build_missions(fleet_plan, scen, opts)[name]
                 if ground:
                     check_start(name, built[name], home_alt, None if v.on_ground else v.position.alt_m)
             for name in names:

@@ -1,7 +1,8 @@
 """MAVLink 2 links over TCP and UDP (a facade: pymavlink's one wrapper in mavlink.py, the sockets beside it).
 
 The parts, each importing only those before it: `mavlink.py` (the only pymavlink import: constants, MavCmd,
-PlaneMode, the message factory and typed views, the encoder, the parser), `clients.py` (peers, the handshake
+PlaneMode, the message factory, the encoder, the parser), `views.py` (the typed views of the messages avops
+reads), `clients.py` (peers, the handshake
 deadline, room for clients, signature checks), `transfer.py` (writing, reading, parsing, loss, taps),
 `endpoint.py` (`Link`, `open_link`, `select_links`).
 
@@ -45,5 +46,6 @@ logged at most once per `_ACCEPT_LOG_INTERVAL_S`. A udpin link remembers at most
 """
 
 from mission.link.mavlink import *  # noqa: F403 - pymavlink's wrapper: constants, MavCmd, messages, encoder
+from mission.link.views import *  # noqa: F403 - the typed views of the messages avops reads
 from mission.link.clients import HANDSHAKE_S, MAX_CLIENTS, SIGNING_WINDOW_S  # noqa: F401
 from mission.link.endpoint import Link, open_link, select_links  # noqa: F401
