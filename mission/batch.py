@@ -188,10 +188,7 @@ def run_child(job_path: str | os.PathLike[str]) -> int:
     fail_at_s = None
     if var.fail_vehicle is not None and var.fail_fraction is not None:
         # the failure time is a fraction of this run's own plan (the table is cached: the run reuses it)
-        sc = load_scenario(scenario_path)
-        overrides = getattr(run_api, "with_overrides", None)  # newer mission.run applies the variation to the scenario
-        if overrides is not None:
-            sc = overrides(sc, opts)
+        sc = run_api.with_overrides(load_scenario(scenario_path), opts)  # the variation applied, as the run applies it
         table = run_api.flight_table(sc, opts, scenario_path.read_bytes(), source=f"{scenario_path} (flight-time table)")
         plan = solve(table, run_api.planner_settings(sc, opts))
         makespan_s = max([t.time for t in plan.tasks] + [1.0])

@@ -55,26 +55,16 @@ def test_an_unknown_mode_names_vehicle_and_choices(flavor: Flavor, listed: str) 
     assert str(caught.value).endswith("found 'glide'")
 
 
-class _Msg:
-    """A received MAVLink message as the decoder reads it (type, source ids, fields)."""
-
-    def __init__(self, mtype: str, src: int = 7, comp: int = 1, **fields: Any):
-        self._type, self._src, self._comp = mtype, src, comp
-        self.__dict__.update(fields)
-
-    def get_type(self) -> str:
-        return self._type
-
-    def get_srcSystem(self) -> int:
-        return self._src
-
-    def get_srcComponent(self) -> int:
-        return self._comp
+def _msg(mtype: str, src: int = 7, comp: int = 1, **fields: Any) -> mavlink.Message:
+    """A MAVLink message as the decoder receives it: encoded to MAVLink 2 bytes by system `src`, component `comp`,
+    and parsed back by pymavlink."""
+    (msg,) = mavlink.decode_packets(mavlink.Encoder(src, comp).encode(mavlink.message(mtype, **fields)))
+    return msg
 
 
-def _heartbeat(src: int = 7, **fields: Any) -> _Msg:
+def _heartbeat(src: int = 7, **fields: Any) -> mavlink.Message:
     values = {"type": 1, "autopilot": 3, "base_mode": 0, "custom_mode": 0, "system_status": 4} | fields
-    return _Msg("HEARTBEAT", src=src, **values)
+    return _msg("HEARTBEAT", src=src, **values)
 
 
 def _decoder() -> tuple[TelemetryDecoder, GroundVehicle, list[VehicleEvent]]:
@@ -103,13 +93,13 @@ def test_position_and_protocol_messages_are_read_into_the_vehicle() -> None:
     decode(veh, _heartbeat())
     position = {"time_boot_ms": 12_500, "lat": 470_000_000, "lon": 80_000_000, "alt": 612_300, "relative_alt": 112_300,
                 "vx": 300, "vy": -400, "vz": 0, "hdg": 9_000}
-    decode(veh, _Msg("GLOBAL_POSITION_INT", src=8, **position))
+    decode(veh, _msg("GLOBAL_POSITION_INT", src=8, **position))
     assert veh.time_boot_ms is None
-    decode(veh, _Msg("GLOBAL_POSITION_INT", **position))
+    decode(veh, _msg("GLOBAL_POSITION_INT", **position))
     assert (veh.lat_deg, veh.lon_deg, veh.alt_m, veh.relative_alt_m, veh.heading_deg) == (47.0, 8.0, 612.3, 112.3, 90.0)
     assert (veh.ground_velocity_m_s, veh.groundspeed_m_s, veh.vehicle_time_s()) == ((-4.0, 3.0), 5.0, 12.5)
     for k, target in enumerate((GCS, 0, 200)):
-        decode(veh, _Msg("COMMAND_ACK", command=176, result=k, target_system=target))
+        decode(veh, _msg("COMMAND_ACK", command=176, result=k, target_system=target))
     assert list(veh.proto) == [mavlink.CommandAckView(176, 0), mavlink.CommandAckView(176, 1)]  # typed, as waits read them
 
 
