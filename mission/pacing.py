@@ -91,6 +91,12 @@ def slowest_arrival_s(dist_m: float, airspeed_m_s: float, wind_m_s: float, floor
     return (g0 - math.sqrt(max(0.0, g0 * g0 - 2.0 * decel_m_s2 * dist_m))) / decel_m_s2
 
 
+def may_hold(path_m: float) -> bool:
+    """Whether a vehicle `path_m` from its task may be held (for a predecessor or for its window): not inside the
+    acceptance radius, where the task is being done (a loiter there turns the point inside its circle and loops back)."""
+    return path_m > ACCEPTANCE_RADIUS_M
+
+
 def estimate_wind(track: VehicleTrack, st: Any, now_s: float) -> None:
     """The wind a vehicle meets: ground velocity less air velocity (airspeed along the nose), smoothed over
     WIND_ESTIMATE_TAU_S of its time (gusts average out; the forecast is only the mean of a spread)."""
@@ -371,7 +377,7 @@ class Pacer:
         early_for_predecessor = blocked and (ready_s is None or arrival_s < ready_s + self.guard_margin_s + margin_s)
         early_for_window = window_floor_s is not None and likely_s < window_floor_s + margin_s
         early = early_for_predecessor or early_for_window
-        if track.holding is None and early and path_m <= self.hold_distance_m.get(name, 1500.0):
+        if track.holding is None and early and may_hold(path_m) and path_m <= self.hold_distance_m.get(name, 1500.0):
             if not early_for_predecessor:
                 why = f"ahead of its window: earliest arrival {likely_s:.1f} s, window {window_floor_s:.1f} s on, {path_m:.0f} m out"
             elif ready_s is None:

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from mission.pacing import slowest_arrival_s
+from mission.pacing import may_hold, slowest_arrival_s
 from mission.run import pacing_floor_m_s, pacing_top_m_s
 
 
@@ -130,3 +130,10 @@ def test_a_held_vehicle_circles_away_from_its_target(heading_deg: float, ccw: bo
     vehicle = GeoPoint(47.0, 8.0)
     target = direct(vehicle, 90.0, 1400.0)
     assert hold_counter_clockwise(vehicle.lat_deg, vehicle.lon_deg, heading_deg, target.lat_deg, target.lon_deg) is ccw
+
+
+def test_no_hold_inside_the_acceptance_radius() -> None:
+    """A vehicle is held (for a predecessor or for its window) only farther from its task than the acceptance radius
+    (50 m): inside it the task is being done."""
+    assert may_hold(50.1) and may_hold(117.0) and may_hold(math.inf)
+    assert not may_hold(50.0) and not may_hold(20.0) and not may_hold(0.0)
