@@ -109,11 +109,12 @@ def fly_scenario(seed: int, calm: bool, sitl_dir: Path | None) -> tuple[int, lis
     return result.exit_code, result.report.get("tasks", []), time.monotonic() - wall0
 
 
-def _figures(tasks: list[dict[str, Any]]) -> tuple[int, int, list[float]]:
-    """(tasks inside window and height, tasks planned, |executed - planned| / planned of those executed)."""
+def _figures(tasks: list[dict[str, Any]]) -> tuple[int, int, list[float], int]:
+    """(tasks inside window and height, tasks planned, |executed - planned| / planned of those executed, tasks whose
+    precedence or separation broke)."""
     inside = sum(1 for t in tasks if t.get("inside_window") and t.get("inside_height"))
     errors = [abs(t["error_s"]) / t["planned_time_s"] for t in tasks if t.get("error_s") is not None and t["planned_time_s"] > 0]
-    return inside, len(tasks), errors
+    return inside, len(tasks), errors, sum(1 for t in tasks if t.get("precedence_ok") is False)
 
 
 def scenario_mode(seeds: int, airs: list[bool], sitl_dir: Path | None) -> int:
@@ -127,9 +128,11 @@ def scenario_mode(seeds: int, airs: list[bool], sitl_dir: Path | None) -> int:
         inside_all = planned_all = 0
         errors_all: list[float] = []
         codes: list[int] = []
+        broken_runs = 0
         for seed in range(1, seeds + 1):
             code, tasks, wall_s = fly_scenario(seed, calm, sitl_dir)
-            inside, planned, errors = _figures(tasks)
+            inside, planned, errors, broken = _figures(tasks)
+            broken_runs += broken > 0
             inside_all, planned_all = inside_all + inside, planned_all + planned
             errors_all += errors
             codes.append(code)
@@ -145,10 +148,11 @@ def scenario_mode(seeds: int, airs: list[bool], sitl_dir: Path | None) -> int:
         med_all = statistics.median(errors_all) if errors_all else math.inf
         print(f"{'calm' if calm else 'wind'} overall: {inside_all}/{planned_all} tasks inside window and height "
               f"({100 * share:.0f} %), median |executed - planned| {100 * med_all:.2f} %, max "
-              f"{100 * max(errors_all, default=math.inf):.2f} % of planned; exit codes {codes}")
-        ok = ok and all(c == 0 for c in codes) and (med_all <= 0.02 if calm else share >= 0.9)
+              f"{100 * max(errors_all, default=math.inf):.2f} % of planned; precedence or separation broken in "
+              f"{broken_runs} of {len(codes)} runs; exit codes {codes}")
+        ok = ok and all(c == 0 for c in codes) and broken_runs == 0 and (med_all <= 0.02 if calm else share >= 0.9)
     print(f"acceptance 1 ({' and '.join('calm' if c else 'wind' for c in airs)}): >= 90 % inside window and height in "
-          f"wind, median <= 2 % calm, every exit 0: "
+          f"wind, median <= 2 % calm, precedence and separation held, every exit 0: "
           f"{'met' if ok else 'NOT met'}; load {os.getloadavg()[0]:.2f}")
     return 0 if ok else 1
 
