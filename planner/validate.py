@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from planner.fuzzy import Triangle
-from planner.plan import Plan, Route, RouteEnd
+from planner.plan import Plan, Route, RouteEnd, meta_names
 from planner.problem import Problem
 from planner.vocabulary import Task
 
@@ -30,18 +30,10 @@ def surviving_routes(plan: Plan, problem: Problem) -> tuple[tuple[tuple[int, Tas
     return tuple(routes)
 
 
-def _names(meta: dict | None, key: str) -> list[str] | None:
-    raw = meta.get(key) if isinstance(meta, dict) else None
-    if not isinstance(raw, list) or not raw:
-        return None
-    names = [r.get("name") if isinstance(r, dict) else r for r in raw]
-    return names if all(isinstance(n, str) for n in names) and len(set(names)) == len(names) else None
-
-
 def _index_by_name(old_meta: dict | None, new_meta: dict | None, key: str, count: int) -> dict[int, int]:
-    """Old index -> new index of the vehicles or targets (`key`), by name when both metas name them."""
-    old, new = _names(old_meta, key), _names(new_meta, key)
-    if old is None or new is None:
+    """Old index -> new index of the vehicles or targets (`key`), by name when both metas name each once."""
+    old, new = meta_names(old_meta, key), meta_names(new_meta, key)
+    if old is None or new is None or len(set(old)) < len(old) or len(set(new)) < len(new):
         return {i: i for i in range(count)}
     where = {name: i for i, name in enumerate(new)}
     return {i: where[name] for i, name in enumerate(old) if name in where}
