@@ -41,7 +41,7 @@ os.environ.setdefault("JSBSIM_DEBUG", "0")
 
 import jsbsim  # noqa: E402  (the environment variable above must be set first)
 
-from dynamics.errors import DynamicsError, DynamicsInputError  # noqa: E402
+from dynamics.errors import DynamicsError, DynamicsInputError, enum_member  # noqa: E402
 from dynamics.geodesy import GeoPoint  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -79,14 +79,7 @@ class Turbulence(enum.Enum):
     @classmethod
     def parse(cls, value: str | Turbulence) -> Turbulence:
         """The member named `value` ('none', 'light', 'moderate'); DynamicsInputError names the choices."""
-        if isinstance(value, Turbulence):
-            return value
-        try:
-            return cls(str(value).lower())
-        except ValueError:
-            raise DynamicsInputError(
-                f"turbulence: expected one of {[m.value for m in cls]}, found {value!r}"
-            ) from None
+        return enum_member(cls, value, "turbulence")
 
 
 # MIL-F-8785C reference values from JSBSim's FGWinds documentation: (wind at 20 ft AGL in ft/s, severity).

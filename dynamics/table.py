@@ -16,7 +16,7 @@ import numpy as np
 from dynamics import aircraft as registry
 from dynamics import dubins
 from dynamics.calibration import leg_performance
-from dynamics.errors import DynamicsInputError
+from dynamics.errors import DynamicsInputError, enum_member
 from dynamics.fdm import Turbulence
 from dynamics.geodesy import GeoPoint
 from dynamics.legs import Leg, LegTime, model_leg_time, wrap_deg
@@ -43,12 +43,7 @@ class Method(enum.Enum):
     @classmethod
     def parse(cls, value: str | Method) -> Method:
         """The member for 'model' or 'simulate'; DynamicsInputError names the choices."""
-        if isinstance(value, Method):
-            return value
-        try:
-            return cls(str(value).lower())
-        except ValueError:
-            raise DynamicsInputError(f"method: expected 'model' or 'simulate', found {value!r}") from None
+        return enum_member(cls, value, "method")
 
 
 @dataclass(frozen=True)
@@ -74,10 +69,7 @@ class Environment:
                 raise DynamicsInputError(f"environment.{name}: expected a finite number >= 0, found {v!r}")
         if not math.isfinite(self.wind_from_deg):
             raise DynamicsInputError(f"environment.wind_from_deg: expected a finite direction, found {self.wind_from_deg!r}")
-        turbulence = getattr(self.turbulence, "value", self.turbulence)
-        if turbulence not in [t.value for t in Turbulence]:
-            raise DynamicsInputError(f"environment.turbulence: expected one of {[t.value for t in Turbulence]}, found {self.turbulence!r}")
-        object.__setattr__(self, "turbulence", turbulence)
+        object.__setattr__(self, "turbulence", enum_member(Turbulence, self.turbulence, "environment.turbulence").value)
 
     def draw(self, rng: random.Random) -> tuple[float, float]:
         """One (wind_speed_m_s, wind_from_deg) draw."""
