@@ -85,7 +85,7 @@ class RoleKind(str, enum.Enum):
     APPROACH = "approach"  # an off-height pass over the target before a loop back to it (a height change)
     LOOP = "loop"  # the far point of a loop back that gives a height change (or a wait) its time
     TASK = "task"
-    TERMINATE = "terminate"
+    TERMINATE = "terminate"  # an attacker's end after its attack: flight termination, or an endless loiter over the target
     SINK = "sink"
 
 
@@ -392,11 +392,11 @@ def build_missions(plan: FleetPlan, scenario: Scenario, options: MissionOptions 
                 role = ItemRole(RoleKind.TASK, target=tname, task=v.task,
                                 planned_time_s=v.planned_time_s if v.planned_time_s is not None else pt.time_s,
                                 flown_time_s=pt.time_s, model_leg_s=pt.time_s - pt.leg_start_s)
-                if v.task is Task.ATTACK and opts.attack_end is AttackEnd.LOITER:
-                    add(role, MavCmd.NAV_LOITER_UNLIM, place, place.alt_m, param3=loiter_radius_m)
-                    continue
                 add(role, MavCmd.NAV_WAYPOINT, place, place.alt_m, param2=ACCEPTANCE_RADIUS_M)
-                if v.task is Task.ATTACK:
+                if v.task is Task.ATTACK and opts.attack_end is AttackEnd.LOITER:
+                    add(ItemRole(RoleKind.TERMINATE, target=tname), MavCmd.NAV_LOITER_UNLIM, place, place.alt_m,
+                        param3=loiter_radius_m)
+                elif v.task is Task.ATTACK:
                     add(ItemRole(RoleKind.TERMINATE, target=tname), MavCmd.DO_FLIGHTTERMINATION, param1=1.0)
                 continue
             kind = RoleKind.TURNAROUND if pt.turnaround else _POINT_ROLES[pt.kind]
@@ -431,23 +431,18 @@ def build_missions(plan: FleetPlan, scenario: Scenario, options: MissionOptions 
 
 
 def with_attack_end(mission: VehicleMission, attack_end: AttackEnd, loiter_radius_m: float = 0.0) -> VehicleMission:
-    """The same mission with its attack ending the other way (termination ↔ loiter over the target)."""
+    """The same mission with its attack ending the other way (termination ↔ loiter over the target): the attack's
+    waypoint stays, the item after it changes."""
     if mission.end != "attack" or mission.attack_end is attack_end:
         return replace(mission, attack_end=attack_end)
-    items = list(mission.items)
-    roles = list(mission.roles)
-    last = max(i for i, r in enumerate(roles) if r.kind is RoleKind.TASK)
-    wp = items[last]
+    last = max(i for i, r in enumerate(mission.roles) if r.kind is RoleKind.TASK)
+    wp = mission.items[last]
     if attack_end is AttackEnd.LOITER:
-        items[last] = replace(wp, command=MavCmd.NAV_LOITER_UNLIM, param2=0.0, param3=loiter_radius_m)
-        del items[last + 1 :]
-        del roles[last + 1 :]
+        end = replace(wp, seq=last + 1, command=MavCmd.NAV_LOITER_UNLIM, param2=0.0, param3=loiter_radius_m)
     else:
-        items[last] = replace(wp, command=MavCmd.NAV_WAYPOINT, param2=50.0, param3=0.0)
-        del items[last + 1 :]
-        del roles[last + 1 :]
-        items.append(MissionItem(seq=last + 1, frame=MavFrame.MISSION, command=MavCmd.DO_FLIGHTTERMINATION, param1=1.0))
-        roles.append(ItemRole(RoleKind.TERMINATE, target=roles[last].target))
+        end = MissionItem(seq=last + 1, frame=MavFrame.MISSION, command=MavCmd.DO_FLIGHTTERMINATION, param1=1.0)
+    items = [*mission.items[: last + 1], end]
+    roles = [*mission.roles[: last + 1], ItemRole(RoleKind.TERMINATE, target=mission.roles[last].target)]
     return replace(mission, items=tuple(items), roles=tuple(roles), attack_end=attack_end)
 
 

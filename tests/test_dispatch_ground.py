@@ -136,26 +136,31 @@ def test_items_skipped_over_are_passed_in_order_and_the_sink_ends_on_its_circle(
     assert (veh.end, veh.passed) == ("sink", {0, 1, 2, 3})
 
 
-def test_an_attack_loiter_is_done_where_the_aircraft_comes_closest_to_the_target() -> None:
-    """An attack ending in a loiter over its target (no flight termination) is done where the aircraft comes no closer
-    to the target on its way onto the circle, not where it enters the circle's band (within 1.25 r + 25 m): flown in
-    from 121 m to 75 m and out again along its 80 m circle, it is done at the first position farther than the closest
-    (75.4 m, at 18.0 s: 3 s after the band was entered), once; the same instant read twice is no farther."""
+def test_an_attack_is_done_at_its_waypoint_and_the_loiter_after_it_expends_the_vehicle() -> None:
+    """Without flight termination the attack is its waypoint over the target, done when passed as every task, and the
+    endless loiter after it (role terminate) ends the mission: on its 80 m circle at attack height the vehicle is
+    expended, not before (140 m out is beyond the band of 1.25 r + 25 m)."""
     progress, veh, events = _started([_item(0, MavCmd.NAV_WAYPOINT), _item(1, MavCmd.NAV_TAKEOFF),
-                                      _item(2, MavCmd.NAV_LOITER_UNLIM, lon_deg=8.0)])
+                                      _item(2, MavCmd.NAV_WAYPOINT), _item(3, MavCmd.NAV_LOITER_UNLIM)])
     attack = ItemRole(RoleKind.TASK, target="t1", task=Task.ATTACK, planned_time_s=7.0)
-    veh.track(replace(veh.mission, roles=(veh.mission.roles[0], veh.mission.roles[1], attack), end="attack"), keep_clock=False)
+    roles = (*veh.mission.roles[:2], attack, ItemRole(RoleKind.TERMINATE, target="t1"))
+    veh.track(replace(veh.mission, roles=roles, end="attack"), keep_clock=False)
     veh.started = True
     veh.loiter_radius_m = 80.0  # the loiter's own radius is 0: the vehicle's WP_LOITER_RAD
     progress.on_current(veh, 1)
-    progress.on_current(veh, 2)
+    progress.on_current(veh, 2)  # the takeoff passed: the mission clock starts (time_boot_ms 10 000)
+    del events[:]
+    veh.time_boot_ms = 17_000
+    progress.on_reached(veh, 2)
+    assert [(e.kind, e.seq, e.time_s) for e in events] == [(EventKind.ITEM_PASSED, 2, 7.0), (EventKind.TASK_DONE, 2, 7.0)]
+    progress.on_current(veh, 3)
     del events[:]
     m_per_deg = 111_195.0 * math.cos(math.radians(47.0))
-    for t_ms, west_m in ((15_000, 121.0), (16_000, 100.0), (17_000, 75.0), (17_000, 75.0), (18_000, 75.4), (19_000, 76.0)):
+    for t_ms, west_m in ((18_000, 140.0), (19_000, 100.0)):
         veh.time_boot_ms, veh.lat_deg, veh.lon_deg, veh.alt_m = t_ms, 47.0, 8.0 - west_m / m_per_deg, 600.0
         progress.check_arrival(veh)
     assert [(e.kind, e.seq, e.time_s) for e in events] == [
-        (EventKind.ARRIVED, 2, 8.0), (EventKind.ITEM_PASSED, 2, 8.0), (EventKind.TASK_DONE, 2, 8.0), (EventKind.EXPENDED, None, 8.0)]
+        (EventKind.ARRIVED, 3, 9.0), (EventKind.ITEM_PASSED, 3, 9.0), (EventKind.EXPENDED, None, 9.0)]
     assert veh.end == "expended"
 
 

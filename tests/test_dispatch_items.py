@@ -142,14 +142,25 @@ def test_relative_frame_on_ground_and_px4() -> None:
     assert px4[0].seq == 0
 
 
-def test_attack_without_termination_is_a_loiter_at_attack_height() -> None:
-    """attack_end=loiter ends the attacker's mission in NAV_LOITER_UNLIM over the target; with_attack_end converts."""
+def test_attack_without_termination_is_its_waypoint_then_a_loiter_at_attack_height() -> None:
+    """attack_end=loiter: the attack is the same waypoint over the target as with termination (done where it is
+    passed, as every task), then an endless loiter there at attack height ends the mission instead of
+    DO_FLIGHTTERMINATION; with_attack_end converts either way."""
+    plain = build_missions(fleet_plan(PLAN, SCENARIO), SCENARIO)["uav1"]
     loiter = build_missions(fleet_plan(PLAN, SCENARIO), SCENARIO, MissionOptions(attack_end=AttackEnd.LOITER))["uav1"]
-    assert _cmds(list(loiter.items))[-1] == MavCmd.NAV_LOITER_UNLIM
-    assert (loiter.items[-1].x, loiter.items[-1].y, loiter.items[-1].z) == (470000000, 80000000, 430.0)
-    assert loiter.roles[-1].kind is RoleKind.TASK and loiter.roles[-1].task is Task.ATTACK
-    converted = with_attack_end(build_missions(fleet_plan(PLAN, SCENARIO), SCENARIO)["uav1"], AttackEnd.LOITER)
+    assert _cmds(list(plain.items))[-2:] == [MavCmd.NAV_WAYPOINT, MavCmd.DO_FLIGHTTERMINATION]
+    assert _cmds(list(loiter.items))[-2:] == [MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_UNLIM]
+    assert all(a.identical(b) for a, b in zip(loiter.items[:-1], plain.items[:-1])) and len(loiter.items) == len(plain.items)
+    attack, end = loiter.items[-2], loiter.items[-1]
+    assert (attack.x, attack.y, attack.z, attack.param2) == (470000000, 80000000, 430.0, 50.0)
+    assert (end.x, end.y, end.z, end.param2, end.seq) == (470000000, 80000000, 430.0, 0.0, attack.seq + 1)
+    assert loiter.roles[-2].kind is RoleKind.TASK and loiter.roles[-2].task is Task.ATTACK
+    assert [r.kind for r in (loiter.roles[-1], plain.roles[-1])] == [RoleKind.TERMINATE, RoleKind.TERMINATE]
+    converted = with_attack_end(plain, AttackEnd.LOITER)
     assert all(a.identical(b) for a, b in zip(converted.items, loiter.items)) and len(converted.items) == len(loiter.items)
+    back = with_attack_end(loiter, AttackEnd.TERMINATE)
+    assert all(a.identical(b) for a, b in zip(back.items, plain.items)) and len(back.items) == len(plain.items)
+    assert back.roles == plain.roles and converted.roles == loiter.roles
 
 
 @pytest.mark.parametrize(

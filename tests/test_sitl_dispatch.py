@@ -15,7 +15,7 @@ from tests.plans import EMPTY_PLAN, fleet_plan, scenario_of
 from mission import link as mavlink
 from mission.dispatch import DispatchError, Dispatcher, UploadError
 from mission.errors import MissionError
-from mission.items import AltFrame, MavCmd, MavFrame, MissionItem, MissionOptions, RoleKind, build_missions
+from mission.items import AltFrame, AttackEnd, MavCmd, MavFrame, MissionItem, MissionOptions, RoleKind, build_missions
 from mission.scenario import parse_scenario
 from mission.sitl import SitlHome, start_fleet, start_sitl
 
@@ -99,11 +99,13 @@ def test_dispatch_start_flies_both_sitl_planes_to_the_end(sitls, tmp_path: Path)
         assert all(e["time_s"] >= 0 for e in evs if e["kind"] == "task_done")
         assert [e["seq"] for e in evs if e["kind"] == "arrived"] == [passed[-1]]
     # the missions as the flight geometry builds them for planes on the ground at 500 m (home, takeoff, the
-    # waypoints of each leg, the attack's loiter: no termination in ArduPilot missions, or the sink loiter)
+    # waypoints of each leg; the attack's waypoint, then a loiter over the target: no termination in ArduPilot
+    # missions; or the sink loiter), every item passed
     built = build_missions(fleet_plan(PLAN, parse_scenario(SCENARIO)), parse_scenario(SCENARIO), MissionOptions(
-        frame=AltFrame.RELATIVE, on_ground=True, home_alt_m={"uav1": 500.0, "uav2": 500.0}))
+        frame=AltFrame.RELATIVE, on_ground=True, home_alt_m={"uav1": 500.0, "uav2": 500.0}, attack_end=AttackEnd.LOITER))
     tasks = {n: [(r.task.label, k) for k, r in enumerate(vm.roles) if r.kind is RoleKind.TASK] for n, vm in built.items()}
-    last = {n: max(k for k, r in enumerate(vm.roles) if r.kind is not RoleKind.TERMINATE) for n, vm in built.items()}
+    last = {n: len(vm.items) - 1 for n, vm in built.items()}
+    assert built["uav1"].items[-1].command == MavCmd.NAV_LOITER_UNLIM and built["uav1"].roles[-1].kind is RoleKind.TERMINATE
     assert [e["seq"] for e in by["uav1"] if e["kind"] == "item_passed"] == list(range(last["uav1"] + 1))
     assert [(e["task"], e["seq"]) for e in by["uav1"] if e["kind"] == "task_done"] == tasks["uav1"]
     assert [t for t, _ in tasks["uav1"]] == ["classify", "attack"]

@@ -150,8 +150,8 @@ class Progress:
         self.check_arrival(veh)
 
     def check_arrival(self, veh: GroundVehicle) -> None:
-        """An endless loiter never reports reached: call it arrived when the vehicle is on its circle (an attack's:
-        once it comes no closer to the target, see below)."""
+        """An endless loiter never reports reached: call it arrived when the vehicle is on its circle (the attacker's
+        loiter after its attack waypoint, where an autopilot without flight termination ends, is passed then)."""
         m = veh.mission
         if m is None or not veh.started or veh.current_seq < 0 or veh.current_seq >= len(m.items):
             return
@@ -164,15 +164,6 @@ class Progress:
         if dist_m > radius_m * 1.25 + 25.0:
             return
         role = self.role(veh, seq)
-        if role is not None and role.kind is RoleKind.TASK:
-            # The attack loiter's task is at its centre, the target, which the aircraft never reaches: it turns onto its
-            # circle. It is done where it comes closest, as a waypoint is done where the aircraft passes it, not as it
-            # enters the circle's wide band: an ArduPlane attack was called done there 121 m out, 2.6 s before it came
-            # closest (75 m, 1.3 s after its planned time), and broke a separation its flight held.
-            seen = veh.approach if veh.approach is not None and veh.approach[0] == seq else None
-            if seen is None or dist_m < seen[1] or veh.time_boot_ms == seen[2]:  # closer, or the same instant again
-                veh.approach = (seq, min(dist_m, math.inf if seen is None else seen[1]), veh.time_boot_ms)
-                return
         relative = item.frame in (MavFrame.GLOBAL_RELATIVE_ALT, MavFrame.GLOBAL_RELATIVE_ALT_INT)
         alt_now_m = veh.relative_alt_m if relative else veh.alt_m
         # an endless loiter counts as reached at its height by the one acceptance rule (calm air's tolerance)
@@ -181,10 +172,7 @@ class Progress:
         veh.arrived.add(seq)
         self._emit(veh, EventKind.ARRIVED, seq, role, text=f"{dist_m:.0f} m from the loiter centre")
         self.pass_through(veh, seq, "on the loiter")
-        if role is not None and role.kind is RoleKind.TASK:
-            # attack without flight termination: the loiter over the target at attack height is its end
-            self.finish(veh, "expended")
-        elif role is not None and role.kind is RoleKind.SINK:
+        if role is not None and role.kind is RoleKind.SINK:
             self.finish(veh, "sink")
 
     def on_terminated(self, veh: GroundVehicle) -> None:

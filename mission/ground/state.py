@@ -95,9 +95,6 @@ class GroundVehicle:
         self.clock_zero_pending = False  # started before any clock was heard: the first one is mission time 0
         self.passed: set[int] = set()
         self.arrived: set[int] = set()
-        # (seq, metres, time_boot_ms): the closest the vehicle has come to the centre of the attack loiter it flies to,
-        # as of its latest position
-        self.approach: tuple[int, float, int | None] | None = None
         self.end: str | None = None
         self.terminated = False
 
@@ -126,7 +123,6 @@ class GroundVehicle:
         self.mission = mission
         self.passed.clear()
         self.arrived.clear()
-        self.approach = None
         self.end = None
         # following starts again with start(), which flies the new mission from its first item
         self.started = False
