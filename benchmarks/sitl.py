@@ -95,11 +95,13 @@ def fly(d: Dispatcher, leg: ft.Leg, perf: LegPerformance, timeout_s: float) -> t
 SCENARIO = ROOT / "examples" / "sitl.toml"
 
 
-def fly_scenario(seed: int, calm: bool, sitl_dir: Path | None) -> tuple[int, list[dict[str, Any]], float]:
-    """One `avops run` of SCENARIO with `seed` (calm: wind 0, no turbulence): (exit code, the report's tasks, wall s)."""
+def fly_scenario(seed: int, calm: bool, sitl_dir: Path | None, keep: Path | None = None) -> tuple[int, list[dict[str, Any]], float]:
+    """One `avops run` of SCENARIO with `seed` (calm: wind 0, no turbulence): (exit code, the report's tasks, wall s).
+    `keep`: the run's MCAP is written there as {wind|calm}-{seed}.mcap (else into a temporary folder)."""
     wall0 = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="avops-sitl-bench-") as tmp:
-        opts = RunOptions(out_path=Path(tmp) / "run.mcap", seed=seed, progress=False, sitl_dir=sitl_dir,
+        out = (keep / f"{'calm' if calm else 'wind'}-{seed}.mcap") if keep is not None else Path(tmp) / "run.mcap"
+        opts = RunOptions(out_path=out, seed=seed, progress=False, sitl_dir=sitl_dir,
                           wind_speed_m_s=0.0 if calm else None, turbulence="none" if calm else None)
         try:
             result = run_scenario(SCENARIO, opts)
@@ -117,7 +119,7 @@ def _figures(tasks: list[dict[str, Any]]) -> tuple[int, int, list[float], int]:
     return inside, len(tasks), errors, sum(1 for t in tasks if t.get("precedence_ok") is False)
 
 
-def scenario_mode(seeds: int, airs: list[bool], sitl_dir: Path | None) -> int:
+def scenario_mode(seeds: int, airs: list[bool], sitl_dir: Path | None, keep: Path | None = None) -> int:
     """Fly SCENARIO over `seeds` seeds in its wind and/or calm (`airs`: calm or not); print per run and overall."""
     check_sitl(sitl_dir)
     print(f"avops run {SCENARIO.relative_to(ROOT)} on ArduPlane SITL; a seed changes the flight-time table's wind draws "
@@ -130,7 +132,7 @@ def scenario_mode(seeds: int, airs: list[bool], sitl_dir: Path | None) -> int:
         codes: list[int] = []
         broken_runs = 0
         for seed in range(1, seeds + 1):
-            code, tasks, wall_s = fly_scenario(seed, calm, sitl_dir)
+            code, tasks, wall_s = fly_scenario(seed, calm, sitl_dir, keep)
             inside, planned, errors, broken = _figures(tasks)
             broken_runs += broken > 0
             inside_all, planned_all = inside_all + inside, planned_all + planned
@@ -144,6 +146,9 @@ def scenario_mode(seeds: int, airs: list[bool], sitl_dir: Path | None) -> int:
             worst = f"{100 * max(errors):.2f}%" if errors else "-"
             print(f"{'calm' if calm else 'wind':<5} {seed:>4} {code:>4} {inside:>3}/{planned:<3} {100 * inside / max(1, planned):>3.0f}% {med:>10} {worst:>8} {wall_s:>7.0f}  {off}",
                   flush=True)
+            print("           every task, executed - planned: " + ", ".join(
+                f"{t['target']} {t['task']} ({t['vehicle']}) {t['error_s']:+.1f} s / {t['planned_time_s']:.0f} s"
+                for t in tasks if t.get("error_s") is not None), flush=True)
         share = inside_all / planned_all if planned_all else 0.0
         med_all = statistics.median(errors_all) if errors_all else math.inf
         print(f"{'calm' if calm else 'wind'} overall: {inside_all}/{planned_all} tasks inside window and height "
@@ -169,10 +174,13 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=16)
     ap.add_argument("--speedup", type=float, default=10.0)
     ap.add_argument("--sitl-dir", type=Path, default=None, help="ArduPlane SITL folder (default: $AVOPS_SITL_DIR, else ../shared/sitl)")
+    ap.add_argument("--keep", type=Path, default=None, help="with --scenario: write each run's MCAP into this folder")
     args = ap.parse_args()
     if args.scenario:
         airs = {"both": [False, True], "wind": [False], "calm": [True]}[args.air]
-        return scenario_mode(args.seeds, airs, args.sitl_dir)
+        if args.keep is not None:
+            args.keep.mkdir(parents=True, exist_ok=True)
+        return scenario_mode(args.seeds, airs, args.sitl_dir, args.keep)
     check_sitl(args.sitl_dir)
     perf = leg_performance()
     legs = ft.random_legs([ENTRY], args.legs, args.seed, wind_max_m_s=0.0)
