@@ -151,6 +151,28 @@ class Timing:
         self._summaries[key] = out
         return out
 
+    def floor(self, routes: tuple[Visits, ...]) -> float:
+        """A lower bound on evaluate(routes).cost, in floating point too (inf if some route is not one): the cost
+        with every delay at 0 and the same sums in the same order (evaluate's delays are >= 0 and IEEE addition and
+        max are monotone). A search skips a neighbour whose floor cannot beat its incumbent: the same plans, a third
+        of the schedules (the 10 x 5 of benchmarks/run.py: 15 193 -> 4 987)."""
+        tf = total = flight = 0.0
+        count = 0
+        for v, visits in enumerate(routes):
+            sm = self._summary(v, visits)
+            if sm is None:
+                return math.inf
+            if not visits:
+                continue
+            total += sm[3]
+            flight += sm[5]
+            count += len(visits)
+            if sm[6] is not None:
+                tf = max(tf, sm[6])
+        makespan_obj = tf + self.c * total
+        cost = (flight + 1e-6 * makespan_obj) if self.flight_time else makespan_obj
+        return cost + _UNCOVERED * max(0, self.n_planned - count)
+
     def evaluate(self, routes: tuple[Visits, ...]) -> Evaluation | None:
         """Earliest schedule of `routes` (one per vehicle) and its objective; None if no delays work (cyclic
         precedence, endurance). Plans that leave tasks uncovered are charged _UNCOVERED per task."""
@@ -259,23 +281,74 @@ def _key(routes: list[list[tuple[int, int]]]) -> tuple[Visits, ...]:
     return tuple(tuple(r) for r in routes)
 
 
+class _Floor:
+    """Timing.floor of a plan's neighbours from the plan's own per-vehicle parts: O(1) per neighbour, before any tuple
+    of the neighbour is built. The sums come in another order than evaluate's, so a neighbour is skipped only when
+    its floor exceeds the cost to beat by FLOOR_SLACK relative, far above their rounding (n_tasks * 1e-16)."""
+
+    def __init__(self, tm: Timing, routes: list[list[tuple[int, int]]]) -> None:
+        self.tm = tm
+        sums = [tm._summary(v, tuple(r)) for v, r in enumerate(routes)]
+        self.total = sum(sm[3] for sm in sums)
+        self.flight = sum(sm[5] for sm in sums)
+        self.count = sum(len(r) for r in routes)
+        self.parts = [(sm[3], sm[5], len(sm[2]), -math.inf if sm[6] is None else sm[6]) for sm in sums]
+        # the three latest verifications (a neighbour changes two vehicles at most)
+        self.top = sorted(((part[3], v) for v, part in enumerate(self.parts)), reverse=True)[:3]
+
+    def __call__(self, a: int, sa: tuple, b: int | None, sb: tuple | None) -> float:
+        tm = self.tm
+        pa = self.parts[a]
+        total, flight, count = self.total - pa[0] + sa[3], self.flight - pa[1] + sa[5], self.count - pa[2] + len(sa[2])
+        tf = max(0.0, -math.inf if sa[6] is None else sa[6])
+        if sb is not None:
+            pb = self.parts[b]
+            total, flight, count = total - pb[0] + sb[3], flight - pb[1] + sb[5], count - pb[2] + len(sb[2])
+            if sb[6] is not None:
+                tf = max(tf, sb[6])
+        for value, v in self.top:
+            if v != a and v != b:
+                tf = max(tf, value)
+                break
+        makespan_obj = tf + tm.c * total
+        cost = (flight + 1e-6 * makespan_obj) if tm.flight_time else makespan_obj
+        return cost + _UNCOVERED * max(0, tm.n_planned - count)
+
+
+# A neighbour whose floor (_Floor) exceeds the cost to beat by this relative share is not scheduled.
+FLOOR_SLACK = 1e-11
+
+
 def _local_search(tm: Timing, routes: list[list[tuple[int, int]]], deadline: _Deadline):
+    """First improvement over _neighbours until none improves; a neighbour is scheduled (evaluate) only when its
+    floor (the cost with no delays, _Floor) could beat the plan: the same plans as scheduling every one."""
     best = tm.evaluate(_key(routes))
     if best is None:
         return routes, None
     while not deadline.over():
         improved = False
+        beat = best.cost - 1e-9 * (1.0 + abs(best.cost))  # what a neighbour's cost must be below
+        skip_above = beat + FLOOR_SLACK * (1.0 + abs(beat))
+        floor = _Floor(tm, routes)
         for count, (a, ra, b, rb) in enumerate(_neighbours(routes)):
             if count % 256 == 255 and deadline.over():
                 break
-            if tm.offsets(a, tuple(ra)) is None or (b is not None and tm.offsets(b, tuple(rb)) is None):
+            sa = tm._summary(a, tuple(ra))  # None: not a route
+            if sa is None:
                 continue
+            sb = None
+            if b is not None:
+                sb = tm._summary(b, tuple(rb))
+                if sb is None:
+                    continue
+            if floor(a, sa, b, sb) > skip_above:
+                continue  # cannot beat the plan: not scheduled
             trial = list(routes)
             trial[a] = ra
             if b is not None:
                 trial[b] = rb
             ev = tm.evaluate(_key(trial))
-            if ev is not None and ev.cost < best.cost - 1e-9 * (1.0 + abs(best.cost)):
+            if ev is not None and ev.cost < beat:
                 routes, best, improved = trial, ev, True
                 break
         if not improved:
@@ -301,7 +374,10 @@ def _insert(tm: Timing, routes: list[list[tuple[int, int]]], tasks, deadline: _D
                     continue
                 trial = list(routes)
                 trial[b] = rb
-                ev = tm.evaluate(_key(trial))
+                key = _key(trial)
+                if best is not None and tm.floor(key) >= best[0]:
+                    continue  # cannot beat it (Timing.floor)
+                ev = tm.evaluate(key)
                 if ev is not None and (best is None or ev.cost < best[0]):
                     best = (ev.cost, trial)
         if best is None or deadline.over():

@@ -83,21 +83,25 @@ def _enumerate(tm: Timing, bounds: TaskBounds, ub: float, flight_ub: float | Non
     out: list[_Route] = []
 
     def prefix_ok(visits, offs) -> bool:
+        f = float(offs[-1][mean]) if offs else 0.0
+        rest = flight_rest - sum(min_in[j, k] for j, k in visits)
+        return f + rest <= flight_ub + 1e-9 * (1.0 + abs(flight_ub)) + 1e-9
+
+    def extend(state, visits, offs, j, k, o):
+        """(ok, state) of the prefix `visits` (whose last visit is (j, k) at offsets o) from its parent's state:
+        makespan mode carries the parent's bound sums (total, tf), adding the new visit's terms in the order a
+        walk over the visits would (the same floats)."""
         if flight_ub is not None:
-            f = float(offs[-1][mean]) if offs else 0.0
-            rest = flight_rest - sum(min_in[j, k] for j, k in visits)
-            return f + rest <= flight_ub + 1e-9 * (1.0 + abs(flight_ub)) + 1e-9
+            return prefix_ok(visits, offs), state
         if not math.isfinite(ub):
-            return True
-        tf = tf_all
-        total = sum_all
-        for (j, k), o in zip(visits, offs):
-            total += o[mean] - m_all[j, k]
-            if k == V:
-                tf = max(tf, o[mean])
-            elif crisp:  # crisp: verify of j comes at least sep (attack) or 2 sep (classify) later
-                tf = max(tf, o[mean] + (sep if k == A else 2 * sep))
-        return tf + c * total <= ub + tol
+            return True, state
+        total, tf = state
+        total += o[mean] - m_all[j, k]
+        if k == V:
+            tf = max(tf, o[mean])
+        elif crisp:  # crisp: verify of j comes at least sep (attack) or 2 sep (classify) later
+            tf = max(tf, o[mean] + (sep if k == A else 2 * sep))
+        return tf + c * total <= ub + tol, (total, tf)
 
     def emit(v, visits, offs):
         off = np.array(offs) if offs else np.zeros((0, tracks.shape[0]))
@@ -108,11 +112,11 @@ def _enumerate(tm: Timing, bounds: TaskBounds, ub: float, flight_ub: float | Non
     frontier = []
     for v in range(w):
         emit(v, [], [])  # straight to the sink
-        frontier.append((v, n + v, frozenset(), [], []))
+        frontier.append((v, n + v, frozenset(), [], [], (sum_all, tf_all)))
     expanded = 0
     while frontier:
         nxt = []
-        for v, node, visited, visits, offs in frontier:
+        for v, node, visited, visits, offs, state in frontier:
             expanded += 1
             # (the clock every 256 expansions; the count, which costs nothing, at each)
             if len(out) > max_routes or (expanded % 256 == 0 and time.perf_counter() > deadline):
@@ -128,7 +132,7 @@ def _enumerate(tm: Timing, bounds: TaskBounds, ub: float, flight_ub: float | Non
                     o = cur + tracks[:, v, A, node, j]
                     if o[hi] <= T + t_tol:
                         vs, os_ = visits + [(j, A)], offs + [o]
-                        if prefix_ok(vs, os_):
+                        if extend(state, vs, os_, j, A, o)[0]:
                             emit(v, vs, os_)
                 for k in (C, V):
                     if not (planned[j, k] and allowed[v, k, node, j]):
@@ -137,16 +141,17 @@ def _enumerate(tm: Timing, bounds: TaskBounds, ub: float, flight_ub: float | Non
                     if o[hi] > T + t_tol:
                         continue
                     vs, os_ = visits + [(j, k)], offs + [o]
-                    if not prefix_ok(vs, os_):
+                    ok, st = extend(state, vs, os_, j, k, o)
+                    if not ok:
                         continue
                     if k == C and planned[j, A] and allowed[v, A, j, j]:
                         o2 = o + tracks[:, v, A, j, j]
                         if o2[hi] <= T + t_tol:
                             vs2, os2 = vs + [(j, A)], os_ + [o2]
-                            if prefix_ok(vs2, os2):
+                            if extend(st, vs2, os2, j, A, o2)[0]:
                                 emit(v, vs2, os2)
                     emit(v, vs, os_)  # end here: on to the sink
-                    nxt.append((v, j, visited | {j}, vs, os_))
+                    nxt.append((v, j, visited | {j}, vs, os_, st))
         frontier = nxt
     return out, True
 
@@ -159,6 +164,8 @@ def _prune(bounds: TaskBounds, routes: list[_Route], ub: float, rounds: int = 8,
     n, w = bounds.n, bounds.w
     R = routes[0].off.shape[1] if routes and routes[0].off.ndim == 2 else 1
     tol = (1e-9 * (1.0 + abs(ub)) + 1e-9) if math.isfinite(ub) else 0.0
+    last = None
+    oth = None
     for _ in range(rounds):
         best = np.full((w * n * 3, R), math.inf)
         flat = [(rt.v * n + j) * 3 + k for rt in routes for j, k in rt.visits]
@@ -167,13 +174,22 @@ def _prune(bounds: TaskBounds, routes: list[_Route], ub: float, rounds: int = 8,
             np.minimum.at(best, np.array(flat), vals)
         best = best.reshape(w, n, 3, R)
         oth = bounds.others(best)
-        bases = [bounds.base(oth[v]) for v in range(w)]
+        # A vehicle whose others' bounds are those of the round before keeps its routes' bounds (route() is a
+        # function of them), and so its routes, which passed then: the last round of a fixpoint costs nothing.
+        same = [last is not None and np.array_equal(oth[v], last[v]) for v in range(w)]
+        if all(same):
+            break
+        last = oth
+        bases = [None if same[v] else bounds.base(oth[v]) for v in range(w)]
         keep = []
         for count, rt in enumerate(routes):
             if count % 64 == 63 and time.perf_counter() > deadline:
                 # Out of time: the rest keep the (weaker, still valid) bounds of the round before, or none.
                 keep.extend(routes[count:])
                 return keep, oth
+            if same[rt.v]:
+                keep.append(rt)
+                continue
             bounds.route(rt, oth[rt.v], bases[rt.v])
             if not math.isfinite(rt.lb) or rt.lb > ub + tol:
                 continue
