@@ -27,7 +27,7 @@ import os
 import signal
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 from dynamics.fdm import JSBSIM_VERSION
@@ -55,7 +55,7 @@ from mission.run_tap import Forwarder, LinkTap
 from mission.scenario import Scenario, flight_time_table, load_scenario, target_sites, vehicle_starts
 from mission.sitl import SITL_AUTOPILOT, SITL_TURBULENCE_M_S, SitlHome, SitlProcess, SitlWind, check_sitl, start_fleet
 from planner import InfeasibleError, Problem, solve, surviving_routes
-from planner.plan import DoneTask, FleetPlan, PlanStatus
+from planner.plan import DoneTask, FleetPlan, FleetTask, PlanStatus
 
 __all__ = [
     "DEFAULT_SPEEDUP", "EPOCH_MARGIN_S", "FLEET_FDM_RATE_HZ", "MAX_STALE_REPLANS", "PACING_SHARE", "READ_LAG_WARN_S",
@@ -79,6 +79,11 @@ REPLAN_BUDGET_S = 3.0
 READ_LAG_WARN_S = 10.0  # simulated seconds behind the fleet clock that avops's reading may lag before it warns
 MAX_STALE_REPLANS = 2  # plans made again because the fleet changed while one was made, before one is flown as it is
 EPOCH_MARGIN_S = 0.3  # wall seconds between sending the epoch and the mission clock starting
+
+
+def flight_limit_s(planned: Iterable[FleetTask], speedup: float) -> float:
+    """The flight phase's wall seconds for the `planned` tasks flown: three makespans and two minutes of it, and a minute."""
+    return (3.0 * max([t.planned_s[2] for t in planned] + [60.0]) + 120.0) / speedup + 60.0
 
 
 class Run:
@@ -279,18 +284,16 @@ class Run:
         colors = topics.vehicle_colors(sorted(v.name for v in self.sc.vehicles))
         self.recorder.routes(topics.routes_geojson(tracks, {n: p[:2] for n, p in self.targets.items()}, colors), time_s)
 
-    def _plan_wall_limit_s(self) -> float:
-        makespan = max([t.planned_s[2] for st in self.executive.status.values() if (t := st.planned)] + [60.0])  # type: ignore[union-attr]
-        return (3.0 * makespan + 120.0) / self.speedup + 60.0
-
     def _fly(self) -> None:
         ex = self.executive
         assert ex is not None and self.dispatcher is not None
         t0 = time.perf_counter()
-        deadline = time.monotonic() + (self.opts.timeout_s or self._plan_wall_limit_s())
+        def plan_limit_s() -> float:  # wall seconds from t0 for the plan flown (a replan's may end later)
+            return self.opts.timeout_s or flight_limit_s([st.planned for st in ex.status.values() if st.planned], self.speedup)
+        limit_s = plan_limit_s()
         with progress(self.opts.progress, self.sc.name, ex, self.dispatcher, self.mission_time_s) as update:
             while not ex.finished():
-                if time.monotonic() > deadline:
+                if time.perf_counter() - t0 > limit_s:
                     self.on_log("error", f"flight phase timed out after {time.perf_counter() - t0:.0f} s of wall time", self.mission_time_s())
                     for target, task in ex.pending():
                         ex.drop(target, task, "the run timed out")
@@ -302,6 +305,7 @@ class Run:
                 reasons += self._scenario_events(now)
                 if reasons:
                     self.replanner.replan("; ".join(reasons))
+                    limit_s = max(limit_s, plan_limit_s())
                 update()
         self.timings_s["flight"] = time.perf_counter() - t0
         self.timings_s["recording"] = self.tap.record_s if self.tap else 0.0

@@ -14,7 +14,9 @@ import psutil
 import pytest
 
 from logs.reader import load_run
-from mission.run import RunOptions, run_scenario
+from mission.run import RunOptions, flight_limit_s, run_scenario
+from planner.plan import FleetTask
+from planner.vocabulary import Task
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -274,3 +276,14 @@ def test_reading_the_fleet_late_is_warned_once(tmp_path: Path, monkeypatch) -> N
     assert len(warned) == 1, warned
     assert "speedup 20" in warned[0]
     assert all(t["executed_s"] is not None for t in result.report["tasks"])
+
+
+def test_the_flight_phase_limit_follows_the_plan_flown() -> None:
+    """Three makespans and two minutes of mission time over the speedup, and a minute of wall time: a replan whose
+    plan ends later gets the longer limit (the run re-reads it after each replan; it kept the first plan's, and cut
+    benchmarks/run.py --lose-at 0.5 short at 4 of 15 tasks)."""
+    first = [FleetTask("t1", Task.CLASSIFY, "uav1", 100.0, (90.0, 100.0, 110.0))]
+    later = [*first, FleetTask("t1", Task.ATTACK, "uav2", 1000.0, (980.0, 1000.0, 1020.0))]
+    assert flight_limit_s(first, 10.0) == 105.0
+    assert flight_limit_s(later, 10.0) == (3 * 1020.0 + 120.0) / 10.0 + 60.0 == 378.0
+    assert flight_limit_s([], 30.0) == 70.0  # no plan: a minute of makespan
