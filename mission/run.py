@@ -150,20 +150,18 @@ class Run:
     def execute(self) -> RunResult:
         """Run the whole loop; always stops the fleet and closes the MCAP."""
         t0 = time.perf_counter()
-        timed_now = not (self.opts.table_cache and table_cache_path(self.sc, self.opts, self.scenario_text).exists())
         table = flight_table(self.sc, self.opts, self.scenario_text, source=f"{self.scenario_path} (flight-time table)")
         self.timings_s["table"] = time.perf_counter() - t0
         t1 = time.perf_counter()
         plan = solve(table, self.settings)  # InfeasibleError: exit 1 with the reason
         plan, table = timed_on_routes(self.sc, self.settings, plan, table, vehicle_starts(self.sc), target_sites(self.sc))
         self.timings_s["plan"] = time.perf_counter() - t1
-        if self.sc.events and timed_now and (table.meta or {}).get("method") == "model":
-            self.timings_s["model_table_idle"] = self.timings_s["table"]
-        elif self.sc.events:
-            # a replan's model table costs what the whole scenario's does: timed now, while no clock runs, so
-            # that the first replan's straight-on budget is known (a cached table was timed at nothing)
+        if self.sc.events:
+            # a replan's table (model times, one arrival heading per target: Replanner._table), timed now while no
+            # clock runs, so that the first replan's straight-on budget is known; the scenario's own table, every
+            # heading, took 4-6 times as long (10 x 5: 12.8 s against 2.2 s) and made that budget 30 minutes at 30x
             t2 = time.perf_counter()
-            flight_time_table(self.sc, method="model", seed=self.seed)
+            flight_time_table(self.sc, method="model", seed=self.seed, every_heading=False)
             self.timings_s["model_table_idle"] = time.perf_counter() - t2
         self.plan = FleetPlan.of(plan, [v.name for v in self.sc.vehicles], [t.name for t in self.sc.targets])
         self.flying = self.plan
@@ -555,9 +553,7 @@ class Replanner:
         with the fleet after the solve may take CATCH_UP_WALL_S."""
         run = self.run
         t = run.timings_s
-        idle_s = max(t.get("model_table_idle", 0.0),
-                     t.get("table", 0.0) if (run.opts.method or run.sc.environment.method.value) == "model" else 0.0)
-        table_s = max(1.5 * t.get("replan_table", 0.0), 4.0 * idle_s)
+        table_s = max(1.5 * t.get("replan_table", 0.0), 4.0 * t.get("model_table_idle", 0.0))
         upload_s = max(1.5 * t.get("replan_upload", 0.0), 2.0 * t.get("upload", 0.0))
         return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + table_s + upload_s + CATCH_UP_WALL_S, 1.2 * t.get("replan_max", 0.0))
 
