@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from brute_force import brute_force, random_table
-from planner import InfeasibleError, Problem, Settings, solve, surviving_routes, validate_plan
+from planner import InfeasibleError, Plan, Problem, Settings, solve, surviving_routes, validate_plan
 
 solve_module = importlib.import_module("planner.solve")  # the package exports the function under the same name
 
@@ -79,6 +79,18 @@ def test_task_time_splits_find_the_brute_force_optimum(monkeypatch: pytest.Monke
     assert sum(" split on " in r for r in caplog.messages) >= 20, "the windows were not split on task times"
 
 
+def _assert_bounded_by(problem: Problem, plan: Plan, optimum: float, seed: int) -> None:
+    """A valid plan whose proven bound is at most the brute-force optimum and whose objective is at least it, with the
+    gap it reports; an optimal one at the optimum."""
+    s = plan.solver
+    tol = 1e-6 * (1 + abs(optimum))
+    assert validate_plan(problem, plan) == [], seed
+    assert s.bound <= optimum + tol and plan.objective >= optimum - tol, (seed, s.bound, optimum)
+    assert s.gap == pytest.approx(max(0.0, plan.objective - s.bound) / abs(plan.objective), abs=1e-9), seed
+    if plan.status.value == "optimal":
+        assert plan.objective == pytest.approx(optimum, rel=1e-6, abs=1e-6), seed
+
+
 @pytest.mark.parametrize("strike", [1, 3, 5, 8, 13])
 def test_bound_holds_whenever_the_limit_strikes(split_windows: None, monkeypatch: pytest.MonkeyPatch,
                                                  strike: int) -> None:
@@ -101,13 +113,7 @@ def test_bound_holds_whenever_the_limit_strikes(split_windows: None, monkeypatch
         phases: list[str] = []
         plan = solve(problem, Settings(solver="cbc"), progress=lambda p: phases.append(p.phase))
         monkeypatch.setattr(solve_module, "_expired", expired)
-        s = plan.solver
-        tol = 1e-6 * (1 + abs(best.primary))
-        assert validate_plan(problem, plan) == [], seed
-        assert s.bound <= best.primary + tol and plan.objective >= best.primary - tol, (seed, s.bound, best.primary)
-        assert s.gap == pytest.approx(max(0.0, plan.objective - s.bound) / abs(plan.objective), abs=1e-9), seed
-        if plan.status.value == "optimal":
-            assert plan.objective == pytest.approx(best.primary, rel=1e-6, abs=1e-6), seed
+        _assert_bounded_by(problem, plan, best.primary, seed)
         struck += plan.status.value == "feasible" and "windows" in phases
     assert struck >= (3 if strike >= 3 else 0), struck  # cut short inside the window search
 
@@ -261,13 +267,7 @@ def test_a_model_cut_short_is_built_again_from_a_better_plan(monkeypatch: pytest
             continue
         phases: list[str] = []
         plan = solve(problem, Settings(solver="cbc", time_limit_s=3.0), progress=lambda p: phases.append(p.phase))
-        s = plan.solver
-        tol = 1e-6 * (1 + abs(best.primary))
-        assert validate_plan(problem, plan) == [], seed
-        assert s.bound <= best.primary + tol and plan.objective >= best.primary - tol, (seed, s.bound, best.primary)
-        assert s.gap == pytest.approx(max(0.0, plan.objective - s.bound) / abs(plan.objective), abs=1e-9), seed
-        if plan.status.value == "optimal":
-            assert plan.objective == pytest.approx(best.primary, rel=1e-6, abs=1e-6), seed
+        _assert_bounded_by(problem, plan, best.primary, seed)
         if "model cut short" in phases and "model built" in phases[phases.index("model cut short"):]:
             retried += 1
             assert plan.status.value == "optimal", (seed, phases)
