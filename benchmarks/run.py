@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import logging
 import os
 import random
 import statistics
@@ -107,6 +108,15 @@ def plan_phase(tmp: Path, args: argparse.Namespace) -> None:
           f"{plan.solver.bound:.6g}); load average {os.getloadavg()[0]:.1f}")
 
 
+class ReplanLines(logging.Handler):
+    """Prints each replan's wall-time split as avops run logs it (go-tos, tables, planning, uploads)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        text = record.getMessage()
+        if text.startswith(("replanned in", "the new missions start")):
+            print(f"  {text}")
+
+
 def big_run(tmp: Path, args: argparse.Namespace) -> None:
     """One generated run, its wall time split into parts."""
     scenario = big_scenario(tmp / "big.toml", args.vehicles, args.targets)
@@ -123,12 +133,16 @@ def big_run(tmp: Path, args: argparse.Namespace) -> None:
         return plan
 
     mission.run.solve = timed_solve
+    replans = ReplanLines()
+    logging.getLogger("mission.run").addHandler(replans)
+    logging.getLogger("mission.run").setLevel(logging.INFO)
     t0 = time.perf_counter()
     try:
         result = run_scenario(scenario, RunOptions(out_path=tmp / "big.mcap", speedup=args.speedup, progress=False,
                                                    table_cache=False))
     finally:
         mission.run.solve = solve
+        logging.getLogger("mission.run").removeHandler(replans)
     wall = time.perf_counter() - t0
     s = result.report["summary"]
     flight = result.timings_s.get("flight", float("nan"))

@@ -29,6 +29,9 @@ EARLY_HOLD_FRACTION = 0.1
 #: A hold ends once the vehicle, at its slowest, would be this much (plus PACE_MARGIN_FRACTION of what is left)
 #: past the time it waits for.
 RELEASE_MARGIN_S = 2.0
+#: In its last seconds to an item a speed change no longer moves the arrival (0.6 m/s² for 3 s: under 0.1 s) and
+#: may reach the autopilot past that item: one expended on its attack denies it (a c172p asked for 61.7 m/s 47 m out).
+LAST_PACE_S = 3.0
 HOLD_CLEARANCE_M = 200.0  # metres between a hold's loiter circle plus a turn and the target it holds before
 #: The time constant (simulated seconds) of each vehicle's wind estimate.
 WIND_ESTIMATE_TAU_S = 20.0
@@ -334,7 +337,7 @@ class Pacer:
             if need_s > 0.0:
                 top = min(top, max(cruise, flying * remaining / need_s))
         airspeed = paced_airspeed_m_s(now, remaining, flying, schedule_s)
-        if track.holding is None:
+        if track.holding is None and remaining >= LAST_PACE_S:
             self.pace(name, track, None if airspeed is None else min(top, airspeed))
         if not is_task or not (blocked or window_floor_s is not None):
             if track.holding is not None:

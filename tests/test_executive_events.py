@@ -9,10 +9,11 @@ from collections.abc import Iterator
 import pytest
 
 from dynamics.flight_time import leg_performance
-from dynamics.geodesy import GeoPoint, direct
+from dynamics.geodesy import GeoPoint, direct, inverse_deg
 from tests.plans import fleet_plan, scenario_of, tasks_plan
 from mission.dispatch import Dispatcher, EventKind, VehicleEvent
 from mission.executive import Executive, Hold
+from mission.pacing import LAST_PACE_S
 from mission.fleet import Fleet, VehicleSpec
 from mission.items import RoleKind, VehicleMission, build_missions
 from mission.run import pacing_floor_m_s, pacing_top_m_s
@@ -47,11 +48,11 @@ NEW = build_missions(fleet_plan(_plan([
 ]), SCENARIO), SCENARIO)
 
 
-def _connected() -> Iterator[Dispatcher]:
+def _fleet(speedup: float) -> Iterator[Dispatcher]:
     """Two real simulated vehicles where the scenario has them: the executive reads their clocks."""
     specs = [VehicleSpec(v["name"], v["position"]["lat_deg"], v["position"]["lon_deg"], v["position"]["alt_m"],
                          v["heading_deg"], sysid=k + 1) for k, v in enumerate(RAW["vehicles"])]
-    with Fleet(specs, speedup=5.0, epoch_margin_s=0.0) as fleet:
+    with Fleet(specs, speedup=speedup, epoch_margin_s=0.0) as fleet:
         d = Dispatcher()
         try:
             for spec in specs:
@@ -61,8 +62,18 @@ def _connected() -> Iterator[Dispatcher]:
             d.close()
 
 
+def _connected() -> Iterator[Dispatcher]:
+    yield from _fleet(5.0)
+
+
 dispatcher = pytest.fixture(scope="module")(_connected)
 fresh_dispatcher = pytest.fixture(_connected)  # one whose vehicles no test has expended
+
+
+@pytest.fixture
+def real_time_dispatcher() -> Iterator[Dispatcher]:
+    """Vehicles at speedup 1: a test that must look at one within a second or two of simulated time has them in wall time."""
+    yield from _fleet(1.0)
 
 
 def _task_seq(mission: VehicleMission, target: str, task: Task) -> int:
@@ -202,3 +213,36 @@ def test_an_attacker_on_its_termination_is_not_commanded(fresh_dispatcher: Dispa
     ex.tracks["uav1"].commanded_airspeed_m_s = 0.8 * leg_performance("c172p").tas_m_s  # as paced on its way
     ex.pacer.look("uav1")
     assert not [text for level, text in logs if level == "error"], logs
+
+
+def test_no_airspeed_is_commanded_in_the_last_seconds_to_an_item(real_time_dispatcher: Dispatcher) -> None:
+    """uav1, late for its attack 450 m ahead, is asked for its top airspeed while the attack is more than LAST_PACE_S
+    away; inside that, back at cruise as far as pacing knows, it is asked for nothing: a speed change there no longer
+    moves the arrival and reaches an autopilot past the item (an expended one denied a c172p its 61.7 m/s 47 m out)."""
+    d = real_time_dispatcher
+    ex, mission, logs = _attack_ahead(d, 450.0, 1.0)  # planned 1 s after the start: late from the first look on
+    seq = _task_seq(mission, "t1", Task.ATTACK)
+    item = mission.items[seq]
+    tas = leg_performance("c172p").tas_m_s
+    top = pacing_top_m_s("c172p")
+
+    def seconds_out() -> float:  # to the acceptance circle, at the fastest it may fly
+        st = d.state("uav1")
+        if st.current_seq != seq or math.isnan(st.lat_deg):
+            return math.nan
+        return (inverse_deg(st.lat_deg, st.lon_deg, item.x * 1e-7, item.y * 1e-7).distance_m - 50.0) / top
+
+    looked = []
+    for _ in range(400):  # 20 s of wall at most; the attack is 8 s of flight away
+        d.poll(0.05)
+        out = seconds_out()
+        if not looked and LAST_PACE_S + 1.5 < out:
+            ex.pacer.look("uav1")
+            looked.append(ex.tracks["uav1"].commanded_airspeed_m_s)
+            ex.tracks["uav1"].commanded_airspeed_m_s = None  # as if back at cruise: a look would ask for the top again
+        elif looked and 0.5 < out < LAST_PACE_S - 0.5:
+            ex.pacer.look("uav1")
+            looked.append(ex.tracks["uav1"].commanded_airspeed_m_s)
+            break
+    assert looked == [pytest.approx(top), None], (looked, logs)
+    assert top > tas + 1.0 and not [text for level, text in logs if level == "error"], logs
