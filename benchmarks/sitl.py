@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT))
 from dynamics import flight_time as ft  # noqa: E402
 from dynamics.aircraft import autopilot_entry  # noqa: E402
 from dynamics.geodesy import GeoPoint, LocalFrame, direct, inverse  # noqa: E402
-from dynamics.task_geometry import LegPerformance  # noqa: E402
+from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, LegPerformance  # noqa: E402
 from mission.characterise import VEHICLE, take_off  # noqa: E402
 from mission.dispatch import Dispatcher, EventKind  # noqa: E402
 from mission.items import MavCmd, MavFrame, MissionItem  # noqa: E402
@@ -33,8 +33,10 @@ HOME = SitlHome(47.0, 8.0, 500.0, 0.0)
 #: the random legs' heights (600-900 m, attacks down to 350 m) lifted so that every task is 100 m or more above home; they
 #: then lie about the entry's cruise altitude (1000 m): ArduPlane holds an equivalent airspeed, its true one grows with height
 ALT_SHIFT_M = 250.0
-#: ArduPlane passes a waypoint WP_RADIUS (50 m) short of it: the leg's start item is put this far past the start
-WP_RADIUS_M = 50.0
+#: ArduPlane passes a waypoint its acceptance radius (param2, as avops's missions give every waypoint) short of it: the
+#: leg's start item is put this far past the start. Without param2 it takes WP_RADIUS scaled by the turn to the next leg
+#: (a straight-on pass: 0 m), which moved both ends of a leg by up to 2 s (33 m at the start, 19 m at the task)
+WP_RADIUS_M = ACCEPTANCE_RADIUS_M
 
 
 def leg_performance() -> LegPerformance:
@@ -45,12 +47,13 @@ def leg_performance() -> LegPerformance:
         raise SystemExit(f"no registry entry {ENTRY}: dynamics/aircraft_data.json has none")
     p = e.performance
     return LegPerformance(ENTRY, p.cruise_tas_m_s, p.turn_rate_deg_s, e.turn_entry_lag_s, p.climb_rate_m_s, p.sink_rate_m_s,
-                          p.loiter_radius_m)
+                          p.loiter_radius_m, height_change_lag_s=e.height_change_lag_s)
 
 
 def _item(seq: int, point: GeoPoint, command: MavCmd = MavCmd.NAV_WAYPOINT) -> MissionItem:
     return MissionItem(seq=seq, frame=MavFrame.GLOBAL_INT, command=command, x=int(round(point.lat_deg * 1e7)),
-                       y=int(round(point.lon_deg * 1e7)), z=point.alt_m)
+                       y=int(round(point.lon_deg * 1e7)), z=point.alt_m,
+                       param2=ACCEPTANCE_RADIUS_M if command == MavCmd.NAV_WAYPOINT else 0.0)
 
 
 def fly(d: Dispatcher, leg: ft.Leg, perf: LegPerformance, timeout_s: float) -> tuple[ft.Leg, float, float, float]:
@@ -78,6 +81,9 @@ def fly(d: Dispatcher, leg: ft.Leg, perf: LegPerformance, timeout_s: float) -> t
     # against the new mission would count its first items as passed at once
     d.set_current(VEHICLE, 1)
     d.upload_and_verify(VEHICLE, items, attack_fallback=False)
+    # ... and again after it: in AUTO, ArduPlane flies the item it had loaded (the old mission's item 1, at the last
+    # leg's start height) until it passes it; a leg then began up to 130 m off its start height
+    d.set_current(VEHICLE, 1)
     d.start(VEHICLE, arm=False)
     t0 = t1 = alt = math.nan
     deadline = time.monotonic() + timeout_s
@@ -171,6 +177,7 @@ def main() -> int:
     ap.add_argument("--air", choices=("both", "wind", "calm"), default="both",
                     help="with --scenario: the scenario's wind, calm (--calm: wind 0, no turbulence) or both")
     ap.add_argument("--calm", action="store_const", const="calm", dest="air", help="with --scenario: calm air only")
+    ap.add_argument("--only", default=None, metavar="K,K", help="with --legs: fly only these of the N legs (0-based)")
     ap.add_argument("--seed", type=int, default=16)
     ap.add_argument("--speedup", type=float, default=10.0)
     ap.add_argument("--sitl-dir", type=Path, default=None, help="ArduPlane SITL folder (default: $AVOPS_SITL_DIR, else ../shared/sitl)")
@@ -191,7 +198,10 @@ def main() -> int:
         take_off(d, 150.0)
         d.change_speed(VEHICLE, dict(autopilot_entry(ENTRY).params)["AIRSPEED_CRUISE"])  # the cruise it was measured at
         print(f"{'leg':>3} {'kind':<11} {'km':>5} {'dh m':>6} {'model s':>8} {'flown s':>8} {'error':>7} {'height off':>10}")
+        only = None if args.only is None else {int(k) for k in args.only.split(",")}
         for k, leg in enumerate(legs):
+            if only is not None and k not in only:
+                continue
             moved, model_s, flown_s, off_m = fly(d, leg, perf, 600.0)
             err = (model_s - flown_s) / flown_s
             errors.append(err)

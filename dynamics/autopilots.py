@@ -25,26 +25,28 @@ class AirspeedPoint:
 @dataclass(frozen=True)
 class AutopilotEntry:
     """A registry entry measured on an autopilot: the Aircraft and Performance the flight-time model reads, the
-    turn-entry lag, the airspeeds flown, and the autopilot parameters (name, value) it was measured with."""
+    turn-entry lag, the airspeeds flown, the autopilot parameters (name, value) it was measured with, and the
+    height-change lag (`LegPerformance.height_change_lag_s`; 0 in an entry written before it was measured)."""
 
     aircraft: Aircraft
     performance: Performance
     turn_entry_lag_s: float
     airspeeds: tuple[AirspeedPoint, ...]
     params: tuple[tuple[str, float], ...]
+    height_change_lag_s: float = 0.0
 
     def to_json(self) -> dict:
         ac = {k: float(f"{v:.9g}") if isinstance(v, float) else v for k, v in dataclasses.asdict(self.aircraft).items()}
         return {"aircraft": ac, "performance": self.performance.to_json(), "turn_entry_lag_s": round(self.turn_entry_lag_s, 3),
                 "airspeeds": [{k: round(v, 4) for k, v in dataclasses.asdict(a).items()} for a in self.airspeeds],
-                "params": dict(self.params)}
+                "params": dict(self.params), "height_change_lag_s": round(self.height_change_lag_s, 3)}
 
     @classmethod
     def from_json(cls, data: dict) -> AutopilotEntry:
         try:
             return cls(Aircraft(**data["aircraft"]), Performance.from_json(data["performance"]), float(data["turn_entry_lag_s"]),
                        tuple(AirspeedPoint(**a) for a in data["airspeeds"]),
-                       tuple((str(k), float(v)) for k, v in data["params"].items()))
+                       tuple((str(k), float(v)) for k, v in data["params"].items()), float(data.get("height_change_lag_s", 0.0)))
         except (KeyError, TypeError) as exc:
             raise DynamicsInputError(f"autopilot aircraft entry: expected aircraft, performance, turn_entry_lag_s, airspeeds "
                                      f"and params, found {sorted(data) if isinstance(data, dict) else data!r} ({exc})") from exc

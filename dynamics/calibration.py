@@ -52,7 +52,7 @@ def leg_performance(aircraft: str, turbulence: str = "none") -> LegPerformance:
 
 
 def registry_performance(name: str) -> LegPerformance:
-    """LegPerformance from the registry alone (no turn-entry lag)."""
+    """LegPerformance from the registry alone (no turn-entry lag; an autopilot entry's height-change lag)."""
     ac = registry.get_aircraft(name)
     perf = registry.performance(name)
     return LegPerformance(
@@ -63,6 +63,7 @@ def registry_performance(name: str) -> LegPerformance:
         climb_rate_m_s=perf.climb_rate_m_s,
         sink_rate_m_s=perf.sink_rate_m_s,
         loiter_radius_m=ac.loiter_radius_m,
+        height_change_lag_s=entry.height_change_lag_s if (entry := registry.autopilot_entry(name)) is not None else 0.0,
     )
 
 

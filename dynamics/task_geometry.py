@@ -132,7 +132,10 @@ class LegPerformance:
     tas_m_s is the mean true airspeed flown at the cruise command; turn_rate_deg_s the rate at the
     guidance's bank limit (so the air-frame turn radius is tas / rate); turn_entry_lag_s the time lost
     rolling into the first turn; airspeed_ratio the mean airspeed made good per commanded airspeed
-    (1 in calm air; in turbulence a power-limited aircraft makes less, one cruising near idle more).
+    (1 in calm air; in turbulence a power-limited aircraft makes less, one cruising near idle more);
+    height_change_lag_s the time a height change begun from level flight loses before it goes at its
+    rate (0 for avops's guidance, which commands the rate at once; an autopilot's energy controller ramps
+    it in: ArduPlane's TECS and glide slope).
     """
 
     aircraft: str
@@ -143,6 +146,7 @@ class LegPerformance:
     sink_rate_m_s: float
     loiter_radius_m: float
     airspeed_ratio: float = 1.0
+    height_change_lag_s: float = 0.0
 
     @property
     def command_tas_m_s(self) -> float:
@@ -165,10 +169,13 @@ class LegPerformance:
 
 
 def altitude_time_s(perf: LegPerformance, start_alt_m: float, task_alt_m: float) -> float:
-    """Time to come within ALT_AIM_M of the task altitude at the guidance's constant climb/sink rate."""
+    """Time to come within ALT_AIM_M of the task altitude from level flight: the height-change lag, then the
+    constant climb/sink rate."""
     dh = task_alt_m - start_alt_m
+    if abs(dh) <= ALT_AIM_M:
+        return 0.0
     rate = perf.climb_rate_m_s if dh > 0.0 else perf.sink_rate_m_s
-    return max(0.0, (abs(dh) - ALT_AIM_M) / rate)
+    return perf.height_change_lag_s + (abs(dh) - ALT_AIM_M) / rate
 
 
 def ground_velocity(heading_deg: float, v: float, we: float, wn: float) -> tuple[float, float]:

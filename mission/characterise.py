@@ -9,7 +9,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from dynamics.aircraft import Aircraft, AirspeedPoint, AutopilotEntry, Performance
-from dynamics.geodesy import GeoPoint, direct, inverse_deg
+from dynamics.geodesy import GeoPoint, direct, inverse, inverse_deg
+from dynamics.task_geometry import ACCEPTANCE_RADIUS_M
 from mission.dispatch import DispatchError, Dispatcher
 from mission.errors import MissionError
 from mission.items import MavCmd, MavFrame, MissionItem
@@ -24,6 +25,11 @@ RECORDED_PARAMS = ("AIRSPEED_CRUISE", "AIRSPEED_MIN", "AIRSPEED_MAX", "ROLL_LIMI
 GOTO_M = 8000.0
 #: The steady part of a turn: from this much turned to 180 minus it (the rate is measured there)
 TURN_EDGE_DEG = 30.0
+#: The turnaround's point lies this far ahead of the plane on its circle (room to come out straight at it) ...
+TURNAROUND_LEAD_M = 1500.0
+#: ... and its far point this much beyond the two turn radii and the acceptance radius of a plan's shortest loop: the
+#: 120 m descent ends on the way back (the loop about 40 s at cruise, as a 150 m turnaround's)
+TURNAROUND_OUT_M = 250.0
 
 
 class CharacteriseError(MissionError):
@@ -153,6 +159,42 @@ def vertical_rate_m_s(samples: Sequence[Sample], from_m: float, to_m: float) -> 
     return 0.6 * abs(to_m - from_m) / (_time_at(samples, heights, b) - _time_at(samples, heights, a))
 
 
+def turnaround_figures(samples: Sequence[Sample], passed_s: float, from_m: float, to_m: float) -> tuple[float, float]:
+    """(sink m/s, lag s) of a height change from `from_m` to `to_m` begun at autopilot time `passed_s`: the rate between
+    20 % and 80 % of it (vertical_rate_m_s), and the lag that puts a change at that rate from `passed_s` on the height
+    flown at 20 %."""
+    rate = vertical_rate_m_s(samples, from_m, to_m)
+    sign = 1.0 if to_m > from_m else -1.0
+    at_20 = _time_at(samples, [sign * s.alt_m for s in samples], sign * (from_m + 0.2 * (to_m - from_m)))
+    return rate, at_20 - passed_s - 0.2 * abs(to_m - from_m) / rate
+
+
+def _turnaround(d: Dispatcher, flight: _Flight, top_m: float, low_m: float, turn_radius_m: float) -> tuple[float, float]:
+    """Fly a turnaround as plans fly one (AUTO, each waypoint with avops's acceptance radius): from level at `top_m`
+    over a point TURNAROUND_LEAD_M ahead, out along the track, back over it at `low_m`; (sink m/s, lag s) of that
+    descent from the pass (`turnaround_figures`)."""
+    here = flight.now()
+    start = GeoPoint(here.lat_deg, here.lon_deg, top_m)
+    over = direct(start, here.heading_deg, TURNAROUND_LEAD_M)
+    far = direct(over, inverse(start, over).azimuth2_deg, 2.0 * turn_radius_m + ACCEPTANCE_RADIUS_M + TURNAROUND_OUT_M)
+
+    def item(seq: int, p: GeoPoint, alt_m: float, command: MavCmd = MavCmd.NAV_WAYPOINT) -> MissionItem:
+        return MissionItem(seq=seq, frame=MavFrame.GLOBAL_INT, command=command, x=int(round(p.lat_deg * 1e7)),
+                           y=int(round(p.lon_deg * 1e7)), z=alt_m, param2=ACCEPTANCE_RADIUS_M if command == MavCmd.NAV_WAYPOINT else 0.0)
+    items = [item(0, start, top_m), item(1, over, top_m), item(2, far, low_m), item(3, over, low_m),
+             item(4, over, low_m, MavCmd.NAV_LOITER_UNLIM)]
+    # item 1 current before and after the upload: ArduPlane keeps its index across one, and in AUTO flies the
+    # item it had loaded; its start (AUTO from GUIDED) then loads the new item 1
+    d.set_current(VEHICLE, 1)
+    d.upload_and_verify(VEHICLE, items, attack_fallback=False)
+    d.set_current(VEHICLE, 1)
+    d.start(VEHICLE, arm=False)
+    samples = flight.until(lambda ss: ss[-1].alt_m <= low_m + 2.0, 600.0, "turnaround descent")
+    # passed where ArduPlane accepts the waypoint: on entering its acceptance circle
+    near = [-inverse_deg(s.lat_deg, s.lon_deg, over.lat_deg, over.lon_deg).distance_m for s in samples]
+    return turnaround_figures(samples, _time_at(samples, near, -ACCEPTANCE_RADIUS_M), top_m, low_m)
+
+
 def take_off(d: Dispatcher, alt_agl_m: float, timeout_s: float = 600.0) -> None:
     """Take the connected vehicle on the ground off (AUTO: NAV_TAKEOFF to `alt_agl_m` above home, then an endless
     loiter 1.5 km ahead) and return once it is within 15 m of that height."""
@@ -176,8 +218,8 @@ def take_off(d: Dispatcher, alt_agl_m: float, timeout_s: float = 600.0) -> None:
 def characterise_autopilot(d: Dispatcher, address: str, opts: CharacteriseOptions) -> AutopilotEntry:
     """Connect to the autopilot at `address` (on the ground: it takes off first) and fly, in GUIDED at home +
     alt_agl_m: per commanded airspeed (DO_CHANGE_SPEED) a straight leg (mean speed made good) and a reversal (turn
-    rate, radius, entry lag); at cruise a loiter at its WP_LOITER_RAD (period), and on it a climb and a descent at its
-    limits.
+    rate, radius, entry lag); at cruise a loiter at its WP_LOITER_RAD (period), on it a climb at its limits, and in
+    AUTO a turnaround back down (sink rate and height-change lag).
     Calm air only: it refuses a SITL whose SIM_WIND_SPD is not 0."""
     wall0 = time.perf_counter()
     d.connect(VEHICLE, address, timeout_s=60.0)
@@ -241,14 +283,16 @@ def characterise_autopilot(d: Dispatcher, address: str, opts: CharacteriseOption
     # NAVL1_PERIOD (the plane model: about 105 m on WP_LOITER_RAD 80), and holds and loops take that room
     flown_radius = sum(inverse_deg(s.lat_deg, s.lon_deg, centre.lat_deg, centre.lon_deg).distance_m for s in circle) / len(circle)
 
-    # climb and descent on that circle: ArduPlane spreads a height change over the way to a go-to (its glide slope)
-    # and goes at its limits (TECS_CLMB_MAX, TECS_SINK_MAX) only where the way is short, as to a loiter it is on
+    # a climb on that circle: ArduPlane spreads a height change over the way to a go-to (its glide slope) and goes
+    # at its limits (TECS_CLMB_MAX) only where the way is short, as to a loiter it is on
     top = alt + opts.height_change_m
     d.reposition(VEHICLE, centre.lat_deg, centre.lon_deg, top)
     climb = vertical_rate_m_s(flight.until(lambda ss: ss[-1].alt_m >= top - 2.0, 600.0, "climb"), alt, top)
     flight.wait(opts.settle_s, "level after the climb")
-    d.reposition(VEHICLE, centre.lat_deg, centre.lon_deg, alt)
-    sink = vertical_rate_m_s(flight.until(lambda ss: ss[-1].alt_m <= alt + 2.0, 600.0, "descent"), top, alt)
+    # the descent as a turnaround's (plans lose height fast only in their loops): ArduPlane begins it seconds late
+    # (TECS ramps it in, the glide slope spreads it over the way out) and sinks slower in the loop's turn than on a
+    # circle. Measured on the circle (4.84 m/s, no lag), 170-230 m turnaround attacks came 45-57 m high on SITL
+    sink, lag = _turnaround(d, flight, top, alt, at_cruise.turn_radius_m)
     try:
         d.set_mode(VEHICLE, "LOITER")  # leave it circling where it is
     except DispatchError as exc:
@@ -267,4 +311,4 @@ def characterise_autopilot(d: Dispatcher, address: str, opts: CharacteriseOption
         characterisation_wall_s=time.perf_counter() - wall0,
     )
     return AutopilotEntry(ac, perf, at_cruise.turn_entry_lag_s, tuple(sorted(points, key=lambda p: p.command_m_s)),
-                          tuple(sorted(params.items())))
+                          tuple(sorted(params.items())), height_change_lag_s=lag)

@@ -13,7 +13,7 @@ from dynamics.aircraft import (DATA_PATH, AutopilotEntry, autopilot_entry, autop
                                write_autopilot_entry)
 from dynamics.errors import DynamicsInputError
 from dynamics.geodesy import GeoPoint, direct
-from mission.characterise import Sample, mean_speed_m_s, turn_figures, vertical_rate_m_s
+from mission.characterise import Sample, mean_speed_m_s, turn_figures, turnaround_figures, vertical_rate_m_s
 from mission.sitl import SitlHome, start_sitl
 
 REPO = Path(__file__).resolve().parents[1]
@@ -36,6 +36,15 @@ def test_vertical_rate_is_taken_between_20_and_80_percent_of_the_change() -> Non
     assert vertical_rate_m_s(samples, 700.0, 600.0) == pytest.approx(4.0, rel=1e-9)
     up = [_sample(0.5 * k, alt_m=min(800.0, 600.0 + 5.0 * 0.5 * k)) for k in range(100)]
     assert vertical_rate_m_s(up, 600.0, 800.0) == pytest.approx(5.0, rel=1e-9)
+
+
+def test_a_descent_begun_4_s_after_its_pass_at_3_9_m_s_is_3_9_m_s_and_4_s_of_lag() -> None:
+    # passed at t = 10 s, level until 14 s, then 3.9 m/s down from 800 to 680 m; a lag is from the pass, not the samples' start
+    samples = [_sample(0.1 * k, alt_m=max(680.0, 800.0 - 3.9 * max(0.0, 0.1 * k - 14.0))) for k in range(600)]
+    rate, lag = turnaround_figures(samples, 10.0, 800.0, 680.0)
+    assert rate == pytest.approx(3.9, rel=1e-9) and lag == pytest.approx(4.0, abs=1e-9)
+    up = [_sample(0.5 * k, alt_m=min(750.0, 600.0 + 5.0 * max(0.0, 0.5 * k - 2.5))) for k in range(100)]
+    assert turnaround_figures(up, 0.0, 600.0, 750.0) == (pytest.approx(5.0, rel=1e-9), pytest.approx(2.5, abs=1e-9))
 
 
 def test_mean_speed_is_the_distance_made_good_over_time() -> None:
