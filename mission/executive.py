@@ -306,8 +306,7 @@ class Executive:
         elif ev.kind is EventKind.TASK_DONE and ev.target is not None and ev.task is not None:
             self._task_done(ev.vehicle, ev.target, ev.task, when, ev)
         elif ev.kind is EventKind.EXPENDED:
-            attack = self.status.get((self._attack_target(ev.vehicle, ev.mission) or "", Task.ATTACK))
-            if attack is not None and attack.done_vehicle == ev.vehicle:
+            if track.attacked:
                 track.expended = True
             elif self._lose(ev.vehicle, "flight terminated before its attack"):
                 newly_lost.append(ev.vehicle)
@@ -326,15 +325,12 @@ class Executive:
             return self.now_s()
         return ev.vehicle_time_s - zero
 
-    def _attack_target(self, vehicle: str, mission: VehicleMission | None = None) -> str | None:
-        """The target `mission` (default: the vehicle's latest) attacks."""
-        m = mission or self.missions.get(vehicle)
-        if m is None:
-            return None
-        return next((r.target for r in m.roles if r.kind is RoleKind.TASK and r.task is Task.ATTACK), None)
-
     def _task_done(self, vehicle: str, target: str, task: Task, when_s: float, ev: VehicleEvent) -> None:
         st = self.status.setdefault((target, task), TaskStatus(planned=None))
+        mission = ev.mission or self.missions.get(vehicle)
+        if task is Task.ATTACK:  # spent on an attack, also on one another vehicle flew first: its termination is no loss
+            track = self.tracks[vehicle]
+            track.attacked, track.expended = True, track.expended or (mission is not None and mission.attack_end.value == "loiter")
         if st.done_time_s is not None:
             return
         st.done_time_s = when_s
@@ -344,7 +340,6 @@ class Executive:
         if k + 1 < len(TASK_ORDER) and self.status.get((target, TASK_ORDER[k + 1]), TaskStatus(None)).done_time_s is not None:
             self._judge_order(target, k + 1)  # its successor was read first (a busy machine): judged again by the clocks
         planned = st.planned
-        mission = ev.mission or self.missions.get(vehicle)
         where = (dict(lat_deg=ev.lat_deg, lon_deg=ev.lon_deg, alt_m=ev.alt_m)
                  if ev.lat_deg is not None and ev.lon_deg is not None and ev.alt_m is not None else {})
         self._on_task(TaskEvent(
@@ -353,8 +348,6 @@ class Executive:
             executed_s=when_s, precedence_ok=st.precedence_ok, separation_ok=st.separation_ok,
             note=f"planned for {planned.vehicle}" if planned is not None and planned.vehicle != vehicle else None,
             **where, **task_record(mission, ev.seq, self.alt_tolerance_m)))
-        if task is Task.ATTACK:
-            self.tracks[vehicle].expended = (mission is not None and mission.attack_end.value == "loiter") or self.tracks[vehicle].expended
 
     def _judge_order(self, target: str, k: int) -> None:
         """Precedence and separation of done task TASK_ORDER[k] at `target`, from the done times known now."""

@@ -71,6 +71,7 @@ class VehicleTrack:
     last_heard_time_s: float = 0.0
     lost: bool = False
     lost_reason: str = ""
+    attacked: bool = False  # passed an attack item (also one another vehicle had flown first)
     expended: bool = False
     in_sink: bool = False
     holding: Hold | None = None

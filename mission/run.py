@@ -417,13 +417,12 @@ class Replanner:
         # what the links already hold happened before now: the plan must start from it (a busy machine reads late)
         for name in ex.step(0.0, catch_up_to_s=run.mission_time_s()):
             reason += f"; {name} lost ({ex.tracks[name].lost_reason})"
-        now = run.mission_time_s()
+        now, live, pending = run.mission_time_s(), ex.live_vehicles(), ex.pending()
+        if not pending:  # a vehicle lost after the last task: nothing to plan again
+            run.on_log("info", f"nothing left to replan at {now:.1f} s: {reason}", now)
+            return
         run.on_log("warning", f"replanning at {now:.1f} s: {reason}", now)
         ex.replans += 1
-        live = ex.live_vehicles()
-        pending = ex.pending()
-        if not pending:
-            return
         if not live:
             for target, task in pending:
                 ex.drop(target, task, "no vehicle left")

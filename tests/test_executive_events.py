@@ -110,6 +110,22 @@ def test_an_event_read_after_a_replan_is_judged_by_the_mission_it_came_from(disp
     assert ("t2", Task.ATTACK) in ex.pending()
 
 
+def test_an_attack_another_vehicle_flew_first_spends_the_vehicle_not_loses_it(dispatcher: Dispatcher) -> None:
+    """uav2 attacked t1 first; uav1, on a mission that still had t1's attack, passes it and terminates. The attack
+    stays uav2's, and uav1 is expended on it, not lost (a loss would replan, for nothing, after the last task)."""
+    ex = Executive(dispatcher, OLD, tasks_plan([("t1", "attack", "uav2", 120.0, (110.0, 120.0, 130.0))]),
+                   {"t1": (47.0, 8.0, 400.0)}, separation_s=5.0, speedup=1.0)
+    seq = _task_seq(OLD["uav1"], "t1", Task.ATTACK)
+    for name in ("uav1", "uav2"):
+        ex.handle(VehicleEvent(vehicle=name, kind=EventKind.CLOCK_START, time_s=None, vehicle_time_s=1000.0, wall_time_s=0.0))
+    ex.handle(VehicleEvent(vehicle="uav2", kind=EventKind.TASK_DONE, time_s=None, vehicle_time_s=1120.0, wall_time_s=0.0,
+                           target="t1", task=Task.ATTACK))
+    assert ex.handle(_event(EventKind.TASK_DONE, OLD["uav1"], 1151.0, seq, "t1", Task.ATTACK)) == []
+    assert ex.handle(_event(EventKind.EXPENDED, OLD["uav1"], 1151.5)) == []
+    assert ex.status[("t1", Task.ATTACK)].done_vehicle == "uav2" and ex.status[("t1", Task.ATTACK)].done_time_s == 120.0
+    assert ex.tracks["uav1"].expended and not ex.tracks["uav1"].lost and "uav1" not in ex.live_vehicles()
+
+
 def test_a_flight_terminated_before_its_missions_attack_is_a_loss(dispatcher: Dispatcher) -> None:
     """The same termination without the attack done is a vehicle lost, with the reason."""
     ex = Executive(dispatcher, OLD, tasks_plan([("t1", "attack", "uav1", 150.0, (140.0, 150.0, 160.0))]),

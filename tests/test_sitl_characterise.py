@@ -108,8 +108,8 @@ def test_cli_lists_the_entry_with_its_source_and_refuses_a_jsbsim_characterisati
 @pytest.mark.slow
 def test_one_airspeed_flown_on_sitl_gives_the_shipped_figures(tmp_path: Path) -> None:
     """`avops aircraft --characterise --autopilot` on a fresh SITL at 22 m/s, 500 m above home as the shipped entry was:
-    it takes off, flies the pattern and writes the entry into --out; SITL is deterministic enough that the figures come
-    within a few per cent of the shipped ones."""
+    it takes off, flies the pattern (its turnaround descent too) and writes the entry into --out; SITL is deterministic
+    enough that the figures come within a few per cent of the shipped ones, the height-change lag within half a second."""
     out = tmp_path / "data.json"
     with start_sitl(SitlHome(47.0, 8.0, 500.0, 0.0), speedup=10.0) as sp:
         r = subprocess.run([sys.executable, "-m", "mission", "aircraft", "--characterise", "--autopilot", sp.address, "--name", "probe",
@@ -128,6 +128,7 @@ def test_one_airspeed_flown_on_sitl_gives_the_shipped_figures(tmp_path: Path) ->
     assert p.loiter_radius_m == pytest.approx(q.loiter_radius_m, rel=0.03)
     assert p.climb_rate_m_s == pytest.approx(q.climb_rate_m_s, rel=0.05)
     assert p.sink_rate_m_s == pytest.approx(q.sink_rate_m_s, rel=0.05)
+    assert entry.height_change_lag_s == pytest.approx(shipped.height_change_lag_s, abs=0.5) and shipped.height_change_lag_s > 2.0
     assert dict(entry.params) == dict(shipped.params)
 
 
