@@ -57,12 +57,6 @@ CATCH_UP_WALL_S = 2.0
 CATCH_UP_SLACK_S = 1.5
 
 
-
-
-
-
-
-
 def task_record(mission: VehicleMission | None, seq: int | None, alt_tolerance_m: float) -> dict[str, float]:
     """What /tasks records of the task at mission item `seq`, for the report to judge it by: its acceptance
     (the item's altitude AMSL, its radius, the vertical tolerance) and the altitude its leg starts from
@@ -84,8 +78,6 @@ def task_record(mission: VehicleMission | None, seq: int | None, alt_tolerance_m
     if mission.roles[seq].model_leg_s is not None:
         out["model_leg_s"] = mission.roles[seq].model_leg_s  # the model's time of the leg, for model-against-flight checks
     return out
-
-
 
 
 class Executive:
@@ -378,15 +370,3 @@ class Executive:
     def mark_lost(self, name: str, reason: str) -> bool:
         """Declare vehicle `name` lost (a scenario event, a killed process); True when it was live."""
         return self._lose(name, reason)
-
-
-
-
-
-
-
-
-
-
-
-

@@ -68,7 +68,7 @@ def _enumerate(tm: Timing, bounds: TaskBounds, ub: float, flight_ub: float | Non
     """All routes of every vehicle whose prefix bound stays within the upper bound, and True; or, when the
     deadline passes or more than `max_routes` are found first, the routes found so far and False."""
     n, w, sep, c = tm.n, tm.w, tm.sep, tm.c
-    lo, hi, mean = tm.lo, tm.hi, tm.mean
+    hi, mean = tm.hi, tm.mean
     planned = tm.planned
     tracks = tm.tracks
     allowed = tm.allowed
@@ -222,7 +222,7 @@ def build(inst: Instance, settings: Settings, start: Start | None = None) -> Mod
     flight_mode = settings.objective == Objective.FLIGHT_TIME
     tm = Timing(inst, flight_time=flight_mode)
     bounds = TaskBounds(tm)
-    lo, hi, mean = tm.lo, tm.hi, tm.mean
+    hi, mean = tm.hi, tm.mean
     R = inst.n_tracks
 
     found = None if start is None else start.found
