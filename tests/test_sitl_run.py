@@ -202,26 +202,27 @@ def _remaining_at(plan: dict, time_s: float) -> dict[str, int]:
 @pytest.mark.sitl
 @pytest.mark.slow
 def test_the_sitl_plane_with_most_tasks_left_killed_at_half_the_makespan_is_lost_and_replanned_around(tmp_path: Path) -> None:
-    """examples/sitl.toml's plan (seed 3, in wind: makespan 98.9 s) leaves p1 two tasks of t2 after half its makespan,
-    as many as any plane: its SITL instance, SIGKILLed then, falls silent, p1 is lost and the others replanned (both
-    plans in the MCAP); the run exits 0 when every task is still done, 1 naming what had to be dropped; nothing of p1
-    after its loss, no instance left."""
+    """examples/sitl.toml's plan (seed 3, in wind: makespan 104.9 s) leaves p2 its two verifies after half its makespan,
+    as many as any plane (p3 has two as well; the first such plane is taken, as benchmarks/run.py --lose-at takes it):
+    its SITL instance, SIGKILLed then, falls silent, p2 is lost and the others replanned (both plans in the MCAP); the
+    run exits 0 when every task is still done, 1 naming what had to be dropped (here: no plane is left to verify);
+    nothing of p2 after its loss, no instance left."""
     from mission.run import RunOptions, run_scenario
 
     before = _arduplanes()
     out = tmp_path / "lost.mcap"
-    half_s = 98.9 / 2.0
-    result = run_scenario(ROOT / "examples" / "sitl.toml", RunOptions(out_path=out, progress=False, fail_vehicle_at_s=("p1", half_s)))
+    half_s = 104.948 / 2.0
+    result = run_scenario(ROOT / "examples" / "sitl.toml", RunOptions(out_path=out, progress=False, fail_vehicle_at_s=("p2", half_s)))
     run = load_run(out)
     first = run.plans[0]
     makespan_s = first["plan"]["makespan"]
     assert makespan_s / 2.0 == pytest.approx(half_s, abs=1.0)  # the plan this test was written for
     left = _remaining_at(first, half_s)
-    assert left["p1"] == max(left.values()) > 0, left
-    assert len(run.plans) >= 2 and "p1 lost" in run.plans[1]["reason"], [p["reason"] for p in run.plans]
+    assert max(left, key=left.get) == "p2" and left["p2"] > 0, left
+    assert len(run.plans) >= 2 and "p2 lost" in run.plans[1]["reason"], [p["reason"] for p in run.plans]
     tasks = result.report["tasks"]
-    done_by_p1 = [t for t in tasks if t["vehicle"] == "p1" and t["executed_s"] is not None]
-    assert all(t["executed_s"] < half_s for t in done_by_p1), done_by_p1
+    done_by_p2 = [t for t in tasks if t["vehicle"] == "p2" and t["executed_s"] is not None]
+    assert all(t["executed_s"] < half_s for t in done_by_p2), done_by_p2
     not_done = [t for t in tasks if t["executed_s"] is None]
     assert result.exit_code == (1 if not_done else 0), (result.exit_code, not_done)
     assert all(t["precedence_ok"] for t in tasks if t["executed_s"] is not None)
