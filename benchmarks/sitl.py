@@ -23,7 +23,7 @@ from dynamics.geodesy import GeoPoint, LocalFrame, direct, inverse  # noqa: E402
 from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, LegPerformance  # noqa: E402
 from mission.characterise import VEHICLE, take_off  # noqa: E402
 from mission.dispatch import Dispatcher, EventKind  # noqa: E402
-from mission.items import MavCmd, MavFrame, MissionItem  # noqa: E402
+from mission.items import MavCmd, location_item  # noqa: E402
 from mission.errors import MissionError  # noqa: E402
 from mission.run import RunOptions, run_scenario  # noqa: E402
 from mission.sitl import SitlHome, check_sitl, start_sitl  # noqa: E402
@@ -37,23 +37,6 @@ ALT_SHIFT_M = 250.0
 #: leg's start item is put this far past the start. Without param2 it takes WP_RADIUS scaled by the turn to the next leg
 #: (a straight-on pass: 0 m), which moved both ends of a leg by up to 2 s (33 m at the start, 19 m at the task)
 WP_RADIUS_M = ACCEPTANCE_RADIUS_M
-
-
-def leg_performance() -> LegPerformance:
-    """The flight-time model's figures of the shipped entry (what `leg_performance(ENTRY)` serves once flight_time reads
-    autopilot entries' turn-entry lag; built here so that this benchmark measures the entry itself either way)."""
-    e = autopilot_entry(ENTRY)
-    if e is None:
-        raise SystemExit(f"no registry entry {ENTRY}: dynamics/aircraft_data.json has none")
-    p = e.performance
-    return LegPerformance(ENTRY, p.cruise_tas_m_s, p.turn_rate_deg_s, e.turn_entry_lag_s, p.climb_rate_m_s, p.sink_rate_m_s,
-                          p.loiter_radius_m, height_change_lag_s=e.height_change_lag_s)
-
-
-def _item(seq: int, point: GeoPoint, command: MavCmd = MavCmd.NAV_WAYPOINT) -> MissionItem:
-    return MissionItem(seq=seq, frame=MavFrame.GLOBAL_INT, command=command, x=int(round(point.lat_deg * 1e7)),
-                       y=int(round(point.lon_deg * 1e7)), z=point.alt_m,
-                       param2=ACCEPTANCE_RADIUS_M if command == MavCmd.NAV_WAYPOINT else 0.0)
 
 
 def fly(d: Dispatcher, leg: ft.Leg, perf: LegPerformance, timeout_s: float) -> tuple[ft.Leg, float, float, float]:
@@ -73,18 +56,11 @@ def fly(d: Dispatcher, leg: ft.Leg, perf: LegPerformance, timeout_s: float) -> t
     moved = ft.Leg(ENTRY, s, leg.heading_deg, target.with_alt(task_alt), leg.task, leg.loop_back)
     path = ft.plan_leg(moved, perf)
     frame = LocalFrame(target)
-    items = [_item(0, s), _item(1, a), _item(2, direct(s, leg.heading_deg, WP_RADIUS_M))]
-    items += [_item(3 + k, frame.from_enu(p.east_m, p.north_m).with_alt(task_alt)) for k, p in enumerate(path.points)]
+    items = [location_item(0, s), location_item(1, a), location_item(2, direct(s, leg.heading_deg, WP_RADIUS_M))]
+    items += [location_item(3 + k, frame.from_enu(p.east_m, p.north_m).with_alt(task_alt)) for k, p in enumerate(path.points)]
     task_seq = len(items) - 1
-    items.append(_item(len(items), target.with_alt(task_alt), MavCmd.NAV_LOITER_UNLIM))
-    # item 1 current before the new mission arrives: ArduPlane keeps its index across an upload, and the old index read
-    # against the new mission would count its first items as passed at once
-    d.set_current(VEHICLE, 1)
-    d.upload_and_verify(VEHICLE, items, attack_fallback=False)
-    # ... and again after it: in AUTO, ArduPlane flies the item it had loaded (the old mission's item 1, at the last
-    # leg's start height) until it passes it; a leg then began up to 130 m off its start height
-    d.set_current(VEHICLE, 1)
-    d.start(VEHICLE, arm=False)
+    items.append(location_item(len(items), target.with_alt(task_alt), MavCmd.NAV_LOITER_UNLIM))
+    d.fly_mission_in_auto(VEHICLE, items)
     t0 = t1 = alt = math.nan
     deadline = time.monotonic() + timeout_s
     while math.isnan(t1):
@@ -189,7 +165,7 @@ def main() -> int:
             args.keep.mkdir(parents=True, exist_ok=True)
         return scenario_mode(args.seeds, airs, args.sitl_dir, args.keep)
     check_sitl(args.sitl_dir)
-    perf = leg_performance()
+    perf = ft.leg_performance(ENTRY)
     legs = ft.random_legs([ENTRY], args.legs, args.seed, wind_max_m_s=0.0)
     wall0 = time.monotonic()
     errors: list[float] = []

@@ -13,7 +13,7 @@ from dynamics.geodesy import GeoPoint, direct, inverse, inverse_deg
 from dynamics.task_geometry import ACCEPTANCE_RADIUS_M
 from mission.dispatch import DispatchError, Dispatcher
 from mission.errors import MissionError
-from mission.items import MavCmd, MavFrame, MissionItem
+from mission.items import MavCmd, MavFrame, location_item
 
 log = logging.getLogger(__name__)
 
@@ -177,18 +177,9 @@ def _turnaround(d: Dispatcher, flight: _Flight, top_m: float, low_m: float, turn
     start = GeoPoint(here.lat_deg, here.lon_deg, top_m)
     over = direct(start, here.heading_deg, TURNAROUND_LEAD_M)
     far = direct(over, inverse(start, over).azimuth2_deg, 2.0 * turn_radius_m + ACCEPTANCE_RADIUS_M + TURNAROUND_OUT_M)
-
-    def item(seq: int, p: GeoPoint, alt_m: float, command: MavCmd = MavCmd.NAV_WAYPOINT) -> MissionItem:
-        return MissionItem(seq=seq, frame=MavFrame.GLOBAL_INT, command=command, x=int(round(p.lat_deg * 1e7)),
-                           y=int(round(p.lon_deg * 1e7)), z=alt_m, param2=ACCEPTANCE_RADIUS_M if command == MavCmd.NAV_WAYPOINT else 0.0)
-    items = [item(0, start, top_m), item(1, over, top_m), item(2, far, low_m), item(3, over, low_m),
-             item(4, over, low_m, MavCmd.NAV_LOITER_UNLIM)]
-    # item 1 current before and after the upload: ArduPlane keeps its index across one, and in AUTO flies the
-    # item it had loaded; its start (AUTO from GUIDED) then loads the new item 1
-    d.set_current(VEHICLE, 1)
-    d.upload_and_verify(VEHICLE, items, attack_fallback=False)
-    d.set_current(VEHICLE, 1)
-    d.start(VEHICLE, arm=False)
+    items = [location_item(0, start), location_item(1, over), location_item(2, far.with_alt(low_m)),
+             location_item(3, over.with_alt(low_m)), location_item(4, over.with_alt(low_m), MavCmd.NAV_LOITER_UNLIM)]
+    d.fly_mission_in_auto(VEHICLE, items)
     samples = flight.until(lambda ss: ss[-1].alt_m <= low_m + 2.0, 600.0, "turnaround descent")
     # passed where ArduPlane accepts the waypoint: on entering its acceptance circle
     near = [-inverse_deg(s.lat_deg, s.lon_deg, over.lat_deg, over.lon_deg).distance_m for s in samples]
@@ -201,15 +192,11 @@ def take_off(d: Dispatcher, alt_agl_m: float, timeout_s: float = 600.0) -> None:
     flight = _Flight(d, timeout_s)
     home_alt_m = d.home_alt_m(VEHICLE)
     here = flight.now()
-    lat7, lon7 = int(round(here.lat_deg * 1e7)), int(round(here.lon_deg * 1e7))
-    ahead = direct(GeoPoint(here.lat_deg, here.lon_deg, home_alt_m), here.heading_deg, 1500.0)
-    items = [
-        MissionItem(seq=0, frame=MavFrame.GLOBAL_INT, command=MavCmd.NAV_WAYPOINT, x=lat7, y=lon7, z=home_alt_m),
-        MissionItem(seq=1, frame=MavFrame.GLOBAL_RELATIVE_ALT_INT, command=MavCmd.NAV_TAKEOFF, param1=15.0, x=lat7, y=lon7,
-                    z=alt_agl_m),
-        MissionItem(seq=2, frame=MavFrame.GLOBAL_RELATIVE_ALT_INT, command=MavCmd.NAV_LOITER_UNLIM,
-                    x=int(round(ahead.lat_deg * 1e7)), y=int(round(ahead.lon_deg * 1e7)), z=alt_agl_m),
-    ]
+    ahead = direct(GeoPoint(here.lat_deg, here.lon_deg, alt_agl_m), here.heading_deg, 1500.0)
+    relative = MavFrame.GLOBAL_RELATIVE_ALT_INT
+    items = [location_item(0, GeoPoint(here.lat_deg, here.lon_deg, home_alt_m), param2=0.0),
+             location_item(1, GeoPoint(here.lat_deg, here.lon_deg, alt_agl_m), MavCmd.NAV_TAKEOFF, relative, param1=15.0),
+             location_item(2, ahead, MavCmd.NAV_LOITER_UNLIM, relative)]
     d.upload_and_verify(VEHICLE, items, attack_fallback=False)
     d.start(VEHICLE)
     flight.until(lambda ss: ss[-1].alt_m >= home_alt_m + alt_agl_m - 15.0, 600.0, "takeoff")

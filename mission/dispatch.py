@@ -187,6 +187,17 @@ class Dispatcher:
         attack a loiter where the autopilot refuses flight termination: `MissionClient.upload_and_verify`."""
         return self.missions.upload_and_verify(name, mission, attack_fallback, keep_clock)
 
+    def fly_mission_in_auto(self, name: str, items: Sequence[MissionItem]) -> VehicleMission:
+        """Replace the mission of a vehicle flying (armed, in AUTO or GUIDED) with `items` and fly it from item 1.
+        Item 1 is made current before and after the upload: ArduPlane keeps its index across one (read against the new
+        mission, the old index counts its first items as passed), and in AUTO it flies the item it had loaded (the old
+        mission's) until it passes it."""
+        self.set_current(name, 1)
+        flown = self.upload_and_verify(name, items, attack_fallback=False)
+        self.set_current(name, 1)
+        self.start(name, arm=False)
+        return flown
+
     # ---------------------------------------------------------------- commands
 
     def read_param(self, name: str, param_id: str, timeout_s: float = 3.0) -> float | None:

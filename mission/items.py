@@ -293,6 +293,16 @@ def deg_to_e7(value_deg: float) -> int:
     return int(round(value_deg * DEG_E7))
 
 
+def location_item(seq: int, point: GeoPoint, command: MavCmd = MavCmd.NAV_WAYPOINT, frame: MavFrame = MavFrame.GLOBAL_INT,
+                  **params: float) -> MissionItem:
+    """A mission item at `point` (its alt_m read in `frame`); a waypoint is passed at avops's acceptance radius (param2)
+    unless `params` say otherwise, as build_missions' waypoints are."""
+    if command == MavCmd.NAV_WAYPOINT:
+        params.setdefault("param2", ACCEPTANCE_RADIUS_M)
+    return MissionItem(seq=seq, frame=frame, command=command, x=deg_to_e7(point.lat_deg), y=deg_to_e7(point.lon_deg),
+                       z=point.alt_m, **params)
+
+
 def read_fleet_plan(data: object, source: str, scenario: Scenario) -> FleetPlan:
     """A plan file's JSON (`avops plan --out`) as the fleet of `scenario` flies it: the names its meta gives, else
     the scenario's vehicles and targets in order; PlanFormatError (exit 2) names what is malformed."""

@@ -24,6 +24,7 @@ from mission.items import (
     RoleKind,
     build_missions,
     compare_stored,
+    location_item,
     with_attack_end,
 )
 
@@ -243,6 +244,19 @@ def test_missing_items_are_reported() -> None:
     sent = [HOME_SENT] + [a for a, _ in AP_READBACK]
     got = [HOME_BACK] + [b for _, b in AP_READBACK][:-1]
     assert compare_stored(sent, got)[0] == "count: sent 8 items, read back 7"
+
+
+def test_location_items_are_built_as_missions_build_their_waypoints() -> None:
+    """location_item (the characterisation's and the SITL benchmark's missions) gives every waypoint and loiter of a
+    built mission back from its position and command alone: a waypoint with the acceptance radius, e7 rounded."""
+    built = [it for m in build_missions(fleet_plan(PLAN, SCENARIO), SCENARIO).values() for it in m.items[1:]
+             if it.command in (MavCmd.NAV_WAYPOINT, MavCmd.NAV_LOITER_UNLIM)]
+    assert len(built) == 7
+    for it in built:
+        again = location_item(it.seq, GeoPoint(it.lat_deg, it.lon_deg, it.z), MavCmd(it.command), param3=it.param3)
+        assert again.identical(it), (it, again)
+    home = location_item(0, GeoPoint(47.0, 7.95, 600.0), param2=0.0)
+    assert (home.x, home.y, home.z, home.param2, home.frame) == (470000000, 79500000, 600.0, 0.0, MavFrame.GLOBAL_INT)
 
 
 def test_item_values_are_mission_item_int_types() -> None:
