@@ -122,14 +122,14 @@ def big_run(tmp: Path, args: argparse.Namespace) -> None:
     scenario = big_scenario(tmp / "big.toml", args.vehicles, args.targets)
     if args.lose_at is not None:
         lose_busiest(scenario, args.lose_at)
-    # Every planner.solve of the run timed (mission.run calls it by that name): the initial plan and each replan's
-    # solve alone, apart from the tables, the timing on the routes' headings and the uploads around them.
-    solves: list[tuple[float, object, bool]] = []
+    # The initial plan's planner.solve timed alone (mission.run calls it by that name), apart from its table and
+    # the timing on the routes' headings; a replan's solve runs in a child process and logs its own split
+    solves: list[tuple[float, object]] = []
 
     def timed_solve(problem, settings=None, progress=None, start=None):
         began = time.perf_counter()
         plan = solve(problem, settings, progress, start)
-        solves.append((time.perf_counter() - began, plan, start is not None))
+        solves.append((time.perf_counter() - began, plan))
         return plan
 
     mission.run.solve = timed_solve
@@ -152,9 +152,9 @@ def big_run(tmp: Path, args: argparse.Namespace) -> None:
                  "replan_upload"):
         if part in result.timings_s or not part.startswith("replan"):
             print(f"  {part:13s} {result.timings_s.get(part, 0.0):7.1f} s")
-    for k, (seconds, plan, started) in enumerate(solves):
-        print(f"  solve {k} ({'replan, from the surviving plan' if started else 'initial' if k == 0 else 'replan'}): "
-              f"{seconds:.2f} s, {plan.status.value}, J = {plan.objective:.6g}, proven gap {plan.solver.gap:.2%}")
+    for seconds, plan in solves:
+        print(f"  solve (initial): {seconds:.2f} s, {plan.status.value}, J = {plan.objective:.6g}, "
+              f"proven gap {plan.solver.gap:.2%}")
     print(f"  flight phase real-time factor: {result.mission_s / flight:.1f}x (mission {result.mission_s:.0f} s in "
           f"{flight:.1f} s, to the last vehicle in the sink; last task at {s.get('makespan_executed_s') or 0:.0f} s); "
           f"replans {result.replans}")

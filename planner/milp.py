@@ -3,12 +3,8 @@
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import faulthandler
 import logging
 import os
-import pickle
-import select
 import signal
 import sys
 import threading
@@ -21,6 +17,7 @@ import numpy as np
 # HiGHS's own Python interface: the one HiGHS in reach whose basis can be read and set, which CasADi's cannot
 import highspy
 
+from planner.child import in_child
 from planner.errors import PlannerError
 from planner.vocabulary import Solver
 
@@ -498,7 +495,7 @@ def solve_milp(
     fn = ca.conic("avops_milp", solver, {"a": a.sparsity(), "h": h}, opts)
     args = dict(g=g, a=a, lba=lba, uba=uba, lbx=lbx, ubx=ubx, **({} if x0 is None else {"x0": ca.DM(x0)}))
     if hot:
-        out = _in_child(lambda: _call(fn, args, quiet_in_child=True), limit + CHILD_GRACE_S)
+        out = in_child(lambda: _call(fn, args, quiet_in_child=True), limit + CHILD_GRACE_S)
         if out is None:  # the child died or overran: the start is the best plan known, nothing proven
             u = float(milp.cost @ x0)
             return MilpResult("feasible", np.asarray(x0, dtype=float), u, None, None, time.perf_counter() - start,
@@ -540,65 +537,6 @@ def _call(fn, args: dict, quiet_in_child: bool = False) -> tuple[dict, dict]:
                                       "mip_dual_bound")}
     stats = {k: (v if isinstance(v, (bool, int, float)) else str(v)) for k, v in stats.items() if v is not None}
     return stats, {"x": np.array(res["x"]).ravel(), "cost": float(res["cost"])}
-
-
-def _in_child(call, timeout_s: float):
-    """call() in a forked child process, its result pickled back; None if the child died or ran past timeout_s
-    (then killed). The parent keeps its SIGINT: Ctrl-C while waiting kills the child and propagates."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    r, w = os.pipe()
-    parent = os.getpid()
-    pid = os.fork()
-    if pid == 0:  # the child: solve, write, leave without running the parent's exit handlers
-        code = 1
-        try:
-            os.close(r)
-            _die_with_parent(parent)
-            faulthandler.disable()  # a crash here is expected and handled: no traceback dump on stderr
-            data = pickle.dumps(call())
-            view = memoryview(data)
-            while view:
-                view = view[os.write(w, view):]
-            code = 0
-        finally:
-            os._exit(code)
-    os.close(w)
-    chunks: list[bytes] = []
-    finished = False  # the child closed its end: it wrote everything and is exiting
-    deadline = time.perf_counter() + timeout_s
-    try:
-        while True:
-            left = deadline - time.perf_counter()
-            if left <= 0 or not select.select([r], [], [], left)[0]:
-                break
-            chunk = os.read(r, 1 << 20)
-            if not chunk:
-                finished = True
-                break
-            chunks.append(chunk)
-    finally:
-        os.close(r)
-        if not finished:  # overran, or Ctrl-C here
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(pid, signal.SIGKILL)
-        _, status = os.waitpid(pid, 0)
-    if not finished:
-        status = None
-    if status is None or not os.WIFEXITED(status) or os.WEXITSTATUS(status) != 0 or not chunks:
-        how = ("overran its limit" if status is None else f"died of signal {os.WTERMSIG(status)}"
-               if os.WIFSIGNALED(status) else f"exited with {os.WEXITSTATUS(status)}")
-        log.warning("solver child process %s: no result", how)
-        return None
-    return pickle.loads(b"".join(chunks))
-
-
-def _die_with_parent(parent: int) -> None:
-    """Linux: the kernel kills this child when its parent dies (a killed `avops plan` leaves no CBC running)."""
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
-    if os.getppid() != parent:  # the parent died before that took effect
-        os._exit(1)
 
 
 def _conic_result(milp: Milp, solver: str, relax: bool, gap: float | None, stats: dict, res, seconds: float,

@@ -10,22 +10,44 @@ import time
 
 import numpy as np
 
-from planner.milp import Milp, _in_child, solve_milp
+from planner.child import ChildCall, in_child
+from planner.milp import Milp, solve_milp
 
 
 def test_child_result_comes_back_whole() -> None:
     big = np.arange(300_000, dtype=float)  # 2.4 MB: more than one pipe buffer and one read
-    out = _in_child(lambda: {"x": big * 2, "status": "ok"}, 30.0)
+    out = in_child(lambda: {"x": big * 2, "status": "ok"}, 30.0)
     assert out["status"] == "ok" and np.array_equal(out["x"], big * 2)
 
 
 def test_a_child_that_dies_or_overruns_gives_none_and_is_reaped() -> None:
-    assert _in_child(lambda: os.kill(os.getpid(), signal.SIGSEGV), 30.0) is None
-    assert _in_child(lambda: os._exit(3), 30.0) is None
+    assert in_child(lambda: os.kill(os.getpid(), signal.SIGSEGV), 30.0) is None
+    assert in_child(lambda: os._exit(3), 30.0) is None
     t = time.perf_counter()
-    assert _in_child(lambda: time.sleep(30), 0.3) is None
+    assert in_child(lambda: time.sleep(30), 0.3) is None
     assert time.perf_counter() - t < 10
     try:  # every child was waited for: none is left
+        assert os.waitpid(-1, os.WNOHANG) == (0, 0)
+    except ChildProcessError:
+        pass
+
+
+def test_a_child_call_is_read_without_blocking_while_the_parent_works_on() -> None:
+    """ready() returns at once while the child computes, True once its whole result has come; kill() stops a
+    child still running and reaps it."""
+    job = ChildCall(lambda: (time.sleep(0.5), np.arange(200_000, dtype=float))[1])
+    t = time.perf_counter()
+    assert job.ready(0.0) is False and time.perf_counter() - t < 0.2
+    polls = 0
+    while not job.ready(0.0):
+        polls += 1
+        time.sleep(0.01)
+    assert polls >= 10 and np.array_equal(job.result(0.0), np.arange(200_000, dtype=float))
+    slow = ChildCall(lambda: time.sleep(30))
+    t = time.perf_counter()
+    slow.kill()
+    assert time.perf_counter() - t < 5 and slow.result(0.0) is None
+    try:
         assert os.waitpid(-1, os.WNOHANG) == (0, 0)
     except ChildProcessError:
         pass

@@ -213,7 +213,7 @@ def test_a_replan_slower_than_its_budget_is_planned_again_and_timed_from_its_sta
     is for a fleet that is no more, so avops plans again without uav5, and that solve is held 9 wall seconds (180 s
     simulated at speedup 20, longer than the fleet's straight-on budget): the new missions start late and their plan
     is timed from when they start. t1 and t2 are flown, in order; t3 (at 120 s) has too few vehicles left."""
-    import mission.run as run_module
+    import mission.replan as replan_module
     from mission.fleet import Fleet
 
     fleets = []
@@ -223,20 +223,22 @@ def test_a_replan_slower_than_its_budget_is_planned_again_and_timed_from_its_sta
         fleets.append(self)
         return real_start(self)
 
-    real_solve = run_module.solve
-    calls = []
+    real_solve = replan_module.solve
+    calls = tmp_path / "replan-solves"  # a replan solves in a forked child: its calls are counted in a file
 
     def slow_replan(problem, settings, **kw):
-        calls.append(time.perf_counter())
-        if len(calls) == 2:  # the first replan (call 1 is the initial plan): uav5 dies meanwhile
+        with calls.open("a") as f:
+            f.write("x")
+        n = len(calls.read_text())
+        if n == 1:  # the first replan: uav5 dies meanwhile
             os.kill(fleets[0].vehicles["uav5"].pid, signal.SIGKILL)
             time.sleep(1.0)
-        elif len(calls) == 3:  # the replan for the fleet without uav5 takes longer than the straight-on budget
+        elif n == 2:  # the replan for the fleet without uav5 takes longer than the straight-on budget
             time.sleep(9.0)
         return real_solve(problem, settings, **kw)
 
     monkeypatch.setattr(Fleet, "start", start_and_keep)
-    monkeypatch.setattr(run_module, "solve", slow_replan)
+    monkeypatch.setattr(replan_module, "solve", slow_replan)
     out = tmp_path / "slow.mcap"
     result = run_scenario(EXAMPLES / "replan.toml", RunOptions(out_path=out, progress=False))
     run = load_run(out)

@@ -1,0 +1,252 @@
+"""A run's replanning: the survivors fly straight on while a forked child times and solves a plan for what is left, and the run's loop reads the links on; then the new missions are uploaded and started together."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import os
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+from dynamics.flight_time import TargetSite, VehicleStart, leg_performance
+from dynamics.geodesy import GeoPoint
+from dynamics.in_flight import straight_on
+from mission.errors import MissionError
+from mission.executive import CATCH_UP_WALL_S, TASK_ORDER
+from mission.run_shaping import timed_on_routes
+from mission.scenario import flight_time_table
+from planner import InfeasibleError, Problem, Settings, solve, surviving_routes
+from planner.child import ChildCall
+from planner.plan import DoneTask, FleetPlan
+
+if TYPE_CHECKING:
+    from mission.run import Run
+
+__all__ = ["MAX_STALE_REPLANS", "REPLAN_BUDGET_S", "REPLAN_TIME_LIMIT_S", "Replanned", "Replanner"]
+
+REPLAN_TIME_LIMIT_S = 2.0  # wall seconds per solve of a replan (the fleet flies straight on meanwhile)
+# wall seconds the survivors fly straight on while a replan is made and uploaded, at least (see Replanner.budget_s)
+REPLAN_BUDGET_S = 3.0
+MAX_STALE_REPLANS = 2  # plans made again because the fleet changed while one was made, before one is flown as it is
+
+
+@dataclass(frozen=True)
+class Replanned:
+    """What planning the rest gave: the plan (None: no set of the remaining targets has one) and its table, the
+    targets it leaves out, wall seconds of the tables and of the whole, why the full set had no plan (if it had none)."""
+
+    plan: FleetPlan | None
+    table: Problem | None
+    dropped: tuple[str, ...]
+    table_s: float
+    plan_s: float
+    infeasible: str | None
+
+
+class Replanner:
+    """The run's replanning: the fleet flies straight on while a plan for what is left is timed, solved (the largest set
+    of targets that has one), uploaded and started together; a plan made for a fleet that changed meanwhile is made
+    again (MAX_STALE_REPLANS times at most)."""
+
+    def __init__(self, run: Run) -> None:
+        self.run = run
+
+    def replan(self, reason: str, stale_replans: int = 0) -> None:
+        """Plan again for what is left (the vehicles still flying, the tasks not done) and fly it: while the
+        planner works the fleet flies straight on; `reason` goes to the log."""
+        run = self.run
+        ex = run.executive
+        assert ex is not None and run.dispatcher is not None and run.recorder is not None
+        # what the links already hold happened before now: the plan must start from it (a busy machine reads late)
+        for name in ex.step(0.0, catch_up_to_s=run.mission_time_s()):
+            reason += f"; {name} lost ({ex.tracks[name].lost_reason})"
+        now, live, pending = run.mission_time_s(), ex.live_vehicles(), ex.pending()
+        if not pending:  # a vehicle lost after the last task: nothing to plan again
+            run.on_log("info", f"nothing left to replan at {now:.1f} s: {reason}", now)
+            return
+        run.on_log("warning", f"replanning at {now:.1f} s: {reason}", now)
+        ex.replans += 1
+        if not live:
+            for target, task in pending:
+                ex.drop(target, task, "no vehicle left")
+            return
+        pending_targets = list(dict.fromkeys(t for t, _ in pending))
+        # While the planner works the survivors fly straight on at cruise (a GUIDED go-to far ahead on their
+        # track): where each will be when the new missions start is then known, and the table starts there.
+        budget_s = self.budget_s()
+        wall0 = time.perf_counter()
+        start_s = now + budget_s * run.speedup
+        ex.suspend(start_s)
+        positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in run.sc.vehicles}
+        starts = []
+        headings = {v.name: v.heading_deg for v in run.sc.vehicles}
+        slots = {v.name: k + 1 for k, v in enumerate(run.sc.vehicles)}
+        wind = (run.sc.environment.wind_speed_m_s, run.sc.environment.wind_from_deg)
+        t_goto = time.perf_counter()
+        for name in live:
+            st = run.dispatcher.state(name)
+            v = run.sc.vehicle(name)
+            heading = headings[name] = st.heading_deg if math.isfinite(st.heading_deg) else v.heading_deg
+            there, far = straight_on(st.lat_deg, st.lon_deg, heading, leg_performance(v.aircraft, run.sc.environment.turbulence.value),
+                                     start_s - now, *wind)
+            try:
+                run.dispatcher.reposition(name, far.lat_deg, far.lon_deg, st.alt_m)
+            except MissionError as exc:
+                run.on_log("warning", f"{name}: GUIDED go-to refused while replanning: {exc}", now)
+            positions[name] = (there.lat_deg, there.lon_deg, st.alt_m)
+            endurance = None if v.endurance_s is None else max(0.0, v.endurance_s - start_s)
+            starts.append(VehicleStart(name, v.aircraft, GeoPoint(there.lat_deg, there.lon_deg, st.alt_m), heading,
+                                       endurance_s=endurance, altitude_slot=slots[name]))
+        goto_s = time.perf_counter() - t_goto
+        settings = dataclasses.replace(run.settings, time_limit_s=min(run.settings.time_limit_s or REPLAN_TIME_LIMIT_S, REPLAN_TIME_LIMIT_S))
+        job = ChildCall(lambda: self._plan_rest(starts, start_s, pending_targets, settings)) if hasattr(os, "fork") else None
+        lost_meanwhile: list[str] = []
+        late = False
+        try:
+            # the links are read on while the child plans (on the machine's other core): what happens meanwhile is
+            # handled as it comes, and no backlog is left for the catch-up to read
+            while job is not None and not job.ready(0.0):
+                lost_meanwhile += ex.step(0.01)
+                if not late and run.mission_time_s() >= start_s:
+                    late = True
+                    ex.suspend(math.inf)  # late: no pacing of the old missions while the fleet flies straight on
+            out = None if job is None else job.result(0.0)
+        finally:
+            if job is not None:
+                job.kill()
+        if out is None:  # no fork, or the child failed: plan here (a planner error then raises here, with its message)
+            out = self._plan_rest(starts, start_s, pending_targets, settings)
+        if out.infeasible is not None:
+            run.on_log("warning", f"no plan for every remaining task: {out.infeasible}", now)
+        plan, table, dropped, table_s, plan_s = out.plan, out.table, out.dropped, out.table_s, out.plan_s
+        run.timings_s["plan"] = run.timings_s.get("plan", 0.0) + plan_s
+        run.timings_s["replan_table"] = max(run.timings_s.get("replan_table", 0.0), table_s)
+        for target in (pending_targets if plan is None else dropped):
+            for tgt, task in pending:
+                if tgt == target:
+                    ex.drop(tgt, task, "no plan exists for it with the vehicles left")
+        if plan is None:
+            return
+        # what happened while the planner worked (a task flown, a vehicle expended or lost before its straight-on
+        # took hold) makes this plan one of a fleet that is no more: plan again from what is now known
+        t_catch = time.perf_counter()
+        lost_meanwhile += ex.step(0.0, catch_up_to_s=run.mission_time_s())
+        catch_s = time.perf_counter() - t_catch
+        changed = [k for k in pending if ex.status[k].done_time_s is not None], sorted(set(live) - set(ex.live_vehicles()))
+        if (changed[0] or changed[1]) and stale_replans < MAX_STALE_REPLANS:
+            what = [f"{t} {k} done" for t, k in changed[0]] + [f"{n} no longer flying" for n in changed[1]]
+            self.replan(f"{reason}; while planning: {', '.join(what)}", stale_replans + 1)
+            return
+        t_missions = time.perf_counter()
+        missions = run.missions_for(plan, positions, headings)
+        missions_s = time.perf_counter() - t_missions
+        uploaded = {}
+        t_upload = time.perf_counter()
+        for name, m in missions.items():  # the fleet still flies straight on: upload everything, then start together
+            try:
+                uploaded[name] = run.dispatcher.upload_and_verify(name, m, keep_clock=True)
+            except MissionError as exc:
+                run.on_log("error", f"{name}: new mission not taken: {exc}", run.mission_time_s())
+        upload_s = time.perf_counter() - t_upload
+        run.timings_s["replan_upload"] = max(run.timings_s.get("replan_upload", 0.0), upload_s)
+        # the new plan's time 0 is when its missions start from where the table starts them
+        took_s = time.perf_counter() - wall0
+        run.timings_s["replan_max"] = max(run.timings_s.get("replan_max", 0.0), took_s)
+        late_s = run.mission_time_s() - start_s
+        gap = plan.plan.solver.gap
+        parts = (f"go-tos {goto_s:.1f} s, tables {table_s:.1f} s, planning {plan_s - table_s:.1f} s ({plan.plan.status.value}, "
+                 f"J = {plan.plan.objective:.6g}, proven gap {'?' if gap is None else f'{gap:.1%}'}), catch-up {catch_s:.1f} s, "
+                 f"missions {missions_s:.1f} s, uploads {upload_s:.1f} s")
+        if late_s > 0.0:
+            run.on_log("warning", f"the new missions start {late_s:.1f} s late: the replan took {took_s:.1f} s of wall time "
+                       f"({parts}), the fleet flew straight on for {budget_s:.1f} s; the new plan is timed from then",
+                       run.mission_time_s())
+            # the plan's times count from when its missions start, not from when they were meant to: its windows
+            # then hold for the flight from there (the vehicles flew on along the start headings meanwhile)
+            start_s = run.mission_time_s()
+            ex.suspend(start_s)
+        else:
+            run.on_log("info", f"replanned in {took_s:.1f} s of wall time ({parts}) of the {budget_s:.1f} s the fleet "
+                       "flies straight on", run.mission_time_s())
+        # events read during the uploads are about the old missions: they are handled before the new plan is
+        # adopted (at least once, also when the replan is late)
+        lost_meanwhile += ex.step(0.0, catch_up_to_s=run.mission_time_s())
+        while run.mission_time_s() < start_s:
+            lost_meanwhile += ex.step(0.01)
+        plan = plan.at(start_s)
+        ex.set_plan(plan, uploaded)
+        run.flying = plan
+        try:
+            run.dispatcher.start_all(list(uploaded), arm=False)
+        except MissionError as exc:
+            run.on_log("error", f"new missions not all started: {exc}", run.mission_time_s())
+        run.recorder.table(table, start_s)
+        run.record_plan(plan, start_s, f"replan: {reason}", missions)
+        if lost_meanwhile:
+            self.replan("; ".join(f"{n} lost ({ex.tracks[n].lost_reason})" for n in lost_meanwhile))
+
+    def budget_s(self) -> float:
+        """Wall seconds the fleet flies straight on while it is replanned: a solve's limit, the model table and
+        the uploads, and a second to spare; at least 1.2 times the slowest replan so far. Before the first
+        replan the table is the one timed before the epoch, on an idle machine: in flight the fleet's
+        vehicles take most of it, and the same table took up to four times as long (6 vehicles x 3
+        targets at speedup 20 on 2 cores); uploads to a fleet in flight take twice the first ones; the catch-up
+        with the fleet after the solve may take CATCH_UP_WALL_S."""
+        run = self.run
+        t = run.timings_s
+        table_s = max(1.5 * t.get("replan_table", 0.0), 4.0 * t.get("model_table_idle", 0.0))
+        upload_s = max(1.5 * t.get("replan_upload", 0.0), 2.0 * t.get("upload", 0.0))
+        return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + table_s + upload_s + CATCH_UP_WALL_S, 1.2 * t.get("replan_max", 0.0))
+
+    def _plan_rest(self, starts: list[VehicleStart], start_s: float, pending_targets: list[str],
+                   settings: Settings) -> Replanned:
+        """A plan for the largest set of the remaining targets that has one (all of them, if possible), timed from
+        `start_s` with the survivors at `starts`: the tables and solves of a replan (run in a child process)."""
+        run = self.run
+        live = [s.name for s in starts]
+        infeasible = None
+        candidates = [list(c) for k in range(len(pending_targets), 0, -1) for c in itertools.combinations(pending_targets, k)]
+        t0 = time.perf_counter()
+        table_s = 0.0
+        for attempt, subset in enumerate(candidates[:32]):
+            t_table = time.perf_counter()
+            sites = [TargetSite(n, GeoPoint(*run.targets[n])) for n in subset]
+            table = self._table(starts, sites, start_s)
+            table_s += time.perf_counter() - t_table
+            try:
+                # what survives of the plan being flown (matched by vehicle and target names) starts the search
+                start = surviving_routes(run.flying.plan, table) if run.flying else None
+                solved, table = timed_on_routes(run.sc, settings, solve(table, settings, start=start), table, starts, sites)
+            except InfeasibleError as exc:
+                if attempt == 0:
+                    infeasible = str(exc)
+                continue
+            return Replanned(FleetPlan.of(solved, live, subset), table, tuple(t for t in pending_targets if t not in subset),
+                             table_s, time.perf_counter() - t0, infeasible)
+        return Replanned(None, None, (), table_s, time.perf_counter() - t0, infeasible)
+
+    def _table(self, starts: list[VehicleStart], sites: list[TargetSite], now_s: float) -> Problem:
+        run = self.run
+        ex = run.executive
+        assert ex is not None
+        names = [s.name for s in starts]
+        targets = [t.name for t in sites]
+        done = []
+        for target in targets:
+            # only an unbroken classify → attack → verify prefix counts as done: a task flown before its
+            # predecessor (a broken precedence) is flown again after it
+            for task in TASK_ORDER:
+                st = ex.status.get((target, task))
+                if st is None or st.done_time_s is None or not st.precedence_ok:
+                    break
+                done.append(DoneTask(targets.index(target), task,
+                                     names.index(st.done_vehicle) if st.done_vehicle in names else None,
+                                     min(0.0, st.done_time_s - now_s)))
+        # model times take milliseconds (simulate would fork a process pool next to our threads); at each target only
+        # the arrival heading from the vehicle's position: the plan is timed on its routes' own headings after
+        # (timed_on_routes), and every other heading cost a leg per target, per vehicle and sample (10 vehicles x 6
+        # targets took 25 s of a 29 s replan budget while the fleet flew: the new missions started 330 s late)
+        return dataclasses.replace(flight_time_table(run.sc, method="model", seed=run.seed, vehicles=starts, targets=sites,
+                                                     done=done, clock_s=now_s, every_heading=False), source="replanning table")
