@@ -61,7 +61,10 @@ class Word(enum.Enum):
     @property
     def turns(self) -> tuple[Turn, ...]:
         """The segment kinds of this word, in order."""
-        return tuple(Turn(c) for c in self.value)
+        return _TURNS[self]
+
+
+_TURNS = {w: tuple(Turn(c) for c in w.value) for w in Word}  # Word.turns, looked up (tables ask it ~10^5 times)
 
 
 @dataclass(frozen=True)
@@ -371,7 +374,7 @@ def path_to_point_in_wind(
             start, east_m - wind_east_m_s * t, north_m - wind_north_m_s * t, radius_m, min_first_turn_deg, cc, first_turn
         )
 
-    if cc or min_first_turn_deg > 0.0 or first_turn is not None:
+    if cc or min_first_turn_deg > 0.0:
 
         def g(t: float) -> float:
             return air_path(t).length_m / v
@@ -381,9 +384,13 @@ def path_to_point_in_wind(
         th0 = _theta(start.heading_deg)
         x0, y0 = start.east_m, start.north_m
         s0, c0 = math.sin(th0), math.cos(th0)
+        signs = (1.0, -1.0) if first_turn is None else (1.0,) if first_turn is Turn.LEFT else (-1.0,)
 
         def g(t: float) -> float:
-            return _cs_length(x0, y0, th0, s0, c0, east_m - wind_east_m_s * t, north_m - wind_north_m_s * t, radius_m) / v
+            length = _cs_length(x0, y0, th0, s0, c0, east_m - wind_east_m_s * t, north_m - wind_north_m_s * t, radius_m, signs)
+            if length == math.inf:  # what path_to_point raises: the point lies inside the one turn circle allowed
+                air_path(t)
+            return length / v
 
     t = g(0.0)
     if min_first_turn_deg > 0.0 and w > 0.0:
@@ -407,10 +414,12 @@ def path_to_point_in_wind(
     return WindPath(path, t, v, wind_east_m_s, wind_north_m_s)
 
 
-def _cs_length(x0: float, y0: float, th0: float, s0: float, c0: float, px: float, py: float, r: float) -> float:
-    """Length of the shorter of LS and RS from (x0, y0, th0) to (px, py): paths_to_point(cc=False)'s minimum."""
+def _cs_length(x0: float, y0: float, th0: float, s0: float, c0: float, px: float, py: float, r: float,
+               signs: tuple[float, ...] = (1.0, -1.0)) -> float:
+    """Length of the shorter of LS and RS (`signs`: 1 left, -1 right) from (x0, y0, th0) to (px, py):
+    paths_to_point(cc=False)'s minimum; inf when none reaches the point."""
     best = math.inf
-    for sign in (1.0, -1.0):
+    for sign in signs:
         vx, vy = px - (x0 - sign * r * s0), py - (y0 + sign * r * c0)
         rho2 = vx * vx + vy * vy
         if rho2 < (r * (1.0 - 1e-12)) ** 2:

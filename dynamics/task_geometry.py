@@ -301,6 +301,18 @@ def _point(kind: PointKind, pose: dubins.Pose, east_m: float, north_m: float, pe
     return PathPoint(kind, east_m, north_m, t0_s + t, end, a.path.air_path.word.value)
 
 
+def point_ahead(kind: PointKind, pose: dubins.Pose, out_m: float, perf: LegPerformance, we: float, wn: float,
+                t0_s: float) -> PathPoint:
+    """The waypoint `out_m` ahead of `pose` on its ground track, flown straight on and reached at its acceptance
+    circle: what `_point` gives there, in closed form (a loop's far point; the loops of a table took 80 % of its
+    time, half of it solving for those)."""
+    ge, gn = ground_velocity(pose.heading_deg, perf.tas_m_s, we, wn)
+    gs = math.hypot(ge, gn)
+    t = out_m / gs - min(ACCEPTANCE_RADIUS_M / gs, out_m / gs)
+    return PathPoint(kind, pose.east_m + ge / gs * out_m, pose.north_m + gn / gs * out_m, t0_s + t,
+                     dubins.Pose(pose.east_m + ge * t, pose.north_m + gn * t, pose.heading_deg), "S")
+
+
 def _loop(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, need_s: float, t0_s: float) -> tuple[PathPoint, PathPoint]:
     """The loop back to the target (origin) from `pose` near it: out along the ground track to a far
     point, then back. The far point lies at least two turn radii (plus the acceptance radius) out,
@@ -308,10 +320,9 @@ def _loop(pose: dubins.Pose, perf: LegPerformance, we: float, wn: float, need_s:
     the loop must take `need_s` (a height change or a wait): its time grows continuously with it."""
     ge, gn = ground_velocity(pose.heading_deg, perf.tas_m_s, we, wn)
     gs = math.hypot(ge, gn)
-    ue, un = ge / gs, gn / gs
 
     def flown(out_m: float) -> tuple[PathPoint, PathPoint]:
-        far = _point(PointKind.LOOP, pose, pose.east_m + ue * out_m, pose.north_m + un * out_m, perf, we, wn, t0_s)
+        far = point_ahead(PointKind.LOOP, pose, out_m, perf, we, wn, t0_s)
         return far, _point(PointKind.TASK, far.pose, 0.0, 0.0, perf, we, wn, far.time_s)
 
     lo = 2.0 * perf.turn_radius_m + ACCEPTANCE_RADIUS_M

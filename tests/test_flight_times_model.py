@@ -279,3 +279,24 @@ def test_scenario_replanning_table_carries_done_and_clock() -> None:
     assert table["clock_s"] == 812.5 and table["vehicles"] == 3
     assert table["endurance"] == [1200.0] * 3 and table["meta"]["scenario"] == "demo"
     assert Problem.from_table(table) == problem and problem.done == tuple(done)
+
+
+@pytest.mark.parametrize("aircraft", ["c172p", "J3Cub", "t6texan2", "x8", "arduplane-sitl"])
+def test_a_point_ahead_on_the_track_is_reached_as_the_solved_path_reaches_it(aircraft: str) -> None:
+    """point_ahead (a loop's far point, in closed form) against _point, which solves the turn-then-straight in wind
+    to it: the same time, acceptance pose and heading, for 300 seeded poses, winds up to 12 m/s and 2r + 50 m to 3 km."""
+    import random
+
+    rng = random.Random(f"ahead:{aircraft}")
+    perf = ft.leg_performance(aircraft)
+    for _ in range(300):
+        pose = dubins.Pose(rng.uniform(-500.0, 500.0), rng.uniform(-500.0, 500.0), rng.uniform(0.0, 360.0))
+        we, wn = dubins.wind_vector_m_s(rng.uniform(0.0, 12.0), rng.uniform(0.0, 360.0))
+        out_m = rng.uniform(2.0 * perf.turn_radius_m + task_geometry.ACCEPTANCE_RADIUS_M, 3000.0)
+        ahead = task_geometry.point_ahead(task_geometry.PointKind.LOOP, pose, out_m, perf, we, wn, 7.0)
+        solved = task_geometry._point(task_geometry.PointKind.LOOP, pose, ahead.east_m, ahead.north_m, perf, we, wn, 7.0)
+        assert ahead.time_s == pytest.approx(solved.time_s, abs=1e-6)
+        assert (ahead.pose.east_m, ahead.pose.north_m) == pytest.approx((solved.pose.east_m, solved.pose.north_m), abs=1e-6)
+        assert abs((ahead.pose.heading_deg - solved.pose.heading_deg + 180.0) % 360.0 - 180.0) < 1e-6
+        assert math.hypot(ahead.east_m - pose.east_m, ahead.north_m - pose.north_m) == pytest.approx(out_m, rel=1e-12)
+
