@@ -166,7 +166,10 @@ def _pass_alts(heights: TaskHeights, target: GeoPoint, slot: int) -> tuple[float
 
 def _flight_key(leg: Leg) -> Leg:
     """The leg as a flight: the task does not change how it is flown (its target height does)."""
-    return leg if leg.task is Task.CLASSIFY else replace(leg, task=Task.CLASSIFY)
+    if leg.task is Task.CLASSIFY:
+        return leg
+    return Leg(leg.aircraft, leg.start, leg.heading_deg, leg.target, Task.CLASSIFY, leg.loop_back, leg.wind_speed_m_s,
+               leg.wind_from_deg, leg.turbulence, leg.seed)
 
 
 def _entry_legs(aircraft: str, start: GeoPoint, heading: float, goal: GeoPoint, task: Task, loop: bool,
@@ -179,9 +182,9 @@ def _entry_legs(aircraft: str, start: GeoPoint, heading: float, goal: GeoPoint, 
     # the nominal leg: the forecast wind, in the scenario's turbulence (the airspeed it makes good there)
     nom = Leg(aircraft, start, heading, goal, task, loop, environment.wind_speed_m_s, environment.wind_from_deg % 360.0,
               turb, 0 if turb == "none" else zlib.crc32(f"{seed}|nominal|{geometry}".encode()) & 0x7FFFFFFF)
-    samp = tuple(
-        replace(nom, wind_speed_m_s=ws, wind_from_deg=wf, turbulence=turb,
-                seed=0 if turb == "none" else zlib.crc32(f"{seed}|{s}|{geometry}".encode()) & 0x7FFFFFFF)
+    samp = tuple(  # built, not dataclasses.replace'd: a table makes ~10^4 of them
+        Leg(aircraft, start, heading, goal, task, loop, ws, wf, turb,
+            0 if turb == "none" else zlib.crc32(f"{seed}|{s}|{geometry}".encode()) & 0x7FFFFFFF)
         for s, (ws, wf) in enumerate(draws)
     )
     return nom, samp
