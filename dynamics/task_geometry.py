@@ -168,14 +168,16 @@ class LegPerformance:
         return replace(self, tas_m_s=tas_m_s, turn_rate_deg_s=self.turn_rate_deg_s * self.tas_m_s / tas_m_s)
 
 
-def altitude_time_s(perf: LegPerformance, start_alt_m: float, task_alt_m: float) -> float:
-    """Time to come within ALT_AIM_M of the task altitude from level flight: the height-change lag, then the
-    constant climb/sink rate."""
+def altitude_time_s(perf: LegPerformance, start_alt_m: float, task_alt_m: float, climb_m_s: float = 0.0) -> float:
+    """Time to come within ALT_AIM_M of the task altitude: the height-change lag, then the constant climb/sink
+    rate. `climb_m_s`: the vertical speed now (up; 0: level, as a leg starts); a change already under way toward
+    the task at half its rate or more has spent its lag."""
     dh = task_alt_m - start_alt_m
     if abs(dh) <= ALT_AIM_M:
         return 0.0
     rate = perf.climb_rate_m_s if dh > 0.0 else perf.sink_rate_m_s
-    return perf.height_change_lag_s + (abs(dh) - ALT_AIM_M) / rate
+    under_way = climb_m_s * math.copysign(1.0, dh) >= 0.5 * rate
+    return (0.0 if under_way else perf.height_change_lag_s) + (abs(dh) - ALT_AIM_M) / rate
 
 
 def ground_velocity(heading_deg: float, v: float, we: float, wn: float) -> tuple[float, float]:

@@ -334,7 +334,8 @@ class Pacer:
             # which the path was not planned for
             top = min(top, cruise)
         elif math.isfinite(st.alt_m):
-            need_s = altitude_time_s(self.performance[name], st.alt_m, item_alt_m(mission, item))
+            need_s = altitude_time_s(self.performance[name], st.alt_m, item_alt_m(mission, item),
+                                     st.climb_m_s if math.isfinite(st.climb_m_s) else 0.0)
             if need_s > 0.0:
                 top = min(top, max(cruise, flying * remaining / need_s))
         airspeed = paced_airspeed_m_s(now, remaining, flying, schedule_s)

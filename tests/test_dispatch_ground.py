@@ -92,12 +92,13 @@ def test_position_and_protocol_messages_are_read_into_the_vehicle() -> None:
     decode, veh, _ = _decoder()
     decode(veh, _heartbeat())
     position = {"time_boot_ms": 12_500, "lat": 470_000_000, "lon": 80_000_000, "alt": 612_300, "relative_alt": 112_300,
-                "vx": 300, "vy": -400, "vz": 0, "hdg": 9_000}
+                "vx": 300, "vy": -400, "vz": 250, "hdg": 9_000}
     decode(veh, _msg("GLOBAL_POSITION_INT", src=8, **position))
     assert veh.time_boot_ms is None
     decode(veh, _msg("GLOBAL_POSITION_INT", **position))
     assert (veh.lat_deg, veh.lon_deg, veh.alt_m, veh.relative_alt_m, veh.heading_deg) == (47.0, 8.0, 612.3, 112.3, 90.0)
     assert (veh.ground_velocity_m_s, veh.groundspeed_m_s, veh.vehicle_time_s()) == ((-4.0, 3.0), 5.0, 12.5)
+    assert veh.climb_m_s == -2.5 and veh.state().climb_m_s == -2.5  # vz is down
     for k, target in enumerate((GCS, 0, 200)):
         decode(veh, _msg("COMMAND_ACK", command=176, result=k, target_system=target))
     assert list(veh.proto) == [mavlink.CommandAckView(176, 0), mavlink.CommandAckView(176, 1)]  # typed, as waits read them

@@ -300,3 +300,24 @@ def test_a_point_ahead_on_the_track_is_reached_as_the_solved_path_reaches_it(air
         assert abs((ahead.pose.heading_deg - solved.pose.heading_deg + 180.0) % 360.0 - 180.0) < 1e-6
         assert math.hypot(ahead.east_m - pose.east_m, ahead.north_m - pose.north_m) == pytest.approx(out_m, rel=1e-12)
 
+
+def test_the_height_change_lag_counts_only_from_level_flight() -> None:
+    """altitude_time_s: the autopilot entry's height-change lag, then the rate, from level flight (a leg's start);
+    a change already under way toward the task at half its rate or more has spent the lag; a JSBSim aircraft has
+    none either way."""
+    sitl, c172 = ft.leg_performance("arduplane-sitl"), ft.leg_performance("c172p")
+    aim = task_geometry.ALT_AIM_M
+    down = (120.0 - aim) / sitl.sink_rate_m_s
+    assert task_geometry.altitude_time_s(sitl, 620.0, 500.0) == pytest.approx(sitl.height_change_lag_s + down, abs=1e-12)
+    assert sitl.height_change_lag_s > 2.0
+    for climb, lag in ((-sitl.sink_rate_m_s, 0.0), (-0.5 * sitl.sink_rate_m_s, 0.0), (-0.4 * sitl.sink_rate_m_s, 1.0),
+                       (0.0, 1.0), (2.0, 1.0)):
+        got = task_geometry.altitude_time_s(sitl, 620.0, 500.0, climb)
+        assert got == pytest.approx(lag * sitl.height_change_lag_s + down, abs=1e-12), climb
+    up = (80.0 - aim) / sitl.climb_rate_m_s
+    assert task_geometry.altitude_time_s(sitl, 500.0, 580.0, sitl.climb_rate_m_s) == pytest.approx(up, abs=1e-12)
+    assert task_geometry.altitude_time_s(sitl, 500.0, 580.0, -3.0) == pytest.approx(sitl.height_change_lag_s + up, abs=1e-12)
+    assert task_geometry.altitude_time_s(sitl, 500.0, 500.0 + aim, -3.0) == 0.0
+    assert c172.height_change_lag_s == 0.0
+    assert task_geometry.altitude_time_s(c172, 620.0, 500.0) == task_geometry.altitude_time_s(c172, 620.0, 500.0, -4.0)
+

@@ -27,8 +27,8 @@ def test_telemetry_views_convert_the_wire_units_once() -> None:
     """GLOBAL_POSITION_INT's 1e-7 degree, mm and cm/s; an unknown heading (65535) is None; HEARTBEAT's ids and
     armed flag; ATTITUDE's radians; STATUSTEXT without its NUL padding; HOME_POSITION's mm."""
     pos = link.view_of(_wire("GLOBAL_POSITION_INT", time_boot_ms=12345, lat=473977420, lon=85455940, alt=612500,
-                             relative_alt=112500, vx=-250, vy=1000, hdg=9050))
-    assert pos == link.PositionView(12345, 47.397742, 8.545594, 612.5, 112.5, 90.5, -2.5, 10.0)
+                             relative_alt=112500, vx=-250, vy=1000, vz=-320, hdg=9050))
+    assert pos == link.PositionView(12345, 47.397742, 8.545594, 612.5, 112.5, 90.5, -2.5, 10.0, -3.2)
     assert link.view_of(_wire("GLOBAL_POSITION_INT", hdg=65535)).heading_deg is None
     hb = link.view_of(_wire("HEARTBEAT", src=(3, 1), type=link.MAV_TYPE_FIXED_WING, autopilot=link.MAV_AUTOPILOT_ARDUPILOTMEGA,
                             base_mode=link.MAV_MODE_FLAG_SAFETY_ARMED | link.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,

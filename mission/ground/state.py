@@ -52,6 +52,7 @@ class VehicleState:
     end: str | None  # "expended" | "sink" once there
     link_lost: bool = False
     ground_velocity_m_s: tuple[float, float] = (math.nan, math.nan)  # east, north (GLOBAL_POSITION_INT vy, vx)
+    climb_m_s: float = math.nan  # up (GLOBAL_POSITION_INT -vz)
     roll_deg: float = math.nan  # positive right wing down (ATTITUDE)
 
 
@@ -74,6 +75,7 @@ class GroundVehicle:
         self.roll_deg = math.nan
         self.groundspeed_m_s = math.nan
         self.ground_velocity_m_s = (math.nan, math.nan)  # east, north
+        self.climb_m_s = math.nan
         self.airspeed_m_s = math.nan
         self.mode = -1
         self.armed = False
@@ -143,7 +145,7 @@ class GroundVehicle:
         return VehicleState(
             name=self.name, system_id=self.system_id, lat_deg=self.lat_deg, lon_deg=self.lon_deg, alt_m=self.alt_m,
             relative_alt_m=self.relative_alt_m, heading_deg=self.heading_deg, groundspeed_m_s=self.groundspeed_m_s,
-            ground_velocity_m_s=self.ground_velocity_m_s, roll_deg=self.roll_deg,
+            ground_velocity_m_s=self.ground_velocity_m_s, climb_m_s=self.climb_m_s, roll_deg=self.roll_deg,
             airspeed_m_s=self.airspeed_m_s, mode=self.mode,
             mode_name=mode_name(self.flavor, self.mode) if self.mode >= 0 else "",
             armed=self.armed, system_status=self.system_status, current_seq=self.current_seq,

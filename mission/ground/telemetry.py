@@ -51,6 +51,7 @@ class TelemetryDecoder:
                 veh.heading_deg = p.heading_deg
             veh.groundspeed_m_s = math.hypot(p.north_m_s, p.east_m_s)
             veh.ground_velocity_m_s = (p.east_m_s, p.north_m_s)
+            veh.climb_m_s = -p.down_m_s
             self._progress.check_arrival(veh)
         elif mtype == "ATTITUDE":
             a = mavlink.AttitudeView.of(msg)

@@ -81,7 +81,7 @@ class HeartbeatView:
 
 @dataclasses.dataclass(frozen=True, slots=True)
 class PositionView:
-    """GLOBAL_POSITION_INT: the fused position (AMSL and above home), heading (None: unknown) and ground velocity."""
+    """GLOBAL_POSITION_INT: the fused position (AMSL and above home), heading (None: unknown) and velocity (NED)."""
 
     time_boot_ms: int
     lat_deg: float
@@ -91,11 +91,12 @@ class PositionView:
     heading_deg: float | None
     north_m_s: float
     east_m_s: float
+    down_m_s: float = 0.0
 
     @classmethod
     def of(cls, msg: Message) -> PositionView:
         return cls(int(msg.time_boot_ms), msg.lat / 1e7, msg.lon / 1e7, msg.alt / 1000.0, msg.relative_alt / 1000.0,
-                   None if msg.hdg == 65535 else msg.hdg / 100.0, msg.vx / 100.0, msg.vy / 100.0)
+                   None if msg.hdg == 65535 else msg.hdg / 100.0, msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0)
 
 
 @dataclasses.dataclass(frozen=True, slots=True)
