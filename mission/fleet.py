@@ -139,7 +139,6 @@ class Fleet:
         self.start_timeout_s = start_timeout_s
         self.epoch_margin_s = epoch_margin_s
         self._log_dir = Path(log_dir) if log_dir is not None else None
-        self._tmp: tempfile.TemporaryDirectory[str] | None = None
         self.python = python
         self._procs: dict[str, subprocess.Popen[bytes]] = {}
         self._stderr: dict[str, IO[bytes]] = {}
@@ -169,22 +168,21 @@ class Fleet:
         """Start every vehicle at once and wait (at most start_timeout_s) until each reports its port."""
         if self._procs:
             raise FleetError("fleet: already started")
-        if self._log_dir is None:
-            self._tmp = tempfile.TemporaryDirectory(prefix="avops-fleet-")
-            log_dir = Path(self._tmp.name)
-        else:
-            log_dir = self._log_dir
-            log_dir.mkdir(parents=True, exist_ok=True)
-        # every vehicle's log stays in log_dir, checked before any vehicle starts
-        paths = {spec.name: output_path(log_dir, spec.name, ".stderr.log", "vehicle name") for spec in self.specs}
+        # every vehicle's stderr stays in log_dir/<name>.stderr.log (paths checked before any vehicle starts), or
+        # without one in an anonymous file: nothing is left behind however avops ends (killed, it removes nothing)
+        paths: dict[str, Path] = {}
+        if self._log_dir is not None:
+            self._log_dir.mkdir(parents=True, exist_ok=True)
+            paths = {spec.name: output_path(self._log_dir, spec.name, ".stderr.log", "vehicle name") for spec in self.specs}
         env = dict(os.environ)
         env.setdefault("PYTHONUNBUFFERED", "1")
         try:
             for i, spec in enumerate(self.specs):
-                path = paths[spec.name]
-                err = open(path, "wb")  # noqa: SIM115 - closed in stop()
+                path = paths.get(spec.name)
+                err = open(path, "wb") if path is not None else tempfile.TemporaryFile(prefix="avops-fleet-")  # noqa: SIM115 - closed in stop()
                 self._stderr[spec.name] = err
-                self._stderr_path[spec.name] = path
+                if path is not None:
+                    self._stderr_path[spec.name] = path
                 preexec = _set_pdeathsig if sys.platform.startswith("linux") else None
                 self._procs[spec.name] = subprocess.Popen(
                     self.command(spec, i), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err,
@@ -261,12 +259,17 @@ class Fleet:
                 proc.stdout = None
 
     def _stderr_tail(self, name: str) -> str:
-        path = self._stderr_path.get(name)
-        if path is None or not path.exists():
-            return ""
-        self._stderr[name].flush()
-        text = path.read_bytes()[-2000:].decode("utf-8", "replace").strip()
+        text = self._stderr_bytes(name)[-2000:].decode("utf-8", "replace").strip()
         return f"; its stderr: {text}" if text else ""
+
+    def _stderr_bytes(self, name: str) -> bytes:
+        path, f = self._stderr_path.get(name), self._stderr.get(name)
+        if path is not None:
+            return path.read_bytes() if path.exists() else b""
+        if f is None or f.closed:
+            return b""
+        # read at offset 0 without seeking: the vehicle's writes share the file's offset
+        return os.pread(f.fileno(), os.fstat(f.fileno()).st_size, 0)
 
     # -- using -----------------------------------------------------------------------------------
 
@@ -283,13 +286,8 @@ class Fleet:
         return proc is not None and proc.poll() is None
 
     def stderr_text(self, name: str) -> str:
-        """What the vehicle `name` wrote on stderr so far (its log)."""
-        path = self._stderr_path.get(name)
-        if path is None or not path.exists():
-            return ""
-        if name in self._stderr and not self._stderr[name].closed:
-            self._stderr[name].flush()
-        return path.read_bytes().decode("utf-8", "replace")
+        """What the vehicle `name` wrote on stderr so far (its log; gone after `stop` unless the fleet has a log_dir)."""
+        return self._stderr_bytes(name).decode("utf-8", "replace")
 
     # -- stopping --------------------------------------------------------------------------------
 
@@ -318,10 +316,6 @@ class Fleet:
             f.close()
         self._procs.clear()
         self._stderr.clear()
-        if self._tmp is not None:
-            self._tmp.cleanup()
-            self._tmp = None
-            self._stderr_path.clear()
         return codes
 
     def __enter__(self) -> Fleet:

@@ -135,8 +135,12 @@ def test_ctrl_c_stops_every_vehicle_and_leaves_a_valid_mcap(tmp_path: Path) -> N
 
 
 def test_vehicles_exit_when_avops_run_is_killed(tmp_path: Path) -> None:
-    """SIGKILL of `avops run`: its vehicle processes notice and exit within 5 s (no orphans)."""
-    proc = _avops("run", str(EXAMPLES / "paper.toml"), "--out", str(tmp_path / "killed.mcap"), "--speedup", "5")
+    """SIGKILL of `avops run`: its vehicle processes notice and exit within 5 s (no orphans), and nothing of the
+    fleet is left in the temporary folder (the vehicles' stderr goes to anonymous files)."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    proc = _avops("run", str(EXAMPLES / "paper.toml"), "--out", str(tmp_path / "killed.mcap"), "--speedup", "5",
+                  env={**os.environ, "TMPDIR": str(tmp)})
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and len(_vehicle_children(proc.pid)) < 3:
         time.sleep(0.2)
@@ -146,6 +150,7 @@ def test_vehicles_exit_when_avops_run_is_killed(tmp_path: Path) -> None:
     proc.wait(timeout=10)
     gone, alive = psutil.wait_procs(children, timeout=5)
     assert alive == [], [p.pid for p in alive]
+    assert [p.name for p in tmp.iterdir() if p.name.startswith("avops-fleet")] == []
 
 
 def test_bad_scenario_exits_2_without_traceback(tmp_path: Path) -> None:
