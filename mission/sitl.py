@@ -263,7 +263,12 @@ def start_sitl(
         raise SitlError(f"speedup: expected > 0, found {speedup}")
     n = free_instance() if instance is None else instance
     own = workdir is None
-    wd = Path(tempfile.mkdtemp(prefix=f"avops-sitl-{n}-")) if workdir is None else Path(workdir)
+    if own:
+        sweep_stale_workdirs()
+        wd = Path(tempfile.mkdtemp(prefix=f"{WORKDIR_PREFIX}{n}-"))
+        (wd / OWNER_FILE).write_text(str(os.getpid()))
+    else:
+        wd = Path(workdir)
     wd.mkdir(parents=True, exist_ok=True)
     extra = wd / "avops.parm"
     extra.write_text("".join(f"{k} {v:g}\n" for k, v in {**AVOPS_PARAMS, **(params or {}), **wind.params()}.items()))
@@ -294,6 +299,30 @@ def start_sitl(
             sp.stop()
             raise SitlError(f"SITL instance {n} did not open port {sp.port} within 15 s: {text[-500:]}")
         time.sleep(0.05)
+
+
+#: the temporary work folders of SITL instances: avops-sitl-<instance>-<random>, with the pid of the avops that
+#: made it in OWNER_FILE (a SIGKILLed avops cannot remove its own: the next one to start an instance does)
+WORKDIR_PREFIX = "avops-sitl-"
+OWNER_FILE = "avops.owner"
+
+
+def sweep_stale_workdirs() -> list[Path]:
+    """Remove the SITL work folders in the temporary folder whose avops is gone (its instances died with it); a
+    folder without an owner file, or whose owner runs (or cannot be asked), is kept. Returns those removed."""
+    removed = []
+    for d in Path(tempfile.gettempdir()).glob(f"{WORKDIR_PREFIX}*"):
+        try:
+            pid = int((d / OWNER_FILE).read_text())
+            if pid <= 0:
+                continue
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            shutil.rmtree(d, ignore_errors=True)
+            removed.append(d)
+        except (OSError, ValueError):  # not ours, being made, or another user's live process
+            continue
+    return removed
 
 
 def start_fleet(homes: list[SitlHome], speedup: float = 5.0, params: dict[str, float] | None = None,

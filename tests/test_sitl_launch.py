@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from mission.dispatch import Dispatcher
-from mission.sitl import AVOPS_PARAMS, SitlHome, SitlMissingError, SitlWind, start_sitl
+from mission.sitl import AVOPS_PARAMS, OWNER_FILE, SitlHome, SitlMissingError, SitlWind, start_sitl, sweep_stale_workdirs
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -39,6 +39,22 @@ def test_a_missing_binary_is_exit_2_with_where_and_how(tmp_path: Path, monkeypat
     assert info.value.exit_code == 2 and "\n" not in text
     assert text.startswith(f"ArduPlane SITL not found: expected an executable {tmp_path}/arduplane and {tmp_path}/plane.parm; ")
     assert "./waf configure --board sitl" in text and "AVOPS_SITL_DIR" in text
+
+
+def test_work_folders_of_a_dead_avops_are_swept_and_no_others(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """sweep_stale_workdirs removes avops-sitl-* folders whose owner pid is gone; it keeps a live owner's, one with
+    no owner file (older, or being made), an unreadable owner and folders of other names."""
+    monkeypatch.setattr("tempfile.tempdir", str(tmp_path))
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    folders = {"avops-sitl-3-dead": str(dead.pid), "avops-sitl-4-live": str(os.getpid()), "avops-sitl-5-new": None,
+               "avops-sitl-6-junk": "x", "avops-fleet-abc": str(dead.pid)}
+    for name, owner in folders.items():
+        (tmp_path / name / "logs").mkdir(parents=True)
+        if owner is not None:
+            (tmp_path / name / OWNER_FILE).write_text(owner)
+    assert sweep_stale_workdirs() == [tmp_path / "avops-sitl-3-dead"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(set(folders) - {"avops-sitl-3-dead"})
 
 
 def test_wind_params_are_sitl_names_with_the_direction_wrapped() -> None:
@@ -90,7 +106,8 @@ def test_ctrl_c_stops_the_instances_and_removes_their_folders() -> None:
 @pytest.mark.sitl
 @pytest.mark.slow
 def test_a_sigkilled_parent_leaves_no_sitl_within_5_s() -> None:
-    """The instances get SIGKILL with their parent (PR_SET_PDEATHSIG): no atexit, no signal handler runs on SIGKILL."""
+    """The instances get SIGKILL with their parent (PR_SET_PDEATHSIG): no atexit, no signal handler runs on SIGKILL;
+    the work folders it left are the next avops's to remove (sweep_stale_workdirs, as start_sitl calls it)."""
     script = textwrap.dedent("""
         import time
         from mission.sitl import SitlHome, start_fleet
@@ -111,6 +128,9 @@ def test_a_sigkilled_parent_leaves_no_sitl_within_5_s() -> None:
         while any(_alive(p) for p in pids) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert not any(_alive(p) for p in pids)
+        assert all(Path(w, OWNER_FILE).read_text() == str(parent.pid) for w in workdirs)
+        removed = sweep_stale_workdirs()
+        assert sorted(map(str, removed)) == sorted(workdirs) and not any(Path(w).exists() for w in workdirs)
     finally:
         if parent.poll() is None:
             parent.kill()
