@@ -4,6 +4,7 @@
     python benchmarks/run.py --coverage 20       # + 20 seeded runs of examples/demo.toml: coverage of [l, u]
     python benchmarks/run.py --lose-at 0.5       # the vehicle with the most tasks left at half the planned
                                                  # makespan is lost then: the replan's time split too
+    python benchmarks/run.py --lose-at 0.5 --runs 3   # three such runs, then the median of their slowest replans
     python benchmarks/run.py --plan-only         # the 10 x 5 run's plan phase alone (its table, then what
                                                  # avops run times as "plan": the solve)
     python benchmarks/run.py --plan-only --gap 0.02   # the same, planned to a proven 2 % gap
@@ -66,12 +67,16 @@ def main() -> None:
     ap.add_argument("--gap", type=float, default=None, help="with --plan-only: plan to this proven gap, not to optimality")
     ap.add_argument("--lose-at", type=float, default=None, metavar="F",
                     help="lose the vehicle with the most tasks left at F times the planned makespan (0 < F < 1)")
+    ap.add_argument("--runs", type=int, default=1, help="fly the generated run this many times (the replans' median)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         if args.plan_only:
             plan_phase(Path(tmp), args)
         elif not args.no_big:
-            big_run(Path(tmp), args)
+            replans = [big_run(Path(tmp), args) for _ in range(args.runs)]
+            if args.runs > 1 and args.lose_at is not None:
+                print(f"slowest replan of each run: {', '.join(f'{s:.1f}' for s in replans)} s; median "
+                      f"{statistics.median(replans):.1f} s over {args.runs} runs")
         if args.coverage:
             coverage(Path(tmp), args.coverage)
 
@@ -117,8 +122,8 @@ class ReplanLines(logging.Handler):
             print(f"  {text}")
 
 
-def big_run(tmp: Path, args: argparse.Namespace) -> None:
-    """One generated run, its wall time split into parts."""
+def big_run(tmp: Path, args: argparse.Namespace) -> float:
+    """One generated run, its wall time split into parts; returns its slowest replan's wall seconds (0: none)."""
     scenario = big_scenario(tmp / "big.toml", args.vehicles, args.targets)
     if args.lose_at is not None:
         lose_busiest(scenario, args.lose_at)
@@ -158,6 +163,7 @@ def big_run(tmp: Path, args: argparse.Namespace) -> None:
     print(f"  flight phase real-time factor: {result.mission_s / flight:.1f}x (mission {result.mission_s:.0f} s in "
           f"{flight:.1f} s, to the last vehicle in the sink; last task at {s.get('makespan_executed_s') or 0:.0f} s); "
           f"replans {result.replans}")
+    return result.timings_s.get("replan_max", 0.0)
 
 
 def coverage(tmp: Path, runs: int) -> None:
