@@ -156,9 +156,11 @@ class Replanner:
         run.timings_s["replan_max"] = max(run.timings_s.get("replan_max", 0.0), took_s)
         late_s = run.mission_time_s() - start_s
         gap = plan.plan.solver.gap
-        parts = (f"go-tos {goto_s:.1f} s, tables {table_s:.1f} s, planning {plan_s - table_s:.1f} s ({plan.plan.status.value}, "
-                 f"J = {plan.plan.objective:.6g}, proven gap {'?' if gap is None else f'{gap:.1%}'}), catch-up {catch_s:.1f} s, "
-                 f"missions {missions_s:.1f} s, uploads {upload_s:.1f} s")
+        legs = (table.meta or {}).get("legs") if table is not None else None
+        parts = (f"go-tos {goto_s:.1f} s, tables {table_s:.1f} s ({len(plan.target_names)} targets, {legs} legs), "
+                 f"planning {plan_s - table_s:.1f} s ({plan.plan.status.value}, J = {plan.plan.objective:.6g}, proven gap "
+                 f"{'?' if gap is None else f'{gap:.1%}'}), catch-up {catch_s:.1f} s, missions {missions_s:.1f} s, "
+                 f"uploads {upload_s:.1f} s")
         if late_s > 0.0:
             run.on_log("warning", f"the new missions start {late_s:.1f} s late: the replan took {took_s:.1f} s of wall time "
                        f"({parts}), the fleet flew straight on for {budget_s:.1f} s; the new plan is timed from then",
