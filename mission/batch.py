@@ -24,7 +24,6 @@ and the dashboard are Dask's.
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import dataclasses
 import hashlib
 import json
@@ -51,12 +50,12 @@ from mission.cluster import dashboard_link, open_client
 from mission.errors import BatchInputError, RunFailedError
 from mission.scenario import load_scenario
 from planner import solve
+from planner.child import die_with_parent
 
 log = logging.getLogger(__name__)
 
 DEFAULT_TIMEOUT_S = 900.0  # wall-clock cap of one run (its process is stopped after it)
 STOP_GRACE_S = 15.0  # SIGTERM -> SIGKILL: time for a run to stop its vehicles and close its MCAP
-PR_SET_PDEATHSIG = 1
 
 
 # ---------------------------------------------------------------------------------------------- one run
@@ -160,23 +159,15 @@ def _tail(path: Path, lines: int = 3) -> str:
     return " | ".join(line.strip() for line in text[-lines:] if line.strip())[-600:]
 
 
-def _die_with_parent(parent_pid: int) -> None:
-    """In the run process: SIGTERM when the worker thread that started it goes away (Linux); gone already: stop now."""
-    try:
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    except (OSError, AttributeError):
-        log.debug("PR_SET_PDEATHSIG unavailable; the run relies on its own timeout")
-    if os.getppid() != parent_pid:
-        raise RunFailedError(f"the worker process {parent_pid} that started this run is gone")
-
-
 def run_child(job_path: str | os.PathLike[str]) -> int:
     """The body of `avops batch-run JOB.json` (one run of a batch, in its own process): fly it and write the result.
 
     Returns the run's own exit code (0 every task done, 1 not); the result JSON is written either way.
     """
     job = json.loads(Path(job_path).read_text())
-    _die_with_parent(int(job["parent_pid"]))
+    # SIGTERM when the worker thread that started this run goes away: the run stops its own children
+    if not die_with_parent(int(job["parent_pid"]), signal.SIGTERM):
+        raise RunFailedError(f"the worker process {job['parent_pid']} that started this run is gone")
     var = Variation.from_json(job["variation"])
     scenario_path = Path(job["scenario"])
     # the turbulence override goes in as the scenario's enum (a str): mission.run may copy it into the scenario

@@ -23,8 +23,8 @@ thread that lives as long as the fleet, e.g. the main thread; the PID watch cove
 
 from __future__ import annotations
 
-import ctypes
 import dataclasses
+import functools
 import logging
 import os
 import selectors
@@ -39,10 +39,10 @@ from typing import IO
 
 from mission.errors import MissionError
 from mission.paths import output_path
+from planner.child import die_with_parent
 
 log = logging.getLogger(__name__)
 
-PR_SET_PDEATHSIG = 1
 DEFAULT_START_TIMEOUT_S = 60.0
 DEFAULT_EPOCH_MARGIN_S = 0.5
 
@@ -87,15 +87,6 @@ class FleetVehicle:
     def address(self) -> str:
         """The link address to connect to: ``tcp:127.0.0.1:PORT``."""
         return f"tcp:127.0.0.1:{self.port}"
-
-
-def _set_pdeathsig() -> None:
-    """In the child before exec: get SIGTERM when the parent (thread) dies (Linux only)."""
-    try:
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    except (OSError, AttributeError):
-        pass  # not Linux: the --parent-pid watch in the vehicle still stops it
 
 
 class Fleet:
@@ -183,10 +174,9 @@ class Fleet:
                 self._stderr[spec.name] = err
                 if path is not None:
                     self._stderr_path[spec.name] = path
-                preexec = _set_pdeathsig if sys.platform.startswith("linux") else None
                 self._procs[spec.name] = subprocess.Popen(
                     self.command(spec, i), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=err,
-                    env=env, preexec_fn=preexec)  # noqa: PLW1509 - prctl must run in the child
+                    env=env, preexec_fn=functools.partial(die_with_parent, os.getpid(), signal.SIGTERM))  # noqa: PLW1509 - prctl must run in the child
             self._read_ports()
             if not self._epoch_given and not self._defer_epoch:
                 # everyone is up: start the shared clock a moment from now

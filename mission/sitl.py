@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import atexit
-import ctypes
 import logging
 import os
 import shutil
@@ -13,10 +12,12 @@ import subprocess
 import tempfile
 import time
 import weakref
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from mission.errors import MissionError
+from planner.child import die_with_parent
 
 log = logging.getLogger(__name__)
 
@@ -223,17 +224,11 @@ def _stop_all() -> None:
             log.exception("stopping SITL instance %d failed", p.instance)
 
 
-_PR_SET_PDEATHSIG = 1
-
-
-def _die_with_parent(parent_pid: int):  # type: ignore[no-untyped-def]
+def _die_with_parent(parent_pid: int) -> Callable[[], None]:
     """A preexec_fn: the child gets SIGKILL when its parent dies (Linux), so a SIGKILLed avops leaves no SITL behind."""
-    libc = ctypes.CDLL(None, use_errno=True)  # loaded here: the child between fork and exec should do little
 
     def preexec() -> None:
-        if hasattr(libc, "prctl"):  # Linux only
-            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
-        if os.getppid() != parent_pid:  # the parent died before prctl took hold
+        if not die_with_parent(parent_pid):  # the parent died before that took hold
             os._exit(1)
 
     return preexec

@@ -1,4 +1,4 @@
-"""A call run in a forked child process, its result pickled back: CBC's hot-started solves (which can crash) and a run's replans (beside which the run's event loop goes on)."""
+"""A call run in a forked child process, its result pickled back: CBC's hot-started solves (which can crash) and a run's replans (beside which the run's event loop goes on); and the kernel's promise that a child dies with its parent, for every process avops starts."""
 
 from __future__ import annotations
 
@@ -17,7 +17,11 @@ from typing import Any
 
 log = logging.getLogger(__name__)
 
-__all__ = ["ChildCall", "in_child"]
+__all__ = ["ChildCall", "die_with_parent", "in_child"]
+
+_PR_SET_PDEATHSIG = 1
+# loaded once here: a preexec_fn (between fork and exec) should do as little as it can
+_LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
 
 
 class ChildCall:
@@ -36,7 +40,8 @@ class ChildCall:
             code = 1
             try:
                 os.close(r)
-                _die_with_parent(parent)
+                if not die_with_parent(parent):
+                    os._exit(1)
                 faulthandler.disable()  # a crash here is expected and handled: no traceback dump on stderr
                 data = pickle.dumps(call())
                 view = memoryview(data)
@@ -101,9 +106,10 @@ def in_child(call: Callable[[], Any], timeout_s: float) -> Any:
     return ChildCall(call).result(timeout_s)
 
 
-def _die_with_parent(parent: int) -> None:
-    """Linux: the kernel kills this child when its parent dies (a killed `avops plan` leaves no CBC running)."""
-    with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
-    if os.getppid() != parent:  # the parent died before that took effect
-        os._exit(1)
+def die_with_parent(parent_pid: int, sig: signal.Signals = signal.SIGKILL) -> bool:
+    """Linux: the kernel sends `sig` to this process when the thread that started it ends (PR_SET_PDEATHSIG), so a
+    killed avops leaves nothing running; elsewhere nothing. False when the parent `parent_pid` is gone already
+    (it died before that took hold). Safe in a preexec_fn."""
+    if _LIBC is not None:
+        _LIBC.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0)
+    return os.getppid() == parent_pid
