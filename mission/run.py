@@ -215,13 +215,17 @@ class Run:
                  "--turbulence", wind.turbulence.value,
                  # 60 Hz JSBSim flies the same legs within 0.1 % of the 120 Hz the tables use, at half the CPU
                  "--fdm-rate-hz", str(FLEET_FDM_RATE_HZ)]
+        # the vehicles start with this rate and the dispatcher asks each vehicle for it again (a SITL's too): asked
+        # for its own default instead, the ground side read three times as much at 30x (~440 messages per vehicle
+        # and wall second), which took a third of a core from a replan's planner
+        telemetry_hz = min(4.0, max(1.0, TELEMETRY_WALL_HZ / self.speedup))
         if specs:
             self.fleet = Fleet(specs, speedup=self.speedup, seed=self.seed, loss=self.opts.loss, extra_args=extra,
-                               defer_epoch=True, telemetry_hz=min(4.0, max(1.0, TELEMETRY_WALL_HZ / self.speedup)))
+                               defer_epoch=True, telemetry_hz=telemetry_hz)
             self.fleet.start()
         self.sitl = _start_sitl(sc, self.speedup, self.opts.sitl_dir)
         self.timings_s["fleet_start"] = time.perf_counter() - t0
-        self.dispatcher = self.tap.dispatcher = Dispatcher(tap=self.tap.on_packet)
+        self.dispatcher = self.tap.dispatcher = Dispatcher(tap=self.tap.on_packet, telemetry_hz=telemetry_hz)
         for v in sc.vehicles:
             address = (self.sitl[v.name].address if v.name in self.sitl else v.autopilot
                        or self.fleet.address(v.name))  # type: ignore[union-attr]
