@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import time
@@ -79,6 +80,10 @@ def test_paper_scenario_flies_as_planned(tmp_path: Path) -> None:
     assert [t["task"] for t in executed] == ["classify", "attack", "verify"]
     run = load_run(out)
     assert len(run.plans) == 1
+    # the fleet's telemetry comes TELEMETRY_WALL_HZ (40) times a wall second: at speedup 20 a fix every 0.5 s of
+    # mission time; the dispatcher asks each vehicle for that rate too (its own 4 Hz default read twice as much)
+    for name, track in run.tracks.items():
+        assert statistics.median(b - a for a, b in zip(track.time_s, track.time_s[1:])) == pytest.approx(0.5, rel=0.1), name
 
 
 def test_replan_scenario_loses_a_vehicle_and_adds_a_target(tmp_path: Path) -> None:
