@@ -215,9 +215,8 @@ class Run:
                  "--turbulence", wind.turbulence.value,
                  # 60 Hz JSBSim flies the same legs within 0.1 % of the 120 Hz the tables use, at half the CPU
                  "--fdm-rate-hz", str(FLEET_FDM_RATE_HZ)]
-        # the vehicles start with this rate and the dispatcher asks each vehicle for it again (a SITL's too): asked
-        # for its own default instead, the ground side read three times as much at 30x (~440 messages per vehicle
-        # and wall second), which took a third of a core from a replan's planner
+        # the dispatcher asks each vehicle (a SITL's too) for this rate again: with its own default the ground side
+        # read ~440 messages per vehicle and wall second at 30x, a third of a core taken from a replan's planner
         telemetry_hz = min(4.0, max(1.0, TELEMETRY_WALL_HZ / self.speedup))
         if specs:
             self.fleet = Fleet(specs, speedup=self.speedup, seed=self.seed, loss=self.opts.loss, extra_args=extra,
