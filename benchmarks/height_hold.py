@@ -19,9 +19,7 @@ the largest deviation of a flight's time from the same seed's flight without tur
 from __future__ import annotations
 
 import argparse
-import math
 import random
-import statistics
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor

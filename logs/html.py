@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 from bokeh.embed import components
 from bokeh.layouts import column
-from bokeh.models import Arrow, ColumnDataSource, HoverTool, Legend, NormalHead, Range1d
+from bokeh.models import Arrow, ColumnDataSource, HoverTool, Legend, NormalHead
 from bokeh.plotting import figure
 from bokeh.resources import INLINE
 from bokeh.transform import dodge

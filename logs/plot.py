@@ -18,7 +18,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Patch  # noqa: E402
 
 from logs.errors import OutputError  # noqa: E402
-from logs.events import RunEvents, events_of, vehicle_colors, lane_spans, precedence_links, local_frame, planned_routes, position_at, run_events, task_points, until  # noqa: E402
+from logs.events import RunEvents, events_of, vehicle_colors, lane_spans, precedence_links, local_frame, planned_routes, position_at, task_points, until  # noqa: E402
 from logs.files import atomic_open, check_output  # noqa: E402
 from logs.reader import RunLog  # noqa: E402
 from logs.report import Report, build_report  # noqa: E402

@@ -423,7 +423,7 @@ def _done(c: _Checker, raw: Any, present: bool, n: int, w: int) -> tuple[DoneTas
         time = c.number(entry["time"], f"{path}.time", "a time <= 0 (done tasks happened before now)", maximum=0.0)
         key = (target - 1, task)
         if key in seen:
-            c.fail(path, f"each task done at most once", f"{task.label} of target {target} also in done[{seen[key]}]",
+            c.fail(path, "each task done at most once", f"{task.label} of target {target} also in done[{seen[key]}]",
                    raw=True)
         seen[key] = q
         out.append(DoneTask(target - 1, task, vehicle, time))

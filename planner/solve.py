@@ -159,7 +159,7 @@ def formulation(name: str) -> Builder:
 
 def make_instance(problem: Problem, settings: Settings) -> Instance:
     """Reduce fuzzy times to tracks, mark allowed arcs, planned tasks, earliest times and the horizon."""
-    n, w, sep = problem.n_targets, problem.n_vehicles, problem.separation
+    n, sep = problem.n_targets, problem.separation
     lmu = problem.times
     robust = settings.fuzzy == FuzzyMethod.ROBUST
     alpha = float(settings.alpha) if robust else None
@@ -277,7 +277,7 @@ def earliest_schedule(inst: Instance, routes: Routes, tol: float = 1e-9) -> Sche
     difference constraints d_v >= d_u + c). None if the routes are cyclic (no delays work) or break endurance.
     The earliest schedule is optimal for fixed routes: every objective grows with every time."""
     p = inst.problem
-    n, w, sep = p.n_targets, p.n_vehicles, p.separation
+    w, sep = p.n_vehicles, p.separation
     lo, hi = inst.low, inst.high
     cum: list[np.ndarray] = []
     tri: list[np.ndarray] = []

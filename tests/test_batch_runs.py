@@ -16,7 +16,7 @@ import pytest
 
 from logs import topics
 from logs.reader import load_run, open_log
-from mission import batch, batch_results
+from mission import batch_results
 from mission.scenario import load_scenario
 
 pytestmark = pytest.mark.slow

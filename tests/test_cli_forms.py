@@ -31,7 +31,7 @@ def commands() -> dict[tuple[str, ...], object]:
     """Every command and group of the app by its path, e.g. ("logs", "report")."""
     register([])
     root = typer.main.get_command(app)
-    found: dict[tuple[str, ...], click.Command] = {(): root}
+    found: dict[tuple[str, ...], object] = {(): root}
 
     def walk(group: object, path: tuple[str, ...]) -> None:
         for name, cmd in group.commands.items():

@@ -17,7 +17,7 @@ from dynamics.geodesy import GeoPoint, distance_m
 from dynamics.task_geometry import Task
 from mission.scenario import LoseVehicle, NewTarget, Scenario, flight_time_table, parse_scenario, task_heights
 from mission.scenario_gen import HEIGHT_LIMIT_M, GeneratorInputError, generate_scenario, height_limit_m
-from planner import Problem, Settings, solve
+from planner import Settings, solve
 
 ROOT = Path(__file__).resolve().parents[1]
 RANGE_SEEDS = range(200)
