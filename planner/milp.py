@@ -60,7 +60,8 @@ class Milp:
 class MilpResult:
     """Outcome of one solve. `status` is optimal | feasible (limit hit with an incumbent) |
     infeasible | no_solution (limit hit without an incumbent) | unbounded | error.
-    `bound` is the solver's proven dual bound when it reports one (else None); `gap` is relative."""
+    `bound` is the solver's proven dual bound when it reports one (else None); `gap` is relative;
+    `reduced_cost` (priced LPs, solve_lp) the reduced costs of the duals whose Lagrangian is `bound`."""
 
     status: str
     x: np.ndarray | None
@@ -69,6 +70,7 @@ class MilpResult:
     gap: float | None
     seconds: float
     raw_status: str
+    reduced_cost: np.ndarray | None = field(default=None, repr=False)
 
 
 @contextlib.contextmanager
@@ -312,7 +314,8 @@ def solve_lp(milp: Milp, start: LpStart | None = None, time_limit_s: float | Non
             if not math.isfinite(bound):
                 break  # the duals prove nothing (a column toward an infinite bound): solve the LP whole
             return MilpResult("optimal", x, obj, min(obj, bound), 0.0, time.perf_counter() - began,
-                              raw + f" (priced, {len(cols_in)} of {n} columns)"), _start_of(h, cols_in, row_pos)
+                              raw + f" (priced, {len(cols_in)} of {n} columns)",
+                              np.where(never, 0.0, d)), _start_of(h, cols_in, row_pos)
         if status == highspy.HighsModelStatus.kInfeasible:
             _, has_ray, ray = h.getDualRay()
             if not has_ray:
@@ -345,6 +348,27 @@ def solve_lp(milp: Milp, start: LpStart | None = None, time_limit_s: float | Non
         break
     res = _solve_whole(milp, None if limit is None else max(0.05, limit - (time.perf_counter() - began)))
     return replace(res, seconds=time.perf_counter() - began), None
+
+
+def fixed_by_reduced_cost(milp: Milp, res: MilpResult, cap: float) -> tuple[np.ndarray, np.ndarray]:
+    """`milp`'s variable bounds tightened by the reduced costs of its LP `res` (solve_lp's, with `reduced_cost`)
+    for solutions of value <= `cap`: the Lagrangian grows by d_j for each unit x_j leaves the bound d_j pushes it
+    to, so x_j stays within (cap - bound) / |d_j| of it (integers rounded in; a slack of 1e-9 relative keeps
+    rounding from cutting a solution off). Valid for every restriction of `milp` too (fewer solutions)."""
+    lb, ub = np.array(milp.var_lb, dtype=float), np.array(milp.var_ub, dtype=float)
+    d = res.reduced_cost
+    room = cap - float(res.bound)
+    if d is None or not math.isfinite(room) or room < 0:
+        return lb, ub
+    room += 1e-9 * (1.0 + abs(cap))
+    integer = np.asarray(milp.integer, dtype=bool)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        reach = np.where(d != 0, room / np.abs(d), math.inf)
+    reach = np.where(integer, np.floor(reach + 1e-9), reach * (1.0 + 1e-9))
+    up, down = (d > 0) & np.isfinite(lb), (d < 0) & np.isfinite(ub)
+    ub = np.where(up, np.minimum(ub, lb + reach), ub)
+    lb = np.where(down, np.maximum(lb, ub - reach), lb)
+    return lb, ub
 
 
 def _in_order(pos: np.ndarray) -> np.ndarray:

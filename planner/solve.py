@@ -43,7 +43,7 @@ from planner.bounds import combinatorial_bound
 from planner.errors import InfeasibleError, NoPlanInTimeError, PlannerError
 from planner.fuzzy import cut_high, cut_low, expected
 from planner.heuristic import incumbent
-from planner.milp import Milp, MilpResult, solve_lp, solve_milp
+from planner.milp import Milp, MilpResult, fixed_by_reduced_cost, solve_lp, solve_milp
 from planner.plan import Departure, ModelSize, Plan, PlannedTask, PlanStatus, Route, RouteEnd, SolverReport, Visit
 from planner.problem import Problem
 from planner.settings import Settings, SettingsError
@@ -615,16 +615,30 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
 
     cap, closed_at = cap_of(value)
 
-    def lp_bound(a: float, b: float, boxes: tuple, floor: float, basis=None) -> tuple[float, np.ndarray | None, object]:
+    def window(a: float, b: float, boxes: tuple, fixed) -> Milp | None:
+        """The model restricted to the window, within the variable bounds `fixed` (None: none) an enclosing
+        window's reduced costs proved; None when these leave it no solution."""
+        m = replace(model.window(a, b, cap, boxes), cost=cost)
+        if fixed is None:
+            return m
+        lo, hi = np.maximum(m.var_lb, fixed[0]), np.minimum(m.var_ub, fixed[1])
+        return None if np.any(lo > hi) else replace(m, var_lb=lo, var_ub=hi)
+
+    def lp_bound(a: float, b: float, boxes: tuple, floor: float, basis=None, fixed=None) -> tuple:
         """The window's LP bound on plans of value <= cap (inf: none has its makespan there), at least `floor`,
-        the LP's solution (None if it has none) and the columns it ended with (None if none), priced from the
-        parent window's (every window's LP has the same rows and columns: planner.milp.solve_lp)."""
-        res, out = solve_lp(replace(model.window(a, b, cap, boxes), cost=cost), basis, _solver_limit(track))
+        the LP's solution (None if it has none), the columns it ended with (None if none), priced from the
+        parent window's (every window's LP has the same rows and columns: planner.milp.solve_lp), and the
+        variable bounds its reduced costs prove for plans of value <= cap in it (planner.milp.fixed_by_reduced_cost:
+        a route that would raise the bound above cap is not flown in any window inside; None if none)."""
+        m = window(a, b, boxes, fixed)
+        if m is None:
+            return math.inf, None, None, None
+        res, out = solve_lp(m, basis, _solver_limit(track))
         if res.status == "infeasible":
-            return math.inf, None, None
+            return math.inf, None, None, None
         if res.status != "optimal":
-            return floor, None, None
-        return max(floor, float(res.bound)), res.x, out
+            return floor, None, None, fixed
+        return max(floor, float(res.bound)), res.x, out, fixed_by_reduced_cost(m, res, cap)
 
     def children(a: float, b: float, boxes: tuple, at) -> list[tuple[float, float, tuple]]:
         """Two halves of the window: on the task time `at` ((target, task), time) where given, else on t_f."""
@@ -656,13 +670,13 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
             track.update("windows", incumbent=value)
 
     # t_f <= J <= the incumbent's value (every task time and the weight are >= 0).
-    root, root_x, root_basis = lp_bound(0.0, value, (), track.bound)
+    root, root_x, root_basis, root_fixed = lp_bound(0.0, value, (), track.bound)
     rounded(root_x)
-    open_: list[tuple[float, float, float, tuple, np.ndarray | None, object]] = [(root, 0.0, value, (), root_x,
-                                                                                   root_basis)]
+    open_: list[tuple[float, float, float, tuple, np.ndarray | None, object, object]] = [
+        (root, 0.0, value, (), root_x, root_basis, root_fixed)]
     while open_:
         open_.sort(key=lambda item: item[0])
-        lb, a, b, boxes, x, basis = open_[0]
+        lb, a, b, boxes, x, basis, fixed = open_[0]
         # (lb bounds the window's plans of value <= cap only: with a gap asked for, the others are bounded by
         # closed_at, not by the incumbent's value)
         track.update("windows", bound=min(value, proven, lb, closed_at))
@@ -673,7 +687,10 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
         if _expired(track):
             break
         open_.pop(0)
-        m = replace(model.window(a, b, cap, boxes), cost=cost)
+        m = window(a, b, boxes, fixed)
+        if m is None:  # the incumbent improved since: its cap leaves the window nothing
+            proven = min(proven, closed_at)
+            continue
         fits = int(np.count_nonzero(m.var_ub[integer] > 0))
         # A narrow window is split on the task time its LP averages most (halving t_f further leaves the LP where
         # it was: what it averages then is the Σ T part); the solver sees it first, briefly (WINDOW_FIRST_S > 0),
@@ -711,15 +728,15 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
             # Cut short: at its bound (or the solver's, if higher), split if time is left, else it stays open.
             lb = max(lb, res.bound if res.bound is not None else -math.inf)
             if _expired(track) or (b - a <= 1e-9 * (1.0 + abs(b)) and at is None):
-                open_.append((lb, a, b, boxes, x, basis))
+                open_.append((lb, a, b, boxes, x, basis, fixed))
                 break
         for lo_, hi_, bx in children(a, b, boxes, at):
-            child, cx, cbasis = lp_bound(lo_, hi_, bx, lb, basis)
+            child, cx, cbasis, cfixed = lp_bound(lo_, hi_, bx, lb, basis, fixed)
             rounded(cx)
             if _expired(track) and not math.isfinite(child):
                 child = lb  # an LP cut short proves nothing about the window
             if child <= cap:
-                open_.append((child, lo_, hi_, bx, cx, cbasis))
+                open_.append((child, lo_, hi_, bx, cx, cbasis, cfixed))
             else:
                 proven = min(proven, closed_at, child)
     bound = min([value, proven] + [min(item[0], closed_at) for item in open_])  # (closed_at: as in the loop)

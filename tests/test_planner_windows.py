@@ -4,6 +4,7 @@ smallest, and a bound <= the optimum whichever step the time limit strikes at; r
 from __future__ import annotations
 
 import importlib
+import math
 import re
 
 import numpy as np
@@ -272,3 +273,71 @@ def test_a_model_cut_short_is_built_again_from_a_better_plan(monkeypatch: pytest
             retried += 1
             assert plan.status.value == "optimal", (seed, phases)
     assert retried >= 3, retried
+
+
+def test_reduced_cost_fixing_pins_a_covering_lp() -> None:
+    """min x1 + 2 x2 + 3 x3, x1 + x2 + x3 = 1, binary: the LP's dual 1 leaves reduced costs (0, 1, 2), so for plans
+    of value <= 2.5 x3 (it would raise the bound by 2 > 1.5) is 0 and x2 (by 1) stays free."""
+    from planner import milp  # noqa: PLC0415 (the solver module, loaded with planner.solve)
+
+    m = milp.Milp(cost=np.array([1.0, 2.0, 3.0]), a_row=np.zeros(3, dtype=int), a_col=np.arange(3),
+                  a_val=np.ones(3), row_lb=np.array([1.0]), row_ub=np.array([1.0]), var_lb=np.zeros(3),
+                  var_ub=np.ones(3), integer=np.ones(3, dtype=bool))
+    res, _ = milp.solve_lp(m)
+    assert res.bound == pytest.approx(1.0) and res.reduced_cost == pytest.approx([0.0, 1.0, 2.0])
+    lb, ub = milp.fixed_by_reduced_cost(m, res, 2.5)
+    assert lb.tolist() == [0.0, 0.0, 0.0] and ub.tolist() == [1.0, 1.0, 0.0]
+    lb, ub = milp.fixed_by_reduced_cost(m, res, 1.5)
+    assert ub.tolist() == [1.0, 0.0, 0.0]
+
+
+def test_reduced_cost_fixing_keeps_every_solution_under_the_cap() -> None:
+    """On 60 seeded binary programs (8 variables, a covering row, two knapsack rows, one continuous variable
+    linked to a binary) every solution of value <= cap, enumerated, lies within the bounds the LP's reduced costs
+    prove for that cap; and the bounds do cut (some variable fixed in most programs)."""
+    from itertools import product  # noqa: PLC0415
+
+    from planner import milp  # noqa: PLC0415 (the solver module, loaded with planner.solve)
+
+    cut = 0
+    for seed in range(60):
+        rng = np.random.default_rng(4200 + seed)
+        k = 8
+        cost = np.append(rng.uniform(1, 10, k).round(2), 0.5)  # x8 continuous in [0, 3], x8 <= 3 x0
+        rows, cols, vals, lo, hi = [], [], [], [], []
+        for r, (coef, b_lo, b_hi) in enumerate([(np.ones(k), 3.0, math.inf),
+                                                (rng.uniform(0, 5, k).round(1), -math.inf, 12.0),
+                                                (rng.uniform(0, 5, k).round(1), -math.inf, 14.0)]):
+            rows += [r] * k
+            cols += list(range(k))
+            vals += coef.tolist()
+            lo.append(b_lo)
+            hi.append(b_hi)
+        rows += [3, 3, 4, 4]  # x8 - 3 x0 <= 0; x8 + x1 >= 1
+        cols += [8, 0, 8, 1]
+        vals += [1.0, -3.0, 1.0, 1.0]
+        lo += [-math.inf, 1.0]
+        hi += [0.0, math.inf]
+        m = milp.Milp(cost=cost, a_row=np.array(rows), a_col=np.array(cols), a_val=np.array(vals),
+                      row_lb=np.array(lo), row_ub=np.array(hi), var_lb=np.zeros(k + 1),
+                      var_ub=np.append(np.ones(k), 3.0), integer=np.append(np.ones(k, dtype=bool), False))
+        res, _ = milp.solve_lp(m)
+        if res.status != "optimal":
+            continue
+        a = np.zeros((5, k + 1))
+        np.add.at(a, (m.a_row, m.a_col), m.a_val)
+        values = []
+        for bits in product((0.0, 1.0), repeat=k):
+            for x8 in np.linspace(0.0, 3.0, 31):
+                x = np.array(bits + (x8,))
+                act = a @ x
+                if np.all(act >= m.row_lb - 1e-9) and np.all(act <= m.row_ub + 1e-9):
+                    values.append((float(cost @ x), x))
+        best = min(v for v, _ in values)
+        cap = best + 0.3 * (best - float(res.bound))
+        lb, ub = milp.fixed_by_reduced_cost(m, res, cap)
+        for v, x in values:
+            if v <= cap:
+                assert np.all(x >= lb - 1e-9) and np.all(x <= ub + 1e-9), (seed, x, lb, ub)
+        cut += bool(np.any(ub < m.var_ub) or np.any(lb > m.var_lb))
+    assert cut >= 30, cut
