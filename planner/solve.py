@@ -615,22 +615,27 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
 
     cap, closed_at = cap_of(value)
 
-    def window(a: float, b: float, boxes: tuple, fixed) -> Milp | None:
-        """The model restricted to the window, within the variable bounds `fixed` (None: none) an enclosing
-        window's reduced costs proved; None when these leave it no solution."""
-        m = replace(model.window(a, b, cap, boxes), cost=cost)
+    def window(a: float, b: float, boxes: tuple, fixed) -> tuple[Milp, Milp | None]:
+        """The model restricted to the window, and that within the variable bounds `fixed` an enclosing window's
+        reduced costs proved (None: none; see lp_bound), or None when these leave it no solution."""
+        base = replace(model.window(a, b, cap, boxes), cost=cost)
         if fixed is None:
-            return m
-        lo, hi = np.maximum(m.var_lb, fixed[0]), np.minimum(m.var_ub, fixed[1])
-        return None if np.any(lo > hi) else replace(m, var_lb=lo, var_ub=hi)
+            return base, base
+        lo_at, lo_val, hi_at, hi_val = fixed
+        lo, hi = base.var_lb.copy(), base.var_ub.copy()
+        lo[lo_at] = np.maximum(lo[lo_at], lo_val)
+        hi[hi_at] = np.minimum(hi[hi_at], hi_val)
+        return base, None if np.any(lo > hi) else replace(base, var_lb=lo, var_ub=hi)
 
     def lp_bound(a: float, b: float, boxes: tuple, floor: float, basis=None, fixed=None) -> tuple:
         """The window's LP bound on plans of value <= cap (inf: none has its makespan there), at least `floor`,
         the LP's solution (None if it has none), the columns it ended with (None if none), priced from the
         parent window's (every window's LP has the same rows and columns: planner.milp.solve_lp), and the
-        variable bounds its reduced costs prove for plans of value <= cap in it (planner.milp.fixed_by_reduced_cost:
-        a route that would raise the bound above cap is not flown in any window inside; None if none)."""
-        m = window(a, b, boxes, fixed)
+        variable bounds its reduced costs prove for plans of value <= cap in it, with those `fixed` for the
+        window around (planner.milp.fixed_by_reduced_cost: a route that would raise the bound above cap is not
+        flown in any window inside), as the (indices, values) of the lower and upper bounds tighter than the
+        window's own (few: kept with every open window)."""
+        base, m = window(a, b, boxes, fixed)
         if m is None:
             return math.inf, None, None, None
         res, out = solve_lp(m, basis, _solver_limit(track))
@@ -638,7 +643,9 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
             return math.inf, None, None, None
         if res.status != "optimal":
             return floor, None, None, fixed
-        return max(floor, float(res.bound)), res.x, out, fixed_by_reduced_cost(m, res, cap)
+        lo, hi = fixed_by_reduced_cost(m, res, cap)
+        lo_at, hi_at = np.flatnonzero(lo > base.var_lb), np.flatnonzero(hi < base.var_ub)
+        return max(floor, float(res.bound)), res.x, out, (lo_at, lo[lo_at], hi_at, hi[hi_at])
 
     def children(a: float, b: float, boxes: tuple, at) -> list[tuple[float, float, tuple]]:
         """Two halves of the window: on the task time `at` ((target, task), time) where given, else on t_f."""
@@ -687,7 +694,7 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
         if _expired(track):
             break
         open_.pop(0)
-        m = window(a, b, boxes, fixed)
+        m = window(a, b, boxes, fixed)[1]
         if m is None:  # the incumbent improved since: its cap leaves the window nothing
             proven = min(proven, closed_at)
             continue
