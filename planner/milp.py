@@ -141,6 +141,7 @@ class LpStart:
 # Priced LPs: a column enters the restricted master when its reduced cost is below -PRICE_TOL (at most
 # PRICE_BATCH per round, the most negative first); a master with more than FULL_SHARE of the columns is solved whole.
 PRICE_TOL, PRICE_BATCH, FULL_SHARE = 1e-9, 400, 0.5
+SIMPLEX_PRIMAL = 4  # HiGHS's simplex_strategy option for its primal simplex
 
 
 def _highs() -> highspy.Highs:
@@ -306,6 +307,9 @@ def solve_lp(milp: Milp, start: LpStart | None = None, time_limit_s: float | Non
                 enter = enter[np.argsort(d[enter])[:PRICE_BATCH]]
                 active[enter] = True
                 add(enter, False)
+                # The basis stays primal feasible (new columns at 0): primal simplex from it, not HiGHS's default
+                # dual (the 199 window LPs of 10 x 15 seed 4 replayed five times: 3.8-5.6 s against 4.7-5.9 s).
+                h.setOptionValue("simplex_strategy", SIMPLEX_PRIMAL)
                 continue
             x = np.zeros(n)
             x[np.asarray(cols_in)] = np.asarray(sol.col_value, dtype=float)
