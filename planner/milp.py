@@ -535,6 +535,11 @@ def solve_milp(
     seconds = time.perf_counter() - start
     raw = f"{stats.get('return_status')} / {stats.get('secondary_return_status', '')}".strip(" /")
     result = _conic_result(milp, solver, relax, gap, stats, res, seconds, raw)
+    if solver == "cbc" and result.status == "infeasible" and time_limit_s and seconds >= limit:
+        # CBC stopped by its limit can call a feasible model's "linear relaxation not feasible (or worse than
+        # cutoff)" (a 24-route makespan window with a 1 ms limit: 40 times in 40; with 3 ms it says "stopped on
+        # time"): at the limit an infeasibility proves nothing.
+        result = MilpResult("no_solution", None, None, None, None, seconds, raw + " (at the time limit: no proof)")
     if solver == "cbc" and x0 is not None and not relax and result.x is None and result.status in (
             "infeasible", "no_solution", "error"):
         # Nothing beats the cutoff: x0 is optimal (search completed), within the gap, or the best known (limit).

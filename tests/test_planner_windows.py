@@ -341,3 +341,27 @@ def test_reduced_cost_fixing_keeps_every_solution_under_the_cap() -> None:
                 assert np.all(x >= lb - 1e-9) and np.all(x <= ub + 1e-9), (seed, x, lb, ub)
         cut += bool(np.any(ub < m.var_ub) or np.any(lb > m.var_lb))
     assert cut >= 30, cut
+
+
+def test_cbc_at_its_time_limit_proves_no_infeasibility(monkeypatch: pytest.MonkeyPatch) -> None:
+    """CBC stopped by a 1 ms limit calls the first makespan window of seed 9 (24 routes, a plan of 11.839 in it)
+    "linear relaxation not feasible": planner.milp.solve_milp reports no solution there, not infeasible (which
+    would close the window and prove a worse plan optimal), and without a limit CBC finds the 11.839."""
+    from planner import milp  # noqa: PLC0415 (the solver module, loaded with planner.solve)
+
+    monkeypatch.setattr(solve_module, "WINDOW_SHARE", 10.0)
+    monkeypatch.setattr(solve_module, "WINDOW_ROUTES", 0)
+    monkeypatch.setattr(solve_module, "WINDOW_FIRST_S", 1e-3)
+    windows: list = []
+    original = solve_module.solve_milp
+
+    def captured(m, *args, **kwargs):
+        windows.append(m)
+        return original(m, *args, **kwargs)
+
+    monkeypatch.setattr(solve_module, "solve_milp", captured)
+    solve(_instance(9), Settings(solver="cbc", fuzzy="expected", alpha=0.5))
+    window = windows[0]
+    assert [milp.solve_milp(window, "cbc", 1e-3).status for _ in range(10)].count("infeasible") == 0
+    whole = milp.solve_milp(window, "cbc")
+    assert whole.status == "optimal" and whole.objective == pytest.approx(11.839, abs=1e-9)
