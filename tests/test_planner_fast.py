@@ -147,6 +147,24 @@ def test_lp_relaxation_is_tighter_than_the_papers() -> None:
         assert paper - 1e-6 <= fast <= optimum + 1e-6
 
 
+@pytest.mark.slow
+def test_the_heuristic_alone_reaches_a_10_by_15_optimum() -> None:
+    """Seed 3 of the 10 x 15 benchmark (benchmarks/planner.py): the local search, without a clock (12 perturbations
+    without a gain), ends on the optimum the window search proves, 11.56555 (each scan going on from its last
+    improving neighbour; restarting every scan from the first ended on 12.2237)."""
+    import importlib.util  # noqa: PLC0415
+
+    from planner.heuristic import incumbent  # noqa: PLC0415
+
+    spec = importlib.util.spec_from_file_location("planner_benchmark",
+                                                  Path(__file__).resolve().parents[1] / "benchmarks" / "planner.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    problem = Problem.from_table(bench.random_table(3, 10, 15))
+    _, evaluation = incumbent(make_instance(problem, Settings()), patience=12, budget_s=math.inf)
+    assert evaluation.cost == pytest.approx(11.56555, abs=1e-9)
+
+
 def test_time_limit_returns_a_valid_incumbent() -> None:
     """With a time limit far too short to prove a 5 x 8 instance, fast returns a valid plan (the heuristic's or
     the solver's incumbent, status feasible) with a proven gap, or proves it; never nothing."""
