@@ -11,6 +11,7 @@ from typing import Any
 from dynamics.geodesy import great_circle_m
 from logs import topics
 from logs.reader import RunLog, Track
+from planner.plan import meta_names
 from planner.vocabulary import Task
 
 # Executive and report read one clock; the slack only absorbs float rounding of sums of seconds.
@@ -48,11 +49,20 @@ class TaskRow:
     turnaround: bool = False
     plan_revision: int | None = None
     excused: str | None = None  # why the task could not keep its plan (a loss after it was planned)
+    # the mission time after which the table gave the vehicle that did it no task (None: unlimited or not recorded)
+    endurance_end_s: float | None = None
+
+    @property
+    def over_endurance(self) -> bool:
+        """Done after the endurance of the vehicle that did it: a plan the fleet could not have flown."""
+        return self.executed_s is not None and self.endurance_end_s is not None and self.executed_s > self.endurance_end_s
 
     @property
     def on_plan(self) -> bool:
-        """Executed inside its window and not off its height (an unknown height is not held against it)."""
-        return self.executed_s is not None and self.inside_window is not False and self.inside_height is not False
+        """Executed inside its window, not off its height (an unknown height is not held against it) and within
+        its vehicle's endurance."""
+        return (self.executed_s is not None and self.inside_window is not False and self.inside_height is not False
+                and not self.over_endurance)
 
     def to_json(self) -> dict[str, Any]:
         """The task's entry of the report JSON."""
@@ -75,6 +85,8 @@ class TaskRow:
             "turnaround": self.turnaround,
             "plan_revision": self.plan_revision,
             "excused": self.excused,
+            "endurance_end_s": self.endurance_end_s,
+            "over_endurance": self.over_endurance,
         }
 
 
@@ -119,6 +131,7 @@ class ReportSummary:
     outside_window: int = 0  # executed tasks outside their window
     outside_height: int = 0  # executed tasks off their height
     tasks_excused: int = 0
+    over_endurance: int = 0  # executed tasks done after their vehicle's endurance
 
     def to_json(self) -> dict[str, Any]:
         """The summary of the report JSON."""
@@ -137,6 +150,7 @@ class ReportSummary:
             "outside_window": self.outside_window,
             "outside_height": self.outside_height,
             "tasks_excused": self.tasks_excused,
+            "over_endurance": self.over_endurance,
         }
 
 
@@ -278,6 +292,20 @@ def _separation_s(run: RunLog) -> float:
     return 0.0
 
 
+def endurance_ends_s(run: RunLog) -> dict[str, float]:
+    """Vehicle -> the mission time after which no task of it may fall (FORMULATION.md's endurance), from the first
+    recorded table, whose time 0 is the mission's (a replanning table gives what is left of the same ends)."""
+    if not run.tables:
+        return {}
+    table = run.tables[0].get("table", {})
+    names, endurance = meta_names(table.get("meta"), "vehicles"), table.get("endurance")
+    if names is None or endurance is None:
+        return {}
+    ends = endurance if isinstance(endurance, list) else [endurance] * len(names)
+    clock_s = float(table.get("clock_s", 0.0))
+    return {name: clock_s + float(end) for name, end in zip(names, ends) if end is not None}
+
+
 def _task_sort_key(key: tuple[str, str]) -> tuple[Any, ...]:
     target, task = key
     order = topics.TASK_ORDER.index(task) if task in topics.TASK_ORDER else len(topics.TASK_ORDER)
@@ -314,6 +342,7 @@ def build_report(run: RunLog) -> Report:
         executed[key] = float(value if value is not None else event["time_s"])
 
     losses = loss_times(run, done)
+    endurance_ends = endurance_ends_s(run)
     rows: list[TaskRow] = []
     for key in keys:
         target, task = key
@@ -356,6 +385,7 @@ def build_report(run: RunLog) -> Report:
             leg_start_alt_m=_float(done_event.get("leg_start_alt_m")),
             turnaround=plan.turnaround if plan is not None else False,
             plan_revision=plan.revision if plan is not None else None,
+            endurance_end_s=endurance_ends.get(done[key]["vehicle"]) if key in done else None,
         )
         if not row.on_plan and plan is not None:
             # a loss after the task was planned (and before it was done) that no newer plan of it answered
@@ -388,6 +418,7 @@ def build_report(run: RunLog) -> Report:
         outside_window=sum(1 for r in executed_rows if r.inside_window is False),
         outside_height=sum(1 for r in executed_rows if r.inside_height is False),
         tasks_excused=sum(1 for r in rows if r.excused is not None),
+        over_endurance=sum(1 for r in rows if r.over_endurance),
     )
     return Report(tasks=tuple(rows), vehicles=vehicles, summary=summary, missing=run.info.missing, height_conflicts=conflicts)
 
@@ -482,6 +513,8 @@ def format_report(report: Report) -> str:
     # holding precedence is not keeping to the plan: the same sentence says when tasks were not flown as planned
     off_plan = (f", but {s.outside_window} of {s.tasks_executed} executed tasks outside their window and "
                 f"{s.outside_height} off their height") if s.outside_window or s.outside_height else ""
+    if s.over_endurance:
+        off_plan += f"{', and' if off_plan else ', but'} {s.over_endurance} done after their vehicle's endurance"
     lines.append(
         f"Summary: {s.tasks_executed}/{s.tasks_planned} tasks executed; makespan planned {_num(s.makespan_planned_s)} s, "
         f"executed {_num(s.makespan_executed_s)} s; inside the fuzzy window {_pct(s.coverage)} %, "
@@ -490,7 +523,7 @@ def format_report(report: Report) -> str:
         f"precedence and separation {'held' if s.precedence_ok else 'BROKEN'}{off_plan}; "
         f"heights over targets {'apart' if s.height_separation_ok else 'SHARED'}; replans {s.replans}"
     )
-    if s.outside_window or s.outside_height:
+    if s.outside_window or s.outside_height or s.over_endurance:
         lines.append("Off plan:")
         for r in report.tasks:
             if r.executed_s is None or r.on_plan:
@@ -503,6 +536,9 @@ def format_report(report: Report) -> str:
             if r.inside_height is False and r.alt_error_m is not None:
                 what.append(f"{abs(r.alt_error_m):.0f} m {'above' if r.alt_error_m > 0 else 'below'} its height "
                             f"(tolerance {r.alt_tolerance_m:.0f} m)")
+            if r.over_endurance:
+                what.append(f"{r.executed_s - r.endurance_end_s:.1f} s after its vehicle's endurance "  # type: ignore[operator]
+                            f"({r.endurance_end_s:.1f} s)")
             excuse = f" [{r.excused}]" if r.excused else ""
             lines.append(f"  {r.target} {r.task} ({r.executed_by or r.vehicle}): {', '.join(what)}{excuse}")
     if s.height_coverage is None and s.tasks_executed:

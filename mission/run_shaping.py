@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Collection
 
 from dynamics.aircraft import get_aircraft, performance
@@ -9,10 +10,13 @@ from dynamics.flight_time import RouteStop, TargetSite, VehicleStart, leg_perfor
 from mission.executive import DECEL_M_S2, slowest_arrival_s
 from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
 from mission.scenario import Position, Scenario, Target, environment_model, task_heights
-from planner import Plan, Problem, Settings, time_routes
+from planner import Plan, PlannerError, Problem, Settings, solve, time_routes
 from planner.plan import FleetPlan
 
+log = logging.getLogger(__name__)
+
 ROUTE_TIMINGS = 3  # rounds of timing a plan's legs on its routes' own headings (timed_on_routes)
+SOLVES_ON_ROUTES = 2  # solves again on a table so timed, when the routes keep no schedule on their own legs
 # a vehicle keeps the table's legs when they so timed would make it wait more at its departure than in the solved plan,
 # by more than this and more than this share of what slowing to its pacing floor over its first leg absorbs
 WAIT_GROWTH_S = 1.0
@@ -53,7 +57,7 @@ def run_missions(sc: Scenario, plan: FleetPlan, positions: dict[str, tuple[float
 
 
 def timed_on_routes(sc: Scenario, settings: Settings, plan: Plan, table: Problem, vehicles: list[VehicleStart],
-                    sites: list[TargetSite]) -> tuple[Plan, Problem]:
+                    sites: list[TargetSite], solves: int = SOLVES_ON_ROUTES) -> tuple[Plan, Problem]:
     """`plan` (solved with `settings` on `table`, of `sc`'s `vehicles` and `sites`) with each leg from a target timed
     as its route flies it (dynamics.flight_time.route_entries: from that route's own arrival heading, not the blend
     of the headings the table foresees there), and the table so timed; the missions fly the same geometry.
@@ -65,8 +69,13 @@ def timed_on_routes(sc: Scenario, settings: Settings, plan: Plan, table: Problem
     gains 3.5 s there, no detour fits, a hold costs a loop); with the table's longer legs the executive spends it by
     pacing along the whole route. On a long first leg the wait is flown there (seed 28: 21 s on a T-6's 128 s,
     where slowing gains 45 s; on the table's legs it came 21 s early to a verify, was held and looped). A wait changes the heading the next leg starts on, so the
-    timing is repeated until the legs repeat (ROUTE_TIMINGS rounds at most). A simulated table is left as it is
-    (its legs are JSBSim flights)."""
+    timing is repeated until the legs repeat (ROUTE_TIMINGS rounds at most).
+
+    Routes that keep no schedule on their own legs (an endurance the longer ones break) are not flown as solved: the
+    plan is solved again on the table with those legs (at most `solves` times), and its routes timed in turn (seed 17:
+    a T-6's classify leg takes 131 s as its route flies it, 90 s on the table's blend of headings; the attack behind
+    it, due at 238 s, then fell after its attacker's 255 s endurance, so the fleet flew the table's times and came
+    50 s late). A simulated table is left as it is (its legs are JSBSim flights)."""
     meta = table.meta or {}
     if meta.get("method") != "model":
         return plan, table
@@ -97,7 +106,16 @@ def timed_on_routes(sc: Scenario, settings: Settings, plan: Plan, table: Problem
                 break
             kept -= waiting
         if candidate is None:
-            break  # the routes keep no schedule on their own times: fly the plan as solved
+            honest = with_route_entries(table, entries)
+            try:
+                again = solve(honest, settings) if solves else None
+            except PlannerError as exc:
+                log.warning("the plan's routes keep no schedule on their own legs and no plan was found on those "
+                            "legs (%s): flying the plan as solved", exc)
+                again = None
+            if again is None:
+                break  # fly the plan as solved
+            return timed_on_routes(sc, settings, again, honest, vehicles, sites, solves - 1)
         timed, timed_table = candidate, candidate_table
     return timed, timed_table
 

@@ -21,8 +21,9 @@ from logs.topics import TaskEvent
 from logs.plot import plot_run
 from logs.reader import load_run
 from logs.recorder import Recorder
-from logs.report import build_report
+from logs.report import build_report, format_report
 from logs.synthetic import SyntheticRun, make_run
+from planner import Problem
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -63,7 +64,7 @@ def test_report_json_gives_every_planned_task_its_triangle_and_executed_time(syn
         row = rows[(expected.target, expected.task)]
         assert set(row) == {"target", "task", "vehicle", "planned_time_s", "planned_s", "executed_s", "error_s", "inside_window", "precedence_ok",
                             "planned_alt_m", "executed_alt_m", "alt_error_m", "alt_tolerance_m", "inside_height", "leg_start_alt_m",
-                            "turnaround", "plan_revision", "excused"}
+                            "turnaround", "plan_revision", "excused", "endurance_end_s", "over_endurance"}
         assert row["vehicle"] == expected.vehicle
         assert row["planned_time_s"] == expected.planned_time_s
         assert row["planned_s"] == list(expected.planned_s)
@@ -73,7 +74,7 @@ def test_report_json_gives_every_planned_task_its_triangle_and_executed_time(syn
         assert row["precedence_ok"] is True
     summary = body["summary"]
     assert set(summary) == {"tasks_planned", "tasks_executed", "makespan_planned_s", "makespan_executed_s", "coverage", "median_abs_error_rel", "precedence_ok", "replans", "height_separation_ok",
-                            "height_coverage", "coverage_both", "outside_window", "outside_height", "tasks_excused"}
+                            "height_coverage", "coverage_both", "outside_window", "outside_height", "tasks_excused", "over_endurance"}
     assert summary["tasks_planned"] == summary["tasks_executed"] == 6
     assert summary["makespan_planned_s"] == max(e.planned_time_s for e in synthetic.expected)
     assert summary["makespan_executed_s"] == max(e.executed_s for e in synthetic.expected)
@@ -153,6 +154,32 @@ def test_precedence_is_judged_by_the_executed_times_not_by_the_order_events_were
             rec.task(TaskEvent.from_json({**base, "time_s": 251.0, "task": "attack", "vehicle": "a", "executed_s": 214.4, "precedence_ok": True}))
         rows = {r.task: r for r in build_report(load_run(path)).tasks}
         assert rows["verify"].precedence_ok is held and rows["attack"].precedence_ok is True
+
+
+def test_a_task_done_after_its_vehicles_endurance_is_off_plan(tmp_path: Path) -> None:
+    """The first table's endurance (a: 150 s, b unlimited) on the mission clock: a's attack done at 160.5 s is
+    10.5 s past it, off plan even inside its window; b's verify at 400 s is not; a table without vehicle names
+    judges nothing."""
+    for named in (True, False):
+        path = tmp_path / f"endurance-{named}.mcap"
+        table = {"targets": 1, "vehicles": 2, "separation": 1.0, "endurance": [150.0, 1.0e6],
+                 "flight_time": [[1.0], [1.0], [1.0]], **({"meta": {"vehicles": ["a", "b"]}} if named else {})}
+        with Recorder(path, 1_797_000_000.0) as rec:
+            rec.table(Problem.from_table(table))
+            rec.plan(named_plan(_plan([(1, "classify", 1, 100.0), (1, "attack", 1, 160.0), (1, "verify", 2, 400.0)]),
+                                ["a", "b"], ["x"]), 0.0, "initial")
+            done = {"event": "done", "target": "x", "precedence_ok": True, "separation_ok": True}
+            for task, vehicle, t in (("classify", "a", 100.0), ("attack", "a", 160.5), ("verify", "b", 400.0)):
+                rec.task(TaskEvent.from_json({**done, "time_s": t, "task": task, "vehicle": vehicle, "executed_s": t}))
+        report = build_report(load_run(path))
+        rows = {r.task: r for r in report.tasks}
+        assert rows["attack"].inside_window is True
+        assert [rows[k].over_endurance for k in ("classify", "attack", "verify")] == [False, named, False]
+        assert rows["attack"].on_plan is not named and report.summary.over_endurance == int(named)
+        assert rows["attack"].to_json()["endurance_end_s"] == (150.0 if named else None)
+        text = format_report(report)
+        assert ("x attack (a): 10.5 s after its vehicle's endurance (150.0 s)" in text) is named
+        assert ("1 done after their vehicle's endurance" in text) is named
 
 
 def test_plot_writes_three_nontrivial_pngs_and_the_map_covers_every_position(synthetic: SyntheticRun, recorded: Path, tmp_path: Path) -> None:

@@ -127,3 +127,41 @@ def test_a_generated_plan_is_timed_as_its_routes_fly(seed: int) -> None:
     roles = [r for m in missions.values() for r in m.roles if r.kind is RoleKind.TASK]
     assert len(roles) == len(timed.tasks)
     assert max(abs(r.flown_time_s - r.planned_time_s) / r.planned_time_s for r in roles) <= 0.01
+
+
+@pytest.mark.slow
+def test_routes_that_break_an_endurance_on_their_own_legs_are_planned_again() -> None:
+    """Generated seed 17 cut to targets t1-t3 and five vehicles (wind 5.4 m/s): the plan solved on the table sends
+    the T-6 uav6 from classifying one target to another with a large descent, a leg the table's blend of arrival
+    headings times far shorter than its route flies it, and the attack behind it then falls after the 255 s
+    endurance of its attacker. Flown as solved (no second solve), the fleet came tens of seconds late to every
+    task behind that leg; planned again on the table with those legs, the plan holds every endurance and the
+    missions fly it to within 1 %."""
+    from mission.items import MissionOptions, RoleKind, build_missions
+    from mission.run import RunOptions, planner_settings, timed_on_routes
+    from mission.scenario import (environment_model, flight_time_table, parse_scenario, target_sites, task_heights,
+                                  vehicle_starts)
+    from mission.scenario_gen import generate_scenario
+
+    full = parse_scenario(generate_scenario(17))
+    sc = full.model_copy(update={
+        "vehicles": tuple(v for v in full.vehicles if v.name in ("uav1", "uav2", "uav4", "uav6", "uav7")),
+        "targets": tuple(t for t in full.targets if t.name in ("t1", "t2", "t3"))})
+    table = flight_time_table(sc, method="model")
+    settings = planner_settings(sc, RunOptions())
+    solved = solve(table, settings)
+    starts, sites = vehicle_starts(sc), target_sites(sc)
+    routes = [[] for _ in starts]
+    for r in solved.routes:
+        routes[r.vehicle] = [RouteStop(x.target, x.task, x.time) for x in r.visits]
+    own = with_route_entries(table, route_entries(starts, sites, routes, heights=task_heights(sc),
+                                                  environment=environment_model(sc), samples=table.meta["samples"],
+                                                  seed=table.meta["seed"]))
+    assert time_routes(own, settings, solved, "its own legs") is None  # what the second solve is for
+    assert timed_on_routes(sc, settings, solved, table, starts, sites, solves=0)[0] is solved
+    timed, timed_table = timed_on_routes(sc, settings, solved, table, starts, sites)
+    assert timed is not solved and timed_table.meta["route_entries"] > 0 and validate_plan(timed_table, timed) == []
+    missions = build_missions(fleet_plan(timed.to_dict(), sc), sc, MissionOptions())
+    roles = [r for m in missions.values() for r in m.roles if r.kind is RoleKind.TASK]
+    assert len(roles) == len(timed.tasks)
+    assert max(abs(r.flown_time_s - r.planned_time_s) / r.planned_time_s for r in roles) <= 0.01
