@@ -205,7 +205,10 @@ def _prune(bounds: TaskBounds, routes: list[_Route], ub: float, rounds: int = 8,
 
 
 # Route enumeration stops past this many routes (memory, and the pruning's time): the model is then a restriction.
-MAX_ROUTES = 30_000
+# 30 000 cut short the tables of generated scenarios (targets in one area: 33 000-52 000 routes under the heuristic's
+# value at 5 targets, 17 000-20 000 left by the pruning) and of 15 x 20, whose models are now whole (peak RSS of a
+# 60 s 15 x 20 solve 1.07 GB, 513 MB before; enumerating and pruning 77 000 routes takes ~8 s there).
+MAX_ROUTES = 300_000
 # A restriction (enumeration stopped early) keeps at most this many routes, those of least bound, for the solver
 # to search in the time left (CBC overruns its limit by far on 50 000 routes: its root alone takes minutes).
 RESTRICTED_ROUTES = 3_000

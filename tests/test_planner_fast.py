@@ -165,6 +165,24 @@ def test_the_heuristic_alone_reaches_a_10_by_15_optimum() -> None:
     assert evaluation.cost == pytest.approx(11.56555, abs=1e-9)
 
 
+def test_a_generated_scenarios_routes_are_enumerated_whole() -> None:
+    """The table `avops run` plans for generated scenario 7 (5 targets in one area, 8 vehicles around it: short legs
+    between targets make long routes cheap): under the heuristic's value (3689.91, no clock) 33 298 routes are
+    enumerated, past the old cap of 30 000, which left the model incomplete (the heuristic got the time and the
+    plan a 20-25 % gap on seeds 3, 5, 11, 47); whole, the window search proves seeds 5, 11 and 47 in 33-48 s."""
+    from mission.scenario import flight_time_table, parse_scenario  # noqa: PLC0415 (a table of avops run's)
+    from mission.scenario_gen import generate_scenario  # noqa: PLC0415
+    from planner.heuristic import incumbent  # noqa: PLC0415
+    from planner.solve import Start  # noqa: PLC0415
+
+    sc = parse_scenario(generate_scenario(7))
+    inst = make_instance(flight_time_table(sc, method="model", seed=sc.environment.seed), Settings())
+    found = incumbent(inst, patience=12, budget_s=math.inf)
+    assert found is not None
+    model = formulation("fast")(inst, Settings(), Start(found, None))
+    assert model.complete
+
+
 def test_time_limit_returns_a_valid_incumbent() -> None:
     """With a time limit far too short to prove a 5 x 8 instance, fast returns a valid plan (the heuristic's or
     the solver's incumbent, status feasible) with a proven gap, or proves it; never nothing."""
