@@ -1,10 +1,12 @@
-"""Fleet plans for tests from the parts of a plan's JSON a test names (the rest: an empty optimal plan), and flat
-flight-time tables."""
+"""Fleet plans for tests from the parts of a plan's JSON a test names (the rest: an empty optimal plan), flat
+flight-time tables and the planner benchmark's instances."""
 
 from __future__ import annotations
 
+import importlib.util
 from collections.abc import Sequence
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 from mission.items import read_fleet_plan
@@ -49,3 +51,14 @@ def flat_table(targets: int, vehicles: int, separation_s: float = 0.0, time_s: f
     """A table of `time_s` for every leg (one matrix for all vehicles and tasks) and this separation."""
     return Problem.from_table({"targets": targets, "vehicles": vehicles, "separation": separation_s,
                                "flight_time": [[time_s] * targets for _ in range(targets + vehicles)]})
+
+
+def benchmark_table(seed: int, n: int, w: int) -> dict[str, Any]:
+    """Instance `seed` of size n x w of the planner benchmark (benchmarks/planner.py's random_table: per-vehicle,
+    per-task times around a map), which is a script, not a package."""
+    spec = importlib.util.spec_from_file_location("planner_benchmark",
+                                                  Path(__file__).resolve().parents[1] / "benchmarks" / "planner.py")
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench.random_table(seed, n, w)

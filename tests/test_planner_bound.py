@@ -3,7 +3,6 @@ time limit struck, for every formulation and solver; --gap stops within the gap 
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
 import json
 import math
@@ -17,6 +16,7 @@ import pytest
 from brute_force import brute_force, random_table
 from planner import InfeasibleError, Problem, Progress, Settings, make_instance, solve, validate_plan
 from planner.bounds import _min_assignment, combinatorial_bound
+from tests.plans import benchmark_table
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -111,19 +111,11 @@ def test_combinatorial_bound_is_below_the_optimum() -> None:
     assert checked >= 150
 
 
-def _bench_table(seed: int, n: int, w: int) -> dict:
-    """The benchmark's generator (benchmarks/planner.py): per-vehicle, per-task times around a map."""
-    spec = importlib.util.spec_from_file_location("planner_benchmark", ROOT / "benchmarks" / "planner.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    return bench.random_table(seed, n, w)
-
-
 @pytest.mark.slow
 def test_bound_of_a_cut_solve_is_below_the_long_solves_optimum() -> None:
     """A 5 x 8 benchmark instance cut at 0.5 s and at 2 s (cbc, highs) carries a bound <= the optimum that a
     solve without a limit proves; the progress reports never lose ground (incumbent falls, bound rises)."""
-    problem = Problem.from_table(_bench_table(0, 5, 8))
+    problem = Problem.from_table(benchmark_table(0, 5, 8))
     exact = solve(problem, Settings())
     assert exact.status.value == "optimal"
     for solver, limit in (("cbc", 0.5), ("highs", 2.0), ("cbc", 2.0)):
@@ -140,7 +132,7 @@ def test_gap_flag_on_the_command_line(tmp_path: Path) -> None:
     """`avops plan --gap 0.5 --json` stops within 50 % and writes the bound and the gap; a gap outside [0, 1)
     is a usage error (exit 2)."""
     table = tmp_path / "t.json"
-    table.write_text(json.dumps(_bench_table(1, 4, 6)))
+    table.write_text(json.dumps(benchmark_table(1, 4, 6)))
     out = subprocess.run([sys.executable, "-m", "mission", "plan", str(table), "--gap", "0.5", "--json"],
                          capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert out.returncode == 0, out.stderr

@@ -15,6 +15,7 @@ from brute_force import brute_force, random_table
 from planner import InfeasibleError, Problem, Settings, solve, validate_plan
 from planner.milp import solve_milp
 from planner.solve import formulation, make_instance
+from tests.plans import benchmark_table
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = ROOT / "examples"
@@ -152,15 +153,9 @@ def test_the_heuristic_alone_reaches_a_10_by_15_optimum() -> None:
     """Seed 3 of the 10 x 15 benchmark (benchmarks/planner.py): the local search, without a clock (12 perturbations
     without a gain), ends on the optimum the window search proves, 11.56555 (each scan going on from its last
     improving neighbour; restarting every scan from the first ended on 12.2237)."""
-    import importlib.util  # noqa: PLC0415
-
     from planner.heuristic import incumbent  # noqa: PLC0415
 
-    spec = importlib.util.spec_from_file_location("planner_benchmark",
-                                                  Path(__file__).resolve().parents[1] / "benchmarks" / "planner.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    problem = Problem.from_table(bench.random_table(3, 10, 15))
+    problem = Problem.from_table(benchmark_table(3, 10, 15))
     _, evaluation = incumbent(make_instance(problem, Settings()), patience=12, budget_s=math.inf)
     assert evaluation.cost == pytest.approx(11.56555, abs=1e-9)
 

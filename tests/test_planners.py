@@ -4,7 +4,6 @@ brute-force optimum, optimal where provably so, deterministic, the paper's examp
 from __future__ import annotations
 
 import importlib
-import importlib.util
 import json
 import subprocess
 import sys
@@ -17,7 +16,7 @@ import pytest
 from brute_force import brute_force
 from planner import InfeasibleError, Plan, Problem, Settings, solve, validate_plan
 from planner.problem import Task
-from tests.plans import fleet_plan
+from tests.plans import benchmark_table, fleet_plan
 from test_planner_fast import _instance
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -237,10 +236,7 @@ def test_the_paper_scenario_planned_by_each(tmp_path: Path) -> None:
 @pytest.mark.parametrize("planner", BASELINES)
 def test_a_seed_gives_one_plan(planner: str) -> None:
     """The same seed plans the same routes and times twice (a 4 x 6 instance of benchmarks/planner.py)."""
-    spec = importlib.util.spec_from_file_location("planner_benchmark", ROOT / "benchmarks" / "planner.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
-    problem = Problem.from_table(bench.random_table(1, 4, 6))
+    problem = Problem.from_table(benchmark_table(1, 4, 6))
     a, b = (solve(problem, Settings(planner=planner, seed=3)) for _ in range(2))
     assert a.routes == b.routes and a.departures == b.departures and a.objective == b.objective
 
