@@ -38,8 +38,9 @@ def _vehicle_children(pid: int) -> list[psutil.Process]:
 
 @pytest.mark.slow
 def test_demo_in_wind_keeps_its_schedule(tmp_path: Path) -> None:
-    """examples/demo.toml (5 m/s wind, light turbulence, the T-6's 22 s departure delay flown as a detour):
-    every task inside its planned [l, u], within 5 s of its planned time, precedence held."""
+    """examples/demo.toml (5 m/s wind, light turbulence, uav1's 16 s departure delay flown as a detour):
+    every task inside its planned [l, u], within 5 s of its planned time, precedence held. (Until 7843d6f the
+    T-6 waited 22 s instead: those routes keep no schedule on their own legs and are planned again.)"""
     result = run_scenario(EXAMPLES / "demo.toml", RunOptions(out_path=tmp_path / "demo.mcap", seed=3, progress=False))
     assert result.exit_code == 0
     report = result.report
@@ -50,11 +51,13 @@ def test_demo_in_wind_keeps_its_schedule(tmp_path: Path) -> None:
         assert abs(task["error_s"]) <= 5.0, task
     run = load_run(tmp_path / "demo.mcap")
     plan = next(p for p in run.plans if p["revision"] == 0)["plan"]
-    assert plan["departures"][3]["delay"] > 15.0  # the T-6 (vehicle 4) waits for the J3Cub's attack
-    # it flies the delay as a dog-leg east of its line due north to t1 (lon 8.0), not a 1400 m loiter circle
-    track = run.tracks["texan"]
-    first_leg = [lon for t, lon in zip(track.time_s, track.lon_deg) if t < 40.0]
-    assert max(first_leg) > 8.015 and min(first_leg) > 7.999
+    assert plan["departures"][0]["delay"] > 15.0  # uav1 (vehicle 1) waits for the J3Cub's attack before its verify
+    # it flies the delay as a dog-leg north of its line east-north-east to t1 (47.0 N, 8.0 E), not a 700 m loiter
+    # circle (which would take it back west and south of its start)
+    track = run.tracks["uav1"]
+    first_leg = [(lat, lon) for t, lat, lon in zip(track.time_s, track.lat_deg, track.lon_deg) if t < 70.0]
+    assert max(lat for lat, _ in first_leg) > 47.004
+    assert min(lat for lat, _ in first_leg) > 46.989 and min(lon for _, lon in first_leg) > 7.956
 
 
 def test_paper_scenario_flies_as_planned(tmp_path: Path) -> None:
