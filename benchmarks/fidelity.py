@@ -83,6 +83,7 @@ class TaskResult:
     excused: str | None
     classes: list[str] = field(default_factory=list)
     over_endurance: bool = False  # done after its vehicle's endurance (the report's)
+    below_ground: bool = False  # done lower than its target stands (the report's; off its height)
 
     @property
     def both(self) -> bool:
@@ -254,7 +255,7 @@ def _tasks(seed: int, report: dict[str, Any], aircraft: dict[str, str], calm: bo
             planned_s=window, executed_s=row.get("executed_s"),
             window_rel=(window[2] - window[0]) / planned if window is not None and planned else None,
             precedence_ok=bool(row.get("precedence_ok", True)), excused=row.get("excused"), classes=classes,
-            over_endurance=bool(row.get("over_endurance", False)),
+            over_endurance=bool(row.get("over_endurance", False)), below_ground=bool(row.get("below_ground", False)),
         ))
     return out
 
@@ -291,6 +292,7 @@ def figures(tasks: list[TaskResult]) -> dict[str, Any]:
         "max_rel_error": max(rel) if rel else None,
         "precedence_broken": sum(1 for t in tasks if not t.precedence_ok),
         "over_endurance": sum(1 for t in tasks if t.over_endurance),
+        "below_ground": sum(1 for t in tasks if t.below_ground),
     }
 
 
@@ -321,7 +323,7 @@ def _pct(x: float | None) -> str:
 def _row(name: str, f: dict[str, Any]) -> tuple[str, ...]:
     return (name, str(f["tasks"]), str(f["executed"]), str(f["excused"]), _pct(f["inside_window"]), _pct(f["inside_height"]),
             _pct(f["inside_both"]), _pct(f["median_rel_error"]), _pct(f["p95_rel_error"]), str(f["precedence_broken"]),
-            str(f["over_endurance"]))
+            str(f["over_endurance"]), str(f["below_ground"]))
 
 
 def _align(rows: list[tuple[str, ...]]) -> list[str]:
@@ -333,12 +335,12 @@ def format_figures(result: dict[str, Any]) -> str:
     """The figures as the text the README quotes."""
     lines = []
     header = ("class", "tasks", "executed", "excused", "in window", "in height", "in both", "median |err|", "p95 |err|", "prec/sep broken",
-              "past endurance")
+              "past endurance", "below ground")
     table = [header, _row("all", result["overall"])] + [_row(c, f) for c, f in result["classes"].items()]
     lines += _align(table)
     lines.append("(shares over executed tasks, excused ones included; |err| = |executed - planned| / planned; "
                  "prec/sep broken: tasks begun before their predecessor was done plus the separation; past endurance: "
-                 "done after their vehicle's endurance)")
+                 "done after their vehicle's endurance; below ground: done lower than their target stands, off their height)")
     lines.append(f"median window width (u - l) / planned: {_pct(result['median_window_width_rel'])}")
     if result["not_executed"]:
         lines.append(f"never executed: {len(result['not_executed'])}: " + "; ".join(result["not_executed"][:10])

@@ -28,8 +28,9 @@ ACCEPTANCE_RADIUS_M = 50.0
 #: Vertical tolerance of a task pass per turbulence intensity: within this of the task altitude the
 #: task counts as flown at its height. In calm air the guidance holds height within a few metres;
 #: with turbulence its altitude hold wanders (J3Cub, the worst: sd 10 m and peaks of 30 m in light,
-#: sd 35 m and peaks of 80 m in moderate), and a pass the plan put at the right height is not flown
-#: again for a gust.
+#: sd 35 m and peaks of 80 m in moderate, and up to 150 m at 1900 m MSL over 600 s, where its power no longer
+#: outclimbs a long downdraft: README, Fidelity), and a pass the plan put at the right height is not flown
+#: again for a gust. (So a low attack within the tolerance may be under the target: the report judges that too.)
 ALT_TOLERANCE_M = {"none": 15.0, "light": 40.0, "moderate": 100.0}
 
 

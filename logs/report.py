@@ -51,6 +51,14 @@ class TaskRow:
     excused: str | None = None  # why the task could not keep its plan (a loss after it was planned)
     # the mission time after which the table gave the vehicle that did it no task (None: unlimited or not recorded)
     endurance_end_s: float | None = None
+    # the target's own altitude (AMSL), the ground its heights are measured from (None: not recorded)
+    ground_alt_m: float | None = None
+
+    @property
+    def below_ground(self) -> bool:
+        """Done lower than its target stands: a pass the simulation, which has no terrain, flew through the
+        ground (off its height even within the tolerance, which is wider than a low attack's height in turbulence)."""
+        return self.executed_alt_m is not None and self.ground_alt_m is not None and self.executed_alt_m < self.ground_alt_m
 
     @property
     def over_endurance(self) -> bool:
@@ -87,6 +95,8 @@ class TaskRow:
             "excused": self.excused,
             "endurance_end_s": self.endurance_end_s,
             "over_endurance": self.over_endurance,
+            "ground_alt_m": self.ground_alt_m,
+            "below_ground": self.below_ground,
         }
 
 
@@ -132,6 +142,7 @@ class ReportSummary:
     outside_height: int = 0  # executed tasks off their height
     tasks_excused: int = 0
     over_endurance: int = 0  # executed tasks done after their vehicle's endurance
+    below_ground: int = 0  # executed tasks done lower than their target stands
 
     def to_json(self) -> dict[str, Any]:
         """The summary of the report JSON."""
@@ -151,6 +162,7 @@ class ReportSummary:
             "outside_height": self.outside_height,
             "tasks_excused": self.tasks_excused,
             "over_endurance": self.over_endurance,
+            "below_ground": self.below_ground,
         }
 
 
@@ -306,6 +318,14 @@ def endurance_ends_s(run: RunLog) -> dict[str, float]:
     return {name: clock_s + float(end) for name, end in zip(names, ends) if end is not None}
 
 
+def ground_alts_m(run: RunLog) -> dict[str, float]:
+    """Target -> its altitude (AMSL), from the first recorded table's meta (`avops times` writes the targets there)."""
+    meta = run.tables[0].get("table", {}).get("meta") if run.tables else None
+    targets = meta.get("targets") if isinstance(meta, dict) else None
+    return {t["name"]: float(t["position"]["alt_m"]) for t in targets if isinstance(t, dict)
+            and isinstance(t.get("position"), dict) and "alt_m" in t["position"]} if isinstance(targets, list) else {}
+
+
 def _task_sort_key(key: tuple[str, str]) -> tuple[Any, ...]:
     target, task = key
     order = topics.TASK_ORDER.index(task) if task in topics.TASK_ORDER else len(topics.TASK_ORDER)
@@ -343,6 +363,7 @@ def build_report(run: RunLog) -> Report:
 
     losses = loss_times(run, done)
     endurance_ends = endurance_ends_s(run)
+    grounds = ground_alts_m(run)
     rows: list[TaskRow] = []
     for key in keys:
         target, task = key
@@ -386,7 +407,10 @@ def build_report(run: RunLog) -> Report:
             turnaround=plan.turnaround if plan is not None else False,
             plan_revision=plan.revision if plan is not None else None,
             endurance_end_s=endurance_ends.get(done[key]["vehicle"]) if key in done else None,
+            ground_alt_m=grounds.get(target),
         )
+        if row.below_ground:
+            row = dataclasses.replace(row, inside_height=False)
         if not row.on_plan and plan is not None:
             # a loss after the task was planned (and before it was done) that no newer plan of it answered
             hit = [(t, name) for name, t in losses.items()
@@ -419,6 +443,7 @@ def build_report(run: RunLog) -> Report:
         outside_height=sum(1 for r in executed_rows if r.inside_height is False),
         tasks_excused=sum(1 for r in rows if r.excused is not None),
         over_endurance=sum(1 for r in rows if r.over_endurance),
+        below_ground=sum(1 for r in rows if r.below_ground),
     )
     return Report(tasks=tuple(rows), vehicles=vehicles, summary=summary, missing=run.info.missing, height_conflicts=conflicts)
 
@@ -515,6 +540,8 @@ def format_report(report: Report) -> str:
                 f"{s.outside_height} off their height") if s.outside_window or s.outside_height else ""
     if s.over_endurance:
         off_plan += f"{', and' if off_plan else ', but'} {s.over_endurance} done after their vehicle's endurance"
+    if s.below_ground:
+        off_plan += f" ({s.below_ground} below their target's ground)"
     lines.append(
         f"Summary: {s.tasks_executed}/{s.tasks_planned} tasks executed; makespan planned {_num(s.makespan_planned_s)} s, "
         f"executed {_num(s.makespan_executed_s)} s; inside the fuzzy window {_pct(s.coverage)} %, "
@@ -533,9 +560,12 @@ def format_report(report: Report) -> str:
                 early = r.executed_s < r.planned_s[0]
                 off_s = r.planned_s[0] - r.executed_s if early else r.executed_s - r.planned_s[2]
                 what.append(f"{off_s:.1f} s {'before' if early else 'after'} its window")
-            if r.inside_height is False and r.alt_error_m is not None:
+            if r.alt_error_m is not None and abs(r.alt_error_m) > r.alt_tolerance_m:  # type: ignore[operator]
                 what.append(f"{abs(r.alt_error_m):.0f} m {'above' if r.alt_error_m > 0 else 'below'} its height "
                             f"(tolerance {r.alt_tolerance_m:.0f} m)")
+            if r.below_ground:
+                what.append(f"{r.ground_alt_m - r.executed_alt_m:.0f} m below its target's ground "  # type: ignore[operator]
+                            f"({r.ground_alt_m:.0f} m)")
             if r.over_endurance:
                 what.append(f"{r.executed_s - r.endurance_end_s:.1f} s after its vehicle's endurance "  # type: ignore[operator]
                             f"({r.endurance_end_s:.1f} s)")

@@ -64,7 +64,8 @@ def test_report_json_gives_every_planned_task_its_triangle_and_executed_time(syn
         row = rows[(expected.target, expected.task)]
         assert set(row) == {"target", "task", "vehicle", "planned_time_s", "planned_s", "executed_s", "error_s", "inside_window", "precedence_ok",
                             "planned_alt_m", "executed_alt_m", "alt_error_m", "alt_tolerance_m", "inside_height", "leg_start_alt_m",
-                            "turnaround", "plan_revision", "excused", "endurance_end_s", "over_endurance"}
+                            "turnaround", "plan_revision", "excused", "endurance_end_s", "over_endurance",
+                            "ground_alt_m", "below_ground"}
         assert row["vehicle"] == expected.vehicle
         assert row["planned_time_s"] == expected.planned_time_s
         assert row["planned_s"] == list(expected.planned_s)
@@ -74,7 +75,8 @@ def test_report_json_gives_every_planned_task_its_triangle_and_executed_time(syn
         assert row["precedence_ok"] is True
     summary = body["summary"]
     assert set(summary) == {"tasks_planned", "tasks_executed", "makespan_planned_s", "makespan_executed_s", "coverage", "median_abs_error_rel", "precedence_ok", "replans", "height_separation_ok",
-                            "height_coverage", "coverage_both", "outside_window", "outside_height", "tasks_excused", "over_endurance"}
+                            "height_coverage", "coverage_both", "outside_window", "outside_height", "tasks_excused", "over_endurance",
+                            "below_ground"}
     assert summary["tasks_planned"] == summary["tasks_executed"] == 6
     assert summary["makespan_planned_s"] == max(e.planned_time_s for e in synthetic.expected)
     assert summary["makespan_executed_s"] == max(e.executed_s for e in synthetic.expected)
@@ -180,6 +182,36 @@ def test_a_task_done_after_its_vehicles_endurance_is_off_plan(tmp_path: Path) ->
         text = format_report(report)
         assert ("x attack (a): 10.5 s after its vehicle's endurance (150.0 s)" in text) is named
         assert ("1 done after their vehicle's endurance" in text) is named
+
+
+def test_a_task_done_below_its_targets_ground_is_off_its_height(tmp_path: Path) -> None:
+    """x stands at 1366.3 m (the table's meta), its attack item at 1396.3 m with a tolerance of 100 m: done at
+    1342.4 m, 54 m low, is within the tolerance but 24 m through the ground (the simulation has no terrain), so off
+    its height; at 1370.0 m it is at its height. A table without target positions judges the ground not at all."""
+    for alt_m, meta, below in ((1342.4, True, True), (1370.0, True, False), (1342.4, False, False)):
+        path = tmp_path / f"ground-{alt_m}-{meta}.mcap"
+        targets = [{"name": "x", "position": {"lat_deg": -27.9, "lon_deg": -127.7, "alt_m": 1366.3}}]
+        table = {"targets": 1, "vehicles": 2, "separation": 1.0, "flight_time": [[1.0], [1.0], [1.0]],
+                 **({"meta": {"vehicles": ["a", "b"], "targets": targets}} if meta else {})}
+        with Recorder(path, 1_797_000_000.0) as rec:
+            rec.table(Problem.from_table(table))
+            rec.plan(named_plan(_plan([(1, "classify", 1, 100.0), (1, "attack", 1, 160.0), (1, "verify", 2, 400.0)]),
+                                ["a", "b"], ["x"]), 0.0, "initial")
+            done = {"event": "done", "target": "x", "precedence_ok": True, "separation_ok": True, "alt_tolerance_m": 100.0}
+            for task, vehicle, t, planned_alt_m, flown_alt_m in (("classify", "a", 100.0, 1566.3, 1560.0),
+                                                                 ("attack", "a", 160.0, 1396.3, alt_m),
+                                                                 ("verify", "b", 400.0, 1566.3, 1570.0)):
+                rec.task(TaskEvent.from_json({**done, "time_s": t, "task": task, "vehicle": vehicle, "executed_s": t,
+                                              "planned_alt_m": planned_alt_m, "alt_m": flown_alt_m}))
+        report = build_report(load_run(path))
+        rows = {r.task: r for r in report.tasks}
+        assert [rows[k].below_ground for k in ("classify", "attack", "verify")] == [False, below, False]
+        assert rows["attack"].inside_height is not below and rows["attack"].on_plan is not below
+        assert report.summary.below_ground == int(below) and report.summary.outside_height == int(below)
+        assert rows["attack"].to_json()["ground_alt_m"] == (1366.3 if meta else None)
+        text = format_report(report)
+        assert ("x attack (a): 24 m below its target's ground (1366 m)" in text) is below
+        assert "below its height" not in text  # 54 m low is within the tolerance: the ground is what it broke
 
 
 def test_plot_writes_three_nontrivial_pngs_and_the_map_covers_every_position(synthetic: SyntheticRun, recorded: Path, tmp_path: Path) -> None:
