@@ -45,7 +45,7 @@ from mission.replan import MAX_STALE_REPLANS, REPLAN_BUDGET_S, REPLAN_TIME_LIMIT
 from mission.run_display import progress
 from mission.run_options import RunOptions, RunResult, with_overrides
 from mission.run_shaping import (PACING_SHARE, ROUTE_TIMINGS, WAIT_GROWTH_S, hold_distance_m, pacing_floor_m_s,
-                                 pacing_top_m_s, run_missions, timed_on_routes)
+                                 pacing_top_m_s, run_missions, start_positions, timed_on_routes)
 from mission.run_tables import cache_dir as _cache_dir  # likewise
 from mission.run_tables import flight_table, planner_settings, table_cache_path
 from mission.run_tap import Forwarder, LinkTap
@@ -200,14 +200,13 @@ class Run:
         self.recorder = Recorder(self.out_path, self.run_start_unix_s, metadata, live=live_sink)
         self.recorder.attach(self.scenario_path.name, self.scenario_text, "application/toml")
         self.recorder.table(table)
-        positions = {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m) for v in sc.vehicles}
+        positions = start_positions(sc)
         missions = self.missions_for(self.plan, positions, {v.name: v.heading_deg for v in sc.vehicles}, on_ground=True)
         self.record_plan(self.plan, 0.0, "initial plan", missions)
         if self.opts.mavlink_out:
             self.forwarder = Forwarder(self.opts.mavlink_out)
         self.tap = LinkTap(self.recorder, self.forwarder, self.mission_time_s)
-        specs = [VehicleSpec(v.name, v.position.lat_deg, v.position.lon_deg, v.position.alt_m, v.heading_deg,
-                             sysid=k + 1, aircraft=v.aircraft)
+        specs = [VehicleSpec(v.name, *positions[v.name], v.heading_deg, sysid=k + 1, aircraft=v.aircraft)
                  for k, v in enumerate(sc.vehicles) if v.autopilot is None]
         self.tap.system_ids.update({spec.name: spec.sysid for spec in specs})
         wind = sc.environment

@@ -9,7 +9,7 @@ from dynamics.aircraft import get_aircraft, performance
 from dynamics.flight_time import RouteStop, TargetSite, VehicleStart, leg_performance, route_entries, with_route_entries
 from mission.executive import DECEL_M_S2, slowest_arrival_s
 from mission.items import AttackEnd, MissionOptions, VehicleMission, build_missions
-from mission.scenario import Position, Scenario, Target, environment_model, task_heights
+from mission.scenario import Position, Scenario, Target, environment_model, task_heights, vehicle_starts
 from planner import Plan, PlannerError, Problem, Settings, solve, time_routes
 from planner.plan import FleetPlan
 
@@ -21,6 +21,16 @@ SOLVES_ON_ROUTES = 2  # solves again on a table so timed, when the routes keep n
 # by more than this and more than this share of what slowing to its pacing floor over its first leg absorbs
 WAIT_GROWTH_S = 1.0
 PACING_SHARE = 0.5
+
+
+def start_positions(sc: Scenario) -> dict[str, tuple[float, float, float]]:
+    """Where each vehicle's first mission starts, (lat, lon, alt AMSL): an autopilot's at its position (on the
+    ground there, its mission takes off first), a simulated one's where its table row starts (`vehicle_starts`):
+    `avops vehicle` cannot take off, so one the scenario puts on the ground starts where its takeoff would end,
+    which is where its mission clock starts."""
+    starts = {s.name: s.position for s in vehicle_starts(sc)}
+    return {v.name: (v.position.lat_deg, v.position.lon_deg, v.position.alt_m if v.autopilot is not None
+                     else starts[v.name].alt_m) for v in sc.vehicles}
 
 
 def mission_scenario(sc: Scenario, positions: dict[str, tuple[float, float, float]], headings: dict[str, float],

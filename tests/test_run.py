@@ -15,6 +15,8 @@ import pytest
 
 from logs.reader import load_run
 from mission.run import RunOptions, flight_limit_s, run_scenario
+from mission.run_shaping import start_positions
+from mission.scenario import parse_scenario, vehicle_starts
 from planner.plan import FleetTask
 from planner.vocabulary import Task
 
@@ -301,3 +303,20 @@ def test_the_flight_phase_limit_follows_the_plan_flown() -> None:
     assert flight_limit_s(first, 10.0) == 105.0
     assert flight_limit_s(later, 10.0) == (3 * 1020.0 + 120.0) / 10.0 + 60.0 == 378.0
     assert flight_limit_s([], 30.0) == 70.0  # no plan: a minute of makespan
+
+
+def test_a_simulated_vehicle_on_the_ground_starts_where_its_takeoff_ends() -> None:
+    """`avops vehicle` cannot take off: the demo's uav1 put on the ground at 480 m starts at 480 + 100 m (the
+    takeoff's end, where its mission clock and its table row start; it used to start flying at 480 m, 100 m under
+    its row); an autopilot's mission starts from its home, an airborne vehicle where it is."""
+    text = (EXAMPLES / "demo.toml").read_text()
+    text = text.replace("alt_m = 650}\nheading_deg = 70\n", "alt_m = 480}\nheading_deg = 70\non_ground = true\n")
+    text = text.replace("alt_m = 650}\nheading_deg = 20\n",
+                        "alt_m = 480}\nheading_deg = 20\non_ground = true\nautopilot = \"udp:127.0.0.1:14550\"\n")
+    sc = parse_scenario(text)
+    positions = start_positions(sc)
+    assert positions["uav1"] == (46.989224, 7.956765, 580.0)
+    assert positions["uav2"] == (46.966188, 7.982024, 480.0)
+    assert positions["cub"] == (47.012589, 7.968110, 650.0)
+    rows = {s.name: s.position for s in vehicle_starts(sc)}
+    assert rows["uav1"].alt_m == positions["uav1"][2] and rows["cub"].alt_m == positions["cub"][2]
