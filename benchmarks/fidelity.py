@@ -46,6 +46,7 @@ from logs.errors import LogsError  # noqa: E402
 from logs.reader import load_run, open_log  # noqa: E402
 from logs.report import build_report  # noqa: E402
 from mission.run import READ_LAG_WARN_S  # noqa: E402
+from mission.errors import ScenarioError  # noqa: E402
 from mission.scenario_gen import generate_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -179,9 +180,10 @@ def _end_live_runs() -> None:
             os.killpg(proc.pid, signal.SIGKILL)
 
 
-def run_seed(seed: int, workdir: Path, speedup: float, timeout_s: float = RUN_TIMEOUT_S) -> tuple[RunResult, list[TaskResult]]:
-    """Generate seed's scenario, fly it with `avops run`, and class its report's tasks."""
-    text = generate_scenario(seed)
+def run_seed(seed: int, workdir: Path, speedup: float, timeout_s: float = RUN_TIMEOUT_S,
+             aircraft: list[str] | None = None) -> tuple[RunResult, list[TaskResult]]:
+    """Generate seed's scenario (of `aircraft` only, if given), fly it with `avops run`, and class its report's tasks."""
+    text = generate_scenario(seed, aircraft=aircraft)
     scenario = workdir / f"gen-{seed}.toml"
     scenario.write_text(text)
     aircraft, calm = _scenario_facts(text)
@@ -331,7 +333,7 @@ def _align(rows: list[tuple[str, ...]]) -> list[str]:
     return ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
 
 
-def format_figures(result: dict[str, Any]) -> str:
+def format_figures(result: dict[str, Any], aircraft: list[str] | None = None) -> str:
     """The figures as the text the README quotes."""
     lines = []
     header = ("class", "tasks", "executed", "excused", "in window", "in height", "in both", "median |err|", "p95 |err|", "prec/sep broken",
@@ -345,7 +347,8 @@ def format_figures(result: dict[str, Any]) -> str:
     if result["not_executed"]:
         lines.append(f"never executed: {len(result['not_executed'])}: " + "; ".join(result["not_executed"][:10])
                      + ("; ..." if len(result["not_executed"]) > 10 else ""))
-    lines.append("worst tasks (reproduce: avops scenario generate --seed S --out s.toml && avops run s.toml):")
+    only = f" --aircraft {','.join(aircraft)}" if aircraft else ""
+    lines.append(f"worst tasks (reproduce: avops scenario generate --seed S{only} --out s.toml && avops run s.toml):")
     for t in result["worst"]:
         window = "-" if t["planned_s"] is None else f"[{t['planned_s'][0]:.1f}, {t['planned_s'][2]:.1f}]"
         alt = "-" if t["alt_error_m"] is None else f"{t['alt_error_m']:+.0f} m"
@@ -376,11 +379,18 @@ def main() -> None:
     ap.add_argument("--parallel", type=int, default=DEFAULT_PARALLEL, help=f"runs at a time (default {DEFAULT_PARALLEL})")
     ap.add_argument("--run-timeout", type=float, default=RUN_TIMEOUT_S, help=f"wall seconds before a run is killed (default {RUN_TIMEOUT_S:g})")
     ap.add_argument("--keep", type=Path, default=None, help="keep each seed's TOML, MCAP and stderr in this directory")
+    ap.add_argument("--aircraft", default=None, help="comma-separated aircraft the scenarios draw from (avops scenario "
+                    "generate --aircraft; default: all)")
     ap.add_argument("--json", action="store_true", help="print the figures as JSON on stdout (progress on stderr)")
     args = ap.parse_args()
+    aircraft = args.aircraft.split(",") if args.aircraft else None
     if args.scenarios < 1 or args.seed < 0 or args.parallel < 1 or not args.speedup > 0:
         ap.error("expected --scenarios >= 1, --seed >= 0, --parallel >= 1, --speedup > 0")
     seeds = list(range(args.seed, args.seed + args.scenarios))
+    try:
+        generate_scenario(seeds[0], aircraft=aircraft)  # a bad --aircraft says so before any run starts
+    except ScenarioError as exc:
+        ap.error(f"--aircraft: {exc}")
     signal.signal(signal.SIGTERM, lambda signum, frame: sys.exit(128 + signum))
     signal.signal(signal.SIGINT, signal.default_int_handler)  # a background job of a script starts with it ignored
     t0 = time.perf_counter()
@@ -392,7 +402,7 @@ def main() -> None:
         tasks: list[TaskResult] = []
         with ThreadPoolExecutor(max_workers=args.parallel) as pool:
             try:
-                for run, seed_tasks in pool.map(lambda s: run_seed(s, workdir, args.speedup, args.run_timeout), seeds):
+                for run, seed_tasks in pool.map(lambda s: run_seed(s, workdir, args.speedup, args.run_timeout, aircraft), seeds):
                     runs.append(run)
                     tasks.extend(seed_tasks)
                     print(f"seed {run.seed}: exit {run.exit_code}, {run.executed}/{run.tasks} tasks executed, "
@@ -403,14 +413,14 @@ def main() -> None:
                 _end_live_runs()
                 raise
     result = summarise(runs, tasks)
-    result.update(seeds=[seeds[0], seeds[-1]], speedup=args.speedup, parallel=args.parallel,
+    result.update(seeds=[seeds[0], seeds[-1]], speedup=args.speedup, parallel=args.parallel, aircraft=aircraft,
                   elapsed_s=time.perf_counter() - t0, load_average=[load0, os.getloadavg()[0]])
     if args.json:
         print(json.dumps(result, indent=1))
         return
-    print(f"fidelity of avops run on generated scenarios, seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} runs), "
-          f"speedup {args.speedup:g}, {args.parallel} at a time")
-    print(format_figures(result))
+    print(f"fidelity of avops run on generated scenarios, seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} runs"
+          f"{', aircraft ' + ', '.join(aircraft) if aircraft else ''}), speedup {args.speedup:g}, {args.parallel} at a time")
+    print(format_figures(result, aircraft))
     print(f"elapsed {result['elapsed_s']:.0f} s wall; load average {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end "
           f"({os.cpu_count()} cores)")
 
