@@ -168,6 +168,26 @@ class LegPerformance:
             return self
         return replace(self, tas_m_s=tas_m_s, turn_rate_deg_s=self.turn_rate_deg_s * self.tas_m_s / tas_m_s)
 
+    def paced(self, command_tas_m_s: float) -> LegPerformance:
+        """The same aircraft paced to `command_tas_m_s`: slower than its cruise command it keeps its cruise turn
+        radius (the autopilot banks less: `paced_bank_deg`), so pacing changes how fast it flies its path, not
+        the path; faster, its bank limit widens the turn (`at_airspeed`). Turning tighter when slowed, a T-6 paced
+        to its floor met points its plan timed the long way round turning the short way (50 s early, held,
+        looped twice: generated seed 106) and left a point on a heading the next leg's plan did not foresee."""
+        if command_tas_m_s * self.airspeed_ratio >= self.tas_m_s:
+            return self.at_airspeed(command_tas_m_s)
+        tas_m_s = command_tas_m_s * self.airspeed_ratio
+        return replace(self, tas_m_s=tas_m_s, turn_rate_deg_s=self.turn_rate_deg_s * tas_m_s / self.tas_m_s)
+
+
+def paced_bank_deg(bank_limit_deg: float, tas_m_s: float, cruise_tas_m_s: float) -> float:
+    """The bank that flies, at `tas_m_s`, the turn radius the bank limit flies at `cruise_tas_m_s` (the radius
+    goes as airspeed squared over tan(bank)): the limit at cruise and above, less when slower
+    (`LegPerformance.paced`)."""
+    if tas_m_s >= cruise_tas_m_s or cruise_tas_m_s <= 0.0:
+        return bank_limit_deg
+    return math.degrees(math.atan(math.tan(math.radians(bank_limit_deg)) * (max(tas_m_s, 0.0) / cruise_tas_m_s) ** 2))
+
 
 def altitude_time_s(perf: LegPerformance, start_alt_m: float, task_alt_m: float, climb_m_s: float = 0.0) -> float:
     """Time to come within ALT_AIM_M of the task altitude: the height-change lag, then the constant climb/sink

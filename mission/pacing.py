@@ -268,15 +268,14 @@ class Pacer:
 
     def _remaining_s(self, name: str, st: Any, item: MissionItem, command_m_s: float | None = None) -> float | None:
         """Model seconds from where vehicle `name` is to the acceptance of `item` (None: unknown), at the airspeed
-        it was told to fly (or `command_m_s`) and with the turns that airspeed gives (a paced aircraft turns
-        tighter: timed at cruise, a point it reaches turning the short way would be timed the long way round),
-        in the wind the vehicle meets (its estimate, once there is one), not the forecast's."""
+        it was told to fly (or `command_m_s`) and with the turns that airspeed gives (`LegPerformance.paced`: a
+        slowed aircraft keeps its cruise turn radius, a faster one turns wider), in the wind the vehicle meets (its estimate, once there is one), not the forecast's."""
         perf = self.performance.get(name)
         if perf is None or not math.isfinite(st.heading_deg):
             return None
         airspeed = command_m_s if command_m_s is not None else self._airspeed_m_s(name)
         if airspeed is not None and airspeed > 0.0:
-            perf = perf.at_airspeed(airspeed)
+            perf = perf.paced(airspeed)
         wind = self.wind
         est = self.tracks[name].wind_m_s if name in self.tracks else None
         if est is not None:

@@ -32,28 +32,33 @@ def test_pacing_range_of_the_registry_aircraft() -> None:
     assert pacing_top_m_s("J3Cub") == pytest.approx(43.2)
 
 
-def test_a_paced_aircraft_is_timed_with_the_turn_its_airspeed_gives() -> None:
-    """At the same bank a turn's radius goes as airspeed squared; a point 30 deg off the nose 700 m out is inside
-    a T-6's turn circle at cruise (90 m/s, ~1010 m), but not at its pacing floor (63 m/s, ~495 m): timed at the
-    floor it is reached turning the short way, in about its straight-line time, not the long way round."""
+def test_a_paced_aircraft_is_timed_on_its_cruise_path() -> None:
+    """Slowed by pacing an aircraft keeps its cruise turn radius (`LegPerformance.paced`: it banks less), faster it
+    turns at its bank limit (radius as airspeed squared). A point 30 deg off a T-6's nose 700 m out is inside its
+    cruise turn circle (~1010 m): timed at its pacing floor (63 m/s) it is still the long way round, the cruise
+    path at the floor's speed (the executive and `avops vehicle` fly the same: test_vehicle_mission), not the
+    short way its bank limit would turn at that speed (~495 m)."""
     from dynamics.flight_time import leg_performance
     from dynamics.geodesy import GeoPoint, direct
     from dynamics.in_flight import time_to_point_s
 
     perf = leg_performance("t6texan2")
     floor = pacing_floor_m_s("t6texan2")
-    slow = perf.at_airspeed(floor)
-    assert slow.turn_radius_m == pytest.approx(perf.turn_radius_m * (floor / perf.tas_m_s) ** 2, rel=1e-12)
-    assert slow.turn_rate_deg_s * slow.tas_m_s == pytest.approx(perf.turn_rate_deg_s * perf.tas_m_s, rel=1e-12)
-    assert perf.at_airspeed(perf.tas_m_s) is perf
+    slow, fast = perf.paced(floor), perf.paced(1.2 * perf.tas_m_s)
+    assert slow.tas_m_s == floor and slow.turn_radius_m == pytest.approx(perf.turn_radius_m, rel=1e-12)
+    assert fast == perf.at_airspeed(1.2 * perf.tas_m_s)
+    assert fast.turn_radius_m == pytest.approx(1.44 * perf.turn_radius_m, rel=1e-12)
+    assert perf.paced(perf.tas_m_s) is perf
     start = GeoPoint(47.0, 8.0)
     point = direct(start, 30.0, 700.0)
-    # the short way is the chord's arc at most (60 deg of a 495 m circle is 518 m; the chord 700 m, the
-    # acceptance radius 50 m short of it): between 650 m and 760 m of flight at the floor
     t_slow = time_to_point_s(start.lat_deg, start.lon_deg, 0.0, point, slow)
     t_cruise = time_to_point_s(start.lat_deg, start.lon_deg, 0.0, point, perf)
-    assert (700.0 - 50.0) / floor < t_slow < 760.0 / floor
+    t_tight = time_to_point_s(start.lat_deg, start.lon_deg, 0.0, point, perf.at_airspeed(floor))
     assert t_cruise > 2.0 * math.pi * perf.turn_radius_m / perf.tas_m_s * 0.5  # the long way: over half a circle
+    # the same path, at 63 instead of 90 m/s (the roll-in lag is a time, the same at both)
+    lag = perf.turn_entry_lag_s
+    assert (t_slow - lag) == pytest.approx((t_cruise - lag) * perf.tas_m_s / floor, rel=0.02)
+    assert (700.0 - 50.0) / floor < t_tight < 760.0 / floor  # the bank limit's short way, not flown
 
 
 def test_a_point_the_ground_track_already_runs_through_is_reached_straight_on() -> None:

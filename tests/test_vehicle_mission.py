@@ -264,3 +264,41 @@ def test_a_point_at_the_end_of_a_turn_is_met_by_an_aircraft_still_faster_than_pl
         assert 0.9 * model_s <= flown_s <= 1.05 * model_s, (flown_s, model_s)
     finally:
         vehicle.stop()
+
+
+def test_an_aircraft_paced_to_its_floor_keeps_its_cruise_turn() -> None:
+    """A T-6 told to fly its pacing floor (63 m/s against its 90 m/s cruise), whose next waypoint lies 30° right
+    of its nose 700 m out: inside its cruise turn circle (~1 km), outside the one its bank limit flies at 63 m/s
+    (~0.5 km). Pacing changes how fast the path is flown, not the path (`LegPerformance.paced`): the model times
+    it the long way round at the cruise radius, and the aircraft, banking less, flies that in the model's time
+    (within 5 %). At its bank limit it turned the short way, in half that: seed 106's T-6 came 50 s early to an
+    attack its plan timed the long way, was held, and looped twice."""
+    from dynamics import dubins
+    from dynamics.geodesy import LocalFrame
+    from dynamics.task_geometry import reach
+    from mission.run_shaping import pacing_floor_m_s
+
+    perf = leg_performance("t6texan2")
+    floor = pacing_floor_m_s("t6texan2")
+    alt = get_aircraft("t6texan2").cruise_alt_m
+    vehicle = mc.start_vehicle("--aircraft", "t6texan2", "--airspeed-m-s", str(floor), alt=alt, heading=0.0, speedup=50.0)
+    try:
+        conn = mc.connect(vehicle.port)
+        run_in = direct_deg(LAT0, LON0, 0.0, 3000.0)
+        point = direct_deg(run_in[0], run_in[1], 30.0, 700.0)
+        mc.upload(conn, [mc.home_item(LAT0, LON0, alt), mc.waypoint(1, run_in[0], run_in[1], alt, radius_m=50.0),
+                         mc.waypoint(2, point[0], point[1], alt, radius_m=50.0)])
+        ack = mc.command_long(conn, mavlink.MAV_CMD_MISSION_START, 0, 0)
+        assert ack is not None and ack.result == mavlink.MAV_RESULT_ACCEPTED
+        reached = _positions_when_reached(conn, 2)
+        first, last = reached[1], reached[2]
+        flown_s = (last.time_boot_ms - first.time_boot_ms) / 1000.0
+        e0, n0 = LocalFrame(GeoPoint(point[0], point[1], alt)).to_enu_deg(first.lat / 1e7, first.lon / 1e7)
+        pose = dubins.Pose(e0, n0, first.hdg / 100.0)
+        model_s, _, approach = reach(pose, 0.0, 0.0, perf.paced(floor), 0.0, 0.0)
+        short_s, _, _ = reach(pose, 0.0, 0.0, perf.at_airspeed(floor), 0.0, 0.0)
+        assert approach.path.air_path.turn_angles_deg[0] > 180.0  # the long way round at the cruise radius
+        assert model_s > 2.0 * short_s
+        assert 0.95 * model_s <= flown_s <= 1.05 * model_s, (flown_s, model_s, short_s)
+    finally:
+        vehicle.stop()

@@ -9,7 +9,7 @@ from dynamics.errors import DynamicsError
 from dynamics.flight_time import leg_performance
 from dynamics.geodesy import GeoPoint, flat_bearing_deg, flat_distance_m
 from dynamics.in_flight import approach_turn
-from dynamics.task_geometry import LegPerformance
+from dynamics.task_geometry import LegPerformance, paced_bank_deg
 from mission import link
 from mission.autopilot.navigator import Nav, Phase
 from mission.autopilot.protocol import NAV_COMMANDS
@@ -63,7 +63,7 @@ class Approach:
         speed_moved = abs(self.target_airspeed_m_s - nav.turn_airspeed_m_s) > TURN_REDECIDE_AIRSPEED_FRACTION * nav.turn_airspeed_m_s
         if nav.turn_sign is None or nav.turn_left_deg < 0.0 or speed_moved:
             nav.turn_airspeed_m_s = self.target_airspeed_m_s
-            perf = self._approach_perf.at_airspeed(self.target_airspeed_m_s)
+            perf = self._approach_perf.paced(self.target_airspeed_m_s)
             nav.turn_sign, angle = approach_turn(s.lat_deg, s.lon_deg, s.heading_deg, GeoPoint(lat, lon), perf,
                                                  self.config.wind_speed_m_s, self.config.wind_from_deg)
             nav.turn_left_deg, nav.last_heading_deg = angle + TURN_REDECIDE_DEG, s.heading_deg
@@ -78,11 +78,21 @@ class Approach:
         else:
             # the long way round: keep the bank on until the point comes round to that side
             self.pilot.fly_heading((s.track_deg + crab + 120.0 * nav.turn_sign) % 360.0, alt_m=alt,
-                                   airspeed_m_s=self.target_airspeed_m_s)
+                                   airspeed_m_s=self.target_airspeed_m_s, bank_limit_deg=self._paced_bank_deg())
 
-    def _approach_bank_deg(self: SimVehicle, lat_deg: float, lon_deg: float, off_track_deg: float) -> float | None:
-        """The bank an approach turn may use: the spec's, or up to BANK_RESERVE_DEG more (within the load factor
-        the airspeed allows over the minimum's) while the aircraft is still faster than asked and the point lies
+    def _paced_bank_deg(self: SimVehicle) -> float:
+        """The bank that flies the model's cruise turn radius at the airspeed asked for, or at the airspeed flown
+        while that is higher (slowing down): the spec's bank limit at cruise and above, less when paced slower
+        (`LegPerformance.paced`: pacing changes how fast the path is flown, not the path)."""
+        perf, s = self._approach_perf, self._status
+        flown = s.tas_m_s if math.isfinite(s.tas_m_s) else 0.0
+        return paced_bank_deg(self.pilot.spec.bank_limit_deg, max(self.target_airspeed_m_s * perf.airspeed_ratio, flown),
+                              perf.tas_m_s)
+
+    def _approach_bank_deg(self: SimVehicle, lat_deg: float, lon_deg: float, off_track_deg: float) -> float:
+        """The bank an approach turn may use: the paced bank (`_paced_bank_deg`), or up to BANK_RESERVE_DEG more than
+        the spec's (within the load factor the airspeed allows over the minimum's) while the aircraft is still faster
+        than asked and the point lies
         inside the turn circle the spec's bank flies at that speed. The way was decided at the airspeed asked for
         (as the model plans), but an aircraft slows down slower than it turns: a T-6 paced up to 99 m/s for its
         verify and slowed to cruise for the next, 130° round a turn that met it with nothing to spare at 90 m/s,
@@ -91,11 +101,11 @@ class Approach:
         s = self._status
         sine = abs(math.sin(math.radians(off_track_deg)))
         if sine < 1e-6 or not (math.isfinite(s.tas_m_s) and s.tas_m_s > FASTER_FRACTION * self.target_airspeed_m_s):
-            return None  # at the airspeed asked for, the turn is the one the way was decided on
+            return self._paced_bank_deg()  # at the airspeed asked for, the turn is the one the way was decided on
         perf = self._approach_perf
         radius_m = perf.at_airspeed(s.tas_m_s / perf.airspeed_ratio).turn_radius_m  # the model's, at the speed flown
         if flat_distance_m(s.lat_deg, s.lon_deg, lat_deg, lon_deg) >= 2.0 * radius_m * sine:
-            return None  # on or outside that circle: the bank limit meets the point
+            return self._paced_bank_deg()  # on or outside that circle: the bank limit meets the point
         floor = spec.min_airspeed_m_s
         ratio = (floor / s.tas_m_s) ** 2 if s.tas_m_s > floor else 1.0
         return max(spec.bank_limit_deg, min(spec.bank_limit_deg + BANK_RESERVE_DEG, math.degrees(math.acos(ratio))))
