@@ -584,6 +584,18 @@ WINDOW_TIME_SHARE, WINDOW_MIN_S = 0.25, 1.0
 # 13.9 s, seed 0 45.4 against 52.5 s, 10x15 seed 1 proven in 55.9 s against 0.32 % open at 60 s, load 2.3-4;
 # most 1 s looks at 8 x 12 ended with nothing).
 WINDOW_FIRST_S = 0.0
+# The primal heuristic of the window search (as MIP solvers run theirs between nodes): once the windows have gone
+# PRIMAL_STALL_S wall seconds without a better plan, the local search runs for PRIMAL_RUN_S seconds, from the
+# incumbent and, every other run, from the least-bound open window's LP solution (repaired into a plan); a better
+# plan lowers the cap, which closes windows (the gap is relative: the incumbent counts as much as the bound). A run
+# that finds nothing better doubles the wait before the next, so that where the windows find the plans (8 x 12,
+# 10 x 15: the heuristic's plan is often optimal, or one the local search does not reach) the windows keep most
+# of the time. A run is shorter when the proven gap is below PRIMAL_GAP (PRIMAL_RUN_S times gap / PRIMAL_GAP): no
+# plan can gain more than the gap, and with a close bound the windows are nearer their proof (8 x 12 seed 0, gap
+# ~2 % after 8 s: 17 -> 29 s with full 8 s runs). PRIMAL_STALL_S = inf: never.
+PRIMAL_STALL_S, PRIMAL_RUN_S, PRIMAL_MIN_S, PRIMAL_GAP = 8.0, 8.0, 0.1, 0.05
+PRIMAL_PATIENCE = 10**9  # perturbations without a gain (the slice stops it first)
+PRIMAL_FROM_LP = True
 
 
 def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tracker, routes: Routes,
@@ -664,7 +676,7 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
     def rounded(x: np.ndarray | None) -> None:
         """A plan from an LP solution: each vehicle's heaviest route, when these do every task once and beat
         the incumbent (a cheap search at every window the LP bounds)."""
-        nonlocal routes, value, cap, closed_at
+        nonlocal routes, value, cap, closed_at, stalled_since
         if x is None:
             return
         cand = model.decode(x)
@@ -674,7 +686,39 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
         if cand_value < value:
             routes, value = cand, cand_value
             cap, closed_at = cap_of(value)
+            stalled_since = time.perf_counter()
             track.update("windows", incumbent=value)
+
+    stalled_since = time.perf_counter()  # the last better plan, or the primal heuristic's last run
+    primal_runs, primal_wait = 0, PRIMAL_STALL_S
+
+    def primal(x: np.ndarray | None) -> None:
+        """The local search for a slice of the time left, from the incumbent (or from `x`, an LP solution,
+        repaired into a plan: each vehicle's heaviest route, tasks done twice dropped, missing ones inserted)."""
+        nonlocal routes, value, cap, closed_at, stalled_since, primal_runs, primal_wait
+        now = time.perf_counter()
+        left = track.remaining()
+        budget = PRIMAL_RUN_S * min(1.0, (track.gap if track.gap is not None else 1.0) / PRIMAL_GAP)
+        budget = budget if left is None else min(budget, left - 2 * FINISH_S)
+        primal_runs += 1
+        primal_wait *= 2
+        if budget >= PRIMAL_MIN_S:
+            start = model.decode(x) if x is not None else routes
+            found = incumbent(inst, patience=PRIMAL_PATIENCE, budget_s=math.inf, seed=primal_runs,
+                              start_routes=[[(int(j), int(k)) for j, k in r] for r in start],
+                              wall_deadline=now + budget)
+            if found is not None:
+                cand = _as_routes(found[0])
+                cand_value = _primary_value(inst, "makespan", cand, earliest_schedule(inst, cand))
+                log.info("windows: primal heuristic %d from %s, %.3f s: %.6g (incumbent %.6g)", primal_runs,
+                         "an LP" if x is not None else "the incumbent", time.perf_counter() - now, cand_value,
+                         value)
+                if cand_value < value:
+                    routes, value = cand, cand_value
+                    cap, closed_at = cap_of(value)
+                    primal_wait = PRIMAL_STALL_S
+                    track.update("windows (heuristic)", incumbent=value)
+        stalled_since = time.perf_counter()
 
     # t_f <= J <= the incumbent's value (every task time and the weight are >= 0).
     root, root_x, root_basis, root_fixed = lp_bound(0.0, value, (), track.bound)
@@ -683,6 +727,9 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
         (root, 0.0, value, (), root_x, root_basis, root_fixed)]
     while open_:
         open_.sort(key=lambda item: item[0])
+        if time.perf_counter() - stalled_since >= primal_wait and not _expired(track):
+            primal(open_[0][4] if PRIMAL_FROM_LP and primal_runs % 2 else None)
+            open_.sort(key=lambda item: item[0])
         lb, a, b, boxes, x, basis, fixed = open_[0]
         # (lb bounds the window's plans of value <= cap only: with a gap asked for, the others are bounded by
         # closed_at, not by the incumbent's value)
@@ -725,6 +772,7 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
                 if found_value < value:
                     routes, value = found_routes, found_value
                     cap, closed_at = cap_of(value)
+                    stalled_since = time.perf_counter()
                     track.update("windows", incumbent=value)
             if res.status == "infeasible":
                 proven = min(proven, closed_at)

@@ -365,3 +365,37 @@ def test_cbc_at_its_time_limit_proves_no_infeasibility(monkeypatch: pytest.Monke
     assert [milp.solve_milp(window, "cbc", 1e-3).status for _ in range(10)].count("infeasible") == 0
     whole = milp.solve_milp(window, "cbc")
     assert whole.status == "optimal" and whole.objective == pytest.approx(11.839, abs=1e-9)
+
+
+def test_the_primal_heuristic_feeds_the_windows(split_windows: None, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The first plan the greedy one (the heuristic's cap 0 s) and the window search's primal heuristic run before
+    every window (no wait, a few perturbations each), from the incumbent and from the next window's LP solution:
+    its plans, fed to the search as incumbents, beat the incumbent on some of 40 seeded instances, and the windows
+    still prove the brute force's optimum on every one (crisp and fuzzy, some tight endurance)."""
+    monkeypatch.setattr(solve_module, "HEURISTIC_CAP_S", 0.0)
+    monkeypatch.setattr(solve_module, "PRIMAL_STALL_S", 0.0)
+    monkeypatch.setattr(solve_module, "PRIMAL_PATIENCE", 3)
+    monkeypatch.setattr(solve_module, "PRIMAL_GAP", 1e-9)  # runs as long as the patience lets them
+    calls = [0]
+    incumbent = solve_module.incumbent
+
+    def counted(*args, **kwargs):
+        calls[0] += kwargs.get("patience") == 3
+        return incumbent(*args, **kwargs)
+
+    monkeypatch.setattr(solve_module, "incumbent", counted)
+    improved = 0
+    for seed in range(40):
+        problem = _instance(seed)
+        fuzzy = "robust" if seed % 4 == 3 else "expected"
+        best = brute_force(problem, "makespan", fuzzy, 0.5)
+        if not best.feasible:
+            continue
+        phases: list[str] = []
+        plan = solve(problem, Settings(solver="cbc", fuzzy=fuzzy, alpha=0.5), progress=lambda p: phases.append(p.phase))
+        assert validate_plan(problem, plan) == [], seed
+        assert plan.status.value == "optimal" and plan.solver.gap == 0.0, seed
+        assert plan.objective == pytest.approx(best.primary, rel=1e-6, abs=1e-6), seed
+        improved += "windows (heuristic)" in phases
+    assert calls[0] >= 100, calls[0]  # (378 when written)
+    assert improved >= 3, improved  # (5)
