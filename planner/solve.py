@@ -595,6 +595,9 @@ WINDOW_FIRST_S = 0.0
 # ~2 % after 8 s: 17 -> 29 s with full 8 s runs). PRIMAL_STALL_S = inf: never.
 PRIMAL_STALL_S, PRIMAL_RUN_S, PRIMAL_MIN_S, PRIMAL_GAP = 8.0, 8.0, 0.1, 0.05
 PRIMAL_PATIENCE = 10**9  # perturbations without a gain (the slice stops it first)
+# A run also stops once it has gone this many CPU seconds, and as long as its last gain took, without a gain
+# (planner.heuristic.incumbent's stall_s, as the first heuristic's): a run that finds nothing costs ~1 s, not its slice.
+PRIMAL_STALL_CPU_S = HEURISTIC_STALL_S
 PRIMAL_FROM_LP = True
 
 
@@ -706,7 +709,7 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
             start = model.decode(x) if x is not None else routes
             found = incumbent(inst, patience=PRIMAL_PATIENCE, budget_s=math.inf, seed=primal_runs,
                               start_routes=[[(int(j), int(k)) for j, k in r] for r in start],
-                              wall_deadline=now + budget)
+                              wall_deadline=now + budget, stall_s=PRIMAL_STALL_CPU_S)
             if found is not None:
                 cand = _as_routes(found[0])
                 cand_value = _primary_value(inst, "makespan", cand, earliest_schedule(inst, cand))
