@@ -411,12 +411,14 @@ def route_entries(
     samples: int = 8,
     seed: int = 0,
     start_time_s: float = 0.0,
+    sources: bool = False,
 ) -> dict[RouteKey, tuple[float, float, float]]:
     """The entries planned routes fly from a target, each leg timed from where and on what nose heading its
     route starts it (`task_geometry.leg_starts`: the previous visit's acceptance, after that leg's waits, detours
     and loops), not over the arrival headings a table can foresee there (a T-6's 1 km turns make a leg's time
     depend on that heading by half a minute). `routes[v]` is vehicle v's route (the table's vehicles and targets,
-    in its order); legs from a source are left out (the table's own entry starts on the vehicle's heading). The
+    in its order); legs from a source are left out (the table's own entry starts on the vehicle's heading) unless
+    `sources` (a fleet that is not where its table started it: a late replan). The
     model method and the table's wind and turbulence draws (same `samples`, `seed`): a triangle as `build_table`
     makes one, over the one heading. Raises DynamicsInputError on a route of an unknown vehicle or target."""
     if len(routes) > len(vehicles):
@@ -433,11 +435,12 @@ def route_entries(
                         s.planned_time_s) for s in stops]
         starts = leg_starts(veh.position, veh.heading_deg, visits, perf, environment.wind_speed_m_s,
                             environment.wind_from_deg, start_time_s)
-        for q in range(1, len(stops)):
+        for q in range(0 if sources else 1, len(stops)):
             (start, heading), visit = starts[q], visits[q]
             nom, samp = _entry_legs(veh.aircraft, start, heading, visit.target.with_alt(visit.alt_m), visit.task,
-                                    is_turnaround(visits[q - 1], visit), environment, draws, seed)
-            wanted.append(((vi, stops[q].task, stops[q - 1].target, stops[q].target), nom, samp))
+                                    q > 0 and is_turnaround(visits[q - 1], visit), environment, draws, seed)
+            row = stops[q - 1].target if q else len(targets) + vi  # a source's row follows the targets'
+            wanted.append(((vi, stops[q].task, row, stops[q].target), nom, samp))
     unique: dict[Leg, int] = {}
     for _, nom, samp in wanted:
         for leg in (nom, *samp):

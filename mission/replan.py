@@ -10,14 +10,14 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from dynamics.flight_time import TargetSite, VehicleStart, leg_performance
+from dynamics.flight_time import RouteStop, TargetSite, VehicleStart, leg_performance, route_entries, with_route_entries
 from dynamics.geodesy import GeoPoint
 from dynamics.in_flight import straight_on
 from mission.errors import MissionError
 from mission.executive import CATCH_UP_WALL_S, TASK_ORDER
 from mission.run_shaping import timed_on_routes
-from mission.scenario import flight_time_table
-from planner import InfeasibleError, Problem, Settings, solve, surviving_routes
+from mission.scenario import environment_model, flight_time_table, task_heights
+from planner import InfeasibleError, Problem, Settings, solve, surviving_routes, time_routes
 from planner.child import ChildCall
 from planner.plan import DoneTask, FleetPlan
 
@@ -29,6 +29,8 @@ __all__ = ["MAX_STALE_REPLANS", "REPLAN_BUDGET_S", "REPLAN_TIME_LIMIT_S", "Repla
 REPLAN_TIME_LIMIT_S = 2.0  # wall seconds per solve of a replan (the fleet flies straight on meanwhile)
 # wall seconds the survivors fly straight on while a replan is made and uploaded, at least (see Replanner.budget_s)
 REPLAN_BUDGET_S = 3.0
+# wall seconds a late replan allows itself to time its plan again, before the missions (and their uploads) start
+RETIME_WALL_S = 0.5
 MAX_STALE_REPLANS = 2  # plans made again because the fleet changed while one was made, before one is flown as it is
 
 
@@ -139,6 +141,21 @@ class Replanner:
             what = [f"{t} {k} done" for t, k in changed[0]] + [f"{n} no longer flying" for n in changed[1]]
             self.replan(f"{reason}; while planning: {', '.join(what)}", stale_replans + 1)
             return
+        # a replan slower than its budget would start the missions late, the vehicles further on their straights
+        # than the table starts them: the plan is timed again from where they will be when the missions start
+        # (same routes; seed 115: 10 s of wall time on a loaded machine against a 7.8 s budget put a c172p's
+        # classifies 11-18 s late and past its endurance, the whole fleet 47 s behind its plan)
+        start_missions_s = run.mission_time_s() + run.speedup * (RETIME_WALL_S + 1.5 * run.timings_s.get("replan_upload", 0.0))
+        if start_missions_s > start_s:
+            retimed = self._retimed(plan, table, starts, start_s, start_missions_s, settings)
+            if retimed is not None:
+                run.on_log("warning", f"the replan took {time.perf_counter() - wall0:.1f} s of wall time, more than the "
+                           f"{budget_s:.1f} s the fleet flew straight on: its plan is timed again from where the fleet "
+                           f"will be at {start_missions_s:.1f} s, {start_missions_s - start_s:.1f} s later",
+                           run.mission_time_s())
+                plan, table, moved = retimed
+                positions.update(moved)
+                start_s = start_missions_s
         t_missions = time.perf_counter()
         missions = run.missions_for(plan, positions, headings)
         missions_s = time.perf_counter() - t_missions
@@ -201,6 +218,40 @@ class Replanner:
         table_s = max(1.5 * t.get("replan_table", 0.0), 4.0 * t.get("model_table_idle", 0.0))
         upload_s = max(1.5 * t.get("replan_upload", 0.0), 2.0 * t.get("upload", 0.0))
         return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + table_s + upload_s + CATCH_UP_WALL_S, 1.2 * t.get("replan_max", 0.0))
+
+    def _retimed(self, plan: FleetPlan, table: Problem, starts: list[VehicleStart], start_s: float, later_s: float,
+                 settings: Settings) -> tuple[FleetPlan, Problem, dict[str, tuple[float, float, float]]] | None:
+        """`plan` (made on `table`, whose time 0 is `start_s`, for the fleet at `starts`) timed again for its missions
+        starting at `later_s`, the vehicles then where their straights take them: the same routes, every leg timed
+        from there (`route_entries` with the sources), the table's endurances and done tasks counted from then.
+        Also the positions the missions start from; None when the routes keep no schedule from there."""
+        run = self.run
+        shift = later_s - start_s
+        wind = (run.sc.environment.wind_speed_m_s, run.sc.environment.wind_from_deg)
+        now = run.mission_time_s()
+        moved, positions = [], {}
+        for s in starts:
+            st = run.dispatcher.state(s.name)
+            perf = leg_performance(run.sc.vehicle(s.name).aircraft, run.sc.environment.turbulence.value)
+            heading = st.heading_deg if math.isfinite(st.heading_deg) else s.heading_deg
+            there, _ = straight_on(st.lat_deg, st.lon_deg, heading, perf, max(0.0, later_s - now), *wind)
+            positions[s.name] = (there.lat_deg, there.lon_deg, st.alt_m)
+            moved.append(dataclasses.replace(s, position=GeoPoint(there.lat_deg, there.lon_deg, st.alt_m), heading_deg=heading))
+        routes: list[list[RouteStop]] = [[] for _ in moved]
+        for r in plan.plan.routes:
+            routes[r.vehicle] = [RouteStop(x.target, x.task, x.time - shift) for x in r.visits]  # on the new clock
+        sites = [TargetSite(n, GeoPoint(*run.targets[n])) for n in plan.target_names]
+        meta = table.meta or {}
+        entries = route_entries(moved, sites, routes, heights=task_heights(run.sc), environment=environment_model(run.sc),
+                                samples=meta.get("samples", 8), seed=meta.get("seed", 0), sources=True)
+        later = with_route_entries(dataclasses.replace(
+            table, clock_s=later_s, endurance=tuple(max(0.0, e - shift) for e in table.endurance),
+            done=tuple(dataclasses.replace(d, time=d.time - shift) for d in table.done)), entries)
+        timed = time_routes(later, settings, plan.plan, f"timed again from {later_s:.1f} s, where the fleet flew on to "
+                            f"while it was replanned; status, bound and gap are of the solve before")
+        if timed is None:
+            return None
+        return FleetPlan.of(timed, plan.vehicle_names, plan.target_names), later, positions
 
     def _plan_rest(self, starts: list[VehicleStart], start_s: float, pending_targets: list[str],
                    settings: Settings) -> Replanned:

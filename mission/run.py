@@ -49,7 +49,7 @@ from mission.run_shaping import (PACING_SHARE, ROUTE_TIMINGS, WAIT_GROWTH_S, hol
 from mission.run_tables import cache_dir as _cache_dir  # likewise
 from mission.run_tables import flight_table, planner_settings, table_cache_path
 from mission.run_tap import Forwarder, LinkTap
-from mission.scenario import Scenario, flight_time_table, load_scenario, target_sites, vehicle_starts
+from mission.scenario import NewTarget, Scenario, flight_time_table, load_scenario, target_sites, vehicle_starts
 from mission.sitl import SITL_AUTOPILOT, SITL_TURBULENCE_M_S, SitlHome, SitlProcess, SitlWind, check_sitl, start_fleet
 from planner import Problem, solve
 from planner.plan import FleetPlan, FleetTask, PlanStatus
@@ -150,11 +150,12 @@ class Run:
         plan, table = timed_on_routes(self.sc, self.settings, plan, table, vehicle_starts(self.sc), target_sites(self.sc))
         self.timings_s["plan"] = time.perf_counter() - t1
         if self.sc.events:
-            # a replan's table (model times, one arrival heading per target: Replanner._table), timed now while no
-            # clock runs, so that the first replan's straight-on budget is known; the scenario's own table, every
-            # heading, took 4-6 times as long (10 x 5: 12.8 s against 2.2 s) and made that budget 30 minutes at 30x
-            t2 = time.perf_counter()
-            flight_time_table(self.sc, method="model", seed=self.seed, every_heading=False)
+            # a replan's table (model times, one arrival heading per target: Replanner._table) with the targets events
+            # add, timed now while no clock runs, so that the first replan's straight-on budget is known (every heading
+            # took 4-6 times as long and made it 30 minutes at 30x; without seed 115's new target, 47 s late)
+            t2, added = time.perf_counter(), tuple(e.target for e in self.sc.events if isinstance(e, NewTarget))
+            flight_time_table(self.sc, method="model", seed=self.seed, every_heading=False,
+                              targets=target_sites(self.sc, self.sc.targets + added))
             self.timings_s["model_table_idle"] = time.perf_counter() - t2
         self.plan = FleetPlan.of(plan, [v.name for v in self.sc.vehicles], [t.name for t in self.sc.targets])
         self.flying = self.plan

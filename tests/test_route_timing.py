@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from dynamics.flight_time import (RouteStop, TargetSite, VehicleStart, build_table, leg_performance, route_entries,
@@ -37,6 +38,23 @@ def test_a_leg_from_a_target_is_timed_from_the_heading_its_route_arrives_with() 
     assert low < mode < high
     table = build_table(vehicles, targets, samples=4, seed=1)
     assert table.times[0, Task.CLASSIFY, 0, 1, 1] > mode + 10.0
+
+
+def test_a_routes_leg_from_its_source_is_the_tables_own_from_the_same_start() -> None:
+    """With `sources` the leg from the vehicle's source is timed too (a late replan's fleet is not where its table
+    started it): from the table's own start it is the table's own entry, bit for bit (row n + v, a source's); from
+    2 km further east on the same heading, 2000 m shorter at the cruise airspeed."""
+    vehicles, targets = _in_line()
+    stops = [[RouteStop(0, Task.CLASSIFY), RouteStop(1, Task.CLASSIFY)]]
+    entries = route_entries(vehicles, targets, stops, samples=4, seed=1, sources=True)
+    assert list(entries) == [(0, Task.CLASSIFY, 2, 0), (0, Task.CLASSIFY, 0, 1)]
+    table = build_table(vehicles, targets, samples=4, seed=1, every_heading=False)
+    source = {(0, Task.CLASSIFY, 2, 0): entries[(0, Task.CLASSIFY, 2, 0)]}
+    assert np.array_equal(with_route_entries(table, source).times, table.times, equal_nan=True)  # rounded alike
+    on = [dataclasses.replace(vehicles[0], position=direct(SRC, 90.0, 2000.0).with_alt(SRC.alt_m))]
+    later = route_entries(on, targets, stops, samples=4, seed=1, sources=True)
+    saved = entries[(0, Task.CLASSIFY, 2, 0)][1] - later[(0, Task.CLASSIFY, 2, 0)][1]
+    assert saved == pytest.approx(2000.0 / leg_performance("c172p").tas_m_s, abs=0.05)
 
 
 def test_a_route_entry_replaces_that_entry_of_a_copy_only() -> None:

@@ -225,8 +225,9 @@ def test_report_flags_two_vehicles_over_a_target_at_one_height(tmp_path: Path) -
 def test_a_replan_slower_than_its_budget_is_planned_again_and_timed_from_its_start(tmp_path: Path, monkeypatch) -> None:
     """examples/replan.toml (uav2 lost at 60 s) with uav5's process killed while the first replan solves: that plan
     is for a fleet that is no more, so avops plans again without uav5, and that solve is held 9 wall seconds (180 s
-    simulated at speedup 20, longer than the fleet's straight-on budget): the new missions start late and their plan
-    is timed from when they start. t1 and t2 are flown, in order; t3 (at 120 s) has too few vehicles left."""
+    simulated at speedup 20, longer than the fleet's straight-on budget): its plan is timed again from where the
+    fleet will be when the missions start (`Replanner._retimed`), and from then. t1 and t2 are flown, in order; t3
+    (at 120 s) has too few vehicles left."""
     import mission.replan as replan_module
     from mission.fleet import Fleet
 
@@ -258,7 +259,8 @@ def test_a_replan_slower_than_its_budget_is_planned_again_and_timed_from_its_sta
     run = load_run(out)
     told = "\n".join(f"{m.get('time_s', 0.0):8.1f} {m['message']}" for m in run.logs)
     assert any("while planning: uav5 no longer flying" in p["reason"] for p in run.plans), told
-    assert any("the new missions start" in m["message"] and "late" in m["message"] for m in run.logs), told
+    assert any("more than the" in m["message"] and "its plan is timed again from where the fleet will be" in m["message"]
+               for m in run.logs), told
     late = next(p for p in run.plans if "while planning: uav5 no longer flying" in p["reason"])
     assert late["clock_s"] == pytest.approx(late["time_s"], abs=1.0), told  # timed from when its missions started
     tasks = result.report["tasks"]
