@@ -269,7 +269,8 @@ class Pacer:
     def _remaining_s(self, name: str, st: Any, item: MissionItem, command_m_s: float | None = None) -> float | None:
         """Model seconds from where vehicle `name` is to the acceptance of `item` (None: unknown), at the airspeed
         it was told to fly (or `command_m_s`) and with the turns that airspeed gives (`LegPerformance.paced`: a
-        slowed aircraft keeps its cruise turn radius, a faster one turns wider), in the wind the vehicle meets (its estimate, once there is one), not the forecast's."""
+        slowed aircraft keeps its cruise turn radius, a faster one turns wider), in the wind the vehicle meets (its
+        estimate, once there is one), not the forecast's."""
         perf = self.performance.get(name)
         if perf is None or not math.isfinite(st.heading_deg):
             return None
