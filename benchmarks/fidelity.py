@@ -181,9 +181,10 @@ def _end_live_runs() -> None:
 
 
 def run_seed(seed: int, workdir: Path, speedup: float, timeout_s: float = RUN_TIMEOUT_S,
-             aircraft: list[str] | None = None) -> tuple[RunResult, list[TaskResult]]:
-    """Generate seed's scenario (of `aircraft` only, if given), fly it with `avops run`, and class its report's tasks."""
-    text = generate_scenario(seed, aircraft=aircraft)
+             fleet_aircraft: list[str] | None = None) -> tuple[RunResult, list[TaskResult]]:
+    """Generate seed's scenario (of `fleet_aircraft` only, if given), fly it with `avops run`, and class its report's
+    tasks."""
+    text = generate_scenario(seed, aircraft=fleet_aircraft)
     scenario = workdir / f"gen-{seed}.toml"
     scenario.write_text(text)
     aircraft, calm = _scenario_facts(text)
