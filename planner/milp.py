@@ -135,7 +135,7 @@ class LpStart:
 
     columns: np.ndarray  # int, the master's columns in increasing order
     rows: np.ndarray  # int, the master's rows in increasing order
-    basis: object  # highspy.HighsBasis of the master over those columns and rows
+    basis: object  # highspy.HighsBasis of the master over those columns and rows; None: HiGHS starts from scratch
 
 
 # Priced LPs: a column enters the restricted master when its reduced cost is below -PRICE_TOL (at most
@@ -185,10 +185,11 @@ def solve_lp(milp: Milp, start: LpStart | None = None, time_limit_s: float | Non
     """The LP relaxation of `milp` by HiGHS's dual simplex over a restricted master: the columns of `start`
     (what an earlier call returned for an LP of the same shape), routes priced in by their reduced costs against
     the master's duals (at most PRICE_BATCH a round, the master kept and re-solved from its basis) until none
-    prices below -PRICE_TOL; without `start`, all columns at once. The result's `objective` is the master's
-    optimum (the LP's up to the pricing tolerance); its `bound` is the Lagrangian bound of the master's duals over
-    every column (a lower bound on the LP's optimum whatever the tolerances); `infeasible` only when a dual ray
-    of the master proves it over every column (else the LP is solved whole). Returns the start for a like LP
+    prices below -PRICE_TOL (a `start` without a basis: its columns, from scratch); without `start`, all columns
+    at once. The result's `objective` is the master's optimum (the LP's up to the pricing tolerance); its `bound`
+    is the Lagrangian bound of the master's duals over every column (a lower bound on the LP's optimum whatever
+    the tolerances); `infeasible` only when a dual ray of the master proves it over every column (else the LP is
+    solved whole). Returns the start for a like LP
     (_start_of; None when the LP was solved whole). Statuses as solve_milp's with relax=True.
 
     Measured (8 x 12 seed 0, 30 s, load 3-4, the same window LPs both ways): 229 LPs in 8.9 s against 11.6 s
@@ -268,7 +269,7 @@ def solve_lp(milp: Milp, start: LpStart | None = None, time_limit_s: float | Non
         cols_in = cols_in + cols.tolist()
 
     add(np.flatnonzero(active), True, None if start is None else start.rows)
-    if start is not None:
+    if start is not None and start.basis is not None:
         # The start's basis over the master: its columns and rows as they were, a column new to it at its lower
         # bound, a row new to it basic (its slack), so that as many are basic as there are rows.
         cols, rows = np.asarray(cols_in, dtype=np.int64), np.flatnonzero(row_in)

@@ -43,7 +43,7 @@ from planner.bounds import combinatorial_bound
 from planner.errors import InfeasibleError, NoPlanInTimeError, PlannerError
 from planner.fuzzy import cut_high, cut_low, expected
 from planner.heuristic import incumbent
-from planner.milp import Milp, MilpResult, fixed_by_reduced_cost, solve_lp, solve_milp
+from planner.milp import LpStart, Milp, MilpResult, fixed_by_reduced_cost, solve_lp, solve_milp
 from planner.plan import Departure, ModelSize, Plan, PlannedTask, PlanStatus, Route, RouteEnd, SolverReport, Visit
 from planner.problem import Problem
 from planner.settings import Settings, SettingsError
@@ -599,6 +599,22 @@ PRIMAL_PATIENCE = 10**9  # perturbations without a gain (the slice stops it firs
 # (planner.heuristic.incumbent's stall_s, as the first heuristic's): a run that finds nothing costs ~1 s, not its slice.
 PRIMAL_STALL_CPU_S = HEURISTIC_STALL_S
 PRIMAL_FROM_LP = True
+# The root window LP over a restricted master started from the incumbent's columns, the rest priced in, once the
+# model has at least ROOT_PRICED_COLUMNS columns (below, all at once is as fast): at 15 x 20 (57 000 routes, ~115 000
+# columns and ~170 000 rows) HiGHS took ~8-15 s on the whole LP, most of a 60 s solve's window search.
+ROOT_PRICED, ROOT_PRICED_COLUMNS = True, 2_000
+
+
+def _incumbent_start(model: Model, inst: Instance, routes: Routes) -> LpStart | None:
+    """The root window LP's first master: the incumbent's columns (its routes, their delays, t_f), the rest priced
+    in (planner.milp.solve_lp), not every column at once; None (all at once) when the model cannot encode them
+    or has fewer than ROOT_PRICED_COLUMNS columns."""
+    if not ROOT_PRICED or model.encode is None or model.milp.n_vars < ROOT_PRICED_COLUMNS:
+        return None
+    x = model.encode(routes, earliest_schedule(inst, routes))
+    if x is None:
+        return None
+    return LpStart(np.flatnonzero(x != 0), np.zeros(0, dtype=np.int64), None)
 
 
 def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tracker, routes: Routes,
@@ -724,7 +740,8 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
         stalled_since = time.perf_counter()
 
     # t_f <= J <= the incumbent's value (every task time and the weight are >= 0).
-    root, root_x, root_basis, root_fixed = lp_bound(0.0, value, (), track.bound)
+    root, root_x, root_basis, root_fixed = lp_bound(0.0, value, (), track.bound,
+                                                    _incumbent_start(model, inst, routes))
     rounded(root_x)
     open_: list[tuple[float, float, float, tuple, np.ndarray | None, object, object]] = [
         (root, 0.0, value, (), root_x, root_basis, root_fixed)]
