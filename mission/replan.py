@@ -10,12 +10,12 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from dynamics.flight_time import RouteStop, TargetSite, VehicleStart, leg_performance, route_entries, with_route_entries
+from dynamics.flight_time import TargetSite, VehicleStart, leg_performance, route_entries, with_route_entries
 from dynamics.geodesy import GeoPoint
 from dynamics.in_flight import straight_on
 from mission.errors import MissionError
 from mission.executive import CATCH_UP_WALL_S, TASK_ORDER
-from mission.run_shaping import timed_on_routes
+from mission.run_shaping import route_stops, timed_on_routes
 from mission.scenario import environment_model, flight_time_table, task_heights
 from planner import InfeasibleError, Problem, Settings, solve, surviving_routes, time_routes
 from planner.child import ChildCall
@@ -85,22 +85,18 @@ class Replanner:
         starts = []
         headings = {v.name: v.heading_deg for v in run.sc.vehicles}
         slots = {v.name: k + 1 for k, v in enumerate(run.sc.vehicles)}
-        wind = (run.sc.environment.wind_speed_m_s, run.sc.environment.wind_from_deg)
         t_goto = time.perf_counter()
         for name in live:
-            st = run.dispatcher.state(name)
             v = run.sc.vehicle(name)
-            heading = headings[name] = st.heading_deg if math.isfinite(st.heading_deg) else v.heading_deg
-            there, far = straight_on(st.lat_deg, st.lon_deg, heading, leg_performance(v.aircraft, run.sc.environment.turbulence.value),
-                                     start_s - now, *wind)
+            there, far, heading = self._straight_on(name, v.heading_deg, start_s - now)
+            headings[name] = heading
             try:
-                run.dispatcher.reposition(name, far.lat_deg, far.lon_deg, st.alt_m)
+                run.dispatcher.reposition(name, far.lat_deg, far.lon_deg, there.alt_m)
             except MissionError as exc:
                 run.on_log("warning", f"{name}: GUIDED go-to refused while replanning: {exc}", now)
-            positions[name] = (there.lat_deg, there.lon_deg, st.alt_m)
+            positions[name] = (there.lat_deg, there.lon_deg, there.alt_m)
             endurance = None if v.endurance_s is None else max(0.0, v.endurance_s - start_s)
-            starts.append(VehicleStart(name, v.aircraft, GeoPoint(there.lat_deg, there.lon_deg, st.alt_m), heading,
-                                       endurance_s=endurance, altitude_slot=slots[name]))
+            starts.append(VehicleStart(name, v.aircraft, there, heading, endurance_s=endurance, altitude_slot=slots[name]))
         goto_s = time.perf_counter() - t_goto
         settings = dataclasses.replace(run.settings, time_limit_s=min(run.settings.time_limit_s or REPLAN_TIME_LIMIT_S, REPLAN_TIME_LIMIT_S))
         job = ChildCall(lambda: self._plan_rest(starts, start_s, pending_targets, settings)) if hasattr(os, "fork") else None
@@ -219,6 +215,18 @@ class Replanner:
         upload_s = max(1.5 * t.get("replan_upload", 0.0), 2.0 * t.get("upload", 0.0))
         return max(REPLAN_BUDGET_S, REPLAN_TIME_LIMIT_S + table_s + upload_s + CATCH_UP_WALL_S, 1.2 * t.get("replan_max", 0.0))
 
+    def _straight_on(self, name: str, heading_deg: float, duration_s: float) -> tuple[GeoPoint, GeoPoint, float]:
+        """Where vehicle `name`, flying straight on from its telemetry now at its altitude, is `duration_s` of mission
+        time later; a point far ahead on that line (its go-to); the heading it holds (its telemetry's, else
+        `heading_deg`)."""
+        run = self.run
+        env = run.sc.environment
+        st = run.dispatcher.state(name)
+        heading = st.heading_deg if math.isfinite(st.heading_deg) else heading_deg
+        perf = leg_performance(run.sc.vehicle(name).aircraft, env.turbulence.value)
+        there, far = straight_on(st.lat_deg, st.lon_deg, heading, perf, max(0.0, duration_s), env.wind_speed_m_s, env.wind_from_deg)
+        return GeoPoint(there.lat_deg, there.lon_deg, st.alt_m), far, heading
+
     def _retimed(self, plan: FleetPlan, table: Problem, starts: list[VehicleStart], start_s: float, later_s: float,
                  settings: Settings) -> tuple[FleetPlan, Problem, dict[str, tuple[float, float, float]]] | None:
         """`plan` (made on `table`, whose time 0 is `start_s`, for the fleet at `starts`) timed again for its missions
@@ -227,22 +235,15 @@ class Replanner:
         Also the positions the missions start from; None when the routes keep no schedule from there."""
         run = self.run
         shift = later_s - start_s
-        wind = (run.sc.environment.wind_speed_m_s, run.sc.environment.wind_from_deg)
         now = run.mission_time_s()
         moved, positions = [], {}
         for s in starts:
-            st = run.dispatcher.state(s.name)
-            perf = leg_performance(run.sc.vehicle(s.name).aircraft, run.sc.environment.turbulence.value)
-            heading = st.heading_deg if math.isfinite(st.heading_deg) else s.heading_deg
-            there, _ = straight_on(st.lat_deg, st.lon_deg, heading, perf, max(0.0, later_s - now), *wind)
-            positions[s.name] = (there.lat_deg, there.lon_deg, st.alt_m)
-            moved.append(dataclasses.replace(s, position=GeoPoint(there.lat_deg, there.lon_deg, st.alt_m), heading_deg=heading))
-        routes: list[list[RouteStop]] = [[] for _ in moved]
-        for r in plan.plan.routes:
-            routes[r.vehicle] = [RouteStop(x.target, x.task, x.time - shift) for x in r.visits]  # on the new clock
+            there, _, heading = self._straight_on(s.name, s.heading_deg, later_s - now)
+            positions[s.name] = (there.lat_deg, there.lon_deg, there.alt_m)
+            moved.append(dataclasses.replace(s, position=there, heading_deg=heading))
         sites = [TargetSite(n, GeoPoint(*run.targets[n])) for n in plan.target_names]
         meta = table.meta or {}
-        entries = route_entries(moved, sites, routes, heights=task_heights(run.sc), environment=environment_model(run.sc),
+        entries = route_entries(moved, sites, route_stops(plan.plan, len(moved), shift), heights=task_heights(run.sc), environment=environment_model(run.sc),
                                 samples=meta.get("samples", 8), seed=meta.get("seed", 0), sources=True)
         later = with_route_entries(dataclasses.replace(
             table, clock_s=later_s, endurance=tuple(max(0.0, e - shift) for e in table.endurance),

@@ -66,6 +66,15 @@ def run_missions(sc: Scenario, plan: FleetPlan, positions: dict[str, tuple[float
     return {v.name: built[v.name] for v in vehicles}
 
 
+def route_stops(plan: Plan, vehicles: int, shift_s: float = 0.0) -> list[list[RouteStop]]:
+    """Each of `vehicles` vehicles' route in `plan` as the stops `route_entries` times, on a clock `shift_s` later
+    than the plan's (a route-less vehicle has none)."""
+    routes: list[list[RouteStop]] = [[] for _ in range(vehicles)]
+    for r in plan.routes:
+        routes[r.vehicle] = [RouteStop(x.target, x.task, x.time - shift_s) for x in r.visits]
+    return routes
+
+
 def timed_on_routes(sc: Scenario, settings: Settings, plan: Plan, table: Problem, vehicles: list[VehicleStart],
                     sites: list[TargetSite], solves: int = SOLVES_ON_ROUTES) -> tuple[Plan, Problem]:
     """`plan` (solved with `settings` on `table`, of `sc`'s `vehicles` and `sites`) with each leg from a target timed
@@ -92,10 +101,7 @@ def timed_on_routes(sc: Scenario, settings: Settings, plan: Plan, table: Problem
     delay = {d.vehicle: d.delay for d in plan.departures}
     timed, timed_table, last = plan, table, None
     for _ in range(ROUTE_TIMINGS):
-        routes = [[] for _ in vehicles]
-        for r in timed.routes:
-            routes[r.vehicle] = [RouteStop(x.target, x.task, x.time) for x in r.visits]
-        entries = route_entries(vehicles, sites, routes, heights=task_heights(sc),
+        entries = route_entries(vehicles, sites, route_stops(timed, len(vehicles)), heights=task_heights(sc),
                                 environment=environment_model(sc), samples=meta["samples"], seed=meta["seed"])
         rounded = {k: tuple(round(x, 1) for x in v) for k, v in entries.items()}
         if rounded == last:
