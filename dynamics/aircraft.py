@@ -30,7 +30,9 @@ airspeed and climbs with what the throttle gives); turbulence — straight and l
 TAS command in JSBSim's light and moderate turbulence (three seeds, 120 s each): the mean TAS the
 aircraft makes good (a power-limited aircraft falls below its command as the throttle saturates
 in downdrafts, one cruising near idle rises above it in updrafts; the flight-time model times legs
-with it).
+with it); the same 300 m climbs and descents in that turbulence (three seeds each): their rates and the mean TAS
+meanwhile (at idle or full power the guidance puts height first and the airspeed takes the rest: the model
+times a leg's height change with them, `Performance.height_change`).
 
 Autopilot entries (`autopilot_names()`, e.g. `arduplane-sitl`) are measured on a real autopilot by
 `avops aircraft --characterise --autopilot ADDR` (mission.characterise) and kept in the data file's
@@ -48,8 +50,8 @@ import math
 import time
 from pathlib import Path
 
-from dynamics.aircraft_data import (CACHE_FILE_NAME, DATA_FORMAT, DATA_PATH, Aircraft, Performance, cache_dir, read_data,
-                                    write_data)
+from dynamics.aircraft_data import (CACHE_FILE_NAME, DATA_FORMAT, DATA_PATH, Aircraft, HeightChange, Performance, cache_dir,
+                                    read_data, write_data)
 from dynamics.autopilots import (AirspeedPoint, AutopilotEntry, autopilot_entries, autopilot_entry, autopilot_names,
                                  autopilot_section, write_autopilot_entry)
 from dynamics.errors import DynamicsInputError
@@ -239,20 +241,33 @@ def characterise(name: str) -> Performance:
     s = pilot.run_until_loiter_angle(450.0, 900.0)
     loiter_period = s.event_time_s - t_start
 
-    # Climb and descent: 300 m each way, rate measured between 20% and 80% of the change.
-    def vertical_rate(delta_m: float) -> float:
+    # Climb and descent: 300 m each way at the cruise command, rate and mean TAS between 20% and 80% of the change;
+    # in turbulence (after 20 s to settle) the means of the three seeds'.
+    def height_change(delta_m: float, level: Turbulence = Turbulence.NONE, seed: int = 0) -> tuple[float, float]:
         fdm_v = ac.start_fdm(heading_deg=0.0)
         p = Pilot(fdm_v, ac.guidance)
-        p.hold(alt_m=alt + delta_m)
-        a0 = alt + 0.2 * delta_m
-        a1 = alt + 0.8 * delta_m
+        if level is not Turbulence.NONE:
+            fdm_v.set_atmosphere(Atmosphere(0.0, 0.0, level, seed))
+            p.step(20.0)
+        start_m = fdm_v.alt_m
+        p.hold(alt_m=start_m + delta_m, airspeed_m_s=ac.cruise_tas_m_s)
+        a0 = start_m + 0.2 * delta_m
+        a1 = start_m + 0.8 * delta_m
         up = delta_m > 0
         s0 = p.step_until(lambda st: (st.alt_m >= a0) if up else (st.alt_m <= a0), 900.0)
-        s1 = p.step_until(lambda st: (st.alt_m >= a1) if up else (st.alt_m <= a1), 900.0)
-        return abs(s1.alt_m - s0.alt_m) / (s1.time_s - s0.time_s)
+        tas = []
+        s1 = p.step_until(lambda st: tas.append(fdm_v.tas_m_s) or ((st.alt_m >= a1) if up else (st.alt_m <= a1)), 900.0)
+        return abs(s1.alt_m - s0.alt_m) / (s1.time_s - s0.time_s), sum(tas) / len(tas)
 
-    climb = vertical_rate(300.0)
-    sink = vertical_rate(-300.0)
+    def height_changes(level: Turbulence) -> HeightChange:
+        flights = [(height_change(300.0, level, seed), height_change(-300.0, level, seed))
+                   for seed in (TURBULENCE_SEEDS if level is not Turbulence.NONE else (0,))]
+        def mean(k: int, i: int) -> float:
+            return sum(f[k][i] for f in flights) / len(flights)
+        return HeightChange(mean(0, 0), mean(1, 0), mean(0, 1), mean(1, 1))
+
+    calm_change = height_changes(Turbulence.NONE)
+    climb, sink = calm_change.climb_rate_m_s, calm_change.sink_rate_m_s
 
     # Max climb at cruise airspeed: demand far more than the aircraft can give; the envelope's floor at
     # the cruise airspeed keeps the full-power climb from trading airspeed for height.
@@ -280,6 +295,8 @@ def characterise(name: str) -> Performance:
 
     light = turbulent_tas(Turbulence.LIGHT)
     moderate = turbulent_tas(Turbulence.MODERATE)
+    light_change = height_changes(Turbulence.LIGHT)
+    moderate_change = height_changes(Turbulence.MODERATE)
 
     wall = time.perf_counter() - t_wall
     log.info("characterised %s in %.2f s", name, wall)
@@ -303,6 +320,16 @@ def characterise(name: str) -> Performance:
         endurance_s=fuel0 / flow if flow > 0.0 else 0.0,
         light_turbulence_tas_m_s=light,
         moderate_turbulence_tas_m_s=moderate,
+        climb_tas_m_s=calm_change.climb_tas_m_s,
+        sink_tas_m_s=calm_change.sink_tas_m_s,
+        light_turbulence_climb_rate_m_s=light_change.climb_rate_m_s,
+        light_turbulence_sink_rate_m_s=light_change.sink_rate_m_s,
+        light_turbulence_climb_tas_m_s=light_change.climb_tas_m_s,
+        light_turbulence_sink_tas_m_s=light_change.sink_tas_m_s,
+        moderate_turbulence_climb_rate_m_s=moderate_change.climb_rate_m_s,
+        moderate_turbulence_sink_rate_m_s=moderate_change.sink_rate_m_s,
+        moderate_turbulence_climb_tas_m_s=moderate_change.climb_tas_m_s,
+        moderate_turbulence_sink_tas_m_s=moderate_change.sink_tas_m_s,
         characterisation_wall_s=wall,
     )
 

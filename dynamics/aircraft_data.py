@@ -21,7 +21,7 @@ from dynamics.guidance import GuidanceSpec
 log = logging.getLogger(__name__)
 
 DATA_PATH = Path(__file__).with_name("aircraft_data.json")
-DATA_FORMAT = 2  # 2: the mean airspeed made good in turbulence
+DATA_FORMAT = 3  # 2: the mean airspeed made good in turbulence; 3: height changes in turbulence, and their airspeed
 CACHE_FILE_NAME = "aircraft_data.json"
 
 # Where characterisation flies: mid-latitudes, sea-level ground; altitude is the aircraft's cruise.
@@ -88,6 +88,19 @@ class Aircraft:
 
 
 @dataclass(frozen=True)
+class HeightChange:
+    """How an aircraft changes height in one air (calm, light or moderate turbulence), at the cruise command: the
+    realised climb and sink rates and the mean true airspeed meanwhile. At idle or full power the guidance puts
+    height first, so the airspeed takes what the throttle cannot: an X8 descends 10 % faster than it cruises in light
+    turbulence, a J3Cub climbs 10 % slower (and 17 % less steeply in moderate turbulence)."""
+
+    climb_rate_m_s: float
+    sink_rate_m_s: float
+    climb_tas_m_s: float
+    sink_tas_m_s: float
+
+
+@dataclass(frozen=True)
 class Performance:
     """Performance of an aircraft at its operating point, characterised from JSBSim runs (calm air).
 
@@ -98,7 +111,9 @@ class Performance:
     energy demand and cruise airspeed; fuel_flow_kg_s at cruise, fuel_kg on board (full tanks),
     endurance_s = fuel_kg / fuel_flow_kg_s (0 if the model has no fuel flow);
     light_turbulence_tas_m_s / moderate_turbulence_tas_m_s: the mean TAS made good at the cruise
-    command in that turbulence; characterisation_wall_s: how long the characterisation took.
+    command in that turbulence; climb_tas_m_s / sink_tas_m_s: the mean TAS in the climb and descent;
+    light_turbulence_* / moderate_turbulence_* climb and sink rates and TAS: the same height changes in that
+    turbulence (`height_change`); characterisation_wall_s: how long the characterisation took.
     """
 
     aircraft: str
@@ -121,6 +136,17 @@ class Performance:
     light_turbulence_tas_m_s: float
     moderate_turbulence_tas_m_s: float
     characterisation_wall_s: float
+    # the height changes' airspeeds and turbulence (None: measured in calm air alone, an autopilot entry's: as in calm air)
+    climb_tas_m_s: float | None = None
+    sink_tas_m_s: float | None = None
+    light_turbulence_climb_rate_m_s: float | None = None
+    light_turbulence_sink_rate_m_s: float | None = None
+    light_turbulence_climb_tas_m_s: float | None = None
+    light_turbulence_sink_tas_m_s: float | None = None
+    moderate_turbulence_climb_rate_m_s: float | None = None
+    moderate_turbulence_sink_rate_m_s: float | None = None
+    moderate_turbulence_climb_tas_m_s: float | None = None
+    moderate_turbulence_sink_tas_m_s: float | None = None
 
     def turbulence_tas_m_s(self, turbulence: Turbulence | str) -> float:
         """The mean TAS made good at the cruise command in `turbulence` (the cruise TAS in calm air)."""
@@ -131,21 +157,37 @@ class Performance:
             return self.moderate_turbulence_tas_m_s
         return self.cruise_tas_m_s
 
+    def height_change(self, turbulence: Turbulence | str) -> HeightChange:
+        """The climb and descent in `turbulence` (none: calm air; what was not measured, as in calm air)."""
+        level = Turbulence.parse(turbulence)
+        calm = HeightChange(self.climb_rate_m_s, self.sink_rate_m_s, _or(self.climb_tas_m_s, self.cruise_tas_m_s),
+                            _or(self.sink_tas_m_s, self.cruise_tas_m_s))
+        if level is Turbulence.NONE:
+            return calm
+        figures = [getattr(self, f"{level.value}_turbulence_{k}") for k in ("climb_rate_m_s", "sink_rate_m_s", "climb_tas_m_s",
+                                                                            "sink_tas_m_s")]
+        return HeightChange(*(_or(x, c) for x, c in zip(figures, dataclasses.astuple(calm))))
+
     def to_json(self) -> dict:
         """A JSON-ready dict (floats to 9 significant digits: stable diffs, far below the measurement's noise)."""
         out = {}
         for k, v in dataclasses.asdict(self).items():
-            out[k] = float(f"{v:.9g}") if isinstance(v, float) else v
+            if v is not None:
+                out[k] = float(f"{v:.9g}") if isinstance(v, float) else v
         return out
 
     @classmethod
     def from_json(cls, data: dict) -> Performance:
         """Build from `to_json` output; DynamicsInputError names a missing field."""
-        names = [f.name for f in dataclasses.fields(cls)]
-        missing = [n for n in names if n not in data]
+        fields = dataclasses.fields(cls)
+        missing = [f.name for f in fields if f.name not in data and f.default is dataclasses.MISSING]
         if missing:
             raise DynamicsInputError(f"aircraft performance data: missing fields {missing}")
-        return cls(**{n: data[n] for n in names})
+        return cls(**{f.name: data[f.name] for f in fields if f.name in data})
+
+
+def _or(value: float | None, otherwise: float) -> float:
+    return otherwise if value is None else value
 
 
 def cache_dir() -> Path:

@@ -36,8 +36,9 @@ _PERF_CACHE: dict[tuple[str, str], LegPerformance] = {}
 
 def leg_performance(aircraft: str, turbulence: str = "none") -> LegPerformance:
     """The leg performance of a registered aircraft in `turbulence` (none, light, moderate): its characterised
-    Performance (dynamics.aircraft) with the mean airspeed it makes good at the cruise command there, and its
-    turn-entry lag (this module's calibration data); cached per process."""
+    Performance (dynamics.aircraft) with the mean airspeed it makes good at the cruise command there, level and in
+    its height changes, and their rates there, and its turn-entry lag (this module's calibration data); cached per
+    process."""
     key = (aircraft, turbulence)
     perf = _PERF_CACHE.get(key)
     if perf is None:
@@ -46,8 +47,17 @@ def leg_performance(aircraft: str, turbulence: str = "none") -> LegPerformance:
             calm = _PERF_CACHE[(aircraft, "none")] = replace(registry_performance(aircraft), turn_entry_lag_s=turn_entry_lag_s(aircraft))
         if turbulence == "none":
             return calm
-        flown = registry.performance(aircraft).turbulence_tas_m_s(turbulence)
-        perf = _PERF_CACHE[key] = replace(calm, airspeed_ratio=flown / calm.tas_m_s).at_airspeed(calm.tas_m_s)
+        figures = registry.performance(aircraft)
+        change = figures.height_change(turbulence)
+        # The guidance's altitude reference moves at the calm rates, and the aircraft follows it: a turbulent height
+        # change measured faster (a J3Cub's 1.80 m/s climb in moderate turbulence against 1.50 calm, between 20 and 80 %
+        # of 300 m) is one catching up with it after a gust, not a rate to plan with; a slower one is (an X8 sinks at
+        # 1.34 m/s there against 1.50).
+        perf = _PERF_CACHE[key] = replace(
+            calm, airspeed_ratio=figures.turbulence_tas_m_s(turbulence) / calm.tas_m_s,
+            climb_rate_m_s=min(calm.climb_rate_m_s, change.climb_rate_m_s),
+            sink_rate_m_s=min(calm.sink_rate_m_s, change.sink_rate_m_s), climb_airspeed_ratio=change.climb_tas_m_s / calm.tas_m_s,
+            sink_airspeed_ratio=change.sink_tas_m_s / calm.tas_m_s).at_airspeed(calm.tas_m_s)
     return perf
 
 
@@ -55,6 +65,7 @@ def registry_performance(name: str) -> LegPerformance:
     """LegPerformance from the registry alone (no turn-entry lag; an autopilot entry's height-change lag)."""
     ac = registry.get_aircraft(name)
     perf = registry.performance(name)
+    change = perf.height_change("none")
     return LegPerformance(
         aircraft=ac.name,
         tas_m_s=perf.cruise_tas_m_s,
@@ -64,6 +75,8 @@ def registry_performance(name: str) -> LegPerformance:
         sink_rate_m_s=perf.sink_rate_m_s,
         loiter_radius_m=ac.loiter_radius_m,
         height_change_lag_s=entry.height_change_lag_s if (entry := registry.autopilot_entry(name)) is not None else 0.0,
+        climb_airspeed_ratio=change.climb_tas_m_s / perf.cruise_tas_m_s,
+        sink_airspeed_ratio=change.sink_tas_m_s / perf.cruise_tas_m_s,
     )
 
 

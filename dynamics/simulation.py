@@ -60,7 +60,7 @@ def simulate_leg_time(leg: Leg, perf: LegPerformance) -> LegTime:
         goal = frame.from_enu(pt.east_m, pt.north_m).with_alt(task_alt)
         s = pilot.status()
         e, n = frame.to_enu_deg(s.lat_deg, s.lon_deg)
-        a = direct_approach(dubins.Pose(e - pt.east_m, n - pt.north_m, s.heading_deg), perf, we, wn)
+        a = direct_approach(dubins.Pose(e - pt.east_m, n - pt.north_m, s.heading_deg), planned.perf, we, wn)
         words.append(a.path.air_path.word.value)
         path = a.path.air_path
         first = path.word.turns[0]

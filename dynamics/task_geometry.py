@@ -124,6 +124,8 @@ WAIT_LEAD_S = 1.0
 TURN_TIE_S = 3.0
 #: A detour's via point lies at least this many turn radii from both ends of its leg.
 DETOUR_CLEARANCE = 2.5
+#: A height change's airspeed ratio this close to the level one is flown as level (calm air's: < 0.1 %; 1 s in 200 s).
+SMALL_RATIO_CHANGE = 0.005
 
 
 @dataclass(frozen=True)
@@ -136,7 +138,8 @@ class LegPerformance:
     (1 in calm air; in turbulence a power-limited aircraft makes less, one cruising near idle more);
     height_change_lag_s the time a height change begun from level flight loses before it goes at its
     rate (0 for avops's guidance, which commands the rate at once; an autopilot's energy controller ramps
-    it in: ArduPlane's TECS and glide slope).
+    it in: ArduPlane's TECS and glide slope); climb_airspeed_ratio / sink_airspeed_ratio that of airspeed_ratio
+    while climbing / descending (`changing_height`: an X8 descends 6 % faster than it cruises in light turbulence).
     """
 
     aircraft: str
@@ -148,6 +151,8 @@ class LegPerformance:
     loiter_radius_m: float
     airspeed_ratio: float = 1.0
     height_change_lag_s: float = 0.0
+    climb_airspeed_ratio: float = 1.0
+    sink_airspeed_ratio: float = 1.0
 
     @property
     def command_tas_m_s(self) -> float:
@@ -180,6 +185,17 @@ class LegPerformance:
         return replace(self, tas_m_s=tas_m_s, turn_rate_deg_s=self.turn_rate_deg_s * tas_m_s / self.tas_m_s)
 
 
+    def changing_height(self, climb: bool, share: float) -> LegPerformance:
+        """The aircraft over a flight that climbs (or descends) for `share` (0..1) of its time, at the same command:
+        the airspeed it makes good there is its level one blended by that share with its climb (sink) one, the turn
+        at the bank limit widening with it (`at_airspeed`)."""
+        ratio = self.climb_airspeed_ratio if climb else self.sink_airspeed_ratio
+        blended = self.airspeed_ratio + min(1.0, max(0.0, share)) * (ratio - self.airspeed_ratio)
+        if blended == self.airspeed_ratio:
+            return self
+        return replace(self, airspeed_ratio=blended).at_airspeed(self.command_tas_m_s)
+
+
 def paced_bank_deg(bank_limit_deg: float, tas_m_s: float, cruise_tas_m_s: float) -> float:
     """The bank that flies, at `tas_m_s`, the turn radius the bank limit flies at `cruise_tas_m_s` (the radius
     goes as airspeed squared over tan(bank)): the limit at cruise and above, less when slower
@@ -199,6 +215,20 @@ def altitude_time_s(perf: LegPerformance, start_alt_m: float, task_alt_m: float,
     rate = perf.climb_rate_m_s if dh > 0.0 else perf.sink_rate_m_s
     under_way = climb_m_s * math.copysign(1.0, dh) >= 0.5 * rate
     return (0.0 if under_way else perf.height_change_lag_s) + (abs(dh) - ALT_AIM_M) / rate
+
+
+def over_height_change(perf: LegPerformance, start_alt_m: float, task_alt_m: float, level_time_s: Callable[[], float],
+                       climb_m_s: float = 0.0) -> LegPerformance:
+    """`perf` over a flight from `start_alt_m` to `task_alt_m` that takes `level_time_s()` at its level airspeed:
+    `changing_height` for the share the height change takes (all, in a loop stretched to it); `perf` itself (not
+    calling `level_time_s`) when the change's airspeed is the level one. `climb_m_s` as for `altitude_time_s`."""
+    need_s = altitude_time_s(perf, start_alt_m, task_alt_m, climb_m_s)
+    climb = task_alt_m > start_alt_m
+    if need_s <= 0.0 or abs((perf.climb_airspeed_ratio if climb else perf.sink_airspeed_ratio) - perf.airspeed_ratio) \
+            <= SMALL_RATIO_CHANGE:
+        return perf
+    level_s = level_time_s()
+    return perf.changing_height(climb, need_s / level_s if level_s > need_s else 1.0)
 
 
 def ground_velocity(heading_deg: float, v: float, we: float, wn: float) -> tuple[float, float]:
@@ -280,9 +310,11 @@ class PathPoint:
 
 @dataclass(frozen=True)
 class LegPath:
-    """The waypoints one leg flies to its task, in order; the last is the task."""
+    """The waypoints one leg flies to its task, in order (the last is the task), and the performance they were
+    timed with (the leg's height change's airspeed in it: `LegPerformance.changing_height`)."""
 
     points: tuple[PathPoint, ...]
+    perf: LegPerformance
 
     @property
     def time_s(self) -> float:
@@ -434,22 +466,27 @@ def leg_path(pose: dubins.Pose, start_alt_m: float, task_alt_m: float, perf: Leg
     """
     need_s = altitude_time_s(perf, start_alt_m, task_alt_m)
     if turnaround:
-        base = LegPath(_loop(pose, perf, we, wn, need_s, 0.0))
+        perf = over_height_change(perf, start_alt_m, task_alt_m, lambda: _loop(pose, perf, we, wn, need_s, 0.0)[1].time_s)
+        base = LegPath(_loop(pose, perf, we, wn, need_s, 0.0), perf)
         if wait_s <= PACED_WAIT_S:
             return base
-        return LegPath(_loop(pose, perf, we, wn, base.time_s + wait_s - WAIT_LEAD_S, 0.0))
+        return LegPath(_loop(pose, perf, we, wn, base.time_s + wait_s - WAIT_LEAD_S, 0.0), perf)
     task = _point(PointKind.TASK, pose, 0.0, 0.0, perf, we, wn, 0.0)
+    changing = over_height_change(perf, start_alt_m, task_alt_m, lambda: task.time_s)
+    if changing is not perf:
+        perf = changing
+        task = _point(PointKind.TASK, pose, 0.0, 0.0, perf, we, wn, 0.0)
     if task.time_s >= need_s:
         if wait_s > PACED_WAIT_S:
             detour = _detour(pose, perf, we, wn, task.time_s + wait_s - WAIT_LEAD_S)
             if detour is not None:
-                return LegPath(detour)
-        return LegPath((task,))
+                return LegPath(detour, perf)
+        return LegPath((task,), perf)
     over = replace(task, kind=PointKind.APPROACH)
-    base = LegPath((over, *_loop(over.pose, perf, we, wn, need_s - over.time_s, over.time_s)))
+    base = LegPath((over, *_loop(over.pose, perf, we, wn, need_s - over.time_s, over.time_s)), perf)
     if wait_s <= PACED_WAIT_S:
         return base
-    return LegPath((over, *_loop(over.pose, perf, we, wn, base.time_s + wait_s - WAIT_LEAD_S - over.time_s, over.time_s)))
+    return LegPath((over, *_loop(over.pose, perf, we, wn, base.time_s + wait_s - WAIT_LEAD_S - over.time_s, over.time_s)), perf)
 
 
 def accepted_at(target: GeoPoint, heading_deg: float, perf: LegPerformance, we: float, wn: float,
@@ -547,8 +584,8 @@ def route_track(start: GeoPoint, heading_deg: float, visits: Sequence[Visit], pe
     for _, frame, pose, path, _, _ in _route_legs(start, heading_deg, visits, perf, we, wn, 0.0):
         prev_s = 0.0
         for p in path.points:
-            a = reach(pose, p.east_m, p.north_m, perf, we, wn)[2]
-            ge, gn = ground_velocity(pose.heading_deg, perf.tas_m_s, we, wn)
+            a = reach(pose, p.east_m, p.north_m, path.perf, we, wn)[2]
+            ge, gn = ground_velocity(pose.heading_deg, path.perf.tas_m_s, we, wn)
             for i in range(1, int((p.time_s - prev_s) / step_s) + 1):
                 t = i * step_s
                 if t < a.lag_s:  # the roll-in, flown straight on

@@ -10,7 +10,7 @@ from typing import Any
 
 from dynamics.geodesy import GeoPoint, inverse_deg
 from dynamics.in_flight import hold_centre_deg, hold_counter_clockwise, time_to_point_s
-from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, LegPerformance, altitude_time_s
+from dynamics.task_geometry import ACCEPTANCE_RADIUS_M, LegPerformance, altitude_time_s, over_height_change
 from logs.topics import TaskEvent, TaskEventKind
 from mission.dispatch import CommandError, DispatchError, Dispatcher
 from mission.items import MavFrame, MissionItem, RoleKind, VehicleMission
@@ -281,8 +281,14 @@ class Pacer:
         est = self.tracks[name].wind_m_s if name in self.tracks else None
         if est is not None:
             wind = (math.hypot(*est), math.degrees(math.atan2(-est[0], -est[1])) % 360.0)
-        return time_to_point_s(st.lat_deg, st.lon_deg, st.heading_deg, GeoPoint(item.lat_deg, item.lon_deg), perf, *wind,
-                               roll_deg=st.roll_deg)
+        point = GeoPoint(item.lat_deg, item.lon_deg)
+        mission = self.missions.get(name)
+        if mission is not None and math.isfinite(st.alt_m):  # a climb or descent left flies at its own airspeed
+            level = perf
+            perf = over_height_change(perf, st.alt_m, item_alt_m(mission, item), lambda: time_to_point_s(
+                st.lat_deg, st.lon_deg, st.heading_deg, point, level, *wind, roll_deg=st.roll_deg),
+                st.climb_m_s if math.isfinite(st.climb_m_s) else 0.0)
+        return time_to_point_s(st.lat_deg, st.lon_deg, st.heading_deg, point, perf, *wind, roll_deg=st.roll_deg)
 
     def look(self, name: str) -> None:
         """Pace vehicle `name` to the planned time of the item it flies to, and hold it before a task whose

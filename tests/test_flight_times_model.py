@@ -321,3 +321,27 @@ def test_the_height_change_lag_counts_only_from_level_flight() -> None:
     assert c172.height_change_lag_s == 0.0
     assert task_geometry.altitude_time_s(c172, 620.0, 500.0) == task_geometry.altitude_time_s(c172, 620.0, 500.0, -4.0)
 
+
+
+def test_a_straight_descent_is_flown_at_its_airspeed_for_its_share_of_the_way() -> None:
+    """A straight 3 km leg descending 100 m in light turbulence: the X8 flies the descent's share of it (need / level
+    time) at its descent airspeed and the rest at its level one, so the leg is the distance over that blend; the turn
+    radius at the bank limit grows with the square of the airspeed; a level leg or a calm one keeps its performance."""
+    perf = ft.leg_performance("x8", "light")
+    assert perf.sink_airspeed_ratio > perf.airspeed_ratio * 1.04  # characterised: idle in light turbulence
+    pose = dubins.Pose(0.0, -3000.0, 0.0)
+    need_s = task_geometry.altitude_time_s(perf, 1100.0, 1000.0)
+    level_s = task_geometry.leg_path(pose, 1000.0, 1000.0, perf, 0.0, 0.0).time_s
+    assert level_s == pytest.approx((3000.0 - task_geometry.ACCEPTANCE_RADIUS_M) / perf.tas_m_s, rel=1e-9)
+    path = task_geometry.leg_path(pose, 1100.0, 1000.0, perf, 0.0, 0.0)
+    share = need_s / level_s
+    ratio = perf.airspeed_ratio + share * (perf.sink_airspeed_ratio - perf.airspeed_ratio)
+    assert path.perf.tas_m_s == pytest.approx(perf.command_tas_m_s * ratio, rel=1e-12)
+    assert path.perf.turn_radius_m == pytest.approx(perf.turn_radius_m * (ratio / perf.airspeed_ratio) ** 2, rel=1e-12)
+    assert path.time_s == pytest.approx((3000.0 - task_geometry.ACCEPTANCE_RADIUS_M) / path.perf.tas_m_s, rel=1e-9)
+    assert task_geometry.leg_path(pose, 1000.0, 1000.0, perf, 0.0, 0.0).perf is perf
+    calm = ft.leg_performance("x8")
+    assert task_geometry.leg_path(pose, 1100.0, 1000.0, calm, 0.0, 0.0).perf is calm  # calm: within SMALL_RATIO_CHANGE
+    # a loop stretched to the descent flies all of it at the descent's airspeed
+    short = task_geometry.leg_path(dubins.Pose(0.0, -600.0, 0.0), 1300.0, 1000.0, perf, 0.0, 0.0)
+    assert short.passes == 2 and short.perf.tas_m_s == pytest.approx(perf.command_tas_m_s * perf.sink_airspeed_ratio, rel=1e-12)

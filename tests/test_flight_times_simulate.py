@@ -122,3 +122,19 @@ def test_committed_turn_entry_lag_still_fits_the_guidance(tmp_path: Path) -> Non
     lag = [v for key, v in table.items() if key.startswith("J3Cub:")][0]
     assert fitted == pytest.approx(lag, abs=0.3)
     assert json.loads(path.read_text())["turn_entry_lag_s"][version]
+
+
+def test_a_descent_in_turbulence_is_timed_at_its_own_airspeed() -> None:
+    """At idle in turbulence the guidance puts height first and the airspeed takes the energy the throttle cannot:
+    an X8 descends 6 % faster than it cruises in light turbulence. A straight 3 km leg with a 250 m descent, flown in
+    JSBSim on four seeds, takes the model's time within 2.5 % when the model flies the descent at the airspeed
+    characterised for it (`LegPerformance.changing_height`; 1.5 % measured); at the level airspeed it is 5.8 % long."""
+    perf = ft.leg_performance("x8", "light")
+    level = replace(perf, sink_airspeed_ratio=perf.airspeed_ratio)
+    start = GeoPoint(47.0, 8.0, 1300.0)
+    target = direct(start, 30.0, 3000.0).with_alt(1050.0)
+    legs = [ft.Leg("x8", start, 0.0, target, ft.Task.VERIFY, False, 0.0, 0.0, "light", seed) for seed in (1, 2, 3, 4)]
+    flown = statistics.mean(ft.simulate_leg_time(leg, perf).time_s for leg in legs)
+    model, at_level = ft.model_leg_time(legs[0], perf).time_s, ft.model_leg_time(legs[0], level).time_s
+    assert model == pytest.approx(flown, rel=0.025), (model, at_level, flown)
+    assert at_level / flown - 1.0 > 0.04, (model, at_level, flown)

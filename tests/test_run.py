@@ -40,7 +40,7 @@ def _vehicle_children(pid: int) -> list[psutil.Process]:
 
 @pytest.mark.slow
 def test_demo_in_wind_keeps_its_schedule(tmp_path: Path) -> None:
-    """examples/demo.toml (5 m/s wind, light turbulence, uav1's 16 s departure delay flown as a detour):
+    """examples/demo.toml (5 m/s wind, light turbulence, uav1's 14 s departure delay flown as a detour):
     every task inside its planned [l, u], within 5 s of its planned time, precedence held. (Until 7843d6f the
     T-6 waited 22 s instead: those routes keep no schedule on their own legs and are planned again.)"""
     result = run_scenario(EXAMPLES / "demo.toml", RunOptions(out_path=tmp_path / "demo.mcap", seed=3, progress=False))
@@ -53,7 +53,9 @@ def test_demo_in_wind_keeps_its_schedule(tmp_path: Path) -> None:
         assert abs(task["error_s"]) <= 5.0, task
     run = load_run(tmp_path / "demo.mcap")
     plan = next(p for p in run.plans if p["revision"] == 0)["plan"]
-    assert plan["departures"][0]["delay"] > 15.0  # uav1 (vehicle 1) waits for the J3Cub's attack before its verify
+    # uav1 (vehicle 1) waits for the J3Cub's attack before its verify (16 s until the J3Cub's descent was timed at its
+    # descent airspeed, 4 % faster than it cruises in light turbulence: its attack came 2 s sooner)
+    assert plan["departures"][0]["delay"] > 12.0
     # it flies the delay as a dog-leg north of its line east-north-east to t1 (47.0 N, 8.0 E), not a 700 m loiter
     # circle (which would take it back west and south of its start)
     track = run.tracks["uav1"]
