@@ -30,9 +30,11 @@ numbered steps.
 from __future__ import annotations
 
 import difflib
+import gc
 import importlib
 import logging
 import math
+import os
 import time
 from dataclasses import dataclass, field, replace
 from typing import Callable
@@ -40,10 +42,11 @@ from typing import Callable
 import numpy as np
 
 from planner.bounds import combinatorial_bound
+from planner.child import ChildCall
 from planner.errors import InfeasibleError, NoPlanInTimeError, PlannerError
 from planner.fuzzy import cut_high, cut_low, expected
 from planner.heuristic import incumbent
-from planner.milp import LpStart, Milp, MilpResult, fixed_by_reduced_cost, solve_lp, solve_milp
+from planner.milp import CHILD_GRACE_S, LpStart, Milp, MilpResult, fixed_by_reduced_cost, solve_lp, solve_milp
 from planner.plan import Departure, ModelSize, Plan, PlannedTask, PlanStatus, Route, RouteEnd, SolverReport, Visit
 from planner.problem import Problem
 from planner.settings import Settings, SettingsError
@@ -464,6 +467,23 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
     if found is not None and track.within(settings.gap) and settings.formulation != "paper":
         return _heuristic_plan(inst, settings, None, heuristic_routes, track, notes,
                                "the bound proves the heuristic plan")
+    background = _Background.start(inst, track, heuristic_routes) if (
+        found is not None and primary == "makespan" and settings.formulation != "paper"
+        and time.process_time() - track.cpu_started >= PRIMAL_CHILD_AFTER_S) else None
+    try:
+        return _solve_rest(inst, settings, build, track, notes, found, heuristic_routes, u_start, background)
+    finally:
+        if background is not None:
+            background.stop()
+
+
+def _solve_rest(inst: Instance, settings: Settings, build: Builder, track: _Tracker, notes: list[str],
+                found: tuple | None, heuristic_routes: Routes | None, u_start: float,
+                background: "_Background | None") -> Plan:
+    """solve()'s steps 2 and 3 (the model, the bound, the search) from the heuristic's plan `found`
+    (`heuristic_routes`, of value `u_start`), with the local search in the `background` child, if any."""
+    primary = "flight-time" if settings.objective == Objective.FLIGHT_TIME else "makespan"
+    flight_mode = primary == "flight-time"
 
     # 2. The model, and its LP relaxation's bound (valid for the problem when the model holds every plan better
     # than the heuristic's: the optimum is either such a plan or the heuristic's own).
@@ -501,6 +521,11 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
             if value < u_start:
                 heuristic_routes, u_start = more_routes, value
                 track.update("heuristic", incumbent=value)
+        if background is not None:
+            for cand, value in background.plans(wait=True):
+                if value < u_start:
+                    heuristic_routes, u_start = cand, value
+                    track.update("heuristic", incumbent=value)
         return _heuristic_plan(inst, settings, model, heuristic_routes, track, notes,
                                "too large to enumerate every route in the time limit: the heuristic's best plan")
     windows = model.window is not None and model.complete and found is not None and primary == "makespan"
@@ -520,8 +545,11 @@ def solve(problem: Problem, settings: Settings | None = None, progress: Callable
     # 3. The MILP, started from the heuristic plan: searched window by window of the makespan where the formulation
     # offers windows, else as one model.
     if windows:
-        routes, status, results = _window_search(inst, settings, model, track, heuristic_routes, u_start)
+        routes, status, results = _window_search(inst, settings, model, track, heuristic_routes, u_start,
+                                                 background)
         return _finish(inst, settings, model, routes, status, notes, results, track)
+    if background is not None:
+        background.stop()  # (the solver's search, not windows: it takes no incumbents on the way)
     x0 = None
     if found is not None and model.encode is not None:
         x0 = model.encode(heuristic_routes, earliest_schedule(inst, heuristic_routes))
@@ -605,6 +633,81 @@ PRIMAL_FROM_LP = True
 ROOT_PRICED, ROOT_PRICED_COLUMNS = True, 2_000
 
 
+# The primal heuristic in a forked child beside the solve, on the machine's other core (PRIMAL_PARALLEL; where fork
+# and a second CPU are there): from the end of the first heuristic, through the route enumeration (8-20 s at
+# 15 x 20, when nothing else could lower the incumbent) and the window search, one slice after another (each
+# PRIMAL_RUN_S wall seconds at most, or its stall: PRIMAL_STALL_CPU_S CPU seconds, and as long as its last gain
+# took, without a gain), each from the incumbent or, every other slice in the windows, from the least-bound open
+# window's LP solution, with a seed of its own; the windows take its plans as incumbents between their LPs. Only
+# where the first heuristic ran at least PRIMAL_CHILD_AFTER_S CPU seconds: a smaller instance is solved before a
+# child would find anything (a fork of a ~1 GB process costs ~10-50 ms).
+PRIMAL_PARALLEL, PRIMAL_CHILD_AFTER_S = True, 1.0
+# The child's niceness: it takes a core no one else wants, not the solve's own when the machine is full (under load
+# 5 on the 2 cores, at the parent's priority, it halved the CPU the windows got: 15 x 20 seed 0 52 -> 37 s of 60).
+PRIMAL_CHILD_NICE = 19
+
+
+class _Background:
+    """The local search in a forked child (planner.child.ChildCall), one slice at a time; `plans` hands on what
+    finished slices found, `run` starts the next, `stop` kills the child."""
+
+    def __init__(self, inst: Instance, track: _Tracker) -> None:
+        self.inst, self.track = inst, track
+        self.child: ChildCall | None = None
+        self.slices = 0
+
+    @classmethod
+    def start(cls, inst: Instance, track: _Tracker, routes: Routes) -> "_Background | None":
+        """A background search from `routes`, or None where it cannot run (PRIMAL_PARALLEL off, no fork, one CPU)."""
+        if not PRIMAL_PARALLEL or not hasattr(os, "fork") or (os.cpu_count() or 1) < 2:
+            return None
+        out = cls(inst, track)
+        out.run(routes)
+        return out
+
+    @property
+    def running(self) -> bool:
+        return self.child is not None
+
+    def run(self, routes: Routes) -> None:
+        """The next slice, from `routes` (repaired into a plan), unless the time left is too short for one."""
+        left = self.track.remaining()
+        budget = PRIMAL_RUN_S if left is None else min(PRIMAL_RUN_S, left - 2 * FINISH_S)
+        if budget < PRIMAL_MIN_S:
+            return
+        self.slices += 1
+        inst, seed, deadline = self.inst, self.slices, time.perf_counter() + budget
+        start = [[(int(j), int(k)) for j, k in r] for r in routes]
+
+        def call():
+            gc.freeze()  # the parent's objects stay out of the child's collections: their pages are not copied
+            os.nice(PRIMAL_CHILD_NICE)
+            found = incumbent(inst, patience=PRIMAL_PATIENCE, budget_s=math.inf, seed=seed, start_routes=start,
+                              wall_deadline=deadline, stall_s=PRIMAL_STALL_CPU_S)
+            return None if found is None else found[0]
+
+        self.child = ChildCall(call)
+
+    def plans(self, wait: bool = False) -> list[tuple[Routes, float]]:
+        """The finished slice's plan and its makespan objective ([] while it runs, or when it found none); with
+        `wait`, the running slice's, waiting until its deadline."""
+        if self.child is None or not (self.child.ready(PRIMAL_RUN_S + CHILD_GRACE_S if wait else 0.0)):
+            return []
+        found = self.child.result(0.0)
+        self.child = None
+        if found is None:
+            return []
+        routes = _as_routes(found)
+        value = _primary_value(self.inst, "makespan", routes, earliest_schedule(self.inst, routes))
+        log.info("background heuristic, slice %d: %.6g", self.slices, value)
+        return [(routes, value)] if math.isfinite(value) else []
+
+    def stop(self) -> None:
+        if self.child is not None:
+            self.child.kill()
+            self.child = None
+
+
 def _incumbent_start(model: Model, inst: Instance, routes: Routes) -> LpStart | None:
     """The root window LP's first master: the incumbent's columns (its routes, their delays, t_f), the rest priced
     in (planner.milp.solve_lp), not every column at once; None (all at once) when the model cannot encode them
@@ -618,7 +721,8 @@ def _incumbent_start(model: Model, inst: Instance, routes: Routes) -> LpStart | 
 
 
 def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tracker, routes: Routes,
-                   value: float) -> tuple[Routes, PlanStatus, list[MilpResult]]:
+                   value: float, background: "_Background | None" = None
+                   ) -> tuple[Routes, PlanStatus, list[MilpResult]]:
     """Branch on the makespan: best-first over windows [a, b] of t_f, each bounded by the LP relaxation of the
     model restricted to it (routes that cannot be flown with t_f <= b go, the rest's delays shrink, t_f >= a
     holds, so the LP no longer averages the makespan over routes far apart). A window whose bound reaches the
@@ -739,6 +843,21 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
                     track.update("windows (heuristic)", incumbent=value)
         stalled_since = time.perf_counter()
 
+    def from_background(x: np.ndarray | None) -> None:
+        """The background child's plans (planner.solve._Background) as incumbents; its next slice starts from the
+        incumbent or, every other slice, from `x`, the least-bound open window's LP solution."""
+        nonlocal routes, value, cap, closed_at, stalled_since
+        for cand, cand_value in background.plans():
+            if cand_value < value:
+                routes, value = cand, cand_value
+                cap, closed_at = cap_of(value)
+                stalled_since = time.perf_counter()
+                track.update("windows (heuristic)", incumbent=value)
+        if not background.running:
+            background.run(model.decode(x) if x is not None and PRIMAL_FROM_LP and background.slices % 2 else routes)
+
+    if background is not None:
+        from_background(None)  # what it found while the model was built
     # t_f <= J <= the incumbent's value (every task time and the weight are >= 0).
     root, root_x, root_basis, root_fixed = lp_bound(0.0, value, (), track.bound,
                                                     _incumbent_start(model, inst, routes))
@@ -747,7 +866,10 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
         (root, 0.0, value, (), root_x, root_basis, root_fixed)]
     while open_:
         open_.sort(key=lambda item: item[0])
-        if time.perf_counter() - stalled_since >= primal_wait and not _expired(track):
+        if background is not None:
+            from_background(open_[0][4])
+            open_.sort(key=lambda item: item[0])
+        elif time.perf_counter() - stalled_since >= primal_wait and not _expired(track):
             primal(open_[0][4] if PRIMAL_FROM_LP and primal_runs % 2 else None)
             open_.sort(key=lambda item: item[0])
         lb, a, b, boxes, x, basis, fixed = open_[0]

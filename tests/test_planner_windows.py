@@ -399,3 +399,30 @@ def test_the_primal_heuristic_feeds_the_windows(split_windows: None, monkeypatch
         improved += "windows (heuristic)" in phases
     assert calls[0] >= 100, calls[0]  # (378 when written)
     assert improved >= 3, improved  # (5)
+
+
+def test_the_background_heuristic_feeds_the_windows(split_windows: None, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The local search in a forked child beside the search (planner.solve._Background: from the first plan, the
+    greedy one, and then slice after slice, a few perturbations each), its every slice waited for so that the test
+    does not hang on the clock: its plans, fed to the windows as incumbents, beat the incumbent on some of 25
+    seeded instances, and the windows still prove the brute force's optimum on every one."""
+    monkeypatch.setattr(solve_module, "HEURISTIC_CAP_S", 0.0)
+    monkeypatch.setattr(solve_module, "PRIMAL_CHILD_AFTER_S", 0.0)
+    monkeypatch.setattr(solve_module, "PRIMAL_PATIENCE", 3)
+    plans = solve_module._Background.plans
+    monkeypatch.setattr(solve_module._Background, "plans", lambda self, wait=False: plans(self, wait=True))
+    improved = 0
+    for seed in range(25):
+        problem = _instance(seed)
+        fuzzy = "robust" if seed % 4 == 3 else "expected"
+        best = brute_force(problem, "makespan", fuzzy, 0.5)
+        if not best.feasible:
+            continue
+        phases: list[str] = []
+        plan = solve(problem, Settings(solver="cbc", fuzzy=fuzzy, alpha=0.5), progress=lambda p: phases.append(p.phase))
+        assert validate_plan(problem, plan) == [], seed
+        assert plan.status.value == "optimal" and plan.solver.gap == 0.0, seed
+        assert plan.objective == pytest.approx(best.primary, rel=1e-6, abs=1e-6), seed
+        improved += "windows (heuristic)" in phases
+    assert improved >= 3, improved  # (12 of 25 when written)
+
