@@ -91,8 +91,8 @@ class Aircraft:
 class HeightChange:
     """How an aircraft changes height in one air (calm, light or moderate turbulence), at the cruise command: the
     realised climb and sink rates and the mean true airspeed meanwhile. At idle or full power the guidance puts
-    height first, so the airspeed takes what the throttle cannot: an X8 descends 10 % faster than it cruises in light
-    turbulence, a J3Cub climbs 10 % slower (and 17 % less steeply in moderate turbulence)."""
+    height first, so the airspeed takes what the throttle cannot: in light turbulence an X8 descends at 1.10 times its
+    command (it cruises at 1.04 there), a J3Cub climbs at 0.90 (it cruises at 0.97)."""
 
     climb_rate_m_s: float
     sink_rate_m_s: float
