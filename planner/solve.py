@@ -869,7 +869,8 @@ def _window_search(inst: Instance, settings: Settings, model: Model, track: _Tra
         if background is not None:
             from_background(open_[0][4])
             open_.sort(key=lambda item: item[0])
-        elif time.perf_counter() - stalled_since >= primal_wait and not _expired(track):
+        # (with the child too: at niceness 19 it gets little of a full machine, where this one still runs)
+        if time.perf_counter() - stalled_since >= primal_wait and not _expired(track):
             primal(open_[0][4] if PRIMAL_FROM_LP and primal_runs % 2 else None)
             open_.sort(key=lambda item: item[0])
         lb, a, b, boxes, x, basis, fixed = open_[0]
