@@ -367,6 +367,25 @@ def test_cbc_at_its_time_limit_proves_no_infeasibility(monkeypatch: pytest.Monke
     assert whole.status == "optimal" and whole.objective == pytest.approx(11.839, abs=1e-9)
 
 
+def _proven_with_heuristic_gains(instances: int) -> int:
+    """Solve the first `instances` seeded instances: each feasible one must be proven at the brute force's optimum;
+    how many of them a heuristic's plan improved in the window search."""
+    improved = 0
+    for seed in range(instances):
+        problem = _instance(seed)
+        fuzzy = "robust" if seed % 4 == 3 else "expected"
+        best = brute_force(problem, "makespan", fuzzy, 0.5)
+        if not best.feasible:
+            continue
+        phases: list[str] = []
+        plan = solve(problem, Settings(solver="cbc", fuzzy=fuzzy, alpha=0.5), progress=lambda p: phases.append(p.phase))
+        assert validate_plan(problem, plan) == [], seed
+        assert plan.status.value == "optimal" and plan.solver.gap == 0.0, seed
+        assert plan.objective == pytest.approx(best.primary, rel=1e-6, abs=1e-6), seed
+        improved += "windows (heuristic)" in phases
+    return improved
+
+
 def test_the_primal_heuristic_feeds_the_windows(split_windows: None, monkeypatch: pytest.MonkeyPatch) -> None:
     """The first plan the greedy one (the heuristic's cap 0 s) and the window search's primal heuristic run before
     every window (no wait, a few perturbations each), from the incumbent and from the next window's LP solution:
@@ -384,19 +403,7 @@ def test_the_primal_heuristic_feeds_the_windows(split_windows: None, monkeypatch
         return incumbent(*args, **kwargs)
 
     monkeypatch.setattr(solve_module, "incumbent", counted)
-    improved = 0
-    for seed in range(40):
-        problem = _instance(seed)
-        fuzzy = "robust" if seed % 4 == 3 else "expected"
-        best = brute_force(problem, "makespan", fuzzy, 0.5)
-        if not best.feasible:
-            continue
-        phases: list[str] = []
-        plan = solve(problem, Settings(solver="cbc", fuzzy=fuzzy, alpha=0.5), progress=lambda p: phases.append(p.phase))
-        assert validate_plan(problem, plan) == [], seed
-        assert plan.status.value == "optimal" and plan.solver.gap == 0.0, seed
-        assert plan.objective == pytest.approx(best.primary, rel=1e-6, abs=1e-6), seed
-        improved += "windows (heuristic)" in phases
+    improved = _proven_with_heuristic_gains(40)
     assert calls[0] >= 100, calls[0]  # (378 when written)
     assert improved >= 3, improved  # (5)
 
@@ -411,18 +418,6 @@ def test_the_background_heuristic_feeds_the_windows(split_windows: None, monkeyp
     monkeypatch.setattr(solve_module, "PRIMAL_PATIENCE", 3)
     plans = solve_module._Background.plans
     monkeypatch.setattr(solve_module._Background, "plans", lambda self, wait=False: plans(self, wait=True))
-    improved = 0
-    for seed in range(25):
-        problem = _instance(seed)
-        fuzzy = "robust" if seed % 4 == 3 else "expected"
-        best = brute_force(problem, "makespan", fuzzy, 0.5)
-        if not best.feasible:
-            continue
-        phases: list[str] = []
-        plan = solve(problem, Settings(solver="cbc", fuzzy=fuzzy, alpha=0.5), progress=lambda p: phases.append(p.phase))
-        assert validate_plan(problem, plan) == [], seed
-        assert plan.status.value == "optimal" and plan.solver.gap == 0.0, seed
-        assert plan.objective == pytest.approx(best.primary, rel=1e-6, abs=1e-6), seed
-        improved += "windows (heuristic)" in phases
+    improved = _proven_with_heuristic_gains(25)
     assert improved >= 3, improved  # (12 of 25 when written)
 
